@@ -3,15 +3,17 @@
 The two full-resolution convolutions (the 5x5 ``refine`` over 33 channels and the 9x9 output
 deconvolution over 49) spend most of their work on 32 channels that are a nearest x8 upsampling of a
 1/8-resolution map. BatchNorm and ReLU are per-pixel, so they commute with that upsampling, and a KxK
-convolution (K <= 17) over a x8 nearest-upsampled map is a 3x3 block neighbourhood at 1/8 resolution
-with 64 output phases per channel, rearranged by DepthToSpace (``upsampled_conv``). What the rewrite
-must keep exact:
+convolution (K <= 17) of a x8 nearest-upsampled map is, for each output pixel, a 3x3 block
+neighbourhood at 1/8 resolution with weights that depend only on the pixel's phase within its block;
+phases whose taps read the same blocks get equal values (``phase_classes``), so the share of the
+32 channels is computed at 1/8 resolution and gathered into place (``UpsampledConv``). What the
+rewrite must keep exact:
 
 * the zero padding that brings 8*(H//8) back to H: ZeroPadding happens *before* BatchNorm, so its rows
   hold relu(BN(0)), a constant per channel; its share is a convolution of that constant with a mask of
   the padded border, computed as one more input channel at full resolution;
-* the convolutions' own zero padding at the image border, which the low-resolution 3x3 convolution gets
-  from its own zero padding (the upsampled map is block-aligned, the crop happens afterwards).
+* the convolutions' own zero padding at the image border, which the low-resolution convolutions get
+  from their own zero padding (the blocks outside the map are zero, the crop happens in the gather).
 
 The result equals ``DenseMapNet.forward`` up to float32 summation order (verified on export).
 """
@@ -42,62 +44,90 @@ def deconv_as_conv(deconv: nn.ConvTranspose2d) -> tuple[torch.Tensor, torch.Tens
     return deconv.weight.detach().flip(2, 3).transpose(0, 1).contiguous(), deconv.bias.detach()
 
 
-def _block_offset(phase: int, tap: int) -> int:
-    """Which neighbouring 8-pixel block (-1, 0, 1) the tap of an output pixel at ``phase`` falls in."""
-    return (phase + tap) // POOL
-
-
-def _check_radius(size: int) -> int:
+def tap_offsets(phase: int, size: int) -> tuple[int, ...]:
+    """The neighbouring block (-1, 0, 1) each tap of a size-k kernel reads, for an output pixel at ``phase``."""
     if size % 2 == 0 or size // 2 > POOL:
         raise ValueError(f"phase decomposition needs an odd kernel of radius <= {POOL}, got {size}")
-    return size // 2
+    radius = size // 2
+    return tuple((phase + tap) // POOL for tap in range(-radius, radius + 1))
 
 
-def row_phase_weight(kernel: torch.Tensor) -> torch.Tensor:
-    """[O, I, k, k] -> [O * 8 * k, I * 3]: the vertical pass of ``upsampled_conv``, a row per (o, oy, kernel column).
+def phase_classes(size: int) -> list[tuple[int, ...]]:
+    """Phases 0..7 grouped by the blocks their taps read; e.g. 5 groups for k = 5: (0,) (1,) (2..5) (6,) (7,)."""
+    classes: dict[tuple[int, ...], list[int]] = {}
+    for phase in range(POOL):
+        classes.setdefault(tap_offsets(phase, size), []).append(phase)
+    return [tuple(phases) for phases in classes.values()]
 
-    Row (o*8 + oy)*k + tx sums, over the block rows dy = -1, 0, 1 (input index i*3 + dy + 1), the kernel taps
-    of column tx that an output pixel at vertical phase oy reads from that block row.
+
+def class_selection(classes: list[tuple[int, ...]], size: int, offsets: tuple[int, ...],
+                    dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """[len(classes), len(offsets), k] of 0/1: tap t of class c reads the block at offsets[j]."""
+    selection = torch.zeros(len(classes), len(offsets), size, dtype=dtype)
+    for index, phases in enumerate(classes):
+        for tap, offset in enumerate(tap_offsets(phases[0], size)):
+            selection[index, offsets.index(offset), tap] = 1
+    return selection
+
+
+class UpsampledConv(nn.Module):
+    """Conv (zero padding) of a x8 nearest-upsampled map, evaluated at 1/8 resolution and gathered into place.
+
+    Pixels whose taps read the same blocks (``phase_classes``) get equal values, so a 5x5 kernel needs 5 x 5
+    distinct phases, not 64. Low-resolution convs compute them in ONNX Runtime's blocked layout, whose
+    channels-last reorder is cheap; a column and a row Gather then place them at full resolution, the crop
+    to H x W included. The result is a channels-last tensor seen as NCHW, which ONNX Runtime reorders
+    into its blocked layout in one pass (a DepthToSpace and a Pad of the 64 phases cost five times that).
     """
-    out_channels, in_channels, size, _ = kernel.shape
-    radius = _check_radius(size)
-    weight = kernel.new_zeros(out_channels, POOL, size, in_channels, 3)
-    for phase_y, tap_y in itertools.product(range(POOL), range(-radius, radius + 1)):
-        weight[:, phase_y, :, :, _block_offset(phase_y, tap_y) + 1] += kernel[:, :, tap_y + radius, :].transpose(1, 2)
-    return weight.reshape(out_channels * POOL * size, in_channels * 3)
 
+    def __init__(self, kernel: torch.Tensor):
+        super().__init__()
+        self.out_channels, size = kernel.shape[0], kernel.shape[-1]
+        classes = phase_classes(size)
+        self.classes = len(classes)
+        phase_class = torch.empty(POOL, dtype=torch.long)
+        for index, phases in enumerate(classes):
+            phase_class[list(phases)] = index
+        self.register_buffer("phase_class", phase_class)
+        column_selection = class_selection(classes, size, (-1, 0, 1), kernel.dtype)
+        # One conv per run of row classes that read the same block rows; output channels (row class, column
+        # class, o), output block rows and columns -1 .. h and -1 .. w.
+        runs = itertools.groupby(classes, key=lambda phases: tuple(sorted(set(tap_offsets(phases[0], size)))))
+        self.row_pads = []
+        for number, (offsets, members) in enumerate(runs):
+            selection = class_selection(list(members), size, offsets, kernel.dtype)
+            weight = torch.einsum("ajt,bdu,oitu->aboijd", selection, column_selection, kernel)
+            self.register_buffer(f"weight_{number}", weight.reshape(-1, *weight.shape[3:]).contiguous())
+            self.row_pads.append((1 - offsets[0], 1 + offsets[-1]))
 
-def column_assembly_weight(size: int, groups: int) -> torch.Tensor:
-    """Grouped-conv weight [groups * 8, k, 1, 3] of 0/1: horizontal phase ox sums kernel column tx of block dx."""
-    radius = _check_radius(size)
-    weight = torch.zeros(POOL, size, 1, 3)
-    for phase_x, tap_x in itertools.product(range(POOL), range(-radius, radius + 1)):
-        weight[phase_x, tap_x + radius, 0, _block_offset(phase_x, tap_x) + 1] = 1
-    return weight.repeat(groups, 1, 1, 1)
+    def _index(self, length: int, reduced: int) -> torch.Tensor:
+        """Output rows (or columns) 0 .. length-1 -> their row (column) of the class map."""
+        before, _ = pad_split(length, reduced)
+        canvas = torch.arange(length, device=self.phase_class.device) + (POOL - before)  # 0 = block -1
+        return canvas // POOL * self.classes + self.phase_class[canvas % POOL]
 
-
-def upsampled_conv(x: torch.Tensor, row_weight: torch.Tensor, assembly: torch.Tensor) -> torch.Tensor:
-    """x [N, I, h, w] -> conv of its x8 upsampling, [N, O, 8 * (h + 2), 8 * (w + 2)] for block rows -1 .. h.
-
-    Two passes instead of one 3x3 conv to 64 phases (three quarters of whose taps would be zero): a MatMul over
-    the three block rows (a Conv would run in ONNX Runtime's blocked layout and then spend longer
-    reordering its output than computing it), then a grouped 1x3 conv of 0/1 over the block columns.
-    """
-    batch, channels, height, width = x.shape
-    padded = F.pad(x, (2, 2, 2, 2))
-    taps = torch.stack([padded[:, :, offset:offset + height + 2] for offset in range(3)], 2)
-    rows = torch.matmul(row_weight, taps.reshape(batch, channels * 3, (height + 2) * (width + 4)))
-    rows = rows.reshape(batch, row_weight.shape[0], height + 2, width + 4)
-    return F.pixel_shuffle(F.conv2d(rows, assembly, groups=assembly.shape[0] // POOL), POOL)
+    def forward(self, x: torch.Tensor, height: int, width: int) -> torch.Tensor:
+        """x [N, I, h, w] -> [N, O, height, width]: the conv of x upsampled x8 and zero-padded as ``pad_split``."""
+        batch, _, low_h, low_w = x.shape
+        pieces = []
+        for number, (top, bottom) in enumerate(self.row_pads):
+            piece = F.conv2d(F.pad(x, (2, 2, top, bottom)), getattr(self, f"weight_{number}")).permute(0, 2, 3, 1)
+            pieces.append(piece.reshape(batch, low_h + 2, low_w + 2, -1, self.classes * self.out_channels))
+        # [N, block row, row class, block column, (column class, o)] -> rows and columns of the class map.
+        class_map = torch.cat(pieces, 3).permute(0, 1, 3, 2, 4).reshape(
+            batch, (low_h + 2) * self.classes, (low_w + 2) * self.classes, self.out_channels)
+        columns = class_map.index_select(2, self._index(width, low_w))
+        return columns.index_select(1, self._index(height, low_h)).permute(0, 3, 1, 2)
 
 
 class FastDenseMapNet(nn.Module):
     """Same contract and numbers as ``DenseMapNet``; built from a trained one (eval mode only).
 
-    Full-resolution work left: the three input convolutions, a 3->16 5x5 conv over [skip for refine,
-    skip for output, border mask], and the 9x9 output conv over those plus the 16 refined channels,
-    split into 9x1 convs to one channel per kernel column, a one-hot depthwise 1x9 shift and a 1x1 sum
-    (a single-output 9x9 conv is several times slower in ONNX Runtime).
+    The 32 upsampled channels' shares of both full-resolution convs come from ``UpsampledConv``. Full-resolution
+    work left: the three input convolutions, a 3->16 5x5 conv over [skip for refine, skip for output, border
+    mask], and the 9x9 output conv over those plus the 16 refined channels, split into 9x1 convs to one
+    channel per kernel column, a one-hot depthwise 1x9 shift and a 1x1 sum (a single-output 9x9 conv is
+    several times slower in ONNX Runtime).
     """
 
     def __init__(self, model: DenseMapNet):
@@ -122,11 +152,8 @@ class FastDenseMapNet(nn.Module):
         tail_scale, tail_shift = output_scale[UPSAMPLED + 1:], output_shift[UPSAMPLED + 1:]
         refine_weight = refine_weight * tail_scale.reshape(-1, 1, 1, 1)
         refine_bias = refine_bias * tail_scale + tail_shift
-        self.register_buffer("refine_rows", row_phase_weight(refine_weight[:, up]))
-        self.register_buffer("refine_assembly", column_assembly_weight(refine_weight.shape[-1],
-                                                                              refine_weight.shape[0] * POOL))
-        self.register_buffer("output_rows_low", row_phase_weight(output_weight[:, up]))
-        self.register_buffer("output_assembly", column_assembly_weight(output_weight.shape[-1], POOL))
+        self.refine_upsampled = UpsampledConv(refine_weight[:, up])
+        self.output_upsampled = UpsampledConv(output_weight[:, up])
         # left_skip feeds refine_bn and output_bn: one conv with both affines folded in, 2 channels.
         skip_weight, skip_bias = model.left_skip.weight.detach(), model.left_skip.bias.detach()
         skip_scale = torch.stack([refine_scale[UPSAMPLED], output_scale[UPSAMPLED]])
@@ -167,16 +194,14 @@ class FastDenseMapNet(nn.Module):
         low_h, low_w = head_in.shape[2], head_in.shape[3]
         top, bottom = pad_split(height, low_h)
         left_pad, right_pad = pad_split(width, low_w)
-        # Phase maps cover block rows -1 .. low_h; cropping with negative padding is one ONNX Pad, not two Slices.
-        crop = (left_pad - POOL, right_pad - POOL, top - POOL, bottom - POOL)
-        refine_up = F.pad(upsampled_conv(head_in[:, :UPSAMPLED], self.refine_rows, self.refine_assembly), crop)
-        output_up = F.pad(upsampled_conv(head_in[:, UPSAMPLED:], self.output_rows_low, self.output_assembly), crop)
+        refine_up = self.refine_upsampled(head_in[:, :UPSAMPLED], height, width)
+        output_up = self.output_upsampled(head_in[:, UPSAMPLED:], height, width)
         border = 1 - F.pad(left.new_ones(1, 1, POOL * low_h, POOL * low_w), (left_pad, right_pad, top, bottom))
         skip = F.relu(F.conv2d(left, self.skip_weight, self.skip_bias, padding=4, dilation=2))
         full = torch.cat([skip, border.expand(batch, 1, height, width)], 1)
-        # The 1x1 max-pool is an identity that ONNX Runtime runs in its blocked layout: the phase map is
-        # reordered once and the add and ReLU fuse into the refine conv, instead of two reorders around
-        # a plain-layout Add.
+        # The 1x1 max-pool is an identity that ONNX Runtime runs in its blocked layout: the channels-last
+        # map is reordered once and the add and ReLU fuse into the refine conv, instead of a transpose and
+        # reorders around a plain-layout Add.
         refined = F.relu(F.max_pool2d(refine_up, 1) + F.conv2d(full, self.refine_full, self.refine_bias, padding=2))
         columns = (F.conv2d(refined, self.output_columns_refined, padding=(4, 0))  # 4: the 9x9 kernel's radius
                    + F.conv2d(full, self.output_columns_full, padding=(4, 0)))

@@ -2,28 +2,36 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from dmn_export.fast import (FastDenseMapNet, column_assembly_weight, deconv_as_conv, row_phase_weight,
-                             upsampled_conv)
-from dmn_export.model import DenseMapNet
+from dmn_export.fast import FastDenseMapNet, UpsampledConv, deconv_as_conv, phase_classes
+from dmn_export.model import DenseMapNet, pad_to_input
 
 from .test_keras_import import random_state
 
 
+@pytest.mark.parametrize("size, classes", [
+    (1, [(0, 1, 2, 3, 4, 5, 6, 7)]),
+    (5, [(0,), (1,), (2, 3, 4, 5), (6,), (7,)]),
+    (9, [(0,), (1,), (2,), (3,), (4,), (5,), (6,), (7,)]),
+])
+def test_phase_classes_group_the_phases_whose_taps_read_the_same_blocks(size, classes):
+    assert phase_classes(size) == classes
+
+
 @pytest.mark.parametrize("size", [1, 3, 5, 9, 17])
-def test_upsampled_conv_equals_the_convolution_of_the_upsampled_map(size):
+@pytest.mark.parametrize("low, full", [((4, 5), (32, 40)), ((4, 5), (36, 43)), ((3, 6), (31, 55)), ((2, 2), (16, 23))],
+                         ids=["aligned", "padded", "odd-padding", "small"])
+def test_upsampled_conv_equals_the_convolution_of_the_upsampled_padded_map(size, low, full):
     torch.manual_seed(size)
-    kernel = torch.randn(2, 3, size, size, dtype=torch.float64)
-    low = torch.randn(2, 3, 4, 5, dtype=torch.float64)
-    # Zero blocks around the map: the result covers block rows and columns -1 .. h and -1 .. w.
-    expected = F.conv2d(F.interpolate(F.pad(low, (1, 1, 1, 1)), scale_factor=8, mode="nearest"), kernel,
+    kernel = torch.randn(4, 3, size, size, dtype=torch.float64)
+    x = torch.randn(2, 3, *low, dtype=torch.float64)
+    expected = F.conv2d(pad_to_input(F.interpolate(x, scale_factor=8, mode="nearest"), *full), kernel,
                         padding=size // 2)
-    got = upsampled_conv(low, row_phase_weight(kernel), column_assembly_weight(size, 2 * 8).double())
-    torch.testing.assert_close(got, expected, rtol=0, atol=1e-12)
+    torch.testing.assert_close(UpsampledConv(kernel)(x, *full), expected, rtol=0, atol=1e-12)
 
 
-def test_phase_weights_refuse_kernels_wider_than_a_block():
+def test_phase_decomposition_refuses_kernels_wider_than_a_block():
     with pytest.raises(ValueError, match="radius <= 8, got 19"):
-        row_phase_weight(torch.zeros(1, 1, 19, 19))
+        UpsampledConv(torch.zeros(1, 1, 19, 19))
 
 
 def test_deconv_as_conv_is_the_same_operator():
