@@ -109,13 +109,12 @@ class UpsampledConv(nn.Module):
     def forward(self, x: torch.Tensor, height: int, width: int) -> torch.Tensor:
         """x [N, I, h, w] -> [N, O, height, width]: the conv of x upsampled x8 and zero-padded as ``pad_split``."""
         batch, _, low_h, low_w = x.shape
-        pieces = []
-        for number, (top, bottom) in enumerate(self.row_pads):
-            piece = F.conv2d(F.pad(x, (2, 2, top, bottom)), getattr(self, f"weight_{number}")).permute(0, 2, 3, 1)
-            pieces.append(piece.reshape(batch, low_h + 2, low_w + 2, -1, self.classes * self.out_channels))
-        # [N, block row, row class, block column, (column class, o)] -> rows and columns of the class map.
-        class_map = torch.cat(pieces, 3).permute(0, 1, 3, 2, 4).reshape(
-            batch, (low_h + 2) * self.classes, (low_w + 2) * self.classes, self.out_channels)
+        pieces = [F.conv2d(F.pad(x, (2, 2, top, bottom)), getattr(self, f"weight_{number}"))
+                  for number, (top, bottom) in enumerate(self.row_pads)]
+        # [N, block row, block column, row class, (column class, o)] -> rows and columns of the class map.
+        class_map = torch.cat(pieces, 1).permute(0, 2, 3, 1).reshape(
+            batch, low_h + 2, low_w + 2, self.classes, self.classes * self.out_channels).permute(0, 1, 3, 2, 4)
+        class_map = class_map.reshape(batch, (low_h + 2) * self.classes, (low_w + 2) * self.classes, self.out_channels)
         columns = class_map.index_select(2, self._index(width, low_w))
         return columns.index_select(1, self._index(height, low_h)).permute(0, 3, 1, 2)
 
