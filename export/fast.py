@@ -77,7 +77,7 @@ class UpsampledConv(nn.Module):
     distinct phases, not 64. Low-resolution convs compute them in ONNX Runtime's blocked layout, whose
     channels-last reorder is cheap; a column and a row Gather then place them at full resolution, the crop
     to H x W included. The result is a channels-last tensor seen as NCHW, which ONNX Runtime reorders
-    into its blocked layout in one pass (a DepthToSpace and a Pad of the 64 phases cost five times that).
+    into its blocked layout in one pass (DepthToSpace and a Pad of all 64 phases took ten times as long).
     """
 
     def __init__(self, kernel: torch.Tensor):
