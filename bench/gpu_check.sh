@@ -27,34 +27,5 @@ else
 fi
 
 # The same network in PyTorch eager on the GPU: layer-for-layer and the exported rewrite, fp32 and fp16.
-PYTHONUNBUFFERED=1 timeout 240 python3 - "$out/torch_gpu.json" <<'PY'
-import json, sys, time
-import torch
-from dmn_bench.baselines import bundled_checkpoint
-from dmn_bench.claims import PRESETS
-from dmn_export.checkpoint import load_checkpoint
-from dmn_export.fast import FastDenseMapNet
-
-rows = []
-for preset in PRESETS.values():
-    width, height = (int(v) for v in preset.resolution.split("x"))
-    model, meta = load_checkpoint(bundled_checkpoint(preset.model))
-    for variant, network in (("plain", model), ("fast", FastDenseMapNet(model))):
-        for dtype in (torch.float32, torch.float16):
-            net = network.to("cuda", dtype).eval()
-            x = torch.rand(1, model.in_channels, height, width, device="cuda", dtype=dtype)
-            with torch.inference_mode():
-                for _ in range(10):
-                    net(x, x)
-                torch.cuda.synchronize()
-                start, n = time.perf_counter(), 100
-                for _ in range(n):
-                    net(x, x)
-                torch.cuda.synchronize()
-            hz = n / (time.perf_counter() - start)
-            rows.append({"resolution": preset.resolution, "model": preset.model, "variant": variant,
-                         "dtype": str(dtype), "hz": hz, "claim_hz": preset.claim_hz, "ratio_to_claim": hz / preset.claim_hz})
-            print(f"{preset.resolution} {variant:5s} {str(dtype):13s} {hz:8.1f} Hz ({hz / preset.claim_hz:.1f}x the paper)")
-json.dump({"gpu": torch.cuda.get_device_name(), "torch": torch.__version__, "results": rows},
-          open(sys.argv[1], "w"), indent=2)
-PY
+PYTHONUNBUFFERED=1 timeout 240 python3 -m dmn_bench.torch_timing --device cuda --dtype float32 --dtype float16 \
+  --json "$out/torch_gpu.json" || echo "PyTorch timings failed"
