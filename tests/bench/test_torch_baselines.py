@@ -26,14 +26,16 @@ def test_torch_timing_rows_cover_both_variants_and_every_dtype(tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads((tmp_path / "t.json").read_text())
     assert report["device"] == "cpu"
-    assert [(r["variant"], r["dtype"]) for r in report["results"]] == [
+    assert [(r["variant"], r["extra"]["dtype"]) for r in report["results"]] == [
         ("plain", "float32"), ("plain", "bfloat16"), ("fast", "float32"), ("fast", "bfloat16")]
-    assert all(r["hz"] > 0 and r["claim_hz"] is None and r["ratio_to_claim"] is None for r in report["results"])
+    assert all(r["provider"] == "torch-cpu" and r["iterations"] == 1 and r["claim_hz"] is None
+               for r in report["results"])
 
 
 def test_torch_timing_rates_the_paper_presets_against_their_claims():
+    from dmn_bench.harness import Budget
     from dmn_bench.torch_timing import torch_rows
 
-    rows = torch_rows([("1224x200", "kitti2015")], "cpu", ("float32",), warmup=0, iterations=1)
+    rows = torch_rows([("1224x200", "kitti2015")], "cpu", ("float32",), Budget(warmup=0, iterations=1))
     assert [(r["variant"], r["claim_hz"]) for r in rows] == [("plain", 66.0), ("fast", 66.0)]
     assert all(r["ratio_to_claim"] == r["hz"] / 66.0 for r in rows)
