@@ -82,21 +82,30 @@ def plan(resolutions: tuple[str, ...], preset: str | None, model: str | None) ->
 @click.option("--no-peak", is_flag=True, help="Skip the numpy SGEMM measurement of the CPU's practical peak.")
 @click.option("--profile", "profile_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Also write ONNX Runtime's per-node profile of each resolution here, and print its top nodes.")
+@click.option("--train", "train", is_flag=True,
+              help="Time training steps instead (samples/s at each --res as the crop WxH; needs the export extra).")
+@click.option("--train-precision", "train_precisions", multiple=True,
+              type=click.Choice(["fp32", "bf16", "fp16"]), help="With --train, repeatable. [fp32 and bf16]")
 def main(resolutions, preset, model, provider, batches, threads, warmup, iters, seconds, compare, json_path, csv_path,
-         no_peak, profile_dir) -> None:
+         no_peak, profile_dir, train, train_precisions) -> None:
     """Measure DenseMapNet's speed per resolution, beside the paper's claims."""
     from dmn_runtime.errors import DmnError
 
     try:
-        runs = plan(resolutions, preset, model)
-        report = run_all(runs, provider, batches or (1,), threads, warmup, iters, seconds, compare, not no_peak)
+        if train:
+            report = train_report(resolutions or ("512x256",), batches or (4,), train_precisions or ("fp32", "bf16"),
+                                  provider, threads, warmup, iters, seconds)
+        else:
+            runs = plan(resolutions, preset, model)
+            report = run_all(runs, provider, batches or (1,), threads, warmup, iters, seconds, compare,
+                             not no_peak)
         if profile_dir:
             report["notes"] += profile_all(runs, provider, threads, profile_dir)
     except (DmnError, ValueError) as error:
         click.echo(f"error: {error}", err=True)
         sys.exit(1)
     except ImportError as error:
-        click.echo(f"error: {error.name} is not installed: --compare naive and torch need the export extra "
+        click.echo(f"error: {error.name} is not installed: --compare naive/torch and --train need the export extra "
                    "(pip install '.[export]')", err=True)
         sys.exit(1)
     report["command"] = ["dmn-bench", *sys.argv[1:]]
@@ -111,6 +120,28 @@ def main(resolutions, preset, model, provider, batches, threads, warmup, iters, 
     except DmnError as error:
         click.echo(f"error: {error}", err=True)
         sys.exit(1)
+
+
+def train_report(resolutions, batches, precisions, provider, threads, warmup, iters, seconds) -> dict:
+    """dmn-bench --train: training samples/s per crop x batch x precision."""
+    from dmn_export.errors import ExportError
+
+    from .claims import parse_resolution
+    from .harness import Budget, machine_info
+    from .train_timing import train_rows
+
+    if provider not in ("auto", "cpu", "cuda"):
+        raise ValueError(f"--train runs in torch: --provider auto, cpu or cuda, not {provider}")
+    budget = Budget(warmup=min(warmup, 2), iterations=iters, seconds=seconds)
+    crops = [parse_resolution(resolution)[::-1] for resolution in resolutions]
+    try:
+        rows = [row for batch in batches for row in train_rows(crops, batch, precisions, provider, threads, budget)]
+    except ExportError as error:
+        raise ValueError(str(error)) from None
+    from dmn_runtime.session import available_providers, runtime_version
+
+    return {"machine": machine_info(runtime_version(), available_providers(), False), "results": rows,
+            "notes": ["--train: hz is training samples/s (forward, loss, backward, update) at the crop WxH"]}
 
 
 def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, measure_peak) -> dict:

@@ -70,6 +70,36 @@ def video_pairs(left: Path, right: Path | None) -> Iterator[StereoPair]:
                          lambda pair=(left_frame, right_frame): pair)
 
 
+def list_pairs(path: Path) -> tuple[list[StereoPair], list[str]]:
+    """A text file of 'left right' lines ('#' comments; a third field, e.g. ground truth, is ignored),
+    paths relative to the file -> (pairs, problems: lines that are not two paths, or name missing files)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such list file")
+    try:
+        lines = path.read_text().splitlines()
+    except (UnicodeDecodeError, OSError) as error:
+        raise InputError(f"{path}: not a readable text list ({error.__class__.__name__})") from None
+    pairs, problems = [], []
+    for number, line in enumerate(lines, 1):
+        fields = line.split("#", 1)[0].split()
+        if not fields:
+            continue
+        if len(fields) not in (2, 3):
+            problems.append(f"{path}:{number}: expected 'left right', got {line.strip()!r}")
+            continue
+        left, right = (path.parent / field for field in fields[:2])
+        missing = [str(side) for side in (left, right) if not side.is_file()]
+        if missing:
+            problems.append(f"{path}:{number}: missing {', '.join(missing)}")
+        else:
+            pairs.append(StereoPair(left.stem, f"{path}:{number}", lambda left=left, right=right: (
+                read_image(left), read_image(right))))
+    if not pairs and not problems:
+        raise InputError(f"{path}: the list names no pairs")
+    return pairs, problems
+
+
 def single_pair(left: Path, right: Path) -> StereoPair:
     return _file_pair(Path(left), Path(right))
 

@@ -11,3 +11,7 @@ class CheckpointError(ExportError):
 
 class VerificationError(ExportError):
     """An exported model that disagrees with PyTorch or fails the ONNX checker."""
+
+
+class TrainingError(ExportError):
+    """Training options, data or state that cannot be used."""

@@ -99,10 +99,14 @@ class DenseMapNet(nn.Module):
         return torch.cat([x, y], 1)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.logits(left, right))
+
+    def logits(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        """(left, right) [N, C, H, W] in [0, 1] -> the output before its sigmoid [N, 1, H, W] (for stable losses)."""
         height, width = left.shape[2], left.shape[3]
         head = self.head_squeeze(F.relu(self.head_bn(self.dense_features(left, right))))
         x = pad_to_input(F.interpolate(head, scale_factor=POOL, mode="nearest"), height, width)
         x = torch.cat([x, self.left_skip(left)], 1)
         y = self.refine(F.relu(self.refine_bn(x)))
         x = torch.cat([x, y], 1)
-        return torch.sigmoid(self.output_deconv(F.relu(self.output_bn(x))))
+        return self.output_deconv(F.relu(self.output_bn(x)))

@@ -1,0 +1,53 @@
+"""Training speed: optimiser steps of dmn-train's loop on procedural batches, as dmn-bench rows.
+
+``dmn-bench --train --res 512x256 --train-precision fp32 --train-precision bf16`` times whole training
+steps (forward, loss, backward, RMSprop update) at a crop size; ``hz`` is training samples per second.
+The batches are made before timing, so the figure is the network's, not the data generator's.
+"""
+from __future__ import annotations
+
+from .harness import Budget, make_row, time_calls
+
+TRAIN_PRECISIONS = ("fp32", "bf16", "fp16")
+
+
+def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, ...], device: str,
+               threads: int | None, budget: Budget, max_disparity: float = 128.0) -> list[dict]:
+    """Rows (variant train-<precision>, resolution WxH of the crop, hz = samples/s) per crop x precision."""
+    import torch
+
+    from dmn_export.model import DenseMapNet
+    from dmn_export.train import TrainConfig, batch_loss, make_optimizer, resolve_device, resolve_precision
+    from dmn_export.train_data import DataMix, SyntheticSource
+
+    device = resolve_device(device)
+    if threads:
+        torch.set_num_threads(threads)
+    rows = []
+    for height, width in crops:
+        data = DataMix([SyntheticSource(height, width, max_disparity, 3)], [1.0], batch, seed=0)
+        batches = [data.batch(step) for step in range(2)]
+        for precision in precisions:
+            config = TrainConfig(max_disparity=max_disparity, in_channels=3, crop_height=height, crop_width=width,
+                                 steps=1, batch_size=batch, precision=resolve_precision(precision, device),
+                                 device=device)
+            torch.manual_seed(0)
+            model = DenseMapNet(3).to(device).train()
+            if device == "cpu":
+                model.to(memory_format=torch.channels_last)
+            optimizer = make_optimizer(config, model)
+            synchronize = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+            step = iter(range(1 << 62))
+
+            def call():
+                loss, _ = batch_loss(model, batches[next(step) % 2], config)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                synchronize()
+            seconds = time_calls(call, budget)
+            row = make_row(f"{width}x{height}", batch, f"torch-{device}", torch.get_num_threads(),
+                           f"train-{precision}", "DenseMapNet", seconds, None, None)
+            row.extra.update({"samples_per_s": row.hz, "crop": f"{height}x{width}", "channels_last": device == "cpu"})
+            rows.append(row.as_dict())
+    return rows

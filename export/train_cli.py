@@ -1,0 +1,317 @@
+"""``dmn-train``: train DenseMapNet from scratch or adapt a model, on procedural scenes, a benchmark's
+ground truth and/or unlabelled pairs; every option is checked before the first step."""
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+
+import click
+
+from .cli import reports_errors
+
+CROP_HELP = "Training crop as HxW (rows x columns), e.g. 256x512."
+
+
+def parse_crop(text: str) -> tuple[int, int]:
+    """'HxW' -> (H, W), each at least 32."""
+    from .errors import TrainingError
+
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(part.isdigit() for part in parts):
+        raise TrainingError(f"--crop {text!r}: expected HxW, e.g. 256x512")
+    height, width = int(parts[0]), int(parts[1])
+    if height < 32 or width < 32:
+        raise TrainingError(f"--crop {text}: each side must be at least 32 px")
+    return height, width
+
+
+def finite(name: str, value: float | None, minimum: float = 0.0, open_minimum: bool = True) -> None:
+    """Refuse NaN, infinity and values at or below ``minimum`` (below, when not ``open_minimum``)."""
+    from .errors import TrainingError
+
+    if value is None:
+        return
+    if not math.isfinite(value) or value < minimum or (open_minimum and value == minimum):
+        bound = f"> {minimum:g}" if open_minimum else f">= {minimum:g}"
+        raise TrainingError(f"{name} must be a finite number {bound}, got {value:g}")
+
+
+def check_output(path: Path, option: str, suffix: str | None, overwrite: bool) -> None:
+    """An output path that can be written, without silently replacing an existing file."""
+    from .errors import TrainingError
+
+    if suffix and path.suffix.lower() != suffix:
+        raise TrainingError(f"{option} {path}: expected a {suffix} file")
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise TrainingError(f"{option} {path}: folder {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise TrainingError(f"{option} {path}: folder {directory} is not writable")
+    if path.is_dir():
+        raise TrainingError(f"{option} {path}: is a folder")
+    if path.exists() and not overwrite:
+        raise TrainingError(f"{option} {path}: exists (give --overwrite to replace it)")
+
+
+def resolve_init(text: str) -> Path:
+    """A bundled model name (export/models/NAME.pt) or a path to a .pt or Keras .h5 file."""
+    from .bundle import PT_DIR
+    from .errors import TrainingError
+
+    path = Path(text)
+    if path.is_file():
+        return path
+    bundled = PT_DIR / f"{text}.pt"
+    if bundled.is_file() and path.parent == Path("."):
+        return bundled
+    names = ", ".join(sorted(item.stem for item in PT_DIR.glob("*.pt")))
+    raise TrainingError(f"--init {text}: no such file, and not a bundled model ({names})")
+
+
+@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="The trained model (.pt).")
+@click.option("--synthetic", is_flag=True, help="Train on procedural scenes with exact disparity, made on the fly.")
+@click.option("--synthetic-weight", type=float, default=1.0, show_default=True, help="Share of batches (relative).")
+@click.option("--format", "format_name", type=click.Choice(["kitti2015", "sceneflow", "sintel", "middlebury",
+                                                             "middeval3", "list"]), default=None,
+              help="A dataset in its on-disk layout (the readers of dmn-eval).")
+@click.option("--root", type=click.Path(path_type=Path), default=None, help="The dataset's folder (or list file).")
+@click.option("--pass", "render_pass", type=click.Choice(["clean", "final"]), default="clean", show_default=True,
+              help="SceneFlow and Sintel rendering pass.")
+@click.option("--data-weight", type=float, default=1.0, show_default=True, help="Share of batches from --format.")
+@click.option("--self-supervised", is_flag=True,
+              help="Use --format's pairs without their ground truth (a list may have 'left right' lines).")
+@click.option("--pairs", nargs=2, default=None, metavar="LEFT RIGHT",
+              help="Unlabelled pairs for self-supervised training: two folders, two glob patterns or two videos.")
+@click.option("--pairs-weight", type=float, default=1.0, show_default=True, help="Share of batches from --pairs.")
+@click.option("--distill", type=click.Choice(["sgbm"]), default=None,
+              help="Self-supervised: also pull towards StereoSGBM's left-right-checked disparity.")
+@click.option("--loss", type=click.Choice(["bce", "smooth-l1"]), default="bce", show_default=True,
+              help="Supervised loss: the paper's binary cross-entropy on d / max, or smooth L1 in px.")
+@click.option("--init", default=None, metavar="NAME|PATH", help="Start from a bundled model, a .pt or a Keras .h5.")
+@click.option("--max-disparity", type=float, default=None, help="px that the output 1.0 means. [the init's]")
+@click.option("--in-channels", type=click.IntRange(1, 3), default=None, help="1 (gray) or 3 (RGB). [the init's, or 3]")
+@click.option("--crop", default="256x512", show_default=True, help=CROP_HELP)
+@click.option("--batch", "batch_size", type=click.IntRange(min=1), default=4, show_default=True)
+@click.option("--steps", type=click.IntRange(min=1), default=None, help="Optimiser steps.")
+@click.option("--epochs", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Passes over the dataset (instead of --steps; not with --synthetic alone).")
+@click.option("--optimizer", type=click.Choice(["rmsprop", "adam", "adamw"]), default="rmsprop", show_default=True)
+@click.option("--lr", type=float, default=1e-3, show_default=True)
+@click.option("--lr-decay", type=float, default=1e-6, show_default=True,
+              help="With --schedule keras: lr / (1 + decay x step), the paper's recipe.")
+@click.option("--schedule", type=click.Choice(["keras", "cosine", "constant"]), default="keras", show_default=True)
+@click.option("--weight-decay", type=float, default=0.0, show_default=True)
+@click.option("--smoothness-weight", type=float, default=1e-3, show_default=True)
+@click.option("--lr-consistency-weight", type=float, default=1.0, show_default=True)
+@click.option("--distill-weight", type=float, default=1.0, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
+              help="auto: bf16 autocast where the CPU (AVX512-BF16/AMX) or GPU has it, else fp32.")
+@click.option("--threads", type=click.IntRange(min=1, max=512), default=None, help="torch intra-op threads.")
+@click.option("--checkpoint-every", type=click.IntRange(min=1), default=500, show_default=True)
+@click.option("--state-dir", type=click.Path(path_type=Path), default=None,
+              help="Where the resumable state lives. [OUTPUT without .pt, + .train/]")
+@click.option("--resume", is_flag=True, help="Continue the run whose state is in --state-dir.")
+@click.option("--val-format", type=click.Choice(["kitti2015", "sceneflow", "sintel", "middlebury", "middeval3",
+                                                 "list"]), default=None)
+@click.option("--val-root", type=click.Path(path_type=Path), default=None)
+@click.option("--val-max-images", type=click.IntRange(min=1), default=20, show_default=True)
+@click.option("--val-synthetic", type=click.IntRange(min=1), default=None,
+              help="Also validate on this many fixed procedural scenes (seeded apart from training).")
+@click.option("--val-every", type=click.IntRange(min=1), default=500, show_default=True)
+@click.option("--log", "log_path", type=click.Path(path_type=Path), default=None,
+              help="CSV log. [OUTPUT without .pt, + .log.csv]")
+@click.option("--log-every", type=click.IntRange(min=1), default=50, show_default=True)
+@click.option("--tensorboard", type=click.Path(path_type=Path), default=None, help="Also log to TensorBoard here.")
+@click.option("--name", default=None, help="Model name in the metadata. [OUTPUT's stem]")
+@click.option("--overwrite", is_flag=True, help="Replace an existing OUTPUT, log and state.")
+@reports_errors
+def train_command(output, synthetic, synthetic_weight, format_name, root, render_pass, data_weight, self_supervised,
+                  pairs, pairs_weight, distill, loss, init, max_disparity, in_channels, crop, batch_size, steps,
+                  epochs, optimizer, lr, lr_decay, schedule, weight_decay, smoothness_weight, lr_consistency_weight,
+                  distill_weight, seed, device, precision, threads, checkpoint_every, state_dir, resume, val_format,
+                  val_root, val_max_images, val_synthetic, val_every, log_path, log_every, tensorboard, name,
+                  overwrite) -> None:
+    """Train or adapt DenseMapNet and write OUTPUT (.pt, with its metadata), ready for dmn-export.
+
+    \b
+    dmn-train --synthetic --max-disparity 128 --steps 20000 -o mine.pt              # from scratch
+    dmn-train --format kitti2015 --root data_scene_flow/ --init kitti2015 --epochs 50 -o k.pt
+    dmn-train --self-supervised --format list --root pairs.txt --init synthetic --steps 300 -o mine.pt
+    dmn-train --pairs left/ right/ --distill sgbm --init synthetic --steps 300 -o mine.pt
+
+    Ctrl-C (or SIGTERM) saves the state; the same command with --resume continues it exactly.
+    """
+    from .errors import TrainingError
+
+    # Options first: nothing is read, built or written before they all hold.
+    for option, value in (("--synthetic-weight", synthetic_weight), ("--data-weight", data_weight),
+                          ("--pairs-weight", pairs_weight), ("--weight-decay", weight_decay),
+                          ("--lr-decay", lr_decay), ("--smoothness-weight", smoothness_weight),
+                          ("--lr-consistency-weight", lr_consistency_weight), ("--distill-weight", distill_weight)):
+        finite(option, value, 0.0, open_minimum=False)
+    finite("--lr", lr)
+    finite("--max-disparity", max_disparity)
+    crop_height, crop_width = parse_crop(crop)
+    if in_channels == 2:
+        raise TrainingError("--in-channels must be 1 or 3")
+    if (format_name is None) != (root is None):
+        raise TrainingError("--format and --root go together")
+    if (val_format is None) != (val_root is None):
+        raise TrainingError("--val-format and --val-root go together")
+    if self_supervised and format_name is None:
+        raise TrainingError("--self-supervised uses the pairs of --format/--root; give them (or use --pairs)")
+    if distill and not (self_supervised or pairs):
+        raise TrainingError("--distill is for self-supervised data (--self-supervised or --pairs)")
+    if not (synthetic or format_name or pairs):
+        raise TrainingError("no training data: give --synthetic, --format/--root or --pairs")
+    if (steps is None) == (epochs is None):
+        raise TrainingError("give exactly one of --steps and --epochs")
+    check_output(output, "-o", ".pt", overwrite)
+    stem = output.with_suffix("")
+    log_path = log_path or stem.with_name(stem.name + ".log.csv")
+    state_dir = state_dir or stem.with_name(stem.name + ".train")
+    state_path = state_dir / "state.pt"
+    check_output(log_path, "--log", ".csv", overwrite or resume)
+    if state_path.exists() and not (resume or overwrite):
+        raise TrainingError(f"{state_path}: a run's state is already there (give --resume to continue it, "
+                            "or --overwrite to start again)")
+    if resume and not state_path.is_file():
+        raise TrainingError(f"--resume: no saved state at {state_path}")
+    if state_dir.exists() and not state_dir.is_dir():
+        raise TrainingError(f"--state-dir {state_dir}: is a file")
+    if tensorboard is not None:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            raise TrainingError("--tensorboard needs the tensorboard package (pip install tensorboard)") from None
+
+    from .checkpoint import load_weights, sha256_of
+    from .model import DenseMapNet
+    from .train import (Progress, TrainConfig, TrainingInterrupted, dataset_validation, resolve_device,
+                        resolve_precision, synthetic_validation, train, trained_metadata)
+    from .train_data import DataMix, SyntheticSource, dataset_source, unlabelled_source
+
+    device = resolve_device(device)
+    precision = resolve_precision(precision, device)
+    init_metadata, init_path = None, None
+    if init is not None:
+        init_path = resolve_init(init)
+        model, init_metadata = load_weights(init_path)
+        if in_channels is not None and in_channels != init_metadata["in_channels"]:
+            raise TrainingError(f"--in-channels {in_channels}, but --init {init} has "
+                                f"{init_metadata['in_channels']} input channel(s)")
+        in_channels = init_metadata["in_channels"]
+        max_disparity = max_disparity or float(init_metadata["max_disparity"])
+    else:
+        if max_disparity is None:
+            raise TrainingError("--max-disparity is needed when training from scratch (no --init)")
+        in_channels = in_channels or 3
+        model = DenseMapNet(in_channels)
+
+    sources, weights = [], []
+    if synthetic:
+        sources.append(SyntheticSource(crop_height, crop_width, max_disparity, in_channels))
+        weights.append(synthetic_weight)
+    if format_name == "list" and self_supervised:
+        from dmn_runtime.sources import list_pairs
+
+        listed, problems = list_pairs(root)
+        _warn_dropped(str(root), problems)
+        if not listed:
+            raise TrainingError(f"{root}: no usable pairs")
+        sources.append(unlabelled_source(listed, str(root), crop_height, crop_width, in_channels, bool(distill)))
+        weights.append(data_weight)
+    elif format_name:
+        source = dataset_source(format_name, root, crop_height, crop_width, in_channels,
+                                supervised=not self_supervised, distill=bool(distill), render_pass=render_pass)
+        _warn_dropped(str(root), source.problems)
+        sources.append(source)
+        weights.append(data_weight)
+    if pairs:
+        sources.append(unlabelled_source(_unlabelled_pairs(*pairs), " ".join(pairs), crop_height, crop_width,
+                                         in_channels, distill=bool(distill)))
+        weights.append(pairs_weight)
+    for source in sources:
+        if hasattr(source, "check_first"):
+            source.check_first()
+            if in_channels == 3 and _single_channel(source):
+                raise TrainingError(f"{source.name}: the images are single-channel, but the model takes RGB "
+                                    "(--in-channels 1, or an RGB init)")
+    if epochs is not None:
+        sized = sum(len(source.items) for source in sources if hasattr(source, "items"))
+        if not sized:
+            raise TrainingError("--epochs needs a dataset (procedural scenes have no epoch); use --steps")
+        steps = max(1, math.ceil(epochs * sized / batch_size))
+    data = DataMix(sources, weights, batch_size, seed)
+    config = TrainConfig(
+        max_disparity=float(max_disparity), in_channels=in_channels, crop_height=crop_height, crop_width=crop_width,
+        steps=steps, batch_size=batch_size, seed=seed, optimizer=optimizer, lr=lr, lr_decay=lr_decay,
+        schedule=schedule, weight_decay=weight_decay, loss=loss, smoothness_weight=smoothness_weight,
+        lr_consistency_weight=lr_consistency_weight, distill_weight=distill_weight, precision=precision,
+        device=device, sources=tuple(source.describe() for source in sources), source_weights=tuple(weights),
+        init=str(init or ""), init_sha256=sha256_of(init_path) if init_path else "",
+        checkpoint_every=checkpoint_every, val_every=val_every, log_every=log_every, threads=threads or 0)
+    validations = []
+    if val_synthetic:
+        validations.append(synthetic_validation(config, val_synthetic))
+    if val_format:
+        validations.append(dataset_validation(config, val_format, val_root, val_max_images))
+    state_dir.mkdir(parents=True, exist_ok=True)
+    on_row = lambda row: None  # noqa: E731
+    if tensorboard is not None:
+        writer = SummaryWriter(str(tensorboard))
+        on_row = lambda row: [writer.add_scalar(key, float(value), int(row["step"]))  # noqa: E731
+                              for key, value in row.items() if key not in ("step", "source", "val_name") and value]
+    click.echo(f"dmn-train: {steps} steps of {batch_size} x {crop_height}x{crop_width}, {device} {precision}, "
+               f"max disparity {max_disparity:g} px, {in_channels} channel(s), "
+               f"{'init ' + str(init) if init else 'from scratch'}; data: {data.describe()}", err=True)
+    try:
+        result = train(model, config, data, state_path, log_path, resume=resume, validations=tuple(validations),
+                       progress=Progress(steps), on_row=on_row)
+    except TrainingInterrupted as interrupted:
+        click.echo(f"\n{interrupted}", err=True)
+        sys.exit(130)
+    from .checkpoint import save_checkpoint
+
+    metadata = trained_metadata(config, data, name or output.stem, init_metadata, result.steps)
+    save_checkpoint(model, metadata, output)
+    click.echo(f"{output}: {result.steps} steps in {result.seconds:.0f} s ({result.samples_per_s:.2f} samples/s); "
+               f"log {log_path}; dmn-export {output} {output.with_suffix('.onnx')} makes its ONNX", err=True)
+
+
+def _unlabelled_pairs(left: str, right: str):
+    from dmn_runtime.errors import InputError
+    from dmn_runtime.sources import image_pairs, is_video, video_pairs
+
+    from .errors import TrainingError
+
+    try:
+        if is_video(left) and is_video(right):
+            return list(video_pairs(Path(left), Path(right)))
+        found, unmatched = image_pairs(left, right)
+    except InputError as error:
+        raise TrainingError(f"--pairs: {error}") from None
+    if not found:
+        raise TrainingError(f"--pairs {left} {right}: no pairs with matching file names")
+    if unmatched:
+        click.echo(f"warning: --pairs: {len(unmatched)} file(s) on one side only, left out "
+                   f"(first: {unmatched[0]})", err=True)
+    return found
+
+
+def _warn_dropped(origin: str, problems: list[str]) -> None:
+    """Say what a reader left out: every problem up to five, then the count."""
+    for problem in problems[:5]:
+        click.echo(f"warning: left out: {problem}", err=True)
+    if len(problems) > 5:
+        click.echo(f"warning: {origin}: {len(problems) - 5} more left out", err=True)
+
+
+def _single_channel(source) -> bool:
+    left, _, _ = source.items[0][1]()
+    return left.ndim == 2 or left.shape[2] == 1

@@ -1,0 +1,142 @@
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from dmn_export.model import DenseMapNet
+from dmn_export.train import (TrainConfig, TrainingInterrupted, batch_loss, load_state, lr_at, make_optimizer,
+                              synthetic_validation, train, trained_metadata)
+from dmn_export.train_data import DataMix, SyntheticSource, unlabelled_source
+from dmn_export.errors import TrainingError
+from dmn_runtime.sources import StereoPair
+
+
+def tiny_config(**changes) -> TrainConfig:
+    settings = dict(max_disparity=16.0, in_channels=3, crop_height=32, crop_width=64, steps=6, batch_size=2,
+                    precision="fp32", optimizer="adam", checkpoint_every=100, log_every=2, threads=1)
+    return TrainConfig(**{**settings, **changes})
+
+
+def tiny_data(config: TrainConfig) -> DataMix:
+    source = SyntheticSource(config.crop_height, config.crop_width, config.max_disparity, config.in_channels)
+    return DataMix([source], [1.0], config.batch_size, config.seed)
+
+
+def fresh_model() -> DenseMapNet:
+    torch.manual_seed(0)
+    return DenseMapNet(3)
+
+
+def test_a_few_steps_on_one_fixed_batch_reduce_the_loss():
+    config = tiny_config(lr=2e-3)
+    batch = tiny_data(config).batch(0)
+    model = fresh_model().train()
+    optimizer = make_optimizer(config, model)
+    losses = []
+    for _ in range(25):
+        loss, _ = batch_loss(model, batch, config)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.8 * losses[0]
+
+
+def test_self_supervised_steps_on_one_fixed_pair_reduce_the_loss():
+    config = tiny_config(lr=1e-3)
+    sample = tiny_data(config).sources[0].draw(np.random.default_rng(5))
+    pair = StereoPair("a", "a", lambda: (sample.left.transpose(1, 2, 0), sample.right.transpose(1, 2, 0)))
+    data = DataMix([unlabelled_source([pair], "test", 32, 64, 3)], [1.0], 2, 0)
+    batch = data.batch(0)
+    assert batch.kind == "self-supervised" and batch.disparity is None
+    model = fresh_model().train()
+    optimizer = make_optimizer(config, model)
+    losses = []
+    for _ in range(20):
+        loss, parts = batch_loss(model, batch, config)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss.detach()))
+    assert set(parts) == {"photometric", "smoothness", "lr_consistency"}
+    assert losses[-1] < losses[0]
+
+
+def run(tmp_path, config, resume=False, on_row=lambda row: None, name="run"):
+    model = fresh_model()
+    result = train(model, config, tiny_data(config), tmp_path / f"{name}.state.pt", tmp_path / f"{name}.csv",
+                   resume=resume, on_row=on_row)
+    return model, result
+
+
+def test_resume_reproduces_an_uninterrupted_run(tmp_path):
+    straight, _ = run(tmp_path, tiny_config(), name="straight")
+    run(tmp_path, tiny_config(steps=3), name="split")
+    resumed, result = run(tmp_path, tiny_config(), resume=True, name="split")
+    assert result.steps == 6
+    for (key, a), b in zip(straight.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), key
+    # The log goes on from the saved step: the same losses at the same steps (a row more at the split).
+    def rows(name):
+        import csv
+        with open(tmp_path / f"{name}.csv") as handle:
+            return {row["step"]: (row["loss"], row["lr"]) for row in csv.DictReader(handle)}
+    straight_rows, split_rows = rows("straight"), rows("split")
+    assert list(split_rows) == ["2", "3", "4", "6"]
+    assert [straight_rows[step] for step in ("2", "6")] == [split_rows[step] for step in ("2", "6")]
+
+
+def test_a_stop_request_saves_the_state_and_resume_finishes_the_same_run(tmp_path):
+    straight, _ = run(tmp_path, tiny_config(), name="straight")
+
+    def interrupt(row):
+        if int(row["step"]) == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+    with pytest.raises(TrainingInterrupted, match=r"interrupted at step 2; state saved in .*: run the same command"):
+        run(tmp_path, tiny_config(), on_row=interrupt, name="stopped")
+    resumed, _ = run(tmp_path, tiny_config(), resume=True, name="stopped")
+    assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), resumed.state_dict().values()))
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"lr": 5e-3}, r"made with other settings \(lr\)"),
+    ({"steps": 2}, r"already has 3 of 2 steps"),
+])
+def test_resume_refuses_a_different_or_finished_run(tmp_path, change, message):
+    run(tmp_path, tiny_config(steps=3), name="r")
+    with pytest.raises(TrainingError, match=message):
+        load_state(tmp_path / "r.state.pt", tiny_config(**{"steps": 6, **change}))
+
+
+def test_resume_without_a_state_is_an_error(tmp_path):
+    with pytest.raises(TrainingError, match="--resume: no saved state at"):
+        load_state(tmp_path / "missing.pt", tiny_config())
+
+
+@pytest.mark.parametrize("schedule, step, expected", [
+    ("keras", 0, 1e-3), ("keras", 1000, 1e-3 / 1.001), ("cosine", 0, 1e-3), ("cosine", 3, 5e-4),
+    ("cosine", 6, 0.0), ("constant", 5, 1e-3)])
+def test_learning_rate_schedules(schedule, step, expected):
+    assert lr_at(tiny_config(schedule=schedule, lr=1e-3), step) == pytest.approx(expected, abs=1e-12)
+
+
+def test_synthetic_validation_scores_with_the_eval_metrics():
+    config = tiny_config()
+    metrics = synthetic_validation(config, 2).score(fresh_model().eval())
+    assert set(metrics) == {"epe", "d1", "bad1", "bad2", "bad3"}
+    assert 0 < metrics["epe"] < 16 and 0 <= metrics["d1"] <= 100
+
+
+def test_trained_metadata_records_data_init_and_configuration():
+    config = tiny_config(init="sintel", init_sha256="ab" * 32)
+    init = {"name": "sintel", "trained_on": "MPI Sintel", "license": "MIT, Copyright (c) 2018 Rowel Atienza"}
+    metadata = trained_metadata(config, tiny_data(config), "mine", init, 6)
+    assert metadata["trained_on"] == ("procedural synthetic scenes (dmn_export.synthetic_stereo), disparity 0-16 px: "
+                                      "100% of batches; initialised from sintel (MPI Sintel)")
+    assert (metadata["max_disparity"], metadata["in_channels"], metadata["training_steps"]) == (16.0, 3, 6)
+    assert metadata["init_sha256"] == "ab" * 32 and metadata["license"] == init["license"]
+    assert metadata["native_resolution"] == "64x32 (training crops)"
+    assert TrainConfig(**{k: tuple(v) if isinstance(v, list) else v
+                          for k, v in __import__("json").loads(metadata["training_config"]).items()}) == config
