@@ -2,7 +2,8 @@
 
     python -m dmn_export.bundle ../shared/weights
 
-writes ``export/models/<name>.pt`` and ``dmn_runtime/models/<name>.onnx`` with the MIT notice beside them.
+writes ``export/models/<name>.pt`` and ``dmn_runtime/models/<name>.onnx`` with the MIT notice beside them,
+and exports every other ``.pt`` there (the models this project trained, e.g. ``synthetic.pt``) to ONNX too.
 """
 from __future__ import annotations
 
@@ -36,6 +37,12 @@ def main(weights_dir: Path) -> None:
         model, metadata = load_checkpoint(pt_path)
         report = export_onnx(model, metadata, ONNX_DIR / f"{published.name}.onnx")
         click.echo(f"{published.name}: {pt_path.name}, {published.name}.onnx (max error {report.max_error_px:.2g} px)")
+    published_names = {published.name for published in PUBLISHED.values()}
+    for pt_path in sorted(PT_DIR.glob("*.pt")):
+        if pt_path.stem not in published_names:
+            model, metadata = load_checkpoint(pt_path)
+            report = export_onnx(model, metadata, ONNX_DIR / f"{pt_path.stem}.onnx")
+            click.echo(f"{pt_path.stem}: {pt_path.stem}.onnx from {pt_path.name} (max error {report.max_error_px:.2g} px)")
     for directory in (PT_DIR, ONNX_DIR):
         shutil.copyfile(weights_dir / "LICENSE", directory / "LICENSE")
 

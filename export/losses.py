@@ -85,7 +85,8 @@ def edge_aware_smoothness(disparity: torch.Tensor, image: torch.Tensor) -> torch
     return (grad_x * weight_x).mean() + (grad_y * weight_y).mean()
 
 
-def right_view(prediction_of: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+def right_view(prediction_of: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], left: torch.Tensor,
+               right: torch.Tensor) -> torch.Tensor:
     """The right view's disparity (px), by running the network on the mirrored, swapped pair.
 
     Mirrored, the right image becomes a left image whose matches lie at x - d in the mirrored left image.

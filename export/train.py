@@ -32,6 +32,7 @@ from .model import DenseMapNet
 from .train_data import Batch, DataMix
 
 STATE_FORMAT = "densemapnet-training-state"
+SCRATCH_LICENSE = "MIT (trained from scratch by dmn-train)"
 STATE_VERSION = 1
 OPTIMIZERS = ("rmsprop", "adam", "adamw")
 SCHEDULES = ("keras", "cosine", "constant")
@@ -421,7 +422,7 @@ def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadat
         # The weights' source is the run: its configuration's digest identifies it.
         "source_sha256": hashlib.sha256(configuration.encode()).hexdigest(),
         # Weights derived from an init keep its licence; the published ones are MIT (Atienza).
-        "license": init_metadata.get("license", LICENSE) if init_metadata else "MIT (trained from scratch by dmn-train)",
+        "license": init_metadata.get("license", LICENSE) if init_metadata else SCRATCH_LICENSE,
         "training_config": configuration,
         "training_steps": int(steps),
         "init_sha256": config.init_sha256,

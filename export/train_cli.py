@@ -194,7 +194,7 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
     from .model import DenseMapNet
     from .train import (Progress, TrainConfig, TrainingInterrupted, dataset_validation, resolve_device,
                         resolve_precision, synthetic_validation, train, trained_metadata)
-    from .train_data import DataMix, SyntheticSource, dataset_source, unlabelled_source
+    from .train_data import DataMix, PairSource, SyntheticSource, dataset_source, unlabelled_source
 
     device = resolve_device(device)
     precision = resolve_precision(precision, device)
@@ -213,6 +213,8 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
         in_channels = in_channels or 3
         model = DenseMapNet(in_channels)
 
+    # StereoSGBM, the distillation teacher, searches the model's whole range.
+    distill_range = float(max_disparity) if distill else None
     sources, weights = [], []
     if synthetic:
         sources.append(SyntheticSource(crop_height, crop_width, max_disparity, in_channels))
@@ -224,26 +226,27 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
         _warn_dropped(str(root), problems)
         if not listed:
             raise TrainingError(f"{root}: no usable pairs")
-        sources.append(unlabelled_source(listed, str(root), crop_height, crop_width, in_channels, bool(distill)))
+        sources.append(unlabelled_source(listed, str(root), crop_height, crop_width, in_channels, distill_range))
         weights.append(data_weight)
     elif format_name:
         source = dataset_source(format_name, root, crop_height, crop_width, in_channels,
-                                supervised=not self_supervised, distill=bool(distill), render_pass=render_pass)
+                                supervised=not self_supervised, distill_range=distill_range, render_pass=render_pass)
         _warn_dropped(str(root), source.problems)
         sources.append(source)
         weights.append(data_weight)
     if pairs:
         sources.append(unlabelled_source(_unlabelled_pairs(*pairs), " ".join(pairs), crop_height, crop_width,
-                                         in_channels, distill=bool(distill)))
+                                         in_channels, distill_range))
         weights.append(pairs_weight)
     for source in sources:
-        if hasattr(source, "check_first"):
+        if isinstance(source, PairSource):
+            source.report = lambda message: click.echo(f"\nwarning: {message}", err=True)
             source.check_first()
             if in_channels == 3 and _single_channel(source):
                 raise TrainingError(f"{source.name}: the images are single-channel, but the model takes RGB "
                                     "(--in-channels 1, or an RGB init)")
     if epochs is not None:
-        sized = sum(len(source.items) for source in sources if hasattr(source, "items"))
+        sized = sum(len(source.items) for source in sources if isinstance(source, PairSource))
         if not sized:
             raise TrainingError("--epochs needs a dataset (procedural scenes have no epoch); use --steps")
         steps = max(1, math.ceil(epochs * sized / batch_size))

@@ -10,7 +10,7 @@ import queue
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -75,12 +75,14 @@ class PairSource:
     """
 
     def __init__(self, name: str, description: str, kind: str, items: Sequence, height: int, width: int,
-                 channels: int, distill: bool = False, problems: Sequence[str] = ()):
+                 channels: int, distill_range: float | None = None, problems: Sequence[str] = ()):
         if not items:
             raise TrainingError(f"{name}: no training pairs")
         self.name, self.description, self.kind = name, description, kind
-        self.items, self.height, self.width, self.channels, self.distill = list(items), height, width, channels, distill
+        self.items, self.height, self.width, self.channels = list(items), height, width, channels
+        self.distill_range = distill_range  # StereoSGBM's search range in px; None = no teacher
         self.problems = list(problems)  # what the reader left out, for the caller to report
+        self.report: Callable[[str], None] = lambda message: None  # told of each pair dropped while training
         self.bad: dict[int, str] = {}
         self._teachers: dict[int, np.ndarray] = {}
         self._lock = threading.Lock()
@@ -99,7 +101,8 @@ class PairSource:
 
     def _check_size(self, label: str, left: np.ndarray, right: np.ndarray) -> None:
         if left.shape[:2] != right.shape[:2]:
-            raise InputError(f"{label}: left is {left.shape[1]}x{left.shape[0]}, right {right.shape[1]}x{right.shape[0]}")
+            raise InputError(f"{label}: left is {left.shape[1]}x{left.shape[0]}, "
+                             f"right {right.shape[1]}x{right.shape[0]}")
         if left.shape[0] < self.height or left.shape[1] < self.width:
             raise InputError(f"{label}: {left.shape[1]}x{left.shape[0]} is smaller than the crop "
                              f"{self.width}x{self.height} (use a smaller --crop)")
@@ -110,32 +113,35 @@ class PairSource:
         with self._lock:
             if index not in self._teachers:
                 # SGBM's own left-right check (disp12MaxDiff) leaves NaN where it is not sure.
-                matcher = sgbm_matcher(left.shape[2] if left.ndim == 3 else 1, sgbm_range(256, left.shape[1]))
+                channels = left.shape[2] if left.ndim == 3 else 1
+                matcher = sgbm_matcher(channels, sgbm_range(self.distill_range, left.shape[1]))
                 self._teachers[index] = sgbm_disparity(matcher, left, right)
             return self._teachers[index]
 
     def draw(self, rng: np.random.Generator) -> Crop:
-        good = [index for index in range(len(self.items)) if index not in self.bad]
-        if not good:
-            raise TrainingError(f"{self.name}: every pair failed to load ({next(iter(self.bad.values()))})")
-        index = int(good[rng.integers(len(good))])
-        label, load = self.items[index]
-        try:
-            left, right, disparity = load()
-            self._check_size(label, left, right)
-        except DmnError as error:
-            self.bad[index] = str(error)
-            return self.draw(rng)
+        while True:
+            good = [index for index in range(len(self.items)) if index not in self.bad]
+            if not good:
+                raise TrainingError(f"{self.name}: every pair failed to load ({next(iter(self.bad.values()))})")
+            index = int(good[rng.integers(len(good))])
+            label, load = self.items[index]
+            try:
+                left, right, disparity = load()
+                self._check_size(label, left, right)
+                break
+            except DmnError as error:
+                self.bad[index] = str(error)
+                self.report(f"skipped for the rest of the run: {error}")
         top = int(rng.integers(0, left.shape[0] - self.height + 1))
         start = int(rng.integers(0, left.shape[1] - self.width + 1))
         box = (slice(top, top + self.height), slice(start, start + self.width))
-        teacher = self._teacher(index, _to_uint8(left), _to_uint8(right))[box] if self.distill else None
+        teacher = self._teacher(index, _to_uint8(left), _to_uint8(right))[box] if self.distill_range else None
         views = [_chw(_to_uint8(to_channels(np.ascontiguousarray(view[box]), self.channels))) for view in (left, right)]
         return Crop(*views, None if disparity is None else disparity[box], teacher)
 
 
 def dataset_source(format_name: str, root: Path, height: int, width: int, channels: int, supervised: bool,
-                   distill: bool = False, render_pass: str = "clean") -> PairSource:
+                   distill_range: float | None = None, render_pass: str = "clean") -> PairSource:
     """A benchmark in its on-disk layout (dmn-eval's readers); without supervision its truth is not read."""
     from dmn_bench.datasets import load_truth, read_dataset
     from dmn_runtime.imageio import read_image
@@ -155,18 +161,18 @@ def dataset_source(format_name: str, root: Path, height: int, width: int, channe
 
     kind = "supervised" if supervised else "self-supervised"
     return PairSource(format_name, f"{format_name} ({root}, {len(samples)} pairs, {kind})", kind,
-                      [(sample.name, loader(sample)) for sample in samples], height, width, channels, distill,
+                      [(sample.name, loader(sample)) for sample in samples], height, width, channels, distill_range,
                       problems)
 
 
 def unlabelled_source(pairs: list[StereoPair], origin: str, height: int, width: int, channels: int,
-                      distill: bool = False) -> PairSource:
+                      distill_range: float | None = None) -> PairSource:
     """Pairs without ground truth (folders, globs, videos, a list file) for self-supervised training."""
     def loader(pair: StereoPair):
         return lambda: (*pair.load(), None)
     return PairSource("pairs", f"unlabelled pairs ({origin}, {len(pairs)} pairs, self-supervised)",
                       "self-supervised", [(pair.label, loader(pair)) for pair in pairs], height, width, channels,
-                      distill)
+                      distill_range)
 
 
 @dataclass
