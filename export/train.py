@@ -296,8 +296,9 @@ def load_state(path: Path, config: TrainConfig) -> dict[str, Any]:
     if differs:
         raise TrainingError(f"--resume: {path} was made with other settings ({', '.join(sorted(differs))}); "
                             "use the original options or another --state-dir")
-    if state["step"] >= config.steps:
-        raise TrainingError(f"--resume: the saved run already has {state['step']} of {config.steps} steps")
+    if state["step"] > config.steps:
+        raise TrainingError(f"--resume: the saved run already has {state['step']} steps, more than --steps "
+                            f"{config.steps}")
     return state
 
 

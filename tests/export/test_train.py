@@ -64,11 +64,22 @@ def test_self_supervised_steps_on_one_fixed_pair_reduce_the_loss():
     assert losses[-1] < losses[0]
 
 
-def run(tmp_path, config, resume=False, on_row=lambda row: None, name="run"):
+def run(tmp_path, config, resume=False, on_row=lambda row: None, name="run", expect_stop=False):
     model = fresh_model()
-    result = train(model, config, tiny_data(config), tmp_path / f"{name}.state.pt", tmp_path / f"{name}.csv",
-                   resume=resume, on_row=on_row)
-    return model, result
+    arguments = (model, config, tiny_data(config), tmp_path / f"{name}.state.pt", tmp_path / f"{name}.csv")
+    if expect_stop:
+        with pytest.raises(TrainingInterrupted):
+            train(*arguments, resume=resume, on_row=on_row)
+        return model, None
+    return model, train(*arguments, resume=resume, on_row=on_row)
+
+
+def stop_at(step: int):
+    """An on_row callback that asks the run to stop (as Ctrl-C does) when the log reaches ``step``."""
+    def interrupt(row):
+        if int(row["step"]) == step:
+            os.kill(os.getpid(), signal.SIGINT)
+    return interrupt
 
 
 def test_resume_reproduces_an_uninterrupted_run(tmp_path):
@@ -90,24 +101,30 @@ def test_resume_reproduces_an_uninterrupted_run(tmp_path):
 
 def test_a_stop_request_saves_the_state_and_resume_finishes_the_same_run(tmp_path):
     straight, _ = run(tmp_path, tiny_config(), name="straight")
-
-    def interrupt(row):
-        if int(row["step"]) == 2:
-            os.kill(os.getpid(), signal.SIGINT)
     with pytest.raises(TrainingInterrupted, match=r"interrupted at step 2; state saved in .*: run the same command"):
-        run(tmp_path, tiny_config(), on_row=interrupt, name="stopped")
+        run(tmp_path, tiny_config(), on_row=stop_at(2), name="stopped")
     resumed, _ = run(tmp_path, tiny_config(), resume=True, name="stopped")
     assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), resumed.state_dict().values()))
 
 
 @pytest.mark.parametrize("change, message", [
     ({"lr": 5e-3}, r"made with other settings \(lr\)"),
-    ({"steps": 2}, r"already has 3 of 2 steps"),
+    ({"steps": 2}, r"already has 3 steps, more than --steps 2"),
 ])
 def test_resume_refuses_a_different_or_finished_run(tmp_path, change, message):
     run(tmp_path, tiny_config(steps=3), name="r")
     with pytest.raises(TrainingError, match=message):
         load_state(tmp_path / "r.state.pt", tiny_config(**{"steps": 6, **change}))
+
+
+def test_resume_at_the_saved_step_finishes_the_run_without_training(tmp_path):
+    # A run stopped at step 3 and finished with --steps 3 is the run of --steps 3: the batches and the
+    # learning rate of a step do not depend on the total.
+    straight, _ = run(tmp_path, tiny_config(steps=3), name="straight")
+    run(tmp_path, tiny_config(steps=6, log_every=1), on_row=stop_at(3), name="stopped", expect_stop=True)
+    finished, result = run(tmp_path, tiny_config(steps=3), resume=True, name="stopped")
+    assert result.steps == 3
+    assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), finished.state_dict().values()))
 
 
 def test_resume_without_a_state_is_an_error(tmp_path):
