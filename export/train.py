@@ -397,8 +397,8 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Pa
     seconds = time.perf_counter() - run_start
     model.eval()
     model.to("cpu", memory_format=torch.contiguous_format)
-    done = step - first_step
-    return TrainResult(step, seconds, done * config.batch_size / max(seconds - elapsed, 1e-9), last_validation)
+    # Over the whole run, earlier sessions of a resumed one included.
+    return TrainResult(step, seconds, step * config.batch_size / max(seconds, 1e-9), last_validation)
 
 
 def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadata: dict[str, Any] | None,

@@ -265,11 +265,14 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
     if val_format:
         validations.append(dataset_validation(config, val_format, val_root, val_max_images))
     state_dir.mkdir(parents=True, exist_ok=True)
-    on_row = lambda row: None  # noqa: E731
-    if tensorboard is not None:
-        writer = SummaryWriter(str(tensorboard))
-        on_row = lambda row: [writer.add_scalar(key, float(value), int(row["step"]))  # noqa: E731
-                              for key, value in row.items() if key not in ("step", "source", "val_name") and value]
+    writer = SummaryWriter(str(tensorboard)) if tensorboard is not None else None
+
+    def on_row(row: dict) -> None:
+        if writer is not None:
+            prefix = f"{row['val_name']}/" if row.get("val_name") else ""
+            for key, value in row.items():
+                if key not in ("step", "source", "val_name") and value:
+                    writer.add_scalar(prefix + key, float(value), int(row["step"]))
     click.echo(f"dmn-train: {steps} steps of {batch_size} x {crop_height}x{crop_width}, {device} {precision}, "
                f"max disparity {max_disparity:g} px, {in_channels} channel(s), "
                f"{'init ' + str(init) if init else 'from scratch'}; data: {data.describe()}", err=True)
