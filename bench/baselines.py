@@ -47,7 +47,8 @@ def export_naive(name: str, out_path: Path) -> Path:
     import torch
 
     from dmn_export.checkpoint import load_checkpoint
-    from dmn_export.onnx_export import INPUT_NAMES, OUTPUT_NAME, PixelDisparity, metadata_props
+    from dmn_export.onnx_export import PixelDisparity, metadata_props
+    from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME
 
     model, metadata = load_checkpoint(bundled_checkpoint(name))
     example = (torch.rand(1, model.in_channels, 44, 60), torch.rand(1, model.in_channels, 44, 60))

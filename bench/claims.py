@@ -36,14 +36,17 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return width, height
 
 
-# The paper's Table II (EPE, px) compares DenseMapNet with DispNet, SGM and MC-CNN-fast on these datasets.
-# Its numbers are not transcribed: the paper was not available where this was written, and a figure
-# from memory would be worse than none. Fill in each value from the paper; None prints as "n/a".
+# The paper's Table II (EPE, px; Atienza, ICRA 2018, "Benchmark on different datasets"), as transcribed in
+# ../shared/README.md; the DispNet, SGM and MC-CNN-fast rows are quoted there from Mayer et al., CVPR 2016.
+# None = not reported. The figures are on the paper's own random 10 % test split of each dataset.
 TABLE_II_METHODS = ("DenseMapNet", "DispNet", "SGM", "MC-CNN-fast")
 TABLE_II_EPE: dict[str, dict[str, float | None]] = {
-    dataset: {method: None for method in TABLE_II_METHODS}
-    for dataset in ("sintel", "driving", "flyingthings3d", "monkaa", "kitti2015")
+    "sintel": {"DenseMapNet": 4.41, "DispNet": 5.38, "SGM": 19.62, "MC-CNN-fast": 11.94},
+    "driving": {"DenseMapNet": 6.56, "DispNet": 15.62, "SGM": 40.19, "MC-CNN-fast": 19.58},
+    "flyingthings3d": {"DenseMapNet": 5.07, "DispNet": 2.02, "SGM": 8.70, "MC-CNN-fast": 4.09},
+    "monkaa": {"DenseMapNet": 4.45, "DispNet": 5.99, "SGM": 20.16, "MC-CNN-fast": 6.71},
+    "kitti2015": {"DenseMapNet": 2.52, "DispNet": 2.19, "SGM": 7.21, "MC-CNN-fast": None},
 }
-# dmn-eval's --format -> the Table II column it is compared with (SceneFlow: by the model's training set).
+# dmn-eval's --format (or, for sceneflow, the model's name) -> the Table II column it is compared with.
 TABLE_II_DATASET = {"kitti2015": "kitti2015", "sintel": "sintel", "driving": "driving", "flying": "flyingthings3d",
                     "monkaa": "monkaa"}

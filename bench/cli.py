@@ -1,8 +1,7 @@
 """``dmn-bench``: throughput and latency per resolution, against the paper's claims, with optional baselines."""
 from __future__ import annotations
 
-import csv
-import json
+import importlib.util
 import os
 import sys
 import tempfile
@@ -10,70 +9,26 @@ from pathlib import Path
 
 import click
 
+from dmn_runtime.commands import FiniteFloat, reports_errors
+from dmn_runtime.providers import MAX_THREADS, PROVIDER_CHOICES
+
+from .claims import PRESETS
+
 COMPARE = ("naive", "torch", "sgbm")
-TABLE = [("resolution", "{}", 10), ("variant", "{}", 7), ("model", "{}", 9), ("provider", "{}", 8),
-         ("batch", "{}", 5), ("threads", "{}", 7), ("hz", "{:.2f}", 8), ("hz_end_to_end", "{:.2f}", 8),
-         ("p50_ms", "{:.1f}", 8), ("p90_ms", "{:.1f}", 8), ("p99_ms", "{:.1f}", 8),
-         ("gflop_per_frame", "{:.2f}", 7), ("gflops_achieved", "{:.1f}", 7), ("claim_hz", "{:g}", 5),
-         ("ratio_to_claim", "{:.3f}", 6)]
-HEADERS = {"hz_end_to_end": "e2e_hz", "gflop_per_frame": "GFLOP", "gflops_achieved": "GFLOP/s",
-           "claim_hz": "paper", "ratio_to_claim": "ratio"}
-
-
-def format_table(rows: list[dict]) -> str:
-    """Rows -> aligned text table; missing values print as '-'."""
-    def cell(row, key, fmt):
-        return "-" if row.get(key) is None else fmt.format(row[key])
-    widths = [max(width, len(HEADERS.get(key, key))) for key, _, width in TABLE]
-    lines = ["  ".join(HEADERS.get(key, key).rjust(w) for (key, _, _), w in zip(TABLE, widths))]
-    lines += ["  ".join(cell(row, key, fmt).rjust(w) for (key, fmt, _), w in zip(TABLE, widths)) for row in rows]
-    return "\n".join(lines)
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    from dmn_runtime.fileio import atomic_output
-
-    keys = [key for key in rows[0] if key != "extra"] if rows else []
-    with atomic_output(path) as temporary, open(temporary, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, keys, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-
-
-def write_json(path: Path, report: dict) -> None:
-    from dmn_runtime.fileio import atomic_output
-
-    with atomic_output(path) as temporary:
-        temporary.write_text(json.dumps(report, indent=2) + "\n")
-
-
-def plan(resolutions: tuple[str, ...], preset: str | None, model: str | None) -> list[tuple[str, str]]:
-    """(resolution, model) pairs to run: a preset's own model, else --model, else the paper's model for that size."""
-    from .claims import PRESETS, claim_for, parse_resolution
-
-    runs = []
-    if preset:
-        chosen = PRESETS.values() if preset == "all" else [PRESETS[preset]]
-        runs += [(p.resolution, model or p.model) for p in chosen]
-    for resolution in resolutions:
-        width, height = parse_resolution(resolution)
-        text = f"{width}x{height}"
-        known = claim_for(text)
-        runs.append((text, model or (known.model if known else "driving")))
-    return runs or [(PRESETS["sintel"].resolution, model or PRESETS["sintel"].model)]
+MAX_SECONDS = 3600.0
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--res", "resolutions", multiple=True, metavar="WxH", help="Resolution, repeatable (e.g. 1024x436).")
-@click.option("--preset", type=click.Choice(["sintel", "driving", "kitti", "all"]), default=None,
+@click.option("--preset", type=click.Choice([*PRESETS, "all"]), default=None,
               help="The paper's resolutions with their models.")
 @click.option("--model", default=None, metavar="NAME|PATH", help="Model for every resolution.")
-@click.option("--provider", type=click.Choice(["auto", "cpu", "cuda", "tensorrt"]), default="auto", show_default=True)
-@click.option("--batch", "batches", type=click.IntRange(min=1), multiple=True, help="Batch size, repeatable. [1]")
-@click.option("--threads", type=click.IntRange(min=1), default=None, help="Intra-op threads. [ORT default]")
-@click.option("--warmup", type=click.IntRange(min=0), default=3, show_default=True)
-@click.option("--iters", type=click.IntRange(min=1), default=None, help="Timed calls (instead of --seconds).")
-@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=5.0, show_default=True,
+@click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
+@click.option("--batch", "batches", type=click.IntRange(1, 256), multiple=True, help="Batch size, repeatable. [1]")
+@click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
+@click.option("--warmup", type=click.IntRange(0, 10_000), default=3, show_default=True)
+@click.option("--iters", type=click.IntRange(1, 1_000_000), default=None, help="Timed calls (instead of --seconds).")
+@click.option("--seconds", type=FiniteFloat(0, MAX_SECONDS, min_open=True), default=5.0, show_default=True,
               help="Time each row for this long.")
 @click.option("--compare", multiple=True, type=click.Choice(COMPARE),
               help="Extra rows: naive (legacy export of the plain port), torch (eager), sgbm (OpenCV).")
@@ -82,35 +37,40 @@ def plan(resolutions: tuple[str, ...], preset: str | None, model: str | None) ->
 @click.option("--no-peak", is_flag=True, help="Skip the numpy SGEMM measurement of the CPU's practical peak.")
 @click.option("--profile", "profile_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Also write ONNX Runtime's per-node profile of each resolution here, and print its top nodes.")
+@reports_errors
 def main(resolutions, preset, model, provider, batches, threads, warmup, iters, seconds, compare, json_path, csv_path,
          no_peak, profile_dir) -> None:
     """Measure DenseMapNet's speed per resolution, beside the paper's claims."""
-    from dmn_runtime.errors import DmnError
+    from dmn_runtime.errors import InputError
+    from dmn_runtime.fileio import check_writable_file, check_writable_folder
+
+    from .report import format_table, plan, write_csv, write_json
 
     try:
         runs = plan(resolutions, preset, model)
-        report = run_all(runs, provider, batches or (1,), threads, warmup, iters, seconds, compare, not no_peak)
-        if profile_dir:
-            report["notes"] += profile_all(runs, provider, threads, profile_dir)
-    except (DmnError, ValueError) as error:
-        click.echo(f"error: {error}", err=True)
-        sys.exit(1)
-    except ImportError as error:
-        click.echo(f"error: {error.name} is not installed: --compare naive and torch need the export extra "
-                   "(pip install '.[export]')", err=True)
-        sys.exit(1)
+    except ValueError as error:
+        raise InputError(str(error)) from None
+    for path in (json_path, csv_path):
+        if path is not None:
+            check_writable_file(path)
+    if profile_dir is not None:
+        check_writable_folder(profile_dir)
+    if {"naive", "torch"} & set(compare):
+        missing = [name for name in ("torch", "onnx") if importlib.util.find_spec(name) is None]
+        if missing:
+            raise InputError(f"--compare naive and torch need {' and '.join(missing)}, from the export extra "
+                             "(pip install '.[export]')")
+    report = run_all(runs, provider, batches or (1,), threads, warmup, iters, seconds, compare, not no_peak)
+    if profile_dir:
+        report["notes"] += profile_all(runs, provider, threads, profile_dir)
     report["command"] = ["dmn-bench", *sys.argv[1:]]
     click.echo(format_table(report["results"]))
     for note in report["notes"]:
         click.echo(note)
-    try:
-        if json_path:
-            write_json(json_path, report)
-        if csv_path:
-            write_csv(csv_path, report["results"])
-    except DmnError as error:
-        click.echo(f"error: {error}", err=True)
-        sys.exit(1)
+    if json_path:
+        write_json(json_path, report)
+    if csv_path:
+        write_csv(csv_path, report["results"])
 
 
 def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, measure_peak) -> dict:
@@ -168,14 +128,11 @@ def profile_all(runs, provider, threads, folder: Path, iterations: int = 5) -> l
     import numpy as np
 
     from dmn_runtime import load_model
-    from dmn_runtime.errors import OutputError
+    from dmn_runtime.fileio import create_folder
 
     from .harness import profile_summary
 
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise OutputError(f"{folder}: cannot create ({error.strerror})") from None
+    create_folder(folder)
     notes = []
     for resolution, model_name in runs:
         width, height = (int(part) for part in resolution.split("x"))

@@ -1,11 +1,9 @@
-"""Multiply-accumulates of a model's graph at one input size, from the shapes ONNX Runtime really produces.
-
-Every Conv, ConvTranspose, MatMul and Gemm has its inputs and output exposed as extra graph outputs,
-the copy runs once on the CPU, and the work follows from those shapes: no second description of the
-network to drift from the graph.
-"""
+"""Multiply-accumulates of an ONNX graph at a given input size, from ONNX Runtime's own record of every
+node's input and output shapes (one profiled run, graph optimisations off); needs no ``onnx`` package."""
 from __future__ import annotations
 
+import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -13,36 +11,37 @@ import numpy as np
 COUNTED = ("Conv", "ConvTranspose", "MatMul", "Gemm")
 
 
-def _node_macs(op: str, shapes: list[tuple[int, ...]]) -> int:
-    """shapes = [input, weight, output]."""
-    data, weight, output = shapes
+def _node_macs(op: str, inputs: list[tuple[int, ...]], output: tuple[int, ...]) -> int:
+    """inputs = [data, weight, ...] as ONNX Runtime records them (MatMul's constant operand may be left out)."""
+    data = inputs[0]
+    if op in ("MatMul", "Gemm"):
+        return int(np.prod(output)) * int(data[-1])  # K = last dim of A
+    weight = inputs[1]
     if op == "Conv":
         return int(np.prod(output)) * int(np.prod(weight[1:]))  # weight [O, I/group, kh, kw]
-    if op == "ConvTranspose":
-        return int(np.prod(data)) * int(np.prod(weight[1:]))  # weight [I, O/group, kh, kw]
-    return int(np.prod(output)) * int(data[-1])  # MatMul / Gemm: K = last dim of A
+    return int(np.prod(data)) * int(np.prod(weight[1:]))  # ConvTranspose: weight [I, O/group, kh, kw]
 
 
 def graph_macs(model_path: Path, batch: int, channels: int, height: int, width: int) -> int:
     """Model file and input size -> multiply-accumulates per run of the whole batch."""
-    import onnx
     import onnxruntime
 
-    proto = onnx.load(str(model_path))
-    initializers = {tensor.name: tuple(tensor.dims) for tensor in proto.graph.initializer}
-    nodes = [node for node in proto.graph.node if node.op_type in COUNTED]
-    exposed = {name for node in nodes for name in (*node.input[:2], node.output[0]) if name not in initializers}
-    existing = {value.name for value in proto.graph.output}
-    for name in sorted(exposed - existing):
-        proto.graph.output.append(onnx.helper.make_empty_tensor_value_info(name))
-    options = onnxruntime.SessionOptions()
-    options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
-    session = onnxruntime.InferenceSession(proto.SerializeToString(), options, providers=["CPUExecutionProvider"])
-    names = [output.name for output in session.get_outputs()]
-    frame = np.zeros((batch, channels, height, width), np.float32)
-    values = dict(zip(names, session.run(names, {"left": frame, "right": frame})))
-    shape = lambda name: initializers[name] if name in initializers else values[name].shape  # noqa: E731
+    with tempfile.TemporaryDirectory(prefix="dmn-flops-") as scratch:
+        options = onnxruntime.SessionOptions()
+        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
+        options.enable_profiling = True
+        options.profile_file_prefix = str(Path(scratch) / "macs")
+        options.log_severity_level = 3
+        session = onnxruntime.InferenceSession(str(model_path), options, providers=["CPUExecutionProvider"])
+        frame = np.zeros((batch, channels, height, width), np.float32)
+        session.run(None, {"left": frame, "right": frame})
+        with open(session.end_profiling()) as handle:
+            events = json.load(handle)
     total = 0
-    for node in nodes:
-        total += _node_macs(node.op_type, [shape(node.input[0]), shape(node.input[1]), shape(node.output[0])])
+    for event in events:
+        args = event.get("args", {})
+        if event.get("cat") != "Node" or args.get("op_name") not in COUNTED or "output_type_shape" not in args:
+            continue
+        inputs = [tuple(next(iter(entry.values()))) for entry in args["input_type_shape"]]
+        total += _node_macs(args["op_name"], inputs, tuple(next(iter(args["output_type_shape"][0].values()))))
     return total

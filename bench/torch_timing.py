@@ -60,7 +60,7 @@ def torch_rows(runs: list[tuple[str, str]], device: str, dtypes: tuple[str, ...]
 def main(resolutions, model, device, dtypes, warmup, iters, json_path):
     import torch
 
-    from .cli import plan, write_json
+    from .report import plan, write_json
 
     runs = plan(resolutions, None if resolutions else "all", model)
     rows = torch_rows(runs, device, dtypes or ("float32",), Budget(warmup=warmup, iterations=iters))

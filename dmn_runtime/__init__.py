@@ -13,10 +13,10 @@ __all__ = ["load_model", "DisparityModel", "ModelMetadata", "BUNDLED", "DEFAULT_
 
 def __getattr__(name: str) -> Any:
     # Lazy: the CLIs import this package for --help without paying for onnxruntime and OpenCV.
-    if name in ("load_model", "DisparityModel", "BUNDLED", "DEFAULT_MODEL"):
+    if name in ("load_model", "DisparityModel"):
         from . import model
         return getattr(model, name)
-    if name == "ModelMetadata":
-        from .metadata import ModelMetadata
-        return ModelMetadata
+    if name in ("ModelMetadata", "BUNDLED", "DEFAULT_MODEL"):
+        from . import contract
+        return getattr(contract, name)
     raise AttributeError(f"module 'dmn_runtime' has no attribute {name!r}")

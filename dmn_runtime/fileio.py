@@ -31,3 +31,49 @@ def atomic_output(path: Path) -> Iterator[Path]:
     finally:
         if os.path.exists(temporary):
             os.unlink(temporary)
+
+
+def check_writable_file(path: Path) -> None:
+    """Raise OutputError unless a file can be created at ``path`` (its folder exists and takes a new file)."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder, expected a file name")
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        with tempfile.TemporaryFile(dir=directory, prefix=f".{path.stem}."):
+            pass
+    except OSError as error:
+        raise OutputError(f"{path}: cannot write ({error.strerror or error})") from None
+
+
+def check_writable_folder(path: Path) -> None:
+    """Raise OutputError unless ``path`` is a folder, or can be created as one, that takes new files."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{path}: exists and is not a folder")
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    try:
+        with tempfile.TemporaryFile(dir=existing, prefix=".dmn."):
+            pass
+    except OSError as error:
+        raise OutputError(f"{path}: cannot create files there ({error.strerror or error})") from None
+
+
+def create_folder(path: Path) -> list[Path]:
+    """mkdir -p ``path`` -> the folders that were created, outermost first (for ``remove_if_empty``)."""
+    path = Path(path)
+    missing = [folder for folder in (path, *path.parents) if not folder.exists()][::-1]
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputError(f"{path}: cannot create output folder ({error.strerror})") from None
+    return missing
+
+
+def remove_if_empty(created: list[Path]) -> None:
+    """Remove the folders ``create_folder`` made that are still empty, innermost first."""
+    for folder in reversed(created):
+        if folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()

@@ -4,6 +4,7 @@ Every writer goes through ``atomic_output``: on any error no file appears under 
 """
 from __future__ import annotations
 
+import math
 import re
 import warnings
 from pathlib import Path
@@ -63,14 +64,20 @@ def read_pfm(path: Path) -> np.ndarray:
                 raise InputError(f"{path}: bad PFM size line")
             width, height = int(match.group(1)), int(match.group(2))
             scale = float(scale_line)
+            if not (math.isfinite(scale) and scale != 0):
+                raise ValueError
             channels = 3 if header == b"PF" else 1
-            data = np.fromfile(handle, "<f4" if scale < 0 else ">f4", width * height * channels)
-    except FileNotFoundError:
+            values = width * height * channels
+            stored = (path.stat().st_size - handle.tell()) // 4
+            if stored < values:  # checked before reading: a huge size line must not allocate
+                raise InputError(f"{path}: truncated PFM ({stored} of {values} values for {width}x{height})")
+            if width == 0 or height == 0:
+                raise InputError(f"{path}: empty PFM ({width}x{height})")
+            data = np.fromfile(handle, "<f4" if scale < 0 else ">f4", values)
+    except (FileNotFoundError, IsADirectoryError):
         raise InputError(f"{path}: no such file") from None
     except ValueError:
         raise InputError(f"{path}: bad PFM scale line") from None
-    if data.size != width * height * channels:
-        raise InputError(f"{path}: truncated PFM ({data.size} of {width * height * channels} values)")
     shape = (height, width, 3) if channels == 3 else (height, width)
     return np.flipud(data.reshape(shape)).astype(np.float32)
 
@@ -88,10 +95,14 @@ def read_npy(path: Path) -> np.ndarray:
     """.npy file of an H x W array -> float32 H x W."""
     try:
         array = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as error:
-        raise InputError(f"{path}: not a readable .npy file ({error})") from None
-    if array.ndim != 2:
-        raise InputError(f"{path}: expected an H x W array, got shape {array.shape}")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (OSError, ValueError, EOFError) as error:
+        raise InputError(f"{path}: not a readable .npy file ({str(error).splitlines()[0] or 'empty'})") from None
+    if not isinstance(array, np.ndarray) or array.ndim != 2 or 0 in array.shape:
+        raise InputError(f"{path}: expected an H x W array, got shape {getattr(array, 'shape', None)}")
+    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+        raise InputError(f"{path}: expected numbers, got {array.dtype} values")
     return array.astype(np.float32)
 
 

@@ -1,6 +1,7 @@
 """The runtime's Python API: a DenseMapNet ONNX model that maps stereo images to disparity in pixels."""
 from __future__ import annotations
 
+import math
 from importlib import resources
 from pathlib import Path
 from typing import Sequence
@@ -8,13 +9,14 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from .contract import BUNDLED, DEFAULT_MODEL, ModelMetadata
 from .errors import InputError, ModelError
-from .metadata import ModelMetadata
-from .preprocess import prepare_pair
+from .preprocess import check_image, check_pair, network_size, prepare_pair
 from .session import DisparitySession
 
-BUNDLED = ("driving", "flying", "monkaa", "sintel", "kitti2015")
-DEFAULT_MODEL = "driving"
+# Host memory one frame needs per network-input pixel on the CPU provider: ONNX Runtime's activations of
+# the shipped graph, measured at 315 bytes per pixel (960x540: 205 MiB, 1920x1080: 672 MiB), with a margin.
+CPU_BYTES_PER_PIXEL = 400
 
 
 def bundled_model_path(name: str) -> Path:
@@ -35,12 +37,45 @@ def resolve_model(name_or_path: str | Path) -> Path:
     return path
 
 
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux MemAvailable); None where unknown."""
+    try:
+        with open("/proc/meminfo") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def check_memory(batch: int, width: int, height: int, scale: float, available: int | None) -> None:
+    """Refuse a network input of batch x width x height (at ``scale``) that needs more than ``available`` bytes."""
+    needed = CPU_BYTES_PER_PIXEL * batch * width * height
+    if available is None or needed <= available:
+        return
+    fits = math.floor(scale * math.sqrt(available / needed) * 100) / 100
+    hint = f"try --scale {fits:g}" if fits > 0 else "the input is far too large"
+    raise InputError(f"{width}x{height}{'' if batch == 1 else f' x {batch}'} needs about {_size(needed)} to run, "
+                     f"more than the {_size(available)} available; {hint}")
+
+
+def _size(count: int) -> str:
+    return f"{count / 2 ** 30:.1f} GiB" if count >= 2 ** 30 else f"{count / 2 ** 20:.0f} MiB"
+
+
+def _check_scale(scale: float) -> None:
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
+        raise InputError(f"scale must be a finite number > 0, got {scale!r}")
+
+
 class DisparityModel:
     """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input."""
 
     def __init__(self, session: DisparitySession, max_disparity: float | None = None):
-        if max_disparity is not None and not max_disparity > 0:
-            raise ModelError(f"max disparity must be > 0, got {max_disparity}")
+        if max_disparity is not None and (isinstance(max_disparity, bool) or not isinstance(
+                max_disparity, (int, float)) or not (math.isfinite(max_disparity) and max_disparity > 0)):
+            raise ModelError(f"max disparity must be a finite number > 0, got {max_disparity!r}")
         self.session = session
         self.metadata: ModelMetadata = session.metadata
         self.max_disparity = float(max_disparity or self.metadata.max_disparity)
@@ -52,8 +87,10 @@ class DisparityModel:
         return self.session.provider
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px."""
+        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output is a ModelError."""
         disparity = self.session.run(left, right)[:, 0]
+        if not np.isfinite(disparity).all():
+            raise ModelError(f"{self.session.path}: the network's output holds NaN or inf (broken weights?)")
         return disparity * self._rescale if self._rescale != 1 else disparity
 
     def predict(self, left: np.ndarray, right: np.ndarray, scale: float = 1.0) -> np.ndarray:
@@ -62,17 +99,25 @@ class DisparityModel:
 
     def predict_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray],
                       scale: float = 1.0) -> np.ndarray:
-        """N pairs of one size -> float32 [N, H, W] disparity in px; ``scale`` resizes the network's input."""
-        if len(lefts) != len(rights) or not lefts:
+        """N pairs of one size (lists, or [N, H, W[, C]] arrays) -> float32 [N, H, W] disparity in px;
+        ``scale`` resizes the network's input."""
+        lefts, rights = list(lefts), list(rights)
+        if len(lefts) != len(rights) or len(lefts) == 0:
             raise InputError(f"{len(lefts)} left and {len(rights)} right images")
-        if not scale > 0:
-            raise InputError(f"scale must be > 0, got {scale}")
-        pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
+        _check_scale(scale)
+        for image in (*lefts, *rights):
+            check_image(image)
         sizes = {image.shape[:2] for image in lefts}
         if len(sizes) != 1:
             raise InputError(f"a batch needs images of one size, got {sorted(sizes)}")
-        disparity = self.run_arrays(np.stack([pair[0] for pair in pairs]), np.stack([pair[1] for pair in pairs]))
+        for left, right in zip(lefts, rights):
+            check_pair(left, right)
         height, width = lefts[0].shape[:2]
+        net_width, net_height = network_size(width, height, scale)
+        if self.provider == "cpu":
+            check_memory(len(lefts), net_width, net_height, scale, available_memory())
+        pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
+        disparity = self.run_arrays(np.stack([pair[0] for pair in pairs]), np.stack([pair[1] for pair in pairs]))
         if disparity.shape[1:] == (height, width):
             return disparity
         # Back to the input's size, and from the network's pixels to the input's.

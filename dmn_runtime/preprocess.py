@@ -4,9 +4,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .contract import MIN_SIZE
 from .errors import InputError
-
-MIN_SIZE = 8  # MaxPool(8) needs at least one 8x8 block
 
 
 def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
@@ -37,18 +36,48 @@ def normalise(image: np.ndarray) -> np.ndarray:
     return chw
 
 
+def check_image(image: np.ndarray) -> None:
+    """Raise InputError unless ``image`` is a uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
+    if not isinstance(image, np.ndarray):
+        raise InputError(f"an image must be a numpy array, got {type(image).__name__}")
+    if image.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"{image.dtype} images are not supported (uint8 or uint16)")
+    if image.ndim == 3 and image.shape[2] not in (1, 3, 4) and image.shape[0] in (1, 3, 4):
+        raise InputError(f"image of shape {image.shape} looks like C x H x W; give H x W x C "
+                         "(image.transpose(1, 2, 0))")
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
+        raise InputError(f"image of shape {image.shape} is not H x W gray, H x W x 3 RGB or H x W x 4 RGBA")
+
+
+def check_size(width: int, height: int) -> None:
+    if height < MIN_SIZE or width < MIN_SIZE:
+        raise InputError(f"{width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")
+
+
 def check_pair(left: np.ndarray, right: np.ndarray) -> None:
     if left.shape[:2] != right.shape[:2]:
         raise InputError(f"left is {left.shape[1]}x{left.shape[0]} but right is {right.shape[1]}x{right.shape[0]}")
-    height, width = left.shape[:2]
-    if height < MIN_SIZE or width < MIN_SIZE:
-        raise InputError(f"{width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")
+    check_size(left.shape[1], left.shape[0])
+
+
+def scaled_size(width: int, height: int, scale: float) -> tuple[int, int]:
+    """(round(width * scale), round(height * scale)), at least 1 each."""
+    return max(1, round(width * scale)), max(1, round(height * scale))
+
+
+def network_size(width: int, height: int, scale: float) -> tuple[int, int]:
+    """The (width, height) the network runs at for an input of width x height at ``scale``; checks the minimum."""
+    size = scaled_size(width, height, scale)
+    if scale != 1.0 and (size[0] < MIN_SIZE or size[1] < MIN_SIZE):
+        raise InputError(f"{width}x{height} at scale {scale:g} is {size[0]}x{size[1]}, below the model's minimum "
+                         f"of {MIN_SIZE}x{MIN_SIZE}")
+    return size
 
 
 def resize(image: np.ndarray, scale: float) -> np.ndarray:
     """H x W[, C] -> round(H * scale) x round(W * scale)[, C], area filter when shrinking."""
     height, width = image.shape[:2]
-    size = (max(1, round(width * scale)), max(1, round(height * scale)))
+    size = scaled_size(width, height, scale)
     interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
     resized = cv2.resize(image, size, interpolation=interpolation)
     return resized[:, :, None] if image.ndim == 3 and resized.ndim == 2 else resized
@@ -60,6 +89,6 @@ def prepare_pair(left: np.ndarray, right: np.ndarray, in_channels: int,
     check_pair(left, right)
     left, right = to_channels(left, in_channels), to_channels(right, in_channels)
     if scale != 1.0:
+        network_size(left.shape[1], left.shape[0], scale)
         left, right = resize(left, scale), resize(right, scale)
-        check_pair(left, right)
     return normalise(left), normalise(right)

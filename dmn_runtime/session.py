@@ -8,17 +8,9 @@ from pathlib import Path
 import numpy as np
 import onnxruntime
 
+from .contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata
 from .errors import ModelError, ProviderError
-from .metadata import ModelMetadata
-
-PROVIDERS = {
-    "cpu": "CPUExecutionProvider",
-    "cuda": "CUDAExecutionProvider",
-    "tensorrt": "TensorrtExecutionProvider",
-}
-PROVIDER_CHOICES = ("auto", *PROVIDERS)
-INPUT_NAMES = ("left", "right")
-OUTPUT_NAME = "disparity"
+from .providers import PROVIDER_CHOICES, PROVIDERS, check_threads
 
 
 def available_providers() -> list[str]:
@@ -49,11 +41,9 @@ def _session_options(threads: int | None, profile: bool) -> onnxruntime.SessionO
     return options
 
 
-_LOAD_ERRORS = (onnxruntime.capi.onnxruntime_pybind11_state.Fail,
-                onnxruntime.capi.onnxruntime_pybind11_state.InvalidArgument,
-                onnxruntime.capi.onnxruntime_pybind11_state.InvalidProtobuf,
-                onnxruntime.capi.onnxruntime_pybind11_state.InvalidGraph,
-                onnxruntime.capi.onnxruntime_pybind11_state.NoSuchFile)
+_ORT = onnxruntime.capi.onnxruntime_pybind11_state
+_LOAD_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.InvalidProtobuf, _ORT.InvalidGraph, _ORT.NoSuchFile)
+_RUN_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.RuntimeException)
 
 
 def _open(path: Path, provider: str, threads: int | None, profile: bool) -> onnxruntime.InferenceSession:
@@ -81,6 +71,7 @@ class DisparitySession:
             raise ModelError(f"{path}: no such model file")
         if provider not in PROVIDER_CHOICES:
             raise ProviderError(f"{provider}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
+        check_threads(threads)
         self.path = path
         self.choice, self._session = self._choose(path, provider, threads, profile)
         self.metadata = ModelMetadata.from_properties(
@@ -99,28 +90,35 @@ class DisparitySession:
                 session = _open(path, "cuda", threads, profile)
                 _smoke_test(session)
                 return SessionChoice("cuda", ""), session
-            except (ProviderError, onnxruntime.capi.onnxruntime_pybind11_state.RuntimeException, *_LOAD_ERRORS) as error:
+            except (ProviderError, _ORT.RuntimeException, *_LOAD_ERRORS) as error:
                 note = f"cuda did not run ({str(error).splitlines()[0][:120]}); using cpu"
                 return SessionChoice("cpu", note), _open(path, "cpu", threads, profile)
         return SessionChoice("cpu", ""), _open(path, "cpu", threads, profile)
 
     def _check_signature(self) -> None:
         inputs = {value.name: value.shape for value in self._session.get_inputs()}
-        outputs = [value.name for value in self._session.get_outputs()]
-        if set(inputs) != set(INPUT_NAMES) or outputs != [OUTPUT_NAME]:
-            raise ModelError(f"{self.path}: graph has inputs {sorted(inputs)} and outputs {outputs}, "
+        outputs = {value.name: value.shape for value in self._session.get_outputs()}
+        if set(inputs) != set(INPUT_NAMES) or list(outputs) != [OUTPUT_NAME]:
+            raise ModelError(f"{self.path}: graph has inputs {sorted(inputs)} and outputs {list(outputs)}, "
                              f"expected left, right -> disparity")
-        for name, shape in inputs.items():
-            if len(shape) != 4 or shape[1] != self.metadata.in_channels:
-                raise ModelError(f"{self.path}: input {name} has shape {shape}, expected "
-                                 f"[N, {self.metadata.in_channels}, H, W]")
+        expected = {**{name: self.metadata.in_channels for name in INPUT_NAMES}, OUTPUT_NAME: 1}
+        for name, shape in {**inputs, **outputs}.items():
+            if len(shape) != 4 or shape[1] != expected[name] or any(isinstance(dim, int) for dim in
+                                                                    (shape[0], shape[2], shape[3])):
+                raise ModelError(f"{self.path}: {name} has shape {shape}, expected [N, {expected[name]}, H, W] "
+                                 "with symbolic N, H, W")
 
     @property
     def provider(self) -> str:
         return self.choice.provider
 
     def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        return self._binding.run(left, right)
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a graph that fails or returns another shape is a ModelError."""
+        try:
+            return self._binding.run(left, right)
+        except _RUN_ERRORS as error:
+            raise ModelError(f"{self.path}: the graph failed at {left.shape[3]}x{left.shape[2]} "
+                             f"({str(error).splitlines()[0][:200]})") from None
 
     def end_profiling(self) -> str:
         """Path of the ORT profile (JSON trace), when the session was opened with profile=True."""

@@ -10,7 +10,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from .errors import InputError
-from .imageio import IMAGE_SUFFIXES, read_image, video_frames
+from .imageio import IMAGE_SUFFIXES, frame_count, read_image, video_frames
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")
 
@@ -52,22 +52,53 @@ def image_pairs(left: str, right: str) -> tuple[list[StereoPair], list[str]]:
     if not lefts and not rights:
         raise InputError(f"{left}, {right}: no images found")
     unmatched = sorted(set(lefts) ^ set(rights))
-    return [_file_pair(lefts[name], rights[name]) for name in sorted(set(lefts) & set(rights))], unmatched
+    matched = sorted(set(lefts) & set(rights))
+    by_stem: dict[str, list[str]] = {}
+    for name in matched:
+        by_stem.setdefault(Path(name).stem, []).append(name)
+    clashes = [names for names in by_stem.values() if len(names) > 1]
+    if clashes:
+        raise InputError(f"{', '.join(clashes[0])} in {left}: both would be written as "
+                         f"{Path(clashes[0][0]).stem}.* (outputs are named by file stem; rename one)")
+    return [_file_pair(lefts[name], rights[name]) for name in matched], unmatched
 
 
 def video_pairs(left: Path, right: Path | None) -> Iterator[StereoPair]:
-    """Two videos (frame by frame) or one side-by-side video (left half, right half) -> pairs."""
+    """Two videos (frame by frame) or one side-by-side video (left half, right half) -> pairs.
+
+    Checked before the first frame: the files open, and two videos that say how many frames they hold hold as
+    many; a video that ends before the other raises InputError at that frame.
+    """
     if right is None:
-        for index, frame in enumerate(video_frames(left)):
-            if frame.shape[1] % 2:
-                raise InputError(f"{left}: side-by-side frames need an even width, got {frame.shape[1]}")
-            half = frame.shape[1] // 2
-            yield StereoPair(f"frame_{index:06d}", f"{left} frame {index}",
-                             lambda frame=frame, half=half: (frame[:, :half], frame[:, half:]))
-        return
-    for index, (left_frame, right_frame) in enumerate(zip(video_frames(left), video_frames(right))):
-        yield StereoPair(f"frame_{index:06d}", f"{left} frame {index}",
+        frame_count(left)
+        return _side_by_side_pairs(left)
+    counts = frame_count(left), frame_count(right)
+    if None not in counts and counts[0] != counts[1]:
+        raise InputError(f"{left} has {counts[0]} frames but {right} has {counts[1]}")
+    return _two_video_pairs(left, right)
+
+
+def _side_by_side_pairs(path: Path) -> Iterator[StereoPair]:
+    for index, frame in enumerate(video_frames(path)):
+        if frame.shape[1] % 2:
+            raise InputError(f"{path}: side-by-side frames need an even width, got {frame.shape[1]}")
+        half = frame.shape[1] // 2
+        yield StereoPair(f"frame_{index:06d}", f"{path} frame {index}",
+                         lambda frame=frame, half=half: (frame[:, :half], frame[:, half:]))
+
+
+def _two_video_pairs(left: Path, right: Path) -> Iterator[StereoPair]:
+    rights = video_frames(right)
+    count = 0
+    for left_frame in video_frames(left):
+        right_frame = next(rights, None)
+        if right_frame is None:
+            raise InputError(f"{right} ended after {count} frames, {left} goes on")
+        yield StereoPair(f"frame_{count:06d}", f"{left} frame {count}",
                          lambda pair=(left_frame, right_frame): pair)
+        count += 1
+    if next(rights, None) is not None:
+        raise InputError(f"{left} ended after {count} frames, {right} goes on")
 
 
 def single_pair(left: Path, right: Path) -> StereoPair:

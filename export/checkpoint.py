@@ -1,8 +1,7 @@
 """The project's ``.pt`` checkpoint: a state_dict with the metadata that travels with the weights.
 
-Metadata keys (all required; ``Metadata.validate`` says which is missing):
-format_version, name, in_channels, max_disparity, max_disparity_source, max_disparity_certain,
-trained_on, native_resolution, input_normalization, color_order, source_file, source_sha256, license.
+The metadata is a dict of Python values whose schema is ``dmn_runtime.contract.ModelMetadata`` (the same
+one the runtime reads from ONNX ``metadata_props``); ``validate_metadata`` says which key is missing or wrong.
 """
 from __future__ import annotations
 
@@ -12,20 +11,19 @@ from typing import Any
 
 import torch
 
+from dmn_runtime.contract import FORMAT_VERSION, ModelMetadata
+from dmn_runtime.errors import ModelError
 from dmn_runtime.fileio import atomic_output
 
 from .errors import CheckpointError
-from .keras_import import load_keras_checkpoint
+from .keras_import import check_finite, load_keras_checkpoint
 from .model import DenseMapNet
 from .published import PUBLISHED
 
 FORMAT = "densemapnet-checkpoint"
-FORMAT_VERSION = 1
 INPUT_NORMALIZATION = "uint8 / 255 -> [0, 1]"
 LICENSE = "MIT, Copyright (c) 2018 Rowel Atienza (original DenseMapNet weights)"
-METADATA_KEYS = ("format_version", "name", "in_channels", "max_disparity", "max_disparity_source",
-                 "max_disparity_certain", "trained_on", "native_resolution", "input_normalization",
-                 "color_order", "source_file", "source_sha256", "license")
+KERAS_SUFFIXES = (".h5", ".hdf5")
 
 
 def sha256_of(path: Path) -> str:
@@ -37,14 +35,17 @@ def sha256_of(path: Path) -> str:
 
 
 def validate_metadata(metadata: dict[str, Any], origin: str) -> dict[str, Any]:
-    missing = [key for key in METADATA_KEYS if key not in metadata]
-    if missing:
-        raise CheckpointError(f"{origin}: metadata lacks {', '.join(missing)}")
-    if metadata["in_channels"] not in (1, 3):
-        raise CheckpointError(f"{origin}: in_channels must be 1 or 3, got {metadata['in_channels']!r}")
-    if not float(metadata["max_disparity"]) > 0:
-        raise CheckpointError(f"{origin}: max_disparity must be > 0, got {metadata['max_disparity']!r}")
-    return metadata
+    """A ``.pt``'s metadata dict, checked against the contract's schema -> the dict as the schema writes it."""
+    if not isinstance(metadata, dict):
+        raise CheckpointError(f"{origin}: metadata is not a dict")
+    try:
+        return ModelMetadata.from_dict(metadata, origin).to_dict()
+    except ModelError as error:
+        raise CheckpointError(str(error)) from None
+
+
+def is_keras_file(path: Path) -> bool:
+    return Path(path).suffix.lower() in KERAS_SUFFIXES
 
 
 def metadata_for_keras(path: Path, in_channels: int, name: str | None = None,
@@ -92,12 +93,13 @@ def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a DenseMapNet checkpoint (format tag '{FORMAT}' missing)")
     metadata = validate_metadata(payload.get("metadata", {}), str(path))
-    if metadata["format_version"] != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint format version {metadata['format_version']}, "
-                              f"this dmn_export reads {FORMAT_VERSION}")
+    state = payload.get("state_dict")
+    if not isinstance(state, dict) or not all(isinstance(value, torch.Tensor) for value in state.values()):
+        raise CheckpointError(f"{path}: state_dict is not a dict of tensors")
+    check_finite({key: value.numpy() for key, value in state.items()}, str(path))
     model = DenseMapNet(metadata["in_channels"])
     try:
-        model.load_state_dict(payload["state_dict"], strict=True)
+        model.load_state_dict(state, strict=True)
     except RuntimeError as error:
         raise CheckpointError(f"{path}: weights do not fit DenseMapNet: {str(error).splitlines()[0]}") from None
     return model.eval(), metadata
@@ -109,7 +111,7 @@ def load_weights(path: Path, max_disparity: float | None = None,
     path = Path(path)
     if not path.exists():
         raise CheckpointError(f"{path}: no such file")
-    if path.suffix in (".h5", ".hdf5"):
+    if is_keras_file(path):
         model = load_keras_checkpoint(path)
         return model, metadata_for_keras(path, model.in_channels, max_disparity=max_disparity,
                                          trained_on=trained_on)

@@ -1,36 +1,26 @@
 """``dmn-export`` and ``dmn-convert``: thin commands over dmn_export; errors are one line and exit 1."""
 from __future__ import annotations
 
-import functools
-import sys
 from pathlib import Path
-from typing import Callable
 
 import click
 
-
-def reports_errors(command: Callable) -> Callable:
-    """Turn the library's typed errors (and unwritable paths) into one line on stderr and exit code 1."""
-    @functools.wraps(command)
-    def wrapper(*args, **kwargs):
-        from dmn_runtime.errors import DmnError
-
-        from .errors import ExportError
-
-        try:
-            return command(*args, **kwargs)
-        except (ExportError, DmnError) as error:
-            click.echo(f"error: {error}", err=True)
-        except OSError as error:
-            click.echo(f"error: {error.filename or ''}: {error.strerror or error}", err=True)
-        sys.exit(1)
-    return wrapper
-
+from dmn_runtime.commands import POSITIVE, reports_errors
 
 max_disparity_option = click.option(
-    "--max-disparity", type=click.FloatRange(min=0, min_open=True), default=None,
+    "--max-disparity", type=POSITIVE, default=None,
     help="Disparity in px that the network's output 1.0 means; required for unpublished .h5 files.")
 trained_on_option = click.option("--trained-on", default=None, help="Training set, for unpublished .h5 files.")
+
+
+def _check_output(path: Path, suffix: str, what: str) -> None:
+    """Before any work: ``path`` ends in ``suffix`` and its folder takes a new file."""
+    from dmn_runtime.errors import OutputError
+    from dmn_runtime.fileio import check_writable_file
+
+    if path.suffix.lower() != suffix:
+        raise OutputError(f"{path}: {what} output must end in {suffix}")
+    check_writable_file(path)
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -46,6 +36,7 @@ def export_command(weights: Path, output: Path, max_disparity: float | None, tra
     from .checkpoint import load_weights
     from .onnx_export import export_onnx
 
+    _check_output(output, ".onnx", "ONNX")
     model, metadata = load_weights(weights, max_disparity=max_disparity, trained_on=trained_on)
     report = export_onnx(model, metadata, output, fast=not plain)
     click.echo(f"{output}: {metadata['name']}, {metadata['in_channels']} channel(s), max disparity "
@@ -63,14 +54,15 @@ def export_command(weights: Path, output: Path, max_disparity: float | None, tra
 def convert_command(weights: Path, output: Path, name: str | None, max_disparity: float | None,
                     trained_on: str | None) -> None:
     """Convert an original Keras WEIGHTS .h5 to the project's OUTPUT .pt checkpoint."""
-    from .checkpoint import metadata_for_keras, save_checkpoint
+    from .checkpoint import is_keras_file, metadata_for_keras, save_checkpoint
     from .errors import CheckpointError
     from .keras_import import load_keras_checkpoint
 
-    if weights.suffix not in (".h5", ".hdf5"):
+    if not is_keras_file(weights):
         raise CheckpointError(f"{weights}: expected a Keras .h5 file")
-    if not weights.exists():
+    if not weights.is_file():
         raise CheckpointError(f"{weights}: no such file")
+    _check_output(output, ".pt", "checkpoint")
     model = load_keras_checkpoint(weights)
     metadata = metadata_for_keras(weights, model.in_channels, name=name, max_disparity=max_disparity,
                                   trained_on=trained_on)

@@ -1,7 +1,9 @@
-"""Typed errors of the training side; the CLI turns each into one line and a non-zero exit."""
+"""Typed errors of the export side; the CLIs turn each into one line and a non-zero exit."""
+
+from dmn_runtime.errors import DmnError
 
 
-class ExportError(Exception):
+class ExportError(DmnError):
     """Base of every error dmn_export reports to the user."""
 
 

@@ -67,19 +67,34 @@ def read_keras_h5(path: Path) -> KerasWeights:
         if "layer_names" not in handle.attrs:
             raise CheckpointError(f"{path}: not a Keras weights file (no 'layer_names' attribute)")
         layers: dict[str, dict[str, np.ndarray]] = {}
-        for raw_name in handle.attrs["layer_names"]:
-            name = raw_name.decode() if isinstance(raw_name, bytes) else str(raw_name)
-            if name not in handle:
+        for name in _names(handle.attrs["layer_names"], f"{path}: 'layer_names'"):
+            if name not in handle or not isinstance(handle[name], h5py.Group):
                 raise CheckpointError(f"{path}: layer {name} is listed but has no group")
             group = handle[name]
             weights = {}
-            for raw_weight in group.attrs.get("weight_names", []):
-                weight = raw_weight.decode() if isinstance(raw_weight, bytes) else str(raw_weight)
+            for weight in _names(group.attrs.get("weight_names", []), f"{path}: layer {name}: 'weight_names'"):
+                if weight not in group or not isinstance(group[weight], h5py.Dataset):
+                    raise CheckpointError(f"{path}: layer {name}: weight {weight} is listed but missing")
                 # "conv2d_3/kernel:0" -> "kernel"
                 weights[weight.split("/")[-1].split(":")[0]] = np.asarray(group[weight])
             if weights:
                 layers[name] = weights
     return layers
+
+
+def _names(attribute: object, what: str) -> list[str]:
+    """An HDF5 attribute holding a list of names (bytes or str) -> the names; anything else is a CheckpointError."""
+    array = np.asarray(attribute)
+    if array.ndim != 1 or not all(isinstance(item, (bytes, str, np.bytes_, np.str_)) for item in array):
+        raise CheckpointError(f"{what} is not a list of names")
+    return [item.decode() if isinstance(item, bytes) else str(item) for item in array]
+
+
+def check_finite(arrays: Mapping[str, np.ndarray], origin: str) -> None:
+    """Raise CheckpointError naming the first array that holds NaN or inf."""
+    for name, array in arrays.items():
+        if np.issubdtype(array.dtype, np.floating) and not np.isfinite(array).all():
+            raise CheckpointError(f"{origin}: {name} holds NaN or inf values")
 
 
 def keras_in_channels(weights: KerasWeights) -> int:
@@ -128,7 +143,10 @@ def convert_keras_weights(weights: KerasWeights) -> tuple[int, dict[str, torch.T
 
 def load_keras_checkpoint(path: Path) -> DenseMapNet:
     """A published ``.h5`` -> DenseMapNet in eval mode, loaded strictly."""
-    in_channels, state = convert_keras_weights(read_keras_h5(path))
+    weights = read_keras_h5(path)
+    check_finite({f"{layer}/{name}": array for layer, named in weights.items() for name, array in named.items()},
+                 str(path))
+    in_channels, state = convert_keras_weights(weights)
     model = DenseMapNet(in_channels)
     model.load_state_dict(state, strict=True)
     return model.eval()

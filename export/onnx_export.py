@@ -1,11 +1,11 @@
 """Export to ONNX with symbolic N, H, W, then verify the file against PyTorch before it is kept.
 
-Graph contract: inputs ``left``, ``right`` float32 [N, C, H, W] in [0, 1]; output ``disparity`` float32
-[N, 1, H, W] in pixels (sigmoid x max_disparity inside the graph); the checkpoint metadata in
-``metadata_props``.
+The graph contract (names, minimum size, IR version and opset, the metadata schema in ``metadata_props``) is
+``dmn_runtime.contract``; the disparity is in pixels (sigmoid x max_disparity inside the graph).
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import warnings
 from dataclasses import dataclass
@@ -16,15 +16,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from dmn_runtime.contract import INPUT_NAMES, MIN_SIZE, ONNX_IR_VERSION, ONNX_OPSET, OUTPUT_NAME, ModelMetadata
 from dmn_runtime.fileio import atomic_output
 
 from .errors import VerificationError
 from .fast import FastDenseMapNet
 from .model import DenseMapNet
-
-OPSET = 18
-INPUT_NAMES = ("left", "right")
-OUTPUT_NAME = "disparity"
 # Tolerance on the normalised output (sigmoid units), the same bound the Keras parity tests use.
 TOLERANCE = 1e-4
 
@@ -44,16 +41,20 @@ class PixelDisparity(nn.Module):
 def verification_sizes() -> list[tuple[int, int, int]]:
     """(N, H, W) covering every (H % 8, W % 8) pair, the 8x8 minimum, a very wide strip and a batch of 2."""
     sizes = [(1, 16 + h_rem, 24 + w_rem) for h_rem in range(8) for w_rem in range(8)]
-    return sizes + [(1, 8, 8), (1, 12, 1240), (2, 37, 45), (1, 97, 131)]
+    return sizes + [(1, MIN_SIZE, MIN_SIZE), (1, 12, 1240), (2, 37, 45), (1, 97, 131)]
 
 
 def metadata_props(metadata: dict[str, Any], graph: str) -> dict[str, str]:
-    """Checkpoint metadata as ONNX string properties (booleans as 'true'/'false')."""
-    def text(value: Any) -> str:
-        return ("true" if value else "false") if isinstance(value, bool) else str(value)
-    props = {key: text(value) for key, value in metadata.items()}
-    props.update({"graph": graph, "exporter": f"torch {torch.__version__}", "opset": str(OPSET)})
-    return props
+    """Checkpoint metadata -> ONNX ``metadata_props`` by the contract's schema, plus the graph and exporter."""
+    meta = dataclasses.replace(ModelMetadata.from_dict(metadata, "metadata"), graph=graph)
+    return {**meta.to_properties(), "exporter": f"torch {torch.__version__}", "opset": str(ONNX_OPSET)}
+
+
+def set_ir_version(proto: Any) -> None:
+    """Declare the contract's IR version: the exporter writes the newest, which older onnxruntime refuses."""
+    if proto.ir_version < ONNX_IR_VERSION:
+        raise VerificationError(f"exported IR version {proto.ir_version} is below the contract's {ONNX_IR_VERSION}")
+    proto.ir_version = ONNX_IR_VERSION
 
 
 @dataclass(frozen=True)
@@ -65,8 +66,8 @@ class VerificationReport:
 
 def _export(module: nn.Module, in_channels: int, path: str) -> None:
     batch = torch.export.Dim("batch", min=1)
-    height = torch.export.Dim("height", min=8)
-    width = torch.export.Dim("width", min=8)
+    height = torch.export.Dim("height", min=MIN_SIZE)
+    width = torch.export.Dim("width", min=MIN_SIZE)
     # Batch 2, not 1: torch.export specialises a dimension whose example size is 0 or 1.
     example = (torch.rand(2, in_channels, 44, 60), torch.rand(2, in_channels, 44, 60))
     shapes = {"left": {0: batch, 2: height, 3: width}, "right": {0: batch, 2: height, 3: width}}
@@ -80,7 +81,7 @@ def _export(module: nn.Module, in_channels: int, path: str) -> None:
         logging.getLogger("torch.onnx").setLevel(logging.ERROR)
         try:
             torch.onnx.export(module, example, path, input_names=list(INPUT_NAMES), output_names=[OUTPUT_NAME],
-                              dynamic_shapes=shapes, dynamo=True, opset_version=OPSET, verbose=False,
+                              dynamic_shapes=shapes, dynamo=True, opset_version=ONNX_OPSET, verbose=False,
                               external_data=False)
         except Exception as error:  # torch.export and torch.onnx raise many unrelated types
             message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
@@ -140,6 +141,8 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, fa
         proto = onnx.load(temporary)
         _check_contract(proto, model.in_channels)
         onnx.helper.set_model_props(proto, metadata_props(metadata, "fast" if fast else "plain"))
+        set_ir_version(proto)
+        onnx.checker.check_model(proto, full_check=True)
         proto.producer_name = "dmn-export"
         onnx.save(proto, temporary)
         report = verify(temporary, model, max_disparity, sizes)

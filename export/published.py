@@ -40,9 +40,3 @@ PUBLISHED: dict[str, PublishedCheckpoint] = {
         43887.0 / 256.0, "paper: max disparity 43887/256 px (KITTI 16-bit PNG value 43887)", True),
 }
 
-
-def published_by_name(name: str) -> PublishedCheckpoint:
-    for checkpoint in PUBLISHED.values():
-        if checkpoint.name == name:
-            return checkpoint
-    raise KeyError(name)

@@ -6,7 +6,8 @@ import pytest
 from click.testing import CliRunner
 
 from dmn_bench.claims import PRESETS, claim_for, parse_resolution
-from dmn_bench.cli import format_table, main, plan
+from dmn_bench.cli import main
+from dmn_bench.report import format_table, plan
 from dmn_bench.flops import graph_macs
 from dmn_bench.harness import Budget, latency_summary, make_row, time_alternating, time_calls
 

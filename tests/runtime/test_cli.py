@@ -5,9 +5,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import onnx
+
 from dmn_runtime import load_model
 from dmn_runtime.cli import main
 from dmn_runtime.formats import read_disparity, read_pfm
+
+from dmn_runtime.model import bundled_model_path
 
 from .conftest import SAMPLES
 
@@ -64,44 +68,197 @@ def write_copy(tmp_path, name, data):
     return path
 
 
-@pytest.mark.parametrize("case", ["missing", "not_image", "truncated", "size_mismatch", "too_small",
-                                  "corrupt_model", "wrong_model", "unwritable", "bad_suffix"])
-def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, case, model_without_metadata):
-    left, right, out, extra = LEFT, RIGHT, tmp_path / "d.png", []
+def model_with(tmp_path, change=None, drop=None):
+    """The bundled kitti2015 model with its metadata changed: {key: value} set, ``drop`` removed."""
+    proto = onnx.load(bundled_model_path("kitti2015"))
+    properties = {p.key: p.value for p in proto.metadata_props if p.key != drop}
+    del proto.metadata_props[:]
+    onnx.helper.set_model_props(proto, {**properties, **(change or {})})
+    onnx.save(proto, tmp_path / "changed.onnx")
+    return tmp_path / "changed.onnx"
+
+
+def nan_model(tmp_path):
+    """A graph with the right names, shapes and metadata whose output is NaN: 0 / 0."""
+    value = lambda name, shape: onnx.helper.make_tensor_value_info(name, onnx.TensorProto.FLOAT, shape)  # noqa: E731
+    axes = onnx.helper.make_tensor("axes", onnx.TensorProto.INT64, [1], [1])
+    nodes = [onnx.helper.make_node("Sub", ["left", "right"], ["zero"]),
+             onnx.helper.make_node("ReduceSum", ["zero", "axes"], ["sum"], keepdims=1),
+             onnx.helper.make_node("Div", ["sum", "sum"], ["disparity"])]
+    graph = onnx.helper.make_graph(nodes, "nan", [value("left", ["n", 3, "h", "w"]), value("right", ["n", 3, "h", "w"])],
+                                   [value("disparity", ["n", 1, "h", "w"])], [axes])
+    proto = onnx.helper.make_model(graph, opset_imports=[onnx.helper.make_opsetid("", 13)])
+    proto.ir_version = 8
+    onnx.helper.set_model_props(proto, {p.key: p.value for p in onnx.load(bundled_model_path("driving")).metadata_props})
+    onnx.save(proto, tmp_path / "nan.onnx")
+    return tmp_path / "nan.onnx"
+
+
+def calib_file(tmp_path, focal, baseline):
+    (tmp_path / "calib.txt").write_text(f"cam0=[{focal} 0 320; 0 {focal} 180; 0 0 1]\n"
+                                        f"cam1=[{focal} 0 320; 0 {focal} 180; 0 0 1]\nbaseline={baseline}\n")
+    return tmp_path / "calib.txt"
+
+
+def bad_case(case, tmp_path, model_without_metadata):
+    """-> (left, right, extra arguments, the error line that must be printed)."""
+    out = tmp_path / "d.png"
     png = (SAMPLES / "left.png").read_bytes()
     if case == "missing":
-        left, message = tmp_path / "nope.png", f"{tmp_path / 'nope.png'}: no such file"
-    elif case == "not_image":
+        return tmp_path / "nope.png", RIGHT, ["-o", out], f"{tmp_path / 'nope.png'}: no such file"
+    if case == "missing_right":
+        return LEFT, tmp_path / "nope.png", ["-o", out], f"{LEFT}: {tmp_path / 'nope.png'}: no such file"
+    if case == "not_image":
         left = write_copy(tmp_path, "text.png", b"hello")
-        message = f"{left}: not a readable image (unknown format or truncated)"
-    elif case == "truncated":
+        return left, RIGHT, ["-o", out], f"{left}: not a readable image (unknown format or truncated)"
+    if case == "truncated":
         left = write_copy(tmp_path, "cut.png", png[: len(png) // 3])
-        message = f"{left}: not a readable image (unknown format or truncated)"
-    elif case == "size_mismatch":
+        return left, RIGHT, ["-o", out], f"{left}: not a readable image (unknown format or truncated)"
+    if case == "empty_file":
+        left = write_copy(tmp_path, "empty.png", b"")
+        return left, RIGHT, ["-o", out], f"{left}: not a readable image (unknown format or truncated)"
+    if case == "size_mismatch":
         cv2.imwrite(str(tmp_path / "small.png"), np.zeros((100, 200, 3), np.uint8))
-        right, message = tmp_path / "small.png", "left is 640x360 but right is 200x100"
-    elif case == "too_small":
+        return LEFT, tmp_path / "small.png", ["-o", out], f"{LEFT}: left is 640x360 but right is 200x100"
+    if case == "too_small":
         for name in ("a.png", "b.png"):
             cv2.imwrite(str(tmp_path / name), np.zeros((6, 50, 3), np.uint8))
-        left, right, message = tmp_path / "a.png", tmp_path / "b.png", "50x6 is below the model's minimum of 8x8"
-    elif case == "corrupt_model":
+        return (tmp_path / "a.png", tmp_path / "b.png", ["-o", out],
+                f"{tmp_path / 'a.png'}: 50x6 is below the model's minimum of 8x8")
+    if case == "scaled_too_small":
+        return LEFT, RIGHT, ["-o", out, "--scale", "0.01"], (
+            f"{LEFT}: 640x360 at scale 0.01 is 6x4, below the model's minimum of 8x8")
+    if case == "corrupt_model":
         model = write_copy(tmp_path, "m.onnx", b"\x08\x07garbage")
-        extra, message = ["--model", model], f"{model}: cannot be loaded by ONNX Runtime"
-    elif case == "wrong_model":
-        extra = ["--model", model_without_metadata]
-        message = f"{model_without_metadata}: not a DenseMapNet export: metadata lacks"
-    elif case == "unwritable":
+        return LEFT, RIGHT, ["-o", out, "--model", model], f"{model}: cannot be loaded by ONNX Runtime"
+    if case == "wrong_model":
+        return LEFT, RIGHT, ["-o", out, "--model", model_without_metadata], (
+            f"{model_without_metadata}: not a DenseMapNet model: metadata lacks format_version")
+    if case == "model_max_disparity_inf":
+        model = model_with(tmp_path, {"max_disparity": "inf"})
+        return LEFT, RIGHT, ["-o", out, "--model", model], (
+            f"{model}: metadata: max_disparity must be a finite number > 0, got inf")
+    if case == "model_without_certainty":
+        model = model_with(tmp_path, drop="max_disparity_certain")
+        return LEFT, RIGHT, ["-o", out, "--model", model], (
+            f"{model}: not a DenseMapNet model: metadata lacks max_disparity_certain")
+    if case == "model_output_nan":
+        model = nan_model(tmp_path)
+        return LEFT, RIGHT, ["-o", out, "--model", model], (
+            f"{model}: the network's output holds NaN or inf (broken weights?)")
+    if case == "unwritable":
         out = tmp_path / "no" / "such" / "d.png"
-        message = f"{out}: cannot write (No such file or directory)"
-    else:
-        out, message = tmp_path / "d.jpg", f"{tmp_path / 'd.jpg'}: disparity output must end in .png, .pfm, .npy"
+        return LEFT, RIGHT, ["-o", out], f"{out}: cannot write (No such file or directory)"
+    if case == "output_is_a_folder":
+        (tmp_path / "d.png").mkdir()
+        return LEFT, RIGHT, ["-o", tmp_path / "d.png"], f"{tmp_path / 'd.png'}: is a folder, expected a file name"
+    if case == "bad_suffix":
+        return LEFT, RIGHT, ["-o", tmp_path / "d.jpg"], (
+            f"{tmp_path / 'd.jpg'}: -o output must end in .png, .pfm, .npy")
+    if case == "bad_vis_suffix":
+        return LEFT, RIGHT, ["-o", out, "--vis", tmp_path / "v.xyz"], (
+            f"{tmp_path / 'v.xyz'}: --vis output must end in .png, .jpg, .jpeg, .bmp, .ppm, .tif, .tiff, .webp")
+    if case == "bad_depth_suffix":
+        return LEFT, RIGHT, ["-o", out, "--depth", tmp_path / "z.jpg", "--focal", 500, "--baseline", 0.1], (
+            f"{tmp_path / 'z.jpg'}: --depth output must end in .png, .pfm, .npy")
+    if case == "bad_ply_suffix":
+        return LEFT, RIGHT, ["-o", out, "--ply", tmp_path / "p.txt", "--focal", 500, "--baseline", 0.1], (
+            f"{tmp_path / 'p.txt'}: --ply output must end in .ply")
+    if case == "unwritable_ply":
+        return LEFT, RIGHT, ["-o", out, "--ply", "/proc/p.ply", "--focal", 500, "--baseline", 0.1], (
+            "/proc/p.ply: cannot write (")
+    if case == "same_path_twice":
+        return LEFT, RIGHT, ["-o", out, "--vis", out], f"{out}: given to both -o and --vis"
+    if case in ("calib_zero_focal", "calib_negative_baseline", "calib_nan_focal"):
+        focal, baseline = {"calib_zero_focal": (0, 100), "calib_negative_baseline": (400, -100),
+                           "calib_nan_focal": ("nan", 100)}[case]
+        calib = calib_file(tmp_path, focal, baseline)
+        what, shown = ("baseline", "-0.1") if case == "calib_negative_baseline" else ("focal length", {
+            "calib_zero_focal": "0", "calib_nan_focal": "nan"}[case])
+        return LEFT, RIGHT, ["--depth", tmp_path / "z.pfm", "--calib", calib], (
+            f"{calib}: {what} must be a finite number > 0, got {shown}")
+    if case == "calib_binary":
+        calib = write_copy(tmp_path, "calib.txt", b"\xff\xfe\x00binary")
+        return LEFT, RIGHT, ["--depth", tmp_path / "z.pfm", "--calib", calib], f"{calib}: not a text calibration file"
+    if case == "sbs_on_an_image":
+        return LEFT, None, ["--sbs", "-o", out], f"{LEFT}: --sbs needs a side-by-side video"
+    if case == "video_and_image":
+        video = write_copy(tmp_path, "l.avi", b"")
+        return video, RIGHT, ["-o", tmp_path / "out"], (
+            f"{video}, {RIGHT}: give two videos or two images (or folders), not one of each")
+    raise AssertionError(case)
+
+
+BAD_CASES = ["missing", "missing_right", "not_image", "truncated", "empty_file", "size_mismatch", "too_small",
+             "scaled_too_small", "corrupt_model", "wrong_model", "model_max_disparity_inf", "model_without_certainty",
+             "model_output_nan", "unwritable", "output_is_a_folder", "bad_suffix", "bad_vis_suffix",
+             "bad_depth_suffix", "bad_ply_suffix", "unwritable_ply", "same_path_twice", "calib_zero_focal",
+             "calib_negative_baseline", "calib_nan_focal", "calib_binary", "sbs_on_an_image", "video_and_image"]
+
+
+@pytest.mark.parametrize("case", BAD_CASES)
+def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, case, model_without_metadata):
+    left, right, extra, message = bad_case(case, tmp_path, model_without_metadata)
     before = sorted(tmp_path.rglob("*"))
-    result = infer(left, right, "-o", out, *extra)
-    assert result.exit_code == 1
+    result = infer(left, *([] if right is None else [right]), *extra)
+    assert result.exit_code == 1, result.output
     errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and errors[0].startswith(f"error: {message}"), result.stderr
     assert "Traceback" not in result.output
     assert sorted(tmp_path.rglob("*")) == before
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--scale", "inf", "inf is not a finite number"),
+    ("--scale", "nan", "nan is not a finite number"),
+    ("--scale", "1e6", "1e6 must be <= 8"),
+    ("--scale", "0", "0 must be > 0"),
+    ("--max-disparity", "inf", "inf is not a finite number"),
+    ("--max-disparity", "nan", "nan is not a finite number"),
+    ("--vis-max", "nan", "nan is not a finite number"),
+    ("--vis-max", "-1", "-1 must be > 0"),
+    ("--threads", "5000", "5000 is not in the range 1<=x<=256"),
+    ("--threads", "0", "0 is not in the range 1<=x<=256"),
+    ("--provider", "rocm", "'rocm' is not one of 'auto', 'cpu', 'cuda', 'tensorrt'"),
+])
+def test_a_bad_number_or_choice_is_a_usage_error_before_any_work(tmp_path, option, value, message):
+    result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png", option, value)
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option", ["--focal", "--baseline"])
+@pytest.mark.parametrize("value", ["nan", "inf", "0", "-2"])
+def test_focal_and_baseline_must_be_finite_and_positive(tmp_path, option, value):
+    other = {"--focal": ["--baseline", "0.1"], "--baseline": ["--focal", "500"]}[option]
+    result = infer(LEFT, RIGHT, "--depth", tmp_path / "z.pfm", option, value, *other)
+    assert result.exit_code == 2 and f"Error: Invalid value for '{option}': " in result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_size_that_does_not_fit_in_memory_is_refused_with_a_scale_to_try(tmp_path, monkeypatch):
+    from dmn_runtime import model
+
+    monkeypatch.setattr(model, "available_memory", lambda: model.CPU_BYTES_PER_PIXEL * 640 * 360 // 4)
+    result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png")
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-1] == (f"error: {LEFT}: 640x360 needs about 88 MiB to run, more than the "
+                                              "22 MiB available; try --scale 0.5")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_truncated_png_gives_no_libpng_line_on_the_terminal(tmp_path):
+    """libpng prints on file descriptor 2 itself, which CliRunner does not see: a real process."""
+    import subprocess
+    import sys
+
+    left = write_copy(tmp_path, "cut.png", (SAMPLES / "left.png").read_bytes()[:5000])
+    result = subprocess.run([sys.executable, "-c", "from dmn_runtime.cli import main; main()", str(left), RIGHT,
+                             "-o", str(tmp_path / "d.png")], capture_output=True, text=True)
+    assert result.returncode == 1
+    assert result.stderr.splitlines() == ["model driving (SceneFlow Driving), max disparity 355 px, provider cpu",
+                                          f"error: {left}: not a readable image (unknown format or truncated)"]
 
 
 @pytest.mark.parametrize("args, message", [
@@ -109,6 +266,8 @@ def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, case, mode
     ([LEFT, RIGHT], "nothing to write: give -o, --vis, --depth or --ply"),
     ([LEFT, RIGHT, "--depth", "z.pfm"], "--depth and --ply need --focal and --baseline, or --calib"),
     ([LEFT, RIGHT, "-o", "d.png", "--focal", "3"], "--focal and --baseline go together"),
+    ([LEFT, RIGHT, "-o", "d.png", "--focal", "3", "--baseline", "1", "--calib", "c.txt"],
+     "give --calib or --focal/--baseline, not both"),
 ])
 def test_usage_mistakes_are_one_line(tmp_path, args, message):
     result = infer(*args)

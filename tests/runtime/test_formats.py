@@ -61,7 +61,7 @@ def test_a_big_endian_pfm_written_by_someone_else_is_read(tmp_path):
 
 @pytest.mark.parametrize("content, message", [
     (b"P6\n1 1\n255\n\x00\x00\x00", "not a PFM file$"),
-    (b"Pf\n2 2\n-1.0\n" + b"\x00" * 8, r"truncated PFM \(2 of 4 values\)$"),
+    (b"Pf\n2 2\n-1.0\n" + b"\x00" * 8, r"truncated PFM \(2 of 4 values for 2x2\)$"),
     (b"Pf\nfoo\n-1.0\n", "bad PFM size line$"),
 ])
 def test_bad_pfm_files_are_named(tmp_path, content, message):

@@ -3,7 +3,6 @@ import onnx
 import pytest
 
 from dmn_runtime.errors import ModelError, ProviderError
-from dmn_runtime.metadata import ModelMetadata
 from dmn_runtime.model import bundled_model_path
 from dmn_runtime.session import DisparitySession, available_providers
 
@@ -45,8 +44,10 @@ def test_buffers_are_kept_across_frames_of_one_size_and_results_are_not_aliased(
 
 
 def test_a_model_without_metadata_is_refused(model_without_metadata):
-    with pytest.raises(ModelError, match="bare.onnx: not a DenseMapNet export: metadata lacks format_version, name, "
-                                         "in_channels, max_disparity, trained_on, source_sha256$"):
+    with pytest.raises(ModelError, match="bare.onnx: not a DenseMapNet model: metadata lacks format_version, name, "
+                                         "in_channels, max_disparity, max_disparity_source, max_disparity_certain, "
+                                         "trained_on, native_resolution, input_normalization, color_order, "
+                                         "source_file, source_sha256, license$"):
         DisparitySession(model_without_metadata)
 
 
@@ -65,26 +66,43 @@ def test_a_missing_model_file_is_refused(tmp_path):
         DisparitySession(tmp_path / "nope.onnx")
 
 
+def write_graph(path, output_shape, input_shape):
+    """A one-node graph left -> disparity with the bundled driving model's metadata."""
+    from dmn_runtime.contract import ModelMetadata
+
+    properties = {p.key: p.value for p in onnx.load(bundled_model_path("driving")).metadata_props}
+    meta = ModelMetadata.from_properties(properties, "driving")
+    value = lambda name, shape: onnx.helper.make_tensor_value_info(name, onnx.TensorProto.FLOAT, shape)  # noqa: E731
+    nodes = [onnx.helper.make_node("Add", ["left", "right"], ["sum"]),
+             onnx.helper.make_node("Identity", ["sum"], ["disparity"])]
+    graph = onnx.helper.make_graph(nodes, "g", [value("left", list(input_shape)), value("right", list(input_shape))],
+                                   [value("disparity", list(output_shape))])
+    proto = onnx.helper.make_model(graph, opset_imports=[onnx.helper.make_opsetid("", 13)])
+    proto.ir_version = 8
+    onnx.helper.set_model_props(proto, meta.to_properties())
+    onnx.save(proto, path)
+    return path
+
+
 def test_a_model_of_another_signature_is_refused(tmp_path):
     node = onnx.helper.make_node("Identity", ["x"], ["y"])
     value = lambda name: onnx.helper.make_tensor_value_info(name, onnx.TensorProto.FLOAT, [1])  # noqa: E731
     proto = onnx.helper.make_model(onnx.helper.make_graph([node], "g", [value("x")], [value("y")]),
                                    opset_imports=[onnx.helper.make_opsetid("", 18)])
     proto.ir_version = 8
-    onnx.helper.set_model_props(proto, {"format_version": "1", "name": "x", "in_channels": "3", "max_disparity": "1",
-                                        "trained_on": "x", "source_sha256": "x"})
+    onnx.helper.set_model_props(proto, {p.key: p.value for p in onnx.load(bundled_model_path("driving")).metadata_props})
     onnx.save(proto, tmp_path / "other.onnx")
     with pytest.raises(ModelError, match=r"graph has inputs \['x'\] and outputs \['y'\], expected left, right"):
         DisparitySession(tmp_path / "other.onnx")
 
 
-@pytest.mark.parametrize("change, message", [
-    ({"format_version": "2"}, "metadata format version 2 is not supported"),
-    ({"max_disparity": "abc"}, "metadata in_channels/max_disparity are not numbers"),
-    ({"in_channels": "4"}, "metadata has in_channels=4"),
+@pytest.mark.parametrize("output_shape, input_shape, shown", [
+    (("n", 3, "h", "w"), ("n", 3, "h", "w"), "disparity has shape ['n', 3, 'h', 'w'], expected [N, 1, H, W]"),
+    (("n", 1, 64, 64), ("n", 3, 64, 64), "left has shape ['n', 3, 64, 64], expected [N, 3, H, W]"),
+    (("n", 1, "h", "w"), ("n", 1, "h", "w"), "left has shape ['n', 1, 'h', 'w'], expected [N, 3, H, W]"),
 ])
-def test_metadata_values_are_checked(change, message):
-    properties = {"format_version": "1", "name": "x", "in_channels": "3", "max_disparity": "192", "trained_on": "t",
-                  "source_sha256": "s", **change}
-    with pytest.raises(ModelError, match=message):
-        ModelMetadata.from_properties(properties, "m.onnx")
+def test_a_graph_of_the_wrong_shape_is_refused_when_loaded(tmp_path, output_shape, input_shape, shown):
+    path = write_graph(tmp_path / "m.onnx", output_shape, input_shape)
+    with pytest.raises(ModelError) as error:
+        DisparitySession(path)
+    assert str(error.value) == f"{path}: {shown} with symbolic N, H, W"

@@ -7,7 +7,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from dmn_runtime.errors import DmnError
+from dmn_runtime.errors import DmnError, InputError
 from dmn_runtime.imageio import read_image
 
 from .datasets import Sample, kitti_crop_box, load_truth
@@ -44,9 +44,12 @@ def evaluate(name: str, dataset: str, samples: Iterable[Sample], predict: Predic
             mask = truth.valid
             if nonoccluded:
                 if truth.nonoccluded is None:
-                    raise DmnError("this layout has no non-occluded mask")
+                    raise InputError("this layout has no non-occluded mask")
                 mask = mask & truth.nonoccluded
             disparity = truth.disparity
+            if left.shape[:2] != disparity.shape:
+                raise InputError(f"{sample.truth}: ground truth is {disparity.shape[1]}x{disparity.shape[0]} but "
+                                 f"{sample.left} is {left.shape[1]}x{left.shape[0]}")
             if kitti_crop:
                 box = kitti_crop_box(*disparity.shape)
                 left, right, disparity, mask = left[box], right[box], disparity[box], mask[box]
@@ -54,7 +57,10 @@ def evaluate(name: str, dataset: str, samples: Iterable[Sample], predict: Predic
             prediction = predict(np.ascontiguousarray(left), np.ascontiguousarray(right), sample)
             result.predict_seconds += time.perf_counter() - start
             if prediction.shape != disparity.shape:
-                raise DmnError(f"prediction {prediction.shape} and ground truth {disparity.shape} differ in size")
+                raise InputError(f"prediction {prediction.shape} and ground truth {disparity.shape} differ in size")
+            if not mask.any():
+                raise InputError(f"{sample.truth}: no pixel with valid ground truth"
+                                 f"{' in the crop' if kitti_crop else ''}{' (non-occluded)' if nonoccluded else ''}")
             result.per_image.append((sample.name, image_errors(prediction, disparity, mask)))
         except DmnError as error:
             result.failures.append(f"{sample.name}: {error}")

@@ -16,6 +16,7 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.formats import decode_kitti_png, read_npy, read_pfm
 
 FORMATS = ("kitti2015", "sceneflow", "sintel", "middlebury", "middeval3", "list")
+NONOCCLUDED_FORMATS = ("kitti2015", "sintel", "middeval3")  # the layouts that ship non-occluded masks
 KITTI_CROP = (1224, 200)  # the paper's KITTI 2015 crop, W x H
 
 
@@ -163,7 +164,13 @@ def read_list(path: Path, root: Path | None = None) -> tuple[list[Sample], list[
     base = root or path.parent
     kinds = {".pfm": "pfm", ".png": "kitti_png", ".npy": "npy"}
     candidates, problems = [], []
-    for number, line in enumerate(path.read_text().splitlines(), 1):
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text list file (expected 'left right truth' lines)") from None
+    if "\0" in text:
+        raise InputError(f"{path}: not a text list file (expected 'left right truth' lines)")
+    for number, line in enumerate(text.splitlines(), 1):
         fields = line.split("#", 1)[0].split()
         if not fields:
             continue

@@ -1,9 +1,9 @@
 import numpy as np
 
 from dmn_runtime.formats import read_pfm
-from dmn_runtime.synthetic import render_stereo_pair
+from .synthetic import render_stereo_pair
 
-from .conftest import SAMPLES
+from .runtime.conftest import SAMPLES
 
 
 def test_right_view_is_the_left_view_shifted_by_the_disparity_where_visible():

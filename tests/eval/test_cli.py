@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from dmn_bench.eval_cli import main
+from dmn_eval.cli import main
 from dmn_runtime import load_model
 from dmn_runtime.formats import write_pfm
 from dmn_runtime.imageio import write_image
-from dmn_runtime.synthetic import render_stereo_pair
+from ..synthetic import render_stereo_pair
 
 
 @pytest.fixture(scope="module")

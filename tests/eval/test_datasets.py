@@ -5,8 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
-from dmn_bench.datasets import kitti_crop_box, load_truth, read_dataset, read_sintel_disparity
-from dmn_bench.evaluate import evaluate
+from dmn_eval.datasets import kitti_crop_box, load_truth, read_dataset, read_sintel_disparity
+from dmn_eval.evaluate import evaluate
 from dmn_runtime.errors import InputError
 from dmn_runtime.formats import encode_kitti_png, write_pfm
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dmn_bench.metrics import ImageErrors, image_averaged, image_errors, pooled
+from dmn_eval.metrics import ImageErrors, image_averaged, image_errors, pooled
 
 TRUTH = np.array([[10.0, 10.0, 100.0, 2.0], [50.0, 1.0, 0.0, 40.0]], np.float32)
 VALID = np.array([[True, True, True, True], [True, True, False, True]])

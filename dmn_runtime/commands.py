@@ -1,0 +1,81 @@
+"""What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
+line and exit code 1, SIGTERM that still cleans up, finite-number options, a progress bar only on a terminal."""
+from __future__ import annotations
+
+import functools
+import math
+import signal
+import sys
+import warnings
+from typing import Any, Callable, Iterable, Iterator, TypeVar
+
+import click
+
+T = TypeVar("T")
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    click.echo(f"warning: {message}", err=True)
+
+
+def _terminate(signum, frame) -> None:
+    # SystemExit unwinds the stack, so every temporary output's cleanup (finally blocks) still runs.
+    sys.exit(128 + signum)
+
+
+def reports_errors(command: Callable) -> Callable:
+    """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1; warnings as one line."""
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        from .errors import DmnError
+
+        warnings.showwarning = _show_warning
+        signal.signal(signal.SIGTERM, _terminate)
+        try:
+            result = command(*args, **kwargs)
+        except DmnError as error:
+            click.echo(f"error: {error}", err=True)
+            sys.exit(1)
+        except OSError as error:  # a file the library opened without a typed error of its own
+            click.echo(f"error: {error.filename or ''}: {error.strerror or error}", err=True)
+            sys.exit(1)
+        if isinstance(result, int):
+            sys.exit(result)
+        return result
+    return wrapper
+
+
+class FiniteFloat(click.ParamType):
+    """A float option that refuses NaN and inf and stays in (or at) its bounds."""
+    name = "number"
+
+    def __init__(self, minimum: float | None = None, maximum: float | None = None, min_open: bool = False):
+        self.minimum, self.maximum, self.min_open = minimum, maximum, min_open
+
+    def convert(self, value: Any, param, ctx) -> float:
+        if isinstance(value, float) and math.isfinite(value):
+            number = value
+        else:
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                self.fail(f"{value!r} is not a number.", param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value} is not a finite number.", param, ctx)
+        if self.minimum is not None and (number <= self.minimum if self.min_open else number < self.minimum):
+            self.fail(f"{value} must be {'>' if self.min_open else '>='} {self.minimum:g}.", param, ctx)
+        if self.maximum is not None and number > self.maximum:
+            self.fail(f"{value} must be <= {self.maximum:g}.", param, ctx)
+        return number
+
+
+POSITIVE = FiniteFloat(0, min_open=True)
+
+
+def progress(items: Iterable[T], label: str, length: int | None = None) -> Iterator[T]:
+    """``items``, with a progress bar on stderr when it is a terminal (nothing at all otherwise)."""
+    if not sys.stderr.isatty():
+        yield from items
+        return
+    with click.progressbar(items, length=length, label=label, file=sys.stderr) as bar:
+        yield from bar

@@ -1,0 +1,134 @@
+"""The one contract between dmn_export (which writes models) and dmn_runtime (which runs them).
+
+The graph: inputs ``left``, ``right`` float32 [N, C, H, W] in [0, 1], output ``disparity`` float32
+[N, 1, H, W] in px, N, H and W symbolic, H, W >= ``MIN_SIZE``; written at ONNX IR ``ONNX_IR_VERSION`` and
+opset ``ONNX_OPSET``, which the oldest onnxruntime the project declares (1.17) reads.
+
+The metadata: ``ModelMetadata``, stored as Python values in a ``.pt`` (``to_dict``/``from_dict``) and as
+strings in an ONNX model's ``metadata_props`` (``to_properties``/``from_properties``). Every field without a
+default is required; a model that lacks one, or holds a non-finite number, is refused.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from .errors import ModelError
+
+INPUT_NAMES = ("left", "right")
+OUTPUT_NAME = "disparity"
+MIN_SIZE = 8  # MaxPool(8) needs at least one 8x8 block
+ONNX_IR_VERSION = 9  # onnxruntime 1.17 reads IR <= 9 (1.17.3 refuses IR 10)
+ONNX_OPSET = 18
+FORMAT_VERSION = 1
+
+BUNDLED = ("driving", "flying", "monkaa", "sintel", "kitti2015")
+DEFAULT_MODEL = "driving"
+
+
+@dataclass(frozen=True)
+class ModelMetadata:
+    format_version: int
+    name: str
+    in_channels: int             # 3 (RGB) or 1 (grayscale)
+    max_disparity: float         # px that the graph's sigmoid 1.0 is scaled to; finite, > 0
+    max_disparity_source: str
+    max_disparity_certain: bool  # False where the paper is silent or doubtful: consider --max-disparity
+    trained_on: str
+    native_resolution: str       # "WxH" or "unknown"
+    input_normalization: str
+    color_order: str             # "RGB" or "gray"
+    source_file: str
+    source_sha256: str
+    license: str
+    # Training provenance, written by dmn-train; absent for the published models.
+    training_config: str | None = None  # the training configuration, a JSON object as text
+    training_steps: int | None = None
+    init_sha256: str | None = None      # sha256 of the initial weights; "" = trained from scratch
+    # ONNX only: which graph dmn-export wrote ("fast", "plain" or "naive").
+    graph: str | None = None
+
+    def __post_init__(self) -> None:
+        """Type and range checks; raises ValueError (the readers turn it into ModelError)."""
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            expected = _TYPES[field.name]
+            if value is None and field.default is None:
+                continue
+            if type(value) is not expected and not (expected is float and type(value) is int):
+                raise ValueError(f"{field.name} must be {expected.__name__}, got {value!r}")
+        if self.in_channels not in (1, 3):
+            raise ValueError(f"in_channels must be 1 or 3, got {self.in_channels}")
+        if not (math.isfinite(self.max_disparity) and self.max_disparity > 0):
+            raise ValueError(f"max_disparity must be a finite number > 0, got {self.max_disparity}")
+        if self.format_version != FORMAT_VERSION:
+            raise ValueError(f"format version {self.format_version} is not supported (this reads {FORMAT_VERSION})")
+        if self.training_steps is not None and self.training_steps < 0:
+            raise ValueError(f"training_steps must be >= 0, got {self.training_steps}")
+        if self.training_config is not None:
+            try:
+                config = json.loads(self.training_config)
+            except ValueError:
+                raise ValueError("training_config is not JSON") from None
+            if not isinstance(config, dict):
+                raise ValueError("training_config is not a JSON object")
+
+    def to_dict(self) -> dict[str, Any]:
+        """-> {key: Python value} for a ``.pt``; optional fields that are None are left out."""
+        return {key: value for key, value in dataclasses.asdict(self).items() if value is not None}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any], origin: str) -> "ModelMetadata":
+        """{key: Python value} (a ``.pt``'s metadata) -> ModelMetadata; raises ModelError naming ``origin``."""
+        _require(values, origin)
+        known = {key: values[key] for key in _TYPES if key in values}
+        if isinstance(known.get("max_disparity"), int) and not isinstance(known["max_disparity"], bool):
+            known["max_disparity"] = float(known["max_disparity"])
+        try:
+            return cls(**known)
+        except ValueError as error:
+            raise ModelError(f"{origin}: metadata: {error}") from None
+
+    def to_properties(self) -> dict[str, str]:
+        """-> ONNX ``metadata_props``: every value as text, booleans as 'true'/'false'."""
+        def text(value: Any) -> str:
+            return ("true" if value else "false") if isinstance(value, bool) else str(value)
+        return {key: text(value) for key, value in self.to_dict().items()}
+
+    @classmethod
+    def from_properties(cls, properties: Mapping[str, str], origin: str) -> "ModelMetadata":
+        """ONNX ``metadata_props`` -> ModelMetadata; raises ModelError naming ``origin``."""
+        _require(properties, origin)
+        values: dict[str, Any] = {}
+        for key, kind in _TYPES.items():
+            if key not in properties:
+                continue
+            text = properties[key]
+            try:
+                if kind is bool:
+                    if text not in ("true", "false"):
+                        raise ValueError
+                    values[key] = text == "true"
+                else:
+                    values[key] = kind(text)
+            except ValueError:
+                raise ModelError(f"{origin}: metadata {key}={text!r} is not a {kind.__name__}") from None
+        try:
+            return cls(**values)
+        except ValueError as error:
+            raise ModelError(f"{origin}: metadata: {error}") from None
+
+
+_TYPES: dict[str, type] = {field.name: {"str": str, "int": int, "float": float, "bool": bool}[
+    str(field.type).split(" | ")[0]] for field in dataclasses.fields(ModelMetadata)}
+REQUIRED = tuple(field.name for field in dataclasses.fields(ModelMetadata)
+                 if field.default is dataclasses.MISSING)
+
+
+def _require(values: Mapping[str, Any], origin: str) -> None:
+    missing = [key for key in REQUIRED if key not in values]
+    if missing:
+        raise ModelError(f"{origin}: not a DenseMapNet model: metadata lacks {', '.join(missing)}")

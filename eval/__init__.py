@@ -1,0 +1,1 @@
+"""DenseMapNet accuracy evaluation: dataset readers in their real layouts, metrics, ``dmn-eval``."""

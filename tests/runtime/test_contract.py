@@ -1,0 +1,88 @@
+import dataclasses
+import math
+
+import onnx
+import pytest
+
+from dmn_runtime.contract import REQUIRED, ModelMetadata
+from dmn_runtime.errors import ModelError
+from dmn_runtime.model import bundled_model_path
+
+# Written by hand: the schema as the README states it.
+EXPECTED_REQUIRED = ("format_version", "name", "in_channels", "max_disparity", "max_disparity_source",
+                     "max_disparity_certain", "trained_on", "native_resolution", "input_normalization",
+                     "color_order", "source_file", "source_sha256", "license")
+PROPERTIES = {"format_version": "1", "name": "x", "in_channels": "3", "max_disparity": "192.5",
+              "max_disparity_source": "given", "max_disparity_certain": "false", "trained_on": "t",
+              "native_resolution": "64x32", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
+              "source_file": "x.h5", "source_sha256": "ab", "license": "MIT"}
+
+
+def test_required_keys_are_the_documented_schema():
+    assert REQUIRED == EXPECTED_REQUIRED
+
+
+def test_properties_round_trip_with_their_types():
+    meta = ModelMetadata.from_properties(PROPERTIES, "m.onnx")
+    assert (meta.in_channels, meta.max_disparity, meta.max_disparity_certain) == (3, 192.5, False)
+    assert (meta.training_config, meta.training_steps, meta.init_sha256, meta.graph) == (None, None, None, None)
+    assert meta.to_properties() == PROPERTIES
+    assert ModelMetadata.from_dict(meta.to_dict(), "m.pt") == meta
+
+
+def test_training_provenance_travels_from_the_pt_dict_to_onnx_properties_and_back():
+    values = {**ModelMetadata.from_properties(PROPERTIES, "m").to_dict(),
+              "training_config": '{"steps": 10, "lr": 0.001}', "training_steps": 10, "init_sha256": ""}
+    meta = ModelMetadata.from_dict(values, "m.pt")
+    properties = meta.to_properties()
+    assert (properties["training_config"], properties["training_steps"], properties["init_sha256"]) == (
+        '{"steps": 10, "lr": 0.001}', "10", "")
+    assert ModelMetadata.from_properties(properties, "m.onnx") == meta
+
+
+@pytest.mark.parametrize("missing", ["max_disparity_certain", "format_version", "license"])
+def test_every_required_key_is_required(missing):
+    properties = {key: value for key, value in PROPERTIES.items() if key != missing}
+    with pytest.raises(ModelError) as error:
+        ModelMetadata.from_properties(properties, "m.onnx")
+    assert str(error.value) == f"m.onnx: not a DenseMapNet model: metadata lacks {missing}"
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"format_version": "2"}, "metadata: format version 2 is not supported (this reads 1)"),
+    ({"max_disparity": "abc"}, "metadata max_disparity='abc' is not a float"),
+    ({"max_disparity": "inf"}, "metadata: max_disparity must be a finite number > 0, got inf"),
+    ({"max_disparity": "nan"}, "metadata: max_disparity must be a finite number > 0, got nan"),
+    ({"max_disparity": "-3"}, "metadata: max_disparity must be a finite number > 0, got -3.0"),
+    ({"in_channels": "4"}, "metadata: in_channels must be 1 or 3, got 4"),
+    ({"in_channels": "3.0"}, "metadata in_channels='3.0' is not a int"),
+    ({"max_disparity_certain": "yes"}, "metadata max_disparity_certain='yes' is not a bool"),
+    ({"training_steps": "-1"}, "metadata: training_steps must be >= 0, got -1"),
+    ({"training_config": "{oops"}, "metadata: training_config is not JSON"),
+    ({"training_config": "[1]"}, "metadata: training_config is not a JSON object"),
+])
+def test_metadata_values_are_checked(change, message):
+    with pytest.raises(ModelError) as error:
+        ModelMetadata.from_properties({**PROPERTIES, **change}, "m.onnx")
+    assert str(error.value) == f"m.onnx: {message}"
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"max_disparity": math.inf}, "max_disparity must be a finite number > 0, got inf"),
+    ({"in_channels": True}, "in_channels must be int, got True"),
+    ({"max_disparity_certain": 1}, "max_disparity_certain must be bool, got 1"),
+    ({"training_steps": 2.5}, "training_steps must be int, got 2.5"),
+])
+def test_pt_dict_values_are_checked(change, message):
+    values = {**ModelMetadata.from_properties(PROPERTIES, "m").to_dict(), **change}
+    with pytest.raises(ModelError) as error:
+        ModelMetadata.from_dict(values, "m.pt")
+    assert str(error.value) == f"m.pt: metadata: {message}"
+
+
+@pytest.mark.parametrize("name", ["driving", "kitti2015"])
+def test_the_bundled_models_carry_the_schema_and_no_training_provenance(name):
+    properties = {p.key: p.value for p in onnx.load(bundled_model_path(name)).metadata_props}
+    meta = ModelMetadata.from_properties(properties, name)
+    assert set(EXPECTED_REQUIRED) <= set(properties)
+    assert dataclasses.replace(meta, graph=None).training_steps is None and meta.graph == "fast"
