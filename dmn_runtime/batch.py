@@ -31,17 +31,22 @@ class RunSummary:
         return 1 if self.failures else 0
 
 
-def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, scale: float) -> np.ndarray:
-    """Load, predict and write one pair -> float32 H x W disparity (px); an error names the pair."""
+def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Load and predict one pair -> (float32 H x W disparity in px, its left image); an error names the pair."""
     try:
         left, right = pair.load()
-        disparity = model.predict(left, right, scale)
-        write_outputs(outputs, disparity, left)
+        return model.predict(left, right, scale), left
     except (InputError, ProviderError) as error:
-        # Errors about an output or the model name it already; these get the pair's name unless they have it.
+        # Errors about the model name it already; these get the pair's name unless they have it.
         if str(error).startswith(pair.label):
             raise
         raise type(error)(f"{pair.label}: {error}") from None
+
+
+def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, scale: float) -> np.ndarray:
+    """Load, predict and write one pair -> float32 H x W disparity (px)."""
+    disparity, left = predict_pair(model, pair, scale)
+    write_outputs(outputs, disparity, left)
     return disparity
 
 
@@ -66,12 +71,17 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outpu
                 summary.failures.append(str(error))
                 break
             try:
-                disparity = run_pair(model, pair, folders.for_pair(pair.name, suffix), scale)
+                disparity, left = predict_pair(model, pair, scale)
             except DmnError as error:
                 summary.failures.append(str(error))
                 continue
-            if vis_video is not None:
+            if vis_video is not None:  # first: a video that cannot be written stops the run before any file
                 vis_video.write(colorize(disparity, folders.vis_max))
+            try:
+                write_outputs(folders.for_pair(pair.name, suffix), disparity, left)
+            except DmnError as error:
+                summary.failures.append(str(error))
+                continue
             summary.done += 1
         if vis_video is not None:
             vis_video.commit()

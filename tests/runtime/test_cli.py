@@ -9,7 +9,8 @@ import onnx
 
 from dmn_runtime import load_model
 from dmn_runtime.cli import main
-from dmn_runtime.formats import read_disparity, read_pfm
+from dmn_runtime.formats import colorize, read_disparity, read_pfm
+from dmn_runtime.imageio import read_image, video_frames
 
 from dmn_runtime.model import bundled_model_path
 
@@ -320,23 +321,156 @@ def write_video(path, frames):
     writer.release()
 
 
-def test_two_videos_give_per_frame_files_and_a_visualisation_video(tmp_path, sample_pair):
-    left, right = sample_pair
-    write_video(tmp_path / "l.avi", [left, left])
-    write_video(tmp_path / "r.avi", [right, right])
-    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "-o", tmp_path / "out", "--vis", tmp_path / "vis.avi")
+@pytest.fixture(scope="module")
+def small_pair(sample_pair):
+    """A 160x96 crop of the sample, so that videos stay quick."""
+    return tuple(np.ascontiguousarray(image[100:196, 200:360]) for image in sample_pair)
+
+
+def test_two_videos_give_each_frames_disparity_and_a_visualisation_video(tmp_path, small_pair):
+    left, right = small_pair
+    write_video(tmp_path / "l.avi", [left, left[::-1].copy()])
+    write_video(tmp_path / "r.avi", [right, right[::-1].copy()])
+    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "-o", tmp_path / "out", "--format", "pfm",
+                   "--vis", tmp_path / "vis.avi", "--vis-max", 300)
     assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["frame_000000.png", "frame_000001.png"]
-    capture = cv2.VideoCapture(str(tmp_path / "vis.avi"))
-    assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == 2
     assert "2 pairs done, 0 failed" in result.stderr
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["frame_000000.pfm", "frame_000001.pfm"]
+    model = load_model("driving")
+    frames = zip(video_frames(tmp_path / "l.avi"), video_frames(tmp_path / "r.avi"))
+    expected = [model.predict(l_frame, r_frame) for l_frame, r_frame in frames]
+    for index, disparity in enumerate(expected):
+        np.testing.assert_array_equal(read_pfm(tmp_path / "out" / f"frame_{index:06d}.pfm"), disparity)
+    vis = list(video_frames(tmp_path / "vis.avi"))
+    assert len(vis) == 2
+    # MJPG is lossy: each frame is close to its own colour map, much further from the other frame's.
+    distance = [[np.abs(frame.astype(int) - colorize(disparity, 300)).mean() for disparity in expected]
+                for frame in vis]
+    assert max(distance[0][0], distance[1][1]) < 12, distance
+    assert min(distance[0][1], distance[1][0]) > 2 * max(distance[0][0], distance[1][1]), distance
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
-def test_a_side_by_side_video_is_split_in_halves(tmp_path, sample_pair):
-    write_video(tmp_path / "sbs.avi", [np.concatenate(sample_pair, axis=1)])
+def test_a_side_by_side_video_is_split_in_halves_left_first(tmp_path, small_pair):
+    write_video(tmp_path / "sbs.avi", [np.concatenate(small_pair, axis=1)])
     result = infer(tmp_path / "sbs.avi", "--sbs", "-o", tmp_path / "out", "--format", "npy")
     assert result.exit_code == 0, result.output
-    assert np.load(tmp_path / "out" / "frame_000000.npy").shape == (360, 640)
+    frame = next(video_frames(tmp_path / "sbs.avi"))
+    model = load_model("driving")
+    got = np.load(tmp_path / "out" / "frame_000000.npy")
+    np.testing.assert_array_equal(got, model.predict(frame[:, :160], frame[:, 160:]))
+    assert np.abs(got - model.predict(frame[:, 160:], frame[:, :160])).mean() > 1  # swapped halves differ
+
+
+def test_vis_max_sets_the_top_of_the_colour_range(tmp_path, expected):
+    assert infer(LEFT, RIGHT, "--vis", tmp_path / "v.png", "--vis-max", 40).exit_code == 0
+    np.testing.assert_array_equal(read_image(tmp_path / "v.png"), colorize(expected, 40))
+    assert infer(LEFT, RIGHT, "--vis", tmp_path / "w.png").exit_code == 0
+    np.testing.assert_array_equal(read_image(tmp_path / "w.png"), colorize(expected, 355))
+
+
+def folders(tmp_path, names, broken=()):
+    for side, source in (("left", LEFT), ("right", RIGHT)):
+        (tmp_path / side).mkdir()
+        for name in names:
+            if side == "left" and name in broken:
+                (tmp_path / side / name).write_bytes(b"broken")
+            else:
+                shutil.copy(source, tmp_path / side / name)
+    return tmp_path / "left", tmp_path / "right"
+
+
+@pytest.mark.parametrize("case", ["file_name_for_folder", "name_collision", "vis_video_for_images",
+                                  "output_is_a_file", "unequal_videos", "vis_image_for_video", "bad_vis_video_suffix",
+                                  "missing_video"])
+def test_bad_many_pair_runs_are_one_line_before_any_work(tmp_path, case, small_pair):
+    left, right = folders(tmp_path, ["a.png"])
+    extra = ["-o", tmp_path / "out"]
+    if case == "file_name_for_folder":
+        extra, message = ["-o", tmp_path / "d.png"], f"{tmp_path / 'd.png'}: with many pairs, -o names a folder, not a file"
+    elif case == "name_collision":
+        shutil.copy(LEFT, left / "a.jpg"), shutil.copy(RIGHT, right / "a.jpg")
+        message = f"a.jpg, a.png in {left}: both would be written as a.* (outputs are named by file stem; rename one)"
+    elif case == "vis_video_for_images":
+        extra, message = ["--vis", tmp_path / "v.mp4"], f"{tmp_path / 'v.mp4'}: with many pairs, --vis names a folder, not a file"
+    elif case == "output_is_a_file":
+        (tmp_path / "out").write_text("x")
+        message = f"{tmp_path / 'out'}: exists and is not a folder"
+    else:
+        write_video(tmp_path / "l.avi", [small_pair[0]] * 3)
+        write_video(tmp_path / "r.avi", [small_pair[1]] * (2 if case == "unequal_videos" else 3))
+        left, right = tmp_path / "l.avi", tmp_path / "r.avi"
+        if case == "unequal_videos":
+            message = f"{left} has 3 frames but {right} has 2"
+        elif case == "vis_image_for_video":
+            extra, message = ["--vis", tmp_path / "v.png"], (
+                f"{tmp_path / 'v.png'}: with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)")
+        elif case == "bad_vis_video_suffix":
+            extra, message = ["--vis", tmp_path / "v.webm"], (
+                f"{tmp_path / 'v.webm'}: with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)")
+        else:
+            left, message = tmp_path / "nope.avi", f"{tmp_path / 'nope.avi'}: no such file"
+    before = sorted(tmp_path.rglob("*"))
+    result = infer(left, right, *extra)
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-1] == f"error: {message}", result.stderr
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_a_run_where_every_pair_fails_leaves_no_folders_and_no_video(tmp_path, small_pair):
+    left, right = folders(tmp_path, ["a.png", "b.png"], broken=("a.png", "b.png"))
+    result = infer(left, right, "-o", tmp_path / "out" / "disparity", "--vis", tmp_path / "vis")
+    assert result.exit_code == 1
+    assert "0 pairs done, 2 failed, " in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["left", "right"]
+    write_video(tmp_path / "l.avi", [np.zeros((6, 64, 3), np.uint8)])  # below the minimum: the frame fails
+    write_video(tmp_path / "r.avi", [np.zeros((6, 64, 3), np.uint8)])
+    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "--vis", tmp_path / "vis.mp4")
+    assert result.exit_code == 1
+    assert f"failed: {tmp_path / 'l.avi'} frame 0: 64x6 is below the model's minimum of 8x8" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "left", "r.avi", "right"]
+
+
+def test_a_video_writer_that_does_not_open_is_an_error_and_leaves_nothing(tmp_path, small_pair, monkeypatch):
+    from dmn_runtime import imageio
+
+    write_video(tmp_path / "l.avi", [small_pair[0]])
+    write_video(tmp_path / "r.avi", [small_pair[1]])
+
+    class ClosedWriter:
+        def __init__(self, *args):
+            pass
+
+        def isOpened(self):
+            return False
+
+        def release(self):
+            pass
+
+    monkeypatch.setattr(imageio.cv2, "VideoWriter", ClosedWriter)
+    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "--vis", tmp_path / "vis.mp4", "-o", tmp_path / "out")
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-1] == f"error: {tmp_path / 'vis.mp4'}: OpenCV cannot write .mp4 video (mp4v)"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "r.avi"]
+
+
+def test_sigterm_during_a_video_run_leaves_no_temporary_file(tmp_path, small_pair):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    write_video(tmp_path / "l.avi", [small_pair[0]] * 400)
+    write_video(tmp_path / "r.avi", [small_pair[1]] * 400)
+    process = subprocess.Popen([sys.executable, "-c", "from dmn_runtime.cli import main; main()", "l.avi", "r.avi",
+                                "--vis", "vis.mp4"], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not any(p.name.startswith(".vis.") for p in tmp_path.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)  # some frames in
+    process.send_signal(signal.SIGTERM)
+    assert process.wait(timeout=60) == 128 + signal.SIGTERM
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "r.avi"]
 
 
 def test_a_real_pair_written_as_png_and_pfm_holds_the_networks_disparity(tmp_path, golden):
