@@ -6,7 +6,7 @@ from click.testing import CliRunner
 
 from dmn_eval.cli import main
 from dmn_runtime import load_model
-from dmn_runtime.formats import write_pfm
+from dmn_runtime.formats import encode_kitti_png, write_pfm
 from dmn_runtime.imageio import write_image
 from ..synthetic import render_stereo_pair
 
@@ -42,15 +42,183 @@ def test_middlebury_metrics_equal_an_independent_computation_and_sgbm_has_a_row(
                 **{f"bad{n}": 100 * (error > n).mean() for n in (1, 2, 3)}}
     for key, value in expected.items():
         assert rows[0][key] == pytest.approx(value, rel=0.01), key
-    assert all(rows[1][key] >= 0 for key in expected) and rows[1]["hz"] > 0
+    sgbm = sgbm_reference(left, right, truth, 70)
+    assert (rows[1]["epe"], rows[1]["bad3"]) == (pytest.approx(sgbm["epe"], rel=1e-6), pytest.approx(sgbm["bad3"]))
     assert "driving" in result.stdout and "sgbm" in result.stdout
     assert "paper (Table II): no column for this dataset" in result.stdout
 
 
-def test_max_images_and_a_missing_root(tmp_path, middlebury):
-    root = middlebury[0]
-    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--max-images", "1",
-                                       "--model", "kitti2015"])
+def test_max_images_scores_the_first_scenes_only(tmp_path):
+    root = tmp_path / "data"
+    for name in ("A", "B", "C"):
+        scene(root, name)
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--max-images", "2",
+                                       "--model", "kitti2015", "--json", str(tmp_path / "e.json")])
     assert result.exit_code == 0, result.output
+    row = strict_json(tmp_path / "e.json")["results"][0]
+    assert (row["images"], [image["name"] for image in row["per_image"]]) == (2, ["A", "B"])
+
+
+def test_a_missing_root(tmp_path):
     missing = CliRunner().invoke(main, ["--format", "kitti2015", "--root", str(tmp_path / "nope")])
     assert (missing.exit_code, missing.stderr) == (1, f"error: {tmp_path / 'nope'}: no such dataset folder\n")
+
+
+def strict_json(path):
+    """Parse as strict JSON: NaN or Infinity in the file is an error."""
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+def scene(root, name, truth=None, calib=None):
+    folder = root / name
+    folder.mkdir(parents=True)
+    left, right, disparity = render_stereo_pair(64, 32, seed=1)
+    write_image(folder / "im0.png", left), write_image(folder / "im1.png", right)
+    if truth is None:
+        write_pfm(folder / "disp0.pfm", disparity)
+    else:
+        (folder / "disp0.pfm").write_bytes(truth)
+    if calib is not None:
+        (folder / "calib.txt").write_text(calib)
+    return folder
+
+
+def test_every_failure_is_named_on_stderr_with_its_reason_and_the_json_is_strict(tmp_path):
+    root = tmp_path / "data"
+    scene(root, "A-good")
+    broken = scene(root, "B-header", truth=b"Pf\nfoo\n-1.0\n")
+    truncated = scene(root, "C-truncated", truth=b"Pf\n64 32\n-1.0\n" + b"\0" * 100)
+    small = scene(root, "D-small", truth=b"Pf\n16 8\n-1.0\n" + b"\0" * 16 * 8 * 4)
+    huge = scene(root, "E-huge", truth=b"Pf\n100000 100000\n-1.0\n" + b"\0" * 64)
+    unreadable = scene(root, "F-im1")
+    (unreadable / "im1.png").write_bytes(b"not a png")
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--model", "kitti2015",
+                                       "--json", str(tmp_path / "e.json")])
+    assert result.exit_code == 1
+    assert result.stderr.splitlines() == [
+        f"failed: kitti2015: B-header: {broken / 'disp0.pfm'}: bad PFM size line",
+        f"failed: kitti2015: C-truncated: {truncated / 'disp0.pfm'}: truncated PFM (25 of 2048 values for 64x32)",
+        f"failed: kitti2015: D-small: {small / 'disp0.pfm'}: ground truth is 16x8 but {small / 'im0.png'} is 64x32",
+        f"failed: kitti2015: E-huge: {huge / 'disp0.pfm'}: truncated PFM (16 of 10000000000 values for 100000x100000)",
+        f"failed: kitti2015: F-im1: {unreadable / 'im1.png'}: not a readable image (unknown format or truncated)"]
+    report = strict_json(tmp_path / "e.json")
+    assert report["results"][0]["images"] == 1 and len(report["results"][0]["failures"]) == 5
+
+
+def test_a_row_without_any_scored_image_prints_dashes_and_writes_null(tmp_path):
+    root = tmp_path / "data"
+    scene(root, "B-header", truth=b"Pf\nfoo\n-1.0\n")
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--model", "kitti2015",
+                                       "--json", str(tmp_path / "e.json")])
+    assert result.exit_code == 1
+    assert result.stdout.splitlines()[1].split() == ["kitti2015", "middlebury", "0", "-", "-", "-", "-", "-", "-"]
+    row = strict_json(tmp_path / "e.json")["results"][0]
+    assert (row["epe"], row["d1"], row["hz"], row["image_averaged"]["epe"]) == (None, None, None, None)
+
+
+def test_list_files_with_broken_npy_truth_are_reported_per_line(tmp_path):
+    left, right, disparity = render_stereo_pair(64, 32, seed=1)
+    write_image(tmp_path / "l.png", left), write_image(tmp_path / "r.png", right)
+    np.save(tmp_path / "good.npy", disparity)
+    (tmp_path / "empty.npy").write_bytes(b"")
+    np.save(tmp_path / "text.npy", np.array([["a", "b"], ["c", "d"]]))
+    np.save(tmp_path / "flat.npy", np.zeros(5, np.float32))
+    (tmp_path / "pairs.txt").write_text("l.png r.png good.npy\nl.png r.png empty.npy\nl.png r.png text.npy\n"
+                                        "l.png r.png flat.npy\n")
+    result = CliRunner().invoke(main, ["--format", "list", "--root", str(tmp_path / "pairs.txt"),
+                                       "--model", "kitti2015"])
+    assert result.exit_code == 1
+    assert result.stderr.splitlines() == [
+        f"failed: kitti2015: l: {tmp_path / 'empty.npy'}: not a readable .npy file (No data left in file)",
+        f"failed: kitti2015: l: {tmp_path / 'text.npy'}: expected numbers, got <U1 values",
+        f"failed: kitti2015: l: {tmp_path / 'flat.npy'}: expected an H x W array, got shape (5,)"]
+    assert result.stdout.splitlines()[1].split()[:3] == ["kitti2015", "list", "1"]
+
+
+@pytest.mark.parametrize("case", ["binary_list", "noc_without_masks", "missing_list", "unwritable_json"])
+def test_run_level_mistakes_are_one_line(tmp_path, case, middlebury):
+    root = middlebury[0]
+    args = ["--format", "middlebury", "--root", str(root)]
+    if case == "binary_list":
+        (tmp_path / "pairs.txt").write_bytes(b"\x00\xff\xfe binary")
+        args, message = ["--format", "list", "--root", str(tmp_path / "pairs.txt")], (
+            f"{tmp_path / 'pairs.txt'}: not a text list file (expected 'left right truth' lines)")
+    elif case == "noc_without_masks":
+        args, message = args + ["--noc"], ("--noc: the middlebury layout has no non-occluded masks "
+                                           "(those that do: kitti2015, sintel, middeval3)")
+    elif case == "missing_list":
+        args, message = ["--format", "list", "--root", str(tmp_path / "nope.txt")], f"{tmp_path / 'nope.txt'}: no such list file"
+    else:
+        args, message = args + ["--json", str(tmp_path / "no" / "e.json")], (
+            f"{tmp_path / 'no' / 'e.json'}: cannot write (No such file or directory)")
+    result = CliRunner().invoke(main, args)
+    assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
+
+
+def test_kitti_crop_on_a_small_image_names_each_image(middlebury):
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(middlebury[0]), "--kitti-crop",
+                                       "--model", "kitti2015"])
+    assert result.exit_code == 1
+    assert result.stderr == "failed: kitti2015: Synthetic-perfect: 320x192 is smaller than the 1224x200 KITTI crop\n"
+
+
+def sgbm_reference(left, right, truth, ndisp):
+    from dmn_bench.baselines import sgbm_disparity, sgbm_matcher, sgbm_range
+
+    prediction = sgbm_disparity(sgbm_matcher(3, sgbm_range(ndisp, left.shape[1])), left, right)
+    valid = np.isfinite(truth)
+    error = np.abs(np.nan_to_num(prediction, nan=0.0) - truth)[valid]
+    return {"epe": error.mean(), "bad3": 100 * ((error > 3) | np.isnan(prediction[valid])).mean()}
+
+
+@pytest.mark.parametrize("calib", ["cam0=[300 0 160; 0 300 96; 0 0 1]\ncam1=[300 0 160; 0 300 96; 0 0 1]\n"
+                                   "baseline=100\nndisp=70\n", "ndisp=70\n"])
+def test_the_sgbm_row_equals_an_independent_run_with_the_calibrations_ndisp(tmp_path, middlebury, calib):
+    _, left, right, truth = middlebury
+    root = tmp_path / "data"
+    folder = root / "Synthetic-perfect"
+    folder.mkdir(parents=True)
+    write_image(folder / "im0.png", left), write_image(folder / "im1.png", right)
+    write_pfm(folder / "disp0.pfm", truth)
+    (folder / "calib.txt").write_text(calib)
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--model", "kitti2015",
+                                       "--baseline", "sgbm", "--json", str(tmp_path / "e.json")])
+    assert result.exit_code == 0, result.output
+    row = strict_json(tmp_path / "e.json")["results"][1]
+    expected = sgbm_reference(left, right, truth, 70)
+    assert (row["model"], row["images"]) == ("sgbm", 1)
+    assert row["epe"] == pytest.approx(expected["epe"], rel=1e-6)
+    assert row["bad3"] == pytest.approx(expected["bad3"], rel=1e-6)
+
+
+def test_a_bad_ndisp_fails_the_sgbm_row_only_and_says_why(tmp_path, middlebury):
+    _, left, right, truth = middlebury
+    folder = tmp_path / "data" / "S"
+    folder.mkdir(parents=True)
+    write_image(folder / "im0.png", left), write_image(folder / "im1.png", right)
+    write_pfm(folder / "disp0.pfm", truth)
+    (folder / "calib.txt").write_text("ndisp=lots\n")
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(tmp_path / "data"),
+                                       "--model", "kitti2015", "--baseline", "sgbm"])
+    assert result.exit_code == 1
+    assert result.stderr == f"failed: sgbm: S: {folder / 'calib.txt'}: ndisp='lots' is not a number\n"
+
+
+def test_the_papers_table_ii_rows_are_printed_beside_the_measured_ones(tmp_path):
+    root = tmp_path / "data"
+    left, right, disparity = render_stereo_pair(64, 32, seed=1)
+    for side, image in (("image_2", left), ("image_3", right)):
+        (root / "training" / side).mkdir(parents=True)
+        write_image(root / "training" / side / "000000_10.png", image)
+    for kind in ("disp_occ_0", "disp_noc_0"):
+        (root / "training" / kind).mkdir(parents=True)
+        write_image(root / "training" / kind / "000000_10.png", encode_kitti_png(disparity))
+    result = CliRunner().invoke(main, ["--format", "kitti2015", "--root", str(root), "--model", "kitti2015"])
+    assert result.exit_code == 0, result.output
+    lines = [line.split() for line in result.stdout.splitlines()]
+    assert lines[2:6] == [["paper", "DenseMapNet", "kitti2015", "-", "2.520", "-", "-", "-", "-", "-"],
+                          ["paper", "DispNet", "kitti2015", "-", "2.190", "-", "-", "-", "-", "-"],
+                          ["paper", "SGM", "kitti2015", "-", "7.210", "-", "-", "-", "-", "-"],
+                          ["paper", "MC-CNN-fast", "kitti2015", "-", "-", "-", "-", "-", "-", "-"]]
