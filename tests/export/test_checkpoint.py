@@ -3,8 +3,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from dmn_export.checkpoint import (FORMAT_VERSION, METADATA_KEYS, load_checkpoint, load_weights, metadata_for_keras,
-                                   save_checkpoint)
+from dmn_export.checkpoint import load_checkpoint, load_weights, metadata_for_keras, save_checkpoint
+from dmn_export.onnx_export import metadata_props
+from dmn_runtime.contract import FORMAT_VERSION, REQUIRED, ModelMetadata
 from dmn_export.errors import CheckpointError
 from dmn_export.model import DenseMapNet
 from dmn_export.published import PUBLISHED
@@ -37,7 +38,8 @@ def test_save_and_load_round_trip_weights_and_metadata(tmp_path):
 def test_metadata_missing_a_key_is_refused_on_save(tmp_path):
     incomplete = metadata()
     del incomplete["max_disparity"], incomplete["source_sha256"]
-    with pytest.raises(CheckpointError, match="m.pt: metadata lacks max_disparity, source_sha256$"):
+    with pytest.raises(CheckpointError, match="m.pt: not a DenseMapNet model: metadata lacks max_disparity, "
+                                              "source_sha256$"):
         save_checkpoint(DenseMapNet(3), incomplete, tmp_path / "m.pt")
     assert list(tmp_path.iterdir()) == []
 
@@ -56,10 +58,25 @@ def test_a_corrupt_file_is_refused(tmp_path):
 
 
 def test_a_newer_format_version_is_refused(tmp_path):
-    model = DenseMapNet(3)
-    save_checkpoint(model, metadata(format_version=99), tmp_path / "m.pt")
-    with pytest.raises(CheckpointError, match="checkpoint format version 99, this dmn_export reads 1$"):
+    from dmn_export.checkpoint import FORMAT
+
+    torch.save({"format": FORMAT, "metadata": metadata(format_version=99), "state_dict": DenseMapNet(3).state_dict()},
+               tmp_path / "m.pt")
+    with pytest.raises(CheckpointError) as error:
         load_checkpoint(tmp_path / "m.pt")
+    assert str(error.value) == f"{tmp_path / 'm.pt'}: metadata: format version 99 is not supported (this reads 1)"
+
+
+def test_training_provenance_travels_from_the_pt_into_the_onnx_properties(tmp_path):
+    """dmn-train's keys: optional, kept by save/load, written into metadata_props, read by the runtime."""
+    provenance = {"training_config": '{"steps": 200, "lr": 0.001}', "training_steps": 200, "init_sha256": ""}
+    save_checkpoint(DenseMapNet(3), metadata(**provenance), tmp_path / "m.pt")
+    _, meta = load_checkpoint(tmp_path / "m.pt")
+    assert meta == metadata(**provenance)
+    properties = metadata_props(meta, "fast")
+    runtime = ModelMetadata.from_properties(properties, "m.onnx")
+    assert (runtime.training_config, runtime.training_steps, runtime.init_sha256, runtime.graph) == (
+        '{"steps": 200, "lr": 0.001}', 200, "", "fast")
 
 
 def test_an_unpublished_h5_needs_max_disparity_and_training_set(tmp_path):
@@ -70,7 +87,7 @@ def test_an_unpublished_h5_needs_max_disparity_and_training_set(tmp_path):
     _, meta = load_weights(tmp_path / "mine.h5", max_disparity=128, trained_on="my rig")
     assert (meta["name"], meta["max_disparity"], meta["trained_on"], meta["max_disparity_source"]) == (
         "mine", 128.0, "my rig", "given at conversion")
-    assert set(meta) == set(METADATA_KEYS)
+    assert set(meta) == set(REQUIRED)
 
 
 @pytest.mark.parametrize("stem", sorted(PUBLISHED_NAMES))

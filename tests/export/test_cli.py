@@ -72,3 +72,72 @@ def test_dmn_export_of_each_published_h5_reproduces_the_original_network(tmp_pat
                                                "right": to_input(golden[f"{stem}_right"])})
     np.testing.assert_allclose(disparity[0, 0] / float(props["max_disparity"]), golden[f"{stem}_output"],
                                rtol=0, atol=1e-4)
+
+
+def test_dmn_convert_accepts_an_upper_case_suffix(tmp_path):
+    write_keras_h5(random_state(1), tmp_path / "MINE.H5")
+    result = CliRunner().invoke(convert_command, [str(tmp_path / "MINE.H5"), str(tmp_path / "mine.pt"),
+                                                  "--max-disparity", "100", "--trained-on", "rig"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "mine.pt").is_file()
+
+
+def nan_checkpoint(tmp_path):
+    import torch
+
+    from dmn_export.checkpoint import FORMAT, load_checkpoint
+
+    model, metadata = load_checkpoint(BUNDLED_PT / "kitti2015.pt")
+    state = model.state_dict()
+    state["refine.weight"][0, 0, 0, 0] = float("nan")
+    torch.save({"format": FORMAT, "metadata": metadata, "state_dict": state}, tmp_path / "nan.pt")
+    return tmp_path / "nan.pt"
+
+
+@pytest.mark.parametrize("command, case, message", [
+    ("convert", "output_suffix", "{tmp}/o.txt: checkpoint output must end in .pt"),
+    ("convert", "max_disparity_inf", None),
+    ("convert", "max_disparity_nan", None),
+    ("convert", "nan_weights", "{tmp}/w.h5: conv2d_17/kernel holds NaN or inf values"),
+    ("convert", "unwritable", "{tmp}/no/o.pt: cannot write (No such file or directory)"),
+    ("export", "output_suffix", "{tmp}/o.txt: ONNX output must end in .onnx"),
+    ("export", "max_disparity_nan", None),
+    ("export", "nan_weights", "{tmp}/nan.pt: refine.weight holds NaN or inf values"),
+])
+def test_bad_export_inputs_fail_before_any_work_and_leave_no_file(tmp_path, command, case, message):
+    import math
+
+    state = random_state(3)
+    if case == "nan_weights" and command == "convert":
+        state["refine.weight"][0, 0, 0, 0] = math.nan
+    write_keras_h5(state, tmp_path / "w.h5")
+    weights = nan_checkpoint(tmp_path) if (case, command) == ("nan_weights", "export") else (
+        tmp_path / "w.h5" if command == "convert" else BUNDLED_PT / "kitti2015.pt")
+    output = {"output_suffix": tmp_path / "o.txt", "unwritable": tmp_path / "no" / "o.pt"}.get(
+        case, tmp_path / ("o.pt" if command == "convert" else "o.onnx"))
+    extra = {"max_disparity_inf": ["--max-disparity", "inf"], "max_disparity_nan": ["--max-disparity", "nan"]}.get(
+        case, ["--max-disparity", "64"] if command == "convert" else [])
+    before = sorted(tmp_path.rglob("*"))
+    result = CliRunner().invoke(convert_command if command == "convert" else export_command,
+                                [str(weights), str(output), *extra, "--trained-on", "rig"])
+    if message is None:  # a usage error from the option itself
+        value = extra[1]
+        assert result.exit_code == 2
+        assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '--max-disparity': {value} is not a finite number."
+    else:
+        assert (result.exit_code, result.stderr) == (1, f"error: {message.format(tmp=tmp_path)}\n")
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_save_checkpoint_refuses_an_infinite_max_disparity(tmp_path):
+    from dmn_export.checkpoint import metadata_for_keras, save_checkpoint
+    from dmn_export.errors import CheckpointError
+    from dmn_export.keras_import import load_keras_checkpoint
+
+    write_keras_h5(random_state(3), tmp_path / "w.h5")
+    model = load_keras_checkpoint(tmp_path / "w.h5")
+    metadata = metadata_for_keras(tmp_path / "w.h5", 3, max_disparity=float("inf"), trained_on="rig")
+    with pytest.raises(CheckpointError) as error:
+        save_checkpoint(model, metadata, tmp_path / "w.pt")
+    assert str(error.value) == f"{tmp_path / 'w.pt'}: metadata: max_disparity must be a finite number > 0, got inf"
+    assert not (tmp_path / "w.pt").exists()

@@ -7,7 +7,7 @@ from dmn_export.keras_import import convert_keras_weights, keras_layer_map, load
 from dmn_export.model import DenseMapNet
 
 from ..conftest import PUBLISHED_NAMES
-from .keras_h5 import write_keras_h5
+from .keras_h5 import KERAS_LAYERS, write_keras_h5
 
 
 def random_state(in_channels: int) -> dict[str, torch.Tensor]:
@@ -20,6 +20,10 @@ def random_state(in_channels: int) -> dict[str, torch.Tensor]:
         elif value.dtype.is_floating_point:
             state[key] = torch.randn_like(value) * 0.2
     return state
+
+
+def test_layer_map_is_the_hand_written_one():
+    assert {layer.keras_layer: (layer.torch_prefix, layer.kind) for layer in keras_layer_map()} == KERAS_LAYERS
 
 
 def test_layer_map_covers_every_parameter_once():
@@ -93,6 +97,27 @@ def test_an_hdf5_file_that_is_not_keras_is_refused(tmp_path):
         handle.create_dataset("x", data=np.zeros(3))
     with pytest.raises(CheckpointError, match=r"w.h5: not a Keras weights file \(no 'layer_names' attribute\)$"):
         read_keras_h5(tmp_path / "w.h5")
+
+
+@pytest.mark.parametrize("case, message", [
+    ("dangling_weight", "{path}: layer conv2d_5: weight conv2d_5/kernel:0 is listed but missing"),
+    ("scalar_layer_names", "{path}: 'layer_names' is not a list of names"),
+    ("number_layer_names", "{path}: 'layer_names' is not a list of names"),
+    ("nan_weight", "{path}: conv2d_9/kernel holds NaN or inf values"),
+    ("inf_weight", "{path}: batch_normalization_3/moving_variance holds NaN or inf values"),
+])
+def test_a_broken_keras_file_is_one_typed_error(tmp_path, case, message):
+    state = random_state(3)
+    path = tmp_path / "w.h5"
+    if case == "nan_weight":
+        state["dense_blocks.0.conv.weight"][0, 0, 0, 0] = float("nan")
+    if case == "inf_weight":
+        state["dense_blocks.0.bn_mid.running_var"][3] = float("inf")
+    write_keras_h5(state, path, dangling_weight="conv2d_5" if case == "dangling_weight" else None,
+                   layer_names={"scalar_layer_names": b"conv2d_1", "number_layer_names": [1, 2]}.get(case))
+    with pytest.raises(CheckpointError) as error:
+        load_keras_checkpoint(path)
+    assert str(error.value) == message.format(path=path)
 
 
 def read_layers_of(state):
