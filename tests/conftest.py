@@ -1,6 +1,8 @@
-"""Shared fixtures. Tests that need ../shared (the published checkpoints) skip cleanly without it."""
+"""Shared fixtures. Tests that need ../shared (the published checkpoints) skip cleanly without it, except where
+DMN_REQUIRE_SHARED=1 (CI sets it): there a missing ../shared fails them, so exactness is always checked."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -12,11 +14,17 @@ PUBLISHED_NAMES = {"driving": "driving", "flying": "flying", "monkaa": "monkaa",
                    "kitti2015": "kitti2015"}
 
 
+def _missing(what: str) -> None:
+    if os.environ.get("DMN_REQUIRE_SHARED") == "1":
+        pytest.fail(f"{what} is not here, and DMN_REQUIRE_SHARED=1 says it must be")
+    pytest.skip(f"{what} is not here")
+
+
 @pytest.fixture(scope="session")
 def shared_weights() -> Path:
     weights = SHARED / "weights"
     if not (weights / "driving.densemapnet.weights.h5").is_file():
-        pytest.skip("../shared/weights is not here")
+        _missing("../shared/weights")
     return weights
 
 
@@ -24,7 +32,7 @@ def shared_weights() -> Path:
 def golden() -> dict[str, np.ndarray]:
     path = SHARED / "reference" / "keras_golden.npz"
     if not path.is_file():
-        pytest.skip("../shared/reference/keras_golden.npz is not here")
+        _missing("../shared/reference/keras_golden.npz")
     with np.load(path) as data:
         return {key: data[key] for key in data.files}
 

@@ -86,3 +86,12 @@ def test_the_bundled_models_carry_the_schema_and_no_training_provenance(name):
     meta = ModelMetadata.from_properties(properties, name)
     assert set(EXPECTED_REQUIRED) <= set(properties)
     assert dataclasses.replace(meta, graph=None).training_steps is None and meta.graph == "fast"
+
+
+@pytest.mark.parametrize("name", ["driving", "flying", "monkaa", "sintel", "kitti2015"])
+def test_the_bundled_models_are_written_at_the_contracts_ir_version_and_opset(name):
+    from dmn_runtime.contract import ONNX_IR_VERSION, ONNX_OPSET
+
+    proto = onnx.load(bundled_model_path(name))
+    assert (proto.ir_version, [(o.domain, o.version) for o in proto.opset_import]) == (
+        ONNX_IR_VERSION, [("", ONNX_OPSET)])
