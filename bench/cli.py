@@ -1,7 +1,6 @@
 """``dmn-bench``: throughput and latency per resolution, against the paper's claims, with optional baselines."""
 from __future__ import annotations
 
-import importlib.util
 import os
 import sys
 import tempfile
@@ -56,10 +55,12 @@ def main(resolutions, preset, model, provider, batches, threads, warmup, iters, 
     if profile_dir is not None:
         check_writable_folder(profile_dir)
     if {"naive", "torch"} & set(compare):
-        missing = [name for name in ("torch", "onnx") if importlib.util.find_spec(name) is None]
-        if missing:
-            raise InputError(f"--compare naive and torch need {' and '.join(missing)}, from the export extra "
-                             "(pip install '.[export]')")
+        try:
+            import onnx  # noqa: F401
+            import torch  # noqa: F401
+        except ImportError as error:
+            raise InputError(f"--compare naive and torch need {error.name}, from the export extra "
+                             "(pip install '.[export]')") from None
     report = run_all(runs, provider, batches or (1,), threads, warmup, iters, seconds, compare, not no_peak)
     if profile_dir:
         report["notes"] += profile_all(runs, provider, threads, profile_dir)

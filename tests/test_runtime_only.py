@@ -1,0 +1,58 @@
+"""A runtime-only install (``pip install .``, no extras) runs dmn-infer, dmn-bench and dmn-eval: each command
+runs here in a process where torch, onnx, onnxscript and h5py (the export extra) cannot be imported."""
+import subprocess
+import sys
+
+import pytest
+
+from dmn_runtime.formats import write_pfm
+from dmn_runtime.imageio import write_image
+
+from .runtime.conftest import SAMPLES
+from .synthetic import render_stereo_pair
+
+EXPORT_EXTRA = ("torch", "onnx", "onnxscript", "h5py")
+
+
+def run_without_export_extra(module: str, *args) -> subprocess.CompletedProcess:
+    code = (f"import sys\nfor name in {EXPORT_EXTRA!r}:\n    sys.modules[name] = None\n"
+            f"from {module} import main\nsys.argv = ['command', *sys.argv[1:]]\nmain()")
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True)
+
+
+def test_dmn_infer_runs(tmp_path):
+    result = run_without_export_extra("dmn_runtime.cli", SAMPLES / "left.png", SAMPLES / "right.png",
+                                      "-o", tmp_path / "d.pfm", "--model", "kitti2015")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "d.pfm").is_file()
+
+
+def test_dmn_bench_runs_with_flops_and_refuses_only_the_torch_rows(tmp_path):
+    result = run_without_export_extra("dmn_bench.cli", "--res", "64x32", "--iters", "1", "--warmup", "0",
+                                      "--no-peak", "--compare", "sgbm")
+    assert result.returncode == 0, result.stderr
+    row = result.stdout.splitlines()[1].split()
+    assert row[:3] == ["64x32", "dmn", "driving"] and row[11] != "-"  # GFLOP counted
+    refused = run_without_export_extra("dmn_bench.cli", "--res", "64x32", "--compare", "naive")
+    assert (refused.returncode, refused.stderr) == (
+        1, "error: --compare naive and torch need onnx, from the export extra (pip install '.[export]')\n")
+
+
+def test_dmn_eval_runs(tmp_path):
+    scene = tmp_path / "data" / "S"
+    scene.mkdir(parents=True)
+    left, right, truth = render_stereo_pair(64, 32, seed=2)
+    write_image(scene / "im0.png", left), write_image(scene / "im1.png", right)
+    write_pfm(scene / "disp0.pfm", truth)
+    result = run_without_export_extra("dmn_eval.cli", "--format", "middlebury", "--root", tmp_path / "data",
+                                      "--model", "kitti2015", "--baseline", "sgbm")
+    assert result.returncode == 0, result.stderr
+    assert [line.split()[:3] for line in result.stdout.splitlines()[1:3]] == [
+        ["kitti2015", "middlebury", "1"], ["sgbm", "middlebury", "1"]]
+
+
+@pytest.mark.parametrize("module", ["dmn_runtime", "dmn_runtime.cli", "dmn_bench.cli", "dmn_bench.flops",
+                                    "dmn_eval.cli", "dmn_eval.datasets", "dmn_eval.evaluate"])
+def test_runtime_modules_import_without_the_export_extra(module):
+    code = f"import sys\nfor name in {EXPORT_EXTRA!r}:\n    sys.modules[name] = None\nimport {module}"
+    subprocess.run([sys.executable, "-c", code], check=True)
