@@ -11,6 +11,8 @@ from pathlib import Path
 
 import click
 
+from dmn_runtime.commands import reports_errors
+
 from .harness import Budget, make_row, time_calls
 
 DTYPES = ("float32", "float16", "bfloat16")
@@ -57,6 +59,7 @@ def torch_rows(runs: list[tuple[str, str]], device: str, dtypes: tuple[str, ...]
 @click.option("--warmup", type=click.IntRange(min=0), default=10, show_default=True)
 @click.option("--iters", type=click.IntRange(min=1), default=100, show_default=True)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
+@reports_errors
 def main(resolutions, model, device, dtypes, warmup, iters, json_path):
     import torch
 

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import click
 
+from dmn_runtime.commands import reports_errors
+
 from .checkpoint import load_checkpoint, metadata_for_keras, save_checkpoint
 from .keras_import import load_keras_checkpoint
 from .onnx_export import export_onnx
@@ -23,6 +25,7 @@ ONNX_DIR = Path(__file__).resolve().parent.parent / "dmn_runtime" / "models"
 
 @click.command()
 @click.argument("weights_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@reports_errors
 def main(weights_dir: Path) -> None:
     """Convert every published checkpoint in WEIGHTS_DIR to .pt, then export each .pt to .onnx."""
     PT_DIR.mkdir(exist_ok=True)
