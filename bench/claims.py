@@ -3,6 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dmn_runtime.contract import MIN_SIZE
+from dmn_runtime.errors import InputError
+
 
 @dataclass(frozen=True)
 class Preset:
@@ -30,9 +33,9 @@ def parse_resolution(text: str) -> tuple[int, int]:
     try:
         width, height = (int(part) for part in text.lower().split("x"))
     except ValueError:
-        raise ValueError(f"resolution must be WIDTHxHEIGHT, got {text!r}") from None
-    if width < 8 or height < 8:
-        raise ValueError(f"resolution {text} is below the model's minimum of 8x8")
+        raise InputError(f"resolution must be WIDTHxHEIGHT, got {text!r}") from None
+    if width < MIN_SIZE or height < MIN_SIZE:
+        raise InputError(f"resolution {text} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")
     return width, height
 
 

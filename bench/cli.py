@@ -45,10 +45,7 @@ def main(resolutions, preset, model, provider, batches, threads, warmup, iters, 
 
     from .report import format_table, plan, write_csv, write_json
 
-    try:
-        runs = plan(resolutions, preset, model)
-    except ValueError as error:
-        raise InputError(str(error)) from None
+    runs = plan(resolutions, preset, model)
     for path in (json_path, csv_path):
         if path is not None:
             check_writable_file(path)

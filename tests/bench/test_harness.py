@@ -6,6 +6,7 @@ import pytest
 from click.testing import CliRunner
 
 from dmn_bench.claims import PRESETS, claim_for, parse_resolution
+from dmn_runtime.errors import InputError
 from dmn_bench.cli import main
 from dmn_bench.report import format_table, plan
 from dmn_bench.flops import graph_macs
@@ -43,7 +44,7 @@ def test_the_papers_claims(resolution, hz, model):
 @pytest.mark.parametrize("text, message", [("1024", "WIDTHxHEIGHT"), ("axb", "WIDTHxHEIGHT"),
                                            ("4x100", "below the model's minimum")])
 def test_bad_resolutions_are_refused(text, message):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(InputError, match=message):
         parse_resolution(text)
 
 
@@ -121,3 +122,32 @@ def test_profile_writes_the_trace_and_names_the_slowest_nodes(tmp_path):
     trace = tmp_path / "prof" / "driving-48x32.json"
     assert trace.is_file()
     assert f"profile 48x32 -> {trace}; slowest nodes per run: " in result.stdout
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--seconds", "inf"], "Error: Invalid value for '--seconds': inf is not a finite number."),
+    (["--seconds", "nan"], "Error: Invalid value for '--seconds': nan is not a finite number."),
+    (["--seconds", "1e9"], "Error: Invalid value for '--seconds': 1e9 must be <= 3600."),
+    (["--threads", "5000"], "Error: Invalid value for '--threads': 5000 is not in the range 1<=x<=256."),
+    (["--batch", "0"], "Error: Invalid value for '--batch': 0 is not in the range 1<=x<=256."),
+    (["--provider", "rocm"], "Error: Invalid value for '--provider': 'rocm' is not one of 'auto', 'cpu', 'cuda', "
+                             "'tensorrt'."),
+])
+def test_dmn_bench_refuses_bad_numbers_before_timing(args, line):
+    result = CliRunner().invoke(main, ["--res", "64x32", *args])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, line)
+
+
+@pytest.mark.parametrize("option", ["--json", "--csv"])
+def test_dmn_bench_checks_its_outputs_before_timing(tmp_path, option):
+    out = tmp_path / "no" / "b.json"
+    result = CliRunner().invoke(main, ["--res", "64x32", "--iters", "1", option, str(out)])
+    assert (result.exit_code, result.stderr, result.stdout) == (
+        1, f"error: {out}: cannot write (No such file or directory)\n", "")
+
+
+def test_dmn_bench_json_is_strict_with_nulls(tmp_path):
+    from dmn_bench.report import write_json
+
+    write_json(tmp_path / "r.json", {"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf")}})
+    assert json.loads((tmp_path / "r.json").read_text()) == {"a": None, "b": [1.0, None], "c": {"d": None}}
