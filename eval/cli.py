@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.commands import POSITIVE, FiniteFloat, progress, reports_errors
+from dmn_runtime.commands import FiniteFloat, progress, reports_errors
 from dmn_runtime.contract import DEFAULT_MODEL
 from dmn_runtime.providers import MAX_THREADS, PROVIDER_CHOICES
 

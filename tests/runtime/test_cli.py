@@ -13,6 +13,7 @@ from dmn_runtime.formats import colorize, read_disparity, read_pfm
 from dmn_runtime.imageio import read_image, video_frames
 
 from dmn_runtime.model import bundled_model_path
+from dmn_runtime.session import available_providers
 
 from .conftest import SAMPLES
 
@@ -39,6 +40,18 @@ def test_png_holds_the_disparity_within_a_256th_below_saturation(tmp_path, expec
     assert np.abs(decoded - expected)[below & valid].max() <= 1 / 256
     np.testing.assert_array_equal(decoded[~below], 65535 / 256)
     assert ("saturated in the 16-bit PNG" in result.stderr) == bool((~below).any())
+
+
+@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+@pytest.mark.parametrize("provider", ["auto", "cpu"])
+def test_the_provider_that_runs_is_reported_without_a_note_on_a_cpu_build(tmp_path, provider):
+    result = infer(LEFT, RIGHT, "-o", tmp_path / "d.pfm", "--provider", provider, "--model", "sintel")
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[:2] == [
+        "model sintel (MPI Sintel), max disparity 255 px, provider cpu",
+        "note: the stored max disparity is uncertain (assumed: the paper does not state it; the training "
+        "disparities were stored as 8-bit grayscale, so 255 is the largest value the normalisation can have "
+        "used); --max-disparity overrides it"]
 
 
 def test_pfm_is_exact_to_float32(tmp_path, expected):
@@ -291,7 +304,8 @@ def test_folders_are_paired_by_name_and_a_bad_pair_is_reported_and_skipped(tmp_p
     np.testing.assert_array_equal(read_pfm(tmp_path / "out" / "b.pfm"), expected)
     assert f"failed: {tmp_path / 'left' / 'c.png'}: not a readable image" in result.stderr
     assert "failed: only_left.png: no partner on the other side" in result.stderr
-    assert "2 pairs done, 2 failed, " in result.stderr
+    assert "2 pairs done, 2 failed, " in result.stderr and result.stderr.rstrip().endswith(" pairs/s on cpu")
+    assert not [line for line in result.stderr.splitlines() if line.strip() == "pairs"]  # no bar off a terminal
 
 
 def test_a_folder_paired_with_a_missing_folder_is_one_line(tmp_path):
