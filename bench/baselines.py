@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -66,8 +67,8 @@ def export_naive(name: str, out_path: Path) -> Path:
     return out_path
 
 
-def torch_eager(name: str, threads: int | None):
-    """(callable(left, right) on float32 [N, C, H, W] arrays, in_channels) for PyTorch eager, same weights."""
+def torch_eager(name: str, threads: int | None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """PyTorch eager with the bundled weights: float32 [N, C, H, W] pair in [0, 1] -> float32 [N, 1, H, W] px."""
     import torch
 
     from dmn_export.checkpoint import load_checkpoint
