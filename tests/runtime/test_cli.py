@@ -468,6 +468,34 @@ def test_a_video_writer_that_does_not_open_is_an_error_and_leaves_nothing(tmp_pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "r.avi"]
 
 
+def test_a_video_that_does_not_read_back_is_an_error_and_leaves_nothing(tmp_path, small_pair, monkeypatch):
+    """A full disk: VideoWriter opens and takes every frame without a word, and the file holds nothing."""
+    from dmn_runtime import imageio
+
+    write_video(tmp_path / "l.avi", [small_pair[0]] * 2)
+    write_video(tmp_path / "r.avi", [small_pair[1]] * 2)
+
+    class SilentWriter:
+        def __init__(self, *args):
+            pass
+
+        def isOpened(self):
+            return True
+
+        def write(self, frame):
+            pass
+
+        def release(self):
+            pass
+
+    monkeypatch.setattr(imageio.cv2, "VideoWriter", SilentWriter)
+    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "--vis", tmp_path / "vis.mp4")
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-1] == (f"error: {tmp_path / 'vis.mp4'}: the video did not write (2 frames given, "
+                                              "none readable; disk full?)")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "r.avi"]
+
+
 def test_sigterm_during_a_video_run_leaves_no_temporary_file(tmp_path, small_pair):
     import signal
     import subprocess
