@@ -14,6 +14,7 @@ import numpy as np
 
 from .errors import InputError, OutputError
 from .fileio import atomic_output
+from .imageio import decode_file
 
 KITTI_SCALE = 256.0  # KITTI stores round(disparity * 256) in uint16, 0 = invalid
 DEPTH_PNG_SCALE = 1000.0  # depth PNG: uint16 millimetres, 0 = invalid
@@ -145,7 +146,7 @@ def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if suffix == ".npy":
         disparity = read_npy(path)
         return disparity, np.isfinite(disparity)
-    encoded = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    encoded = decode_file(path)
     if encoded is None or encoded.dtype != np.uint16 or encoded.ndim != 2:
         raise InputError(f"{path}: not a 16-bit single-channel disparity PNG")
     return decode_kitti_png(encoded)

@@ -38,14 +38,22 @@ def _native_stderr_silenced() -> Iterator[None]:
             os.close(saved)
 
 
+def decode_file(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray | None:
+    """An image file as OpenCV decodes it (BGR order, any dtype), or None where it cannot; nothing on stderr."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    data = np.fromfile(path, np.uint8)
+    with _native_stderr_silenced():
+        return cv2.imdecode(data, flags) if data.size else None
+
+
 def read_image(path: Path) -> np.ndarray:
     """File -> uint8 or uint16 array, H x W (gray), H x W x 3 (RGB) or H x W x 4 (RGBA)."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
-    data = np.fromfile(path, np.uint8)
-    with _native_stderr_silenced():
-        image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    image = decode_file(path)
     if image is None:
         raise InputError(f"{path}: not a readable image (unknown format or truncated)")
     if image.dtype not in (np.uint8, np.uint16):

@@ -14,6 +14,7 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.formats import decode_kitti_png, read_npy, read_pfm
+from dmn_runtime.imageio import decode_file
 
 FORMATS = ("kitti2015", "sceneflow", "sintel", "middlebury", "middeval3", "list")
 NONOCCLUDED_FORMATS = ("kitti2015", "sintel", "middeval3")  # the layouts that ship non-occluded masks
@@ -40,14 +41,14 @@ class Truth:
 
 
 def _read_16bit(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = decode_file(path)
     if image is None or image.dtype != np.uint16 or image.ndim != 2:
         raise InputError(f"{path}: not a 16-bit single-channel PNG")
     return image
 
 
 def _read_mask(path: Path) -> np.ndarray:
-    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    mask = decode_file(path)
     if mask is None:
         raise InputError(f"{path}: not a readable mask image")
     return mask if mask.ndim == 2 else mask[:, :, 0]
@@ -55,7 +56,7 @@ def _read_mask(path: Path) -> np.ndarray:
 
 def read_sintel_disparity(path: Path) -> np.ndarray:
     """MPI Sintel stereo disparity PNG -> float32 H x W px: R * 4 + G / 2^6 + B / 2^14 (the dataset's encoding)."""
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    image = decode_file(path, cv2.IMREAD_COLOR)
     if image is None:
         raise InputError(f"{path}: not a readable Sintel disparity PNG")
     blue, green, red = (image[:, :, channel].astype(np.float64) for channel in range(3))

@@ -222,3 +222,24 @@ def test_the_papers_table_ii_rows_are_printed_beside_the_measured_ones(tmp_path)
                           ["paper", "DispNet", "kitti2015", "-", "2.190", "-", "-", "-", "-", "-"],
                           ["paper", "SGM", "kitti2015", "-", "7.210", "-", "-", "-", "-", "-"],
                           ["paper", "MC-CNN-fast", "kitti2015", "-", "-", "-", "-", "-", "-", "-"]]
+
+
+def test_a_truncated_truth_png_gives_its_reason_and_no_libpng_line(tmp_path):
+    """libpng prints on file descriptor 2 itself, which CliRunner does not see: a real process."""
+    import subprocess
+    import sys
+
+    root = tmp_path / "data"
+    left, right, disparity = render_stereo_pair(64, 32, seed=1)
+    for side, image in (("image_2", left), ("image_3", right)):
+        (root / "training" / side).mkdir(parents=True)
+        write_image(root / "training" / side / "000000_10.png", image)
+    for kind in ("disp_occ_0", "disp_noc_0"):
+        (root / "training" / kind).mkdir(parents=True)
+        write_image(root / "training" / kind / "000000_10.png", encode_kitti_png(disparity))
+    truth = root / "training" / "disp_occ_0" / "000000_10.png"
+    truth.write_bytes(truth.read_bytes()[:200])
+    result = subprocess.run([sys.executable, "-c", "from dmn_eval.cli import main; main()", "--format", "kitti2015",
+                             "--root", str(root), "--model", "kitti2015"], capture_output=True, text=True)
+    assert result.returncode == 1
+    assert result.stderr == f"failed: kitti2015: 000000_10: {truth}: not a 16-bit single-channel PNG\n"
