@@ -122,8 +122,10 @@ class ModelMetadata:
             raise ModelError(f"{origin}: metadata: {error}") from None
 
 
-_TYPES: dict[str, type] = {field.name: {"str": str, "int": int, "float": float, "bool": bool}[
-    str(field.type).split(" | ")[0]] for field in dataclasses.fields(ModelMetadata)}
+# Each field's value type, read off its annotation ("int", "str | None", ...; annotations are strings here).
+_TYPE_NAMES = {"str": str, "int": int, "float": float, "bool": bool}
+_TYPES: dict[str, type] = {field.name: _TYPE_NAMES[str(field.type).removesuffix(" | None")]
+                           for field in dataclasses.fields(ModelMetadata)}
 REQUIRED = tuple(field.name for field in dataclasses.fields(ModelMetadata)
                  if field.default is dataclasses.MISSING)
 
