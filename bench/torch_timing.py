@@ -11,6 +11,8 @@ from pathlib import Path
 
 import click
 
+from dmn_runtime.commands import reports_errors
+
 from .harness import Budget, make_row, time_calls
 
 DTYPES = ("float32", "float16", "bfloat16")
@@ -57,10 +59,11 @@ def torch_rows(runs: list[tuple[str, str]], device: str, dtypes: tuple[str, ...]
 @click.option("--warmup", type=click.IntRange(min=0), default=10, show_default=True)
 @click.option("--iters", type=click.IntRange(min=1), default=100, show_default=True)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
+@reports_errors
 def main(resolutions, model, device, dtypes, warmup, iters, json_path):
     import torch
 
-    from .cli import plan, write_json
+    from .report import plan, write_json
 
     runs = plan(resolutions, None if resolutions else "all", model)
     rows = torch_rows(runs, device, dtypes or ("float32",), Budget(warmup=warmup, iterations=iters))

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 from .harness import Budget, make_row, time_calls
 
-TRAIN_PRECISIONS = ("fp32", "bf16", "fp16")
-
 
 def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, ...], device: str,
                threads: int | None, budget: Budget, max_disparity: float = 128.0) -> list[dict]:
@@ -17,7 +15,8 @@ def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, 
     import torch
 
     from dmn_export.model import DenseMapNet
-    from dmn_export.train import TrainConfig, batch_loss, make_optimizer, resolve_device, resolve_precision
+    from dmn_export.train import batch_loss, make_optimizer, resolve_device, resolve_precision
+    from dmn_export.train_config import TrainConfig
     from dmn_export.train_data import DataMix, SyntheticSource
 
     device = resolve_device(device)

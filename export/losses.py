@@ -37,7 +37,7 @@ def smooth_l1_px_loss(logits: torch.Tensor, disparity: torch.Tensor, valid: torc
     return masked_mean(error, valid)
 
 
-SUPERVISED_LOSSES = {"bce": bce_loss, "smooth-l1": smooth_l1_px_loss}
+SUPERVISED_LOSSES = {"bce": bce_loss, "smooth-l1": smooth_l1_px_loss}  # by train_config.SUPERVISED_LOSS_NAMES
 
 
 def warp_from_right(right: torch.Tensor, disparity: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

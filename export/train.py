@@ -11,8 +11,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
-import json
-import math
 import signal
 import sys
 import time
@@ -29,14 +27,12 @@ from .checkpoint import FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE
 from .errors import TrainingError
 from .losses import SUPERVISED_LOSSES, distillation_loss, right_view, self_supervised_losses
 from .model import DenseMapNet
+from .train_config import TrainConfig, lr_at
 from .train_data import Batch, DataMix
 
 STATE_FORMAT = "densemapnet-training-state"
 SCRATCH_LICENSE = "MIT (trained from scratch by dmn-train)"
 STATE_VERSION = 1
-OPTIMIZERS = ("rmsprop", "adam", "adamw")
-SCHEDULES = ("keras", "cosine", "constant")
-PRECISIONS = ("auto", "fp32", "bf16", "fp16")
 LOSS_PARTS = ("supervised", "photometric", "smoothness", "lr_consistency", "distillation")
 LOG_COLUMNS = ("step", "elapsed_s", "source", "loss", *LOSS_PARTS, "lr", "samples_per_s",
                "val_name", "val_epe", "val_d1", "val_bad2")
@@ -45,49 +41,6 @@ RESUMABLE_CHANGES = ("steps", "checkpoint_every", "val_every", "log_every", "thr
 # Validation scenes are drawn from default_rng([seed, VALIDATION_STREAM, index]), training batches from
 # default_rng([seed, step]): no step reaches 2**31, so the two never share a stream.
 VALIDATION_STREAM = 2 ** 31
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Everything that decides what a run computes; stored in the checkpoint and in the model's metadata."""
-    max_disparity: float
-    in_channels: int
-    crop_height: int
-    crop_width: int
-    steps: int
-    batch_size: int = 4
-    seed: int = 0
-    optimizer: str = "rmsprop"
-    lr: float = 1e-3
-    lr_decay: float = 1e-6        # the paper's Keras decay: lr / (1 + decay * step)
-    schedule: str = "keras"
-    weight_decay: float = 0.0
-    loss: str = "bce"
-    smoothness_weight: float = 1e-3
-    lr_consistency_weight: float = 1.0
-    distill_weight: float = 1.0
-    precision: str = "fp32"
-    device: str = "cpu"
-    sources: tuple[str, ...] = ()
-    source_weights: tuple[float, ...] = ()
-    init: str = ""
-    init_sha256: str = ""
-    checkpoint_every: int = 500
-    val_every: int = 0
-    log_every: int = 50
-    threads: int = 0
-
-    def as_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
-
-
-def lr_at(config: TrainConfig, step: int) -> float:
-    """The learning rate of ``step`` (0-based)."""
-    if config.schedule == "keras":
-        return config.lr / (1.0 + config.lr_decay * step)
-    if config.schedule == "cosine":
-        return 0.5 * config.lr * (1.0 + math.cos(math.pi * min(step, config.steps) / config.steps))
-    return config.lr
 
 
 def make_optimizer(config: TrainConfig, model: torch.nn.Module) -> torch.optim.Optimizer:
@@ -175,7 +128,7 @@ def predict_px(model: DenseMapNet, config: TrainConfig, left: np.ndarray, right:
 
 def synthetic_validation(config: TrainConfig, count: int) -> Validation:
     """``count`` fixed procedural scenes at the crop size, seeded apart from every training batch."""
-    from dmn_bench.metrics import image_errors, pooled
+    from dmn_eval.metrics import image_errors, pooled
 
     from .synthetic_stereo import render_sample
 
@@ -194,8 +147,8 @@ def synthetic_validation(config: TrainConfig, count: int) -> Validation:
 
 def dataset_validation(config: TrainConfig, format_name: str, root: Path, max_images: int | None) -> Validation:
     """A benchmark in its on-disk layout, scored with dmn-eval's code at full image size."""
-    from dmn_bench.datasets import read_dataset
-    from dmn_bench.evaluate import evaluate
+    from dmn_eval.datasets import read_dataset
+    from dmn_eval.evaluate import evaluate
     from dmn_runtime.preprocess import prepare_pair
 
     samples, _ = read_dataset(format_name, root)

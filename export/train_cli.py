@@ -3,15 +3,18 @@ ground truth and/or unlabelled pairs; every option is checked before the first s
 from __future__ import annotations
 
 import math
-import os
 import sys
 from pathlib import Path
 
 import click
 
-from .cli import reports_errors
+from dmn_eval.datasets import FORMATS
+from dmn_runtime.commands import POSITIVE, FiniteFloat, reports_errors
+
+from .train_config import DEVICES, OPTIMIZERS, PRECISIONS, SCHEDULES, SUPERVISED_LOSS_NAMES
 
 CROP_HELP = "Training crop as HxW (rows x columns), e.g. 256x512."
+NON_NEGATIVE = FiniteFloat(0)
 
 
 def parse_crop(text: str) -> tuple[int, int]:
@@ -27,32 +30,17 @@ def parse_crop(text: str) -> tuple[int, int]:
     return height, width
 
 
-def finite(name: str, value: float | None, minimum: float = 0.0, open_minimum: bool = True) -> None:
-    """Refuse NaN, infinity and values at or below ``minimum`` (below, when not ``open_minimum``)."""
-    from .errors import TrainingError
-
-    if value is None:
-        return
-    if not math.isfinite(value) or value < minimum or (open_minimum and value == minimum):
-        bound = f"> {minimum:g}" if open_minimum else f">= {minimum:g}"
-        raise TrainingError(f"{name} must be a finite number {bound}, got {value:g}")
-
-
-def check_output(path: Path, option: str, suffix: str | None, overwrite: bool) -> None:
+def check_output(path: Path, option: str, suffix: str, overwrite: bool) -> None:
     """An output path that can be written, without silently replacing an existing file."""
+    from dmn_runtime.fileio import check_writable_file
+
     from .errors import TrainingError
 
-    if suffix and path.suffix.lower() != suffix:
+    if path.suffix.lower() != suffix:
         raise TrainingError(f"{option} {path}: expected a {suffix} file")
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise TrainingError(f"{option} {path}: folder {directory} does not exist")
-    if not os.access(directory, os.W_OK):
-        raise TrainingError(f"{option} {path}: folder {directory} is not writable")
-    if path.is_dir():
-        raise TrainingError(f"{option} {path}: is a folder")
-    if path.exists() and not overwrite:
+    if path.is_file() and not overwrite:
         raise TrainingError(f"{option} {path}: exists (give --overwrite to replace it)")
+    check_writable_file(path)
 
 
 def resolve_init(text: str) -> Path:
@@ -73,51 +61,49 @@ def resolve_init(text: str) -> Path:
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="The trained model (.pt).")
 @click.option("--synthetic", is_flag=True, help="Train on procedural scenes with exact disparity, made on the fly.")
-@click.option("--synthetic-weight", type=float, default=1.0, show_default=True, help="Share of batches (relative).")
-@click.option("--format", "format_name", type=click.Choice(["kitti2015", "sceneflow", "sintel", "middlebury",
-                                                             "middeval3", "list"]), default=None,
+@click.option("--synthetic-weight", type=NON_NEGATIVE, default=1.0, show_default=True, help="Share of batches (relative).")
+@click.option("--format", "format_name", type=click.Choice(FORMATS), default=None,
               help="A dataset in its on-disk layout (the readers of dmn-eval).")
 @click.option("--root", type=click.Path(path_type=Path), default=None, help="The dataset's folder (or list file).")
 @click.option("--pass", "render_pass", type=click.Choice(["clean", "final"]), default="clean", show_default=True,
               help="SceneFlow and Sintel rendering pass.")
-@click.option("--data-weight", type=float, default=1.0, show_default=True, help="Share of batches from --format.")
+@click.option("--data-weight", type=NON_NEGATIVE, default=1.0, show_default=True, help="Share of batches from --format.")
 @click.option("--self-supervised", is_flag=True,
               help="Use --format's pairs without their ground truth (a list may have 'left right' lines).")
 @click.option("--pairs", nargs=2, default=None, metavar="LEFT RIGHT",
               help="Unlabelled pairs for self-supervised training: two folders, two glob patterns or two videos.")
-@click.option("--pairs-weight", type=float, default=1.0, show_default=True, help="Share of batches from --pairs.")
+@click.option("--pairs-weight", type=NON_NEGATIVE, default=1.0, show_default=True, help="Share of batches from --pairs.")
 @click.option("--distill", type=click.Choice(["sgbm"]), default=None,
               help="Self-supervised: also pull towards StereoSGBM's left-right-checked disparity.")
-@click.option("--loss", type=click.Choice(["bce", "smooth-l1"]), default="bce", show_default=True,
+@click.option("--loss", type=click.Choice(SUPERVISED_LOSS_NAMES), default="bce", show_default=True,
               help="Supervised loss: the paper's binary cross-entropy on d / max, or smooth L1 in px.")
 @click.option("--init", default=None, metavar="NAME|PATH", help="Start from a bundled model, a .pt or a Keras .h5.")
-@click.option("--max-disparity", type=float, default=None, help="px that the output 1.0 means. [the init's]")
+@click.option("--max-disparity", type=POSITIVE, default=None, help="px that the output 1.0 means. [the init's]")
 @click.option("--in-channels", type=click.IntRange(1, 3), default=None, help="1 (gray) or 3 (RGB). [the init's, or 3]")
 @click.option("--crop", default="256x512", show_default=True, help=CROP_HELP)
 @click.option("--batch", "batch_size", type=click.IntRange(min=1), default=4, show_default=True)
 @click.option("--steps", type=click.IntRange(min=1), default=None, help="Optimiser steps.")
 @click.option("--epochs", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Passes over the dataset (instead of --steps; not with --synthetic alone).")
-@click.option("--optimizer", type=click.Choice(["rmsprop", "adam", "adamw"]), default="rmsprop", show_default=True)
-@click.option("--lr", type=float, default=1e-3, show_default=True)
-@click.option("--lr-decay", type=float, default=1e-6, show_default=True,
+@click.option("--optimizer", type=click.Choice(OPTIMIZERS), default="rmsprop", show_default=True)
+@click.option("--lr", type=POSITIVE, default=1e-3, show_default=True)
+@click.option("--lr-decay", type=NON_NEGATIVE, default=1e-6, show_default=True,
               help="With --schedule keras: lr / (1 + decay x step), the paper's recipe.")
-@click.option("--schedule", type=click.Choice(["keras", "cosine", "constant"]), default="keras", show_default=True)
-@click.option("--weight-decay", type=float, default=0.0, show_default=True)
-@click.option("--smoothness-weight", type=float, default=1e-3, show_default=True)
-@click.option("--lr-consistency-weight", type=float, default=1.0, show_default=True)
-@click.option("--distill-weight", type=float, default=1.0, show_default=True)
+@click.option("--schedule", type=click.Choice(SCHEDULES), default="keras", show_default=True)
+@click.option("--weight-decay", type=NON_NEGATIVE, default=0.0, show_default=True)
+@click.option("--smoothness-weight", type=NON_NEGATIVE, default=1e-3, show_default=True)
+@click.option("--lr-consistency-weight", type=NON_NEGATIVE, default=1.0, show_default=True)
+@click.option("--distill-weight", type=NON_NEGATIVE, default=1.0, show_default=True)
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
-@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
-@click.option("--precision", type=click.Choice(["auto", "fp32", "bf16", "fp16"]), default="auto", show_default=True,
+@click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True)
+@click.option("--precision", type=click.Choice(PRECISIONS), default="auto", show_default=True,
               help="auto: bf16 autocast where the CPU (AVX512-BF16/AMX) or GPU has it, else fp32.")
 @click.option("--threads", type=click.IntRange(min=1, max=512), default=None, help="torch intra-op threads.")
 @click.option("--checkpoint-every", type=click.IntRange(min=1), default=500, show_default=True)
 @click.option("--state-dir", type=click.Path(path_type=Path), default=None,
               help="Where the resumable state lives. [OUTPUT without .pt, + .train/]")
 @click.option("--resume", is_flag=True, help="Continue the run whose state is in --state-dir.")
-@click.option("--val-format", type=click.Choice(["kitti2015", "sceneflow", "sintel", "middlebury", "middeval3",
-                                                 "list"]), default=None)
+@click.option("--val-format", type=click.Choice(FORMATS), default=None)
 @click.option("--val-root", type=click.Path(path_type=Path), default=None)
 @click.option("--val-max-images", type=click.IntRange(min=1), default=20, show_default=True)
 @click.option("--val-synthetic", type=click.IntRange(min=1), default=None,
@@ -148,14 +134,7 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
     """
     from .errors import TrainingError
 
-    # Options first: nothing is read, built or written before they all hold.
-    for option, value in (("--synthetic-weight", synthetic_weight), ("--data-weight", data_weight),
-                          ("--pairs-weight", pairs_weight), ("--weight-decay", weight_decay),
-                          ("--lr-decay", lr_decay), ("--smoothness-weight", smoothness_weight),
-                          ("--lr-consistency-weight", lr_consistency_weight), ("--distill-weight", distill_weight)):
-        finite(option, value, 0.0, open_minimum=False)
-    finite("--lr", lr)
-    finite("--max-disparity", max_disparity)
+    # Options first (click has checked each number): nothing is read, built or written before they all hold.
     crop_height, crop_width = parse_crop(crop)
     if in_channels == 2:
         raise TrainingError("--in-channels must be 1 or 3")
@@ -192,8 +171,9 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
 
     from .checkpoint import load_weights, sha256_of
     from .model import DenseMapNet
-    from .train import (Progress, TrainConfig, TrainingInterrupted, dataset_validation, resolve_device,
-                        resolve_precision, synthetic_validation, train, trained_metadata)
+    from .train import (Progress, TrainingInterrupted, dataset_validation, resolve_device, resolve_precision,
+                        synthetic_validation, train, trained_metadata)
+    from .train_config import TrainConfig
     from .train_data import DataMix, PairSource, SyntheticSource, dataset_source, unlabelled_source
 
     device = resolve_device(device)

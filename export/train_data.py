@@ -143,7 +143,7 @@ class PairSource:
 def dataset_source(format_name: str, root: Path, height: int, width: int, channels: int, supervised: bool,
                    distill_range: float | None = None, render_pass: str = "clean") -> PairSource:
     """A benchmark in its on-disk layout (dmn-eval's readers); without supervision its truth is not read."""
-    from dmn_bench.datasets import load_truth, read_dataset
+    from dmn_eval.datasets import load_truth, read_dataset
     from dmn_runtime.imageio import read_image
 
     samples, problems = read_dataset(format_name, root, render_pass)

@@ -6,8 +6,9 @@ import pytest
 import torch
 
 from dmn_export.model import DenseMapNet
-from dmn_export.train import (TrainConfig, TrainingInterrupted, batch_loss, load_state, lr_at, make_optimizer,
-                              synthetic_validation, train, trained_metadata)
+from dmn_export.train import (TrainingInterrupted, batch_loss, load_state, make_optimizer, synthetic_validation,
+                              train, trained_metadata)
+from dmn_export.train_config import TrainConfig, lr_at
 from dmn_export.train_data import DataMix, SyntheticSource, unlabelled_source
 from dmn_export.errors import TrainingError
 from dmn_runtime.sources import StereoPair

@@ -85,14 +85,7 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
 
 @pytest.mark.parametrize("arguments, message", [
     ([], "no training data: give --synthetic, --format/--root or --pairs"),
-    (["--synthetic", "--max-disparity", "nan"], "--max-disparity must be a finite number > 0, got nan"),
-    (["--synthetic", "--max-disparity", "inf"], "--max-disparity must be a finite number > 0, got inf"),
-    (["--synthetic", "--max-disparity", "0"], "--max-disparity must be a finite number > 0, got 0"),
-    (["--synthetic", "--max-disparity", "-4"], "--max-disparity must be a finite number > 0, got -4"),
     (["--synthetic"], "--max-disparity is needed when training from scratch (no --init)"),
-    (["--synthetic", "--max-disparity", "16", "--lr", "nan"], "--lr must be a finite number > 0, got nan"),
-    (["--synthetic", "--max-disparity", "16", "--synthetic-weight", "-1"],
-     "--synthetic-weight must be a finite number >= 0, got -1"),
     (["--synthetic", "--max-disparity", "16", "--crop", "abc"], "--crop 'abc': expected HxW, e.g. 256x512"),
     (["--synthetic", "--max-disparity", "16", "--crop", "16x16"], "--crop 16x16: each side must be at least 32 px"),
     (["--synthetic", "--max-disparity", "16", "--init", "kitti2015", "--in-channels", "3"],
@@ -134,11 +127,32 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     assert not (tmp_path / "m.pt").exists()
 
 
+@pytest.mark.parametrize("option, value, message", [
+    ("--max-disparity", "nan", "nan is not a finite number."),
+    ("--max-disparity", "inf", "inf is not a finite number."),
+    ("--max-disparity", "0", "0 must be > 0."),
+    ("--max-disparity", "-4", "-4 must be > 0."),
+    ("--lr", "nan", "nan is not a finite number."),
+    ("--lr", "0", "0 must be > 0."),
+    ("--synthetic-weight", "-1", "-1 must be >= 0."),
+    ("--smoothness-weight", "inf", "inf is not a finite number."),
+    ("--crop", "abc", None),
+])
+def test_bad_numbers_are_usage_errors(tmp_path, option, value, message):
+    result = invoke(["--synthetic", "--steps", "1", "-o", tmp_path / "m.pt", "--max-disparity", "16", option, value])
+    if message is None:  # --crop is parsed by the command: a typed error, exit 1
+        assert (result.exit_code, result.stderr) == (1, "error: --crop 'abc': expected HxW, e.g. 256x512\n")
+    else:
+        assert result.exit_code == 2
+        assert f"Invalid value for '{option}': {message}" in result.stderr
+    assert not (tmp_path / "m.pt").exists()
+
+
 @pytest.mark.parametrize("output, message", [
     ("m.txt", "-o {tmp}/m.txt: expected a .pt file"),
-    ("missing/m.pt", "-o {tmp}/missing/m.pt: folder {tmp}/missing does not exist"),
+    ("missing/m.pt", "{tmp}/missing/m.pt: cannot write (No such file or directory)"),
     ("exists.pt", "-o {tmp}/exists.pt: exists (give --overwrite to replace it)"),
-    ("folder.pt", "-o {tmp}/folder.pt: is a folder"),
+    ("folder.pt", "{tmp}/folder.pt: is a folder, expected a file name"),
 ])
 def test_unusable_outputs_are_refused_before_any_work(tmp_path, output, message):
     (tmp_path / "exists.pt").write_bytes(b"keep me")

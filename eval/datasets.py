@@ -14,8 +14,10 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.formats import decode_kitti_png, read_npy, read_pfm
+from dmn_runtime.imageio import decode_file
 
 FORMATS = ("kitti2015", "sceneflow", "sintel", "middlebury", "middeval3", "list")
+NONOCCLUDED_FORMATS = ("kitti2015", "sintel", "middeval3")  # the layouts that ship non-occluded masks
 KITTI_CROP = (1224, 200)  # the paper's KITTI 2015 crop, W x H
 
 
@@ -39,14 +41,14 @@ class Truth:
 
 
 def _read_16bit(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = decode_file(path)
     if image is None or image.dtype != np.uint16 or image.ndim != 2:
         raise InputError(f"{path}: not a 16-bit single-channel PNG")
     return image
 
 
 def _read_mask(path: Path) -> np.ndarray:
-    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    mask = decode_file(path)
     if mask is None:
         raise InputError(f"{path}: not a readable mask image")
     return mask if mask.ndim == 2 else mask[:, :, 0]
@@ -54,7 +56,7 @@ def _read_mask(path: Path) -> np.ndarray:
 
 def read_sintel_disparity(path: Path) -> np.ndarray:
     """MPI Sintel stereo disparity PNG -> float32 H x W px: R * 4 + G / 2^6 + B / 2^14 (the dataset's encoding)."""
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    image = decode_file(path, cv2.IMREAD_COLOR)
     if image is None:
         raise InputError(f"{path}: not a readable Sintel disparity PNG")
     blue, green, red = (image[:, :, channel].astype(np.float64) for channel in range(3))
@@ -163,7 +165,13 @@ def read_list(path: Path, root: Path | None = None) -> tuple[list[Sample], list[
     base = root or path.parent
     kinds = {".pfm": "pfm", ".png": "kitti_png", ".npy": "npy"}
     candidates, problems = [], []
-    for number, line in enumerate(path.read_text().splitlines(), 1):
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text list file (expected 'left right truth' lines)") from None
+    if "\0" in text:
+        raise InputError(f"{path}: not a text list file (expected 'left right truth' lines)")
+    for number, line in enumerate(text.splitlines(), 1):
         fields = line.split("#", 1)[0].split()
         if not fields:
             continue
