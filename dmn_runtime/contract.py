@@ -25,7 +25,7 @@ ONNX_IR_VERSION = 9  # onnxruntime 1.17 reads IR <= 9 (1.17.3 refuses IR 10)
 ONNX_OPSET = 18
 FORMAT_VERSION = 1
 
-BUNDLED = ("driving", "flying", "monkaa", "sintel", "kitti2015")
+BUNDLED = ("driving", "flying", "monkaa", "sintel", "kitti2015", "synthetic")
 DEFAULT_MODEL = "driving"
 
 
