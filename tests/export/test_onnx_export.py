@@ -10,13 +10,13 @@ from dmn_export.checkpoint import load_checkpoint
 from dmn_export.errors import VerificationError
 from dmn_export.model import DenseMapNet
 from dmn_export.onnx_export import _check_contract, export_onnx, verification_sizes, verify
+from dmn_runtime.contract import BUNDLED
 
 from .test_checkpoint import BUNDLED_PT, metadata
 from .test_keras_import import random_state
 
 BUNDLED_ONNX = Path(__file__).resolve().parents[2] / "dmn_runtime" / "models"
-NAMES = ["driving", "flying", "monkaa", "sintel", "kitti2015"]
-
+NAMES = BUNDLED  # the five published models and the project's own
 
 def random_model(in_channels=3):
     model = DenseMapNet(in_channels)
