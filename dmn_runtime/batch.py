@@ -21,6 +21,7 @@ class RunSummary:
     done: int = 0
     failures: list[str] = field(default_factory=list)  # one line each, naming the pair or file
     seconds: float = 0.0
+    skipped: int = 0  # pairs whose files were all there already (--skip-existing)
 
     @property
     def pairs_per_second(self) -> float:
@@ -29,6 +30,12 @@ class RunSummary:
     @property
     def exit_code(self) -> int:
         return 1 if self.failures else 0
+
+    def line(self, provider: str) -> str:
+        """The run's last line: pairs done, failed (and skipped), pairs per second."""
+        skipped = f"{self.skipped} skipped (already written), " if self.skipped else ""
+        return (f"{self.done} pairs done, {len(self.failures)} failed, {skipped}{self.pairs_per_second:.2f} pairs/s "
+                f"on {provider}")
 
 
 def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -50,10 +57,37 @@ def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, scale: f
     return disparity
 
 
+def already_written(folders: Outputs, suffix: str, name: str) -> bool:
+    """Whether every file the pair ``name`` would write into ``folders`` exists (what --skip-existing skips)."""
+    return all(path.exists() for path in folders.for_pair(name, suffix).paths().values())
+
+
+def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, suffix: str, scale: float,
+            vis_video: VideoSink | None = None) -> str | None:
+    """Predict one pair and write its files into ``folders`` (its colour map into ``vis_video`` first) -> None,
+    or the line that says why the pair failed. Both engines run each pair through this.
+
+    An error of the video itself is raised: it stops the run before any file of the pair is written.
+    """
+    try:
+        disparity, left = predict_pair(model, pair, scale)
+    except DmnError as error:
+        return str(error)
+    if vis_video is not None:
+        vis_video.write(colorize(disparity, folders.vis_max))
+    try:
+        write_outputs(folders.for_pair(pair.name, suffix), disparity, left)
+    except DmnError as error:
+        return str(error)
+    return None
+
+
 def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
               vis_video: VideoSink | None = None,
-              progress: Callable[[Iterable[StereoPair]], Iterator[StereoPair]] = iter) -> RunSummary:
-    """Every pair into ``folders`` (files <name><suffix>), the colour map into ``vis_video`` when given.
+              progress: Callable[[Iterable[StereoPair]], Iterator[StereoPair]] = iter,
+              skip_existing: bool = False) -> RunSummary:
+    """Every pair into ``folders`` (files <name><suffix>), the colour map into ``vis_video`` when given;
+    with ``skip_existing`` a pair whose files are all there is counted as skipped and not run.
 
     A bad pair is recorded in the summary and skipped; so is a source that fails part-way (a video that
     ends early): the pairs before it count. The video is committed (or, without frames, discarded) at the end.
@@ -70,19 +104,14 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outpu
             except DmnError as error:
                 summary.failures.append(str(error))
                 break
-            try:
-                disparity, left = predict_pair(model, pair, scale)
-            except DmnError as error:
-                summary.failures.append(str(error))
+            if skip_existing and already_written(folders, suffix, pair.name):
+                summary.skipped += 1
                 continue
-            if vis_video is not None:  # first: a video that cannot be written stops the run before any file
-                vis_video.write(colorize(disparity, folders.vis_max))
-            try:
-                write_outputs(folders.for_pair(pair.name, suffix), disparity, left)
-            except DmnError as error:
-                summary.failures.append(str(error))
-                continue
-            summary.done += 1
+            failure = run_one(model, pair, folders, suffix, scale, vis_video)
+            if failure is None:
+                summary.done += 1
+            else:
+                summary.failures.append(failure)
         if vis_video is not None:
             vis_video.commit()
     finally:

@@ -21,6 +21,7 @@ class StereoPair:
     name: str   # output file stem
     label: str  # how messages name it
     load: Callable[[], tuple[np.ndarray, np.ndarray]]
+    paths: tuple[Path, Path] | None = None  # (left, right) image files; None for video frames
 
 
 def is_video(path: str | Path) -> bool:
@@ -42,8 +43,11 @@ def _images(argument: str) -> dict[str, Path]:
     return {path.name: path for path in sorted(paths) if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES}
 
 
-def _file_pair(left: Path, right: Path) -> StereoPair:
-    return StereoPair(left.stem, str(left), lambda: (read_image(left), read_image(right)))
+def file_pair(left: Path, right: Path, name: str | None = None, label: str | None = None) -> StereoPair:
+    """Two image files -> a pair named ``name`` (default: the left file's stem), labelled ``label`` (its path)."""
+    left, right = Path(left), Path(right)
+    return StereoPair(left.stem if name is None else name, str(left) if label is None else label,
+                      lambda: (read_image(left), read_image(right)), (left, right))
 
 
 def image_pairs(left: str, right: str) -> tuple[list[StereoPair], list[str]]:
@@ -60,7 +64,7 @@ def image_pairs(left: str, right: str) -> tuple[list[StereoPair], list[str]]:
     if clashes:
         raise InputError(f"{', '.join(clashes[0])} in {left}: both would be written as "
                          f"{Path(clashes[0][0]).stem}.* (outputs are named by file stem; rename one)")
-    return [_file_pair(lefts[name], rights[name]) for name in matched], unmatched
+    return [file_pair(lefts[name], rights[name]) for name in matched], unmatched
 
 
 def video_pairs(left: Path, right: Path | None) -> Iterator[StereoPair]:
@@ -124,15 +128,24 @@ def list_pairs(path: Path) -> tuple[list[StereoPair], list[str]]:
         if missing:
             problems.append(f"{path}:{number}: missing {', '.join(missing)}")
         else:
-            pairs.append(StereoPair(left.stem, f"{path}:{number}", lambda left=left, right=right: (
-                read_image(left), read_image(right))))
+            pairs.append(file_pair(left, right, label=f"{path}:{number}"))
     if not pairs and not problems:
         raise InputError(f"{path}: the list names no pairs")
     return pairs, problems
 
 
+def check_unique_names(pairs: list[StereoPair]) -> None:
+    """Raise InputError where two pairs would write the same files (outputs are named by the left file's stem)."""
+    seen: dict[str, StereoPair] = {}
+    for pair in pairs:
+        if pair.name in seen:
+            raise InputError(f"{seen[pair.name].label}, {pair.label}: both would be written as {pair.name}.* "
+                             "(outputs are named by the left file's stem; rename one)")
+        seen[pair.name] = pair
+
+
 def single_pair(left: Path, right: Path) -> StereoPair:
-    return _file_pair(Path(left), Path(right))
+    return file_pair(Path(left), Path(right))
 
 
 def is_many(left: str, right: str) -> bool:
