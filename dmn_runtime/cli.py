@@ -1,6 +1,7 @@
 """``dmn-infer``: disparity (and depth) from a stereo pair, two folders, two videos or a side-by-side video."""
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,6 +13,8 @@ from .providers import MAX_THREADS, PROVIDER_CHOICES
 
 FOLDER_FORMATS = ("png", "pfm", "npy")
 MAX_SCALE = 8.0
+ENGINES = ("local", "ray")
+MAX_BATCH = 4096
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,12 @@ class InferOptions:
     ply: Path | None = None
     sbs: bool = False
     file_format: str = "png"
+    list_file: Path | None = None
+    skip_existing: bool = False
+    engine: str = "local"
+    ray_address: str | None = None
+    actors: int | None = None
+    batch: int | None = None
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -62,6 +71,16 @@ class InferOptions:
 @click.option("--sbs", is_flag=True, help="LEFT is one side-by-side video (left half, right half).")
 @click.option("--format", "file_format", type=click.Choice(FOLDER_FORMATS), default="png",
               show_default=True, help="File type of disparity and depth written into folders.")
+@click.option("--list", "list_file", type=click.Path(path_type=Path), default=None,
+              help="A text file of 'left right' lines (paths relative to it), instead of LEFT and RIGHT.")
+@click.option("--skip-existing", is_flag=True, help="Many pairs: skip a pair whose files are all there already.")
+@click.option("--engine", type=click.Choice(ENGINES), default="local", show_default=True,
+              help="Run many pairs here, or on a Ray cluster (the ray extra).")
+@click.option("--ray-address", default=None, metavar="ADDR",
+              help="Ray cluster to join ('auto', 'ray://host:port'). [default: a local Ray for this run]")
+@click.option("--actors", type=click.IntRange(1, 1_000_000), default=None,
+              help="Ray actors, one model each. [default: one per CPU but one, or one per GPU]")
+@click.option("--batch", type=click.IntRange(1, MAX_BATCH), default=None, help="Pairs per Ray task. [default: 4]")
 @reports_errors
 def main(**given) -> int:
     """Estimate disparity for LEFT and RIGHT (images, folders, glob patterns or videos)."""
@@ -77,10 +96,16 @@ def infer(options: InferOptions) -> int:
     from .imageio import VideoSink, video_fps
     from .model import load_model
     from .pipeline import Outputs, check_file_outputs, check_folder_outputs
-    from .sources import image_pairs, is_many, is_video, single_pair, video_pairs
+    from .sources import check_unique_names, image_pairs, is_many, is_video, list_pairs, single_pair, video_pairs
 
     left, right = options.left, options.right
-    if left is None or (right is None) != options.sbs:
+    ray_engine = options.engine == "ray"
+    if not ray_engine and (options.ray_address, options.actors, options.batch) != (None, None, None):
+        raise InputError("--ray-address, --actors and --batch go with --engine ray")
+    if options.list_file is not None:
+        if left is not None or options.sbs:
+            raise InputError("give LEFT and RIGHT, or --list, not both")
+    elif left is None or (right is None) != options.sbs:
         raise InputError("give LEFT and RIGHT, or one side-by-side video with --sbs (see --help)")
     if not any((options.output, options.vis, options.depth, options.ply)):
         raise InputError("nothing to write: give -o, --vis, --depth or --ply")
@@ -88,34 +113,47 @@ def infer(options: InferOptions) -> int:
         raise InputError("--focal and --baseline go together")
     if options.calib is not None and options.focal is not None:
         raise InputError("give --calib or --focal/--baseline, not both")
-    video = options.sbs or is_video(left)
+    listed = options.list_file is not None
+    video = not listed and (options.sbs or is_video(left))
     if options.sbs and not is_video(left):
         raise InputError(f"{left}: --sbs needs a side-by-side video")
-    if not options.sbs and is_video(left) != is_video(right):
+    if not listed and not options.sbs and is_video(left) != is_video(right):
         raise InputError(f"{left}, {right}: give two videos or two images (or folders), not one of each")
     calibration = read_calibration(options.calib) if options.calib else (
         StereoCalibration(options.focal, options.baseline) if options.focal is not None else None)
     if (options.depth or options.ply) and calibration is None:
         raise InputError("--depth and --ply need --focal and --baseline, or --calib")
-    many = video or is_many(left, right)
+    many = listed or video or is_many(left, right)
     vis_video = video and options.vis is not None and bool(options.vis.suffix)
+    if ray_engine and (video or not many):
+        raise InputError("--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair")
+    if options.skip_existing and (not many or vis_video):
+        raise InputError("--skip-existing goes with many pairs written into folders (not one pair, not a --vis "
+                         "video, which is written whole)")
+    if ray_engine and importlib.util.find_spec("ray") is None:
+        raise InputError("--engine ray needs Ray: pip install 'densemapnet-runtime[ray]'")
     outputs = Outputs(options.output, options.vis, options.vis_max or 0.0, options.depth, options.ply, calibration)
     if many:
         check_folder_outputs(outputs, vis_video)
-        if video:
+        if listed:
+            pairs, unmatched = list_pairs(options.list_file)
+            check_unique_names(pairs)
+        elif video:
             pairs, unmatched = video_pairs(Path(left), None if options.sbs else Path(right)), []
         else:
             pairs, unmatched = image_pairs(left, right)
+            unmatched = [f"{name}: no partner on the other side" for name in unmatched]
     else:
         check_file_outputs(outputs)
         pair = single_pair(Path(left), Path(right))
 
-    model = load_model(options.model, provider=options.provider, threads=options.threads,
+    # The ray engine's actors load their own models; this one checks the model before Ray starts.
+    model = load_model(options.model, provider="cpu" if ray_engine else options.provider, threads=options.threads,
                        max_disparity=options.max_disparity)
     meta = model.metadata
-    click.echo(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px, "
-               f"provider {model.provider}", err=True)
-    if model.session.choice.note:
+    click.echo(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px"
+               f"{'' if ray_engine else f', provider {model.provider}'}", err=True)
+    if not ray_engine and model.session.choice.note:
         click.echo(f"note: {model.session.choice.note}", err=True)
     if options.max_disparity is None and not meta.max_disparity_certain:
         click.echo(f"note: the stored max disparity is uncertain ({meta.max_disparity_source}); "
@@ -133,15 +171,40 @@ def infer(options: InferOptions) -> int:
     sink = VideoSink(options.vis, video_fps(Path(left))) if vis_video else None
     folders = Outputs(options.output, None if vis_video else options.vis, outputs.vis_max, options.depth,
                       options.ply, calibration)
+    suffix = f".{options.file_format}"
     created = [made for folder in folders.paths().values() for made in create_folder(folder)]
     try:
-        summary = run_pairs(model, pairs, folders, f".{options.file_format}", options.scale, sink,
-                            lambda items: progress(items, "pairs", None if video else len(pairs)))
+        if ray_engine:
+            summary, provider = _run_on_ray(options, pairs, folders, suffix)
+        else:
+            summary = run_pairs(model, pairs, folders, suffix, options.scale, sink,
+                                lambda items: progress(items, "pairs", None if video else len(pairs)),
+                                options.skip_existing)
+            provider = model.provider
     finally:
         remove_if_empty(created)
-    summary.failures[:0] = [f"{name}: no partner on the other side" for name in unmatched]
+    summary.failures[:0] = unmatched
     for message in summary.failures:
         click.echo(f"failed: {message}", err=True)
-    click.echo(f"{summary.done} pairs done, {len(summary.failures)} failed, {summary.pairs_per_second:.2f} pairs/s "
-               f"on {model.provider}", err=True)
+    click.echo(summary.line(provider), err=True)
     return summary.exit_code
+
+
+def _run_on_ray(options: InferOptions, pairs: list, folders, suffix: str) -> tuple:
+    """The ray engine over image-file pairs -> (RunSummary, the provider the actors ran on)."""
+    from .batch import RunSummary, already_written
+    from .distributed import plan_actors, run_pairs_on_ray
+
+    todo = [pair for pair in pairs if not (options.skip_existing and already_written(folders, suffix, pair.name))]
+    if not todo:  # nothing to run: no cluster to start
+        return RunSummary(skipped=len(pairs)), options.provider
+    run = run_pairs_on_ray(
+        todo, folders, suffix,
+        lambda cpus, gpus: plan_actors(cpus, gpus, options.provider, options.actors, options.threads), dict(
+            model=options.model, max_disparity=options.max_disparity, scale=options.scale),
+        options.ray_address, options.batch or 4, lambda rows: progress(rows, "pairs", len(todo)),
+        lambda line: click.echo(line, err=True))
+    run.summary.skipped = len(pairs) - len(todo)
+    click.echo(f"ray: cluster {run.cluster_seconds:.1f} s, first pair back after {run.first_result_seconds:.1f} s "
+               f"(actors start, models load), all {len(todo)} after {run.summary.seconds:.1f} s", err=True)
+    return run.summary, run.provider
