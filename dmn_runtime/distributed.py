@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ import ray
 
 from .batch import RunSummary, run_one
 from .contract import DEFAULT_MODEL
+from . import errors
 from .errors import DmnError, InputError
 from .imageio import read_image
 from .model import load_model
@@ -170,15 +172,14 @@ def _start(address: str | None) -> bool:
     return True
 
 
-def _unwrap(error: Exception) -> DmnError | None:
-    """The DmnError a Ray error carries (an actor that could not load its model), or None."""
-    seen = set()
-    while error is not None and id(error) not in seen:
-        if isinstance(error, DmnError):
-            return error
-        seen.add(id(error))
-        error = getattr(error, "cause", None) or error.__cause__
-    return None
+def _carried_error(error: Exception) -> DmnError | None:
+    """The DmnError a Ray error carries, or None: its cause, or, where Ray kept only the text (an actor whose
+    model did not load: ActorDiedError), the dmn_runtime error its traceback ends with."""
+    if isinstance(getattr(error, "cause", None), DmnError):
+        return error.cause
+    named = re.findall(r"^dmn_runtime\.errors\.(\w+): (.*)$", str(error), re.MULTILINE)
+    kind = getattr(errors, named[-1][0], None) if named else None
+    return kind(named[-1][1]) if isinstance(kind, type) and issubclass(kind, DmnError) else None
 
 
 def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, suffix: str, plan_for: Callable[[float, float], ActorPlan],
@@ -214,6 +215,10 @@ def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, suffix: str, pla
         summary, providers = RunSummary(), set()
         submitted = time.perf_counter()
         first = None
+        # Ray Data logs a failure's whole stack on the console before raising it; this engine reports it itself.
+        data_logger = logging.getLogger("ray.data")
+        level = data_logger.level
+        data_logger.setLevel(logging.CRITICAL)
         try:
             for row in progress(results.iter_rows()):
                 first = first or time.perf_counter() - submitted
@@ -223,10 +228,12 @@ def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, suffix: str, pla
                 else:
                     summary.done += 1
         except ray.exceptions.RayError as error:
-            cause = _unwrap(error)
-            if cause is None:
+            carried = _carried_error(error)
+            if carried is None:
                 raise
-            raise cause from None
+            raise carried from None
+        finally:
+            data_logger.setLevel(level)
         summary.seconds = time.perf_counter() - submitted
         return RayRun(summary, ", ".join(sorted(providers)) or plan.provider, cluster_seconds, first or 0.0)
     finally:

@@ -528,3 +528,61 @@ def test_a_real_pair_written_as_png_and_pfm_holds_the_networks_disparity(tmp_pat
     assert valid.all() and np.abs(decoded - expected).max() <= 1 / 256
     np.testing.assert_array_equal(read_pfm(tmp_path / "d.pfm"), expected)
     np.testing.assert_allclose(golden["mpi_output"] * 255, expected, rtol=0, atol=255e-4)
+
+
+@pytest.mark.parametrize("args, message", [
+    ([LEFT, RIGHT, "-o", "out", "--actors", "2"], "--ray-address, --actors and --batch go with --engine ray"),
+    ([LEFT, RIGHT, "-o", "out", "--ray-address", "auto"], "--ray-address, --actors and --batch go with --engine ray"),
+    ([LEFT, RIGHT, "-o", "d.png", "--engine", "ray"],
+     "--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair"),
+    ([LEFT, RIGHT, "-o", "d.png", "--skip-existing"], "--skip-existing goes with many pairs written into folders "
+     "(not one pair, not a --vis video, which is written whole)"),
+    ([LEFT, RIGHT, "--list", "pairs.txt", "-o", "out"], "give LEFT and RIGHT, or --list, not both"),
+    (["--list", "nope.txt", "-o", "out"], "nope.txt: no such list file"),
+])
+def test_engine_list_and_skip_mistakes_are_one_line(tmp_path, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    result = infer(*args)
+    assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--actors", "0", "0 is not in the range 1<=x<=1000000"),
+    ("--actors", "1.5", "'1.5' is not a valid integer range"),
+    ("--batch", "0", "0 is not in the range 1<=x<=4096"),
+    ("--batch", "nan", "'nan' is not a valid integer range"),
+    ("--engine", "spark", "'spark' is not one of 'local', 'ray'"),
+])
+def test_a_bad_engine_option_is_a_usage_error(tmp_path, option, value, message):
+    result = infer(tmp_path, tmp_path, "-o", tmp_path / "out", "--engine", "ray", option, value)
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_list_file_runs_its_pairs_and_reports_its_bad_lines(tmp_path, expected):
+    for name in ("a", "b"):
+        shutil.copy(LEFT, tmp_path / f"{name}_l.png"), shutil.copy(RIGHT, tmp_path / f"{name}_r.png")
+    (tmp_path / "pairs.txt").write_text("# left right\na_l.png a_r.png\nb_l.png b_r.png truth.pfm\n"
+                                        "c_l.png c_r.png\nonly_one.png\n")
+    result = infer("--list", tmp_path / "pairs.txt", "-o", tmp_path / "out", "--format", "pfm")
+    assert result.exit_code == 1
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a_l.pfm", "b_l.pfm"]
+    np.testing.assert_array_equal(read_pfm(tmp_path / "out" / "b_l.pfm"), expected)
+    assert result.stderr.splitlines()[-3:-1] == [
+        f"failed: {tmp_path / 'pairs.txt'}:4: missing {tmp_path / 'c_l.png'}, {tmp_path / 'c_r.png'}",
+        f"failed: {tmp_path / 'pairs.txt'}:5: expected 'left right', got 'only_one.png'"]
+    assert result.stderr.splitlines()[-1].startswith("2 pairs done, 2 failed, ")
+
+
+def test_a_list_whose_pairs_would_write_the_same_files_is_refused(tmp_path):
+    for folder in ("x", "y"):
+        (tmp_path / folder).mkdir()
+        shutil.copy(LEFT, tmp_path / folder / "0.png"), shutil.copy(RIGHT, tmp_path / folder / "r.png")
+    (tmp_path / "pairs.txt").write_text("x/0.png x/r.png\ny/0.png y/r.png\n")
+    result = infer("--list", tmp_path / "pairs.txt", "-o", tmp_path / "out")
+    assert result.exit_code == 1
+    assert result.stderr == (f"error: {tmp_path / 'pairs.txt'}:1, {tmp_path / 'pairs.txt'}:2: both would be written "
+                             "as 0.* (outputs are named by the left file's stem; rename one)\n")
+    assert not (tmp_path / "out").exists()

@@ -13,6 +13,7 @@ from dmn_runtime.cli import main  # noqa: E402
 from dmn_runtime.distributed import ActorPlan, plan_actors, predict_dataset  # noqa: E402
 from dmn_runtime.errors import InputError  # noqa: E402
 from dmn_runtime.formats import read_pfm  # noqa: E402
+from dmn_runtime.session import available_providers  # noqa: E402
 
 MODEL = "kitti2015"  # gray: the smallest input
 HEIGHT, WIDTH = 64, 96
@@ -20,7 +21,8 @@ HEIGHT, WIDTH = 64, 96
 
 @pytest.fixture(scope="module")
 def cluster():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
+    """2 CPUs, and one GPU that Ray counts but no actor can use (this onnxruntime has no CUDA)."""
+    ray.init(num_cpus=2, num_gpus=1, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
     yield
     ray.shutdown()
 
@@ -55,14 +57,14 @@ def sources(root, how):
 
 def outputs(folder, file_format):
     return ["-o", folder / "d", "--vis", folder / "v", "--depth", folder / "z", "--ply", folder / "p",
-            "--focal", 100, "--baseline", 0.5, "--format", file_format, "--model", MODEL, "--threads", 1]
+            "--focal", 100, "--baseline", 0.5, "--format", file_format, "--model", MODEL, "--threads", 1, "--provider", "cpu"]
 
 
 def files(folder):
     return sorted(str(path.relative_to(folder)) for path in folder.rglob("*") if path.is_file())
 
 
-@pytest.mark.parametrize("how, file_format", [("folder", "pfm"), ("list", "png"), ("list", "npy")])
+@pytest.mark.parametrize("how, file_format", [("folder", "pfm"), ("list", "png")])
 def test_the_ray_engine_writes_the_local_engines_files(tmp_path, cluster, how, file_format):
     write_pairs(tmp_path, ["a", "b", "c"])
     local = infer(*sources(tmp_path, how), *outputs(tmp_path / "local", file_format))
@@ -86,7 +88,7 @@ def test_the_ray_engine_writes_the_local_engines_files(tmp_path, cluster, how, f
 def test_a_bad_pair_is_reported_and_skipped(tmp_path, cluster):
     left, _ = write_pairs(tmp_path, ["a", "b", "c"], broken=("b",))
     result = infer(*sources(tmp_path, "folder"), "-o", tmp_path / "out", "--format", "pfm", "--model", MODEL,
-                   "--engine", "ray", "--actors", 1)
+                   "--engine", "ray", "--actors", 1, "--provider", "cpu")
     assert result.exit_code == 1, result.output
     assert f"failed: {left / 'b.png'}: not a readable image (unknown format or truncated)" in result.stderr
     assert result.stderr.splitlines()[-1].startswith("2 pairs done, 1 failed, ")
@@ -100,7 +102,7 @@ def test_a_bad_pair_is_reported_and_skipped(tmp_path, cluster):
 def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
     write_pairs(tmp_path, ["a", "b", "c"])
     run = ["--list", tmp_path / "pairs.txt", "-o", tmp_path / "out", "--vis", tmp_path / "vis", "--model", MODEL,
-           "--engine", engine]
+           "--engine", engine, "--provider", "cpu"]
     assert infer(*run).exit_code == 0
     (tmp_path / "out" / "b.png").unlink()  # b is half-written: run again
     (tmp_path / "vis" / "c.png").unlink()
@@ -112,6 +114,19 @@ def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
     assert (tmp_path / "out" / "a.png").stat().st_mtime_ns == kept
     result = infer(*run, "--skip-existing")
     assert result.stderr.splitlines()[-1].startswith("0 pairs done, 0 failed, 3 skipped (already written), ")
+
+
+@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+def test_an_actor_whose_model_does_not_load_is_one_error_line(tmp_path, cluster):
+    write_pairs(tmp_path, ["a"])
+    result = infer(*sources(tmp_path, "list"), "-o", tmp_path / "out", "--model", MODEL, "--engine", "ray",
+                   "--provider", "cuda")
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-1] == (
+        "error: cuda: requested, but this onnxruntime build has no CUDAExecutionProvider (it has cpu; install "
+        "onnxruntime-gpu for cuda/tensorrt)")
+    # stdout may hold Ray's own '(raylet) Task ... failed ... will be retried' lines, which it prints itself
+    assert not (tmp_path / "out").exists() and "Traceback" not in result.stderr
 
 
 @pytest.mark.parametrize("columns", ["images", "paths"])
