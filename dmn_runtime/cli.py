@@ -4,12 +4,18 @@ from __future__ import annotations
 import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from .commands import POSITIVE, FiniteFloat, progress, reports_errors
 from .contract import BUNDLED, DEFAULT_MODEL
 from .providers import MAX_THREADS, PROVIDER_CHOICES
+
+if TYPE_CHECKING:
+    from .batch import RunSummary
+    from .pipeline import Outputs
+    from .sources import StereoPair
 
 FOLDER_FORMATS = ("png", "pfm", "npy")
 MAX_SCALE = 8.0
@@ -190,7 +196,8 @@ def infer(options: InferOptions) -> int:
     return summary.exit_code
 
 
-def _run_on_ray(options: InferOptions, pairs: list, folders, suffix: str) -> tuple:
+def _run_on_ray(options: InferOptions, pairs: list[StereoPair], folders: Outputs,
+                suffix: str) -> tuple[RunSummary, str]:
     """The ray engine over image-file pairs -> (RunSummary, the provider the actors ran on)."""
     from .batch import RunSummary, already_written
     from .distributed import plan_actors, run_pairs_on_ray

@@ -159,14 +159,11 @@ class RayRun:
 
 def _start(address: str | None) -> bool:
     """Connect to ``address`` (None: start a local cluster), quietly -> False where this process already was."""
-    context = ray.data.DataContext.get_current()
-    context.enable_progress_bars = False
-    context.print_on_execution_start = False
     if ray.is_initialized():
         return False
     try:
         ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
-    except (ConnectionError, RuntimeError, ValueError) as error:
+    except Exception as error:  # ray.init raises plain Exception too (a local node that did not start in 30 s)
         where = "a local Ray cluster" if address is None else f"the Ray cluster at {address}"
         raise InputError(f"cannot reach {where} ({str(error).splitlines()[0][:200]})") from None
     return True
@@ -182,24 +179,30 @@ def _carried_error(error: Exception) -> DmnError | None:
     return kind(named[-1][1]) if isinstance(kind, type) and issubclass(kind, DmnError) else None
 
 
-def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, suffix: str, plan_for: Callable[[float, float], ActorPlan],
-                     model_options: dict, address: str | None, batch: int,
+def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, suffix: str,
+                     plan_for: Callable[[float, float], ActorPlan], model_options: dict, address: str | None,
+                     batch: int,
                      progress: Callable[[Iterable[dict]], Iterator[dict]] = iter,
                      note: Callable[[str], None] = print) -> RayRun:
     """Image-file pairs into ``folders`` (files <name><suffix>) on a Ray cluster -> RayRun.
 
     ``address`` None starts a local cluster for this call and stops it after; otherwise it is joined and left
-    running (a process already connected to Ray runs there and stays connected). ``plan_for(cpus, gpus)`` picks the actors. Paths travel as absolute paths (workers may run
-    elsewhere: inputs and outputs must be on a file system every node sees).
+    running (a process already connected to Ray runs there and stays connected). ``plan_for(cpus, gpus)``
+    picks the actors. Paths travel as absolute paths (workers may run elsewhere: inputs and outputs must be on
+    a file system every node sees). Ray Data's progress bars are off: ``progress`` shows the pairs instead.
     """
     _whole(batch, "batch", 1)
+    context = ray.data.DataContext.get_current()
+    context.enable_progress_bars = False
+    context.print_on_execution_start = False
     start = time.perf_counter()
     connected = _start(address)
     try:
         cluster_seconds = time.perf_counter() - start
         cpus, gpus = _cluster()
         plan = plan_for(cpus, gpus)
-        note(f"ray: {'local cluster' if address is None else address} of {cpus:g} CPUs, {gpus:g} GPUs; "
+        note(f"ray: {'local cluster' if address is None else address} of {cpus:g} CPUs, "
+             f"{gpus:g} GPU{'s' * (gpus != 1)}; "
              f"{plan.actors} actor{'s' * (plan.actors > 1)} ({plan.num_cpus:g} CPU, {plan.num_gpus} GPU, "
              f"{plan.threads} thread{'s' * (plan.threads > 1)} each), batches of {batch}")
         if plan.note:

@@ -11,7 +11,7 @@ ray = pytest.importorskip("ray")
 from dmn_runtime import load_model  # noqa: E402
 from dmn_runtime.cli import main  # noqa: E402
 from dmn_runtime.distributed import ActorPlan, plan_actors, predict_dataset  # noqa: E402
-from dmn_runtime.errors import InputError  # noqa: E402
+from dmn_runtime.errors import InputError, ModelError  # noqa: E402
 from dmn_runtime.formats import read_pfm  # noqa: E402
 from dmn_runtime.session import available_providers  # noqa: E402
 
@@ -57,7 +57,8 @@ def sources(root, how):
 
 def outputs(folder, file_format):
     return ["-o", folder / "d", "--vis", folder / "v", "--depth", folder / "z", "--ply", folder / "p",
-            "--focal", 100, "--baseline", 0.5, "--format", file_format, "--model", MODEL, "--threads", 1, "--provider", "cpu"]
+            "--focal", 100, "--baseline", 0.5, "--format", file_format, "--model", MODEL, "--threads", 1,
+            "--provider", "cpu"]
 
 
 def files(folder):
@@ -148,8 +149,9 @@ def test_predict_dataset_adds_the_disparity_column(tmp_path, cluster, columns):
 
 
 def test_predict_dataset_refuses_a_bad_model_before_any_actor(cluster, tmp_path):
-    with pytest.raises(Exception, match="neither a bundled model"):
+    with pytest.raises(ModelError) as error:
         predict_dataset(ray.data.from_items([{"left": 0, "right": 0}]), model=str(tmp_path / "none.onnx"))
+    assert str(error.value).startswith(f"{tmp_path / 'none.onnx'}: neither a bundled model (")
 
 
 @pytest.mark.parametrize("cpus, gpus, provider, actors, threads, plan", [
