@@ -30,18 +30,24 @@ def fresh_model() -> DenseMapNet:
     return DenseMapNet(3)
 
 
-def test_a_few_steps_on_one_fixed_batch_reduce_the_loss():
-    config = tiny_config(lr=2e-3)
-    batch = tiny_data(config).batch(0)
+def fit(config: TrainConfig, batch, steps: int) -> tuple[list[float], dict[str, float]]:
+    """``steps`` optimiser steps on one fixed batch -> (the loss of each step, the last step's parts)."""
     model = fresh_model().train()
     optimizer = make_optimizer(config, model)
     losses = []
-    for _ in range(25):
-        loss, _ = batch_loss(model, batch, config)
+    for _ in range(steps):
+        loss, parts = batch_loss(model, batch, config)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
         losses.append(float(loss.detach()))
+    return losses, parts
+
+
+def test_a_few_steps_on_one_fixed_batch_reduce_the_loss():
+    config = tiny_config(lr=2e-3)
+    losses, parts = fit(config, tiny_data(config).batch(0), 25)
+    assert set(parts) == {"supervised"}
     assert losses[-1] < 0.8 * losses[0]
 
 
@@ -49,18 +55,9 @@ def test_self_supervised_steps_on_one_fixed_pair_reduce_the_loss():
     config = tiny_config(lr=1e-3)
     sample = tiny_data(config).sources[0].draw(np.random.default_rng(5))
     pair = StereoPair("a", "a", lambda: (sample.left.transpose(1, 2, 0), sample.right.transpose(1, 2, 0)))
-    data = DataMix([unlabelled_source([pair], "test", 32, 64, 3)], [1.0], 2, 0)
-    batch = data.batch(0)
+    batch = DataMix([unlabelled_source([pair], "test", 32, 64, 3)], [1.0], 2, 0).batch(0)
     assert batch.kind == "self-supervised" and batch.disparity is None
-    model = fresh_model().train()
-    optimizer = make_optimizer(config, model)
-    losses = []
-    for _ in range(20):
-        loss, parts = batch_loss(model, batch, config)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        losses.append(float(loss.detach()))
+    losses, parts = fit(config, batch, 20)
     assert set(parts) == {"photometric", "smoothness", "lr_consistency"}
     assert losses[-1] < losses[0]
 
