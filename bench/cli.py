@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from dmn_export.train_config import PRECISIONS  # plain data: no torch at import
-from dmn_runtime.commands import FiniteFloat, reports_errors
+from dmn_runtime.commands import FiniteFloat, reports_errors, require_modules
 from dmn_runtime.providers import MAX_THREADS, PROVIDER_CHOICES
 
 from .claims import PRESETS
@@ -59,12 +59,7 @@ def main(resolutions, preset, model, provider, batches, threads, warmup, iters, 
     if train and (compare or preset or profile_dir or model):
         raise InputError("--train times training steps alone: no --compare, --preset, --profile or --model")
     if train or {"naive", "torch"} & set(compare):
-        try:
-            import onnx  # noqa: F401
-            import torch  # noqa: F401
-        except ImportError as error:
-            needs = "--train" if train else "--compare naive and torch"
-            raise InputError(f"{needs} need {error.name}, from the export extra (pip install '.[export]')") from None
+        require_modules("--train" if train else "--compare naive/torch", "export", "onnx", "torch")
     if train:
         report = train_report(resolutions or ("512x256",), batches or (4,), train_precisions or ("fp32", "bf16"),
                               provider, threads, warmup, iters, seconds)

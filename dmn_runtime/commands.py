@@ -72,6 +72,19 @@ class FiniteFloat(click.ParamType):
 POSITIVE = FiniteFloat(0, min_open=True)
 
 
+def require_modules(purpose: str, extra: str, *modules: str) -> None:
+    """Before any work: raise InputError naming the extra to install when an optional module is missing."""
+    import importlib
+
+    from .errors import InputError
+
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            raise InputError(f"{purpose} needs {name}, from the {extra} extra (pip install '.[{extra}]')") from None
+
+
 def progress(items: Iterable[T], label: str, length: int | None = None) -> Iterator[T]:
     """``items``, with a progress bar on stderr when it is a terminal (nothing at all otherwise)."""
     if not sys.stderr.isatty():

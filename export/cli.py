@@ -5,7 +5,7 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.commands import POSITIVE, reports_errors
+from dmn_runtime.commands import POSITIVE, reports_errors, require_modules
 
 max_disparity_option = click.option(
     "--max-disparity", type=POSITIVE, default=None,
@@ -33,6 +33,7 @@ def _check_output(path: Path, suffix: str, what: str) -> None:
 def export_command(weights: Path, output: Path, max_disparity: float | None, trained_on: str | None,
                    plain: bool) -> None:
     """Export WEIGHTS (.pt or original Keras .h5) to OUTPUT (.onnx), verified against PyTorch."""
+    require_modules("dmn-export", "export", "torch", "onnx", "onnxscript", "h5py")
     from .checkpoint import load_weights
     from .onnx_export import export_onnx
 
@@ -54,6 +55,7 @@ def export_command(weights: Path, output: Path, max_disparity: float | None, tra
 def convert_command(weights: Path, output: Path, name: str | None, max_disparity: float | None,
                     trained_on: str | None) -> None:
     """Convert an original Keras WEIGHTS .h5 to the project's OUTPUT .pt checkpoint."""
+    require_modules("dmn-convert", "export", "torch", "h5py")
     from .checkpoint import is_keras_file, metadata_for_keras, save_checkpoint
     from .errors import CheckpointError
     from .keras_import import load_keras_checkpoint

@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from dmn_eval.datasets import FORMATS
-from dmn_runtime.commands import POSITIVE, FiniteFloat, reports_errors
+from dmn_runtime.commands import POSITIVE, FiniteFloat, reports_errors, require_modules
 
 from .train_config import DEVICES, OPTIMIZERS, PRECISIONS, SCHEDULES, SUPERVISED_LOSS_NAMES
 
@@ -134,6 +134,7 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
     """
     from .errors import TrainingError
 
+    require_modules("dmn-train", "export", "torch")
     # Options first (click has checked each number): nothing is read, built or written before they all hold.
     crop_height, crop_width = parse_crop(crop)
     if in_channels == 2:

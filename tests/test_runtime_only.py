@@ -14,9 +14,9 @@ from .synthetic import render_stereo_pair
 EXPORT_EXTRA = ("torch", "onnx", "onnxscript", "h5py")
 
 
-def run_without_export_extra(module: str, *args) -> subprocess.CompletedProcess:
+def run_without_export_extra(module: str, *args, command: str = "main") -> subprocess.CompletedProcess:
     code = (f"import sys\nfor name in {EXPORT_EXTRA!r}:\n    sys.modules[name] = None\n"
-            f"from {module} import main\nsys.argv = ['command', *sys.argv[1:]]\nmain()")
+            f"from {module} import {command}\nsys.argv = ['command', *sys.argv[1:]]\n{command}()")
     return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True)
 
 
@@ -35,7 +35,7 @@ def test_dmn_bench_runs_with_flops_and_refuses_only_the_torch_rows(tmp_path):
     assert row[:3] == ["64x32", "dmn", "driving"] and row[11] != "-"  # GFLOP counted
     refused = run_without_export_extra("dmn_bench.cli", "--res", "64x32", "--compare", "naive")
     assert (refused.returncode, refused.stderr) == (
-        1, "error: --compare naive and torch need onnx, from the export extra (pip install '.[export]')\n")
+        1, "error: --compare naive/torch needs onnx, from the export extra (pip install '.[export]')\n")
 
 
 def test_dmn_eval_runs(tmp_path):
@@ -56,3 +56,16 @@ def test_dmn_eval_runs(tmp_path):
 def test_runtime_modules_import_without_the_export_extra(module):
     code = f"import sys\nfor name in {EXPORT_EXTRA!r}:\n    sys.modules[name] = None\nimport {module}"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("module, command, args, message", [
+    ("dmn_export.train_cli", "train_command", ["--synthetic", "--max-disparity", "64", "--steps", "1", "-o", "{tmp}/m.pt"],
+     "dmn-train needs torch"),
+    ("dmn_export.cli", "export_command", ["{tmp}/m.pt", "{tmp}/m.onnx"], "dmn-export needs torch"),
+    ("dmn_export.cli", "convert_command", ["{tmp}/m.h5", "{tmp}/m.pt"], "dmn-convert needs torch"),
+])
+def test_the_torch_commands_name_the_missing_extra(tmp_path, module, command, args, message):
+    result = run_without_export_extra(module, *[a.replace("{tmp}", str(tmp_path)) for a in args], command=command)
+    assert (result.returncode, result.stderr) == (
+        1, f"error: {message}, from the export extra (pip install '.[export]')\n")
+    assert list(tmp_path.iterdir()) == []
