@@ -14,6 +14,9 @@ from dmn_runtime.commands import POSITIVE, FiniteFloat, reports_errors, require_
 from .train_config import DEVICES, OPTIMIZERS, PRECISIONS, SCHEDULES, SUPERVISED_LOSS_NAMES
 
 CROP_HELP = "Training crop as HxW (rows x columns), e.g. 256x512."
+# Peak training memory per crop pixel and batch item on a CPU: ~1.4 KB measured (192x384, batch 4, bf16);
+# self-supervised steps run the network twice.
+TRAIN_BYTES_PER_PIXEL = 1500
 NON_NEGATIVE = FiniteFloat(0)
 
 
@@ -41,6 +44,19 @@ def check_output(path: Path, option: str, suffix: str, overwrite: bool) -> None:
     if path.is_file() and not overwrite:
         raise TrainingError(f"{option} {path}: exists (give --overwrite to replace it)")
     check_writable_file(path)
+
+
+def check_training_memory(height: int, width: int, batch_size: int, twice: bool) -> None:
+    """Refuse a crop x batch whose training step would not fit in the memory available now."""
+    from dmn_runtime.model import available_memory
+
+    from .errors import TrainingError
+
+    needed = TRAIN_BYTES_PER_PIXEL * height * width * batch_size * (2 if twice else 1)
+    available = available_memory()
+    if available is not None and needed > available:
+        raise TrainingError(f"--crop {height}x{width} with --batch {batch_size} needs about {needed / 2 ** 30:.1f} GiB "
+                            f"to train, {available / 2 ** 30:.1f} GiB is available: use a smaller --crop or --batch")
 
 
 def resolve_init(text: str) -> Path:
@@ -151,6 +167,7 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
         raise TrainingError("no training data: give --synthetic, --format/--root or --pairs")
     if (steps is None) == (epochs is None):
         raise TrainingError("give exactly one of --steps and --epochs")
+    check_training_memory(crop_height, crop_width, batch_size, twice=bool(self_supervised or pairs))
     check_output(output, "-o", ".pt", overwrite)
     stem = output.with_suffix("")
     log_path = log_path or stem.with_name(stem.name + ".log.csv")
@@ -263,6 +280,10 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
     except TrainingInterrupted as interrupted:
         click.echo(f"\n{interrupted}", err=True)
         sys.exit(130)
+    finally:
+        # A run that failed before its first checkpoint leaves no empty state folder behind.
+        if state_dir.is_dir() and not any(state_dir.iterdir()):
+            state_dir.rmdir()
     from .checkpoint import save_checkpoint
 
     metadata = trained_metadata(config, data, name or output.stem, init_metadata, result.steps)

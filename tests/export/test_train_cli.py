@@ -111,6 +111,9 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
      "--distill is for self-supervised data (--self-supervised or --pairs)"),
     (["--synthetic", "--max-disparity", "16", "--device", "cuda"], "--device cuda: this torch build sees no CUDA GPU"),
     (["--synthetic", "--max-disparity", "16", "--resume"], "--resume: no saved state at {tmp}/m.train/state.pt"),
+    (["--synthetic", "--max-disparity", "16", "--crop", "100000x100000"],
+     "--crop 100000x100000 with --batch 4 needs about 55879.4 GiB to train, {avail} GiB is available: "
+     "use a smaller --crop or --batch"),
 ])
 def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments, message):
     write_pairs(tmp_path)
@@ -123,8 +126,11 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     crop = [] if "--crop" in arguments else TINY[:2]
     arguments = [str(a).replace("{tmp}", str(tmp_path)) for a in arguments]
     result = invoke([*arguments, *steps, *crop, "-o", tmp_path / "m.pt"])
-    assert (result.exit_code, result.stderr) == (1, f"error: {message.format(tmp=tmp_path)}\n"), result.output
-    assert not (tmp_path / "m.pt").exists()
+    expected = message.format(tmp=tmp_path, avail="{avail}")
+    if "{avail}" in expected:  # the free memory of the moment, as the command read it
+        expected = expected.replace("{avail}", result.stderr.split(" GiB is available")[0].rsplit(" ", 1)[1])
+    assert (result.exit_code, result.stderr) == (1, f"error: {expected}\n"), result.output
+    assert not (tmp_path / "m.pt").exists() and not (tmp_path / "m.train").exists()
 
 
 @pytest.mark.parametrize("option, value, message", [
