@@ -10,7 +10,7 @@ import click
 
 from dmn_export.train_config import PRECISIONS  # plain data: no torch at import
 from dmn_runtime.commands import FiniteFloat, reports_errors
-from dmn_runtime.providers import MAX_THREADS, PROVIDER_CHOICES
+from dmn_runtime.providers import MAX_THREADS, PRECISIONS, PROVIDER_CHOICES
 
 from .claims import PRESETS
 
@@ -24,6 +24,8 @@ MAX_SECONDS = 3600.0
               help="The paper's resolutions with their models.")
 @click.option("--model", default=None, metavar="NAME|PATH", help="Model for every resolution.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
+@click.option("--precision", type=click.Choice(PRECISIONS), default="fp32", show_default=True,
+              help="The dmn rows' precision: fp32 (ONNX Runtime, exact) or bf16 (OpenVINO, the openvino extra).")
 @click.option("--batch", "batches", type=click.IntRange(1, 256), multiple=True, help="Batch size, repeatable. [1]")
 @click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
 @click.option("--warmup", type=click.IntRange(0, 10_000), default=3, show_default=True)
@@ -42,7 +44,7 @@ MAX_SECONDS = 3600.0
 @click.option("--train-precision", "train_precisions", multiple=True, type=click.Choice([p for p in PRECISIONS if p != "auto"]),
               help="With --train, repeatable. [fp32 and bf16]")
 @reports_errors
-def main(resolutions, preset, model, provider, batches, threads, warmup, iters, seconds, compare, json_path, csv_path,
+def main(resolutions, preset, model, provider, precision, batches, threads, warmup, iters, seconds, compare, json_path, csv_path,
          no_peak, profile_dir, train, train_precisions) -> None:
     """Measure DenseMapNet's speed per resolution, beside the paper's claims."""
     from dmn_runtime.errors import InputError
@@ -58,6 +60,8 @@ def main(resolutions, preset, model, provider, batches, threads, warmup, iters, 
         check_writable_folder(profile_dir)
     if train and (compare or preset or profile_dir or model):
         raise InputError("--train times training steps alone: no --compare, --preset, --profile or --model")
+    if precision != "fp32" and (train or profile_dir):
+        raise InputError(f"--precision {precision} times inference with OpenVINO: not with --train or --profile")
     if train or {"naive", "torch"} & set(compare):
         try:
             import onnx  # noqa: F401
@@ -69,7 +73,8 @@ def main(resolutions, preset, model, provider, batches, threads, warmup, iters, 
         report = train_report(resolutions or ("512x256",), batches or (4,), train_precisions or ("fp32", "bf16"),
                               provider, threads, warmup, iters, seconds)
     else:
-        report = run_all(runs, provider, batches or (1,), threads, warmup, iters, seconds, compare, not no_peak)
+        report = run_all(runs, provider, batches or (1,), threads, warmup, iters, seconds, compare, not no_peak,
+                         precision)
     if profile_dir:
         report["notes"] += profile_all(runs, provider, threads, profile_dir)
     report["command"] = ["dmn-bench", *sys.argv[1:]]
@@ -100,8 +105,10 @@ def train_report(resolutions, batches, precisions, provider, threads, warmup, it
             "notes": ["--train: hz is training samples/s (forward, loss, backward, update) at the crop WxH"]}
 
 
-def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, measure_peak) -> dict:
-    """Time every (resolution, model) x batch, with the baselines of ``compare`` in the same rounds."""
+def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, measure_peak,
+            precision="fp32") -> dict:
+    """Time every (resolution, model) x batch, with the baselines of ``compare`` in the same rounds; the dmn
+    rows in ``precision`` (variant ``dmn`` for fp32, ``dmn-bf16`` for bf16)."""
     from dmn_runtime import load_model
     from dmn_runtime.model import resolve_model
     from dmn_runtime.session import available_providers, runtime_version
@@ -112,10 +119,11 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
     budget = Budget(warmup=warmup, iterations=iters, seconds=seconds)
     rows, notes = [], []
     reported_threads = threads or os.cpu_count()
+    label = "dmn" if precision == "fp32" else f"dmn-{precision}"
     with tempfile.TemporaryDirectory(prefix="dmn-bench-") as scratch:
         for resolution, model_name in runs:
             width, height = (int(part) for part in resolution.split("x"))
-            model = load_model(model_name, provider=provider, threads=threads)
+            model = load_model(model_name, provider=provider, threads=threads, precision=precision)
             name, channels = model.metadata.name, model.metadata.in_channels
             macs = {"dmn": graph_macs(resolve_model(model_name), 1, channels, height, width)}
             baselines = {}
@@ -133,12 +141,15 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
                     sgbm = variant == "sgbm"  # one pair at a time, OpenCV's own threads
                     batch_rows[variant] = make_row(
                         resolution, 1 if sgbm else batch, providers[variant], cv2_threads() if sgbm else reported_threads,
-                        variant, "StereoSGBM" if sgbm else name, times[variant],
+                        label if variant == "dmn" else variant, "StereoSGBM" if sgbm else name, times[variant],
                         times["dmn_end_to_end"] if variant == "dmn" else None,
                         macs.get("naive" if variant == "torch" else variant))
                 rows += batch_rows.values()
+                if "sgbm" in batch_rows:
+                    notes.append(f"{resolution} batch {batch}: {label} runs at "
+                                 f"{batch_rows['dmn'].hz / batch_rows['sgbm'].hz:.2f}x StereoSGBM's throughput")
                 if "naive" in batch_rows:
-                    notes.append(f"{resolution} batch {batch}: the exported model runs at "
+                    notes.append(f"{resolution} batch {batch}: the exported model{'' if label == 'dmn' else f' ({label})'} runs at "
                                  f"{batch_rows['dmn'].hz / batch_rows['naive'].hz:.2f}x the naive export's throughput")
     machine = machine_info(runtime_version(), available_providers(), measure_peak)
     if machine["numpy_sgemm_gflops"]:

@@ -10,7 +10,7 @@ import click
 
 from .commands import POSITIVE, FiniteFloat, progress, reports_errors
 from .contract import BUNDLED, DEFAULT_MODEL
-from .providers import MAX_THREADS, PROVIDER_CHOICES
+from .providers import MAX_THREADS, PRECISIONS, PROVIDER_CHOICES
 
 if TYPE_CHECKING:
     from .batch import RunSummary
@@ -31,6 +31,7 @@ class InferOptions:
     output: Path | None = None
     model: str = DEFAULT_MODEL
     provider: str = "auto"
+    precision: str = "fp32"
     threads: int | None = None
     max_disparity: float | None = None
     scale: float = 1.0
@@ -59,7 +60,9 @@ class InferOptions:
 @click.option("--model", default=DEFAULT_MODEL, metavar="NAME|PATH", show_default=True,
               help=f"Bundled model ({', '.join(BUNDLED)}) or an .onnx file.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
-@click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="ONNX Runtime intra-op threads.")
+@click.option("--precision", type=click.Choice(PRECISIONS), default="fp32", show_default=True,
+              help="fp32: exact (ONNX Runtime); bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra).")
+@click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads.")
 @click.option("--max-disparity", type=POSITIVE, default=None, help="Override the model's stored disparity scale (px).")
 @click.option("--scale", type=FiniteFloat(0, MAX_SCALE, min_open=True), default=1.0, show_default=True,
               help="Run the network at this fraction of the input size; disparity stays in input pixels.")
@@ -108,6 +111,8 @@ def infer(options: InferOptions) -> int:
     ray_engine = options.engine == "ray"
     if not ray_engine and (options.ray_address, options.actors, options.batch) != (None, None, None):
         raise InputError("--ray-address, --actors and --batch go with --engine ray")
+    if ray_engine and options.precision != "fp32":
+        raise InputError("--engine ray runs fp32; --precision bf16 goes with --engine local")
     if options.list_file is not None:
         if left is not None or options.sbs:
             raise InputError("give LEFT and RIGHT, or --list, not both")
@@ -155,10 +160,11 @@ def infer(options: InferOptions) -> int:
 
     # The ray engine's actors load their own models; this one checks the model before Ray starts.
     model = load_model(options.model, provider="cpu" if ray_engine else options.provider, threads=options.threads,
-                       max_disparity=options.max_disparity)
+                       max_disparity=options.max_disparity, precision=options.precision)
     meta = model.metadata
     click.echo(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px"
-               f"{'' if ray_engine else f', provider {model.provider}'}", err=True)
+               f"{'' if ray_engine else f', provider {model.provider}'}"
+               f"{'' if model.precision == 'fp32' else f', precision {model.precision} (OpenVINO)'}", err=True)
     if not ray_engine and model.session.choice.note:
         click.echo(f"note: {model.session.choice.note}", err=True)
     if options.max_disparity is None and not meta.max_disparity_certain:

@@ -12,6 +12,7 @@ import numpy as np
 from .contract import BUNDLED, DEFAULT_MODEL, ModelMetadata
 from .errors import InputError, ModelError
 from .preprocess import check_image, check_pair, network_size, prepare_pair
+from .providers import check_budget, check_precision
 from .session import DisparitySession
 
 # Host memory one frame needs per network-input pixel on the CPU provider: ONNX Runtime's activations of
@@ -86,6 +87,10 @@ class DisparityModel:
     def provider(self) -> str:
         return self.session.provider
 
+    @property
+    def precision(self) -> str:
+        return self.session.precision
+
     def run_arrays(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output is a ModelError."""
         disparity = self.session.run(left, right)[:, 0]
@@ -127,7 +132,18 @@ class DisparityModel:
 
 
 def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto", threads: int | None = None,
-               max_disparity: float | None = None, profile: bool = False) -> DisparityModel:
-    """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt)."""
-    session = DisparitySession(resolve_model(name_or_path), provider=provider, threads=threads, profile=profile)
-    return DisparityModel(session, max_disparity)
+               max_disparity: float | None = None, profile: bool = False,
+               precision: str = "fp32") -> DisparityModel:
+    """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in ``precision``
+    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU)."""
+    if precision == "fp32":
+        session = DisparitySession(resolve_model(name_or_path), provider=provider, threads=threads, profile=profile)
+        return DisparityModel(session, max_disparity)
+    check_precision(precision, provider)
+    if profile:
+        raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")
+    from .openvino_session import OpenVinoSession
+
+    model = DisparityModel(OpenVinoSession(resolve_model(name_or_path), precision, threads), max_disparity)
+    check_budget(precision, model.max_disparity, model.metadata.in_channels)
+    return model

@@ -65,6 +65,8 @@ def _open(path: Path, provider: str, threads: int | None, profile: bool) -> onnx
 class DisparitySession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale)."""
 
+    precision = "fp32"  # exact; the reduced precisions run in openvino_session.OpenVinoSession
+
     def __init__(self, path: Path, provider: str = "auto", threads: int | None = None, profile: bool = False):
         path = Path(path)
         if not path.is_file():

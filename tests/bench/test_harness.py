@@ -151,3 +151,27 @@ def test_dmn_bench_json_is_strict_with_nulls(tmp_path):
 
     write_json(tmp_path / "r.json", {"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf")}})
     assert json.loads((tmp_path / "r.json").read_text()) == {"a": None, "b": [1.0, None], "c": {"d": None}}
+
+
+def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
+    from tests.runtime.test_openvino_session import needs_bf16
+
+    if needs_bf16.args[0]:
+        pytest.skip(needs_bf16.kwargs["reason"])
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "sintel", "--precision", "bf16", "--iters", "2",
+                                       "--warmup", "0", "--compare", "sgbm", "--no-peak", "--json",
+                                       str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    rows = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert [(r["variant"], r["model"], r["provider"]) for r in rows] == [
+        ("dmn-bf16", "sintel", "cpu"), ("sgbm", "StereoSGBM", "opencv")]
+    assert rows[0]["hz_end_to_end"] > 0
+    assert "64x32 batch 1: dmn-bf16 runs at " in result.stdout and "x StereoSGBM's throughput" in result.stdout
+
+
+@pytest.mark.parametrize("option", [["--profile", "prof"], ["--train"]])
+def test_dmn_bench_refuses_bf16_where_it_times_onnx_runtime_or_torch(tmp_path, option):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--precision", "bf16", "--no-peak", *option])
+    assert result.exit_code == 1
+    assert result.stderr == (f"error: --precision bf16 times inference with OpenVINO: not with --train or "
+                             f"--profile\n")

@@ -3,6 +3,8 @@ import sys
 
 import pytest
 
+from .test_openvino_session import needs_bf16
+
 
 @pytest.mark.parametrize("statement", [
     "import dmn_runtime",
@@ -10,14 +12,15 @@ import pytest
     "'uint8')] * 2)",
     "import dmn_runtime.cli",
 ])
-def test_the_runtime_never_imports_torch_nor_ray(statement):
-    code = f"import sys; {statement}; print('torch' in sys.modules, 'ray' in sys.modules)"
+def test_the_runtime_never_imports_torch_ray_nor_openvino(statement):
+    code = f"import sys; {statement}; print(*(name in sys.modules for name in ('torch', 'ray', 'openvino')))"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert result.stdout.strip() == "False False"
+    assert result.stdout.strip() == "False False False"
 
 
-def test_the_distributed_module_imports_ray_but_not_torch():
-    pytest.importorskip("ray")
-    code = "import sys; import dmn_runtime.distributed; print('torch' in sys.modules, 'ray' in sys.modules)"
+@needs_bf16
+def test_bf16_imports_openvino_but_not_torch():
+    code = ("import sys; from dmn_runtime import load_model; load_model('sintel', precision='bf16'); "
+            "print('torch' in sys.modules, 'openvino' in sys.modules)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False True"

@@ -1,0 +1,120 @@
+"""OpenVINO sessions for reduced precision (bf16) on the CPU, behind DisparitySession's interface.
+
+The only module of dmn_runtime that imports openvino, and only when a reduced precision is asked for
+(the openvino extra). OpenVINO reads the same .onnx file; each frame shape gets its own compiled,
+static-shape model (faster than one dynamic-shape model on this graph), kept while the shape is unchanged.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata
+from .errors import InputError, ModelError, ProviderError
+from .providers import check_threads
+from .session import SessionChoice
+
+# OpenVINO's name for each reduced precision of dmn_runtime.providers.PRECISIONS
+_HINTS = {"bf16": "bf16"}
+# /proc/cpuinfo flags that execute bf16 natively (AVX512-BF16 dot products, AMX tiles)
+_BF16_FLAGS = ("avx512_bf16", "amx_bf16")
+
+
+def _openvino():
+    try:
+        import openvino
+    except ImportError:
+        raise InputError("--precision bf16 needs OpenVINO: pip install 'densemapnet-runtime[openvino]'") from None
+    return openvino
+
+
+def cpu_flags() -> set[str] | None:
+    """The CPU's feature flags from /proc/cpuinfo; None where there is no such file (not Linux)."""
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        return None
+    return set()
+
+
+def has_native_bf16(flags: set[str] | None, capabilities: list[str]) -> bool:
+    """Whether this CPU runs bf16 natively: its flags where known, else OpenVINO's reported capabilities."""
+    if flags is not None:
+        return any(flag in flags for flag in _BF16_FLAGS)
+    return "BF16" in capabilities
+
+
+class OpenVinoSession:
+    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, computed in ``precision``."""
+
+    def __init__(self, path: Path, precision: str, threads: int | None = None):
+        path = Path(path)
+        if not path.is_file():
+            raise ModelError(f"{path}: no such model file")
+        check_threads(threads)
+        openvino = _openvino()
+        self.path = path
+        self.precision = precision
+        self._core = openvino.Core()
+        if not has_native_bf16(cpu_flags(), self._core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")):
+            raise ProviderError(f"--precision {precision}: this CPU has no bf16 instructions "
+                                f"({' or '.join(_BF16_FLAGS)}); use --precision fp32")
+        try:
+            self._model = self._core.read_model(str(path))
+        except RuntimeError as error:
+            raise ModelError(f"{path}: cannot be read by OpenVINO ({str(error).splitlines()[0][:200]})") from None
+        # OpenVINO's ONNX reader keeps metadata_props in the model's rt_info, under "framework".
+        info = self._model.get_rt_info()
+        properties = ({key: value.astype(str) for key, value in info["framework"].items()}
+                      if "framework" in info else {})
+        self.metadata = ModelMetadata.from_properties(properties, str(path))
+        self._check_signature()
+        self._config = {"INFERENCE_PRECISION_HINT": _HINTS[precision], "PERFORMANCE_HINT": "LATENCY"}
+        if threads:
+            self._config["INFERENCE_NUM_THREADS"] = threads
+        self.choice = SessionChoice("cpu", "")
+        self._shape: tuple[int, ...] | None = None
+        self._request = None
+
+    def _check_signature(self) -> None:
+        inputs = {port.get_any_name(): port.get_partial_shape() for port in self._model.inputs}
+        outputs = [port.get_any_name() for port in self._model.outputs]
+        if set(inputs) != set(INPUT_NAMES) or outputs != [OUTPUT_NAME]:
+            raise ModelError(f"{self.path}: graph has inputs {sorted(inputs)} and outputs {outputs}, "
+                             f"expected left, right -> disparity")
+        for name, shape in inputs.items():
+            if shape.rank.get_length() != 4 or shape[1].get_length() != self.metadata.in_channels:
+                raise ModelError(f"{self.path}: {name} has shape {shape}, expected "
+                                 f"[N, {self.metadata.in_channels}, H, W]")
+
+    @property
+    def provider(self) -> str:
+        return self.choice.provider
+
+    def _compile(self, shape: tuple[int, ...]) -> None:
+        model = self._model.clone()
+        model.reshape({name: list(shape) for name in INPUT_NAMES})
+        self._request = self._core.compile_model(model, "CPU", self._config).create_infer_request()
+        self._shape = shape
+
+    def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a graph that fails is a ModelError."""
+        if left.shape != right.shape:
+            raise ValueError(f"left {left.shape} and right {right.shape} differ")
+        try:
+            if left.shape != self._shape:
+                self._compile(left.shape)
+            outputs = self._request.infer({"left": np.ascontiguousarray(left, np.float32),
+                                           "right": np.ascontiguousarray(right, np.float32)})
+        except RuntimeError as error:
+            raise ModelError(f"{self.path}: OpenVINO failed at {left.shape[3]}x{left.shape[2]} "
+                             f"({str(error).splitlines()[0][:200]})") from None
+        # The request's output buffer is reused by the next frame: hand out a copy.
+        return np.array(outputs[OUTPUT_NAME], np.float32)
+
+    def end_profiling(self) -> str:
+        raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")

@@ -1,0 +1,139 @@
+import sys
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dmn_runtime import load_model
+from dmn_runtime.cli import main
+from dmn_runtime.errors import InputError
+from dmn_runtime.formats import read_pfm
+from dmn_runtime.openvino_session import has_native_bf16
+from dmn_runtime.providers import check_budget, check_precision
+
+from .conftest import SAMPLES
+
+# The accuracy budget of every reduced-precision path against fp32 (issue 12)
+BUDGET_MEAN_PX, BUDGET_OFF_BY_1PX = 0.1, 0.01
+# Small sizes of the sample: half size (area-averaged, 320x180) and a 256x128 crop, at scale 1
+SMALL = {"half": lambda image: cv2.resize(image, (320, 180), interpolation=cv2.INTER_AREA),
+         "crop": lambda image: image[100:228, 200:456]}
+
+
+def _bf16_runs() -> str:
+    """Why bf16 cannot run here, or '' where it can."""
+    try:
+        import openvino
+    except ImportError:
+        return "the openvino extra is not installed"
+    from dmn_runtime.openvino_session import cpu_flags
+
+    capabilities = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    return "" if has_native_bf16(cpu_flags(), capabilities) else "this CPU has no bf16 instructions"
+
+
+needs_bf16 = pytest.mark.skipif(bool(_bf16_runs()), reason=_bf16_runs() or "bf16 runs")
+
+
+@pytest.mark.parametrize("flags, capabilities, expected", [
+    ({"avx512f", "avx512_bf16"}, [], True),
+    ({"avx512f", "amx_bf16", "amx_tile"}, [], True),
+    ({"avx512f", "avx512_vnni"}, ["BF16", "FP32"], False),  # flags known: they decide
+    (None, ["BF16", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
+    (None, ["FP32"], False),
+])
+def test_native_bf16_is_read_from_the_cpu_flags_where_known(flags, capabilities, expected):
+    assert has_native_bf16(flags, capabilities) is expected
+
+
+@pytest.mark.parametrize("precision, provider, message", [
+    ("int4", "cpu", "'int4': unknown precision (choose from fp32, bf16)"),
+    ("bf16", "cuda", "--precision bf16 runs on the CPU (OpenVINO), not on provider cuda"),
+])
+def test_an_unknown_or_misplaced_precision_is_refused(precision, provider, message):
+    with pytest.raises(InputError) as error:
+        check_precision(precision, provider)
+    assert str(error.value) == message
+
+
+@pytest.mark.parametrize("max_disparity, channels, message", [
+    (355.0, 3, "--precision bf16: a max disparity of 355 px is above 256 px, where bf16 leaves the accuracy "
+               "budget; use fp32"),
+    (128.0, 1, "--precision bf16: measured outside the accuracy budget for gray-input models; use fp32"),
+])
+def test_bf16_is_refused_where_it_leaves_the_accuracy_budget(max_disparity, channels, message):
+    with pytest.raises(InputError) as error:
+        check_budget("bf16", max_disparity, channels)
+    assert str(error.value) == message
+
+
+@pytest.mark.parametrize("precision, provider, max_disparity, channels", [
+    ("fp32", "cuda", 10500.0, 1), ("bf16", "auto", 255.0, 3), ("bf16", "cpu", 256.0, 3)])
+def test_a_precision_within_its_budget_passes_the_checks(precision, provider, max_disparity, channels):
+    check_precision(precision, provider)
+    check_budget(precision, max_disparity, channels)
+
+
+def test_bf16_without_openvino_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "openvino", None)  # import openvino -> ImportError
+    with pytest.raises(InputError, match=r"needs OpenVINO: pip install 'densemapnet-runtime\[openvino\]'"):
+        load_model("sintel", precision="bf16")
+
+
+@needs_bf16
+@pytest.mark.parametrize("size", SMALL)
+def test_bf16_stays_within_the_accuracy_budget_of_fp32(sample_pair, size):
+    left, right = (SMALL[size](image) for image in sample_pair)
+    exact = load_model("sintel", provider="cpu").predict(left, right)
+    reduced = load_model("sintel", precision="bf16").predict(left, right)
+    assert reduced.shape == exact.shape == left.shape[:2] and reduced.dtype == np.float32
+    error = np.abs(reduced - exact)
+    assert error.mean() <= BUDGET_MEAN_PX
+    assert (error > 1).mean() <= BUDGET_OFF_BY_1PX
+    assert error.max() > 0  # bf16 really ran: it is not bit-exact
+
+
+@needs_bf16
+def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample_pair):
+    exact, reduced = load_model("sintel", provider="cpu"), load_model("sintel", precision="bf16")
+    assert reduced.metadata == exact.metadata
+    assert (reduced.precision, reduced.provider, exact.precision) == ("bf16", "cpu", "fp32")
+    small = [image[:64, :96] for image in sample_pair]
+    assert reduced.predict(*small).shape == (64, 96)
+    assert reduced.predict(*sample_pair, scale=0.25).shape == (360, 640)  # recompiled for the new shape
+
+
+@needs_bf16
+def test_bf16_refuses_a_model_beyond_its_budget():
+    with pytest.raises(InputError, match="a max disparity of 355 px is above 256 px"):
+        load_model("driving", precision="bf16")
+    with pytest.raises(InputError, match="outside the accuracy budget for gray-input models"):
+        load_model("kitti2015", precision="bf16")
+    with pytest.raises(InputError, match="a max disparity of 400 px is above 256 px"):
+        load_model("sintel", precision="bf16", max_disparity=400)
+
+
+def test_bf16_does_not_profile():
+    with pytest.raises(InputError, match="--profile writes ONNX Runtime's trace: it goes with --precision fp32"):
+        load_model("sintel", precision="bf16", profile=True)
+
+
+@needs_bf16
+def test_dmn_infer_runs_bf16_and_says_so(tmp_path):
+    left, right = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
+    runs = {precision: CliRunner().invoke(main, [left, right, "-o", str(tmp_path / f"{precision}.pfm"), "--model",
+                                                 "sintel", "--scale", "0.5", "--precision", precision])
+            for precision in ("fp32", "bf16")}
+    assert [result.exit_code for result in runs.values()] == [0, 0], runs["bf16"].output
+    assert runs["bf16"].stderr.splitlines()[0] == ("model sintel (MPI Sintel), max disparity 255 px, provider cpu, "
+                                                   "precision bf16 (OpenVINO)")
+    error = np.abs(read_pfm(tmp_path / "bf16.pfm") - read_pfm(tmp_path / "fp32.pfm"))
+    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+
+
+def test_dmn_infer_refuses_bf16_on_the_ray_engine(tmp_path):
+    result = CliRunner().invoke(main, [str(SAMPLES), str(SAMPLES), "-o", str(tmp_path), "--engine", "ray",
+                                       "--precision", "bf16"])
+    assert result.exit_code == 1
+    assert result.stderr.strip() == "error: --engine ray runs fp32; --precision bf16 goes with --engine local"
