@@ -48,6 +48,25 @@ def has_native_bf16(flags: set[str] | None, capabilities: list[str]) -> bool:
     return "BF16" in capabilities
 
 
+def _is_identity_pool(op) -> bool:
+    """A 1x1, stride-1, unpadded MaxPool whose indices nobody reads: a copy of its input."""
+    if op.get_type_name() != "MaxPool":
+        return False
+    attributes = op.get_attributes()
+    return (all(list(attributes[key]) == [1, 1] for key in ("kernel", "strides"))
+            and all(not any(attributes[key]) for key in ("pads_begin", "pads_end"))
+            and list(attributes.get("dilations", [1, 1])) == [1, 1]
+            and all(not output.get_target_inputs() for output in op.outputs()[1:]))
+
+
+def _bypass_identity_pools(model) -> None:
+    """Connect each identity MaxPool's readers to its input. The shipped graph has one to steer ONNX Runtime's
+    layout (docs/PERFORMANCE.md, step 4); in OpenVINO it is a full-resolution copy, 27 % of a 1024x436 frame."""
+    for op in model.get_ordered_ops():
+        if _is_identity_pool(op):
+            op.output(0).replace(op.input_value(0))
+
+
 class OpenVinoSession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, computed in ``precision``."""
 
@@ -73,6 +92,7 @@ class OpenVinoSession:
                       if "framework" in info else {})
         self.metadata = ModelMetadata.from_properties(properties, str(path))
         self._check_signature()
+        _bypass_identity_pools(self._model)
         self._config = {"INFERENCE_PRECISION_HINT": _HINTS[precision], "PERFORMANCE_HINT": "LATENCY"}
         if threads:
             self._config["INFERENCE_NUM_THREADS"] = threads

@@ -137,3 +137,17 @@ def test_dmn_infer_refuses_bf16_on_the_ray_engine(tmp_path):
                                        "--precision", "bf16"])
     assert result.exit_code == 1
     assert result.stderr.strip() == "error: --engine ray runs fp32; --precision bf16 goes with --engine local"
+
+
+def test_only_the_identity_max_pool_is_bypassed():
+    openvino = pytest.importorskip("openvino")
+    from dmn_runtime.model import bundled_model_path
+    from dmn_runtime.openvino_session import _bypass_identity_pools, _is_identity_pool
+
+    model = openvino.Core().read_model(str(bundled_model_path("sintel")))
+    pools = lambda: [(op.get_type_name(), _is_identity_pool(op)) for op in model.get_ordered_ops()  # noqa: E731
+                     if op.get_type_name() == "MaxPool"]
+    assert sorted(pools()) == [("MaxPool", False)] * 2 + [("MaxPool", True)]
+    _bypass_identity_pools(model)
+    model.validate_nodes_and_infer_types()
+    assert pools() == [("MaxPool", False)] * 2  # the 8x8 and 1/8-resolution pools stay
