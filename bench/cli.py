@@ -10,7 +10,8 @@ import click
 
 from dmn_export.train_config import PRECISIONS  # plain data: no torch at import
 from dmn_runtime.commands import FiniteFloat, reports_errors
-from dmn_runtime.providers import MAX_THREADS, PRECISIONS, PROVIDER_CHOICES
+from dmn_runtime.providers import MAX_THREADS, PROVIDER_CHOICES
+from dmn_runtime.providers import PRECISIONS as INFER_PRECISIONS  # PRECISIONS above: training's
 
 from .claims import PRESETS
 
@@ -24,7 +25,7 @@ MAX_SECONDS = 3600.0
               help="The paper's resolutions with their models.")
 @click.option("--model", default=None, metavar="NAME|PATH", help="Model for every resolution.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
-@click.option("--precision", type=click.Choice(PRECISIONS), default="fp32", show_default=True,
+@click.option("--precision", type=click.Choice(INFER_PRECISIONS), default="fp32", show_default=True,
               help="The dmn rows' precision: fp32 (ONNX Runtime, exact) or bf16 (OpenVINO, the openvino extra).")
 @click.option("--batch", "batches", type=click.IntRange(1, 256), multiple=True, help="Batch size, repeatable. [1]")
 @click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
@@ -44,8 +45,8 @@ MAX_SECONDS = 3600.0
 @click.option("--train-precision", "train_precisions", multiple=True, type=click.Choice([p for p in PRECISIONS if p != "auto"]),
               help="With --train, repeatable. [fp32 and bf16]")
 @reports_errors
-def main(resolutions, preset, model, provider, precision, batches, threads, warmup, iters, seconds, compare, json_path, csv_path,
-         no_peak, profile_dir, train, train_precisions) -> None:
+def main(resolutions, preset, model, provider, precision, batches, threads, warmup, iters, seconds, compare, json_path,
+         csv_path, no_peak, profile_dir, train, train_precisions) -> None:
     """Measure DenseMapNet's speed per resolution, beside the paper's claims."""
     from dmn_runtime.errors import InputError
     from dmn_runtime.fileio import check_writable_file, check_writable_folder
@@ -149,7 +150,8 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
                     notes.append(f"{resolution} batch {batch}: {label} runs at "
                                  f"{batch_rows['dmn'].hz / batch_rows['sgbm'].hz:.2f}x StereoSGBM's throughput")
                 if "naive" in batch_rows:
-                    notes.append(f"{resolution} batch {batch}: the exported model{'' if label == 'dmn' else f' ({label})'} runs at "
+                    which = "" if label == "dmn" else f" ({label})"
+                    notes.append(f"{resolution} batch {batch}: the exported model{which} runs at "
                                  f"{batch_rows['dmn'].hz / batch_rows['naive'].hz:.2f}x the naive export's throughput")
     machine = machine_info(runtime_version(), available_providers(), measure_peak)
     if machine["numpy_sgemm_gflops"]:

@@ -68,7 +68,7 @@ def _bypass_identity_pools(model) -> None:
 
 
 class OpenVinoSession:
-    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, computed in ``precision``."""
+    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, in ``precision``."""
 
     def __init__(self, path: Path, precision: str, threads: int | None = None):
         path = Path(path)

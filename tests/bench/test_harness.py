@@ -175,3 +175,8 @@ def test_dmn_bench_refuses_bf16_where_it_times_onnx_runtime_or_torch(tmp_path, o
     assert result.exit_code == 1
     assert result.stderr == (f"error: --precision bf16 times inference with OpenVINO: not with --train or "
                              f"--profile\n")
+
+
+def test_dmn_bench_keeps_training_precisions_apart_from_inference_ones():
+    result = CliRunner().invoke(main, ["--help"])
+    assert "--train-precision [fp32|bf16|fp16]" in result.output and "--precision [fp32|bf16]" in result.output
