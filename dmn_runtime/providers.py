@@ -14,8 +14,8 @@ MAX_THREADS = 256
 PRECISIONS = ("fp32", "bf16")
 # bf16's error against fp32, measured on Middlebury Cones and the bundled sample at full and half size (the
 # budget: mean |d - d_fp32| <= 0.1 px, <= 1 % of pixels off by > 1 px): sintel (RGB, 255 px) 0.03-0.07 px
-# mean, within it everywhere; driving (RGB, 355 px) 0.22-0.25 px; the gray models kitti2015 (171 px) and
-# synthetic (128 px) 0.05-0.16 px, over it at half size. So bf16 runs RGB models up to 256 px.
+# mean, within it everywhere; driving (RGB, 355 px) 0.20-0.26 px; the gray models kitti2015 (171 px) and
+# synthetic (128 px) 0.05-0.16 px, over it at half size or on a 256x128 crop. So bf16 runs RGB models up to 256 px.
 BF16_MAX_DISPARITY = 256.0
 BF16_CHANNELS = 3
 

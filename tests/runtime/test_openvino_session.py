@@ -151,3 +151,15 @@ def test_only_the_identity_max_pool_is_bypassed():
     _bypass_identity_pools(model)
     model.validate_nodes_and_infer_types()
     assert pools() == [("MaxPool", False)] * 2  # the 8x8 and 1/8-resolution pools stay
+
+
+def test_bf16_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypatch):
+    pytest.importorskip("openvino")
+    import dmn_runtime.openvino_session as openvino_session
+    from dmn_runtime.errors import ProviderError
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_vnni"})
+    with pytest.raises(ProviderError) as error:
+        load_model("sintel", precision="bf16")
+    assert str(error.value) == ("--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); "
+                                "use --precision fp32")
