@@ -37,6 +37,17 @@ def golden() -> dict[str, np.ndarray]:
         return {key: data[key] for key in data.files}
 
 
+@pytest.fixture(scope="session")
+def cones_pair() -> tuple[np.ndarray, np.ndarray]:
+    """Middlebury Cones (im0, im1), uint8 375 x 450 x 3 RGB: for evaluation only, never for calibration."""
+    from dmn_runtime.imageio import read_image
+
+    folder = SHARED / "data" / "cones"
+    if not (folder / "im0.png").is_file() or not (folder / "im1.png").is_file():
+        _missing("../shared/data/cones")
+    return read_image(folder / "im0.png"), read_image(folder / "im1.png")
+
+
 def _torch_installed() -> bool:
     import importlib.util
 

@@ -95,6 +95,14 @@ def test_bf16_stays_within_the_accuracy_budget_of_fp32(sample_pair, size):
 
 
 @needs_bf16
+def test_bf16_stays_within_the_accuracy_budget_on_cones_at_half_size(cones_pair):
+    left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
+    error = np.abs(load_model("sintel", precision="bf16").predict(left, right)
+                   - load_model("sintel", provider="cpu").predict(left, right))
+    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+
+
+@needs_bf16
 def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample_pair):
     exact, reduced = load_model("sintel", provider="cpu"), load_model("sintel", precision="bf16")
     assert reduced.metadata == exact.metadata
