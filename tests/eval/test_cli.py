@@ -206,8 +206,8 @@ def test_a_bad_ndisp_fails_the_sgbm_row_only_and_says_why(tmp_path, middlebury):
     assert result.stderr == f"failed: sgbm: S: {folder / 'calib.txt'}: ndisp='lots' is not a number\n"
 
 
-def test_the_papers_table_ii_rows_are_printed_beside_the_measured_ones(tmp_path):
-    root = tmp_path / "data"
+def one_kitti_frame(root):
+    """A KITTI 2015 layout holding one rendered 64x32 frame with its truth -> root."""
     left, right, disparity = render_stereo_pair(64, 32, seed=1)
     for side, image in (("image_2", left), ("image_3", right)):
         (root / "training" / side).mkdir(parents=True)
@@ -215,6 +215,11 @@ def test_the_papers_table_ii_rows_are_printed_beside_the_measured_ones(tmp_path)
     for kind in ("disp_occ_0", "disp_noc_0"):
         (root / "training" / kind).mkdir(parents=True)
         write_image(root / "training" / kind / "000000_10.png", encode_kitti_png(disparity))
+    return root
+
+
+def test_the_papers_table_ii_rows_are_printed_beside_the_measured_ones(tmp_path):
+    root = one_kitti_frame(tmp_path / "data")
     result = CliRunner().invoke(main, ["--format", "kitti2015", "--root", str(root), "--model", "kitti2015"])
     assert result.exit_code == 0, result.output
     lines = [line.split() for line in result.stdout.splitlines()]
@@ -229,14 +234,7 @@ def test_a_truncated_truth_png_gives_its_reason_and_no_libpng_line(tmp_path):
     import subprocess
     import sys
 
-    root = tmp_path / "data"
-    left, right, disparity = render_stereo_pair(64, 32, seed=1)
-    for side, image in (("image_2", left), ("image_3", right)):
-        (root / "training" / side).mkdir(parents=True)
-        write_image(root / "training" / side / "000000_10.png", image)
-    for kind in ("disp_occ_0", "disp_noc_0"):
-        (root / "training" / kind).mkdir(parents=True)
-        write_image(root / "training" / kind / "000000_10.png", encode_kitti_png(disparity))
+    root = one_kitti_frame(tmp_path / "data")
     truth = root / "training" / "disp_occ_0" / "000000_10.png"
     truth.write_bytes(truth.read_bytes()[:200])
     result = subprocess.run([sys.executable, "-c", "from dmn_eval.cli import main; main()", "--format", "kitti2015",
