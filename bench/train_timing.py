@@ -6,6 +6,8 @@ The batches are made before timing, so the figure is the network's, not the data
 """
 from __future__ import annotations
 
+import itertools
+
 from .harness import Budget, make_row, time_calls
 
 
@@ -36,7 +38,7 @@ def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, 
                 model.to(memory_format=torch.channels_last)
             optimizer = make_optimizer(config, model)
             synchronize = torch.cuda.synchronize if device == "cuda" else (lambda: None)
-            step = iter(range(1 << 62))
+            step = itertools.count()
 
             def call():
                 loss, _ = batch_loss(model, batches[next(step) % 2], config)

@@ -21,6 +21,7 @@ from typing import Any, Callable, TextIO
 import numpy as np
 import torch
 
+from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.fileio import atomic_output
 
 from .checkpoint import FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE
@@ -361,24 +362,18 @@ def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadat
     if init_metadata is not None:
         trained_on += f"; initialised from {init_metadata['name']} ({init_metadata['trained_on']})"
     configuration = config.as_json()
-    return {
-        "format_version": FORMAT_VERSION,
-        "name": name,
-        "in_channels": config.in_channels,
-        "max_disparity": float(config.max_disparity),
-        "max_disparity_source": "dmn-train: the training targets were disparity / this value",
-        "max_disparity_certain": True,
-        "trained_on": trained_on,
-        "native_resolution": f"{config.crop_width}x{config.crop_height} (training crops)",
-        "input_normalization": INPUT_NORMALIZATION,
-        "color_order": "RGB" if config.in_channels == 3 else "gray",
-        "source_file": "dmn-train",
+    # Built through the one schema (dmn_runtime.contract), which checks every field's type and range.
+    return ModelMetadata(
+        format_version=FORMAT_VERSION, name=name, in_channels=config.in_channels,
+        max_disparity=float(config.max_disparity),
+        max_disparity_source="dmn-train: the training targets were disparity / this value",
+        max_disparity_certain=True, trained_on=trained_on,
+        native_resolution=f"{config.crop_width}x{config.crop_height} (training crops)",
+        input_normalization=INPUT_NORMALIZATION, color_order="RGB" if config.in_channels == 3 else "gray",
+        source_file="dmn-train",
         # The weights' source is the run: its configuration's digest identifies it.
-        "source_sha256": hashlib.sha256(configuration.encode()).hexdigest(),
+        source_sha256=hashlib.sha256(configuration.encode()).hexdigest(),
         # Weights derived from an init keep its licence; the published ones are MIT (Atienza).
-        "license": init_metadata.get("license", LICENSE) if init_metadata else SCRATCH_LICENSE,
-        "training_config": configuration,
-        "training_steps": int(steps),
-        "init_sha256": config.init_sha256,
-    }
+        license=init_metadata.get("license", LICENSE) if init_metadata else SCRATCH_LICENSE,
+        training_config=configuration, training_steps=int(steps), init_sha256=config.init_sha256).to_dict()
 

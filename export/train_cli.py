@@ -239,8 +239,8 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
     for source in sources:
         if isinstance(source, PairSource):
             source.report = lambda message: click.echo(f"\nwarning: {message}", err=True)
-            source.check_first()
-            if in_channels == 3 and _single_channel(source):
+            first_channels = source.check_first()
+            if in_channels == 3 and first_channels == 1:
                 raise TrainingError(f"{source.name}: the images are single-channel, but the model takes RGB "
                                     "(--in-channels 1, or an RGB init)")
     if epochs is not None:
@@ -318,8 +318,3 @@ def _warn_dropped(origin: str, problems: list[str]) -> None:
         click.echo(f"warning: left out: {problem}", err=True)
     if len(problems) > 5:
         click.echo(f"warning: {origin}: {len(problems) - 5} more left out", err=True)
-
-
-def _single_channel(source) -> bool:
-    left, _, _ = source.items[0][1]()
-    return left.ndim == 2 or left.shape[2] == 1

@@ -90,14 +90,16 @@ class PairSource:
     def describe(self) -> str:
         return self.description
 
-    def check_first(self) -> None:
-        """Read the first pair now, so that a wrong crop or unreadable data fails before any training."""
+    def check_first(self) -> int:
+        """Read the first pair now, so that a wrong crop or unreadable data fails before any training;
+        -> its channel count (1 for gray images)."""
         label, load = self.items[0]
         try:
             left, right, _ = load()
             self._check_size(label, left, right)
         except DmnError as error:
             raise TrainingError(str(error)) from None
+        return 1 if left.ndim == 2 else left.shape[2]
 
     def _check_size(self, label: str, left: np.ndarray, right: np.ndarray) -> None:
         if left.shape[:2] != right.shape[:2]:
