@@ -130,6 +130,7 @@ def predict_px(model: DenseMapNet, config: TrainConfig, left: np.ndarray, right:
 def synthetic_validation(config: TrainConfig, count: int) -> Validation:
     """``count`` fixed procedural scenes at the crop size, seeded apart from every training batch."""
     from dmn_eval.metrics import image_errors, pooled
+    from dmn_runtime.preprocess import normalise
 
     from .synthetic_stereo import render_sample
 
@@ -139,8 +140,7 @@ def synthetic_validation(config: TrainConfig, count: int) -> Validation:
     def score(model: DenseMapNet) -> dict[str, float]:
         errors = []
         for sample in samples:
-            views = [view.transpose(2, 0, 1).astype(np.float32) / 255 for view in (sample.left, sample.right)]
-            prediction = predict_px(model, config, *views)
+            prediction = predict_px(model, config, normalise(sample.left), normalise(sample.right))
             errors.append(image_errors(prediction, sample.disparity, np.ones(sample.disparity.shape, bool)))
         return pooled(errors).metrics()
     return Validation(f"synthetic-{count}", score)
