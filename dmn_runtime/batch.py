@@ -22,6 +22,16 @@ class RunSummary:
     failures: list[str] = field(default_factory=list)  # one line each, naming the pair or file
     seconds: float = 0.0
     skipped: int = 0  # pairs whose files were all there already (--skip-existing)
+    dropped: int = 0  # live frames never run because a newer one came first (--realtime)
+    latencies: list[float] = field(default_factory=list)  # s from capture to written, for live pairs
+
+    def latency_line(self) -> str:
+        """'latency p50 .. ms, p90 .. ms, max .. ms (capture to output), N frames dropped'; '' without live pairs."""
+        if not self.latencies:
+            return ""
+        p50, p90 = np.percentile(self.latencies, [50, 90]) * 1000
+        return (f"latency p50 {p50:.1f} ms, p90 {p90:.1f} ms, max {max(self.latencies) * 1000:.1f} ms "
+                f"(capture to output), {self.dropped} frames dropped")
 
     @property
     def pairs_per_second(self) -> float:
@@ -34,8 +44,9 @@ class RunSummary:
     def line(self, provider: str) -> str:
         """The run's last line: pairs done, failed (and skipped), pairs per second."""
         skipped = f"{self.skipped} skipped (already written), " if self.skipped else ""
+        latency = f"; {self.latency_line()}" if self.latencies else ""
         return (f"{self.done} pairs done, {len(self.failures)} failed, {skipped}{self.pairs_per_second:.2f} pairs/s "
-                f"on {provider}")
+                f"on {provider}{latency}")
 
 
 def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -110,6 +121,8 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outpu
             failure = run_one(model, pair, folders, suffix, scale, vis_video)
             if failure is None:
                 summary.done += 1
+                if pair.captured_at is not None:
+                    summary.latencies.append(time.perf_counter() - pair.captured_at)
             else:
                 summary.failures.append(failure)
         if vis_video is not None:

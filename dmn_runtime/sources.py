@@ -22,6 +22,7 @@ class StereoPair:
     label: str  # how messages name it
     load: Callable[[], tuple[np.ndarray, np.ndarray]]
     paths: tuple[Path, Path] | None = None  # (left, right) image files; None for video frames
+    captured_at: float | None = None  # time.perf_counter() when a live source captured it (latency's start)
 
 
 def is_video(path: str | Path) -> bool:
