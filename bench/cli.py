@@ -35,6 +35,9 @@ MAX_SECONDS = 3600.0
               help="Time each row for this long.")
 @click.option("--compare", multiple=True, type=click.Choice(COMPARE),
               help="Extra rows: naive (legacy export of the plain port), torch (eager), sgbm (OpenCV).")
+@click.option("--files", is_flag=True,
+              help="Also time dmn-infer's pipeline on PNG pairs in a temporary folder (read, run, KITTI PNGs written): "
+                   "the dmn-files rows, pairs/s end to end.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
 @click.option("--no-peak", is_flag=True, help="Skip the numpy SGEMM measurement of the CPU's practical peak.")
@@ -42,11 +45,12 @@ MAX_SECONDS = 3600.0
               help="Also write ONNX Runtime's per-node profile of each resolution here, and print its top nodes.")
 @click.option("--train", "train", is_flag=True,
               help="Time training steps instead: samples/s at each --res as the crop WxH (needs the export extra).")
-@click.option("--train-precision", "train_precisions", multiple=True, type=click.Choice([p for p in PRECISIONS if p != "auto"]),
+@click.option("--train-precision", "train_precisions", multiple=True,
+              type=click.Choice([p for p in PRECISIONS if p != "auto"]),
               help="With --train, repeatable. [fp32 and bf16]")
 @reports_errors
-def main(resolutions, preset, model, provider, precision, batches, threads, warmup, iters, seconds, compare, json_path,
-         csv_path, no_peak, profile_dir, train, train_precisions) -> None:
+def main(resolutions, preset, model, provider, precision, batches, threads, warmup, iters, seconds, compare, files,
+         json_path, csv_path, no_peak, profile_dir, train, train_precisions) -> None:
     """Measure DenseMapNet's speed per resolution, beside the paper's claims."""
     from dmn_runtime.errors import InputError
     from dmn_runtime.fileio import check_writable_file, check_writable_folder
@@ -59,8 +63,10 @@ def main(resolutions, preset, model, provider, precision, batches, threads, warm
             check_writable_file(path)
     if profile_dir is not None:
         check_writable_folder(profile_dir)
-    if train and (compare or preset or profile_dir or model):
-        raise InputError("--train times training steps alone: no --compare, --preset, --profile or --model")
+    if train and (compare or preset or profile_dir or model or files):
+        raise InputError("--train times training steps alone: no --compare, --preset, --profile, --model or --files")
+    if files and set(batches) - {1}:
+        raise InputError("--files runs dmn-infer's pipeline, one pair at a time: not with --batch above 1")
     if precision != "fp32" and (train or profile_dir):
         raise InputError(f"--precision {precision} times inference with OpenVINO: not with --train or --profile")
     if train or {"naive", "torch"} & set(compare):
@@ -70,7 +76,7 @@ def main(resolutions, preset, model, provider, precision, batches, threads, warm
                               provider, threads, warmup, iters, seconds)
     else:
         report = run_all(runs, provider, batches or (1,), threads, warmup, iters, seconds, compare, not no_peak,
-                         precision)
+                         precision, files)
     if profile_dir:
         report["notes"] += profile_all(runs, provider, threads, profile_dir)
     report["command"] = ["dmn-bench", *sys.argv[1:]]
@@ -102,9 +108,10 @@ def train_report(resolutions, batches, precisions, provider, threads, warmup, it
 
 
 def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, measure_peak,
-            precision="fp32") -> dict:
-    """Time every (resolution, model) x batch, with the baselines of ``compare`` in the same rounds; the dmn
-    rows in ``precision`` (variant ``dmn`` for fp32, ``dmn-bf16`` for bf16)."""
+            precision="fp32", files=False) -> dict:
+    """Time every (resolution, model) x batch, with the baselines of ``compare`` (and with ``files``, dmn-infer's
+    pipeline on PNG files) in the same rounds; the dmn rows in ``precision`` (variant ``dmn`` for fp32,
+    ``dmn-bf16`` for bf16)."""
     from dmn_runtime import load_model
     from dmn_runtime.model import resolve_model
     from dmn_runtime.session import available_providers, runtime_version
@@ -129,18 +136,36 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
                 naive_path = export_naive(name, Path(scratch) / f"{name}-naive.onnx")
                 baselines["naive"] = load_model(naive_path, provider=provider, threads=threads)
                 macs["naive"] = graph_macs(naive_path, 1, channels, height, width)
+            files_run = None
+            if files:
+                from .files_timing import PAIRS_PER_CALL, files_call
+
+                folder = Path(scratch) / f"files-{name}-{resolution}"
+                folder.mkdir()
+                files_run = files_call(model, width, height, folder)
             for batch in batches:
                 calls, providers = _calls(model, baselines, compare, batch, channels, height, width, threads)
+                if files_run is not None:
+                    calls["files"] = files_run
                 times = time_alternating(calls, budget)
                 batch_rows = {}
                 for variant in (v for v in ("dmn", *COMPARE) if v in times):
                     sgbm = variant == "sgbm"  # one pair at a time, OpenCV's own threads
                     batch_rows[variant] = make_row(
-                        resolution, 1 if sgbm else batch, providers[variant], cv2_threads() if sgbm else reported_threads,
+                        resolution, 1 if sgbm else batch, providers[variant],
+                        cv2_threads() if sgbm else reported_threads,
                         label if variant == "dmn" else variant, "StereoSGBM" if sgbm else name, times[variant],
                         times["dmn_end_to_end"] if variant == "dmn" else None,
                         macs.get("naive" if variant == "torch" else variant))
                 rows += batch_rows.values()
+                if files_run is not None:
+                    files_row = make_row(resolution, 1, model.provider, reported_threads, f"{label}-files", name,
+                                         times["files"] / PAIRS_PER_CALL, None, None)
+                    files_row.extra = {"pairs_per_call": PAIRS_PER_CALL, "output": "KITTI 16-bit PNG"}
+                    rows.append(files_row)
+                    notes.append(f"{resolution}: dmn-infer's pipeline on PNG files ({label}) runs at "
+                                 f"{files_row.hz:.2f} pairs/s, {100 * files_row.hz / batch_rows['dmn'].hz:.0f} % of "
+                                 "the model alone")
                 if "sgbm" in batch_rows:
                     notes.append(f"{resolution} batch {batch}: {label} runs at "
                                  f"{batch_rows['dmn'].hz / batch_rows['sgbm'].hz:.2f}x StereoSGBM's throughput")

@@ -1,7 +1,15 @@
-"""Many pairs in one run (folders, patterns, videos): each pair's outputs written or the pair reported and
-skipped, never the run stopped; the caller gets a summary."""
+"""Many pairs in one run (folders, patterns, videos, live streams): each pair's outputs written or the pair
+reported and skipped, never the run stopped; the caller gets a summary.
+
+``run_pairs`` is a pipeline of three threads joined by bounded queues: reading and preprocessing, inference (the
+calling thread) and writing overlap, since OpenCV, numpy and the sessions release the GIL. Each stage is one
+thread, so pairs finish in their order.
+"""
 from __future__ import annotations
 
+import contextlib
+import queue
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Iterator
@@ -11,7 +19,7 @@ import numpy as np
 from .errors import DmnError, InputError, ProviderError
 from .formats import colorize
 from .imageio import VideoSink
-from .model import DisparityModel
+from .model import DisparityModel, PreparedBatch
 from .pipeline import Outputs, write_outputs
 from .sources import StereoPair
 
@@ -49,16 +57,28 @@ class RunSummary:
                 f"on {provider}{latency}")
 
 
-def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Load and predict one pair -> (float32 H x W disparity in px, its left image); an error names the pair."""
+# Pairs each queue holds: enough to ride out one slow read or write; a 1024x436 pair in flight is ~10 MB.
+QUEUE_DEPTH = 2
+_POLL_SECONDS = 0.1  # how often a waiting stage looks whether the run was stopped
+_END = object()
+
+
+@contextlib.contextmanager
+def _naming(pair: StereoPair) -> Iterator[None]:
+    """Errors about the model name it already; input and provider errors get the pair's name unless they have it."""
     try:
-        left, right = pair.load()
-        return model.predict(left, right, scale), left
+        yield
     except (InputError, ProviderError) as error:
-        # Errors about the model name it already; these get the pair's name unless they have it.
         if str(error).startswith(pair.label):
             raise
         raise type(error)(f"{pair.label}: {error}") from None
+
+
+def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Load and predict one pair -> (float32 H x W disparity in px, its left image); an error names the pair."""
+    with _naming(pair):
+        left, right = pair.load()
+        return model.predict(left, right, scale), left
 
 
 def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, scale: float) -> np.ndarray:
@@ -73,17 +93,13 @@ def already_written(folders: Outputs, suffix: str, name: str) -> bool:
     return all(path.exists() for path in folders.for_pair(name, suffix).paths().values())
 
 
-def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, suffix: str, scale: float,
-            vis_video: VideoSink | None = None) -> str | None:
-    """Predict one pair and write its files into ``folders`` (its colour map into ``vis_video`` first) -> None,
-    or the line that says why the pair failed. Both engines run each pair through this.
+def write_pair(folders: Outputs, suffix: str, pair: StereoPair, disparity: np.ndarray, left: np.ndarray,
+               vis_video: VideoSink | None = None) -> str | None:
+    """float32 H x W disparity (px) and the pair's left image -> its files in ``folders`` (its colour map into
+    ``vis_video`` first) -> None, or the line that says why they could not be written.
 
     An error of the video itself is raised: it stops the run before any file of the pair is written.
     """
-    try:
-        disparity, left = predict_pair(model, pair, scale)
-    except DmnError as error:
-        return str(error)
     if vis_video is not None:
         vis_video.write(colorize(disparity, folders.vis_max))
     try:
@@ -93,42 +109,173 @@ def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, suffix: s
     return None
 
 
+def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, suffix: str, scale: float,
+            vis_video: VideoSink | None = None) -> str | None:
+    """Predict one pair and write its files into ``folders`` -> None, or the line that says why the pair failed
+    (the ray engine runs each pair through this)."""
+    try:
+        disparity, left = predict_pair(model, pair, scale)
+    except DmnError as error:
+        return str(error)
+    return write_pair(folders, suffix, pair, disparity, left, vis_video)
+
+
+@dataclass
+class _Item:
+    """One pair on its way through the pipeline; ``failure`` ends its journey early (it is only reported)."""
+    pair: StereoPair | None  # None: the source itself failed
+    failure: str | None = None
+    skipped: bool = False
+    left: np.ndarray | None = None  # the left image, for the point cloud's colours
+    batch: PreparedBatch | None = None
+    disparity: np.ndarray | None = None
+
+
+def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
+          skip_existing: bool) -> Iterator[_Item]:
+    """Stage 1: each pair loaded and turned into network input, or its failure; a source that fails part-way
+    ends the stream with its failure."""
+    iterator = iter(pairs)
+    while True:
+        try:
+            pair = next(iterator)
+        except StopIteration:
+            return
+        except DmnError as error:
+            yield _Item(None, str(error))
+            return
+        if skip_existing and already_written(folders, suffix, pair.name):
+            yield _Item(pair, skipped=True)
+            continue
+        try:
+            with _naming(pair):
+                left, right = pair.load()
+                yield _Item(pair, left=left, batch=model.prepare_batch([left], [right], scale))
+        except DmnError as error:
+            yield _Item(pair, str(error))
+
+
+def _infer(model: DisparityModel, item: _Item) -> _Item:
+    """Stage 2: the network on the item's input (the calling thread: the only one that touches the session)."""
+    if item.batch is not None:
+        try:
+            item.disparity = model.run_prepared(item.batch)[0]
+        except DmnError as error:
+            item.failure = str(error)
+        item.batch = None
+    return item
+
+
+def _write(item: _Item, folders: Outputs, suffix: str, vis_video: VideoSink | None, summary: RunSummary) -> None:
+    """Stage 3: the item's files written and counted in ``summary``."""
+    if item.skipped:
+        summary.skipped += 1
+        return
+    failure = item.failure
+    if failure is None:
+        failure = write_pair(folders, suffix, item.pair, item.disparity, item.left, vis_video)
+    if failure is not None:
+        summary.failures.append(failure)
+        return
+    summary.done += 1
+    if item.pair.captured_at is not None:
+        summary.latencies.append(time.perf_counter() - item.pair.captured_at)
+
+
+class _Stage(threading.Thread):
+    """A pipeline thread: an error in it stops the run and is raised again by the calling thread."""
+
+    def __init__(self, work: Callable[[], None], stop: threading.Event):
+        super().__init__(daemon=True)
+        self._work, self._stop_event = work, stop
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            self._work()
+        except BaseException as error:  # handed to the calling thread, which raises it
+            self.error = error
+            self._stop_event.set()
+
+
+def _put(channel: queue.Queue, item: object, stop: threading.Event) -> bool:
+    """Put ``item`` once there is room -> True, or False when the run was stopped first."""
+    while not stop.is_set():
+        try:
+            channel.put(item, timeout=_POLL_SECONDS)
+            return True
+        except queue.Full:
+            continue
+    return False
+
+
+def _drain(channel: queue.Queue, stop: threading.Event) -> Iterator:
+    """The items put into ``channel`` up to the end marker, or until the run is stopped."""
+    while not stop.is_set():
+        try:
+            item = channel.get(timeout=_POLL_SECONDS)
+        except queue.Empty:
+            continue
+        if item is _END:
+            return
+        yield item
+
+
 def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
               vis_video: VideoSink | None = None,
-              progress: Callable[[Iterable[StereoPair]], Iterator[StereoPair]] = iter,
-              skip_existing: bool = False) -> RunSummary:
+              progress: Callable[[Iterable], Iterator] = iter,
+              skip_existing: bool = False, live: bool = False) -> RunSummary:
     """Every pair into ``folders`` (files <name><suffix>), the colour map into ``vis_video`` when given;
-    with ``skip_existing`` a pair whose files are all there is counted as skipped and not run.
+    with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
+    wraps the stream of finished pairs (one item per pair).
 
     A bad pair is recorded in the summary and skipped; so is a source that fails part-way (a video that
     ends early): the pairs before it count. The video is committed (or, without frames, discarded) at the end.
+    A ``live`` source is not read ahead: its next pair is taken when the network is free, so it is the newest.
     """
     summary = RunSummary()
     start = time.perf_counter()
-    iterator = progress(pairs)
+    stop = threading.Event()
+    loaded: queue.Queue = queue.Queue(QUEUE_DEPTH)
+    predicted: queue.Queue = queue.Queue(QUEUE_DEPTH)
+
+    def read_ahead() -> None:
+        try:
+            for item in _read(model, pairs, folders, suffix, scale, skip_existing):
+                if not _put(loaded, item, stop):
+                    return
+        finally:
+            _put(loaded, _END, stop)
+
+    def write_behind() -> None:
+        for item in progress(_drain(predicted, stop)):
+            _write(item, folders, suffix, vis_video, summary)
+
+    stages = [_Stage(write_behind, stop)] + ([] if live else [_Stage(read_ahead, stop)])
+    for stage in stages:
+        stage.start()
     try:
-        while True:
-            try:
-                pair = next(iterator)
-            except StopIteration:
+        items = _read(model, pairs, folders, suffix, scale, skip_existing) if live else _drain(loaded, stop)
+        for item in items:
+            if not _put(predicted, _infer(model, item), stop):
                 break
-            except DmnError as error:
-                summary.failures.append(str(error))
-                break
-            if skip_existing and already_written(folders, suffix, pair.name):
-                summary.skipped += 1
-                continue
-            failure = run_one(model, pair, folders, suffix, scale, vis_video)
-            if failure is None:
-                summary.done += 1
-                if pair.captured_at is not None:
-                    summary.latencies.append(time.perf_counter() - pair.captured_at)
-            else:
-                summary.failures.append(failure)
+        _put(predicted, _END, stop)
+        stages[0].join()  # the writer finishes every pair before the video is committed
+        _raise_stage_error(stages)
         if vis_video is not None:
             vis_video.commit()
     finally:
+        stop.set()
+        for stage in stages:
+            stage.join()
         if vis_video is not None:
             vis_video.discard()
+    _raise_stage_error(stages)
     summary.seconds = time.perf_counter() - start
     return summary
+
+
+def _raise_stage_error(stages: list[_Stage]) -> None:
+    for stage in stages:
+        if stage.error is not None:
+            raise stage.error

@@ -180,17 +180,31 @@ _KITTI_COLORS = np.array([[0, 0, 0], [0, 0, 1], [1, 0, 0], [1, 0, 1],
 _KITTI_WIDTHS = np.array([114, 185, 114, 174, 114, 185, 114], np.float32)
 
 
-def colorize(disparity: np.ndarray, max_value: float) -> np.ndarray:
-    """float32 H x W disparity (px) -> uint8 H x W x 3 RGB, KITTI colormap over the fixed range [0, max_value]."""
-    if not max_value > 0:
-        raise ValueError(f"colormap range must be > 0, got {max_value}")
-    value = np.clip(np.nan_to_num(disparity, nan=0.0) / np.float32(max_value), 0, 1).astype(np.float32)
+def _kitti_map(value: np.ndarray) -> np.ndarray:
+    """float32 [...] in [0, 1] -> uint8 [..., 3] RGB of the KITTI map, computed exactly."""
     widths = _KITTI_WIDTHS / _KITTI_WIDTHS.sum()
     starts = np.concatenate([[0], np.cumsum(widths)[:-1]]).astype(np.float32)
     segment = np.clip(np.searchsorted(starts, value, side="right") - 1, 0, len(widths) - 1)
     fraction = ((value - starts[segment]) / widths[segment])[..., None]
     rgb = _KITTI_COLORS[segment] * (1 - fraction) + _KITTI_COLORS[segment + 1] * fraction
     return np.rint(np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+
+
+# colorize looks each pixel up in the map sampled at this many steps, a tenth of the exact map's cost per frame:
+# the steepest segment moves 2.2 colour levels per 1/1000 of the range, so a step is at most 0.3 of a level.
+_COLOR_STEPS = 8192
+_COLOR_TABLE = _kitti_map(np.linspace(0, 1, _COLOR_STEPS, dtype=np.float32))
+
+
+def colorize(disparity: np.ndarray, max_value: float) -> np.ndarray:
+    """float32 H x W disparity (px) -> uint8 H x W x 3 RGB, KITTI colormap over the fixed range [0, max_value]."""
+    if not max_value > 0:
+        raise ValueError(f"colormap range must be > 0, got {max_value}")
+    steps = np.multiply(disparity, np.float32((_COLOR_STEPS - 1) / max_value), dtype=np.float32)
+    np.nan_to_num(steps, copy=False, nan=0.0)
+    np.clip(steps, 0, _COLOR_STEPS - 1, out=steps)
+    steps += np.float32(0.5)  # rounds to the nearest step, as the cast truncates
+    return _COLOR_TABLE[steps.astype(np.intp)]
 
 
 def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float,

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Sequence
@@ -70,6 +71,14 @@ def _check_scale(scale: float) -> None:
         raise InputError(f"scale must be a finite number > 0, got {scale!r}")
 
 
+@dataclass(frozen=True)
+class PreparedBatch:
+    """Network input of N checked pairs: float32 [N, C, h, w] in [0, 1] each, and the images' (H, W)."""
+    left: np.ndarray
+    right: np.ndarray
+    input_size: tuple[int, int]
+
+
 class DisparityModel:
     """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input."""
 
@@ -106,6 +115,14 @@ class DisparityModel:
                       scale: float = 1.0) -> np.ndarray:
         """N pairs of one size (lists, or [N, H, W[, C]] arrays) -> float32 [N, H, W] disparity in px;
         ``scale`` resizes the network's input."""
+        return self.run_prepared(self.prepare_batch(lefts, rights, scale))
+
+    def prepare_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray],
+                      scale: float = 1.0) -> PreparedBatch:
+        """N pairs of one size (uint8/uint16 H x W[, C]) -> PreparedBatch; every check happens here.
+
+        Touches no session: a pipeline runs it in another thread than ``run_prepared``.
+        """
         lefts, rights = list(lefts), list(rights)
         if len(lefts) != len(rights) or len(lefts) == 0:
             raise InputError(f"{len(lefts)} left and {len(rights)} right images")
@@ -122,7 +139,13 @@ class DisparityModel:
         if self.provider == "cpu":
             check_memory(len(lefts), net_width, net_height, scale, available_memory())
         pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
-        disparity = self.run_arrays(np.stack([pair[0] for pair in pairs]), np.stack([pair[1] for pair in pairs]))
+        return PreparedBatch(np.stack([pair[0] for pair in pairs]), np.stack([pair[1] for pair in pairs]),
+                             (height, width))
+
+    def run_prepared(self, batch: PreparedBatch) -> np.ndarray:
+        """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size."""
+        disparity = self.run_arrays(batch.left, batch.right)
+        height, width = batch.input_size
         if disparity.shape[1:] == (height, width):
             return disparity
         # Back to the input's size, and from the network's pixels to the input's.

@@ -173,10 +173,44 @@ def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
 def test_dmn_bench_refuses_bf16_where_it_times_onnx_runtime_or_torch(tmp_path, option):
     result = CliRunner().invoke(main, ["--res", "64x32", "--precision", "bf16", "--no-peak", *option])
     assert result.exit_code == 1
-    assert result.stderr == (f"error: --precision bf16 times inference with OpenVINO: not with --train or "
-                             f"--profile\n")
+    assert result.stderr == ("error: --precision bf16 times inference with OpenVINO: not with --train or "
+                             "--profile\n")
 
 
 def test_dmn_bench_keeps_training_precisions_apart_from_inference_ones():
     result = CliRunner().invoke(main, ["--help"])
     assert "--train-precision [fp32|bf16|fp16]" in result.output and "--precision [fp32|bf16]" in result.output
+
+
+def test_files_rows_time_dmn_infers_pipeline_on_png_pairs_beside_the_model(tmp_path):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "kitti2015", "--iters", "2", "--warmup", "0",
+                                       "--files", "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    rows = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert [(r["variant"], r["model"], r["batch"]) for r in rows] == [("dmn", "kitti2015", 1),
+                                                                       ("dmn-files", "kitti2015", 1)]
+    assert rows[1]["hz"] > 0 and rows[1]["extra"] == {"pairs_per_call": 16, "output": "KITTI 16-bit PNG"}
+    assert "64x32: dmn-infer's pipeline on PNG files (dmn) runs at " in result.stdout
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_the_files_benchmark_writes_distinct_pairs_of_the_size_and_channels(tmp_path, channels):
+    from dmn_bench.files_timing import write_pairs
+
+    pairs = write_pairs(tmp_path, 40, 24, channels, count=3)
+    assert [pair.name for pair in pairs] == ["pair_000", "pair_001", "pair_002"]
+    images = [pair.load() for pair in pairs]
+    assert {(left.shape, right.shape) for left, right in images} == {
+        ((24, 40), (24, 40)) if channels == 1 else ((24, 40, 3), (24, 40, 3))}
+    assert not np.array_equal(images[0][0], images[1][0])
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--files", "--batch", "2"], "error: --files runs dmn-infer's pipeline, one pair at a time: not with --batch "
+                                  "above 1"),
+    (["--files", "--train"], "error: --train times training steps alone: no --compare, --preset, --profile, --model "
+                             "or --files"),
+])
+def test_files_mistakes_are_one_line(args, line):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--no-peak", *args])
+    assert (result.exit_code, result.stderr) == (1, line + "\n")

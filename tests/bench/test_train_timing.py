@@ -26,7 +26,8 @@ def test_dmn_bench_train_writes_its_rows_to_json(tmp_path):
 
 
 @pytest.mark.parametrize("arguments, message", [
-    (["--compare", "sgbm"], "--train times training steps alone: no --compare, --preset, --profile or --model"),
+    (["--compare", "sgbm"], "--train times training steps alone: no --compare, --preset, --profile, --model or "
+                            "--files"),
     (["--provider", "tensorrt"], "--train runs in torch: --provider auto, cpu or cuda, not tensorrt"),
 ])
 def test_dmn_bench_train_refuses_what_does_not_apply(arguments, message):

@@ -1,8 +1,11 @@
 """The many-pairs loop as a library: no click, a summary back."""
+import threading
+import time
+
 import numpy as np
 import pytest
 
-from dmn_runtime import load_model
+from dmn_runtime import batch, load_model
 from dmn_runtime.batch import RunSummary, run_pairs
 from dmn_runtime.errors import InputError
 from dmn_runtime.formats import read_pfm
@@ -56,3 +59,99 @@ def test_a_model_error_names_the_pair(tmp_path, model):
 def test_the_summary_rate():
     assert RunSummary(done=6, seconds=2.0).pairs_per_second == 3.0
     assert (RunSummary().pairs_per_second, RunSummary().exit_code) == (0.0, 0)
+
+
+def test_the_summary_prints_latency_and_drops_only_for_live_pairs():
+    live = RunSummary(done=3, seconds=1.0, dropped=4, latencies=[0.010, 0.020, 0.030])
+    assert live.line("cpu") == ("3 pairs done, 0 failed, 3.00 pairs/s on cpu; latency p50 20.0 ms, p90 28.0 ms, "
+                                "max 30.0 ms (capture to output), 4 frames dropped")
+    assert RunSummary(done=3, seconds=1.0).line("cpu") == "3 pairs done, 0 failed, 3.00 pairs/s on cpu"
+
+
+class Recorder:
+    """Wraps the model's inference so that a test sees the order of loads and inferences."""
+
+    def __init__(self, model):
+        self.model, self.events = model, []
+
+    def __getattr__(self, name):
+        return getattr(self.model, name)
+
+    def run_prepared(self, batch):
+        self.events.append("infer")
+        return self.model.run_prepared(batch)
+
+
+def recorded(name, events, image=IMAGE):
+    def load():
+        events.append(f"load {name}")
+        return image, image
+    return StereoPair(name, f"{name}.png", load)
+
+
+@pytest.mark.parametrize("live", [False, True])
+def test_pairs_finish_in_their_order_with_failures_in_place(tmp_path, model, live):
+    names = [f"p{index:02d}" for index in range(12)]
+    pairs = [broken(name) if index % 4 == 1 else good(name) for index, name in enumerate(names)]
+    finished = []
+
+    def progress(items):
+        for item in items:
+            finished.append(item.pair.name)
+            yield item
+
+    summary = run_pairs(model, pairs, Outputs(tmp_path), ".npy", 1.0, progress=progress, live=live)
+    assert finished == names
+    assert summary.failures == [f"{name}.png: not a readable image" for name in names[1::4]]
+    assert sorted(p.stem for p in tmp_path.iterdir()) == [name for index, name in enumerate(names) if index % 4 != 1]
+
+
+def test_reading_runs_ahead_while_a_pair_is_written(tmp_path, model, monkeypatch):
+    """The first pair's files are written only once the third pair is loaded: a loop that reads, runs and
+    writes one pair at a time would never get there."""
+    third_loaded = threading.Event()
+    write = batch.write_outputs
+
+    def write_when_the_third_is_loaded(outputs, disparity, left):
+        if outputs.disparity.stem == "a":
+            assert third_loaded.wait(timeout=20), "the third pair was not read while the first was written"
+        write(outputs, disparity, left)
+
+    def third():
+        third_loaded.set()
+        return IMAGE, IMAGE
+
+    monkeypatch.setattr(batch, "write_outputs", write_when_the_third_is_loaded)
+    pairs = [good("a"), good("b"), StereoPair("c", "c.png", third)]
+    summary = run_pairs(model, pairs, Outputs(tmp_path), ".npy", 1.0)
+    assert (summary.done, summary.failures) == (3, [])
+
+
+def test_a_live_source_is_read_only_when_the_network_is_free(tmp_path, model):
+    events = []
+    recorder = Recorder(model)
+    recorder.events = events
+    summary = run_pairs(recorder, [recorded(name, events) for name in "abc"], Outputs(tmp_path), ".npy", 1.0,
+                        live=True)
+    assert summary.done == 3
+    assert events == ["load a", "infer", "load b", "infer", "load c", "infer"]
+
+
+def test_live_pairs_get_their_capture_to_output_latency(tmp_path, model):
+    now = time.perf_counter()
+    pairs = [StereoPair(name, name, lambda: (IMAGE, IMAGE), captured_at=now) for name in "ab"]
+    summary = run_pairs(model, pairs, Outputs(tmp_path), ".npy", 1.0, live=True)
+    assert len(summary.latencies) == 2
+    assert 0 < summary.latencies[0] <= summary.latencies[1] < time.perf_counter() - now
+
+
+@pytest.mark.parametrize("error", [RuntimeError("a bug"), KeyboardInterrupt()])
+def test_an_unexpected_error_in_a_stage_stops_the_run_and_is_raised(tmp_path, model, error):
+    def load():
+        raise error
+
+    before = threading.active_count()
+    with pytest.raises(type(error)):
+        run_pairs(model, [good("a"), StereoPair("b", "b.png", load), good("c")], Outputs(tmp_path), ".npy", 1.0)
+    assert threading.active_count() == before
+    assert all(path.suffix == ".npy" for path in tmp_path.iterdir())  # no temporary file left

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.formats import (SaturationWarning, colorize, decode_kitti_png, disparity_to_depth, encode_kitti_png,
-                                 read_disparity, read_pfm, write_depth, write_disparity, write_pfm, write_ply)
+from dmn_runtime.formats import (SaturationWarning, _kitti_map, colorize, decode_kitti_png, disparity_to_depth,
+                                 encode_kitti_png, read_disparity, read_pfm, write_depth, write_disparity, write_pfm,
+                                 write_ply)
 
 DISPARITY = np.array([[0.5, 1.0 / 256, 100.123], [255.99, 3.3, 17.0]], np.float32)
 
@@ -112,6 +113,18 @@ def test_depth_png_is_millimetres_with_zero_invalid(tmp_path):
 def test_colorize_follows_the_kitti_devkit_map(fraction, rgb):
     got = colorize(np.array([[fraction * 50]], np.float32), 50)[0, 0].astype(int)
     np.testing.assert_allclose(got, rgb, atol=1)  # half-way points may round either way
+
+
+def test_the_colour_table_is_within_one_level_of_the_exact_map_everywhere():
+    ramp = np.linspace(-1, 51, 200_001, dtype=np.float32)[None]
+    exact = _kitti_map(np.clip(ramp / 50, 0, 1))
+    assert np.abs(colorize(ramp, 50).astype(int) - exact).max() == 1
+
+
+@pytest.mark.parametrize("value, rgb", [(np.nan, (0, 0, 0)), (-np.inf, (0, 0, 0)), (np.inf, (255, 255, 255)),
+                                        (1e30, (255, 255, 255))])
+def test_colorize_maps_non_finite_and_huge_values_to_the_ends(value, rgb):
+    assert tuple(colorize(np.array([[value]], np.float32), 50)[0, 0]) == rgb
 
 
 def test_ply_holds_the_finite_points_with_their_colours(tmp_path):
