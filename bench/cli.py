@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from dmn_export.train_config import PRECISIONS  # plain data: no torch at import
-from dmn_runtime.commands import FiniteFloat, reports_errors, require_modules
+from dmn_runtime.commands import DEFAULT_TIMEOUT, FiniteFloat, live_options, reports_errors, require_modules
 from dmn_runtime.providers import MAX_THREADS, PROVIDER_CHOICES
 from dmn_runtime.providers import PRECISIONS as INFER_PRECISIONS  # PRECISIONS above: training's
 
@@ -44,16 +44,24 @@ MAX_SECONDS = 3600.0
               help="Time training steps instead: samples/s at each --res as the crop WxH (needs the export extra).")
 @click.option("--train-precision", "train_precisions", multiple=True, type=click.Choice([p for p in PRECISIONS if p != "auto"]),
               help="With --train, repeatable. [fp32 and bf16]")
+@live_options
+@click.option("--sbs", is_flag=True, help="The one live stream is side-by-side (left half, right half).")
 @reports_errors
 def main(resolutions, preset, model, provider, precision, batches, threads, warmup, iters, seconds, compare, json_path,
-         csv_path, no_peak, profile_dir, train, train_precisions) -> None:
-    """Measure DenseMapNet's speed per resolution, beside the paper's claims."""
+         csv_path, no_peak, profile_dir, train, train_precisions, cameras, captures, realtime, timeout, sbs) -> None:
+    """Measure DenseMapNet's speed per resolution, beside the paper's claims; or on live input (--camera,
+    --capture) end to end, capture to disparity, for --seconds or --iters pairs."""
     from dmn_runtime.errors import InputError
     from dmn_runtime.fileio import check_writable_file, check_writable_folder
 
     from .report import format_table, plan, write_csv, write_json
 
-    runs = [] if train else plan(resolutions, preset, model)
+    live = bool(cameras or captures)
+    if live and (resolutions or preset or compare or batches or profile_dir or train):
+        raise InputError("live input is timed alone: no --res, --preset, --compare, --batch, --profile or --train")
+    if not live and (realtime or sbs or timeout is not None):
+        raise InputError("--realtime, --sbs and --timeout go with live input (--camera, --capture)")
+    runs = [] if train or live else plan(resolutions, preset, model)
     for path in (json_path, csv_path):
         if path is not None:
             check_writable_file(path)
@@ -65,7 +73,10 @@ def main(resolutions, preset, model, provider, precision, batches, threads, warm
         raise InputError(f"--precision {precision} times inference with OpenVINO: not with --train or --profile")
     if train or {"naive", "torch"} & set(compare):
         require_modules("--train" if train else "--compare naive/torch", "export", "onnx", "torch")
-    if train:
+    if live:
+        report = stream_report(cameras, captures, sbs, realtime, timeout or DEFAULT_TIMEOUT, model, provider,
+                               precision, threads, warmup, iters, seconds, not no_peak)
+    elif train:
         report = train_report(resolutions or ("512x256",), batches or (4,), train_precisions or ("fp32", "bf16"),
                               provider, threads, warmup, iters, seconds)
     else:
@@ -99,6 +110,49 @@ def train_report(resolutions, batches, precisions, provider, threads, warmup, it
     rows = [row for batch in batches for row in train_rows(crops, batch, precisions, provider, threads, budget)]
     return {"machine": machine_info(runtime_version(), available_providers(), False), "results": rows,
             "notes": ["--train: hz is training samples/s (forward, loss, backward, update) at the crop WxH"]}
+
+
+def stream_report(cameras, captures, sbs, realtime, timeout, model_name, provider, precision, threads, warmup,
+                  iters, seconds, measure_peak) -> dict:
+    """dmn-bench on live input: capture -> model -> disparity in memory, for ``seconds`` or ``iters`` pairs; one row,
+    its ``extra["stream"]`` the latency capture to disparity and the frames captured and dropped."""
+    import numpy as np
+
+    from dmn_runtime import load_model
+    from dmn_runtime.capture import open_live, stream_specs
+    from dmn_runtime.commands import signals_stop
+    from dmn_runtime.model import resolve_model
+    from dmn_runtime.session import available_providers, runtime_version
+
+    from .flops import graph_macs
+    from .harness import machine_info, make_row, stream_fields, time_stream
+    from .report import plan
+
+    with open_live(stream_specs(cameras, captures), sbs, realtime, timeout) as source:
+        width, height = source.size
+        resolution = f"{width}x{height}"
+        [(_, name)] = plan((resolution,), None, model_name)
+        model = load_model(name, provider=provider, threads=threads, precision=precision)
+        frame = np.zeros((height, width, model.metadata.in_channels), np.uint8)
+        for _ in range(warmup):
+            model.predict(frame, frame)
+        with signals_stop(source.stop):
+            times = time_stream(model.predict, source.pairs(iters, seconds))
+    label = "dmn" if precision == "fp32" else f"dmn-{precision}"
+    # e2e_hz: disparities out of the live path per second, from the gaps between them
+    row = make_row(resolution, 1, model.provider, threads or os.cpu_count(), label, model.metadata.name,
+                   times.predict_seconds, np.diff(times.done_at) if len(times.done_at) > 1 else None,
+                   graph_macs(resolve_model(name), 1, model.metadata.in_channels, height, width))
+    stream = stream_fields(times, source.captured, source.dropped, realtime, source.skews)
+    row.extra["stream"] = {"source": source.label, "sbs": sbs, **stream, "end": source.end}
+    skew = "" if stream["skew_max_ms"] is None else f", left-right capture skew max {stream['skew_max_ms']:.1f} ms"
+    note = (f"stream {source.label}{' (realtime)' if realtime else ''}: {stream['pairs']} pairs in "
+            f"{stream['seconds']:.1f} s ({stream['pairs_per_second']:.2f} pairs/s), {source.captured} frames "
+            f"captured, {source.dropped} dropped; latency capture to disparity p50 {stream['latency_p50_ms']:.1f}, "
+            f"p90 {stream['latency_p90_ms']:.1f}, p99 {stream['latency_p99_ms']:.1f}, max "
+            f"{stream['latency_max_ms']:.1f} ms{skew}; ended: {source.end}")
+    return {"machine": machine_info(runtime_version(), available_providers(), measure_peak),
+            "results": [row.as_dict()], "notes": [note]}
 
 
 def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, measure_peak,

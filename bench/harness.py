@@ -5,11 +5,16 @@ import os
 import platform
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
+from dmn_runtime.errors import InputError
+
 from .claims import claim_for
+
+if TYPE_CHECKING:
+    from dmn_runtime.sources import StereoPair
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,43 @@ def make_row(resolution: str, batch: int, provider: str, threads: int | None, va
                hz_end_to_end=batch * len(end_to_end) / float(end_to_end.sum()) if end_to_end is not None else None,
                **latency_summary(seconds), claim_hz=claim, ratio_to_claim=hz / claim if claim else None,
                gflop_per_frame=gflop, gflops_achieved=gflop * hz if gflop else None)
+
+
+@dataclass(frozen=True)
+class StreamTimes:
+    """One live run, per pair: the predict call's seconds, capture to disparity (s), when the disparity was out."""
+    predict_seconds: np.ndarray
+    latencies: np.ndarray
+    done_at: np.ndarray  # time.perf_counter()
+    seconds: float  # from the first pull to the last disparity
+
+
+def time_stream(predict: Callable[[np.ndarray, np.ndarray], np.ndarray], pairs: Iterable[StereoPair]) -> StreamTimes:
+    """Run ``predict`` on every live pair (captured_at set) as it comes -> its timings; InputError without a pair."""
+    predict_seconds, latencies, done_at = [], [], []
+    start = time.perf_counter()
+    for pair in pairs:
+        left, right = pair.load()
+        called = time.perf_counter()
+        predict(left, right)
+        done = time.perf_counter()
+        predict_seconds.append(done - called)
+        latencies.append(done - pair.captured_at)
+        done_at.append(done)
+    if not done_at:
+        raise InputError("the stream gave no pair to time")
+    return StreamTimes(np.asarray(predict_seconds), np.asarray(latencies), np.asarray(done_at), done_at[-1] - start)
+
+
+def stream_fields(times: StreamTimes, captured: int, dropped: int, realtime: bool, skews: list[float]) -> dict:
+    """A live run's figures for a row's ``extra``: pairs/s over the run, latency capture to disparity (ms),
+    frames captured and dropped, the largest left-right capture skew (ms; None for one side-by-side stream)."""
+    p50, p90, p99 = np.percentile(times.latencies, [50, 90, 99]) * 1000
+    return {"realtime": realtime, "pairs": len(times.latencies), "seconds": times.seconds,
+            "pairs_per_second": len(times.latencies) / times.seconds, "frames_captured": captured,
+            "frames_dropped": dropped, "latency_p50_ms": float(p50), "latency_p90_ms": float(p90),
+            "latency_p99_ms": float(p99), "latency_max_ms": float(times.latencies.max() * 1000),
+            "skew_max_ms": max(skews) * 1000 if skews else None}
 
 
 def cpu_model() -> str:

@@ -1,6 +1,8 @@
-"""``dmn-infer``: disparity (and depth) from a stereo pair, two folders, two videos or a side-by-side video."""
+"""``dmn-infer``: disparity (and depth) from a stereo pair, two folders, two videos, a side-by-side video, or live
+input (two cameras or capture URLs, or one side-by-side stream)."""
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
@@ -8,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from .commands import POSITIVE, FiniteFloat, progress, reports_errors
+from .commands import DEFAULT_TIMEOUT, POSITIVE, FiniteFloat, live_options, progress, reports_errors
 from .contract import BUNDLED, DEFAULT_MODEL
 from .providers import MAX_THREADS, PRECISIONS, PROVIDER_CHOICES
 
@@ -21,6 +23,7 @@ FOLDER_FORMATS = ("png", "pfm", "npy")
 MAX_SCALE = 8.0
 ENGINES = ("local", "ray")
 MAX_BATCH = 4096
+MAX_LIVE_SECONDS = 7 * 24 * 3600.0
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,12 @@ class InferOptions:
     ray_address: str | None = None
     actors: int | None = None
     batch: int | None = None
+    cameras: tuple[int, ...] = ()
+    captures: tuple[str, ...] = ()
+    realtime: bool = False
+    timeout: float | None = None
+    frames: int | None = None
+    seconds: float | None = None
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -77,7 +86,8 @@ class InferOptions:
 @click.option("--depth", type=click.Path(path_type=Path),
               help="Depth in metres: .pfm, .npy or .png (16-bit mm); a folder for many pairs.")
 @click.option("--ply", type=click.Path(path_type=Path), help="Coloured point cloud (.ply); a folder for many pairs.")
-@click.option("--sbs", is_flag=True, help="LEFT is one side-by-side video (left half, right half).")
+@click.option("--sbs", is_flag=True,
+              help="LEFT, or the one live stream, is side-by-side video (left half, right half).")
 @click.option("--format", "file_format", type=click.Choice(FOLDER_FORMATS), default="png",
               show_default=True, help="File type of disparity and depth written into folders.")
 @click.option("--list", "list_file", type=click.Path(path_type=Path), default=None,
@@ -90,15 +100,26 @@ class InferOptions:
 @click.option("--actors", type=click.IntRange(1, 1_000_000), default=None,
               help="Ray actors, one model each. [default: one per CPU but one, or one per GPU]")
 @click.option("--batch", type=click.IntRange(1, MAX_BATCH), default=None, help="Pairs per Ray task. [default: 4]")
+@live_options
+@click.option("--frames", type=click.IntRange(1, 10 ** 9), default=None, help="Live input: stop after N pairs.")
+@click.option("--seconds", type=FiniteFloat(0, MAX_LIVE_SECONDS, min_open=True), default=None,
+              help="Live input: stop after this many seconds. [default: at the stream's end, or Ctrl-C]")
 @reports_errors
 def main(**given) -> int:
-    """Estimate disparity for LEFT and RIGHT (images, folders, glob patterns or videos)."""
+    """Estimate disparity for LEFT and RIGHT (images, folders, glob patterns or videos), or for live input."""
     return infer(InferOptions(**given))
 
 
 def infer(options: InferOptions) -> int:
     """Check every input and output, then run -> exit code (0: all pairs done, 1: some failed)."""
+    with contextlib.ExitStack() as resources:  # live captures: released on every path
+        return _infer(options, resources)
+
+
+def _infer(options: InferOptions, resources: contextlib.ExitStack) -> int:
     from .batch import run_pair, run_pairs
+    from .capture import open_live, stream_specs
+    from .commands import signals_stop
     from .calib import StereoCalibration, read_calibration
     from .errors import InputError
     from .fileio import create_folder, remove_if_empty
@@ -108,12 +129,20 @@ def infer(options: InferOptions) -> int:
     from .sources import check_unique_names, image_pairs, is_many, is_video, list_pairs, single_pair, video_pairs
 
     left, right = options.left, options.right
+    live = bool(options.cameras or options.captures)
     ray_engine = options.engine == "ray"
     if not ray_engine and (options.ray_address, options.actors, options.batch) != (None, None, None):
         raise InputError("--ray-address, --actors and --batch go with --engine ray")
     if ray_engine and options.precision != "fp32":
         raise InputError("--engine ray runs fp32; --precision bf16 goes with --engine local")
-    if options.list_file is not None:
+    if live:
+        if left is not None or options.list_file is not None:
+            raise InputError("give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them")
+        if ray_engine or options.skip_existing:
+            raise InputError("live input runs here, each frame once: no --engine ray, no --skip-existing")
+    elif options.realtime or (options.timeout, options.frames, options.seconds) != (None, None, None):
+        raise InputError("--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)")
+    elif options.list_file is not None:
         if left is not None or options.sbs:
             raise InputError("give LEFT and RIGHT, or --list, not both")
     elif left is None or (right is None) != options.sbs:
@@ -125,16 +154,16 @@ def infer(options: InferOptions) -> int:
     if options.calib is not None and options.focal is not None:
         raise InputError("give --calib or --focal/--baseline, not both")
     listed = options.list_file is not None
-    video = not listed and (options.sbs or is_video(left))
-    if options.sbs and not is_video(left):
+    video = live or (not listed and (options.sbs or is_video(left)))
+    if options.sbs and not live and not is_video(left):
         raise InputError(f"{left}: --sbs needs a side-by-side video")
-    if not listed and not options.sbs and is_video(left) != is_video(right):
+    if not listed and not live and not options.sbs and is_video(left) != is_video(right):
         raise InputError(f"{left}, {right}: give two videos or two images (or folders), not one of each")
     calibration = read_calibration(options.calib) if options.calib else (
         StereoCalibration(options.focal, options.baseline) if options.focal is not None else None)
     if (options.depth or options.ply) and calibration is None:
         raise InputError("--depth and --ply need --focal and --baseline, or --calib")
-    many = listed or video or is_many(left, right)
+    many = listed or video or (not live and is_many(left, right))
     vis_video = video and options.vis is not None and bool(options.vis.suffix)
     if ray_engine and (video or not many):
         raise InputError("--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair")
@@ -146,7 +175,12 @@ def infer(options: InferOptions) -> int:
     outputs = Outputs(options.output, options.vis, options.vis_max or 0.0, options.depth, options.ply, calibration)
     if many:
         check_folder_outputs(outputs, vis_video)
-        if listed:
+        if live:
+            source = resources.enter_context(open_live(stream_specs(options.cameras, options.captures), options.sbs,
+                                                       options.realtime, options.timeout or DEFAULT_TIMEOUT))
+            pairs, unmatched = source.pairs(options.frames, options.seconds), []
+            resources.enter_context(signals_stop(source.stop))
+        elif listed:
             pairs, unmatched = list_pairs(options.list_file)
             check_unique_names(pairs)
         elif video:
@@ -180,7 +214,7 @@ def infer(options: InferOptions) -> int:
                    f"{disparity.max():.2f} px -> {written}", err=True)
         return 0
 
-    sink = VideoSink(options.vis, video_fps(Path(left))) if vis_video else None
+    sink = VideoSink(options.vis, source.fps if live else video_fps(Path(left))) if vis_video else None
     folders = Outputs(options.output, None if vis_video else options.vis, outputs.vis_max, options.depth,
                       options.ply, calibration)
     suffix = f".{options.file_format}"
@@ -196,6 +230,9 @@ def infer(options: InferOptions) -> int:
     finally:
         remove_if_empty(created)
     summary.failures[:0] = unmatched
+    if live:
+        summary.dropped = source.dropped
+        click.echo(source.end_line(), err=True)
     for message in summary.failures:
         click.echo(f"failed: {message}", err=True)
     click.echo(summary.line(provider), err=True)

@@ -1,7 +1,9 @@
 """What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
-line and exit code 1, SIGTERM that still cleans up, finite-number options, a progress bar only on a terminal."""
+line and exit code 1, SIGTERM that still cleans up, finite-number options, a progress bar only on a terminal,
+the live-input options and the signals that end a live run."""
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import signal
@@ -92,3 +94,49 @@ def progress(items: Iterable[T], label: str, length: int | None = None) -> Itera
         return
     with click.progressbar(items, length=length, label=label, file=sys.stderr) as bar:
         yield from bar
+
+
+DEFAULT_TIMEOUT = 5.0  # s a live stream may take to open or to give its next frame
+MAX_TIMEOUT = 3600.0
+
+
+def live_options(command: Callable) -> Callable:
+    """Decorate a click command with the live input dmn-infer and dmn-bench share: --camera, --capture,
+    --realtime and --timeout (each side's order: left first)."""
+    options = [
+        click.option("--camera", "cameras", type=click.IntRange(0, 9999), multiple=True, metavar="N",
+                     help="Live input from camera N: once with --sbs (side by side), or twice (left, right)."),
+        click.option("--capture", "captures", multiple=True, metavar="URL",
+                     help="Live input from an OpenCV capture: rtsp:// or http:// URL, video path or GStreamer "
+                          "pipeline; once with --sbs, or twice (left, right)."),
+        click.option("--realtime", is_flag=True,
+                     help="Live input: run the newest frame, drop (and count) the ones that came meanwhile."),
+        click.option("--timeout", type=FiniteFloat(0, MAX_TIMEOUT, min_open=True), default=None,
+                     help=f"Live input: seconds a stream may take to open or to give a frame. [default: "
+                          f"{DEFAULT_TIMEOUT:g}]"),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+@contextlib.contextmanager
+def signals_stop(stop: Callable[[str], None]) -> Iterator[None]:
+    """Within: the first SIGINT (Ctrl-C) or SIGTERM calls ``stop`` with its name, so that a live run ends after
+    the pair in flight and still reports, and gives both signals their handlers back: a second one acts at once."""
+    previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+    def handler(signum, frame) -> None:
+        restore()
+        stop(signal.Signals(signum).name)
+
+    for number in previous:
+        signal.signal(number, handler)
+    try:
+        yield
+    finally:
+        restore()

@@ -21,7 +21,7 @@ VIDEO_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG", 
 
 
 @contextlib.contextmanager
-def _native_stderr_silenced() -> Iterator[None]:
+def native_stderr_silenced() -> Iterator[None]:
     """Silence what C libraries print on file descriptor 2 (libpng's 'libpng error: ...' before our message)."""
     try:
         sys.stderr.flush()
@@ -44,7 +44,7 @@ def decode_file(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray | N
     if not path.is_file():
         return None
     data = np.fromfile(path, np.uint8)
-    with _native_stderr_silenced():
+    with native_stderr_silenced():
         return cv2.imdecode(data, flags) if data.size else None
 
 
