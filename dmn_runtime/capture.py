@@ -330,7 +330,7 @@ def open_live(specs: list[StreamSpec], sbs: bool, realtime: bool, timeout: float
             capture.release()
         raise
     fps = next((capture.fps for capture in captures if capture.fps > 0), 30.0)
-    streams: list[Stream] = [Paced(capture, capture.fps if capture.fps > 0 else fps) if realtime and spec.is_file else capture
-                             for spec, capture in zip(specs, captures)]
+    streams: list[Stream] = [Paced(capture, capture.fps if capture.fps > 0 else fps)
+                             if realtime and spec.is_file else capture for spec, capture in zip(specs, captures)]
     grabbers = [Grabber(spec.label, stream, realtime, timeout, spec.is_file) for spec, stream in zip(specs, streams)]
     return LiveStereo(grabbers, sbs, (width // 2 if sbs else width, height), fps)
