@@ -35,9 +35,9 @@ class StreamSpec:
         return f"camera {self.camera}" if self.camera is not None else str(self.url)
 
     @property
-    def is_file(self) -> bool:
-        """A recorded video: its end is the stream's end, not a failure."""
-        return self.url is not None and Path(self.url).is_file()
+    def is_recorded(self) -> bool:
+        """A video file or a numbered image sequence: its end is the stream's end, not a failure."""
+        return self.url is not None and "://" not in self.url and (Path(self.url).is_file() or "%" in self.url)
 
 
 def _is_location(url: str) -> bool:
@@ -254,10 +254,10 @@ class LiveStereo:
         count = 0
         while not self._stopping:
             if frames is not None and count >= frames:
-                self.end = f"{frames} pairs (--frames)"
+                self.end = f"stopped after {frames} pairs"
                 return
             if deadline is not None and time.monotonic() >= deadline:
-                self.end = f"{seconds:g} s (--seconds)"
+                self.end = f"stopped after {seconds:g} s"
                 return
             got = [grabber.next(lambda: self._stopping) for grabber in self.grabbers]
             if None in got:
@@ -331,6 +331,7 @@ def open_live(specs: list[StreamSpec], sbs: bool, realtime: bool, timeout: float
         raise
     fps = next((capture.fps for capture in captures if capture.fps > 0), 30.0)
     streams: list[Stream] = [Paced(capture, capture.fps if capture.fps > 0 else fps)
-                             if realtime and spec.is_file else capture for spec, capture in zip(specs, captures)]
-    grabbers = [Grabber(spec.label, stream, realtime, timeout, spec.is_file) for spec, stream in zip(specs, streams)]
+                             if realtime and spec.is_recorded else capture for spec, capture in zip(specs, captures)]
+    grabbers = [Grabber(spec.label, stream, realtime, timeout, spec.is_recorded)
+                for spec, stream in zip(specs, streams)]
     return LiveStereo(grabbers, sbs, (width // 2 if sbs else width, height), fps)

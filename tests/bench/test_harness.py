@@ -180,3 +180,39 @@ def test_dmn_bench_refuses_bf16_where_it_times_onnx_runtime_or_torch(tmp_path, o
 def test_dmn_bench_keeps_training_precisions_apart_from_inference_ones():
     result = CliRunner().invoke(main, ["--help"])
     assert "--train-precision [fp32|bf16|fp16]" in result.output and "--precision [fp32|bf16]" in result.output
+
+
+def test_dmn_bench_on_live_input_reports_latency_and_frames_in_its_row(tmp_path):
+    import cv2
+
+    frame = np.random.default_rng(0).integers(0, 256, (32, 128, 3), np.uint8)
+    writer = cv2.VideoWriter(str(tmp_path / "sbs.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 25, (128, 32))
+    for _ in range(6):
+        writer.write(frame)
+    writer.release()
+    result = CliRunner().invoke(main, ["--capture", str(tmp_path / "sbs.avi"), "--sbs", "--iters", "3", "--warmup",
+                                       "0", "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    [row] = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert ROW_KEYS <= set(row) and (row["resolution"], row["model"], row["iterations"]) == ("64x32", "driving", 3)
+    stream = row["extra"]["stream"]
+    assert {key: stream[key] for key in ("source", "sbs", "realtime", "pairs", "frames_dropped", "skew_max_ms",
+                                         "end")} == {
+        "source": str(tmp_path / "sbs.avi"), "sbs": True, "realtime": False, "pairs": 3, "frames_dropped": 0,
+        "skew_max_ms": None, "end": "stopped after 3 pairs"}
+    assert 3 <= stream["frames_captured"] <= 6
+    assert 0 < stream["latency_p50_ms"] <= stream["latency_p90_ms"] <= stream["latency_p99_ms"] <= \
+        stream["latency_max_ms"]
+    assert f"stream {tmp_path / 'sbs.avi'}: 3 pairs in " in result.output
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--capture", "x.avi", "--sbs", "--res", "64x32"],
+     "error: live input is timed alone: no --res, --preset, --compare, --batch, --profile or --train"),
+    (["--res", "64x32", "--realtime"],
+     "error: --realtime, --sbs and --timeout go with live input (--camera, --capture)"),
+    (["--camera", "99", "--sbs"], "error: camera 99: does not open (no such camera, or it is busy)"),
+])
+def test_dmn_bench_live_input_mistakes_are_one_line(args, line):
+    result = CliRunner().invoke(main, [*args, "--no-peak"])
+    assert (result.exit_code, result.output.splitlines()[-1]) == (1, line)

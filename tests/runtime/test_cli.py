@@ -586,3 +586,101 @@ def test_a_list_whose_pairs_would_write_the_same_files_is_refused(tmp_path):
     assert result.stderr == (f"error: {tmp_path / 'pairs.txt'}:1, {tmp_path / 'pairs.txt'}:2: both would be written "
                              "as 0.* (outputs are named by the left file's stem; rename one)\n")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.fixture
+def sbs_video(tmp_path, small_pair):
+    """3 side-by-side frames (the small pair, then shifted copies) in tmp_path/sbs.avi."""
+    frames = [np.roll(np.concatenate(small_pair, axis=1), shift, axis=0) for shift in (0, 4, 8)]
+    write_video(tmp_path / "sbs.avi", frames)
+    return tmp_path / "sbs.avi"
+
+
+def test_live_capture_writes_each_frame_like_a_video_and_reports_latency(tmp_path, sbs_video):
+    result = infer("--capture", sbs_video, "--sbs", "--frames", 2, "-o", tmp_path / "out", "--format", "npy",
+                   "--vis", tmp_path / "vis.avi")
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["frame_000000.npy", "frame_000001.npy"]
+    model = load_model("driving")
+    for index, frame in zip(range(2), video_frames(sbs_video)):
+        np.testing.assert_array_equal(np.load(tmp_path / "out" / f"frame_{index:06d}.npy"),
+                                      model.predict(frame[:, :160], frame[:, 160:]))
+    assert len(list(video_frames(tmp_path / "vis.avi"))) == 2
+    end, summary = result.stderr.splitlines()[-2:]
+    assert end.startswith(f"{sbs_video}: ") and end.endswith(" frames captured, stopped after 2 pairs")
+    assert summary.startswith("2 pairs done, 0 failed, ") and " on cpu; latency p50 " in summary
+    assert summary.endswith(" ms (capture to output), 0 frames dropped")
+
+
+def test_two_live_streams_that_end_apart_keep_the_pairs_before_and_fail(tmp_path, small_pair):
+    write_video(tmp_path / "l.avi", [small_pair[0]] * 3)
+    write_video(tmp_path / "r.avi", [small_pair[1]] * 2)
+    result = infer("--capture", tmp_path / "l.avi", "--capture", tmp_path / "r.avi", "-o", tmp_path / "out")
+    assert result.exit_code == 1
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["frame_000000.png", "frame_000001.png"]
+    assert f"failed: {tmp_path / 'r.avi'} ended after 2 frames, {tmp_path / 'l.avi'} goes on" in result.stderr
+    assert "2 pairs done, 1 failed" in result.stderr.splitlines()[-1]
+
+
+@pytest.mark.parametrize("args, message", [
+    ([LEFT, RIGHT, "--capture", "sbs.avi", "-o", "out"],
+     "give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them"),
+    (["--camera", "0", "--sbs", "-o", "out", "--engine", "ray"],
+     "live input runs here, each frame once: no --engine ray, no --skip-existing"),
+    (["--camera", "0", "--sbs", "-o", "out", "--skip-existing"],
+     "live input runs here, each frame once: no --engine ray, no --skip-existing"),
+    ([LEFT, RIGHT, "-o", "d.png", "--realtime"],
+     "--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)"),
+    ([LEFT, RIGHT, "-o", "d.png", "--frames", "3"],
+     "--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)"),
+    (["--camera", "0", "--sbs"], "nothing to write: give -o, --vis, --depth or --ply"),
+    (["--camera", "99", "--sbs", "-o", "out"], "camera 99: does not open (no such camera, or it is busy)"),
+    (["--camera", "0", "-o", "out"],
+     "one live stream is side-by-side: give it with --sbs; two streams are left and right, without --sbs"),
+    (["--camera", "0", "--capture", "x.avi", "-o", "out"],
+     "give --camera twice or --capture twice (left, right), not one of each"),
+    (["--capture", "nothing.avi", "--sbs", "-o", "out"],
+     "nothing.avi: no such file (a --capture that is no URL, pipeline or pattern is a path)"),
+    (["--camera", "0", "--sbs", "--vis", "v.png"],
+     "v.png: with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)"),
+])
+def test_live_input_mistakes_are_one_line_before_any_work(tmp_path, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    result = infer(*args)
+    assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--camera", "-1", "-1 is not in the range 0<=x<=9999"),
+    ("--frames", "0", "0 is not in the range 1<=x<=1000000000"),
+    ("--seconds", "nan", "nan is not a finite number"),
+    ("--timeout", "0", "0 must be > 0"),
+])
+def test_a_bad_live_number_is_a_usage_error(tmp_path, option, value, message):
+    result = infer("--camera", "0", "--sbs", "-o", tmp_path / "out", option, value)
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
+
+
+def test_ctrl_c_ends_a_live_run_after_the_pair_in_flight_and_still_reports(tmp_path, small_pair):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    write_video(tmp_path / "sbs.avi", [np.concatenate(small_pair, axis=1)] * 400)  # 80 s at 5 fps in realtime
+    process = subprocess.Popen([sys.executable, "-c", "from dmn_runtime.cli import main; main()", "--capture",
+                                "sbs.avi", "--sbs", "--realtime", "-o", "out"], cwd=tmp_path, stderr=subprocess.PIPE,
+                               text=True)
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "out" / "frame_000000.png").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    assert process.wait(timeout=60) == 0
+    lines = process.stderr.read().splitlines()
+    assert lines[-2].endswith(" frames captured, stopped by SIGINT")
+    done = int(lines[-1].split()[0])
+    assert lines[-1].startswith(f"{done} pairs done, 0 failed") and done >= 1
+    assert len(list((tmp_path / "out").iterdir())) == done
+    assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]
