@@ -54,7 +54,7 @@ def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[St
         if spec.camera is not None and spec.camera < 0:
             raise InputError(f"--camera {spec.camera}: a camera index is 0 or more")
         if spec.url is not None and not spec.url.strip():
-            raise InputError("--capture needs a URL, a video path or a GStreamer pipeline, got ''")
+            raise InputError(f"--capture needs a URL, a video path or a GStreamer pipeline, got {spec.url!r}")
         if spec.url is not None and not _is_location(spec.url) and not Path(spec.url).exists():
             raise InputError(f"{spec.url}: no such file (a --capture that is no URL, pipeline or pattern is a path)")
     if len(specs) > 2:
@@ -259,14 +259,19 @@ class LiveStereo:
             if deadline is not None and time.monotonic() >= deadline:
                 self.end = f"stopped after {seconds:g} s"
                 return
-            got = [grabber.next(lambda: self._stopping) for grabber in self.grabbers]
-            if None in got:
-                if self._stopping or all(frame is None for frame in got) or self.grabbers[0].realtime:
-                    return
-                ended, going = (0, 1) if got[0] is None else (1, 0)
-                raise InputError(f"{self.grabbers[ended].label} ended after {count} frames, "
-                                 f"{self.grabbers[going].label} goes on")
-            yield self._pair(got)
+            try:
+                got = [grabber.next(lambda: self._stopping) for grabber in self.grabbers]
+                if None in got:
+                    if self._stopping or all(frame is None for frame in got) or self.grabbers[0].realtime:
+                        return
+                    ended, going = (0, 1) if got[0] is None else (1, 0)
+                    raise InputError(f"{self.grabbers[ended].label} ended after {count} frames, "
+                                     f"{self.grabbers[going].label} goes on")
+                pair = self._pair(got)
+            except InputError:
+                self.end = "stopped by an error"
+                raise
+            yield pair
             count += 1
 
     def _pair(self, frames: list[Frame]) -> StereoPair:

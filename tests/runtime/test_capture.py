@@ -103,6 +103,7 @@ def test_two_videos_in_order_that_end_apart_are_an_error_at_the_shorter_ones_end
         with pytest.raises(InputError, match=f"^{videos['short']} ended after {FRAMES // 2} frames, "
                                              f"{videos['left']} goes on$"):
             next(pairs)
+    assert source.end == "stopped by an error"
 
 
 @pytest.mark.parametrize("cameras, captures, message", [
