@@ -247,6 +247,8 @@ class LiveStereo:
     def pairs(self, frames: int | None = None, seconds: float | None = None) -> Iterator[StereoPair]:
         """Pairs until the streams end, ``frames`` pairs, ``seconds`` s from the first pull, or ``stop``;
         a stream that fails (or, in order, ends before the other) raises InputError."""
+        if self._stopping:  # a signal came first
+            return
         for grabber in self.grabbers:
             grabber.start()
         self.end = "the stream ended"

@@ -85,6 +85,13 @@ def test_stop_ends_the_pairs_before_the_next_one(videos):
     assert source.end == "stopped by SIGINT"
 
 
+def test_a_stop_before_the_first_pull_gives_no_pair_and_keeps_its_reason(videos):
+    with live(videos["sbs"], sbs=True) as source:
+        source.stop("SIGTERM")
+        assert list(source.pairs()) == []
+    assert source.end_line() == f"{videos['sbs']}: 0 frames captured, stopped by SIGTERM"
+
+
 def test_realtime_with_a_slow_consumer_drops_frames_and_hands_out_ever_newer_ones(videos):
     """The 200 fps video is read at its rate while each pair takes 30 ms: most frames are superseded."""
     with live(videos["fast"], sbs=True, realtime=True) as source:
