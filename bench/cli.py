@@ -32,7 +32,7 @@ MAX_SECONDS = 3600.0
 @click.option("--warmup", type=click.IntRange(0, 10_000), default=3, show_default=True)
 @click.option("--iters", type=click.IntRange(1, 1_000_000), default=None, help="Timed calls (instead of --seconds).")
 @click.option("--seconds", type=FiniteFloat(0, MAX_SECONDS, min_open=True), default=5.0, show_default=True,
-              help="Time each row for this long.")
+              help="Time each row (or the live input) for this long.")
 @click.option("--compare", multiple=True, type=click.Choice(COMPARE),
               help="Extra rows: naive (legacy export of the plain port), torch (eager), sgbm (OpenCV).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)

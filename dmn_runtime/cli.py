@@ -101,7 +101,8 @@ class InferOptions:
               help="Ray actors, one model each. [default: one per CPU but one, or one per GPU]")
 @click.option("--batch", type=click.IntRange(1, MAX_BATCH), default=None, help="Pairs per Ray task. [default: 4]")
 @live_options
-@click.option("--frames", type=click.IntRange(1, 10 ** 9), default=None, help="Live input: stop after N pairs.")
+@click.option("--frames", type=click.IntRange(1, 10 ** 9), default=None, metavar="N",
+              help="Live input: stop after N pairs.")
 @click.option("--seconds", type=FiniteFloat(0, MAX_LIVE_SECONDS, min_open=True), default=None,
               help="Live input: stop after this many seconds. [default: at the stream's end, or Ctrl-C]")
 @reports_errors
