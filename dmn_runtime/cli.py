@@ -119,9 +119,9 @@ def infer(options: InferOptions) -> int:
 
 def _infer(options: InferOptions, resources: contextlib.ExitStack) -> int:
     from .batch import run_pair, run_pairs
+    from .calib import StereoCalibration, read_calibration
     from .capture import open_live, stream_specs
     from .commands import signals_stop
-    from .calib import StereoCalibration, read_calibration
     from .errors import InputError
     from .fileio import create_folder, remove_if_empty
     from .imageio import VideoSink, video_fps
