@@ -224,14 +224,15 @@ def _drain(channel: queue.Queue, stop: threading.Event) -> Iterator:
 def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
               vis_video: VideoSink | None = None,
               progress: Callable[[Iterable], Iterator] = iter,
-              skip_existing: bool = False, live: bool = False) -> RunSummary:
+              skip_existing: bool = False, read_ahead: bool = True) -> RunSummary:
     """Every pair into ``folders`` (files <name><suffix>), the colour map into ``vis_video`` when given;
     with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
     wraps the stream of finished pairs (one item per pair).
 
     A bad pair is recorded in the summary and skipped; so is a source that fails part-way (a video that
     ends early): the pairs before it count. The video is committed (or, without frames, discarded) at the end.
-    A ``live`` source is not read ahead: its next pair is taken when the network is free, so it is the newest.
+    Without ``read_ahead`` (a live source in realtime) the next pair is taken only when the network is free, so
+    that it is the newest frame, not one that waited in a queue.
     """
     summary = RunSummary()
     start = time.perf_counter()
@@ -239,7 +240,7 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outpu
     loaded: queue.Queue = queue.Queue(QUEUE_DEPTH)
     predicted: queue.Queue = queue.Queue(QUEUE_DEPTH)
 
-    def read_ahead() -> None:
+    def read_into_queue() -> None:
         try:
             for item in _read(model, pairs, folders, suffix, scale, skip_existing):
                 if not _put(loaded, item, stop):
@@ -251,11 +252,11 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outpu
         for item in progress(_drain(predicted, stop)):
             _write(item, folders, suffix, vis_video, summary)
 
-    stages = [_Stage(write_behind, stop)] + ([] if live else [_Stage(read_ahead, stop)])
+    stages = [_Stage(write_behind, stop)] + ([_Stage(read_into_queue, stop)] if read_ahead else [])
     for stage in stages:
         stage.start()
     try:
-        items = _read(model, pairs, folders, suffix, scale, skip_existing) if live else _drain(loaded, stop)
+        items = _drain(loaded, stop) if read_ahead else _read(model, pairs, folders, suffix, scale, skip_existing)
         for item in items:
             if not _put(predicted, _infer(model, item), stop):
                 break

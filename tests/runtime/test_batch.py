@@ -89,8 +89,8 @@ def recorded(name, events, image=IMAGE):
     return StereoPair(name, f"{name}.png", load)
 
 
-@pytest.mark.parametrize("live", [False, True])
-def test_pairs_finish_in_their_order_with_failures_in_place(tmp_path, model, live):
+@pytest.mark.parametrize("read_ahead", [True, False])
+def test_pairs_finish_in_their_order_with_failures_in_place(tmp_path, model, read_ahead):
     names = [f"p{index:02d}" for index in range(12)]
     pairs = [broken(name) if index % 4 == 1 else good(name) for index, name in enumerate(names)]
     finished = []
@@ -100,7 +100,7 @@ def test_pairs_finish_in_their_order_with_failures_in_place(tmp_path, model, liv
             finished.append(item.pair.name)
             yield item
 
-    summary = run_pairs(model, pairs, Outputs(tmp_path), ".npy", 1.0, progress=progress, live=live)
+    summary = run_pairs(model, pairs, Outputs(tmp_path), ".npy", 1.0, progress=progress, read_ahead=read_ahead)
     assert finished == names
     assert summary.failures == [f"{name}.png: not a readable image" for name in names[1::4]]
     assert sorted(p.stem for p in tmp_path.iterdir()) == [name for index, name in enumerate(names) if index % 4 != 1]
@@ -127,12 +127,12 @@ def test_reading_runs_ahead_while_a_pair_is_written(tmp_path, model, monkeypatch
     assert (summary.done, summary.failures) == (3, [])
 
 
-def test_a_live_source_is_read_only_when_the_network_is_free(tmp_path, model):
+def test_without_read_ahead_a_pair_is_read_only_when_the_network_is_free(tmp_path, model):
     events = []
     recorder = Recorder(model)
     recorder.events = events
     summary = run_pairs(recorder, [recorded(name, events) for name in "abc"], Outputs(tmp_path), ".npy", 1.0,
-                        live=True)
+                        read_ahead=False)
     assert summary.done == 3
     assert events == ["load a", "infer", "load b", "infer", "load c", "infer"]
 
@@ -140,7 +140,7 @@ def test_a_live_source_is_read_only_when_the_network_is_free(tmp_path, model):
 def test_live_pairs_get_their_capture_to_output_latency(tmp_path, model):
     now = time.perf_counter()
     pairs = [StereoPair(name, name, lambda: (IMAGE, IMAGE), captured_at=now) for name in "ab"]
-    summary = run_pairs(model, pairs, Outputs(tmp_path), ".npy", 1.0, live=True)
+    summary = run_pairs(model, pairs, Outputs(tmp_path), ".npy", 1.0, read_ahead=False)
     assert len(summary.latencies) == 2
     assert 0 < summary.latencies[0] <= summary.latencies[1] < time.perf_counter() - now
 
