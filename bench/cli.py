@@ -145,7 +145,7 @@ def stream_report(cameras, captures, sbs, realtime, timeout, model_name, provide
         for _ in range(warmup):
             model.predict(frame, frame)
         with signals_stop(source.stop):
-            times = time_stream(model.predict, source.pairs(iters, seconds))
+            times = time_stream(model.predict, source.pairs(iters, None if iters else seconds))
     label = "dmn" if precision == "fp32" else f"dmn-{precision}"
     # e2e_hz: disparities out of the live path per second, from the gaps between them
     row = make_row(resolution, 1, model.provider, threads or os.cpu_count(), label, model.metadata.name,
@@ -153,12 +153,10 @@ def stream_report(cameras, captures, sbs, realtime, timeout, model_name, provide
                    graph_macs(resolve_model(name), 1, model.metadata.in_channels, height, width))
     stream = stream_fields(times, source.captured, source.dropped, realtime, source.skews)
     row.extra["stream"] = {"source": source.label, "sbs": sbs, **stream, "end": source.end}
-    skew = "" if stream["skew_max_ms"] is None else f", left-right capture skew max {stream['skew_max_ms']:.1f} ms"
-    note = (f"stream {source.label}{' (realtime)' if realtime else ''}: {stream['pairs']} pairs in "
-            f"{stream['seconds']:.1f} s ({stream['pairs_per_second']:.2f} pairs/s), {source.captured} frames "
-            f"captured, {source.dropped} dropped; latency capture to disparity p50 {stream['latency_p50_ms']:.1f}, "
-            f"p90 {stream['latency_p90_ms']:.1f}, p99 {stream['latency_p99_ms']:.1f}, max "
-            f"{stream['latency_max_ms']:.1f} ms{skew}; ended: {source.end}")
+    note = (f"stream{' (realtime)' if realtime else ''}: {stream['pairs']} pairs in {stream['seconds']:.1f} s "
+            f"({stream['pairs_per_second']:.2f} pairs/s), {source.dropped} frames dropped; latency capture to "
+            f"disparity p50 {stream['latency_p50_ms']:.1f}, p90 {stream['latency_p90_ms']:.1f}, p99 "
+            f"{stream['latency_p99_ms']:.1f}, max {stream['latency_max_ms']:.1f} ms; {source.end_line()}")
     return {"machine": machine_info(runtime_version(), available_providers(), measure_peak),
             "results": [row.as_dict()], "notes": [note]}
 
@@ -196,8 +194,7 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
             if files:
                 from .files_timing import PAIRS_PER_CALL, files_call
 
-                folder = Path(scratch) / f"files-{name}-{resolution}"
-                folder.mkdir()
+                folder = Path(tempfile.mkdtemp(prefix=f"files-{name}-{resolution}-", dir=scratch))
                 files_run = files_call(model, width, height, folder)
             for batch in batches:
                 calls, providers = _calls(model, baselines, compare, batch, channels, height, width, threads)

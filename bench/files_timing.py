@@ -43,14 +43,15 @@ def files_call(model, width: int, height: int, folder: Path) -> Callable[[], obj
     from dmn_runtime.formats import SaturationWarning
     from dmn_runtime.pipeline import Outputs
 
-    # Saturated PNG values (above 255.996 px) are what the format holds; the warning is noise in a benchmark.
-    warnings.filterwarnings("ignore", category=SaturationWarning)
     pairs = write_pairs(folder, width, height, model.metadata.in_channels)
     outputs = Outputs(folder / "out")
     outputs.disparity.mkdir()
 
     def call():
-        summary = run_pairs(model, pairs, outputs, ".png", 1.0)
+        with warnings.catch_warnings():
+            # Saturated PNG values (above 255.996 px) are what the format holds: noise in a benchmark.
+            warnings.simplefilter("ignore", SaturationWarning)
+            summary = run_pairs(model, pairs, outputs, ".png", 1.0)
         if summary.failures:
             raise DmnError(f"the files pipeline failed: {summary.failures[0]}")
     return call

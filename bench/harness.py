@@ -127,12 +127,12 @@ def time_stream(predict: Callable[[np.ndarray, np.ndarray], np.ndarray], pairs: 
 def stream_fields(times: StreamTimes, captured: int, dropped: int, realtime: bool, skews: list[float]) -> dict:
     """A live run's figures for a row's ``extra``: pairs/s over the run, latency capture to disparity (ms),
     frames captured and dropped, the largest left-right capture skew (ms; None for one side-by-side stream)."""
-    p50, p90, p99 = np.percentile(times.latencies, [50, 90, 99]) * 1000
+    from dmn_runtime.batch import latency_ms
+
+    latency = {f"latency_{key}_ms": value for key, value in latency_ms(times.latencies).items()}
     return {"realtime": realtime, "pairs": len(times.latencies), "seconds": times.seconds,
             "pairs_per_second": len(times.latencies) / times.seconds, "frames_captured": captured,
-            "frames_dropped": dropped, "latency_p50_ms": float(p50), "latency_p90_ms": float(p90),
-            "latency_p99_ms": float(p99), "latency_max_ms": float(times.latencies.max() * 1000),
-            "skew_max_ms": max(skews) * 1000 if skews else None}
+            "frames_dropped": dropped, **latency, "skew_max_ms": max(skews) * 1000 if skews else None}
 
 
 def cpu_model() -> str:

@@ -24,6 +24,13 @@ from .pipeline import Outputs, write_outputs
 from .sources import StereoPair
 
 
+def latency_ms(latencies: Iterable[float]) -> dict[str, float]:
+    """Seconds from capture to output, one per pair (at least one) -> {'p50', 'p90', 'p99', 'max'} in ms."""
+    seconds = np.asarray(list(latencies), np.float64)
+    p50, p90, p99 = np.percentile(seconds, [50, 90, 99]) * 1000
+    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(seconds.max() * 1000)}
+
+
 @dataclass
 class RunSummary:
     done: int = 0
@@ -37,8 +44,8 @@ class RunSummary:
         """'latency p50 .. ms, p90 .. ms, max .. ms (capture to output), N frames dropped'; '' without live pairs."""
         if not self.latencies:
             return ""
-        p50, p90 = np.percentile(self.latencies, [50, 90]) * 1000
-        return (f"latency p50 {p50:.1f} ms, p90 {p90:.1f} ms, max {max(self.latencies) * 1000:.1f} ms "
+        latency = latency_ms(self.latencies)
+        return (f"latency p50 {latency['p50']:.1f} ms, p90 {latency['p90']:.1f} ms, max {latency['max']:.1f} ms "
                 f"(capture to output), {self.dropped} frames dropped")
 
     @property
@@ -109,15 +116,14 @@ def write_pair(folders: Outputs, suffix: str, pair: StereoPair, disparity: np.nd
     return None
 
 
-def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, suffix: str, scale: float,
-            vis_video: VideoSink | None = None) -> str | None:
+def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, suffix: str, scale: float) -> str | None:
     """Predict one pair and write its files into ``folders`` -> None, or the line that says why the pair failed
     (the ray engine runs each pair through this)."""
     try:
         disparity, left = predict_pair(model, pair, scale)
     except DmnError as error:
         return str(error)
-    return write_pair(folders, suffix, pair, disparity, left, vis_video)
+    return write_pair(folders, suffix, pair, disparity, left)
 
 
 @dataclass
@@ -182,25 +188,46 @@ def _write(item: _Item, folders: Outputs, suffix: str, vis_video: VideoSink | No
         summary.latencies.append(time.perf_counter() - item.pair.captured_at)
 
 
-class _Stage(threading.Thread):
-    """A pipeline thread: an error in it stops the run and is raised again by the calling thread."""
+class _Halt:
+    """The run's stop: set once, by a stage that fails or by the calling thread leaving early; ``on_halt`` then
+    lets a source that is waiting for input (a stalled live stream) give up instead of waiting out its timeout."""
 
-    def __init__(self, work: Callable[[], None], stop: threading.Event):
-        super().__init__(daemon=True)
-        self._work, self._stop_event = work, stop
+    def __init__(self, on_halt: Callable[[], None] | None):
+        self._event = threading.Event()
+        self._lock = threading.Lock()
+        self._on_halt = on_halt
+
+    def __call__(self) -> None:
+        with self._lock:
+            if self._event.is_set():
+                return
+            self._event.set()
+        if self._on_halt is not None:
+            self._on_halt()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+
+class _Stage(threading.Thread):
+    """A pipeline thread: an error in it halts the run and is raised again by the calling thread."""
+
+    def __init__(self, name: str, work: Callable[[], None], halt: _Halt):
+        super().__init__(name=name, daemon=True)
+        self._work, self._halt = work, halt
         self.error: BaseException | None = None
 
     def run(self) -> None:
         try:
             self._work()
         except BaseException as error:  # handed to the calling thread, which raises it
-            self.error = error
-            self._stop_event.set()
+            self.error = error  # recorded before the halt, so whoever sees the halt finds the error
+            self._halt()
 
 
-def _put(channel: queue.Queue, item: object, stop: threading.Event) -> bool:
-    """Put ``item`` once there is room -> True, or False when the run was stopped first."""
-    while not stop.is_set():
+def _put(channel: queue.Queue, item: object, halt: _Halt) -> bool:
+    """Put ``item`` once there is room -> True, or False when the run was halted first."""
+    while not halt.is_set():
         try:
             channel.put(item, timeout=_POLL_SECONDS)
             return True
@@ -209,9 +236,9 @@ def _put(channel: queue.Queue, item: object, stop: threading.Event) -> bool:
     return False
 
 
-def _drain(channel: queue.Queue, stop: threading.Event) -> Iterator:
-    """The items put into ``channel`` up to the end marker, or until the run is stopped."""
-    while not stop.is_set():
+def _drain(channel: queue.Queue, halt: _Halt) -> Iterator:
+    """The items put into ``channel`` up to the end marker, or until the run is halted."""
+    while not halt.is_set():
         try:
             item = channel.get(timeout=_POLL_SECONDS)
         except queue.Empty:
@@ -221,56 +248,75 @@ def _drain(channel: queue.Queue, stop: threading.Event) -> Iterator:
         yield item
 
 
+def _join(stages: list[_Stage]) -> BaseException | None:
+    """Wait until every stage has ended, through Ctrl-C too, whose exception is handed back: a halted stage ends
+    within one pair, and only then are its temporary files gone."""
+    interrupted = None
+    for stage in stages:
+        while stage.is_alive():
+            try:
+                stage.join()
+            except (KeyboardInterrupt, SystemExit) as error:
+                interrupted = error
+    return interrupted
+
+
 def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
               vis_video: VideoSink | None = None,
               progress: Callable[[Iterable], Iterator] = iter,
-              skip_existing: bool = False, read_ahead: bool = True) -> RunSummary:
+              skip_existing: bool = False, read_ahead: bool = True,
+              on_halt: Callable[[], None] | None = None) -> RunSummary:
     """Every pair into ``folders`` (files <name><suffix>), the colour map into ``vis_video`` when given;
     with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
-    wraps the stream of finished pairs (one item per pair).
+    wraps the writing stage's stream of items, one per pair, taken as each is about to be written.
 
     A bad pair is recorded in the summary and skipped; so is a source that fails part-way (a video that
     ends early): the pairs before it count. The video is committed (or, without frames, discarded) at the end.
     Without ``read_ahead`` (a live source in realtime) the next pair is taken only when the network is free, so
-    that it is the newest frame, not one that waited in a queue.
+    that it is the newest frame, not one that waited in a queue. ``on_halt`` is called once if the run ends
+    before its source does (a stage failed, Ctrl-C).
     """
     summary = RunSummary()
     start = time.perf_counter()
-    stop = threading.Event()
+    halt = _Halt(on_halt)
     loaded: queue.Queue = queue.Queue(QUEUE_DEPTH)
     predicted: queue.Queue = queue.Queue(QUEUE_DEPTH)
 
     def read_into_queue() -> None:
-        try:
-            for item in _read(model, pairs, folders, suffix, scale, skip_existing):
-                if not _put(loaded, item, stop):
-                    return
-        finally:
-            _put(loaded, _END, stop)
+        for item in _read(model, pairs, folders, suffix, scale, skip_existing):
+            if not _put(loaded, item, halt):
+                return
+        _put(loaded, _END, halt)
 
     def write_behind() -> None:
-        for item in progress(_drain(predicted, stop)):
+        for item in progress(_drain(predicted, halt)):
             _write(item, folders, suffix, vis_video, summary)
 
-    stages = [_Stage(write_behind, stop)] + ([_Stage(read_into_queue, stop)] if read_ahead else [])
+    stages = [_Stage("dmn-write", write_behind, halt)]
+    if read_ahead:
+        stages.append(_Stage("dmn-read", read_into_queue, halt))
     for stage in stages:
         stage.start()
+    finished = False
     try:
-        items = _drain(loaded, stop) if read_ahead else _read(model, pairs, folders, suffix, scale, skip_existing)
+        items = _drain(loaded, halt) if read_ahead else _read(model, pairs, folders, suffix, scale, skip_existing)
         for item in items:
-            if not _put(predicted, _infer(model, item), stop):
+            if not _put(predicted, _infer(model, item), halt):
                 break
-        _put(predicted, _END, stop)
+        _put(predicted, _END, halt)
         stages[0].join()  # the writer finishes every pair before the video is committed
         _raise_stage_error(stages)
         if vis_video is not None:
             vis_video.commit()
+        finished = True
     finally:
-        stop.set()
-        for stage in stages:
-            stage.join()
+        if not finished:
+            halt()
+        interrupted = _join(stages)
         if vis_video is not None:
             vis_video.discard()
+        if interrupted is not None:
+            raise interrupted  # a second Ctrl-C during the clean-up: it ends the run once the stages have ended
     _raise_stage_error(stages)
     summary.seconds = time.perf_counter() - start
     return summary

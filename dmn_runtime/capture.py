@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import InputError
 from .imageio import native_stderr_silenced
-from .sources import StereoPair
+from .sources import StereoPair, check_side_by_side_width, split_side_by_side
 
 QUEUE_FRAMES = 4  # frames read ahead in order (not realtime): enough to hide a slow decode
 POLL_SECONDS = 0.1  # how often a wait for a frame looks whether the run was stopped
@@ -130,7 +130,8 @@ class Grabber:
     """Reads ``stream`` on a thread of its own from ``start`` to ``close`` (which releases it).
 
     ``next`` hands out every frame in order, or with ``realtime`` the newest not yet handed out: each frame
-    superseded unread, and one left unread at ``close``, counts in ``dropped`` (handed out + dropped = captured).
+    superseded unread, and one left unread at ``close``, counts in ``dropped``; in order, the frames read ahead and
+    left at ``close`` count in ``unread`` (after ``close``: handed out + dropped + unread = captured).
     A stream that is not ``finite`` (a camera, a URL) and gives no frame has failed; a finite one has ended.
     """
 
@@ -139,6 +140,7 @@ class Grabber:
         self.label, self.realtime, self.timeout = label, realtime, timeout
         self.captured = 0
         self.dropped = 0
+        self.unread = 0
         self._stream, self._finite, self._clock = stream, finite, clock
         self._frames: deque[Frame] = deque()
         self._condition = threading.Condition()
@@ -215,6 +217,8 @@ class Grabber:
         with self._condition:
             if self.realtime:
                 self.dropped += len(self._frames)
+            else:
+                self.unread += len(self._frames)
             self._frames.clear()
 
 
@@ -230,19 +234,31 @@ class LiveStereo:
         self.skews: list[float] = []  # s between the left and right captures of each pair (two streams)
         self.end = "not started"  # why the pairs stopped
         self._stopping = False
+        self._ended = False  # the pairs stopped of themselves: a later stop keeps their reason
 
+    # Counts per stereo frame: for two streams, the larger of the two streams' counts (final after ``close``).
     @property
     def captured(self) -> int:
-        return sum(grabber.captured for grabber in self.grabbers)
+        return max(grabber.captured for grabber in self.grabbers)
 
     @property
     def dropped(self) -> int:
-        return sum(grabber.dropped for grabber in self.grabbers)
+        return max(grabber.dropped for grabber in self.grabbers)
+
+    @property
+    def unread(self) -> int:
+        return max(grabber.unread for grabber in self.grabbers)
 
     def stop(self, reason: str) -> None:
         """End ``pairs`` before its next pair (safe in a signal handler: it only sets flags)."""
-        self.end = f"stopped by {reason}"
+        if not (self._stopping or self._ended):
+            self.end = f"stopped by {reason}"
         self._stopping = True
+
+    def close(self) -> None:
+        """Stop every grabber and release its stream (again: nothing happens); the counts are final after it."""
+        for grabber in self.grabbers:
+            grabber.close()
 
     def pairs(self, frames: int | None = None, seconds: float | None = None) -> Iterator[StereoPair]:
         """Pairs until the streams end, ``frames`` pairs, ``seconds`` s from the first pull, or ``stop``;
@@ -254,37 +270,36 @@ class LiveStereo:
         self.end = "the stream ended"
         deadline = None if seconds is None else time.monotonic() + seconds
         count = 0
-        while not self._stopping:
-            if frames is not None and count >= frames:
-                self.end = f"stopped after {frames} pairs"
-                return
-            if deadline is not None and time.monotonic() >= deadline:
-                self.end = f"stopped after {seconds:g} s"
-                return
-            try:
-                got = [grabber.next(lambda: self._stopping) for grabber in self.grabbers]
-                if None in got:
-                    if self._stopping or all(frame is None for frame in got) or self.grabbers[0].realtime:
-                        return
-                    ended, going = (0, 1) if got[0] is None else (1, 0)
-                    raise InputError(f"{self.grabbers[ended].label} ended after {count} frames, "
-                                     f"{self.grabbers[going].label} goes on")
-                pair = self._pair(got)
-            except InputError:
-                self.end = "stopped by an error"
-                raise
-            yield pair
-            count += 1
+        try:
+            while not self._stopping:
+                if frames is not None and count >= frames:
+                    self.end = f"stopped after {frames} pairs"
+                    return
+                if deadline is not None and time.monotonic() >= deadline:
+                    self.end = f"stopped after {seconds:g} s"
+                    return
+                try:
+                    got = [grabber.next(lambda: self._stopping) for grabber in self.grabbers]
+                    if None in got:
+                        if self._stopping or all(frame is None for frame in got) or self.grabbers[0].realtime:
+                            return
+                        ended, going = (0, 1) if got[0] is None else (1, 0)
+                        raise InputError(f"{self.grabbers[ended].label} ended after {count} frames, "
+                                         f"{self.grabbers[going].label} goes on")
+                    pair = self._pair(got)
+                except InputError:
+                    self.end = "stopped by an error"
+                    raise
+                yield pair
+                count += 1
+        finally:
+            self._ended = not self._stopping
 
     def _pair(self, frames: list[Frame]) -> StereoPair:
         first = frames[0]
         label = f"{self.label} frame {first.index}"
         if self.sbs:
-            height, width = first.image.shape[:2]
-            if width % 2:
-                raise InputError(f"{label}: side-by-side frames need an even width, got {width}")
-            half = width // 2
-            sides = first.image[:, :half], first.image[:, half:]
+            sides = split_side_by_side(first.image, label)
         else:
             sides = frames[0].image, frames[1].image
             if sides[0].shape[:2] != sides[1].shape[:2]:
@@ -294,16 +309,17 @@ class LiveStereo:
                           captured_at=min(frame.captured_at for frame in frames))
 
     def end_line(self) -> str:
-        """'<streams>: N frames captured, <why it ended>' (and the largest left-right capture skew)."""
+        """'<streams>: N frames captured[, M read ahead and not run], <why it ended>' (and the largest left-right
+        capture skew)."""
+        unread = f", {self.unread} read ahead and not run" if self.unread else ""
         skew = f", left-right capture skew max {max(self.skews) * 1000:.1f} ms" if self.skews else ""
-        return f"{self.label}: {self.captured} frames captured, {self.end}{skew}"
+        return f"{self.label}: {self.captured} frames captured{unread}, {self.end}{skew}"
 
     def __enter__(self) -> LiveStereo:
         return self
 
     def __exit__(self, *exc_info) -> None:
-        for grabber in self.grabbers:
-            grabber.close()
+        self.close()
 
 
 def _size(image: np.ndarray) -> str:
@@ -330,8 +346,8 @@ def open_live(specs: list[StreamSpec], sbs: bool, realtime: bool, timeout: float
             raise InputError(f"{specs[0].label} gives {sizes[0][0]}x{sizes[0][1]} frames but {specs[1].label} "
                              f"gives {sizes[1][0]}x{sizes[1][1]}")
         width, height = sizes[0]
-        if sbs and width % 2:
-            raise InputError(f"{specs[0].label}: side-by-side frames need an even width, got {width}")
+        if sbs:
+            check_side_by_side_width(width, specs[0].label)
     except InputError:
         for capture in captures:
             capture.release()

@@ -226,12 +226,14 @@ def _infer(options: InferOptions, resources: contextlib.ExitStack) -> int:
         else:
             summary = run_pairs(model, pairs, folders, suffix, options.scale, sink,
                                 lambda items: progress(items, "pairs", None if video else len(pairs)),
-                                options.skip_existing, read_ahead=not options.realtime)
+                                options.skip_existing, read_ahead=not options.realtime,
+                                on_halt=(lambda: source.stop("an error")) if live else None)
             provider = model.provider
     finally:
         remove_if_empty(created)
     summary.failures[:0] = unmatched
     if live:
+        source.close()  # the grabbers stop counting
         summary.dropped = source.dropped
         click.echo(source.end_line(), err=True)
     for message in summary.failures:

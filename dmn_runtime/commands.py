@@ -123,7 +123,8 @@ def live_options(command: Callable) -> Callable:
 @contextlib.contextmanager
 def signals_stop(stop: Callable[[str], None]) -> Iterator[None]:
     """Within: the first SIGINT (Ctrl-C) or SIGTERM calls ``stop`` with its name, so that a live run ends after
-    the pair in flight and still reports, and gives both signals their handlers back: a second one acts at once."""
+    the pairs already read and still reports, and gives both signals their handlers back: a second one acts at
+    once."""
     previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
 
     def restore() -> None:

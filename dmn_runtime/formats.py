@@ -190,7 +190,7 @@ def _kitti_map(value: np.ndarray) -> np.ndarray:
     return np.rint(np.clip(rgb, 0, 1) * 255).astype(np.uint8)
 
 
-# colorize looks each pixel up in the map sampled at this many steps, a tenth of the exact map's cost per frame:
+# colorize looks each pixel up in the map sampled at this many steps, a sixth of the exact map's cost per frame:
 # the steepest segment moves 2.2 colour levels per 1/1000 of the range, so a step is at most 0.3 of a level.
 _COLOR_STEPS = 8192
 _COLOR_TABLE = _kitti_map(np.linspace(0, 1, _COLOR_STEPS, dtype=np.float32))

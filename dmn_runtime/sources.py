@@ -83,13 +83,23 @@ def video_pairs(left: Path, right: Path | None) -> Iterator[StereoPair]:
     return _two_video_pairs(left, right)
 
 
+def check_side_by_side_width(width: int, label: str) -> None:
+    """Raise InputError naming ``label`` unless side-by-side frames ``width`` px wide split into two halves."""
+    if width % 2:
+        raise InputError(f"{label}: side-by-side frames need an even width, got {width}")
+
+
+def split_side_by_side(frame: np.ndarray, label: str) -> tuple[np.ndarray, np.ndarray]:
+    """H x 2W[, C] side-by-side frame -> (left half, right half), each H x W[, C]; InputError for an odd width."""
+    check_side_by_side_width(frame.shape[1], label)
+    half = frame.shape[1] // 2
+    return frame[:, :half], frame[:, half:]
+
+
 def _side_by_side_pairs(path: Path) -> Iterator[StereoPair]:
     for index, frame in enumerate(video_frames(path)):
-        if frame.shape[1] % 2:
-            raise InputError(f"{path}: side-by-side frames need an even width, got {frame.shape[1]}")
-        half = frame.shape[1] // 2
-        yield StereoPair(f"frame_{index:06d}", f"{path} frame {index}",
-                         lambda frame=frame, half=half: (frame[:, :half], frame[:, half:]))
+        sides = split_side_by_side(frame, str(path))
+        yield StereoPair(f"frame_{index:06d}", f"{path} frame {index}", lambda sides=sides: sides)
 
 
 def _two_video_pairs(left: Path, right: Path) -> Iterator[StereoPair]:

@@ -216,14 +216,19 @@ def test_files_mistakes_are_one_line(args, line):
     assert (result.exit_code, result.stderr) == (1, line + "\n")
 
 
-def test_dmn_bench_on_live_input_reports_latency_and_frames_in_its_row(tmp_path):
+def write_sbs_video(path, frames=6):
+    """A side-by-side MJPG video of 64x32 views, the same frame ``frames`` times."""
     import cv2
 
     frame = np.random.default_rng(0).integers(0, 256, (32, 128, 3), np.uint8)
-    writer = cv2.VideoWriter(str(tmp_path / "sbs.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 25, (128, 32))
-    for _ in range(6):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25, (128, 32))
+    for _ in range(frames):
         writer.write(frame)
     writer.release()
+
+
+def test_dmn_bench_on_live_input_reports_latency_and_frames_in_its_row(tmp_path):
+    write_sbs_video(tmp_path / "sbs.avi")
     result = CliRunner().invoke(main, ["--capture", str(tmp_path / "sbs.avi"), "--sbs", "--iters", "3", "--warmup",
                                        "0", "--no-peak", "--json", str(tmp_path / "b.json")])
     assert result.exit_code == 0, result.output
@@ -237,7 +242,16 @@ def test_dmn_bench_on_live_input_reports_latency_and_frames_in_its_row(tmp_path)
     assert 3 <= stream["frames_captured"] <= 6
     assert 0 < stream["latency_p50_ms"] <= stream["latency_p90_ms"] <= stream["latency_p99_ms"] <= \
         stream["latency_max_ms"]
-    assert f"stream {tmp_path / 'sbs.avi'}: 3 pairs in " in result.output
+    assert "stream: 3 pairs in " in result.output and f"; {tmp_path / 'sbs.avi'}: " in result.output
+
+
+def test_dmn_bench_on_live_input_runs_iters_pairs_whatever_seconds_says(tmp_path):
+    write_sbs_video(tmp_path / "sbs.avi")
+    result = CliRunner().invoke(main, ["--capture", str(tmp_path / "sbs.avi"), "--sbs", "--iters", "4", "--seconds",
+                                       "1e-6", "--warmup", "0", "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    [row] = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert (row["iterations"], row["extra"]["stream"]["end"]) == (4, "stopped after 4 pairs")
 
 
 @pytest.mark.parametrize("args, line", [

@@ -150,8 +150,70 @@ def test_an_unexpected_error_in_a_stage_stops_the_run_and_is_raised(tmp_path, mo
     def load():
         raise error
 
-    before = threading.active_count()
+    video = FakeVideo()
     with pytest.raises(type(error)):
-        run_pairs(model, [good("a"), StereoPair("b", "b.png", load), good("c")], Outputs(tmp_path), ".npy", 1.0)
-    assert threading.active_count() == before
+        run_pairs(model, [good("a"), StereoPair("b", "b.png", load), good("c")], Outputs(tmp_path), ".npy", 1.0,
+                  video)
+    assert not [thread.name for thread in threading.enumerate() if thread.name.startswith("dmn-")]
     assert all(path.suffix == ".npy" for path in tmp_path.iterdir())  # no temporary file left
+    assert video.calls[-1] == "discard" and "commit" not in video.calls
+
+
+class FakeVideo:
+    """A VideoSink that only records what the runner asks of it."""
+
+    def __init__(self):
+        self.calls = []
+
+    def write(self, frame):
+        self.calls.append("write")
+
+    def commit(self):
+        self.calls.append("commit")
+
+    def discard(self):
+        self.calls.append("discard")
+
+
+def test_a_good_run_commits_its_video_after_every_frame(tmp_path, model):
+    video = FakeVideo()
+    summary = run_pairs(model, [good("a"), good("b")], Outputs(tmp_path, vis_max=10.0), ".npy", 1.0, video)
+    assert (summary.done, video.calls) == (2, ["write", "write", "commit", "discard"])
+
+
+def test_a_writer_that_fails_halts_a_source_waiting_for_input(tmp_path, model, monkeypatch):
+    halted = threading.Event()
+
+    def stalled_source():
+        yield good("a")
+        assert halted.wait(timeout=20), "the source was not told the run had halted"
+
+    def failing_write(outputs, disparity, left):
+        raise RuntimeError("a bug in writing")
+
+    monkeypatch.setattr(batch, "write_outputs", failing_write)
+    with pytest.raises(RuntimeError, match="a bug in writing"):
+        run_pairs(model, stalled_source(), Outputs(tmp_path), ".npy", 1.0, read_ahead=False, on_halt=halted.set)
+    assert halted.is_set()
+
+
+def test_a_run_that_ends_with_its_source_is_not_halted(tmp_path, model):
+    calls = []
+    summary = run_pairs(model, [good("a")], Outputs(tmp_path), ".npy", 1.0, on_halt=lambda: calls.append("halt"))
+    assert (summary.done, calls) == (1, [])
+
+
+def test_a_second_ctrl_c_during_the_clean_up_still_waits_for_the_stages():
+    class Stage:
+        joins = 0
+
+        def is_alive(self):
+            return self.joins < 2
+
+        def join(self):
+            self.joins += 1
+            if self.joins == 1:
+                raise KeyboardInterrupt
+
+    stage = Stage()
+    assert isinstance(batch._join([stage]), KeyboardInterrupt) and stage.joins == 2

@@ -60,14 +60,31 @@ def test_in_order_every_frame_is_handed_out_exactly_with_its_capture_time(videos
         np.testing.assert_array_equal(got[1], right)
     times = [pair.captured_at for pair in pairs]
     assert before < times[0] and times == sorted(times)
-    assert (source.captured, source.dropped) == (FRAMES * len(urls), 0)
-    assert source.end_line().startswith(f"{', '.join(urls)}: {FRAMES * len(urls)} frames captured, the stream ended")
+    assert (source.captured, source.dropped, source.unread) == (FRAMES, 0, 0)  # per stereo frame
+    assert source.end_line().startswith(f"{', '.join(urls)}: {FRAMES} frames captured, the stream ended")
 
 
 def test_frames_stops_after_that_many_pairs(videos):
     with live(videos["sbs"], sbs=True) as source:
         assert [pair.name for pair in source.pairs(frames=3)] == ["frame_000000", "frame_000001", "frame_000002"]
     assert source.end == "stopped after 3 pairs"
+
+
+def test_after_close_the_frames_read_ahead_and_not_run_are_counted(videos):
+    with live(videos["sbs"], sbs=True) as source:
+        done = len(list(source.pairs(frames=3)))
+        source.close()
+        assert source.captured == done + source.unread and source.dropped == 0
+    assert source.end_line() == (f"{videos['sbs']}: {source.captured} frames captured"
+                                 f"{f', {source.unread} read ahead and not run' if source.unread else ''}, "
+                                 "stopped after 3 pairs")
+
+
+def test_a_stop_after_the_stream_ended_keeps_the_reason_it_ended(videos):
+    with live(videos["sbs"], sbs=True) as source:
+        assert len(list(source.pairs())) == FRAMES
+        source.stop("SIGINT")
+    assert source.end == "the stream ended"
 
 
 def test_seconds_stops_the_pairs_once_it_has_passed(videos):

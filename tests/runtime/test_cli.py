@@ -1,3 +1,4 @@
+import re
 import shutil
 
 import cv2
@@ -607,7 +608,9 @@ def test_live_capture_writes_each_frame_like_a_video_and_reports_latency(tmp_pat
                                       model.predict(frame[:, :160], frame[:, 160:]))
     assert len(list(video_frames(tmp_path / "vis.avi"))) == 2
     end, summary = result.stderr.splitlines()[-2:]
-    assert end.startswith(f"{sbs_video}: ") and end.endswith(" frames captured, stopped after 2 pairs")
+    captured, unread = re.fullmatch(rf"{re.escape(str(sbs_video))}: (\d+) frames captured(?:, (\d+) read ahead and "
+                                    r"not run)?, stopped after 2 pairs", end).groups()
+    assert int(captured) == 2 + int(unread or 0)
     assert summary.startswith("2 pairs done, 0 failed, ") and " on cpu; latency p50 " in summary
     assert summary.endswith(" ms (capture to output), 0 frames dropped")
 

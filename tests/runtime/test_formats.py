@@ -118,7 +118,7 @@ def test_colorize_follows_the_kitti_devkit_map(fraction, rgb):
 def test_the_colour_table_is_within_one_level_of_the_exact_map_everywhere():
     ramp = np.linspace(-1, 51, 200_001, dtype=np.float32)[None]
     exact = _kitti_map(np.clip(ramp / 50, 0, 1))
-    assert np.abs(colorize(ramp, 50).astype(int) - exact).max() == 1
+    assert np.abs(colorize(ramp, 50).astype(int) - exact).max() <= 1
 
 
 @pytest.mark.parametrize("value, rgb", [(np.nan, (0, 0, 0)), (-np.inf, (0, 0, 0)), (np.inf, (255, 255, 255)),
