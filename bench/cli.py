@@ -122,11 +122,14 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
     budget = Budget(warmup=warmup, iterations=iters, seconds=seconds)
     rows, notes = [], []
     reported_threads = threads or os.cpu_count()
-    label = "dmn" if precision == "fp32" else f"dmn-{precision}"
     with tempfile.TemporaryDirectory(prefix="dmn-bench-") as scratch:
         for resolution, model_name in runs:
             width, height = (int(part) for part in resolution.split("x"))
             model = load_model(model_name, provider=provider, threads=threads, precision=precision)
+            # The precision that runs: fp32 where the CPU lacks the instructions of the one asked for (the note).
+            label = "dmn" if model.precision == "fp32" else f"dmn-{model.precision}"
+            if model.session.choice.note:
+                notes.append(f"note: {model.session.choice.note}")
             name, channels = model.metadata.name, model.metadata.in_channels
             macs = {"dmn": graph_macs(resolve_model(model_name), 1, channels, height, width)}
             baselines = {}

@@ -14,7 +14,7 @@ from .contract import BUNDLED, DEFAULT_MODEL, ModelMetadata
 from .errors import InputError, ModelError
 from .preprocess import check_image, check_pair, network_size, prepare_pair
 from .providers import check_budget, check_precision
-from .session import DisparitySession
+from .session import DisparitySession, SessionChoice
 
 # Host memory one frame needs per network-input pixel on the CPU provider: ONNX Runtime's activations of
 # the shipped graph, measured at 315 bytes per pixel (960x540: 205 MiB, 1920x1080: 672 MiB), with a margin.
@@ -79,13 +79,17 @@ class PreparedBatch:
     input_size: tuple[int, int]
 
 
+def _check_max_disparity(max_disparity: float | None) -> None:
+    if max_disparity is not None and (isinstance(max_disparity, bool) or not isinstance(
+            max_disparity, (int, float)) or not (math.isfinite(max_disparity) and max_disparity > 0)):
+        raise ModelError(f"max disparity must be a finite number > 0, got {max_disparity!r}")
+
+
 class DisparityModel:
     """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input."""
 
     def __init__(self, session: DisparitySession, max_disparity: float | None = None):
-        if max_disparity is not None and (isinstance(max_disparity, bool) or not isinstance(
-                max_disparity, (int, float)) or not (math.isfinite(max_disparity) and max_disparity > 0)):
-            raise ModelError(f"max disparity must be a finite number > 0, got {max_disparity!r}")
+        _check_max_disparity(max_disparity)
         self.session = session
         self.metadata: ModelMetadata = session.metadata
         self.max_disparity = float(max_disparity or self.metadata.max_disparity)
@@ -154,19 +158,37 @@ class DisparityModel:
                          for frame in disparity])
 
 
+def _missing_bf16_instructions() -> str:
+    from .openvino_session import missing_bf16_instructions
+
+    return missing_bf16_instructions()
+
+
+# Each reduced precision -> why this CPU cannot run it ('' where it can); it imports the precision's engine, so
+# a missing extra is an error, while a CPU without the instructions runs the exact fp32 session with a note.
+MISSING_INSTRUCTIONS = {"bf16": _missing_bf16_instructions}
+
+
 def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto", threads: int | None = None,
                max_disparity: float | None = None, profile: bool = False,
                precision: str = "fp32") -> DisparityModel:
     """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in ``precision``
-    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU)."""
-    if precision == "fp32":
-        session = DisparitySession(resolve_model(name_or_path), provider=provider, threads=threads, profile=profile)
-        return DisparityModel(session, max_disparity)
+    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU, or fp32 with a note where the CPU lacks bf16)."""
     check_precision(precision, provider)
-    if profile:
+    _check_max_disparity(max_disparity)
+    if precision != "fp32" and profile:
         raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")
-    from .openvino_session import OpenVinoSession
+    path = resolve_model(name_or_path)
+    missing = MISSING_INSTRUCTIONS[precision]() if precision != "fp32" else ""
+    if precision != "fp32" and not missing:
+        from .openvino_session import OpenVinoSession
 
-    model = DisparityModel(OpenVinoSession(resolve_model(name_or_path), precision, threads), max_disparity)
-    check_budget(precision, model.max_disparity, model.metadata.in_channels)
+        return DisparityModel(OpenVinoSession(path, precision, threads, max_disparity), max_disparity)
+    session = DisparitySession(path, provider=provider, threads=threads, profile=profile)
+    model = DisparityModel(session, max_disparity)
+    if missing:
+        # The same refusal as where the CPU has the instructions: the answer does not depend on the machine.
+        check_budget(precision, model.metadata, model.max_disparity)
+        note = f"--precision {precision}: {missing}; running fp32 (exact)"
+        session.choice = SessionChoice(session.choice.provider, "; ".join(filter(None, (session.choice.note, note))))
     return model

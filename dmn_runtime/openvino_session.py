@@ -3,22 +3,47 @@
 The only module of dmn_runtime that imports openvino, and only when a reduced precision is asked for
 (the openvino extra). OpenVINO reads the same .onnx file; each frame shape gets its own compiled,
 static-shape model (faster than one dynamic-shape model on this graph), kept while the shape is unchanged.
+Where bf16 over the whole graph leaves the accuracy budget, only the full-resolution refine and output
+convolutions run in bf16 (dmn_runtime.providers.WITHIN_BUDGET says which, per model): the graph is cut into
+stages, each compiled in its own precision, run in order within one call.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata
-from .errors import InputError, ModelError, ProviderError
-from .providers import check_threads
+from .errors import InputError, ModelError
+from .providers import check_budget, check_threads
 from .session import SessionChoice
 
 # OpenVINO's name for each reduced precision of dmn_runtime.providers.PRECISIONS
 _HINTS = {"bf16": "bf16"}
 # /proc/cpuinfo flags that execute bf16 natively (AVX512-BF16 dot products, AMX tiles)
 _BF16_FLAGS = ("avx512_bf16", "amx_bf16")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One compiled part of the graph: the tensors it reads and writes (names in the exported graph)."""
+    reduced: bool  # in the reduced precision, else in fp32
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+
+
+# The part of the graph that runs in the reduced precision (providers.WITHIN_BUDGET) -> its stages. "tail": fp32
+# up to the 1/8-resolution refine share (cat_10), the left skip features (relu_11) and the full-resolution output
+# share of the upsampled features (permute_5); the refine and output convolutions in bf16 (-> conv2d_25); their
+# sum, the sigmoid and the scale in fp32 (measured: bf16 in the 1/8-resolution body or the first convolutions,
+# or a bf16 sum before the sigmoid, each alone leaves the budget for driving; docs/PERFORMANCE.md).
+STAGES = {
+    "all": (Stage(True, INPUT_NAMES, (OUTPUT_NAME,)),),
+    "tail": (Stage(False, INPUT_NAMES, ("cat_10", "relu_11", "permute_5")),
+             Stage(True, ("cat_10", "relu_11", *INPUT_NAMES), ("conv2d_25",)),
+             Stage(False, ("permute_5", "conv2d_25"), (OUTPUT_NAME,))),
+}
 
 
 def _openvino():
@@ -48,6 +73,16 @@ def has_native_bf16(flags: set[str] | None, capabilities: list[str]) -> bool:
     return "BF16" in capabilities
 
 
+def missing_bf16_instructions() -> str:
+    """Why this CPU cannot run bf16 natively, or '' where it can; InputError without the openvino extra."""
+    openvino = _openvino()
+    flags = cpu_flags()
+    capabilities = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES") if flags is None else []
+    if has_native_bf16(flags, capabilities):
+        return ""
+    return f"this CPU has no bf16 instructions ({' or '.join(_BF16_FLAGS)})"
+
+
 def _is_identity_pool(op) -> bool:
     """A 1x1, stride-1, unpadded MaxPool whose indices nobody reads: a copy of its input."""
     if op.get_type_name() != "MaxPool":
@@ -68,9 +103,10 @@ def _bypass_identity_pools(model) -> None:
 
 
 class OpenVinoSession:
-    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, in ``precision``."""
+    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, in ``precision``
+    (the part of the graph the accuracy budget allows for this model; providers.check_budget refuses the rest)."""
 
-    def __init__(self, path: Path, precision: str, threads: int | None = None):
+    def __init__(self, path: Path, precision: str, threads: int | None = None, max_disparity: float | None = None):
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"{path}: no such model file")
@@ -79,9 +115,6 @@ class OpenVinoSession:
         self.path = path
         self.precision = precision
         self._core = openvino.Core()
-        if not has_native_bf16(cpu_flags(), self._core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")):
-            raise ProviderError(f"--precision {precision}: this CPU has no bf16 instructions "
-                                f"({' or '.join(_BF16_FLAGS)}); use --precision fp32")
         try:
             self._model = self._core.read_model(str(path))
         except RuntimeError as error:
@@ -91,14 +124,16 @@ class OpenVinoSession:
         properties = ({key: value.astype(str) for key, value in info["framework"].items()}
                       if "framework" in info else {})
         self.metadata = ModelMetadata.from_properties(properties, str(path))
+        self._stages = STAGES[check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)]
         self._check_signature()
         _bypass_identity_pools(self._model)
-        self._config = {"INFERENCE_PRECISION_HINT": _HINTS[precision], "PERFORMANCE_HINT": "LATENCY"}
+        self._check_stages()
+        self._config = {"PERFORMANCE_HINT": "LATENCY"}
         if threads:
             self._config["INFERENCE_NUM_THREADS"] = threads
         self.choice = SessionChoice("cpu", "")
         self._shape: tuple[int, ...] | None = None
-        self._request = None
+        self._requests: list = []
 
     def _check_signature(self) -> None:
         inputs = {port.get_any_name(): port.get_partial_shape() for port in self._model.inputs}
@@ -115,26 +150,61 @@ class OpenVinoSession:
     def provider(self) -> str:
         return self.choice.provider
 
+    def _check_stages(self) -> None:
+        names = {name for op in self._model.get_ordered_ops() for port in op.outputs() for name in port.get_names()}
+        missing = sorted({name for stage in self._stages for name in stage.inputs + stage.outputs} - names)
+        if missing:
+            raise ModelError(f"{self.path}: the graph lacks the tensors {', '.join(missing)} that --precision "
+                             f"{self.precision} cuts it at (a re-exported graph?); use fp32")
+
+    def _stage_model(self, model, stage: Stage):
+        """The sub-model of ``model`` (reshaped) from ``stage.inputs`` to ``stage.outputs``."""
+        openvino = _openvino()
+        ports = {name: port for op in model.get_ordered_ops() if op.get_type_name() != "Result"
+                 for port in op.outputs() for name in port.get_names()}
+        parameters = []
+        for name in stage.inputs:
+            port = ports[name]
+            if port.get_node().get_type_name() == "Parameter":
+                parameters.append(port.get_node())
+                continue
+            parameter = openvino.opset13.parameter(port.get_partial_shape(), port.get_element_type())
+            parameter.output(0).set_names({name})
+            for target in list(port.get_target_inputs()):
+                target.replace_source_output(parameter.output(0))
+            parameters.append(parameter)
+        # The graph's own Result where there is one: the CPU plugin refuses a second Result on the same tensor.
+        results = [next((target.get_node() for target in ports[name].get_target_inputs()
+                         if target.get_node().get_type_name() == "Result"), None)
+                   or openvino.opset13.result(ports[name]) for name in stage.outputs]
+        return openvino.Model(results, parameters)
+
     def _compile(self, shape: tuple[int, ...]) -> None:
-        model = self._model.clone()
-        model.reshape({name: list(shape) for name in INPUT_NAMES})
-        self._request = self._core.compile_model(model, "CPU", self._config).create_infer_request()
-        self._shape = shape
+        requests = []
+        for stage in self._stages:
+            model = self._model.clone()
+            model.reshape({name: list(shape) for name in INPUT_NAMES})
+            config = {**self._config, "INFERENCE_PRECISION_HINT": _HINTS[self.precision] if stage.reduced else "f32"}
+            compiled = self._core.compile_model(self._stage_model(model, stage), "CPU", config)
+            requests.append(compiled.create_infer_request())
+        self._requests, self._shape = requests, shape
 
     def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a graph that fails is a ModelError."""
         if left.shape != right.shape:
             raise ValueError(f"left {left.shape} and right {right.shape} differ")
+        tensors = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         try:
             if left.shape != self._shape:
                 self._compile(left.shape)
-            outputs = self._request.infer({"left": np.ascontiguousarray(left, np.float32),
-                                           "right": np.ascontiguousarray(right, np.float32)})
+            for stage, request in zip(self._stages, self._requests):
+                outputs = request.infer({name: tensors[name] for name in stage.inputs})
+                tensors.update(zip(stage.outputs, outputs.values()))
         except RuntimeError as error:
             raise ModelError(f"{self.path}: OpenVINO failed at {left.shape[3]}x{left.shape[2]} "
                              f"({str(error).splitlines()[0][:200]})") from None
-        # The request's output buffer is reused by the next frame: hand out a copy.
-        return np.array(outputs[OUTPUT_NAME], np.float32)
+        # The requests' output buffers are reused by the next frame: hand out a copy.
+        return np.array(tensors[OUTPUT_NAME], np.float32)
 
     def end_profiling(self) -> str:
         raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")

@@ -1,14 +1,18 @@
+import dataclasses
 import sys
 
 import cv2
 import numpy as np
+import onnx
 import pytest
 from click.testing import CliRunner
 
 from dmn_runtime import load_model
 from dmn_runtime.cli import main
-from dmn_runtime.errors import InputError
+from dmn_runtime.contract import BUNDLED, ModelMetadata
+from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.formats import read_pfm
+from dmn_runtime.model import MISSING_INSTRUCTIONS, bundled_model_path
 from dmn_runtime.openvino_session import has_native_bf16
 from dmn_runtime.providers import check_budget, check_precision
 
@@ -57,22 +61,45 @@ def test_an_unknown_or_misplaced_precision_is_refused(precision, provider, messa
     assert str(error.value) == message
 
 
-@pytest.mark.parametrize("max_disparity, channels, message", [
-    (355.0, 3, "--precision bf16: a max disparity of 355 px is above 256 px, where bf16 leaves the accuracy "
-               "budget; use fp32"),
-    (128.0, 1, "--precision bf16: measured outside the accuracy budget for gray-input models; use fp32"),
-])
-def test_bf16_is_refused_where_it_leaves_the_accuracy_budget(max_disparity, channels, message):
+@pytest.fixture(scope="module")
+def bundled_metadata() -> dict[str, ModelMetadata]:
+    return {name: ModelMetadata.from_properties({entry.key: entry.value for entry in
+                                                 onnx.load(bundled_model_path(name)).metadata_props}, name)
+            for name in BUNDLED}
+
+
+@pytest.mark.parametrize("name", ["flying", "monkaa"])
+def test_bf16_is_refused_for_the_models_measured_outside_the_accuracy_budget(bundled_metadata, name):
+    metadata = bundled_metadata[name]
     with pytest.raises(InputError) as error:
-        check_budget("bf16", max_disparity, channels)
-    assert str(error.value) == message
+        check_budget("bf16", metadata, metadata.max_disparity)
+    assert str(error.value) == (f"--precision bf16: {name} is not among the models measured within the accuracy "
+                                "budget (driving, kitti2015, sintel, synthetic); use fp32")
 
 
-@pytest.mark.parametrize("precision, provider, max_disparity, channels", [
-    ("fp32", "cuda", 10500.0, 1), ("bf16", "auto", 255.0, 3), ("bf16", "cpu", 256.0, 3)])
-def test_a_precision_within_its_budget_passes_the_checks(precision, provider, max_disparity, channels):
+def test_bf16_is_refused_for_weights_it_was_not_measured_on(bundled_metadata):
+    retrained = dataclasses.replace(bundled_metadata["sintel"], source_sha256="0" * 64)
+    with pytest.raises(InputError, match="sintel is not among the models measured within the accuracy budget"):
+        check_budget("bf16", retrained, 255.0)
+
+
+def test_bf16_is_refused_above_the_max_disparity_its_budget_was_measured_at(bundled_metadata):
+    with pytest.raises(InputError) as error:
+        check_budget("bf16", bundled_metadata["sintel"], 400.0)
+    assert str(error.value) == ("--precision bf16: a max disparity of 400 px is above the 255 px its accuracy "
+                                "budget was measured at; use fp32")
+
+
+@pytest.mark.parametrize("precision, provider, name, max_disparity, part", [
+    ("fp32", "cuda", "monkaa", 10500.0, ""), ("fp32", "cpu", "driving", 800.0, ""),
+    ("bf16", "auto", "sintel", 255.0, "all"), ("bf16", "cpu", "sintel", 100.0, "all"),
+    ("bf16", "cpu", "driving", 355.0, "tail"), ("bf16", "cpu", "kitti2015", 171.43359375, "tail"),
+    ("bf16", "cpu", "synthetic", 128.0, "tail")])
+def test_a_precision_within_its_budget_passes_the_checks_and_names_the_part_it_runs(bundled_metadata, precision,
+                                                                                    provider, name, max_disparity,
+                                                                                    part):
     check_precision(precision, provider)
-    check_budget(precision, max_disparity, channels)
+    assert check_budget(precision, bundled_metadata[name], max_disparity) == part
 
 
 def test_bf16_without_openvino_names_the_extra(monkeypatch):
@@ -81,12 +108,28 @@ def test_bf16_without_openvino_names_the_extra(monkeypatch):
         load_model("sintel", precision="bf16")
 
 
+# The models bf16 keeps the accuracy budget for (providers.WITHIN_BUDGET)
+WITHIN = ("sintel", "driving", "kitti2015", "synthetic")
+
+
+@pytest.fixture(scope="module")
+def model_pairs():
+    """name -> (fp32, bf16) models, loaded once."""
+    loaded = {}
+
+    def get(name):
+        if name not in loaded:
+            loaded[name] = load_model(name, provider="cpu"), load_model(name, precision="bf16")
+        return loaded[name]
+    return get
+
+
 @needs_bf16
 @pytest.mark.parametrize("size", SMALL)
-def test_bf16_stays_within_the_accuracy_budget_of_fp32(sample_pair, size):
+@pytest.mark.parametrize("name", WITHIN)
+def test_bf16_stays_within_the_accuracy_budget_of_fp32(model_pairs, sample_pair, name, size):
     left, right = (SMALL[size](image) for image in sample_pair)
-    exact = load_model("sintel", provider="cpu").predict(left, right)
-    reduced = load_model("sintel", precision="bf16").predict(left, right)
+    exact, reduced = (model.predict(left, right) for model in model_pairs(name))
     assert reduced.shape == exact.shape == left.shape[:2] and reduced.dtype == np.float32
     error = np.abs(reduced - exact)
     assert error.mean() <= BUDGET_MEAN_PX
@@ -95,11 +138,36 @@ def test_bf16_stays_within_the_accuracy_budget_of_fp32(sample_pair, size):
 
 
 @needs_bf16
-def test_bf16_stays_within_the_accuracy_budget_on_cones_at_half_size(cones_pair):
+@pytest.mark.parametrize("name", WITHIN)
+def test_bf16_stays_within_the_accuracy_budget_on_cones_at_half_size(model_pairs, cones_pair, name):
     left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
-    error = np.abs(load_model("sintel", precision="bf16").predict(left, right)
-                   - load_model("sintel", provider="cpu").predict(left, right))
+    exact, reduced = (model.predict(left, right) for model in model_pairs(name))
+    error = np.abs(reduced - exact)
     assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+
+
+@needs_bf16
+@pytest.mark.parametrize("name, precisions", [("sintel", ["bf16"]), ("driving", ["f32", "bf16", "f32"])])
+def test_bf16_runs_the_whole_graph_or_only_the_tail_in_bf16_as_measured(model_pairs, name, precisions):
+    import openvino
+
+    session = model_pairs(name)[1].session
+    session.run(*(np.zeros((1, 3, 32, 64), np.float32),) * 2)
+    assert [request.get_compiled_model().get_property("INFERENCE_PRECISION_HINT")
+            for request in session._requests] == [getattr(openvino.Type, precision) for precision in precisions]
+
+
+@needs_bf16
+def test_bf16_refuses_a_graph_without_the_tensors_it_cuts_at(tmp_path):
+    proto = onnx.load(bundled_model_path("driving"))
+    for node in proto.graph.node:
+        node.input[:] = ["renamed" if name == "cat_10" else name for name in node.input]
+        node.output[:] = ["renamed" if name == "cat_10" else name for name in node.output]
+    onnx.save(proto, tmp_path / "renamed.onnx")
+    with pytest.raises(ModelError) as error:
+        load_model(tmp_path / "renamed.onnx", precision="bf16")
+    assert str(error.value) == (f"{tmp_path / 'renamed.onnx'}: the graph lacks the tensors cat_10 that --precision "
+                                "bf16 cuts it at (a re-exported graph?); use fp32")
 
 
 @needs_bf16
@@ -114,11 +182,9 @@ def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample
 
 @needs_bf16
 def test_bf16_refuses_a_model_beyond_its_budget():
-    with pytest.raises(InputError, match="a max disparity of 355 px is above 256 px"):
-        load_model("driving", precision="bf16")
-    with pytest.raises(InputError, match="outside the accuracy budget for gray-input models"):
-        load_model("kitti2015", precision="bf16")
-    with pytest.raises(InputError, match="a max disparity of 400 px is above 256 px"):
+    with pytest.raises(InputError, match="flying is not among the models measured within the accuracy budget"):
+        load_model("flying", precision="bf16")
+    with pytest.raises(InputError, match="a max disparity of 400 px is above the 255 px"):
         load_model("sintel", precision="bf16", max_disparity=400)
 
 
@@ -128,14 +194,16 @@ def test_bf16_does_not_profile():
 
 
 @needs_bf16
-def test_dmn_infer_runs_bf16_and_says_so(tmp_path):
+@pytest.mark.parametrize("model, header", [
+    (["--model", "sintel"], "model sintel (MPI Sintel), max disparity 255 px"),
+    ([], "model driving (SceneFlow Driving), max disparity 355 px")])  # the default model
+def test_dmn_infer_runs_bf16_and_says_so(tmp_path, model, header):
     left, right = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
-    runs = {precision: CliRunner().invoke(main, [left, right, "-o", str(tmp_path / f"{precision}.pfm"), "--model",
-                                                 "sintel", "--scale", "0.5", "--precision", precision])
+    runs = {precision: CliRunner().invoke(main, [left, right, "-o", str(tmp_path / f"{precision}.pfm"), *model,
+                                                 "--scale", "0.5", "--precision", precision])
             for precision in ("fp32", "bf16")}
     assert [result.exit_code for result in runs.values()] == [0, 0], runs["bf16"].output
-    assert runs["bf16"].stderr.splitlines()[0] == ("model sintel (MPI Sintel), max disparity 255 px, provider cpu, "
-                                                   "precision bf16 (OpenVINO)")
+    assert runs["bf16"].stderr.splitlines()[0] == f"{header}, provider cpu, precision bf16 (OpenVINO)"
     error = np.abs(read_pfm(tmp_path / "bf16.pfm") - read_pfm(tmp_path / "fp32.pfm"))
     assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
 
@@ -149,7 +217,6 @@ def test_dmn_infer_refuses_bf16_on_the_ray_engine(tmp_path):
 
 def test_only_the_identity_max_pool_is_bypassed():
     openvino = pytest.importorskip("openvino")
-    from dmn_runtime.model import bundled_model_path
     from dmn_runtime.openvino_session import _bypass_identity_pools, _is_identity_pool
 
     model = openvino.Core().read_model(str(bundled_model_path("sintel")))
@@ -161,13 +228,40 @@ def test_only_the_identity_max_pool_is_bypassed():
     assert pools() == [("MaxPool", False)] * 2  # the 8x8 and 1/8-resolution pools stay
 
 
-def test_bf16_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypatch):
+FP32_NOTE = "--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); running fp32 (exact)"
+
+
+@pytest.fixture
+def cpu_without_bf16(monkeypatch):
     pytest.importorskip("openvino")
     import dmn_runtime.openvino_session as openvino_session
-    from dmn_runtime.errors import ProviderError
 
     monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_vnni"})
-    with pytest.raises(ProviderError) as error:
-        load_model("sintel", precision="bf16")
-    assert str(error.value) == ("--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); "
-                                "use --precision fp32")
+
+
+def test_bf16_on_a_cpu_without_the_instructions_says_so_and_runs_fp32(cpu_without_bf16, sample_pair):
+    small = [image[:64, :96] for image in sample_pair]
+    model = load_model("sintel", precision="bf16")
+    assert (model.precision, model.provider, model.session.choice.note) == ("fp32", "cpu", FP32_NOTE)
+    np.testing.assert_array_equal(model.predict(*small), load_model("sintel", provider="cpu").predict(*small))
+
+
+def test_bf16_on_a_cpu_without_the_instructions_keeps_the_budget_check(cpu_without_bf16):
+    with pytest.raises(InputError, match="monkaa is not among the models measured within the accuracy budget"):
+        load_model("monkaa", precision="bf16")
+
+
+def test_a_reduced_precision_the_cpu_lacks_runs_fp32_whatever_its_check(monkeypatch):
+    monkeypatch.setitem(MISSING_INSTRUCTIONS, "bf16", lambda: "no such instructions here")
+    model = load_model("sintel", provider="cpu", precision="bf16")
+    assert (model.precision, model.session.choice.note) == ("fp32", "--precision bf16: no such instructions here; "
+                                                                    "running fp32 (exact)")
+
+
+def test_dmn_infer_says_it_runs_fp32_where_the_cpu_lacks_bf16(cpu_without_bf16, tmp_path):
+    result = CliRunner().invoke(main, [str(SAMPLES / "left.png"), str(SAMPLES / "right.png"), "-o",
+                                       str(tmp_path / "d.pfm"), "--model", "sintel", "--scale", "0.25",
+                                       "--precision", "bf16"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[:2] == ["model sintel (MPI Sintel), max disparity 255 px, provider cpu",
+                                              f"note: {FP32_NOTE}"]
