@@ -26,7 +26,8 @@ MAX_SECONDS = 3600.0
 @click.option("--model", default=None, metavar="NAME|PATH", help="Model for every resolution.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
 @click.option("--precision", type=click.Choice(INFER_PRECISIONS), default="fp32", show_default=True,
-              help="The dmn rows' precision: fp32 (ONNX Runtime, exact) or bf16 (OpenVINO, the openvino extra).")
+              help="The dmn rows' precision: fp32 (ONNX Runtime, exact) or bf16 (OpenVINO, the openvino extra; "
+                   "fp32 with a note where the CPU has no bf16).")
 @click.option("--batch", "batches", type=click.IntRange(1, 256), multiple=True, help="Batch size, repeatable. [1]")
 @click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
 @click.option("--warmup", type=click.IntRange(0, 10_000), default=3, show_default=True)

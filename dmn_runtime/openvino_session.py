@@ -36,8 +36,8 @@ class Stage:
 # The part of the graph that runs in the reduced precision (providers.WITHIN_BUDGET) -> its stages. "tail": fp32
 # up to the 1/8-resolution refine share (cat_10), the left skip features (relu_11) and the full-resolution output
 # share of the upsampled features (permute_5); the refine and output convolutions in bf16 (-> conv2d_25); their
-# sum, the sigmoid and the scale in fp32 (measured: bf16 in the 1/8-resolution body or the first convolutions,
-# or a bf16 sum before the sigmoid, each alone leaves the budget for driving; docs/PERFORMANCE.md).
+# sum, the sigmoid and the scale in fp32. For driving, bf16 in the first convolutions alone, or in all that
+# follows the 1/8-resolution body, leaves the budget (docs/PERFORMANCE.md, "Accuracy budget").
 STAGES = {
     "all": (Stage(True, INPUT_NAMES, (OUTPUT_NAME,)),),
     "tail": (Stage(False, INPUT_NAMES, ("cat_10", "relu_11", "permute_5")),

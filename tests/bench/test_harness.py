@@ -169,6 +169,19 @@ def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
     assert "64x32 batch 1: dmn-bf16 runs at " in result.stdout and "x StereoSGBM's throughput" in result.stdout
 
 
+def test_dmn_bench_labels_the_rows_fp32_where_the_cpu_lacks_bf16_and_says_so(tmp_path, monkeypatch):
+    pytest.importorskip("openvino")
+    import dmn_runtime.openvino_session as openvino_session
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f"})
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "sintel", "--precision", "bf16", "--iters", "2",
+                                       "--warmup", "0", "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    assert [row["variant"] for row in json.loads((tmp_path / "b.json").read_text())["results"]] == ["dmn"]
+    assert ("note: --precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); running fp32 "
+            "(exact)") in result.stdout.splitlines()
+
+
 @pytest.mark.parametrize("option", [["--profile", "prof"], ["--train"]])
 def test_dmn_bench_refuses_bf16_where_it_times_onnx_runtime_or_torch(tmp_path, option):
     result = CliRunner().invoke(main, ["--res", "64x32", "--precision", "bf16", "--no-peak", *option])
