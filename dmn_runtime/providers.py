@@ -18,9 +18,10 @@ PRECISIONS = ("fp32", "bf16")
 # and the bundled sample at full size, half size (320x180) and a 256x128 crop (docs/PERFORMANCE.md, "Accuracy
 # budget"), with the part of the graph that runs in it (openvino_session.STAGES): "all", or "tail" (the
 # full-resolution refine and output convolutions; the rest in fp32). bf16 over the whole graph keeps it for sintel
-# only (0.03-0.07 px mean); driving 0.20-0.42 px, kitti2015 0.14-0.16 and synthetic 0.11 at the small sizes. The
-# error follows the weights, not the max disparity or the channels. flying and monkaa (1.1-4.6 px over the whole
-# graph, 0.2-1.1 px with the tail alone) stay outside it.
+# only (0.03-0.07 px mean); driving 0.20-0.42 px, kitti2015 0.14-0.16 and synthetic 0.11 at the small sizes, but
+# with the tail alone 0.02-0.04, 0.07-0.08 and 0.04-0.09 px, no pixel off by 1 px. The error follows the weights,
+# not the max disparity or the channels. flying and monkaa (1.1-4.6 px over the whole graph, 0.2-1.1 px with the
+# tail alone) stay outside it.
 WITHIN_BUDGET = {
     "bf16": {
         "f8fe4b90c7c67ec813f99ec33a327a6e9a62f378d012d8adf90e33792c57c0d3": ("sintel", "all"),
