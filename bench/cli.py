@@ -26,7 +26,8 @@ MAX_SECONDS = 3600.0
 @click.option("--model", default=None, metavar="NAME|PATH", help="Model for every resolution.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
 @click.option("--precision", type=click.Choice(INFER_PRECISIONS), default="fp32", show_default=True,
-              help="The dmn rows' precision: fp32 (ONNX Runtime, exact) or bf16 (OpenVINO, the openvino extra).")
+              help="The dmn rows' precision: fp32 (ONNX Runtime, exact) or bf16 (OpenVINO, the openvino extra; "
+                   "fp32 with a note where the CPU has no bf16).")
 @click.option("--batch", "batches", type=click.IntRange(1, 256), multiple=True, help="Batch size, repeatable. [1]")
 @click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
 @click.option("--warmup", type=click.IntRange(0, 10_000), default=3, show_default=True)
@@ -176,11 +177,14 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
     budget = Budget(warmup=warmup, iterations=iters, seconds=seconds)
     rows, notes = [], []
     reported_threads = threads or os.cpu_count()
-    label = "dmn" if precision == "fp32" else f"dmn-{precision}"
     with tempfile.TemporaryDirectory(prefix="dmn-bench-") as scratch:
         for resolution, model_name in runs:
             width, height = (int(part) for part in resolution.split("x"))
             model = load_model(model_name, provider=provider, threads=threads, precision=precision)
+            # The precision that runs: fp32 where the CPU lacks the instructions of the one asked for (the note).
+            label = "dmn" if model.precision == "fp32" else f"dmn-{model.precision}"
+            if model.session.choice.note:
+                notes.append(f"note: {model.session.choice.note}")
             name, channels = model.metadata.name, model.metadata.in_channels
             macs = {"dmn": graph_macs(resolve_model(model_name), 1, channels, height, width)}
             baselines = {}
