@@ -50,6 +50,9 @@ class ModelMetadata:
     init_sha256: str | None = None      # sha256 of the initial weights; "" = trained from scratch
     # ONNX only: which graph dmn-export wrote ("fast", "plain" or "naive").
     graph: str | None = None
+    # ONNX only, where bf16 was measured within the accuracy budget: the stages --precision bf16 cuts the graph
+    # into, a JSON list of {"precision": "bf16" | "fp32", "inputs": [tensor, ...], "outputs": [tensor, ...]}.
+    bf16_stages: str | None = None
 
     def __post_init__(self) -> None:
         """Type and range checks; raises ValueError (the readers turn it into ModelError)."""
@@ -75,6 +78,13 @@ class ModelMetadata:
                 raise ValueError("training_config is not JSON") from None
             if not isinstance(config, dict):
                 raise ValueError("training_config is not a JSON object")
+
+        if self.bf16_stages is not None:
+            parse_bf16_stages(self.bf16_stages)
+
+    def stages(self, precision: str) -> tuple[Stage, ...] | None:
+        """The stages a reduced ``precision`` runs the graph in; None where the model carries none for it."""
+        return parse_bf16_stages(self.bf16_stages) if precision == "bf16" and self.bf16_stages else None
 
     def to_dict(self) -> dict[str, Any]:
         """-> {key: Python value} for a ``.pt``; optional fields that are None are left out."""
@@ -120,6 +130,51 @@ class ModelMetadata:
             return cls(**values)
         except ValueError as error:
             raise ModelError(f"{origin}: metadata: {error}") from None
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One part of the graph, compiled on its own: the tensors it reads and writes, in the reduced precision or
+    in fp32."""
+    reduced: bool
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+
+
+_STAGE_PRECISIONS = {"bf16": True, "fp32": False}
+
+
+def bf16_stages_json(stages: tuple[Stage, ...]) -> str:
+    """Stages -> the JSON text of the ``bf16_stages`` field."""
+    return json.dumps([{"precision": "bf16" if stage.reduced else "fp32", "inputs": list(stage.inputs),
+                        "outputs": list(stage.outputs)} for stage in stages])
+
+
+def parse_bf16_stages(text: str) -> tuple[Stage, ...]:
+    """The JSON text of the ``bf16_stages`` field -> its stages; ValueError unless each stage reads the graph's
+    inputs or earlier stages' outputs and the last one writes the disparity alone."""
+    try:
+        entries = json.loads(text)
+    except ValueError:
+        raise ValueError("bf16_stages is not JSON") from None
+    if not isinstance(entries, list) or not entries:
+        raise ValueError("bf16_stages is not a non-empty JSON list")
+    stages, known = [], set(INPUT_NAMES)
+    for index, entry in enumerate(entries):
+        if not (isinstance(entry, dict) and set(entry) == {"precision", "inputs", "outputs"}
+                and entry["precision"] in _STAGE_PRECISIONS
+                and all(isinstance(entry[key], list) and entry[key]
+                        and all(isinstance(name, str) for name in entry[key]) for key in ("inputs", "outputs"))):
+            raise ValueError(f"bf16_stages[{index}] is not {{'precision': 'bf16' | 'fp32', 'inputs': [...], "
+                             "'outputs': [...]}")
+        unknown = [name for name in entry["inputs"] if name not in known]
+        if unknown:
+            raise ValueError(f"bf16_stages[{index}] reads {', '.join(unknown)}, which no earlier stage writes")
+        known.update(entry["outputs"])
+        stages.append(Stage(_STAGE_PRECISIONS[entry["precision"]], tuple(entry["inputs"]), tuple(entry["outputs"])))
+    if list(stages[-1].outputs) != [OUTPUT_NAME]:
+        raise ValueError(f"bf16_stages: the last stage must write {OUTPUT_NAME} alone")
+    return tuple(stages)
 
 
 # Each field's value type, read off its annotation ("int", "str | None", ...; annotations are strings here).

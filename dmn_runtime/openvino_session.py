@@ -3,18 +3,17 @@
 The only module of dmn_runtime that imports openvino, and only when a reduced precision is asked for
 (the openvino extra). OpenVINO reads the same .onnx file; each frame shape gets its own compiled,
 static-shape model (faster than one dynamic-shape model on this graph), kept while the shape is unchanged.
-Where bf16 over the whole graph leaves the accuracy budget, only the full-resolution refine and output
-convolutions run in bf16 (dmn_runtime.providers.WITHIN_BUDGET says which, per model): the graph is cut into
-stages, each compiled in its own precision, run in order within one call.
+The model's metadata says which part of its graph keeps the accuracy budget in bf16 (``bf16_stages``, written
+by the bundle where it was measured): the graph is cut into those stages, each compiled in its own precision
+and run in order within one call.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata
+from .contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata, Stage
 from .errors import InputError, ModelError
 from .providers import check_budget, check_threads
 from .session import SessionChoice
@@ -23,27 +22,6 @@ from .session import SessionChoice
 _HINTS = {"bf16": "bf16"}
 # /proc/cpuinfo flags that execute bf16 natively (AVX512-BF16 dot products, AMX tiles)
 _BF16_FLAGS = ("avx512_bf16", "amx_bf16")
-
-
-@dataclass(frozen=True)
-class Stage:
-    """One compiled part of the graph: the tensors it reads and writes (names in the exported graph)."""
-    reduced: bool  # in the reduced precision, else in fp32
-    inputs: tuple[str, ...]
-    outputs: tuple[str, ...]
-
-
-# The part of the graph that runs in the reduced precision (providers.WITHIN_BUDGET) -> its stages. "tail": fp32
-# up to the 1/8-resolution refine share (cat_10), the left skip features (relu_11) and the full-resolution output
-# share of the upsampled features (permute_5); the refine and output convolutions in bf16 (-> conv2d_25); their
-# sum, the sigmoid and the scale in fp32. For driving, bf16 in the first convolutions alone, or in all that
-# follows the 1/8-resolution body, leaves the budget (docs/PERFORMANCE.md, "Accuracy budget").
-STAGES = {
-    "all": (Stage(True, INPUT_NAMES, (OUTPUT_NAME,)),),
-    "tail": (Stage(False, INPUT_NAMES, ("cat_10", "relu_11", "permute_5")),
-             Stage(True, ("cat_10", "relu_11", *INPUT_NAMES), ("conv2d_25",)),
-             Stage(False, ("permute_5", "conv2d_25"), (OUTPUT_NAME,))),
-}
 
 
 def _openvino():
@@ -124,7 +102,7 @@ class OpenVinoSession:
         properties = ({key: value.astype(str) for key, value in info["framework"].items()}
                       if "framework" in info else {})
         self.metadata = ModelMetadata.from_properties(properties, str(path))
-        self._stages = STAGES[check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)]
+        self._stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
         self._check_signature()
         _bypass_identity_pools(self._model)
         self._check_stages()

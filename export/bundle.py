@@ -14,10 +14,13 @@ from pathlib import Path
 import click
 
 from dmn_runtime.commands import reports_errors
+from dmn_runtime.contract import bf16_stages_json
+from dmn_runtime.fileio import atomic_output
 
+from .bf16_plans import BF16_STAGES, check_stage_tensors
 from .checkpoint import load_checkpoint, metadata_for_keras, save_checkpoint
 from .keras_import import load_keras_checkpoint
-from .onnx_export import export_onnx
+from .onnx_export import VerificationReport, export_onnx
 from .published import PUBLISHED
 
 PT_DIR = Path(__file__).resolve().parent / "models"
@@ -36,18 +39,30 @@ def main(weights_dir: Path) -> None:
         model = load_keras_checkpoint(source)
         pt_path = PT_DIR / f"{published.name}.pt"
         save_checkpoint(model, metadata_for_keras(source, model.in_channels), pt_path)
-        # Export from the .pt, as a user would: the shipped ONNX is what the .pt produces.
-        model, metadata = load_checkpoint(pt_path)
-        report = export_onnx(model, metadata, ONNX_DIR / f"{published.name}.onnx")
+        report = export_bundled(pt_path)
         click.echo(f"{published.name}: {pt_path.name}, {published.name}.onnx (max error {report.max_error_px:.2g} px)")
     published_names = {published.name for published in PUBLISHED.values()}
     for pt_path in sorted(PT_DIR.glob("*.pt")):
         if pt_path.stem not in published_names:
-            model, metadata = load_checkpoint(pt_path)
-            report = export_onnx(model, metadata, ONNX_DIR / f"{pt_path.stem}.onnx")
-            click.echo(f"{pt_path.stem}: {pt_path.stem}.onnx from {pt_path.name} (max error {report.max_error_px:.2g} px)")
+            report = export_bundled(pt_path)
+            click.echo(f"{pt_path.stem}: {pt_path.stem}.onnx from {pt_path.name} "
+                       f"(max error {report.max_error_px:.2g} px)")
     for directory in (PT_DIR, ONNX_DIR):
         shutil.copyfile(weights_dir / "LICENSE", directory / "LICENSE")
+
+
+def export_bundled(pt_path: Path) -> VerificationReport:
+    """export/models/<name>.pt -> dmn_runtime/models/<name>.onnx, as a user would export it, plus the bf16 stages
+    measured for that model (bf16_plans.BF16_STAGES) in its metadata."""
+    model, metadata = load_checkpoint(pt_path)
+    stages = BF16_STAGES.get(pt_path.stem)
+    if stages is not None:
+        metadata = {**metadata, "bf16_stages": bf16_stages_json(stages)}
+    with atomic_output(ONNX_DIR / f"{pt_path.stem}.onnx") as temporary:
+        report = export_onnx(model, metadata, temporary)
+        if stages is not None:
+            check_stage_tensors(temporary, stages)
+    return report
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ import math
 import onnx
 import pytest
 
-from dmn_runtime.contract import REQUIRED, ModelMetadata
+from dmn_runtime.contract import REQUIRED, ModelMetadata, Stage, bf16_stages_json
 from dmn_runtime.errors import ModelError
 from dmn_runtime.model import bundled_model_path
 
@@ -95,3 +95,25 @@ def test_the_bundled_models_are_written_at_the_contracts_ir_version_and_opset(na
     proto = onnx.load(bundled_model_path(name))
     assert (proto.ir_version, [(o.domain, o.version) for o in proto.opset_import]) == (
         ONNX_IR_VERSION, [("", ONNX_OPSET)])
+
+
+@pytest.mark.parametrize("stages, message", [
+    ("[", "bf16_stages is not JSON"),
+    ("[]", "bf16_stages is not a non-empty JSON list"),
+    ('[{"precision": "int8", "inputs": ["left"], "outputs": ["disparity"]}]',
+     "bf16_stages[0] is not {'precision': 'bf16' | 'fp32', 'inputs': [...], 'outputs': [...]}"),
+    ('[{"precision": "bf16", "inputs": ["x"], "outputs": ["disparity"]}]',
+     "bf16_stages[0] reads x, which no earlier stage writes"),
+    ('[{"precision": "bf16", "inputs": ["left", "right"], "outputs": ["a"]}]',
+     "bf16_stages: the last stage must write disparity alone"),
+])
+def test_bad_bf16_stages_are_refused(stages, message):
+    with pytest.raises(ModelError) as error:
+        ModelMetadata.from_properties({**PROPERTIES, "bf16_stages": stages}, "m.onnx")
+    assert str(error.value) == f"m.onnx: metadata: {message}"
+
+
+def test_bf16_stages_round_trip_through_their_json():
+    stages = (Stage(False, ("left", "right"), ("a",)), Stage(True, ("a", "left"), ("disparity",)))
+    metadata = ModelMetadata.from_properties({**PROPERTIES, "bf16_stages": bf16_stages_json(stages)}, "m.onnx")
+    assert (metadata.stages("bf16"), metadata.stages("int8")) == (stages, None)

@@ -73,13 +73,13 @@ def test_bf16_is_refused_for_the_models_measured_outside_the_accuracy_budget(bun
     metadata = bundled_metadata[name]
     with pytest.raises(InputError) as error:
         check_budget("bf16", metadata, metadata.max_disparity)
-    assert str(error.value) == (f"--precision bf16: {name} is not among the models measured within the accuracy "
-                                "budget (driving, kitti2015, sintel, synthetic); use fp32")
+    assert str(error.value) == (f"--precision bf16: {name} was not measured within the accuracy budget (its "
+                                "metadata holds no bf16_stages); use fp32")
 
 
-def test_bf16_is_refused_for_weights_it_was_not_measured_on(bundled_metadata):
-    retrained = dataclasses.replace(bundled_metadata["sintel"], source_sha256="0" * 64)
-    with pytest.raises(InputError, match="sintel is not among the models measured within the accuracy budget"):
+def test_bf16_is_refused_for_a_model_that_does_not_say_where_it_was_measured(bundled_metadata):
+    retrained = dataclasses.replace(bundled_metadata["sintel"], bf16_stages=None)
+    with pytest.raises(InputError, match="sintel was not measured within the accuracy budget"):
         check_budget("bf16", retrained, 255.0)
 
 
@@ -90,16 +90,17 @@ def test_bf16_is_refused_above_the_max_disparity_its_budget_was_measured_at(bund
                                 "budget was measured at; use fp32")
 
 
-@pytest.mark.parametrize("precision, provider, name, max_disparity, part", [
-    ("fp32", "cuda", "monkaa", 10500.0, ""), ("fp32", "cpu", "driving", 800.0, ""),
-    ("bf16", "auto", "sintel", 255.0, "all"), ("bf16", "cpu", "sintel", 100.0, "all"),
-    ("bf16", "cpu", "driving", 355.0, "tail"), ("bf16", "cpu", "kitti2015", 171.43359375, "tail"),
-    ("bf16", "cpu", "synthetic", 128.0, "tail")])
-def test_a_precision_within_its_budget_passes_the_checks_and_names_the_part_it_runs(bundled_metadata, precision,
-                                                                                    provider, name, max_disparity,
-                                                                                    part):
+@pytest.mark.parametrize("precision, provider, name, max_disparity, reduced", [
+    ("fp32", "cuda", "monkaa", 10500.0, []), ("fp32", "cpu", "driving", 800.0, []),
+    ("bf16", "auto", "sintel", 255.0, [True]), ("bf16", "cpu", "sintel", 100.0, [True]),
+    ("bf16", "cpu", "driving", 355.0, [False, True, False]),
+    ("bf16", "cpu", "kitti2015", 171.43359375, [False, True, False]),
+    ("bf16", "cpu", "synthetic", 128.0, [False, True, False])])
+def test_a_precision_within_its_budget_passes_the_checks_and_gives_its_stages(bundled_metadata, precision,
+                                                                              provider, name, max_disparity,
+                                                                              reduced):
     check_precision(precision, provider)
-    assert check_budget(precision, bundled_metadata[name], max_disparity) == part
+    assert [stage.reduced for stage in check_budget(precision, bundled_metadata[name], max_disparity)] == reduced
 
 
 def test_bf16_without_openvino_names_the_extra(monkeypatch):
@@ -108,7 +109,7 @@ def test_bf16_without_openvino_names_the_extra(monkeypatch):
         load_model("sintel", precision="bf16")
 
 
-# The models bf16 keeps the accuracy budget for (providers.WITHIN_BUDGET)
+# The models bf16 keeps the accuracy budget for (their metadata's bf16_stages, from export/bf16_plans.py)
 WITHIN = ("sintel", "driving", "kitti2015", "synthetic")
 
 
@@ -182,7 +183,7 @@ def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample
 
 @needs_bf16
 def test_bf16_refuses_a_model_beyond_its_budget():
-    with pytest.raises(InputError, match="flying is not among the models measured within the accuracy budget"):
+    with pytest.raises(InputError, match="flying was not measured within the accuracy budget"):
         load_model("flying", precision="bf16")
     with pytest.raises(InputError, match="a max disparity of 400 px is above the 255 px"):
         load_model("sintel", precision="bf16", max_disparity=400)
@@ -247,7 +248,7 @@ def test_bf16_on_a_cpu_without_the_instructions_says_so_and_runs_fp32(cpu_withou
 
 
 def test_bf16_on_a_cpu_without_the_instructions_keeps_the_budget_check(cpu_without_bf16):
-    with pytest.raises(InputError, match="monkaa is not among the models measured within the accuracy budget"):
+    with pytest.raises(InputError, match="monkaa was not measured within the accuracy budget"):
         load_model("monkaa", precision="bf16")
 
 
