@@ -199,7 +199,10 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
                 from .files_timing import PAIRS_PER_CALL, files_call
 
                 folder = Path(tempfile.mkdtemp(prefix=f"files-{name}-{resolution}-", dir=scratch))
-                files_run = files_call(model, width, height, folder)
+                # As dmn-infer loads it for many pairs (idle threads sleep), beside the fastest model alone.
+                piped = load_model(model_name, provider=provider, threads=threads, precision=precision,
+                                   busy_wait=False)
+                files_run = files_call(piped, width, height, folder)
             for batch in batches:
                 calls, providers = _calls(model, baselines, compare, batch, channels, height, width, threads)
                 if files_run is not None:

@@ -8,6 +8,7 @@ thread, so pairs finish in their order.
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
 import threading
 import time
@@ -67,6 +68,7 @@ class RunSummary:
 # Pairs each queue holds: enough to ride out one slow read or write; a 1024x436 pair in flight is ~10 MB.
 QUEUE_DEPTH = 2
 _POLL_SECONDS = 0.1  # how often a waiting stage looks whether the run was stopped
+STAGE_NICENESS = 10  # the reading and writing threads' niceness above the calling thread's
 _END = object()
 
 
@@ -209,6 +211,17 @@ class _Halt:
         return self._event.is_set()
 
 
+def _yield_to_inference() -> None:
+    """Lower the calling thread's priority (Linux: nice is per thread): reading and writing then run on the CPU
+    the network leaves idle rather than pre-empting its threads, which stalls every one of them at the next
+    barrier. Where a thread has no priority of its own, it keeps the process's."""
+    try:
+        thread = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, thread, min(19, os.getpriority(os.PRIO_PROCESS, thread) + STAGE_NICENESS))
+    except (AttributeError, OSError):  # no os.setpriority (Windows), or a thread id that is no process id (macOS)
+        return
+
+
 class _Stage(threading.Thread):
     """A pipeline thread: an error in it halts the run and is raised again by the calling thread."""
 
@@ -218,6 +231,7 @@ class _Stage(threading.Thread):
         self.error: BaseException | None = None
 
     def run(self) -> None:
+        _yield_to_inference()
         try:
             self._work()
         except BaseException as error:  # handed to the calling thread, which raises it

@@ -195,8 +195,9 @@ def _infer(options: InferOptions, resources: contextlib.ExitStack) -> int:
         pair = single_pair(Path(left), Path(right))
 
     # The ray engine's actors load their own models; this one checks the model before Ray starts.
+    # Many pairs run as a pipeline: ONNX Runtime's idle threads sleep, leaving the CPU to reading and writing.
     model = load_model(options.model, provider="cpu" if ray_engine else options.provider, threads=options.threads,
-                       max_disparity=options.max_disparity, precision=options.precision)
+                       max_disparity=options.max_disparity, precision=options.precision, busy_wait=not many)
     meta = model.metadata
     click.echo(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px"
                f"{'' if ray_engine else f', provider {model.provider}'}"

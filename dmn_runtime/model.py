@@ -105,7 +105,7 @@ class DisparityModel:
         return self.session.precision
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output is a ModelError."""
+        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output: ModelError."""
         disparity = self.session.run(left, right)[:, 0]
         if not np.isfinite(disparity).all():
             raise ModelError(f"{self.session.path}: the network's output holds NaN or inf (broken weights?)")
@@ -171,9 +171,10 @@ MISSING_INSTRUCTIONS = {"bf16": _missing_bf16_instructions}
 
 def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto", threads: int | None = None,
                max_disparity: float | None = None, profile: bool = False,
-               precision: str = "fp32") -> DisparityModel:
+               precision: str = "fp32", busy_wait: bool = True) -> DisparityModel:
     """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in ``precision``
-    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU, or fp32 with a note where the CPU lacks bf16)."""
+    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU, or fp32 with a note where the CPU lacks bf16);
+    ``busy_wait=False`` lets ONNX Runtime's idle threads sleep, for a pipeline (DisparitySession)."""
     check_precision(precision, provider)
     _check_max_disparity(max_disparity)
     if precision != "fp32" and profile:
@@ -184,7 +185,7 @@ def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto",
         from .openvino_session import OpenVinoSession
 
         return DisparityModel(OpenVinoSession(path, precision, threads, max_disparity), max_disparity)
-    session = DisparitySession(path, provider=provider, threads=threads, profile=profile)
+    session = DisparitySession(path, provider=provider, threads=threads, profile=profile, busy_wait=busy_wait)
     model = DisparityModel(session, max_disparity)
     if missing:
         # The same refusal as where the CPU has the instructions: the answer does not depend on the machine.

@@ -29,13 +29,16 @@ class SessionChoice:
     note: str       # why, where "auto" passed over one
 
 
-def _session_options(threads: int | None, profile: bool) -> onnxruntime.SessionOptions:
+def _session_options(threads: int | None, profile: bool, busy_wait: bool) -> onnxruntime.SessionOptions:
     options = onnxruntime.SessionOptions()
     options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
     if threads:
         options.intra_op_num_threads = threads
     # The graph is a chain: parallel node execution only adds scheduling cost.
     options.execution_mode = onnxruntime.ExecutionMode.ORT_SEQUENTIAL
+    # Without busy_wait idle intra-op threads sleep instead of spinning: the network alone runs 10-15 % slower, but
+    # the CPU they would burn is what dmn-infer's reading and writing threads run on (docs/PERFORMANCE.md).
+    options.add_session_config_entry("session.intra_op.allow_spinning", "1" if busy_wait else "0")
     options.enable_profiling = profile
     options.log_severity_level = 3  # ORT's own fallback warnings are replaced by our explicit report
     return options
@@ -46,14 +49,16 @@ _LOAD_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.InvalidProtobuf, _ORT.Inva
 _RUN_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.RuntimeException)
 
 
-def _open(path: Path, provider: str, threads: int | None, profile: bool) -> onnxruntime.InferenceSession:
+def _open(path: Path, provider: str, threads: int | None, profile: bool,
+          busy_wait: bool) -> onnxruntime.InferenceSession:
     if provider not in available_providers():
         raise ProviderError(f"{provider}: requested, but this onnxruntime build has no {PROVIDERS[provider]} "
                             f"(it has {', '.join(available_providers())}; install onnxruntime-gpu for cuda/tensorrt)")
     # CPU stays second so that nodes the GPU provider lacks can run; the first provider is checked below.
     providers = [PROVIDERS[provider]] if provider == "cpu" else [PROVIDERS[provider], PROVIDERS["cpu"]]
     try:
-        session = onnxruntime.InferenceSession(str(path), _session_options(threads, profile), providers=providers)
+        session = onnxruntime.InferenceSession(str(path), _session_options(threads, profile, busy_wait),
+                                               providers=providers)
     except _LOAD_ERRORS as error:
         raise ModelError(f"{path}: cannot be loaded by ONNX Runtime ({str(error).splitlines()[0][:200]})") from None
     if session.get_providers()[0] != PROVIDERS[provider]:
@@ -63,11 +68,16 @@ def _open(path: Path, provider: str, threads: int | None, profile: bool) -> onnx
 
 
 class DisparitySession:
-    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale)."""
+    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale).
+
+    ``busy_wait``: idle intra-op threads spin (the fastest for the network alone) or sleep (for a pipeline whose
+    other threads need the CPU).
+    """
 
     precision = "fp32"  # exact; the reduced precisions run in openvino_session.OpenVinoSession
 
-    def __init__(self, path: Path, provider: str = "auto", threads: int | None = None, profile: bool = False):
+    def __init__(self, path: Path, provider: str = "auto", threads: int | None = None, profile: bool = False,
+                 busy_wait: bool = True):
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"{path}: no such model file")
@@ -75,7 +85,7 @@ class DisparitySession:
             raise ProviderError(f"{provider}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
         check_threads(threads)
         self.path = path
-        self.choice, self._session = self._choose(path, provider, threads, profile)
+        self.choice, self._session = self._choose(path, provider, threads, profile, busy_wait)
         self.metadata = ModelMetadata.from_properties(
             self._session.get_modelmeta().custom_metadata_map, str(path))
         self._check_signature()
@@ -83,19 +93,19 @@ class DisparitySession:
         self._binding = _BoundBuffers(self._session, device)
 
     @staticmethod
-    def _choose(path: Path, provider: str, threads: int | None,
-                profile: bool) -> tuple[SessionChoice, onnxruntime.InferenceSession]:
+    def _choose(path: Path, provider: str, threads: int | None, profile: bool,
+                busy_wait: bool) -> tuple[SessionChoice, onnxruntime.InferenceSession]:
         if provider != "auto":
-            return SessionChoice(provider, ""), _open(path, provider, threads, profile)
+            return SessionChoice(provider, ""), _open(path, provider, threads, profile, busy_wait)
         if "cuda" in available_providers():
             try:
-                session = _open(path, "cuda", threads, profile)
+                session = _open(path, "cuda", threads, profile, busy_wait)
                 _smoke_test(session)
                 return SessionChoice("cuda", ""), session
             except (ProviderError, _ORT.RuntimeException, *_LOAD_ERRORS) as error:
                 note = f"cuda did not run ({str(error).splitlines()[0][:120]}); using cpu"
-                return SessionChoice("cpu", note), _open(path, "cpu", threads, profile)
-        return SessionChoice("cpu", ""), _open(path, "cpu", threads, profile)
+                return SessionChoice("cpu", note), _open(path, "cpu", threads, profile, busy_wait)
+        return SessionChoice("cpu", ""), _open(path, "cpu", threads, profile, busy_wait)
 
     def _check_signature(self) -> None:
         inputs = {value.name: value.shape for value in self._session.get_inputs()}
@@ -115,7 +125,7 @@ class DisparitySession:
         return self.choice.provider
 
     def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a graph that fails or returns another shape is a ModelError."""
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a failing graph or another shape: ModelError."""
         try:
             return self._binding.run(left, right)
         except _RUN_ERRORS as error:

@@ -1,4 +1,6 @@
 """The many-pairs loop as a library: no click, a summary back."""
+import os
+import sys
 import threading
 import time
 
@@ -217,3 +219,17 @@ def test_a_second_ctrl_c_during_the_clean_up_still_waits_for_the_stages():
 
     stage = Stage()
     assert isinstance(batch._join([stage]), KeyboardInterrupt) and stage.joins == 2
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a thread has a niceness of its own on Linux only")
+def test_the_reading_and_writing_threads_yield_to_the_network(tmp_path, model, monkeypatch):
+    niceness = {}
+    write = batch.write_outputs
+
+    def write_and_look(outputs, disparity, left):
+        niceness["writer"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+        write(outputs, disparity, left)
+
+    monkeypatch.setattr(batch, "write_outputs", write_and_look)
+    run_pairs(model, [good("a")], Outputs(tmp_path), ".npy", 1.0)
+    assert niceness == {"writer": min(19, os.getpriority(os.PRIO_PROCESS, 0) + batch.STAGE_NICENESS)}

@@ -309,6 +309,28 @@ def test_folders_are_paired_by_name_and_a_bad_pair_is_reported_and_skipped(tmp_p
     assert not [line for line in result.stderr.splitlines() if line.strip() == "pairs"]  # no bar off a terminal
 
 
+@pytest.mark.parametrize("many, busy_wait", [(False, True), (True, False)])
+def test_many_pairs_load_the_model_with_sleeping_idle_threads(tmp_path, monkeypatch, many, busy_wait):
+    import dmn_runtime.model
+
+    asked = []
+    load = dmn_runtime.model.load_model
+
+    def recording_load(*args, **kwargs):
+        asked.append(kwargs["busy_wait"])
+        return load(*args, **kwargs)
+
+    monkeypatch.setattr(dmn_runtime.model, "load_model", recording_load)
+    if many:
+        for side, source in (("left", LEFT), ("right", RIGHT)):
+            (tmp_path / side).mkdir()
+            shutil.copy(source, tmp_path / side / "a.png")
+        result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out")
+    else:
+        result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png")
+    assert (result.exit_code, asked) == (0, [busy_wait])
+
+
 def test_a_folder_paired_with_a_missing_folder_is_one_line(tmp_path):
     (tmp_path / "left").mkdir()
     result = infer(tmp_path / "left", tmp_path / "nope", "-o", tmp_path / "out")

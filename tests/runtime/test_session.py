@@ -4,7 +4,7 @@ import pytest
 
 from dmn_runtime.errors import ModelError, ProviderError
 from dmn_runtime.model import bundled_model_path
-from dmn_runtime.session import DisparitySession, available_providers
+from dmn_runtime.session import DisparitySession, _session_options, available_providers
 
 
 def test_cpu_is_used_and_reported():
@@ -106,3 +106,9 @@ def test_a_graph_of_the_wrong_shape_is_refused_when_loaded(tmp_path, output_shap
     with pytest.raises(ModelError) as error:
         DisparitySession(path)
     assert str(error.value) == f"{path}: {shown} with symbolic N, H, W"
+
+
+@pytest.mark.parametrize("busy_wait, spinning", [(True, "1"), (False, "0")])
+def test_busy_wait_decides_whether_idle_intra_op_threads_spin(busy_wait, spinning):
+    options = _session_options(2, False, busy_wait)
+    assert options.get_session_config_entry("session.intra_op.allow_spinning") == spinning
