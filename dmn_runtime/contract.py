@@ -26,6 +26,11 @@ ONNX_OPSET = 18
 FORMAT_VERSION = 1
 
 BUNDLED = ("driving", "flying", "monkaa", "sintel", "kitti2015", "synthetic")
+# Bundled models with an int8 artifact (models/<name>.int8.onnx): those whose int8 graph keeps the accuracy
+# budget at every measured size. None does (docs/PERFORMANCE.md, "int8").
+BUNDLED_INT8: tuple[str, ...] = ()
+# Reduced precisions a model file can carry (metadata ``precision``; absent = fp32)
+STORED_PRECISIONS = ("int8",)
 DEFAULT_MODEL = "driving"
 
 
@@ -50,6 +55,9 @@ class ModelMetadata:
     init_sha256: str | None = None      # sha256 of the initial weights; "" = trained from scratch
     # ONNX only: which graph dmn-export wrote ("fast", "plain" or "naive").
     graph: str | None = None
+    # Quantized models only, written by dmn-quantize: "int8", and how it was calibrated (a JSON object as text).
+    precision: str | None = None
+    calibration: str | None = None
 
     def __post_init__(self) -> None:
         """Type and range checks; raises ValueError (the readers turn it into ModelError)."""
@@ -75,6 +83,18 @@ class ModelMetadata:
                 raise ValueError("training_config is not JSON") from None
             if not isinstance(config, dict):
                 raise ValueError("training_config is not a JSON object")
+        if self.precision is not None and self.precision not in STORED_PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(STORED_PRECISIONS)} (absent = fp32), "
+                             f"got {self.precision!r}")
+        if (self.precision is None) != (self.calibration is None):
+            raise ValueError("precision and calibration go together (a quantized model carries both)")
+        if self.calibration is not None:
+            try:
+                calibration = json.loads(self.calibration, parse_constant=_refuse_constant)
+            except ValueError:
+                raise ValueError("calibration is not JSON (or holds NaN or Infinity)") from None
+            if not isinstance(calibration, dict):
+                raise ValueError("calibration is not a JSON object")
 
     def to_dict(self) -> dict[str, Any]:
         """-> {key: Python value} for a ``.pt``; optional fields that are None are left out."""
@@ -128,6 +148,10 @@ _TYPES: dict[str, type] = {field.name: _TYPE_NAMES[str(field.type).removesuffix(
                            for field in dataclasses.fields(ModelMetadata)}
 REQUIRED = tuple(field.name for field in dataclasses.fields(ModelMetadata)
                  if field.default is dataclasses.MISSING)
+
+
+def _refuse_constant(name: str) -> None:
+    raise ValueError(name)
 
 
 def _require(values: Mapping[str, Any], origin: str) -> None:

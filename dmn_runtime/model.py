@@ -9,7 +9,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from .contract import BUNDLED, DEFAULT_MODEL, ModelMetadata
+from .contract import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, ModelMetadata
 from .errors import InputError, ModelError
 from .preprocess import check_image, check_pair, network_size, prepare_pair
 from .providers import check_budget, check_precision
@@ -20,18 +20,22 @@ from .session import DisparitySession
 CPU_BYTES_PER_PIXEL = 400
 
 
-def bundled_model_path(name: str) -> Path:
-    """Path of a model shipped inside the package."""
+def bundled_model_path(name: str, precision: str = "fp32") -> Path:
+    """Path of a model shipped inside the package: ``<name>.onnx``, or ``<name>.int8.onnx`` for int8."""
     if name not in BUNDLED:
         raise ModelError(f"{name}: no bundled model of that name (bundled: {', '.join(BUNDLED)})")
-    return Path(str(resources.files("dmn_runtime") / "models" / f"{name}.onnx"))
+    if precision == "int8" and name not in BUNDLED_INT8:
+        raise ModelError(f"{name}: no bundled int8 model (bundled int8: {', '.join(BUNDLED_INT8) or 'none'}; "
+                         "the others leave the accuracy budget); quantize one with dmn-quantize and pass its path")
+    suffix = ".int8.onnx" if precision == "int8" else ".onnx"
+    return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{suffix}"))
 
 
-def resolve_model(name_or_path: str | Path) -> Path:
-    """A bundled name or a path to an .onnx file -> its path."""
+def resolve_model(name_or_path: str | Path, precision: str = "fp32") -> Path:
+    """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path."""
     text = str(name_or_path)
     if text in BUNDLED:
-        return bundled_model_path(text)
+        return bundled_model_path(text, "int8" if precision == "int8" else "fp32")
     path = Path(text)
     if not path.exists():
         raise ModelError(f"{text}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing file")
@@ -135,7 +139,7 @@ def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto",
                max_disparity: float | None = None, profile: bool = False,
                precision: str = "fp32") -> DisparityModel:
     """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in ``precision``
-    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU)."""
+    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU; int8: a dmn-quantize model in OpenVINO on the CPU)."""
     if precision == "fp32":
         session = DisparitySession(resolve_model(name_or_path), provider=provider, threads=threads, profile=profile)
         return DisparityModel(session, max_disparity)
@@ -144,6 +148,7 @@ def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto",
         raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")
     from .openvino_session import OpenVinoSession
 
-    model = DisparityModel(OpenVinoSession(resolve_model(name_or_path), precision, threads), max_disparity)
+    model = DisparityModel(OpenVinoSession(resolve_model(name_or_path, precision), precision, threads),
+                           max_disparity)
     check_budget(precision, model.max_disparity, model.metadata.in_channels)
     return model

@@ -1,4 +1,4 @@
-"""OpenVINO sessions for reduced precision (bf16) on the CPU, behind DisparitySession's interface.
+"""OpenVINO sessions for reduced precision (bf16, int8) on the CPU, behind DisparitySession's interface.
 
 The only module of dmn_runtime that imports openvino, and only when a reduced precision is asked for
 (the openvino extra). OpenVINO reads the same .onnx file; each frame shape gets its own compiled,
@@ -15,17 +15,21 @@ from .errors import InputError, ModelError, ProviderError
 from .providers import check_threads
 from .session import SessionChoice
 
-# OpenVINO's name for each reduced precision of dmn_runtime.providers.PRECISIONS
-_HINTS = {"bf16": "bf16"}
+# OpenVINO's inference precision for each reduced precision of dmn_runtime.providers.PRECISIONS. An int8
+# model's quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact.
+_HINTS = {"bf16": "bf16", "int8": "f32"}
 # /proc/cpuinfo flags that execute bf16 natively (AVX512-BF16 dot products, AMX tiles)
 _BF16_FLAGS = ("avx512_bf16", "amx_bf16")
+# /proc/cpuinfo flags with int8 dot products (VNNI on AVX512 or AVX2, AMX tiles)
+_INT8_FLAGS = ("avx512_vnni", "avx_vnni", "amx_int8")
 
 
-def _openvino():
+def _openvino(precision: str):
     try:
         import openvino
     except ImportError:
-        raise InputError("--precision bf16 needs OpenVINO: pip install 'densemapnet-runtime[openvino]'") from None
+        raise InputError(f"--precision {precision} needs OpenVINO: "
+                         "pip install 'densemapnet-runtime[openvino]'") from None
     return openvino
 
 
@@ -46,6 +50,18 @@ def has_native_bf16(flags: set[str] | None, capabilities: list[str]) -> bool:
     if flags is not None:
         return any(flag in flags for flag in _BF16_FLAGS)
     return "BF16" in capabilities
+
+
+def has_native_int8(flags: set[str] | None, capabilities: list[str]) -> bool:
+    """Whether this CPU has int8 dot-product instructions: its flags where known, else OpenVINO's capabilities."""
+    if flags is not None:
+        return any(flag in flags for flag in _INT8_FLAGS)
+    return "INT8" in capabilities
+
+
+# Per precision: its capability check and the /proc/cpuinfo flags it looks for (for the message)
+_NATIVE = {"bf16": (has_native_bf16, _BF16_FLAGS, "bf16 instructions"),
+           "int8": (has_native_int8, _INT8_FLAGS, "int8 dot-product instructions")}
 
 
 def _is_identity_pool(op) -> bool:
@@ -75,13 +91,14 @@ class OpenVinoSession:
         if not path.is_file():
             raise ModelError(f"{path}: no such model file")
         check_threads(threads)
-        openvino = _openvino()
+        openvino = _openvino(precision)
         self.path = path
         self.precision = precision
         self._core = openvino.Core()
-        if not has_native_bf16(cpu_flags(), self._core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")):
-            raise ProviderError(f"--precision {precision}: this CPU has no bf16 instructions "
-                                f"({' or '.join(_BF16_FLAGS)}); use --precision fp32")
+        native, flags, what = _NATIVE[precision]
+        if not native(cpu_flags(), self._core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")):
+            raise ProviderError(f"--precision {precision}: this CPU has no {what} "
+                                f"({' or '.join(flags)}); use --precision fp32")
         try:
             self._model = self._core.read_model(str(path))
         except RuntimeError as error:
@@ -91,6 +108,11 @@ class OpenVinoSession:
         properties = ({key: value.astype(str) for key, value in info["framework"].items()}
                       if "framework" in info else {})
         self.metadata = ModelMetadata.from_properties(properties, str(path))
+        stored = self.metadata.precision or "fp32"
+        if precision == "int8" and stored != "int8":
+            raise ModelError(f"{path}: an {stored} model; --precision int8 needs one quantized by dmn-quantize")
+        if precision != "int8" and stored == "int8":
+            raise ModelError(f"{path}: an int8 model (quantized by dmn-quantize); pass --precision int8")
         self._check_signature()
         _bypass_identity_pools(self._model)
         self._config = {"INFERENCE_PRECISION_HINT": _HINTS[precision], "PERFORMANCE_HINT": "LATENCY"}

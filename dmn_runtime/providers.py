@@ -10,8 +10,9 @@ PROVIDERS = {
 }
 PROVIDER_CHOICES = ("auto", *PROVIDERS)
 MAX_THREADS = 256
-# fp32: ONNX Runtime, exact. bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra).
-PRECISIONS = ("fp32", "bf16")
+# fp32: ONNX Runtime, exact. bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra). int8: a
+# model quantized by dmn-quantize (its metadata says so), in OpenVINO on the CPU's int8 dot-product instructions.
+PRECISIONS = ("fp32", "bf16", "int8")
 # bf16's error against fp32, measured on Middlebury Cones and the bundled sample at full and half size (the
 # budget: mean |d - d_fp32| <= 0.1 px, <= 1 % of pixels off by > 1 px): sintel (RGB, 255 px) 0.03-0.07 px
 # mean, within it everywhere; driving (RGB, 355 px) 0.20-0.26 px; the gray models kitti2015 (171 px) and
@@ -39,8 +40,8 @@ def check_precision(precision: str, provider: str) -> None:
 def check_budget(precision: str, max_disparity: float, in_channels: int) -> None:
     """Raise InputError unless ``precision`` keeps the accuracy budget for a model of ``in_channels`` channels
     whose output is scaled to ``max_disparity`` px."""
-    if precision == "fp32":
-        return
+    if precision != "bf16":
+        return  # fp32 is exact; an int8 model's budget was measured when it was quantized (BUNDLED_INT8)
     if in_channels != BF16_CHANNELS:
         raise InputError(f"--precision {precision}: measured outside the accuracy budget for gray-input models; "
                          "use fp32")

@@ -78,6 +78,9 @@ class DisparitySession:
         self.choice, self._session = self._choose(path, provider, threads, profile)
         self.metadata = ModelMetadata.from_properties(
             self._session.get_modelmeta().custom_metadata_map, str(path))
+        if self.metadata.precision is not None:
+            raise ModelError(f"{path}: an {self.metadata.precision} model (quantized by dmn-quantize); "
+                             f"pass --precision {self.metadata.precision}")
         self._check_signature()
         device = "cpu" if self.choice.provider == "cpu" else "cuda"
         self._binding = _BoundBuffers(self._session, device)

@@ -70,3 +70,96 @@ def convert_command(weights: Path, output: Path, name: str | None, max_disparity
                                   trained_on=trained_on)
     save_checkpoint(model, metadata, output)
     click.echo(f"{output}: {metadata['name']} ({metadata['trained_on']}), sha256 {metadata['source_sha256'][:12]}")
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    """'WxH' -> (width, height)."""
+    from .quantize import QuantizationError
+
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(part.isdigit() for part in parts):
+        raise QuantizationError(f"--calibration-size {text!r}: expected WxH, e.g. 448x256")
+    return int(parts[0]), int(parts[1])
+
+
+def _calibration_pairs(list_file: Path | None, left: str | None, right: str | None):
+    """The user's pairs (a list file, or two folders/patterns) -> (pairs, origin); None for synthetic scenes."""
+    from dmn_runtime.contract import BUNDLED
+    from dmn_runtime.model import bundled_model_path
+    from dmn_runtime.sources import image_pairs, list_pairs
+
+    from .quantize import QuantizationError
+
+    if list_file is not None and (left or right):
+        raise QuantizationError("--calibration-list or --calibration-left/--calibration-right, not both")
+    if (left is None) != (right is None):
+        raise QuantizationError("--calibration-left and --calibration-right go together")
+    if list_file is None and left is None:
+        return None
+    pairs, problems = list_pairs(list_file) if list_file is not None else image_pairs(left, right)
+    if problems:
+        raise QuantizationError(f"{len(problems)} calibration pair(s) cannot be used, first: {problems[0]}")
+    if not pairs:
+        raise QuantizationError(f"{list_file or left}: no calibration pairs")
+    # The bundled sample is one of the accuracy budget's evaluation pairs: calibrating on it would hide errors.
+    samples = bundled_model_path(BUNDLED[0]).parent.parent / "samples"
+    for pair in pairs:
+        if any(path.resolve().parent == samples.resolve() for path in pair.paths):
+            raise QuantizationError(f"{pair.label}: the bundled sample is an evaluation pair, not calibration data")
+    return pairs, str(list_file or f"{left}, {right}")
+
+
+@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.argument("model", metavar="MODEL")
+@click.argument("output", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--method", default="minmax", show_default=True,
+              type=click.Choice(["minmax", "entropy", "percentile"]), help="Calibration method.")
+@click.option("--fp32-node", "fp32_nodes", multiple=True, metavar="NODE",
+              help="Conv node kept fp32, repeatable; replaces the default list (see docs/PERFORMANCE.md).")
+@click.option("--calibration-count", type=click.IntRange(1, 10_000), default=32, show_default=True,
+              help="Procedural scenes to calibrate on.")
+@click.option("--calibration-size", default="448x256", show_default=True, metavar="WxH",
+              help="Calibration input size (user pairs are resized to it).")
+@click.option("--calibration-max-disparity", type=POSITIVE, default=None,
+              help="Largest disparity of the procedural scenes in px. [min(model max, width / 4)]")
+@click.option("--seed", type=click.IntRange(0, 2 ** 32 - 1), default=0, show_default=True,
+              help="Seed of the procedural scenes.")
+@click.option("--calibration-list", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Calibrate on your own unlabelled pairs instead: a file of 'left right' lines.")
+@click.option("--calibration-left", default=None, metavar="DIR|GLOB", help="... or left images, paired by name.")
+@click.option("--calibration-right", default=None, metavar="DIR|GLOB", help="... with these right images.")
+@click.option("--sensitivity", is_flag=True,
+              help="First print each Conv node's error when it alone is quantized (held-out procedural scenes).")
+@reports_errors
+def quantize_command(model: str, output: Path, method: str, fp32_nodes: tuple[str, ...], calibration_count: int,
+                     calibration_size: str, calibration_max_disparity: float | None, seed: int,
+                     calibration_list: Path | None, calibration_left: str | None, calibration_right: str | None,
+                     sensitivity: bool) -> None:
+    """Quantize MODEL (a bundled name or an fp32 .onnx) to int8 OUTPUT (.onnx) for --precision int8."""
+    require_modules("dmn-quantize", "export", "onnx")
+    from dmn_runtime.model import resolve_model
+
+    from .quantize import (DEFAULT_FP32_NODES, check_options, node_sensitivity, pairs_calibration, quantize_model,
+                           read_fp32_model, synthetic_calibration)
+
+    _check_output(output, ".onnx", "ONNX")
+    width, height = _parse_size(calibration_size)
+    source = resolve_model(model)
+    proto, metadata = read_fp32_model(source)
+    fp32_nodes = fp32_nodes or DEFAULT_FP32_NODES
+    check_options(proto, method, fp32_nodes)
+    user_pairs = _calibration_pairs(calibration_list, calibration_left, calibration_right)
+    scene_max = calibration_max_disparity or min(metadata.max_disparity, width / 4)
+    if user_pairs is None:
+        calibration = synthetic_calibration(metadata.in_channels, calibration_count, width, height, scene_max, seed)
+    else:
+        calibration = pairs_calibration(*user_pairs, metadata.in_channels, width, height)
+    if sensitivity:
+        held_out = synthetic_calibration(metadata.in_channels, 4, width, height, scene_max, seed + 1)
+        for node, mean, off in node_sensitivity(source, calibration, held_out, method):
+            click.echo(f"{node}: mean {mean:.3f} px, {off * 100:.2f} % > 1 px (only this node int8)")
+    report = quantize_model(source, output, calibration, method, fp32_nodes)
+    click.echo(f"{output}: {metadata.name} int8, {len(report.quantized_nodes)} Conv nodes quantized, "
+               f"{len(report.fp32_nodes)} kept fp32; calibrated on {calibration.provenance['source']} "
+               f"({calibration.provenance['count']} at {calibration_size}, {method}); mean |d - d_fp32| "
+               f"{report.mean_error_px:.3f} px on them")

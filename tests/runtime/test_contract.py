@@ -26,6 +26,7 @@ def test_properties_round_trip_with_their_types():
     meta = ModelMetadata.from_properties(PROPERTIES, "m.onnx")
     assert (meta.in_channels, meta.max_disparity, meta.max_disparity_certain) == (3, 192.5, False)
     assert (meta.training_config, meta.training_steps, meta.init_sha256, meta.graph) == (None, None, None, None)
+    assert (meta.precision, meta.calibration) == (None, None)  # absent = fp32
     assert meta.to_properties() == PROPERTIES
     assert ModelMetadata.from_dict(meta.to_dict(), "m.pt") == meta
 
@@ -38,6 +39,14 @@ def test_training_provenance_travels_from_the_pt_dict_to_onnx_properties_and_bac
     assert (properties["training_config"], properties["training_steps"], properties["init_sha256"]) == (
         '{"steps": 10, "lr": 0.001}', "10", "")
     assert ModelMetadata.from_properties(properties, "m.onnx") == meta
+
+
+def test_quantization_provenance_round_trips_through_onnx_properties():
+    calibration = '{"source": "synthetic", "count": 4, "method": "minmax", "fp32_nodes": ["node_conv2d_14"]}'
+    properties = {**PROPERTIES, "precision": "int8", "calibration": calibration}
+    meta = ModelMetadata.from_properties(properties, "m.int8.onnx")
+    assert (meta.precision, meta.calibration) == ("int8", calibration)
+    assert meta.to_properties() == properties
 
 
 @pytest.mark.parametrize("missing", ["max_disparity_certain", "format_version", "license"])
@@ -60,6 +69,14 @@ def test_every_required_key_is_required(missing):
     ({"training_steps": "-1"}, "metadata: training_steps must be >= 0, got -1"),
     ({"training_config": "{oops"}, "metadata: training_config is not JSON"),
     ({"training_config": "[1]"}, "metadata: training_config is not a JSON object"),
+    ({"precision": "int4", "calibration": "{}"},
+     "metadata: precision must be one of int8 (absent = fp32), got 'int4'"),
+    ({"precision": "int8"}, "metadata: precision and calibration go together (a quantized model carries both)"),
+    ({"calibration": "{}"}, "metadata: precision and calibration go together (a quantized model carries both)"),
+    ({"precision": "int8", "calibration": "{oops"}, "metadata: calibration is not JSON (or holds NaN or Infinity)"),
+    ({"precision": "int8", "calibration": '{"count": NaN}'},
+     "metadata: calibration is not JSON (or holds NaN or Infinity)"),
+    ({"precision": "int8", "calibration": '["minmax"]'}, "metadata: calibration is not a JSON object"),
 ])
 def test_metadata_values_are_checked(change, message):
     with pytest.raises(ModelError) as error:
