@@ -26,7 +26,8 @@ MAX_SECONDS = 3600.0
 @click.option("--model", default=None, metavar="NAME|PATH", help="Model for every resolution.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
 @click.option("--precision", type=click.Choice(INFER_PRECISIONS), default="fp32", show_default=True,
-              help="The dmn rows' precision: fp32 (ONNX Runtime, exact) or bf16 (OpenVINO, the openvino extra).")
+              help="The dmn rows' precision: fp32 (ONNX Runtime, exact), bf16 or int8 (a dmn-quantize model; both "
+                   "OpenVINO, the openvino extra).")
 @click.option("--batch", "batches", type=click.IntRange(1, 256), multiple=True, help="Batch size, repeatable. [1]")
 @click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
 @click.option("--warmup", type=click.IntRange(0, 10_000), default=3, show_default=True)
@@ -104,7 +105,7 @@ def train_report(resolutions, batches, precisions, provider, threads, warmup, it
 def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, measure_peak,
             precision="fp32") -> dict:
     """Time every (resolution, model) x batch, with the baselines of ``compare`` in the same rounds; the dmn
-    rows in ``precision`` (variant ``dmn`` for fp32, ``dmn-bf16`` for bf16)."""
+    rows in ``precision`` (variant ``dmn`` for fp32, ``dmn-<precision>`` otherwise)."""
     from dmn_runtime import load_model
     from dmn_runtime.model import resolve_model
     from dmn_runtime.session import available_providers, runtime_version

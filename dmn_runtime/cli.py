@@ -61,7 +61,8 @@ class InferOptions:
               help=f"Bundled model ({', '.join(BUNDLED)}) or an .onnx file.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
 @click.option("--precision", type=click.Choice(PRECISIONS), default="fp32", show_default=True,
-              help="fp32: exact (ONNX Runtime); bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra).")
+              help="fp32: exact (ONNX Runtime); bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra); "
+                   "int8: a dmn-quantize model, OpenVINO on the CPU's int8 instructions.")
 @click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads.")
 @click.option("--max-disparity", type=POSITIVE, default=None, help="Override the model's stored disparity scale (px).")
 @click.option("--scale", type=FiniteFloat(0, MAX_SCALE, min_open=True), default=1.0, show_default=True,

@@ -7,9 +7,9 @@ from click.testing import CliRunner
 
 from dmn_runtime import load_model
 from dmn_runtime.cli import main
-from dmn_runtime.errors import InputError
+from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.formats import read_pfm
-from dmn_runtime.openvino_session import has_native_bf16
+from dmn_runtime.openvino_session import has_native_bf16, has_native_int8
 from dmn_runtime.providers import check_budget, check_precision
 
 from .conftest import SAMPLES
@@ -47,8 +47,21 @@ def test_native_bf16_is_read_from_the_cpu_flags_where_known(flags, capabilities,
     assert has_native_bf16(flags, capabilities) is expected
 
 
+@pytest.mark.parametrize("flags, capabilities, expected", [
+    ({"avx512f", "avx512_vnni"}, [], True),
+    ({"avx2", "avx_vnni"}, [], True),
+    ({"avx512f", "amx_tile", "amx_int8"}, [], True),
+    ({"avx512f", "avx512_bf16"}, ["INT8", "FP32"], False),  # flags known: they decide
+    (None, ["INT8", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
+    (None, ["FP32"], False),
+])
+def test_native_int8_is_read_from_the_cpu_flags_where_known(flags, capabilities, expected):
+    assert has_native_int8(flags, capabilities) is expected
+
+
 @pytest.mark.parametrize("precision, provider, message", [
-    ("int4", "cpu", "'int4': unknown precision (choose from fp32, bf16)"),
+    ("int4", "cpu", "'int4': unknown precision (choose from fp32, bf16, int8)"),
+    ("int8", "tensorrt", "--precision int8 runs on the CPU (OpenVINO), not on provider tensorrt"),
     ("bf16", "cuda", "--precision bf16 runs on the CPU (OpenVINO), not on provider cuda"),
 ])
 def test_an_unknown_or_misplaced_precision_is_refused(precision, provider, message):
@@ -69,7 +82,7 @@ def test_bf16_is_refused_where_it_leaves_the_accuracy_budget(max_disparity, chan
 
 
 @pytest.mark.parametrize("precision, provider, max_disparity, channels", [
-    ("fp32", "cuda", 10500.0, 1), ("bf16", "auto", 255.0, 3), ("bf16", "cpu", 256.0, 3)])
+    ("fp32", "cuda", 10500.0, 1), ("bf16", "auto", 255.0, 3), ("bf16", "cpu", 256.0, 3), ("int8", "cpu", 128.0, 1)])
 def test_a_precision_within_its_budget_passes_the_checks(precision, provider, max_disparity, channels):
     check_precision(precision, provider)
     check_budget(precision, max_disparity, channels)
@@ -171,3 +184,93 @@ def test_bf16_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypat
         load_model("sintel", precision="bf16")
     assert str(error.value) == ("--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); "
                                 "use --precision fp32")
+
+
+def _int8_runs() -> str:
+    """Why int8 cannot run here, or '' where it can."""
+    try:
+        import openvino
+    except ImportError:
+        return "the openvino extra is not installed"
+    from dmn_runtime.openvino_session import cpu_flags
+
+    capabilities = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    return "" if has_native_int8(cpu_flags(), capabilities) else "this CPU has no int8 dot-product instructions"
+
+
+needs_int8 = pytest.mark.skipif(bool(_int8_runs()), reason=_int8_runs() or "int8 runs")
+
+
+@pytest.fixture(scope="module")
+def int8_file(tmp_path_factory):
+    """sintel quantized by dmn-quantize on two small procedural scenes (the export extra's onnx)."""
+    pytest.importorskip("onnx")
+    from dmn_export.quantize import quantize_model, synthetic_calibration
+    from dmn_runtime.model import bundled_model_path
+
+    path = tmp_path_factory.mktemp("int8") / "sintel.int8.onnx"
+    quantize_model(bundled_model_path("sintel"), path, synthetic_calibration(3, 2, 64, 48, 16.0, seed=3))
+    return path
+
+
+def test_int8_of_a_bundled_name_without_an_int8_artifact_is_refused():
+    from dmn_runtime.contract import BUNDLED, BUNDLED_INT8
+
+    name = next(name for name in BUNDLED if name not in BUNDLED_INT8)
+    with pytest.raises(ModelError) as error:
+        load_model(name, precision="int8")
+    assert str(error.value) == (
+        f"{name}: no bundled int8 model (bundled int8: {', '.join(BUNDLED_INT8) or 'none'}; "
+        "the others leave the accuracy budget); quantize one with dmn-quantize and pass its path")
+
+
+def test_an_int8_file_is_refused_as_fp32(int8_file):
+    with pytest.raises(ModelError) as error:
+        load_model(int8_file)
+    assert str(error.value) == f"{int8_file}: an int8 model (quantized by dmn-quantize); pass --precision int8"
+
+
+@needs_int8
+def test_int8_needs_an_int8_file_and_an_int8_file_needs_int8(int8_file):
+    from dmn_runtime.model import bundled_model_path
+
+    fp32 = bundled_model_path("sintel")
+    with pytest.raises(ModelError) as error:
+        load_model(fp32, precision="int8")
+    assert str(error.value) == f"{fp32}: an fp32 model; --precision int8 needs one quantized by dmn-quantize"
+    if not _bf16_runs():
+        with pytest.raises(ModelError, match="an int8 model .quantized by dmn-quantize.; pass --precision int8"):
+            load_model(int8_file, precision="bf16")
+
+
+@needs_int8
+def test_an_int8_file_runs_in_openvino_close_to_fp32(int8_file, sample_pair):
+    left, right = (SMALL["half"](image) for image in sample_pair)
+    model = load_model(int8_file, precision="int8")
+    assert (model.precision, model.provider, model.metadata.precision) == ("int8", "cpu", "int8")
+    reduced, exact = model.predict(left, right), load_model("sintel", provider="cpu").predict(left, right)
+    assert reduced.shape == exact.shape == (180, 320) and reduced.dtype == np.float32
+    assert 0 < np.abs(reduced - exact).mean() < 1  # int8 really ran, and the graph is the model's
+
+
+def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypatch, int8_file):
+    pytest.importorskip("openvino")
+    import dmn_runtime.openvino_session as openvino_session
+    from dmn_runtime.errors import ProviderError
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+    with pytest.raises(ProviderError) as error:
+        load_model(int8_file, precision="int8")
+    assert str(error.value) == ("--precision int8: this CPU has no int8 dot-product instructions "
+                                "(avx512_vnni or avx_vnni or amx_int8); use --precision fp32")
+
+
+@needs_int8
+def test_dmn_infer_runs_int8_and_says_so(tmp_path, int8_file):
+    result = CliRunner().invoke(main, [str(SAMPLES / "left.png"), str(SAMPLES / "right.png"), "-o",
+                                       str(tmp_path / "d.pfm"), "--model", str(int8_file), "--scale", "0.25",
+                                       "--precision", "int8"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[0] == ("model sintel (MPI Sintel), max disparity 255 px, provider cpu, "
+                                             "precision int8 (OpenVINO)")
+    assert read_pfm(tmp_path / "d.pfm").shape == (360, 640)
