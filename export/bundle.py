@@ -3,7 +3,9 @@
     python -m dmn_export.bundle ../shared/weights
 
 writes ``export/models/<name>.pt`` and ``dmn_runtime/models/<name>.onnx`` with the MIT notice beside them,
-and exports every other ``.pt`` there (the models this project trained, e.g. ``synthetic.pt``) to ONNX too.
+exports every other ``.pt`` there (the models this project trained, e.g. ``synthetic.pt``) to ONNX too, and
+quantizes the models of ``BUNDLED_INT8`` to ``dmn_runtime/models/<name>.int8.onnx``, as
+``dmn-quantize <name> dmn_runtime/models/<name>.int8.onnx --select`` does.
 """
 from __future__ import annotations
 
@@ -14,11 +16,15 @@ from pathlib import Path
 import click
 
 from dmn_runtime.commands import reports_errors
+from dmn_runtime.contract import BUNDLED_INT8
 
 from .checkpoint import load_checkpoint, metadata_for_keras, save_checkpoint
 from .keras_import import load_keras_checkpoint
 from .onnx_export import export_onnx
 from .published import PUBLISHED
+from .quantize import (CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, QuantizationError, conv_nodes,
+                       held_out_scenes, quantize_model, read_fp32_model, scene_disparity, select_int8_nodes,
+                       synthetic_calibration)
 
 PT_DIR = Path(__file__).resolve().parent / "models"
 ONNX_DIR = Path(__file__).resolve().parent.parent / "dmn_runtime" / "models"
@@ -46,8 +52,27 @@ def main(weights_dir: Path) -> None:
             model, metadata = load_checkpoint(pt_path)
             report = export_onnx(model, metadata, ONNX_DIR / f"{pt_path.stem}.onnx")
             click.echo(f"{pt_path.stem}: {pt_path.stem}.onnx from {pt_path.name} (max error {report.max_error_px:.2g} px)")
+    for name in BUNDLED_INT8:
+        chosen = write_int8(name)
+        click.echo(f"{name}: {name}.int8.onnx, int8 {', '.join(chosen)}")
     for directory in (PT_DIR, ONNX_DIR):
         shutil.copyfile(weights_dir / "LICENSE", directory / "LICENSE")
+
+
+def write_int8(name: str) -> tuple[str, ...]:
+    """models/<name>.onnx -> models/<name>.int8.onnx with dmn-quantize's defaults and --select -> the int8 nodes."""
+    source = ONNX_DIR / f"{name}.onnx"
+    proto, metadata = read_fp32_model(source)
+    scene_max = scene_disparity(metadata.max_disparity, CALIBRATION_WIDTH)
+    calibration = synthetic_calibration(metadata.in_channels, CALIBRATION_COUNT, CALIBRATION_WIDTH,
+                                        CALIBRATION_HEIGHT, scene_max)
+    held_out = held_out_scenes(metadata.in_channels, CALIBRATION_WIDTH, CALIBRATION_HEIGHT, scene_max, 0)
+    chosen = select_int8_nodes(source, calibration, held_out)
+    if not chosen:
+        raise QuantizationError(f"{name}: no Conv node keeps the held-out scenes within half the budget alone")
+    quantize_model(source, ONNX_DIR / f"{name}.int8.onnx", calibration,
+                   fp32_nodes=tuple(node for node in conv_nodes(proto) if node not in chosen))
+    return chosen
 
 
 if __name__ == "__main__":

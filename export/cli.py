@@ -7,6 +7,8 @@ import click
 
 from dmn_runtime.commands import POSITIVE, reports_errors, require_modules
 
+from .quantize import CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, METHODS
+
 max_disparity_option = click.option(
     "--max-disparity", type=POSITIVE, default=None,
     help="Disparity in px that the network's output 1.0 means; required for unpublished .h5 files.")
@@ -112,13 +114,19 @@ def _calibration_pairs(list_file: Path | None, left: str | None, right: str | No
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("model", metavar="MODEL")
 @click.argument("output", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--method", default="minmax", show_default=True,
-              type=click.Choice(["minmax", "entropy", "percentile"]), help="Calibration method.")
+@click.option("--method", default="minmax", show_default=True, type=click.Choice(METHODS),
+              help="Calibration method.")
 @click.option("--fp32-node", "fp32_nodes", multiple=True, metavar="NODE",
               help="Conv node kept fp32, repeatable; replaces the default list (see docs/PERFORMANCE.md).")
-@click.option("--calibration-count", type=click.IntRange(1, 10_000), default=32, show_default=True,
+@click.option("--int8-node", "int8_nodes", multiple=True, metavar="NODE",
+              help="Quantize only these Conv nodes, repeatable (instead of --fp32-node).")
+@click.option("--select", is_flag=True,
+              help="Choose the int8 nodes: the costliest first, each kept where held-out procedural scenes stay "
+                   "within half the accuracy budget.")
+@click.option("--calibration-count", type=click.IntRange(1, 10_000), default=CALIBRATION_COUNT, show_default=True,
               help="Procedural scenes to calibrate on.")
-@click.option("--calibration-size", default="448x256", show_default=True, metavar="WxH",
+@click.option("--calibration-size", default=f"{CALIBRATION_WIDTH}x{CALIBRATION_HEIGHT}", show_default=True,
+              metavar="WxH",
               help="Calibration input size (user pairs are resized to it).")
 @click.option("--calibration-max-disparity", type=POSITIVE, default=None,
               help="Largest disparity of the procedural scenes in px. [min(model max, width / 4)]")
@@ -131,7 +139,8 @@ def _calibration_pairs(list_file: Path | None, left: str | None, right: str | No
 @click.option("--sensitivity", is_flag=True,
               help="First print each Conv node's error when it alone is quantized (held-out procedural scenes).")
 @reports_errors
-def quantize_command(model: str, output: Path, method: str, fp32_nodes: tuple[str, ...], calibration_count: int,
+def quantize_command(model: str, output: Path, method: str, fp32_nodes: tuple[str, ...], int8_nodes: tuple[str, ...],
+                     select: bool, calibration_count: int,
                      calibration_size: str, calibration_max_disparity: float | None, seed: int,
                      calibration_list: Path | None, calibration_left: str | None, calibration_right: str | None,
                      sensitivity: bool) -> None:
@@ -139,25 +148,37 @@ def quantize_command(model: str, output: Path, method: str, fp32_nodes: tuple[st
     require_modules("dmn-quantize", "export", "onnx")
     from dmn_runtime.model import resolve_model
 
-    from .quantize import (DEFAULT_FP32_NODES, check_options, node_sensitivity, pairs_calibration, quantize_model,
-                           read_fp32_model, synthetic_calibration)
+    from .quantize import (DEFAULT_FP32_NODES, QuantizationError, check_options, conv_nodes, held_out_scenes,
+                           node_sensitivity, pairs_calibration, quantize_model, read_fp32_model, scene_disparity,
+                           select_int8_nodes, synthetic_calibration)
 
     _check_output(output, ".onnx", "ONNX")
+    if int8_nodes and (fp32_nodes or select):
+        raise QuantizationError("--int8-node names the nodes to quantize: not with --fp32-node or --select")
     width, height = _parse_size(calibration_size)
     source = resolve_model(model)
     proto, metadata = read_fp32_model(source)
+    if int8_nodes:
+        check_options(proto, method, tuple(name for name in int8_nodes if name not in conv_nodes(proto)))
+        fp32_nodes = tuple(name for name in conv_nodes(proto) if name not in int8_nodes)
     fp32_nodes = fp32_nodes or DEFAULT_FP32_NODES
     check_options(proto, method, fp32_nodes)
     user_pairs = _calibration_pairs(calibration_list, calibration_left, calibration_right)
-    scene_max = calibration_max_disparity or min(metadata.max_disparity, width / 4)
+    scene_max = calibration_max_disparity or scene_disparity(metadata.max_disparity, width)
     if user_pairs is None:
         calibration = synthetic_calibration(metadata.in_channels, calibration_count, width, height, scene_max, seed)
     else:
         calibration = pairs_calibration(*user_pairs, metadata.in_channels, width, height)
+    held_out = held_out_scenes(metadata.in_channels, width, height, scene_max, seed)
     if sensitivity:
-        held_out = synthetic_calibration(metadata.in_channels, 4, width, height, scene_max, seed + 1)
         for node, mean, off in node_sensitivity(source, calibration, held_out, method):
             click.echo(f"{node}: mean {mean:.3f} px, {off * 100:.2f} % > 1 px (only this node int8)")
+    if select:
+        chosen = select_int8_nodes(source, calibration, held_out, method, fp32_nodes=fp32_nodes)
+        if not chosen:
+            raise QuantizationError("--select: no Conv node keeps the held-out scenes within half the budget alone")
+        click.echo(f"selected int8: {', '.join(chosen)}")
+        fp32_nodes = tuple(name for name in conv_nodes(proto) if name not in chosen)
     report = quantize_model(source, output, calibration, method, fp32_nodes)
     click.echo(f"{output}: {metadata.name} int8, {len(report.quantized_nodes)} Conv nodes quantized, "
                f"{len(report.fp32_nodes)} kept fp32; calibrated on {calibration.provenance['source']} "

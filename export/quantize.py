@@ -15,13 +15,14 @@ import hashlib
 import io
 import json
 import logging
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-import onnx
 
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.fileio import atomic_output, check_writable_file
@@ -31,12 +32,21 @@ from dmn_runtime.sources import StereoPair
 from .errors import ExportError
 from .synthetic_stereo import render_sample
 
+if TYPE_CHECKING:
+    import onnx  # imported where used: dmn-quantize's options are read without it
+
 METHODS = ("minmax", "entropy", "percentile")
 # The head's 1x1 convolution and the sub-pixel upsampling convolutions (1/8 resolution -> full): their
 # inputs and outputs scale with the disparity, so 8 bits cost 0.1-0.65 px mean each (sintel, half-size sample).
 DEFAULT_FP32_NODES = ("node_conv2d_14", "node_Conv_355", "node_Conv_356", "node_Conv_357", "node_Conv_363",
                       "node_Conv_364")
 MAX_CALIBRATION_PAIRS = 10_000
+# select_int8_nodes' limits on held-out procedural scenes: half the accuracy budget (mean <= 0.1 px, <= 1 % of
+# pixels off by > 1 px), a margin for real images, which the selection never sees.
+SELECT_MEAN_PX, SELECT_OFF_BY_1PX = 0.05, 0.005
+# dmn-quantize's defaults (and the bundled int8 artifacts'): procedural scenes to calibrate on and their size
+CALIBRATION_COUNT, CALIBRATION_WIDTH, CALIBRATION_HEIGHT = 32, 448, 256
+HELD_OUT_COUNT = 4  # procedural scenes (the next seed) that select_int8_nodes and --sensitivity measure on
 
 
 class QuantizationError(ExportError):
@@ -82,6 +92,16 @@ def synthetic_calibration(channels: int, count: int, width: int, height: int, ma
                                    "max_disparity": float(max_disparity)})
 
 
+def scene_disparity(max_disparity: float, width: int) -> float:
+    """Largest disparity of the procedural calibration scenes: the model's, up to a quarter of the width."""
+    return min(max_disparity, width / 4)
+
+
+def held_out_scenes(channels: int, width: int, height: int, max_disparity: float, seed: int) -> CalibrationSet:
+    """The procedural scenes the calibration never sees (seed + 1), to measure int8 against fp32 on."""
+    return synthetic_calibration(channels, HELD_OUT_COUNT, width, height, max_disparity, seed + 1)
+
+
 def pairs_calibration(pairs: list[StereoPair], origin: str, channels: int, width: int,
                       height: int) -> CalibrationSet:
     """Unlabelled pairs (a list file or two folders), each resized (area) to width x height."""
@@ -97,6 +117,8 @@ def pairs_calibration(pairs: list[StereoPair], origin: str, channels: int, width
 
 def read_fp32_model(path: Path) -> tuple[onnx.ModelProto, ModelMetadata]:
     """An fp32 DenseMapNet .onnx -> (its proto, its metadata); an int8 file or a non-model is refused."""
+    import onnx
+
     path = Path(path)
     if not path.is_file():
         raise QuantizationError(f"{path}: no such model file")
@@ -135,13 +157,17 @@ def _quantize_graph(source: Path, target: Path, calibration: CalibrationSet, met
     """Write ``source`` with the Conv nodes ``nodes`` quantized (QDQ) to ``target``; metadata not yet updated."""
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
+    # The quantizer writes '<model>-inferred.onnx' beside its input: give it a copy in target's (scratch) folder.
+    copy = target.parent / f"{target.stem}.fp32.onnx"
+    shutil.copyfile(source, copy)
+
     methods = {"minmax": CalibrationMethod.MinMax, "entropy": CalibrationMethod.Entropy,
                "percentile": CalibrationMethod.Percentile}
     # The quantizer logs advice (pre-processing) at WARNING and prints its histogram progress; the report says
     # what ran.
     logging.getLogger().setLevel(logging.ERROR)
     with contextlib.redirect_stdout(io.StringIO()):
-        quantize_static(str(source), str(target), _Reader(calibration), quant_format=QuantFormat.QDQ,
+        quantize_static(str(copy), str(target), _Reader(calibration), quant_format=QuantFormat.QDQ,
                         per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         calibrate_method=methods[method], op_types_to_quantize=["Conv"],
                         nodes_to_quantize=list(nodes), extra_options={"OpTypesToExcludeOutputQuantization": ["Conv"]})
@@ -176,6 +202,7 @@ def quantize_model(source: Path, output: Path, calibration: CalibrationSet, meth
                    fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> QuantizeReport:
     """fp32 DenseMapNet .onnx -> int8 QDQ .onnx at ``output`` (written atomically), its metadata extended by
     ``precision`` = int8 and the ``calibration`` provenance."""
+    import onnx
     import onnxruntime
 
     source, output = Path(source), Path(output)
@@ -207,6 +234,52 @@ def quantize_model(source: Path, output: Path, calibration: CalibrationSet, meth
         with atomic_output(output) as temporary:
             temporary.write_bytes(graph.read_bytes())
     return QuantizeReport(quantized, tuple(fp32_nodes), float(np.mean(errors)))
+
+
+def conv_macs(source: Path, channels: int, width: int = 64, height: int = 64) -> dict[str, int]:
+    """Multiply-accumulates of each Conv node at width x height, from one profiled ONNX Runtime run."""
+    import onnxruntime
+
+    with tempfile.TemporaryDirectory(prefix="dmn-quantize-") as scratch:
+        options = onnxruntime.SessionOptions()
+        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
+        options.enable_profiling = True
+        options.profile_file_prefix = str(Path(scratch) / "macs")
+        options.log_severity_level = 3
+        session = onnxruntime.InferenceSession(str(source), options, providers=["CPUExecutionProvider"])
+        frame = np.zeros((1, channels, height, width), np.float32)
+        session.run(None, {"left": frame, "right": frame})
+        with open(session.end_profiling()) as handle:
+            events = json.load(handle)
+    macs = {}
+    for event in events:
+        args = event.get("args", {})
+        if event.get("cat") == "Node" and args.get("op_name") == "Conv" and "output_type_shape" in args:
+            weight = next(iter(args["input_type_shape"][1].values()))
+            output = next(iter(args["output_type_shape"][0].values()))
+            macs[event["name"].removesuffix("_kernel_time")] = int(np.prod(output)) * int(np.prod(weight[1:]))
+    return macs
+
+
+def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: CalibrationSet, method: str = "minmax",
+                      mean_limit: float = SELECT_MEAN_PX, off_limit: float = SELECT_OFF_BY_1PX,
+                      fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> tuple[str, ...]:
+    """Greedy, the costliest Conv node first: quantize it too where the ``held_out`` inputs' error against fp32
+    stays within ``mean_limit`` px mean and ``off_limit`` share of pixels off by > 1 px -> the nodes kept int8."""
+    source = Path(source)
+    proto, metadata = read_fp32_model(source)
+    candidates = check_options(proto, method, fp32_nodes)
+    macs = conv_macs(source, metadata.in_channels)
+    chosen: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="dmn-quantize-") as scratch:
+        exact = _disparities(source, held_out)
+        graph = Path(scratch) / "trial.onnx"
+        for node in sorted(candidates, key=lambda name: -macs[name]):
+            _quantize_graph(source, graph, calibration, method, (*chosen, node))
+            errors = np.stack([np.abs(int8 - fp32) for int8, fp32 in zip(_disparities(graph, held_out), exact)])
+            if errors.mean() <= mean_limit and (errors > 1).mean() <= off_limit:
+                chosen.append(node)
+    return tuple(name for name in candidates if name in chosen)
 
 
 def node_sensitivity(source: Path, calibration: CalibrationSet, evaluation: CalibrationSet, method: str = "minmax",

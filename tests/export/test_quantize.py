@@ -8,8 +8,8 @@ import pytest
 from click.testing import CliRunner
 
 from dmn_export.cli import quantize_command
-from dmn_export.quantize import (DEFAULT_FP32_NODES, QuantizationError, conv_nodes, node_sensitivity,
-                                 quantize_model, synthetic_calibration)
+from dmn_export.quantize import (DEFAULT_FP32_NODES, QuantizationError, conv_macs, conv_nodes, node_sensitivity,
+                                 quantize_model, select_int8_nodes, synthetic_calibration)
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import InputError
 from dmn_runtime.model import bundled_model_path
@@ -114,6 +114,28 @@ def test_node_sensitivity_quantizes_one_node_at_a_time(calibration):
     assert all(mean > 0 and 0 <= off <= 1 for _, mean, off in rows)
 
 
+def test_the_source_folder_is_left_as_it_was(tmp_path, calibration):
+    source = tmp_path / "source" / "m.onnx"
+    source.parent.mkdir()
+    source.write_bytes(SOURCE.read_bytes())
+    quantize_model(source, tmp_path / "m.int8.onnx", calibration)
+    assert list(source.parent.iterdir()) == [source]  # no '-inferred.onnx' of the quantizer beside it
+
+
+def test_conv_macs_count_every_conv_node():
+    macs = conv_macs(SOURCE, 1)
+    assert set(macs) == set(conv_nodes(onnx.load(str(SOURCE))))
+    assert macs["node_conv2d_1"] == 64 * 64 * 32 * 2 * 5 * 5  # full resolution, 32 out, 2 gray views in, 5x5
+
+
+@pytest.mark.parametrize("mean_limit, expected", [(float("inf"), ("node_conv2d", "node_conv2d_1")), (0.0, ())])
+def test_select_keeps_the_nodes_within_the_limits(calibration, mean_limit, expected):
+    others = tuple(name for name in conv_nodes(onnx.load(str(SOURCE))) if name not in ("node_conv2d", "node_conv2d_1"))
+    chosen = select_int8_nodes(SOURCE, calibration, calibration, mean_limit=mean_limit, off_limit=1.0,
+                               fp32_nodes=others)
+    assert chosen == expected
+
+
 def test_dmn_quantize_writes_an_int8_model(tmp_path):
     result = CliRunner().invoke(quantize_command, ["synthetic", str(tmp_path / "s.onnx"), "--calibration-count", "1",
                                                    "--calibration-size", "48x32", "--method", "percentile"])
@@ -121,6 +143,15 @@ def test_dmn_quantize_writes_an_int8_model(tmp_path):
     assert result.stdout.startswith(f"{tmp_path / 's.onnx'}: synthetic int8, 20 Conv nodes quantized, 6 kept fp32; "
                                     "calibrated on synthetic (dmn_export.synthetic_stereo) (1 at 48x32, percentile)")
     assert json.loads(_properties(tmp_path / "s.onnx")["calibration"])["method"] == "percentile"
+
+
+def test_dmn_quantize_int8_nodes_quantizes_only_those(tmp_path):
+    result = CliRunner().invoke(quantize_command, ["synthetic", str(tmp_path / "s.onnx"), "--calibration-count", "1",
+                                                   "--calibration-size", "48x32", "--int8-node", "node_conv2d"])
+    assert result.exit_code == 0, result.output
+    assert "1 Conv nodes quantized, 25 kept fp32" in result.stdout
+    fp32_nodes = json.loads(_properties(tmp_path / "s.onnx")["calibration"])["fp32_nodes"]
+    assert fp32_nodes == [name for name in conv_nodes(onnx.load(str(SOURCE))) if name != "node_conv2d"]
 
 
 @pytest.mark.parametrize("arguments, message", [
@@ -135,6 +166,11 @@ def test_dmn_quantize_writes_an_int8_model(tmp_path):
      "error: {samples}/left.png: the bundled sample is an evaluation pair, not calibration data\n"),
     (["synthetic", "{tmp}/q.onnx", "--fp32-node", "node_nope"],
      "error: node_nope: not a Conv node of this graph (its Conv nodes: "),
+    (["synthetic", "{tmp}/q.onnx", "--int8-node", "node_nope"],
+     "error: node_nope: not a Conv node of this graph (its Conv nodes: "),
+    (["synthetic", "{tmp}/q.onnx", "--int8-node", "node_conv2d", "--select"],
+     "error: --int8-node names the nodes to quantize: not with --fp32-node or --select\n"),
+    (["{tmp}/nothing.onnx", "{tmp}/q.onnx"], "error: {tmp}/nothing.onnx: neither a bundled model "),
 ])
 def test_dmn_quantize_refuses_bad_input_in_one_line(tmp_path, arguments, message):
     samples = bundled_model_path("synthetic").parent.parent / "samples"
