@@ -46,7 +46,7 @@ MAX_CALIBRATION_PAIRS = 10_000
 SELECT_MEAN_PX, SELECT_OFF_BY_1PX = 0.05, 0.005
 # dmn-quantize's defaults (and the bundled int8 artifacts'): procedural scenes to calibrate on and their size
 CALIBRATION_COUNT, CALIBRATION_WIDTH, CALIBRATION_HEIGHT = 32, 448, 256
-HELD_OUT_COUNT = 4  # procedural scenes (the next seed) that select_int8_nodes and --sensitivity measure on
+HELD_OUT_COUNT = 8  # procedural scenes (the next seed) that select_int8_nodes and --sensitivity measure on
 
 
 class QuantizationError(ExportError):

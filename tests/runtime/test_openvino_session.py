@@ -7,6 +7,7 @@ from click.testing import CliRunner
 
 from dmn_runtime import load_model
 from dmn_runtime.cli import main
+from dmn_runtime.contract import BUNDLED, BUNDLED_INT8
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.formats import read_pfm
 from dmn_runtime.openvino_session import has_native_bf16, has_native_int8
@@ -214,8 +215,6 @@ def int8_file(tmp_path_factory):
 
 
 def test_int8_of_a_bundled_name_without_an_int8_artifact_is_refused():
-    from dmn_runtime.contract import BUNDLED, BUNDLED_INT8
-
     name = next(name for name in BUNDLED if name not in BUNDLED_INT8)
     with pytest.raises(ModelError) as error:
         load_model(name, precision="int8")
@@ -274,3 +273,43 @@ def test_dmn_infer_runs_int8_and_says_so(tmp_path, int8_file):
     assert result.stderr.splitlines()[0] == ("model sintel (MPI Sintel), max disparity 255 px, provider cpu, "
                                              "precision int8 (OpenVINO)")
     assert read_pfm(tmp_path / "d.pfm").shape == (360, 640)
+
+
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_a_bundled_int8_artifact_names_its_fp32_source_and_calibration(name):
+    import hashlib
+    import json
+
+    from dmn_runtime.contract import ModelMetadata
+    from dmn_runtime.model import bundled_model_path
+
+    onnx = pytest.importorskip("onnx")
+    properties = {entry.key: entry.value for entry in onnx.load(str(bundled_model_path(name, "int8"))).metadata_props}
+    meta = ModelMetadata.from_properties(properties, name)
+    calibration = json.loads(meta.calibration)
+    assert (meta.precision, meta.name, calibration["source"], calibration["seed"]) == (
+        "int8", name, "synthetic (dmn_export.synthetic_stereo)", 0)
+    assert calibration["fp32_sha256"] == hashlib.sha256(bundled_model_path(name).read_bytes()).hexdigest()
+
+
+@needs_int8
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+@pytest.mark.parametrize("size", SMALL)
+def test_bundled_int8_stays_within_the_accuracy_budget_of_fp32(sample_pair, name, size):
+    left, right = (SMALL[size](image) for image in sample_pair)
+    exact = load_model(name, provider="cpu").predict(left, right)
+    reduced = load_model(name, precision="int8").predict(left, right)
+    assert reduced.shape == exact.shape == left.shape[:2] and reduced.dtype == np.float32
+    error = np.abs(reduced - exact)
+    assert error.mean() <= BUDGET_MEAN_PX
+    assert (error > 1).mean() <= BUDGET_OFF_BY_1PX
+    assert error.max() > 0  # int8 really ran: it is not bit-exact
+
+
+@needs_int8
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_bundled_int8_stays_within_the_accuracy_budget_on_cones_at_half_size(cones_pair, name):
+    left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
+    error = np.abs(load_model(name, precision="int8").predict(left, right)
+                   - load_model(name, provider="cpu").predict(left, right))
+    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
