@@ -13,7 +13,7 @@ from .contract import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, ModelMetadata
 from .errors import InputError, ModelError
 from .preprocess import check_image, check_pair, network_size, prepare_pair
 from .providers import check_budget, check_precision
-from .session import DisparitySession
+from .session import DisparitySession, SessionChoice
 
 # Host memory one frame needs per network-input pixel on the CPU provider: ONNX Runtime's activations of
 # the shipped graph, measured at 315 bytes per pixel (960x540: 205 MiB, 1920x1080: 672 MiB), with a margin.
@@ -146,9 +146,14 @@ def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto",
     check_precision(precision, provider)
     if profile:
         raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")
-    from .openvino_session import OpenVinoSession
+    from .openvino_session import OpenVinoSession, missing_instructions
 
-    model = DisparityModel(OpenVinoSession(resolve_model(name_or_path, precision), precision, threads),
-                           max_disparity)
+    path = resolve_model(name_or_path, precision)
+    missing = missing_instructions(precision) if precision == "int8" and str(name_or_path) in BUNDLED else ""
+    if missing:  # a bundled name has its fp32 model to fall back to; an int8 file is refused by the session
+        model = load_model(name_or_path, provider, threads, max_disparity)
+        model.session.choice = SessionChoice(model.provider, f"{missing}; running fp32")
+        return model
+    model = DisparityModel(OpenVinoSession(path, precision, threads), max_disparity)
     check_budget(precision, model.max_disparity, model.metadata.in_channels)
     return model

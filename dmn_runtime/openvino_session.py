@@ -64,6 +64,17 @@ _NATIVE = {"bf16": (has_native_bf16, _BF16_FLAGS, "bf16 instructions"),
            "int8": (has_native_int8, _INT8_FLAGS, "int8 dot-product instructions")}
 
 
+def missing_instructions(precision: str, core=None) -> str:
+    """'' where this CPU has the instructions ``precision`` needs, else which it lacks (a message's start);
+    ``core``: an openvino.Core to ask where /proc/cpuinfo is missing."""
+    native, flags, what = _NATIVE[precision]
+    known = cpu_flags()
+    capabilities = [] if known is not None else (core or _openvino(precision).Core()).get_property(
+        "CPU", "OPTIMIZATION_CAPABILITIES")
+    return "" if native(known, capabilities) else (f"--precision {precision}: this CPU has no {what} "
+                                                   f"({' or '.join(flags)})")
+
+
 def _is_identity_pool(op) -> bool:
     """A 1x1, stride-1, unpadded MaxPool whose indices nobody reads: a copy of its input."""
     if op.get_type_name() != "MaxPool":
@@ -95,10 +106,9 @@ class OpenVinoSession:
         self.path = path
         self.precision = precision
         self._core = openvino.Core()
-        native, flags, what = _NATIVE[precision]
-        if not native(cpu_flags(), self._core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")):
-            raise ProviderError(f"--precision {precision}: this CPU has no {what} "
-                                f"({' or '.join(flags)}); use --precision fp32")
+        missing = missing_instructions(precision, self._core)
+        if missing:
+            raise ProviderError(f"{missing}; use --precision fp32")
         try:
             self._model = self._core.read_model(str(path))
         except RuntimeError as error:

@@ -313,3 +313,14 @@ def test_bundled_int8_stays_within_the_accuracy_budget_on_cones_at_half_size(con
     error = np.abs(load_model(name, precision="int8").predict(left, right)
                    - load_model(name, provider="cpu").predict(left, right))
     assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+
+
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_says_so(monkeypatch, name):
+    import dmn_runtime.openvino_session as openvino_session
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+    model = load_model(name, precision="int8")
+    assert (model.precision, model.provider, model.metadata.precision) == ("fp32", "cpu", None)
+    assert model.session.choice.note == ("--precision int8: this CPU has no int8 dot-product instructions "
+                                         "(avx512_vnni or avx_vnni or amx_int8); running fp32")
