@@ -164,6 +164,9 @@ def quantize_command(model: str, output: Path, method: str, fp32_nodes: tuple[st
     fp32_nodes = fp32_nodes or DEFAULT_FP32_NODES
     check_options(proto, method, fp32_nodes)
     user_pairs = _calibration_pairs(calibration_list, calibration_left, calibration_right)
+    count_source = click.get_current_context().get_parameter_source("calibration_count")
+    if user_pairs is not None and count_source is not click.core.ParameterSource.DEFAULT:
+        raise QuantizationError("--calibration-count sets the procedural scenes: your pairs are all used")
     scene_max = calibration_max_disparity or scene_disparity(metadata.max_disparity, width)
     if user_pairs is None:
         calibration = synthetic_calibration(metadata.in_channels, calibration_count, width, height, scene_max, seed)

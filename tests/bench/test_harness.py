@@ -179,4 +179,4 @@ def test_dmn_bench_refuses_bf16_where_it_times_onnx_runtime_or_torch(tmp_path, o
 
 def test_dmn_bench_keeps_training_precisions_apart_from_inference_ones():
     result = CliRunner().invoke(main, ["--help"])
-    assert "--train-precision [fp32|bf16|fp16]" in result.output and "--precision [fp32|bf16]" in result.output
+    assert "--train-precision [fp32|bf16|fp16]" in result.output and "--precision [fp32|bf16|int8]" in result.output

@@ -12,7 +12,10 @@ from dmn_export.quantize import (DEFAULT_FP32_NODES, QuantizationError, conv_mac
                                  quantize_model, select_int8_nodes, synthetic_calibration)
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import InputError
+from dmn_runtime.imageio import write_image
 from dmn_runtime.model import bundled_model_path
+
+from ..synthetic import render_stereo_pair
 
 # The gray bundled model, calibrated on two procedural scenes at 64x48: quick, and enough to check the graph.
 SOURCE = bundled_model_path("synthetic")
@@ -143,6 +146,23 @@ def test_dmn_quantize_writes_an_int8_model(tmp_path):
     assert result.stdout.startswith(f"{tmp_path / 's.onnx'}: synthetic int8, 20 Conv nodes quantized, 6 kept fp32; "
                                     "calibrated on synthetic (dmn_export.synthetic_stereo) (1 at 48x32, percentile)")
     assert json.loads(_properties(tmp_path / "s.onnx")["calibration"])["method"] == "percentile"
+
+
+def test_dmn_quantize_calibrates_on_a_list_of_your_pairs(tmp_path):
+    for number in range(2):
+        left, right, _ = render_stereo_pair(64, 48, seed=number)
+        write_image(tmp_path / f"l{number}.png", left), write_image(tmp_path / f"r{number}.png", right)
+    (tmp_path / "pairs.txt").write_text("l0.png r0.png\nl1.png r1.png  # second\n")
+    result = CliRunner().invoke(quantize_command, ["synthetic", str(tmp_path / "s.onnx"), "--calibration-size",
+                                                   "48x32", "--calibration-list", str(tmp_path / "pairs.txt")])
+    assert result.exit_code == 0, result.output
+    calibration = json.loads(_properties(tmp_path / "s.onnx")["calibration"])
+    assert (calibration["source"], calibration["count"], calibration["size"]) == (
+        f"pairs ({tmp_path / 'pairs.txt'})", 2, "48x32")
+    refused = CliRunner().invoke(quantize_command, ["synthetic", str(tmp_path / "t.onnx"), "--calibration-count",
+                                                    "3", "--calibration-list", str(tmp_path / "pairs.txt")])
+    assert (refused.exit_code, refused.stderr) == (
+        1, "error: --calibration-count sets the procedural scenes: your pairs are all used\n")
 
 
 def test_dmn_quantize_int8_nodes_quantizes_only_those(tmp_path):
