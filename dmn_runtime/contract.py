@@ -26,6 +26,12 @@ ONNX_OPSET = 18
 FORMAT_VERSION = 1
 
 BUNDLED = ("driving", "flying", "monkaa", "sintel", "kitti2015", "synthetic")
+# Bundled models with an int8 artifact (models/<name>.int8.onnx, written by ``python -m dmn_export.bundle``):
+# those whose int8 graph keeps the accuracy budget on Cones and the sample at every measured size
+# (docs/PERFORMANCE.md, "int8"); the others' selected graphs leave it, or no node could be quantized.
+BUNDLED_INT8 = ("sintel",)
+# Reduced precisions a model file can carry (metadata ``precision``; absent = fp32)
+STORED_PRECISIONS = ("int8",)
 DEFAULT_MODEL = "driving"
 
 
@@ -53,6 +59,9 @@ class ModelMetadata:
     # ONNX only, where bf16 was measured within the accuracy budget: the stages --precision bf16 cuts the graph
     # into, a JSON list of {"precision": "bf16" | "fp32", "inputs": [tensor, ...], "outputs": [tensor, ...]}.
     bf16_stages: str | None = None
+    # Quantized models only, written by dmn-quantize: "int8", and how it was calibrated (a JSON object as text).
+    precision: str | None = None
+    calibration: str | None = None
 
     def __post_init__(self) -> None:
         """Type and range checks; raises ValueError (the readers turn it into ModelError)."""
@@ -78,8 +87,22 @@ class ModelMetadata:
                 raise ValueError("training_config is not JSON") from None
             if not isinstance(config, dict):
                 raise ValueError("training_config is not a JSON object")
+        if self.precision is not None and self.precision not in STORED_PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(STORED_PRECISIONS)} (absent = fp32), "
+                             f"got {self.precision!r}")
+        if (self.precision is None) != (self.calibration is None):
+            raise ValueError("precision and calibration go together (a quantized model carries both)")
+        if self.calibration is not None:
+            try:
+                calibration = json.loads(self.calibration, parse_constant=_refuse_constant)
+            except ValueError:
+                raise ValueError("calibration is not JSON (or holds NaN or Infinity)") from None
+            if not isinstance(calibration, dict):
+                raise ValueError("calibration is not a JSON object")
 
         if self.bf16_stages is not None:
+            if self.precision is not None:
+                raise ValueError(f"an {self.precision} model carries no bf16_stages (they describe an fp32 graph)")
             parse_bf16_stages(self.bf16_stages)
 
     def stages(self, precision: str) -> tuple[Stage, ...] | None:
@@ -141,6 +164,8 @@ class Stage:
     outputs: tuple[str, ...]
 
 
+# The whole graph as one stage in the reduced precision
+WHOLE_GRAPH = (Stage(True, INPUT_NAMES, (OUTPUT_NAME,)),)
 _STAGE_PRECISIONS = {"bf16": True, "fp32": False}
 
 
@@ -183,6 +208,10 @@ _TYPES: dict[str, type] = {field.name: _TYPE_NAMES[str(field.type).removesuffix(
                            for field in dataclasses.fields(ModelMetadata)}
 REQUIRED = tuple(field.name for field in dataclasses.fields(ModelMetadata)
                  if field.default is dataclasses.MISSING)
+
+
+def _refuse_constant(name: str) -> None:
+    raise ValueError(name)
 
 
 def _require(values: Mapping[str, Any], origin: str) -> None:

@@ -10,8 +10,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from .contract import BUNDLED, DEFAULT_MODEL, ModelMetadata
-from .errors import InputError, ModelError
+from .contract import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, ModelMetadata
+from .errors import InputError, ModelError, ProviderError
 from .preprocess import check_image, check_pair, network_size, prepare_pair
 from .providers import check_budget, check_precision
 from .session import DisparitySession, SessionChoice
@@ -21,18 +21,22 @@ from .session import DisparitySession, SessionChoice
 CPU_BYTES_PER_PIXEL = 400
 
 
-def bundled_model_path(name: str) -> Path:
-    """Path of a model shipped inside the package."""
+def bundled_model_path(name: str, precision: str = "fp32") -> Path:
+    """Path of a model shipped inside the package: ``<name>.onnx``, or ``<name>.int8.onnx`` for int8."""
     if name not in BUNDLED:
         raise ModelError(f"{name}: no bundled model of that name (bundled: {', '.join(BUNDLED)})")
-    return Path(str(resources.files("dmn_runtime") / "models" / f"{name}.onnx"))
+    if precision == "int8" and name not in BUNDLED_INT8:
+        raise ModelError(f"{name}: no bundled int8 model (bundled int8: {', '.join(BUNDLED_INT8) or 'none'}; "
+                         "the others leave the accuracy budget); quantize one with dmn-quantize and pass its path")
+    suffix = ".int8.onnx" if precision == "int8" else ".onnx"
+    return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{suffix}"))
 
 
-def resolve_model(name_or_path: str | Path) -> Path:
-    """A bundled name or a path to an .onnx file -> its path."""
+def resolve_model(name_or_path: str | Path, precision: str = "fp32") -> Path:
+    """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path."""
     text = str(name_or_path)
     if text in BUNDLED:
-        return bundled_model_path(text)
+        return bundled_model_path(text, "int8" if precision == "int8" else "fp32")
     path = Path(text)
     if not path.exists():
         raise ModelError(f"{text}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing file")
@@ -158,38 +162,35 @@ class DisparityModel:
                          for frame in disparity])
 
 
-def _missing_bf16_instructions() -> str:
-    from .openvino_session import missing_bf16_instructions
-
-    return missing_bf16_instructions()
-
-
-# Each reduced precision -> why this CPU cannot run it ('' where it can); it imports the precision's engine, so
-# a missing extra is an error, while a CPU without the instructions runs the exact fp32 session with a note.
-MISSING_INSTRUCTIONS = {"bf16": _missing_bf16_instructions}
-
-
 def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto", threads: int | None = None,
                max_disparity: float | None = None, profile: bool = False,
                precision: str = "fp32", busy_wait: bool = True) -> DisparityModel:
     """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in ``precision``
-    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU, or fp32 with a note where the CPU lacks bf16);
-    ``busy_wait=False`` lets ONNX Runtime's idle threads sleep, for a pipeline (DisparitySession)."""
+    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU; int8: a dmn-quantize model in OpenVINO on the CPU; where
+    the CPU lacks the precision's instructions, the exact fp32 model with a note); ``busy_wait=False`` lets ONNX
+    Runtime's idle threads sleep, for a pipeline (DisparitySession)."""
     check_precision(precision, provider)
     _check_max_disparity(max_disparity)
     if precision != "fp32" and profile:
         raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")
-    path = resolve_model(name_or_path)
-    missing = MISSING_INSTRUCTIONS[precision]() if precision != "fp32" else ""
-    if precision != "fp32" and not missing:
-        from .openvino_session import OpenVinoSession
+    path = resolve_model(name_or_path, precision)
+    missing = ""
+    if precision != "fp32":
+        # Imports the precision's engine: a missing extra is an error, a CPU without the instructions is not.
+        from .openvino_session import OpenVinoSession, missing_instructions
 
-        return DisparityModel(OpenVinoSession(path, precision, threads, max_disparity), max_disparity)
-    session = DisparitySession(path, provider=provider, threads=threads, profile=profile, busy_wait=busy_wait)
+        missing = missing_instructions(precision)
+        if not missing:
+            return DisparityModel(OpenVinoSession(path, precision, threads, max_disparity), max_disparity)
+        if precision == "int8" and str(name_or_path) not in BUNDLED:
+            raise ProviderError(f"{missing}: an int8 file has no fp32 model beside it to run instead; run the fp32 "
+                                "model it was quantized from")
+    session = DisparitySession(resolve_model(name_or_path), provider=provider, threads=threads, profile=profile,
+                               busy_wait=busy_wait)
     model = DisparityModel(session, max_disparity)
     if missing:
-        # The same refusal as where the CPU has the instructions: the answer does not depend on the machine.
-        check_budget(precision, model.metadata, model.max_disparity)
-        note = f"--precision {precision}: {missing}; running fp32 (exact)"
+        if precision == "bf16":  # the same refusal as where the CPU has bf16: the answer does not depend on it
+            check_budget(precision, model.metadata, model.max_disparity)
+        note = f"{missing}; running fp32 (exact)"
         session.choice = SessionChoice(session.choice.provider, "; ".join(filter(None, (session.choice.note, note))))
     return model

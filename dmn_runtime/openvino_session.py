@@ -1,4 +1,4 @@
-"""OpenVINO sessions for reduced precision (bf16) on the CPU, behind DisparitySession's interface.
+"""OpenVINO sessions for reduced precision (bf16, int8) on the CPU, behind DisparitySession's interface.
 
 The only module of dmn_runtime that imports openvino, and only when a reduced precision is asked for
 (the openvino extra). OpenVINO reads the same .onnx file; each frame shape gets its own compiled,
@@ -14,21 +14,25 @@ from pathlib import Path
 import numpy as np
 
 from .contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata, Stage
-from .errors import InputError, ModelError
+from .errors import InputError, ModelError, ProviderError
 from .providers import check_budget, check_threads
 from .session import SessionChoice
 
-# OpenVINO's name for each reduced precision of dmn_runtime.providers.PRECISIONS
-_HINTS = {"bf16": "bf16"}
+# OpenVINO's inference precision for each reduced precision of dmn_runtime.providers.PRECISIONS. An int8
+# model's quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact.
+_HINTS = {"bf16": "bf16", "int8": "f32"}
 # /proc/cpuinfo flags that execute bf16 natively (AVX512-BF16 dot products, AMX tiles)
 _BF16_FLAGS = ("avx512_bf16", "amx_bf16")
+# /proc/cpuinfo flags with int8 dot products (VNNI on AVX512 or AVX2, AMX tiles)
+_INT8_FLAGS = ("avx512_vnni", "avx_vnni", "amx_int8")
 
 
-def _openvino():
+def _openvino(precision: str):
     try:
         import openvino
     except ImportError:
-        raise InputError("--precision bf16 needs OpenVINO: pip install 'densemapnet-runtime[openvino]'") from None
+        raise InputError(f"--precision {precision} needs OpenVINO: "
+                         "pip install 'densemapnet-runtime[openvino]'") from None
     return openvino
 
 
@@ -51,14 +55,27 @@ def has_native_bf16(flags: set[str] | None, capabilities: list[str]) -> bool:
     return "BF16" in capabilities
 
 
-def missing_bf16_instructions() -> str:
-    """Why this CPU cannot run bf16 natively, or '' where it can; InputError without the openvino extra."""
-    openvino = _openvino()
-    flags = cpu_flags()
-    capabilities = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES") if flags is None else []
-    if has_native_bf16(flags, capabilities):
-        return ""
-    return f"this CPU has no bf16 instructions ({' or '.join(_BF16_FLAGS)})"
+def has_native_int8(flags: set[str] | None, capabilities: list[str]) -> bool:
+    """Whether this CPU has int8 dot-product instructions: its flags where known, else OpenVINO's capabilities."""
+    if flags is not None:
+        return any(flag in flags for flag in _INT8_FLAGS)
+    return "INT8" in capabilities
+
+
+# Per precision: its capability check and the /proc/cpuinfo flags it looks for (for the message)
+_NATIVE = {"bf16": (has_native_bf16, _BF16_FLAGS, "bf16 instructions"),
+           "int8": (has_native_int8, _INT8_FLAGS, "int8 dot-product instructions")}
+
+
+def missing_instructions(precision: str, core=None) -> str:
+    """'' where this CPU has the instructions ``precision`` needs, else which it lacks (a message's start);
+    ``core``: an openvino.Core to ask where /proc/cpuinfo is missing."""
+    native, flags, what = _NATIVE[precision]
+    known = cpu_flags()
+    capabilities = [] if known is not None else (core or _openvino(precision).Core()).get_property(
+        "CPU", "OPTIMIZATION_CAPABILITIES")
+    return "" if native(known, capabilities) else (f"--precision {precision}: this CPU has no {what} "
+                                                   f"({' or '.join(flags)})")
 
 
 def _is_identity_pool(op) -> bool:
@@ -89,10 +106,13 @@ class OpenVinoSession:
         if not path.is_file():
             raise ModelError(f"{path}: no such model file")
         check_threads(threads)
-        openvino = _openvino()
+        openvino = _openvino(precision)
         self.path = path
         self.precision = precision
         self._core = openvino.Core()
+        missing = missing_instructions(precision, self._core)
+        if missing:
+            raise ProviderError(f"{missing}; use --precision fp32")
         try:
             self._model = self._core.read_model(str(path))
         except RuntimeError as error:
@@ -102,6 +122,11 @@ class OpenVinoSession:
         properties = ({key: value.astype(str) for key, value in info["framework"].items()}
                       if "framework" in info else {})
         self.metadata = ModelMetadata.from_properties(properties, str(path))
+        stored = self.metadata.precision or "fp32"
+        if precision == "int8" and stored != "int8":
+            raise ModelError(f"{path}: an {stored} model; --precision int8 needs one quantized by dmn-quantize")
+        if precision != "int8" and stored == "int8":
+            raise ModelError(f"{path}: an int8 model (quantized by dmn-quantize); pass --precision int8")
         self._stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
         self._check_signature()
         _bypass_identity_pools(self._model)
@@ -137,7 +162,7 @@ class OpenVinoSession:
 
     def _stage_model(self, model, stage: Stage):
         """The sub-model of ``model`` (reshaped) from ``stage.inputs`` to ``stage.outputs``."""
-        openvino = _openvino()
+        openvino = _openvino(self.precision)
         ports = {name: port for op in model.get_ordered_ops() if op.get_type_name() != "Result"
                  for port in op.outputs() for name in port.get_names()}
         parameters = []

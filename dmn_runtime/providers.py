@@ -1,7 +1,7 @@
 """Execution provider names, precisions and the thread limit, without importing onnxruntime (the CLIs' choices)."""
 from __future__ import annotations
 
-from .contract import ModelMetadata, Stage
+from .contract import WHOLE_GRAPH, ModelMetadata, Stage
 from .errors import InputError
 
 PROVIDERS = {
@@ -11,8 +11,11 @@ PROVIDERS = {
 }
 PROVIDER_CHOICES = ("auto", *PROVIDERS)
 MAX_THREADS = 256
-# fp32: ONNX Runtime, exact. bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra).
-PRECISIONS = ("fp32", "bf16")
+# fp32: ONNX Runtime, exact. bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra). int8: a
+# model quantized by dmn-quantize (its metadata says so), in OpenVINO on the CPU's int8 dot-product instructions.
+PRECISIONS = ("fp32", "bf16", "int8")
+
+
 def check_threads(threads: int | None) -> None:
     """None (onnxruntime's default) or a whole number from 1 to MAX_THREADS; raises InputError otherwise."""
     if threads is None:
@@ -30,12 +33,14 @@ def check_precision(precision: str, provider: str) -> None:
 
 
 def check_budget(precision: str, metadata: ModelMetadata, max_disparity: float) -> tuple[Stage, ...]:
-    """The stages the model of ``metadata`` runs ``precision`` in (its ``<precision>_stages``: where the accuracy
-    budget was measured to hold), its output scaled to ``max_disparity`` px; () for fp32. InputError where the
-    model carries none, or the scale is above the stored one that the budget was measured at."""
+    """The stages the model of ``metadata`` runs ``precision`` in (bf16: its ``bf16_stages``, where the accuracy
+    budget was measured to hold; int8: the whole graph), its output scaled to ``max_disparity`` px; () for fp32.
+    InputError where the model carries none, or the scale is above the stored one that the budget was measured at."""
     if precision == "fp32":
         return ()
-    stages = metadata.stages(precision)
+    # An int8 model (dmn-quantize's, which the session checks it is) runs whole: its budget was measured when it
+    # was quantized, and its fp32 nodes are in the graph itself.
+    stages = WHOLE_GRAPH if precision == "int8" else metadata.stages(precision)
     if stages is None:
         raise InputError(f"--precision {precision}: {metadata.name} was not measured within the accuracy budget "
                          f"(its metadata holds no {precision}_stages); use fp32")

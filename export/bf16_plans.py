@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import onnx
 
-from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, Stage
+from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, WHOLE_GRAPH, Stage
 
 from .errors import ExportError
 
-WHOLE_GRAPH = (Stage(True, INPUT_NAMES, (OUTPUT_NAME,)),)
 # fp32 up to the 1/8-resolution refine share (cat_10), the left skip features (relu_11) and the full-resolution
 # output share of the upsampled features (permute_5); the refine and output convolutions in bf16 (-> conv2d_25);
 # their sum, the sigmoid and the scale in fp32. The names are those of the fast graph (export/fast.py) as torch's

@@ -9,11 +9,11 @@ from click.testing import CliRunner
 
 from dmn_runtime import load_model
 from dmn_runtime.cli import main
-from dmn_runtime.contract import BUNDLED, ModelMetadata
+from dmn_runtime.contract import BUNDLED, BUNDLED_INT8, WHOLE_GRAPH, ModelMetadata
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.formats import read_pfm
-from dmn_runtime.model import MISSING_INSTRUCTIONS, bundled_model_path
-from dmn_runtime.openvino_session import has_native_bf16
+from dmn_runtime.model import bundled_model_path
+from dmn_runtime.openvino_session import has_native_bf16, has_native_int8
 from dmn_runtime.providers import check_budget, check_precision
 
 from .conftest import SAMPLES
@@ -51,8 +51,21 @@ def test_native_bf16_is_read_from_the_cpu_flags_where_known(flags, capabilities,
     assert has_native_bf16(flags, capabilities) is expected
 
 
+@pytest.mark.parametrize("flags, capabilities, expected", [
+    ({"avx512f", "avx512_vnni"}, [], True),
+    ({"avx2", "avx_vnni"}, [], True),
+    ({"avx512f", "amx_tile", "amx_int8"}, [], True),
+    ({"avx512f", "avx512_bf16"}, ["INT8", "FP32"], False),  # flags known: they decide
+    (None, ["INT8", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
+    (None, ["FP32"], False),
+])
+def test_native_int8_is_read_from_the_cpu_flags_where_known(flags, capabilities, expected):
+    assert has_native_int8(flags, capabilities) is expected
+
+
 @pytest.mark.parametrize("precision, provider, message", [
-    ("int4", "cpu", "'int4': unknown precision (choose from fp32, bf16)"),
+    ("int4", "cpu", "'int4': unknown precision (choose from fp32, bf16, int8)"),
+    ("int8", "tensorrt", "--precision int8 runs on the CPU (OpenVINO), not on provider tensorrt"),
     ("bf16", "cuda", "--precision bf16 runs on the CPU (OpenVINO), not on provider cuda"),
 ])
 def test_an_unknown_or_misplaced_precision_is_refused(precision, provider, message):
@@ -101,6 +114,10 @@ def test_a_precision_within_its_budget_passes_the_checks_and_gives_its_stages(bu
                                                                               reduced):
     check_precision(precision, provider)
     assert [stage.reduced for stage in check_budget(precision, bundled_metadata[name], max_disparity)] == reduced
+
+
+def test_int8_runs_the_whole_quantized_graph(bundled_metadata):
+    assert check_budget("int8", bundled_metadata["sintel"], 255.0) == WHOLE_GRAPH
 
 
 def test_bf16_without_openvino_names_the_extra(monkeypatch):
@@ -253,7 +270,11 @@ def test_bf16_on_a_cpu_without_the_instructions_keeps_the_budget_check(cpu_witho
 
 
 def test_a_reduced_precision_the_cpu_lacks_runs_fp32_whatever_its_check(monkeypatch):
-    monkeypatch.setitem(MISSING_INSTRUCTIONS, "bf16", lambda: "no such instructions here")
+    pytest.importorskip("openvino")
+    import dmn_runtime.openvino_session as openvino_session
+
+    monkeypatch.setattr(openvino_session, "missing_instructions",
+                        lambda precision: f"--precision {precision}: no such instructions here")
     model = load_model("sintel", provider="cpu", precision="bf16")
     assert (model.precision, model.session.choice.note) == ("fp32", "--precision bf16: no such instructions here; "
                                                                     "running fp32 (exact)")
@@ -266,3 +287,143 @@ def test_dmn_infer_says_it_runs_fp32_where_the_cpu_lacks_bf16(cpu_without_bf16, 
     assert result.exit_code == 0, result.output
     assert result.stderr.splitlines()[:2] == ["model sintel (MPI Sintel), max disparity 255 px, provider cpu",
                                               f"note: {FP32_NOTE}"]
+
+
+def _int8_runs() -> str:
+    """Why int8 cannot run here, or '' where it can."""
+    try:
+        import openvino
+    except ImportError:
+        return "the openvino extra is not installed"
+    from dmn_runtime.openvino_session import cpu_flags
+
+    capabilities = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    return "" if has_native_int8(cpu_flags(), capabilities) else "this CPU has no int8 dot-product instructions"
+
+
+needs_int8 = pytest.mark.skipif(bool(_int8_runs()), reason=_int8_runs() or "int8 runs")
+
+
+@pytest.fixture(scope="module")
+def int8_file(tmp_path_factory):
+    """sintel quantized by dmn-quantize on two small procedural scenes (the export extra's onnx)."""
+    pytest.importorskip("onnx")
+    from dmn_export.quantize import quantize_model, synthetic_calibration
+    from dmn_runtime.model import bundled_model_path
+
+    path = tmp_path_factory.mktemp("int8") / "sintel.int8.onnx"
+    quantize_model(bundled_model_path("sintel"), path, synthetic_calibration(3, 2, 64, 48, 16.0, seed=3))
+    return path
+
+
+def test_int8_of_a_bundled_name_without_an_int8_artifact_is_refused():
+    name = next(name for name in BUNDLED if name not in BUNDLED_INT8)
+    with pytest.raises(ModelError) as error:
+        load_model(name, precision="int8")
+    assert str(error.value) == (
+        f"{name}: no bundled int8 model (bundled int8: {', '.join(BUNDLED_INT8) or 'none'}; "
+        "the others leave the accuracy budget); quantize one with dmn-quantize and pass its path")
+
+
+def test_an_int8_file_is_refused_as_fp32(int8_file):
+    with pytest.raises(ModelError) as error:
+        load_model(int8_file)
+    assert str(error.value) == f"{int8_file}: an int8 model (quantized by dmn-quantize); pass --precision int8"
+
+
+@needs_int8
+def test_int8_needs_an_int8_file_and_an_int8_file_needs_int8(int8_file):
+    from dmn_runtime.model import bundled_model_path
+
+    fp32 = bundled_model_path("sintel")
+    with pytest.raises(ModelError) as error:
+        load_model(fp32, precision="int8")
+    assert str(error.value) == f"{fp32}: an fp32 model; --precision int8 needs one quantized by dmn-quantize"
+    if not _bf16_runs():
+        with pytest.raises(ModelError, match="an int8 model .quantized by dmn-quantize.; pass --precision int8"):
+            load_model(int8_file, precision="bf16")
+
+
+@needs_int8
+def test_an_int8_file_runs_in_openvino_close_to_fp32(int8_file, sample_pair):
+    left, right = (SMALL["half"](image) for image in sample_pair)
+    model = load_model(int8_file, precision="int8")
+    assert (model.precision, model.provider, model.metadata.precision) == ("int8", "cpu", "int8")
+    reduced, exact = model.predict(left, right), load_model("sintel", provider="cpu").predict(left, right)
+    assert reduced.shape == exact.shape == (180, 320) and reduced.dtype == np.float32
+    assert 0 < np.abs(reduced - exact).mean() < 1  # int8 really ran, and the graph is the model's
+
+
+def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypatch, int8_file):
+    pytest.importorskip("openvino")
+    import dmn_runtime.openvino_session as openvino_session
+    from dmn_runtime.errors import ProviderError
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+    with pytest.raises(ProviderError) as error:
+        load_model(int8_file, precision="int8")
+    assert str(error.value) == ("--precision int8: this CPU has no int8 dot-product instructions (avx512_vnni or "
+                                "avx_vnni or amx_int8): an int8 file has no fp32 model beside it to run instead; "
+                                "run the fp32 model it was quantized from")
+
+
+@needs_int8
+def test_dmn_infer_runs_int8_and_says_so(tmp_path, int8_file):
+    result = CliRunner().invoke(main, [str(SAMPLES / "left.png"), str(SAMPLES / "right.png"), "-o",
+                                       str(tmp_path / "d.pfm"), "--model", str(int8_file), "--scale", "0.25",
+                                       "--precision", "int8"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[0] == ("model sintel (MPI Sintel), max disparity 255 px, provider cpu, "
+                                             "precision int8 (OpenVINO)")
+    assert read_pfm(tmp_path / "d.pfm").shape == (360, 640)
+
+
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_a_bundled_int8_artifact_names_its_fp32_source_and_calibration(name):
+    import hashlib
+    import json
+
+    from dmn_runtime.contract import ModelMetadata
+    from dmn_runtime.model import bundled_model_path
+
+    onnx = pytest.importorskip("onnx")
+    properties = {entry.key: entry.value for entry in onnx.load(str(bundled_model_path(name, "int8"))).metadata_props}
+    meta = ModelMetadata.from_properties(properties, name)
+    calibration = json.loads(meta.calibration)
+    assert (meta.precision, meta.name, calibration["source"], calibration["seed"]) == (
+        "int8", name, "synthetic (dmn_export.synthetic_stereo)", 0)
+    assert calibration["fp32_sha256"] == hashlib.sha256(bundled_model_path(name).read_bytes()).hexdigest()
+
+
+@needs_int8
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+@pytest.mark.parametrize("size", SMALL)
+def test_bundled_int8_stays_within_the_accuracy_budget_of_fp32(sample_pair, name, size):
+    left, right = (SMALL[size](image) for image in sample_pair)
+    exact = load_model(name, provider="cpu").predict(left, right)
+    reduced = load_model(name, precision="int8").predict(left, right)
+    assert reduced.shape == exact.shape == left.shape[:2] and reduced.dtype == np.float32
+    error = np.abs(reduced - exact)
+    assert error.mean() <= BUDGET_MEAN_PX
+    assert (error > 1).mean() <= BUDGET_OFF_BY_1PX
+    assert error.max() > 0  # int8 really ran: it is not bit-exact
+
+
+@needs_int8
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_bundled_int8_stays_within_the_accuracy_budget_on_cones_at_half_size(cones_pair, name):
+    left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
+    error = np.abs(load_model(name, precision="int8").predict(left, right)
+                   - load_model(name, provider="cpu").predict(left, right))
+    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+
+
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_says_so(monkeypatch, name):
+    import dmn_runtime.openvino_session as openvino_session
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+    model = load_model(name, precision="int8")
+    assert (model.precision, model.provider, model.metadata.precision) == ("fp32", "cpu", None)
+    assert model.session.choice.note == ("--precision int8: this CPU has no int8 dot-product instructions "
+                                         "(avx512_vnni or avx_vnni or amx_int8); running fp32 (exact)")
