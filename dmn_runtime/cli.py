@@ -137,7 +137,7 @@ def _infer(options: InferOptions, resources: contextlib.ExitStack) -> int:
     if not ray_engine and (options.ray_address, options.actors, options.batch) != (None, None, None):
         raise InputError("--ray-address, --actors and --batch go with --engine ray")
     if ray_engine and options.precision != "fp32":
-        raise InputError("--engine ray runs fp32; --precision bf16 goes with --engine local")
+        raise InputError(f"--engine ray runs fp32; --precision {options.precision} goes with --engine local")
     if live:
         if left is not None or options.list_file is not None:
             raise InputError("give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them")

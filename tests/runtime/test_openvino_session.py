@@ -226,11 +226,12 @@ def test_dmn_infer_runs_bf16_and_says_so(tmp_path, model, header):
     assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
 
 
-def test_dmn_infer_refuses_bf16_on_the_ray_engine(tmp_path):
+@pytest.mark.parametrize("precision", ["bf16", "int8"])
+def test_dmn_infer_refuses_a_reduced_precision_on_the_ray_engine(tmp_path, precision):
     result = CliRunner().invoke(main, [str(SAMPLES), str(SAMPLES), "-o", str(tmp_path), "--engine", "ray",
-                                       "--precision", "bf16"])
+                                       "--precision", precision])
     assert result.exit_code == 1
-    assert result.stderr.strip() == "error: --engine ray runs fp32; --precision bf16 goes with --engine local"
+    assert result.stderr.strip() == f"error: --engine ray runs fp32; --precision {precision} goes with --engine local"
 
 
 def test_only_the_identity_max_pool_is_bypassed():
