@@ -25,19 +25,19 @@ SMALL = {"half": lambda image: cv2.resize(image, (320, 180), interpolation=cv2.I
          "crop": lambda image: image[100:228, 200:456]}
 
 
-def _bf16_runs() -> str:
-    """Why bf16 cannot run here, or '' where it can."""
+def _cannot_run(precision: str) -> str:
+    """Why ``precision`` cannot run here, or '' where it can."""
     try:
-        import openvino
+        import openvino  # noqa: F401
     except ImportError:
         return "the openvino extra is not installed"
-    from dmn_runtime.openvino_session import cpu_flags
+    from dmn_runtime.openvino_session import missing_instructions
 
-    capabilities = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
-    return "" if has_native_bf16(cpu_flags(), capabilities) else "this CPU has no bf16 instructions"
+    return missing_instructions(precision)
 
 
-needs_bf16 = pytest.mark.skipif(bool(_bf16_runs()), reason=_bf16_runs() or "bf16 runs")
+needs_bf16 = pytest.mark.skipif(bool(_cannot_run("bf16")), reason=_cannot_run("bf16") or "bf16 runs")
+needs_int8 = pytest.mark.skipif(bool(_cannot_run("int8")), reason=_cannot_run("int8") or "int8 runs")
 
 
 @pytest.mark.parametrize("flags, capabilities, expected", [
@@ -290,21 +290,6 @@ def test_dmn_infer_says_it_runs_fp32_where_the_cpu_lacks_bf16(cpu_without_bf16, 
                                               f"note: {FP32_NOTE}"]
 
 
-def _int8_runs() -> str:
-    """Why int8 cannot run here, or '' where it can."""
-    try:
-        import openvino
-    except ImportError:
-        return "the openvino extra is not installed"
-    from dmn_runtime.openvino_session import cpu_flags
-
-    capabilities = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
-    return "" if has_native_int8(cpu_flags(), capabilities) else "this CPU has no int8 dot-product instructions"
-
-
-needs_int8 = pytest.mark.skipif(bool(_int8_runs()), reason=_int8_runs() or "int8 runs")
-
-
 @pytest.fixture(scope="module")
 def int8_file(tmp_path_factory):
     """sintel quantized by dmn-quantize on two small procedural scenes (the export extra's onnx)."""
@@ -340,7 +325,7 @@ def test_int8_needs_an_int8_file_and_an_int8_file_needs_int8(int8_file):
     with pytest.raises(ModelError) as error:
         load_model(fp32, precision="int8")
     assert str(error.value) == f"{fp32}: an fp32 model; --precision int8 needs one quantized by dmn-quantize"
-    if not _bf16_runs():
+    if not _cannot_run("bf16"):
         with pytest.raises(ModelError, match="an int8 model .quantized by dmn-quantize.; pass --precision int8"):
             load_model(int8_file, precision="bf16")
 
