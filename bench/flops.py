@@ -22,8 +22,9 @@ def _node_macs(op: str, inputs: list[tuple[int, ...]], output: tuple[int, ...]) 
     return int(np.prod(data)) * int(np.prod(weight[1:]))  # ConvTranspose: weight [I, O/group, kh, kw]
 
 
-def graph_macs(model_path: Path, batch: int, channels: int, height: int, width: int) -> int:
-    """Model file and input size -> multiply-accumulates per run of the whole batch."""
+def node_macs(model_path: Path, batch: int, channels: int, height: int, width: int) -> dict[str, tuple[str, int]]:
+    """Model file and input size -> {node name: (op type, multiply-accumulates per run of the whole batch)} of
+    every counted node (COUNTED)."""
     import onnxruntime
 
     with tempfile.TemporaryDirectory(prefix="dmn-flops-") as scratch:
@@ -37,11 +38,18 @@ def graph_macs(model_path: Path, batch: int, channels: int, height: int, width: 
         session.run(None, {"left": frame, "right": frame})
         with open(session.end_profiling()) as handle:
             events = json.load(handle)
-    total = 0
+    macs = {}
     for event in events:
         args = event.get("args", {})
         if event.get("cat") != "Node" or args.get("op_name") not in COUNTED or "output_type_shape" not in args:
             continue
         inputs = [tuple(next(iter(entry.values()))) for entry in args["input_type_shape"]]
-        total += _node_macs(args["op_name"], inputs, tuple(next(iter(args["output_type_shape"][0].values()))))
-    return total
+        output = tuple(next(iter(args["output_type_shape"][0].values())))
+        macs[event["name"].removesuffix("_kernel_time")] = (args["op_name"],
+                                                            _node_macs(args["op_name"], inputs, output))
+    return macs
+
+
+def graph_macs(model_path: Path, batch: int, channels: int, height: int, width: int) -> int:
+    """Model file and input size -> multiply-accumulates per run of the whole batch."""
+    return sum(count for _, count in node_macs(model_path, batch, channels, height, width).values())

@@ -239,27 +239,10 @@ def quantize_model(source: Path, output: Path, calibration: CalibrationSet, meth
 
 def conv_macs(source: Path, channels: int, width: int = 64, height: int = 64) -> dict[str, int]:
     """Multiply-accumulates of each Conv node at width x height, from one profiled ONNX Runtime run."""
-    import onnxruntime
+    from dmn_bench.flops import node_macs
 
-    with tempfile.TemporaryDirectory(prefix="dmn-quantize-") as scratch:
-        options = onnxruntime.SessionOptions()
-        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
-        options.enable_profiling = True
-        options.profile_file_prefix = str(Path(scratch) / "macs")
-        options.log_severity_level = 3
-        session = onnxruntime.InferenceSession(str(source), options, providers=["CPUExecutionProvider"])
-        frame = np.zeros((1, channels, height, width), np.float32)
-        session.run(None, {"left": frame, "right": frame})
-        with open(session.end_profiling()) as handle:
-            events = json.load(handle)
-    macs = {}
-    for event in events:
-        args = event.get("args", {})
-        if event.get("cat") == "Node" and args.get("op_name") == "Conv" and "output_type_shape" in args:
-            weight = next(iter(args["input_type_shape"][1].values()))
-            output = next(iter(args["output_type_shape"][0].values()))
-            macs[event["name"].removesuffix("_kernel_time")] = int(np.prod(output)) * int(np.prod(weight[1:]))
-    return macs
+    return {name: count for name, (op, count) in node_macs(source, 1, channels, height, width).items()
+            if op == "Conv"}
 
 
 def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: CalibrationSet, method: str = "minmax",
