@@ -75,6 +75,11 @@ def _check_scale(scale: float) -> None:
         raise InputError(f"scale must be a finite number > 0, got {scale!r}")
 
 
+def _batch(frames: list[np.ndarray]) -> np.ndarray:
+    """N float32 [C, h, w] -> [N, C, h, w]; one frame becomes a view (no copy on the per-frame path)."""
+    return frames[0][None] if len(frames) == 1 else np.stack(frames)
+
+
 @dataclass(frozen=True)
 class PreparedBatch:
     """Network input of N checked pairs: float32 [N, C, h, w] in [0, 1] each, and the images' (H, W)."""
@@ -147,7 +152,7 @@ class DisparityModel:
         if self.provider == "cpu":
             check_memory(len(lefts), net_width, net_height, scale, available_memory())
         pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
-        return PreparedBatch(np.stack([pair[0] for pair in pairs]), np.stack([pair[1] for pair in pairs]),
+        return PreparedBatch(_batch([pair[0] for pair in pairs]), _batch([pair[1] for pair in pairs]),
                              (height, width))
 
     def run_prepared(self, batch: PreparedBatch) -> np.ndarray:

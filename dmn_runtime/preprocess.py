@@ -31,7 +31,9 @@ def normalise(image: np.ndarray) -> np.ndarray:
         scale = 1.0 / 65535.0
     else:
         raise InputError(f"{image.dtype} images are not supported (uint8 or uint16)")
-    chw = image.transpose(2, 0, 1).astype(np.float32)  # one copy, then scaled in place
+    # One copy into C-contiguous C x H x W (astype's default keeps the H x W x C memory order, which the session
+    # would copy again), then scaled in place.
+    chw = image.transpose(2, 0, 1).astype(np.float32, order="C")
     chw *= np.float32(scale)
     return chw
 
