@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata, Stage
-from .errors import InputError, ModelError, ProviderError
+from .errors import InputError, ModelError
 from .providers import check_budget, check_threads
 from .session import SessionChoice
 
@@ -67,13 +67,13 @@ _NATIVE = {"bf16": (has_native_bf16, _BF16_FLAGS, "bf16 instructions"),
            "int8": (has_native_int8, _INT8_FLAGS, "int8 dot-product instructions")}
 
 
-def missing_instructions(precision: str, core=None) -> str:
+def missing_instructions(precision: str) -> str:
     """'' where this CPU has the instructions ``precision`` needs, else which it lacks (a message's start);
-    ``core``: an openvino.Core to ask where /proc/cpuinfo is missing."""
+    InputError without the openvino extra, which runs the precision."""
+    openvino = _openvino(precision)
     native, flags, what = _NATIVE[precision]
     known = cpu_flags()
-    capabilities = [] if known is not None else (core or _openvino(precision).Core()).get_property(
-        "CPU", "OPTIMIZATION_CAPABILITIES")
+    capabilities = [] if known is not None else openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
     return "" if native(known, capabilities) else (f"--precision {precision}: this CPU has no {what} "
                                                    f"({' or '.join(flags)})")
 
@@ -109,10 +109,7 @@ class OpenVinoSession:
         openvino = _openvino(precision)
         self.path = path
         self.precision = precision
-        self._core = openvino.Core()
-        missing = missing_instructions(precision, self._core)
-        if missing:
-            raise ProviderError(f"{missing}; use --precision fp32")
+        self._core = openvino.Core()  # load_model runs it only where the CPU has the instructions
         try:
             self._model = self._core.read_model(str(path))
         except RuntimeError as error:
