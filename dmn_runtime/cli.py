@@ -129,7 +129,7 @@ def _infer(options: InferOptions, resources: contextlib.ExitStack) -> int:
     from .imageio import VideoSink, video_fps
     from .model import load_model
     from .pipeline import Outputs, check_file_outputs, check_folder_outputs
-    from .sources import check_unique_names, image_pairs, is_many, is_video, list_pairs, single_pair, video_pairs
+    from .sources import check_unique_names, file_pair, image_pairs, is_many, is_video, list_pairs, video_pairs
 
     left, right = options.left, options.right
     live = bool(options.cameras or options.captures)
@@ -193,7 +193,7 @@ def _infer(options: InferOptions, resources: contextlib.ExitStack) -> int:
             unmatched = [f"{name}: no partner on the other side" for name in unmatched]
     else:
         check_file_outputs(outputs)
-        pair = single_pair(Path(left), Path(right))
+        pair = file_pair(left, right)
 
     # The ray engine's actors load their own models; this one checks the model before Ray starts.
     # Many pairs run as a pipeline: ONNX Runtime's idle threads sleep, leaving the CPU to reading and writing.

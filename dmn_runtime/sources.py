@@ -155,10 +155,6 @@ def check_unique_names(pairs: list[StereoPair]) -> None:
         seen[pair.name] = pair
 
 
-def single_pair(left: Path, right: Path) -> StereoPair:
-    return file_pair(Path(left), Path(right))
-
-
 def is_many(left: str, right: str) -> bool:
     """Whether the two arguments name many pairs (folders or patterns) rather than two image files."""
     return _is_pattern(left) or _is_pattern(right) or Path(left).is_dir() or Path(right).is_dir()
