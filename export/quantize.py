@@ -118,13 +118,14 @@ def pairs_calibration(pairs: list[StereoPair], origin: str, channels: int, width
 def read_fp32_model(path: Path) -> tuple[onnx.ModelProto, ModelMetadata]:
     """An fp32 DenseMapNet .onnx -> (its proto, its metadata); an int8 file or a non-model is refused."""
     import onnx
+    from google.protobuf.message import DecodeError
 
     path = Path(path)
     if not path.is_file():
         raise QuantizationError(f"{path}: no such model file")
     try:
         proto = onnx.load(str(path))
-    except (onnx.onnx_cpp2py_export.checker.ValidationError, ValueError, OSError) as error:
+    except (onnx.onnx_cpp2py_export.checker.ValidationError, DecodeError, ValueError, OSError) as error:
         raise QuantizationError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:120]})") from None
     metadata = ModelMetadata.from_properties({entry.key: entry.value for entry in proto.metadata_props}, str(path))
     if metadata.precision is not None:

@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from dmn_export.cli import quantize_command
 from dmn_export.quantize import (DEFAULT_FP32_NODES, QuantizationError, conv_macs, conv_nodes, node_sensitivity,
-                                 quantize_model, select_int8_nodes, synthetic_calibration)
+                                 quantize_model, read_fp32_model, select_int8_nodes, synthetic_calibration)
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import InputError
 from dmn_runtime.imageio import write_image
@@ -201,3 +201,10 @@ def test_dmn_quantize_refuses_bad_input_in_one_line(tmp_path, arguments, message
     assert result.exit_code == 1
     assert result.stderr.startswith(message.format(**fill)) and result.stderr.count("\n") == 1
     assert not (tmp_path / "q.onnx").exists()
+
+
+def test_a_file_that_is_not_onnx_is_one_line(tmp_path):
+    (tmp_path / "broken.onnx").write_text("junk")
+    with pytest.raises(QuantizationError) as error:
+        read_fp32_model(tmp_path / "broken.onnx")
+    assert str(error.value).startswith(f"{tmp_path / 'broken.onnx'}: not an ONNX model (")
