@@ -147,7 +147,7 @@ def stream_report(cameras, captures, sbs, realtime, timeout, model_name, provide
             model.predict(frame, frame)
         with signals_stop(source.stop):
             times = time_stream(model.predict, source.pairs(iters, None if iters else seconds))
-    label = "dmn" if precision == "fp32" else f"dmn-{precision}"
+    label, notes = _variant(model)
     # e2e_hz: disparities out of the live path per second, from the gaps between them
     row = make_row(resolution, 1, model.provider, threads or os.cpu_count(), label, model.metadata.name,
                    times.predict_seconds, np.diff(times.done_at) if len(times.done_at) > 1 else None,
@@ -159,7 +159,7 @@ def stream_report(cameras, captures, sbs, realtime, timeout, model_name, provide
             f"disparity p50 {stream['latency_p50_ms']:.1f}, p90 {stream['latency_p90_ms']:.1f}, p99 "
             f"{stream['latency_p99_ms']:.1f}, max {stream['latency_max_ms']:.1f} ms; {source.end_line()}")
     return {"machine": machine_info(runtime_version(), available_providers(), measure_peak),
-            "results": [row.as_dict()], "notes": [note]}
+            "results": [row.as_dict()], "notes": [*notes, note]}
 
 
 def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, measure_peak,
@@ -181,10 +181,8 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
         for resolution, model_name in runs:
             width, height = (int(part) for part in resolution.split("x"))
             model = load_model(model_name, provider=provider, threads=threads, precision=precision)
-            # The precision that runs: fp32 where the CPU lacks the instructions of the one asked for (the note).
-            label = "dmn" if model.precision == "fp32" else f"dmn-{model.precision}"
-            if model.session.choice.note:
-                notes.append(f"note: {model.session.choice.note}")
+            label, model_notes = _variant(model)
+            notes += model_notes
             name, channels = model.metadata.name, model.metadata.in_channels
             macs = {"dmn": graph_macs(resolve_model(model_name), 1, channels, height, width)}
             baselines = {}
@@ -291,6 +289,13 @@ def _calls(model, baselines, compare, batch, channels, height, width, threads):
         matcher = sgbm_matcher(channels, sgbm_range(SGBM_DISPARITIES, width))
         calls["sgbm"], providers["sgbm"] = (lambda: sgbm_disparity(matcher, lefts[0], rights[0])), "opencv"
     return calls, providers
+
+
+def _variant(model) -> tuple[str, list[str]]:
+    """The dmn rows' variant, by the precision that runs (fp32 where the CPU lacks the instructions of the one
+    asked for), and the session's note that says so."""
+    label = "dmn" if model.precision == "fp32" else f"dmn-{model.precision}"
+    return label, [f"note: {model.session.choice.note}"] if model.session.choice.note else []
 
 
 def cv2_threads() -> int:
