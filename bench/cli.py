@@ -152,7 +152,7 @@ def stream_report(cameras, captures, sbs, realtime, timeout, model_name, provide
     row = make_row(resolution, 1, model.provider, threads or os.cpu_count(), label, model.metadata.name,
                    times.predict_seconds, np.diff(times.done_at) if len(times.done_at) > 1 else None,
                    graph_macs(resolve_model(name), 1, model.metadata.in_channels, height, width))
-    stream = stream_fields(times, source.captured, source.dropped, realtime, source.skews)
+    stream = stream_fields(times, source.captured, source.dropped, realtime, source.max_skew)
     row.extra["stream"] = {"source": source.label, "sbs": sbs, **stream, "end": source.end}
     note = (f"stream{' (realtime)' if realtime else ''}: {stream['pairs']} pairs in {stream['seconds']:.1f} s "
             f"({stream['pairs_per_second']:.2f} pairs/s), {source.dropped} frames dropped; latency capture to "

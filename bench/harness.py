@@ -124,7 +124,7 @@ def time_stream(predict: Callable[[np.ndarray, np.ndarray], np.ndarray], pairs: 
     return StreamTimes(np.asarray(predict_seconds), np.asarray(latencies), np.asarray(done_at), done_at[-1] - start)
 
 
-def stream_fields(times: StreamTimes, captured: int, dropped: int, realtime: bool, skews: list[float]) -> dict:
+def stream_fields(times: StreamTimes, captured: int, dropped: int, realtime: bool, max_skew: float | None) -> dict:
     """A live run's figures for a row's ``extra``: pairs/s over the run, latency capture to disparity (ms),
     frames captured and dropped, the largest left-right capture skew (ms; None for one side-by-side stream)."""
     from dmn_runtime.batch import latency_ms
@@ -132,7 +132,7 @@ def stream_fields(times: StreamTimes, captured: int, dropped: int, realtime: boo
     latency = {f"latency_{key}_ms": value for key, value in latency_ms(times.latencies).items()}
     return {"realtime": realtime, "pairs": len(times.latencies), "seconds": times.seconds,
             "pairs_per_second": len(times.latencies) / times.seconds, "frames_captured": captured,
-            "frames_dropped": dropped, **latency, "skew_max_ms": max(skews) * 1000 if skews else None}
+            "frames_dropped": dropped, **latency, "skew_max_ms": None if max_skew is None else max_skew * 1000}
 
 
 def cpu_model() -> str:

@@ -231,7 +231,7 @@ class LiveStereo:
         self.size = size  # (width, height) of each side
         self.fps = fps  # frames per second the streams report (30 where they do not)
         self.label = ", ".join(grabber.label for grabber in grabbers)
-        self.skews: list[float] = []  # s between the left and right captures of each pair (two streams)
+        self.max_skew: float | None = None  # largest s between a pair's left and right captures (two streams)
         self.end = "not started"  # why the pairs stopped
         self._stopping = False
         self._ended = False  # the pairs stopped of themselves: a later stop keeps their reason
@@ -304,7 +304,8 @@ class LiveStereo:
             sides = frames[0].image, frames[1].image
             if sides[0].shape[:2] != sides[1].shape[:2]:
                 raise InputError(f"{label}: left is {_size(sides[0])} but right is {_size(sides[1])}")
-            self.skews.append(abs(frames[0].captured_at - frames[1].captured_at))
+            skew = abs(frames[0].captured_at - frames[1].captured_at)
+            self.max_skew = skew if self.max_skew is None else max(self.max_skew, skew)
         return StereoPair(f"frame_{first.index:06d}", label, lambda: sides,
                           captured_at=min(frame.captured_at for frame in frames))
 
@@ -312,7 +313,7 @@ class LiveStereo:
         """'<streams>: N frames captured[, M read ahead and not run], <why it ended>' (and the largest left-right
         capture skew)."""
         unread = f", {self.unread} read ahead and not run" if self.unread else ""
-        skew = f", left-right capture skew max {max(self.skews) * 1000:.1f} ms" if self.skews else ""
+        skew = "" if self.max_skew is None else f", left-right capture skew max {self.max_skew * 1000:.1f} ms"
         return f"{self.label}: {self.captured} frames captured{unread}, {self.end}{skew}"
 
     def __enter__(self) -> LiveStereo:
