@@ -9,6 +9,7 @@ and run in order within one call.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +22,20 @@ from .session import SessionChoice
 # OpenVINO's inference precision for each reduced precision of dmn_runtime.providers.PRECISIONS. An int8
 # model's quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact.
 _HINTS = {"bf16": "bf16", "int8": "f32"}
-# /proc/cpuinfo flags that execute bf16 natively (AVX512-BF16 dot products, AMX tiles)
-_BF16_FLAGS = ("avx512_bf16", "amx_bf16")
-# /proc/cpuinfo flags with int8 dot products (VNNI on AVX512 or AVX2, AMX tiles)
-_INT8_FLAGS = ("avx512_vnni", "avx_vnni", "amx_int8")
+
+
+@dataclass(frozen=True)
+class Instructions:
+    """What a reduced precision needs of the CPU: any of these /proc/cpuinfo flags, or, where there is no
+    /proc/cpuinfo, this entry of OpenVINO's OPTIMIZATION_CAPABILITIES."""
+    flags: tuple[str, ...]
+    capability: str
+    what: str  # for the message
+
+
+NEEDS = {"bf16": Instructions(("avx512_bf16", "amx_bf16"), "BF16", "bf16 instructions"),  # AVX512-BF16, AMX tiles
+         "int8": Instructions(("avx512_vnni", "avx_vnni", "amx_int8"), "INT8",  # VNNI on AVX512 or AVX2, AMX
+                              "int8 dot-product instructions")}
 
 
 def _openvino(precision: str):
@@ -48,34 +59,24 @@ def cpu_flags() -> set[str] | None:
     return set()
 
 
-def has_native_bf16(flags: set[str] | None, capabilities: list[str]) -> bool:
-    """Whether this CPU runs bf16 natively: its flags where known, else OpenVINO's reported capabilities."""
+def has_native(precision: str, flags: set[str] | None, capabilities: list[str]) -> bool:
+    """Whether this CPU runs ``precision`` natively: its flags where known, else OpenVINO's capabilities."""
+    needs = NEEDS[precision]
     if flags is not None:
-        return any(flag in flags for flag in _BF16_FLAGS)
-    return "BF16" in capabilities
-
-
-def has_native_int8(flags: set[str] | None, capabilities: list[str]) -> bool:
-    """Whether this CPU has int8 dot-product instructions: its flags where known, else OpenVINO's capabilities."""
-    if flags is not None:
-        return any(flag in flags for flag in _INT8_FLAGS)
-    return "INT8" in capabilities
-
-
-# Per precision: its capability check and the /proc/cpuinfo flags it looks for (for the message)
-_NATIVE = {"bf16": (has_native_bf16, _BF16_FLAGS, "bf16 instructions"),
-           "int8": (has_native_int8, _INT8_FLAGS, "int8 dot-product instructions")}
+        return any(flag in flags for flag in needs.flags)
+    return needs.capability in capabilities
 
 
 def missing_instructions(precision: str) -> str:
     """'' where this CPU has the instructions ``precision`` needs, else which it lacks (a message's start);
     InputError without the openvino extra, which runs the precision."""
     openvino = _openvino(precision)
-    native, flags, what = _NATIVE[precision]
     known = cpu_flags()
     capabilities = [] if known is not None else openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
-    return "" if native(known, capabilities) else (f"--precision {precision}: this CPU has no {what} "
-                                                   f"({' or '.join(flags)})")
+    if has_native(precision, known, capabilities):
+        return ""
+    needs = NEEDS[precision]
+    return f"--precision {precision}: this CPU has no {needs.what} ({' or '.join(needs.flags)})"
 
 
 def _is_identity_pool(op) -> bool:

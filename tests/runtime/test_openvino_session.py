@@ -13,7 +13,7 @@ from dmn_runtime.contract import BUNDLED, BUNDLED_INT8, WHOLE_GRAPH, ModelMetada
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.formats import read_pfm
 from dmn_runtime.model import bundled_model_path
-from dmn_runtime.openvino_session import has_native_bf16, has_native_int8
+from dmn_runtime.openvino_session import has_native
 from dmn_runtime.providers import check_budget, check_precision
 
 from .conftest import SAMPLES
@@ -40,27 +40,21 @@ needs_bf16 = pytest.mark.skipif(bool(_cannot_run("bf16")), reason=_cannot_run("b
 needs_int8 = pytest.mark.skipif(bool(_cannot_run("int8")), reason=_cannot_run("int8") or "int8 runs")
 
 
-@pytest.mark.parametrize("flags, capabilities, expected", [
-    ({"avx512f", "avx512_bf16"}, [], True),
-    ({"avx512f", "amx_bf16", "amx_tile"}, [], True),
-    ({"avx512f", "avx512_vnni"}, ["BF16", "FP32"], False),  # flags known: they decide
-    (None, ["BF16", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
-    (None, ["FP32"], False),
+@pytest.mark.parametrize("precision, flags, capabilities, expected", [
+    ("bf16", {"avx512f", "avx512_bf16"}, [], True),
+    ("bf16", {"avx512f", "amx_bf16", "amx_tile"}, [], True),
+    ("bf16", {"avx512f", "avx512_vnni"}, ["BF16", "FP32"], False),  # flags known: they decide
+    ("bf16", None, ["BF16", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
+    ("bf16", None, ["FP32"], False),
+    ("int8", {"avx512f", "avx512_vnni"}, [], True),
+    ("int8", {"avx2", "avx_vnni"}, [], True),
+    ("int8", {"avx512f", "amx_tile", "amx_int8"}, [], True),
+    ("int8", {"avx512f", "avx512_bf16"}, ["INT8", "FP32"], False),  # flags known: they decide
+    ("int8", None, ["INT8", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
+    ("int8", None, ["FP32"], False),
 ])
-def test_native_bf16_is_read_from_the_cpu_flags_where_known(flags, capabilities, expected):
-    assert has_native_bf16(flags, capabilities) is expected
-
-
-@pytest.mark.parametrize("flags, capabilities, expected", [
-    ({"avx512f", "avx512_vnni"}, [], True),
-    ({"avx2", "avx_vnni"}, [], True),
-    ({"avx512f", "amx_tile", "amx_int8"}, [], True),
-    ({"avx512f", "avx512_bf16"}, ["INT8", "FP32"], False),  # flags known: they decide
-    (None, ["INT8", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
-    (None, ["FP32"], False),
-])
-def test_native_int8_is_read_from_the_cpu_flags_where_known(flags, capabilities, expected):
-    assert has_native_int8(flags, capabilities) is expected
+def test_native_instructions_are_read_from_the_cpu_flags_where_known(precision, flags, capabilities, expected):
+    assert has_native(precision, flags, capabilities) is expected
 
 
 @pytest.mark.parametrize("precision, provider, message", [
