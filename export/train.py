@@ -11,10 +11,11 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
+import math
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, TextIO
 
@@ -195,7 +196,6 @@ class TrainResult:
     steps: int
     seconds: float
     samples_per_s: float
-    last_validation: dict[str, float] = field(default_factory=dict)
 
 
 class _StopRequests:
@@ -244,7 +244,7 @@ def load_state(path: Path, config: TrainConfig) -> dict[str, Any]:
         raise TrainingError(f"{path}: not a readable training state") from None
     if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or state.get("version") != STATE_VERSION:
         raise TrainingError(f"{path}: not a dmn-train state (version {STATE_VERSION})")
-    saved = {key: tuple(value) if isinstance(value, list) else value for key, value in state["config"].items()}
+    saved = state["config"]  # torch.load keeps the tuples torch.save was given
     differs = [key for key, value in asdict(config).items()
                if key not in RESUMABLE_CHANGES and saved.get(key) != value]
     if differs:
@@ -283,7 +283,6 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Pa
     model.train()
     window: dict[str, list[float]] = {}
     window_start, window_samples = time.perf_counter(), 0
-    last_validation: dict[str, float] = {}
     run_start = time.perf_counter() - elapsed
 
     def write_log() -> None:
@@ -302,9 +301,10 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Pa
             for group in optimizer.param_groups:
                 group["lr"] = lr_at(config, step)
             loss, parts = batch_loss(model, batch, config)
-            if not torch.isfinite(loss):
+            loss_value = float(loss.detach())  # one device sync a step, for the check and the log
+            if not math.isfinite(loss_value):
                 checkpoint(step)
-                raise TrainingError(f"step {step}: the loss is {float(loss)} (state before it saved in {state_path}); "
+                raise TrainingError(f"step {step}: the loss is {loss_value} (state before it saved in {state_path}); "
                                     "lower --lr or check the data")
             optimizer.zero_grad(set_to_none=True)
             if scaler is not None:
@@ -315,7 +315,7 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Pa
                 loss.backward()
                 optimizer.step()
             step += 1
-            window.setdefault("loss", []).append(float(loss.detach()))
+            window.setdefault("loss", []).append(loss_value)
             for name, value in parts.items():
                 window.setdefault(name, []).append(value)
             window_samples += config.batch_size
@@ -334,7 +334,6 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Pa
                 model.eval()
                 for validation in validations:
                     metrics = validation.score(model)
-                    last_validation = {"name": validation.name, **metrics}
                     rows.append({"step": step, "elapsed_s": f"{time.perf_counter() - run_start:.1f}",
                                  "val_name": validation.name, "val_epe": f"{metrics['epe']:.4f}",
                                  "val_d1": f"{metrics['d1']:.3f}", "val_bad2": f"{metrics['bad2']:.3f}"})
@@ -346,13 +345,14 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Pa
             if step % config.checkpoint_every == 0 or step == config.steps:
                 checkpoint(step)
             if stop.requested and step < config.steps:
-                checkpoint(step)
+                if step % config.checkpoint_every:  # else saved just above
+                    checkpoint(step)
                 raise TrainingInterrupted(step, state_path)
     seconds = time.perf_counter() - run_start
     model.eval()
     model.to("cpu", memory_format=torch.contiguous_format)
     # Over the whole run, earlier sessions of a resumed one included.
-    return TrainResult(step, seconds, step * config.batch_size / max(seconds, 1e-9), last_validation)
+    return TrainResult(step, seconds, step * config.batch_size / max(seconds, 1e-9))
 
 
 def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadata: dict[str, Any] | None,

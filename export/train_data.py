@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import queue
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
@@ -21,7 +21,6 @@ from dmn_runtime.sources import StereoPair
 from .errors import TrainingError
 from .synthetic_stereo import render_sample
 
-KINDS = ("supervised", "self-supervised")
 
 
 @dataclass
@@ -184,7 +183,6 @@ class DataMix:
     weights: list[float]
     batch_size: int
     seed: int
-    problems: list[str] = field(default_factory=list)
 
     def __post_init__(self):
         total = float(sum(self.weights))
