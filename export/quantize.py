@@ -109,8 +109,7 @@ def pairs_calibration(pairs: list[StereoPair], origin: str, channels: int, width
     inputs = []
     for pair in pairs:
         left, right = (cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA) for image in pair.load())
-        left, right = prepare_pair(left[:, :, None] if left.ndim == 2 else left,
-                                   right[:, :, None] if right.ndim == 2 else right, channels)
+        left, right = prepare_pair(left, right, channels)
         inputs.append((left[None], right[None]))
     return CalibrationSet(inputs, {"source": f"pairs ({origin})", "count": len(pairs), "size": f"{width}x{height}"})
 
@@ -166,12 +165,18 @@ def _quantize_graph(source: Path, target: Path, calibration: CalibrationSet, met
                "percentile": CalibrationMethod.Percentile}
     # The quantizer logs advice (pre-processing) at WARNING and prints its histogram progress; the report says
     # what ran.
-    logging.getLogger().setLevel(logging.ERROR)
-    with contextlib.redirect_stdout(io.StringIO()):
-        quantize_static(str(copy), str(target), _Reader(calibration), quant_format=QuantFormat.QDQ,
-                        per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        calibrate_method=methods[method], op_types_to_quantize=["Conv"],
-                        nodes_to_quantize=list(nodes), extra_options={"OpTypesToExcludeOutputQuantization": ["Conv"]})
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(logging.ERROR)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            quantize_static(str(copy), str(target), _Reader(calibration), quant_format=QuantFormat.QDQ,
+                            per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                            calibrate_method=methods[method], op_types_to_quantize=["Conv"],
+                            nodes_to_quantize=list(nodes),
+                            extra_options={"OpTypesToExcludeOutputQuantization": ["Conv"]})
+    finally:
+        root.setLevel(level)  # the process's logging as it was
 
 
 def _disparities(path: Path, calibration: CalibrationSet) -> list[np.ndarray]:

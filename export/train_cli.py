@@ -77,18 +77,21 @@ def resolve_init(text: str) -> Path:
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="The trained model (.pt).")
 @click.option("--synthetic", is_flag=True, help="Train on procedural scenes with exact disparity, made on the fly.")
-@click.option("--synthetic-weight", type=NON_NEGATIVE, default=1.0, show_default=True, help="Share of batches (relative).")
+@click.option("--synthetic-weight", type=NON_NEGATIVE, default=1.0, show_default=True,
+              help="Share of batches (relative).")
 @click.option("--format", "format_name", type=click.Choice(FORMATS), default=None,
               help="A dataset in its on-disk layout (the readers of dmn-eval).")
 @click.option("--root", type=click.Path(path_type=Path), default=None, help="The dataset's folder (or list file).")
 @click.option("--pass", "render_pass", type=click.Choice(["clean", "final"]), default="clean", show_default=True,
               help="SceneFlow and Sintel rendering pass.")
-@click.option("--data-weight", type=NON_NEGATIVE, default=1.0, show_default=True, help="Share of batches from --format.")
+@click.option("--data-weight", type=NON_NEGATIVE, default=1.0, show_default=True,
+              help="Share of batches from --format.")
 @click.option("--self-supervised", is_flag=True,
               help="Use --format's pairs without their ground truth (a list may have 'left right' lines).")
 @click.option("--pairs", nargs=2, default=None, metavar="LEFT RIGHT",
               help="Unlabelled pairs for self-supervised training: two folders, two glob patterns or two videos.")
-@click.option("--pairs-weight", type=NON_NEGATIVE, default=1.0, show_default=True, help="Share of batches from --pairs.")
+@click.option("--pairs-weight", type=NON_NEGATIVE, default=1.0, show_default=True,
+              help="Share of batches from --pairs.")
 @click.option("--distill", type=click.Choice(["sgbm"]), default=None,
               help="Self-supervised: also pull towards StereoSGBM's left-right-checked disparity.")
 @click.option("--loss", type=click.Choice(SUPERVISED_LOSS_NAMES), default="bce", show_default=True,
@@ -187,6 +190,8 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
         except ImportError:
             raise TrainingError("--tensorboard needs the tensorboard package (pip install tensorboard)") from None
 
+    from dmn_runtime.fileio import create_folder, remove_if_empty
+
     from .checkpoint import load_weights, sha256_of
     from .model import DenseMapNet
     from .train import (Progress, TrainingInterrupted, dataset_validation, resolve_device, resolve_precision,
@@ -262,7 +267,7 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
         validations.append(synthetic_validation(config, val_synthetic))
     if val_format:
         validations.append(dataset_validation(config, val_format, val_root, val_max_images))
-    state_dir.mkdir(parents=True, exist_ok=True)
+    created = create_folder(state_dir)
     writer = SummaryWriter(str(tensorboard)) if tensorboard is not None else None
 
     def on_row(row: dict) -> None:
@@ -281,9 +286,10 @@ def train_command(output, synthetic, synthetic_weight, format_name, root, render
         click.echo(f"\n{interrupted}", err=True)
         sys.exit(130)
     finally:
+        if writer is not None:
+            writer.close()  # the last events reach the file
         # A run that failed before its first checkpoint leaves no empty state folder behind.
-        if state_dir.is_dir() and not any(state_dir.iterdir()):
-            state_dir.rmdir()
+        remove_if_empty(created)
     from .checkpoint import save_checkpoint
 
     metadata = trained_metadata(config, data, name or output.stem, init_metadata, result.steps)
