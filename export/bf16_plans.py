@@ -6,6 +6,8 @@ the max disparity or the channels, hence one entry per model.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import onnx
 
 from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, WHOLE_GRAPH, Stage
@@ -26,11 +28,10 @@ TAIL = (Stage(False, INPUT_NAMES, ("cat_10", "relu_11", "permute_5")),
 BF16_STAGES = {"sintel": WHOLE_GRAPH, "driving": TAIL, "kitti2015": TAIL, "synthetic": TAIL}
 
 
-def check_stage_tensors(path, stages: tuple[Stage, ...]) -> None:
-    """Raise ExportError unless the ONNX graph at ``path`` has every tensor ``stages`` cut it at."""
-    graph = onnx.load(str(path), load_external_data=False).graph
+def check_stage_tensors(graph: onnx.GraphProto, stages: tuple[Stage, ...], origin: Path | str) -> None:
+    """Raise ExportError naming ``origin`` unless ``graph`` has every tensor ``stages`` cut it at."""
     names = {value.name for value in graph.input} | {name for node in graph.node for name in node.output}
     missing = sorted({name for stage in stages for name in (*stage.inputs, *stage.outputs)} - names)
     if missing:
-        raise ExportError(f"{path}: the graph lacks the tensors {', '.join(missing)} that its bf16 stages cut it at "
+        raise ExportError(f"{origin}: the graph lacks the tensors {', '.join(missing)} that its bf16 stages cut it at "
                           "(the exporter renamed them? measure the budget again and update export/bf16_plans.py)")

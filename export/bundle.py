@@ -17,9 +17,8 @@ import click
 
 from dmn_runtime.commands import reports_errors
 from dmn_runtime.contract import BUNDLED_INT8, bf16_stages_json
-from dmn_runtime.fileio import atomic_output
 
-from .bf16_plans import BF16_STAGES, check_stage_tensors
+from .bf16_plans import BF16_STAGES
 from .checkpoint import load_checkpoint, metadata_for_keras, save_checkpoint
 from .keras_import import load_keras_checkpoint
 from .onnx_export import VerificationReport, export_onnx
@@ -66,11 +65,7 @@ def export_bundled(pt_path: Path) -> VerificationReport:
     stages = BF16_STAGES.get(pt_path.stem)
     if stages is not None:
         metadata = {**metadata, "bf16_stages": bf16_stages_json(stages)}
-    with atomic_output(ONNX_DIR / f"{pt_path.stem}.onnx") as temporary:
-        report = export_onnx(model, metadata, temporary)
-        if stages is not None:
-            check_stage_tensors(temporary, stages)
-    return report
+    return export_onnx(model, metadata, ONNX_DIR / f"{pt_path.stem}.onnx")  # which checks the stages' tensors
 
 
 def write_int8(name: str) -> tuple[str, ...]:

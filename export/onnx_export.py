@@ -16,7 +16,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from dmn_runtime.contract import INPUT_NAMES, MIN_SIZE, ONNX_IR_VERSION, ONNX_OPSET, OUTPUT_NAME, ModelMetadata
+from dmn_runtime.contract import (INPUT_NAMES, MIN_SIZE, ONNX_IR_VERSION, ONNX_OPSET, OUTPUT_NAME, ModelMetadata,
+                                  parse_bf16_stages)
 from dmn_runtime.fileio import atomic_output
 
 from .errors import VerificationError
@@ -130,8 +131,11 @@ def verify(path: Path, reference: DenseMapNet, max_disparity: float,
 
 def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, fast: bool = True,
                 sizes: list[tuple[int, int, int]] | None = None) -> VerificationReport:
-    """Export, check the graph contract, verify against PyTorch, then move into ``out_path`` atomically."""
+    """Export, check the graph contract (and that the tensors of any ``bf16_stages`` in ``metadata`` are there),
+    verify against PyTorch, then move into ``out_path`` atomically."""
     import onnx
+
+    from .bf16_plans import check_stage_tensors
 
     model = model.eval()
     network = FastDenseMapNet(model) if fast else model
@@ -141,6 +145,8 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, fa
         proto = onnx.load(temporary)
         _check_contract(proto, model.in_channels)
         onnx.helper.set_model_props(proto, metadata_props(metadata, "fast" if fast else "plain"))
+        if metadata.get("bf16_stages") is not None:
+            check_stage_tensors(proto.graph, parse_bf16_stages(metadata["bf16_stages"]), out_path)
         set_ir_version(proto)
         onnx.checker.check_model(proto, full_check=True)
         proto.producer_name = "dmn-export"

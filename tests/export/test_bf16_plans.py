@@ -14,13 +14,12 @@ def test_each_bundled_model_carries_the_bf16_stages_measured_for_it(name):
 
 
 def test_the_tail_cuts_the_bundled_graph_at_tensors_it_has(tmp_path):
-    check_stage_tensors(bundled_model_path("driving"), TAIL)
+    check_stage_tensors(onnx.load(bundled_model_path("driving")).graph, TAIL, bundled_model_path("driving"))
     proto = onnx.load(bundled_model_path("driving"))
     for node in proto.graph.node:
         node.output[:] = ["renamed" if name == "conv2d_25" else name for name in node.output]
-    onnx.save(proto, tmp_path / "renamed.onnx")
     with pytest.raises(ExportError) as error:
-        check_stage_tensors(tmp_path / "renamed.onnx", TAIL)
+        check_stage_tensors(proto.graph, TAIL, tmp_path / "renamed.onnx")
     assert str(error.value) == (f"{tmp_path / 'renamed.onnx'}: the graph lacks the tensors conv2d_25 that its bf16 "
                                 "stages cut it at (the exporter renamed them? measure the budget again and update "
                                 "export/bf16_plans.py)")
