@@ -23,9 +23,8 @@ from .checkpoint import load_checkpoint, metadata_for_keras, save_checkpoint
 from .keras_import import load_keras_checkpoint
 from .onnx_export import VerificationReport, export_onnx
 from .published import PUBLISHED
-from .quantize import (CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, QuantizationError, conv_nodes,
-                       held_out_scenes, quantize_model, read_fp32_model, scene_disparity, select_int8_nodes,
-                       synthetic_calibration)
+from .quantize import (CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, held_out_scenes,
+                       quantize_selected, read_fp32_model, scene_disparity, synthetic_calibration)
 
 PT_DIR = Path(__file__).resolve().parent / "models"
 ONNX_DIR = Path(__file__).resolve().parent.parent / "dmn_runtime" / "models"
@@ -71,16 +70,12 @@ def export_bundled(pt_path: Path) -> VerificationReport:
 def write_int8(name: str) -> tuple[str, ...]:
     """models/<name>.onnx -> models/<name>.int8.onnx with dmn-quantize's defaults and --select -> the int8 nodes."""
     source = ONNX_DIR / f"{name}.onnx"
-    proto, metadata = read_fp32_model(source)
+    _, metadata = read_fp32_model(source)
     scene_max = scene_disparity(metadata.max_disparity, CALIBRATION_WIDTH)
     calibration = synthetic_calibration(metadata.in_channels, CALIBRATION_COUNT, CALIBRATION_WIDTH,
                                         CALIBRATION_HEIGHT, scene_max)
     held_out = held_out_scenes(metadata.in_channels, CALIBRATION_WIDTH, CALIBRATION_HEIGHT, scene_max, 0)
-    chosen = select_int8_nodes(source, calibration, held_out)
-    if not chosen:
-        raise QuantizationError(f"{name}: no Conv node keeps the held-out scenes within half the budget alone")
-    quantize_model(source, ONNX_DIR / f"{name}.int8.onnx", calibration,
-                   fp32_nodes=tuple(node for node in conv_nodes(proto) if node not in chosen))
+    chosen, _ = quantize_selected(source, ONNX_DIR / f"{name}.int8.onnx", calibration, held_out)
     return chosen
 
 

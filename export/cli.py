@@ -149,8 +149,8 @@ def quantize_command(model: str, output: Path, method: str, fp32_nodes: tuple[st
     from dmn_runtime.model import resolve_model
 
     from .quantize import (DEFAULT_FP32_NODES, QuantizationError, check_options, conv_nodes, held_out_scenes,
-                           node_sensitivity, pairs_calibration, quantize_model, read_fp32_model, scene_disparity,
-                           select_int8_nodes, synthetic_calibration)
+                           node_sensitivity, pairs_calibration, quantize_model, quantize_selected, read_fp32_model,
+                           scene_disparity, synthetic_calibration)
 
     _check_output(output, ".onnx", "ONNX")
     if int8_nodes and (fp32_nodes or select):
@@ -172,17 +172,16 @@ def quantize_command(model: str, output: Path, method: str, fp32_nodes: tuple[st
         calibration = synthetic_calibration(metadata.in_channels, calibration_count, width, height, scene_max, seed)
     else:
         calibration = pairs_calibration(*user_pairs, metadata.in_channels, width, height)
-    held_out = held_out_scenes(metadata.in_channels, width, height, scene_max, seed)
+    held_out = (held_out_scenes(metadata.in_channels, width, height, scene_max, seed) if sensitivity or select
+                else None)
     if sensitivity:
         for node, mean, off in node_sensitivity(source, calibration, held_out, method):
             click.echo(f"{node}: mean {mean:.3f} px, {off * 100:.2f} % > 1 px (only this node int8)")
     if select:
-        chosen = select_int8_nodes(source, calibration, held_out, method, fp32_nodes=fp32_nodes)
-        if not chosen:
-            raise QuantizationError("--select: no Conv node keeps the held-out scenes within half the budget alone")
+        chosen, report = quantize_selected(source, output, calibration, held_out, method, fp32_nodes)
         click.echo(f"selected int8: {', '.join(chosen)}")
-        fp32_nodes = tuple(name for name in conv_nodes(proto) if name not in chosen)
-    report = quantize_model(source, output, calibration, method, fp32_nodes)
+    else:
+        report = quantize_model(source, output, calibration, method, fp32_nodes)
     click.echo(f"{output}: {metadata.name} int8, {len(report.quantized_nodes)} Conv nodes quantized, "
                f"{len(report.fp32_nodes)} kept fp32; calibrated on {calibration.provenance['source']} "
                f"({calibration.provenance['count']} at {calibration_size}, {method}); mean |d - d_fp32| "

@@ -272,6 +272,19 @@ def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: Calib
     return tuple(name for name in candidates if name in chosen)
 
 
+def quantize_selected(source: Path, output: Path, calibration: CalibrationSet, held_out: CalibrationSet,
+                      method: str = "minmax",
+                      fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> tuple[tuple[str, ...], QuantizeReport]:
+    """``select_int8_nodes``, then ``quantize_model`` with every other Conv node fp32 -> (the int8 nodes, its
+    report); QuantizationError where no node keeps the held-out scenes within the limits."""
+    chosen = select_int8_nodes(source, calibration, held_out, method, fp32_nodes=fp32_nodes)
+    if not chosen:
+        raise QuantizationError(f"{source}: no Conv node keeps the held-out scenes within half the budget alone")
+    proto, _ = read_fp32_model(source)
+    others = tuple(name for name in conv_nodes(proto) if name not in chosen)
+    return chosen, quantize_model(source, output, calibration, method, others)
+
+
 def node_sensitivity(source: Path, calibration: CalibrationSet, evaluation: CalibrationSet, method: str = "minmax",
                      nodes: tuple[str, ...] | None = None) -> list[tuple[str, float, float]]:
     """Quantize one Conv node at a time (``nodes``, default every one) -> (node, mean |d - d_fp32| px, share of
