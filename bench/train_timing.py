@@ -17,7 +17,8 @@ def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, 
     import torch
 
     from dmn_export.model import DenseMapNet
-    from dmn_export.train import batch_loss, make_optimizer, resolve_device, resolve_precision
+    from dmn_export.train import (batch_loss, make_optimizer, make_scaler, optimizer_step, place_model,
+                                  resolve_device, resolve_precision)
     from dmn_export.train_config import TrainConfig
     from dmn_export.train_data import DataMix, SyntheticSource
 
@@ -33,18 +34,15 @@ def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, 
                                  steps=1, batch_size=batch, precision=resolve_precision(precision, device),
                                  device=device)
             torch.manual_seed(0)
-            model = DenseMapNet(3).to(device).train()
-            if device == "cpu":
-                model.to(memory_format=torch.channels_last)
-            optimizer = make_optimizer(config, model)
+            model = DenseMapNet(3).train()
+            place_model(model, device)
+            optimizer, scaler = make_optimizer(config, model), make_scaler(config)
             synchronize = torch.cuda.synchronize if device == "cuda" else (lambda: None)
             step = itertools.count()
 
             def call():
                 loss, _ = batch_loss(model, batches[next(step) % 2], config)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
+                optimizer_step(loss, optimizer, scaler)
                 synchronize()
             seconds = time_calls(call, budget)
             row = make_row(f"{width}x{height}", batch, f"torch-{device}", torch.get_num_threads(),

@@ -256,18 +256,39 @@ def load_state(path: Path, config: TrainConfig) -> dict[str, Any]:
     return state
 
 
+def place_model(model: DenseMapNet, device: str) -> None:
+    """``model`` onto ``device``, channels-last on the CPU (where its convolutions run faster so)."""
+    model.to(device)
+    if device == "cpu":
+        model.to(memory_format=torch.channels_last)
+
+
+def make_scaler(config: TrainConfig) -> torch.amp.GradScaler | None:
+    """The gradient scaler fp16 needs (on CUDA); None for the other precisions."""
+    return torch.amp.GradScaler("cuda") if config.precision == "fp16" else None
+
+
+def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None) -> None:
+    """One update from ``loss``: gradients cleared, back-propagated (scaled for fp16), applied."""
+    optimizer.zero_grad(set_to_none=True)
+    if scaler is None:
+        loss.backward()
+        optimizer.step()
+        return
+    scaler.scale(loss).backward()
+    scaler.step(optimizer)
+    scaler.update()
+
+
 def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Path, log_path: Path,
           resume: bool = False, validations: tuple[Validation, ...] = (), progress: Progress | None = None,
           on_row: Callable[[dict[str, Any]], None] = lambda row: None) -> TrainResult:
     """Train ``model`` in place for ``config.steps`` steps; checkpoint to ``state_path``, log to ``log_path``."""
     if config.threads:
         torch.set_num_threads(config.threads)
-    device = config.device
-    model.to(device)
-    if device == "cpu":
-        model.to(memory_format=torch.channels_last)
+    place_model(model, config.device)
     optimizer = make_optimizer(config, model)
-    scaler = torch.amp.GradScaler("cuda") if config.precision == "fp16" else None
+    scaler = make_scaler(config)
     first_step, elapsed = 0, 0.0
     torch.manual_seed(config.seed)
     if resume:
@@ -306,14 +327,7 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Pa
                 checkpoint(step)
                 raise TrainingError(f"step {step}: the loss is {loss_value} (state before it saved in {state_path}); "
                                     "lower --lr or check the data")
-            optimizer.zero_grad(set_to_none=True)
-            if scaler is not None:
-                scaler.scale(loss).backward()
-                scaler.step(optimizer)
-                scaler.update()
-            else:
-                loss.backward()
-                optimizer.step()
+            optimizer_step(loss, optimizer, scaler)
             step += 1
             window.setdefault("loss", []).append(loss_value)
             for name, value in parts.items():
