@@ -83,8 +83,7 @@ class PairSource:
         self.problems = list(problems)  # what the reader left out, for the caller to report
         self.report: Callable[[str], None] = lambda message: None  # told of each pair dropped while training
         self.bad: dict[int, str] = {}
-        self._teachers: dict[int, np.ndarray] = {}
-        self._lock = threading.Lock()
+        self._teachers: dict[int, np.ndarray] = {}  # drawn by one thread only: DataMix.batches' producer
 
     def describe(self) -> str:
         return self.description
@@ -109,15 +108,15 @@ class PairSource:
                              f"{self.width}x{self.height} (use a smaller --crop)")
 
     def _teacher(self, index: int, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """StereoSGBM's disparity of pair ``index`` (its whole uint8/uint16 images), computed once per pair."""
         from dmn_bench.baselines import sgbm_disparity, sgbm_matcher, sgbm_range
 
-        with self._lock:
-            if index not in self._teachers:
-                # SGBM's own left-right check (disp12MaxDiff) leaves NaN where it is not sure.
-                channels = left.shape[2] if left.ndim == 3 else 1
-                matcher = sgbm_matcher(channels, sgbm_range(self.distill_range, left.shape[1]))
-                self._teachers[index] = sgbm_disparity(matcher, left, right)
-            return self._teachers[index]
+        if index not in self._teachers:
+            # SGBM's own left-right check (disp12MaxDiff) leaves NaN where it is not sure.
+            channels = left.shape[2] if left.ndim == 3 else 1
+            matcher = sgbm_matcher(channels, sgbm_range(self.distill_range, left.shape[1]))
+            self._teachers[index] = sgbm_disparity(matcher, _to_uint8(left), _to_uint8(right))
+        return self._teachers[index]
 
     def draw(self, rng: np.random.Generator) -> Crop:
         while True:
@@ -136,8 +135,8 @@ class PairSource:
         top = int(rng.integers(0, left.shape[0] - self.height + 1))
         start = int(rng.integers(0, left.shape[1] - self.width + 1))
         box = (slice(top, top + self.height), slice(start, start + self.width))
-        teacher = self._teacher(index, _to_uint8(left), _to_uint8(right))[box] if self.distill_range else None
-        views = [_chw(_to_uint8(to_channels(np.ascontiguousarray(view[box]), self.channels))) for view in (left, right)]
+        teacher = self._teacher(index, left, right)[box] if self.distill_range else None
+        views = [_chw(_to_uint8(to_channels(view[box], self.channels))) for view in (left, right)]
         return Crop(*views, None if disparity is None else disparity[box], teacher)
 
 
@@ -201,8 +200,10 @@ class DataMix:
         source = self.sources[int(rng.choice(len(self.sources), p=self.probabilities))]
         crops = [source.draw(rng) for _ in range(self.batch_size)]
         scale = np.float32(1 / 255)
-        left = np.stack([crop.left for crop in crops]).astype(np.float32) * scale
-        right = np.stack([crop.right for crop in crops]).astype(np.float32) * scale
+        left = np.stack([crop.left for crop in crops]).astype(np.float32)
+        right = np.stack([crop.right for crop in crops]).astype(np.float32)
+        left *= scale
+        right *= scale
         disparity = None if crops[0].disparity is None else np.stack([c.disparity for c in crops])[:, None]
         teacher = None if crops[0].teacher is None else np.stack([c.teacher for c in crops])[:, None]
         return Batch(source.kind, source.name, left, right, disparity, teacher)
