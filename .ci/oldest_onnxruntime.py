@@ -26,8 +26,8 @@ def minimum() -> str:
 
 
 def disparities() -> dict:
-    from dmn_runtime.contract import BUNDLED
-    from dmn_runtime.imageio import read_image
+    from dmn_runtime.registry import BUNDLED
+    from dmn_runtime.io.images import read_image
     from dmn_runtime.model import load_model
 
     samples = ROOT / "dmn_runtime" / "samples"

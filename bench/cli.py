@@ -8,12 +8,12 @@ from pathlib import Path
 
 import click
 
-from dmn_export.train_config import PRECISIONS  # plain data: no torch at import
-from dmn_runtime.commands import DEFAULT_TIMEOUT, FiniteFloat, live_options, reports_errors, require_modules
-from dmn_runtime.providers import MAX_THREADS, PROVIDER_CHOICES
-from dmn_runtime.providers import PRECISIONS as INFER_PRECISIONS  # PRECISIONS above: training's
+from dmn_export.training.config import PRECISIONS  # plain data: no torch at import
+from dmn_runtime.cli.common import DEFAULT_TIMEOUT, FiniteFloat, live_options, reports_errors, require_modules
+from dmn_runtime.backends.providers import MAX_THREADS, PROVIDER_CHOICES
+from dmn_runtime.backends.providers import PRECISIONS as INFER_PRECISIONS  # PRECISIONS above: training's
 
-from .claims import PRESETS
+from dmn_runtime.registry import PRESETS
 
 COMPARE = ("naive", "torch", "sgbm")
 MAX_SECONDS = 3600.0
@@ -58,9 +58,10 @@ def main(resolutions, preset, model, provider, precision, batches, threads, warm
     """Measure DenseMapNet's speed per resolution, beside the paper's claims; or on live input (--camera,
     --capture) end to end, capture to disparity, for --seconds or --iters pairs."""
     from dmn_runtime.errors import InputError
-    from dmn_runtime.fileio import check_writable_file, check_writable_folder
+    from dmn_runtime.io.atomic import check_writable_file, check_writable_folder
 
-    from .report import format_table, plan, write_csv, write_json
+    from dmn_runtime.io.reports import format_table, write_csv, write_json
+    from dmn_bench.harness import plan
 
     live = bool(cameras or captures)
     if live and (resolutions or preset or compare or batches or profile_dir or train or files):
@@ -106,16 +107,16 @@ def main(resolutions, preset, model, provider, precision, batches, threads, warm
 def train_report(resolutions, batches, precisions, provider, threads, warmup, iters, seconds) -> dict:
     """dmn-bench --train: training samples/s per crop x batch x precision."""
     from dmn_runtime.errors import InputError
-    from dmn_runtime.session import available_providers, runtime_version
+    from dmn_runtime.backends.onnxruntime_session import available_providers, runtime_version
 
-    from .claims import parse_resolution
-    from .harness import Budget, machine_info
-    from .train_timing import train_rows
+    from dmn_runtime.validation.sizes import parse_size
+    from dmn_bench.harness import Budget, machine_info
+    from dmn_bench.train_timing import train_rows
 
     if provider not in ("auto", "cpu", "cuda"):
         raise InputError(f"--train runs in torch: --provider auto, cpu or cuda, not {provider}")
     budget = Budget(warmup=min(warmup, 2), iterations=iters, seconds=seconds)
-    crops = [parse_resolution(resolution)[::-1] for resolution in resolutions]
+    crops = [parse_size(resolution, "resolution")[::-1] for resolution in resolutions]
     rows = [row for batch in batches for row in train_rows(crops, batch, precisions, provider, threads, budget)]
     return {"machine": machine_info(runtime_version(), available_providers(), False), "results": rows,
             "notes": ["--train: hz is training samples/s (forward, loss, backward, update) at the crop WxH"]}
@@ -128,14 +129,14 @@ def stream_report(cameras, captures, sbs, realtime, timeout, model_name, provide
     import numpy as np
 
     from dmn_runtime import load_model
-    from dmn_runtime.capture import open_live, stream_specs
-    from dmn_runtime.commands import signals_stop
+    from dmn_runtime.inputs.live import open_live, stream_specs
+    from dmn_runtime.cli.common import signals_stop
     from dmn_runtime.model import resolve_model
-    from dmn_runtime.session import available_providers, runtime_version
+    from dmn_runtime.backends.onnxruntime_session import available_providers, runtime_version
 
-    from .flops import graph_macs
-    from .harness import machine_info, make_row, stream_fields, time_stream
-    from .report import plan
+    from dmn_runtime.backends.flops import graph_macs
+    from dmn_bench.harness import machine_info, make_row, stream_fields, time_stream
+    from dmn_bench.harness import plan
 
     with open_live(stream_specs(cameras, captures), sbs, realtime, timeout) as source:
         width, height = source.size
@@ -169,10 +170,10 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
     ``dmn-<precision>`` otherwise)."""
     from dmn_runtime import load_model
     from dmn_runtime.model import resolve_model
-    from dmn_runtime.session import available_providers, runtime_version
+    from dmn_runtime.backends.onnxruntime_session import available_providers, runtime_version
 
-    from .flops import graph_macs
-    from .harness import Budget, machine_info, make_row, time_alternating
+    from dmn_runtime.backends.flops import graph_macs
+    from dmn_bench.harness import Budget, machine_info, make_row, time_alternating
 
     budget = Budget(warmup=warmup, iterations=iters, seconds=seconds)
     rows, notes = [], []
@@ -187,14 +188,14 @@ def run_all(runs, provider, batches, threads, warmup, iters, seconds, compare, m
             macs = {"dmn": graph_macs(resolve_model(model_name), 1, channels, height, width)}
             baselines = {}
             if "naive" in compare:
-                from .baselines import export_naive
+                from dmn_bench.baselines import export_naive
 
                 naive_path = export_naive(name, Path(scratch) / f"{name}-naive.onnx")
                 baselines["naive"] = load_model(naive_path, provider=provider, threads=threads)
                 macs["naive"] = graph_macs(naive_path, 1, channels, height, width)
             files_run = None
             if files:
-                from .files_timing import PAIRS_PER_CALL, files_call
+                from dmn_bench.files_timing import PAIRS_PER_CALL, files_call
 
                 folder = Path(tempfile.mkdtemp(prefix=f"files-{name}-{resolution}-", dir=scratch))
                 # As dmn-infer loads it for many pairs (idle threads sleep), beside the fastest model alone.
@@ -246,9 +247,9 @@ def profile_all(runs, provider, threads, folder: Path, iterations: int = 5) -> l
     import numpy as np
 
     from dmn_runtime import load_model
-    from dmn_runtime.fileio import create_folder
+    from dmn_runtime.io.atomic import create_folder
 
-    from .harness import profile_summary
+    from dmn_bench.harness import profile_summary
 
     create_folder(folder)
     notes = []
@@ -279,12 +280,12 @@ def _calls(model, baselines, compare, batch, channels, height, width, threads):
         naive = baselines["naive"]
         calls["naive"], providers["naive"] = (lambda: naive.run_arrays(*arrays)), naive.provider
     if "torch" in compare:
-        from .baselines import torch_eager
+        from dmn_bench.baselines import torch_eager
 
         run = torch_eager(model.metadata.name, threads)
         calls["torch"], providers["torch"] = (lambda: run(*arrays)), "torch-cpu"
     if "sgbm" in compare:
-        from .baselines import SGBM_DISPARITIES, sgbm_disparity, sgbm_matcher, sgbm_range
+        from dmn_runtime.sgbm import SGBM_DISPARITIES, sgbm_disparity, sgbm_matcher, sgbm_range
 
         matcher = sgbm_matcher(channels, sgbm_range(SGBM_DISPARITIES, width))
         calls["sgbm"], providers["sgbm"] = (lambda: sgbm_disparity(matcher, lefts[0], rights[0])), "opencv"

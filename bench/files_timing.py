@@ -16,8 +16,8 @@ PAIRS_PER_CALL = 16
 def write_pairs(folder: Path, width: int, height: int, channels: int, count: int = PAIRS_PER_CALL) -> list:
     """``count`` PNG pairs of width x height in ``folder`` (the bundled sample resized, each with its own noise,
     so that no two files compress alike) -> their StereoPairs, named pair_000 ..."""
-    from dmn_runtime.imageio import read_image, write_image
-    from dmn_runtime.sources import file_pair
+    from dmn_runtime.io.images import read_image, write_image
+    from dmn_runtime.inputs.pairs import file_pair
 
     samples = Path(str(resources.files("dmn_runtime") / "samples"))
     rng = np.random.default_rng(0)
@@ -38,10 +38,10 @@ def write_pairs(folder: Path, width: int, height: int, channels: int, count: int
 def files_call(model, width: int, height: int, folder: Path) -> Callable[[], object]:
     """-> a call that runs ``model`` through run_pairs over PAIRS_PER_CALL PNG pairs of width x height written into
     ``folder``, their disparity written there as KITTI PNGs (the files are made once, here)."""
-    from dmn_runtime.batch import run_pairs
+    from dmn_runtime.running.pipeline import run_pairs
     from dmn_runtime.errors import DmnError
-    from dmn_runtime.formats import SaturationWarning
-    from dmn_runtime.pipeline import Outputs
+    from dmn_runtime.io.formats import SaturationWarning
+    from dmn_runtime.running.outputs import Outputs
 
     pairs = write_pairs(folder, width, height, model.metadata.in_channels)
     outputs = Outputs(folder / "out")

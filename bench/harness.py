@@ -11,10 +11,11 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 
-from .claims import claim_for
+from dmn_runtime.registry import PRESETS, claim_for
+from dmn_runtime.validation.sizes import parse_size
 
 if TYPE_CHECKING:
-    from dmn_runtime.sources import StereoPair
+    from dmn_runtime.inputs.pairs import StereoPair
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,7 @@ def time_stream(predict: Callable[[np.ndarray, np.ndarray], np.ndarray], pairs: 
 def stream_fields(times: StreamTimes, captured: int, dropped: int, realtime: bool, max_skew: float | None) -> dict:
     """A live run's figures for a row's ``extra``: pairs/s over the run, latency capture to disparity (ms),
     frames captured and dropped, the largest left-right capture skew (ms; None for one side-by-side stream)."""
-    from dmn_runtime.batch import latency_ms
+    from dmn_runtime.running.pipeline import latency_ms
 
     latency = {f"latency_{key}_ms": value for key, value in latency_ms(times.latencies).items()}
     return {"realtime": realtime, "pairs": len(times.latencies), "seconds": times.seconds,
@@ -186,3 +187,19 @@ def profile_summary(trace_path: str, runs: int, top: int = 5) -> list[tuple[str,
             totals[(event["name"][: -len("_kernel_time")], event["args"].get("op_name", "?"))] += event["dur"]
     ranked = sorted(totals.items(), key=lambda item: -item[1])[:top]
     return [(node, op, microseconds / runs / 1000) for (node, op), microseconds in ranked]
+
+
+def plan(resolutions: tuple[str, ...], preset: str | None, model: str | None) -> list[tuple[str, str]]:
+    """(resolution, model) pairs to run: a preset's own model, else --model, else the paper's model for that size."""
+    runs = []
+    if preset:
+        chosen = PRESETS.values() if preset == "all" else [PRESETS[preset]]
+        runs += [(p.resolution, model or p.model) for p in chosen]
+    for resolution in resolutions:
+        width, height = parse_size(resolution, "resolution")
+        text = f"{width}x{height}"
+        known = claim_for(text)
+        runs.append((text, model or (known.model if known else "driving")))
+    return runs or [(PRESETS["sintel"].resolution, model or PRESETS["sintel"].model)]
+
+

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.commands import reports_errors
+from dmn_runtime.cli.common import reports_errors
 
-from .harness import Budget, make_row, time_calls
+from dmn_bench.harness import Budget, make_row, time_calls
 
 DTYPES = ("float32", "float16", "bfloat16")
 
@@ -26,13 +26,13 @@ def torch_rows(runs: list[tuple[str, str]], device: str, dtypes: tuple[str, ...]
     from dmn_export.checkpoint import load_checkpoint
     from dmn_export.fast import FastDenseMapNet
 
-    from .baselines import bundled_checkpoint
-    from .claims import parse_resolution
+    from dmn_bench.baselines import bundled_checkpoint
+    from dmn_runtime.validation.sizes import parse_size
 
     synchronize = torch.cuda.synchronize if torch.device(device).type == "cuda" else (lambda: None)
     rows = []
     for resolution, name in runs:
-        width, height = parse_resolution(resolution)
+        width, height = parse_size(resolution, "resolution")
         model, _ = load_checkpoint(bundled_checkpoint(name))
         for variant, network in (("plain", model), ("fast", FastDenseMapNet(model))):
             for dtype in dtypes:
@@ -63,7 +63,8 @@ def torch_rows(runs: list[tuple[str, str]], device: str, dtypes: tuple[str, ...]
 def main(resolutions, model, device, dtypes, warmup, iters, json_path):
     import torch
 
-    from .report import plan, write_json
+    from dmn_runtime.io.reports import write_json
+    from dmn_bench.harness import plan
 
     runs = plan(resolutions, None if resolutions else "all", model)
     rows = torch_rows(runs, device, dtypes or ("float32",), Budget(warmup=warmup, iterations=iters))

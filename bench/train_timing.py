@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import itertools
 
-from .harness import Budget, make_row, time_calls
+from dmn_bench.harness import Budget, make_row, time_calls
 
 
 def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, ...], device: str,
@@ -17,10 +17,10 @@ def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, 
     import torch
 
     from dmn_export.model import DenseMapNet
-    from dmn_export.train import (batch_loss, make_optimizer, make_scaler, optimizer_step, place_model,
+    from dmn_export.training.loop import (batch_loss, make_optimizer, make_scaler, optimizer_step, place_model,
                                   resolve_device, resolve_precision)
-    from dmn_export.train_config import TrainConfig
-    from dmn_export.train_data import DataMix, SyntheticSource
+    from dmn_export.training.config import TrainConfig
+    from dmn_export.training.data import DataMix, SyntheticSource
 
     device = resolve_device(device)
     if threads:

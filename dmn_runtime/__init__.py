@@ -14,9 +14,9 @@ __all__ = ["load_model", "DisparityModel", "ModelMetadata", "BUNDLED", "DEFAULT_
 def __getattr__(name: str) -> Any:
     # Lazy: the CLIs import this package for --help without paying for onnxruntime and OpenCV.
     if name in ("load_model", "DisparityModel"):
-        from . import model
+        from dmn_runtime import model
         return getattr(model, name)
     if name in ("ModelMetadata", "BUNDLED", "DEFAULT_MODEL"):
-        from . import contract
+        from dmn_runtime import contract
         return getattr(contract, name)
     raise AttributeError(f"module 'dmn_runtime' has no attribute {name!r}")

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from .errors import ModelError
+from dmn_runtime.errors import ModelError
 
 INPUT_NAMES = ("left", "right")
 OUTPUT_NAME = "disparity"
@@ -25,14 +25,8 @@ ONNX_IR_VERSION = 9  # onnxruntime 1.17 reads IR <= 9 (1.17.3 refuses IR 10)
 ONNX_OPSET = 18
 FORMAT_VERSION = 1
 
-BUNDLED = ("driving", "flying", "monkaa", "sintel", "kitti2015", "synthetic")
-# Bundled models with an int8 artifact (models/<name>.int8.onnx, written by ``python -m dmn_export.bundle``):
-# those whose int8 graph keeps the accuracy budget on Cones and the sample at every measured size
-# (docs/PERFORMANCE.md, "int8"); the others' selected graphs leave it, or no node could be quantized.
-BUNDLED_INT8 = ("sintel",)
 # Reduced precisions a model file can carry (metadata ``precision``; absent = fp32)
 STORED_PRECISIONS = ("int8",)
-DEFAULT_MODEL = "driving"
 
 
 @dataclass(frozen=True)

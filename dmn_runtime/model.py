@@ -3,40 +3,29 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Sequence
 
 import cv2
 import numpy as np
 
-from .contract import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, ModelMetadata
-from .errors import InputError, ModelError, ProviderError
-from .preprocess import check_image, check_pair, network_size, prepare_pair
-from .providers import check_budget, check_precision
-from .session import DisparitySession, SessionChoice
+from dmn_runtime.contract import ModelMetadata
+from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, bundled_file
+from dmn_runtime.errors import InputError, ModelError, ProviderError
+from dmn_runtime.preprocess import check_image, check_pair, network_size, prepare_pair
+from dmn_runtime.backends.providers import check_budget, check_precision
+from dmn_runtime.backends.onnxruntime_session import DisparitySession, SessionChoice
 
 # Host memory one frame needs per network-input pixel on the CPU provider: ONNX Runtime's activations of
 # the shipped graph, measured at 315 bytes per pixel (960x540: 205 MiB, 1920x1080: 672 MiB), with a margin.
 CPU_BYTES_PER_PIXEL = 400
 
 
-def bundled_model_path(name: str, precision: str = "fp32") -> Path:
-    """Path of a model shipped inside the package: ``<name>.onnx``, or ``<name>.int8.onnx`` for int8."""
-    if name not in BUNDLED:
-        raise ModelError(f"{name}: no bundled model of that name (bundled: {', '.join(BUNDLED)})")
-    if precision == "int8" and name not in BUNDLED_INT8:
-        raise ModelError(f"{name}: no bundled int8 model (bundled int8: {', '.join(BUNDLED_INT8) or 'none'}; "
-                         "the others leave the accuracy budget); quantize one with dmn-quantize and pass its path")
-    suffix = ".int8.onnx" if precision == "int8" else ".onnx"
-    return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{suffix}"))
-
-
 def resolve_model(name_or_path: str | Path, precision: str = "fp32") -> Path:
     """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path."""
     text = str(name_or_path)
     if text in BUNDLED:
-        return bundled_model_path(text, "int8" if precision == "int8" else "fp32")
+        return bundled_file(text, "int8" if precision == "int8" else "onnx")
     path = Path(text)
     if not path.exists():
         raise ModelError(f"{text}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing file")
@@ -182,7 +171,7 @@ def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto",
     missing = ""
     if precision != "fp32":
         # Imports the precision's engine: a missing extra is an error, a CPU without the instructions is not.
-        from .openvino_session import OpenVinoSession, missing_instructions
+        from dmn_runtime.backends.openvino_session import OpenVinoSession, missing_instructions
 
         missing = missing_instructions(precision)
         if not missing:

@@ -4,8 +4,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .contract import MIN_SIZE
-from .errors import InputError
+from dmn_runtime.contract import MIN_SIZE
+from dmn_runtime.errors import InputError
 
 
 def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.commands import FiniteFloat, progress, reports_errors
-from dmn_runtime.contract import DEFAULT_MODEL
-from dmn_runtime.providers import MAX_THREADS, PROVIDER_CHOICES
+from dmn_runtime.cli.common import FiniteFloat, progress, reports_errors
+from dmn_runtime.registry import DEFAULT_MODEL
+from dmn_runtime.backends.providers import MAX_THREADS, PROVIDER_CHOICES
 
-from .datasets import FORMATS, NONOCCLUDED_FORMATS
+from dmn_eval.datasets import FORMATS, NONOCCLUDED_FORMATS
 
 METRIC_COLUMNS = (("epe", "EPE px"), ("d1", "D1 %"), ("bad1", "bad1 %"), ("bad2", "bad2 %"), ("bad3", "bad3 %"))
 BASELINES = ("sgbm",)
@@ -36,20 +36,24 @@ def format_rows(rows: list[dict]) -> str:
 
 def table_ii_column(format_name: str, model_names: list[str]) -> str | None:
     """The paper's Table II column this run compares with (SceneFlow: the one the model was trained on)."""
-    from dmn_bench.claims import TABLE_II_DATASET
+    from dmn_runtime.registry import CARDS
+
+    def column(name: str) -> str | None:
+        entry = CARDS.get(name)
+        return entry.table_ii.dataset if entry is not None and entry.table_ii is not None else None
 
     if format_name == "sceneflow":
-        return next((TABLE_II_DATASET[name] for name in model_names if name in TABLE_II_DATASET
-                     and TABLE_II_DATASET[name] in ("driving", "flyingthings3d", "monkaa")), None)
-    return TABLE_II_DATASET.get(format_name)
+        return next((column(name) for name in model_names
+                     if column(name) in ("driving", "flyingthings3d", "monkaa")), None)
+    return column(format_name)
 
 
 def paper_rows(column: str) -> list[dict]:
     """Table II's EPE of every method on ``column``, as rows beside the measured ones (None = not reported)."""
-    from dmn_bench.claims import TABLE_II_EPE
+    from dmn_runtime.registry import table_ii
 
     return [{"model": f"paper {method}", "dataset": column, "images": None, "epe": epe}
-            for method, epe in TABLE_II_EPE[column].items()]
+            for method, epe in table_ii(column).epe.items()]
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -88,9 +92,9 @@ def main(format_name, root, models, baseline, max_images, noc, render_pass, kitt
     images; the JSON also has image-averaged values and each image. SGBM holes count as errors. Every image
     that could not be scored is named on stderr with the reason, and the exit code is then 1.
     """
-    from dmn_bench.report import write_json
+    from dmn_runtime.io.reports import write_json
     from dmn_runtime.errors import InputError
-    from dmn_runtime.fileio import check_writable_file
+    from dmn_runtime.io.atomic import check_writable_file
 
     if noc and format_name not in NONOCCLUDED_FORMATS:
         raise InputError(f"--noc: the {format_name} layout has no non-occluded masks "
@@ -119,13 +123,13 @@ def main(format_name, root, models, baseline, max_images, noc, render_pass, kitt
 def run(format_name, root, models, baseline, max_images, noc, render_pass, kitti_crop, scale, provider,
         threads) -> dict:
     """-> {"results": a row per model (and baseline), "problems": files the layout lacks, "model_names"}."""
-    from dmn_bench.baselines import sgbm_disparity, sgbm_matcher, sgbm_range
+    from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range
     from dmn_runtime import load_model
-    from dmn_runtime.calib import read_ndisp
-    from dmn_runtime.pipeline import to_uint8_rgb
+    from dmn_runtime.io.calibration import read_ndisp
+    from dmn_runtime.running.outputs import to_uint8_rgb
 
-    from .datasets import read_dataset
-    from .evaluate import evaluate
+    from dmn_eval.datasets import read_dataset
+    from dmn_eval.evaluate import evaluate
 
     samples, problems = read_dataset(format_name, root, render_pass)
     samples = samples[:max_images] if max_images else samples

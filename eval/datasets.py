@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.formats import decode_kitti_png, read_npy, read_pfm
-from dmn_runtime.imageio import decode_file
+from dmn_runtime.io.formats import decode_kitti_png, read_npy, read_pfm
+from dmn_runtime.io.images import decode_file
 
 FORMATS = ("kitti2015", "sceneflow", "sintel", "middlebury", "middeval3", "list")
 NONOCCLUDED_FORMATS = ("kitti2015", "sintel", "middeval3")  # the layouts that ship non-occluded masks

@@ -8,10 +8,10 @@ from typing import Callable, Iterable
 import numpy as np
 
 from dmn_runtime.errors import DmnError, InputError
-from dmn_runtime.imageio import read_image
+from dmn_runtime.io.images import read_image
 
-from .datasets import Sample, kitti_crop_box, load_truth
-from .metrics import ImageErrors, image_averaged, image_errors, pooled
+from dmn_eval.datasets import Sample, kitti_crop_box, load_truth
+from dmn_eval.metrics import ImageErrors, image_averaged, image_errors, pooled
 
 Predictor = Callable[[np.ndarray, np.ndarray, Sample], np.ndarray]
 

@@ -4,7 +4,7 @@
 
 writes ``export/models/<name>.pt`` and ``dmn_runtime/models/<name>.onnx`` with the MIT notice beside them,
 exports every other ``.pt`` there (the models this project trained, e.g. ``synthetic.pt``) to ONNX too, and
-quantizes the models of ``BUNDLED_INT8`` to ``dmn_runtime/models/<name>.int8.onnx``, as
+quantizes the models of the registry's cards with an int8 artifact to ``dmn_runtime/models/<name>.int8.onnx``, as
 ``dmn-quantize <name> dmn_runtime/models/<name>.int8.onnx --select`` does.
 """
 from __future__ import annotations
@@ -15,15 +15,14 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.commands import reports_errors
-from dmn_runtime.contract import BUNDLED_INT8, bf16_stages_json
+from dmn_runtime.cli.common import reports_errors
+from dmn_runtime.contract import bf16_stages_json
+from dmn_runtime.registry import BUNDLED_INT8, CARDS
 
-from .bf16_plans import BF16_STAGES
-from .checkpoint import load_checkpoint, metadata_for_keras, save_checkpoint
-from .keras_import import load_keras_checkpoint
-from .onnx_export import VerificationReport, export_onnx
-from .published import PUBLISHED
-from .quantize import (CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, held_out_scenes,
+from dmn_export.checkpoint import load_checkpoint, metadata_for_keras, save_checkpoint
+from dmn_export.keras_import import load_keras_checkpoint
+from dmn_export.onnx_export import VerificationReport, export_onnx
+from dmn_export.quantization.quantize import (CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, held_out_scenes,
                        quantize_selected, read_fp32_model, scene_disparity, synthetic_calibration)
 
 PT_DIR = Path(__file__).resolve().parent / "models"
@@ -37,14 +36,15 @@ def main(weights_dir: Path) -> None:
     """Convert every published checkpoint in WEIGHTS_DIR to .pt, then export each .pt to .onnx."""
     PT_DIR.mkdir(exist_ok=True)
     ONNX_DIR.mkdir(exist_ok=True)
-    for published in PUBLISHED.values():
-        source = weights_dir / published.source_file
+    published = [card for card in CARDS.values() if card.keras_file is not None]
+    for card in published:
+        source = weights_dir / card.keras_file
         model = load_keras_checkpoint(source)
-        pt_path = PT_DIR / f"{published.name}.pt"
+        pt_path = PT_DIR / f"{card.name}.pt"
         save_checkpoint(model, metadata_for_keras(source, model.in_channels), pt_path)
         report = export_bundled(pt_path)
-        click.echo(f"{published.name}: {pt_path.name}, {published.name}.onnx (max error {report.max_error_px:.2g} px)")
-    published_names = {published.name for published in PUBLISHED.values()}
+        click.echo(f"{card.name}: {pt_path.name}, {card.name}.onnx (max error {report.max_error_px:.2g} px)")
+    published_names = {card.name for card in published}
     for pt_path in sorted(PT_DIR.glob("*.pt")):
         if pt_path.stem not in published_names:
             report = export_bundled(pt_path)
@@ -59,9 +59,9 @@ def main(weights_dir: Path) -> None:
 
 def export_bundled(pt_path: Path) -> VerificationReport:
     """export/models/<name>.pt -> dmn_runtime/models/<name>.onnx, as a user would export it, plus the bf16 stages
-    measured for that model (bf16_plans.BF16_STAGES) in its metadata."""
+    its registry card holds (where bf16 keeps the accuracy budget) in its metadata."""
     model, metadata = load_checkpoint(pt_path)
-    stages = BF16_STAGES.get(pt_path.stem)
+    stages = CARDS[pt_path.stem].bf16_stages if pt_path.stem in CARDS else None
     if stages is not None:
         metadata = {**metadata, "bf16_stages": bf16_stages_json(stages)}
     return export_onnx(model, metadata, ONNX_DIR / f"{pt_path.stem}.onnx")  # which checks the stages' tensors

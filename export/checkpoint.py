@@ -13,12 +13,12 @@ import torch
 
 from dmn_runtime.contract import FORMAT_VERSION, ModelMetadata
 from dmn_runtime.errors import ModelError
-from dmn_runtime.fileio import atomic_output
+from dmn_runtime.io.atomic import atomic_output
 
-from .errors import CheckpointError
-from .keras_import import check_finite, load_keras_checkpoint
-from .model import DenseMapNet
-from .published import PUBLISHED
+from dmn_export.errors import CheckpointError
+from dmn_export.keras_import import check_finite, load_keras_checkpoint
+from dmn_export.model import DenseMapNet
+from dmn_runtime.registry import card_for_keras_sha256
 
 FORMAT = "densemapnet-checkpoint"
 INPUT_NORMALIZATION = "uint8 / 255 -> [0, 1]"
@@ -50,9 +50,9 @@ def is_keras_file(path: Path) -> bool:
 
 def metadata_for_keras(path: Path, in_channels: int, name: str | None = None,
                        max_disparity: float | None = None, trained_on: str | None = None) -> dict[str, Any]:
-    """Metadata for a Keras checkpoint: from ``PUBLISHED`` by checksum, else from the caller's values."""
+    """Metadata for a Keras checkpoint: from its registry card (found by checksum), else from the caller's values."""
     digest = sha256_of(path)
-    known = PUBLISHED.get(digest)
+    known = card_for_keras_sha256(digest)
     if known is None and (max_disparity is None or trained_on is None):
         raise CheckpointError(f"{path}: not one of the published checkpoints (sha256 {digest[:12]}...); "
                               "give --max-disparity and --trained-on")

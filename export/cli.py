@@ -5,9 +5,9 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.commands import POSITIVE, reports_errors, require_modules
+from dmn_runtime.cli.common import POSITIVE, reports_errors, require_modules
 
-from .quantize import CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, METHODS
+from dmn_export.quantization.quantize import CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, METHODS
 
 max_disparity_option = click.option(
     "--max-disparity", type=POSITIVE, default=None,
@@ -18,7 +18,7 @@ trained_on_option = click.option("--trained-on", default=None, help="Training se
 def _check_output(path: Path, suffix: str, what: str) -> None:
     """Before any work: ``path`` ends in ``suffix`` and its folder takes a new file."""
     from dmn_runtime.errors import OutputError
-    from dmn_runtime.fileio import check_writable_file
+    from dmn_runtime.io.atomic import check_writable_file
 
     if path.suffix.lower() != suffix:
         raise OutputError(f"{path}: {what} output must end in {suffix}")
@@ -36,8 +36,8 @@ def export_command(weights: Path, output: Path, max_disparity: float | None, tra
                    plain: bool) -> None:
     """Export WEIGHTS (.pt or original Keras .h5) to OUTPUT (.onnx), verified against PyTorch."""
     require_modules("dmn-export", "export", "torch", "onnx", "onnxscript", "h5py")
-    from .checkpoint import load_weights
-    from .onnx_export import export_onnx
+    from dmn_export.checkpoint import load_weights
+    from dmn_export.onnx_export import export_onnx
 
     _check_output(output, ".onnx", "ONNX")
     model, metadata = load_weights(weights, max_disparity=max_disparity, trained_on=trained_on)
@@ -58,9 +58,9 @@ def convert_command(weights: Path, output: Path, name: str | None, max_disparity
                     trained_on: str | None) -> None:
     """Convert an original Keras WEIGHTS .h5 to the project's OUTPUT .pt checkpoint."""
     require_modules("dmn-convert", "export", "torch", "h5py")
-    from .checkpoint import is_keras_file, metadata_for_keras, save_checkpoint
-    from .errors import CheckpointError
-    from .keras_import import load_keras_checkpoint
+    from dmn_export.checkpoint import is_keras_file, metadata_for_keras, save_checkpoint
+    from dmn_export.errors import CheckpointError
+    from dmn_export.keras_import import load_keras_checkpoint
 
     if not is_keras_file(weights):
         raise CheckpointError(f"{weights}: expected a Keras .h5 file")
@@ -76,7 +76,7 @@ def convert_command(weights: Path, output: Path, name: str | None, max_disparity
 
 def _parse_size(text: str) -> tuple[int, int]:
     """'WxH' -> (width, height)."""
-    from .quantize import QuantizationError
+    from dmn_export.quantization.quantize import QuantizationError
 
     parts = text.lower().split("x")
     if len(parts) != 2 or not all(part.isdigit() for part in parts):
@@ -86,11 +86,11 @@ def _parse_size(text: str) -> tuple[int, int]:
 
 def _calibration_pairs(list_file: Path | None, left: str | None, right: str | None):
     """The user's pairs (a list file, or two folders/patterns) -> (pairs, origin); None for synthetic scenes."""
-    from dmn_runtime.contract import BUNDLED
-    from dmn_runtime.model import bundled_model_path
-    from dmn_runtime.sources import image_pairs, list_pairs
+    from dmn_runtime.registry import BUNDLED
+    from dmn_runtime.registry import bundled_file
+    from dmn_runtime.inputs.pairs import image_pairs, list_pairs
 
-    from .quantize import QuantizationError
+    from dmn_export.quantization.quantize import QuantizationError
 
     if list_file is not None and (left or right):
         raise QuantizationError("--calibration-list or --calibration-left/--calibration-right, not both")
@@ -104,7 +104,7 @@ def _calibration_pairs(list_file: Path | None, left: str | None, right: str | No
     if not pairs:
         raise QuantizationError(f"{list_file or left}: no calibration pairs")
     # The bundled sample is one of the accuracy budget's evaluation pairs: calibrating on it would hide errors.
-    samples = bundled_model_path(BUNDLED[0]).parent.parent / "samples"
+    samples = bundled_file(BUNDLED[0]).parent.parent / "samples"
     for pair in pairs:
         if any(path.resolve().parent == samples.resolve() for path in pair.paths):
             raise QuantizationError(f"{pair.label}: the bundled sample is an evaluation pair, not calibration data")
@@ -148,7 +148,7 @@ def quantize_command(model: str, output: Path, method: str, fp32_nodes: tuple[st
     require_modules("dmn-quantize", "export", "onnx")
     from dmn_runtime.model import resolve_model
 
-    from .quantize import (DEFAULT_FP32_NODES, QuantizationError, check_options, conv_nodes, held_out_scenes,
+    from dmn_export.quantization.quantize import (DEFAULT_FP32_NODES, QuantizationError, check_options, conv_nodes, held_out_scenes,
                            node_sensitivity, pairs_calibration, quantize_model, quantize_selected, read_fp32_model,
                            scene_disparity, synthetic_calibration)
 

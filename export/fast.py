@@ -25,7 +25,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .model import POOL, DenseMapNet, pad_split
+from dmn_export.model import POOL, DenseMapNet, pad_split
 
 UPSAMPLED = 32  # channels of the upsampled head map inside the 33- and 49-channel inputs
 # ONNX Runtime's blocked (NCHWc) CPU convolutions work in blocks of 16 channels (AVX-512); a conv whose

@@ -13,8 +13,8 @@ from typing import Mapping
 import numpy as np
 import torch
 
-from .errors import CheckpointError
-from .model import DENSE_BLOCKS, DenseMapNet
+from dmn_export.errors import CheckpointError
+from dmn_export.model import DENSE_BLOCKS, DenseMapNet
 
 KerasWeights = Mapping[str, Mapping[str, np.ndarray]]
 

@@ -16,13 +16,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from dmn_runtime.contract import (INPUT_NAMES, MIN_SIZE, ONNX_IR_VERSION, ONNX_OPSET, OUTPUT_NAME, ModelMetadata,
+from dmn_runtime.contract import (INPUT_NAMES, MIN_SIZE, ONNX_IR_VERSION, ONNX_OPSET, OUTPUT_NAME, ModelMetadata, Stage,
                                   parse_bf16_stages)
-from dmn_runtime.fileio import atomic_output
+from dmn_runtime.io.atomic import atomic_output
 
-from .errors import VerificationError
-from .fast import FastDenseMapNet
-from .model import DenseMapNet
+from dmn_export.errors import ExportError, VerificationError
+from dmn_export.fast import FastDenseMapNet
+from dmn_export.model import DenseMapNet
 # Tolerance on the normalised output (sigmoid units), the same bound the Keras parity tests use.
 TOLERANCE = 1e-4
 
@@ -135,7 +135,6 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, fa
     verify against PyTorch, then move into ``out_path`` atomically."""
     import onnx
 
-    from .bf16_plans import check_stage_tensors
 
     model = model.eval()
     network = FastDenseMapNet(model) if fast else model
@@ -153,3 +152,12 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, fa
         onnx.save(proto, temporary)
         report = verify(temporary, model, max_disparity, sizes)
     return report
+
+
+def check_stage_tensors(graph: "onnx.GraphProto", stages: tuple[Stage, ...], origin: Path | str) -> None:
+    """Raise ExportError naming ``origin`` unless ``graph`` has every tensor ``stages`` cut it at."""
+    names = {value.name for value in graph.input} | {name for node in graph.node for name in node.output}
+    missing = sorted({name for stage in stages for name in (*stage.inputs, *stage.outputs)} - names)
+    if missing:
+        raise ExportError(f"{origin}: the graph lacks the tensors {', '.join(missing)} that its bf16 stages cut it at "
+                          "(the exporter renamed them? measure the budget again and update its card in dmn_runtime/registry.py)")

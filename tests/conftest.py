@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dmn_runtime.registry import CARDS
+
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared"
-# Checkpoint file stem in ../shared -> the project's model name.
-PUBLISHED_NAMES = {"driving": "driving", "flying": "flying", "monkaa": "monkaa", "mpi": "sintel",
-                   "kitti2015": "kitti2015"}
+# Checkpoint file stem in ../shared -> the project's model name (from the registry's cards).
+PUBLISHED_NAMES = {card.keras_file.split(".")[0]: card.name for card in CARDS.values() if card.keras_file}
 
 
 def _missing(what: str) -> None:
@@ -40,7 +41,7 @@ def golden() -> dict[str, np.ndarray]:
 @pytest.fixture(scope="session")
 def cones_pair() -> tuple[np.ndarray, np.ndarray]:
     """Middlebury Cones (im0, im1), uint8 375 x 450 x 3 RGB: for evaluation only, never for calibration."""
-    from dmn_runtime.imageio import read_image
+    from dmn_runtime.io.images import read_image
 
     folder = SHARED / "data" / "cones"
     if not (folder / "im0.png").is_file() or not (folder / "im1.png").is_file():

@@ -5,8 +5,8 @@ import sys
 
 import pytest
 
-from dmn_runtime.formats import write_pfm
-from dmn_runtime.imageio import write_image
+from dmn_runtime.io.formats import write_pfm
+from dmn_runtime.io.images import write_image
 
 from .runtime.conftest import SAMPLES
 from .synthetic import render_stereo_pair
@@ -21,7 +21,7 @@ def run_without_export_extra(module: str, *args, command: str = "main") -> subpr
 
 
 def test_dmn_infer_runs(tmp_path):
-    result = run_without_export_extra("dmn_runtime.cli", SAMPLES / "left.png", SAMPLES / "right.png",
+    result = run_without_export_extra("dmn_runtime.cli.infer", SAMPLES / "left.png", SAMPLES / "right.png",
                                       "-o", tmp_path / "d.pfm", "--model", "kitti2015")
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "d.pfm").is_file()
@@ -51,7 +51,7 @@ def test_dmn_eval_runs(tmp_path):
         ["kitti2015", "middlebury", "1"], ["sgbm", "middlebury", "1"]]
 
 
-@pytest.mark.parametrize("module", ["dmn_runtime", "dmn_runtime.cli", "dmn_bench.cli", "dmn_bench.flops",
+@pytest.mark.parametrize("module", ["dmn_runtime", "dmn_runtime.cli.infer", "dmn_bench.cli", "dmn_runtime.backends.flops",
                                     "dmn_eval.cli", "dmn_eval.datasets", "dmn_eval.evaluate"])
 def test_runtime_modules_import_without_the_export_extra(module):
     code = f"import sys\nfor name in {EXPORT_EXTRA!r}:\n    sys.modules[name] = None\nimport {module}"
@@ -59,7 +59,7 @@ def test_runtime_modules_import_without_the_export_extra(module):
 
 
 @pytest.mark.parametrize("module, command, args, message", [
-    ("dmn_export.train_cli", "train_command", ["--synthetic", "--max-disparity", "64", "--steps", "1", "-o", "{tmp}/m.pt"],
+    ("dmn_export.training.cli", "train_command", ["--synthetic", "--max-disparity", "64", "--steps", "1", "-o", "{tmp}/m.pt"],
      "dmn-train needs torch"),
     ("dmn_export.cli", "export_command", ["{tmp}/m.pt", "{tmp}/m.onnx"], "dmn-export needs torch"),
     ("dmn_export.cli", "convert_command", ["{tmp}/m.h5", "{tmp}/m.pt"], "dmn-convert needs torch"),

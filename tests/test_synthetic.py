@@ -1,6 +1,6 @@
 import numpy as np
 
-from dmn_runtime.formats import read_pfm
+from dmn_runtime.io.formats import read_pfm
 from .synthetic import render_stereo_pair
 
 from .runtime.conftest import SAMPLES

@@ -5,11 +5,13 @@ import onnx
 import pytest
 from click.testing import CliRunner
 
-from dmn_bench.claims import PRESETS, claim_for, parse_resolution
+from dmn_runtime.registry import PRESETS, claim_for
+from dmn_runtime.validation.sizes import parse_size
 from dmn_runtime.errors import InputError
 from dmn_bench.cli import main
-from dmn_bench.report import format_table, plan
-from dmn_bench.flops import graph_macs
+from dmn_bench.harness import plan
+from dmn_runtime.io.reports import format_table
+from dmn_runtime.backends.flops import graph_macs
 from dmn_bench.harness import Budget, latency_summary, make_row, time_alternating, time_calls
 
 ROW_KEYS = {"resolution", "batch", "provider", "threads", "hz", "hz_end_to_end", "p50_ms", "p90_ms", "p99_ms",
@@ -45,7 +47,7 @@ def test_the_papers_claims(resolution, hz, model):
                                            ("4x100", "below the model's minimum")])
 def test_bad_resolutions_are_refused(text, message):
     with pytest.raises(InputError, match=message):
-        parse_resolution(text)
+        parse_size(text)
 
 
 def test_plan_uses_the_papers_model_for_its_sizes_and_driving_elsewhere():
@@ -112,7 +114,7 @@ def test_dmn_bench_writes_json_and_csv_with_the_promised_fields(tmp_path):
 
 def test_dmn_bench_reports_a_bad_resolution_in_one_line():
     result = CliRunner().invoke(main, ["--res", "12"])
-    assert (result.exit_code, result.stderr) == (1, "error: resolution must be WIDTHxHEIGHT, got '12'\n")
+    assert (result.exit_code, result.stderr) == (1, "error: resolution must be WIDTHxHEIGHT (e.g. 1024x436), got '12'\n")
 
 
 def test_profile_writes_the_trace_and_names_the_slowest_nodes(tmp_path):
@@ -147,14 +149,14 @@ def test_dmn_bench_checks_its_outputs_before_timing(tmp_path, option):
 
 
 def test_dmn_bench_json_is_strict_with_nulls(tmp_path):
-    from dmn_bench.report import write_json
+    from dmn_runtime.io.reports import write_json
 
     write_json(tmp_path / "r.json", {"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf")}})
     assert json.loads((tmp_path / "r.json").read_text()) == {"a": None, "b": [1.0, None], "c": {"d": None}}
 
 
 def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
-    from tests.runtime.test_openvino_session import needs_bf16
+    from tests.runtime.backends.test_openvino_session import needs_bf16
 
     if needs_bf16.args[0]:
         pytest.skip(needs_bf16.kwargs["reason"])
@@ -171,7 +173,7 @@ def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
 
 def test_dmn_bench_labels_the_rows_fp32_where_the_cpu_lacks_bf16_and_says_so(tmp_path, monkeypatch):
     pytest.importorskip("openvino")
-    import dmn_runtime.openvino_session as openvino_session
+    import dmn_runtime.backends.openvino_session as openvino_session
 
     monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f"})
     result = CliRunner().invoke(main, ["--res", "64x32", "--model", "sintel", "--precision", "bf16", "--iters", "2",

@@ -6,8 +6,8 @@ from click.testing import CliRunner
 
 from dmn_eval.cli import main
 from dmn_runtime import load_model
-from dmn_runtime.formats import encode_kitti_png, write_pfm
-from dmn_runtime.imageio import write_image
+from dmn_runtime.io.formats import encode_kitti_png, write_pfm
+from dmn_runtime.io.images import write_image
 from ..synthetic import render_stereo_pair
 
 
@@ -165,7 +165,7 @@ def test_kitti_crop_on_a_small_image_names_each_image(middlebury):
 
 
 def sgbm_reference(left, right, truth, ndisp):
-    from dmn_bench.baselines import sgbm_disparity, sgbm_matcher, sgbm_range
+    from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range
 
     prediction = sgbm_disparity(sgbm_matcher(3, sgbm_range(ndisp, left.shape[1])), left, right)
     valid = np.isfinite(truth)

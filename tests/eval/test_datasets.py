@@ -8,7 +8,7 @@ import pytest
 from dmn_eval.datasets import kitti_crop_box, load_truth, read_dataset, read_sintel_disparity
 from dmn_eval.evaluate import evaluate
 from dmn_runtime.errors import InputError
-from dmn_runtime.formats import encode_kitti_png, write_pfm
+from dmn_runtime.io.formats import encode_kitti_png, write_pfm
 
 H, W = 24, 32
 TRUTH = np.fromfunction(lambda y, x: 4 + (x + y) % 7, (H, W)).astype(np.float32)

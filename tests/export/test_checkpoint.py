@@ -8,7 +8,7 @@ from dmn_export.onnx_export import metadata_props
 from dmn_runtime.contract import FORMAT_VERSION, REQUIRED, ModelMetadata
 from dmn_export.errors import CheckpointError
 from dmn_export.model import DenseMapNet
-from dmn_export.published import PUBLISHED
+from dmn_runtime.registry import card_for_keras_sha256
 
 from ..conftest import PUBLISHED_NAMES
 from .keras_h5 import write_keras_h5
@@ -94,7 +94,7 @@ def test_an_unpublished_h5_needs_max_disparity_and_training_set(tmp_path):
 def test_published_checkpoints_are_recognised_by_checksum(shared_weights, stem):
     meta = metadata_for_keras(shared_weights / f"{stem}.densemapnet.weights.h5", 1 if stem == "kitti2015" else 3)
     assert meta["name"] == PUBLISHED_NAMES[stem]
-    assert meta["source_sha256"] in PUBLISHED
+    assert card_for_keras_sha256(meta["source_sha256"]).name == PUBLISHED_NAMES[stem]
 
 
 @pytest.mark.parametrize("name, max_disparity, certain, channels", [

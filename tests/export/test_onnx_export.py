@@ -10,7 +10,7 @@ from dmn_export.checkpoint import load_checkpoint
 from dmn_export.errors import VerificationError
 from dmn_export.model import DenseMapNet
 from dmn_export.onnx_export import _check_contract, export_onnx, verification_sizes, verify
-from dmn_runtime.contract import BUNDLED
+from dmn_runtime.registry import BUNDLED
 
 from .test_checkpoint import BUNDLED_PT, metadata
 from .test_keras_import import random_state

@@ -4,8 +4,8 @@ import numpy as np
 import onnx
 import pytest
 
-from dmn_runtime.imageio import read_image
-from dmn_runtime.model import bundled_model_path
+from dmn_runtime.io.images import read_image
+from dmn_runtime.registry import bundled_file
 
 SAMPLES = Path(__file__).resolve().parents[2] / "dmn_runtime" / "samples"
 
@@ -17,7 +17,7 @@ def sample_pair() -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture
 def model_without_metadata(tmp_path) -> Path:
-    proto = onnx.load(bundled_model_path("kitti2015"))
+    proto = onnx.load(bundled_file("kitti2015"))
     del proto.metadata_props[:]
     onnx.save(proto, tmp_path / "bare.onnx")
     return tmp_path / "bare.onnx"

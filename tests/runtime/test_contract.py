@@ -6,7 +6,7 @@ import pytest
 
 from dmn_runtime.contract import REQUIRED, ModelMetadata, Stage, bf16_stages_json
 from dmn_runtime.errors import ModelError
-from dmn_runtime.model import bundled_model_path
+from dmn_runtime.registry import bundled_file
 
 # Written by hand: the schema as the README states it.
 EXPECTED_REQUIRED = ("format_version", "name", "in_channels", "max_disparity", "max_disparity_source",
@@ -99,7 +99,7 @@ def test_pt_dict_values_are_checked(change, message):
 
 @pytest.mark.parametrize("name", ["driving", "kitti2015"])
 def test_the_bundled_models_carry_the_schema_and_no_training_provenance(name):
-    properties = {p.key: p.value for p in onnx.load(bundled_model_path(name)).metadata_props}
+    properties = {p.key: p.value for p in onnx.load(bundled_file(name)).metadata_props}
     meta = ModelMetadata.from_properties(properties, name)
     assert set(EXPECTED_REQUIRED) <= set(properties)
     assert dataclasses.replace(meta, graph=None).training_steps is None and meta.graph == "fast"
@@ -109,7 +109,7 @@ def test_the_bundled_models_carry_the_schema_and_no_training_provenance(name):
 def test_the_bundled_models_are_written_at_the_contracts_ir_version_and_opset(name):
     from dmn_runtime.contract import ONNX_IR_VERSION, ONNX_OPSET
 
-    proto = onnx.load(bundled_model_path(name))
+    proto = onnx.load(bundled_file(name))
     assert (proto.ir_version, [(o.domain, o.version) for o in proto.opset_import]) == (
         ONNX_IR_VERSION, [("", ONNX_OPSET)])
 

@@ -3,14 +3,14 @@ import sys
 
 import pytest
 
-from .test_openvino_session import needs_bf16
+from .backends.test_openvino_session import needs_bf16
 
 
 @pytest.mark.parametrize("statement", [
     "import dmn_runtime",
     "import numpy; from dmn_runtime import load_model; load_model('kitti2015').predict(*[numpy.zeros((16, 16), "
     "'uint8')] * 2)",
-    "import dmn_runtime.cli",
+    "import dmn_runtime.cli.infer",
 ])
 def test_the_runtime_never_imports_torch_ray_nor_openvino(statement):
     code = f"import sys; {statement}; print(*(name in sys.modules for name in ('torch', 'ray', 'openvino')))"

@@ -1,0 +1,143 @@
+"""What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
+line and exit code 1, SIGTERM that still cleans up, finite-number options, a progress bar only on a terminal,
+the live-input options and the signals that end a live run."""
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+import signal
+import sys
+import warnings
+from typing import Any, Callable, Iterable, Iterator, TypeVar
+
+import click
+
+T = TypeVar("T")
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    click.echo(f"warning: {message}", err=True)
+
+
+def _terminate(signum, frame) -> None:
+    # SystemExit unwinds the stack, so every temporary output's cleanup (finally blocks) still runs.
+    sys.exit(128 + signum)
+
+
+def reports_errors(command: Callable) -> Callable:
+    """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1; warnings as one line."""
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        from dmn_runtime.errors import DmnError
+
+        warnings.showwarning = _show_warning
+        signal.signal(signal.SIGTERM, _terminate)
+        try:
+            result = command(*args, **kwargs)
+        except DmnError as error:
+            click.echo(f"error: {error}", err=True)
+            sys.exit(1)
+        except OSError as error:  # a file the library opened without a typed error of its own
+            click.echo(f"error: {error.filename or ''}: {error.strerror or error}", err=True)
+            sys.exit(1)
+        if isinstance(result, int):
+            sys.exit(result)
+        return result
+    return wrapper
+
+
+class FiniteFloat(click.ParamType):
+    """A float option that refuses NaN and inf and stays in (or at) its bounds."""
+    name = "number"
+
+    def __init__(self, minimum: float | None = None, maximum: float | None = None, min_open: bool = False):
+        self.minimum, self.maximum, self.min_open = minimum, maximum, min_open
+
+    def convert(self, value: Any, param, ctx) -> float:
+        if isinstance(value, float) and math.isfinite(value):
+            number = value
+        else:
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                self.fail(f"{value!r} is not a number.", param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value} is not a finite number.", param, ctx)
+        if self.minimum is not None and (number <= self.minimum if self.min_open else number < self.minimum):
+            self.fail(f"{value} must be {'>' if self.min_open else '>='} {self.minimum:g}.", param, ctx)
+        if self.maximum is not None and number > self.maximum:
+            self.fail(f"{value} must be <= {self.maximum:g}.", param, ctx)
+        return number
+
+
+POSITIVE = FiniteFloat(0, min_open=True)
+
+
+def require_modules(purpose: str, extra: str, *modules: str) -> None:
+    """Before any work: raise InputError naming the extra to install when an optional module is missing."""
+    import importlib
+
+    from dmn_runtime.errors import InputError
+
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            raise InputError(f"{purpose} needs {name}, from the {extra} extra (pip install '.[{extra}]')") from None
+
+
+def progress(items: Iterable[T], label: str, length: int | None = None) -> Iterator[T]:
+    """``items``, with a progress bar on stderr when it is a terminal (nothing at all otherwise)."""
+    if not sys.stderr.isatty():
+        yield from items
+        return
+    with click.progressbar(items, length=length, label=label, file=sys.stderr) as bar:
+        yield from bar
+
+
+DEFAULT_TIMEOUT = 5.0  # s a live stream may take to open or to give its next frame
+MAX_TIMEOUT = 3600.0
+
+
+def live_options(command: Callable) -> Callable:
+    """Decorate a click command with the live input dmn-infer and dmn-bench share: --camera, --capture,
+    --realtime and --timeout (each side's order: left first)."""
+    options = [
+        click.option("--camera", "cameras", type=click.IntRange(0, 9999), multiple=True, metavar="N",
+                     help="Live input from camera N: once with --sbs (side by side), or twice (left, right)."),
+        click.option("--capture", "captures", multiple=True, metavar="URL",
+                     help="Live input from an OpenCV capture: rtsp:// or http:// URL, video path or GStreamer "
+                          "pipeline; once with --sbs, or twice (left, right)."),
+        click.option("--realtime", is_flag=True,
+                     help="Live input: run the newest frame, drop (and count) the ones that came meanwhile."),
+        click.option("--timeout", type=FiniteFloat(0, MAX_TIMEOUT, min_open=True), default=None,
+                     help=f"Live input: seconds a stream may take to open or to give a frame. [default: "
+                          f"{DEFAULT_TIMEOUT:g}]"),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+@contextlib.contextmanager
+def signals_stop(stop: Callable[[str], None]) -> Iterator[None]:
+    """Within: the first SIGINT (Ctrl-C) or SIGTERM calls ``stop`` with its name, so that a live run ends after
+    the pairs already read and still reports, and gives both signals their handlers back: a second one acts at
+    once."""
+    previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+    def handler(signum, frame) -> None:
+        restore()
+        stop(signal.Signals(signum).name)
+
+    for number in previous:
+        signal.signal(number, handler)
+    try:
+        yield
+    finally:
+        restore()

@@ -1,0 +1,160 @@
+"""Where stereo pairs come from: two files, two folders or glob patterns paired by file name, two
+videos, or one side-by-side video."""
+from __future__ import annotations
+
+import glob
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from dmn_runtime.errors import InputError
+from dmn_runtime.io.images import IMAGE_SUFFIXES, frame_count, read_image, video_frames
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")
+
+
+@dataclass(frozen=True)
+class StereoPair:
+    """A pair to run; ``load`` reads it (and raises InputError for a bad one)."""
+    name: str   # output file stem
+    label: str  # how messages name it
+    load: Callable[[], tuple[np.ndarray, np.ndarray]]
+    paths: tuple[Path, Path] | None = None  # (left, right) image files; None for video frames
+    captured_at: float | None = None  # time.perf_counter() when a live source captured it (latency's start)
+
+
+def is_video(path: str | Path) -> bool:
+    return Path(path).suffix.lower() in VIDEO_SUFFIXES
+
+
+def _is_pattern(text: str) -> bool:
+    return any(character in text for character in "*?[")
+
+
+def _images(argument: str) -> dict[str, Path]:
+    """A folder or a glob pattern -> {file name: path} of the images in it."""
+    if _is_pattern(argument):
+        paths = [Path(match) for match in glob.glob(argument)]
+    elif Path(argument).is_dir():
+        paths = list(Path(argument).iterdir())
+    else:
+        raise InputError(f"{argument}: no such folder (the other side is a folder or a pattern)")
+    return {path.name: path for path in sorted(paths) if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES}
+
+
+def file_pair(left: Path, right: Path, name: str | None = None, label: str | None = None) -> StereoPair:
+    """Two image files -> a pair named ``name`` (default: the left file's stem), labelled ``label`` (its path)."""
+    left, right = Path(left), Path(right)
+    return StereoPair(left.stem if name is None else name, str(left) if label is None else label,
+                      lambda: (read_image(left), read_image(right)), (left, right))
+
+
+def image_pairs(left: str, right: str) -> tuple[list[StereoPair], list[str]]:
+    """Two folders or patterns -> (pairs matched by file name, names found on one side only)."""
+    lefts, rights = _images(left), _images(right)
+    if not lefts and not rights:
+        raise InputError(f"{left}, {right}: no images found")
+    unmatched = sorted(set(lefts) ^ set(rights))
+    matched = sorted(set(lefts) & set(rights))
+    by_stem: dict[str, list[str]] = {}
+    for name in matched:
+        by_stem.setdefault(Path(name).stem, []).append(name)
+    clashes = [names for names in by_stem.values() if len(names) > 1]
+    if clashes:
+        raise InputError(f"{', '.join(clashes[0])} in {left}: both would be written as "
+                         f"{Path(clashes[0][0]).stem}.* (outputs are named by file stem; rename one)")
+    return [file_pair(lefts[name], rights[name]) for name in matched], unmatched
+
+
+def video_pairs(left: Path, right: Path | None) -> Iterator[StereoPair]:
+    """Two videos (frame by frame) or one side-by-side video (left half, right half) -> pairs.
+
+    Checked before the first frame: the files open, and two videos that say how many frames they hold hold as
+    many; a video that ends before the other raises InputError at that frame.
+    """
+    if right is None:
+        frame_count(left)
+        return _side_by_side_pairs(left)
+    counts = frame_count(left), frame_count(right)
+    if None not in counts and counts[0] != counts[1]:
+        raise InputError(f"{left} has {counts[0]} frames but {right} has {counts[1]}")
+    return _two_video_pairs(left, right)
+
+
+def check_side_by_side_width(width: int, label: str) -> None:
+    """Raise InputError naming ``label`` unless side-by-side frames ``width`` px wide split into two halves."""
+    if width % 2:
+        raise InputError(f"{label}: side-by-side frames need an even width, got {width}")
+
+
+def split_side_by_side(frame: np.ndarray, label: str) -> tuple[np.ndarray, np.ndarray]:
+    """H x 2W[, C] side-by-side frame -> (left half, right half), each H x W[, C]; InputError for an odd width."""
+    check_side_by_side_width(frame.shape[1], label)
+    half = frame.shape[1] // 2
+    return frame[:, :half], frame[:, half:]
+
+
+def _side_by_side_pairs(path: Path) -> Iterator[StereoPair]:
+    for index, frame in enumerate(video_frames(path)):
+        sides = split_side_by_side(frame, str(path))
+        yield StereoPair(f"frame_{index:06d}", f"{path} frame {index}", lambda sides=sides: sides)
+
+
+def _two_video_pairs(left: Path, right: Path) -> Iterator[StereoPair]:
+    rights = video_frames(right)
+    count = 0
+    for left_frame in video_frames(left):
+        right_frame = next(rights, None)
+        if right_frame is None:
+            raise InputError(f"{right} ended after {count} frames, {left} goes on")
+        yield StereoPair(f"frame_{count:06d}", f"{left} frame {count}",
+                         lambda pair=(left_frame, right_frame): pair)
+        count += 1
+    if next(rights, None) is not None:
+        raise InputError(f"{left} ended after {count} frames, {right} goes on")
+
+
+def list_pairs(path: Path) -> tuple[list[StereoPair], list[str]]:
+    """A text file of 'left right' lines ('#' comments; a third field, e.g. ground truth, is ignored),
+    paths relative to the file -> (pairs, problems: lines that are not two paths, or name missing files)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such list file")
+    try:
+        lines = path.read_text().splitlines()
+    except (UnicodeDecodeError, OSError) as error:
+        raise InputError(f"{path}: not a readable text list ({error.__class__.__name__})") from None
+    pairs, problems = [], []
+    for number, line in enumerate(lines, 1):
+        fields = line.split("#", 1)[0].split()
+        if not fields:
+            continue
+        if len(fields) not in (2, 3):
+            problems.append(f"{path}:{number}: expected 'left right', got {line.strip()!r}")
+            continue
+        left, right = (path.parent / field for field in fields[:2])
+        missing = [str(side) for side in (left, right) if not side.is_file()]
+        if missing:
+            problems.append(f"{path}:{number}: missing {', '.join(missing)}")
+        else:
+            pairs.append(file_pair(left, right, label=f"{path}:{number}"))
+    if not pairs and not problems:
+        raise InputError(f"{path}: the list names no pairs")
+    return pairs, problems
+
+
+def check_unique_names(pairs: list[StereoPair]) -> None:
+    """Raise InputError where two pairs would write the same files (outputs are named by the left file's stem)."""
+    seen: dict[str, StereoPair] = {}
+    for pair in pairs:
+        if pair.name in seen:
+            raise InputError(f"{seen[pair.name].label}, {pair.label}: both would be written as {pair.name}.* "
+                             "(outputs are named by the left file's stem; rename one)")
+        seen[pair.name] = pair
+
+
+def is_many(left: str, right: str) -> bool:
+    """Whether the two arguments name many pairs (folders or patterns) rather than two image files."""
+    return _is_pattern(left) or _is_pattern(right) or Path(left).is_dir() or Path(right).is_dir()

@@ -1,0 +1,236 @@
+"""Disparity and depth file formats: KITTI 16-bit PNG, PFM, NPY, a KITTI-colormap visualisation, PLY.
+
+Every writer goes through ``atomic_output``: on any error no file appears under the target name.
+"""
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from dmn_runtime.errors import InputError, OutputError
+from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.images import decode_file
+
+KITTI_SCALE = 256.0  # KITTI stores round(disparity * 256) in uint16, 0 = invalid
+DEPTH_PNG_SCALE = 1000.0  # depth PNG: uint16 millimetres, 0 = invalid
+DISPARITY_SUFFIXES = (".png", ".pfm", ".npy")
+
+
+class SaturationWarning(UserWarning):
+    """Values beyond what a 16-bit PNG can hold were clipped."""
+
+
+def _uint16_png(values: np.ndarray, scale: float, valid: np.ndarray, what: str, unit: str) -> np.ndarray:
+    """float H x W -> uint16 H x W: round(value * scale), at least 1 where valid, 0 where not."""
+    limit = 65535 / scale  # 255.996 px for disparity, 65.535 m for depth
+    saturated = valid & (values > limit)
+    if saturated.any():
+        warnings.warn(f"{int(saturated.sum())} {what} values above {limit:.6g} {unit} saturated in the 16-bit PNG",
+                      SaturationWarning, stacklevel=3)
+    encoded = np.clip(np.rint(np.where(valid, values, 0) * scale), 1, 65535).astype(np.uint16)
+    encoded[~valid] = 0
+    return encoded
+
+
+def encode_kitti_png(disparity: np.ndarray) -> np.ndarray:
+    """float32 H x W disparity (px) -> uint16 H x W KITTI encoding; <= 0 or non-finite -> 0 (invalid)."""
+    valid = np.isfinite(disparity) & (disparity > 0)
+    return _uint16_png(disparity, KITTI_SCALE, valid, "disparity", "px")
+
+
+def decode_kitti_png(encoded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """uint16 H x W KITTI encoding -> (float32 H x W disparity in px, bool H x W valid)."""
+    return encoded.astype(np.float32) / np.float32(KITTI_SCALE), encoded > 0
+
+
+def read_pfm(path: Path) -> np.ndarray:
+    """PFM file -> float32 H x W (Pf) or H x W x 3 (PF), top row first; infinities kept."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as handle:
+            header = handle.readline().rstrip()
+            if header not in (b"Pf", b"PF"):
+                raise InputError(f"{path}: not a PFM file")
+            dims = handle.readline()
+            while dims.startswith(b"#"):
+                dims = handle.readline()
+            match = re.match(rb"^\s*(\d+)\s+(\d+)\s*$", dims)
+            scale_line = handle.readline()
+            if not match:
+                raise InputError(f"{path}: bad PFM size line")
+            width, height = int(match.group(1)), int(match.group(2))
+            scale = float(scale_line)
+            if not (math.isfinite(scale) and scale != 0):
+                raise ValueError
+            channels = 3 if header == b"PF" else 1
+            values = width * height * channels
+            stored = (path.stat().st_size - handle.tell()) // 4
+            if stored < values:  # checked before reading: a huge size line must not allocate
+                raise InputError(f"{path}: truncated PFM ({stored} of {values} values for {width}x{height})")
+            if width == 0 or height == 0:
+                raise InputError(f"{path}: empty PFM ({width}x{height})")
+            data = np.fromfile(handle, "<f4" if scale < 0 else ">f4", values)
+    except (FileNotFoundError, IsADirectoryError):
+        raise InputError(f"{path}: no such file") from None
+    except ValueError:
+        raise InputError(f"{path}: bad PFM scale line") from None
+    shape = (height, width, 3) if channels == 3 else (height, width)
+    return np.flipud(data.reshape(shape)).astype(np.float32)
+
+
+def write_pfm(path: Path, image: np.ndarray) -> None:
+    """float32 H x W (or H x W x 3) -> little-endian PFM, bottom row first as the format says."""
+    image = np.asarray(image, np.float32)
+    header = b"PF" if image.ndim == 3 else b"Pf"
+    with atomic_output(path) as temporary, open(temporary, "wb") as handle:
+        handle.write(header + b"\n%d %d\n-1.0\n" % (image.shape[1], image.shape[0]))
+        np.flipud(image).astype("<f4").tofile(handle)
+
+
+def read_npy(path: Path) -> np.ndarray:
+    """.npy file of an H x W array -> float32 H x W."""
+    try:
+        array = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (OSError, ValueError, EOFError) as error:
+        raise InputError(f"{path}: not a readable .npy file ({str(error).splitlines()[0] or 'empty'})") from None
+    if not isinstance(array, np.ndarray) or array.ndim != 2 or 0 in array.shape:
+        raise InputError(f"{path}: expected an H x W array, got shape {getattr(array, 'shape', None)}")
+    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+        raise InputError(f"{path}: expected numbers, got {array.dtype} values")
+    return array.astype(np.float32)
+
+
+# Huffman coding alone: as small as zlib's default on disparity maps (within 0.1 %), a quarter faster to write.
+_PNG16_PARAMS = [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+
+
+def _write_png16(path: Path, encoded: np.ndarray) -> None:
+    with atomic_output(path) as temporary:
+        if not cv2.imwrite(str(temporary), encoded, _PNG16_PARAMS):
+            raise OutputError(f"{path}: OpenCV could not write the PNG")
+
+
+def _write_npy(path: Path, array: np.ndarray) -> None:
+    with atomic_output(path) as temporary, open(temporary, "wb") as handle:
+        np.save(handle, np.asarray(array, np.float32))
+
+
+def check_suffix(path: Path, allowed: tuple[str, ...], what: str) -> None:
+    if Path(path).suffix.lower() not in allowed:
+        raise OutputError(f"{path}: {what} output must end in {', '.join(allowed)}")
+
+
+def write_disparity(path: Path, disparity: np.ndarray) -> None:
+    """float32 H x W disparity (px) -> .png (KITTI uint16), .pfm or .npy, chosen by suffix."""
+    path = Path(path)
+    check_suffix(path, DISPARITY_SUFFIXES, "disparity")
+    suffix = path.suffix.lower()
+    if suffix == ".png":
+        _write_png16(path, encode_kitti_png(disparity))
+    elif suffix == ".pfm":
+        write_pfm(path, disparity)
+    else:
+        _write_npy(path, disparity)
+
+
+def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """.png (KITTI uint16), .pfm or .npy -> (float32 H x W disparity in px, bool H x W valid)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".pfm":
+        disparity = read_pfm(path)
+        return disparity, np.isfinite(disparity)
+    if suffix == ".npy":
+        disparity = read_npy(path)
+        return disparity, np.isfinite(disparity)
+    encoded = decode_file(path)
+    if encoded is None or encoded.dtype != np.uint16 or encoded.ndim != 2:
+        raise InputError(f"{path}: not a 16-bit single-channel disparity PNG")
+    return decode_kitti_png(encoded)
+
+
+def disparity_to_depth(disparity: np.ndarray, focal_px: float, baseline_m: float,
+                       doffs_px: float = 0.0) -> np.ndarray:
+    """float32 H x W disparity (px) -> float32 H x W depth (m) = f * B / (d + doffs); inf where d + doffs <= 0."""
+    shifted = disparity.astype(np.float32) + np.float32(doffs_px)
+    with np.errstate(divide="ignore"):
+        return np.where(shifted > 0, np.float32(focal_px * baseline_m) / shifted, np.float32(np.inf))
+
+
+def write_depth(path: Path, depth: np.ndarray) -> None:
+    """float32 H x W depth (m, inf = invalid) -> .pfm / .npy (metres) or .png (uint16 mm, 0 = invalid)."""
+    path = Path(path)
+    check_suffix(path, DISPARITY_SUFFIXES, "depth")
+    suffix = path.suffix.lower()
+    if suffix == ".png":
+        valid = np.isfinite(depth) & (depth > 0)
+        _write_png16(path, _uint16_png(depth, DEPTH_PNG_SCALE, valid, "depth", "m"))
+    elif suffix == ".pfm":
+        write_pfm(path, depth)
+    else:
+        _write_npy(path, depth)
+
+
+# The KITTI devkit's disp_to_color map: RGB anchors and the relative width of each segment.
+_KITTI_COLORS = np.array([[0, 0, 0], [0, 0, 1], [1, 0, 0], [1, 0, 1],
+                          [0, 1, 0], [0, 1, 1], [1, 1, 0], [1, 1, 1]], np.float32)
+_KITTI_WIDTHS = np.array([114, 185, 114, 174, 114, 185, 114], np.float32)
+
+
+def _kitti_map(value: np.ndarray) -> np.ndarray:
+    """float32 [...] in [0, 1] -> uint8 [..., 3] RGB of the KITTI map, computed exactly."""
+    widths = _KITTI_WIDTHS / _KITTI_WIDTHS.sum()
+    starts = np.concatenate([[0], np.cumsum(widths)[:-1]]).astype(np.float32)
+    segment = np.clip(np.searchsorted(starts, value, side="right") - 1, 0, len(widths) - 1)
+    fraction = ((value - starts[segment]) / widths[segment])[..., None]
+    rgb = _KITTI_COLORS[segment] * (1 - fraction) + _KITTI_COLORS[segment + 1] * fraction
+    return np.rint(np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+
+
+# colorize looks each pixel up in the map sampled at this many steps, a sixth of the exact map's cost per frame:
+# the steepest segment moves 2.2 colour levels per 1/1000 of the range, so a step is at most 0.3 of a level.
+_COLOR_STEPS = 8192
+_COLOR_TABLE = _kitti_map(np.linspace(0, 1, _COLOR_STEPS, dtype=np.float32))
+
+
+def colorize(disparity: np.ndarray, max_value: float) -> np.ndarray:
+    """float32 H x W disparity (px) -> uint8 H x W x 3 RGB, KITTI colormap over the fixed range [0, max_value]."""
+    if not max_value > 0:
+        raise ValueError(f"colormap range must be > 0, got {max_value}")
+    steps = np.multiply(disparity, np.float32((_COLOR_STEPS - 1) / max_value), dtype=np.float32)
+    np.nan_to_num(steps, copy=False, nan=0.0)
+    np.clip(steps, 0, _COLOR_STEPS - 1, out=steps)
+    steps += np.float32(0.5)  # rounds to the nearest step, as the cast truncates
+    return _COLOR_TABLE[steps.astype(np.intp)]
+
+
+def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float,
+              principal_point: tuple[float, float]) -> int:
+    """float32 H x W depth (m) + uint8 H x W x 3 RGB -> binary PLY of the finite points; returns their count."""
+    check_suffix(path, (".ply",), "point cloud")
+    rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
+    z = depth[rows, cols].astype(np.float32)
+    cx, cy = principal_point
+    points = np.empty(len(z), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                     ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    points["x"] = (cols - cx) * z / focal_px
+    points["y"] = (rows - cy) * z / focal_px
+    points["z"] = z
+    rgb = colors.reshape(*colors.shape[:2], -1)
+    rgb = np.repeat(rgb, 3, axis=2) if rgb.shape[2] == 1 else rgb[:, :, :3]
+    points["red"], points["green"], points["blue"] = (rgb[rows, cols, channel] for channel in range(3))
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {len(z)}\n"
+              "property float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
+    with atomic_output(path) as temporary, open(temporary, "wb") as handle:
+        handle.write(header.encode("ascii"))
+        points.tofile(handle)
+    return len(z)

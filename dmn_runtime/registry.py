@@ -1,0 +1,182 @@
+"""The bundled models, one card each: every fact the project states about a bundled name lives here, and every
+part (runtime, export, benchmarks, evaluation, tests) reads it from here.
+
+A card says what the artifacts are (their files and sha256), what the network takes and returns (channels, max
+disparity and whether it is certain), where it came from (the published Keras file and its sha256, or this
+project's training), what reduced precision keeps the accuracy budget (bf16 stages, an int8 artifact), and what
+the paper claims for it (speed on a GTX 1080Ti, Table II's EPE). The artifacts carry the same facts in their own
+metadata (``contract.ModelMetadata``), which is what a run reads; the card is what the bundle writes and what the
+tests hold the artifacts to.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, WHOLE_GRAPH, Stage
+from dmn_runtime.errors import ModelError
+
+# bf16 in the full-resolution tail alone: fp32 up to the 1/8-resolution refine share (cat_10), the left skip
+# features (relu_11) and the full-resolution output share of the upsampled features (permute_5); the refine and
+# output convolutions in bf16 (-> conv2d_25); their sum, the sigmoid and the scale in fp32. The names are those of
+# the fast graph (dmn_export.fast) as torch's exporter writes them. Budget: mean |d - d_fp32| <= 0.1 px and <= 1 %
+# of pixels off by more than 1 px, on Middlebury Cones and the bundled sample at full size, 320x180 and a 256x128
+# crop (docs/PERFORMANCE.md, "Accuracy budget"). The error follows the weights, hence one plan per card.
+BF16_TAIL = (Stage(False, INPUT_NAMES, ("cat_10", "relu_11", "permute_5")),
+             Stage(True, ("cat_10", "relu_11", *INPUT_NAMES), ("conv2d_25",)),
+             Stage(False, ("permute_5", "conv2d_25"), (OUTPUT_NAME,)))
+
+TABLE_II_METHODS = ("DenseMapNet", "DispNet", "SGM", "MC-CNN-fast")
+
+
+@dataclass(frozen=True)
+class PaperSpeed:
+    """A speed the paper (Atienza, ICRA 2018) claims on a GTX 1080Ti; ``preset`` is dmn-bench's name for it."""
+    preset: str
+    resolution: str  # "WxH"
+    hz: float
+    words: str
+
+
+@dataclass(frozen=True)
+class TableII:
+    """The paper's Table II (EPE px, on its own random 10 % test split; the DispNet, SGM and MC-CNN-fast rows
+    quoted there from Mayer et al., CVPR 2016), as transcribed in ../shared/README.md. None = not reported."""
+    dataset: str
+    epe: dict[str, float | None]
+
+
+@dataclass(frozen=True)
+class ModelCard:
+    name: str
+    in_channels: int             # 3 (RGB) or 1 (gray)
+    max_disparity: float         # px the graph's sigmoid 1.0 is scaled to
+    max_disparity_certain: bool
+    trained_on: str
+    native_resolution: str       # "WxH"
+    sha256: dict[str, str]       # artifact kind ("onnx", "pt", "int8") -> sha256 of the bundled file
+    keras_file: str | None = None   # the published checkpoint's file name; None: trained by this project
+    keras_sha256: str | None = None
+    max_disparity_source: str = ""
+    bf16_stages: tuple[Stage, ...] | None = None  # None: bf16 leaves the budget
+    paper_speed: PaperSpeed | None = None
+    table_ii: TableII | None = None
+
+    @property
+    def int8(self) -> bool:
+        """Whether an int8 artifact (``<name>.int8.onnx``) that keeps the accuracy budget is bundled."""
+        return "int8" in self.sha256
+
+
+_DOUBTFUL = ("but samples with disparity above the image width were removed before training, so the "
+             "normalisation actually used may have been smaller (doubtful)")
+
+CARDS: dict[str, ModelCard] = {card.name: card for card in (
+    ModelCard(
+        "driving", 3, 355.0, True, "SceneFlow Driving", "960x540",
+        {"onnx": "beb24588cc371e37e3c8db4485bba59e890c6ba23d2e8e7c646a33f73a01891c",
+         "pt": "5272e798edacb3dc70bed921aa658970607ac020983ea24d21a14884410d5c92"},
+        "driving.densemapnet.weights.h5", "65b40c813d9eae79f9e7387f5ed80c15a9264e39f39cabce6280e779f6037062",
+        "paper: max disparity 355 px on Driving", BF16_TAIL,
+        PaperSpeed("driving", "960x540", 30.0, ">= 30 Hz at 960x540 (SceneFlow), GTX 1080Ti"),
+        TableII("driving", {"DenseMapNet": 6.56, "DispNet": 15.62, "SGM": 40.19, "MC-CNN-fast": 19.58})),
+    ModelCard(
+        "flying", 3, 6772.0, False, "SceneFlow FlyingThings3D (test subset)", "960x540",
+        {"onnx": "f7b1e77489df0bcd5eb376870d78176b4afe60f0553aee65d8688197171b05c4",
+         "pt": "a1287a40a59aa181bb02cd55fe310bf02690e84cf1989462baca3c2e68e18ad9"},
+        "flying.densemapnet.weights.h5", "91784166e824901cd05563ee1c35f5183864ef3aa61bd593869b3aaf6a05900b",
+        f"paper: max disparity 6772 px; {_DOUBTFUL}",
+        table_ii=TableII("flyingthings3d", {"DenseMapNet": 5.07, "DispNet": 2.02, "SGM": 8.70, "MC-CNN-fast": 4.09})),
+    ModelCard(
+        "monkaa", 3, 10500.0, False, "SceneFlow Monkaa", "960x540",
+        {"onnx": "aeb86ee10a156b4639ccabeb76325b8ed9816798016c9e30b47b72b80b02c36e",
+         "pt": "0c0eeb7b45b87fbc8d73b5571c05a3f633cbece301c5c9634db07522581c144a"},
+        "monkaa.densemapnet.weights.h5", "5ddc2f39f3b5ba26a852cc1a26fcca82ecfe9a823928209401511e5ccb121580",
+        f"paper: max disparity 10500 px; {_DOUBTFUL}",
+        table_ii=TableII("monkaa", {"DenseMapNet": 4.45, "DispNet": 5.99, "SGM": 20.16, "MC-CNN-fast": 6.71})),
+    ModelCard(
+        "sintel", 3, 255.0, False, "MPI Sintel", "1024x436",
+        {"onnx": "9511f1d172e56d8d6084346033b714fcc0661394ae10f84ee919783b3e65ed5a",
+         "pt": "3ea9333d2537608543e5b76cc3b554b62609407d6643210a7a41da2599f63988",
+         "int8": "f077e104b8a7dcc7dfddde4ff839a0bbe77bc42c65608dbc5a8915133cfd1e6b"},
+        "mpi.densemapnet.weights.h5", "f8fe4b90c7c67ec813f99ec33a327a6e9a62f378d012d8adf90e33792c57c0d3",
+        "assumed: the paper does not state it; the training disparities were stored as 8-bit grayscale, "
+        "so 255 is the largest value the normalisation can have used", WHOLE_GRAPH,
+        PaperSpeed("sintel", "1024x436", 35.0, "35 Hz at 1024x436 (MPI Sintel), GTX 1080Ti"),
+        TableII("sintel", {"DenseMapNet": 4.41, "DispNet": 5.38, "SGM": 19.62, "MC-CNN-fast": 11.94})),
+    ModelCard(
+        "kitti2015", 1, 43887.0 / 256.0, True, "KITTI 2015 (cropped 1224x200)", "1224x200",
+        {"onnx": "591bf8142e673b95801cfe7aa64db90f9fcfc41c62b1f39d369aca9f141ff6e2",
+         "pt": "cd0111f1fa9202a50db06207c08fb83bb84fc8caaf94dcaf8e05b991af29782d"},
+        "kitti2015.densemapnet.weights.h5", "c02bd4417f7051b8ce25d7f379312837560b1524fe8b64d9217266d59efd5d92",
+        "paper: max disparity 43887/256 px (KITTI 16-bit PNG value 43887)", BF16_TAIL,
+        PaperSpeed("kitti", "1224x200", 66.0, "66 Hz at 1224x200 (KITTI crop, gray), GTX 1080Ti"),
+        TableII("kitti2015", {"DenseMapNet": 2.52, "DispNet": 2.19, "SGM": 7.21, "MC-CNN-fast": None})),
+    ModelCard(
+        "synthetic", 1, 128.0, True, "this project's procedural scenes (dmn-train --synthetic), from kitti2015",
+        "384x192 (training crops)",
+        {"onnx": "da92f9c0584ba9e02816617b015e103bf8b5dc98e1d3da29983783fe3d51ecf7",
+         "pt": "14aba6577e89a2e7fb37f845a9937491fb9eea076b06b08d95b66b6011cf3f49"},
+        max_disparity_source="dmn-train: the training targets were disparity / this value",
+        bf16_stages=BF16_TAIL),
+)}
+
+BUNDLED = tuple(CARDS)
+BUNDLED_INT8 = tuple(name for name, entry in CARDS.items() if entry.int8)
+DEFAULT_MODEL = "driving"
+
+
+@dataclass(frozen=True)
+class Preset:
+    """dmn-bench's --preset: a resolution the paper timed, the bundled model it timed there, and its claim."""
+    name: str
+    resolution: str  # "WxH"
+    model: str
+    claim_hz: float
+    claim: str
+
+
+PRESETS: dict[str, Preset] = {
+    entry.paper_speed.preset: Preset(entry.paper_speed.preset, entry.paper_speed.resolution, entry.name,
+                                     entry.paper_speed.hz, entry.paper_speed.words)
+    for entry in CARDS.values() if entry.paper_speed is not None}
+ARTIFACT_SUFFIXES = {"onnx": ".onnx", "int8": ".int8.onnx"}  # the runtime's artifacts; "pt" is dmn_export's
+
+
+def card(name: str) -> ModelCard:
+    """A bundled name -> its card; ModelError naming the bundled ones otherwise."""
+    if name not in CARDS:
+        raise ModelError(f"{name}: no bundled model of that name (bundled: {', '.join(BUNDLED)})")
+    return CARDS[name]
+
+
+def bundled_file(name: str, kind: str = "onnx") -> Path:
+    """A bundled name and artifact kind ("onnx", "int8") -> the file shipped in the package."""
+    chosen = card(name)
+    if kind not in chosen.sha256:
+        int8 = ", ".join(card.name for card in CARDS.values() if card.int8) or "none"
+        raise ModelError(f"{name}: no bundled {kind} model (bundled {kind}: {int8}; the others leave the accuracy "
+                         "budget); quantize one with dmn-quantize and pass its path")
+    return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{ARTIFACT_SUFFIXES[kind]}"))
+
+
+def sample_file(name: str) -> Path:
+    """A file of the bundled sample pair ("left.png", "right.png", "disparity.pfm")."""
+    return Path(str(resources.files("dmn_runtime") / "samples" / name))
+
+
+def card_for_keras_sha256(digest: str) -> ModelCard | None:
+    """The card of the published Keras checkpoint with this sha256, if it is one."""
+    return next((card for card in CARDS.values() if card.keras_sha256 == digest), None)
+
+
+def claim_for(resolution: str) -> Preset | None:
+    """The paper's speed claim at exactly this "WxH", if it made one."""
+    return next((preset for preset in PRESETS.values() if preset.resolution == resolution), None)
+
+
+def table_ii(dataset: str) -> TableII | None:
+    """Table II's row for one of its datasets (driving, flyingthings3d, monkaa, sintel, kitti2015)."""
+    return next((card.table_ii for card in CARDS.values() if card.table_ii and card.table_ii.dataset == dataset),
+                None)

@@ -1,0 +1,342 @@
+"""Many pairs in one run (folders, patterns, videos, live streams): each pair's outputs written or the pair
+reported and skipped, never the run stopped; the caller gets a summary.
+
+``run_pairs`` is a pipeline of three threads joined by bounded queues: reading and preprocessing, inference (the
+calling thread) and writing overlap, since OpenCV, numpy and the sessions release the GIL. Each stage is one
+thread, so pairs finish in their order.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+
+from dmn_runtime.errors import DmnError, InputError, ProviderError
+from dmn_runtime.io.formats import colorize
+from dmn_runtime.io.images import VideoSink
+from dmn_runtime.model import DisparityModel, PreparedBatch
+from dmn_runtime.running.outputs import Outputs, write_outputs
+from dmn_runtime.inputs.pairs import StereoPair
+
+
+def latency_ms(latencies: Iterable[float]) -> dict[str, float]:
+    """Seconds from capture to output, one per pair (at least one) -> {'p50', 'p90', 'p99', 'max'} in ms."""
+    seconds = np.asarray(list(latencies), np.float64)
+    p50, p90, p99 = np.percentile(seconds, [50, 90, 99]) * 1000
+    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(seconds.max() * 1000)}
+
+
+@dataclass
+class RunSummary:
+    done: int = 0
+    failures: list[str] = field(default_factory=list)  # one line each, naming the pair or file
+    seconds: float = 0.0
+    skipped: int = 0  # pairs whose files were all there already (--skip-existing)
+    dropped: int = 0  # live frames never run because a newer one came first (--realtime)
+    latencies: list[float] = field(default_factory=list)  # s from capture to written, for live pairs
+
+    def latency_line(self) -> str:
+        """'latency p50 .. ms, p90 .. ms, max .. ms (capture to output), N frames dropped'; '' without live pairs."""
+        if not self.latencies:
+            return ""
+        latency = latency_ms(self.latencies)
+        return (f"latency p50 {latency['p50']:.1f} ms, p90 {latency['p90']:.1f} ms, max {latency['max']:.1f} ms "
+                f"(capture to output), {self.dropped} frames dropped")
+
+    @property
+    def pairs_per_second(self) -> float:
+        return self.done / self.seconds if self.seconds else 0.0
+
+    @property
+    def exit_code(self) -> int:
+        return 1 if self.failures else 0
+
+    def line(self, provider: str) -> str:
+        """The run's last line: pairs done, failed (and skipped), pairs per second."""
+        skipped = f"{self.skipped} skipped (already written), " if self.skipped else ""
+        latency = f"; {self.latency_line()}" if self.latencies else ""
+        return (f"{self.done} pairs done, {len(self.failures)} failed, {skipped}{self.pairs_per_second:.2f} pairs/s "
+                f"on {provider}{latency}")
+
+
+# Pairs each queue holds: enough to ride out one slow read or write; a 1024x436 pair in flight is ~10 MB.
+QUEUE_DEPTH = 2
+_POLL_SECONDS = 0.1  # how often a waiting stage looks whether the run was stopped
+STAGE_NICENESS = 10  # the reading and writing threads' niceness above the calling thread's
+_END = object()
+
+
+@contextlib.contextmanager
+def _naming(pair: StereoPair) -> Iterator[None]:
+    """Errors about the model name it already; input and provider errors get the pair's name unless they have it."""
+    try:
+        yield
+    except (InputError, ProviderError) as error:
+        if str(error).startswith(pair.label):
+            raise
+        raise type(error)(f"{pair.label}: {error}") from None
+
+
+def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Load and predict one pair -> (float32 H x W disparity in px, its left image); an error names the pair."""
+    with _naming(pair):
+        left, right = pair.load()
+        return model.predict(left, right, scale), left
+
+
+def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, scale: float) -> np.ndarray:
+    """Load, predict and write one pair -> float32 H x W disparity (px)."""
+    disparity, left = predict_pair(model, pair, scale)
+    write_outputs(outputs, disparity, left)
+    return disparity
+
+
+def already_written(folders: Outputs, suffix: str, name: str) -> bool:
+    """Whether every file the pair ``name`` would write into ``folders`` exists (what --skip-existing skips)."""
+    return all(path.exists() for path in folders.for_pair(name, suffix).paths().values())
+
+
+def write_pair(folders: Outputs, suffix: str, pair: StereoPair, disparity: np.ndarray, left: np.ndarray,
+               vis_video: VideoSink | None = None) -> str | None:
+    """float32 H x W disparity (px) and the pair's left image -> its files in ``folders`` (its colour map into
+    ``vis_video`` first) -> None, or the line that says why they could not be written.
+
+    An error of the video itself is raised: it stops the run before any file of the pair is written.
+    """
+    if vis_video is not None:
+        vis_video.write(colorize(disparity, folders.vis_max))
+    try:
+        write_outputs(folders.for_pair(pair.name, suffix), disparity, left)
+    except DmnError as error:
+        return str(error)
+    return None
+
+
+def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, suffix: str, scale: float) -> str | None:
+    """Predict one pair and write its files into ``folders`` -> None, or the line that says why the pair failed
+    (the ray engine runs each pair through this)."""
+    try:
+        disparity, left = predict_pair(model, pair, scale)
+    except DmnError as error:
+        return str(error)
+    return write_pair(folders, suffix, pair, disparity, left)
+
+
+@dataclass
+class _Item:
+    """One pair on its way through the pipeline; ``failure`` ends its journey early (it is only reported)."""
+    pair: StereoPair | None  # None: the source itself failed
+    failure: str | None = None
+    skipped: bool = False
+    left: np.ndarray | None = None  # the left image, for the point cloud's colours
+    batch: PreparedBatch | None = None
+    disparity: np.ndarray | None = None
+
+
+def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
+          skip_existing: bool) -> Iterator[_Item]:
+    """Stage 1: each pair loaded and turned into network input, or its failure; a source that fails part-way
+    ends the stream with its failure."""
+    iterator = iter(pairs)
+    while True:
+        try:
+            pair = next(iterator)
+        except StopIteration:
+            return
+        except DmnError as error:
+            yield _Item(None, str(error))
+            return
+        if skip_existing and already_written(folders, suffix, pair.name):
+            yield _Item(pair, skipped=True)
+            continue
+        try:
+            with _naming(pair):
+                left, right = pair.load()
+                yield _Item(pair, left=left, batch=model.prepare_batch([left], [right], scale))
+        except DmnError as error:
+            yield _Item(pair, str(error))
+
+
+def _infer(model: DisparityModel, item: _Item) -> _Item:
+    """Stage 2: the network on the item's input (the calling thread: the only one that touches the session)."""
+    if item.batch is not None:
+        try:
+            item.disparity = model.run_prepared(item.batch)[0]
+        except DmnError as error:
+            item.failure = str(error)
+        item.batch = None
+    return item
+
+
+def _write(item: _Item, folders: Outputs, suffix: str, vis_video: VideoSink | None, summary: RunSummary) -> None:
+    """Stage 3: the item's files written and counted in ``summary``."""
+    if item.skipped:
+        summary.skipped += 1
+        return
+    failure = item.failure
+    if failure is None:
+        failure = write_pair(folders, suffix, item.pair, item.disparity, item.left, vis_video)
+    if failure is not None:
+        summary.failures.append(failure)
+        return
+    summary.done += 1
+    if item.pair.captured_at is not None:
+        summary.latencies.append(time.perf_counter() - item.pair.captured_at)
+
+
+class _Halt:
+    """The run's stop: set once, by a stage that fails or by the calling thread leaving early; ``on_halt`` then
+    lets a source that is waiting for input (a stalled live stream) give up instead of waiting out its timeout."""
+
+    def __init__(self, on_halt: Callable[[], None] | None):
+        self._event = threading.Event()
+        self._lock = threading.Lock()
+        self._on_halt = on_halt
+
+    def __call__(self) -> None:
+        with self._lock:
+            if self._event.is_set():
+                return
+            self._event.set()
+        if self._on_halt is not None:
+            self._on_halt()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+
+def _yield_to_inference() -> None:
+    """Lower the calling thread's priority (Linux: nice is per thread): reading and writing then run on the CPU
+    the network leaves idle rather than pre-empting its threads, which stalls every one of them at the next
+    barrier. Where a thread has no priority of its own, it keeps the process's."""
+    try:
+        thread = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, thread, min(19, os.getpriority(os.PRIO_PROCESS, thread) + STAGE_NICENESS))
+    except (AttributeError, OSError):  # no os.setpriority (Windows), or a thread id that is no process id (macOS)
+        return
+
+
+class _Stage(threading.Thread):
+    """A pipeline thread: an error in it halts the run and is raised again by the calling thread."""
+
+    def __init__(self, name: str, work: Callable[[], None], halt: _Halt):
+        super().__init__(name=name, daemon=True)
+        self._work, self._halt = work, halt
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        _yield_to_inference()
+        try:
+            self._work()
+        except BaseException as error:  # handed to the calling thread, which raises it
+            self.error = error  # recorded before the halt, so whoever sees the halt finds the error
+            self._halt()
+
+
+def _put(channel: queue.Queue, item: object, halt: _Halt) -> bool:
+    """Put ``item`` once there is room -> True, or False when the run was halted first."""
+    while not halt.is_set():
+        try:
+            channel.put(item, timeout=_POLL_SECONDS)
+            return True
+        except queue.Full:
+            continue
+    return False
+
+
+def _drain(channel: queue.Queue, halt: _Halt) -> Iterator:
+    """The items put into ``channel`` up to the end marker, or until the run is halted."""
+    while not halt.is_set():
+        try:
+            item = channel.get(timeout=_POLL_SECONDS)
+        except queue.Empty:
+            continue
+        if item is _END:
+            return
+        yield item
+
+
+def _join(stages: list[_Stage]) -> BaseException | None:
+    """Wait until every stage has ended, through Ctrl-C too, whose exception is handed back: a halted stage ends
+    within one pair, and only then are its temporary files gone."""
+    interrupted = None
+    for stage in stages:
+        while stage.is_alive():
+            try:
+                stage.join()
+            except (KeyboardInterrupt, SystemExit) as error:
+                interrupted = error
+    return interrupted
+
+
+def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
+              vis_video: VideoSink | None = None,
+              progress: Callable[[Iterable], Iterator] = iter,
+              skip_existing: bool = False, read_ahead: bool = True,
+              on_halt: Callable[[], None] | None = None) -> RunSummary:
+    """Every pair into ``folders`` (files <name><suffix>), the colour map into ``vis_video`` when given;
+    with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
+    wraps the writing stage's stream of items, one per pair, taken as each is about to be written.
+
+    A bad pair is recorded in the summary and skipped; so is a source that fails part-way (a video that
+    ends early): the pairs before it count. The video is committed (or, without frames, discarded) at the end.
+    Without ``read_ahead`` (a live source in realtime) the next pair is taken only when the network is free, so
+    that it is the newest frame, not one that waited in a queue. ``on_halt`` is called once if the run ends
+    before its source does (a stage failed, Ctrl-C).
+    """
+    summary = RunSummary()
+    start = time.perf_counter()
+    halt = _Halt(on_halt)
+    loaded: queue.Queue = queue.Queue(QUEUE_DEPTH)
+    predicted: queue.Queue = queue.Queue(QUEUE_DEPTH)
+
+    def read_into_queue() -> None:
+        for item in _read(model, pairs, folders, suffix, scale, skip_existing):
+            if not _put(loaded, item, halt):
+                return
+        _put(loaded, _END, halt)
+
+    def write_behind() -> None:
+        for item in progress(_drain(predicted, halt)):
+            _write(item, folders, suffix, vis_video, summary)
+
+    stages = [_Stage("dmn-write", write_behind, halt)]
+    if read_ahead:
+        stages.append(_Stage("dmn-read", read_into_queue, halt))
+    for stage in stages:
+        stage.start()
+    finished = False
+    try:
+        items = _drain(loaded, halt) if read_ahead else _read(model, pairs, folders, suffix, scale, skip_existing)
+        for item in items:
+            if not _put(predicted, _infer(model, item), halt):
+                break
+        _put(predicted, _END, halt)
+        stages[0].join()  # the writer finishes every pair before the video is committed
+        _raise_stage_error(stages)
+        if vis_video is not None:
+            vis_video.commit()
+        finished = True
+    finally:
+        if not finished:
+            halt()
+        interrupted = _join(stages)
+        if vis_video is not None:
+            vis_video.discard()
+        if interrupted is not None:
+            raise interrupted  # a second Ctrl-C during the clean-up: it ends the run once the stages have ended
+    _raise_stage_error(stages)
+    summary.seconds = time.perf_counter() - start
+    return summary
+
+
+def _raise_stage_error(stages: list[_Stage]) -> None:
+    for stage in stages:
+        if stage.error is not None:
+            raise stage.error

@@ -1,0 +1,244 @@
+"""Ray: ``dmn-infer --engine ray`` and ``predict_dataset`` for Ray Data pipelines of one's own. The only module
+of dmn_runtime that imports ray (the ``ray`` extra).
+
+Each actor holds one onnxruntime session (``load_model``) with its intra-op threads set to the actor's CPUs
+(Ray sets OMP_NUM_THREADS=1 in its workers, which onnxruntime's default would not follow). Resources,
+``plan_actors``: the actors together reserve at most the cluster's CPUs less one, so that Ray Data's own tasks
+(reads, splits) always find a CPU; a pool that reserved every CPU waited forever on a 2-CPU machine.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+import ray
+
+from dmn_runtime.running.pipeline import RunSummary, run_one
+from dmn_runtime.registry import DEFAULT_MODEL
+from dmn_runtime import errors
+from dmn_runtime.errors import DmnError, InputError
+from dmn_runtime.io.images import read_image
+from dmn_runtime.model import load_model
+from dmn_runtime.running.outputs import Outputs
+from dmn_runtime.backends.providers import PROVIDER_CHOICES, check_threads
+from dmn_runtime.inputs.pairs import StereoPair, file_pair
+
+GPU_PROVIDERS = ("cuda", "tensorrt")
+RESERVED_CPUS = 1  # logical CPUs no actor reserves: Ray Data's read and split tasks run there
+
+
+@dataclass(frozen=True)
+class ActorPlan:
+    """The actor pool: how many actors, what each reserves from Ray, and the provider and threads it runs."""
+    actors: int
+    num_cpus: float  # logical CPUs each actor reserves (0 on a 1-CPU cluster)
+    num_gpus: int    # GPUs each actor reserves (0 or 1)
+    threads: int     # onnxruntime intra-op threads of each actor's session
+    provider: str    # the provider each actor asks load_model for
+    note: str = ""   # why fewer actors run than were asked for ("" where none were cut)
+
+
+def _whole(value, what: str, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise InputError(f"{what} must be a whole number >= {minimum}, got {value!r}")
+
+
+def plan_actors(cpus: float, gpus: float, provider: str = "cpu", actors: int | None = None,
+                threads: int | None = None) -> ActorPlan:
+    """The actor pool for a cluster of ``cpus`` logical CPUs and ``gpus`` GPUs.
+
+    CPU actors (provider cpu, or auto without GPUs): at most one per CPU beyond the reserved one (at least one);
+    GPU actors (cuda, tensorrt, or auto with GPUs): one GPU each, at most one per GPU. Either way the actors
+    together reserve at most ``cpus - RESERVED_CPUS`` CPUs (each min(threads, that share)), so that a read task
+    can always run. Threads default to the whole CPUs of an actor's share, at least 1.
+    """
+    if not (isinstance(cpus, (int, float)) and math.isfinite(cpus) and cpus > 0):
+        raise InputError(f"the Ray cluster has no CPUs ({cpus!r})")
+    if provider not in PROVIDER_CHOICES:
+        raise InputError(f"{provider}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
+    if actors is not None:
+        _whole(actors, "actors", 1)
+    check_threads(threads)
+    spare = max(cpus - RESERVED_CPUS, 0.0)
+    on_gpu = provider in GPU_PROVIDERS or (provider == "auto" and gpus >= 1)
+    if on_gpu:
+        if gpus < 1:
+            raise InputError(f"--provider {provider}: the Ray cluster has no GPU")
+        most, unit = math.floor(gpus), "GPU"
+    else:
+        most, unit = max(1, math.floor(spare / (threads or 1))), "CPU"
+    count = min(actors or most, most)
+    note = "" if count == (actors or most) else (
+        f"--actors {actors} cut to {count}: the cluster has room for {count} {unit} actor{'s' * (count > 1)} "
+        f"({cpus:g} CPUs, {RESERVED_CPUS} kept for Ray Data's tasks; {gpus:g} GPU{'s' * (gpus != 1)})")
+    share = math.floor(spare / count * 10000) / 10000  # Ray's resolution is 1e-4
+    threads = threads or max(1, math.floor(share))
+    return ActorPlan(count, min(float(threads), share), int(on_gpu), threads,
+                     provider if on_gpu or provider == "cpu" else "cpu", note)
+
+
+def _image(value) -> np.ndarray:
+    """A path (str) -> the image read from it; an image array is returned as it is."""
+    return read_image(Path(value)) if isinstance(value, (str, Path)) else np.asarray(value)
+
+
+class DisparityPredictor:
+    """Ray Data callable class: a batch with ``left`` and ``right`` columns (uint8/uint16 H x W[, C] images or
+    image paths) -> the batch with ``output`` added, float32 H x W disparity in px per row."""
+
+    def __init__(self, model: str = DEFAULT_MODEL, provider: str = "cpu", threads: int | None = None,
+                 max_disparity: float | None = None, scale: float = 1.0, left: str = "left", right: str = "right",
+                 output: str = "disparity"):
+        self.model = load_model(model, provider=provider, threads=threads, max_disparity=max_disparity)
+        self.scale, self.left, self.right, self.output = scale, left, right, output
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        disparities = [self.model.predict(_image(left), _image(right), self.scale)
+                       for left, right in zip(batch[self.left], batch[self.right])]
+        return {**batch, self.output: disparities}
+
+
+def _cluster() -> tuple[float, float]:
+    """(CPUs, GPUs) of the Ray cluster, starting a local one where none is connected (as Ray Data would)."""
+    if not ray.is_initialized():
+        _start(None)
+    resources = ray.cluster_resources()
+    return float(resources.get("CPU", 0)), float(resources.get("GPU", 0))
+
+
+def predict_dataset(ds: "ray.data.Dataset", model: str = DEFAULT_MODEL, *, provider: str = "cpu",
+                    actors: int | None = None, threads: int | None = None, batch: int = 4, scale: float = 1.0,
+                    max_disparity: float | None = None, left: str = "left", right: str = "right",
+                    output: str = "disparity") -> "ray.data.Dataset":
+    """A dataset with ``left`` and ``right`` columns (uint8/uint16 H x W[, C] images, or image paths) -> a lazy
+    dataset with ``output`` added: float32 H x W disparity in px per row, on a pool of ``plan_actors`` actors.
+
+    A bad row raises a DmnError naming the problem when the dataset runs (a path names its file).
+    """
+    _whole(batch, "batch", 1)
+    load_model(model, provider="cpu", max_disparity=max_disparity)  # a bad model fails here, not in an actor
+    plan = plan_actors(*_cluster(), provider, actors, threads)
+    return ds.map_batches(
+        DisparityPredictor, fn_constructor_kwargs=dict(model=str(model), provider=plan.provider,
+                                                       threads=plan.threads, max_disparity=max_disparity,
+                                                       scale=scale, left=left, right=right, output=output),
+        batch_size=batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
+        num_cpus=plan.num_cpus, num_gpus=plan.num_gpus)
+
+
+class PairWriter(DisparityPredictor):
+    """The ray engine's callable class: rows of pairs (name, label, left, right paths) -> their files written
+    into ``folders`` by the local engine's ``run_one``; each row comes back with its failure line ('' = done)."""
+
+    def __init__(self, folders: Outputs, suffix: str, **model_options):
+        super().__init__(**model_options)
+        self.folders, self.suffix = folders, suffix
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        failures = [run_one(self.model, file_pair(Path(left), Path(right), name, label), self.folders, self.suffix,
+                            self.scale) or ""
+                    for name, label, left, right in zip(batch["name"], batch["label"], batch["left"], batch["right"])]
+        return {"name": batch["name"], "failure": np.array(failures, dtype=object),
+                "provider": np.array([self.model.provider] * len(failures), dtype=object)}
+
+
+@dataclass
+class RayRun:
+    """What the ray engine did: the summary, the provider the actors ran on, and where the time went."""
+    summary: RunSummary
+    provider: str
+    cluster_seconds: float      # connecting to, or starting, the cluster
+    first_result_seconds: float  # from submitting the work to the first pair back (actors start, models load)
+
+
+def _start(address: str | None) -> bool:
+    """Connect to ``address`` (None: start a local cluster), quietly -> False where this process already was."""
+    if ray.is_initialized():
+        return False
+    try:
+        ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
+    except Exception as error:  # ray.init raises plain Exception too (a local node that did not start in 30 s)
+        where = "a local Ray cluster" if address is None else f"the Ray cluster at {address}"
+        raise InputError(f"cannot reach {where} ({str(error).splitlines()[0][:200]})") from None
+    return True
+
+
+def _carried_error(error: Exception) -> DmnError | None:
+    """The DmnError a Ray error carries, or None: its cause, or, where Ray kept only the text (an actor whose
+    model did not load: ActorDiedError), the dmn_runtime error its traceback ends with."""
+    if isinstance(getattr(error, "cause", None), DmnError):
+        return error.cause
+    named = re.findall(r"^dmn_runtime\.errors\.(\w+): (.*)$", str(error), re.MULTILINE)
+    kind = getattr(errors, named[-1][0], None) if named else None
+    return kind(named[-1][1]) if isinstance(kind, type) and issubclass(kind, DmnError) else None
+
+
+def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, suffix: str,
+                     plan_for: Callable[[float, float], ActorPlan], model_options: dict, address: str | None,
+                     batch: int,
+                     progress: Callable[[Iterable[dict]], Iterator[dict]] = iter,
+                     note: Callable[[str], None] = print) -> RayRun:
+    """Image-file pairs into ``folders`` (files <name><suffix>) on a Ray cluster -> RayRun.
+
+    ``address`` None starts a local cluster for this call and stops it after; otherwise it is joined and left
+    running (a process already connected to Ray runs there and stays connected). ``plan_for(cpus, gpus)``
+    picks the actors. Paths travel as absolute paths (workers may run elsewhere: inputs and outputs must be on
+    a file system every node sees). Ray Data's progress bars are off: ``progress`` shows the pairs instead.
+    """
+    _whole(batch, "batch", 1)
+    context = ray.data.DataContext.get_current()
+    context.enable_progress_bars = False
+    context.print_on_execution_start = False
+    start = time.perf_counter()
+    connected = _start(address)
+    try:
+        cluster_seconds = time.perf_counter() - start
+        cpus, gpus = _cluster()
+        plan = plan_for(cpus, gpus)
+        note(f"ray: {'local cluster' if address is None else address} of {cpus:g} CPUs, "
+             f"{gpus:g} GPU{'s' * (gpus != 1)}; "
+             f"{plan.actors} actor{'s' * (plan.actors > 1)} ({plan.num_cpus:g} CPU, {plan.num_gpus} GPU, "
+             f"{plan.threads} thread{'s' * (plan.threads > 1)} each), batches of {batch}")
+        if plan.note:
+            note(f"note: {plan.note}")
+        rows = [{"name": pair.name, "label": pair.label, "left": str(Path(pair.paths[0]).absolute()),
+                 "right": str(Path(pair.paths[1]).absolute())} for pair in pairs]
+        absolute = Outputs(**{**vars(folders), **{kind: path.absolute() for kind, path in folders.paths().items()}})
+        results = ray.data.from_items(rows).map_batches(
+            PairWriter, fn_constructor_kwargs=dict(folders=absolute, suffix=suffix, provider=plan.provider,
+                                                   threads=plan.threads, **model_options),
+            batch_size=batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
+            num_cpus=plan.num_cpus, num_gpus=plan.num_gpus)
+        summary, providers = RunSummary(), set()
+        submitted = time.perf_counter()
+        first = None
+        # Ray Data logs a failure's whole stack on the console before raising it; this engine reports it itself.
+        data_logger = logging.getLogger("ray.data")
+        level = data_logger.level
+        data_logger.setLevel(logging.CRITICAL)
+        try:
+            for row in progress(results.iter_rows()):
+                first = first or time.perf_counter() - submitted
+                providers.add(row["provider"])
+                if row["failure"]:
+                    summary.failures.append(row["failure"])
+                else:
+                    summary.done += 1
+        except ray.exceptions.RayError as error:
+            carried = _carried_error(error)
+            if carried is None:
+                raise
+            raise carried from None
+        finally:
+            data_logger.setLevel(level)
+        summary.seconds = time.perf_counter() - submitted
+        return RayRun(summary, ", ".join(sorted(providers)) or plan.provider, cluster_seconds, first or 0.0)
+    finally:
+        if connected:
+            ray.shutdown()

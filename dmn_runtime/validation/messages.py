@@ -1,0 +1,14 @@
+"""Messages: every line a command prints about a file or a model is one line, whatever the name or the metadata
+holds (newlines, escape sequences and other control characters are shown escaped, never sent to the terminal)."""
+from __future__ import annotations
+
+import re
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+
+
+def one_line(text: object) -> str:
+    """Any text -> the same with each control character escaped (a newline as \\n, ESC as \\x1b)."""
+    def escape(match: re.Match) -> str:
+        return match.group(0).encode("unicode_escape").decode("ascii")
+    return _CONTROL.sub(escape, str(text))

@@ -1,0 +1,80 @@
+"""Numbers: the one check every option and API argument goes through (Python and numpy numbers alike, finite,
+in range, whole where counted), the ranges the project allows, and the products that must not overflow.
+
+The click option types (``dmn_runtime.cli.common``) wrap ``check_number``, so that a number on the command line
+and the same number given to the API are held to the same rule and named in the same words.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from dmn_runtime.errors import InputError
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+# Disparity scales the project accepts, px: from a KITTI PNG's step (1/256 px) to far beyond the widest image a
+# model can run on (the largest published scale is 10500 px); outside, the output is no disparity anyone can use.
+MIN_MAX_DISPARITY = 1.0 / 256.0
+MAX_MAX_DISPARITY = 1e6
+MAX_SCALE = 8.0  # --scale: the network at most 8x the input size
+MAX_THREADS = 256
+
+
+def check_number(value: object, what: str, *, minimum: float | None = None, maximum: float | None = None,
+                 min_open: bool = False, whole: bool = False) -> float | int:
+    """A real number (int, float, numpy scalar; not bool) -> float (int with ``whole``); InputError naming
+    ``what`` unless it is finite, whole where asked, and within [minimum, maximum] (minimum excluded if
+    ``min_open``)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise InputError(f"{what} must be a number, got {value!r}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise InputError(f"{what} must be a finite number, got {number:g}")
+    if whole and number != int(number):
+        raise InputError(f"{what} must be a whole number, got {number:g}")
+    low_fails = minimum is not None and (number <= minimum if min_open else number < minimum)
+    if low_fails or (maximum is not None and number > maximum):
+        raise InputError(f"{what} must be {_range(minimum, maximum, min_open)}, got {number:g}")
+    return int(number) if whole else number
+
+
+def _range(minimum: float | None, maximum: float | None, min_open: bool) -> str:
+    low = None if minimum is None else f"{'>' if min_open else '>='} {minimum:g}"
+    high = None if maximum is None else f"<= {maximum:g}"
+    if low and high:
+        return f"{low} and {high}"
+    return low or high or "a number"
+
+
+def check_optional(value: object, what: str, **limits) -> float | int | None:
+    """None, or ``check_number(value, what, **limits)``."""
+    return None if value is None else check_number(value, what, **limits)
+
+
+def check_max_disparity(value: object, what: str = "max disparity") -> float:
+    """A disparity scale in px -> float; InputError outside [MIN_MAX_DISPARITY, MAX_MAX_DISPARITY]."""
+    return check_number(value, what, minimum=MIN_MAX_DISPARITY, maximum=MAX_MAX_DISPARITY)
+
+
+def check_scale(value: object) -> float:
+    """The network's input scale -> float in (0, MAX_SCALE]."""
+    return check_number(value, "scale", minimum=0, maximum=MAX_SCALE, min_open=True)
+
+
+def check_threads(value: object) -> int | None:
+    """None (the backend's default) or a whole number of threads from 1 to MAX_THREADS."""
+    return check_optional(value, "threads", minimum=1, maximum=MAX_THREADS, whole=True)
+
+
+def check_product(what: str, *factors: float, limit: float = FLOAT32_MAX) -> float:
+    """The product of finite ``factors`` -> float; InputError naming ``what`` where it overflows ``limit`` (float32
+    by default: the arrays it scales are float32) or underflows to 0."""
+    product = math.prod(factors)
+    if not math.isfinite(product) or abs(product) > limit:
+        raise InputError(f"{what} = {' x '.join(f'{factor:g}' for factor in factors)} overflows ({product:g} is "
+                         f"above {limit:g})")
+    if product == 0 and all(factor != 0 for factor in factors):
+        raise InputError(f"{what} = {' x '.join(f'{factor:g}' for factor in factors)} underflows to 0")
+    return product

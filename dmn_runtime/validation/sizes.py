@@ -1,0 +1,21 @@
+"""Sizes: the one WxH syntax (width first, as the paper writes it) and the network's minimum size."""
+from __future__ import annotations
+
+from dmn_runtime.contract import MIN_SIZE
+from dmn_runtime.errors import InputError
+
+
+def parse_size(text: str, what: str = "size") -> tuple[int, int]:
+    """"1024x436" -> (1024, 436), width first; InputError naming ``what`` unless both are whole numbers >= MIN_SIZE."""
+    parts = str(text).lower().split("x")
+    if len(parts) != 2 or not all(part.strip().isdigit() for part in parts):
+        raise InputError(f"{what} must be WIDTHxHEIGHT (e.g. 1024x436), got {text!r}")
+    width, height = (int(part) for part in parts)
+    check_size(width, height, what)
+    return width, height
+
+
+def check_size(width: int, height: int, what: str = "size") -> None:
+    """InputError unless width x height is at least the network's MIN_SIZE x MIN_SIZE."""
+    if width < MIN_SIZE or height < MIN_SIZE:
+        raise InputError(f"{what} {width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")

@@ -1,0 +1,393 @@
+"""Training and adaptation of DenseMapNet: the loop behind ``dmn-train``.
+
+One step draws one batch (``train_data.DataMix``), computes the loss of its kind (supervised: the paper's
+binary cross-entropy or smooth L1; self-supervised: photometric + smoothness + left-right consistency
+[+ distillation]) and takes an optimiser step. The learning rate is a function of the step, the batch of a
+step a function of (seed, step), and the state (weights, optimiser, torch RNG, step, log) is checkpointed
+atomically, so a resumed run continues exactly where the interrupted one stopped.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import math
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable, TextIO
+
+import numpy as np
+import torch
+
+from dmn_runtime.contract import ModelMetadata
+from dmn_runtime.io.atomic import atomic_output
+
+from dmn_export.checkpoint import FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE
+from dmn_export.errors import TrainingError
+from dmn_export.training.losses import SUPERVISED_LOSSES, distillation_loss, right_view, self_supervised_losses
+from dmn_export.model import DenseMapNet
+from dmn_export.training.config import TrainConfig, lr_at
+from dmn_export.training.data import Batch, DataMix
+
+STATE_FORMAT = "densemapnet-training-state"
+SCRATCH_LICENSE = "MIT (trained from scratch by dmn-train)"
+STATE_VERSION = 1
+LOSS_PARTS = ("supervised", "photometric", "smoothness", "lr_consistency", "distillation")
+LOG_COLUMNS = ("step", "elapsed_s", "source", "loss", *LOSS_PARTS, "lr", "samples_per_s",
+               "val_name", "val_epe", "val_d1", "val_bad2")
+# Settings a resumed run may change without changing what it computes.
+RESUMABLE_CHANGES = ("steps", "checkpoint_every", "val_every", "log_every", "threads")
+# Validation scenes are drawn from default_rng([seed, VALIDATION_STREAM, index]), training batches from
+# default_rng([seed, step]): no step reaches 2**31, so the two never share a stream.
+VALIDATION_STREAM = 2 ** 31
+
+
+def make_optimizer(config: TrainConfig, model: torch.nn.Module) -> torch.optim.Optimizer:
+    parameters = model.parameters()
+    if config.optimizer == "rmsprop":
+        # Keras 2's RMSprop: rho 0.9, epsilon 1e-7 (torch's defaults are 0.99 and 1e-8).
+        return torch.optim.RMSprop(parameters, lr=config.lr, alpha=0.9, eps=1e-7, weight_decay=config.weight_decay)
+    if config.optimizer == "adam":
+        return torch.optim.Adam(parameters, lr=config.lr, weight_decay=config.weight_decay)
+    return torch.optim.AdamW(parameters, lr=config.lr, weight_decay=config.weight_decay)
+
+
+def cpu_has_bf16() -> bool:
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
+def resolve_device(device: str) -> str:
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise TrainingError("--device cuda: this torch build sees no CUDA GPU")
+    return device
+
+
+def resolve_precision(precision: str, device: str) -> str:
+    """auto: bf16 where the hardware has it (AVX512-BF16/AMX CPUs, bf16 GPUs), else fp32."""
+    bf16 = cpu_has_bf16() if device == "cpu" else torch.cuda.is_bf16_supported()
+    if precision == "auto":
+        return "bf16" if bf16 else "fp32"
+    if precision == "bf16" and not bf16:
+        raise TrainingError(f"--precision bf16: this {device} has no bf16 support (AVX512-BF16 or AMX); use fp32")
+    if precision == "fp16" and device != "cuda":
+        raise TrainingError("--precision fp16 is for CUDA; on a CPU use bf16 or fp32")
+    return precision
+
+
+def autocast(config: TrainConfig):
+    if config.precision == "fp32":
+        return contextlib.nullcontext()
+    dtype = torch.bfloat16 if config.precision == "bf16" else torch.float16
+    return torch.autocast(config.device, dtype=dtype)
+
+
+def batch_loss(model: DenseMapNet, batch: Batch, config: TrainConfig) -> tuple[torch.Tensor, dict[str, float]]:
+    """One batch -> (the loss to minimise, its parts as floats)."""
+    device = config.device
+    memory = torch.channels_last if device == "cpu" else torch.contiguous_format
+    left = torch.from_numpy(batch.left).to(device).contiguous(memory_format=memory)
+    right = torch.from_numpy(batch.right).to(device).contiguous(memory_format=memory)
+    with autocast(config):
+        if batch.kind == "supervised":
+            logits = model.logits(left, right).float()
+            truth = torch.from_numpy(batch.disparity).to(device)
+            loss = SUPERVISED_LOSSES[config.loss](logits, truth, torch.isfinite(truth), config.max_disparity)
+            return loss, {"supervised": float(loss.detach())}
+
+        def disparity_of(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+            return torch.sigmoid(model.logits(first, second).float()) * config.max_disparity
+
+        left_disparity = disparity_of(left, right)
+        right_disparity = right_view(disparity_of, left, right)
+    parts = self_supervised_losses(left.float(), right.float(), left_disparity, right_disparity, config.max_disparity)
+    loss = (parts["photometric"] + config.smoothness_weight * parts["smoothness"]
+            + config.lr_consistency_weight * parts["lr_consistency"])
+    if batch.teacher is not None:
+        parts["distillation"] = distillation_loss(left_disparity, torch.from_numpy(batch.teacher).to(device),
+                                                  config.max_disparity)
+        loss = loss + config.distill_weight * parts["distillation"]
+    return loss, {name: float(value.detach()) for name, value in parts.items()}
+
+
+@dataclass
+class Validation:
+    """A named set of pairs with truth and how to score the model on it -> {epe, d1, bad2}."""
+    name: str
+    score: Callable[[DenseMapNet], dict[str, float]]
+
+
+def predict_px(model: DenseMapNet, config: TrainConfig, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """float32 C x H x W pair in [0, 1] -> float32 H x W disparity in px (model in eval mode, no gradients)."""
+    with torch.no_grad(), autocast(config):
+        pair = [torch.from_numpy(view[None]).to(config.device) for view in (left, right)]
+        return (model(*pair).float() * config.max_disparity)[0, 0].cpu().numpy()
+
+
+def synthetic_validation(config: TrainConfig, count: int) -> Validation:
+    """``count`` fixed procedural scenes at the crop size, seeded apart from every training batch."""
+    from dmn_eval.metrics import image_errors, pooled
+    from dmn_runtime.preprocess import normalise
+
+    from dmn_export.training.synthetic_stereo import render_sample
+
+    samples = [render_sample(np.random.default_rng([config.seed, VALIDATION_STREAM, index]), config.crop_height,
+                             config.crop_width, config.max_disparity, config.in_channels) for index in range(count)]
+
+    def score(model: DenseMapNet) -> dict[str, float]:
+        errors = []
+        for sample in samples:
+            prediction = predict_px(model, config, normalise(sample.left), normalise(sample.right))
+            errors.append(image_errors(prediction, sample.disparity, np.ones(sample.disparity.shape, bool)))
+        return pooled(errors).metrics()
+    return Validation(f"synthetic-{count}", score)
+
+
+def dataset_validation(config: TrainConfig, format_name: str, root: Path, max_images: int | None) -> Validation:
+    """A benchmark in its on-disk layout, scored with dmn-eval's code at full image size."""
+    from dmn_eval.datasets import read_dataset
+    from dmn_eval.evaluate import evaluate
+    from dmn_runtime.preprocess import prepare_pair
+
+    samples, _ = read_dataset(format_name, root)
+    if not samples:
+        raise TrainingError(f"--val-root {root}: no usable {format_name} samples")
+    samples = samples[:max_images] if max_images else samples
+
+    def score(model: DenseMapNet) -> dict[str, float]:
+        def predict(left, right, sample):
+            return predict_px(model, config, *prepare_pair(left, right, config.in_channels))
+        result = evaluate("model", format_name, samples, predict)
+        return result.row()
+    return Validation(f"{format_name}:{root.name}", score)
+
+
+class Progress:
+    """A one-line progress bar on a terminal; a line every ``log_every`` steps elsewhere (a log file)."""
+
+    def __init__(self, total: int, stream: TextIO = sys.stderr):
+        self.total, self.stream = total, stream
+        self.live = stream.isatty()
+
+    def update(self, step: int, loss: float, samples_per_s: float, seconds_left: float) -> None:
+        eta = time.strftime("%H:%M:%S", time.gmtime(max(0.0, seconds_left)))
+        text = (f"step {step}/{self.total} ({100 * step / self.total:.0f}%)  loss {loss:.4f}  "
+                f"{samples_per_s:.1f} samples/s  ETA {eta}")
+        self.stream.write(f"\r{text}\x1b[K" if self.live else text + "\n")
+        self.stream.flush()
+
+    def note(self, text: str) -> None:
+        self.stream.write(("\n" if self.live else "") + text + "\n")
+        self.stream.flush()
+
+
+class TrainingInterrupted(TrainingError):
+    def __init__(self, step: int, state: Path):
+        super().__init__(f"interrupted at step {step}; state saved in {state}: run the same command with --resume")
+        self.step, self.state = step, state
+
+
+@dataclass
+class TrainResult:
+    steps: int
+    seconds: float
+    samples_per_s: float
+
+
+class _StopRequests:
+    """SIGINT and SIGTERM end the run after the step in progress, with its state saved."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = {}
+
+    def __enter__(self):
+        for number in (signal.SIGINT, signal.SIGTERM):
+            self._previous[number] = signal.signal(number, self._request)
+        return self
+
+    def _request(self, number, frame):
+        self.requested = True
+
+    def __exit__(self, *exc):
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+
+
+def _read_log(path: Path, up_to_step: int) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as handle:
+        return [row for row in csv.DictReader(handle) if int(row["step"]) <= up_to_step]
+
+
+def save_state(path: Path, config: TrainConfig, step: int, elapsed: float, model: DenseMapNet,
+               optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None) -> None:
+    payload = {"format": STATE_FORMAT, "version": STATE_VERSION, "config": asdict(config), "step": step,
+               "elapsed_s": elapsed, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+               "scaler": scaler.state_dict() if scaler else None, "torch_rng": torch.get_rng_state()}
+    with atomic_output(path) as temporary:
+        torch.save(payload, temporary)
+
+
+def load_state(path: Path, config: TrainConfig) -> dict[str, Any]:
+    """A state written by ``save_state`` for a run with the same settings (see RESUMABLE_CHANGES)."""
+    if not path.is_file():
+        raise TrainingError(f"--resume: no saved state at {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # torch.load raises several unrelated types for a corrupt file
+        raise TrainingError(f"{path}: not a readable training state") from None
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or state.get("version") != STATE_VERSION:
+        raise TrainingError(f"{path}: not a dmn-train state (version {STATE_VERSION})")
+    saved = state["config"]  # torch.load keeps the tuples torch.save was given
+    differs = [key for key, value in asdict(config).items()
+               if key not in RESUMABLE_CHANGES and saved.get(key) != value]
+    if differs:
+        raise TrainingError(f"--resume: {path} was made with other settings ({', '.join(sorted(differs))}); "
+                            "use the original options or another --state-dir")
+    if state["step"] > config.steps:
+        raise TrainingError(f"--resume: the saved run already has {state['step']} steps, more than --steps "
+                            f"{config.steps}")
+    return state
+
+
+def place_model(model: DenseMapNet, device: str) -> None:
+    """``model`` onto ``device``, channels-last on the CPU (where its convolutions run faster so)."""
+    model.to(device)
+    if device == "cpu":
+        model.to(memory_format=torch.channels_last)
+
+
+def make_scaler(config: TrainConfig) -> torch.amp.GradScaler | None:
+    """The gradient scaler fp16 needs (on CUDA); None for the other precisions."""
+    return torch.amp.GradScaler("cuda") if config.precision == "fp16" else None
+
+
+def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None) -> None:
+    """One update from ``loss``: gradients cleared, back-propagated (scaled for fp16), applied."""
+    optimizer.zero_grad(set_to_none=True)
+    if scaler is None:
+        loss.backward()
+        optimizer.step()
+        return
+    scaler.scale(loss).backward()
+    scaler.step(optimizer)
+    scaler.update()
+
+
+def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Path, log_path: Path,
+          resume: bool = False, validations: tuple[Validation, ...] = (), progress: Progress | None = None,
+          on_row: Callable[[dict[str, Any]], None] = lambda row: None) -> TrainResult:
+    """Train ``model`` in place for ``config.steps`` steps; checkpoint to ``state_path``, log to ``log_path``."""
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    place_model(model, config.device)
+    optimizer = make_optimizer(config, model)
+    scaler = make_scaler(config)
+    first_step, elapsed = 0, 0.0
+    torch.manual_seed(config.seed)
+    if resume:
+        state = load_state(state_path, config)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        if scaler is not None:
+            scaler.load_state_dict(state["scaler"])
+        torch.set_rng_state(state["torch_rng"])
+        first_step, elapsed = int(state["step"]), float(state["elapsed_s"])
+    rows = _read_log(log_path, first_step) if resume else []
+    progress = progress or Progress(config.steps)
+    model.train()
+    window: dict[str, list[float]] = {}
+    window_start, window_samples = time.perf_counter(), 0
+    run_start = time.perf_counter() - elapsed
+
+    def write_log() -> None:
+        with atomic_output(log_path) as temporary, open(temporary, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, LOG_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    def checkpoint(step: int) -> None:
+        save_state(state_path, config, step, time.perf_counter() - run_start, model, optimizer, scaler)
+        write_log()
+
+    step = first_step
+    with _StopRequests() as stop:
+        for batch in data.batches(first_step, config.steps):
+            for group in optimizer.param_groups:
+                group["lr"] = lr_at(config, step)
+            loss, parts = batch_loss(model, batch, config)
+            loss_value = float(loss.detach())  # one device sync a step, for the check and the log
+            if not math.isfinite(loss_value):
+                checkpoint(step)
+                raise TrainingError(f"step {step}: the loss is {loss_value} (state before it saved in {state_path}); "
+                                    "lower --lr or check the data")
+            optimizer_step(loss, optimizer, scaler)
+            step += 1
+            window.setdefault("loss", []).append(loss_value)
+            for name, value in parts.items():
+                window.setdefault(name, []).append(value)
+            window_samples += config.batch_size
+            if step % config.log_every == 0 or step == config.steps:
+                seconds = time.perf_counter() - window_start
+                rate = window_samples / seconds if seconds > 0 else float("nan")
+                row = {"step": step, "elapsed_s": f"{time.perf_counter() - run_start:.1f}", "source": batch.source,
+                       "lr": f"{lr_at(config, step - 1):.3g}", "samples_per_s": f"{rate:.2f}",
+                       **{name: f"{np.mean(values):.5f}" for name, values in window.items()}}
+                rows.append(row)
+                on_row(row)
+                progress.update(step, float(np.mean(window["loss"])), rate,
+                                (config.steps - step) * config.batch_size / rate if rate > 0 else 0.0)
+                window, window_start, window_samples = {}, time.perf_counter(), 0
+            if validations and config.val_every and (step % config.val_every == 0 or step == config.steps):
+                model.eval()
+                for validation in validations:
+                    metrics = validation.score(model)
+                    rows.append({"step": step, "elapsed_s": f"{time.perf_counter() - run_start:.1f}",
+                                 "val_name": validation.name, "val_epe": f"{metrics['epe']:.4f}",
+                                 "val_d1": f"{metrics['d1']:.3f}", "val_bad2": f"{metrics['bad2']:.3f}"})
+                    on_row(rows[-1])
+                    progress.note(f"step {step}: {validation.name} EPE {metrics['epe']:.3f} px, "
+                                  f"D1 {metrics['d1']:.2f} %, bad-2 {metrics['bad2']:.2f} %")
+                model.train()
+                window_start = time.perf_counter()
+            if step % config.checkpoint_every == 0 or step == config.steps:
+                checkpoint(step)
+            if stop.requested and step < config.steps:
+                if step % config.checkpoint_every:  # else saved just above
+                    checkpoint(step)
+                raise TrainingInterrupted(step, state_path)
+    seconds = time.perf_counter() - run_start
+    model.eval()
+    model.to("cpu", memory_format=torch.contiguous_format)
+    # Over the whole run, earlier sessions of a resumed one included.
+    return TrainResult(step, seconds, step * config.batch_size / max(seconds, 1e-9))
+
+
+def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadata: dict[str, Any] | None,
+                     steps: int) -> dict[str, Any]:
+    """The ``.pt`` metadata of a trained model: provenance from the data, the init and the configuration."""
+    trained_on = data.describe()
+    if init_metadata is not None:
+        trained_on += f"; initialised from {init_metadata['name']} ({init_metadata['trained_on']})"
+    configuration = config.as_json()
+    # Built through the one schema (dmn_runtime.contract), which checks every field's type and range.
+    return ModelMetadata(
+        format_version=FORMAT_VERSION, name=name, in_channels=config.in_channels,
+        max_disparity=float(config.max_disparity),
+        max_disparity_source="dmn-train: the training targets were disparity / this value",
+        max_disparity_certain=True, trained_on=trained_on,
+        native_resolution=f"{config.crop_width}x{config.crop_height} (training crops)",
+        input_normalization=INPUT_NORMALIZATION, color_order="RGB" if config.in_channels == 3 else "gray",
+        source_file="dmn-train",
+        # The weights' source is the run: its configuration's digest identifies it.
+        source_sha256=hashlib.sha256(configuration.encode()).hexdigest(),
+        # Weights derived from an init keep its licence; the published ones are MIT (Atienza).
+        license=init_metadata.get("license", LICENSE) if init_metadata else SCRATCH_LICENSE,
+        training_config=configuration, training_steps=int(steps), init_sha256=config.init_sha256).to_dict()
+

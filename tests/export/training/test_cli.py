@@ -1,0 +1,177 @@
+import json
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+from click.testing import CliRunner
+
+from dmn_export.checkpoint import load_checkpoint
+from dmn_export.cli import export_command
+from dmn_export.training.cli import train_command
+
+TINY = ["--crop", "32x64", "--batch", "2", "--threads", "1", "--precision", "fp32", "--log-every", "1"]
+
+
+def invoke(arguments):
+    return CliRunner().invoke(train_command, [str(argument) for argument in arguments])
+
+
+def write_pairs(folder, count=2, size=(48, 80), channels=3):
+    """count random pairs as PNG files and a 'left right' list -> the list's path."""
+    rng = np.random.default_rng(0)
+    lines = []
+    for index in range(count):
+        shape = size + ((channels,) if channels == 3 else ())
+        for side in ("l", "r"):
+            cv2.imwrite(str(folder / f"{side}{index}.png"), rng.integers(0, 255, shape, dtype=np.uint8))
+        lines.append(f"l{index}.png r{index}.png")
+    (folder / "pairs.txt").write_text("\n".join(lines) + "\n")
+    return folder / "pairs.txt"
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("trained")
+    result = invoke(["--synthetic", "--max-disparity", "24", "--steps", "2", *TINY, "-o", folder / "m.pt"])
+    assert result.exit_code == 0, result.output
+    return folder, result
+
+
+def test_dmn_train_writes_a_model_with_its_metadata_log_and_state(trained):
+    folder, result = trained
+    model, metadata = load_checkpoint(folder / "m.pt")
+    assert (metadata["name"], metadata["max_disparity"], metadata["in_channels"]) == ("m", 24.0, 3)
+    assert metadata["training_steps"] == 2 and metadata["init_sha256"] == ""
+    assert json.loads(metadata["training_config"])["crop_height"] == 32
+    assert metadata["trained_on"].startswith("procedural synthetic scenes")
+    assert (folder / "m.log.csv").read_text().splitlines()[0].startswith("step,elapsed_s,source,loss")
+    assert (folder / "m.train" / "state.pt").is_file()
+    assert f"{folder / 'm.pt'}: 2 steps in" in result.stderr
+
+
+def test_a_trained_model_exports_and_passes_the_exports_verification(trained, tmp_path):
+    folder, _ = trained
+    result = CliRunner().invoke(export_command, [str(folder / "m.pt"), str(tmp_path / "m.onnx")])
+    assert result.exit_code == 0, result.output
+    assert "m.onnx: m, 3 channel(s), max disparity 24 px; matches PyTorch on 68 sizes" in result.stdout
+    props = {p.key: p.value for p in onnx.load(tmp_path / "m.onnx").metadata_props}
+    assert props["training_steps"] == "2" and json.loads(props["training_config"])["steps"] == 2
+
+
+def test_self_supervised_adaptation_from_a_bundled_model(tmp_path):
+    pairs = write_pairs(tmp_path)
+    result = invoke(["--self-supervised", "--format", "list", "--root", pairs, "--init", "sintel", "--steps", "2",
+                     *TINY, "-o", tmp_path / "a.pt"])
+    assert result.exit_code == 0, result.output
+    _, metadata = load_checkpoint(tmp_path / "a.pt")
+    assert metadata["max_disparity"] == 255.0 and len(metadata["init_sha256"]) == 64
+    assert "unlabelled pairs" in metadata["trained_on"] and "initialised from sintel" in metadata["trained_on"]
+
+
+def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
+    write_pairs(tmp_path, size=(64, 96))
+    (tmp_path / "left").mkdir()
+    (tmp_path / "right").mkdir()
+    for index in range(2):
+        (tmp_path / f"l{index}.png").rename(tmp_path / "left" / f"{index}.png")
+        (tmp_path / f"r{index}.png").rename(tmp_path / "right" / f"{index}.png")
+    result = invoke(["--pairs", tmp_path / "left", tmp_path / "right", "--distill", "sgbm", "--max-disparity", "16",
+                     "--steps", "2", *TINY, "-o", tmp_path / "d.pt"])
+    assert result.exit_code == 0, result.output
+    header, *rows = (tmp_path / "d.log.csv").read_text().splitlines()
+    assert rows and all(row.split(",")[header.split(",").index("distillation")] != "" for row in rows)
+
+
+@pytest.mark.parametrize("arguments, message", [
+    ([], "no training data: give --synthetic, --format/--root or --pairs"),
+    (["--synthetic"], "--max-disparity is needed when training from scratch (no --init)"),
+    (["--synthetic", "--max-disparity", "16", "--crop", "abc"], "--crop 'abc': expected HxW, e.g. 256x512"),
+    (["--synthetic", "--max-disparity", "16", "--crop", "16x16"], "--crop 16x16: each side must be at least 32 px"),
+    (["--synthetic", "--max-disparity", "16", "--init", "kitti2015", "--in-channels", "3"],
+     "--in-channels 3, but --init kitti2015 has 1 input channel(s)"),
+    (["--synthetic", "--init", "nosuchmodel"], "--init nosuchmodel: no such file, and not a bundled model "
+     "(driving, flying, kitti2015, monkaa, sintel, synthetic)"),
+    (["--synthetic", "--max-disparity", "16", "--epochs", "1"],
+     "--epochs needs a dataset (procedural scenes have no epoch); use --steps"),
+    (["--format", "kitti2015", "--root", "{tmp}/nowhere", "--max-disparity", "16"],
+     "{tmp}/nowhere: no such dataset folder"),
+    (["--format", "kitti2015", "--root", "{tmp}", "--max-disparity", "16"],
+     "{tmp}: no kitti2015 samples found (see dmn-eval --help for the layout)"),
+    (["--format", "kitti2015", "--max-disparity", "16"], "--format and --root go together"),
+    (["--self-supervised", "--max-disparity", "16"],
+     "--self-supervised uses the pairs of --format/--root; give them (or use --pairs)"),
+    (["--self-supervised", "--format", "list", "--root", "{tmp}/empty.txt", "--max-disparity", "16"],
+     "{tmp}/empty.txt: the list names no pairs"),
+    (["--self-supervised", "--format", "list", "--root", "{tmp}/pairs.txt", "--max-disparity", "16",
+      "--crop", "64x128"], "{tmp}/pairs.txt:1: 80x48 is smaller than the crop 128x64 (use a smaller --crop)"),
+    (["--self-supervised", "--format", "list", "--root", "{tmp}/gray.txt", "--max-disparity", "16"],
+     "pairs: the images are single-channel, but the model takes RGB (--in-channels 1, or an RGB init)"),
+    (["--synthetic", "--distill", "sgbm", "--max-disparity", "16"],
+     "--distill is for self-supervised data (--self-supervised or --pairs)"),
+    (["--synthetic", "--max-disparity", "16", "--device", "cuda"], "--device cuda: this torch build sees no CUDA GPU"),
+    (["--synthetic", "--max-disparity", "16", "--resume"], "--resume: no saved state at {tmp}/m.train/state.pt"),
+    (["--synthetic", "--max-disparity", "16", "--crop", "100000x100000"],
+     "--crop 100000x100000 with --batch 4 needs about 55879.4 GiB to train, {avail} GiB is available: "
+     "use a smaller --crop or --batch"),
+])
+def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments, message):
+    write_pairs(tmp_path)
+    gray = tmp_path / "gray"
+    gray.mkdir()
+    write_pairs(gray, channels=1)
+    (tmp_path / "gray.txt").write_text("gray/l0.png gray/r0.png\n")
+    (tmp_path / "empty.txt").write_text("# nothing\n")
+    steps = [] if "--epochs" in arguments else ["--steps", "1"]
+    crop = [] if "--crop" in arguments else TINY[:2]
+    arguments = [str(a).replace("{tmp}", str(tmp_path)) for a in arguments]
+    result = invoke([*arguments, *steps, *crop, "-o", tmp_path / "m.pt"])
+    expected = message.format(tmp=tmp_path, avail="{avail}")
+    if "{avail}" in expected:  # the free memory of the moment, as the command read it
+        expected = expected.replace("{avail}", result.stderr.split(" GiB is available")[0].rsplit(" ", 1)[1])
+    assert (result.exit_code, result.stderr) == (1, f"error: {expected}\n"), result.output
+    assert not (tmp_path / "m.pt").exists() and not (tmp_path / "m.train").exists()
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--max-disparity", "nan", "nan is not a finite number."),
+    ("--max-disparity", "inf", "inf is not a finite number."),
+    ("--max-disparity", "0", "0 must be > 0."),
+    ("--max-disparity", "-4", "-4 must be > 0."),
+    ("--lr", "nan", "nan is not a finite number."),
+    ("--lr", "0", "0 must be > 0."),
+    ("--synthetic-weight", "-1", "-1 must be >= 0."),
+    ("--smoothness-weight", "inf", "inf is not a finite number."),
+    ("--crop", "abc", None),
+])
+def test_bad_numbers_are_usage_errors(tmp_path, option, value, message):
+    result = invoke(["--synthetic", "--steps", "1", "-o", tmp_path / "m.pt", "--max-disparity", "16", option, value])
+    if message is None:  # --crop is parsed by the command: a typed error, exit 1
+        assert (result.exit_code, result.stderr) == (1, "error: --crop 'abc': expected HxW, e.g. 256x512\n")
+    else:
+        assert result.exit_code == 2
+        assert f"Invalid value for '{option}': {message}" in result.stderr
+    assert not (tmp_path / "m.pt").exists()
+
+
+@pytest.mark.parametrize("output, message", [
+    ("m.txt", "-o {tmp}/m.txt: expected a .pt file"),
+    ("missing/m.pt", "{tmp}/missing/m.pt: cannot write (No such file or directory)"),
+    ("exists.pt", "-o {tmp}/exists.pt: exists (give --overwrite to replace it)"),
+    ("folder.pt", "{tmp}/folder.pt: is a folder, expected a file name"),
+])
+def test_unusable_outputs_are_refused_before_any_work(tmp_path, output, message):
+    (tmp_path / "exists.pt").write_bytes(b"keep me")
+    (tmp_path / "folder.pt").mkdir()
+    result = invoke(["--synthetic", "--max-disparity", "16", "--steps", "1", "-o", tmp_path / output])
+    assert (result.exit_code, result.stderr) == (1, f"error: {message.format(tmp=tmp_path)}\n")
+    assert (tmp_path / "exists.pt").read_bytes() == b"keep me"
+    assert not (tmp_path / "m.train").exists()
+
+
+def test_an_existing_state_is_not_overwritten_without_resume(trained):
+    folder, _ = trained
+    result = invoke(["--synthetic", "--max-disparity", "24", "--steps", "2", *TINY, "-o", folder / "other.pt",
+                     "--state-dir", folder / "m.train", "--log", folder / "other.csv"])
+    assert result.exit_code == 1
+    assert "a run's state is already there (give --resume to continue it, or --overwrite" in result.stderr

@@ -1,0 +1,157 @@
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from dmn_export.model import DenseMapNet
+from dmn_export.training.loop import (TrainingInterrupted, batch_loss, load_state, make_optimizer, synthetic_validation,
+                              train, trained_metadata)
+from dmn_export.training.config import TrainConfig, lr_at
+from dmn_export.training.data import DataMix, SyntheticSource, unlabelled_source
+from dmn_export.errors import TrainingError
+from dmn_runtime.inputs.pairs import StereoPair
+
+
+def tiny_config(**changes) -> TrainConfig:
+    settings = dict(max_disparity=16.0, in_channels=3, crop_height=32, crop_width=64, steps=6, batch_size=2,
+                    precision="fp32", optimizer="adam", checkpoint_every=100, log_every=2, threads=1)
+    return TrainConfig(**{**settings, **changes})
+
+
+def tiny_data(config: TrainConfig) -> DataMix:
+    source = SyntheticSource(config.crop_height, config.crop_width, config.max_disparity, config.in_channels)
+    return DataMix([source], [1.0], config.batch_size, config.seed)
+
+
+def fresh_model() -> DenseMapNet:
+    torch.manual_seed(0)
+    return DenseMapNet(3)
+
+
+def fit(config: TrainConfig, batch, steps: int) -> tuple[list[float], dict[str, float]]:
+    """``steps`` optimiser steps on one fixed batch -> (the loss of each step, the last step's parts)."""
+    model = fresh_model().train()
+    optimizer = make_optimizer(config, model)
+    losses = []
+    for _ in range(steps):
+        loss, parts = batch_loss(model, batch, config)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss.detach()))
+    return losses, parts
+
+
+def test_a_few_steps_on_one_fixed_batch_reduce_the_loss():
+    config = tiny_config(lr=2e-3)
+    losses, parts = fit(config, tiny_data(config).batch(0), 25)
+    assert set(parts) == {"supervised"}
+    assert losses[-1] < 0.8 * losses[0]
+
+
+def test_self_supervised_steps_on_one_fixed_pair_reduce_the_loss():
+    config = tiny_config(lr=1e-3)
+    sample = tiny_data(config).sources[0].draw(np.random.default_rng(5))
+    pair = StereoPair("a", "a", lambda: (sample.left.transpose(1, 2, 0), sample.right.transpose(1, 2, 0)))
+    batch = DataMix([unlabelled_source([pair], "test", 32, 64, 3)], [1.0], 2, 0).batch(0)
+    assert batch.kind == "self-supervised" and batch.disparity is None
+    losses, parts = fit(config, batch, 20)
+    assert set(parts) == {"photometric", "smoothness", "lr_consistency"}
+    assert losses[-1] < losses[0]
+
+
+def run(tmp_path, config, resume=False, on_row=lambda row: None, name="run", expect_stop=False):
+    model = fresh_model()
+    arguments = (model, config, tiny_data(config), tmp_path / f"{name}.state.pt", tmp_path / f"{name}.csv")
+    if expect_stop:
+        with pytest.raises(TrainingInterrupted):
+            train(*arguments, resume=resume, on_row=on_row)
+        return model, None
+    return model, train(*arguments, resume=resume, on_row=on_row)
+
+
+def stop_at(step: int):
+    """An on_row callback that asks the run to stop (as Ctrl-C does) when the log reaches ``step``."""
+    def interrupt(row):
+        if int(row["step"]) == step:
+            os.kill(os.getpid(), signal.SIGINT)
+    return interrupt
+
+
+def test_resume_reproduces_an_uninterrupted_run(tmp_path):
+    straight, _ = run(tmp_path, tiny_config(), name="straight")
+    run(tmp_path, tiny_config(steps=3), name="split")
+    resumed, result = run(tmp_path, tiny_config(), resume=True, name="split")
+    assert result.steps == 6
+    for (key, a), b in zip(straight.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), key
+    # The log goes on from the saved step: the same losses at the same steps (a row more at the split).
+    def rows(name):
+        import csv
+        with open(tmp_path / f"{name}.csv") as handle:
+            return {row["step"]: (row["loss"], row["lr"]) for row in csv.DictReader(handle)}
+    straight_rows, split_rows = rows("straight"), rows("split")
+    assert list(split_rows) == ["2", "3", "4", "6"]
+    assert [straight_rows[step] for step in ("2", "6")] == [split_rows[step] for step in ("2", "6")]
+
+
+def test_a_stop_request_saves_the_state_and_resume_finishes_the_same_run(tmp_path):
+    straight, _ = run(tmp_path, tiny_config(), name="straight")
+    with pytest.raises(TrainingInterrupted, match=r"interrupted at step 2; state saved in .*: run the same command"):
+        run(tmp_path, tiny_config(), on_row=stop_at(2), name="stopped")
+    resumed, _ = run(tmp_path, tiny_config(), resume=True, name="stopped")
+    assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), resumed.state_dict().values()))
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"lr": 5e-3}, r"made with other settings \(lr\)"),
+    ({"steps": 2}, r"already has 3 steps, more than --steps 2"),
+])
+def test_resume_refuses_a_different_or_finished_run(tmp_path, change, message):
+    run(tmp_path, tiny_config(steps=3), name="r")
+    with pytest.raises(TrainingError, match=message):
+        load_state(tmp_path / "r.state.pt", tiny_config(**{"steps": 6, **change}))
+
+
+def test_resume_at_the_saved_step_finishes_the_run_without_training(tmp_path):
+    # A run stopped at step 3 and finished with --steps 3 is the run of --steps 3: the batches and the
+    # learning rate of a step do not depend on the total.
+    straight, _ = run(tmp_path, tiny_config(steps=3), name="straight")
+    run(tmp_path, tiny_config(steps=6, log_every=1), on_row=stop_at(3), name="stopped", expect_stop=True)
+    finished, result = run(tmp_path, tiny_config(steps=3), resume=True, name="stopped")
+    assert result.steps == 3
+    assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), finished.state_dict().values()))
+
+
+def test_resume_without_a_state_is_an_error(tmp_path):
+    with pytest.raises(TrainingError, match="--resume: no saved state at"):
+        load_state(tmp_path / "missing.pt", tiny_config())
+
+
+@pytest.mark.parametrize("schedule, step, expected", [
+    ("keras", 0, 1e-3), ("keras", 1000, 1e-3 / 1.001), ("cosine", 0, 1e-3), ("cosine", 3, 5e-4),
+    ("cosine", 6, 0.0), ("constant", 5, 1e-3)])
+def test_learning_rate_schedules(schedule, step, expected):
+    assert lr_at(tiny_config(schedule=schedule, lr=1e-3), step) == pytest.approx(expected, abs=1e-12)
+
+
+def test_synthetic_validation_scores_with_the_eval_metrics():
+    config = tiny_config()
+    metrics = synthetic_validation(config, 2).score(fresh_model().eval())
+    assert set(metrics) == {"epe", "d1", "bad1", "bad2", "bad3"}
+    assert 0 < metrics["epe"] < 16 and 0 <= metrics["d1"] <= 100
+
+
+def test_trained_metadata_records_data_init_and_configuration():
+    config = tiny_config(init="sintel", init_sha256="ab" * 32)
+    init = {"name": "sintel", "trained_on": "MPI Sintel", "license": "MIT, Copyright (c) 2018 Rowel Atienza"}
+    metadata = trained_metadata(config, tiny_data(config), "mine", init, 6)
+    assert metadata["trained_on"] == ("procedural synthetic scenes (dmn_export.training.synthetic_stereo), disparity 0-16 px: "
+                                      "100% of batches; initialised from sintel (MPI Sintel)")
+    assert (metadata["max_disparity"], metadata["in_channels"], metadata["training_steps"]) == (16.0, 3, 6)
+    assert metadata["init_sha256"] == "ab" * 32 and metadata["license"] == init["license"]
+    assert metadata["native_resolution"] == "64x32 (training crops)"
+    assert TrainConfig(**{k: tuple(v) if isinstance(v, list) else v
+                          for k, v in __import__("json").loads(metadata["training_config"]).items()}) == config

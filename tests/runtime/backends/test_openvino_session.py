@@ -1,0 +1,411 @@
+import dataclasses
+import sys
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+from click.testing import CliRunner
+
+from dmn_runtime import load_model
+from dmn_runtime.cli.infer import main
+from dmn_runtime.contract import WHOLE_GRAPH, ModelMetadata
+from dmn_runtime.registry import BUNDLED, BUNDLED_INT8
+from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.io.formats import read_pfm
+from dmn_runtime.registry import bundled_file
+from dmn_runtime.backends.openvino_session import has_native
+from dmn_runtime.backends.providers import check_budget, check_precision
+
+from ..conftest import SAMPLES
+
+# The accuracy budget of every reduced-precision path against fp32 (issue 12)
+BUDGET_MEAN_PX, BUDGET_OFF_BY_1PX = 0.1, 0.01
+# Small sizes of the sample: half size (area-averaged, 320x180) and a 256x128 crop, at scale 1
+SMALL = {"half": lambda image: cv2.resize(image, (320, 180), interpolation=cv2.INTER_AREA),
+         "crop": lambda image: image[100:228, 200:456]}
+
+
+def _cannot_run(precision: str) -> str:
+    """Why ``precision`` cannot run here, or '' where it can."""
+    try:
+        import openvino  # noqa: F401
+    except ImportError:
+        return "the openvino extra is not installed"
+    from dmn_runtime.backends.openvino_session import missing_instructions
+
+    return missing_instructions(precision)
+
+
+needs_bf16 = pytest.mark.skipif(bool(_cannot_run("bf16")), reason=_cannot_run("bf16") or "bf16 runs")
+needs_int8 = pytest.mark.skipif(bool(_cannot_run("int8")), reason=_cannot_run("int8") or "int8 runs")
+
+
+@pytest.mark.parametrize("precision, flags, capabilities, expected", [
+    ("bf16", {"avx512f", "avx512_bf16"}, [], True),
+    ("bf16", {"avx512f", "amx_bf16", "amx_tile"}, [], True),
+    ("bf16", {"avx512f", "avx512_vnni"}, ["BF16", "FP32"], False),  # flags known: they decide
+    ("bf16", None, ["BF16", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
+    ("bf16", None, ["FP32"], False),
+    ("int8", {"avx512f", "avx512_vnni"}, [], True),
+    ("int8", {"avx2", "avx_vnni"}, [], True),
+    ("int8", {"avx512f", "amx_tile", "amx_int8"}, [], True),
+    ("int8", {"avx512f", "avx512_bf16"}, ["INT8", "FP32"], False),  # flags known: they decide
+    ("int8", None, ["INT8", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
+    ("int8", None, ["FP32"], False),
+])
+def test_native_instructions_are_read_from_the_cpu_flags_where_known(precision, flags, capabilities, expected):
+    assert has_native(precision, flags, capabilities) is expected
+
+
+@pytest.mark.parametrize("precision, provider, message", [
+    ("int4", "cpu", "'int4': unknown precision (choose from fp32, bf16, int8)"),
+    ("int8", "tensorrt", "--precision int8 runs on the CPU (OpenVINO), not on provider tensorrt"),
+    ("bf16", "cuda", "--precision bf16 runs on the CPU (OpenVINO), not on provider cuda"),
+])
+def test_an_unknown_or_misplaced_precision_is_refused(precision, provider, message):
+    with pytest.raises(InputError) as error:
+        check_precision(precision, provider)
+    assert str(error.value) == message
+
+
+@pytest.fixture(scope="module")
+def bundled_metadata() -> dict[str, ModelMetadata]:
+    return {name: ModelMetadata.from_properties({entry.key: entry.value for entry in
+                                                 onnx.load(bundled_file(name)).metadata_props}, name)
+            for name in BUNDLED}
+
+
+@pytest.mark.parametrize("name", ["flying", "monkaa"])
+def test_bf16_is_refused_for_the_models_measured_outside_the_accuracy_budget(bundled_metadata, name):
+    metadata = bundled_metadata[name]
+    with pytest.raises(InputError) as error:
+        check_budget("bf16", metadata, metadata.max_disparity)
+    assert str(error.value) == (f"--precision bf16: {name} was not measured within the accuracy budget (its "
+                                "metadata holds no bf16_stages); use fp32")
+
+
+def test_bf16_is_refused_for_a_model_that_does_not_say_where_it_was_measured(bundled_metadata):
+    retrained = dataclasses.replace(bundled_metadata["sintel"], bf16_stages=None)
+    with pytest.raises(InputError, match="sintel was not measured within the accuracy budget"):
+        check_budget("bf16", retrained, 255.0)
+
+
+def test_bf16_is_refused_above_the_max_disparity_its_budget_was_measured_at(bundled_metadata):
+    with pytest.raises(InputError) as error:
+        check_budget("bf16", bundled_metadata["sintel"], 400.0)
+    assert str(error.value) == ("--precision bf16: a max disparity of 400 px is above the 255 px its accuracy "
+                                "budget was measured at; use fp32")
+
+
+@pytest.mark.parametrize("precision, provider, name, max_disparity, reduced", [
+    ("fp32", "cuda", "monkaa", 10500.0, []), ("fp32", "cpu", "driving", 800.0, []),
+    ("bf16", "auto", "sintel", 255.0, [True]), ("bf16", "cpu", "sintel", 100.0, [True]),
+    ("bf16", "cpu", "driving", 355.0, [False, True, False]),
+    ("bf16", "cpu", "kitti2015", 171.43359375, [False, True, False]),
+    ("bf16", "cpu", "synthetic", 128.0, [False, True, False])])
+def test_a_precision_within_its_budget_passes_the_checks_and_gives_its_stages(bundled_metadata, precision,
+                                                                              provider, name, max_disparity,
+                                                                              reduced):
+    check_precision(precision, provider)
+    assert [stage.reduced for stage in check_budget(precision, bundled_metadata[name], max_disparity)] == reduced
+
+
+def test_int8_runs_the_whole_quantized_graph(bundled_metadata):
+    assert check_budget("int8", bundled_metadata["sintel"], 255.0) == WHOLE_GRAPH
+
+
+def test_bf16_without_openvino_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "openvino", None)  # import openvino -> ImportError
+    with pytest.raises(InputError, match=r"needs OpenVINO: pip install 'densemapnet-runtime\[openvino\]'"):
+        load_model("sintel", precision="bf16")
+
+
+# The models bf16 keeps the accuracy budget for (their metadata's bf16_stages, from export/bf16_plans.py)
+WITHIN = ("sintel", "driving", "kitti2015", "synthetic")
+
+
+@pytest.fixture(scope="module")
+def model_pairs():
+    """name -> (fp32, bf16) models, loaded once."""
+    loaded = {}
+
+    def get(name):
+        if name not in loaded:
+            loaded[name] = load_model(name, provider="cpu"), load_model(name, precision="bf16")
+        return loaded[name]
+    return get
+
+
+@needs_bf16
+@pytest.mark.parametrize("size", SMALL)
+@pytest.mark.parametrize("name", WITHIN)
+def test_bf16_stays_within_the_accuracy_budget_of_fp32(model_pairs, sample_pair, name, size):
+    left, right = (SMALL[size](image) for image in sample_pair)
+    exact, reduced = (model.predict(left, right) for model in model_pairs(name))
+    assert reduced.shape == exact.shape == left.shape[:2] and reduced.dtype == np.float32
+    error = np.abs(reduced - exact)
+    assert error.mean() <= BUDGET_MEAN_PX
+    assert (error > 1).mean() <= BUDGET_OFF_BY_1PX
+    assert error.max() > 0  # bf16 really ran: it is not bit-exact
+
+
+@needs_bf16
+@pytest.mark.parametrize("name", WITHIN)
+def test_bf16_stays_within_the_accuracy_budget_on_cones_at_half_size(model_pairs, cones_pair, name):
+    left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
+    exact, reduced = (model.predict(left, right) for model in model_pairs(name))
+    error = np.abs(reduced - exact)
+    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+
+
+@needs_bf16
+@pytest.mark.parametrize("name, precisions", [("sintel", ["bf16"]), ("driving", ["f32", "bf16", "f32"])])
+def test_bf16_runs_the_whole_graph_or_only_the_tail_in_bf16_as_measured(model_pairs, name, precisions):
+    import openvino
+
+    session = model_pairs(name)[1].session
+    session.run(*(np.zeros((1, 3, 32, 64), np.float32),) * 2)
+    assert [request.get_compiled_model().get_property("INFERENCE_PRECISION_HINT")
+            for request in session._requests] == [getattr(openvino.Type, precision) for precision in precisions]
+
+
+@needs_bf16
+def test_bf16_refuses_a_graph_without_the_tensors_it_cuts_at(tmp_path):
+    proto = onnx.load(bundled_file("driving"))
+    for node in proto.graph.node:
+        node.input[:] = ["renamed" if name == "cat_10" else name for name in node.input]
+        node.output[:] = ["renamed" if name == "cat_10" else name for name in node.output]
+    onnx.save(proto, tmp_path / "renamed.onnx")
+    with pytest.raises(ModelError) as error:
+        load_model(tmp_path / "renamed.onnx", precision="bf16")
+    assert str(error.value) == (f"{tmp_path / 'renamed.onnx'}: the graph lacks the tensors cat_10 that --precision "
+                                "bf16 cuts it at (a re-exported graph?); use fp32")
+
+
+@needs_bf16
+def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample_pair):
+    exact, reduced = load_model("sintel", provider="cpu"), load_model("sintel", precision="bf16")
+    assert reduced.metadata == exact.metadata
+    assert (reduced.precision, reduced.provider, exact.precision) == ("bf16", "cpu", "fp32")
+    small = [image[:64, :96] for image in sample_pair]
+    assert reduced.predict(*small).shape == (64, 96)
+    assert reduced.predict(*sample_pair, scale=0.25).shape == (360, 640)  # recompiled for the new shape
+
+
+@needs_bf16
+def test_bf16_refuses_a_model_beyond_its_budget():
+    with pytest.raises(InputError, match="flying was not measured within the accuracy budget"):
+        load_model("flying", precision="bf16")
+    with pytest.raises(InputError, match="a max disparity of 400 px is above the 255 px"):
+        load_model("sintel", precision="bf16", max_disparity=400)
+
+
+def test_bf16_does_not_profile():
+    with pytest.raises(InputError, match="--profile writes ONNX Runtime's trace: it goes with --precision fp32"):
+        load_model("sintel", precision="bf16", profile=True)
+
+
+@needs_bf16
+@pytest.mark.parametrize("model, header", [
+    (["--model", "sintel"], "model sintel (MPI Sintel), max disparity 255 px"),
+    ([], "model driving (SceneFlow Driving), max disparity 355 px")])  # the default model
+def test_dmn_infer_runs_bf16_and_says_so(tmp_path, model, header):
+    left, right = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
+    runs = {precision: CliRunner().invoke(main, [left, right, "-o", str(tmp_path / f"{precision}.pfm"), *model,
+                                                 "--scale", "0.5", "--precision", precision])
+            for precision in ("fp32", "bf16")}
+    assert [result.exit_code for result in runs.values()] == [0, 0], runs["bf16"].output
+    assert runs["bf16"].stderr.splitlines()[0] == f"{header}, provider cpu, precision bf16 (OpenVINO)"
+    error = np.abs(read_pfm(tmp_path / "bf16.pfm") - read_pfm(tmp_path / "fp32.pfm"))
+    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+
+
+@pytest.mark.parametrize("precision", ["bf16", "int8"])
+def test_dmn_infer_refuses_a_reduced_precision_on_the_ray_engine(tmp_path, precision):
+    result = CliRunner().invoke(main, [str(SAMPLES), str(SAMPLES), "-o", str(tmp_path), "--engine", "ray",
+                                       "--precision", precision])
+    assert result.exit_code == 1
+    assert result.stderr.strip() == f"error: --engine ray runs fp32; --precision {precision} goes with --engine local"
+
+
+def test_only_the_identity_max_pool_is_bypassed():
+    openvino = pytest.importorskip("openvino")
+    from dmn_runtime.backends.openvino_session import _bypass_identity_pools, _is_identity_pool
+
+    model = openvino.Core().read_model(str(bundled_file("sintel")))
+    pools = lambda: [(op.get_type_name(), _is_identity_pool(op)) for op in model.get_ordered_ops()  # noqa: E731
+                     if op.get_type_name() == "MaxPool"]
+    assert sorted(pools()) == [("MaxPool", False)] * 2 + [("MaxPool", True)]
+    _bypass_identity_pools(model)
+    model.validate_nodes_and_infer_types()
+    assert pools() == [("MaxPool", False)] * 2  # the 8x8 and 1/8-resolution pools stay
+
+
+FP32_NOTE = "--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); running fp32 (exact)"
+
+
+@pytest.fixture
+def cpu_without_bf16(monkeypatch):
+    pytest.importorskip("openvino")
+    import dmn_runtime.backends.openvino_session as openvino_session
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_vnni"})
+
+
+def test_bf16_on_a_cpu_without_the_instructions_says_so_and_runs_fp32(cpu_without_bf16, sample_pair):
+    small = [image[:64, :96] for image in sample_pair]
+    model = load_model("sintel", precision="bf16")
+    assert (model.precision, model.provider, model.session.choice.note) == ("fp32", "cpu", FP32_NOTE)
+    np.testing.assert_array_equal(model.predict(*small), load_model("sintel", provider="cpu").predict(*small))
+
+
+def test_bf16_on_a_cpu_without_the_instructions_keeps_the_budget_check(cpu_without_bf16):
+    with pytest.raises(InputError, match="monkaa was not measured within the accuracy budget"):
+        load_model("monkaa", precision="bf16")
+
+
+def test_a_reduced_precision_the_cpu_lacks_runs_fp32_whatever_its_check(monkeypatch):
+    pytest.importorskip("openvino")
+    import dmn_runtime.backends.openvino_session as openvino_session
+
+    monkeypatch.setattr(openvino_session, "missing_instructions",
+                        lambda precision: f"--precision {precision}: no such instructions here")
+    model = load_model("sintel", provider="cpu", precision="bf16")
+    assert (model.precision, model.session.choice.note) == ("fp32", "--precision bf16: no such instructions here; "
+                                                                    "running fp32 (exact)")
+
+
+def test_dmn_infer_says_it_runs_fp32_where_the_cpu_lacks_bf16(cpu_without_bf16, tmp_path):
+    result = CliRunner().invoke(main, [str(SAMPLES / "left.png"), str(SAMPLES / "right.png"), "-o",
+                                       str(tmp_path / "d.pfm"), "--model", "sintel", "--scale", "0.25",
+                                       "--precision", "bf16"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[:2] == ["model sintel (MPI Sintel), max disparity 255 px, provider cpu",
+                                              f"note: {FP32_NOTE}"]
+
+
+@pytest.fixture(scope="module")
+def int8_file(tmp_path_factory):
+    """sintel quantized by dmn-quantize on two small procedural scenes (the export extra's onnx)."""
+    pytest.importorskip("onnx")
+    from dmn_export.quantization.quantize import quantize_model, synthetic_calibration
+    from dmn_runtime.registry import bundled_file
+
+    path = tmp_path_factory.mktemp("int8") / "sintel.int8.onnx"
+    quantize_model(bundled_file("sintel"), path, synthetic_calibration(3, 2, 64, 48, 16.0, seed=3))
+    return path
+
+
+def test_int8_of_a_bundled_name_without_an_int8_artifact_is_refused():
+    name = next(name for name in BUNDLED if name not in BUNDLED_INT8)
+    with pytest.raises(ModelError) as error:
+        load_model(name, precision="int8")
+    assert str(error.value) == (
+        f"{name}: no bundled int8 model (bundled int8: {', '.join(BUNDLED_INT8) or 'none'}; "
+        "the others leave the accuracy budget); quantize one with dmn-quantize and pass its path")
+
+
+def test_an_int8_file_is_refused_as_fp32(int8_file):
+    with pytest.raises(ModelError) as error:
+        load_model(int8_file)
+    assert str(error.value) == f"{int8_file}: an int8 model (quantized by dmn-quantize); pass --precision int8"
+
+
+@needs_int8
+def test_int8_needs_an_int8_file_and_an_int8_file_needs_int8(int8_file):
+    from dmn_runtime.registry import bundled_file
+
+    fp32 = bundled_file("sintel")
+    with pytest.raises(ModelError) as error:
+        load_model(fp32, precision="int8")
+    assert str(error.value) == f"{fp32}: an fp32 model; --precision int8 needs one quantized by dmn-quantize"
+    if not _cannot_run("bf16"):
+        with pytest.raises(ModelError, match="an int8 model .quantized by dmn-quantize.; pass --precision int8"):
+            load_model(int8_file, precision="bf16")
+
+
+@needs_int8
+def test_an_int8_file_runs_in_openvino_close_to_fp32(int8_file, sample_pair):
+    left, right = (SMALL["half"](image) for image in sample_pair)
+    model = load_model(int8_file, precision="int8")
+    assert (model.precision, model.provider, model.metadata.precision) == ("int8", "cpu", "int8")
+    reduced, exact = model.predict(left, right), load_model("sintel", provider="cpu").predict(left, right)
+    assert reduced.shape == exact.shape == (180, 320) and reduced.dtype == np.float32
+    assert 0 < np.abs(reduced - exact).mean() < 1  # int8 really ran, and the graph is the model's
+
+
+def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypatch, int8_file):
+    pytest.importorskip("openvino")
+    import dmn_runtime.backends.openvino_session as openvino_session
+    from dmn_runtime.errors import ProviderError
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+    with pytest.raises(ProviderError) as error:
+        load_model(int8_file, precision="int8")
+    assert str(error.value) == ("--precision int8: this CPU has no int8 dot-product instructions (avx512_vnni or "
+                                "avx_vnni or amx_int8): an int8 file has no fp32 model beside it to run instead; "
+                                "run the fp32 model it was quantized from")
+
+
+@needs_int8
+def test_dmn_infer_runs_int8_and_says_so(tmp_path, int8_file):
+    result = CliRunner().invoke(main, [str(SAMPLES / "left.png"), str(SAMPLES / "right.png"), "-o",
+                                       str(tmp_path / "d.pfm"), "--model", str(int8_file), "--scale", "0.25",
+                                       "--precision", "int8"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[0] == ("model sintel (MPI Sintel), max disparity 255 px, provider cpu, "
+                                             "precision int8 (OpenVINO)")
+    assert read_pfm(tmp_path / "d.pfm").shape == (360, 640)
+
+
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_a_bundled_int8_artifact_names_its_fp32_source_and_calibration(name):
+    import hashlib
+    import json
+
+    from dmn_runtime.contract import ModelMetadata
+    from dmn_runtime.registry import bundled_file
+
+    onnx = pytest.importorskip("onnx")
+    properties = {entry.key: entry.value for entry in onnx.load(str(bundled_file(name, "int8"))).metadata_props}
+    meta = ModelMetadata.from_properties(properties, name)
+    calibration = json.loads(meta.calibration)
+    # The generator's module path when the artifact was made (dmn-quantize records where its scenes came from).
+    assert (meta.precision, meta.name, calibration["source"], calibration["seed"]) == (
+        "int8", name, "synthetic (dmn_export.synthetic_stereo)", 0)
+    assert calibration["fp32_sha256"] == hashlib.sha256(bundled_file(name).read_bytes()).hexdigest()
+
+
+@needs_int8
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+@pytest.mark.parametrize("size", SMALL)
+def test_bundled_int8_stays_within_the_accuracy_budget_of_fp32(sample_pair, name, size):
+    left, right = (SMALL[size](image) for image in sample_pair)
+    exact = load_model(name, provider="cpu").predict(left, right)
+    reduced = load_model(name, precision="int8").predict(left, right)
+    assert reduced.shape == exact.shape == left.shape[:2] and reduced.dtype == np.float32
+    error = np.abs(reduced - exact)
+    assert error.mean() <= BUDGET_MEAN_PX
+    assert (error > 1).mean() <= BUDGET_OFF_BY_1PX
+    assert error.max() > 0  # int8 really ran: it is not bit-exact
+
+
+@needs_int8
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_bundled_int8_stays_within_the_accuracy_budget_on_cones_at_half_size(cones_pair, name):
+    left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
+    error = np.abs(load_model(name, precision="int8").predict(left, right)
+                   - load_model(name, provider="cpu").predict(left, right))
+    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+
+
+@pytest.mark.parametrize("name", BUNDLED_INT8)
+def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_says_so(monkeypatch, name):
+    import dmn_runtime.backends.openvino_session as openvino_session
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+    model = load_model(name, precision="int8")
+    assert (model.precision, model.provider, model.metadata.precision) == ("fp32", "cpu", None)
+    assert model.session.choice.note == ("--precision int8: this CPU has no int8 dot-product instructions "
+                                         "(avx512_vnni or avx_vnni or amx_int8); running fp32 (exact)")

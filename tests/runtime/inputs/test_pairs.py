@@ -1,0 +1,39 @@
+import cv2
+import numpy as np
+import pytest
+
+from dmn_runtime.errors import InputError
+from dmn_runtime.inputs.pairs import list_pairs
+
+
+@pytest.fixture
+def images(tmp_path):
+    for name in ("a_l.png", "a_r.png", "b_l.png", "b_r.png"):
+        cv2.imwrite(str(tmp_path / name), np.full((8, 8, 3), 7, np.uint8))
+    return tmp_path
+
+
+def test_a_list_gives_pairs_relative_to_its_folder_and_names_every_bad_line(images):
+    listed = images / "pairs.txt"
+    listed.write_text("# left right\na_l.png a_r.png\n\nb_l.png b_r.png truth.pfm  # a third field is ignored\n"
+                      "only_one.png\nc_l.png c_r.png\n")
+    pairs, problems = list_pairs(listed)
+    assert [(pair.name, pair.label) for pair in pairs] == [("a_l", f"{listed}:2"), ("b_l", f"{listed}:4")]
+    left, right = pairs[0].load()
+    assert left.shape == right.shape == (8, 8, 3) and left[0, 0, 0] == 7
+    assert problems == [f"{listed}:5: expected 'left right', got 'only_one.png'",
+                        f"{listed}:6: missing {images / 'c_l.png'}, {images / 'c_r.png'}"]
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "{path}: no such list file"),
+    (b"# nothing here\n\n", "{path}: the list names no pairs"),
+    (b"\xff\xfe\x00binary", "{path}: not a readable text list (UnicodeDecodeError)"),
+])
+def test_unusable_lists_are_one_typed_error(tmp_path, content, message):
+    path = tmp_path / "pairs.txt"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(InputError) as raised:
+        list_pairs(path)
+    assert str(raised.value) == message.format(path=path)

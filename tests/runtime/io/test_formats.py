@@ -1,0 +1,138 @@
+import warnings
+
+import cv2
+import numpy as np
+import pytest
+
+from dmn_runtime.errors import InputError, OutputError
+from dmn_runtime.io.formats import (SaturationWarning, _kitti_map, colorize, decode_kitti_png, disparity_to_depth,
+                                 encode_kitti_png, read_disparity, read_pfm, write_depth, write_disparity, write_pfm,
+                                 write_ply)
+
+DISPARITY = np.array([[0.5, 1.0 / 256, 100.123], [255.99, 3.3, 17.0]], np.float32)
+
+
+def test_kitti_png_round_trips_within_half_a_step(tmp_path):
+    write_disparity(tmp_path / "d.png", DISPARITY)
+    encoded = cv2.imread(str(tmp_path / "d.png"), cv2.IMREAD_UNCHANGED)
+    assert encoded.dtype == np.uint16
+    decoded, valid = read_disparity(tmp_path / "d.png")
+    assert valid.all()
+    np.testing.assert_allclose(decoded, DISPARITY, rtol=0, atol=0.5 / 256)
+
+
+def test_kitti_png_marks_invalid_as_zero_and_keeps_tiny_disparities_valid():
+    encoded = encode_kitti_png(np.array([[0.0, -1.0, np.nan, 1e-4]], np.float32))
+    np.testing.assert_array_equal(encoded, [[0, 0, 0, 1]])
+    assert decode_kitti_png(encoded)[1].tolist() == [[False, False, False, True]]
+
+
+def test_kitti_png_saturates_with_a_warning():
+    with pytest.warns(SaturationWarning, match="^2 disparity values above 255.996 px saturated in the 16-bit PNG$"):
+        encoded = encode_kitti_png(np.array([[300.0, 256.5, 10.0]], np.float32))
+    np.testing.assert_array_equal(encoded, [[65535, 65535, 2560]])
+
+
+def test_no_warning_below_saturation():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        encode_kitti_png(DISPARITY)
+
+
+@pytest.mark.parametrize("shape", [(2, 3), (4, 5, 3)])
+def test_pfm_round_trips_exactly(tmp_path, shape):
+    image = np.random.default_rng(0).normal(size=shape).astype(np.float32)
+    image.flat[0] = np.inf
+    write_pfm(tmp_path / "d.pfm", image)
+    np.testing.assert_array_equal(read_pfm(tmp_path / "d.pfm"), image)
+
+
+def test_pfm_is_written_as_the_format_says(tmp_path):
+    write_pfm(tmp_path / "d.pfm", np.array([[1, 2], [3, 4]], np.float32))
+    data = (tmp_path / "d.pfm").read_bytes()
+    assert data[:12] == b"Pf\n2 2\n-1.0\n"
+    # bottom row first, little-endian
+    np.testing.assert_array_equal(np.frombuffer(data[12:], "<f4"), [3, 4, 1, 2])
+
+
+def test_a_big_endian_pfm_written_by_someone_else_is_read(tmp_path):
+    (tmp_path / "b.pfm").write_bytes(b"Pf\n2 1\n1.0\n" + np.array([1.5, -2.0], ">f4").tobytes())
+    np.testing.assert_array_equal(read_pfm(tmp_path / "b.pfm"), [[1.5, -2.0]])
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"P6\n1 1\n255\n\x00\x00\x00", "not a PFM file$"),
+    (b"Pf\n2 2\n-1.0\n" + b"\x00" * 8, r"truncated PFM \(2 of 4 values for 2x2\)$"),
+    (b"Pf\nfoo\n-1.0\n", "bad PFM size line$"),
+])
+def test_bad_pfm_files_are_named(tmp_path, content, message):
+    (tmp_path / "x.pfm").write_bytes(content)
+    with pytest.raises(InputError, match=message):
+        read_pfm(tmp_path / "x.pfm")
+
+
+def test_npy_round_trips_exactly(tmp_path):
+    write_disparity(tmp_path / "d.npy", DISPARITY)
+    np.testing.assert_array_equal(np.load(tmp_path / "d.npy"), DISPARITY)
+
+
+@pytest.mark.parametrize("content, message", [(b"junk", "not a readable .npy file"),
+                                              (None, r"expected an H x W array, got shape \(3,\)")])
+def test_bad_npy_files_are_named(tmp_path, content, message):
+    if content is None:
+        np.save(tmp_path / "d.npy", np.zeros(3, np.float32))
+    else:
+        (tmp_path / "d.npy").write_bytes(content)
+    with pytest.raises(InputError, match=message):
+        read_disparity(tmp_path / "d.npy")
+
+
+def test_an_unknown_suffix_is_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(OutputError, match="d.jpg: disparity output must end in .png, .pfm, .npy$"):
+        write_disparity(tmp_path / "d.jpg", DISPARITY)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_depth_is_focal_times_baseline_over_disparity_plus_doffs():
+    depth = disparity_to_depth(np.array([[10.0, 0.0, -1.0, 5.0]], np.float32), focal_px=700, baseline_m=0.5,
+                               doffs_px=0.0)
+    np.testing.assert_allclose(depth, [[35.0, np.inf, np.inf, 70.0]])
+    np.testing.assert_allclose(disparity_to_depth(np.array([[10.0]]), 1000, 0.2, doffs_px=10), [[10.0]])
+
+
+def test_depth_png_is_millimetres_with_zero_invalid(tmp_path):
+    with pytest.warns(SaturationWarning, match="^1 depth values above 65.535 m saturated"):
+        write_depth(tmp_path / "z.png", np.array([[1.2345, np.inf], [0.001, 70.0]], np.float32))
+    np.testing.assert_array_equal(cv2.imread(str(tmp_path / "z.png"), cv2.IMREAD_UNCHANGED),
+                                  [[1234, 0], [1, 65535]])
+
+
+@pytest.mark.parametrize("fraction, rgb", [(0.0, (0, 0, 0)), (1.0, (255, 255, 255)), (2.0, (255, 255, 255)),
+                                           (114 / 1000 / 2, (0, 0, 128)), (114 / 1000, (0, 0, 255)),
+                                           ((114 + 185 / 2) / 1000, (128, 0, 128))])
+def test_colorize_follows_the_kitti_devkit_map(fraction, rgb):
+    got = colorize(np.array([[fraction * 50]], np.float32), 50)[0, 0].astype(int)
+    np.testing.assert_allclose(got, rgb, atol=1)  # half-way points may round either way
+
+
+def test_the_colour_table_is_within_one_level_of_the_exact_map_everywhere():
+    ramp = np.linspace(-1, 51, 200_001, dtype=np.float32)[None]
+    exact = _kitti_map(np.clip(ramp / 50, 0, 1))
+    assert np.abs(colorize(ramp, 50).astype(int) - exact).max() <= 1
+
+
+@pytest.mark.parametrize("value, rgb", [(np.nan, (0, 0, 0)), (-np.inf, (0, 0, 0)), (np.inf, (255, 255, 255)),
+                                        (1e30, (255, 255, 255))])
+def test_colorize_maps_non_finite_and_huge_values_to_the_ends(value, rgb):
+    assert tuple(colorize(np.array([[value]], np.float32), 50)[0, 0]) == rgb
+
+
+def test_ply_holds_the_finite_points_with_their_colours(tmp_path):
+    depth = np.array([[2.0, np.inf], [4.0, 1.0]], np.float32)
+    colors = np.array([[[1, 2, 3], [4, 5, 6]], [[7, 8, 9], [10, 11, 12]]], np.uint8)
+    assert write_ply(tmp_path / "p.ply", depth, colors, focal_px=2.0, principal_point=(0.0, 0.0)) == 3
+    data = (tmp_path / "p.ply").read_bytes()
+    header, body = data.split(b"end_header\n")
+    assert b"element vertex 3" in header
+    points = np.frombuffer(body, [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
+    assert points.tolist() == [(0.0, 0.0, 2.0, 1, 2, 3), (0.0, 2.0, 4.0, 7, 8, 9), (0.5, 0.5, 1.0, 10, 11, 12)]

@@ -1,0 +1,195 @@
+"""The ray engine and predict_dataset on a local Ray of 2 CPUs (one for all the tests of this module)."""
+import logging
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+ray = pytest.importorskip("ray")
+
+from dmn_runtime import load_model  # noqa: E402
+from dmn_runtime.cli.infer import main  # noqa: E402
+from dmn_runtime.running.ray_engine import ActorPlan, plan_actors, predict_dataset  # noqa: E402
+from dmn_runtime.errors import InputError, ModelError  # noqa: E402
+from dmn_runtime.io.formats import read_pfm  # noqa: E402
+from dmn_runtime.backends.onnxruntime_session import available_providers  # noqa: E402
+
+MODEL = "kitti2015"  # gray: the smallest input
+HEIGHT, WIDTH = 64, 96
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """2 CPUs, and one GPU that Ray counts but no actor can use (this onnxruntime has no CUDA)."""
+    ray.init(num_cpus=2, num_gpus=1, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
+    yield
+    ray.shutdown()
+
+
+def stereo(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A random-texture uint8 64 x 96 x 3 pair, the right view shifted by 4 px."""
+    left = np.random.default_rng(seed).integers(0, 256, (HEIGHT, WIDTH + 4, 3), np.uint8)
+    return np.ascontiguousarray(left[:, 4:]), np.ascontiguousarray(left[:, :-4])
+
+
+def write_pairs(root, names, broken=()):
+    for side in ("left", "right"):
+        (root / side).mkdir()
+    for seed, name in enumerate(names):
+        left, right = stereo(seed)
+        if name in broken:
+            (root / "left" / f"{name}.png").write_bytes(b"broken")
+        else:
+            cv2.imwrite(str(root / "left" / f"{name}.png"), left)
+        cv2.imwrite(str(root / "right" / f"{name}.png"), right)
+    (root / "pairs.txt").write_text("".join(f"left/{name}.png right/{name}.png\n" for name in names))
+    return root / "left", root / "right"
+
+
+def infer(*args):
+    return CliRunner().invoke(main, [str(arg) for arg in args])
+
+
+def sources(root, how):
+    return ["--list", root / "pairs.txt"] if how == "list" else [root / "left", root / "right"]
+
+
+def outputs(folder, file_format):
+    return ["-o", folder / "d", "--vis", folder / "v", "--depth", folder / "z", "--ply", folder / "p",
+            "--focal", 100, "--baseline", 0.5, "--format", file_format, "--model", MODEL, "--threads", 1,
+            "--provider", "cpu"]
+
+
+def files(folder):
+    return sorted(str(path.relative_to(folder)) for path in folder.rglob("*") if path.is_file())
+
+
+@pytest.mark.parametrize("how, file_format", [("folder", "pfm"), ("list", "png")])
+def test_the_ray_engine_writes_the_local_engines_files(tmp_path, cluster, how, file_format):
+    write_pairs(tmp_path, ["a", "b", "c"])
+    local = infer(*sources(tmp_path, how), *outputs(tmp_path / "local", file_format))
+    assert local.exit_code == 0, local.output
+    result = infer(*sources(tmp_path, how), *outputs(tmp_path / "ray", file_format), "--engine", "ray",
+                   "--batch", 2)
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[-1].startswith("3 pairs done, 0 failed, ")
+    assert result.stderr.splitlines()[-1].endswith(" pairs/s on cpu")
+    assert files(tmp_path / "ray") == files(tmp_path / "local") == sorted(
+        f"{kind}/{name}{suffix}" for name in "abc" for kind, suffix in (
+            ("d", f".{file_format}"), ("z", f".{file_format}"), ("v", ".png"), ("p", ".ply")))
+    for name in files(tmp_path / "local"):
+        ours, theirs = tmp_path / "ray" / name, tmp_path / "local" / name
+        if ours.suffix == ".pfm":
+            np.testing.assert_allclose(read_pfm(ours), read_pfm(theirs), rtol=0, atol=1e-4)
+        else:  # the same onnxruntime at the same threads: the same bytes
+            assert ours.read_bytes() == theirs.read_bytes(), name
+
+
+def test_a_bad_pair_is_reported_and_skipped(tmp_path, cluster):
+    left, _ = write_pairs(tmp_path, ["a", "b", "c"], broken=("b",))
+    result = infer(*sources(tmp_path, "folder"), "-o", tmp_path / "out", "--format", "pfm", "--model", MODEL,
+                   "--engine", "ray", "--actors", 1, "--provider", "cpu")
+    assert result.exit_code == 1, result.output
+    assert f"failed: {left / 'b.png'}: not a readable image (unknown format or truncated)" in result.stderr
+    assert result.stderr.splitlines()[-1].startswith("2 pairs done, 1 failed, ")
+    assert files(tmp_path / "out") == ["a.pfm", "c.pfm"]  # no temporary file either
+    expected = load_model(MODEL).predict(*(cv2.imread(str(tmp_path / side / "a.png"))[:, :, ::-1]
+                                           for side in ("left", "right")))
+    np.testing.assert_allclose(read_pfm(tmp_path / "out" / "a.pfm"), expected, rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("engine", ["local", "ray"])
+def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
+    write_pairs(tmp_path, ["a", "b", "c"])
+    run = ["--list", tmp_path / "pairs.txt", "-o", tmp_path / "out", "--vis", tmp_path / "vis", "--model", MODEL,
+           "--engine", engine, "--provider", "cpu"]
+    assert infer(*run).exit_code == 0
+    (tmp_path / "out" / "b.png").unlink()  # b is half-written: run again
+    (tmp_path / "vis" / "c.png").unlink()
+    kept = (tmp_path / "out" / "a.png").stat().st_mtime_ns
+    result = infer(*run, "--skip-existing")
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[-1].startswith("2 pairs done, 0 failed, 1 skipped (already written), ")
+    assert files(tmp_path / "out") == ["a.png", "b.png", "c.png"] and files(tmp_path / "vis") == files(tmp_path / "out")
+    assert (tmp_path / "out" / "a.png").stat().st_mtime_ns == kept
+    result = infer(*run, "--skip-existing")
+    assert result.stderr.splitlines()[-1].startswith("0 pairs done, 0 failed, 3 skipped (already written), ")
+
+
+@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+def test_an_actor_whose_model_does_not_load_is_one_error_line(tmp_path, cluster):
+    write_pairs(tmp_path, ["a"])
+    result = infer(*sources(tmp_path, "list"), "-o", tmp_path / "out", "--model", MODEL, "--engine", "ray",
+                   "--provider", "cuda")
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-1] == (
+        "error: cuda: requested, but this onnxruntime build has no CUDAExecutionProvider (it has cpu; install "
+        "onnxruntime-gpu for cuda/tensorrt)")
+    # stdout may hold Ray's own '(raylet) Task ... failed ... will be retried' lines, which it prints itself
+    assert not (tmp_path / "out").exists() and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("columns", ["images", "paths"])
+def test_predict_dataset_adds_the_disparity_column(tmp_path, cluster, columns):
+    pairs = [stereo(seed) for seed in range(3)]
+    if columns == "paths":
+        write_pairs(tmp_path, ["0", "1", "2"])
+        rows = [{"left": str(tmp_path / "left" / f"{i}.png"), "right": str(tmp_path / "right" / f"{i}.png"), "i": i}
+                for i in range(3)]
+        pairs = [(left[:, :, ::-1], right[:, :, ::-1]) for left, right in pairs]  # written as BGR, read as RGB
+    else:
+        rows = [{"left": left, "right": right, "i": i} for i, (left, right) in enumerate(pairs)]
+    result = predict_dataset(ray.data.from_items(rows), model=MODEL, batch=2).take_all()
+    model = load_model(MODEL)
+    assert sorted(row["i"] for row in result) == [0, 1, 2]
+    for row in result:
+        assert row["disparity"].shape == (HEIGHT, WIDTH) and row["disparity"].dtype == np.float32
+        np.testing.assert_allclose(row["disparity"], model.predict(*pairs[row["i"]]), rtol=0, atol=1e-4)
+
+
+def test_predict_dataset_refuses_a_bad_model_before_any_actor(cluster, tmp_path):
+    with pytest.raises(ModelError) as error:
+        predict_dataset(ray.data.from_items([{"left": 0, "right": 0}]), model=str(tmp_path / "none.onnx"))
+    assert str(error.value).startswith(f"{tmp_path / 'none.onnx'}: neither a bundled model (")
+
+
+@pytest.mark.parametrize("cpus, gpus, provider, actors, threads, plan", [
+    # The case that hung: 2 actors of 1 CPU on 2 CPUs. One CPU stays free for Ray Data's tasks.
+    (2, 0, "cpu", 2, None, ActorPlan(1, 1.0, 0, 1, "cpu", "--actors 2 cut to 1: the cluster has room for 1 CPU "
+                                     "actor (2 CPUs, 1 kept for Ray Data's tasks; 0 GPUs)")),
+    (2, 0, "auto", None, None, ActorPlan(1, 1.0, 0, 1, "cpu")),
+    (1, 0, "cpu", None, 2, ActorPlan(1, 0.0, 0, 2, "cpu")),
+    (16, 0, "cpu", None, None, ActorPlan(15, 1.0, 0, 1, "cpu")),
+    (16, 0, "cpu", None, 4, ActorPlan(3, 4.0, 0, 4, "cpu")),
+    (16, 0, "cpu", 4, None, ActorPlan(4, 3.0, 0, 3, "cpu")),
+    (16, 0, "cpu", 3, 8, ActorPlan(1, 8.0, 0, 8, "cpu", "--actors 3 cut to 1: the cluster has room for 1 CPU actor "
+                                   "(16 CPUs, 1 kept for Ray Data's tasks; 0 GPUs)")),
+    (8, 2, "cuda", None, None, ActorPlan(2, 3.0, 1, 3, "cuda")),
+    (8, 2, "auto", 1, 2, ActorPlan(1, 2.0, 1, 2, "auto")),
+    (3, 1, "tensorrt", 2, None, ActorPlan(1, 2.0, 1, 2, "tensorrt", "--actors 2 cut to 1: the cluster has room for "
+                                          "1 GPU actor (3 CPUs, 1 kept for Ray Data's tasks; 1 GPU)")),
+])
+def test_the_actor_plan(cpus, gpus, provider, actors, threads, plan):
+    assert plan_actors(cpus, gpus, provider, actors, threads) == plan
+
+
+@pytest.mark.parametrize("cpus", [1, 1.5, 2, 3, 7, 64])
+@pytest.mark.parametrize("actors", [None, 1, 2, 3, 100])
+@pytest.mark.parametrize("threads", [None, 1, 3])
+def test_actors_never_reserve_the_last_cpu(cpus, actors, threads):
+    plan = plan_actors(cpus, 0, "cpu", actors, threads)
+    assert plan.actors >= 1 and plan.actors * plan.num_cpus <= max(cpus - 1, 0)
+
+
+@pytest.mark.parametrize("arguments, message", [
+    ((2, 0, "cuda"), "--provider cuda: the Ray cluster has no GPU"),
+    ((2, 0, "cpu", 0), "actors must be a whole number >= 1, got 0"),
+    ((2, 0, "cpu", 1.5), "actors must be a whole number >= 1, got 1.5"),
+    ((2, 0, "cpu", None, 0), "threads must be a whole number from 1 to 256, got 0"),
+    ((float("nan"), 0, "cpu"), "the Ray cluster has no CPUs (nan)"),
+])
+def test_a_plan_that_cannot_run_is_refused(arguments, message):
+    with pytest.raises(InputError) as error:
+        plan_actors(*arguments)
+    assert str(error.value) == message
