@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from dmn_runtime.validation.arrays import check_map
+
 # StereoSGBM as benchmarked: OpenCV's documented smoothness terms P1 = 8*cn*b^2, P2 = 32*cn*b^2 for a
 # block size b and cn channels, the fast 3-way mode, 128 disparities (a multiple of 16, as it requires;
 # fewer on images under 256 px wide, where OpenCV needs the range to stay below the width).
@@ -32,3 +34,30 @@ def sgbm_disparity(matcher: cv2.StereoSGBM, left: np.ndarray, right: np.ndarray)
     disparity = fixed.astype(np.float32) / 16.0
     disparity[fixed < matcher.getMinDisparity() * 16] = np.nan
     return disparity
+
+
+def fill_holes(disparity: np.ndarray) -> np.ndarray:
+    """float32 H x W disparity, px, NaN (or inf) = hole -> float32 H x W, a new array, holes filled where their row
+    has a value.
+
+    Each hole takes the smaller of the nearest valid disparities to its left and to its right on its row (the
+    farther surface: a hole beside a foreground edge is usually the occluded background); at a row's end, the one
+    valid neighbour it has. A row without any valid disparity stays NaN.
+    """
+    values = check_map(disparity, "disparity", finite=False)
+    valid = np.isfinite(values)
+    columns = np.broadcast_to(np.arange(values.shape[1]), values.shape)
+    # Per pixel: the column of the nearest valid disparity at or before it (-1: none), at or after it (W: none).
+    before = np.maximum.accumulate(np.where(valid, columns, -1), axis=1)
+    after = np.minimum.accumulate(np.where(valid, columns, values.shape[1])[:, ::-1], axis=1)[:, ::-1]
+    padded = np.pad(values, ((0, 0), (1, 1)), constant_values=np.inf)  # column c of values is c + 1 here
+    rows = np.arange(values.shape[0])[:, None]
+    filled = np.fmin(padded[rows, before + 1], padded[rows, after + 1])  # inf: no neighbour on that side
+    return np.where(np.isinf(filled) & ~valid, np.float32(np.nan), filled).astype(np.float32)
+
+
+def density(disparity: np.ndarray) -> float:
+    """float32 H x W disparity, NaN or inf = no value -> the fraction of pixels with a finite disparity, in [0, 1]
+    (0 for an empty array)."""
+    values = check_map(disparity, "disparity", finite=False)
+    return float(np.count_nonzero(np.isfinite(values)) / values.size) if values.size else 0.0

@@ -1,0 +1,37 @@
+"""Arrays given to the API: the one check that a disparity, error or confidence map is a real-valued numpy array
+of the expected number of dimensions, finite where asked, and of the same shape as its partner."""
+from __future__ import annotations
+
+import numpy as np
+
+from dmn_runtime.errors import InputError
+
+
+def check_map(array: object, what: str, *, ndim: int | None = 2, finite: bool = True) -> np.ndarray:
+    """A real numpy array of ``ndim`` dimensions (any number where None) -> float32 array of the same shape (no copy where it is float32
+    already); InputError naming ``what`` unless it is one, where a finite value overflows float32, or, with
+    ``finite``, where it holds NaN or inf."""
+    if not isinstance(array, np.ndarray):
+        raise InputError(f"{what} must be a numpy array, got {type(array).__name__}")
+    if array.dtype == np.bool_ or not (np.issubdtype(array.dtype, np.integer)
+                                       or np.issubdtype(array.dtype, np.floating)):
+        raise InputError(f"{what} must hold real numbers, got {array.dtype}")
+    if ndim is not None and array.ndim != ndim:
+        raise InputError(f"{what} must have {ndim} dimension{'s' if ndim != 1 else ''}, got shape {array.shape}")
+    if finite:
+        bad = int(np.count_nonzero(~np.isfinite(array)))
+        if bad:
+            raise InputError(f"{what} holds NaN or inf at {bad} of {array.size} elements")
+    with np.errstate(over="ignore"):
+        values = array.astype(np.float32, copy=False)
+    overflows = int(np.count_nonzero(np.isfinite(array) & ~np.isfinite(values)))
+    if overflows:
+        raise InputError(f"{what} holds {overflows} value{'s' if overflows != 1 else ''} beyond float32's range "
+                         f"(+-{np.finfo(np.float32).max:g})")
+    return values
+
+
+def check_same_shape(first: np.ndarray, first_what: str, second: np.ndarray, second_what: str) -> None:
+    """InputError unless ``first`` and ``second`` have one shape."""
+    if first.shape != second.shape:
+        raise InputError(f"{first_what} has shape {first.shape} but {second_what} has shape {second.shape}")

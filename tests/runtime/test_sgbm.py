@@ -1,0 +1,51 @@
+import numpy as np
+import pytest
+
+from dmn_runtime.errors import InputError
+from dmn_runtime.sgbm import density, fill_holes, sgbm_disparity, sgbm_matcher, sgbm_range
+
+NAN = np.nan
+
+
+@pytest.mark.parametrize("row, filled", [
+    ([NAN, 5.0, NAN, NAN, 2.0, NAN], [5.0, 5.0, 2.0, 2.0, 2.0, 2.0]),  # the smaller neighbour; ends copy theirs
+    ([1.0, NAN, 7.0], [1.0, 1.0, 7.0]),
+    ([9.0, NAN, 3.0, 4.0], [9.0, 3.0, 3.0, 4.0]),
+    ([1.0, 2.0, 3.0], [1.0, 2.0, 3.0]),  # nothing to fill
+    ([NAN, NAN], [NAN, NAN]),  # no valid disparity on the row
+    ([np.inf, 6.0], [6.0, 6.0]),  # inf is a hole too
+])
+def test_holes_take_the_smaller_nearest_disparity_on_their_row(row, filled):
+    result = fill_holes(np.array([row], np.float32))
+    assert result.dtype == np.float32
+    np.testing.assert_array_equal(result, np.array([filled], np.float32))
+
+
+def test_rows_are_filled_independently_and_the_input_is_kept():
+    disparity = np.array([[NAN, 4.0], [3.0, NAN], [NAN, NAN]], np.float32)
+    np.testing.assert_array_equal(fill_holes(disparity), np.array([[4.0, 4.0], [3.0, 3.0], [NAN, NAN]]))
+    assert np.isnan(disparity[0, 0])
+
+
+@pytest.mark.parametrize("disparity, expected", [
+    (np.array([[1.0, NAN], [np.inf, 2.0]], np.float32), 0.5), (np.ones((2, 2), np.float32), 1.0),
+    (np.full((1, 4), NAN, np.float32), 0.0), (np.zeros((0, 3), np.float32), 0.0)])
+def test_density_is_the_share_of_finite_disparities(disparity, expected):
+    assert density(disparity) == expected
+
+
+@pytest.mark.parametrize("function", [fill_holes, density])
+@pytest.mark.parametrize("disparity, message", [
+    (np.zeros(3), "disparity must have 2 dimensions, got shape (3,)"),
+    ([[1.0]], "disparity must be a numpy array, got list")])
+def test_bad_disparities_are_refused(function, disparity, message):
+    with pytest.raises(InputError) as raised:
+        function(disparity)
+    assert str(raised.value) == message
+
+
+def test_sgbm_leaves_holes_that_filling_removes(sample_pair):
+    left, right = sample_pair
+    disparity = sgbm_disparity(sgbm_matcher(3, sgbm_range(64, left.shape[1])), left, right)
+    assert 0.0 < density(disparity) < 1.0
+    assert density(fill_holes(disparity)) == 1.0

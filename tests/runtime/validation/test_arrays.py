@@ -1,0 +1,44 @@
+import numpy as np
+import pytest
+
+from dmn_runtime.errors import InputError
+from dmn_runtime.validation.arrays import check_map, check_same_shape
+
+
+@pytest.mark.parametrize("array", [np.zeros((2, 3), np.float32), np.zeros((2, 3), np.float64),
+                                   np.zeros((2, 3), np.uint16), np.zeros((2, 3), np.int64)])
+def test_real_arrays_become_float32(array):
+    checked = check_map(array, "map")
+    assert checked.dtype == np.float32 and checked.shape == (2, 3)
+
+
+def test_a_float32_array_is_not_copied():
+    array = np.zeros((2, 3), np.float32)
+    assert check_map(array, "map") is array
+
+
+@pytest.mark.parametrize("array, options, message", [
+    ("map", {}, "map must be a numpy array, got str"),
+    (np.zeros((2, 2), bool), {}, "map must hold real numbers, got bool"),
+    (np.zeros((2, 2), np.complex64), {}, "map must hold real numbers, got complex64"),
+    (np.zeros(3), {}, "map must have 2 dimensions, got shape (3,)"),
+    (np.zeros((1, 1)), {"ndim": 1}, "map must have 1 dimension, got shape (1, 1)"),
+    (np.array([np.nan, 1.0, np.inf]), {"ndim": 1}, "map holds NaN or inf at 2 of 3 elements"),
+    (np.array([[1e300, -1e39]]), {}, "map holds 2 values beyond float32's range (+-3.40282e+38)"),
+    (np.array([[1e300]]), {"finite": False}, "map holds 1 value beyond float32's range (+-3.40282e+38)"),
+])
+def test_bad_maps_are_refused_in_one_line(array, options, message):
+    with pytest.raises(InputError) as raised:
+        check_map(array, "map", **options)
+    assert str(raised.value) == message
+
+
+@pytest.mark.parametrize("options", [{"finite": False}, {"finite": False, "ndim": None}])
+def test_non_finite_values_and_any_shape_pass_where_allowed(options):
+    assert np.isnan(check_map(np.array([[np.nan]]), "map", **options)).all()
+
+
+def test_shapes_must_agree():
+    with pytest.raises(InputError) as raised:
+        check_same_shape(np.zeros((2, 3)), "first", np.zeros((3, 2)), "second")
+    assert str(raised.value) == "first has shape (2, 3) but second has shape (3, 2)"
