@@ -6,7 +6,7 @@ mirrored, swapped pair: mirrored left-right, the right view becomes a left view 
 
 A left pixel ``x`` with disparity ``d_L(x)`` matches the right pixel ``x - d_L(x)``; where both predictions agree,
 the right view's disparity there is the same. The consistency error ``e(x) = |d_L(x) - d_R(x - d_L(x))|`` (``d_R``
-sampled with linear interpolation) becomes a confidence ``exp(-e / CONSISTENCY_PX)`` in (0, 1]; a pixel whose match
+sampled with linear interpolation) becomes a confidence ``exp(-e / CONSISTENCY_PX)`` in [0, 1]; a pixel whose match
 falls outside the right image has no check and gets confidence 0.
 """
 from __future__ import annotations
@@ -30,6 +30,8 @@ CONSISTENCY_PX = 0.75
 
 
 class Predictor(Protocol):
+    """What these functions need of a model: DisparityModel.predict_batch."""
+
     def predict_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray],
                       scale: float = 1.0) -> np.ndarray: ...
 
