@@ -10,6 +10,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.inputs.lists import read_list
 from dmn_runtime.io.images import IMAGE_SUFFIXES, frame_count, read_image, video_frames
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")
@@ -117,32 +118,10 @@ def _two_video_pairs(left: Path, right: Path) -> Iterator[StereoPair]:
 
 
 def list_pairs(path: Path) -> tuple[list[StereoPair], list[str]]:
-    """A text file of 'left right' lines ('#' comments; a third field, e.g. ground truth, is ignored),
-    paths relative to the file -> (pairs, problems: lines that are not two paths, or name missing files)."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such list file")
-    try:
-        lines = path.read_text().splitlines()
-    except (UnicodeDecodeError, OSError) as error:
-        raise InputError(f"{path}: not a readable text list ({error.__class__.__name__})") from None
-    pairs, problems = [], []
-    for number, line in enumerate(lines, 1):
-        fields = line.split("#", 1)[0].split()
-        if not fields:
-            continue
-        if len(fields) not in (2, 3):
-            problems.append(f"{path}:{number}: expected 'left right', got {line.strip()!r}")
-            continue
-        left, right = (path.parent / field for field in fields[:2])
-        missing = [str(side) for side in (left, right) if not side.is_file()]
-        if missing:
-            problems.append(f"{path}:{number}: missing {', '.join(missing)}")
-        else:
-            pairs.append(file_pair(left, right, label=f"{path}:{number}"))
-    if not pairs and not problems:
-        raise InputError(f"{path}: the list names no pairs")
-    return pairs, problems
+    """A list file of 'left right' lines (``dmn_runtime.inputs.lists``: a third field, e.g. ground truth, is
+    ignored) -> (pairs labelled 'file:line', problems: lines that are not two paths, or name missing files)."""
+    listed, problems = read_list(path)
+    return [file_pair(entry.left, entry.right, label=entry.where) for entry in listed], problems
 
 
 def check_unique_names(pairs: list[StereoPair]) -> None:

@@ -1,0 +1,89 @@
+"""List files: the one reader of 'left right [truth]' lines, for dmn-infer's --list, dmn-eval's and dmn-train's
+--format list and dmn-quantize's calibration list.
+
+The rules, for every command alike: the file is UTF-8 text (a byte-order mark is skipped); a line is fields
+separated by whitespace; '#' starts a comment at the start of a line or after whitespace (inside a file name it is
+part of the name); blank and comment lines are skipped; paths are relative to the list file's folder; a pair is
+listed once (a left image on two lines is refused); a line with the wrong fields, or naming a missing file, is a
+problem named ``file:line``, and the other lines are still read.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from dmn_runtime.errors import InputError
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.paths import real
+
+_COMMENT = re.compile(r"(?:^|\s)#.*")
+
+
+@dataclass(frozen=True)
+class ListedPair:
+    """One line of a list file: its left and right images and, where the line gives it, its ground truth."""
+    where: str  # "pairs.txt:3", how messages name the line
+    left: Path
+    right: Path
+    truth: Path | None = None
+
+
+def _text(path: Path) -> str:
+    if not path.is_file():
+        raise InputError(f"{one_line(path)}: no such list file")
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except (UnicodeDecodeError, OSError) as error:
+        raise InputError(f"{one_line(path)}: not a readable text list ({error.__class__.__name__})") from None
+    if "\0" in text:
+        raise InputError(f"{one_line(path)}: not a readable text list (NUL bytes)")
+    return text
+
+
+def _expected(truth_suffixes: tuple[str, ...] | None) -> str:
+    return "'left right'" if truth_suffixes is None else f"'left right truth({'|'.join(truth_suffixes)})'"
+
+
+def _fields(line: str, truth_suffixes: tuple[str, ...] | None) -> list[str] | None:
+    """A line's fields, [] for a blank or comment line; None where they are not a pair (with its truth if asked)."""
+    fields = _COMMENT.sub("", line).split()
+    if not fields:
+        return fields
+    if truth_suffixes is None:
+        return fields if len(fields) in (2, 3) else None
+    return fields if len(fields) == 3 and Path(fields[2]).suffix.lower() in truth_suffixes else None
+
+
+def read_list(path: Path | str, *, truth_suffixes: tuple[str, ...] | None = None) -> tuple[list[ListedPair], list[str]]:
+    """A list file -> (its pairs, problems: 'file:line: ...' for each line skipped).
+
+    Without ``truth_suffixes`` a line is 'left right' (a third field, such as ground truth, is kept in ``truth``
+    unchecked); with them it is 'left right truth', the truth file ending in one of those suffixes and checked to
+    exist. InputError for a file that is no text list, that names no pair, or that lists a left image twice.
+    """
+    path = Path(path)
+    pairs, problems, first_line = [], [], {}
+    for number, line in enumerate(_text(path).split("\n"), 1):
+        where = f"{one_line(path)}:{number}"
+        fields = _fields(line.rstrip("\r"), truth_suffixes)
+        if fields is None:
+            problems.append(f"{where}: expected {_expected(truth_suffixes)}, got '{one_line(line.strip())}'")
+            continue
+        if not fields:
+            continue
+        files = [path.parent / field for field in fields]
+        left = real(files[0])
+        if left in first_line:
+            raise InputError(f"{where}: the left image {one_line(files[0])} is already on line {first_line[left]} "
+                             "(a pair is listed once)")
+        first_line[left] = number
+        needed = files if truth_suffixes is not None else files[:2]
+        missing = [one_line(file) for file in needed if not file.is_file()]
+        if missing:
+            problems.append(f"{where}: missing {', '.join(missing)}")
+        else:
+            pairs.append(ListedPair(where, files[0], files[1], files[2] if len(files) == 3 else None))
+    if not pairs and not problems:
+        raise InputError(f"{one_line(path)}: the list names no pairs")
+    return pairs, problems
