@@ -13,8 +13,11 @@ import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.inputs.lists import read_list as read_pair_list
 from dmn_runtime.io.formats import decode_kitti_png, read_npy, read_pfm
 from dmn_runtime.io.images import decode_file
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_disparity_map
 
 FORMATS = ("kitti2015", "sceneflow", "sintel", "middlebury", "middeval3", "list")
 NONOCCLUDED_FORMATS = ("kitti2015", "sintel", "middeval3")  # the layouts that ship non-occluded masks
@@ -78,6 +81,7 @@ def load_truth(sample: Sample) -> Truth:
         valid = np.isfinite(disparity)
     else:
         raise ValueError(f"unknown ground-truth kind {sample.truth_kind!r}")
+    check_disparity_map(disparity, f"{one_line(sample.truth)}: ground truth")
     nonoccluded = None
     if sample.nonoccluded is not None:
         if sample.mask_kind == "kitti_noc":
@@ -158,30 +162,14 @@ def read_middeval3(root: Path) -> tuple[list[Sample], list[str]]:
                    for scene in _scene_dirs(root, "disp0GT.pfm")])
 
 
-def read_list(path: Path, root: Path | None = None) -> tuple[list[Sample], list[str]]:
-    """A text file of 'left right ground_truth' per line ('#' comments); paths relative to root or the file."""
-    if not path.is_file():
-        raise InputError(f"{path}: no such list file")
-    base = root or path.parent
-    kinds = {".pfm": "pfm", ".png": "kitti_png", ".npy": "npy"}
-    candidates, problems = [], []
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text list file (expected 'left right truth' lines)") from None
-    if "\0" in text:
-        raise InputError(f"{path}: not a text list file (expected 'left right truth' lines)")
-    for number, line in enumerate(text.splitlines(), 1):
-        fields = line.split("#", 1)[0].split()
-        if not fields:
-            continue
-        if len(fields) != 3 or Path(fields[2]).suffix.lower() not in kinds:
-            problems.append(f"{path}:{number}: expected 'left right truth(.pfm|.png|.npy)', got {line.strip()!r}")
-            continue
-        left, right, truth = (base / field for field in fields)
-        candidates.append(Sample(Path(fields[0]).stem, left, right, truth, kinds[truth.suffix.lower()]))
-    samples, missing = _pairs(candidates)
-    return samples, problems + missing
+TRUTH_KINDS = {".pfm": "pfm", ".png": "kitti_png", ".npy": "npy"}  # a list file's ground truth, by suffix
+
+
+def read_list(path: Path) -> tuple[list[Sample], list[str]]:
+    """A list file of 'left right truth' lines (``dmn_runtime.inputs.lists``), each sample named by its left stem."""
+    listed, problems = read_pair_list(path, truth_suffixes=tuple(TRUTH_KINDS))
+    return [Sample(entry.left.stem, entry.left, entry.right, entry.truth, TRUTH_KINDS[entry.truth.suffix.lower()])
+            for entry in listed], problems
 
 
 def read_dataset(format_name: str, root: Path, render_pass: str = "clean") -> tuple[list[Sample], list[str]]:

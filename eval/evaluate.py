@@ -34,7 +34,7 @@ class Evaluation:
                 "failures": self.failures}
 
 
-def evaluate(name: str, dataset: str, samples: Iterable[Sample], predict: Predictor, nonoccluded: bool = False,
+def evaluate(name: str, dataset: str, samples: Iterable[Sample], predict: Predictor, *, nonoccluded: bool = False,
              kitti_crop: bool = False, progress: Callable[[Iterable], Iterable] = lambda items: items) -> Evaluation:
     """Score ``predict(left, right, sample) -> float32 H x W px`` on every sample; a broken sample is recorded."""
     result = Evaluation(name, dataset)

@@ -59,11 +59,6 @@ def test_max_images_scores_the_first_scenes_only(tmp_path):
     assert (row["images"], [image["name"] for image in row["per_image"]]) == (2, ["A", "B"])
 
 
-def test_a_missing_root(tmp_path):
-    missing = CliRunner().invoke(main, ["--format", "kitti2015", "--root", str(tmp_path / "nope")])
-    assert (missing.exit_code, missing.stderr) == (1, f"error: {tmp_path / 'nope'}: no such dataset folder\n")
-
-
 def strict_json(path):
     """Parse as strict JSON: NaN or Infinity in the file is an error."""
     def refuse(constant):
@@ -118,43 +113,124 @@ def test_a_row_without_any_scored_image_prints_dashes_and_writes_null(tmp_path):
     assert (row["epe"], row["d1"], row["hz"], row["image_averaged"]["epe"]) == (None, None, None, None)
 
 
-def test_list_files_with_broken_npy_truth_are_reported_per_line(tmp_path):
+def truth_npy(values):
+    def write(path):
+        np.save(path, values)
+    return write
+
+
+def truth_bytes(content):
+    def write(path):
+        path.write_bytes(content)
+    return write
+
+
+def big_endian_pfm(path):
+    """Big-endian data under a negative (little-endian) scale: every value read with its bytes reversed."""
+    disparity = render_stereo_pair(64, 32, seed=1)[2]
+    path.write_bytes(b"Pf\n64 32\n-1.0\n" + np.flipud(disparity).astype(">f4").tobytes())
+
+
+def with_one(value):
+    truth = render_stereo_pair(64, 32, seed=1)[2]
+    truth[3, 5] = value
+    return truth
+
+
+@pytest.mark.parametrize("suffix, write, reason", [
+    (".npy", truth_bytes(b""), "not a readable .npy file (No data left in file)"),
+    (".npy", truth_npy(np.array([["a", "b"], ["c", "d"]])), "expected numbers, got <U1 values"),
+    (".npy", truth_npy(np.zeros(5, np.float32)), "expected an H x W array, got shape (5,)"),
+    (".npy", truth_npy(with_one(np.nan)), "ground truth holds 1 of 2048 values that are no disparity (e.g. nan; each "
+                                         "must be within 0 and 1e+06 px, or inf where unknown)"),
+    (".npy", truth_npy(with_one(-np.inf)), "ground truth holds 1 of 2048 values that are no disparity (e.g. -inf; "
+                                          "each must be within 0 and 1e+06 px, or inf where unknown)"),
+    (".npy", truth_npy(with_one(-0.5)), "ground truth holds 1 of 2048 values that are no disparity (e.g. -0.5; each "
+                                       "must be within 0 and 1e+06 px, or inf where unknown)"),
+    (".npy", truth_npy(with_one(2e6)), "ground truth holds 1 of 2048 values that are no disparity (e.g. 2e+06; each "
+                                      "must be within 0 and 1e+06 px, or inf where unknown)"),
+    (".pfm", big_endian_pfm, "ground truth holds 350 of 2048 values that are no disparity (e.g. -1.22396e+25; each "
+                             "must be within 0 and 1e+06 px, or inf where unknown)"),
+    (".pfm", lambda path: write_pfm(path, np.zeros((32, 64, 3), np.float32)),
+     "ground truth has 3 channels, a disparity map has one"),
+])
+def test_a_bad_truth_file_fails_its_image_in_one_line_and_the_others_are_scored(tmp_path, suffix, write, reason):
     left, right, disparity = render_stereo_pair(64, 32, seed=1)
-    write_image(tmp_path / "l.png", left), write_image(tmp_path / "r.png", right)
+    for name in ("good", "bad"):
+        write_image(tmp_path / f"{name}_l.png", left), write_image(tmp_path / f"{name}_r.png", right)
     np.save(tmp_path / "good.npy", disparity)
-    (tmp_path / "empty.npy").write_bytes(b"")
-    np.save(tmp_path / "text.npy", np.array([["a", "b"], ["c", "d"]]))
-    np.save(tmp_path / "flat.npy", np.zeros(5, np.float32))
-    (tmp_path / "pairs.txt").write_text("l.png r.png good.npy\nl.png r.png empty.npy\nl.png r.png text.npy\n"
-                                        "l.png r.png flat.npy\n")
+    write(tmp_path / f"bad{suffix}")
+    (tmp_path / "pairs.txt").write_text(f"good_l.png good_r.png good.npy\nbad_l.png bad_r.png bad{suffix}\n")
     result = CliRunner().invoke(main, ["--format", "list", "--root", str(tmp_path / "pairs.txt"),
                                        "--model", "kitti2015"])
-    assert result.exit_code == 1
-    assert result.stderr.splitlines() == [
-        f"failed: kitti2015: l: {tmp_path / 'empty.npy'}: not a readable .npy file (No data left in file)",
-        f"failed: kitti2015: l: {tmp_path / 'text.npy'}: expected numbers, got <U1 values",
-        f"failed: kitti2015: l: {tmp_path / 'flat.npy'}: expected an H x W array, got shape (5,)"]
+    assert (result.exit_code, result.stderr) == (1, f"failed: kitti2015: bad_l: {tmp_path / f'bad{suffix}'}: {reason}\n")
     assert result.stdout.splitlines()[1].split()[:3] == ["kitti2015", "list", "1"]
 
 
-@pytest.mark.parametrize("case", ["binary_list", "noc_without_masks", "missing_list", "unwritable_json"])
-def test_run_level_mistakes_are_one_line(tmp_path, case, middlebury):
-    root = middlebury[0]
-    args = ["--format", "middlebury", "--root", str(root)]
-    if case == "binary_list":
-        (tmp_path / "pairs.txt").write_bytes(b"\x00\xff\xfe binary")
-        args, message = ["--format", "list", "--root", str(tmp_path / "pairs.txt")], (
-            f"{tmp_path / 'pairs.txt'}: not a text list file (expected 'left right truth' lines)")
-    elif case == "noc_without_masks":
-        args, message = args + ["--noc"], ("--noc: the middlebury layout has no non-occluded masks "
-                                           "(those that do: kitti2015, sintel, middeval3)")
-    elif case == "missing_list":
-        args, message = ["--format", "list", "--root", str(tmp_path / "nope.txt")], f"{tmp_path / 'nope.txt'}: no such list file"
-    else:
-        args, message = args + ["--json", str(tmp_path / "no" / "e.json")], (
-            f"{tmp_path / 'no' / 'e.json'}: cannot write (No such file or directory)")
-    result = CliRunner().invoke(main, args)
-    assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
+def test_a_list_is_read_as_every_command_reads_it(tmp_path):
+    """A BOM, comments, a '#' inside a name and a line that is no pair: one scored image, the bad line named."""
+    left, right, disparity = render_stereo_pair(64, 32, seed=1)
+    write_image(tmp_path / "a#1.png", left), write_image(tmp_path / "r.png", right)
+    np.save(tmp_path / "t.npy", disparity)
+    (tmp_path / "pairs.txt").write_text("\ufeff# left right truth\na#1.png r.png t.npy  # scene 1\nr.png\x1b t.npy\n",
+                                        encoding="utf-8")
+    result = CliRunner().invoke(main, ["--format", "list", "--root", str(tmp_path / "pairs.txt"),
+                                       "--model", "kitti2015"])
+    assert (result.exit_code, result.stderr) == (
+        1, f"skipped: {tmp_path / 'pairs.txt'}:3: expected 'left right truth(.pfm|.png|.npy)', got 'r.png\\x1b t.npy'\n")
+    assert result.stdout.splitlines()[1].split()[:3] == ["kitti2015", "list", "1"]
+
+
+@pytest.fixture
+def listed(tmp_path):
+    """A list file of one 64x32 pair with .npy truth, a Middlebury scene and a copy of a bundled model -> the
+    folder."""
+    import shutil
+
+    from dmn_runtime.registry import bundled_file
+
+    left, right, disparity = render_stereo_pair(64, 32, seed=1)
+    write_image(tmp_path / "l.png", left), write_image(tmp_path / "r.png", right)
+    np.save(tmp_path / "t.npy", disparity)
+    scene(tmp_path, "scene")
+    (tmp_path / "pairs.txt").write_text("l.png r.png t.npy\n")
+    shutil.copy(bundled_file("kitti2015"), tmp_path / "m.onnx")
+    return tmp_path
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--format", "list", "--root", "{t}/pairs.txt", "--json", "{t}/pairs.txt"],
+     "{t}/pairs.txt (--json): is the input {t}/pairs.txt (--root); it would be overwritten"),
+    (["--format", "list", "--root", "{t}/pairs.txt", "--json", "{t}/t.npy"],
+     "{t}/t.npy (--json): is the input {t}/t.npy (--root); it would be overwritten"),
+    (["--format", "list", "--root", "{t}/pairs.txt", "--model", "{t}/m.onnx", "--json", "{t}/m.onnx"],
+     "{t}/m.onnx (--json): is the input {t}/m.onnx (--model); it would be overwritten"),
+    (["--format", "middlebury", "--root", "{t}", "--json", "{t}/scene/e.json"],
+     "{t}/scene/e.json (--json): lies inside the input folder {t} (--root)"),
+    (["--format", "list", "--root", "{t}/pairs.txt", "--json", "{t}/no/e.json"],
+     "{t}/no/e.json: cannot write (No such file or directory)"),
+    (["--format", "list", "--root", "{t}/binary.txt"], "{t}/binary.txt: not a readable text list (UnicodeDecodeError)"),
+    (["--format", "list", "--root", "{t}/twice.txt"],
+     "{t}/twice.txt:2: the left image {t}/l.png is already on line 1 (a pair is listed once)"),
+    (["--format", "list", "--root", "{t}/empty.txt"], "{t}/empty.txt: the list names no pairs"),
+    (["--format", "list", "--root", "{t}/nope.txt"], "{t}/nope.txt: no such list file"),
+    (["--format", "kitti2015", "--root", "{t}/nope"], "{t}/nope: no such dataset folder"),
+])
+def test_a_run_that_cannot_be_made_is_one_line_and_touches_nothing(listed, args, message):
+    (listed / "binary.txt").write_bytes(b"\x00\xff\xfe binary")
+    (listed / "twice.txt").write_text("l.png r.png t.npy\nl.png r.png t.npy\n")
+    (listed / "empty.txt").write_text("# no pairs\n")
+    before = {path: path.read_bytes() for path in listed.rglob("*") if path.is_file()}
+    result = CliRunner().invoke(main, [arg.format(t=listed) for arg in args])
+    assert (result.exit_code, result.stderr, result.stdout) == (1, f"error: {message.format(t=listed)}\n", "")
+    assert {path: path.read_bytes() for path in listed.rglob("*") if path.is_file()} == before
+
+
+def test_a_list_with_json_beside_it_is_scored(listed):
+    result = CliRunner().invoke(main, ["--format", "list", "--root", str(listed / "pairs.txt"), "--model",
+                                       str(listed / "m.onnx"), "--json", str(listed / "e.json")])
+    assert result.exit_code == 0, result.output
+    assert strict_json(listed / "e.json")["results"][0]["images"] == 1
 
 
 def test_kitti_crop_on_a_small_image_names_each_image(middlebury):

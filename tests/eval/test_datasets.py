@@ -119,8 +119,9 @@ def test_sintel_disparity_decoding_is_exact_to_its_fractional_bits(tmp_path):
 def test_problems_are_named(tmp_path):
     build("list", tmp_path)
     _, problems = read_dataset("list", tmp_path / "pairs.txt")
-    assert problems[0] == f"{tmp_path / 'pairs.txt'}:5: expected 'left right truth(.pfm|.png|.npy)', got 'broken line'"
-    assert problems[1].startswith(f"l2: missing {tmp_path / 'l2.png'}")
+    assert problems == [
+        f"{tmp_path / 'pairs.txt'}:4: missing {tmp_path / 'l2.png'}, {tmp_path / 'r2.png'}, {tmp_path / 'd2.pfm'}",
+        f"{tmp_path / 'pairs.txt'}:5: expected 'left right truth(.pfm|.png|.npy)', got 'broken line'"]
 
 
 def test_an_empty_folder_is_an_error(tmp_path):

@@ -1,0 +1,60 @@
+"""dmn-eval's run: a checked plan -> a row per model (and the baseline), every path checked before any work."""
+from __future__ import annotations
+
+from typing import Callable, Iterable
+
+import numpy as np
+
+from dmn_runtime.validation.paths import Input, check_paths
+
+from dmn_eval.datasets import Sample, read_dataset
+from dmn_eval.evaluate import Predictor, evaluate
+from dmn_eval.plan import EvalPlan
+
+
+def sample_inputs(samples: Iterable[Sample]) -> list[Input]:
+    """Every file the samples are read from, as inputs no output may overwrite."""
+    return [Input("--root", path) for sample in samples
+            for path in (sample.left, sample.right, sample.truth, sample.nonoccluded, sample.calib) if path is not None]
+
+
+def model_predictor(model, scale: float) -> Predictor:
+    """A model at ``scale`` as a Predictor; each image's memory is checked before the network runs on it."""
+    from dmn_runtime.preprocess import network_size
+    from dmn_runtime.validation.memory import check_memory
+
+    def predict(left: np.ndarray, right: np.ndarray, sample: Sample) -> np.ndarray:
+        check_memory("inference", *network_size(left.shape[1], left.shape[0], scale), scale=scale)
+        return model.predict(left, right, scale)
+    return predict
+
+
+def sgbm_predictor(fallback_range: float) -> Predictor:
+    """OpenCV StereoSGBM as a Predictor: Middlebury's ndisp where the calibration gives it, else ``fallback_range``."""
+    from dmn_runtime.io.calibration import read_ndisp
+    from dmn_runtime.running.outputs import to_uint8_rgb
+    from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range
+
+    def predict(left: np.ndarray, right: np.ndarray, sample: Sample) -> np.ndarray:
+        ndisp = read_ndisp(sample.calib) if sample.calib else None
+        matcher = sgbm_matcher(3, sgbm_range(ndisp or fallback_range, left.shape[1]))
+        return sgbm_disparity(matcher, to_uint8_rgb(left), to_uint8_rgb(right))
+    return predict
+
+
+def run_plan(plan: EvalPlan, *, progress: Callable[[Iterable, int], Iterable] = lambda items, length: items) -> dict:
+    """-> {"results": a row per model (and baseline), "problems": files the layout lacks, "model_names"}.
+
+    The dataset is read and every path checked (no output is an input) before a model is loaded."""
+    from dmn_runtime import load_model
+
+    samples, problems = read_dataset(plan.format_name, plan.root, plan.render_pass)
+    check_paths([*plan.inputs, *sample_inputs(samples)], plan.outputs)
+    samples = samples[:plan.max_images] if plan.max_images else samples
+    loaded = [load_model(name, provider=plan.provider, threads=plan.threads) for name in plan.models]
+    predictors = [(model.metadata.name, model_predictor(model, plan.scale)) for model in loaded]
+    if plan.baseline == "sgbm":
+        predictors.append(("sgbm", sgbm_predictor(loaded[0].max_disparity)))
+    rows = [evaluate(name, plan.format_name, samples, predict, nonoccluded=plan.noc, kitti_crop=plan.kitti_crop,
+                     progress=lambda items: progress(items, len(samples))).row() for name, predict in predictors]
+    return {"results": rows, "problems": problems, "model_names": [model.metadata.name for model in loaded]}

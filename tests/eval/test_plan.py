@@ -1,0 +1,38 @@
+from pathlib import Path
+
+import pytest
+
+from dmn_eval.plan import EvalOptions, plan_eval
+from dmn_runtime.errors import InputError
+from dmn_runtime.validation.paths import Input, Output
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(format_name="middlebury", noc=True),
+     "--noc: the middlebury layout has no non-occluded masks (those that do: kitti2015, sintel, middeval3)"),
+    (dict(format_name="list", noc=True),
+     "--noc: the list layout has no non-occluded masks (those that do: kitti2015, sintel, middeval3)"),
+    (dict(format_name="kitti2015", render_pass="final"),
+     "--pass: the kitti2015 layout has one rendering pass (--pass goes with sceneflow, sintel)"),
+    (dict(format_name="list", render_pass="clean"),
+     "--pass: the list layout has one rendering pass (--pass goes with sceneflow, sintel)"),
+    (dict(format_name="sintel", models=("sintel", "driving", "sintel")), "--model sintel is given twice"),
+    (dict(format_name="list", models=("m\x1b.onnx", "m\x1b.onnx")), "--model m\\x1b.onnx is given twice"),
+])
+def test_options_that_contradict_each_other_are_refused(options, message):
+    with pytest.raises(InputError) as raised:
+        plan_eval(EvalOptions(root=Path("data"), **options))
+    assert str(raised.value) == message
+
+
+@pytest.mark.parametrize("options, models, render_pass, inputs, outputs", [
+    (dict(format_name="kitti2015"), ("driving",), "clean", [Input("--root", Path("data"))], []),
+    (dict(format_name="sintel", render_pass="final", models=("sintel", "my.onnx"), json_path=Path("e.json")),
+     ("sintel", "my.onnx"), "final", [Input("--root", Path("data")), Input("--model", Path("my.onnx"))],
+     [Output("--json", Path("e.json"))]),
+    (dict(format_name="sceneflow", noc=False), ("driving",), "clean", [Input("--root", Path("data"))], []),
+])
+def test_a_plan_names_its_models_pass_inputs_and_outputs(options, models, render_pass, inputs, outputs):
+    plan = plan_eval(EvalOptions(root=Path("data"), **options))
+    assert (plan.models, plan.render_pass, list(plan.inputs), list(plan.outputs)) == (
+        models, render_pass, inputs, outputs)

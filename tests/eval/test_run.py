@@ -1,0 +1,23 @@
+import numpy as np
+
+from dmn_eval.plan import EvalOptions, plan_eval
+from dmn_eval.run import run_plan
+from dmn_runtime.io.images import write_image
+from ..synthetic import render_stereo_pair
+
+
+def test_an_image_too_large_for_memory_fails_alone_and_names_the_scale_that_fits(tmp_path, monkeypatch):
+    import dmn_runtime.validation.memory as memory
+
+    lines = []
+    for name, (width, height) in (("small", (64, 32)), ("large", (128, 64))):
+        left, right, disparity = render_stereo_pair(width, height, seed=1)
+        write_image(tmp_path / f"{name}_l.png", left), write_image(tmp_path / f"{name}_r.png", right)
+        np.save(tmp_path / f"{name}.npy", disparity)
+        lines.append(f"{name}_l.png {name}_r.png {name}.npy\n")
+    (tmp_path / "pairs.txt").write_text("".join(lines))
+    monkeypatch.setattr(memory, "available_memory", lambda: 2 * 2 ** 20)
+    plan = plan_eval(EvalOptions(format_name="list", root=tmp_path / "pairs.txt", models=("kitti2015",)))
+    [row] = run_plan(plan)["results"]
+    assert (row["images"], row["failures"]) == (1, [
+        "large_l: 128x64 needs about 3 MiB for inference, more than the 2 MiB available; try --scale 0.8"])
