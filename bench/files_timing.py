@@ -13,7 +13,7 @@ import numpy as np
 PAIRS_PER_CALL = 16
 
 
-def write_pairs(folder: Path, width: int, height: int, channels: int, count: int = PAIRS_PER_CALL) -> list:
+def write_pairs(folder: Path, *, width: int, height: int, channels: int, count: int = PAIRS_PER_CALL) -> list:
     """``count`` PNG pairs of width x height in ``folder`` (the bundled sample resized, each with its own noise,
     so that no two files compress alike) -> their StereoPairs, named pair_000 ..."""
     from dmn_runtime.io.images import read_image, write_image
@@ -35,7 +35,7 @@ def write_pairs(folder: Path, width: int, height: int, channels: int, count: int
     return pairs
 
 
-def files_call(model, width: int, height: int, folder: Path) -> Callable[[], object]:
+def files_call(model, *, width: int, height: int, folder: Path) -> Callable[[], object]:
     """-> a call that runs ``model`` through run_pairs over PAIRS_PER_CALL PNG pairs of width x height written into
     ``folder``, their disparity written there as KITTI PNGs (the files are made once, here)."""
     from dmn_runtime.running.pipeline import run_pairs
@@ -43,7 +43,7 @@ def files_call(model, width: int, height: int, folder: Path) -> Callable[[], obj
     from dmn_runtime.io.formats import SaturationWarning
     from dmn_runtime.running.outputs import Outputs
 
-    pairs = write_pairs(folder, width, height, model.metadata.in_channels)
+    pairs = write_pairs(folder, width=width, height=height, channels=model.metadata.in_channels)
     outputs = Outputs(folder / "out")
     outputs.disparity.mkdir()
 

@@ -11,8 +11,7 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 
-from dmn_runtime.registry import PRESETS, claim_for
-from dmn_runtime.validation.sizes import parse_size
+from dmn_runtime.registry import claim_for
 
 if TYPE_CHECKING:
     from dmn_runtime.inputs.pairs import StereoPair
@@ -79,24 +78,23 @@ def time_alternating(calls: dict[str, Callable[[], object]], budget: Budget,
     return {name: np.concatenate(parts) for name, parts in times.items()}
 
 
-def latency_summary(seconds: np.ndarray) -> dict[str, float]:
-    """Per-call seconds -> p50/p90/p99 in ms (linear interpolation between order statistics)."""
-    p50, p90, p99 = np.percentile(seconds, [50, 90, 99]) * 1000
-    return {"p50_ms": float(p50), "p90_ms": float(p90), "p99_ms": float(p99)}
+def make_row(resolution: str, seconds: np.ndarray, *, batch: int, provider: str, threads: int | None,
+             variant: str, model: str, end_to_end: np.ndarray | None = None, macs_per_frame: int | None = None) -> Row:
+    """Seconds per timed call (of ``batch`` frames) -> a Row with throughput, latency percentiles
+    (``dmn_runtime.running.pipeline.latency_ms``), the paper's claim and achieved GFLOP/s filled in."""
+    from dmn_runtime.running.pipeline import latency_ms
 
-
-def make_row(resolution: str, batch: int, provider: str, threads: int | None, variant: str, model: str,
-             seconds: np.ndarray, end_to_end: np.ndarray | None, macs_per_frame: int | None) -> Row:
-    """Timings -> a Row with throughput, claim and achieved GFLOP/s filled in."""
     hz = batch * len(seconds) / float(seconds.sum())
     preset = claim_for(resolution)
     claim = preset.claim_hz if preset else None
     gflop = 2 * macs_per_frame / 1e9 if macs_per_frame else None
+    latency = latency_ms(seconds)
     return Row(resolution=resolution, batch=batch, provider=provider, threads=threads, variant=variant, model=model,
                iterations=len(seconds), hz=hz,
                hz_end_to_end=batch * len(end_to_end) / float(end_to_end.sum()) if end_to_end is not None else None,
-               **latency_summary(seconds), claim_hz=claim, ratio_to_claim=hz / claim if claim else None,
-               gflop_per_frame=gflop, gflops_achieved=gflop * hz if gflop else None)
+               p50_ms=latency["p50"], p90_ms=latency["p90"], p99_ms=latency["p99"], claim_hz=claim,
+               ratio_to_claim=hz / claim if claim else None, gflop_per_frame=gflop,
+               gflops_achieved=gflop * hz if gflop else None)
 
 
 @dataclass(frozen=True)
@@ -187,19 +185,3 @@ def profile_summary(trace_path: str, runs: int, top: int = 5) -> list[tuple[str,
             totals[(event["name"][: -len("_kernel_time")], event["args"].get("op_name", "?"))] += event["dur"]
     ranked = sorted(totals.items(), key=lambda item: -item[1])[:top]
     return [(node, op, microseconds / runs / 1000) for (node, op), microseconds in ranked]
-
-
-def plan(resolutions: tuple[str, ...], preset: str | None, model: str | None) -> list[tuple[str, str]]:
-    """(resolution, model) pairs to run: a preset's own model, else --model, else the paper's model for that size."""
-    runs = []
-    if preset:
-        chosen = PRESETS.values() if preset == "all" else [PRESETS[preset]]
-        runs += [(p.resolution, model or p.model) for p in chosen]
-    for resolution in resolutions:
-        width, height = parse_size(resolution, "resolution")
-        text = f"{width}x{height}"
-        known = claim_for(text)
-        runs.append((text, model or (known.model if known else "driving")))
-    return runs or [(PRESETS["sintel"].resolution, model or PRESETS["sintel"].model)]
-
-

@@ -14,38 +14,39 @@ import click
 from dmn_runtime.cli.common import reports_errors
 
 from dmn_bench.harness import Budget, make_row, time_calls
+from dmn_bench.plan import Run, plan_runs
 
 DTYPES = ("float32", "float16", "bfloat16")
 
 
-def torch_rows(runs: list[tuple[str, str]], device: str, dtypes: tuple[str, ...], budget: Budget) -> list[dict]:
+def torch_rows(runs: list[Run], *, device: str, dtypes: tuple[str, ...], budget: Budget) -> list[dict]:
     """dmn-bench rows (variant plain or fast, provider torch-<device>, dtype in ``extra``), batch 1, per
-    (resolution, model) x variant x dtype; CUDA calls are synchronised, so each time is a whole frame."""
+    run x variant x dtype; CUDA calls are synchronised, so each time is a whole frame."""
     import torch
 
     from dmn_export.checkpoint import load_checkpoint
     from dmn_export.fast import FastDenseMapNet
 
     from dmn_bench.baselines import bundled_checkpoint
-    from dmn_runtime.validation.sizes import parse_size
 
     synchronize = torch.cuda.synchronize if torch.device(device).type == "cuda" else (lambda: None)
     rows = []
-    for resolution, name in runs:
-        width, height = parse_size(resolution, "resolution")
-        model, _ = load_checkpoint(bundled_checkpoint(name))
+    for run in runs:
+        model, _ = load_checkpoint(bundled_checkpoint(run.model))
         for variant, network in (("plain", model), ("fast", FastDenseMapNet(model))):
             for dtype in dtypes:
                 # A copy per dtype: converting in place would leave the next variant's weights rounded.
                 converted = copy.deepcopy(network).to(device, getattr(torch, dtype)).eval()
-                x = torch.rand(1, model.in_channels, height, width, device=device, dtype=getattr(torch, dtype))
+                x = torch.rand(1, model.in_channels, run.height, run.width, device=device,
+                               dtype=getattr(torch, dtype))
 
                 def call():
                     converted(x, x)
                     synchronize()
                 with torch.inference_mode():
                     seconds = time_calls(call, budget)
-                row = make_row(resolution, 1, f"torch-{device}", None, variant, name, seconds, None, None)
+                row = make_row(run.resolution, seconds, batch=1, provider=f"torch-{device}", threads=None,
+                               variant=variant, model=run.model)
                 row.extra["dtype"] = dtype
                 rows.append(row.as_dict())
     return rows
@@ -64,10 +65,10 @@ def main(resolutions, model, device, dtypes, warmup, iters, json_path):
     import torch
 
     from dmn_runtime.io.reports import write_json
-    from dmn_bench.harness import plan
 
-    runs = plan(resolutions, None if resolutions else "all", model)
-    rows = torch_rows(runs, device, dtypes or ("float32",), Budget(warmup=warmup, iterations=iters))
+    runs = plan_runs(resolutions, None if resolutions else "all", model)
+    budget = Budget(warmup=warmup, iterations=iters)
+    rows = torch_rows(runs, device=device, dtypes=dtypes or ("float32",), budget=budget)
     for row in rows:
         ratio = "" if row["ratio_to_claim"] is None else f" ({row['ratio_to_claim']:.1f}x the paper)"
         click.echo(f"{row['resolution']} {row['variant']:5s} {row['extra']['dtype']:8s} {row['hz']:8.1f} Hz, "

@@ -11,7 +11,7 @@ import itertools
 from dmn_bench.harness import Budget, make_row, time_calls
 
 
-def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, ...], device: str,
+def train_rows(crops: list[tuple[int, int]], *, batch: int, precisions: tuple[str, ...], device: str,
                threads: int | None, budget: Budget, max_disparity: float = 128.0) -> list[dict]:
     """Rows (variant train-<precision>, resolution WxH of the crop, hz = samples/s) per crop x precision."""
     import torch
@@ -45,8 +45,8 @@ def train_rows(crops: list[tuple[int, int]], batch: int, precisions: tuple[str, 
                 optimizer_step(loss, optimizer, scaler)
                 synchronize()
             seconds = time_calls(call, budget)
-            row = make_row(f"{width}x{height}", batch, f"torch-{device}", torch.get_num_threads(),
-                           f"train-{precision}", "DenseMapNet", seconds, None, None)
+            row = make_row(f"{width}x{height}", seconds, batch=batch, provider=f"torch-{device}",
+                           threads=torch.get_num_threads(), variant=f"train-{precision}", model="DenseMapNet")
             row.extra.update({"samples_per_s": row.hz, "crop": f"{height}x{width}", "channels_last": device == "cpu"})
             rows.append(row.as_dict())
     return rows

@@ -32,15 +32,16 @@ def size_text(count: float) -> str:
 
 
 def check_memory(job: str, width: int, height: int, *, batch: int = 1, scale: float = 1.0,
-                 available: int | None = None) -> None:
+                 available: int | None = None, hint: str | None = None) -> None:
     """InputError unless ``batch`` network inputs of width x height (already at ``scale``) fit in ``available``
-    bytes (default: what the machine has now) for ``job`` ("inference", "training"); names the --scale that fits."""
+    bytes (default: what the machine has now) for ``job`` ("inference", "training"); names the --scale that fits,
+    or gives ``hint`` where the command has no --scale."""
     available = available_memory() if available is None else available
     needed = BYTES_PER_PIXEL[job] * batch * width * height
     if available is None or needed <= available:
         return
     fits = math.floor(scale * math.sqrt(available / needed) * 100) / 100
-    hint = f"try --scale {fits:g}" if fits > 0 else "the input is far too large"
+    hint = hint or (f"try --scale {fits:g}" if fits > 0 else "the input is far too large")
     raise InputError(f"{width}x{height}{'' if batch == 1 else f' x {batch}'} needs about {size_text(needed)} for "
                      f"{job}, more than the {size_text(available)} available; {hint}")
 

@@ -34,8 +34,10 @@ def test_torch_timing_rows_cover_both_variants_and_every_dtype(tmp_path):
 
 def test_torch_timing_rates_the_paper_presets_against_their_claims():
     from dmn_bench.harness import Budget
+    from dmn_bench.plan import Run
     from dmn_bench.torch_timing import torch_rows
 
-    rows = torch_rows([("1224x200", "kitti2015")], "cpu", ("float32",), Budget(warmup=0, iterations=1))
+    rows = torch_rows([Run("1224x200", 1224, 200, "kitti2015")], device="cpu", dtypes=("float32",),
+                      budget=Budget(warmup=0, iterations=1))
     assert [(r["variant"], r["claim_hz"]) for r in rows] == [("plain", 66.0), ("fast", 66.0)]
     assert all(r["ratio_to_claim"] == r["hz"] / 66.0 for r in rows)

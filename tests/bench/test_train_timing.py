@@ -9,7 +9,8 @@ from dmn_bench.train_timing import train_rows
 
 
 def test_training_rows_are_samples_per_second_per_crop_and_precision():
-    rows = train_rows([(32, 64)], 2, ("fp32",), "cpu", 1, Budget(warmup=0, iterations=2))
+    rows = train_rows([(32, 64)], batch=2, precisions=("fp32",), device="cpu", threads=1,
+                      budget=Budget(warmup=0, iterations=2))
     assert len(rows) == 1
     row = rows[0]
     assert (row["resolution"], row["variant"], row["batch"], row["iterations"]) == ("64x32", "train-fp32", 2, 2)

@@ -163,7 +163,8 @@ def test_a_bad_truth_file_fails_its_image_in_one_line_and_the_others_are_scored(
     (tmp_path / "pairs.txt").write_text(f"good_l.png good_r.png good.npy\nbad_l.png bad_r.png bad{suffix}\n")
     result = CliRunner().invoke(main, ["--format", "list", "--root", str(tmp_path / "pairs.txt"),
                                        "--model", "kitti2015"])
-    assert (result.exit_code, result.stderr) == (1, f"failed: kitti2015: bad_l: {tmp_path / f'bad{suffix}'}: {reason}\n")
+    bad = tmp_path / f"bad{suffix}"
+    assert (result.exit_code, result.stderr) == (1, f"failed: kitti2015: bad_l: {bad}: {reason}\n")
     assert result.stdout.splitlines()[1].split()[:3] == ["kitti2015", "list", "1"]
 
 
@@ -172,12 +173,12 @@ def test_a_list_is_read_as_every_command_reads_it(tmp_path):
     left, right, disparity = render_stereo_pair(64, 32, seed=1)
     write_image(tmp_path / "a#1.png", left), write_image(tmp_path / "r.png", right)
     np.save(tmp_path / "t.npy", disparity)
-    (tmp_path / "pairs.txt").write_text("\ufeff# left right truth\na#1.png r.png t.npy  # scene 1\nr.png\x1b t.npy\n",
-                                        encoding="utf-8")
+    (tmp_path / "pairs.txt").write_text("\ufeff# left right truth\na#1.png r.png t.npy  # scene 1\n"
+                                        "r.png\x1b t.npy\n", encoding="utf-8")
     result = CliRunner().invoke(main, ["--format", "list", "--root", str(tmp_path / "pairs.txt"),
                                        "--model", "kitti2015"])
-    assert (result.exit_code, result.stderr) == (
-        1, f"skipped: {tmp_path / 'pairs.txt'}:3: expected 'left right truth(.pfm|.png|.npy)', got 'r.png\\x1b t.npy'\n")
+    expected = "expected 'left right truth(.pfm|.png|.npy)', got 'r.png\\x1b t.npy'"
+    assert (result.exit_code, result.stderr) == (1, f"skipped: {tmp_path / 'pairs.txt'}:3: {expected}\n")
     assert result.stdout.splitlines()[1].split()[:3] == ["kitti2015", "list", "1"]
 
 

@@ -1,0 +1,219 @@
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dmn_bench.cli import main
+
+ROW_KEYS = {"resolution", "batch", "provider", "threads", "hz", "hz_end_to_end", "p50_ms", "p90_ms", "p99_ms",
+            "claim_hz", "ratio_to_claim", "gflop_per_frame", "gflops_achieved", "variant", "model", "iterations"}
+
+
+def test_dmn_bench_writes_json_and_csv_with_the_promised_fields(tmp_path):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--res", "40x24", "--iters", "2", "--warmup", "0",
+                                       "--compare", "sgbm", "--no-peak", "--json", str(tmp_path / "b.json"),
+                                       "--csv", str(tmp_path / "b.csv")])
+    assert result.exit_code == 0, result.output
+    report = json.loads((tmp_path / "b.json").read_text())
+    assert {"cpu", "cores", "gpus", "onnxruntime", "providers"} <= set(report["machine"])
+    assert [(r["resolution"], r["variant"]) for r in report["results"]] == [
+        ("64x32", "dmn"), ("64x32", "sgbm"), ("40x24", "dmn"), ("40x24", "sgbm")]
+    dmn = report["results"][0]
+    assert ROW_KEYS <= set(dmn) and dmn["provider"] == "cpu" and dmn["claim_hz"] is None
+    assert dmn["gflop_per_frame"] > 0 and dmn["hz_end_to_end"] > 0
+    assert (tmp_path / "b.csv").read_text().splitlines()[0].startswith("resolution,batch,provider,threads,variant")
+
+
+def test_dmn_bench_reports_a_bad_resolution_in_one_line():
+    result = CliRunner().invoke(main, ["--res", "12"])
+    assert (result.exit_code, result.stderr) == (1, "error: resolution must be WIDTHxHEIGHT (e.g. 1024x436), got '12'\n")
+
+
+def test_profile_writes_the_trace_and_names_the_slowest_nodes(tmp_path):
+    result = CliRunner().invoke(main, ["--res", "48x32", "--iters", "1", "--warmup", "0", "--no-peak",
+                                       "--profile", str(tmp_path / "prof")])
+    assert result.exit_code == 0, result.output
+    trace = tmp_path / "prof" / "driving-48x32.json"
+    assert trace.is_file()
+    assert f"profile 48x32 -> {trace}; slowest nodes per run: " in result.stdout
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--seconds", "inf"], "Error: Invalid value for '--seconds': inf is not a finite number."),
+    (["--seconds", "nan"], "Error: Invalid value for '--seconds': nan is not a finite number."),
+    (["--seconds", "1e9"], "Error: Invalid value for '--seconds': 1e9 must be <= 3600."),
+    (["--threads", "5000"], "Error: Invalid value for '--threads': 5000 is not in the range 1<=x<=256."),
+    (["--batch", "0"], "Error: Invalid value for '--batch': 0 is not in the range 1<=x<=256."),
+    (["--provider", "rocm"], "Error: Invalid value for '--provider': 'rocm' is not one of 'auto', 'cpu', 'cuda', "
+                             "'tensorrt'."),
+])
+def test_dmn_bench_refuses_bad_numbers_before_timing(args, line):
+    result = CliRunner().invoke(main, ["--res", "64x32", *args])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, line)
+
+
+@pytest.mark.parametrize("option", ["--json", "--csv"])
+def test_dmn_bench_checks_its_outputs_before_timing(tmp_path, option):
+    out = tmp_path / "no" / "b.json"
+    result = CliRunner().invoke(main, ["--res", "64x32", "--iters", "1", option, str(out)])
+    assert (result.exit_code, result.stderr, result.stdout) == (
+        1, f"error: {out}: cannot write (No such file or directory)\n", "")
+
+
+def test_dmn_bench_json_is_strict_with_nulls(tmp_path):
+    from dmn_runtime.io.reports import write_json
+
+    write_json(tmp_path / "r.json", {"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf")}})
+    assert json.loads((tmp_path / "r.json").read_text()) == {"a": None, "b": [1.0, None], "c": {"d": None}}
+
+
+def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
+    from tests.runtime.backends.test_openvino_session import needs_bf16
+
+    if needs_bf16.args[0]:
+        pytest.skip(needs_bf16.kwargs["reason"])
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "sintel", "--precision", "bf16", "--iters", "2",
+                                       "--warmup", "0", "--compare", "sgbm", "--no-peak", "--json",
+                                       str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    rows = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert [(r["variant"], r["model"], r["provider"]) for r in rows] == [
+        ("dmn-bf16", "sintel", "cpu"), ("sgbm", "StereoSGBM", "opencv")]
+    assert rows[0]["hz_end_to_end"] > 0
+    assert "64x32 batch 1: dmn-bf16 runs at " in result.stdout and "x StereoSGBM's throughput" in result.stdout
+
+
+def test_dmn_bench_labels_the_rows_fp32_where_the_cpu_lacks_bf16_and_says_so(tmp_path, monkeypatch):
+    pytest.importorskip("openvino")
+    import dmn_runtime.backends.openvino_session as openvino_session
+
+    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f"})
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "sintel", "--precision", "bf16", "--iters", "2",
+                                       "--warmup", "0", "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    assert [row["variant"] for row in json.loads((tmp_path / "b.json").read_text())["results"]] == ["dmn"]
+    assert ("note: --precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); running fp32 "
+            "(exact)") in result.stdout.splitlines()
+
+
+@pytest.mark.parametrize("option", [["--profile", "prof"], ["--train"]])
+def test_dmn_bench_refuses_bf16_where_it_times_onnx_runtime_or_torch(tmp_path, option):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--precision", "bf16", "--no-peak", *option])
+    assert result.exit_code == 1
+    assert result.stderr == ("error: --precision bf16 times inference with OpenVINO: not with --train or "
+                             "--profile\n")
+
+
+def test_dmn_bench_keeps_training_precisions_apart_from_inference_ones():
+    result = CliRunner().invoke(main, ["--help"])
+    assert "--train-precision [fp32|bf16|fp16]" in result.output and "--precision [fp32|bf16|int8]" in result.output
+
+
+def test_files_rows_time_dmn_infers_pipeline_on_png_pairs_beside_the_model(tmp_path):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "kitti2015", "--iters", "2", "--warmup", "0",
+                                       "--files", "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    rows = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert [(r["variant"], r["model"], r["batch"]) for r in rows] == [("dmn", "kitti2015", 1),
+                                                                       ("dmn-files", "kitti2015", 1)]
+    assert rows[1]["hz"] > 0 and rows[1]["extra"] == {"pairs_per_call": 16, "output": "KITTI 16-bit PNG"}
+    assert "64x32: dmn-infer's pipeline on PNG files (dmn) runs at " in result.stdout
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--files", "--batch", "2"], "error: --files runs dmn-infer's pipeline, one pair at a time: not with --batch "
+                                  "above 1"),
+    (["--files", "--train"], "error: --train times training steps alone: no --compare, --preset, --profile, --model "
+                             "or --files"),
+])
+def test_files_mistakes_are_one_line(args, line):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--no-peak", *args])
+    assert (result.exit_code, result.stderr) == (1, line + "\n")
+
+
+def write_sbs_video(path, frames=6):
+    """A side-by-side MJPG video of 64x32 views, the same frame ``frames`` times."""
+    import cv2
+
+    frame = np.random.default_rng(0).integers(0, 256, (32, 128, 3), np.uint8)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25, (128, 32))
+    for _ in range(frames):
+        writer.write(frame)
+    writer.release()
+
+
+def test_dmn_bench_on_live_input_reports_latency_and_frames_in_its_row(tmp_path):
+    write_sbs_video(tmp_path / "sbs.avi")
+    result = CliRunner().invoke(main, ["--capture", str(tmp_path / "sbs.avi"), "--sbs", "--iters", "3", "--warmup",
+                                       "0", "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    [row] = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert ROW_KEYS <= set(row) and (row["resolution"], row["model"], row["iterations"]) == ("64x32", "driving", 3)
+    stream = row["extra"]["stream"]
+    assert {key: stream[key] for key in ("source", "sbs", "realtime", "pairs", "frames_dropped", "skew_max_ms",
+                                         "end")} == {
+        "source": str(tmp_path / "sbs.avi"), "sbs": True, "realtime": False, "pairs": 3, "frames_dropped": 0,
+        "skew_max_ms": None, "end": "stopped after 3 pairs"}
+    assert 3 <= stream["frames_captured"] <= 6
+    assert 0 < stream["latency_p50_ms"] <= stream["latency_p90_ms"] <= stream["latency_p99_ms"] <= \
+        stream["latency_max_ms"]
+    assert "stream: 3 pairs in " in result.output and f"; {tmp_path / 'sbs.avi'}: " in result.output
+
+
+def test_dmn_bench_on_live_input_runs_iters_pairs_whatever_seconds_says(tmp_path):
+    write_sbs_video(tmp_path / "sbs.avi")
+    result = CliRunner().invoke(main, ["--capture", str(tmp_path / "sbs.avi"), "--sbs", "--iters", "4", "--seconds",
+                                       "1e-6", "--warmup", "0", "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    [row] = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert (row["iterations"], row["extra"]["stream"]["end"]) == (4, "stopped after 4 pairs")
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--capture", "x.avi", "--sbs", "--res", "64x32"],
+     "error: live input is timed alone: no --res, --preset, --compare, --batch, --profile, --train or --files"),
+    (["--res", "64x32", "--realtime"],
+     "error: --realtime, --sbs and --timeout go with live input (--camera, --capture)"),
+    (["--camera", "99", "--sbs"], "error: camera 99: does not open (no such camera, or it is busy)"),
+])
+def test_dmn_bench_live_input_mistakes_are_one_line(args, line):
+    result = CliRunner().invoke(main, [*args, "--no-peak"])
+    assert (result.exit_code, result.output.splitlines()[-1]) == (1, line)
+
+
+@pytest.fixture
+def model_copy(tmp_path):
+    import shutil
+
+    from dmn_runtime.registry import bundled_file
+
+    shutil.copy(bundled_file("kitti2015"), tmp_path / "m.onnx")
+    return tmp_path / "m.onnx"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--model", "{t}/m.onnx", "--json", "{t}/m.onnx"],
+     "{t}/m.onnx (--json): is the input {t}/m.onnx (--model); it would be overwritten"),
+    (["--model", "{t}/m.onnx", "--csv", "{t}/m.onnx"],
+     "{t}/m.onnx (--csv): is the input {t}/m.onnx (--model); it would be overwritten"),
+    (["--json", "{t}/b.out", "--csv", "{t}/b.out"], "{t}/b.out: given to both --json and --csv"),
+    (["--profile", "{t}/prof", "--json", "{t}/prof/b.json"],
+     "{t}/prof/b.json (--json): lies inside the --profile output folder {t}/prof"),
+    (["--model", "{t}/m.onnx", "--profile", "{t}"], "{t} (--profile): the output folder holds the input {t}/m.onnx "
+                                                    "(--model)"),
+    (["--res", "99999x99999"], "99999x99999 needs about 3725.2 GiB for inference, more than the 1.0 GiB available; "
+                               "use a smaller --res or --batch"),
+    (["--train", "--batch", "256"], "64x32 x 256 needs about 2.3 GiB for training, more than the 1.0 GiB available; "
+                                    "use a smaller --res or --batch"),
+])
+def test_a_benchmark_that_cannot_run_is_one_line_before_any_work(model_copy, monkeypatch, args, message):
+    import dmn_runtime.validation.memory as memory
+
+    monkeypatch.setattr(memory, "available_memory", lambda: 2 ** 30)
+    folder = model_copy.parent
+    before = model_copy.read_bytes()
+    result = CliRunner().invoke(main, ["--res", "64x32", "--iters", "1", "--no-peak",
+                                       *[arg.format(t=folder) for arg in args]])
+    assert (result.exit_code, result.stderr, result.stdout) == (1, f"error: {message.format(t=folder)}\n", "")
+    assert sorted(path.name for path in folder.iterdir()) == ["m.onnx"] and model_copy.read_bytes() == before

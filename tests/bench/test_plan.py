@@ -1,0 +1,78 @@
+from pathlib import Path
+
+import pytest
+
+from dmn_bench.plan import BenchOptions, Run, plan_bench, plan_runs
+from dmn_runtime.errors import InputError
+from dmn_runtime.registry import PRESETS
+from dmn_runtime.validation.paths import Input, Output
+
+GIB = 2 ** 30
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(captures=("x.avi",), resolutions=("64x32",)),
+     "live input is timed alone: no --res, --preset, --compare, --batch, --profile, --train or --files"),
+    (dict(cameras=(0,), batches=(2,)),
+     "live input is timed alone: no --res, --preset, --compare, --batch, --profile, --train or --files"),
+    (dict(realtime=True), "--realtime, --sbs and --timeout go with live input (--camera, --capture)"),
+    (dict(timeout=3.0), "--realtime, --sbs and --timeout go with live input (--camera, --capture)"),
+    (dict(train=True, files=True),
+     "--train times training steps alone: no --compare, --preset, --profile, --model or --files"),
+    (dict(train=True, model="sintel"),
+     "--train times training steps alone: no --compare, --preset, --profile, --model or --files"),
+    (dict(train_precisions=("bf16",)),
+     "--train-precision goes with --train (the inference rows' precision is --precision)"),
+    (dict(files=True, batches=(1, 2)), "--files runs dmn-infer's pipeline, one pair at a time: not with --batch above 1"),
+    (dict(precision="bf16", profile_dir=Path("p")),
+     "--precision bf16 times inference with OpenVINO: not with --train or --profile"),
+    (dict(train=True, provider="tensorrt"), "--train runs in torch: --provider auto, cpu or cuda, not tensorrt"),
+    (dict(resolutions=("12",)), "resolution must be WIDTHxHEIGHT (e.g. 1024x436), got '12'"),
+    (dict(resolutions=("4x100",)), "resolution 4x100 is below the model's minimum of 8x8"),
+    (dict(train=True, resolutions=("64x3x2",)), "resolution must be WIDTHxHEIGHT (e.g. 1024x436), got '64x3x2'"),
+    (dict(resolutions=("1024x436",), preset="sintel"), "1024x436 with sintel is in the plan twice (--res, --preset)"),
+    (dict(resolutions=("64x32", "64X32")), "64x32 with driving is in the plan twice (--res, --preset)"),
+    (dict(batches=(2, 4, 2)), "--batch 2 is given twice"),
+    (dict(resolutions=("99999x99999",)), "99999x99999 needs about 3725.2 GiB for inference, more than the 8.0 GiB "
+                                         "available; use a smaller --res or --batch"),
+    (dict(resolutions=("1920x1080",), batches=(1, 16)), "1920x1080 x 16 needs about 12.4 GiB for inference, more "
+                                                        "than the 8.0 GiB available; use a smaller --res or --batch"),
+    (dict(train=True, resolutions=("1024x1024",), batches=(2,)), "1024x1024 x 2 needs about 9.4 GiB for training, "
+                                                                 "more than the 8.0 GiB available; use a smaller "
+                                                                 "--res or --batch"),
+])
+def test_options_that_cannot_run_are_refused_before_anything_is_loaded(options, message):
+    with pytest.raises(InputError) as raised:
+        plan_bench(BenchOptions(**options), available=8 * GIB)
+    assert str(raised.value) == message
+
+
+@pytest.mark.parametrize("options, mode, runs, batches, inputs, outputs", [
+    (dict(), "rows", [Run("1024x436", 1024, 436, "sintel")], (1,), [], []),
+    (dict(resolutions=("1224x200", "1280x720"), batches=(1, 8)), "rows",
+     [Run("1224x200", 1224, 200, "kitti2015"), Run("1280x720", 1280, 720, "driving")], (1, 8), [], []),
+    (dict(model="m.onnx", json_path=Path("b.json"), csv_path=Path("b.csv"), profile_dir=Path("prof")), "rows",
+     [Run("1024x436", 1024, 436, "m.onnx")], (1,), [Input("--model", Path("m.onnx"))],
+     [Output("--json", Path("b.json")), Output("--csv", Path("b.csv")), Output("--profile", Path("prof"), True)]),
+    (dict(train=True), "train", [Run("512x256", 512, 256, "DenseMapNet")], (4,), [], []),
+    (dict(captures=("rtsp://camera",), sbs=True), "live", [], (1,), [], []),
+])
+def test_a_plan_lists_its_runs_batches_and_paths(options, mode, runs, batches, inputs, outputs):
+    plan = plan_bench(BenchOptions(**options), available=8 * GIB)
+    assert (plan.mode, list(plan.runs), plan.batches, list(plan.inputs), list(plan.outputs)) == (
+        mode, runs, batches, inputs, outputs)
+
+
+def test_a_capture_file_is_an_input(tmp_path):
+    video = tmp_path / "sbs.avi"
+    video.write_bytes(b"")
+    plan = plan_bench(BenchOptions(captures=(str(video),), sbs=True), available=8 * GIB)
+    assert list(plan.inputs) == [Input("--capture", video)]
+
+
+def test_runs_use_the_papers_model_for_its_sizes_and_driving_elsewhere():
+    assert plan_runs(("1224x200", "1280x720"), None, None) == [Run("1224x200", 1224, 200, "kitti2015"),
+                                                               Run("1280x720", 1280, 720, "driving")]
+    assert [(run.resolution, run.model) for run in plan_runs((), "all", None)] == [
+        (p.resolution, p.model) for p in PRESETS.values()]
+    assert plan_runs((), None, "flying") == [Run("1024x436", 1024, 436, "flying")]
