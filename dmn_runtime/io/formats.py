@@ -15,6 +15,8 @@ import numpy as np
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import atomic_output
 from dmn_runtime.io.images import decode_file
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.paths import check_readable_file
 
 KITTI_SCALE = 256.0  # KITTI stores round(disparity * 256) in uint16, 0 = invalid
 DEPTH_PNG_SCALE = 1000.0  # depth PNG: uint16 millimetres, 0 = invalid
@@ -51,34 +53,34 @@ def decode_kitti_png(encoded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def read_pfm(path: Path) -> np.ndarray:
     """PFM file -> float32 H x W (Pf) or H x W x 3 (PF), top row first; infinities kept."""
     path = Path(path)
-    try:
-        with open(path, "rb") as handle:
-            header = handle.readline().rstrip()
-            if header not in (b"Pf", b"PF"):
-                raise InputError(f"{path}: not a PFM file")
+    name = one_line(path)
+    check_readable_file(path)
+    with open(path, "rb") as handle:
+        header = handle.readline().rstrip()
+        if header not in (b"Pf", b"PF"):
+            raise InputError(f"{name}: not a PFM file")
+        dims = handle.readline()
+        while dims.startswith(b"#"):
             dims = handle.readline()
-            while dims.startswith(b"#"):
-                dims = handle.readline()
-            match = re.match(rb"^\s*(\d+)\s+(\d+)\s*$", dims)
-            scale_line = handle.readline()
-            if not match:
-                raise InputError(f"{path}: bad PFM size line")
-            width, height = int(match.group(1)), int(match.group(2))
+        match = re.match(rb"^\s*(\d+)\s+(\d+)\s*$", dims)
+        scale_line = handle.readline()
+        if not match:
+            raise InputError(f"{name}: bad PFM size line")
+        width, height = int(match.group(1)), int(match.group(2))
+        try:
             scale = float(scale_line)
-            if not (math.isfinite(scale) and scale != 0):
-                raise ValueError
-            channels = 3 if header == b"PF" else 1
-            values = width * height * channels
-            stored = (path.stat().st_size - handle.tell()) // 4
-            if stored < values:  # checked before reading: a huge size line must not allocate
-                raise InputError(f"{path}: truncated PFM ({stored} of {values} values for {width}x{height})")
-            if width == 0 or height == 0:
-                raise InputError(f"{path}: empty PFM ({width}x{height})")
-            data = np.fromfile(handle, "<f4" if scale < 0 else ">f4", values)
-    except (FileNotFoundError, IsADirectoryError):
-        raise InputError(f"{path}: no such file") from None
-    except ValueError:
-        raise InputError(f"{path}: bad PFM scale line") from None
+        except ValueError:
+            scale = math.nan
+        if not (math.isfinite(scale) and scale != 0):
+            raise InputError(f"{name}: bad PFM scale line")
+        channels = 3 if header == b"PF" else 1
+        values = width * height * channels
+        stored = (path.stat().st_size - handle.tell()) // 4
+        if stored < values:  # checked before reading: a huge size line must not allocate
+            raise InputError(f"{name}: truncated PFM ({stored} of {values} values for {width}x{height})")
+        if width == 0 or height == 0:
+            raise InputError(f"{name}: empty PFM ({width}x{height})")
+        data = np.fromfile(handle, "<f4" if scale < 0 else ">f4", values)
     shape = (height, width, 3) if channels == 3 else (height, width)
     return np.flipud(data.reshape(shape)).astype(np.float32)
 
@@ -94,16 +96,17 @@ def write_pfm(path: Path, image: np.ndarray) -> None:
 
 def read_npy(path: Path) -> np.ndarray:
     """.npy file of an H x W array -> float32 H x W."""
+    name = one_line(path)
+    check_readable_file(path)
     try:
         array = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
     except (OSError, ValueError, EOFError) as error:
-        raise InputError(f"{path}: not a readable .npy file ({str(error).splitlines()[0] or 'empty'})") from None
+        reason = next(iter(str(error).splitlines()), "") or "empty"
+        raise InputError(f"{name}: not a readable .npy file ({one_line(reason)})") from None
     if not isinstance(array, np.ndarray) or array.ndim != 2 or 0 in array.shape:
-        raise InputError(f"{path}: expected an H x W array, got shape {getattr(array, 'shape', None)}")
+        raise InputError(f"{name}: expected an H x W array, got shape {getattr(array, 'shape', None)}")
     if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
-        raise InputError(f"{path}: expected numbers, got {array.dtype} values")
+        raise InputError(f"{name}: expected numbers, got {array.dtype} values")
     return array.astype(np.float32)
 
 
@@ -152,7 +155,7 @@ def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
         return disparity, np.isfinite(disparity)
     encoded = decode_file(path)
     if encoded is None or encoded.dtype != np.uint16 or encoded.ndim != 2:
-        raise InputError(f"{path}: not a 16-bit single-channel disparity PNG")
+        raise InputError(f"{one_line(path)}: not a 16-bit single-channel disparity PNG")
     return decode_kitti_png(encoded)
 
 

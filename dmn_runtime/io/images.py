@@ -13,6 +13,10 @@ import numpy as np
 
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.headers import Header, read_header
+from dmn_runtime.validation.memory import check_image_memory
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.paths import check_readable_file
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm", ".bmp", ".tif", ".tiff", ".webp")
 VIS_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff", ".webp")  # what write_image writes
@@ -39,33 +43,99 @@ def native_stderr_silenced() -> Iterator[None]:
 
 
 def decode_file(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray | None:
-    """An image file as OpenCV decodes it (BGR order, any dtype), or None where it cannot; nothing on stderr."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    data = np.fromfile(path, np.uint8)
-    with native_stderr_silenced():
-        return cv2.imdecode(data, flags) if data.size else None
+    """An image file as OpenCV decodes it (BGR order, any dtype), or None where it cannot; nothing on stderr.
+
+    InputError, before decoding, for what is no readable regular file and for a header ``check_header`` refuses;
+    also for an error OpenCV raises while decoding."""
+    return _decode(Path(path), flags)[0]
+
+
+def _decode(path: Path, flags: int) -> tuple[np.ndarray | None, Header | None]:
+    """(decode_file's image, the file's header or None where read_header does not know its format)."""
+    name = one_line(path)
+    check_readable_file(path)
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise InputError(f"{name}: cannot be read ({error.strerror.lower()})") from None
+    header = read_header(data)
+    if header is not None:
+        check_header(header, name)
+    if not data:
+        return None, header
+    try:
+        with native_stderr_silenced():
+            return cv2.imdecode(np.frombuffer(data, np.uint8), flags), header
+    except cv2.error as error:
+        raise InputError(f"{name}: OpenCV cannot decode it ({opencv_reason(error)})") from None
+
+
+def _opencv_limit(variable: str, default: int) -> int:
+    """One of the size limits OpenCV's image decoders read from the environment when the module loads."""
+    value = os.environ.get(variable, "")
+    return int(value) if value.isdigit() else default
+
+
+# OpenCV refuses (returning no image) a header beyond these, whatever the memory.
+OPENCV_MAX_SIDE = min(_opencv_limit("CV_IO_MAX_IMAGE_WIDTH", 1 << 20),
+                      _opencv_limit("CV_IO_MAX_IMAGE_HEIGHT", 1 << 20))
+OPENCV_MAX_PIXELS = _opencv_limit("CV_IO_MAX_IMAGE_PIXELS", 1 << 30)
+
+
+def check_header(header: Header, origin: str) -> None:
+    """Before decoding: InputError naming ``origin`` where the header's size is beyond OpenCV's limits or would not
+    fit in memory, or where the file holds more than one frame."""
+    width, height = header.width, header.height
+    check_image_memory(width, height, origin)
+    if max(width, height) > OPENCV_MAX_SIDE or width * height > OPENCV_MAX_PIXELS:
+        raise InputError(f"{origin}: its header says {width}x{height}, beyond what OpenCV decodes (at most "
+                         f"{OPENCV_MAX_SIDE} px a side and {OPENCV_MAX_PIXELS} pixels)")
+    if header.frames > 1:
+        raise InputError(f"{origin}: holds {header.frames} frames; give one image per file")
+
+
+def opencv_reason(error: cv2.error) -> str:
+    """A cv2.error -> the first line of its reason, without OpenCV's source location."""
+    lines = (line.strip("> ").strip() for line in str(getattr(error, "err", None) or error).splitlines())
+    return one_line(next((line for line in lines if line), "unknown error"))
 
 
 def read_image(path: Path) -> np.ndarray:
-    """File -> uint8 or uint16 array, H x W (gray), H x W x 3 (RGB) or H x W x 4 (RGBA)."""
+    """File -> uint8 or uint16 array, H x W (gray), H x W x 3 (RGB) or H x W x 4 (RGBA); a PNM file whose maxval is
+    neither 255 nor 65535 comes back as uint16 over the full range (see ``full_range``)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file")
-    image = decode_file(path)
+    name = one_line(path)
+    image, header = _decode(path, cv2.IMREAD_UNCHANGED)
     if image is None:
-        raise InputError(f"{path}: not a readable image (unknown format or truncated)")
+        raise InputError(f"{name}: not a readable image (unknown format or truncated)")
     if image.dtype not in (np.uint8, np.uint16):
-        raise InputError(f"{path}: {image.dtype} pixels are not supported (8- or 16-bit only)")
+        raise InputError(f"{name}: {image.dtype} pixels are not supported (8- or 16-bit only)")
+    if header is not None and header.maxval not in (None, 255, 65535):
+        image = full_range(image, header.maxval, name)
     if image.ndim == 3 and image.shape[2] == 1:
         image = image[:, :, 0]
     if image.ndim == 3:
         code = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGBA}.get(image.shape[2])
         if code is None:
-            raise InputError(f"{path}: {image.shape[2]} channels are not supported")
+            raise InputError(f"{name}: {image.shape[2]} channels are not supported")
         image = cv2.cvtColor(image, code)
     return image
+
+
+def full_range(image: np.ndarray, maxval: int, origin: str) -> np.ndarray:
+    """uint8/uint16 H x W[, C] with samples in [0, maxval] -> uint16 H x W[, C] in [0, 65535]: each sample
+    round(value * 65535 / maxval), so that value / maxval is what the network sees; InputError naming ``origin``
+    for a sample above maxval."""
+    if not 1 <= maxval <= 65535:
+        raise InputError(f"{origin}: its header's maxval {maxval} is not from 1 to 65535")
+    top = int(image.max(initial=0))
+    if top > maxval:
+        raise InputError(f"{origin}: holds samples up to {top}, above its header's maxval {maxval}")
+    wide = image.astype(np.uint32)
+    wide *= 65535
+    wide += maxval // 2
+    wide //= maxval
+    return wide.astype(np.uint16)
 
 
 def write_image(path: Path, image: np.ndarray) -> None:
@@ -82,12 +152,12 @@ def write_image(path: Path, image: np.ndarray) -> None:
 
 
 def open_video(path: Path) -> cv2.VideoCapture:
+    """A video file -> an opened cv2.VideoCapture; InputError for what is no readable regular file or video."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file")
+    check_readable_file(path)
     capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
-        raise InputError(f"{path}: not a readable video")
+        raise InputError(f"{one_line(path)}: not a readable video")
     return capture
 
 

@@ -7,11 +7,12 @@ Paths are compared as real paths (symbolic links followed, '..' resolved), so tw
 from __future__ import annotations
 
 import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from dmn_runtime.errors import OutputError
+from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import check_writable_file, check_writable_folder
 from dmn_runtime.validation.messages import one_line
 
@@ -30,6 +31,28 @@ class Output:
     path: Path
     folder: bool = False
     suffixes: tuple[str, ...] = ()
+
+
+_NOT_REGULAR = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
+                (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"))
+
+
+def check_readable_file(path: Path | str, what: str = "file") -> None:
+    """InputError unless ``path`` is a regular file this process may read, checked before it is opened (opening a
+    FIFO would wait for a writer): names a missing ``what``, a folder, FIFO, socket or device, a file it may not
+    read."""
+    name = one_line(path)
+    try:
+        mode = os.stat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        raise InputError(f"{name}: no such {what}") from None
+    except OSError as error:
+        raise InputError(f"{name}: cannot be read ({error.strerror.lower()})") from None
+    kind = next((kind for test, kind in _NOT_REGULAR if test(mode)), None)
+    if kind is not None:
+        raise InputError(f"{name}: is {kind}, not a regular file")
+    if not os.access(path, os.R_OK):
+        raise InputError(f"{name}: cannot be read (permission denied)")
 
 
 def real(path: Path | str) -> Path:
