@@ -1,6 +1,8 @@
 """Images -> network input: channel conversion, [0, 1] scaling, optional resizing."""
 from __future__ import annotations
 
+from typing import Sequence
+
 import cv2
 import numpy as np
 
@@ -8,8 +10,27 @@ from dmn_runtime.contract import MIN_SIZE
 from dmn_runtime.errors import InputError
 
 
+# (dtype kind, bytes per sample) of the pixels the network takes -> the factor that maps them onto [0, 1].
+_UNIT_SCALES = {("u", 1): np.float32(1.0 / 255.0), ("u", 2): np.float32(1.0 / 65535.0)}
+
+
+def _unit_scale(dtype: np.dtype) -> np.float32:
+    """uint8 -> 1/255, uint16 (either byte order) -> 1/65535; InputError for any other dtype."""
+    scale = _UNIT_SCALES.get((dtype.kind, dtype.itemsize))
+    if scale is None:
+        raise InputError(f"{dtype} images are not supported (uint8 or uint16)")
+    return scale
+
+
+def native(image: np.ndarray) -> np.ndarray:
+    """uint8/uint16 [...] of either byte order -> the same values in the machine's byte order (no copy if so)."""
+    return image if image.dtype.isnative else image.astype(image.dtype.newbyteorder("="))
+
+
 def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
-    """uint8/uint16 H x W[, 1|3|4] -> same dtype H x W x in_channels (RGB->luma BT.601, gray->RGB, alpha dropped)."""
+    """uint8/uint16 H x W[, 1|3|4] -> same dtype H x W x in_channels (RGB->luma BT.601, gray->RGB, alpha dropped),
+    in the machine's byte order."""
+    image = native(image)
     if image.ndim == 2:
         image = image[:, :, None]
     if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
@@ -23,32 +44,36 @@ def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
     return np.repeat(image, 3, axis=2)
 
 
-def normalise(image: np.ndarray) -> np.ndarray:
-    """uint8 or uint16 H x W x C -> float32 C x H x W in [0, 1] (value / dtype max, as in training)."""
-    if image.dtype == np.uint8:
-        scale = 1.0 / 255.0
-    elif image.dtype == np.uint16:
-        scale = 1.0 / 65535.0
-    else:
-        raise InputError(f"{image.dtype} images are not supported (uint8 or uint16)")
-    # One copy into C-contiguous C x H x W (astype's default keeps the H x W x C memory order, which the session
-    # would copy again), then scaled in place.
-    chw = image.transpose(2, 0, 1).astype(np.float32, order="C")
-    chw *= np.float32(scale)
-    return chw
+def normalise(pixels: np.ndarray, *, channels_last: bool = True) -> np.ndarray:
+    """uint8/uint16 [..., H, W, C] (or [..., C, H, W] where not ``channels_last``), either byte order -> float32
+    [..., C, H, W] in [0, 1]: value / the dtype's maximum. The one scaling of inference and training alike."""
+    scale = _unit_scale(pixels.dtype)
+    # One copy into C-contiguous [..., C, H, W] (astype's default keeps the channels-last memory order, which the
+    # session would copy again), then scaled in place.
+    unit = (np.moveaxis(pixels, -1, -3) if channels_last else pixels).astype(np.float32, order="C")
+    unit *= scale
+    return unit
 
 
 def check_image(image: np.ndarray) -> None:
     """Raise InputError unless ``image`` is a uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
     if not isinstance(image, np.ndarray):
         raise InputError(f"an image must be a numpy array, got {type(image).__name__}")
-    if image.dtype not in (np.uint8, np.uint16):
-        raise InputError(f"{image.dtype} images are not supported (uint8 or uint16)")
+    _unit_scale(image.dtype)
     if image.ndim == 3 and image.shape[2] not in (1, 3, 4) and image.shape[0] in (1, 3, 4):
         raise InputError(f"image of shape {image.shape} looks like C x H x W; give H x W x C "
                          "(image.transpose(1, 2, 0))")
     if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
         raise InputError(f"image of shape {image.shape} is not H x W gray, H x W x 3 RGB or H x W x 4 RGBA")
+
+
+def check_batch(images: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np.ndarray]:
+    """N images (a sequence, or an N x H x W[, C] array) -> a list of the N; InputError naming ``what`` where it is
+    one image (an H x W array, or H x W x 1|3|4: a batch of those would be images 1 to 4 px wide)."""
+    if isinstance(images, np.ndarray) and (images.ndim == 2 or (images.ndim == 3 and images.shape[2] in (1, 3, 4))):
+        raise InputError(f"{what}: one image of shape {images.shape} where a sequence of images is expected; give "
+                         "a list of images or an N x H x W[, C] array (predict takes one pair)")
+    return list(images)
 
 
 def check_size(width: int, height: int) -> None:

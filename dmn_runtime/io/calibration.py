@@ -1,98 +1,170 @@
 """Stereo calibration for depth: focal length, baseline, principal point and disparity offset.
 
 Reads the KITTI formats (``calib_cam_to_cam.txt`` with P_rect_02/P_rect_03, or the object/odometry
-``P2:``/``P3:`` lines) and Middlebury's ``calib.txt`` (cam0/cam1 matrices, doffs, baseline in mm).
+``P2:``/``P3:`` lines) and Middlebury's ``calib.txt`` (cam0, baseline in mm, doffs or cam1, ndisp). Every number is
+checked where it is read and a bad one named by file:line; a key given twice is refused.
 """
 from __future__ import annotations
 
-import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_max_disparity, check_number, check_product
+from dmn_runtime.validation.paths import check_readable_file
 
 
 @dataclass(frozen=True)
 class StereoCalibration:
+    """Checked when made: focal length and baseline finite and > 0, their product within float32 (depth is
+    computed in float32), principal point and doffs finite; ``source`` and ``lines`` (field -> line number) name
+    where a calibration file gave them."""
     focal_px: float
     baseline_m: float
     principal_point: tuple[float, float] | None = None  # (cx, cy) px; None = image centre
     doffs_px: float = 0.0      # Middlebury: x-difference of the principal points; depth = f B / (d + doffs)
     ndisp: int | None = None   # Middlebury's conservative disparity range, when given
+    source: str | None = field(default=None, compare=False, repr=False)
+    lines: Mapping[str, int] = field(default_factory=dict, compare=False, repr=False)
 
-    def check(self, origin: str) -> "StereoCalibration":
-        """Raise InputError naming ``origin`` unless focal and baseline are finite and > 0, the rest finite."""
-        for what, value in (("focal length", self.focal_px), ("baseline", self.baseline_m)):
-            if not (math.isfinite(value) and value > 0):
-                raise InputError(f"{origin}: {what} must be a finite number > 0, got {value:g}")
-        if not all(math.isfinite(value) for value in (self.doffs_px, *(self.principal_point or ()))):
-            raise InputError(f"{origin}: principal point and doffs must be finite numbers")
-        return self
+    def __post_init__(self) -> None:
+        check_number(self.focal_px, f"{self.where('focal_px')}focal length", minimum=0, min_open=True)
+        check_number(self.baseline_m, f"{self.where('baseline_m')}baseline", minimum=0, min_open=True)
+        check_number(self.doffs_px, f"{self.where('doffs_px')}doffs")
+        for value in self.principal_point or ():
+            check_number(value, f"{self.where('principal_point')}principal point")
+        check_product(f"{self.where('focal_px', 'baseline_m')}focal length x baseline", self.focal_px,
+                      self.baseline_m)
+
+    def where(self, *fields: str) -> str:
+        """'file:line,line: ' of the lines that gave ``fields``, 'file: ' without them, '' for no file."""
+        if self.source is None:
+            return ""
+        lines = sorted({self.lines[name] for name in fields if name in self.lines})
+        return f"{self.source}{':' if lines else ''}{','.join(map(str, lines))}: "
 
 
-def _numbers(text: str) -> np.ndarray:
-    return np.array([float(value) for value in re.split(r"[\s;\[\],]+", text.strip()) if value])
+def check_depth_range(calibration: StereoCalibration, max_disparity: float) -> None:
+    """Before any work: InputError unless a disparity in [0, max_disparity] px gives a valid depth
+    (disparity + doffs > 0), and the nearest depth, f B / (max_disparity + doffs), does not underflow float32."""
+    max_disparity = check_max_disparity(max_disparity)
+    shifted = max_disparity + calibration.doffs_px
+    if not shifted > 0:
+        raise InputError(f"{calibration.where('doffs_px')}doffs {calibration.doffs_px:g} leaves no valid depth: "
+                         f"disparity + doffs <= 0 for every disparity from 0 to {max_disparity:g} px")
+    check_product(f"{calibration.where('focal_px', 'baseline_m', 'doffs_px')}the nearest depth, focal length x "
+                  "baseline / (max disparity + doffs)", calibration.focal_px * calibration.baseline_m, 1 / shifted)
 
 
-def _key_values(path: Path) -> dict[str, str]:
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text calibration file") from None
-    values = {}
-    for line in text.splitlines():
-        match = re.match(r"^\s*([A-Za-z0-9_]+)\s*[:=]\s*(.*)$", line)
-        if match:
-            values[match.group(1)] = match.group(2)
-    return values
+@dataclass(frozen=True)
+class _Entry:
+    text: str
+    line: int
+
+
+class _CalibrationFile:
+    """A calibration file's ``key: value`` / ``key=value`` lines; every number read is checked and named."""
+
+    def __init__(self, path: Path):
+        self.name = one_line(path)
+        check_readable_file(path, "calibration file")
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            raise InputError(f"{self.name}: not a text calibration file") from None
+        self.entries: dict[str, _Entry] = {}
+        for number, line in enumerate(text.splitlines(), 1):
+            match = re.match(r"^\s*([A-Za-z0-9_]+)\s*[:=]\s*(.*)$", line)
+            if not match:
+                continue
+            key = match.group(1)
+            if key in self.entries:
+                raise InputError(f"{self.name}:{number}: {one_line(key)} is given twice (lines "
+                                 f"{self.entries[key].line} and {number})")
+            self.entries[key] = _Entry(match.group(2), number)
+
+    def has(self, *keys: str) -> bool:
+        return all(key in self.entries for key in keys)
+
+    def line(self, key: str) -> int:
+        return self.entries[key].line
+
+    def numbers(self, key: str, shape: tuple[int, ...]) -> np.ndarray:
+        """float64 array of ``shape`` from ``key``'s line; InputError naming file:line for a word that is no
+        number, a wrong count or a number that is not finite."""
+        where = f"{self.name}:{self.line(key)}: {key}"
+        words = [word for word in re.split(r"[\s;\[\],]+", self.entries[key].text.strip()) if word]
+        values = []
+        for word in words:
+            try:
+                values.append(float(word))
+            except ValueError:
+                raise InputError(f"{where} holds {one_line(repr(word))}, not a number") from None
+        count = int(np.prod(shape))
+        if len(values) != count:
+            kind = "one number" if count == 1 else f"{count} numbers (a {'x'.join(map(str, shape))} matrix)"
+            raise InputError(f"{where} must be {kind}, got {len(values)}")
+        for value in values:
+            check_number(value, where)
+        return np.array(values).reshape(shape)
+
+    def number(self, key: str, **limits) -> float | int:
+        """The one number on ``key``'s line, checked against ``limits`` (see check_number)."""
+        return check_number(float(self.numbers(key, (1,))[0]), f"{self.name}:{self.line(key)}: {key}", **limits)
+
+    def ndisp(self) -> int | None:
+        return self.number("ndisp", minimum=1, whole=True) if self.has("ndisp") else None
 
 
 def read_calibration(path: Path) -> StereoCalibration:
     """KITTI or Middlebury calibration file -> StereoCalibration (baseline in metres)."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such calibration file")
-    try:
-        values = _key_values(path)
-        if "cam0" in values and "baseline" in values:
-            cam0, cam1 = _numbers(values["cam0"]).reshape(3, 3), _numbers(values["cam1"]).reshape(3, 3)
-            return StereoCalibration(
-                focal_px=float(cam0[0, 0]), baseline_m=float(values["baseline"]) / 1000.0,
-                principal_point=(float(cam0[0, 2]), float(cam0[1, 2])),
-                doffs_px=float(values.get("doffs", cam1[0, 2] - cam0[0, 2])),
-                ndisp=_ndisp(values, path)).check(str(path))
-        for left_key, right_key in (("P_rect_02", "P_rect_03"), ("P2", "P3")):
-            if left_key in values and right_key in values:
-                left, right = _numbers(values[left_key]).reshape(3, 4), _numbers(values[right_key]).reshape(3, 4)
-                focal = float(left[0, 0])
-                # P[0, 3] = -f * x_camera: the baseline is the difference of the two x offsets.
-                baseline = (left[0, 3] - right[0, 3]) / focal
-                return StereoCalibration(focal, float(baseline),
-                                         (float(left[0, 2]), float(left[1, 2]))).check(str(path))
-    except (ValueError, KeyError) as error:
-        raise InputError(f"{path}: malformed calibration ({error})") from None
-    raise InputError(f"{path}: not a KITTI (P_rect_02/P_rect_03 or P2/P3) or Middlebury (cam0, baseline) "
+    file = _CalibrationFile(Path(path))
+    if file.has("cam0", "baseline"):
+        return _middlebury(file)
+    for left_key, right_key in (("P_rect_02", "P_rect_03"), ("P2", "P3")):
+        if file.has(left_key, right_key):
+            return _kitti(file, left_key, right_key)
+    raise InputError(f"{file.name}: not a KITTI (P_rect_02/P_rect_03 or P2/P3) or Middlebury (cam0, baseline) "
                      "calibration file")
 
 
-def _ndisp(values: dict[str, str], path: Path) -> int | None:
-    if "ndisp" not in values:
-        return None
-    try:
-        ndisp = float(values["ndisp"])
-    except ValueError:
-        raise InputError(f"{path}: ndisp={values['ndisp']!r} is not a number") from None
-    if not (math.isfinite(ndisp) and ndisp >= 1):
-        raise InputError(f"{path}: ndisp must be a finite number >= 1, got {values['ndisp']}")
-    return int(ndisp)
+def _middlebury(file: _CalibrationFile) -> StereoCalibration:
+    cam0 = file.numbers("cam0", (3, 3))
+    focal = check_number(cam0[0, 0], f"{file.name}:{file.line('cam0')}: focal length (cam0[0, 0])", minimum=0,
+                         min_open=True)
+    baseline_mm = file.number("baseline", minimum=0, min_open=True)
+    if file.has("doffs"):
+        doffs, doffs_line = file.number("doffs"), file.line("doffs")
+    elif file.has("cam1"):  # doffs is the difference of the principal points' x
+        doffs, doffs_line = float(file.numbers("cam1", (3, 3))[0, 2] - cam0[0, 2]), file.line("cam1")
+    else:
+        raise InputError(f"{file.name}: gives neither doffs nor cam1 (whose cx - cam0's cx is doffs)")
+    lines = {"focal_px": file.line("cam0"), "principal_point": file.line("cam0"),
+             "baseline_m": file.line("baseline"), "doffs_px": doffs_line}
+    return StereoCalibration(float(focal), baseline_mm / 1000.0, (float(cam0[0, 2]), float(cam0[1, 2])),
+                             float(doffs), file.ndisp(), source=file.name, lines=lines)
+
+
+def _kitti(file: _CalibrationFile, left_key: str, right_key: str) -> StereoCalibration:
+    left, right = file.numbers(left_key, (3, 4)), file.numbers(right_key, (3, 4))
+    focal = check_number(left[0, 0], f"{file.name}:{file.line(left_key)}: focal length ({left_key}[0, 0])",
+                         minimum=0, min_open=True)
+    # P[0, 3] = -f * x_camera: the baseline is the difference of the two x offsets.
+    both = f"{file.name}:{file.line(left_key)},{file.line(right_key)}"
+    baseline = check_number((left[0, 3] - right[0, 3]) / focal,
+                            f"{both}: baseline ({left_key}[0, 3] - {right_key}[0, 3]) / focal length", minimum=0,
+                            min_open=True)
+    lines = {"focal_px": file.line(left_key), "principal_point": file.line(left_key),
+             "baseline_m": file.line(right_key)}
+    return StereoCalibration(float(focal), float(baseline), (float(left[0, 2]), float(left[1, 2])),
+                             source=file.name, lines=lines)
 
 
 def read_ndisp(path: Path) -> int | None:
     """Middlebury's disparity range from a calib.txt (the only field StereoSGBM needs); None where absent."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such calibration file")
-    return _ndisp(_key_values(path), path)
+    return _CalibrationFile(Path(path)).ndisp()

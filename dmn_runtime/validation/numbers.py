@@ -14,6 +14,7 @@ import numpy as np
 from dmn_runtime.errors import InputError
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
+FLOAT32_TINY = float(np.finfo(np.float32).tiny)  # the smallest normal float32; below it precision is lost, then 0
 # Disparity scales the project accepts, px: from a KITTI PNG's step (1/256 px) to far beyond the widest image a
 # model can run on (the largest published scale is 10500 px); outside, the output is no disparity anyone can use.
 MIN_MAX_DISPARITY = 1.0 / 256.0
@@ -68,13 +69,13 @@ def check_threads(value: object) -> int | None:
     return check_optional(value, "threads", minimum=1, maximum=MAX_THREADS, whole=True)
 
 
-def check_product(what: str, *factors: float, limit: float = FLOAT32_MAX) -> float:
-    """The product of finite ``factors`` -> float; InputError naming ``what`` where it overflows ``limit`` (float32
-    by default: the arrays it scales are float32) or underflows to 0."""
+def check_product(what: str, *factors: float, limit: float = FLOAT32_MAX, tiny: float = FLOAT32_TINY) -> float:
+    """The product of finite ``factors`` -> float; InputError naming ``what`` where it overflows ``limit`` or, none
+    of the factors 0, underflows below ``tiny`` (float32's range by default: the arrays it scales are float32)."""
     product = math.prod(factors)
+    shown = " x ".join(f"{factor:g}" for factor in factors)
     if not math.isfinite(product) or abs(product) > limit:
-        raise InputError(f"{what} = {' x '.join(f'{factor:g}' for factor in factors)} overflows ({product:g} is "
-                         f"above {limit:g})")
-    if product == 0 and all(factor != 0 for factor in factors):
-        raise InputError(f"{what} = {' x '.join(f'{factor:g}' for factor in factors)} underflows to 0")
+        raise InputError(f"{what} = {shown} overflows ({product:g} is above {limit:g})")
+    if abs(product) < tiny and all(factor != 0 for factor in factors):
+        raise InputError(f"{what} = {shown} underflows ({product:g} is below {tiny:g})")
     return product

@@ -1,9 +1,21 @@
+import os
+import re
+import socket
+import struct
+import zlib
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.io.images import read_image, video_frames, write_image
+from dmn_runtime.io import images
+from dmn_runtime.io.headers import Header, read_header
+from dmn_runtime.io.images import decode_file, open_video, read_image, video_frames, write_image
+from dmn_runtime.model import load_model
+from dmn_runtime.registry import sample_file
+from dmn_runtime.validation import memory, paths
 
 RGB = np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [10, 20, 30]]], np.uint8)
 
@@ -75,3 +87,215 @@ def test_video_frames_come_back_in_rgb_order(tmp_path):
     frames = list(video_frames(tmp_path / "v.avi"))
     assert [f.shape for f in frames] == [(16, 32, 3)] * 2
     assert [int(round(f[..., 0].mean() / 10)) for f in frames] == [5, 20]
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
+def png_header(width: int, height: int, frames: int = 1) -> bytes:
+    animation = _chunk(b"acTL", struct.pack(">II", frames, 0)) if frames > 1 else b""
+    return (b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+            + animation + _chunk(b"IDAT", zlib.compress(b"\0" * 16)) + _chunk(b"IEND", b""))
+
+
+def jpeg_header(width: int, height: int) -> bytes:
+    app0 = b"\xff\xe0\x00\x10JFIF\x00\x01\x01\x00\x00\x01\x00\x01\x00\x00"
+    return b"\xff\xd8" + app0 + b"\xff\xc0\x00\x11\x08" + struct.pack(">HH", height, width) + b"\x03" + b"\0" * 9
+
+
+def tiff_header(width: int, height: int, pages: int = 1, order: str = "<") -> bytes:
+    """A classic TIFF of ``pages`` IFDs (each 2 entries: width as LONG, height as SHORT where it fits), no pixels."""
+    data = (b"II*\x00" if order == "<" else b"MM\x00*") + struct.pack(order + "I", 8)
+    height_entry = struct.pack(order + "HHIHH", 257, 3, 1, height, 0) if height <= 65535 else struct.pack(
+        order + "HHII", 257, 4, 1, height)
+    for page in range(pages):
+        following = 0 if page == pages - 1 else 8 + (page + 1) * 30
+        data += (struct.pack(order + "HHHII", 2, 256, 4, 1, width) + height_entry
+                 + struct.pack(order + "I", following))
+    return data
+
+
+def webp_header(width: int, height: int, frames: int = 0) -> bytes:
+    flags = 0x02 if frames else 0
+    chunks = (b"VP8X" + struct.pack("<I", 10) + bytes([flags, 0, 0, 0]) + (width - 1).to_bytes(3, "little")
+              + (height - 1).to_bytes(3, "little") + b"".join(b"ANMF" + struct.pack("<I", 3) + b"abc\0"
+                                                              for _ in range(frames)))
+    return b"RIFF" + struct.pack("<I", 4 + len(chunks)) + b"WEBP" + chunks
+
+
+def gif_header(width: int, height: int, frames: int = 1) -> bytes:
+    control = b"\x21\xf9\x04\x00\x00\x00\x00\x00"  # a graphic control extension
+    frame = control + b"\x2c" + struct.pack("<HHHHB", 0, 0, 1, 1, 0) + b"\x02\x02\x44\x01\x00"
+    return b"GIF89a" + struct.pack("<HHBBB", width, height, 0x80, 0, 0) + b"\0" * 6 + frame * frames + b"\x3b"
+
+
+HEADERS = {
+    "png": png_header, "jpeg": jpeg_header, "tiff": tiff_header, "webp": webp_header, "gif": gif_header,
+    "pnm": lambda width, height: b"P5\n# a comment\n%d %d\n255\n" % (width, height),
+    "bmp": lambda width, height: b"BM" + b"\0" * 12 + struct.pack("<Iii", 40, width, -height) + b"\0" * 28,
+}
+
+
+@pytest.mark.parametrize("kind", sorted(HEADERS))
+def test_read_header_reads_the_size(kind):
+    header = read_header(HEADERS[kind](300, 200))
+    assert (header.width, header.height, header.frames) == (300, 200, 1)
+
+
+@pytest.mark.parametrize("suffix, kind, params", [
+    (".png", "PNG", []), (".jpg", "JPEG", []), (".ppm", "PNM", []), (".bmp", "BMP", []), (".tif", "TIFF", []),
+    (".webp", "WebP", [cv2.IMWRITE_WEBP_QUALITY, 90]), (".webp", "WebP", [cv2.IMWRITE_WEBP_QUALITY, 101]),
+])
+def test_read_header_reads_what_opencv_writes(tmp_path, suffix, kind, params):
+    cv2.imwrite(str(tmp_path / f"i{suffix}"), np.zeros((21, 35, 3), np.uint8), params)
+    assert read_header((tmp_path / f"i{suffix}").read_bytes()) == Header(kind, 35, 21, 1,
+                                                                           255 if kind == "PNM" else None)
+
+
+@pytest.mark.parametrize("data, expected", [
+    (b"P5\n2 3\n1023\n", Header("PNM", 2, 3, maxval=1023)),
+    (b"P2 2 3 # comment\n 100 ", Header("PNM", 2, 3, maxval=100)),
+    (b"P4\n16 2\n", Header("PNM", 16, 2)),
+    (b"P7\nWIDTH 4\nHEIGHT 5\nDEPTH 1\nMAXVAL 4095\nTUPLTYPE GRAYSCALE\nENDHDR\n", Header("PNM", 4, 5, maxval=4095)),
+    (tiff_header(7, 9, order=">"), Header("TIFF", 7, 9)),
+    (b"\x89PNG\r\n\x1a\n\x00\x00", None), (b"P5\n2", None), (b"GIF89a\x01", None), (b"hello", None), (b"", None),
+])
+def test_read_header_reads_pnm_maxval_and_gives_none_for_what_it_cannot_read(data, expected):
+    assert read_header(data) == expected
+
+
+@pytest.mark.parametrize("kind, width, height", [
+    ("png", 100000, 100000), ("jpeg", 65535, 65535), ("pnm", 100000, 100000), ("bmp", 100000, 100000),
+    ("tiff", 100000, 100000), ("webp", 100000, 100000), ("gif", 65535, 65535),
+])
+def test_a_header_too_large_for_memory_is_refused_before_decoding(tmp_path, monkeypatch, kind, width, height):
+    monkeypatch.setattr(memory, "available_memory", lambda: 8 * 2 ** 30)
+    (tmp_path / "x.img").write_bytes(HEADERS[kind](width, height))
+    needed = memory.size_text(memory.IMAGE_BYTES_PER_PIXEL * width * height)
+    with pytest.raises(InputError, match=f"^{re.escape(str(tmp_path / 'x.img'))}: its header says {width}x{height}, "
+                                         f"which needs about {needed} to decode, more than the 8.0 GiB available$"):
+        read_image(tmp_path / "x.img")
+
+
+def test_a_header_beyond_opencvs_limits_is_refused(tmp_path):
+    (tmp_path / "x.png").write_bytes(png_header(2_000_000, 8))
+    with pytest.raises(InputError, match="x.png: its header says 2000000x8, beyond what OpenCV decodes "
+                                         r"\(at most 1048576 px a side and 1073741824 pixels\)$"):
+        read_image(tmp_path / "x.png")
+
+
+@pytest.mark.parametrize("data", [png_header(16, 16, frames=3), tiff_header(16, 16, pages=3),
+                                  webp_header(16, 16, frames=3), gif_header(16, 16, frames=3)],
+                         ids=["apng", "tiff", "webp", "gif"])
+def test_files_of_several_frames_are_refused(tmp_path, data):
+    (tmp_path / "x.img").write_bytes(data)
+    with pytest.raises(InputError, match="x.img: holds 3 frames; give one image per file$"):
+        read_image(tmp_path / "x.img")
+
+
+def test_a_multi_page_tiff_opencv_writes_is_refused(tmp_path):
+    cv2.imwritemulti(str(tmp_path / "m.tif"), [np.full((8, 8), value, np.uint8) for value in (0, 100)])
+    with pytest.raises(InputError, match="m.tif: holds 2 frames; give one image per file$"):
+        read_image(tmp_path / "m.tif")
+
+
+def test_a_tiff_thumbnail_page_is_no_frame():
+    data = bytearray(tiff_header(16, 16, pages=2))
+    data[8 + 30:8 + 32] = struct.pack("<H", 3)  # the second IFD: 3 entries, the third NewSubfileType = 1
+    data[8 + 30 + 2 + 24:] = struct.pack("<HHII", 254, 4, 1, 1) + struct.pack("<I", 0)
+    assert read_header(bytes(data)).frames == 1
+
+
+def _special(tmp_path: Path, kind: str) -> Path:
+    if kind == "device":
+        return Path("/dev/null")
+    path = tmp_path / "x.png"
+    if kind == "a FIFO":
+        os.mkfifo(path)
+    elif kind == "a folder":
+        path.mkdir()
+    else:
+        server = socket.socket(socket.AF_UNIX)
+        server.bind(str(path))
+        server.close()
+    return path
+
+
+@pytest.mark.parametrize("kind", ["a FIFO", "a folder", "a socket", "device"])
+@pytest.mark.parametrize("reader", [read_image, decode_file, open_video])
+def test_what_is_no_regular_file_is_named_and_never_opened(tmp_path, kind, reader):
+    path = _special(tmp_path, kind)
+    shown = "a device" if kind == "device" else kind
+    with pytest.raises(InputError, match=f"^{re.escape(str(path))}: is {shown}, not a regular file$"):
+        reader(path)
+
+
+def test_a_file_that_may_not_be_read_says_so(tmp_path, monkeypatch):
+    (tmp_path / "x.png").write_bytes(png_header(8, 8))
+    monkeypatch.setattr(paths.os, "access", lambda path, mode: False)
+    with pytest.raises(InputError, match="x.png: cannot be read \\(permission denied\\)$"):
+        read_image(tmp_path / "x.png")
+
+
+def test_an_opencv_error_while_decoding_is_an_input_error_naming_the_file(tmp_path, monkeypatch):
+    def failing_decode(data, flags):
+        return cv2.cvtColor(np.zeros((2, 2, 2), np.uint8), cv2.COLOR_BGR2RGB)
+    cv2.imwrite(str(tmp_path / "x.png"), RGB)
+    monkeypatch.setattr(images.cv2, "imdecode", failing_decode)
+    with pytest.raises(InputError, match="x.png: OpenCV cannot decode it \\(Invalid number of channels in input "
+                                         "image:\\)$"):
+        read_image(tmp_path / "x.png")
+
+
+def test_file_names_in_messages_are_one_line(tmp_path):
+    with pytest.raises(InputError, match=re.escape("a\\nb\\x1b[2J.png: no such file")):
+        read_image(tmp_path / "a\nb\x1b[2J.png")
+
+
+def pnm(magic: bytes, maxval: int, samples: np.ndarray) -> bytes:
+    height, width = samples.shape[:2]
+    body = samples.astype(">u2" if maxval > 255 else "u1").tobytes()  # the format's 16-bit samples: big-endian
+    return b"%s\n%d %d\n%d\n" % (magic, width, height, maxval) + body
+
+
+@pytest.mark.parametrize("maxval", [1, 3, 100, 254, 256, 1023, 4095, 65534])
+def test_pnm_samples_are_scaled_by_the_headers_maxval_to_the_full_16_bit_range(tmp_path, maxval):
+    samples = np.unique(np.linspace(0, maxval, 7).astype(np.int64)).reshape(1, -1)
+    (tmp_path / "g.pgm").write_bytes(pnm(b"P5", maxval, samples))
+    image = read_image(tmp_path / "g.pgm")
+    assert image.dtype == np.uint16
+    np.testing.assert_array_equal(image, (samples * 65535 + maxval // 2) // maxval)  # rounded, exactly
+    assert (image[0, 0], image[0, -1]) == (0, 65535)
+
+
+@pytest.mark.parametrize("maxval, dtype", [(255, np.uint8), (65535, np.uint16)])
+def test_pnm_at_the_dtypes_maximum_is_kept_as_it_is(tmp_path, maxval, dtype):
+    samples = np.array([[0, 1, 2, maxval]])
+    (tmp_path / "g.pgm").write_bytes(pnm(b"P5", maxval, samples))
+    image = read_image(tmp_path / "g.pgm")
+    assert image.dtype == dtype
+    np.testing.assert_array_equal(image, samples)
+
+
+def test_a_10_bit_colour_ppm_keeps_rgb_order(tmp_path):
+    samples = np.array([[[1023, 0, 512]]])
+    (tmp_path / "c.ppm").write_bytes(pnm(b"P6", 1023, samples))
+    np.testing.assert_array_equal(read_image(tmp_path / "c.ppm"), [[[65535, 0, 32800]]])
+
+
+def test_a_pnm_sample_above_its_maxval_is_refused(tmp_path):
+    (tmp_path / "g.pgm").write_bytes(pnm(b"P5", 1023, np.array([[0, 1100]])))
+    with pytest.raises(InputError, match="g.pgm: holds samples up to 1100, above its header's maxval 1023$"):
+        read_image(tmp_path / "g.pgm")
+
+
+def test_a_10_bit_pair_gives_the_disparity_of_its_8_bit_version(tmp_path):
+    model = load_model(provider="cpu")
+    eight, ten = [], []
+    for side in ("left", "right"):
+        rgb = read_image(sample_file(f"{side}.png"))
+        (tmp_path / f"{side}.ppm").write_bytes(pnm(b"P6", 1023, (rgb.astype(np.int64) * 1023 + 127) // 255))
+        eight.append(rgb)
+        ten.append(read_image(tmp_path / f"{side}.ppm"))
+    assert np.abs(model.predict(*eight) - model.predict(*ten)).mean() < 0.5
