@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.preprocess import check_pair, normalise, prepare_pair, resize, to_channels
+from dmn_runtime.preprocess import (check_batch, check_image, check_pair, normalise, prepare_pair, resize,
+                                   to_channels)
 
 
 @pytest.mark.parametrize("shape, channels, expected", [
@@ -50,3 +51,56 @@ def test_scaling_below_the_minimum_is_refused():
 
 def test_resize_rounds_the_size_and_keeps_a_single_channel_axis():
     assert resize(np.zeros((11, 21, 1), np.uint8), 0.5).shape == (6, 10, 1)
+
+
+BIG_ENDIAN = np.arange(2 * 3 * 3, dtype=np.uint16).reshape(2, 3, 3) * 3000
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_big_endian_uint16_images_are_the_same_values_as_native_ones(channels):
+    swapped = BIG_ENDIAN.astype(">u2")
+    check_image(swapped)
+    converted = to_channels(swapped, channels)
+    assert converted.dtype.isnative
+    np.testing.assert_array_equal(converted, to_channels(BIG_ENDIAN, channels))
+    np.testing.assert_array_equal(normalise(swapped), normalise(BIG_ENDIAN))
+
+
+def test_a_big_endian_pair_is_prepared_as_a_native_one():
+    left = np.random.default_rng(0).integers(0, 65535, (9, 10, 3)).astype(np.uint16)
+    expected = prepare_pair(left, left, 1, scale=1.5)
+    for got, want in zip(prepare_pair(left.astype(">u2"), left.astype(">u2"), 1, scale=1.5), expected):
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_normalise_of_a_channels_first_batch_is_each_image_normalised(dtype):
+    images = np.random.default_rng(1).integers(0, np.iinfo(dtype).max, (2, 4, 5, 3)).astype(dtype)
+    batch = normalise(images.transpose(0, 3, 1, 2), channels_last=False)
+    assert (batch.shape, batch.dtype, batch.flags.c_contiguous) == ((2, 3, 4, 5), np.float32, True)
+    np.testing.assert_array_equal(batch, np.stack([normalise(image) for image in images]))
+
+
+@pytest.mark.parametrize("images, message", [
+    (np.zeros((64, 128, 3), np.uint8), "lefts: one image of shape (64, 128, 3) where a sequence of images is "
+                                       "expected; give a list of images or an N x H x W[, C] array (predict takes "
+                                       "one pair)"),
+    (np.zeros((64, 128), np.uint16), "lefts: one image of shape (64, 128) where a sequence of images is expected; "
+                                     "give a list of images or an N x H x W[, C] array (predict takes one pair)"),
+    (np.zeros((64, 128, 4), np.uint8), "lefts: one image of shape (64, 128, 4) where a sequence of images is "
+                                       "expected; give a list of images or an N x H x W[, C] array (predict takes "
+                                       "one pair)"),
+])
+def test_one_image_given_as_a_batch_is_named(images, message):
+    with pytest.raises(InputError) as error:
+        check_batch(images, "lefts")
+    assert str(error.value) == message
+
+
+@pytest.mark.parametrize("images, count", [
+    ([np.zeros((8, 8, 3), np.uint8)] * 2, 2), (np.zeros((3, 8, 8, 3), np.uint8), 3), (np.zeros((5, 8, 8), np.uint8), 5),
+    ((np.zeros((8, 8), np.uint8),), 1),
+])
+def test_a_batch_becomes_a_list_of_its_images(images, count):
+    batch = check_batch(images, "lefts")
+    assert isinstance(batch, list) and len(batch) == count

@@ -1,3 +1,5 @@
+import os
+import re
 import warnings
 
 import cv2
@@ -136,3 +138,34 @@ def test_ply_holds_the_finite_points_with_their_colours(tmp_path):
     assert b"element vertex 3" in header
     points = np.frombuffer(body, [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
     assert points.tolist() == [(0.0, 0.0, 2.0, 1, 2, 3), (0.0, 2.0, 4.0, 7, 8, 9), (0.5, 0.5, 1.0, 10, 11, 12)]
+
+
+@pytest.mark.parametrize("suffix", [".png", ".pfm", ".npy"])
+def test_a_disparity_file_that_is_a_fifo_is_named_not_opened(tmp_path, suffix):
+    os.mkfifo(tmp_path / f"d{suffix}")
+    with pytest.raises(InputError, match=f"^{re.escape(str(tmp_path / f'd{suffix}'))}: is a FIFO, not a regular "
+                                         "file$"):
+        read_disparity(tmp_path / f"d{suffix}")
+
+
+@pytest.mark.parametrize("suffix", [".png", ".pfm", ".npy"])
+def test_a_missing_disparity_file_is_named(tmp_path, suffix):
+    with pytest.raises(InputError, match=f"d{suffix}: no such file$"):
+        read_disparity(tmp_path / f"d{suffix}")
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"Pf\n2 1\nnan\n" + b"\0" * 8, "bad PFM scale line$"),
+    (b"Pf\n2 1\nhello\n" + b"\0" * 8, "bad PFM scale line$"),
+    (b"Pf\n0 1\n-1.0\n", r"empty PFM \(0x1\)$"),
+])
+def test_bad_pfm_scale_and_size_are_named(tmp_path, content, message):
+    (tmp_path / "x.pfm").write_bytes(content)
+    with pytest.raises(InputError, match=message):
+        read_pfm(tmp_path / "x.pfm")
+
+
+def test_an_empty_npy_file_is_named(tmp_path):
+    (tmp_path / "d.npy").write_bytes(b"")
+    with pytest.raises(InputError, match=r"d.npy: not a readable .npy file \(No data left in file\)$"):
+        read_disparity(tmp_path / "d.npy")
