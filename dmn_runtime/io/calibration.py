@@ -110,7 +110,7 @@ class _CalibrationFile:
             kind = "one number" if count == 1 else f"{count} numbers (a {'x'.join(map(str, shape))} matrix)"
             raise InputError(f"{where} must be {kind}, got {len(values)}")
         for value in values:
-            check_number(value, where)
+            check_number(value, where if count == 1 else f"{self.name}:{self.line(key)}: each of {key}'s numbers")
         return np.array(values).reshape(shape)
 
     def number(self, key: str, **limits) -> float | int:

@@ -63,7 +63,7 @@ CAM0 = "cam0=[400 0 320; 0 400 180; 0 0 1]\n"
     (CAM0 + "baseline=100\ndoffs=1\nbaseline=200\n", "c.txt:4: baseline is given twice (lines 2 and 4)"),
     ("cam0=[0 0 320; 0 400 180; 0 0 1]\nbaseline=100\ndoffs=1\n",
      "c.txt:1: focal length (cam0[0, 0]) must be > 0, got 0"),
-    ("cam0=[nan 0 320; 0 400 180; 0 0 1]\nbaseline=100\ndoffs=1\n", "c.txt:1: cam0 must be a finite number, got nan"),
+    ("cam0=[nan 0 320; 0 400 180; 0 0 1]\nbaseline=100\ndoffs=1\n", "c.txt:1: each of cam0's numbers must be a finite number, got nan"),
     ("cam0=[400 0 x; 0 400 180; 0 0 1]\nbaseline=100\ndoffs=1\n", "c.txt:1: cam0 holds 'x', not a number"),
     ("cam0=[400 0 320; 0 400 180]\nbaseline=100\ndoffs=1\n", "c.txt:1: cam0 must be 9 numbers (a 3x3 matrix), got 6"),
     (CAM0 + "baseline=-100\ndoffs=1\n", "c.txt:2: baseline must be > 0, got -100"),
