@@ -70,12 +70,13 @@ def check_threads(value: object) -> int | None:
 
 
 def check_product(what: str, *factors: float, limit: float = FLOAT32_MAX, tiny: float = FLOAT32_TINY) -> float:
-    """The product of finite ``factors`` -> float; InputError naming ``what`` where it overflows ``limit`` or, none
-    of the factors 0, underflows below ``tiny`` (float32's range by default: the arrays it scales are float32)."""
+    """The product of finite ``factors`` -> float; InputError naming ``what`` where it overflows ``limit`` or, no
+    factor being 0, underflows below ``tiny`` (float32's range by default: the arrays it scales are float32)."""
     product = math.prod(factors)
-    shown = " x ".join(f"{factor:g}" for factor in factors)
     if not math.isfinite(product) or abs(product) > limit:
-        raise InputError(f"{what} = {shown} overflows ({product:g} is above {limit:g})")
+        raise InputError(f"{what} = {' x '.join(f'{factor:g}' for factor in factors)} overflows ({product:g} is "
+                         f"above {limit:g})")
     if abs(product) < tiny and all(factor != 0 for factor in factors):
-        raise InputError(f"{what} = {shown} underflows ({product:g} is below {tiny:g})")
+        raise InputError(f"{what} = {' x '.join(f'{factor:g}' for factor in factors)} underflows ({product:g} is "
+                         f"below {tiny:g})")
     return product
