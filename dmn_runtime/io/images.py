@@ -63,6 +63,9 @@ def _decode(path: Path, flags: int) -> tuple[np.ndarray | None, Header | None]:
         check_header(header, name)
     if not data:
         return None, header
+    frames = _opencv_frames(path) if header is None else 1
+    if frames > 1:
+        raise _several_frames(name, frames)
     try:
         with native_stderr_silenced():
             return cv2.imdecode(np.frombuffer(data, np.uint8), flags), header
@@ -91,7 +94,21 @@ def check_header(header: Header, origin: str) -> None:
         raise InputError(f"{origin}: its header says {width}x{height}, beyond what OpenCV decodes (at most "
                          f"{OPENCV_MAX_SIDE} px a side and {OPENCV_MAX_PIXELS} pixels)")
     if header.frames > 1:
-        raise InputError(f"{origin}: holds {header.frames} frames; give one image per file")
+        raise _several_frames(origin, header.frames)
+
+
+def _several_frames(origin: str, frames: int) -> InputError:
+    return InputError(f"{origin}: holds {frames} frames; give one image per file")
+
+
+def _opencv_frames(path: Path) -> int:
+    """The frames OpenCV counts in a file of a format read_header does not know (an AVIF sequence); 1 where it
+    cannot count them."""
+    try:
+        with native_stderr_silenced():
+            return cv2.imcount(os.fspath(path))
+    except cv2.error:
+        return 1
 
 
 def opencv_reason(error: cv2.error) -> str:

@@ -116,6 +116,22 @@ def test_files_of_several_frames_are_refused(tmp_path, data):
         read_image(tmp_path / "x.img")
 
 
+AVIF = cv2.haveImageWriter(".avif")
+
+
+@pytest.mark.skipif(not AVIF, reason="this OpenCV has no AVIF codec")
+def test_several_frames_of_a_format_without_a_known_header_are_counted_by_opencv(tmp_path):
+    cv2.imwritemulti(str(tmp_path / "m.avif"), [np.full((16, 16, 3), value, np.uint8) for value in (0, 100, 200)])
+    with pytest.raises(InputError, match="m.avif: holds 3 frames; give one image per file$"):
+        read_image(tmp_path / "m.avif")
+
+
+@pytest.mark.skipif(not AVIF, reason="this OpenCV has no AVIF codec")
+def test_one_frame_of_a_format_without_a_known_header_is_read(tmp_path):
+    cv2.imwrite(str(tmp_path / "s.avif"), np.full((16, 16, 3), 100, np.uint8))
+    assert read_image(tmp_path / "s.avif").shape == (16, 16, 3)
+
+
 def test_a_multi_page_tiff_opencv_writes_is_refused(tmp_path):
     cv2.imwritemulti(str(tmp_path / "m.tif"), [np.full((8, 8), value, np.uint8) for value in (0, 100)])
     with pytest.raises(InputError, match="m.tif: holds 2 frames; give one image per file$"):
