@@ -280,7 +280,7 @@ def test_a_bad_ndisp_fails_the_sgbm_row_only_and_says_why(tmp_path, middlebury):
     result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(tmp_path / "data"),
                                        "--model", "kitti2015", "--baseline", "sgbm"])
     assert result.exit_code == 1
-    assert result.stderr == f"failed: sgbm: S: {folder / 'calib.txt'}: ndisp='lots' is not a number\n"
+    assert result.stderr == f"failed: sgbm: S: {folder / 'calib.txt'}:1: ndisp holds 'lots', not a number\n"
 
 
 def one_kitti_frame(root):
