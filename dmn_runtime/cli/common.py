@@ -1,11 +1,11 @@
 """What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
-line and exit code 1, SIGTERM that still cleans up, finite-number options, a progress bar only on a terminal,
+line and exit code 1, SIGTERM that still cleans up, number options held to ``validation.numbers.check_number``,
+the lines a run says (``say``: one line each, control characters escaped) and a progress bar only on a terminal,
 the live-input options and the signals that end a live run."""
 from __future__ import annotations
 
 import contextlib
 import functools
-import math
 import signal
 import sys
 import warnings
@@ -13,11 +13,20 @@ from typing import Any, Callable, Iterable, Iterator, TypeVar
 
 import click
 
+from dmn_runtime.inputs.live import DEFAULT_TIMEOUT
+from dmn_runtime.validation.messages import one_line
+
 T = TypeVar("T")
 
 
+def say(line: object) -> None:
+    """One line on stderr, as every command reports (notes, failures, summaries, errors): control characters in
+    it (a newline or an ESC in a file name) are shown escaped, so it stays one line."""
+    click.echo(one_line(line), err=True)
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    click.echo(f"warning: {message}", err=True)
+    say(f"warning: {message}")
 
 
 def _terminate(signum, frame) -> None:
@@ -36,10 +45,10 @@ def reports_errors(command: Callable) -> Callable:
         try:
             result = command(*args, **kwargs)
         except DmnError as error:
-            click.echo(f"error: {error}", err=True)
+            say(f"error: {error}")
             sys.exit(1)
         except OSError as error:  # a file the library opened without a typed error of its own
-            click.echo(f"error: {error.filename or ''}: {error.strerror or error}", err=True)
+            say(f"error: {error.filename or ''}: {error.strerror or error}")
             sys.exit(1)
         if isinstance(result, int):
             sys.exit(result)
@@ -48,27 +57,29 @@ def reports_errors(command: Callable) -> Callable:
 
 
 class FiniteFloat(click.ParamType):
-    """A float option that refuses NaN and inf and stays in (or at) its bounds."""
-    name = "number"
+    """A number option held to ``validation.numbers.check_number``: finite, in (or at) its bounds, whole with
+    ``whole``; the option's value is what the API would get (a float, an int with ``whole``)."""
 
-    def __init__(self, minimum: float | None = None, maximum: float | None = None, min_open: bool = False):
-        self.minimum, self.maximum, self.min_open = minimum, maximum, min_open
+    def __init__(self, minimum: float | None = None, maximum: float | None = None, min_open: bool = False, *,
+                 whole: bool = False):
+        self.minimum, self.maximum, self.min_open, self.whole = minimum, maximum, min_open, whole
+        self.name = "integer" if whole else "number"
 
-    def convert(self, value: Any, param, ctx) -> float:
-        if isinstance(value, float) and math.isfinite(value):
-            number = value
-        else:
+    def convert(self, value: Any, param, ctx) -> float | int:
+        from dmn_runtime.errors import InputError
+        from dmn_runtime.validation.numbers import check_number
+
+        if isinstance(value, str):
             try:
-                number = float(value)
-            except (TypeError, ValueError):
-                self.fail(f"{value!r} is not a number.", param, ctx)
-        if not math.isfinite(number):
-            self.fail(f"{value} is not a finite number.", param, ctx)
-        if self.minimum is not None and (number <= self.minimum if self.min_open else number < self.minimum):
-            self.fail(f"{value} must be {'>' if self.min_open else '>='} {self.minimum:g}.", param, ctx)
-        if self.maximum is not None and number > self.maximum:
-            self.fail(f"{value} must be <= {self.maximum:g}.", param, ctx)
-        return number
+                value = float(value.strip())
+            except ValueError:
+                pass  # check_number names what it got
+        what = param.opts[0] if param is not None and param.opts else "value"
+        try:
+            return check_number(value, what, minimum=self.minimum, maximum=self.maximum, min_open=self.min_open,
+                                whole=self.whole)
+        except InputError as error:
+            self.fail(str(error), param, ctx)
 
 
 POSITIVE = FiniteFloat(0, min_open=True)
@@ -96,7 +107,6 @@ def progress(items: Iterable[T], label: str, length: int | None = None) -> Itera
         yield from bar
 
 
-DEFAULT_TIMEOUT = 5.0  # s a live stream may take to open or to give its next frame
 MAX_TIMEOUT = 3600.0
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Protocol
@@ -18,9 +17,10 @@ import numpy as np
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.images import native_stderr_silenced
 from dmn_runtime.inputs.pairs import StereoPair, check_side_by_side_width, split_side_by_side
+from dmn_runtime.running.channel import Channel
 
+DEFAULT_TIMEOUT = 5.0  # s a live stream may take to open or to give its next frame
 QUEUE_FRAMES = 4  # frames read ahead in order (not realtime): enough to hide a slow decode
-POLL_SECONDS = 0.1  # how often a wait for a frame looks whether the run was stopped
 CHANNEL_CODES = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGB}
 
 
@@ -139,18 +139,23 @@ class Grabber:
                  clock: Callable[[], float] = time.perf_counter):
         self.label, self.realtime, self.timeout = label, realtime, timeout
         self.captured = 0
-        self.dropped = 0
         self.unread = 0
         self._stream, self._finite, self._clock = stream, finite, clock
-        self._frames: deque[Frame] = deque()
-        self._condition = threading.Condition()
-        self._ended = False
+        self._frames = Channel(1 if realtime else QUEUE_FRAMES, latest=realtime)
+        self._left_at_close = 0  # realtime: the newest frame, never handed out
         self._error: str | None = None
         self._closing = False
         self._thread = threading.Thread(target=self._run, name=f"grab {label}", daemon=True)
 
+    @property
+    def dropped(self) -> int:
+        return self._frames.dropped + self._left_at_close
+
     def start(self) -> None:
         self._thread.start()
+
+    def _closed(self) -> bool:
+        return self._closing
 
     def _run(self) -> None:
         try:
@@ -161,65 +166,48 @@ class Grabber:
                     self._error = f"{self.label}: {str(error).strip().splitlines()[-1]}"
                     return
                 captured_at = self._clock()
-                with self._condition:
-                    if image is None:
-                        if not self._finite:
-                            self._error = f"{self.label}: stopped giving frames after {self.captured}"
-                        return
-                    if self._closing:
-                        return
-                    frame = Frame(image, self.captured, captured_at)
-                    self.captured += 1
-                    if self.realtime:
-                        self.dropped += len(self._frames)
-                        self._frames.clear()
-                    else:
-                        self._condition.wait_for(lambda: len(self._frames) < QUEUE_FRAMES or self._closing)
-                    self._frames.append(frame)
-                    self._condition.notify_all()
+                if image is None:
+                    if not self._finite:
+                        self._error = f"{self.label}: stopped giving frames after {self.captured}"
+                    return
+                frame = Frame(image, self.captured, captured_at)
+                self.captured += 1
+                if not self._frames.put(frame, self._closed):  # closing: the frame is left unread
+                    self._left_at_close += self.realtime
+                    self.unread += not self.realtime
+                    return
         finally:
             self._stream.release()
-            with self._condition:
-                self._ended = True
-                self._condition.notify_all()
+            self._frames.end()
 
     def next(self, stopping: Callable[[], bool] = lambda: False) -> Frame | None:
         """The next frame (realtime: the newest); None at the stream's end or once ``stopping()``.
 
         InputError where the stream failed or gave no frame for ``timeout`` s.
         """
-        deadline = time.monotonic() + self.timeout
-        with self._condition:
-            while not (self._frames or self._ended):
-                remaining = deadline - time.monotonic()
-                if stopping():
-                    return None
-                if remaining <= 0:
-                    raise InputError(f"{self.label}: no frame for {self.timeout:g} s")
-                self._condition.wait(min(POLL_SECONDS, remaining))
-            if self._frames:
-                frame = self._frames.popleft()
-                self._condition.notify_all()
-                return frame
-            if self._error is not None:
-                raise InputError(self._error)
-            return None
+        try:
+            got, frame = self._frames.get(stopping, self.timeout)
+        except TimeoutError:
+            raise InputError(f"{self.label}: no frame for {self.timeout:g} s") from None
+        if got:
+            return frame
+        if self._error is not None:
+            raise InputError(self._error)
+        return None
 
     def close(self) -> None:
         """Stop reading and join the thread; a read that hangs is given ``timeout`` s, then left to the daemon."""
-        with self._condition:
-            self._closing = True
-            self._condition.notify_all()
+        self._closing = True
+        self._frames.wake()
         if self._thread.ident is None:
             self._stream.release()
         else:
             self._thread.join(self.timeout)
-        with self._condition:
-            if self.realtime:
-                self.dropped += len(self._frames)
-            else:
-                self.unread += len(self._frames)
-            self._frames.clear()
+        left = self._frames.clear()
+        if self.realtime:
+            self._left_at_close += left
+        else:
+            self.unread += left
 
 
 class LiveStereo:

@@ -29,13 +29,14 @@ def is_video(path: str | Path) -> bool:
     return Path(path).suffix.lower() in VIDEO_SUFFIXES
 
 
-def _is_pattern(text: str) -> bool:
+def is_pattern(text: str) -> bool:
+    """Whether a LEFT or RIGHT argument is a glob pattern rather than a path."""
     return any(character in text for character in "*?[")
 
 
-def _images(argument: str) -> dict[str, Path]:
+def images_in(argument: str) -> dict[str, Path]:
     """A folder or a glob pattern -> {file name: path} of the images in it."""
-    if _is_pattern(argument):
+    if is_pattern(argument):
         paths = [Path(match) for match in glob.glob(argument)]
     elif Path(argument).is_dir():
         paths = list(Path(argument).iterdir())
@@ -53,7 +54,7 @@ def file_pair(left: Path, right: Path, name: str | None = None, label: str | Non
 
 def image_pairs(left: str, right: str) -> tuple[list[StereoPair], list[str]]:
     """Two folders or patterns -> (pairs matched by file name, names found on one side only)."""
-    lefts, rights = _images(left), _images(right)
+    lefts, rights = images_in(left), images_in(right)
     if not lefts and not rights:
         raise InputError(f"{left}, {right}: no images found")
     unmatched = sorted(set(lefts) ^ set(rights))
@@ -157,4 +158,4 @@ def check_unique_names(pairs: list[StereoPair]) -> None:
 
 def is_many(left: str, right: str) -> bool:
     """Whether the two arguments name many pairs (folders or patterns) rather than two image files."""
-    return _is_pattern(left) or _is_pattern(right) or Path(left).is_dir() or Path(right).is_dir()
+    return is_pattern(left) or is_pattern(right) or Path(left).is_dir() or Path(right).is_dir()

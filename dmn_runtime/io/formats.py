@@ -1,6 +1,7 @@
 """Disparity and depth file formats: KITTI 16-bit PNG, PFM, NPY, a KITTI-colormap visualisation, PLY.
 
-Every writer goes through ``atomic_output``: on any error no file appears under the target name.
+Every writer writes through ``atomic_output``: on any error no file appears under the target name. Given
+``files`` (an ``atomic_files`` group), a writer stages its file there, to be renamed with the group's other files.
 """
 from __future__ import annotations
 
@@ -13,12 +14,14 @@ import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.atomic import AtomicFiles, atomic_output
 from dmn_runtime.io.images import decode_file
+from dmn_runtime.validation.paths import Output, check_suffix
 
 KITTI_SCALE = 256.0  # KITTI stores round(disparity * 256) in uint16, 0 = invalid
 DEPTH_PNG_SCALE = 1000.0  # depth PNG: uint16 millimetres, 0 = invalid
 DISPARITY_SUFFIXES = (".png", ".pfm", ".npy")
+PLY_SUFFIXES = (".ply",)
 
 
 class SaturationWarning(UserWarning):
@@ -83,11 +86,11 @@ def read_pfm(path: Path) -> np.ndarray:
     return np.flipud(data.reshape(shape)).astype(np.float32)
 
 
-def write_pfm(path: Path, image: np.ndarray) -> None:
+def write_pfm(path: Path, image: np.ndarray, *, files: AtomicFiles | None = None) -> None:
     """float32 H x W (or H x W x 3) -> little-endian PFM, bottom row first as the format says."""
     image = np.asarray(image, np.float32)
     header = b"PF" if image.ndim == 3 else b"Pf"
-    with atomic_output(path) as temporary, open(temporary, "wb") as handle:
+    with atomic_output(path, files) as temporary, open(temporary, "wb") as handle:
         handle.write(header + b"\n%d %d\n-1.0\n" % (image.shape[1], image.shape[0]))
         np.flipud(image).astype("<f4").tofile(handle)
 
@@ -111,33 +114,28 @@ def read_npy(path: Path) -> np.ndarray:
 _PNG16_PARAMS = [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
 
 
-def _write_png16(path: Path, encoded: np.ndarray) -> None:
-    with atomic_output(path) as temporary:
+def _write_png16(path: Path, encoded: np.ndarray, files: AtomicFiles | None) -> None:
+    with atomic_output(path, files) as temporary:
         if not cv2.imwrite(str(temporary), encoded, _PNG16_PARAMS):
             raise OutputError(f"{path}: OpenCV could not write the PNG")
 
 
-def _write_npy(path: Path, array: np.ndarray) -> None:
-    with atomic_output(path) as temporary, open(temporary, "wb") as handle:
+def _write_npy(path: Path, array: np.ndarray, files: AtomicFiles | None) -> None:
+    with atomic_output(path, files) as temporary, open(temporary, "wb") as handle:
         np.save(handle, np.asarray(array, np.float32))
 
 
-def check_suffix(path: Path, allowed: tuple[str, ...], what: str) -> None:
-    if Path(path).suffix.lower() not in allowed:
-        raise OutputError(f"{path}: {what} output must end in {', '.join(allowed)}")
-
-
-def write_disparity(path: Path, disparity: np.ndarray) -> None:
+def write_disparity(path: Path, disparity: np.ndarray, *, files: AtomicFiles | None = None) -> None:
     """float32 H x W disparity (px) -> .png (KITTI uint16), .pfm or .npy, chosen by suffix."""
     path = Path(path)
-    check_suffix(path, DISPARITY_SUFFIXES, "disparity")
+    check_suffix(Output("disparity", path, suffixes=DISPARITY_SUFFIXES))
     suffix = path.suffix.lower()
     if suffix == ".png":
-        _write_png16(path, encode_kitti_png(disparity))
+        _write_png16(path, encode_kitti_png(disparity), files)
     elif suffix == ".pfm":
-        write_pfm(path, disparity)
+        write_pfm(path, disparity, files=files)
     else:
-        _write_npy(path, disparity)
+        _write_npy(path, disparity, files)
 
 
 def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -164,18 +162,18 @@ def disparity_to_depth(disparity: np.ndarray, focal_px: float, baseline_m: float
         return np.where(shifted > 0, np.float32(focal_px * baseline_m) / shifted, np.float32(np.inf))
 
 
-def write_depth(path: Path, depth: np.ndarray) -> None:
+def write_depth(path: Path, depth: np.ndarray, *, files: AtomicFiles | None = None) -> None:
     """float32 H x W depth (m, inf = invalid) -> .pfm / .npy (metres) or .png (uint16 mm, 0 = invalid)."""
     path = Path(path)
-    check_suffix(path, DISPARITY_SUFFIXES, "depth")
+    check_suffix(Output("depth", path, suffixes=DISPARITY_SUFFIXES))
     suffix = path.suffix.lower()
     if suffix == ".png":
         valid = np.isfinite(depth) & (depth > 0)
-        _write_png16(path, _uint16_png(depth, DEPTH_PNG_SCALE, valid, "depth", "m"))
+        _write_png16(path, _uint16_png(depth, DEPTH_PNG_SCALE, valid, "depth", "m"), files)
     elif suffix == ".pfm":
-        write_pfm(path, depth)
+        write_pfm(path, depth, files=files)
     else:
-        _write_npy(path, depth)
+        _write_npy(path, depth, files)
 
 
 # The KITTI devkit's disp_to_color map: RGB anchors and the relative width of each segment.
@@ -212,9 +210,9 @@ def colorize(disparity: np.ndarray, max_value: float) -> np.ndarray:
 
 
 def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float,
-              principal_point: tuple[float, float]) -> int:
+              principal_point: tuple[float, float], *, files: AtomicFiles | None = None) -> int:
     """float32 H x W depth (m) + uint8 H x W x 3 RGB -> binary PLY of the finite points; returns their count."""
-    check_suffix(path, (".ply",), "point cloud")
+    check_suffix(Output("point cloud", path, suffixes=PLY_SUFFIXES))
     rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
     z = depth[rows, cols].astype(np.float32)
     cx, cy = principal_point
@@ -230,7 +228,7 @@ def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float
               f"element vertex {len(z)}\n"
               "property float x\nproperty float y\nproperty float z\n"
               "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
-    with atomic_output(path) as temporary, open(temporary, "wb") as handle:
+    with atomic_output(path, files) as temporary, open(temporary, "wb") as handle:
         handle.write(header.encode("ascii"))
         points.tofile(handle)
     return len(z)

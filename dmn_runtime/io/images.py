@@ -4,7 +4,6 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Iterator
 
@@ -12,7 +11,7 @@ import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.atomic import AtomicFiles, atomic_output
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm", ".bmp", ".tif", ".tiff", ".webp")
 VIS_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff", ".webp")  # what write_image writes
@@ -68,8 +67,9 @@ def read_image(path: Path) -> np.ndarray:
     return image
 
 
-def write_image(path: Path, image: np.ndarray) -> None:
-    """uint8/uint16 H x W or H x W x 3 (RGB) -> file, format by suffix, written atomically."""
+def write_image(path: Path, image: np.ndarray, *, files: AtomicFiles | None = None) -> None:
+    """uint8/uint16 H x W or H x W x 3 (RGB) -> file, format by suffix, written atomically (staged in ``files``
+    when given)."""
     array = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
     try:
         ok, encoded = cv2.imencode(Path(path).suffix, array)
@@ -77,7 +77,7 @@ def write_image(path: Path, image: np.ndarray) -> None:
         ok = False
     if not ok:
         raise OutputError(f"{path}: OpenCV cannot write images with suffix '{Path(path).suffix}'")
-    with atomic_output(Path(path)) as temporary:
+    with atomic_output(Path(path), files) as temporary:
         encoded.tofile(temporary)
 
 
@@ -120,7 +120,7 @@ def video_fps(path: Path) -> float:
 
 
 class VideoSink:
-    """uint8 H x W x 3 RGB frames -> a video file, written under a temporary name beside ``path``.
+    """uint8 H x W x 3 RGB frames -> a video file, staged under a temporary name beside ``path``.
 
     ``commit`` checks that the file reads back with every frame written (a full disk or a codec OpenCV lacks
     shows up there, since VideoWriter.write reports nothing) and renames it; ``discard`` removes it.
@@ -131,14 +131,8 @@ class VideoSink:
         self.fps = fps
         self.frames = 0
         self._writer: cv2.VideoWriter | None = None
-        directory = self.path.parent if str(self.path.parent) else Path(".")
-        try:
-            descriptor, temporary = tempfile.mkstemp(dir=directory, prefix=f".{self.path.stem}.",
-                                                     suffix=self.path.suffix)
-        except OSError as error:
-            raise OutputError(f"{self.path}: cannot write ({error.strerror})") from None
-        os.close(descriptor)
-        self._temporary = Path(temporary)
+        self._files = AtomicFiles()
+        self._temporary = self._files.stage(self.path)
 
     def write(self, frame: np.ndarray) -> None:
         if self._writer is None:
@@ -164,15 +158,10 @@ class VideoSink:
             self.discard()
             raise OutputError(f"{self.path}: the video did not write ({self.frames} frames given, "
                               f"{count if readable else 'none'} readable; disk full?)")
-        try:
-            os.chmod(self._temporary, 0o644)
-            os.replace(self._temporary, self.path)
-        except OSError as error:
-            self.discard()
-            raise OutputError(f"{self.path}: cannot write ({error.strerror})") from None
+        self._files.commit()
         return True
 
     def discard(self) -> None:
         if self._writer is not None:
             self._writer.release()
-        self._temporary.unlink(missing_ok=True)
+        self._files.discard()

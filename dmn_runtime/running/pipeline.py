@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -21,6 +20,7 @@ from dmn_runtime.errors import DmnError, InputError, ProviderError
 from dmn_runtime.io.formats import colorize
 from dmn_runtime.io.images import VideoSink
 from dmn_runtime.model import DisparityModel, PreparedBatch
+from dmn_runtime.running.channel import Channel
 from dmn_runtime.running.outputs import Outputs, write_outputs
 from dmn_runtime.inputs.pairs import StereoPair
 
@@ -67,9 +67,7 @@ class RunSummary:
 
 # Pairs each queue holds: enough to ride out one slow read or write; a 1024x436 pair in flight is ~10 MB.
 QUEUE_DEPTH = 2
-_POLL_SECONDS = 0.1  # how often a waiting stage looks whether the run was stopped
 STAGE_NICENESS = 10  # the reading and writing threads' niceness above the calling thread's
-_END = object()
 
 
 @contextlib.contextmanager
@@ -90,19 +88,19 @@ def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple
         return model.predict(left, right, scale), left
 
 
-def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, scale: float) -> np.ndarray:
+def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, *, scale: float = 1.0) -> np.ndarray:
     """Load, predict and write one pair -> float32 H x W disparity (px)."""
     disparity, left = predict_pair(model, pair, scale)
     write_outputs(outputs, disparity, left)
     return disparity
 
 
-def already_written(folders: Outputs, suffix: str, name: str) -> bool:
+def already_written(folders: Outputs, name: str) -> bool:
     """Whether every file the pair ``name`` would write into ``folders`` exists (what --skip-existing skips)."""
-    return all(path.exists() for path in folders.for_pair(name, suffix).paths().values())
+    return all(path.exists() for path in folders.for_pair(name).paths().values())
 
 
-def write_pair(folders: Outputs, suffix: str, pair: StereoPair, disparity: np.ndarray, left: np.ndarray,
+def write_pair(folders: Outputs, pair: StereoPair, disparity: np.ndarray, left: np.ndarray, *,
                vis_video: VideoSink | None = None) -> str | None:
     """float32 H x W disparity (px) and the pair's left image -> its files in ``folders`` (its colour map into
     ``vis_video`` first) -> None, or the line that says why they could not be written.
@@ -112,20 +110,20 @@ def write_pair(folders: Outputs, suffix: str, pair: StereoPair, disparity: np.nd
     if vis_video is not None:
         vis_video.write(colorize(disparity, folders.vis_max))
     try:
-        write_outputs(folders.for_pair(pair.name, suffix), disparity, left)
+        write_outputs(folders.for_pair(pair.name), disparity, left)
     except DmnError as error:
         return str(error)
     return None
 
 
-def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, suffix: str, scale: float) -> str | None:
+def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, *, scale: float = 1.0) -> str | None:
     """Predict one pair and write its files into ``folders`` -> None, or the line that says why the pair failed
     (the ray engine runs each pair through this)."""
     try:
         disparity, left = predict_pair(model, pair, scale)
     except DmnError as error:
         return str(error)
-    return write_pair(folders, suffix, pair, disparity, left)
+    return write_pair(folders, pair, disparity, left)
 
 
 @dataclass
@@ -139,7 +137,7 @@ class _Item:
     disparity: np.ndarray | None = None
 
 
-def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
+def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, scale: float,
           skip_existing: bool) -> Iterator[_Item]:
     """Stage 1: each pair loaded and turned into network input, or its failure; a source that fails part-way
     ends the stream with its failure."""
@@ -152,7 +150,7 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
         except DmnError as error:
             yield _Item(None, str(error))
             return
-        if skip_existing and already_written(folders, suffix, pair.name):
+        if skip_existing and already_written(folders, pair.name):
             yield _Item(pair, skipped=True)
             continue
         try:
@@ -174,14 +172,14 @@ def _infer(model: DisparityModel, item: _Item) -> _Item:
     return item
 
 
-def _write(item: _Item, folders: Outputs, suffix: str, vis_video: VideoSink | None, summary: RunSummary) -> None:
+def _write(item: _Item, folders: Outputs, vis_video: VideoSink | None, summary: RunSummary) -> None:
     """Stage 3: the item's files written and counted in ``summary``."""
     if item.skipped:
         summary.skipped += 1
         return
     failure = item.failure
     if failure is None:
-        failure = write_pair(folders, suffix, item.pair, item.disparity, item.left, vis_video)
+        failure = write_pair(folders, item.pair, item.disparity, item.left, vis_video=vis_video)
     if failure is not None:
         summary.failures.append(failure)
         return
@@ -239,29 +237,6 @@ class _Stage(threading.Thread):
             self._halt()
 
 
-def _put(channel: queue.Queue, item: object, halt: _Halt) -> bool:
-    """Put ``item`` once there is room -> True, or False when the run was halted first."""
-    while not halt.is_set():
-        try:
-            channel.put(item, timeout=_POLL_SECONDS)
-            return True
-        except queue.Full:
-            continue
-    return False
-
-
-def _drain(channel: queue.Queue, halt: _Halt) -> Iterator:
-    """The items put into ``channel`` up to the end marker, or until the run is halted."""
-    while not halt.is_set():
-        try:
-            item = channel.get(timeout=_POLL_SECONDS)
-        except queue.Empty:
-            continue
-        if item is _END:
-            return
-        yield item
-
-
 def _join(stages: list[_Stage]) -> BaseException | None:
     """Wait until every stage has ended, through Ctrl-C too, whose exception is handed back: a halted stage ends
     within one pair, and only then are its temporary files gone."""
@@ -275,12 +250,11 @@ def _join(stages: list[_Stage]) -> BaseException | None:
     return interrupted
 
 
-def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, suffix: str, scale: float,
-              vis_video: VideoSink | None = None,
-              progress: Callable[[Iterable], Iterator] = iter,
+def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Outputs, scale: float = 1.0,
+              vis_video: VideoSink | None = None, progress: Callable[[Iterable], Iterator] = iter,
               skip_existing: bool = False, read_ahead: bool = True,
               on_halt: Callable[[], None] | None = None) -> RunSummary:
-    """Every pair into ``folders`` (files <name><suffix>), the colour map into ``vis_video`` when given;
+    """Every pair into ``folders`` (files <name><folders.suffix>), the colour map into ``vis_video`` when given;
     with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
     wraps the writing stage's stream of items, one per pair, taken as each is about to be written.
 
@@ -293,18 +267,17 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outpu
     summary = RunSummary()
     start = time.perf_counter()
     halt = _Halt(on_halt)
-    loaded: queue.Queue = queue.Queue(QUEUE_DEPTH)
-    predicted: queue.Queue = queue.Queue(QUEUE_DEPTH)
+    loaded, predicted = Channel(QUEUE_DEPTH), Channel(QUEUE_DEPTH)
 
     def read_into_queue() -> None:
-        for item in _read(model, pairs, folders, suffix, scale, skip_existing):
-            if not _put(loaded, item, halt):
+        for item in _read(model, pairs, folders, scale, skip_existing):
+            if not loaded.put(item, halt.is_set):
                 return
-        _put(loaded, _END, halt)
+        loaded.end()
 
     def write_behind() -> None:
-        for item in progress(_drain(predicted, halt)):
-            _write(item, folders, suffix, vis_video, summary)
+        for item in progress(predicted.items(halt.is_set)):
+            _write(item, folders, vis_video, summary)
 
     stages = [_Stage("dmn-write", write_behind, halt)]
     if read_ahead:
@@ -313,11 +286,11 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outpu
         stage.start()
     finished = False
     try:
-        items = _drain(loaded, halt) if read_ahead else _read(model, pairs, folders, suffix, scale, skip_existing)
+        items = loaded.items(halt.is_set) if read_ahead else _read(model, pairs, folders, scale, skip_existing)
         for item in items:
-            if not _put(predicted, _infer(model, item), halt):
+            if not predicted.put(_infer(model, item), halt.is_set):
                 break
-        _put(predicted, _END, halt)
+        predicted.end()
         stages[0].join()  # the writer finishes every pair before the video is committed
         _raise_stage_error(stages)
         if vis_video is not None:

@@ -12,7 +12,7 @@ import logging
 import math
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
@@ -136,16 +136,27 @@ class PairWriter(DisparityPredictor):
     """The ray engine's callable class: rows of pairs (name, label, left, right paths) -> their files written
     into ``folders`` by the local engine's ``run_one``; each row comes back with its failure line ('' = done)."""
 
-    def __init__(self, folders: Outputs, suffix: str, **model_options):
+    def __init__(self, folders: Outputs, **model_options):
         super().__init__(**model_options)
-        self.folders, self.suffix = folders, suffix
+        self.folders = folders
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        failures = [run_one(self.model, file_pair(Path(left), Path(right), name, label), self.folders, self.suffix,
-                            self.scale) or ""
+        failures = [run_one(self.model, file_pair(Path(left), Path(right), name, label), self.folders,
+                            scale=self.scale) or ""
                     for name, label, left, right in zip(batch["name"], batch["label"], batch["left"], batch["right"])]
         return {"name": batch["name"], "failure": np.array(failures, dtype=object),
                 "provider": np.array([self.model.provider] * len(failures), dtype=object)}
+
+
+@dataclass(frozen=True)
+class RayJob:
+    """How the ray engine runs: ``plan_for(cpus, gpus)`` picks the actors, each loads its model with
+    ``model_options`` (load_model's, and ``scale``); ``address`` None starts a local cluster for the run; each task
+    takes ``batch`` pairs."""
+    plan_for: Callable[[float, float], ActorPlan]
+    model_options: dict
+    address: str | None = None
+    batch: int = 4
 
 
 @dataclass
@@ -179,65 +190,74 @@ def _carried_error(error: Exception) -> DmnError | None:
     return kind(named[-1][1]) if isinstance(kind, type) and issubclass(kind, DmnError) else None
 
 
-def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, suffix: str,
-                     plan_for: Callable[[float, float], ActorPlan], model_options: dict, address: str | None,
-                     batch: int,
+def _rows(pairs: list[StereoPair], folders: Outputs, job: RayJob, plan: ActorPlan) -> "ray.data.Dataset":
+    """The pairs as a lazy dataset of their failure lines, on the actor pool of ``plan``."""
+    rows = [{"name": pair.name, "label": pair.label, "left": str(Path(pair.paths[0]).absolute()),
+             "right": str(Path(pair.paths[1]).absolute())} for pair in pairs]
+    absolute = replace(folders, **{kind: path.absolute() for kind, path in folders.paths().items()})
+    return ray.data.from_items(rows).map_batches(
+        PairWriter, fn_constructor_kwargs=dict(folders=absolute, provider=plan.provider, threads=plan.threads,
+                                               **job.model_options),
+        batch_size=job.batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
+        num_cpus=plan.num_cpus, num_gpus=plan.num_gpus)
+
+
+def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], Iterator[dict]],
+             summary: RunSummary) -> tuple[set[str], float | None]:
+    """Count each row back into ``summary`` -> (the providers the actors ran on, s to the first row); a Ray error
+    that carries a DmnError is raised as that error."""
+    providers, first, submitted = set(), None, time.perf_counter()
+    # Ray Data logs a failure's whole stack on the console before raising it; this engine reports it itself.
+    data_logger = logging.getLogger("ray.data")
+    level = data_logger.level
+    data_logger.setLevel(logging.CRITICAL)
+    try:
+        for row in progress(results.iter_rows()):
+            first = first or time.perf_counter() - submitted
+            providers.add(row["provider"])
+            if row["failure"]:
+                summary.failures.append(row["failure"])
+            else:
+                summary.done += 1
+    except ray.exceptions.RayError as error:
+        carried = _carried_error(error)
+        if carried is None:
+            raise
+        raise carried from None
+    finally:
+        data_logger.setLevel(level)
+    summary.seconds = time.perf_counter() - submitted
+    return providers, first
+
+
+def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, *, job: RayJob,
                      progress: Callable[[Iterable[dict]], Iterator[dict]] = iter,
                      note: Callable[[str], None] = print) -> RayRun:
-    """Image-file pairs into ``folders`` (files <name><suffix>) on a Ray cluster -> RayRun.
+    """Image-file pairs into ``folders`` (files <name><folders.suffix>) on a Ray cluster -> RayRun.
 
-    ``address`` None starts a local cluster for this call and stops it after; otherwise it is joined and left
-    running (a process already connected to Ray runs there and stays connected). ``plan_for(cpus, gpus)``
-    picks the actors. Paths travel as absolute paths (workers may run elsewhere: inputs and outputs must be on
-    a file system every node sees). Ray Data's progress bars are off: ``progress`` shows the pairs instead.
+    ``job.address`` None starts a local cluster for this call and stops it after; otherwise it is joined and left
+    running (a process already connected to Ray runs there and stays connected). Paths travel as absolute paths
+    (workers may run elsewhere: inputs and outputs must be on a file system every node sees). Ray Data's progress
+    bars are off: ``progress`` shows the pairs instead.
     """
-    _whole(batch, "batch", 1)
+    _whole(job.batch, "batch", 1)
     context = ray.data.DataContext.get_current()
     context.enable_progress_bars = False
     context.print_on_execution_start = False
     start = time.perf_counter()
-    connected = _start(address)
+    connected = _start(job.address)
     try:
         cluster_seconds = time.perf_counter() - start
         cpus, gpus = _cluster()
-        plan = plan_for(cpus, gpus)
-        note(f"ray: {'local cluster' if address is None else address} of {cpus:g} CPUs, "
+        plan = job.plan_for(cpus, gpus)
+        note(f"ray: {'local cluster' if job.address is None else job.address} of {cpus:g} CPUs, "
              f"{gpus:g} GPU{'s' * (gpus != 1)}; "
              f"{plan.actors} actor{'s' * (plan.actors > 1)} ({plan.num_cpus:g} CPU, {plan.num_gpus} GPU, "
-             f"{plan.threads} thread{'s' * (plan.threads > 1)} each), batches of {batch}")
+             f"{plan.threads} thread{'s' * (plan.threads > 1)} each), batches of {job.batch}")
         if plan.note:
             note(f"note: {plan.note}")
-        rows = [{"name": pair.name, "label": pair.label, "left": str(Path(pair.paths[0]).absolute()),
-                 "right": str(Path(pair.paths[1]).absolute())} for pair in pairs]
-        absolute = Outputs(**{**vars(folders), **{kind: path.absolute() for kind, path in folders.paths().items()}})
-        results = ray.data.from_items(rows).map_batches(
-            PairWriter, fn_constructor_kwargs=dict(folders=absolute, suffix=suffix, provider=plan.provider,
-                                                   threads=plan.threads, **model_options),
-            batch_size=batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
-            num_cpus=plan.num_cpus, num_gpus=plan.num_gpus)
-        summary, providers = RunSummary(), set()
-        submitted = time.perf_counter()
-        first = None
-        # Ray Data logs a failure's whole stack on the console before raising it; this engine reports it itself.
-        data_logger = logging.getLogger("ray.data")
-        level = data_logger.level
-        data_logger.setLevel(logging.CRITICAL)
-        try:
-            for row in progress(results.iter_rows()):
-                first = first or time.perf_counter() - submitted
-                providers.add(row["provider"])
-                if row["failure"]:
-                    summary.failures.append(row["failure"])
-                else:
-                    summary.done += 1
-        except ray.exceptions.RayError as error:
-            carried = _carried_error(error)
-            if carried is None:
-                raise
-            raise carried from None
-        finally:
-            data_logger.setLevel(level)
-        summary.seconds = time.perf_counter() - submitted
+        summary = RunSummary()
+        providers, first = _collect(_rows(pairs, folders, job, plan), progress, summary)
         return RayRun(summary, ", ".join(sorted(providers)) or plan.provider, cluster_seconds, first or 0.0)
     finally:
         if connected:

@@ -1,0 +1,187 @@
+"""dmn-infer's run, planned before any work: ``plan_infer`` applies every rule that relates the options to each
+other, lists the pairs that files, folders, patterns or a list name, and checks every output against every input
+(``validation.paths.check_paths``). It loads no model, opens no stream and writes nothing; ``run.run_plan`` runs
+what it returns."""
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass
+from pathlib import Path
+
+from dmn_runtime.errors import InputError
+from dmn_runtime.inputs.live import StreamSpec, stream_specs
+from dmn_runtime.inputs.pairs import (StereoPair, check_unique_names, file_pair, image_pairs, images_in, is_many,
+                                      is_pattern, is_video, list_pairs)
+from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
+from dmn_runtime.running.outputs import Outputs, path_plan
+from dmn_runtime.validation.paths import Input, check_paths
+
+SOURCES = ("pair", "images", "list", "videos", "live")  # one pair, or many: folders/patterns, --list, videos, live
+
+
+@dataclass(frozen=True)
+class InferOptions:
+    """dmn-infer's command line, as given."""
+    left: str | None = None
+    right: str | None = None
+    output: Path | None = None
+    model: str = DEFAULT_MODEL
+    provider: str = "auto"
+    precision: str = "fp32"
+    threads: int | None = None
+    max_disparity: float | None = None
+    scale: float = 1.0
+    vis: Path | None = None
+    vis_max: float | None = None
+    focal: float | None = None
+    baseline: float | None = None
+    calib: Path | None = None
+    depth: Path | None = None
+    ply: Path | None = None
+    sbs: bool = False
+    file_format: str = "png"
+    list_file: Path | None = None
+    skip_existing: bool = False
+    engine: str = "local"
+    ray_address: str | None = None
+    actors: int | None = None
+    batch: int | None = None
+    cameras: tuple[int, ...] = ()
+    captures: tuple[str, ...] = ()
+    realtime: bool = False
+    timeout: float | None = None
+    frames: int | None = None
+    seconds: float | None = None
+
+
+@dataclass(frozen=True)
+class InferPlan:
+    """What one dmn-infer run does: its ``source`` (one of SOURCES), the pairs listed before any work (pair,
+    images, list), the lines of those that cannot run (no partner, bad list lines), and its outputs: files for one
+    pair, folders for many (vis: a video file where ``vis_video``). ``outputs`` has no colour range or calibration
+    yet: the model and the calibration file are read when the plan runs."""
+    options: InferOptions
+    source: str
+    outputs: Outputs
+    pairs: tuple[StereoPair, ...] = ()
+    unmatched: tuple[str, ...] = ()
+    vis_video: bool = False
+    streams: tuple[StreamSpec, ...] = ()  # live: the streams, left first
+
+    @property
+    def many(self) -> bool:
+        return self.source != "pair"
+
+    @property
+    def video(self) -> bool:
+        return self.source in ("videos", "live")
+
+
+def _source(options: InferOptions) -> str:
+    """Which input the options name (one of SOURCES); InputError where they name none, or two."""
+    left, right = options.left, options.right
+    if options.cameras or options.captures:
+        if left is not None or options.list_file is not None:
+            raise InputError("give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them")
+        if options.engine == "ray" or options.skip_existing:
+            raise InputError("live input runs here, each frame once: no --engine ray, no --skip-existing")
+        return "live"
+    if options.realtime or (options.timeout, options.frames, options.seconds) != (None, None, None):
+        raise InputError("--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)")
+    if options.list_file is not None:
+        if left is not None or options.sbs:
+            raise InputError("give LEFT and RIGHT, or --list, not both")
+        return "list"
+    if left is None or (right is None) != options.sbs:
+        raise InputError("give LEFT and RIGHT, or one side-by-side video with --sbs (see --help)")
+    if options.sbs and not is_video(left):
+        raise InputError(f"{left}: --sbs needs a side-by-side video")
+    if not options.sbs and is_video(left) != is_video(right):
+        raise InputError(f"{left}, {right}: give two videos or two images (or folders), not one of each")
+    if options.sbs or is_video(left):
+        return "videos"
+    return "images" if is_many(left, right) else "pair"
+
+
+def _check_options(options: InferOptions) -> None:
+    """The rules between options that hold whatever the input."""
+    ray = options.engine == "ray"
+    if not ray and (options.ray_address, options.actors, options.batch) != (None, None, None):
+        raise InputError("--ray-address, --actors and --batch go with --engine ray")
+    if ray and options.precision != "fp32":
+        raise InputError(f"--engine ray runs fp32; --precision {options.precision} goes with --engine local")
+
+
+def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
+    """The rules between the outputs, the calibration and the source."""
+    if not any((options.output, options.vis, options.depth, options.ply)):
+        raise InputError("nothing to write: give -o, --vis, --depth or --ply")
+    if (options.focal is None) != (options.baseline is None):
+        raise InputError("--focal and --baseline go together")
+    if options.calib is not None and options.focal is not None:
+        raise InputError("give --calib or --focal/--baseline, not both")
+    if (options.depth or options.ply) and options.calib is None and options.focal is None:
+        raise InputError("--depth and --ply need --focal and --baseline, or --calib")
+    if options.engine == "ray" and source not in ("images", "list"):
+        raise InputError("--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair")
+    if options.skip_existing and (source == "pair" or vis_video):
+        raise InputError("--skip-existing goes with many pairs written into folders (not one pair, not a --vis "
+                         "video, which is written whole)")
+    if options.engine == "ray" and importlib.util.find_spec("ray") is None:
+        raise InputError("--engine ray needs Ray: pip install 'densemapnet-runtime[ray]'")
+
+
+def _pairs(options: InferOptions, source: str) -> tuple[list[StereoPair], list[str]]:
+    """The pairs listed before any work (videos and live streams give theirs as they run), and the lines of the
+    ones that cannot run."""
+    if source == "pair":
+        return [file_pair(options.left, options.right)], []
+    if source == "list":
+        pairs, problems = list_pairs(options.list_file)
+        check_unique_names(pairs)
+        return pairs, problems
+    if source == "images":
+        pairs, unmatched = image_pairs(options.left, options.right)
+        return pairs, [f"{name}: no partner on the other side" for name in unmatched]
+    return [], []
+
+
+def _side_inputs(option: str, argument: str | None, source: str) -> list[Input]:
+    """LEFT or RIGHT as inputs: a file, a folder, or each file a pattern matches."""
+    if argument is None:
+        return []
+    if source == "images" and is_pattern(argument):
+        return [Input(option, path) for path in images_in(argument).values()]
+    return [Input(option, Path(argument))]
+
+
+def _inputs(options: InferOptions, source: str, pairs: list[StereoPair]) -> list[Input]:
+    """Every path the run reads: LEFT and RIGHT, the list and the files it names, capture files, --calib, and
+    --model where it is a path."""
+    inputs = [*_side_inputs("LEFT", options.left, source), *_side_inputs("RIGHT", options.right, source)]
+    if source == "list":
+        inputs.append(Input("--list", Path(options.list_file)))
+        inputs += [Input("--list", path) for pair in pairs for path in pair.paths]
+    inputs += [Input("--capture", Path(url)) for url in options.captures if Path(url).is_file()]
+    if options.calib is not None:
+        inputs.append(Input("--calib", Path(options.calib)))
+    if str(options.model) not in BUNDLED:
+        inputs.append(Input("--model", Path(options.model)))
+    return inputs
+
+
+def plan_infer(options: InferOptions) -> InferPlan:
+    """The options -> the run they ask for; InputError or OutputError for the first rule they break, before any
+    work (no model loaded, no stream opened, nothing written)."""
+    _check_options(options)
+    source = _source(options)
+    vis_video = source in ("videos", "live") and options.vis is not None and bool(Path(options.vis).suffix)
+    _check_outputs(options, source, vis_video)
+    output, vis, depth, ply = (None if path is None else Path(path)
+                               for path in (options.output, options.vis, options.depth, options.ply))
+    outputs = Outputs(output, vis, options.vis_max or 0.0, depth, ply, suffix=f".{options.file_format}")
+    entries = path_plan(outputs, folders=source != "pair", vis_video=vis_video)  # an output's form first
+    streams = stream_specs(options.cameras, options.captures) if source == "live" else []
+    pairs, unmatched = _pairs(options, source)
+    check_paths(_inputs(options, source, pairs), entries)
+    return InferPlan(options, source, outputs, tuple(pairs), tuple(unmatched), vis_video, tuple(streams))

@@ -1,0 +1,143 @@
+"""dmn-infer's run as a library: ``run_plan`` runs what ``plan.plan_infer`` planned (one pair, many pairs here or
+on Ray, videos, live streams) and says what it did, line by line, through the caller's ``say``."""
+from __future__ import annotations
+
+import contextlib
+from dataclasses import replace
+from pathlib import Path
+from typing import Callable, ContextManager, Iterable, Iterator
+
+from dmn_runtime.io.atomic import create_folder, remove_if_empty
+from dmn_runtime.io.calibration import StereoCalibration, read_calibration
+from dmn_runtime.io.images import VideoSink, video_fps
+from dmn_runtime.model import DisparityModel, load_model
+from dmn_runtime.running.outputs import Outputs
+from dmn_runtime.running.pipeline import RunSummary, already_written, run_pair, run_pairs
+from dmn_runtime.running.plan import InferOptions, InferPlan
+
+Progress = Callable[[Iterable, str, "int | None"], Iterator]
+
+
+def _calibration(options: InferOptions) -> StereoCalibration | None:
+    if options.calib is not None:
+        return read_calibration(options.calib)
+    return None if options.focal is None else StereoCalibration(options.focal, options.baseline)
+
+
+def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
+    """The model, loaded and described in a line (and its notes). Many pairs run as a pipeline: ONNX Runtime's
+    idle threads sleep, leaving the CPU to reading and writing. The ray engine's actors load their own models;
+    this one checks the model before Ray starts."""
+    options, ray = plan.options, plan.options.engine == "ray"
+    model = load_model(options.model, provider="cpu" if ray else options.provider, threads=options.threads,
+                       max_disparity=options.max_disparity, precision=options.precision, busy_wait=not plan.many)
+    meta = model.metadata
+    say(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px"
+        f"{'' if ray else f', provider {model.provider}'}"
+        f"{'' if model.precision == 'fp32' else f', precision {model.precision} (OpenVINO)'}")
+    if not ray and model.session.choice.note:
+        say(f"note: {model.session.choice.note}")
+    if options.max_disparity is None and not meta.max_disparity_certain:
+        say(f"note: the stored max disparity is uncertain ({meta.max_disparity_source}); --max-disparity "
+            "overrides it")
+    return model
+
+
+def _source(plan: InferPlan, resources: contextlib.ExitStack,
+            stop_on_signals: Callable[[Callable[[str], None]], ContextManager]):
+    """-> (the pairs, the live source or None): live streams opened (and closed with ``resources``), videos
+    checked; a live run's first Ctrl-C or SIGTERM ends it after the pairs already read."""
+    options = plan.options
+    if plan.source == "live":
+        from dmn_runtime.inputs.live import DEFAULT_TIMEOUT, open_live
+
+        source = resources.enter_context(open_live(list(plan.streams), options.sbs, options.realtime,
+                                                   options.timeout or DEFAULT_TIMEOUT))
+        resources.enter_context(stop_on_signals(source.stop))
+        return source.pairs(options.frames, options.seconds), source
+    if plan.source == "videos":
+        from dmn_runtime.inputs.pairs import video_pairs
+
+        return video_pairs(Path(options.left), None if options.sbs else Path(options.right)), None
+    return list(plan.pairs), None
+
+
+def _run_one(plan: InferPlan, model: DisparityModel, outputs: Outputs, say: Callable[[str], None]) -> int:
+    disparity = run_pair(model, plan.pairs[0], outputs, scale=plan.options.scale)
+    written = ", ".join(str(path) for path in outputs.paths().values())
+    say(f"{plan.options.left}: {disparity.shape[1]}x{disparity.shape[0]}, disparity {disparity.min():.2f} .. "
+        f"{disparity.max():.2f} px -> {written}")
+    return 0
+
+
+def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Callable[[str], None],
+                progress: Progress) -> tuple[RunSummary, str]:
+    """The ray engine over image-file pairs -> (RunSummary, the provider the actors ran on)."""
+    from dmn_runtime.running.ray_engine import RayJob, plan_actors, run_pairs_on_ray
+
+    todo = [pair for pair in pairs if not (options.skip_existing and already_written(folders, pair.name))]
+    if not todo:  # nothing to run: no cluster to start
+        return RunSummary(skipped=len(pairs)), options.provider
+    job = RayJob(plan_for=lambda cpus, gpus: plan_actors(cpus, gpus, options.provider, options.actors,
+                                                         options.threads),
+                 model_options=dict(model=options.model, max_disparity=options.max_disparity, scale=options.scale),
+                 address=options.ray_address, batch=options.batch or 4)
+    run = run_pairs_on_ray(todo, folders, job=job, progress=lambda rows: progress(rows, "pairs", len(todo)),
+                           note=say)
+    run.summary.skipped = len(pairs) - len(todo)
+    say(f"ray: cluster {run.cluster_seconds:.1f} s, first pair back after {run.first_result_seconds:.1f} s "
+        f"(actors start, models load), all {len(todo)} after {run.summary.seconds:.1f} s")
+    return run.summary, run.provider
+
+
+def _run_many(plan: InferPlan, model: DisparityModel, outputs: Outputs, pairs, live, *,
+              say: Callable[[str], None], progress: Progress, resources: contextlib.ExitStack) -> int:
+    """Many pairs into the output folders (and a --vis video) -> exit code; every failure is said as a line."""
+    options = plan.options
+    sink = None
+    if plan.vis_video:
+        sink = VideoSink(options.vis, live.fps if live else video_fps(Path(options.left)))
+        resources.callback(sink.discard)
+    folders = replace(outputs, vis=None) if plan.vis_video else outputs
+    created = [made for folder in folders.paths().values() for made in create_folder(folder)]
+    try:
+        if options.engine == "ray":
+            summary, provider = _run_on_ray(options, pairs, folders, say=say, progress=progress)
+        else:
+            summary = run_pairs(model, pairs, folders=folders, scale=options.scale, vis_video=sink,
+                                progress=lambda items: progress(items, "pairs", None if plan.video else len(pairs)),
+                                skip_existing=options.skip_existing, read_ahead=not options.realtime,
+                                on_halt=(lambda: live.stop("an error")) if live else None)
+            provider = model.provider
+    finally:
+        remove_if_empty(created)
+    summary.failures[:0] = plan.unmatched
+    if live:
+        live.close()  # the grabbers stop counting
+        summary.dropped = live.dropped
+        say(live.end_line())
+    for message in summary.failures:
+        say(f"failed: {message}")
+    say(summary.line(provider))
+    return summary.exit_code
+
+
+def _no_progress(items: Iterable, label: str, length: int | None) -> Iterator:
+    return iter(items)
+
+
+def run_plan(plan: InferPlan, *, say: Callable[[str], None], progress: Progress = _no_progress,
+             stop_on_signals: Callable[[Callable[[str], None]], ContextManager] = contextlib.nullcontext) -> int:
+    """Run ``plan`` -> exit code (0: every pair done, 1: some failed). ``say`` prints each line the run reports,
+    ``progress(items, label, length)`` wraps the stream of pairs, and ``stop_on_signals(stop)`` is held around a
+    live run so that a signal ends it through ``stop(name)``. Inputs are read, streams opened and the model
+    loaded in this order before any file is written; live captures are released on every path."""
+    with contextlib.ExitStack() as resources:
+        calibration = _calibration(plan.options)
+        pairs, live = _source(plan, resources, stop_on_signals)
+        model = _load(plan, say)
+        outputs = replace(plan.outputs, vis_max=plan.options.vis_max or model.max_disparity,
+                          calibration=calibration)
+        if not plan.many:
+            return _run_one(plan, model, outputs, say)
+        return _run_many(plan, model, outputs, pairs, live, say=say, progress=progress, resources=resources)

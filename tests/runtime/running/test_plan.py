@@ -1,0 +1,189 @@
+"""plan_infer: every rule between dmn-infer's options, and every output against every input, before any work."""
+import shutil
+from pathlib import Path
+
+import pytest
+
+from dmn_runtime.errors import DmnError
+from dmn_runtime.running.plan import InferOptions, plan_infer
+
+from ..conftest import SAMPLES
+
+VIS_VIDEO = "with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)"
+
+
+@pytest.fixture(autouse=True)
+def scene(tmp_path, monkeypatch):
+    """The working folder: a.png, b.png pairs in left/ and right/, x/a_l.png + x/a_r.png, a pair file
+    (l.png, r.png), two (empty) videos, a list of the folders' pairs, a calibration and a model file."""
+    monkeypatch.chdir(tmp_path)
+    for folder, source in (("left", "left.png"), ("right", "right.png")):
+        Path(folder).mkdir()
+        for name in ("a.png", "b.png"):
+            shutil.copy(SAMPLES / source, Path(folder) / name)
+    Path("x").mkdir()
+    shutil.copy(SAMPLES / "left.png", "x/a_l.png"), shutil.copy(SAMPLES / "right.png", "x/a_r.png")
+    shutil.copy(SAMPLES / "left.png", "l.png"), shutil.copy(SAMPLES / "right.png", "r.png")
+    for name in ("l.avi", "r.avi", "sbs.avi", "calib.txt", "m.onnx"):
+        Path(name).write_bytes(b"")
+    Path("pairs.txt").write_text("left/a.png right/a.png\nleft/b.png right/b.png\n")
+    Path("twice.txt").write_text("left/a.png right/a.png\nx/../left/a.png right/b.png\n")
+    Path("file").write_text("x")
+    return tmp_path
+
+
+PAIR = dict(left="l.png", right="r.png")
+FOLDERS = dict(left="left", right="right")
+VIDEOS = dict(left="l.avi", right="r.avi")
+LIVE = dict(captures=("sbs.avi",), sbs=True)
+RAY_OPTIONS = "--ray-address, --actors and --batch go with --engine ray"
+TWO_SOURCES = "give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them"
+LIVE_HERE = "live input runs here, each frame once: no --engine ray, no --skip-existing"
+LIVE_ONLY = "--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)"
+RAY_MANY = "--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair"
+SKIP = ("--skip-existing goes with many pairs written into folders (not one pair, not a --vis video, which is "
+        "written whole)")
+
+
+def options(source=PAIR, **given):
+    return InferOptions(**{**source, **given})
+
+
+CONFLICTS = [
+    # options that go with other options
+    pytest.param(options(output="d.png", actors=2), RAY_OPTIONS, id="actors_without_ray"),
+    pytest.param(options(output="d.png", ray_address="auto"), RAY_OPTIONS, id="address_without_ray"),
+    pytest.param(options(FOLDERS, output="out", engine="ray", precision="bf16"),
+                 "--engine ray runs fp32; --precision bf16 goes with --engine local", id="ray_bf16"),
+    pytest.param(options(LIVE, left="l.png", output="out"), TWO_SOURCES, id="live_and_left"),
+    pytest.param(options(LIVE, list_file="pairs.txt", output="out"), TWO_SOURCES, id="live_and_list"),
+    pytest.param(options(LIVE, output="out", engine="ray"), LIVE_HERE, id="live_on_ray"),
+    pytest.param(options(LIVE, output="out", skip_existing=True), LIVE_HERE, id="live_skip_existing"),
+    pytest.param(options(output="d.png", realtime=True), LIVE_ONLY, id="realtime_without_live"),
+    pytest.param(options(output="d.png", frames=3), LIVE_ONLY, id="frames_without_live"),
+    pytest.param(options(output="d.png", timeout=1.0), LIVE_ONLY, id="timeout_without_live"),
+    pytest.param(options(list_file="pairs.txt", output="out"), "give LEFT and RIGHT, or --list, not both",
+                 id="list_and_left"),
+    pytest.param(options({}, list_file="pairs.txt", sbs=True, output="out"), "give LEFT and RIGHT, or --list, not both",
+                 id="list_and_sbs"),
+    pytest.param(options({}, left="l.png", output="d.png"),
+                 "give LEFT and RIGHT, or one side-by-side video with --sbs (see --help)", id="left_only"),
+    pytest.param(options({}, output="d.png"),
+                 "give LEFT and RIGHT, or one side-by-side video with --sbs (see --help)", id="no_input"),
+    pytest.param(options({}, left="l.png", sbs=True, output="d.png"), "l.png: --sbs needs a side-by-side video",
+                 id="sbs_on_an_image"),
+    pytest.param(options(left="l.avi", right="r.png", output="out"),
+                 "l.avi, r.png: give two videos or two images (or folders), not one of each", id="video_and_image"),
+    pytest.param(options(), "nothing to write: give -o, --vis, --depth or --ply", id="nothing_to_write"),
+    pytest.param(options(LIVE), "nothing to write: give -o, --vis, --depth or --ply", id="live_nothing_to_write"),
+    pytest.param(options(output="d.png", focal=3.0), "--focal and --baseline go together", id="focal_alone"),
+    pytest.param(options(output="d.png", focal=3.0, baseline=1.0, calib="calib.txt"),
+                 "give --calib or --focal/--baseline, not both", id="calib_and_focal"),
+    pytest.param(options(depth="z.pfm"), "--depth and --ply need --focal and --baseline, or --calib",
+                 id="depth_without_calibration"),
+    pytest.param(options(ply="p.ply"), "--depth and --ply need --focal and --baseline, or --calib",
+                 id="ply_without_calibration"),
+    pytest.param(options(output="d.png", engine="ray"), RAY_MANY, id="ray_one_pair"),
+    pytest.param(options(VIDEOS, output="out", engine="ray"), RAY_MANY, id="ray_videos"),
+    pytest.param(options(output="d.png", skip_existing=True), SKIP, id="skip_one_pair"),
+    pytest.param(options(VIDEOS, vis="v.mp4", skip_existing=True), SKIP, id="skip_vis_video"),
+    # the form of an output: files for one pair, folders for many (a --vis video with videos)
+    pytest.param(options(FOLDERS, output="d.png"), "d.png: with many pairs, -o names a folder, not a file",
+                 id="file_name_for_folder"),
+    pytest.param(options(FOLDERS, vis="v.mp4"), "v.mp4: with many pairs, --vis names a folder, not a file",
+                 id="vis_video_for_images"),
+    pytest.param(options(VIDEOS, vis="v.png"), f"v.png: {VIS_VIDEO}", id="vis_image_for_video"),
+    pytest.param(options(VIDEOS, vis="v.webm"), f"v.webm: {VIS_VIDEO}", id="bad_vis_video_suffix"),
+    pytest.param(options(LIVE, vis="v.png"), f"v.png: {VIS_VIDEO}", id="live_vis_image"),
+    pytest.param(options(output="d.jpg"), "d.jpg: -o output must end in .png, .pfm, .npy", id="bad_suffix"),
+    pytest.param(options(output="d.png", vis="v.xyz"),
+                 "v.xyz: --vis output must end in .png, .jpg, .jpeg, .bmp, .ppm, .tif, .tiff, .webp",
+                 id="bad_vis_suffix"),
+    pytest.param(options(depth="z.jpg", focal=5.0, baseline=1.0), "z.jpg: --depth output must end in .png, .pfm, .npy",
+                 id="bad_depth_suffix"),
+    pytest.param(options(ply="p.txt", focal=5.0, baseline=1.0), "p.txt: --ply output must end in .ply",
+                 id="bad_ply_suffix"),
+    pytest.param(options(output="left"), "left: -o output must end in .png, .pfm, .npy", id="folder_for_one_pair"),
+    pytest.param(options(output="no/such/d.png"), "no/such/d.png: cannot write (No such file or directory)",
+                 id="unwritable"),
+    pytest.param(options(FOLDERS, output="file"), "file: exists and is not a folder", id="output_is_a_file"),
+    # the pairs named
+    pytest.param(options({}, list_file="nope.txt", output="out"), "nope.txt: no such list file", id="missing_list"),
+    pytest.param(options({}, list_file="twice.txt", output="out"),
+                 "twice.txt:1, twice.txt:2: both would be written as a.* (outputs are named by the left file's "
+                 "stem; rename one)", id="list_names_clash"),
+    pytest.param(options(left="left", right="nope", output="out"),
+                 "nope: no such folder (the other side is a folder or a pattern)", id="missing_folder"),
+    pytest.param(options(LIVE, cameras=(0,), output="out"),
+                 "give --camera twice or --capture twice (left, right), not one of each", id="camera_and_capture"),
+    pytest.param(options({}, captures=("nothing.avi",), sbs=True, output="out"),
+                 "nothing.avi: no such file (a --capture that is no URL, pipeline or pattern is a path)",
+                 id="missing_capture"),
+    # an output never is, or lies inside, an input; outputs never share a path
+    pytest.param(options(output="l.png"), "l.png (-o): is the input l.png (LEFT); it would be overwritten",
+                 id="output_onto_the_left_image"),
+    pytest.param(options(output="d.png", vis="r.png"), "r.png (--vis): is the input r.png (RIGHT); it would be "
+                 "overwritten", id="vis_onto_the_right_image"),
+    pytest.param(options(FOLDERS, output="left"), "left (-o): is the input left (LEFT); it would be overwritten",
+                 id="output_onto_the_left_folder"),
+    pytest.param(options(FOLDERS, output="right/out"), "right/out (-o): lies inside the input folder right (RIGHT)",
+                 id="output_inside_the_right_folder"),
+    pytest.param(options(FOLDERS, output="."), ". (-o): the output folder holds the input left (LEFT)",
+                 id="output_folder_holding_the_inputs"),
+    pytest.param(options(left="x/*_l.png", right="x/*_r.png", output="x"),
+                 "x (-o): the output folder holds the input x/a_l.png (LEFT)", id="output_folder_holding_a_pattern"),
+    pytest.param(options(VIDEOS, vis="l.avi"), "l.avi (--vis): is the input l.avi (LEFT); it would be overwritten",
+                 id="vis_onto_the_left_video"),
+    pytest.param(options(LIVE, vis="sbs.avi"),
+                 "sbs.avi (--vis): is the input sbs.avi (--capture); it would be overwritten",
+                 id="vis_onto_the_capture_file"),
+    pytest.param(options({}, list_file="pairs.txt", output="pairs.txt"),
+                 "pairs.txt (-o): is the input pairs.txt (--list); it would be overwritten", id="output_onto_the_list"),
+    pytest.param(options({}, list_file="pairs.txt", vis="left"),
+                 "left (--vis): the output folder holds the input left/a.png (--list)", id="vis_holding_listed_files"),
+    pytest.param(options(FOLDERS, depth="calib.txt", calib="calib.txt"),
+                 "calib.txt (--depth): is the input calib.txt (--calib); it would be overwritten",
+                 id="depth_onto_the_calibration"),
+    pytest.param(options(FOLDERS, output="m.onnx", model="m.onnx"),
+                 "m.onnx (-o): is the input m.onnx (--model); it would be overwritten", id="output_onto_the_model"),
+    pytest.param(options(output="d.png", vis="d.png"), "d.png: given to both -o and --vis", id="same_file_twice"),
+    pytest.param(options(FOLDERS, output="out", vis="out"), "out: given to both -o and --vis",
+                 id="disparity_and_vis_in_one_folder"),
+    pytest.param(options(FOLDERS, output="out", depth="./out", focal=5.0, baseline=1.0),
+                 "out: given to both -o and --depth", id="disparity_and_depth_in_one_folder"),
+    pytest.param(options(FOLDERS, output="out", ply="out/p", focal=5.0, baseline=1.0),
+                 "out/p (--ply): lies inside the -o output folder out", id="ply_folder_inside_the_disparity_folder"),
+    pytest.param(options(VIDEOS, output="out", vis="out/v.mp4"), "out/v.mp4 (--vis): lies inside the -o output "
+                 "folder out", id="vis_video_inside_the_disparity_folder"),
+]
+
+
+@pytest.mark.parametrize("given, message", CONFLICTS)
+def test_a_conflict_is_refused_with_one_exact_line_before_any_work(scene, given, message):
+    before = sorted(scene.rglob("*"))
+    with pytest.raises(DmnError) as raised:
+        plan_infer(given)
+    assert str(raised.value) == message
+    assert sorted(scene.rglob("*")) == before
+
+
+@pytest.mark.parametrize("given, source, many, vis_video", [
+    pytest.param(options(output="d.png"), "pair", False, False, id="pair"),
+    pytest.param(options(FOLDERS, output="out", vis="vis"), "images", True, False, id="folders"),
+    pytest.param(options(left="x/*_l.png", right="x/*_r.png", output="out"), "images", True, False, id="patterns"),
+    pytest.param(options({}, list_file="pairs.txt", output="out"), "list", True, False, id="list"),
+    pytest.param(options(VIDEOS, vis="v.mp4"), "videos", True, True, id="videos"),
+    pytest.param(options({}, left="sbs.avi", sbs=True, vis="vis"), "videos", True, False, id="side_by_side"),
+    pytest.param(options(LIVE, vis="v.avi", frames=2), "live", True, True, id="live"),
+])
+def test_the_plan_names_the_source_and_the_output_form(given, source, many, vis_video):
+    plan = plan_infer(given)
+    assert (plan.source, plan.many, plan.vis_video) == (source, many, vis_video)
+
+
+def test_folders_are_paired_by_name_before_any_work(scene):
+    Path("left/only.png").write_bytes(b"")
+    plan = plan_infer(options(FOLDERS, output="out", file_format="pfm"))
+    assert [pair.name for pair in plan.pairs] == ["a", "b"]
+    assert plan.unmatched == ("only.png: no partner on the other side",)
+    assert plan.outputs.for_pair("a").disparity == Path("out/a.pfm")
