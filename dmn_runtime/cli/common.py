@@ -79,7 +79,7 @@ class FiniteFloat(click.ParamType):
             return check_number(value, what, minimum=self.minimum, maximum=self.maximum, min_open=self.min_open,
                                 whole=self.whole)
         except InputError as error:
-            self.fail(str(error), param, ctx)
+            self.fail(f"{error}.", param, ctx)
 
 
 POSITIVE = FiniteFloat(0, min_open=True)

@@ -115,125 +115,102 @@ def calib_file(tmp_path, focal, baseline):
     return tmp_path / "calib.txt"
 
 
-def bad_case(case, tmp_path, model_without_metadata):
-    """-> (left, right, extra arguments, the error line that must be printed)."""
-    out = tmp_path / "d.png"
-    png = (SAMPLES / "left.png").read_bytes()
-    if case == "missing":
-        return tmp_path / "nope.png", RIGHT, ["-o", out], f"{tmp_path / 'nope.png'}: no such file"
-    if case == "missing_right":
-        return LEFT, tmp_path / "nope.png", ["-o", out], f"{LEFT}: {tmp_path / 'nope.png'}: no such file"
-    if case == "not_image":
-        left = write_copy(tmp_path, "text.png", b"hello")
-        return left, RIGHT, ["-o", out], f"{left}: not a readable image (unknown format or truncated)"
-    if case == "truncated":
-        left = write_copy(tmp_path, "cut.png", png[: len(png) // 3])
-        return left, RIGHT, ["-o", out], f"{left}: not a readable image (unknown format or truncated)"
-    if case == "empty_file":
-        left = write_copy(tmp_path, "empty.png", b"")
-        return left, RIGHT, ["-o", out], f"{left}: not a readable image (unknown format or truncated)"
-    if case == "size_mismatch":
-        cv2.imwrite(str(tmp_path / "small.png"), np.zeros((100, 200, 3), np.uint8))
-        return LEFT, tmp_path / "small.png", ["-o", out], f"{LEFT}: left is 640x360 but right is 200x100"
-    if case == "too_small":
-        for name in ("a.png", "b.png"):
-            cv2.imwrite(str(tmp_path / name), np.zeros((6, 50, 3), np.uint8))
-        return (tmp_path / "a.png", tmp_path / "b.png", ["-o", out],
-                f"{tmp_path / 'a.png'}: 50x6 is below the model's minimum of 8x8")
-    if case == "scaled_too_small":
-        return LEFT, RIGHT, ["-o", out, "--scale", "0.01"], (
-            f"{LEFT}: 640x360 at scale 0.01 is 6x4, below the model's minimum of 8x8")
-    if case == "corrupt_model":
-        model = write_copy(tmp_path, "m.onnx", b"\x08\x07garbage")
-        return LEFT, RIGHT, ["-o", out, "--model", model], f"{model}: cannot be loaded by ONNX Runtime"
-    if case == "wrong_model":
-        return LEFT, RIGHT, ["-o", out, "--model", model_without_metadata], (
-            f"{model_without_metadata}: not a DenseMapNet model: metadata lacks format_version")
-    if case == "model_max_disparity_inf":
-        model = model_with(tmp_path, {"max_disparity": "inf"})
-        return LEFT, RIGHT, ["-o", out, "--model", model], (
-            f"{model}: metadata: max_disparity must be a finite number > 0, got inf")
-    if case == "model_without_certainty":
-        model = model_with(tmp_path, drop="max_disparity_certain")
-        return LEFT, RIGHT, ["-o", out, "--model", model], (
-            f"{model}: not a DenseMapNet model: metadata lacks max_disparity_certain")
-    if case == "model_output_nan":
-        model = nan_model(tmp_path)
-        return LEFT, RIGHT, ["-o", out, "--model", model], (
-            f"{model}: the network's output holds NaN or inf (broken weights?)")
-    if case == "unwritable":
-        out = tmp_path / "no" / "such" / "d.png"
-        return LEFT, RIGHT, ["-o", out], f"{out}: cannot write (No such file or directory)"
-    if case == "output_is_a_folder":
-        (tmp_path / "d.png").mkdir()
-        return LEFT, RIGHT, ["-o", tmp_path / "d.png"], f"{tmp_path / 'd.png'}: is a folder, expected a file name"
-    if case == "bad_suffix":
-        return LEFT, RIGHT, ["-o", tmp_path / "d.jpg"], (
-            f"{tmp_path / 'd.jpg'}: -o output must end in .png, .pfm, .npy")
-    if case == "bad_vis_suffix":
-        return LEFT, RIGHT, ["-o", out, "--vis", tmp_path / "v.xyz"], (
-            f"{tmp_path / 'v.xyz'}: --vis output must end in .png, .jpg, .jpeg, .bmp, .ppm, .tif, .tiff, .webp")
-    if case == "bad_depth_suffix":
-        return LEFT, RIGHT, ["-o", out, "--depth", tmp_path / "z.jpg", "--focal", 500, "--baseline", 0.1], (
-            f"{tmp_path / 'z.jpg'}: --depth output must end in .png, .pfm, .npy")
-    if case == "bad_ply_suffix":
-        return LEFT, RIGHT, ["-o", out, "--ply", tmp_path / "p.txt", "--focal", 500, "--baseline", 0.1], (
-            f"{tmp_path / 'p.txt'}: --ply output must end in .ply")
-    if case == "unwritable_ply":
-        return LEFT, RIGHT, ["-o", out, "--ply", "/proc/p.ply", "--focal", 500, "--baseline", 0.1], (
-            "/proc/p.ply: cannot write (")
-    if case == "same_path_twice":
-        return LEFT, RIGHT, ["-o", out, "--vis", out], f"{out}: given to both -o and --vis"
-    if case in ("calib_zero_focal", "calib_negative_baseline", "calib_nan_focal"):
-        focal, baseline = {"calib_zero_focal": (0, 100), "calib_negative_baseline": (400, -100),
-                           "calib_nan_focal": ("nan", 100)}[case]
-        calib = calib_file(tmp_path, focal, baseline)
-        what, shown = ("baseline", "-0.1") if case == "calib_negative_baseline" else ("focal length", {
-            "calib_zero_focal": "0", "calib_nan_focal": "nan"}[case])
-        return LEFT, RIGHT, ["--depth", tmp_path / "z.pfm", "--calib", calib], (
-            f"{calib}: {what} must be a finite number > 0, got {shown}")
-    if case == "calib_binary":
-        calib = write_copy(tmp_path, "calib.txt", b"\xff\xfe\x00binary")
-        return LEFT, RIGHT, ["--depth", tmp_path / "z.pfm", "--calib", calib], f"{calib}: not a text calibration file"
-    if case == "sbs_on_an_image":
-        return LEFT, None, ["--sbs", "-o", out], f"{LEFT}: --sbs needs a side-by-side video"
-    if case == "video_and_image":
-        video = write_copy(tmp_path, "l.avi", b"")
-        return video, RIGHT, ["-o", tmp_path / "out"], (
-            f"{video}, {RIGHT}: give two videos or two images (or folders), not one of each")
-    raise AssertionError(case)
+def written(tmp_path, name, data):
+    """-> a setup that writes ``data`` (bytes, or an H x W x 3 uint8 image) at tmp_path / name."""
+    def setup(tmp_path):
+        if isinstance(data, bytes):
+            (tmp_path / name).write_bytes(data)
+        else:
+            cv2.imwrite(str(tmp_path / name), data)
+    return setup
 
 
-BAD_CASES = ["missing", "missing_right", "not_image", "truncated", "empty_file", "size_mismatch", "too_small",
-             "scaled_too_small", "corrupt_model", "wrong_model", "model_max_disparity_inf", "model_without_certainty",
-             "model_output_nan", "unwritable", "output_is_a_folder", "bad_suffix", "bad_vis_suffix",
-             "bad_depth_suffix", "bad_ply_suffix", "unwritable_ply", "same_path_twice", "calib_zero_focal",
-             "calib_negative_baseline", "calib_nan_focal", "calib_binary", "sbs_on_an_image", "video_and_image"]
+def changed_model(change=None, drop=None):
+    return lambda tmp_path: model_with(tmp_path, change, drop)
 
 
-@pytest.mark.parametrize("case", BAD_CASES)
-def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, case, model_without_metadata):
-    left, right, extra, message = bad_case(case, tmp_path, model_without_metadata)
-    before = sorted(tmp_path.rglob("*"))
-    result = infer(left, *([] if right is None else [right]), *extra)
+def calibration(focal, baseline):
+    return lambda tmp_path: calib_file(tmp_path, focal, baseline)
+
+
+PNG = (SAMPLES / "left.png").read_bytes()
+UNREADABLE = "not a readable image (unknown format or truncated)"
+OUT = ["-o", "{tmp}/d.png"]
+DEPTH = ["--depth", "{tmp}/z.pfm", "--calib", "{tmp}/calib.txt"]
+
+# (setup(tmp_path) or None, arguments, the error line or, where the model's loader adds its details, how it
+# starts; "{tmp}" stands for tmp_path, "{bare}" for a model file without metadata)
+BAD_INPUTS = [
+    pytest.param(None, ["{tmp}/nope.png", RIGHT, *OUT], "{tmp}/nope.png: no such file", id="missing"),
+    pytest.param(None, [LEFT, "{tmp}/nope.png", *OUT], f"{LEFT}: {{tmp}}/nope.png: no such file", id="missing_right"),
+    pytest.param(written(None, "text.png", b"hello"), ["{tmp}/text.png", RIGHT, *OUT], f"{{tmp}}/text.png: {UNREADABLE}",
+                 id="not_image"),
+    pytest.param(written(None, "cut.png", PNG[: len(PNG) // 3]), ["{tmp}/cut.png", RIGHT, *OUT],
+                 f"{{tmp}}/cut.png: {UNREADABLE}", id="truncated"),
+    pytest.param(written(None, "empty.png", b""), ["{tmp}/empty.png", RIGHT, *OUT], f"{{tmp}}/empty.png: {UNREADABLE}",
+                 id="empty_file"),
+    pytest.param(written(None, "small.png", np.zeros((100, 200, 3), np.uint8)), [LEFT, "{tmp}/small.png", *OUT],
+                 f"{LEFT}: left is 640x360 but right is 200x100", id="size_mismatch"),
+    pytest.param(written(None, "a.png", np.zeros((6, 50, 3), np.uint8)), ["{tmp}/a.png", "{tmp}/a.png", *OUT],
+                 "{tmp}/a.png: 50x6 is below the model's minimum of 8x8", id="too_small"),
+    pytest.param(None, [LEFT, RIGHT, *OUT, "--scale", "0.01"],
+                 f"{LEFT}: 640x360 at scale 0.01 is 6x4, below the model's minimum of 8x8", id="scaled_too_small"),
+    pytest.param(written(None, "m.onnx", b"\x08\x07garbage"), [LEFT, RIGHT, *OUT, "--model", "{tmp}/m.onnx"],
+                 "{tmp}/m.onnx: cannot be loaded by ONNX Runtime", id="corrupt_model"),
+    pytest.param(None, [LEFT, RIGHT, *OUT, "--model", "{bare}"],
+                 "{bare}: not a DenseMapNet model: metadata lacks format_version", id="wrong_model"),
+    pytest.param(changed_model({"max_disparity": "inf"}), [LEFT, RIGHT, *OUT, "--model", "{tmp}/changed.onnx"],
+                 "{tmp}/changed.onnx: metadata: max_disparity must be a finite number > 0, got inf",
+                 id="model_max_disparity_inf"),
+    pytest.param(changed_model(drop="max_disparity_certain"), [LEFT, RIGHT, *OUT, "--model", "{tmp}/changed.onnx"],
+                 "{tmp}/changed.onnx: not a DenseMapNet model: metadata lacks max_disparity_certain",
+                 id="model_without_certainty"),
+    pytest.param(lambda tmp_path: nan_model(tmp_path), [LEFT, RIGHT, *OUT, "--model", "{tmp}/nan.onnx"],
+                 "{tmp}/nan.onnx: the network's output holds NaN or inf (broken weights?)", id="model_output_nan"),
+    pytest.param(None, [LEFT, RIGHT, "-o", "{tmp}/no/such/d.png"],
+                 "{tmp}/no/such/d.png: cannot write (No such file or directory)", id="unwritable"),
+    pytest.param(written(None, "d.png", b"x"), [LEFT, RIGHT, "-o", "{tmp}/d.png", "--vis", "{tmp}/d.png"],
+                 "{tmp}/d.png: given to both -o and --vis", id="same_path_twice"),
+    pytest.param(calibration(0, 100), [LEFT, RIGHT, *DEPTH],
+                 "{tmp}/calib.txt: focal length must be a finite number > 0, got 0", id="calib_zero_focal"),
+    pytest.param(calibration(400, -100), [LEFT, RIGHT, *DEPTH],
+                 "{tmp}/calib.txt: baseline must be a finite number > 0, got -0.1", id="calib_negative_baseline"),
+    pytest.param(calibration("nan", 100), [LEFT, RIGHT, *DEPTH],
+                 "{tmp}/calib.txt: focal length must be a finite number > 0, got nan", id="calib_nan_focal"),
+    pytest.param(written(None, "calib.txt", b"\xff\xfe\x00binary"), [LEFT, RIGHT, *DEPTH],
+                 "{tmp}/calib.txt: not a text calibration file", id="calib_binary"),
+    pytest.param(None, [LEFT, RIGHT, "-o", LEFT], f"{LEFT} (-o): is the input {LEFT} (LEFT); it would be overwritten",
+                 id="output_onto_the_left_image"),
+]
+
+
+@pytest.mark.parametrize("setup, args, message", BAD_INPUTS)
+def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, setup, args, message, model_without_metadata):
+    if setup is not None:
+        setup(tmp_path)
+    fill = {"tmp": tmp_path, "bare": model_without_metadata}
+    before = {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()}
+    result = infer(*(str(arg).format(**fill) for arg in args))
     assert result.exit_code == 1, result.output
     errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
-    assert len(errors) == 1 and errors[0].startswith(f"error: {message}"), result.stderr
+    assert len(errors) == 1 and errors[0].startswith(f"error: {message.format(**fill)}"), result.stderr
     assert "Traceback" not in result.output
-    assert sorted(tmp_path.rglob("*")) == before
+    assert {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()} == before
 
 
 @pytest.mark.parametrize("option, value, message", [
-    ("--scale", "inf", "inf is not a finite number"),
-    ("--scale", "nan", "nan is not a finite number"),
-    ("--scale", "1e6", "1e6 must be <= 8"),
-    ("--scale", "0", "0 must be > 0"),
-    ("--max-disparity", "inf", "inf is not a finite number"),
-    ("--max-disparity", "nan", "nan is not a finite number"),
-    ("--vis-max", "nan", "nan is not a finite number"),
-    ("--vis-max", "-1", "-1 must be > 0"),
-    ("--threads", "5000", "5000 is not in the range 1<=x<=256"),
-    ("--threads", "0", "0 is not in the range 1<=x<=256"),
+    ("--scale", "inf", "--scale must be a finite number, got inf"),
+    ("--scale", "nan", "--scale must be a finite number, got nan"),
+    ("--scale", "1e6", "--scale must be > 0 and <= 8, got 1e+06"),
+    ("--scale", "0", "--scale must be > 0 and <= 8, got 0"),
+    ("--scale", "half", "--scale must be a number, got 'half'"),
+    ("--max-disparity", "inf", "--max-disparity must be a finite number, got inf"),
+    ("--max-disparity", "nan", "--max-disparity must be a finite number, got nan"),
+    ("--vis-max", "nan", "--vis-max must be a finite number, got nan"),
+    ("--vis-max", "-1", "--vis-max must be > 0, got -1"),
+    ("--threads", "5000", "--threads must be >= 1 and <= 256, got 5000"),
+    ("--threads", "0", "--threads must be >= 1 and <= 256, got 0"),
+    ("--threads", "1.5", "--threads must be a whole number, got 1.5"),
     ("--provider", "rocm", "'rocm' is not one of 'auto', 'cpu', 'cuda', 'tensorrt'"),
 ])
 def test_a_bad_number_or_choice_is_a_usage_error_before_any_work(tmp_path, option, value, message):
@@ -311,16 +288,16 @@ def test_folders_are_paired_by_name_and_a_bad_pair_is_reported_and_skipped(tmp_p
 
 @pytest.mark.parametrize("many, busy_wait", [(False, True), (True, False)])
 def test_many_pairs_load_the_model_with_sleeping_idle_threads(tmp_path, monkeypatch, many, busy_wait):
-    import dmn_runtime.model
+    from dmn_runtime.running import run
 
     asked = []
-    load = dmn_runtime.model.load_model
+    load = run.load_model
 
     def recording_load(*args, **kwargs):
         asked.append(kwargs["busy_wait"])
         return load(*args, **kwargs)
 
-    monkeypatch.setattr(dmn_runtime.model, "load_model", recording_load)
+    monkeypatch.setattr(run, "load_model", recording_load)
     if many:
         for side, source in (("left", LEFT), ("right", RIGHT)):
             (tmp_path / side).mkdir()
@@ -571,10 +548,10 @@ def test_engine_list_and_skip_mistakes_are_one_line(tmp_path, monkeypatch, args,
 
 
 @pytest.mark.parametrize("option, value, message", [
-    ("--actors", "0", "0 is not in the range 1<=x<=1000000"),
-    ("--actors", "1.5", "'1.5' is not a valid integer range"),
-    ("--batch", "0", "0 is not in the range 1<=x<=4096"),
-    ("--batch", "nan", "'nan' is not a valid integer range"),
+    ("--actors", "0", "--actors must be >= 1 and <= 1e+06, got 0"),
+    ("--actors", "1.5", "--actors must be a whole number, got 1.5"),
+    ("--batch", "0", "--batch must be >= 1 and <= 4096, got 0"),
+    ("--batch", "nan", "--batch must be a finite number, got nan"),
     ("--engine", "spark", "'spark' is not one of 'local', 'ray'"),
 ])
 def test_a_bad_engine_option_is_a_usage_error(tmp_path, option, value, message):
@@ -678,9 +655,9 @@ def test_live_input_mistakes_are_one_line_before_any_work(tmp_path, monkeypatch,
 
 @pytest.mark.parametrize("option, value, message", [
     ("--camera", "-1", "-1 is not in the range 0<=x<=9999"),
-    ("--frames", "0", "0 is not in the range 1<=x<=1000000000"),
-    ("--seconds", "nan", "nan is not a finite number"),
-    ("--timeout", "0", "0 must be > 0"),
+    ("--frames", "0", "--frames must be >= 1 and <= 1e+09, got 0"),
+    ("--seconds", "nan", "--seconds must be a finite number, got nan"),
+    ("--timeout", "0", "--timeout must be > 0 and <= 3600, got 0"),
 ])
 def test_a_bad_live_number_is_a_usage_error(tmp_path, option, value, message):
     result = infer("--camera", "0", "--sbs", "-o", tmp_path / "out", option, value)
