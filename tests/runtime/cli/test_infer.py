@@ -16,7 +16,7 @@ from dmn_runtime.io.images import read_image, video_frames
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.onnxruntime_session import available_providers
 
-from ..conftest import SAMPLES
+from ..conftest import SAMPLES, write_video
 
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
 
@@ -115,7 +115,7 @@ def calib_file(tmp_path, focal, baseline):
     return tmp_path / "calib.txt"
 
 
-def written(tmp_path, name, data):
+def written(name, data):
     """-> a setup that writes ``data`` (bytes, or an H x W x 3 uint8 image) at tmp_path / name."""
     def setup(tmp_path):
         if isinstance(data, bytes):
@@ -143,19 +143,19 @@ DEPTH = ["--depth", "{tmp}/z.pfm", "--calib", "{tmp}/calib.txt"]
 BAD_INPUTS = [
     pytest.param(None, ["{tmp}/nope.png", RIGHT, *OUT], "{tmp}/nope.png: no such file", id="missing"),
     pytest.param(None, [LEFT, "{tmp}/nope.png", *OUT], f"{LEFT}: {{tmp}}/nope.png: no such file", id="missing_right"),
-    pytest.param(written(None, "text.png", b"hello"), ["{tmp}/text.png", RIGHT, *OUT], f"{{tmp}}/text.png: {UNREADABLE}",
-                 id="not_image"),
-    pytest.param(written(None, "cut.png", PNG[: len(PNG) // 3]), ["{tmp}/cut.png", RIGHT, *OUT],
+    pytest.param(written("text.png", b"hello"), ["{tmp}/text.png", RIGHT, *OUT],
+                 f"{{tmp}}/text.png: {UNREADABLE}", id="not_image"),
+    pytest.param(written("cut.png", PNG[: len(PNG) // 3]), ["{tmp}/cut.png", RIGHT, *OUT],
                  f"{{tmp}}/cut.png: {UNREADABLE}", id="truncated"),
-    pytest.param(written(None, "empty.png", b""), ["{tmp}/empty.png", RIGHT, *OUT], f"{{tmp}}/empty.png: {UNREADABLE}",
+    pytest.param(written("empty.png", b""), ["{tmp}/empty.png", RIGHT, *OUT], f"{{tmp}}/empty.png: {UNREADABLE}",
                  id="empty_file"),
-    pytest.param(written(None, "small.png", np.zeros((100, 200, 3), np.uint8)), [LEFT, "{tmp}/small.png", *OUT],
+    pytest.param(written("small.png", np.zeros((100, 200, 3), np.uint8)), [LEFT, "{tmp}/small.png", *OUT],
                  f"{LEFT}: left is 640x360 but right is 200x100", id="size_mismatch"),
-    pytest.param(written(None, "a.png", np.zeros((6, 50, 3), np.uint8)), ["{tmp}/a.png", "{tmp}/a.png", *OUT],
+    pytest.param(written("a.png", np.zeros((6, 50, 3), np.uint8)), ["{tmp}/a.png", "{tmp}/a.png", *OUT],
                  "{tmp}/a.png: 50x6 is below the model's minimum of 8x8", id="too_small"),
     pytest.param(None, [LEFT, RIGHT, *OUT, "--scale", "0.01"],
                  f"{LEFT}: 640x360 at scale 0.01 is 6x4, below the model's minimum of 8x8", id="scaled_too_small"),
-    pytest.param(written(None, "m.onnx", b"\x08\x07garbage"), [LEFT, RIGHT, *OUT, "--model", "{tmp}/m.onnx"],
+    pytest.param(written("m.onnx", b"\x08\x07garbage"), [LEFT, RIGHT, *OUT, "--model", "{tmp}/m.onnx"],
                  "{tmp}/m.onnx: cannot be loaded by ONNX Runtime", id="corrupt_model"),
     pytest.param(None, [LEFT, RIGHT, *OUT, "--model", "{bare}"],
                  "{bare}: not a DenseMapNet model: metadata lacks format_version", id="wrong_model"),
@@ -169,7 +169,7 @@ BAD_INPUTS = [
                  "{tmp}/nan.onnx: the network's output holds NaN or inf (broken weights?)", id="model_output_nan"),
     pytest.param(None, [LEFT, RIGHT, "-o", "{tmp}/no/such/d.png"],
                  "{tmp}/no/such/d.png: cannot write (No such file or directory)", id="unwritable"),
-    pytest.param(written(None, "d.png", b"x"), [LEFT, RIGHT, "-o", "{tmp}/d.png", "--vis", "{tmp}/d.png"],
+    pytest.param(written("d.png", b"x"), [LEFT, RIGHT, "-o", "{tmp}/d.png", "--vis", "{tmp}/d.png"],
                  "{tmp}/d.png: given to both -o and --vis", id="same_path_twice"),
     pytest.param(calibration(0, 100), [LEFT, RIGHT, *DEPTH],
                  "{tmp}/calib.txt: focal length must be a finite number > 0, got 0", id="calib_zero_focal"),
@@ -177,7 +177,7 @@ BAD_INPUTS = [
                  "{tmp}/calib.txt: baseline must be a finite number > 0, got -0.1", id="calib_negative_baseline"),
     pytest.param(calibration("nan", 100), [LEFT, RIGHT, *DEPTH],
                  "{tmp}/calib.txt: focal length must be a finite number > 0, got nan", id="calib_nan_focal"),
-    pytest.param(written(None, "calib.txt", b"\xff\xfe\x00binary"), [LEFT, RIGHT, *DEPTH],
+    pytest.param(written("calib.txt", b"\xff\xfe\x00binary"), [LEFT, RIGHT, *DEPTH],
                  "{tmp}/calib.txt: not a text calibration file", id="calib_binary"),
     pytest.param(None, [LEFT, RIGHT, "-o", LEFT], f"{LEFT} (-o): is the input {LEFT} (LEFT); it would be overwritten",
                  id="output_onto_the_left_image"),
@@ -253,129 +253,6 @@ def test_a_truncated_png_gives_no_libpng_line_on_the_terminal(tmp_path):
                                           f"error: {left}: not a readable image (unknown format or truncated)"]
 
 
-@pytest.mark.parametrize("args, message", [
-    ([LEFT], "give LEFT and RIGHT, or one side-by-side video with --sbs (see --help)"),
-    ([LEFT, RIGHT], "nothing to write: give -o, --vis, --depth or --ply"),
-    ([LEFT, RIGHT, "--depth", "z.pfm"], "--depth and --ply need --focal and --baseline, or --calib"),
-    ([LEFT, RIGHT, "-o", "d.png", "--focal", "3"], "--focal and --baseline go together"),
-    ([LEFT, RIGHT, "-o", "d.png", "--focal", "3", "--baseline", "1", "--calib", "c.txt"],
-     "give --calib or --focal/--baseline, not both"),
-])
-def test_usage_mistakes_are_one_line(tmp_path, args, message):
-    result = infer(*args)
-    assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
-
-
-def test_folders_are_paired_by_name_and_a_bad_pair_is_reported_and_skipped(tmp_path, expected):
-    for side, source in (("left", LEFT), ("right", RIGHT)):
-        (tmp_path / side).mkdir()
-        for name in ("a.png", "b.png"):
-            shutil.copy(source, tmp_path / side / name)
-    (tmp_path / "left" / "c.png").write_bytes(b"broken")
-    shutil.copy(RIGHT, tmp_path / "right" / "c.png")
-    shutil.copy(LEFT, tmp_path / "left" / "only_left.png")
-    result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out", "--format", "pfm",
-                   "--vis", tmp_path / "vis")
-    assert result.exit_code == 1
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.pfm", "b.pfm"]
-    assert sorted(p.name for p in (tmp_path / "vis").iterdir()) == ["a.png", "b.png"]
-    np.testing.assert_array_equal(read_pfm(tmp_path / "out" / "b.pfm"), expected)
-    assert f"failed: {tmp_path / 'left' / 'c.png'}: not a readable image" in result.stderr
-    assert "failed: only_left.png: no partner on the other side" in result.stderr
-    assert "2 pairs done, 2 failed, " in result.stderr and result.stderr.rstrip().endswith(" pairs/s on cpu")
-    assert not [line for line in result.stderr.splitlines() if line.strip() == "pairs"]  # no bar off a terminal
-
-
-@pytest.mark.parametrize("many, busy_wait", [(False, True), (True, False)])
-def test_many_pairs_load_the_model_with_sleeping_idle_threads(tmp_path, monkeypatch, many, busy_wait):
-    from dmn_runtime.running import run
-
-    asked = []
-    load = run.load_model
-
-    def recording_load(*args, **kwargs):
-        asked.append(kwargs["busy_wait"])
-        return load(*args, **kwargs)
-
-    monkeypatch.setattr(run, "load_model", recording_load)
-    if many:
-        for side, source in (("left", LEFT), ("right", RIGHT)):
-            (tmp_path / side).mkdir()
-            shutil.copy(source, tmp_path / side / "a.png")
-        result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out")
-    else:
-        result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png")
-    assert (result.exit_code, asked) == (0, [busy_wait])
-
-
-def test_a_folder_paired_with_a_missing_folder_is_one_line(tmp_path):
-    (tmp_path / "left").mkdir()
-    result = infer(tmp_path / "left", tmp_path / "nope", "-o", tmp_path / "out")
-    assert result.exit_code == 1
-    assert result.stderr.splitlines()[-1] == (f"error: {tmp_path / 'nope'}: no such folder (the other side is a "
-                                              "folder or a pattern)")
-    assert not (tmp_path / "out").exists()
-
-
-def test_glob_patterns_select_pairs(tmp_path):
-    for side, source in (("l", LEFT), ("r", RIGHT)):
-        shutil.copy(source, tmp_path / f"x_{side}_0.png")
-    (tmp_path / "left").mkdir(), (tmp_path / "right").mkdir()
-    shutil.copy(LEFT, tmp_path / "left" / "0.png"), shutil.copy(RIGHT, tmp_path / "right" / "0.png")
-    shutil.copy(LEFT, tmp_path / "left" / "0.jpg")
-    result = infer(f"{tmp_path}/left/*.png", f"{tmp_path}/right/*.png", "-o", tmp_path / "out")
-    assert result.exit_code == 0, result.output
-    assert [p.name for p in (tmp_path / "out").iterdir()] == ["0.png"]
-
-
-def write_video(path, frames):
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 5, frames[0].shape[1::-1])
-    for frame in frames:
-        writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-    writer.release()
-
-
-@pytest.fixture(scope="module")
-def small_pair(sample_pair):
-    """A 160x96 crop of the sample, so that videos stay quick."""
-    return tuple(np.ascontiguousarray(image[100:196, 200:360]) for image in sample_pair)
-
-
-def test_two_videos_give_each_frames_disparity_and_a_visualisation_video(tmp_path, small_pair):
-    left, right = small_pair
-    write_video(tmp_path / "l.avi", [left, left[::-1].copy()])
-    write_video(tmp_path / "r.avi", [right, right[::-1].copy()])
-    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "-o", tmp_path / "out", "--format", "pfm",
-                   "--vis", tmp_path / "vis.avi", "--vis-max", 300)
-    assert result.exit_code == 0, result.output
-    assert "2 pairs done, 0 failed" in result.stderr
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["frame_000000.pfm", "frame_000001.pfm"]
-    model = load_model("driving")
-    frames = zip(video_frames(tmp_path / "l.avi"), video_frames(tmp_path / "r.avi"))
-    expected = [model.predict(l_frame, r_frame) for l_frame, r_frame in frames]
-    for index, disparity in enumerate(expected):
-        np.testing.assert_array_equal(read_pfm(tmp_path / "out" / f"frame_{index:06d}.pfm"), disparity)
-    vis = list(video_frames(tmp_path / "vis.avi"))
-    assert len(vis) == 2
-    # MJPG is lossy: each frame is close to its own colour map, much further from the other frame's.
-    distance = [[np.abs(frame.astype(int) - colorize(disparity, 300)).mean() for disparity in expected]
-                for frame in vis]
-    assert max(distance[0][0], distance[1][1]) < 12, distance
-    assert min(distance[0][1], distance[1][0]) > 2 * max(distance[0][0], distance[1][1]), distance
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
-
-
-def test_a_side_by_side_video_is_split_in_halves_left_first(tmp_path, small_pair):
-    write_video(tmp_path / "sbs.avi", [np.concatenate(small_pair, axis=1)])
-    result = infer(tmp_path / "sbs.avi", "--sbs", "-o", tmp_path / "out", "--format", "npy")
-    assert result.exit_code == 0, result.output
-    frame = next(video_frames(tmp_path / "sbs.avi"))
-    model = load_model("driving")
-    got = np.load(tmp_path / "out" / "frame_000000.npy")
-    np.testing.assert_array_equal(got, model.predict(frame[:, :160], frame[:, 160:]))
-    assert np.abs(got - model.predict(frame[:, 160:], frame[:, :160])).mean() > 1  # swapped halves differ
-
-
 def test_vis_max_sets_the_top_of_the_colour_range(tmp_path, expected):
     assert infer(LEFT, RIGHT, "--vis", tmp_path / "v.png", "--vis-max", 40).exit_code == 0
     np.testing.assert_array_equal(read_image(tmp_path / "v.png"), colorize(expected, 40))
@@ -383,136 +260,31 @@ def test_vis_max_sets_the_top_of_the_colour_range(tmp_path, expected):
     np.testing.assert_array_equal(read_image(tmp_path / "w.png"), colorize(expected, 355))
 
 
-def folders(tmp_path, names, broken=()):
-    for side, source in (("left", LEFT), ("right", RIGHT)):
-        (tmp_path / side).mkdir()
-        for name in names:
-            if side == "left" and name in broken:
-                (tmp_path / side / name).write_bytes(b"broken")
-            else:
-                shutil.copy(source, tmp_path / side / name)
-    return tmp_path / "left", tmp_path / "right"
+def wait_for(condition, timeout=60.0):
+    """Return once ``condition()`` holds (looked at every 50 ms); fail after ``timeout`` s."""
+    import threading
+    import time
 
-
-@pytest.mark.parametrize("case", ["file_name_for_folder", "name_collision", "vis_video_for_images",
-                                  "output_is_a_file", "unequal_videos", "vis_image_for_video", "bad_vis_video_suffix",
-                                  "missing_video"])
-def test_bad_many_pair_runs_are_one_line_before_any_work(tmp_path, case, small_pair):
-    left, right = folders(tmp_path, ["a.png"])
-    extra = ["-o", tmp_path / "out"]
-    if case == "file_name_for_folder":
-        extra, message = ["-o", tmp_path / "d.png"], f"{tmp_path / 'd.png'}: with many pairs, -o names a folder, not a file"
-    elif case == "name_collision":
-        shutil.copy(LEFT, left / "a.jpg"), shutil.copy(RIGHT, right / "a.jpg")
-        message = f"a.jpg, a.png in {left}: both would be written as a.* (outputs are named by file stem; rename one)"
-    elif case == "vis_video_for_images":
-        extra, message = ["--vis", tmp_path / "v.mp4"], f"{tmp_path / 'v.mp4'}: with many pairs, --vis names a folder, not a file"
-    elif case == "output_is_a_file":
-        (tmp_path / "out").write_text("x")
-        message = f"{tmp_path / 'out'}: exists and is not a folder"
-    else:
-        write_video(tmp_path / "l.avi", [small_pair[0]] * 3)
-        write_video(tmp_path / "r.avi", [small_pair[1]] * (2 if case == "unequal_videos" else 3))
-        left, right = tmp_path / "l.avi", tmp_path / "r.avi"
-        if case == "unequal_videos":
-            message = f"{left} has 3 frames but {right} has 2"
-        elif case == "vis_image_for_video":
-            extra, message = ["--vis", tmp_path / "v.png"], (
-                f"{tmp_path / 'v.png'}: with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)")
-        elif case == "bad_vis_video_suffix":
-            extra, message = ["--vis", tmp_path / "v.webm"], (
-                f"{tmp_path / 'v.webm'}: with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)")
-        else:
-            left, message = tmp_path / "nope.avi", f"{tmp_path / 'nope.avi'}: no such file"
-    before = sorted(tmp_path.rglob("*"))
-    result = infer(left, right, *extra)
-    assert result.exit_code == 1
-    assert result.stderr.splitlines()[-1] == f"error: {message}", result.stderr
-    assert sorted(tmp_path.rglob("*")) == before
-
-
-def test_a_run_where_every_pair_fails_leaves_no_folders_and_no_video(tmp_path, small_pair):
-    left, right = folders(tmp_path, ["a.png", "b.png"], broken=("a.png", "b.png"))
-    result = infer(left, right, "-o", tmp_path / "out" / "disparity", "--vis", tmp_path / "vis")
-    assert result.exit_code == 1
-    assert "0 pairs done, 2 failed, " in result.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["left", "right"]
-    write_video(tmp_path / "l.avi", [np.zeros((6, 64, 3), np.uint8)])  # below the minimum: the frame fails
-    write_video(tmp_path / "r.avi", [np.zeros((6, 64, 3), np.uint8)])
-    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "--vis", tmp_path / "vis.mp4")
-    assert result.exit_code == 1
-    assert f"failed: {tmp_path / 'l.avi'} frame 0: 64x6 is below the model's minimum of 8x8" in result.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "left", "r.avi", "right"]
-
-
-def test_a_video_writer_that_does_not_open_is_an_error_and_leaves_nothing(tmp_path, small_pair, monkeypatch):
-    from dmn_runtime.io import images as imageio
-
-    write_video(tmp_path / "l.avi", [small_pair[0]])
-    write_video(tmp_path / "r.avi", [small_pair[1]])
-
-    class ClosedWriter:
-        def __init__(self, *args):
-            pass
-
-        def isOpened(self):
-            return False
-
-        def release(self):
-            pass
-
-    monkeypatch.setattr(imageio.cv2, "VideoWriter", ClosedWriter)
-    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "--vis", tmp_path / "vis.mp4", "-o", tmp_path / "out")
-    assert result.exit_code == 1
-    assert result.stderr.splitlines()[-1] == f"error: {tmp_path / 'vis.mp4'}: OpenCV cannot write .mp4 video (mp4v)"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "r.avi"]
-
-
-def test_a_video_that_does_not_read_back_is_an_error_and_leaves_nothing(tmp_path, small_pair, monkeypatch):
-    """A full disk: VideoWriter opens and takes every frame without a word, and the file holds nothing."""
-    from dmn_runtime.io import images as imageio
-
-    write_video(tmp_path / "l.avi", [small_pair[0]] * 2)
-    write_video(tmp_path / "r.avi", [small_pair[1]] * 2)
-
-    class SilentWriter:
-        def __init__(self, *args):
-            pass
-
-        def isOpened(self):
-            return True
-
-        def write(self, frame):
-            pass
-
-        def release(self):
-            pass
-
-    monkeypatch.setattr(imageio.cv2, "VideoWriter", SilentWriter)
-    result = infer(tmp_path / "l.avi", tmp_path / "r.avi", "--vis", tmp_path / "vis.mp4")
-    assert result.exit_code == 1
-    assert result.stderr.splitlines()[-1] == (f"error: {tmp_path / 'vis.mp4'}: the video did not write (2 frames given, "
-                                              "none readable; disk full?)")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "r.avi"]
+    deadline, tick = time.monotonic() + timeout, threading.Event()
+    while not condition():
+        assert time.monotonic() < deadline, "the condition never held"
+        tick.wait(0.05)
 
 
 def test_sigterm_during_a_video_run_leaves_no_temporary_file(tmp_path, small_pair):
     import signal
     import subprocess
     import sys
-    import time
 
     write_video(tmp_path / "l.avi", [small_pair[0]] * 400)
     write_video(tmp_path / "r.avi", [small_pair[1]] * 400)
     process = subprocess.Popen([sys.executable, "-c", "from dmn_runtime.cli.infer import main; main()", "l.avi", "r.avi",
-                                "--vis", "vis.mp4"], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while not any(p.name.startswith(".vis.") for p in tmp_path.iterdir()) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.5)  # some frames in
+                                "--vis", "vis.mp4", "-o", "out"], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    wait_for(lambda: (tmp_path / "out" / "frame_000001.png").exists())  # frames are in the video being written
     process.send_signal(signal.SIGTERM)
     assert process.wait(timeout=60) == 128 + signal.SIGTERM
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "r.avi"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "out", "r.avi"]
+    assert not [p for p in (tmp_path / "out").iterdir() if not p.name.startswith("frame_")]
 
 
 def test_a_real_pair_written_as_png_and_pfm_holds_the_networks_disparity(tmp_path, golden):
@@ -530,23 +302,6 @@ def test_a_real_pair_written_as_png_and_pfm_holds_the_networks_disparity(tmp_pat
     np.testing.assert_allclose(golden["mpi_output"] * 255, expected, rtol=0, atol=255e-4)
 
 
-@pytest.mark.parametrize("args, message", [
-    ([LEFT, RIGHT, "-o", "out", "--actors", "2"], "--ray-address, --actors and --batch go with --engine ray"),
-    ([LEFT, RIGHT, "-o", "out", "--ray-address", "auto"], "--ray-address, --actors and --batch go with --engine ray"),
-    ([LEFT, RIGHT, "-o", "d.png", "--engine", "ray"],
-     "--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair"),
-    ([LEFT, RIGHT, "-o", "d.png", "--skip-existing"], "--skip-existing goes with many pairs written into folders "
-     "(not one pair, not a --vis video, which is written whole)"),
-    ([LEFT, RIGHT, "--list", "pairs.txt", "-o", "out"], "give LEFT and RIGHT, or --list, not both"),
-    (["--list", "nope.txt", "-o", "out"], "nope.txt: no such list file"),
-])
-def test_engine_list_and_skip_mistakes_are_one_line(tmp_path, monkeypatch, args, message):
-    monkeypatch.chdir(tmp_path)
-    result = infer(*args)
-    assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
-    assert list(tmp_path.iterdir()) == []
-
-
 @pytest.mark.parametrize("option, value, message", [
     ("--actors", "0", "--actors must be >= 1 and <= 1e+06, got 0"),
     ("--actors", "1.5", "--actors must be a whole number, got 1.5"),
@@ -558,98 +313,6 @@ def test_a_bad_engine_option_is_a_usage_error(tmp_path, option, value, message):
     result = infer(tmp_path, tmp_path, "-o", tmp_path / "out", "--engine", "ray", option, value)
     assert result.exit_code == 2
     assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
-    assert list(tmp_path.iterdir()) == []
-
-
-def test_a_list_file_runs_its_pairs_and_reports_its_bad_lines(tmp_path, expected):
-    for name in ("a", "b"):
-        shutil.copy(LEFT, tmp_path / f"{name}_l.png"), shutil.copy(RIGHT, tmp_path / f"{name}_r.png")
-    (tmp_path / "pairs.txt").write_text("# left right\na_l.png a_r.png\nb_l.png b_r.png truth.pfm\n"
-                                        "c_l.png c_r.png\nonly_one.png\n")
-    result = infer("--list", tmp_path / "pairs.txt", "-o", tmp_path / "out", "--format", "pfm")
-    assert result.exit_code == 1
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a_l.pfm", "b_l.pfm"]
-    np.testing.assert_array_equal(read_pfm(tmp_path / "out" / "b_l.pfm"), expected)
-    assert result.stderr.splitlines()[-3:-1] == [
-        f"failed: {tmp_path / 'pairs.txt'}:4: missing {tmp_path / 'c_l.png'}, {tmp_path / 'c_r.png'}",
-        f"failed: {tmp_path / 'pairs.txt'}:5: expected 'left right', got 'only_one.png'"]
-    assert result.stderr.splitlines()[-1].startswith("2 pairs done, 2 failed, ")
-
-
-def test_a_list_whose_pairs_would_write_the_same_files_is_refused(tmp_path):
-    for folder in ("x", "y"):
-        (tmp_path / folder).mkdir()
-        shutil.copy(LEFT, tmp_path / folder / "0.png"), shutil.copy(RIGHT, tmp_path / folder / "r.png")
-    (tmp_path / "pairs.txt").write_text("x/0.png x/r.png\ny/0.png y/r.png\n")
-    result = infer("--list", tmp_path / "pairs.txt", "-o", tmp_path / "out")
-    assert result.exit_code == 1
-    assert result.stderr == (f"error: {tmp_path / 'pairs.txt'}:1, {tmp_path / 'pairs.txt'}:2: both would be written "
-                             "as 0.* (outputs are named by the left file's stem; rename one)\n")
-    assert not (tmp_path / "out").exists()
-
-
-@pytest.fixture
-def sbs_video(tmp_path, small_pair):
-    """3 side-by-side frames (the small pair, then shifted copies) in tmp_path/sbs.avi."""
-    frames = [np.roll(np.concatenate(small_pair, axis=1), shift, axis=0) for shift in (0, 4, 8)]
-    write_video(tmp_path / "sbs.avi", frames)
-    return tmp_path / "sbs.avi"
-
-
-def test_live_capture_writes_each_frame_like_a_video_and_reports_latency(tmp_path, sbs_video):
-    result = infer("--capture", sbs_video, "--sbs", "--frames", 2, "-o", tmp_path / "out", "--format", "npy",
-                   "--vis", tmp_path / "vis.avi")
-    assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["frame_000000.npy", "frame_000001.npy"]
-    model = load_model("driving")
-    for index, frame in zip(range(2), video_frames(sbs_video)):
-        np.testing.assert_array_equal(np.load(tmp_path / "out" / f"frame_{index:06d}.npy"),
-                                      model.predict(frame[:, :160], frame[:, 160:]))
-    assert len(list(video_frames(tmp_path / "vis.avi"))) == 2
-    end, summary = result.stderr.splitlines()[-2:]
-    captured, unread = re.fullmatch(rf"{re.escape(str(sbs_video))}: (\d+) frames captured(?:, (\d+) read ahead and "
-                                    r"not run)?, stopped after 2 pairs", end).groups()
-    assert int(captured) == 2 + int(unread or 0)
-    assert summary.startswith("2 pairs done, 0 failed, ") and " on cpu; latency p50 " in summary
-    assert summary.endswith(" ms (capture to output), 0 frames dropped")
-
-
-def test_two_live_streams_that_end_apart_keep_the_pairs_before_and_fail(tmp_path, small_pair):
-    write_video(tmp_path / "l.avi", [small_pair[0]] * 3)
-    write_video(tmp_path / "r.avi", [small_pair[1]] * 2)
-    result = infer("--capture", tmp_path / "l.avi", "--capture", tmp_path / "r.avi", "-o", tmp_path / "out")
-    assert result.exit_code == 1
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["frame_000000.png", "frame_000001.png"]
-    assert f"failed: {tmp_path / 'r.avi'} ended after 2 frames, {tmp_path / 'l.avi'} goes on" in result.stderr
-    assert "2 pairs done, 1 failed" in result.stderr.splitlines()[-1]
-
-
-@pytest.mark.parametrize("args, message", [
-    ([LEFT, RIGHT, "--capture", "sbs.avi", "-o", "out"],
-     "give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them"),
-    (["--camera", "0", "--sbs", "-o", "out", "--engine", "ray"],
-     "live input runs here, each frame once: no --engine ray, no --skip-existing"),
-    (["--camera", "0", "--sbs", "-o", "out", "--skip-existing"],
-     "live input runs here, each frame once: no --engine ray, no --skip-existing"),
-    ([LEFT, RIGHT, "-o", "d.png", "--realtime"],
-     "--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)"),
-    ([LEFT, RIGHT, "-o", "d.png", "--frames", "3"],
-     "--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)"),
-    (["--camera", "0", "--sbs"], "nothing to write: give -o, --vis, --depth or --ply"),
-    (["--camera", "99", "--sbs", "-o", "out"], "camera 99: does not open (no such camera, or it is busy)"),
-    (["--camera", "0", "-o", "out"],
-     "one live stream is side-by-side: give it with --sbs; two streams are left and right, without --sbs"),
-    (["--camera", "0", "--capture", "x.avi", "-o", "out"],
-     "give --camera twice or --capture twice (left, right), not one of each"),
-    (["--capture", "nothing.avi", "--sbs", "-o", "out"],
-     "nothing.avi: no such file (a --capture that is no URL, pipeline or pattern is a path)"),
-    (["--camera", "0", "--sbs", "--vis", "v.png"],
-     "v.png: with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)"),
-])
-def test_live_input_mistakes_are_one_line_before_any_work(tmp_path, monkeypatch, args, message):
-    monkeypatch.chdir(tmp_path)
-    result = infer(*args)
-    assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -669,15 +332,12 @@ def test_ctrl_c_ends_a_live_run_after_the_pair_in_flight_and_still_reports(tmp_p
     import signal
     import subprocess
     import sys
-    import time
 
     write_video(tmp_path / "sbs.avi", [np.concatenate(small_pair, axis=1)] * 400)  # 80 s at 5 fps in realtime
     process = subprocess.Popen([sys.executable, "-c", "from dmn_runtime.cli.infer import main; main()", "--capture",
                                 "sbs.avi", "--sbs", "--realtime", "-o", "out"], cwd=tmp_path, stderr=subprocess.PIPE,
                                text=True)
-    deadline = time.monotonic() + 60
-    while not (tmp_path / "out" / "frame_000000.png").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_for((tmp_path / "out" / "frame_000000.png").exists)
     process.send_signal(signal.SIGINT)
     assert process.wait(timeout=60) == 0
     lines = process.stderr.read().splitlines()
@@ -686,3 +346,36 @@ def test_ctrl_c_ends_a_live_run_after_the_pair_in_flight_and_still_reports(tmp_p
     assert lines[-1].startswith(f"{done} pairs done, 0 failed") and done >= 1
     assert len(list((tmp_path / "out").iterdir())) == done
     assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.parametrize("args, message", [
+    pytest.param(["{LEFT}", "{RIGHT}", "-o", "d.png", "--actors", "2"],
+                 "--ray-address, --actors and --batch go with --engine ray", id="option_conflict"),
+    pytest.param(["left", "right", "-o", "left"], "left (-o): is the input left (LEFT); it would be overwritten",
+                 id="output_onto_an_input"),
+    pytest.param(["left", "right", "-o", "out", "--vis", "out"], "out: given to both -o and --vis",
+                 id="two_kinds_in_one_folder"),
+    pytest.param(["--camera", "99", "--sbs", "-o", "out"], "camera 99: does not open (no such camera, or it is busy)",
+                 id="camera_that_does_not_open"),
+    pytest.param(["{LEFT}", "{RIGHT}", "-o", "bad\x1b[2J\nname.jpg"],
+                 "bad\\x1b[2J\\nname.jpg: -o output must end in .png, .pfm, .npy", id="control_characters_escaped"),
+])
+def test_a_plan_that_cannot_run_is_one_error_line_and_nothing_is_written(tmp_path, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    for side, source in (("left", LEFT), ("right", RIGHT)):
+        (tmp_path / side).mkdir()
+        shutil.copy(source, tmp_path / side / "a.png")
+    before = sorted(tmp_path.rglob("*"))
+    result = infer(*(arg.format(LEFT=LEFT, RIGHT=RIGHT) for arg in args))
+    assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_a_failed_line_stays_one_line_whatever_the_file_name(tmp_path):
+    for side, source in (("left", b"broken"), ("right", RIGHT)):
+        (tmp_path / side).mkdir()
+        (tmp_path / side / "a\nb.png").write_bytes(source if isinstance(source, bytes) else open(source, "rb").read())
+    result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out")
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[1] == (f"failed: {tmp_path / 'left'}/a\\nb.png: not a readable image (unknown "
+                                             "format or truncated)")

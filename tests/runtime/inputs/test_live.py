@@ -110,12 +110,15 @@ def test_a_stop_before_the_first_pull_gives_no_pair_and_keeps_its_reason(videos)
 
 
 def test_realtime_with_a_slow_consumer_drops_frames_and_hands_out_ever_newer_ones(videos):
-    """The 200 fps video is read at its rate while each pair takes 30 ms: most frames are superseded."""
+    """The 200 fps video is read at its rate while each pair is held until two newer frames were captured (or the
+    stream has given its last): every pair but the last supersedes one frame at least."""
     with live(videos["fast"], sbs=True, realtime=True) as source:
-        indices = []
+        indices, tick = [], threading.Event()
         for pair in source.pairs():
             indices.append(int(pair.name.split("_")[1]))
-            time.sleep(0.03)
+            deadline = time.monotonic() + 20
+            while source.captured < min(FRAMES, indices[-1] + 3) and time.monotonic() < deadline:
+                tick.wait(0.005)
     assert source.dropped > 0 and len(indices) + source.dropped == source.captured == FRAMES
     assert indices == sorted(set(indices))
 

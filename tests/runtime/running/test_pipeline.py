@@ -33,6 +33,11 @@ def source_that_fails_after_one():
     raise InputError("r.avi ended after 1 frames, l.avi goes on")
 
 
+def into(folder, **given):
+    """The pairs' disparity as .npy files in ``folder``."""
+    return Outputs(folder, suffix=".npy", **given)
+
+
 @pytest.fixture(scope="module")
 def model():
     return load_model("kitti2015", provider="cpu")
@@ -48,7 +53,7 @@ def test_good_pairs_are_written_and_a_bad_one_is_recorded_and_skipped(tmp_path, 
 
 def test_a_source_that_fails_part_way_keeps_the_pairs_before_it(tmp_path, model):
     (tmp_path / "out").mkdir()
-    summary = run_pairs(model, source_that_fails_after_one(), folders=Outputs(tmp_path / "out", suffix=".npy"))
+    summary = run_pairs(model, source_that_fails_after_one(), folders=into(tmp_path / "out"))
     assert (summary.done, summary.failures) == (1, ["r.avi ended after 1 frames, l.avi goes on"])
     assert [p.name for p in (tmp_path / "out").iterdir()] == ["a.npy"]
 
@@ -103,7 +108,7 @@ def test_pairs_finish_in_their_order_with_failures_in_place(tmp_path, model, rea
             finished.append(item.pair.name)
             yield item
 
-    summary = run_pairs(model, pairs, folders=Outputs(tmp_path, suffix=".npy"), progress=progress, read_ahead=read_ahead)
+    summary = run_pairs(model, pairs, folders=into(tmp_path), progress=progress, read_ahead=read_ahead)
     assert finished == names
     assert summary.failures == [f"{name}.png: not a readable image" for name in names[1::4]]
     assert sorted(p.stem for p in tmp_path.iterdir()) == [name for index, name in enumerate(names) if index % 4 != 1]
@@ -126,7 +131,7 @@ def test_reading_runs_ahead_while_a_pair_is_written(tmp_path, model, monkeypatch
 
     monkeypatch.setattr(batch, "write_outputs", write_when_the_third_is_loaded)
     pairs = [good("a"), good("b"), StereoPair("c", "c.png", third)]
-    summary = run_pairs(model, pairs, folders=Outputs(tmp_path, suffix=".npy"))
+    summary = run_pairs(model, pairs, folders=into(tmp_path))
     assert (summary.done, summary.failures) == (3, [])
 
 
@@ -134,7 +139,7 @@ def test_without_read_ahead_a_pair_is_read_only_when_the_network_is_free(tmp_pat
     events = []
     recorder = Recorder(model)
     recorder.events = events
-    summary = run_pairs(recorder, [recorded(name, events) for name in "abc"], folders=Outputs(tmp_path, suffix=".npy"),
+    summary = run_pairs(recorder, [recorded(name, events) for name in "abc"], folders=into(tmp_path),
                         read_ahead=False)
     assert summary.done == 3
     assert events == ["load a", "infer", "load b", "infer", "load c", "infer"]
@@ -143,7 +148,7 @@ def test_without_read_ahead_a_pair_is_read_only_when_the_network_is_free(tmp_pat
 def test_live_pairs_get_their_capture_to_output_latency(tmp_path, model):
     now = time.perf_counter()
     pairs = [StereoPair(name, name, lambda: (IMAGE, IMAGE), captured_at=now) for name in "ab"]
-    summary = run_pairs(model, pairs, folders=Outputs(tmp_path, suffix=".npy"), read_ahead=False)
+    summary = run_pairs(model, pairs, folders=into(tmp_path), read_ahead=False)
     assert len(summary.latencies) == 2
     assert 0 < summary.latencies[0] <= summary.latencies[1] < time.perf_counter() - now
 
@@ -155,7 +160,7 @@ def test_an_unexpected_error_in_a_stage_stops_the_run_and_is_raised(tmp_path, mo
 
     video = FakeVideo()
     with pytest.raises(type(error)):
-        run_pairs(model, [good("a"), StereoPair("b", "b.png", load), good("c")], folders=Outputs(tmp_path, suffix=".npy"),
+        run_pairs(model, [good("a"), StereoPair("b", "b.png", load), good("c")], folders=into(tmp_path),
                   vis_video=video)
     assert not [thread.name for thread in threading.enumerate() if thread.name.startswith("dmn-")]
     assert all(path.suffix == ".npy" for path in tmp_path.iterdir())  # no temporary file left
@@ -180,7 +185,7 @@ class FakeVideo:
 
 def test_a_good_run_commits_its_video_after_every_frame(tmp_path, model):
     video = FakeVideo()
-    summary = run_pairs(model, [good("a"), good("b")], folders=Outputs(tmp_path, vis_max=10.0, suffix=".npy"), vis_video=video)
+    summary = run_pairs(model, [good("a"), good("b")], folders=into(tmp_path, vis_max=10.0), vis_video=video)
     assert (summary.done, video.calls) == (2, ["write", "write", "commit", "discard"])
 
 
@@ -196,13 +201,13 @@ def test_a_writer_that_fails_halts_a_source_waiting_for_input(tmp_path, model, m
 
     monkeypatch.setattr(batch, "write_outputs", failing_write)
     with pytest.raises(RuntimeError, match="a bug in writing"):
-        run_pairs(model, stalled_source(), folders=Outputs(tmp_path, suffix=".npy"), read_ahead=False, on_halt=halted.set)
+        run_pairs(model, stalled_source(), folders=into(tmp_path), read_ahead=False, on_halt=halted.set)
     assert halted.is_set()
 
 
 def test_a_run_that_ends_with_its_source_is_not_halted(tmp_path, model):
     calls = []
-    summary = run_pairs(model, [good("a")], folders=Outputs(tmp_path, suffix=".npy"), on_halt=lambda: calls.append("halt"))
+    summary = run_pairs(model, [good("a")], folders=into(tmp_path), on_halt=lambda: calls.append("halt"))
     assert (summary.done, calls) == (1, [])
 
 
@@ -232,5 +237,5 @@ def test_the_reading_and_writing_threads_yield_to_the_network(tmp_path, model, m
         write(outputs, disparity, left)
 
     monkeypatch.setattr(batch, "write_outputs", write_and_look)
-    run_pairs(model, [good("a")], folders=Outputs(tmp_path, suffix=".npy"))
+    run_pairs(model, [good("a")], folders=into(tmp_path))
     assert niceness == {"writer": min(19, os.getpriority(os.PRIO_PROCESS, 0) + batch.STAGE_NICENESS)}

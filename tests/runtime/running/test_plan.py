@@ -29,6 +29,10 @@ def scene(tmp_path, monkeypatch):
     Path("pairs.txt").write_text("left/a.png right/a.png\nleft/b.png right/b.png\n")
     Path("twice.txt").write_text("left/a.png right/a.png\nx/../left/a.png right/b.png\n")
     Path("file").write_text("x")
+    for folder in ("clash_l", "clash_r"):
+        Path(folder).mkdir()
+        for name in ("a.png", "a.jpg"):
+            shutil.copy(SAMPLES / "left.png", Path(folder) / name)
     return tmp_path
 
 
@@ -112,6 +116,9 @@ CONFLICTS = [
     pytest.param(options({}, list_file="twice.txt", output="out"),
                  "twice.txt:1, twice.txt:2: both would be written as a.* (outputs are named by the left file's "
                  "stem; rename one)", id="list_names_clash"),
+    pytest.param(options(left="clash_l", right="clash_r", output="out"),
+                 "a.jpg, a.png in clash_l: both would be written as a.* (outputs are named by file stem; rename one)",
+                 id="folder_names_clash"),
     pytest.param(options(left="left", right="nope", output="out"),
                  "nope: no such folder (the other side is a folder or a pattern)", id="missing_folder"),
     pytest.param(options(LIVE, cameras=(0,), output="out"),

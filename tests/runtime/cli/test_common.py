@@ -1,0 +1,54 @@
+"""What every command shares: one-line errors and reports, number options held to check_number."""
+import click
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dmn_runtime.cli.common import POSITIVE, FiniteFloat, reports_errors, say
+from dmn_runtime.errors import InputError
+
+
+@click.command()
+@click.argument("text")
+@reports_errors
+def fails(text):
+    raise InputError(text)
+
+
+@pytest.mark.parametrize("text, line", [
+    pytest.param("a.png: no such file", "error: a.png: no such file", id="plain"),
+    pytest.param("a\nb.png: no such file", "error: a\\nb.png: no such file", id="newline"),
+    pytest.param("\x1b[31mred.png: no such file", "error: \\x1b[31mred.png: no such file", id="escape"),
+])
+def test_an_error_is_one_line_with_control_characters_escaped_and_exit_1(text, line):
+    result = CliRunner().invoke(fails, [text])
+    assert (result.exit_code, result.stderr) == (1, f"{line}\n")
+
+
+def test_say_prints_one_line_on_stderr(capsys):
+    say("failed: a\rb.png\u2028: not a readable image")
+    assert capsys.readouterr().err == "failed: a\\rb.png\\u2028: not a readable image\n"
+
+
+@pytest.mark.parametrize("kind, value, number", [
+    pytest.param(POSITIVE, "2.5", 2.5, id="text"),
+    pytest.param(POSITIVE, np.float32(0.5), 0.5, id="numpy_float32"),
+    pytest.param(FiniteFloat(1, 8, whole=True), np.int64(3), 3, id="numpy_int64"),
+    pytest.param(FiniteFloat(1, 8, whole=True), "4", 4, id="whole_text"),
+])
+def test_a_number_option_takes_what_the_api_takes(kind, value, number):
+    converted = kind.convert(value, None, None)
+    assert (converted, type(converted)) == (number, type(number))
+
+
+@pytest.mark.parametrize("kind, value, message", [
+    pytest.param(POSITIVE, "0", "value must be > 0, got 0.", id="zero"),
+    pytest.param(POSITIVE, np.float64("nan"), "value must be a finite number, got nan.", id="numpy_nan"),
+    pytest.param(POSITIVE, True, "value must be a number, got True.", id="bool"),
+    pytest.param(FiniteFloat(1, 8, whole=True), "2.5", "value must be a whole number, got 2.5.", id="not_whole"),
+    pytest.param(FiniteFloat(1, 8, whole=True), "9", "value must be >= 1 and <= 8, got 9.", id="above"),
+])
+def test_a_bad_number_option_is_a_usage_error_in_check_numbers_words(kind, value, message):
+    with pytest.raises(click.BadParameter) as raised:
+        kind.convert(value, None, None)
+    assert raised.value.message == message

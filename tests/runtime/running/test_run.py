@@ -1,0 +1,268 @@
+"""run_plan: what a planned dmn-infer run writes and says, for many pairs (folders, patterns, a list, videos,
+live streams): a bad pair is reported and skipped, and has none of its files."""
+import re
+import shutil
+
+import numpy as np
+import pytest
+
+from dmn_runtime import load_model
+from dmn_runtime.errors import InputError, OutputError
+from dmn_runtime.io.formats import colorize, read_pfm
+from dmn_runtime.io.images import video_frames
+from dmn_runtime.running import run as running
+from dmn_runtime.running.plan import InferOptions, plan_infer
+from dmn_runtime.running.run import run_plan
+
+from ..conftest import SAMPLES, write_video
+
+LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
+
+
+def run(**given):
+    """-> (exit code, the lines the run said)."""
+    lines = []
+    return run_plan(plan_infer(InferOptions(**given)), say=lines.append), lines
+
+
+@pytest.fixture(scope="module")
+def expected(sample_pair):
+    return load_model("driving").predict(*sample_pair)
+
+
+def folders(tmp_path, names, broken=()):
+    for side, source in (("left", LEFT), ("right", RIGHT)):
+        (tmp_path / side).mkdir()
+        for name in names:
+            if side == "left" and name in broken:
+                (tmp_path / side / name).write_bytes(b"broken")
+            else:
+                shutil.copy(source, tmp_path / side / name)
+    return str(tmp_path / "left"), str(tmp_path / "right")
+
+
+def names(folder):
+    return sorted(path.name for path in folder.iterdir())
+
+
+def test_folders_are_paired_by_name_and_a_bad_pair_is_reported_and_skipped(tmp_path, expected):
+    left, right = folders(tmp_path, ["a.png", "b.png", "c.png"], broken=["c.png"])
+    shutil.copy(LEFT, tmp_path / "left" / "only_left.png")
+    code, lines = run(left=left, right=right, output=tmp_path / "out", file_format="pfm", vis=tmp_path / "vis")
+    assert code == 1
+    assert names(tmp_path / "out") == ["a.pfm", "b.pfm"] and names(tmp_path / "vis") == ["a.png", "b.png"]
+    np.testing.assert_array_equal(read_pfm(tmp_path / "out" / "b.pfm"), expected)
+    assert lines[1:3] == ["failed: only_left.png: no partner on the other side",
+                          f"failed: {tmp_path / 'left' / 'c.png'}: not a readable image (unknown format or truncated)"]
+    assert re.fullmatch(r"2 pairs done, 2 failed, \d+\.\d\d pairs/s on cpu", lines[3]), lines
+
+
+def test_a_pair_whose_file_cannot_be_put_in_place_has_none_of_its_files(tmp_path):
+    left, right = folders(tmp_path, ["a.png", "b.png"])
+    (tmp_path / "vis" / "b.png").mkdir(parents=True)  # b's colour map cannot be renamed into place
+    code, lines = run(left=left, right=right, output=tmp_path / "out", vis=tmp_path / "vis")
+    assert code == 1
+    assert lines[1] == f"failed: {tmp_path / 'vis' / 'b.png'}: cannot write (Is a directory)"
+    assert names(tmp_path / "out") == ["a.png"] and names(tmp_path / "vis") == ["a.png", "b.png"]
+    assert list((tmp_path / "vis" / "b.png").iterdir()) == []
+
+
+def test_glob_patterns_select_pairs(tmp_path):
+    left, right = folders(tmp_path, ["0.png"])
+    shutil.copy(LEFT, tmp_path / "left" / "0.jpg")
+    code, lines = run(left=f"{left}/*.png", right=f"{right}/*.png", output=tmp_path / "out")
+    assert code == 0, lines
+    assert names(tmp_path / "out") == ["0.png"]
+
+
+@pytest.mark.parametrize("many, busy_wait", [(False, True), (True, False)])
+def test_many_pairs_load_the_model_with_sleeping_idle_threads(tmp_path, monkeypatch, many, busy_wait):
+    asked = []
+    load = running.load_model
+
+    def recording_load(*args, **kwargs):
+        asked.append(kwargs["busy_wait"])
+        return load(*args, **kwargs)
+
+    monkeypatch.setattr(running, "load_model", recording_load)
+    if many:
+        left, right = folders(tmp_path, ["a.png"])
+        code, _ = run(left=left, right=right, output=tmp_path / "out")
+    else:
+        code, _ = run(left=LEFT, right=RIGHT, output=tmp_path / "d.png")
+    assert (code, asked) == (0, [busy_wait])
+
+
+def test_a_list_file_runs_its_pairs_and_reports_its_bad_lines(tmp_path, expected):
+    for name in ("a", "b"):
+        shutil.copy(LEFT, tmp_path / f"{name}_l.png"), shutil.copy(RIGHT, tmp_path / f"{name}_r.png")
+    (tmp_path / "pairs.txt").write_text("# left right\na_l.png a_r.png\nb_l.png b_r.png truth.pfm\n"
+                                        "c_l.png c_r.png\nonly_one.png\n")
+    code, lines = run(list_file=tmp_path / "pairs.txt", output=tmp_path / "out", file_format="pfm")
+    assert code == 1
+    assert names(tmp_path / "out") == ["a_l.pfm", "b_l.pfm"]
+    np.testing.assert_array_equal(read_pfm(tmp_path / "out" / "b_l.pfm"), expected)
+    assert lines[-3:-1] == [
+        f"failed: {tmp_path / 'pairs.txt'}:4: missing {tmp_path / 'c_l.png'}, {tmp_path / 'c_r.png'}",
+        f"failed: {tmp_path / 'pairs.txt'}:5: expected 'left right', got 'only_one.png'"]
+    assert lines[-1].startswith("2 pairs done, 2 failed, ")
+
+
+def test_two_videos_give_each_frames_disparity_and_a_visualisation_video(tmp_path, small_pair):
+    left, right = small_pair
+    write_video(tmp_path / "l.avi", [left, left[::-1].copy()])
+    write_video(tmp_path / "r.avi", [right, right[::-1].copy()])
+    code, lines = run(left=str(tmp_path / "l.avi"), right=str(tmp_path / "r.avi"), output=tmp_path / "out",
+                      file_format="pfm", vis=tmp_path / "vis.avi", vis_max=300.0)
+    assert code == 0, lines
+    assert lines[-1].startswith("2 pairs done, 0 failed")
+    assert names(tmp_path / "out") == ["frame_000000.pfm", "frame_000001.pfm"]
+    model = load_model("driving")
+    frames = zip(video_frames(tmp_path / "l.avi"), video_frames(tmp_path / "r.avi"))
+    expected = [model.predict(l_frame, r_frame) for l_frame, r_frame in frames]
+    for index, disparity in enumerate(expected):
+        np.testing.assert_array_equal(read_pfm(tmp_path / "out" / f"frame_{index:06d}.pfm"), disparity)
+    vis = list(video_frames(tmp_path / "vis.avi"))
+    assert len(vis) == 2
+    # MJPG is lossy: each frame is close to its own colour map, much further from the other frame's.
+    distance = [[np.abs(frame.astype(int) - colorize(disparity, 300)).mean() for disparity in expected]
+                for frame in vis]
+    assert max(distance[0][0], distance[1][1]) < 12, distance
+    assert min(distance[0][1], distance[1][0]) > 2 * max(distance[0][0], distance[1][1]), distance
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_a_side_by_side_video_is_split_in_halves_left_first(tmp_path, small_pair):
+    write_video(tmp_path / "sbs.avi", [np.concatenate(small_pair, axis=1)])
+    code, lines = run(left=str(tmp_path / "sbs.avi"), sbs=True, output=tmp_path / "out", file_format="npy")
+    assert code == 0, lines
+    frame = next(video_frames(tmp_path / "sbs.avi"))
+    model = load_model("driving")
+    got = np.load(tmp_path / "out" / "frame_000000.npy")
+    np.testing.assert_array_equal(got, model.predict(frame[:, :160], frame[:, 160:]))
+    assert np.abs(got - model.predict(frame[:, 160:], frame[:, :160])).mean() > 1  # swapped halves differ
+
+
+@pytest.mark.parametrize("given, message", [
+    pytest.param(dict(left="{tmp}/l.avi", right="{tmp}/short.avi", output="{tmp}/out"),
+                 "{tmp}/l.avi has 3 frames but {tmp}/short.avi has 2", id="unequal_videos"),
+    pytest.param(dict(left="{tmp}/nope.avi", right="{tmp}/l.avi", output="{tmp}/out"), "{tmp}/nope.avi: no such file",
+                 id="missing_video"),
+    pytest.param(dict(captures=("{tmp}/l.avi",), output="{tmp}/out"), "one live stream is side-by-side: give it with "
+                 "--sbs; two streams are left and right, without --sbs", id="one_stream_without_sbs"),
+])
+def test_a_source_that_cannot_run_is_refused_before_any_file(tmp_path, small_pair, given, message):
+    write_video(tmp_path / "l.avi", [small_pair[0]] * 3)
+    write_video(tmp_path / "short.avi", [small_pair[1]] * 2)
+    fill = {key: tuple(item.format(tmp=tmp_path) for item in value) if isinstance(value, tuple)
+            else value.format(tmp=tmp_path) for key, value in given.items()}
+    with pytest.raises(InputError) as raised:
+        run(**fill)
+    assert str(raised.value) == message.format(tmp=tmp_path)
+    assert names(tmp_path) == ["l.avi", "short.avi"]
+
+
+def test_a_run_where_every_pair_fails_leaves_no_folders_and_no_video(tmp_path):
+    left, right = folders(tmp_path, ["a.png", "b.png"], broken=("a.png", "b.png"))
+    code, lines = run(left=left, right=right, output=tmp_path / "out" / "disparity", vis=tmp_path / "vis")
+    assert code == 1 and lines[-1].startswith("0 pairs done, 2 failed, ")
+    assert names(tmp_path) == ["left", "right"]
+    write_video(tmp_path / "l.avi", [np.zeros((6, 64, 3), np.uint8)])  # below the minimum: the frame fails
+    write_video(tmp_path / "r.avi", [np.zeros((6, 64, 3), np.uint8)])
+    code, lines = run(left=str(tmp_path / "l.avi"), right=str(tmp_path / "r.avi"), vis=tmp_path / "vis.mp4")
+    assert code == 1
+    assert lines[1] == f"failed: {tmp_path / 'l.avi'} frame 0: 64x6 is below the model's minimum of 8x8"
+    assert names(tmp_path) == ["l.avi", "left", "r.avi", "right"]
+
+
+class ClosedWriter:
+    def __init__(self, *args):
+        pass
+
+    def isOpened(self):
+        return False
+
+    def release(self):
+        pass
+
+
+class SilentWriter(ClosedWriter):
+    """A full disk: VideoWriter opens and takes every frame without a word, and the file holds nothing."""
+
+    def isOpened(self):
+        return True
+
+    def write(self, frame):
+        pass
+
+
+@pytest.mark.parametrize("writer, outputs, message", [
+    pytest.param(ClosedWriter, {"output": "out"}, "{vis}: OpenCV cannot write .mp4 video (mp4v)", id="does_not_open"),
+    pytest.param(SilentWriter, {}, "{vis}: the video did not write (2 frames given, none readable; disk full?)",
+                 id="does_not_read_back"),
+])
+def test_a_video_that_does_not_write_is_an_error_and_leaves_nothing(tmp_path, small_pair, monkeypatch, writer,
+                                                                     outputs, message):
+    from dmn_runtime.io import images as imageio
+
+    write_video(tmp_path / "l.avi", [small_pair[0]] * 2)
+    write_video(tmp_path / "r.avi", [small_pair[1]] * 2)
+    monkeypatch.setattr(imageio.cv2, "VideoWriter", writer)
+    with pytest.raises(OutputError) as raised:
+        run(left=str(tmp_path / "l.avi"), right=str(tmp_path / "r.avi"), vis=tmp_path / "vis.mp4",
+            **{option: tmp_path / name for option, name in outputs.items()})
+    assert str(raised.value) == message.format(vis=tmp_path / "vis.mp4")
+    assert names(tmp_path) == ["l.avi", "r.avi"]
+
+
+def test_live_capture_writes_each_frame_like_a_video_and_reports_latency(tmp_path, small_pair):
+    frames = [np.roll(np.concatenate(small_pair, axis=1), shift, axis=0) for shift in (0, 4, 8)]
+    sbs = write_video(tmp_path / "sbs.avi", frames)
+    code, lines = run(captures=(str(sbs),), sbs=True, frames=2, output=tmp_path / "out", file_format="npy",
+                      vis=tmp_path / "vis.avi")
+    assert code == 0, lines
+    assert names(tmp_path / "out") == ["frame_000000.npy", "frame_000001.npy"]
+    model = load_model("driving")
+    for index, frame in zip(range(2), video_frames(sbs)):
+        np.testing.assert_array_equal(np.load(tmp_path / "out" / f"frame_{index:06d}.npy"),
+                                      model.predict(frame[:, :160], frame[:, 160:]))
+    assert len(list(video_frames(tmp_path / "vis.avi"))) == 2
+    end, summary = lines[-2:]
+    captured, unread = re.fullmatch(rf"{re.escape(str(sbs))}: (\d+) frames captured(?:, (\d+) read ahead and "
+                                    r"not run)?, stopped after 2 pairs", end).groups()
+    assert int(captured) == 2 + int(unread or 0)
+    assert summary.startswith("2 pairs done, 0 failed, ") and " on cpu; latency p50 " in summary
+    assert summary.endswith(" ms (capture to output), 0 frames dropped")
+
+
+def test_two_live_streams_that_end_apart_keep_the_pairs_before_and_fail(tmp_path, small_pair):
+    write_video(tmp_path / "l.avi", [small_pair[0]] * 3)
+    write_video(tmp_path / "r.avi", [small_pair[1]] * 2)
+    code, lines = run(captures=(str(tmp_path / "l.avi"), str(tmp_path / "r.avi")), output=tmp_path / "out")
+    assert code == 1
+    assert names(tmp_path / "out") == ["frame_000000.png", "frame_000001.png"]
+    assert f"failed: {tmp_path / 'r.avi'} ended after 2 frames, {tmp_path / 'l.avi'} goes on" in lines
+    assert lines[-1].startswith("2 pairs done, 1 failed")
+
+
+def test_a_live_run_holds_the_signal_stop_around_its_pairs(tmp_path, small_pair):
+    sbs = write_video(tmp_path / "sbs.avi", [np.concatenate(small_pair, axis=1)] * 3)
+    held = []
+
+    class Stop:
+        def __init__(self, stop):
+            self.stop = stop
+
+        def __enter__(self):
+            held.append("enter")
+            self.stop("SIGINT")  # as a Ctrl-C before the first pair would
+
+        def __exit__(self, *exc_info):
+            held.append("exit")
+
+    lines = []
+    code = run_plan(plan_infer(InferOptions(captures=(str(sbs),), sbs=True, output=tmp_path / "out")),
+                    say=lines.append, stop_on_signals=Stop)
+    assert (code, held) == (0, ["enter", "exit"])
+    assert lines[-2:] == [f"{sbs}: 0 frames captured, stopped by SIGINT",
+                          "0 pairs done, 0 failed, 0.00 pairs/s on cpu"]
