@@ -1,4 +1,3 @@
-import re
 import shutil
 
 import cv2
@@ -11,7 +10,7 @@ import onnx
 from dmn_runtime import load_model
 from dmn_runtime.cli.infer import main
 from dmn_runtime.io.formats import colorize, read_disparity, read_pfm
-from dmn_runtime.io.images import read_image, video_frames
+from dmn_runtime.io.images import read_image
 
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.onnxruntime_session import available_providers
