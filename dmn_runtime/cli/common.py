@@ -85,6 +85,11 @@ class FiniteFloat(click.ParamType):
 POSITIVE = FiniteFloat(0, min_open=True)
 
 
+def whole_number(minimum: int, maximum: int) -> FiniteFloat:
+    """A whole-number option from ``minimum`` to ``maximum``, held to ``check_number`` as the others."""
+    return FiniteFloat(minimum, maximum, whole=True)
+
+
 def require_modules(purpose: str, extra: str, *modules: str) -> None:
     """Before any work: raise InputError naming the extra to install when an optional module is missing."""
     import importlib
@@ -114,7 +119,7 @@ def live_options(command: Callable) -> Callable:
     """Decorate a click command with the live input dmn-infer and dmn-bench share: --camera, --capture,
     --realtime and --timeout (each side's order: left first)."""
     options = [
-        click.option("--camera", "cameras", type=click.IntRange(0, 9999), multiple=True, metavar="N",
+        click.option("--camera", "cameras", type=whole_number(0, 9999), multiple=True, metavar="N",
                      help="Live input from camera N: once with --sbs (side by side), or twice (left, right)."),
         click.option("--capture", "captures", multiple=True, metavar="URL",
                      help="Live input from an OpenCV capture: rtsp:// or http:// URL, video path or GStreamer "

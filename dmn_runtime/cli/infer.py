@@ -11,7 +11,8 @@ from pathlib import Path
 import click
 
 from dmn_runtime.backends.providers import PRECISIONS, PROVIDER_CHOICES
-from dmn_runtime.cli.common import POSITIVE, FiniteFloat, live_options, progress, reports_errors, say, signals_stop
+from dmn_runtime.cli.common import (POSITIVE, FiniteFloat, live_options, progress, reports_errors, say, signals_stop,
+                                    whole_number)
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
 from dmn_runtime.running.plan import InferOptions
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
@@ -22,10 +23,6 @@ MAX_ACTORS = 1_000_000
 MAX_BATCH = 4096
 MAX_FRAMES = 10 ** 9
 MAX_LIVE_SECONDS = 7 * 24 * 3600.0
-
-
-def _whole(minimum: int, maximum: int) -> FiniteFloat:
-    return FiniteFloat(minimum, maximum, whole=True)
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -40,7 +37,7 @@ def _whole(minimum: int, maximum: int) -> FiniteFloat:
               help="fp32: exact (ONNX Runtime); bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra); "
                    "int8: a dmn-quantize model, OpenVINO on the CPU's int8 instructions (each: fp32 with a note "
                    "where the CPU has none).")
-@click.option("--threads", type=_whole(1, MAX_THREADS), default=None, help="Intra-op threads.")
+@click.option("--threads", type=whole_number(1, MAX_THREADS), default=None, help="Intra-op threads.")
 @click.option("--max-disparity", type=POSITIVE, default=None, help="Override the model's stored disparity scale (px).")
 @click.option("--scale", type=FiniteFloat(0, MAX_SCALE, min_open=True), default=1.0, show_default=True,
               help="Run the network at this fraction of the input size; disparity stays in input pixels.")
@@ -66,11 +63,11 @@ def _whole(minimum: int, maximum: int) -> FiniteFloat:
               help="Run many pairs here, or on a Ray cluster (the ray extra).")
 @click.option("--ray-address", default=None, metavar="ADDR",
               help="Ray cluster to join ('auto', 'ray://host:port'). [default: a local Ray for this run]")
-@click.option("--actors", type=_whole(1, MAX_ACTORS), default=None,
+@click.option("--actors", type=whole_number(1, MAX_ACTORS), default=None,
               help="Ray actors, one model each. [default: one per CPU but one, or one per GPU]")
-@click.option("--batch", type=_whole(1, MAX_BATCH), default=None, help="Pairs per Ray task. [default: 4]")
+@click.option("--batch", type=whole_number(1, MAX_BATCH), default=None, help="Pairs per Ray task. [default: 4]")
 @live_options
-@click.option("--frames", type=_whole(1, MAX_FRAMES), default=None, metavar="N",
+@click.option("--frames", type=whole_number(1, MAX_FRAMES), default=None, metavar="N",
               help="Live input: stop after N pairs.")
 @click.option("--seconds", type=FiniteFloat(0, MAX_LIVE_SECONDS, min_open=True), default=None,
               help="Live input: stop after this many seconds. [default: at the stream's end, or Ctrl-C]")

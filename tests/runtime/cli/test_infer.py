@@ -316,7 +316,7 @@ def test_a_bad_engine_option_is_a_usage_error(tmp_path, option, value, message):
 
 
 @pytest.mark.parametrize("option, value, message", [
-    ("--camera", "-1", "-1 is not in the range 0<=x<=9999"),
+    ("--camera", "-1", "--camera must be >= 0 and <= 9999, got -1"),
     ("--frames", "0", "--frames must be >= 1 and <= 1e+09, got 0"),
     ("--seconds", "nan", "--seconds must be a finite number, got nan"),
     ("--timeout", "0", "--timeout must be > 0 and <= 3600, got 0"),
