@@ -51,7 +51,7 @@ def files_call(model, *, width: int, height: int, folder: Path) -> Callable[[], 
         with warnings.catch_warnings():
             # Saturated PNG values (above 255.996 px) are what the format holds: noise in a benchmark.
             warnings.simplefilter("ignore", SaturationWarning)
-            summary = run_pairs(model, pairs, outputs, ".png", 1.0)
+            summary = run_pairs(model, pairs, folders=outputs)
         if summary.failures:
             raise DmnError(f"the files pipeline failed: {summary.failures[0]}")
     return call
