@@ -9,7 +9,7 @@ import click
 from dmn_export.training.config import PRECISIONS  # plain data: no torch at import
 from dmn_runtime.backends.providers import PRECISIONS as INFER_PRECISIONS  # PRECISIONS above: training's
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.cli.common import FiniteFloat, live_options, reports_errors
+from dmn_runtime.cli.common import FiniteFloat, live_options, reports_errors, whole_number
 from dmn_runtime.registry import PRESETS
 from dmn_runtime.validation.numbers import MAX_THREADS
 
@@ -27,10 +27,10 @@ MAX_SECONDS = 3600.0
 @click.option("--precision", type=click.Choice(INFER_PRECISIONS), default="fp32", show_default=True,
               help="The dmn rows' precision: fp32 (ONNX Runtime, exact), bf16 or int8 (a dmn-quantize model; both "
                    "OpenVINO, the openvino extra; fp32 with a note where the CPU lacks the instructions).")
-@click.option("--batch", "batches", type=click.IntRange(1, 256), multiple=True, help="Batch size, repeatable. [1]")
-@click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
-@click.option("--warmup", type=click.IntRange(0, 10_000), default=3, show_default=True)
-@click.option("--iters", type=click.IntRange(1, 1_000_000), default=None, help="Timed calls (instead of --seconds).")
+@click.option("--batch", "batches", type=whole_number(1, 256), multiple=True, help="Batch size, repeatable. [1]")
+@click.option("--threads", type=whole_number(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
+@click.option("--warmup", type=whole_number(0, 10_000), default=3, show_default=True)
+@click.option("--iters", type=whole_number(1, 1_000_000), default=None, help="Timed calls (instead of --seconds).")
 @click.option("--seconds", type=FiniteFloat(0, MAX_SECONDS, min_open=True), default=5.0, show_default=True,
               help="Time each row (or the live input) for this long.")
 @click.option("--compare", multiple=True, type=click.Choice(COMPARE),

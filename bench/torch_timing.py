@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import reports_errors
+from dmn_runtime.cli.common import reports_errors, whole_number
 
 from dmn_bench.harness import Budget, make_row, time_calls
 from dmn_bench.plan import Run, plan_runs
@@ -57,8 +57,8 @@ def torch_rows(runs: list[Run], *, device: str, dtypes: tuple[str, ...], budget:
 @click.option("--model", default=None, metavar="NAME", help="Bundled model for every resolution.")
 @click.option("--device", default="cuda", show_default=True, help="A torch device: cuda, cuda:1, cpu.")
 @click.option("--dtype", "dtypes", multiple=True, type=click.Choice(DTYPES), help="Repeatable. [float32]")
-@click.option("--warmup", type=click.IntRange(min=0), default=10, show_default=True)
-@click.option("--iters", type=click.IntRange(min=1), default=100, show_default=True)
+@click.option("--warmup", type=whole_number(0, 10 ** 9), default=10, show_default=True)
+@click.option("--iters", type=whole_number(1, 10 ** 9), default=100, show_default=True)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
 @reports_errors
 def main(resolutions, model, device, dtypes, warmup, iters, json_path):

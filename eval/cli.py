@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.cli.common import FiniteFloat, progress, reports_errors
+from dmn_runtime.cli.common import FiniteFloat, progress, reports_errors, whole_number
 from dmn_runtime.registry import DEFAULT_MODEL
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
@@ -64,7 +64,7 @@ def paper_rows(column: str) -> list[dict]:
 @click.option("--model", "models", multiple=True, metavar="NAME|PATH",
               help=f"Bundled model or .onnx, repeatable. [default: {DEFAULT_MODEL}]")
 @click.option("--baseline", type=click.Choice(BASELINES), default=None, help="Add OpenCV StereoSGBM as a row.")
-@click.option("--max-images", type=click.IntRange(min=1), default=None)
+@click.option("--max-images", type=whole_number(1, 10 ** 9), default=None)
 @click.option("--noc", is_flag=True, help=f"Score non-occluded pixels only ({', '.join(NONOCCLUDED_FORMATS)}).")
 @click.option("--pass", "render_pass", type=click.Choice(RENDER_PASSES), default=None,
               help="SceneFlow and Sintel rendering pass. [default: clean]")
@@ -72,7 +72,7 @@ def paper_rows(column: str) -> list[dict]:
 @click.option("--scale", type=FiniteFloat(0, MAX_SCALE, min_open=True), default=1.0, show_default=True,
               help="Run the network at this fraction of the image size (disparity stays in full-size px).")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
-@click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None)
+@click.option("--threads", type=whole_number(1, MAX_THREADS), default=None)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
 @reports_errors
 def main(**options) -> int:

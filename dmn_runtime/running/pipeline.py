@@ -21,6 +21,7 @@ from dmn_runtime.io.formats import colorize
 from dmn_runtime.io.images import VideoSink
 from dmn_runtime.model import DisparityModel, PreparedBatch
 from dmn_runtime.running.channel import Channel
+from dmn_runtime.validation.messages import one_line
 from dmn_runtime.running.outputs import Outputs, write_outputs
 from dmn_runtime.inputs.pairs import StereoPair
 
@@ -76,9 +77,10 @@ def _naming(pair: StereoPair) -> Iterator[None]:
     try:
         yield
     except (InputError, ProviderError) as error:
-        if str(error).startswith(pair.label):
+        label = one_line(pair.label)
+        if str(error).startswith(label):
             raise
-        raise type(error)(f"{pair.label}: {error}") from None
+        raise type(error)(f"{label}: {error}") from None
 
 
 def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple[np.ndarray, np.ndarray]:

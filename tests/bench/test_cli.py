@@ -40,11 +40,11 @@ def test_profile_writes_the_trace_and_names_the_slowest_nodes(tmp_path):
 
 
 @pytest.mark.parametrize("args, line", [
-    (["--seconds", "inf"], "Error: Invalid value for '--seconds': inf is not a finite number."),
-    (["--seconds", "nan"], "Error: Invalid value for '--seconds': nan is not a finite number."),
-    (["--seconds", "1e9"], "Error: Invalid value for '--seconds': 1e9 must be <= 3600."),
-    (["--threads", "5000"], "Error: Invalid value for '--threads': 5000 is not in the range 1<=x<=256."),
-    (["--batch", "0"], "Error: Invalid value for '--batch': 0 is not in the range 1<=x<=256."),
+    (["--seconds", "inf"], "Error: Invalid value for '--seconds': --seconds must be a finite number, got inf."),
+    (["--seconds", "nan"], "Error: Invalid value for '--seconds': --seconds must be a finite number, got nan."),
+    (["--seconds", "1e9"], "Error: Invalid value for '--seconds': --seconds must be > 0 and <= 3600, got 1e+09."),
+    (["--threads", "5000"], "Error: Invalid value for '--threads': --threads must be >= 1 and <= 256, got 5000."),
+    (["--batch", "0"], "Error: Invalid value for '--batch': --batch must be >= 1 and <= 256, got 0."),
     (["--provider", "rocm"], "Error: Invalid value for '--provider': 'rocm' is not one of 'auto', 'cpu', 'cuda', "
                              "'tensorrt'."),
 ])

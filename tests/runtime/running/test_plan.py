@@ -28,6 +28,7 @@ def scene(tmp_path, monkeypatch):
         Path(name).write_bytes(b"")
     Path("pairs.txt").write_text("left/a.png right/a.png\nleft/b.png right/b.png\n")
     Path("twice.txt").write_text("left/a.png right/a.png\nx/../left/a.png right/b.png\n")
+    Path("stems.txt").write_text("left/a.png right/a.png\nclash_l/a.png right/b.png\n")
     Path("file").write_text("x")
     for folder in ("clash_l", "clash_r"):
         Path(folder).mkdir()
@@ -114,7 +115,10 @@ CONFLICTS = [
     # the pairs named
     pytest.param(options({}, list_file="nope.txt", output="out"), "nope.txt: no such list file", id="missing_list"),
     pytest.param(options({}, list_file="twice.txt", output="out"),
-                 "twice.txt:1, twice.txt:2: both would be written as a.* (outputs are named by the left file's "
+                 "twice.txt:2: the left image x/../left/a.png is already on line 1 (a pair is listed once)",
+                 id="list_pair_twice"),
+    pytest.param(options({}, list_file="stems.txt", output="out"),
+                 "stems.txt:1, stems.txt:2: both would be written as a.* (outputs are named by the left file's "
                  "stem; rename one)", id="list_names_clash"),
     pytest.param(options(left="clash_l", right="clash_r", output="out"),
                  "a.jpg, a.png in clash_l: both would be written as a.* (outputs are named by file stem; rename one)",
