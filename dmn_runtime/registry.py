@@ -69,8 +69,16 @@ class ModelCard:
         return "int8" in self.sha256
 
 
-_DOUBTFUL = ("but samples with disparity above the image width were removed before training, so the "
-             "normalisation actually used may have been smaller (doubtful)")
+def _doubtful(name: str, trained_on: str, max_disparity: float, sha256: dict[str, str],
+              table: TableII) -> ModelCard:
+    """A SceneFlow checkpoint whose stored max disparity (the paper's) is doubtful; ``sha256`` holds the Keras
+    file's under "keras"."""
+    artifacts = {kind: digest for kind, digest in sha256.items() if kind != "keras"}
+    return ModelCard(name, 3, max_disparity, False, trained_on, "960x540", artifacts,
+                     f"{name}.densemapnet.weights.h5", sha256["keras"],
+                     f"paper: max disparity {max_disparity:g} px; but samples with disparity above the image width "
+                     "were removed before training, so the normalisation actually used may have been smaller "
+                     "(doubtful)", table_ii=table)
 
 CARDS: dict[str, ModelCard] = {card.name: card for card in (
     ModelCard(
@@ -81,20 +89,16 @@ CARDS: dict[str, ModelCard] = {card.name: card for card in (
         "paper: max disparity 355 px on Driving", BF16_TAIL,
         PaperSpeed("driving", "960x540", 30.0, ">= 30 Hz at 960x540 (SceneFlow), GTX 1080Ti"),
         TableII("driving", {"DenseMapNet": 6.56, "DispNet": 15.62, "SGM": 40.19, "MC-CNN-fast": 19.58})),
-    ModelCard(
-        "flying", 3, 6772.0, False, "SceneFlow FlyingThings3D (test subset)", "960x540",
-        {"onnx": "f7b1e77489df0bcd5eb376870d78176b4afe60f0553aee65d8688197171b05c4",
-         "pt": "a1287a40a59aa181bb02cd55fe310bf02690e84cf1989462baca3c2e68e18ad9"},
-        "flying.densemapnet.weights.h5", "91784166e824901cd05563ee1c35f5183864ef3aa61bd593869b3aaf6a05900b",
-        f"paper: max disparity 6772 px; {_DOUBTFUL}",
-        table_ii=TableII("flyingthings3d", {"DenseMapNet": 5.07, "DispNet": 2.02, "SGM": 8.70, "MC-CNN-fast": 4.09})),
-    ModelCard(
-        "monkaa", 3, 10500.0, False, "SceneFlow Monkaa", "960x540",
-        {"onnx": "aeb86ee10a156b4639ccabeb76325b8ed9816798016c9e30b47b72b80b02c36e",
-         "pt": "0c0eeb7b45b87fbc8d73b5571c05a3f633cbece301c5c9634db07522581c144a"},
-        "monkaa.densemapnet.weights.h5", "5ddc2f39f3b5ba26a852cc1a26fcca82ecfe9a823928209401511e5ccb121580",
-        f"paper: max disparity 10500 px; {_DOUBTFUL}",
-        table_ii=TableII("monkaa", {"DenseMapNet": 4.45, "DispNet": 5.99, "SGM": 20.16, "MC-CNN-fast": 6.71})),
+    _doubtful("flying", "SceneFlow FlyingThings3D (test subset)", 6772.0, {
+        "onnx": "f7b1e77489df0bcd5eb376870d78176b4afe60f0553aee65d8688197171b05c4",
+        "pt": "a1287a40a59aa181bb02cd55fe310bf02690e84cf1989462baca3c2e68e18ad9",
+        "keras": "91784166e824901cd05563ee1c35f5183864ef3aa61bd593869b3aaf6a05900b"},
+        TableII("flyingthings3d", {"DenseMapNet": 5.07, "DispNet": 2.02, "SGM": 8.70, "MC-CNN-fast": 4.09})),
+    _doubtful("monkaa", "SceneFlow Monkaa", 10500.0, {
+        "onnx": "aeb86ee10a156b4639ccabeb76325b8ed9816798016c9e30b47b72b80b02c36e",
+        "pt": "0c0eeb7b45b87fbc8d73b5571c05a3f633cbece301c5c9634db07522581c144a",
+        "keras": "5ddc2f39f3b5ba26a852cc1a26fcca82ecfe9a823928209401511e5ccb121580"},
+        TableII("monkaa", {"DenseMapNet": 4.45, "DispNet": 5.99, "SGM": 20.16, "MC-CNN-fast": 6.71})),
     ModelCard(
         "sintel", 3, 255.0, False, "MPI Sintel", "1024x436",
         {"onnx": "9511f1d172e56d8d6084346033b714fcc0661394ae10f84ee919783b3e65ed5a",
