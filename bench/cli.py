@@ -10,7 +10,8 @@ import click
 
 from dmn_export.training.config import PRECISIONS  # plain data: no torch at import
 from dmn_runtime.cli.common import DEFAULT_TIMEOUT, FiniteFloat, live_options, reports_errors, require_modules
-from dmn_runtime.backends.providers import MAX_THREADS, PROVIDER_CHOICES
+from dmn_runtime.backends.providers import PROVIDER_CHOICES
+from dmn_runtime.validation.numbers import MAX_THREADS
 from dmn_runtime.backends.providers import PRECISIONS as INFER_PRECISIONS  # PRECISIONS above: training's
 
 from dmn_runtime.registry import PRESETS

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from dmn_runtime.errors import ModelError
+from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_max_disparity
 
 INPUT_NAMES = ("left", "right")
 OUTPUT_NAME = "disparity"
@@ -34,7 +35,7 @@ class ModelMetadata:
     format_version: int
     name: str
     in_channels: int             # 3 (RGB) or 1 (grayscale)
-    max_disparity: float         # px that the graph's sigmoid 1.0 is scaled to; finite, > 0
+    max_disparity: float         # px that the graph's sigmoid 1.0 is scaled to; validation.numbers' range
     max_disparity_source: str
     max_disparity_certain: bool  # False where the paper is silent or doubtful: consider --max-disparity
     trained_on: str
@@ -68,8 +69,10 @@ class ModelMetadata:
                 raise ValueError(f"{field.name} must be {expected.__name__}, got {value!r}")
         if self.in_channels not in (1, 3):
             raise ValueError(f"in_channels must be 1 or 3, got {self.in_channels}")
-        if not (math.isfinite(self.max_disparity) and self.max_disparity > 0):
-            raise ValueError(f"max_disparity must be a finite number > 0, got {self.max_disparity}")
+        try:
+            check_max_disparity(self.max_disparity, "max_disparity")
+        except InputError as error:
+            raise ValueError(str(error)) from None
         if self.format_version != FORMAT_VERSION:
             raise ValueError(f"format version {self.format_version} is not supported (this reads {FORMAT_VERSION})")
         if self.training_steps is not None and self.training_steps < 0:
@@ -117,7 +120,7 @@ class ModelMetadata:
         try:
             return cls(**known)
         except ValueError as error:
-            raise ModelError(f"{origin}: metadata: {error}") from None
+            raise ModelError(f"{one_line(origin)}: metadata: {error}") from None
 
     def to_properties(self) -> dict[str, str]:
         """-> ONNX ``metadata_props``: every value as text, booleans as 'true'/'false'."""
@@ -142,11 +145,11 @@ class ModelMetadata:
                 else:
                     values[key] = kind(text)
             except ValueError:
-                raise ModelError(f"{origin}: metadata {key}={text!r} is not a {kind.__name__}") from None
+                raise ModelError(f"{one_line(origin)}: metadata {key}={text!r} is not a {kind.__name__}") from None
         try:
             return cls(**values)
         except ValueError as error:
-            raise ModelError(f"{origin}: metadata: {error}") from None
+            raise ModelError(f"{one_line(origin)}: metadata: {error}") from None
 
 
 @dataclass(frozen=True)
@@ -211,4 +214,4 @@ def _refuse_constant(name: str) -> None:
 def _require(values: Mapping[str, Any], origin: str) -> None:
     missing = [key for key in REQUIRED if key not in values]
     if missing:
-        raise ModelError(f"{origin}: not a DenseMapNet model: metadata lacks {', '.join(missing)}")
+        raise ModelError(f"{one_line(origin)}: not a DenseMapNet model: metadata lacks {', '.join(missing)}")

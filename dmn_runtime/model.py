@@ -1,7 +1,6 @@
 """The runtime's Python API: a DenseMapNet ONNX model that maps stereo images to disparity in pixels."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -14,54 +13,22 @@ from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, bundled_file
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.preprocess import check_image, check_pair, network_size, prepare_pair
 from dmn_runtime.backends.providers import check_budget, check_precision
-from dmn_runtime.backends.onnxruntime_session import DisparitySession, SessionChoice
+from dmn_runtime.backends.onnxruntime_session import DisparitySession
+from dmn_runtime.backends.session import Session
+from dmn_runtime.validation.memory import check_memory
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_max_disparity, check_scale
 
-# Host memory one frame needs per network-input pixel on the CPU provider: ONNX Runtime's activations of
-# the shipped graph, measured at 315 bytes per pixel (960x540: 205 MiB, 1920x1080: 672 MiB), with a margin.
-CPU_BYTES_PER_PIXEL = 400
 
-
-def resolve_model(name_or_path: str | Path, precision: str = "fp32") -> Path:
+def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
     """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path."""
     text = str(name_or_path)
     if text in BUNDLED:
         return bundled_file(text, "int8" if precision == "int8" else "onnx")
     path = Path(text)
     if not path.exists():
-        raise ModelError(f"{text}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing file")
+        raise ModelError(f"{one_line(text)}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing file")
     return path
-
-
-def available_memory() -> int | None:
-    """Bytes of memory available to a new allocation (Linux MemAvailable); None where unknown."""
-    try:
-        with open("/proc/meminfo") as handle:
-            for line in handle:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        return None
-    return None
-
-
-def check_memory(batch: int, width: int, height: int, scale: float, available: int | None) -> None:
-    """Refuse a network input of batch x width x height (at ``scale``) that needs more than ``available`` bytes."""
-    needed = CPU_BYTES_PER_PIXEL * batch * width * height
-    if available is None or needed <= available:
-        return
-    fits = math.floor(scale * math.sqrt(available / needed) * 100) / 100
-    hint = f"try --scale {fits:g}" if fits > 0 else "the input is far too large"
-    raise InputError(f"{width}x{height}{'' if batch == 1 else f' x {batch}'} needs about {_size(needed)} to run, "
-                     f"more than the {_size(available)} available; {hint}")
-
-
-def _size(count: int) -> str:
-    return f"{count / 2 ** 30:.1f} GiB" if count >= 2 ** 30 else f"{count / 2 ** 20:.0f} MiB"
-
-
-def _check_scale(scale: float) -> None:
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
-        raise InputError(f"scale must be a finite number > 0, got {scale!r}")
 
 
 def _batch(frames: list[np.ndarray]) -> np.ndarray:
@@ -77,21 +44,21 @@ class PreparedBatch:
     input_size: tuple[int, int]
 
 
-def _check_max_disparity(max_disparity: float | None) -> None:
-    if max_disparity is not None and (isinstance(max_disparity, bool) or not isinstance(
-            max_disparity, (int, float)) or not (math.isfinite(max_disparity) and max_disparity > 0)):
-        raise ModelError(f"max disparity must be a finite number > 0, got {max_disparity!r}")
+def _override(max_disparity: object) -> float | None:
+    """None (the stored max disparity) or an override in px, in validation.numbers' range."""
+    return None if max_disparity is None else check_max_disparity(max_disparity)
 
 
 class DisparityModel:
     """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input."""
 
-    def __init__(self, session: DisparitySession, max_disparity: float | None = None):
-        _check_max_disparity(max_disparity)
+    def __init__(self, session: Session, *, max_disparity: float | None = None):
+        max_disparity = _override(max_disparity)
         self.session = session
         self.metadata: ModelMetadata = session.metadata
-        self.max_disparity = float(max_disparity or self.metadata.max_disparity)
-        # The graph scales by the stored max; an override rescales its output.
+        self.max_disparity = self.metadata.max_disparity if max_disparity is None else max_disparity
+        # The graph scales by the stored max (its probe at load stays within it); an override rescales its output,
+        # which then stays within the override, in validation.numbers' range: no float32 overflow.
         self._rescale = np.float32(self.max_disparity / self.metadata.max_disparity)
 
     @property
@@ -103,23 +70,26 @@ class DisparityModel:
         return self.session.precision
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output: ModelError."""
+        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output (also one
+        that an override's rescaling overflows): ModelError."""
         disparity = self.session.run(left, right)[:, 0]
+        if self._rescale != 1:
+            disparity = disparity * self._rescale
         if not np.isfinite(disparity).all():
-            raise ModelError(f"{self.session.path}: the network's output holds NaN or inf (broken weights?)")
-        return disparity * self._rescale if self._rescale != 1 else disparity
+            raise ModelError(f"{one_line(self.session.path)}: the network's output holds NaN or inf (broken weights?)")
+        return disparity
 
-    def predict(self, left: np.ndarray, right: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    def predict(self, left: np.ndarray, right: np.ndarray, *, scale: float = 1.0) -> np.ndarray:
         """One pair -> float32 H x W disparity in px of the input image (also when ``scale`` != 1)."""
-        return self.predict_batch([left], [right], scale)[0]
+        return self.predict_batch([left], [right], scale=scale)[0]
 
-    def predict_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray],
+    def predict_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray], *,
                       scale: float = 1.0) -> np.ndarray:
         """N pairs of one size (lists, or [N, H, W[, C]] arrays) -> float32 [N, H, W] disparity in px;
         ``scale`` resizes the network's input."""
-        return self.run_prepared(self.prepare_batch(lefts, rights, scale))
+        return self.run_prepared(self.prepare_batch(lefts, rights, scale=scale))
 
-    def prepare_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray],
+    def prepare_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray], *,
                       scale: float = 1.0) -> PreparedBatch:
         """N pairs of one size (uint8/uint16 H x W[, C]) -> PreparedBatch; every check happens here.
 
@@ -128,7 +98,7 @@ class DisparityModel:
         lefts, rights = list(lefts), list(rights)
         if len(lefts) != len(rights) or len(lefts) == 0:
             raise InputError(f"{len(lefts)} left and {len(rights)} right images")
-        _check_scale(scale)
+        scale = check_scale(scale)
         for image in (*lefts, *rights):
             check_image(image)
         sizes = {image.shape[:2] for image in lefts}
@@ -139,7 +109,7 @@ class DisparityModel:
         height, width = lefts[0].shape[:2]
         net_width, net_height = network_size(width, height, scale)
         if self.provider == "cpu":
-            check_memory(len(lefts), net_width, net_height, scale, available_memory())
+            check_memory("inference", net_width, net_height, batch=len(lefts), scale=scale)
         pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
         return PreparedBatch(_batch([pair[0] for pair in pairs]), _batch([pair[1] for pair in pairs]),
                              (height, width))
@@ -156,7 +126,7 @@ class DisparityModel:
                          for frame in disparity])
 
 
-def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto", threads: int | None = None,
+def load_model(name_or_path: str | Path = DEFAULT_MODEL, *, provider: str = "auto", threads: int | None = None,
                max_disparity: float | None = None, profile: bool = False,
                precision: str = "fp32", busy_wait: bool = True) -> DisparityModel:
     """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in ``precision``
@@ -164,10 +134,10 @@ def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto",
     the CPU lacks the precision's instructions, the exact fp32 model with a note); ``busy_wait=False`` lets ONNX
     Runtime's idle threads sleep, for a pipeline (DisparitySession)."""
     check_precision(precision, provider)
-    _check_max_disparity(max_disparity)
+    max_disparity = _override(max_disparity)
     if precision != "fp32" and profile:
         raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")
-    path = resolve_model(name_or_path, precision)
+    path = resolve_model(name_or_path, precision=precision)
     missing = ""
     if precision != "fp32":
         # Imports the precision's engine: a missing extra is an error, a CPU without the instructions is not.
@@ -175,16 +145,14 @@ def load_model(name_or_path: str | Path = DEFAULT_MODEL, provider: str = "auto",
 
         missing = missing_instructions(precision)
         if not missing:
-            return DisparityModel(OpenVinoSession(path, precision, threads, max_disparity), max_disparity)
+            return DisparityModel(OpenVinoSession(path, precision=precision, threads=threads,
+                                                  max_disparity=max_disparity), max_disparity=max_disparity)
         if precision == "int8" and str(name_or_path) not in BUNDLED:
             raise ProviderError(f"{missing}: an int8 file has no fp32 model beside it to run instead; run the fp32 "
                                 "model it was quantized from")
     session = DisparitySession(resolve_model(name_or_path), provider=provider, threads=threads, profile=profile,
-                               busy_wait=busy_wait)
-    model = DisparityModel(session, max_disparity)
-    if missing:
-        if precision == "bf16":  # the same refusal as where the CPU has bf16: the answer does not depend on it
-            check_budget(precision, model.metadata, model.max_disparity)
-        note = f"{missing}; running fp32 (exact)"
-        session.choice = SessionChoice(session.choice.provider, "; ".join(filter(None, (session.choice.note, note))))
+                               busy_wait=busy_wait, note=f"{missing}; running fp32 (exact)" if missing else "")
+    model = DisparityModel(session, max_disparity=max_disparity)
+    if precision == "bf16" and missing:  # the same refusal as where the CPU has bf16: the answer does not depend on it
+        check_budget(precision, model.metadata, model.max_disparity)
     return model

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, WHOLE_GRAPH, Stage
 from dmn_runtime.errors import ModelError
+from dmn_runtime.validation.messages import one_line
 
 # bf16 in the full-resolution tail alone: fp32 up to the 1/8-resolution refine share (cat_10), the left skip
 # features (relu_11) and the full-resolution output share of the upsampled features (permute_5); the refine and
@@ -147,16 +148,19 @@ ARTIFACT_SUFFIXES = {"onnx": ".onnx", "int8": ".int8.onnx"}  # the runtime's art
 def card(name: str) -> ModelCard:
     """A bundled name -> its card; ModelError naming the bundled ones otherwise."""
     if name not in CARDS:
-        raise ModelError(f"{name}: no bundled model of that name (bundled: {', '.join(BUNDLED)})")
+        raise ModelError(f"{one_line(name)}: no bundled model of that name (bundled: {', '.join(BUNDLED)})")
     return CARDS[name]
 
 
 def bundled_file(name: str, kind: str = "onnx") -> Path:
     """A bundled name and artifact kind ("onnx", "int8") -> the file shipped in the package."""
     chosen = card(name)
+    if kind not in ARTIFACT_SUFFIXES:
+        raise ModelError(f"{one_line(kind)}: not an artifact the runtime ships (choose from "
+                         f"{', '.join(ARTIFACT_SUFFIXES)})")
     if kind not in chosen.sha256:
-        int8 = ", ".join(card.name for card in CARDS.values() if card.int8) or "none"
-        raise ModelError(f"{name}: no bundled {kind} model (bundled {kind}: {int8}; the others leave the accuracy "
+        having = ", ".join(entry.name for entry in CARDS.values() if kind in entry.sha256) or "none"
+        raise ModelError(f"{name}: no bundled {kind} model (bundled {kind}: {having}; the others leave the accuracy "
                          "budget); quantize one with dmn-quantize and pass its path")
     return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{ARTIFACT_SUFFIXES[kind]}"))
 

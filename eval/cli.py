@@ -8,7 +8,8 @@ import click
 
 from dmn_runtime.cli.common import FiniteFloat, progress, reports_errors
 from dmn_runtime.registry import DEFAULT_MODEL
-from dmn_runtime.backends.providers import MAX_THREADS, PROVIDER_CHOICES
+from dmn_runtime.backends.providers import PROVIDER_CHOICES
+from dmn_runtime.validation.numbers import MAX_THREADS
 
 from dmn_eval.datasets import FORMATS, NONOCCLUDED_FORMATS
 

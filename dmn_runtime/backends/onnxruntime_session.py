@@ -2,15 +2,17 @@
 kept across frames. The only module of dmn_runtime that imports onnxruntime."""
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import onnxruntime
 
-from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata
+from dmn_runtime.contract import INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
 from dmn_runtime.errors import ModelError, ProviderError
-from dmn_runtime.backends.providers import PROVIDER_CHOICES, PROVIDERS, check_threads
+from dmn_runtime.backends.providers import PROVIDER_CHOICES, PROVIDERS
+from dmn_runtime.backends.session import Port, SessionChoice, check_model
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_threads
 
 
 def available_providers() -> list[str]:
@@ -21,12 +23,6 @@ def available_providers() -> list[str]:
 
 def runtime_version() -> str:
     return onnxruntime.__version__
-
-
-@dataclass(frozen=True)
-class SessionChoice:
-    provider: str   # short name of the provider that actually runs the graph
-    note: str       # why, where "auto" passed over one
 
 
 def _session_options(threads: int | None, profile: bool, busy_wait: bool) -> onnxruntime.SessionOptions:
@@ -46,7 +42,8 @@ def _session_options(threads: int | None, profile: bool, busy_wait: bool) -> onn
 
 _ORT = onnxruntime.capi.onnxruntime_pybind11_state
 _LOAD_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.InvalidProtobuf, _ORT.InvalidGraph, _ORT.NoSuchFile)
-_RUN_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.RuntimeException)
+# run_with_iobinding reports a failing graph as a plain RuntimeError ("Error in execution: ...")
+_RUN_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.RuntimeException, RuntimeError)
 
 
 def _open(path: Path, provider: str, threads: int | None, profile: bool,
@@ -60,38 +57,56 @@ def _open(path: Path, provider: str, threads: int | None, profile: bool,
         session = onnxruntime.InferenceSession(str(path), _session_options(threads, profile, busy_wait),
                                                providers=providers)
     except _LOAD_ERRORS as error:
-        raise ModelError(f"{path}: cannot be loaded by ONNX Runtime ({str(error).splitlines()[0][:200]})") from None
+        raise ModelError(f"{one_line(path)}: cannot be loaded by ONNX Runtime "
+                         f"({one_line(str(error).splitlines()[0][:200])})") from None
     if session.get_providers()[0] != PROVIDERS[provider]:
         raise ProviderError(f"{provider}: requested, but ONNX Runtime runs this model on "
                             f"{session.get_providers()[0]} (is onnxruntime-gpu and CUDA installed?)")
     return session
 
 
+# ONNX Runtime's element types ("tensor(float)") by numpy's names
+_DTYPES = {"float": "float32", "double": "float64"}
+
+
+def _ports(values: list[onnxruntime.NodeArg]) -> list[Port]:
+    """ONNX Runtime's declared inputs or outputs -> Ports (an unnamed symbolic dimension is "?")."""
+    def dtype(kind: str) -> str:
+        name = kind.removeprefix("tensor(").removesuffix(")")
+        return _DTYPES.get(name, name)
+    return [Port(value.name, dtype(value.type),
+                 None if value.shape is None else tuple("?" if dim is None else dim for dim in value.shape))
+            for value in values]
+
+
 class DisparitySession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale).
 
     ``busy_wait``: idle intra-op threads spin (the fastest for the network alone) or sleep (for a pipeline whose
-    other threads need the CPU).
+    other threads need the CPU). ``note``: why this session runs where the caller did not ask (appended to the
+    provider choice's note).
     """
 
     precision = "fp32"  # exact; the reduced precisions run in openvino_session.OpenVinoSession
 
-    def __init__(self, path: Path, provider: str = "auto", threads: int | None = None, profile: bool = False,
-                 busy_wait: bool = True):
+    def __init__(self, path: Path, *, provider: str = "auto", threads: int | None = None, profile: bool = False,
+                 busy_wait: bool = True, note: str = ""):
         path = Path(path)
         if not path.is_file():
-            raise ModelError(f"{path}: no such model file")
+            raise ModelError(f"{one_line(path)}: no such model file")
         if provider not in PROVIDER_CHOICES:
-            raise ProviderError(f"{provider}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
-        check_threads(threads)
+            raise ProviderError(f"{one_line(provider)}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
+        threads = check_threads(threads)
         self.path = path
-        self.choice, self._session = self._choose(path, provider, threads, profile, busy_wait)
+        choice, self._session = self._choose(path, provider, threads, profile, busy_wait)
+        self.choice = choice.noted(note)
         self.metadata = ModelMetadata.from_properties(
             self._session.get_modelmeta().custom_metadata_map, str(path))
         if self.metadata.precision is not None:
-            raise ModelError(f"{path}: an {self.metadata.precision} model (quantized by dmn-quantize); "
+            raise ModelError(f"{one_line(path)}: an {self.metadata.precision} model (quantized by dmn-quantize); "
                              f"pass --precision {self.metadata.precision}")
-        self._check_signature()
+        check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()),
+                    outputs=_ports(self._session.get_outputs()), run=self._run_unbound)
         device = "cpu" if self.choice.provider == "cpu" else "cuda"
         self._binding = _BoundBuffers(self._session, device)
 
@@ -99,41 +114,38 @@ class DisparitySession:
     def _choose(path: Path, provider: str, threads: int | None, profile: bool,
                 busy_wait: bool) -> tuple[SessionChoice, onnxruntime.InferenceSession]:
         if provider != "auto":
-            return SessionChoice(provider, ""), _open(path, provider, threads, profile, busy_wait)
+            return SessionChoice(provider), _open(path, provider, threads, profile, busy_wait)
         if "cuda" in available_providers():
             try:
                 session = _open(path, "cuda", threads, profile, busy_wait)
                 _smoke_test(session)
-                return SessionChoice("cuda", ""), session
+                return SessionChoice("cuda"), session
             except (ProviderError, _ORT.RuntimeException, *_LOAD_ERRORS) as error:
-                note = f"cuda did not run ({str(error).splitlines()[0][:120]}); using cpu"
+                note = f"cuda did not run ({one_line(str(error).splitlines()[0][:120])}); using cpu"
                 return SessionChoice("cpu", note), _open(path, "cpu", threads, profile, busy_wait)
-        return SessionChoice("cpu", ""), _open(path, "cpu", threads, profile, busy_wait)
-
-    def _check_signature(self) -> None:
-        inputs = {value.name: value.shape for value in self._session.get_inputs()}
-        outputs = {value.name: value.shape for value in self._session.get_outputs()}
-        if set(inputs) != set(INPUT_NAMES) or list(outputs) != [OUTPUT_NAME]:
-            raise ModelError(f"{self.path}: graph has inputs {sorted(inputs)} and outputs {list(outputs)}, "
-                             f"expected left, right -> disparity")
-        expected = {**{name: self.metadata.in_channels for name in INPUT_NAMES}, OUTPUT_NAME: 1}
-        for name, shape in {**inputs, **outputs}.items():
-            if len(shape) != 4 or shape[1] != expected[name] or any(isinstance(dim, int) for dim in
-                                                                    (shape[0], shape[2], shape[3])):
-                raise ModelError(f"{self.path}: {name} has shape {shape}, expected [N, {expected[name]}, H, W] "
-                                 "with symbolic N, H, W")
+        return SessionChoice("cpu"), _open(path, "cpu", threads, profile, busy_wait)
 
     @property
     def provider(self) -> str:
         return self.choice.provider
+
+    def _failed(self, left: np.ndarray, error: Exception) -> ModelError:
+        return ModelError(f"{one_line(self.path)}: the graph failed at {left.shape[3]}x{left.shape[2]} "
+                          f"({one_line(str(error).splitlines()[0][:200])})")
+
+    def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """float32 [N, C, H, W] pair -> the graph's output as it comes (any shape or type), without IO binding."""
+        try:
+            return self._session.run([OUTPUT_NAME], {"left": left, "right": right})[0]
+        except _RUN_ERRORS as error:
+            raise self._failed(left, error) from None
 
     def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a failing graph or another shape: ModelError."""
         try:
             return self._binding.run(left, right)
         except _RUN_ERRORS as error:
-            raise ModelError(f"{self.path}: the graph failed at {left.shape[3]}x{left.shape[2]} "
-                             f"({str(error).splitlines()[0][:200]})") from None
+            raise self._failed(left, error) from None
 
     def end_profiling(self) -> str:
         """Path of the ORT profile (JSON trace), when the session was opened with profile=True."""
@@ -143,7 +155,7 @@ class DisparitySession:
 def _smoke_test(session: onnxruntime.InferenceSession) -> None:
     """Run once at the minimum size: a CUDA session can load and still fail at its first kernel."""
     channels = session.get_inputs()[0].shape[1]
-    frame = np.zeros((1, channels, 8, 8), np.float32)
+    frame = np.zeros((1, channels, MIN_SIZE, MIN_SIZE), np.float32)
     session.run([OUTPUT_NAME], {"left": frame, "right": frame})
 
 

@@ -1,4 +1,4 @@
-"""OpenVINO sessions for reduced precision (bf16, int8) on the CPU, behind DisparitySession's interface.
+"""OpenVINO sessions for reduced precision (bf16, int8) on the CPU, behind the backends' Session protocol.
 
 The only module of dmn_runtime that imports openvino, and only when a reduced precision is asked for
 (the openvino extra). OpenVINO reads the same .onnx file; each frame shape gets its own compiled,
@@ -16,8 +16,10 @@ import numpy as np
 
 from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata, Stage
 from dmn_runtime.errors import InputError, ModelError
-from dmn_runtime.backends.providers import check_budget, check_threads
-from dmn_runtime.backends.onnxruntime_session import SessionChoice
+from dmn_runtime.backends.providers import check_budget
+from dmn_runtime.backends.session import Port, SessionChoice, check_model
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_threads
 
 # OpenVINO's inference precision for each reduced precision of dmn_runtime.backends.providers.PRECISIONS. An int8
 # model's quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact.
@@ -98,54 +100,70 @@ def _bypass_identity_pools(model) -> None:
             op.output(0).replace(op.input_value(0))
 
 
+# OpenVINO's element types by numpy's names (bfloat16 has none in numpy)
+_DTYPES = {"f32": "float32", "f16": "float16", "f64": "float64", "bf16": "bfloat16", "i64": "int64", "i32": "int32",
+           "i8": "int8", "u8": "uint8", "boolean": "bool"}
+
+
+def _ports(ports) -> list[Port]:
+    """OpenVINO's inputs or outputs of a model -> Ports (a dynamic dimension is "?")."""
+    def dims(shape) -> tuple[int | str, ...] | None:
+        if shape.rank.is_dynamic:
+            return None
+        return tuple(dim.get_length() if dim.is_static else "?" for dim in shape)
+    kinds = [port.get_element_type().get_type_name() for port in ports]
+    return [Port(port.get_any_name(), _DTYPES.get(kind, kind), dims(port.get_partial_shape()))
+            for port, kind in zip(ports, kinds)]
+
+
 class OpenVinoSession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, in ``precision``
     (the part of the graph the accuracy budget allows for this model; providers.check_budget refuses the rest)."""
 
-    def __init__(self, path: Path, precision: str, threads: int | None = None, max_disparity: float | None = None):
+    def __init__(self, path: Path, *, precision: str, threads: int | None = None,
+                 max_disparity: float | None = None):
         path = Path(path)
         if not path.is_file():
-            raise ModelError(f"{path}: no such model file")
-        check_threads(threads)
+            raise ModelError(f"{one_line(path)}: no such model file")
+        threads = check_threads(threads)
         openvino = _openvino(precision)
         self.path = path
         self.precision = precision
         self._core = openvino.Core()  # load_model runs it only where the CPU has the instructions
-        try:
-            self._model = self._core.read_model(str(path))
-        except RuntimeError as error:
-            raise ModelError(f"{path}: cannot be read by OpenVINO ({str(error).splitlines()[0][:200]})") from None
-        # OpenVINO's ONNX reader keeps metadata_props in the model's rt_info, under "framework".
-        info = self._model.get_rt_info()
-        properties = ({key: value.astype(str) for key, value in info["framework"].items()}
-                      if "framework" in info else {})
-        self.metadata = ModelMetadata.from_properties(properties, str(path))
-        stored = self.metadata.precision or "fp32"
-        if precision == "int8" and stored != "int8":
-            raise ModelError(f"{path}: an {stored} model; --precision int8 needs one quantized by dmn-quantize")
-        if precision != "int8" and stored == "int8":
-            raise ModelError(f"{path}: an int8 model (quantized by dmn-quantize); pass --precision int8")
+        self._model = self._read()
+        self.metadata = self._read_metadata()
         self._stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
-        self._check_signature()
+        ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)}
         _bypass_identity_pools(self._model)
-        self._check_stages()
         self._config = {"PERFORMANCE_HINT": "LATENCY"}
         if threads:
             self._config["INFERENCE_NUM_THREADS"] = threads
-        self.choice = SessionChoice("cpu", "")
+        self.choice = SessionChoice("cpu")
         self._shape: tuple[int, ...] | None = None
         self._requests: list = []
+        check_model(path, self.metadata, **ports, run=self.run)
 
-    def _check_signature(self) -> None:
-        inputs = {port.get_any_name(): port.get_partial_shape() for port in self._model.inputs}
-        outputs = [port.get_any_name() for port in self._model.outputs]
-        if set(inputs) != set(INPUT_NAMES) or outputs != [OUTPUT_NAME]:
-            raise ModelError(f"{self.path}: graph has inputs {sorted(inputs)} and outputs {outputs}, "
-                             f"expected left, right -> disparity")
-        for name, shape in inputs.items():
-            if shape.rank.get_length() != 4 or shape[1].get_length() != self.metadata.in_channels:
-                raise ModelError(f"{self.path}: {name} has shape {shape}, expected "
-                                 f"[N, {self.metadata.in_channels}, H, W]")
+    def _read(self):
+        try:
+            return self._core.read_model(str(self.path))
+        except RuntimeError as error:
+            raise ModelError(f"{one_line(self.path)}: cannot be read by OpenVINO "
+                             f"({one_line(str(error).splitlines()[0][:200])})") from None
+
+    def _read_metadata(self) -> ModelMetadata:
+        """The model's metadata (OpenVINO's ONNX reader keeps metadata_props in its rt_info, under "framework");
+        ModelError unless the file's precision is the one asked for."""
+        info = self._model.get_rt_info()
+        properties = ({key: value.astype(str) for key, value in info["framework"].items()}
+                      if "framework" in info else {})
+        metadata = ModelMetadata.from_properties(properties, str(self.path))
+        stored = metadata.precision or "fp32"
+        if self.precision == "int8" and stored != "int8":
+            raise ModelError(f"{one_line(self.path)}: an {stored} model; --precision int8 needs one quantized by "
+                             "dmn-quantize")
+        if self.precision != "int8" and stored == "int8":
+            raise ModelError(f"{one_line(self.path)}: an int8 model (quantized by dmn-quantize); pass --precision int8")
+        return metadata
 
     @property
     def provider(self) -> str:
@@ -155,8 +173,8 @@ class OpenVinoSession:
         names = {name for op in self._model.get_ordered_ops() for port in op.outputs() for name in port.get_names()}
         missing = sorted({name for stage in self._stages for name in stage.inputs + stage.outputs} - names)
         if missing:
-            raise ModelError(f"{self.path}: the graph lacks the tensors {', '.join(missing)} that --precision "
-                             f"{self.precision} cuts it at (a re-exported graph?); use fp32")
+            raise ModelError(f"{one_line(self.path)}: the graph lacks the tensors {', '.join(missing)} that "
+                             f"--precision {self.precision} cuts it at (a re-exported graph?); use fp32")
 
     def _stage_model(self, model, stage: Stage):
         """The sub-model of ``model`` (reshaped) from ``stage.inputs`` to ``stage.outputs``."""
@@ -181,6 +199,7 @@ class OpenVinoSession:
         return openvino.Model(results, parameters)
 
     def _compile(self, shape: tuple[int, ...]) -> None:
+        self._check_stages()
         requests = []
         for stage in self._stages:
             model = self._model.clone()
@@ -202,8 +221,8 @@ class OpenVinoSession:
                 outputs = request.infer({name: tensors[name] for name in stage.inputs})
                 tensors.update(zip(stage.outputs, outputs.values()))
         except RuntimeError as error:
-            raise ModelError(f"{self.path}: OpenVINO failed at {left.shape[3]}x{left.shape[2]} "
-                             f"({str(error).splitlines()[0][:200]})") from None
+            raise ModelError(f"{one_line(self.path)}: OpenVINO failed at {left.shape[3]}x{left.shape[2]} "
+                             f"({one_line(str(error).splitlines()[0][:200])})") from None
         # The requests' output buffers are reused by the next frame: hand out a copy.
         return np.array(tensors[OUTPUT_NAME], np.float32)
 

@@ -1,8 +1,10 @@
-"""Execution provider names, precisions and the thread limit, without importing onnxruntime (the CLIs' choices)."""
+"""Execution provider names and precisions, without importing onnxruntime (the CLIs' choices), and the accuracy
+budget of the reduced precisions."""
 from __future__ import annotations
 
 from dmn_runtime.contract import WHOLE_GRAPH, ModelMetadata, Stage
 from dmn_runtime.errors import InputError
+from dmn_runtime.validation.messages import one_line
 
 PROVIDERS = {
     "cpu": "CPUExecutionProvider",
@@ -10,18 +12,9 @@ PROVIDERS = {
     "tensorrt": "TensorrtExecutionProvider",
 }
 PROVIDER_CHOICES = ("auto", *PROVIDERS)
-MAX_THREADS = 256
 # fp32: ONNX Runtime, exact. bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra). int8: a
 # model quantized by dmn-quantize (its metadata says so), in OpenVINO on the CPU's int8 dot-product instructions.
 PRECISIONS = ("fp32", "bf16", "int8")
-
-
-def check_threads(threads: int | None) -> None:
-    """None (onnxruntime's default) or a whole number from 1 to MAX_THREADS; raises InputError otherwise."""
-    if threads is None:
-        return
-    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
-        raise InputError(f"threads must be a whole number from 1 to {MAX_THREADS}, got {threads!r}")
 
 
 def check_precision(precision: str, provider: str) -> None:
@@ -29,7 +22,7 @@ def check_precision(precision: str, provider: str) -> None:
     if precision not in PRECISIONS:
         raise InputError(f"{precision!r}: unknown precision (choose from {', '.join(PRECISIONS)})")
     if precision != "fp32" and provider not in ("auto", "cpu"):
-        raise InputError(f"--precision {precision} runs on the CPU (OpenVINO), not on provider {provider}")
+        raise InputError(f"--precision {precision} runs on the CPU (OpenVINO), not on provider {one_line(provider)}")
 
 
 def check_budget(precision: str, metadata: ModelMetadata, max_disparity: float) -> tuple[Stage, ...]:
@@ -42,7 +35,7 @@ def check_budget(precision: str, metadata: ModelMetadata, max_disparity: float) 
     # was quantized, and its fp32 nodes are in the graph itself.
     stages = WHOLE_GRAPH if precision == "int8" else metadata.stages(precision)
     if stages is None:
-        raise InputError(f"--precision {precision}: {metadata.name} was not measured within the accuracy budget "
+        raise InputError(f"--precision {precision}: {one_line(metadata.name)} was not measured within the accuracy budget "
                          f"(its metadata holds no {precision}_stages); use fp32")
     if max_disparity > metadata.max_disparity:
         raise InputError(f"--precision {precision}: a max disparity of {max_disparity:g} px is above the "

@@ -12,7 +12,8 @@ import click
 
 from dmn_runtime.cli.common import DEFAULT_TIMEOUT, POSITIVE, FiniteFloat, live_options, progress, reports_errors
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
-from dmn_runtime.backends.providers import MAX_THREADS, PRECISIONS, PROVIDER_CHOICES
+from dmn_runtime.backends.providers import PRECISIONS, PROVIDER_CHOICES
+from dmn_runtime.validation.numbers import MAX_THREADS
 
 if TYPE_CHECKING:
     from dmn_runtime.running.pipeline import RunSummary

@@ -87,7 +87,7 @@ def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple
     """Load and predict one pair -> (float32 H x W disparity in px, its left image); an error names the pair."""
     with _naming(pair):
         left, right = pair.load()
-        return model.predict(left, right, scale), left
+        return model.predict(left, right, scale=scale), left
 
 
 def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, scale: float) -> np.ndarray:
@@ -158,7 +158,7 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
         try:
             with _naming(pair):
                 left, right = pair.load()
-                yield _Item(pair, left=left, batch=model.prepare_batch([left], [right], scale))
+                yield _Item(pair, left=left, batch=model.prepare_batch([left], [right], scale=scale))
         except DmnError as error:
             yield _Item(pair, str(error))
 

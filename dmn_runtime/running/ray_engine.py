@@ -26,7 +26,8 @@ from dmn_runtime.errors import DmnError, InputError
 from dmn_runtime.io.images import read_image
 from dmn_runtime.model import load_model
 from dmn_runtime.running.outputs import Outputs
-from dmn_runtime.backends.providers import PROVIDER_CHOICES, check_threads
+from dmn_runtime.backends.providers import PROVIDER_CHOICES
+from dmn_runtime.validation.numbers import check_threads
 from dmn_runtime.inputs.pairs import StereoPair, file_pair
 
 GPU_PROVIDERS = ("cuda", "tensorrt")
@@ -99,7 +100,7 @@ class DisparityPredictor:
         self.scale, self.left, self.right, self.output = scale, left, right, output
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        disparities = [self.model.predict(_image(left), _image(right), self.scale)
+        disparities = [self.model.predict(_image(left), _image(right), scale=self.scale)
                        for left, right in zip(batch[self.left], batch[self.right])]
         return {**batch, self.output: disparities}
 

@@ -48,7 +48,7 @@ def check_output(path: Path, option: str, suffix: str, overwrite: bool) -> None:
 
 def check_training_memory(height: int, width: int, batch_size: int, twice: bool) -> None:
     """Refuse a crop x batch whose training step would not fit in the memory available now."""
-    from dmn_runtime.model import available_memory
+    from dmn_runtime.validation.memory import available_memory
 
     from dmn_export.errors import TrainingError
 

@@ -60,9 +60,11 @@ def test_every_required_key_is_required(missing):
 @pytest.mark.parametrize("change, message", [
     ({"format_version": "2"}, "metadata: format version 2 is not supported (this reads 1)"),
     ({"max_disparity": "abc"}, "metadata max_disparity='abc' is not a float"),
-    ({"max_disparity": "inf"}, "metadata: max_disparity must be a finite number > 0, got inf"),
-    ({"max_disparity": "nan"}, "metadata: max_disparity must be a finite number > 0, got nan"),
-    ({"max_disparity": "-3"}, "metadata: max_disparity must be a finite number > 0, got -3.0"),
+    ({"max_disparity": "inf"}, "metadata: max_disparity must be a finite number, got inf"),
+    ({"max_disparity": "nan"}, "metadata: max_disparity must be a finite number, got nan"),
+    ({"max_disparity": "-3"}, "metadata: max_disparity must be >= 0.00390625 and <= 1e+06, got -3"),
+    ({"max_disparity": "1e-30"}, "metadata: max_disparity must be >= 0.00390625 and <= 1e+06, got 1e-30"),
+    ({"max_disparity": "1e38"}, "metadata: max_disparity must be >= 0.00390625 and <= 1e+06, got 1e+38"),
     ({"in_channels": "4"}, "metadata: in_channels must be 1 or 3, got 4"),
     ({"in_channels": "3.0"}, "metadata in_channels='3.0' is not a int"),
     ({"max_disparity_certain": "yes"}, "metadata max_disparity_certain='yes' is not a bool"),
@@ -85,7 +87,8 @@ def test_metadata_values_are_checked(change, message):
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"max_disparity": math.inf}, "max_disparity must be a finite number > 0, got inf"),
+    ({"max_disparity": math.inf}, "max_disparity must be a finite number, got inf"),
+    ({"max_disparity": 1e7}, "max_disparity must be >= 0.00390625 and <= 1e+06, got 1e+07"),
     ({"in_channels": True}, "in_channels must be int, got True"),
     ({"max_disparity_certain": 1}, "max_disparity_certain must be bool, got 1"),
     ({"training_steps": 2.5}, "training_steps must be int, got 2.5"),
@@ -142,3 +145,9 @@ def test_a_quantized_model_carries_no_bf16_stages():
         ModelMetadata.from_properties({**PROPERTIES, "precision": "int8", "calibration": "{}", "bf16_stages": stages},
                                       "m.onnx")
     assert str(error.value) == "m.onnx: metadata: an int8 model carries no bf16_stages (they describe an fp32 graph)"
+
+
+def test_a_model_named_with_a_newline_is_named_on_one_line():
+    with pytest.raises(ModelError) as error:
+        ModelMetadata.from_properties({**PROPERTIES, "in_channels": "4"}, "bad\nname.onnx")
+    assert str(error.value) == "bad\\nname.onnx: metadata: in_channels must be 1 or 3, got 4"

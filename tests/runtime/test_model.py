@@ -82,47 +82,116 @@ def test_arrays_that_are_not_images_are_refused_by_what_they_are(image, message)
     assert str(error.value) == message
 
 
-@pytest.mark.parametrize("scale", [float("inf"), float("nan"), 0, -1, "2", True])
-def test_a_scale_that_is_not_a_finite_positive_number_is_refused(scale):
+@pytest.mark.parametrize("scale, message", [
+    (float("inf"), "scale must be a finite number, got inf"),
+    (float("nan"), "scale must be a finite number, got nan"),
+    (0, "scale must be > 0 and <= 8, got 0"),
+    (-1, "scale must be > 0 and <= 8, got -1"),
+    (np.float32(9), "scale must be > 0 and <= 8, got 9"),
+    ("2", "scale must be a number, got '2'"),
+    (True, "scale must be a number, got True"),
+])
+def test_a_scale_that_is_not_a_finite_number_in_range_is_refused(scale, message):
     image = np.zeros((16, 16), np.uint8)
     with pytest.raises(InputError) as error:
         load_model("kitti2015").predict(image, image, scale=scale)
-    assert str(error.value) == f"scale must be a finite number > 0, got {scale!r}"
-
-
-@pytest.mark.parametrize("threads", [-1, 0, 5000, 2.5, True])
-def test_threads_outside_1_to_256_are_refused(threads):
-    with pytest.raises(InputError) as error:
-        load_model("kitti2015", threads=threads)
-    assert str(error.value) == f"threads must be a whole number from 1 to 256, got {threads!r}"
-
-
-@pytest.mark.parametrize("max_disparity", [float("inf"), float("nan"), -5, 0.0])
-def test_a_max_disparity_that_is_not_finite_and_positive_is_refused(max_disparity):
-    with pytest.raises(ModelError) as error:
-        load_model("kitti2015", max_disparity=max_disparity)
-    assert str(error.value) == f"max disparity must be a finite number > 0, got {max_disparity!r}"
-
-
-@pytest.mark.parametrize("batch, width, height, scale, available, message", [
-    (1, 8000, 8000, 1.0, 16 * 2 ** 30, "8000x8000 needs about 23.8 GiB to run, more than the 16.0 GiB available; "
-                                       "try --scale 0.81"),
-    (4, 1000, 1000, 0.5, 2 ** 30, "1000x1000 x 4 needs about 1.5 GiB to run, more than the 1.0 GiB available; "
-                                  "try --scale 0.4"),
-    (1, 100000, 100000, 1.0, 2 ** 20, "100000x100000 needs about 3725.3 GiB to run, more than the 1 MiB available; "
-                                      "the input is far too large"),
-])
-def test_the_memory_a_size_needs_is_estimated_and_too_much_is_refused(batch, width, height, scale, available,
-                                                                        message):
-    from dmn_runtime.model import check_memory
-
-    with pytest.raises(InputError) as error:
-        check_memory(batch, width, height, scale, available)
     assert str(error.value) == message
 
 
-def test_a_size_that_fits_passes_the_memory_check():
-    from dmn_runtime.model import CPU_BYTES_PER_PIXEL, check_memory
+@pytest.mark.parametrize("scale", [np.float32(0.5), np.float64(0.5), 0.5])
+def test_a_numpy_scale_is_a_number(scale):
+    image = np.zeros((16, 16), np.uint8)
+    model = load_model("kitti2015")
+    np.testing.assert_array_equal(model.predict(image, image, scale=scale), model.predict(image, image, scale=0.5))
 
-    check_memory(1, 960, 540, 1.0, CPU_BYTES_PER_PIXEL * 960 * 540)
-    check_memory(1, 960, 540, 1.0, None)  # unknown: not refused
+
+@pytest.mark.parametrize("threads, message", [
+    (-1, "threads must be >= 1 and <= 256, got -1"),
+    (0, "threads must be >= 1 and <= 256, got 0"),
+    (5000, "threads must be >= 1 and <= 256, got 5000"),
+    (2.5, "threads must be a whole number, got 2.5"),
+    (True, "threads must be a number, got True"),
+])
+def test_threads_outside_1_to_256_are_refused(threads, message):
+    with pytest.raises(InputError) as error:
+        load_model("kitti2015", threads=threads)
+    assert str(error.value) == message
+
+
+@pytest.mark.parametrize("max_disparity, message", [
+    (float("inf"), "max disparity must be a finite number, got inf"),
+    (float("nan"), "max disparity must be a finite number, got nan"),
+    (-5, "max disparity must be >= 0.00390625 and <= 1e+06, got -5"),
+    (0.0, "max disparity must be >= 0.00390625 and <= 1e+06, got 0"),
+    (1e38, "max disparity must be >= 0.00390625 and <= 1e+06, got 1e+38"),
+    (np.float32(1e-30), "max disparity must be >= 0.00390625 and <= 1e+06, got 1e-30"),
+    ("100", "max disparity must be a number, got '100'"),
+])
+def test_a_max_disparity_outside_the_range_is_refused(max_disparity, message):
+    with pytest.raises(InputError) as error:
+        load_model("kitti2015", max_disparity=max_disparity)
+    assert str(error.value) == message
+
+
+def test_numpy_threads_and_max_disparity_are_numbers(sample_pair):
+    small = [image[:64, :96] for image in sample_pair]
+    model = load_model("sintel", threads=np.int64(2), max_disparity=np.float32(100))
+    assert model.max_disparity == 100.0
+    np.testing.assert_array_equal(model.predict(*small), load_model("sintel", max_disparity=100).predict(*small))
+
+
+def test_the_largest_max_disparity_keeps_the_output_finite(sample_pair):
+    small = [image[:64, :96] for image in sample_pair]
+    disparity = load_model("kitti2015", max_disparity=1e6).predict(*small)
+    assert np.isfinite(disparity).all() and 0 < disparity.max() <= 1e6
+
+
+@pytest.mark.parametrize("call", [
+    lambda: load_model("kitti2015", "cpu"),
+    lambda: load_model("kitti2015").predict(np.zeros((16, 16), np.uint8), np.zeros((16, 16), np.uint8), 0.5),
+])
+def test_options_are_keywords(call):
+    with pytest.raises(TypeError):
+        call()
+
+
+@pytest.mark.parametrize("batch, width, height, scale, available, message", [
+    (1, 8000, 8000, 1.0, 16 * 2 ** 30, "8000x8000 needs about 23.8 GiB for inference, more than the 16.0 GiB "
+                                       "available; try --scale 0.81"),
+    (4, 1000, 1000, 0.5, 2 ** 30, "1000x1000 x 4 needs about 1.5 GiB for inference, more than the 1.0 GiB available; "
+                                  "try --scale 0.4"),
+    (1, 100000, 100000, 1.0, 2 ** 20, "100000x100000 needs about 3725.3 GiB for inference, more than the 1 MiB "
+                                      "available; the input is far too large"),
+])
+def test_the_memory_a_size_needs_is_estimated_and_too_much_is_refused(batch, width, height, scale, available,
+                                                                        message):
+    from dmn_runtime.validation.memory import check_memory
+
+    with pytest.raises(InputError) as error:
+        check_memory("inference", width, height, batch=batch, scale=scale, available=available)
+    assert str(error.value) == message
+
+
+def test_a_size_that_fits_passes_the_memory_check(monkeypatch):
+    from dmn_runtime.validation import memory
+
+    memory.check_memory("inference", 960, 540, available=memory.BYTES_PER_PIXEL["inference"] * 960 * 540)
+    monkeypatch.setattr(memory, "available_memory", lambda: None)
+    memory.check_memory("inference", 960, 540)  # unknown: not refused
+
+
+@pytest.mark.parametrize("scale, message", [
+    (1.0, "640x320 x 2 needs about 156 MiB for inference, more than the 78 MiB available; try --scale 0.7"),
+    (0.5, "320x160 x 2 needs about 39 MiB for inference, more than the 20 MiB available; try --scale 0.35"),
+])
+def test_a_batch_is_refused_before_any_work_where_the_network_input_needs_more_than_there_is(monkeypatch, scale,
+                                                                                              message):
+    from dmn_runtime.validation import memory
+
+    model = load_model("kitti2015", provider="cpu")
+    needed = memory.BYTES_PER_PIXEL["inference"] * 2 * 640 * 320 * scale ** 2
+    monkeypatch.setattr(memory, "available_memory", lambda: int(needed / 2))
+    images = [np.zeros((320, 640), np.uint8)] * 2
+    with pytest.raises(InputError) as error:
+        model.prepare_batch(images, images, scale=scale)
+    assert str(error.value) == message

@@ -97,9 +97,10 @@ def test_a_model_of_another_signature_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("output_shape, input_shape, shown", [
-    (("n", 3, "h", "w"), ("n", 3, "h", "w"), "disparity has shape ['n', 3, 'h', 'w'], expected [N, 1, H, W]"),
-    (("n", 1, 64, 64), ("n", 3, 64, 64), "left has shape ['n', 3, 64, 64], expected [N, 3, H, W]"),
-    (("n", 1, "h", "w"), ("n", 1, "h", "w"), "left has shape ['n', 1, 'h', 'w'], expected [N, 3, H, W]"),
+    (("n", 3, "h", "w"), ("n", 3, "h", "w"), "disparity has shape [n, 3, h, w], expected [N, 1, H, W]"),
+    (("n", 1, 64, 64), ("n", 3, 64, 64), "left has shape [n, 3, 64, 64], expected [N, 3, H, W]"),
+    (("n", 1, "h", "w"), ("n", 1, "h", "w"), "left has shape [n, 1, h, w], expected [N, 3, H, W]"),
+    (("n", 1, "h", "w"), ("n", "h", "w"), "left has shape [n, h, w], expected [N, 3, H, W]"),
 ])
 def test_a_graph_of_the_wrong_shape_is_refused_when_loaded(tmp_path, output_shape, input_shape, shown):
     path = write_graph(tmp_path / "m.onnx", output_shape, input_shape)

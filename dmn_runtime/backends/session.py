@@ -1,0 +1,114 @@
+"""What a backend's session is (``Session``: what ``DisparityModel`` uses of it), how its provider was chosen
+(``SessionChoice``), and the one check of a model at load that every backend runs (``check_model``): the graph's
+declared inputs and output, the stored max disparity, and a probe at the minimum size.
+
+The graph's last step multiplies a sigmoid by the stored max disparity, but neither ONNX Runtime (1.17 on) nor
+the runtime's other dependencies expose a graph's constants, so the scale the graph really multiplies by cannot
+be read without the onnx package: the stored value is held to the range of
+``validation.numbers.check_max_disparity``, and the probe's output to [0, stored value].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from dmn_runtime.contract import INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
+from dmn_runtime.errors import ModelError
+from dmn_runtime.validation.messages import one_line
+
+# How far above the stored max disparity a probe's output may lie: one rounding step of bf16 (8 significant bits),
+# the coarsest precision a session runs the graph's scale in.
+PROBE_TOLERANCE = 2.0 ** -8
+
+
+@dataclass(frozen=True)
+class SessionChoice:
+    provider: str   # short name of the provider that actually runs the graph
+    note: str = ""  # why, where it is not the one asked for (auto passed over cuda, a precision the CPU lacks)
+
+    def noted(self, note: str) -> SessionChoice:
+        """The same provider with ``note`` appended to the note ('; ' between them)."""
+        return SessionChoice(self.provider, "; ".join(filter(None, (self.note, note))))
+
+
+@runtime_checkable
+class Session(Protocol):
+    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale)."""
+    path: Path
+    metadata: ModelMetadata
+    precision: str          # "fp32", "bf16" or "int8": what the graph runs in
+    choice: SessionChoice
+
+    @property
+    def provider(self) -> str:
+        """The short name of the provider that runs the graph (``choice.provider``)."""
+
+    def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """float32 [N, C, H, W] pair in [0, 1] -> float32 [N, 1, H, W] in px; a failing graph: ModelError."""
+
+    def end_profiling(self) -> str:
+        """The path of the backend's profile of the runs so far."""
+
+
+@dataclass(frozen=True)
+class Port:
+    """An input or output of a graph as its backend declares it."""
+    name: str
+    dtype: str                          # numpy's name of the element type ("float32", "int64", ...)
+    shape: tuple[int | str, ...] | None  # a size, or a symbolic dimension's name ("?" unnamed); None: unknown rank
+
+
+def _shape_text(shape: tuple[int | str, ...] | None) -> str:
+    return "of unknown rank" if shape is None else f"[{', '.join(str(dim) for dim in shape)}]"
+
+
+def check_ports(path: Path, metadata: ModelMetadata, inputs: Sequence[Port], outputs: Sequence[Port]) -> None:
+    """ModelError naming the model and the tensor unless the graph declares left, right -> disparity, each
+    float32 [N, C, H, W] (C: the metadata's channels for the inputs, 1 for the output) with symbolic N, H, W."""
+    names = sorted(port.name for port in inputs), [port.name for port in outputs]
+    if names != (sorted(INPUT_NAMES), [OUTPUT_NAME]):
+        raise ModelError(f"{one_line(path)}: graph has inputs {one_line(names[0])} and outputs {one_line(names[1])}, "
+                         "expected left, right -> disparity")
+    for port in (*inputs, *outputs):
+        channels = 1 if port.name == OUTPUT_NAME else metadata.in_channels
+        if port.dtype != "float32":
+            raise ModelError(f"{one_line(path)}: {port.name} is {one_line(port.dtype)}, expected float32")
+        shape = port.shape
+        if shape is None or len(shape) != 4 or shape[1] != channels or any(
+                isinstance(dim, int) for dim in (shape[0], shape[2], shape[3])):
+            raise ModelError(f"{one_line(path)}: {port.name} has shape {one_line(_shape_text(shape))}, expected "
+                             f"[N, {channels}, H, W] with symbolic N, H, W")
+
+
+def check_probe(path: Path, metadata: ModelMetadata, output: np.ndarray, input_shape: tuple[int, ...]) -> None:
+    """float32 [N, 1, H, W] output of a probe of ``input_shape`` [N, C, H, W] -> None; ModelError naming the model
+    and the field unless it has the input's N, H, W, is finite and lies in [0, the stored max disparity]."""
+    expected = (input_shape[0], 1, *input_shape[2:])
+    shown = "x".join(str(dim) for dim in input_shape)
+    if output.shape != expected:
+        raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} is {'x'.join(str(dim) for dim in output.shape)} for a "
+                         f"{shown} input, expected {'x'.join(str(dim) for dim in expected)}")
+    if not np.isfinite(output).all():
+        raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} holds NaN or inf for a {shown} input (broken weights?)")
+    low, high = float(output.min()), float(output.max())
+    if low < 0 or high > metadata.max_disparity * (1 + PROBE_TOLERANCE):
+        raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} is {low:g} to {high:g} px for a {shown} input, outside "
+                         f"[0, {metadata.max_disparity:g}] px of its metadata max_disparity (an edited scale?)")
+
+
+def probe_input(metadata: ModelMetadata) -> np.ndarray:
+    """float32 [1, C, MIN_SIZE, MIN_SIZE] zeros: the smallest input the graph takes."""
+    return np.zeros((1, metadata.in_channels, MIN_SIZE, MIN_SIZE), np.float32)
+
+
+def check_model(path: Path, metadata: ModelMetadata, *, inputs: Sequence[Port], outputs: Sequence[Port],
+                run: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
+    """The one check of a model at load, for every backend: its declared ``inputs`` and ``outputs``
+    (``check_ports``), then ``run`` (float32 [N, C, H, W] pair -> the graph's output as it is, [N, 1, H, W]) once on
+    ``probe_input`` (``check_probe``). ModelError naming the model and the field."""
+    check_ports(path, metadata, inputs, outputs)
+    frame = probe_input(metadata)
+    check_probe(path, metadata, run(frame, frame), frame.shape)

@@ -1,0 +1,57 @@
+from pathlib import Path
+
+import pytest
+
+from dmn_runtime.registry import bundled_file
+
+
+def _retype(proto, onnx, elem_type: int) -> None:
+    """Append a Cast of the graph's output to ``elem_type``."""
+    _append(proto, onnx, onnx.helper.make_node("Cast", ["scaled"], ["disparity"], to=elem_type))
+    proto.graph.output[0].type.tensor_type.elem_type = elem_type
+
+
+def _halve(proto, onnx) -> None:
+    """Append a 2x2 MaxPool of stride 2: the output is half the input's size."""
+    _append(proto, onnx, onnx.helper.make_node("MaxPool", ["scaled"], ["disparity"], kernel_shape=[2, 2],
+                                               strides=[2, 2]))
+    dims = proto.graph.output[0].type.tensor_type.shape.dim
+    dims[2].dim_param, dims[3].dim_param = "half_height", "half_width"
+
+
+def _append(proto, onnx, node) -> None:
+    for old in proto.graph.node:
+        old.output[:] = ["scaled" if name == "disparity" else name for name in old.output]
+    proto.graph.node.append(node)
+
+
+def _set_metadata(proto, onnx, **change) -> None:
+    properties = {entry.key: entry.value for entry in proto.metadata_props}
+    del proto.metadata_props[:]
+    onnx.helper.set_model_props(proto, {**properties, **{key: str(value) for key, value in change.items()}})
+
+
+# Edits of the bundled kitti2015 model (gray input, max disparity 171.43 px) that a fuzzer made
+EDITS = {
+    "int64": lambda proto, onnx: _retype(proto, onnx, onnx.TensorProto.INT64),
+    "float16": lambda proto, onnx: _retype(proto, onnx, onnx.TensorProto.FLOAT16),
+    "half_size": _halve,
+    "max_disparity_3": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity=3),
+    "max_disparity_1e-30": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity="1e-30"),
+    "max_disparity_1e38": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity="1e38"),
+    "name_with_a_newline": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity=3, name="kitti\n2015"),
+}
+
+
+@pytest.fixture
+def edited_model(tmp_path):
+    """edit name (EDITS) -> the path of an edited copy of the bundled kitti2015 model."""
+    onnx = pytest.importorskip("onnx")
+
+    def edit(name: str) -> Path:
+        proto = onnx.load(bundled_file("kitti2015"))
+        EDITS[name](proto, onnx)
+        path = tmp_path / f"{name}.onnx"
+        onnx.save(proto, path)
+        return path
+    return edit
