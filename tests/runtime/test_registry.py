@@ -1,0 +1,95 @@
+import hashlib
+import re
+from fractions import Fraction
+from pathlib import Path
+
+import onnxruntime
+import pytest
+
+from dmn_runtime.contract import ModelMetadata
+from dmn_runtime.errors import ModelError
+from dmn_runtime.registry import BUNDLED, CARDS, DEFAULT_MODEL, bundled_file, card
+
+ROOT = Path(__file__).resolve().parents[2]
+PT_DIR = ROOT / "export" / "models"  # dmn_export's artifacts, beside the runtime in the source tree
+ARTIFACTS = [(name, kind) for name, entry in CARDS.items() for kind in entry.sha256]
+PUBLISHED = [name for name, entry in CARDS.items() if entry.keras_file]
+
+
+def artifact(name: str, kind: str) -> Path:
+    if kind == "pt":
+        path = PT_DIR / f"{name}.pt"
+        if not path.is_file():
+            pytest.skip(f"{path} is not here (an installed runtime without the source tree)")
+        return path
+    return bundled_file(name, kind)
+
+
+def stored_metadata(path: Path) -> ModelMetadata:
+    """The metadata an .onnx file carries, read by ONNX Runtime (no onnx package needed)."""
+    return ModelMetadata.from_properties(onnxruntime.InferenceSession(
+        str(path), providers=["CPUExecutionProvider"]).get_modelmeta().custom_metadata_map, str(path))
+
+
+@pytest.mark.parametrize("name, kind", ARTIFACTS)
+def test_every_bundled_artifact_has_the_sha256_of_its_card(name, kind):
+    assert hashlib.sha256(artifact(name, kind).read_bytes()).hexdigest() == CARDS[name].sha256[kind]
+
+
+@pytest.mark.parametrize("name, kind", [(name, kind) for name, kind in ARTIFACTS if kind != "pt"])
+def test_every_bundled_model_carries_the_facts_of_its_card(name, kind):
+    entry, meta = CARDS[name], stored_metadata(bundled_file(name, kind))
+    assert (meta.name, meta.in_channels, meta.max_disparity, meta.max_disparity_certain,
+            meta.max_disparity_source) == (name, entry.in_channels, entry.max_disparity,
+                                           entry.max_disparity_certain, entry.max_disparity_source)
+    # An int8 artifact is quantized whole; bf16 stages describe the fp32 graph.
+    assert (meta.precision, meta.stages("bf16")) == (("int8", None) if kind == "int8" else (None, entry.bf16_stages))
+
+
+@pytest.mark.parametrize("name", PUBLISHED)
+def test_every_published_model_names_its_keras_source_and_dataset(name):
+    entry, meta = CARDS[name], stored_metadata(bundled_file(name))
+    assert (meta.trained_on, meta.native_resolution, meta.source_file, meta.source_sha256) == (
+        entry.trained_on, entry.native_resolution, entry.keras_file, entry.keras_sha256)
+
+
+def readme_models() -> dict[str, tuple[int, float]]:
+    """The README's "Bundled models" table: name -> (input channels, max disparity in px)."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("### Bundled models", 1)[1].split("\n#", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| `")]
+    models = {}
+    for row in rows:
+        name, _, channels, max_disparity = (cell.strip() for cell in row.strip("|").split("|")[:4])
+        exact = max_disparity.split("=")[0].strip()  # "43887/256 = 171.43": the exact value is the fraction
+        models[re.match(r"`([^`]+)`", name).group(1)] = ({"RGB": 3, "gray": 1}[channels], float(Fraction(exact)))
+    return models
+
+
+def test_the_readme_lists_exactly_the_bundled_models_with_their_channels_and_max_disparity():
+    assert readme_models() == {name: (entry.in_channels, entry.max_disparity) for name, entry in CARDS.items()}
+
+
+def test_the_readme_marks_the_default_model():
+    section = (ROOT / "README.md").read_text(encoding="utf-8").split("### Bundled models", 1)[1]
+    assert f"| `{DEFAULT_MODEL}` (default) |" in section and DEFAULT_MODEL in BUNDLED
+
+
+@pytest.mark.parametrize("name, kind, message", [
+    ("kitti2012", "onnx", "kitti2012: no bundled model of that name (bundled: driving, flying, monkaa, sintel, "
+                          "kitti2015, synthetic)"),
+    ("kitti\n2012", "onnx", "kitti\\n2012: no bundled model of that name (bundled: driving, flying, monkaa, sintel, "
+                            "kitti2015, synthetic)"),
+    ("driving", "int8", "driving: no bundled int8 model (bundled int8: sintel; the others leave the accuracy "
+                        "budget); quantize one with dmn-quantize and pass its path"),
+    ("driving", "pt", "pt: not an artifact the runtime ships (choose from onnx, int8)"),
+    ("driving", "int8\x1b", "int8\\x1b: not an artifact the runtime ships (choose from onnx, int8)"),
+])
+def test_a_name_or_kind_that_is_not_bundled_is_refused_in_one_line(name, kind, message):
+    with pytest.raises(ModelError) as error:
+        bundled_file(name, kind)
+    assert str(error.value) == message
+
+
+def test_a_card_is_found_by_its_name():
+    assert card("sintel") is CARDS["sintel"]
