@@ -152,7 +152,7 @@ def bad_case(case, tmp_path, model_without_metadata):
     if case == "model_max_disparity_inf":
         model = model_with(tmp_path, {"max_disparity": "inf"})
         return LEFT, RIGHT, ["-o", out, "--model", model], (
-            f"{model}: metadata: max_disparity must be a finite number > 0, got inf")
+            f"{model}: metadata: max_disparity must be a finite number, got inf")
     if case == "model_without_certainty":
         model = model_with(tmp_path, drop="max_disparity_certain")
         return LEFT, RIGHT, ["-o", out, "--model", model], (
@@ -160,7 +160,7 @@ def bad_case(case, tmp_path, model_without_metadata):
     if case == "model_output_nan":
         model = nan_model(tmp_path)
         return LEFT, RIGHT, ["-o", out, "--model", model], (
-            f"{model}: the network's output holds NaN or inf (broken weights?)")
+            f"{model}: disparity holds NaN or inf for a 1x3x8x8 input (broken weights?)")
     if case == "unwritable":
         out = tmp_path / "no" / "such" / "d.png"
         return LEFT, RIGHT, ["-o", out], f"{out}: cannot write (No such file or directory)"
@@ -253,12 +253,12 @@ def test_focal_and_baseline_must_be_finite_and_positive(tmp_path, option, value)
 
 
 def test_a_size_that_does_not_fit_in_memory_is_refused_with_a_scale_to_try(tmp_path, monkeypatch):
-    from dmn_runtime import model
+    from dmn_runtime.validation import memory
 
-    monkeypatch.setattr(model, "available_memory", lambda: model.CPU_BYTES_PER_PIXEL * 640 * 360 // 4)
+    monkeypatch.setattr(memory, "available_memory", lambda: memory.BYTES_PER_PIXEL["inference"] * 640 * 360 // 4)
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png")
     assert result.exit_code == 1
-    assert result.stderr.splitlines()[-1] == (f"error: {LEFT}: 640x360 needs about 88 MiB to run, more than the "
+    assert result.stderr.splitlines()[-1] == (f"error: {LEFT}: 640x360 needs about 88 MiB for inference, more than the "
                                               "22 MiB available; try --scale 0.5")
     assert list(tmp_path.iterdir()) == []
 

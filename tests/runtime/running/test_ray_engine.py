@@ -186,7 +186,7 @@ def test_actors_never_reserve_the_last_cpu(cpus, actors, threads):
     ((2, 0, "cuda"), "--provider cuda: the Ray cluster has no GPU"),
     ((2, 0, "cpu", 0), "actors must be a whole number >= 1, got 0"),
     ((2, 0, "cpu", 1.5), "actors must be a whole number >= 1, got 1.5"),
-    ((2, 0, "cpu", None, 0), "threads must be a whole number from 1 to 256, got 0"),
+    ((2, 0, "cpu", None, 0), "threads must be >= 1 and <= 256, got 0"),
     ((float("nan"), 0, "cpu"), "the Ray cluster has no CPUs (nan)"),
 ])
 def test_a_plan_that_cannot_run_is_refused(arguments, message):
