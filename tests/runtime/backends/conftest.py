@@ -39,7 +39,6 @@ EDITS = {
     "max_disparity_3": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity=3),
     "max_disparity_1e-30": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity="1e-30"),
     "max_disparity_1e38": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity="1e38"),
-    "name_with_a_newline": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity=3, name="kitti\n2015"),
 }
 
 

@@ -91,6 +91,13 @@ def test_bf16_is_refused_for_a_model_that_does_not_say_where_it_was_measured(bun
         check_budget("bf16", retrained, 255.0)
 
 
+def test_a_model_name_is_shown_on_one_line(bundled_metadata):
+    renamed = dataclasses.replace(bundled_metadata["flying"], name="fly\ning")
+    with pytest.raises(InputError) as error:
+        check_budget("bf16", renamed, renamed.max_disparity)
+    assert str(error.value).startswith("--precision bf16: fly\\ning was not measured within the accuracy budget")
+
+
 def test_bf16_is_refused_above_the_max_disparity_its_budget_was_measured_at(bundled_metadata):
     with pytest.raises(InputError) as error:
         check_budget("bf16", bundled_metadata["sintel"], 400.0)

@@ -6,7 +6,7 @@ from dmn_runtime.backends.session import (PROBE_TOLERANCE, Port, Session, Sessio
                                           probe_input)
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import ModelError
-from dmn_runtime.registry import bundled_file
+from dmn_runtime.registry import CARDS, bundled_file
 
 PROPERTIES = {"format_version": "1", "name": "x", "in_channels": "3", "max_disparity": "100",
               "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "t",
@@ -112,6 +112,17 @@ RANGE = "must be >= 0.00390625 and <= 1e+06"
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_both_sessions_are_sessions(backend):
     assert isinstance(BACKENDS[backend](bundled_file("kitti2015")), Session)
+
+
+@pytest.mark.parametrize("name, precision", [
+    *((card.name, "bf16") for card in CARDS.values() if card.bf16_stages),
+    *((card.name, "int8") for card in CARDS.values() if card.int8)])
+def test_every_bundled_reduced_precision_passes_the_check_at_load(name, precision):
+    pytest.importorskip("openvino")
+    from dmn_runtime.backends.openvino_session import OpenVinoSession
+
+    session = OpenVinoSession(bundled_file(name, "int8" if precision == "int8" else "onnx"), precision=precision)
+    assert (session.metadata.name, session.precision, session.provider) == (name, precision, "cpu")
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
