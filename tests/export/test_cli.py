@@ -139,5 +139,5 @@ def test_save_checkpoint_refuses_an_infinite_max_disparity(tmp_path):
     metadata = metadata_for_keras(tmp_path / "w.h5", 3, max_disparity=float("inf"), trained_on="rig")
     with pytest.raises(CheckpointError) as error:
         save_checkpoint(model, metadata, tmp_path / "w.pt")
-    assert str(error.value) == f"{tmp_path / 'w.pt'}: metadata: max_disparity must be a finite number > 0, got inf"
+    assert str(error.value) == f"{tmp_path / 'w.pt'}: metadata: max_disparity must be a finite number, got inf"
     assert not (tmp_path / "w.pt").exists()
