@@ -35,8 +35,8 @@ def check_budget(precision: str, metadata: ModelMetadata, max_disparity: float) 
     # was quantized, and its fp32 nodes are in the graph itself.
     stages = WHOLE_GRAPH if precision == "int8" else metadata.stages(precision)
     if stages is None:
-        raise InputError(f"--precision {precision}: {one_line(metadata.name)} was not measured within the accuracy budget "
-                         f"(its metadata holds no {precision}_stages); use fp32")
+        raise InputError(f"--precision {precision}: {one_line(metadata.name)} was not measured within the accuracy "
+                         f"budget (its metadata holds no {precision}_stages); use fp32")
     if max_disparity > metadata.max_disparity:
         raise InputError(f"--precision {precision}: a max disparity of {max_disparity:g} px is above the "
                          f"{metadata.max_disparity:g} px its accuracy budget was measured at; use fp32")

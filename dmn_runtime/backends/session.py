@@ -95,7 +95,7 @@ def check_probe(path: Path, metadata: ModelMetadata, output: np.ndarray, input_s
         raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} holds NaN or inf for a {shown} input (broken weights?)")
     low, high = float(output.min()), float(output.max())
     if low < 0 or high > metadata.max_disparity * (1 + PROBE_TOLERANCE):
-        raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} is {low:g} to {high:g} px for a {shown} input, outside "
+        raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} is {low:.3g} to {high:.3g} px for a {shown} input, outside "
                          f"[0, {metadata.max_disparity:g}] px of its metadata max_disparity (an edited scale?)")
 
 

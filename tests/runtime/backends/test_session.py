@@ -130,7 +130,7 @@ def test_every_bundled_reduced_precision_passes_the_check_at_load(name, precisio
     ("int64", "disparity is int64, expected float32"),
     ("float16", "disparity is float16, expected float32"),
     ("half_size", "disparity is 1x1x4x4 for a 1x1x8x8 input, expected 1x1x8x8"),
-    ("max_disparity_3", "disparity is 51.3031 to 64.9863 px for a 1x1x8x8 input, outside [0, 3] px of its metadata "
+    ("max_disparity_3", "disparity is 51.3 to 65 px for a 1x1x8x8 input, outside [0, 3] px of its metadata "
                         "max_disparity (an edited scale?)"),
     ("max_disparity_1e-30", f"metadata: max_disparity {RANGE}, got 1e-30"),
     ("max_disparity_1e38", f"metadata: max_disparity {RANGE}, got 1e+38"),
@@ -146,4 +146,4 @@ def test_a_model_path_with_a_newline_is_named_on_one_line(edited_model, tmp_path
     path = edited_model("max_disparity_3").rename(tmp_path / "bad\nname.onnx")
     with pytest.raises(ModelError) as error:
         DisparitySession(path)
-    assert str(error.value).startswith(f"{tmp_path}/bad\\nname.onnx: disparity is 51.3031 to 64.9863 px")
+    assert str(error.value).startswith(f"{tmp_path}/bad\\nname.onnx: disparity is 51.3 to 65 px")
