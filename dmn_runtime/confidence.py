@@ -46,7 +46,7 @@ def predict_left_right(model: Predictor, left: np.ndarray, right: np.ndarray, *,
     check_image(left)
     check_image(right)
     mirrored_right, mirrored_left = np.ascontiguousarray(right[:, ::-1]), np.ascontiguousarray(left[:, ::-1])
-    both = model.predict_batch([left, mirrored_right], [right, mirrored_left], scale)
+    both = model.predict_batch([left, mirrored_right], [right, mirrored_left], scale=scale)
     return both[0], np.ascontiguousarray(both[1][:, ::-1])
 
 
@@ -82,7 +82,7 @@ def predict_with_confidence(model: Predictor, left: np.ndarray, right: np.ndarra
                             scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """uint8/uint16 H x W[, C] RGB pair -> (float32 H x W disparity, px; float32 H x W confidence in [0, 1]).
 
-    The disparity is exactly ``model.predict(left, right, scale)``; the confidence costs the second pair of the
+    The disparity is exactly ``model.predict(left, right, scale=scale)``; the confidence costs the second pair of the
     one batch (``predict_left_right``).
     """
     left_disparity, right_disparity = predict_left_right(model, left, right, scale=scale)

@@ -25,7 +25,7 @@ def model_predictor(model, scale: float) -> Predictor:
 
     def predict(left: np.ndarray, right: np.ndarray, sample: Sample) -> np.ndarray:
         check_memory("inference", *network_size(left.shape[1], left.shape[0], scale), scale=scale)
-        return model.predict(left, right, scale)
+        return model.predict(left, right, scale=scale)
     return predict
 
 

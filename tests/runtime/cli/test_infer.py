@@ -229,12 +229,12 @@ def test_focal_and_baseline_must_be_finite_and_positive(tmp_path, option, value)
 
 
 def test_a_size_that_does_not_fit_in_memory_is_refused_with_a_scale_to_try(tmp_path, monkeypatch):
-    from dmn_runtime import model
+    from dmn_runtime.validation import memory
 
-    monkeypatch.setattr(model, "available_memory", lambda: model.CPU_BYTES_PER_PIXEL * 640 * 360 // 4)
+    monkeypatch.setattr(memory, "available_memory", lambda: memory.BYTES_PER_PIXEL["inference"] * 640 * 360 // 4)
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png")
     assert result.exit_code == 1
-    assert result.stderr.splitlines()[-1] == (f"error: {LEFT}: 640x360 needs about 88 MiB to run, more than the "
+    assert result.stderr.splitlines()[-1] == (f"error: {LEFT}: 640x360 needs about 88 MiB for inference, more than the "
                                               "22 MiB available; try --scale 0.5")
     assert list(tmp_path.iterdir()) == []
 
