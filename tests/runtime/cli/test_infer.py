@@ -159,7 +159,7 @@ BAD_INPUTS = [
     pytest.param(None, [LEFT, RIGHT, *OUT, "--model", "{bare}"],
                  "{bare}: not a DenseMapNet model: metadata lacks format_version", id="wrong_model"),
     pytest.param(changed_model({"max_disparity": "inf"}), [LEFT, RIGHT, *OUT, "--model", "{tmp}/changed.onnx"],
-                 "{tmp}/changed.onnx: metadata: max_disparity must be a finite number > 0, got inf",
+                 "{tmp}/changed.onnx: metadata: max_disparity must be a finite number, got inf",
                  id="model_max_disparity_inf"),
     pytest.param(changed_model(drop="max_disparity_certain"), [LEFT, RIGHT, *OUT, "--model", "{tmp}/changed.onnx"],
                  "{tmp}/changed.onnx: not a DenseMapNet model: metadata lacks max_disparity_certain",
