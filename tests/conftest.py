@@ -1,5 +1,14 @@
-"""Shared fixtures. Tests that need ../shared (the published checkpoints) skip cleanly without it, except where
-DMN_REQUIRE_SHARED=1 (CI sets it): there a missing ../shared fails them, so exactness is always checked."""
+"""Shared fixtures, and the one place that decides which marked tests can run here.
+
+A test that needs an extra carries its marker (registered in pyproject.toml): ``onnx`` and ``torch`` (the export
+extra), ``openvino``, ``ray``, and ``bf16`` / ``int8`` (OpenVINO on a CPU with those instructions; both imply
+``openvino``, so ``-m openvino`` selects them). The folders and modules in IMPORTS_AT_TOP hold only such tests: each of
+their tests carries their markers, and each is one skip where one is missing. A marked test is
+skipped, with the reason, where what it needs is missing, except that DMN_REQUIRE=onnx,ray (markers, comma
+separated; CI sets it) makes a missing one an error: an environment that installed an extra runs its tests.
+
+Tests that need ../shared (the published checkpoints) skip cleanly without it, except where DMN_REQUIRE_SHARED=1
+(CI sets it): there a missing ../shared fails them, so exactness is always checked."""
 from __future__ import annotations
 
 import os
@@ -8,24 +17,90 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dmn_runtime.registry import CARDS
+from .helpers import IMPLIED, MARKERS, SHARED, missing, missing_shared
 
-SHARED = Path(__file__).resolve().parent.parent.parent / "shared"
-# Checkpoint file stem in ../shared -> the project's model name (from the registry's cards).
-PUBLISHED_NAMES = {card.keras_file.split(".")[0]: card.name for card in CARDS.values() if card.keras_file}
+# Folders and modules (relative to tests/) that import a marker's module at their top: each of their tests
+# carries the marker, and where it is missing the folder or module is one skip, with the reason, uncollected.
+IMPORTS_AT_TOP = {"export": ("torch", "onnx"), "runtime/running/test_ray_engine.py": ("ray",)}
+HERE = Path(__file__).resolve().parent
 
 
-def _missing(what: str) -> None:
-    if os.environ.get("DMN_REQUIRE_SHARED") == "1":
-        pytest.fail(f"{what} is not here, and DMN_REQUIRE_SHARED=1 says it must be")
-    pytest.skip(f"{what} is not here")
+def _required() -> set[str]:
+    return {marker for marker in os.environ.get("DMN_REQUIRE", "").split(",") if marker}
+
+
+def _path_markers(path: Path) -> tuple[str, ...]:
+    """The markers IMPORTS_AT_TOP gives what lies at ``path``."""
+    if not path.resolve().is_relative_to(HERE):
+        return ()
+    relative = path.resolve().relative_to(HERE).as_posix()
+    return tuple(marker for where, markers in IMPORTS_AT_TOP.items() for marker in markers
+                 if relative == where or relative.startswith(f"{where}/"))
+
+
+def _skip_reason(path: Path) -> str:
+    """Why the folder or module at ``path`` cannot even be imported here, or ''."""
+    if path.resolve().relative_to(HERE).as_posix() not in IMPORTS_AT_TOP:
+        return ""
+    return next((missing(marker) for marker in _path_markers(path)
+                 if marker not in _required() and missing(marker)), "")
+
+
+class _SkippedFolder(pytest.Directory):
+    """A folder of IMPORTS_AT_TOP whose needs are missing: one skip, with the reason, instead of its modules."""
+
+    def collect(self):
+        pytest.skip(_skip_reason(self.path))
+
+
+class _SkippedModule(pytest.Module):
+    """A module of IMPORTS_AT_TOP whose needs are missing: one skip, with the reason, never imported."""
+
+    def collect(self):
+        pytest.skip(_skip_reason(self.path))
+
+
+def pytest_collect_directory(path: Path, parent):
+    if path.resolve().is_relative_to(HERE) and _skip_reason(path):
+        return _SkippedFolder.from_parent(parent, path=path)
+    return None
+
+
+def pytest_pycollect_makemodule(module_path: Path, parent):
+    if _skip_reason(module_path):
+        return _SkippedModule.from_parent(parent, path=module_path)
+    return None
+
+
+def _markers(item: pytest.Item) -> set[str]:
+    """The MARKERS ``item`` carries, its folder gives it, or those imply."""
+    names = {mark.name for mark in item.iter_markers() if mark.name in MARKERS} | set(_path_markers(item.path))
+    return names | {implied for name in names for implied in IMPLIED.get(name, ())}
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m selects on the markers added here
+def pytest_collection_modifyitems(config, items):
+    required = _required()
+    if required - MARKERS:
+        raise pytest.UsageError(f"DMN_REQUIRE names unknown markers: {', '.join(sorted(required - MARKERS))}")
+    for item in items:
+        present = {mark.name for mark in item.iter_markers()}
+        for marker in sorted(_markers(item)):
+            if marker not in present:
+                item.add_marker(marker)
+            reason = missing(marker)
+            if reason and marker in required:
+                raise pytest.UsageError(f"{item.nodeid}: {reason}, and DMN_REQUIRE={','.join(sorted(required))} "
+                                        "says it must run")
+            if reason:
+                item.add_marker(pytest.mark.skip(reason=reason))
 
 
 @pytest.fixture(scope="session")
 def shared_weights() -> Path:
     weights = SHARED / "weights"
     if not (weights / "driving.densemapnet.weights.h5").is_file():
-        _missing("../shared/weights")
+        missing_shared("../shared/weights")
     return weights
 
 
@@ -33,7 +108,7 @@ def shared_weights() -> Path:
 def golden() -> dict[str, np.ndarray]:
     path = SHARED / "reference" / "keras_golden.npz"
     if not path.is_file():
-        _missing("../shared/reference/keras_golden.npz")
+        missing_shared("../shared/reference/keras_golden.npz")
     with np.load(path) as data:
         return {key: data[key] for key in data.files}
 
@@ -45,15 +120,5 @@ def cones_pair() -> tuple[np.ndarray, np.ndarray]:
 
     folder = SHARED / "data" / "cones"
     if not (folder / "im0.png").is_file() or not (folder / "im1.png").is_file():
-        _missing("../shared/data/cones")
+        missing_shared("../shared/data/cones")
     return read_image(folder / "im0.png"), read_image(folder / "im1.png")
-
-
-def _torch_installed() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("torch") is not None
-
-
-# The export side needs the export extra (torch); a runtime-only install still runs the runtime tests.
-collect_ignore_glob = [] if _torch_installed() else ["export/*", "bench/test_torch_*"]

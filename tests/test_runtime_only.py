@@ -8,7 +8,7 @@ import pytest
 from dmn_runtime.io.formats import write_pfm
 from dmn_runtime.io.images import write_image
 
-from .runtime.conftest import SAMPLES
+from .helpers import SAMPLES
 from .synthetic import render_stereo_pair
 
 EXPORT_EXTRA = ("torch", "onnx", "onnxscript", "h5py")

@@ -1,11 +1,11 @@
 """CI sets DMN_REQUIRE_SHARED=1: the tests that need ../shared then fail instead of skipping without it."""
 import pytest
 
-from .conftest import _missing
+from .helpers import missing_shared
 
 
 @pytest.mark.parametrize("setting, outcome", [("1", pytest.fail.Exception), ("", pytest.skip.Exception)])
 def test_a_missing_shared_folder_fails_only_where_ci_requires_it(monkeypatch, setting, outcome):
     monkeypatch.setenv("DMN_REQUIRE_SHARED", setting)
     with pytest.raises(outcome, match=r"^\.\./shared/weights is not here"):
-        _missing("../shared/weights")
+        missing_shared("../shared/weights")

@@ -3,7 +3,7 @@ import numpy as np
 from dmn_runtime.io.formats import read_pfm
 from .synthetic import render_stereo_pair
 
-from .runtime.conftest import SAMPLES
+from .helpers import SAMPLES
 
 
 def test_right_view_is_the_left_view_shifted_by_the_disparity_where_visible():

@@ -1,7 +1,7 @@
 import json
 
 import numpy as np
-import onnx
+from ..helpers import onnx
 import pytest
 from click.testing import CliRunner
 
@@ -155,11 +155,8 @@ def test_dmn_bench_json_is_strict_with_nulls(tmp_path):
     assert json.loads((tmp_path / "r.json").read_text()) == {"a": None, "b": [1.0, None], "c": {"d": None}}
 
 
+@pytest.mark.bf16
 def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
-    from tests.runtime.backends.test_openvino_session import needs_bf16
-
-    if needs_bf16.args[0]:
-        pytest.skip(needs_bf16.kwargs["reason"])
     result = CliRunner().invoke(main, ["--res", "64x32", "--model", "sintel", "--precision", "bf16", "--iters", "2",
                                        "--warmup", "0", "--compare", "sgbm", "--no-peak", "--json",
                                        str(tmp_path / "b.json")])
@@ -171,8 +168,8 @@ def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
     assert "64x32 batch 1: dmn-bf16 runs at " in result.stdout and "x StereoSGBM's throughput" in result.stdout
 
 
+@pytest.mark.openvino
 def test_dmn_bench_labels_the_rows_fp32_where_the_cpu_lacks_bf16_and_says_so(tmp_path, monkeypatch):
-    pytest.importorskip("openvino")
     import dmn_runtime.backends.openvino_session as openvino_session
 
     monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f"})

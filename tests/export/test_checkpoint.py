@@ -10,20 +10,9 @@ from dmn_export.errors import CheckpointError
 from dmn_export.model import DenseMapNet
 from dmn_runtime.registry import card_for_keras_sha256
 
-from ..conftest import PUBLISHED_NAMES
+from ..helpers import PUBLISHED_NAMES
 from .keras_h5 import write_keras_h5
-from .test_keras_import import random_state
-
-BUNDLED_PT = Path(__file__).resolve().parents[2] / "export" / "models"
-
-
-def metadata(**changes):
-    base = {"format_version": FORMAT_VERSION, "name": "test", "in_channels": 3, "max_disparity": 192.0,
-            "max_disparity_source": "test", "max_disparity_certain": True, "trained_on": "nothing",
-            "native_resolution": "64x32", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
-            "source_file": "w.h5", "source_sha256": "0" * 64, "license": "MIT"}
-    return {**base, **changes}
-
+from .helpers import BUNDLED_PT, metadata, random_state
 
 def test_save_and_load_round_trip_weights_and_metadata(tmp_path):
     model = DenseMapNet(3)

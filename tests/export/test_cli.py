@@ -5,8 +5,7 @@ from click.testing import CliRunner
 from dmn_export.cli import convert_command, export_command
 
 from .keras_h5 import write_keras_h5
-from .test_checkpoint import BUNDLED_PT
-from .test_keras_import import random_state
+from .helpers import BUNDLED_PT, random_state
 
 
 def test_dmn_export_writes_a_verified_model_from_a_pt(tmp_path):

@@ -1,13 +1,12 @@
 from pathlib import Path
 
 import numpy as np
-import onnx
 import pytest
 
 from dmn_runtime.io.images import read_image
 from dmn_runtime.registry import bundled_file
 
-SAMPLES = Path(__file__).resolve().parents[2] / "dmn_runtime" / "samples"
+from ..helpers import SAMPLES, without_metadata
 
 
 @pytest.fixture(scope="session")
@@ -17,7 +16,6 @@ def sample_pair() -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture
 def model_without_metadata(tmp_path) -> Path:
-    proto = onnx.load(bundled_file("kitti2015"))
-    del proto.metadata_props[:]
-    onnx.save(proto, tmp_path / "bare.onnx")
+    """kitti2015's graph with its metadata removed."""
+    (tmp_path / "bare.onnx").write_bytes(without_metadata(bundled_file("kitti2015").read_bytes()))
     return tmp_path / "bare.onnx"

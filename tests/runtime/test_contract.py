@@ -1,7 +1,7 @@
 import dataclasses
 import math
 
-import onnx
+from ..helpers import onnx
 import pytest
 
 from dmn_runtime.contract import REQUIRED, ModelMetadata, Stage, bf16_stages_json
@@ -97,6 +97,7 @@ def test_pt_dict_values_are_checked(change, message):
     assert str(error.value) == f"m.pt: metadata: {message}"
 
 
+@pytest.mark.onnx
 @pytest.mark.parametrize("name", ["driving", "kitti2015"])
 def test_the_bundled_models_carry_the_schema_and_no_training_provenance(name):
     properties = {p.key: p.value for p in onnx.load(bundled_file(name)).metadata_props}
@@ -105,6 +106,7 @@ def test_the_bundled_models_carry_the_schema_and_no_training_provenance(name):
     assert dataclasses.replace(meta, graph=None).training_steps is None and meta.graph == "fast"
 
 
+@pytest.mark.onnx
 @pytest.mark.parametrize("name", ["driving", "flying", "monkaa", "sintel", "kitti2015"])
 def test_the_bundled_models_are_written_at_the_contracts_ir_version_and_opset(name):
     from dmn_runtime.contract import ONNX_IR_VERSION, ONNX_OPSET

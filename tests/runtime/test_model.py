@@ -4,7 +4,7 @@ import pytest
 from dmn_runtime import load_model
 from dmn_runtime.errors import InputError, ModelError
 
-from ..conftest import PUBLISHED_NAMES
+from ..helpers import PUBLISHED_NAMES
 
 
 @pytest.mark.parametrize("stem", sorted(PUBLISHED_NAMES))

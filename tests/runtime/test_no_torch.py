@@ -3,8 +3,6 @@ import sys
 
 import pytest
 
-from .backends.test_openvino_session import needs_bf16
-
 
 @pytest.mark.parametrize("statement", [
     "import dmn_runtime",
@@ -18,7 +16,7 @@ def test_the_runtime_never_imports_torch_ray_nor_openvino(statement):
     assert result.stdout.strip() == "False False False"
 
 
-@needs_bf16
+@pytest.mark.bf16
 def test_bf16_imports_openvino_but_not_torch():
     code = ("import sys; from dmn_runtime import load_model; load_model('sintel', precision='bf16'); "
             "print('torch' in sys.modules, 'openvino' in sys.modules)")

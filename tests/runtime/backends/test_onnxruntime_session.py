@@ -1,5 +1,5 @@
 import numpy as np
-import onnx
+from ...helpers import onnx
 import pytest
 
 from dmn_runtime.errors import ModelError, ProviderError
@@ -84,6 +84,7 @@ def write_graph(path, output_shape, input_shape):
     return path
 
 
+@pytest.mark.onnx
 def test_a_model_of_another_signature_is_refused(tmp_path):
     node = onnx.helper.make_node("Identity", ["x"], ["y"])
     value = lambda name: onnx.helper.make_tensor_value_info(name, onnx.TensorProto.FLOAT, [1])  # noqa: E731
@@ -96,6 +97,7 @@ def test_a_model_of_another_signature_is_refused(tmp_path):
         DisparitySession(tmp_path / "other.onnx")
 
 
+@pytest.mark.onnx
 @pytest.mark.parametrize("output_shape, input_shape, shown", [
     (("n", 3, "h", "w"), ("n", 3, "h", "w"), "disparity has shape ['n', 3, 'h', 'w'], expected [N, 1, H, W]"),
     (("n", 1, 64, 64), ("n", 3, 64, 64), "left has shape ['n', 3, 64, 64], expected [N, 3, H, W]"),

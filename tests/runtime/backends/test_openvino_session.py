@@ -3,7 +3,7 @@ import sys
 
 import cv2
 import numpy as np
-import onnx
+from ...helpers import onnx
 import pytest
 from click.testing import CliRunner
 
@@ -17,28 +17,13 @@ from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.openvino_session import has_native
 from dmn_runtime.backends.providers import check_budget, check_precision
 
-from ..conftest import SAMPLES
+from ...helpers import SAMPLES, missing
 
 # The accuracy budget of every reduced-precision path against fp32 (issue 12)
 BUDGET_MEAN_PX, BUDGET_OFF_BY_1PX = 0.1, 0.01
 # Small sizes of the sample: half size (area-averaged, 320x180) and a 256x128 crop, at scale 1
 SMALL = {"half": lambda image: cv2.resize(image, (320, 180), interpolation=cv2.INTER_AREA),
          "crop": lambda image: image[100:228, 200:456]}
-
-
-def _cannot_run(precision: str) -> str:
-    """Why ``precision`` cannot run here, or '' where it can."""
-    try:
-        import openvino  # noqa: F401
-    except ImportError:
-        return "the openvino extra is not installed"
-    from dmn_runtime.backends.openvino_session import missing_instructions
-
-    return missing_instructions(precision)
-
-
-needs_bf16 = pytest.mark.skipif(bool(_cannot_run("bf16")), reason=_cannot_run("bf16") or "bf16 runs")
-needs_int8 = pytest.mark.skipif(bool(_cannot_run("int8")), reason=_cannot_run("int8") or "int8 runs")
 
 
 @pytest.mark.parametrize("precision, flags, capabilities, expected", [
@@ -71,9 +56,7 @@ def test_an_unknown_or_misplaced_precision_is_refused(precision, provider, messa
 
 @pytest.fixture(scope="module")
 def bundled_metadata() -> dict[str, ModelMetadata]:
-    return {name: ModelMetadata.from_properties({entry.key: entry.value for entry in
-                                                 onnx.load(bundled_file(name)).metadata_props}, name)
-            for name in BUNDLED}
+    return {name: load_model(name, provider="cpu").metadata for name in BUNDLED}
 
 
 @pytest.mark.parametrize("name", ["flying", "monkaa"])
@@ -137,7 +120,7 @@ def model_pairs():
     return get
 
 
-@needs_bf16
+@pytest.mark.bf16
 @pytest.mark.parametrize("size", SMALL)
 @pytest.mark.parametrize("name", WITHIN)
 def test_bf16_stays_within_the_accuracy_budget_of_fp32(model_pairs, sample_pair, name, size):
@@ -150,7 +133,7 @@ def test_bf16_stays_within_the_accuracy_budget_of_fp32(model_pairs, sample_pair,
     assert error.max() > 0  # bf16 really ran: it is not bit-exact
 
 
-@needs_bf16
+@pytest.mark.bf16
 @pytest.mark.parametrize("name", WITHIN)
 def test_bf16_stays_within_the_accuracy_budget_on_cones_at_half_size(model_pairs, cones_pair, name):
     left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
@@ -159,7 +142,7 @@ def test_bf16_stays_within_the_accuracy_budget_on_cones_at_half_size(model_pairs
     assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
 
 
-@needs_bf16
+@pytest.mark.bf16
 @pytest.mark.parametrize("name, precisions", [("sintel", ["bf16"]), ("driving", ["f32", "bf16", "f32"])])
 def test_bf16_runs_the_whole_graph_or_only_the_tail_in_bf16_as_measured(model_pairs, name, precisions):
     import openvino
@@ -170,7 +153,8 @@ def test_bf16_runs_the_whole_graph_or_only_the_tail_in_bf16_as_measured(model_pa
             for request in session._requests] == [getattr(openvino.Type, precision) for precision in precisions]
 
 
-@needs_bf16
+@pytest.mark.bf16
+@pytest.mark.onnx
 def test_bf16_refuses_a_graph_without_the_tensors_it_cuts_at(tmp_path):
     proto = onnx.load(bundled_file("driving"))
     for node in proto.graph.node:
@@ -183,7 +167,7 @@ def test_bf16_refuses_a_graph_without_the_tensors_it_cuts_at(tmp_path):
                                 "bf16 cuts it at (a re-exported graph?); use fp32")
 
 
-@needs_bf16
+@pytest.mark.bf16
 def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample_pair):
     exact, reduced = load_model("sintel", provider="cpu"), load_model("sintel", precision="bf16")
     assert reduced.metadata == exact.metadata
@@ -193,7 +177,7 @@ def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample
     assert reduced.predict(*sample_pair, scale=0.25).shape == (360, 640)  # recompiled for the new shape
 
 
-@needs_bf16
+@pytest.mark.bf16
 def test_bf16_refuses_a_model_beyond_its_budget():
     with pytest.raises(InputError, match="flying was not measured within the accuracy budget"):
         load_model("flying", precision="bf16")
@@ -206,7 +190,7 @@ def test_bf16_does_not_profile():
         load_model("sintel", precision="bf16", profile=True)
 
 
-@needs_bf16
+@pytest.mark.bf16
 @pytest.mark.parametrize("model, header", [
     (["--model", "sintel"], "model sintel (MPI Sintel), max disparity 255 px"),
     ([], "model driving (SceneFlow Driving), max disparity 355 px")])  # the default model
@@ -229,8 +213,10 @@ def test_dmn_infer_refuses_a_reduced_precision_on_the_ray_engine(tmp_path, preci
     assert result.stderr.strip() == f"error: --engine ray runs fp32; --precision {precision} goes with --engine local"
 
 
+@pytest.mark.openvino
 def test_only_the_identity_max_pool_is_bypassed():
-    openvino = pytest.importorskip("openvino")
+    import openvino
+
     from dmn_runtime.backends.openvino_session import _bypass_identity_pools, _is_identity_pool
 
     model = openvino.Core().read_model(str(bundled_file("sintel")))
@@ -247,12 +233,13 @@ FP32_NOTE = "--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or
 
 @pytest.fixture
 def cpu_without_bf16(monkeypatch):
-    pytest.importorskip("openvino")
+    """The CPU's flags without bf16 (its tests are marked openvino)."""
     import dmn_runtime.backends.openvino_session as openvino_session
 
     monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_vnni"})
 
 
+@pytest.mark.openvino
 def test_bf16_on_a_cpu_without_the_instructions_says_so_and_runs_fp32(cpu_without_bf16, sample_pair):
     small = [image[:64, :96] for image in sample_pair]
     model = load_model("sintel", precision="bf16")
@@ -260,13 +247,14 @@ def test_bf16_on_a_cpu_without_the_instructions_says_so_and_runs_fp32(cpu_withou
     np.testing.assert_array_equal(model.predict(*small), load_model("sintel", provider="cpu").predict(*small))
 
 
+@pytest.mark.openvino
 def test_bf16_on_a_cpu_without_the_instructions_keeps_the_budget_check(cpu_without_bf16):
     with pytest.raises(InputError, match="monkaa was not measured within the accuracy budget"):
         load_model("monkaa", precision="bf16")
 
 
+@pytest.mark.openvino
 def test_a_reduced_precision_the_cpu_lacks_runs_fp32_whatever_its_check(monkeypatch):
-    pytest.importorskip("openvino")
     import dmn_runtime.backends.openvino_session as openvino_session
 
     monkeypatch.setattr(openvino_session, "missing_instructions",
@@ -276,6 +264,7 @@ def test_a_reduced_precision_the_cpu_lacks_runs_fp32_whatever_its_check(monkeypa
                                                                     "running fp32 (exact)")
 
 
+@pytest.mark.openvino
 def test_dmn_infer_says_it_runs_fp32_where_the_cpu_lacks_bf16(cpu_without_bf16, tmp_path):
     result = CliRunner().invoke(main, [str(SAMPLES / "left.png"), str(SAMPLES / "right.png"), "-o",
                                        str(tmp_path / "d.pfm"), "--model", "sintel", "--scale", "0.25",
@@ -287,8 +276,8 @@ def test_dmn_infer_says_it_runs_fp32_where_the_cpu_lacks_bf16(cpu_without_bf16, 
 
 @pytest.fixture(scope="module")
 def int8_file(tmp_path_factory):
-    """sintel quantized by dmn-quantize on two small procedural scenes (the export extra's onnx)."""
-    pytest.importorskip("onnx")
+    """sintel quantized by dmn-quantize on two small procedural scenes (the export extra's onnx: its tests are
+    marked onnx)."""
     from dmn_export.quantization.quantize import quantize_model, synthetic_calibration
     from dmn_runtime.registry import bundled_file
 
@@ -306,13 +295,15 @@ def test_int8_of_a_bundled_name_without_an_int8_artifact_is_refused():
         "the others leave the accuracy budget); quantize one with dmn-quantize and pass its path")
 
 
+@pytest.mark.onnx
 def test_an_int8_file_is_refused_as_fp32(int8_file):
     with pytest.raises(ModelError) as error:
         load_model(int8_file)
     assert str(error.value) == f"{int8_file}: an int8 model (quantized by dmn-quantize); pass --precision int8"
 
 
-@needs_int8
+@pytest.mark.int8
+@pytest.mark.onnx
 def test_int8_needs_an_int8_file_and_an_int8_file_needs_int8(int8_file):
     from dmn_runtime.registry import bundled_file
 
@@ -320,12 +311,13 @@ def test_int8_needs_an_int8_file_and_an_int8_file_needs_int8(int8_file):
     with pytest.raises(ModelError) as error:
         load_model(fp32, precision="int8")
     assert str(error.value) == f"{fp32}: an fp32 model; --precision int8 needs one quantized by dmn-quantize"
-    if not _cannot_run("bf16"):
+    if not missing("bf16"):
         with pytest.raises(ModelError, match="an int8 model .quantized by dmn-quantize.; pass --precision int8"):
             load_model(int8_file, precision="bf16")
 
 
-@needs_int8
+@pytest.mark.int8
+@pytest.mark.onnx
 def test_an_int8_file_runs_in_openvino_close_to_fp32(int8_file, sample_pair):
     left, right = (SMALL["half"](image) for image in sample_pair)
     model = load_model(int8_file, precision="int8")
@@ -335,8 +327,9 @@ def test_an_int8_file_runs_in_openvino_close_to_fp32(int8_file, sample_pair):
     assert 0 < np.abs(reduced - exact).mean() < 1  # int8 really ran, and the graph is the model's
 
 
+@pytest.mark.openvino
+@pytest.mark.onnx
 def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypatch, int8_file):
-    pytest.importorskip("openvino")
     import dmn_runtime.backends.openvino_session as openvino_session
     from dmn_runtime.errors import ProviderError
 
@@ -348,7 +341,8 @@ def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypat
                                 "run the fp32 model it was quantized from")
 
 
-@needs_int8
+@pytest.mark.int8
+@pytest.mark.onnx
 def test_dmn_infer_runs_int8_and_says_so(tmp_path, int8_file):
     result = CliRunner().invoke(main, [str(SAMPLES / "left.png"), str(SAMPLES / "right.png"), "-o",
                                        str(tmp_path / "d.pfm"), "--model", str(int8_file), "--scale", "0.25",
@@ -359,6 +353,7 @@ def test_dmn_infer_runs_int8_and_says_so(tmp_path, int8_file):
     assert read_pfm(tmp_path / "d.pfm").shape == (360, 640)
 
 
+@pytest.mark.onnx
 @pytest.mark.parametrize("name", BUNDLED_INT8)
 def test_a_bundled_int8_artifact_names_its_fp32_source_and_calibration(name):
     import hashlib
@@ -367,7 +362,6 @@ def test_a_bundled_int8_artifact_names_its_fp32_source_and_calibration(name):
     from dmn_runtime.contract import ModelMetadata
     from dmn_runtime.registry import bundled_file
 
-    onnx = pytest.importorskip("onnx")
     properties = {entry.key: entry.value for entry in onnx.load(str(bundled_file(name, "int8"))).metadata_props}
     meta = ModelMetadata.from_properties(properties, name)
     calibration = json.loads(meta.calibration)
@@ -377,7 +371,7 @@ def test_a_bundled_int8_artifact_names_its_fp32_source_and_calibration(name):
     assert calibration["fp32_sha256"] == hashlib.sha256(bundled_file(name).read_bytes()).hexdigest()
 
 
-@needs_int8
+@pytest.mark.int8
 @pytest.mark.parametrize("name", BUNDLED_INT8)
 @pytest.mark.parametrize("size", SMALL)
 def test_bundled_int8_stays_within_the_accuracy_budget_of_fp32(sample_pair, name, size):
@@ -391,7 +385,7 @@ def test_bundled_int8_stays_within_the_accuracy_budget_of_fp32(sample_pair, name
     assert error.max() > 0  # int8 really ran: it is not bit-exact
 
 
-@needs_int8
+@pytest.mark.int8
 @pytest.mark.parametrize("name", BUNDLED_INT8)
 def test_bundled_int8_stays_within_the_accuracy_budget_on_cones_at_half_size(cones_pair, name):
     left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
@@ -400,6 +394,7 @@ def test_bundled_int8_stays_within_the_accuracy_budget_on_cones_at_half_size(con
     assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
 
 
+@pytest.mark.openvino
 @pytest.mark.parametrize("name", BUNDLED_INT8)
 def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_says_so(monkeypatch, name):
     import dmn_runtime.backends.openvino_session as openvino_session

@@ -6,8 +6,6 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-import onnx
-
 from dmn_runtime import load_model
 from dmn_runtime.cli.infer import main
 from dmn_runtime.io.formats import colorize, read_disparity, read_pfm
@@ -16,7 +14,7 @@ from dmn_runtime.io.images import read_image, video_frames
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.onnxruntime_session import available_providers
 
-from ..conftest import SAMPLES
+from ...helpers import SAMPLES, marked, onnx
 
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
 
@@ -211,7 +209,8 @@ BAD_CASES = ["missing", "missing_right", "not_image", "truncated", "empty_file",
              "calib_negative_baseline", "calib_nan_focal", "calib_binary", "sbs_on_an_image", "video_and_image"]
 
 
-@pytest.mark.parametrize("case", BAD_CASES)
+@pytest.mark.parametrize("case", marked(BAD_CASES, "onnx", "model_max_disparity_inf", "model_without_certainty",
+                                          "model_output_nan"))
 def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, case, model_without_metadata):
     left, right, extra, message = bad_case(case, tmp_path, model_without_metadata)
     before = sorted(tmp_path.rglob("*"))

@@ -4,16 +4,15 @@ import logging
 import cv2
 import numpy as np
 import pytest
+import ray
 from click.testing import CliRunner
 
-ray = pytest.importorskip("ray")
-
-from dmn_runtime import load_model  # noqa: E402
-from dmn_runtime.cli.infer import main  # noqa: E402
-from dmn_runtime.running.ray_engine import ActorPlan, plan_actors, predict_dataset  # noqa: E402
-from dmn_runtime.errors import InputError, ModelError  # noqa: E402
-from dmn_runtime.io.formats import read_pfm  # noqa: E402
-from dmn_runtime.backends.onnxruntime_session import available_providers  # noqa: E402
+from dmn_runtime import load_model
+from dmn_runtime.cli.infer import main
+from dmn_runtime.running.ray_engine import ActorPlan, plan_actors, predict_dataset
+from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.io.formats import read_pfm
+from dmn_runtime.backends.onnxruntime_session import available_providers
 
 MODEL = "kitti2015"  # gray: the smallest input
 HEIGHT, WIDTH = 64, 96

@@ -1,0 +1,101 @@
+"""What many test modules share, without any extra: the bundled sample, ../shared and its checkpoints, and
+modules of the extras imported at their first use (a module names them at its top; only the tests marked for
+them, which tests/conftest.py skips where they are missing, touch them)."""
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.util
+import os
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from dmn_runtime.registry import CARDS, sample_file
+
+# The installed package's sample pair (left.png, right.png, disparity.pfm), wherever the tests run from.
+SAMPLES = sample_file("left.png").parent
+SHARED = Path(__file__).resolve().parent.parent.parent / "shared"
+# Checkpoint file stem in ../shared -> the project's model name (from the registry's cards).
+PUBLISHED_NAMES = {card.keras_file.split(".")[0]: card.name for card in CARDS.values() if card.keras_file}
+# The markers of tests that need an extra (pyproject.toml registers them), and what bf16 / int8 imply.
+EXTRA_OF = {"onnx": "export", "torch": "export", "openvino": "openvino", "ray": "ray"}
+IMPLIED = {"bf16": ("openvino",), "int8": ("openvino",)}
+MARKERS = set(EXTRA_OF) | set(IMPLIED)
+
+
+@functools.cache
+def missing(marker: str) -> str:
+    """Why the tests marked ``marker`` cannot run here, or '' where they can: the marker's module is not
+    installed, or (bf16, int8) OpenVINO is not, or the CPU lacks the precision's instructions."""
+    for needed in IMPLIED.get(marker, ()):
+        if missing(needed):
+            return missing(needed)
+    if marker in IMPLIED:
+        from dmn_runtime.backends.openvino_session import missing_instructions
+
+        return missing_instructions(marker)
+    if importlib.util.find_spec(marker) is None:
+        return f"needs {marker}, from the {EXTRA_OF[marker]} extra (pip install '.[{EXTRA_OF[marker]}]')"
+    return ""
+
+
+def missing_shared(what: str) -> None:
+    """Skip a test whose part of ../shared is not here; fail it instead where DMN_REQUIRE_SHARED=1 (CI)."""
+    if os.environ.get("DMN_REQUIRE_SHARED") == "1":
+        pytest.fail(f"{what} is not here, and DMN_REQUIRE_SHARED=1 says it must be")
+    pytest.skip(f"{what} is not here")
+
+
+class Deferred:
+    """A module imported at its first attribute: ``onnx = Deferred("onnx")`` at a test module's top costs nothing
+    where onnx is not installed, and ``onnx.load`` in a test marked ``onnx`` imports it."""
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+
+    def __getattr__(self, attribute: str):
+        module: ModuleType = importlib.import_module(self._name)
+        return getattr(module, attribute)
+
+
+onnx = Deferred("onnx")
+ray = Deferred("ray")
+
+
+def _varint(data: bytes, at: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        byte = data[at]
+        value, shift, at = value | (byte & 0x7F) << shift, shift + 7, at + 1
+        if byte < 0x80:
+            return value, at
+
+
+def without_metadata(model: bytes) -> bytes:
+    """An .onnx file's bytes without its metadata_props (field 14 of ModelProto), cut from the protobuf wire
+    format so that no onnx is needed; every other field is kept byte for byte."""
+    kept, at = bytearray(), 0
+    while at < len(model):
+        start = at
+        key, at = _varint(model, at)
+        if key & 7 == 0:
+            at = _varint(model, at)[1]
+        elif key & 7 == 2:
+            length, at = _varint(model, at)
+            at += length
+        else:
+            at += {1: 8, 5: 4}[key & 7]
+        if key >> 3 != 14:
+            kept += model[start:at]
+    return bytes(kept)
+
+
+def marked(cases: list, marker: str, *needing) -> list:
+    """``cases`` for ``pytest.mark.parametrize``, those in ``needing`` carrying ``marker`` (a table of which
+    only some rows need an extra)."""
+    unknown = set(needing) - set(cases)
+    if unknown:
+        raise ValueError(f"not among the cases: {', '.join(map(str, sorted(unknown)))}")
+    return [pytest.param(case, marks=getattr(pytest.mark, marker)) if case in needing else case for case in cases]
