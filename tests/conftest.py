@@ -17,11 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .helpers import IMPLIED, MARKERS, SHARED, missing, missing_shared
+from .helpers import IMPLIED, IMPORTS_AT_TOP, MARKERS, SHARED, missing, missing_shared
 
-# Folders and modules (relative to tests/) that import a marker's module at their top: each of their tests
-# carries the marker, and where it is missing the folder or module is one skip, with the reason, uncollected.
-IMPORTS_AT_TOP = {"export": ("torch", "onnx"), "runtime/running/test_ray_engine.py": ("ray",)}
 HERE = Path(__file__).resolve().parent
 
 
@@ -29,18 +26,22 @@ def _required() -> set[str]:
     return {marker for marker in os.environ.get("DMN_REQUIRE", "").split(",") if marker}
 
 
+def _relative(path: Path) -> str:
+    """``path`` relative to tests/ ('' outside it)."""
+    resolved = path.resolve()
+    return resolved.relative_to(HERE).as_posix() if resolved.is_relative_to(HERE) else ""
+
+
 def _path_markers(path: Path) -> tuple[str, ...]:
     """The markers IMPORTS_AT_TOP gives what lies at ``path``."""
-    if not path.resolve().is_relative_to(HERE):
-        return ()
-    relative = path.resolve().relative_to(HERE).as_posix()
+    relative = _relative(path)
     return tuple(marker for where, markers in IMPORTS_AT_TOP.items() for marker in markers
                  if relative == where or relative.startswith(f"{where}/"))
 
 
 def _skip_reason(path: Path) -> str:
-    """Why the folder or module at ``path`` cannot even be imported here, or ''."""
-    if path.resolve().relative_to(HERE).as_posix() not in IMPORTS_AT_TOP:
+    """Why the folder or module of IMPORTS_AT_TOP at ``path`` cannot even be imported here, or ''."""
+    if _relative(path) not in IMPORTS_AT_TOP:
         return ""
     return next((missing(marker) for marker in _path_markers(path)
                  if marker not in _required() and missing(marker)), "")
@@ -50,18 +51,18 @@ class _SkippedFolder(pytest.Directory):
     """A folder of IMPORTS_AT_TOP whose needs are missing: one skip, with the reason, instead of its modules."""
 
     def collect(self):
-        pytest.skip(_skip_reason(self.path))
+        pytest.skip(f"{_relative(self.path)}: {_skip_reason(self.path)}")
 
 
 class _SkippedModule(pytest.Module):
     """A module of IMPORTS_AT_TOP whose needs are missing: one skip, with the reason, never imported."""
 
     def collect(self):
-        pytest.skip(_skip_reason(self.path))
+        pytest.skip(f"{_relative(self.path)}: {_skip_reason(self.path)}")
 
 
 def pytest_collect_directory(path: Path, parent):
-    if path.resolve().is_relative_to(HERE) and _skip_reason(path):
+    if _skip_reason(path):
         return _SkippedFolder.from_parent(parent, path=path)
     return None
 

@@ -9,6 +9,7 @@ import importlib.util
 import os
 from pathlib import Path
 from types import ModuleType
+from typing import Callable
 
 import pytest
 
@@ -23,22 +24,30 @@ PUBLISHED_NAMES = {card.keras_file.split(".")[0]: card.name for card in CARDS.va
 EXTRA_OF = {"onnx": "export", "torch": "export", "openvino": "openvino", "ray": "ray"}
 IMPLIED = {"bf16": ("openvino",), "int8": ("openvino",)}
 MARKERS = set(EXTRA_OF) | set(IMPLIED)
+# Folders and modules (relative to tests/) that import a marker's module at their top: each of their tests
+# carries the marker, and where it is missing the folder or module is one skip, with the reason, uncollected.
+IMPORTS_AT_TOP = {"export": ("torch", "onnx"), "runtime/running/test_ray_engine.py": ("ray",)}
+
+
+def why_missing(marker: str, installed: Callable[[str], bool], lacks: Callable[[str], str]) -> str:
+    """Why the tests marked ``marker`` cannot run, or '' where they can: its module is not ``installed``, or
+    (bf16, int8) OpenVINO is not, or the CPU ``lacks`` the precision's instructions (its message, '' if none)."""
+    for module in IMPLIED.get(marker, (marker,)):
+        if not installed(module):
+            return f"needs {module}, from the {EXTRA_OF[module]} extra (pip install '.[{EXTRA_OF[module]}]')"
+    return lacks(marker) if marker in IMPLIED else ""
+
+
+def _lacks(precision: str) -> str:
+    from dmn_runtime.backends.openvino_session import missing_instructions
+
+    return missing_instructions(precision)
 
 
 @functools.cache
 def missing(marker: str) -> str:
-    """Why the tests marked ``marker`` cannot run here, or '' where they can: the marker's module is not
-    installed, or (bf16, int8) OpenVINO is not, or the CPU lacks the precision's instructions."""
-    for needed in IMPLIED.get(marker, ()):
-        if missing(needed):
-            return missing(needed)
-    if marker in IMPLIED:
-        from dmn_runtime.backends.openvino_session import missing_instructions
-
-        return missing_instructions(marker)
-    if importlib.util.find_spec(marker) is None:
-        return f"needs {marker}, from the {EXTRA_OF[marker]} extra (pip install '.[{EXTRA_OF[marker]}]')"
-    return ""
+    """why_missing here: what is installed, and this CPU's instructions."""
+    return why_missing(marker, lambda module: importlib.util.find_spec(module) is not None, _lacks)
 
 
 def missing_shared(what: str) -> None:
@@ -61,7 +70,6 @@ class Deferred:
 
 
 onnx = Deferred("onnx")
-ray = Deferred("ray")
 
 
 def _varint(data: bytes, at: int) -> tuple[int, int]:
@@ -95,7 +103,7 @@ def without_metadata(model: bytes) -> bytes:
 def marked(cases: list, marker: str, *needing) -> list:
     """``cases`` for ``pytest.mark.parametrize``, those in ``needing`` carrying ``marker`` (a table of which
     only some rows need an extra)."""
-    unknown = set(needing) - set(cases)
+    unknown = [case for case in needing if case not in cases]
     if unknown:
-        raise ValueError(f"not among the cases: {', '.join(map(str, sorted(unknown)))}")
+        raise ValueError(f"not among the cases: {', '.join(map(str, unknown))}")
     return [pytest.param(case, marks=getattr(pytest.mark, marker)) if case in needing else case for case in cases]

@@ -70,6 +70,7 @@ def test_time_alternating_gives_each_variant_its_share_in_turns():
     assert order == ["a", "b", "a", "b"]
 
 
+@pytest.mark.onnx
 def test_graph_macs_counts_conv_and_matmul_work(tmp_path):
     helper = onnx.helper
     weight = helper.make_tensor("w", onnx.TensorProto.FLOAT, [4, 3, 3, 3], np.zeros(108, np.float32))

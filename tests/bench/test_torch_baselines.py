@@ -1,9 +1,12 @@
 """Baselines that need the export extra (torch); skipped with a runtime-only install."""
 import json
 
+import pytest
 from click.testing import CliRunner
 
 from dmn_bench.cli import main
+
+pytestmark = [pytest.mark.torch, pytest.mark.onnx]
 
 
 def test_naive_and_torch_rows_are_measured_beside_the_export(tmp_path):

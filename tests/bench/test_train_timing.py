@@ -7,6 +7,8 @@ from dmn_bench.cli import main
 from dmn_bench.harness import Budget
 from dmn_bench.train_timing import train_rows
 
+pytestmark = pytest.mark.torch
+
 
 def test_training_rows_are_samples_per_second_per_crop_and_precision():
     rows = train_rows([(32, 64)], 2, ("fp32",), "cpu", 1, Budget(warmup=0, iterations=2))
