@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
-# GPU check for a lent machine (one call of the device tool), from the repository root:
+# GPU check on a machine with an NVIDIA GPU, in one command from the repository root:
 #
-#   bash bench/gpu_check.sh            # results land in $OUT (or ./gpu_out)
+#   bash bench/gpu_check.sh [FOLDER]   # results land in FOLDER (default ./gpu_out)
 #
-# It needs onnxruntime-gpu as wheels in .wheels/ (the machine reaches no registry); fetch them here first
-# with `bash bench/fetch_gpu_wheels.sh` and name .wheels in the run's carry. Without them it still times
-# the same network in PyTorch on the GPU (the image has CUDA torch), fp32 and fp16, so a lease is never
-# wasted. Everything it prints also goes to $OUT/gpu_check.log.
+# It installs onnxruntime-gpu from wheels in .wheels/ (for a machine that reaches no package index: fetch
+# them first with `bash bench/fetch_gpu_wheels.sh` and copy .wheels/ along with the checkout). Without them
+# it still times the same network in PyTorch on the GPU (a torch with CUDA), fp32 and fp16, so every run
+# gives GPU figures. Everything it prints also goes to FOLDER/gpu_check.log.
 set -uo pipefail
-out=${OUT:-gpu_out}
+out=${1:-gpu_out}
 mkdir -p "$out"
 exec > >(tee "$out/gpu_check.log") 2>&1
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader

@@ -19,7 +19,7 @@ from dmn_runtime.backends.providers import check_budget, check_precision
 
 from ...helpers import SAMPLES, missing
 
-# The accuracy budget of every reduced-precision path against fp32 (issue 12)
+# The accuracy budget of every reduced-precision path against fp32
 BUDGET_MEAN_PX, BUDGET_OFF_BY_1PX = 0.1, 0.01
 # Small sizes of the sample: half size (area-averaged, 320x180) and a 256x128 crop, at scale 1
 SMALL = {"half": lambda image: cv2.resize(image, (320, 180), interpolation=cv2.INTER_AREA),
