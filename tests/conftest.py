@@ -2,9 +2,9 @@
 
 A test that needs an extra carries its marker (registered in pyproject.toml): ``onnx`` and ``torch`` (the export
 extra), ``openvino``, ``ray``, and ``bf16`` / ``int8`` (OpenVINO on a CPU with those instructions; both imply
-``openvino``, so ``-m openvino`` selects them). The folders and modules in IMPORTS_AT_TOP hold only such tests: each of
-their tests carries their markers, and each is one skip where one is missing. A marked test is
-skipped, with the reason, where what it needs is missing, except that DMN_REQUIRE=onnx,ray (markers, comma
+``openvino``, so ``-m openvino`` selects them). The folders and modules in IMPORTS_AT_TOP hold only such tests:
+their tests carry their markers, and each is one skip where one is missing. A marked test is skipped, with the
+reason (tests.helpers.missing), where what it needs is missing, except that DMN_REQUIRE=onnx,ray (markers, comma
 separated; CI sets it) makes a missing one an error: an environment that installed an extra runs its tests.
 
 Tests that need ../shared (the published checkpoints) skip cleanly without it, except where DMN_REQUIRE_SHARED=1

@@ -1,11 +1,10 @@
-from pathlib import Path
 
 import pytest
 import torch
 
 from dmn_export.checkpoint import load_checkpoint, load_weights, metadata_for_keras, save_checkpoint
 from dmn_export.onnx_export import metadata_props
-from dmn_runtime.contract import FORMAT_VERSION, REQUIRED, ModelMetadata
+from dmn_runtime.contract import REQUIRED, ModelMetadata
 from dmn_export.errors import CheckpointError
 from dmn_export.model import DenseMapNet
 from dmn_runtime.registry import card_for_keras_sha256

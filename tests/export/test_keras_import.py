@@ -7,6 +7,7 @@ from dmn_export.keras_import import convert_keras_weights, keras_layer_map, load
 from dmn_export.model import DenseMapNet
 
 from ..helpers import PUBLISHED_NAMES
+from .helpers import random_state
 from .keras_h5 import KERAS_LAYERS, write_keras_h5
 
 
