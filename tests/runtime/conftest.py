@@ -1,13 +1,12 @@
 from pathlib import Path
 
 import numpy as np
-import onnx
 import pytest
 
 from dmn_runtime.io.images import read_image
 from dmn_runtime.registry import bundled_file
 
-SAMPLES = Path(__file__).resolve().parents[2] / "dmn_runtime" / "samples"
+from ..helpers import SAMPLES, without_metadata
 
 
 @pytest.fixture(scope="session")
@@ -17,9 +16,8 @@ def sample_pair() -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture
 def model_without_metadata(tmp_path) -> Path:
-    proto = onnx.load(bundled_file("kitti2015"))
-    del proto.metadata_props[:]
-    onnx.save(proto, tmp_path / "bare.onnx")
+    """kitti2015's graph with its metadata removed."""
+    (tmp_path / "bare.onnx").write_bytes(without_metadata(bundled_file("kitti2015").read_bytes()))
     return tmp_path / "bare.onnx"
 
 
@@ -27,14 +25,3 @@ def model_without_metadata(tmp_path) -> Path:
 def small_pair(sample_pair) -> tuple[np.ndarray, np.ndarray]:
     """A 160x96 crop of the sample, so that videos stay quick."""
     return tuple(np.ascontiguousarray(image[100:196, 200:360]) for image in sample_pair)
-
-
-def write_video(path: Path, frames: list[np.ndarray], fps: float = 5) -> Path:
-    """uint8 H x W x 3 RGB frames -> an MJPG video at ``path``."""
-    import cv2
-
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, frames[0].shape[1::-1])
-    for frame in frames:
-        writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-    writer.release()
-    return path

@@ -8,7 +8,7 @@ from dmn_runtime.confidence import (CONSISTENCY_PX, consistency_error, lr_confid
                                     predict_left_right, predict_with_confidence)
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.formats import read_pfm
-from tests.runtime.conftest import SAMPLES
+from tests.helpers import SAMPLES
 
 
 def constant(value: float, width: int = 6, height: int = 2) -> np.ndarray:

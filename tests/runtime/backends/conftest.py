@@ -4,6 +4,8 @@ import pytest
 
 from dmn_runtime.registry import bundled_file
 
+from ...helpers import onnx
+
 
 def _retype(proto, onnx, elem_type: int) -> None:
     """Append a Cast of the graph's output to ``elem_type``."""
@@ -44,8 +46,7 @@ EDITS = {
 
 @pytest.fixture
 def edited_model(tmp_path):
-    """edit name (EDITS) -> the path of an edited copy of the bundled kitti2015 model."""
-    onnx = pytest.importorskip("onnx")
+    """edit name (EDITS) -> the path of an edited copy of the bundled kitti2015 model (tests marked onnx)."""
 
     def edit(name: str) -> Path:
         proto = onnx.load(bundled_file("kitti2015"))

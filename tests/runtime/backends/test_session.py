@@ -98,7 +98,6 @@ def test_a_note_is_appended_to_the_choice(choice, note, expected):
 
 
 def openvino_session(path):
-    pytest.importorskip("openvino")
     from dmn_runtime.backends.openvino_session import OpenVinoSession
 
     # Built directly: OpenVINO runs the model (in f32) also where the CPU lacks bf16 instructions.
@@ -106,26 +105,27 @@ def openvino_session(path):
 
 
 BACKENDS = {"onnxruntime": DisparitySession, "openvino": openvino_session}
+BACKEND_NAMES = ["onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)]
 RANGE = "must be >= 0.00390625 and <= 1e+06"
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", BACKEND_NAMES)
 def test_both_sessions_are_sessions(backend):
     assert isinstance(BACKENDS[backend](bundled_file("kitti2015")), Session)
 
 
+@pytest.mark.openvino
 @pytest.mark.parametrize("name, precision", [
     *((card.name, "bf16") for card in CARDS.values() if card.bf16_stages),
     *((card.name, "int8") for card in CARDS.values() if card.int8)])
 def test_every_bundled_reduced_precision_passes_the_check_at_load(name, precision):
-    pytest.importorskip("openvino")
     from dmn_runtime.backends.openvino_session import OpenVinoSession
 
     session = OpenVinoSession(bundled_file(name, "int8" if precision == "int8" else "onnx"), precision=precision)
     assert (session.metadata.name, session.precision, session.provider) == (name, precision, "cpu")
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", BACKEND_NAMES)
 @pytest.mark.parametrize("edit, message", [
     ("int64", "disparity is int64, expected float32"),
     ("float16", "disparity is float16, expected float32"),
@@ -135,6 +135,7 @@ def test_every_bundled_reduced_precision_passes_the_check_at_load(name, precisio
     ("max_disparity_1e-30", f"metadata: max_disparity {RANGE}, got 1e-30"),
     ("max_disparity_1e38", f"metadata: max_disparity {RANGE}, got 1e+38"),
 ])
+@pytest.mark.onnx
 def test_an_edited_model_is_refused_at_load_in_one_line_naming_the_field(edited_model, backend, edit, message):
     path = edited_model(edit)
     with pytest.raises(ModelError) as error:
@@ -142,6 +143,7 @@ def test_an_edited_model_is_refused_at_load_in_one_line_naming_the_field(edited_
     assert str(error.value) == f"{path}: {message}"
 
 
+@pytest.mark.onnx
 def test_a_model_path_with_a_newline_is_named_on_one_line(edited_model, tmp_path):
     path = edited_model("max_disparity_3").rename(tmp_path / "bad\nname.onnx")
     with pytest.raises(ModelError) as error:

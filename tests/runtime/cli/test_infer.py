@@ -5,8 +5,6 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-import onnx
-
 from dmn_runtime import load_model
 from dmn_runtime.cli.infer import main
 from dmn_runtime.io.formats import colorize, read_disparity, read_pfm
@@ -15,7 +13,7 @@ from dmn_runtime.io.images import read_image
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.onnxruntime_session import available_providers
 
-from ..conftest import SAMPLES, write_video
+from ...helpers import SAMPLES, onnx, write_video
 
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
 
@@ -160,12 +158,12 @@ BAD_INPUTS = [
                  "{bare}: not a DenseMapNet model: metadata lacks format_version", id="wrong_model"),
     pytest.param(changed_model({"max_disparity": "inf"}), [LEFT, RIGHT, *OUT, "--model", "{tmp}/changed.onnx"],
                  "{tmp}/changed.onnx: metadata: max_disparity must be a finite number, got inf",
-                 id="model_max_disparity_inf"),
+                 id="model_max_disparity_inf", marks=pytest.mark.onnx),
     pytest.param(changed_model(drop="max_disparity_certain"), [LEFT, RIGHT, *OUT, "--model", "{tmp}/changed.onnx"],
                  "{tmp}/changed.onnx: not a DenseMapNet model: metadata lacks max_disparity_certain",
-                 id="model_without_certainty"),
+                 id="model_without_certainty", marks=pytest.mark.onnx),
     pytest.param(lambda tmp_path: nan_model(tmp_path), [LEFT, RIGHT, *OUT, "--model", "{tmp}/nan.onnx"],
-                 "{tmp}/nan.onnx: the network's output holds NaN or inf (broken weights?)", id="model_output_nan"),
+                 "{tmp}/nan.onnx: the network's output holds NaN or inf (broken weights?)", id="model_output_nan", marks=pytest.mark.onnx),
     pytest.param(None, [LEFT, RIGHT, "-o", "{tmp}/no/such/d.png"],
                  "{tmp}/no/such/d.png: cannot write (No such file or directory)", id="unwritable"),
     pytest.param(written("d.png", b"x"), [LEFT, RIGHT, "-o", "{tmp}/d.png", "--vis", "{tmp}/d.png"],

@@ -7,7 +7,7 @@ import pytest
 from dmn_runtime.errors import DmnError
 from dmn_runtime.running.plan import InferOptions, plan_infer
 
-from ..conftest import SAMPLES
+from ...helpers import SAMPLES
 
 VIS_VIDEO = "with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)"
 

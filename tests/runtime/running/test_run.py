@@ -14,7 +14,7 @@ from dmn_runtime.running import run as running
 from dmn_runtime.running.plan import InferOptions, plan_infer
 from dmn_runtime.running.run import run_plan
 
-from ..conftest import SAMPLES, write_video
+from ...helpers import SAMPLES, write_video
 
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
 
