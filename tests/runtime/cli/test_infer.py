@@ -163,7 +163,7 @@ BAD_INPUTS = [
                  "{tmp}/changed.onnx: not a DenseMapNet model: metadata lacks max_disparity_certain",
                  id="model_without_certainty", marks=pytest.mark.onnx),
     pytest.param(lambda tmp_path: nan_model(tmp_path), [LEFT, RIGHT, *OUT, "--model", "{tmp}/nan.onnx"],
-                 "{tmp}/nan.onnx: the network's output holds NaN or inf (broken weights?)", id="model_output_nan", marks=pytest.mark.onnx),
+                 "{tmp}/nan.onnx: disparity holds NaN or inf for a 1x3x8x8 input (broken weights?)", id="model_output_nan", marks=pytest.mark.onnx),
     pytest.param(None, [LEFT, RIGHT, "-o", "{tmp}/no/such/d.png"],
                  "{tmp}/no/such/d.png: cannot write (No such file or directory)", id="unwritable"),
     pytest.param(written("d.png", b"x"), [LEFT, RIGHT, "-o", "{tmp}/d.png", "--vis", "{tmp}/d.png"],
