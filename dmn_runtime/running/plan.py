@@ -22,30 +22,36 @@ SOURCES = ("pair", "images", "list", "videos", "live")  # one pair, or many: fol
 @dataclass(frozen=True)
 class InferOptions:
     """dmn-infer's command line, as given."""
+    # what to read
     left: str | None = None
     right: str | None = None
-    output: Path | None = None
+    list_file: Path | None = None
+    sbs: bool = False
+    # the network
     model: str = DEFAULT_MODEL
     provider: str = "auto"
     precision: str = "fp32"
     threads: int | None = None
     max_disparity: float | None = None
     scale: float = 1.0
+    # what to write
+    output: Path | None = None
     vis: Path | None = None
     vis_max: float | None = None
+    depth: Path | None = None
+    ply: Path | None = None
+    file_format: str = "png"
+    skip_existing: bool = False
+    # depth's calibration
     focal: float | None = None
     baseline: float | None = None
     calib: Path | None = None
-    depth: Path | None = None
-    ply: Path | None = None
-    sbs: bool = False
-    file_format: str = "png"
-    list_file: Path | None = None
-    skip_existing: bool = False
+    # the ray engine
     engine: str = "local"
     ray_address: str | None = None
     actors: int | None = None
     batch: int | None = None
+    # live input
     cameras: tuple[int, ...] = ()
     captures: tuple[str, ...] = ()
     realtime: bool = False
