@@ -74,7 +74,7 @@ def write_int8(name: str) -> tuple[str, ...]:
     scene_max = scene_disparity(metadata.max_disparity, CALIBRATION_WIDTH)
     calibration = synthetic_calibration(metadata.in_channels, CALIBRATION_COUNT, CALIBRATION_WIDTH,
                                         CALIBRATION_HEIGHT, scene_max)
-    held_out = held_out_scenes(metadata.in_channels, CALIBRATION_WIDTH, CALIBRATION_HEIGHT, scene_max, 0)
+    held_out = held_out_scenes(metadata.in_channels, CALIBRATION_WIDTH, CALIBRATION_HEIGHT, scene_max, seed=0)
     chosen, _ = quantize_selected(source, ONNX_DIR / f"{name}.int8.onnx", calibration, held_out)
     return chosen
 

@@ -7,13 +7,15 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import torch
 
 from dmn_runtime.contract import FORMAT_VERSION, ModelMetadata
 from dmn_runtime.errors import ModelError
 from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.validation.messages import check_text, one_line
+from dmn_runtime.validation.numbers import check_max_disparity
 
 from dmn_export.errors import CheckpointError
 from dmn_export.keras_import import check_finite, load_keras_checkpoint
@@ -24,6 +26,7 @@ FORMAT = "densemapnet-checkpoint"
 INPUT_NORMALIZATION = "uint8 / 255 -> [0, 1]"
 LICENSE = "MIT, Copyright (c) 2018 Rowel Atienza (original DenseMapNet weights)"
 KERAS_SUFFIXES = (".h5", ".hdf5")
+MISMATCHES_NAMED = 3  # keys a state_dict mismatch names of each kind, then the count of the others
 
 
 def sha256_of(path: Path) -> str:
@@ -48,9 +51,12 @@ def is_keras_file(path: Path) -> bool:
     return Path(path).suffix.lower() in KERAS_SUFFIXES
 
 
-def metadata_for_keras(path: Path, in_channels: int, name: str | None = None,
+def metadata_for_keras(path: Path, in_channels: int, *, name: str | None = None,
                        max_disparity: float | None = None, trained_on: str | None = None) -> dict[str, Any]:
     """Metadata for a Keras checkpoint: from its registry card (found by checksum), else from the caller's values."""
+    name = None if name is None else check_text(name, "name")
+    trained_on = None if trained_on is None else check_text(trained_on, "trained on")
+    max_disparity = None if max_disparity is None else check_max_disparity(max_disparity)
     digest = sha256_of(path)
     known = card_for_keras_sha256(digest)
     if known is None and (max_disparity is None or trained_on is None):
@@ -74,10 +80,38 @@ def metadata_for_keras(path: Path, in_channels: int, name: str | None = None,
     }
 
 
+def check_finite_state(state: Mapping[str, torch.Tensor], origin: str) -> None:
+    """CheckpointError naming the first tensor of ``state`` that holds NaN or inf."""
+    check_finite({key: value.detach().cpu().numpy() for key, value in state.items()}, origin)
+
+
+def _named(keys: list[str]) -> str:
+    shown = ", ".join(one_line(key) for key in keys[:MISMATCHES_NAMED])
+    return shown + (f" and {len(keys) - MISMATCHES_NAMED} more" if len(keys) > MISMATCHES_NAMED else "")
+
+
+def load_state_dict(model: torch.nn.Module, state: Mapping[str, torch.Tensor], origin: str) -> None:
+    """``state`` into ``model``, strictly; CheckpointError naming the missing and unexpected keys and the
+    tensors of another shape (the first few of each) in one line."""
+    expected = model.state_dict()
+    missing = [key for key in expected if key not in state]
+    unexpected = [key for key in state if key not in expected]
+    shapes = [f"{key} {tuple(state[key].shape)} (expected {tuple(value.shape)})" for key, value in expected.items()
+              if key in state and tuple(state[key].shape) != tuple(value.shape)]
+    problems = [f"{kind} {_named(keys)}" for kind, keys in
+                (("missing", missing), ("unexpected", unexpected), ("other shape", shapes)) if keys]
+    if problems:
+        raise CheckpointError(f"{one_line(origin)}: weights do not fit DenseMapNet: {'; '.join(problems)}")
+    model.load_state_dict(state, strict=True)
+
+
 def save_checkpoint(model: DenseMapNet, metadata: dict[str, Any], path: Path) -> None:
-    """Write atomically: a half-written checkpoint never appears under ``path``."""
+    """Write atomically: a half-written checkpoint, or one whose weights are not finite, never appears under
+    ``path``."""
     validate_metadata(metadata, str(path))
-    payload = {"format": FORMAT, "metadata": dict(metadata), "state_dict": model.state_dict()}
+    state = model.state_dict()
+    check_finite_state(state, str(path))
+    payload = {"format": FORMAT, "metadata": dict(metadata), "state_dict": state}
     with atomic_output(Path(path)) as temporary:
         torch.save(payload, temporary)
 
@@ -96,16 +130,13 @@ def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
     state = payload.get("state_dict")
     if not isinstance(state, dict) or not all(isinstance(value, torch.Tensor) for value in state.values()):
         raise CheckpointError(f"{path}: state_dict is not a dict of tensors")
-    check_finite({key: value.numpy() for key, value in state.items()}, str(path))
+    check_finite_state(state, str(path))
     model = DenseMapNet(metadata["in_channels"])
-    try:
-        model.load_state_dict(state, strict=True)
-    except RuntimeError as error:
-        raise CheckpointError(f"{path}: weights do not fit DenseMapNet: {str(error).splitlines()[0]}") from None
+    load_state_dict(model, state, str(path))
     return model.eval(), metadata
 
 
-def load_weights(path: Path, max_disparity: float | None = None,
+def load_weights(path: Path, *, max_disparity: float | None = None,
                  trained_on: str | None = None) -> tuple[DenseMapNet, dict[str, Any]]:
     """A ``.pt`` or an original Keras ``.h5`` -> (DenseMapNet in eval mode, metadata)."""
     path = Path(path)
@@ -117,6 +148,6 @@ def load_weights(path: Path, max_disparity: float | None = None,
                                          trained_on=trained_on)
     model, metadata = load_checkpoint(path)
     if max_disparity is not None:
-        metadata = {**metadata, "max_disparity": float(max_disparity),
+        metadata = {**metadata, "max_disparity": check_max_disparity(max_disparity),
                     "max_disparity_source": "given at export", "max_disparity_certain": True}
     return model, metadata

@@ -104,7 +104,7 @@ def _check_contract(model_proto: Any, in_channels: int) -> None:
                                     f"[N, {channels}, H, W] with symbolic N, H, W")
 
 
-def verify(path: Path, reference: DenseMapNet, max_disparity: float,
+def verify(path: Path, reference: DenseMapNet, max_disparity: float, *,
            sizes: list[tuple[int, int, int]] | None = None) -> VerificationReport:
     """ONNX Runtime (CPU) against the plain PyTorch network on ``sizes``; raises past ``TOLERANCE``."""
     import onnxruntime
@@ -129,7 +129,7 @@ def verify(path: Path, reference: DenseMapNet, max_disparity: float,
     return VerificationReport(len(sizes), worst, worst / max_disparity)
 
 
-def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, fast: bool = True,
+def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, *, fast: bool = True,
                 sizes: list[tuple[int, int, int]] | None = None) -> VerificationReport:
     """Export, check the graph contract (and that the tensors of any ``bf16_stages`` in ``metadata`` are there),
     verify against PyTorch, then move into ``out_path`` atomically."""
@@ -150,7 +150,7 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, fa
         onnx.checker.check_model(proto, full_check=True)
         proto.producer_name = "dmn-export"
         onnx.save(proto, temporary)
-        report = verify(temporary, model, max_disparity, sizes)
+        report = verify(temporary, model, max_disparity, sizes=sizes)
     return report
 
 

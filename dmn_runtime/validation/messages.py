@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import re
 
+from dmn_runtime.errors import InputError
+
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
 
 
@@ -12,3 +14,10 @@ def one_line(text: object) -> str:
     def escape(match: re.Match) -> str:
         return match.group(0).encode("unicode_escape").decode("ascii")
     return _CONTROL.sub(escape, str(text))
+
+
+def check_text(value: object, what: str) -> str:
+    """A text value -> itself; InputError naming ``what`` unless it is a string holding more than white space."""
+    if not isinstance(value, str) or not value.strip():
+        raise InputError(f"{what} must be a non-empty text, got {value!r}")
+    return value

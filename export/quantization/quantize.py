@@ -74,7 +74,7 @@ def _check_calibration_size(count: int, width: int, height: int) -> None:
     check_size(width, height)
 
 
-def synthetic_calibration(channels: int, count: int, width: int, height: int, max_disparity: float,
+def synthetic_calibration(channels: int, count: int, width: int, height: int, max_disparity: float, *,
                           seed: int = 0) -> CalibrationSet:
     """``count`` procedural scenes (dmn_export.training.synthetic_stereo) at width x height, disparities up to
     ``max_disparity`` px, drawn from ``seed``."""
@@ -97,9 +97,9 @@ def scene_disparity(max_disparity: float, width: int) -> float:
     return min(max_disparity, width / 4)
 
 
-def held_out_scenes(channels: int, width: int, height: int, max_disparity: float, seed: int) -> CalibrationSet:
+def held_out_scenes(channels: int, width: int, height: int, max_disparity: float, *, seed: int) -> CalibrationSet:
     """The procedural scenes the calibration never sees (seed + 1), to measure int8 against fp32 on."""
-    return synthetic_calibration(channels, HELD_OUT_COUNT, width, height, max_disparity, seed + 1)
+    return synthetic_calibration(channels, HELD_OUT_COUNT, width, height, max_disparity, seed=seed + 1)
 
 
 def pairs_calibration(pairs: list[StereoPair], origin: str, channels: int, width: int,
@@ -204,7 +204,7 @@ def check_options(proto: onnx.ModelProto, method: str, fp32_nodes: tuple[str, ..
     return quantized
 
 
-def quantize_model(source: Path, output: Path, calibration: CalibrationSet, method: str = "minmax",
+def quantize_model(source: Path, output: Path, calibration: CalibrationSet, *, method: str = "minmax",
                    fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> QuantizeReport:
     """fp32 DenseMapNet .onnx -> int8 QDQ .onnx at ``output`` (written atomically), its metadata extended by
     ``precision`` = int8 and the ``calibration`` provenance."""
@@ -251,7 +251,7 @@ def conv_macs(source: Path, channels: int, width: int = 64, height: int = 64) ->
             if op == "Conv"}
 
 
-def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: CalibrationSet, method: str = "minmax",
+def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: CalibrationSet, *, method: str = "minmax",
                       mean_limit: float = SELECT_MEAN_PX, off_limit: float = SELECT_OFF_BY_1PX,
                       fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> tuple[str, ...]:
     """Greedy, the costliest Conv node first: quantize it too where the ``held_out`` inputs' error against fp32
@@ -272,20 +272,20 @@ def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: Calib
     return tuple(name for name in candidates if name in chosen)
 
 
-def quantize_selected(source: Path, output: Path, calibration: CalibrationSet, held_out: CalibrationSet,
+def quantize_selected(source: Path, output: Path, calibration: CalibrationSet, held_out: CalibrationSet, *,
                       method: str = "minmax",
                       fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> tuple[tuple[str, ...], QuantizeReport]:
     """``select_int8_nodes``, then ``quantize_model`` with every other Conv node fp32 -> (the int8 nodes, its
     report); QuantizationError where no node keeps the held-out scenes within the limits."""
-    chosen = select_int8_nodes(source, calibration, held_out, method, fp32_nodes=fp32_nodes)
+    chosen = select_int8_nodes(source, calibration, held_out, method=method, fp32_nodes=fp32_nodes)
     if not chosen:
         raise QuantizationError(f"{source}: no Conv node keeps the held-out scenes within half the budget alone")
     proto, _ = read_fp32_model(source)
     others = tuple(name for name in conv_nodes(proto) if name not in chosen)
-    return chosen, quantize_model(source, output, calibration, method, others)
+    return chosen, quantize_model(source, output, calibration, method=method, fp32_nodes=others)
 
 
-def node_sensitivity(source: Path, calibration: CalibrationSet, evaluation: CalibrationSet, method: str = "minmax",
+def node_sensitivity(source: Path, calibration: CalibrationSet, evaluation: CalibrationSet, *, method: str = "minmax",
                      nodes: tuple[str, ...] | None = None) -> list[tuple[str, float, float]]:
     """Quantize one Conv node at a time (``nodes``, default every one) -> (node, mean |d - d_fp32| px, share of
     pixels off by > 1 px) on the ``evaluation`` inputs, in graph order."""

@@ -15,17 +15,17 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from dmn_runtime.errors import DmnError, InputError
-from dmn_runtime.preprocess import to_channels
+from dmn_runtime.preprocess import normalise, to_channels
 from dmn_runtime.inputs.pairs import StereoPair
 
 from dmn_export.errors import TrainingError
 from dmn_export.training.synthetic_stereo import render_sample
 
 
-
 @dataclass
 class Crop:
-    """One training crop: images uint8 C x H x W; disparity float32 H x W px (NaN = no truth) or None."""
+    """One training crop: images uint8 or uint16 H x W x C as read; disparity float32 H x W px (NaN = no truth)
+    or None."""
     left: np.ndarray
     right: np.ndarray
     disparity: np.ndarray | None
@@ -42,11 +42,8 @@ class Batch:
     teacher: np.ndarray | None
 
 
-def _chw(image: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(image.transpose(2, 0, 1))
-
-
 def _to_uint8(image: np.ndarray) -> np.ndarray:
+    """uint8/uint16 H x W[, C] -> uint8 H x W[, C] for StereoSGBM, the teacher, which matches 8-bit images."""
     return image if image.dtype == np.uint8 else (image >> 8).astype(np.uint8)
 
 
@@ -63,7 +60,7 @@ class SyntheticSource:
 
     def draw(self, rng: np.random.Generator) -> Crop:
         sample = render_sample(rng, self.height, self.width, self.max_disparity, self.channels)
-        return Crop(_chw(sample.left), _chw(sample.right), sample.disparity)
+        return Crop(sample.left, sample.right, sample.disparity)
 
 
 class PairSource:
@@ -74,13 +71,15 @@ class PairSource:
     """
 
     def __init__(self, name: str, description: str, kind: str, items: Sequence, height: int, width: int,
-                 channels: int, distill_range: float | None = None, problems: Sequence[str] = ()):
+                 channels: int, distill_range: float | None = None, problems: Sequence[str] = (),
+                 files: Sequence[Path] = ()):
         if not items:
             raise TrainingError(f"{name}: no training pairs")
         self.name, self.description, self.kind = name, description, kind
         self.items, self.height, self.width, self.channels = list(items), height, width, channels
         self.distill_range = distill_range  # StereoSGBM's search range in px; None = no teacher
         self.problems = list(problems)  # what the reader left out, for the caller to report
+        self.files = tuple(files)  # every file the items read (none for video frames)
         self.report: Callable[[str], None] = lambda message: None  # told of each pair dropped while training
         self.bad: dict[int, str] = {}
         self._teachers: dict[int, np.ndarray] = {}  # drawn by one thread only: DataMix.batches' producer
@@ -136,11 +135,17 @@ class PairSource:
         start = int(rng.integers(0, left.shape[1] - self.width + 1))
         box = (slice(top, top + self.height), slice(start, start + self.width))
         teacher = self._teacher(index, left, right)[box] if self.distill_range else None
-        views = [_chw(_to_uint8(to_channels(view[box], self.channels))) for view in (left, right)]
+        views = [to_channels(view[box], self.channels) for view in (left, right)]
         return Crop(*views, None if disparity is None else disparity[box], teacher)
 
 
-def dataset_source(format_name: str, root: Path, height: int, width: int, channels: int, supervised: bool,
+def sample_files(samples: Sequence) -> list[Path]:
+    """Every file dmn-eval's samples name: views, truth, masks, calibration."""
+    return [path for sample in samples for path in (sample.left, sample.right, sample.truth, sample.nonoccluded,
+                                                    sample.calib) if path is not None]
+
+
+def dataset_source(format_name: str, root: Path, height: int, width: int, channels: int, *, supervised: bool,
                    distill_range: float | None = None, render_pass: str = "clean") -> PairSource:
     """A benchmark in its on-disk layout (dmn-eval's readers); without supervision its truth is not read."""
     from dmn_eval.datasets import load_truth, read_dataset
@@ -162,17 +167,17 @@ def dataset_source(format_name: str, root: Path, height: int, width: int, channe
     kind = "supervised" if supervised else "self-supervised"
     return PairSource(format_name, f"{format_name} ({root}, {len(samples)} pairs, {kind})", kind,
                       [(sample.name, loader(sample)) for sample in samples], height, width, channels, distill_range,
-                      problems)
+                      problems, sample_files(samples))
 
 
-def unlabelled_source(pairs: list[StereoPair], origin: str, height: int, width: int, channels: int,
+def unlabelled_source(pairs: list[StereoPair], origin: str, height: int, width: int, channels: int, *,
                       distill_range: float | None = None) -> PairSource:
     """Pairs without ground truth (folders, globs, videos, a list file) for self-supervised training."""
     def loader(pair: StereoPair):
         return lambda: (*pair.load(), None)
     return PairSource("pairs", f"unlabelled pairs ({origin}, {len(pairs)} pairs, self-supervised)",
                       "self-supervised", [(pair.label, loader(pair)) for pair in pairs], height, width, channels,
-                      distill_range)
+                      distill_range, files=[path for pair in pairs for path in pair.paths or ()])
 
 
 @dataclass
@@ -199,11 +204,10 @@ class DataMix:
         rng = np.random.default_rng([self.seed, step])
         source = self.sources[int(rng.choice(len(self.sources), p=self.probabilities))]
         crops = [source.draw(rng) for _ in range(self.batch_size)]
-        scale = np.float32(1 / 255)
-        left = np.stack([crop.left for crop in crops]).astype(np.float32)
-        right = np.stack([crop.right for crop in crops]).astype(np.float32)
-        left *= scale
-        right *= scale
+        # The runtime's own scaling to [0, 1] (value / the dtype's maximum): a pixel gives the network the same
+        # input in training as in inference, 8- or 16-bit.
+        left = np.stack([normalise(crop.left) for crop in crops])
+        right = np.stack([normalise(crop.right) for crop in crops])
         disparity = None if crops[0].disparity is None else np.stack([c.disparity for c in crops])[:, None]
         teacher = None if crops[0].teacher is None else np.stack([c.teacher for c in crops])[:, None]
         return Batch(source.kind, source.name, left, right, disparity, teacher)

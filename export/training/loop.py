@@ -25,12 +25,12 @@ import torch
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.io.atomic import atomic_output
 
-from dmn_export.checkpoint import FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE
+from dmn_export.checkpoint import FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE, check_finite_state, load_state_dict
 from dmn_export.errors import TrainingError
 from dmn_export.training.losses import SUPERVISED_LOSSES, distillation_loss, right_view, self_supervised_losses
 from dmn_export.model import DenseMapNet
 from dmn_export.training.config import TrainConfig, lr_at
-from dmn_export.training.data import Batch, DataMix
+from dmn_export.training.data import Batch, DataMix, sample_files
 
 STATE_FORMAT = "densemapnet-training-state"
 SCRATCH_LICENSE = "MIT (trained from scratch by dmn-train)"
@@ -119,6 +119,7 @@ class Validation:
     """A named set of pairs with truth and how to score the model on it -> {epe, d1, bad2}."""
     name: str
     score: Callable[[DenseMapNet], dict[str, float]]
+    files: tuple[Path, ...] = ()  # the files it reads
 
 
 def predict_px(model: DenseMapNet, config: TrainConfig, left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -163,7 +164,7 @@ def dataset_validation(config: TrainConfig, format_name: str, root: Path, max_im
             return predict_px(model, config, *prepare_pair(left, right, config.in_channels))
         result = evaluate("model", format_name, samples, predict)
         return result.row()
-    return Validation(f"{format_name}:{root.name}", score)
+    return Validation(f"{format_name}:{root.name}", score, tuple(sample_files(samples)))
 
 
 class Progress:
@@ -227,8 +228,11 @@ def _read_log(path: Path, up_to_step: int) -> list[dict[str, str]]:
 
 def save_state(path: Path, config: TrainConfig, step: int, elapsed: float, model: DenseMapNet,
                optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None) -> None:
+    """The run's state after ``step`` steps, written atomically; never a state whose weights are not finite."""
+    weights = model.state_dict()
+    check_finite_state(weights, str(path))
     payload = {"format": STATE_FORMAT, "version": STATE_VERSION, "config": asdict(config), "step": step,
-               "elapsed_s": elapsed, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+               "elapsed_s": elapsed, "model": weights, "optimizer": optimizer.state_dict(),
                "scaler": scaler.state_dict() if scaler else None, "torch_rng": torch.get_rng_state()}
     with atomic_output(path) as temporary:
         torch.save(payload, temporary)
@@ -264,8 +268,8 @@ def place_model(model: DenseMapNet, device: str) -> None:
 
 
 def make_scaler(config: TrainConfig) -> torch.amp.GradScaler | None:
-    """The gradient scaler fp16 needs (on CUDA); None for the other precisions."""
-    return torch.amp.GradScaler("cuda") if config.precision == "fp16" else None
+    """The gradient scaler fp16 needs, on the run's device; None for the other precisions."""
+    return torch.amp.GradScaler(config.device) if config.precision == "fp16" else None
 
 
 def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None) -> None:
@@ -280,93 +284,140 @@ def optimizer_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, scaler:
     scaler.update()
 
 
-def train(model: DenseMapNet, config: TrainConfig, data: DataMix, state_path: Path, log_path: Path,
+def weights_finite(model: torch.nn.Module) -> bool:
+    """Whether every parameter and floating-point buffer (batch-norm statistics) of ``model`` is finite (one
+    device sync)."""
+    tensors = [tensor for tensor in (*model.parameters(), *model.buffers()) if tensor.is_floating_point()]
+    return bool(torch.stack([torch.isfinite(tensor).all() for tensor in tensors]).all())
+
+
+class _Run:
+    """A run in progress: its model, optimiser and scaler, where it saves, and the log it keeps."""
+
+    def __init__(self, model: DenseMapNet, config: TrainConfig, state_path: Path, log_path: Path, *, resume: bool,
+                 progress: Progress, on_row: Callable[[dict[str, Any]], None]):
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        place_model(model, config.device)
+        self.model, self.config, self.state_path, self.log_path = model, config, state_path, log_path
+        self.progress, self.on_row = progress, on_row
+        self.optimizer, self.scaler = make_optimizer(config, model), make_scaler(config)
+        self.first_step, elapsed, self.saved_step = 0, 0.0, None
+        torch.manual_seed(config.seed)
+        if resume:
+            elapsed = self._restore(load_state(state_path, config))
+        self.rows = _read_log(log_path, self.first_step) if resume else []
+        self.run_start = time.perf_counter() - elapsed
+        self._new_window()
+        model.train()
+
+    def _restore(self, state: dict[str, Any]) -> float:
+        """The saved state into the model, optimiser, scaler and torch's RNG -> the seconds the run had taken."""
+        load_state_dict(self.model, state["model"], str(self.state_path))
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.scaler is not None:
+            self.scaler.load_state_dict(state["scaler"])
+        torch.set_rng_state(state["torch_rng"])
+        self.first_step = self.saved_step = int(state["step"])
+        return float(state["elapsed_s"])
+
+    def _new_window(self) -> None:
+        self.window: dict[str, list[float]] = {}
+        self.window_start, self.window_samples = time.perf_counter(), 0
+
+    def elapsed(self) -> str:
+        return f"{time.perf_counter() - self.run_start:.1f}"
+
+    def checkpoint(self, step: int) -> None:
+        save_state(self.state_path, self.config, step, time.perf_counter() - self.run_start, self.model,
+                   self.optimizer, self.scaler)
+        with atomic_output(self.log_path) as temporary, open(temporary, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, LOG_COLUMNS)
+            writer.writeheader()
+            writer.writerows(self.rows)
+        self.saved_step = step
+
+    def update(self, step: int, batch: Batch) -> tuple[float, dict[str, float]]:
+        """Step ``step`` + 1 on ``batch`` -> (its loss, the loss's parts); TrainingError where the loss, or the
+        weights the update leaves, are not finite (then no model and no state of them is written)."""
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr_at(self.config, step)
+        loss, parts = batch_loss(self.model, batch, self.config)
+        loss_value = float(loss.detach())  # one device sync a step, for the check and the log
+        if not math.isfinite(loss_value):
+            self.checkpoint(step)
+            raise TrainingError(f"step {step + 1}: the loss is {loss_value} (the state before it is saved in "
+                                f"{self.state_path}); lower --lr or check the data")
+        optimizer_step(loss, self.optimizer, self.scaler)
+        if not weights_finite(self.model):
+            saved = ("no state was saved" if self.saved_step is None
+                     else f"the state of step {self.saved_step} is in {self.state_path}")
+            raise TrainingError(f"step {step + 1}: the weights are NaN or inf after it, so neither they nor a "
+                                f"model is written ({saved}); lower --lr or check the data")
+        return loss_value, parts
+
+    def record(self, step: int, loss_value: float, parts: dict[str, float], source: str) -> None:
+        """Add a step's losses to the window; every ``log_every`` steps (and at the end) log and show them."""
+        self.window.setdefault("loss", []).append(loss_value)
+        for name, value in parts.items():
+            self.window.setdefault(name, []).append(value)
+        self.window_samples += self.config.batch_size
+        if step % self.config.log_every and step != self.config.steps:
+            return
+        seconds = time.perf_counter() - self.window_start
+        rate = self.window_samples / seconds if seconds > 0 else float("nan")
+        row = {"step": step, "elapsed_s": self.elapsed(), "source": source,
+               "lr": f"{lr_at(self.config, step - 1):.3g}", "samples_per_s": f"{rate:.2f}",
+               **{name: f"{np.mean(values):.5f}" for name, values in self.window.items()}}
+        self.rows.append(row)
+        self.on_row(row)
+        self.progress.update(step, float(np.mean(self.window["loss"])), rate,
+                             (self.config.steps - step) * self.config.batch_size / rate if rate > 0 else 0.0)
+        self._new_window()
+
+    def validate(self, step: int, validations: tuple[Validation, ...]) -> None:
+        """Score the model on each validation set, log and show the scores."""
+        self.model.eval()
+        for validation in validations:
+            metrics = validation.score(self.model)
+            self.rows.append({"step": step, "elapsed_s": self.elapsed(), "val_name": validation.name,
+                              "val_epe": f"{metrics['epe']:.4f}", "val_d1": f"{metrics['d1']:.3f}",
+                              "val_bad2": f"{metrics['bad2']:.3f}"})
+            self.on_row(self.rows[-1])
+            self.progress.note(f"step {step}: {validation.name} EPE {metrics['epe']:.3f} px, "
+                               f"D1 {metrics['d1']:.2f} %, bad-2 {metrics['bad2']:.2f} %")
+        self.model.train()
+        self.window_start = time.perf_counter()
+
+    def finish(self, step: int) -> TrainResult:
+        seconds = time.perf_counter() - self.run_start
+        self.model.eval()
+        self.model.to("cpu", memory_format=torch.contiguous_format)
+        # Over the whole run, earlier runs of a resumed one included.
+        return TrainResult(step, seconds, step * self.config.batch_size / max(seconds, 1e-9))
+
+
+def train(model: DenseMapNet, config: TrainConfig, data: DataMix, *, state_path: Path, log_path: Path,
           resume: bool = False, validations: tuple[Validation, ...] = (), progress: Progress | None = None,
           on_row: Callable[[dict[str, Any]], None] = lambda row: None) -> TrainResult:
     """Train ``model`` in place for ``config.steps`` steps; checkpoint to ``state_path``, log to ``log_path``."""
-    if config.threads:
-        torch.set_num_threads(config.threads)
-    place_model(model, config.device)
-    optimizer = make_optimizer(config, model)
-    scaler = make_scaler(config)
-    first_step, elapsed = 0, 0.0
-    torch.manual_seed(config.seed)
-    if resume:
-        state = load_state(state_path, config)
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        if scaler is not None:
-            scaler.load_state_dict(state["scaler"])
-        torch.set_rng_state(state["torch_rng"])
-        first_step, elapsed = int(state["step"]), float(state["elapsed_s"])
-    rows = _read_log(log_path, first_step) if resume else []
-    progress = progress or Progress(config.steps)
-    model.train()
-    window: dict[str, list[float]] = {}
-    window_start, window_samples = time.perf_counter(), 0
-    run_start = time.perf_counter() - elapsed
-
-    def write_log() -> None:
-        with atomic_output(log_path) as temporary, open(temporary, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, LOG_COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
-
-    def checkpoint(step: int) -> None:
-        save_state(state_path, config, step, time.perf_counter() - run_start, model, optimizer, scaler)
-        write_log()
-
-    step = first_step
+    run = _Run(model, config, state_path, log_path, resume=resume, progress=progress or Progress(config.steps),
+               on_row=on_row)
+    step = run.first_step
     with _StopRequests() as stop:
-        for batch in data.batches(first_step, config.steps):
-            for group in optimizer.param_groups:
-                group["lr"] = lr_at(config, step)
-            loss, parts = batch_loss(model, batch, config)
-            loss_value = float(loss.detach())  # one device sync a step, for the check and the log
-            if not math.isfinite(loss_value):
-                checkpoint(step)
-                raise TrainingError(f"step {step}: the loss is {loss_value} (state before it saved in {state_path}); "
-                                    "lower --lr or check the data")
-            optimizer_step(loss, optimizer, scaler)
+        for batch in data.batches(run.first_step, config.steps):
+            loss_value, parts = run.update(step, batch)
             step += 1
-            window.setdefault("loss", []).append(loss_value)
-            for name, value in parts.items():
-                window.setdefault(name, []).append(value)
-            window_samples += config.batch_size
-            if step % config.log_every == 0 or step == config.steps:
-                seconds = time.perf_counter() - window_start
-                rate = window_samples / seconds if seconds > 0 else float("nan")
-                row = {"step": step, "elapsed_s": f"{time.perf_counter() - run_start:.1f}", "source": batch.source,
-                       "lr": f"{lr_at(config, step - 1):.3g}", "samples_per_s": f"{rate:.2f}",
-                       **{name: f"{np.mean(values):.5f}" for name, values in window.items()}}
-                rows.append(row)
-                on_row(row)
-                progress.update(step, float(np.mean(window["loss"])), rate,
-                                (config.steps - step) * config.batch_size / rate if rate > 0 else 0.0)
-                window, window_start, window_samples = {}, time.perf_counter(), 0
+            run.record(step, loss_value, parts, batch.source)
             if validations and config.val_every and (step % config.val_every == 0 or step == config.steps):
-                model.eval()
-                for validation in validations:
-                    metrics = validation.score(model)
-                    rows.append({"step": step, "elapsed_s": f"{time.perf_counter() - run_start:.1f}",
-                                 "val_name": validation.name, "val_epe": f"{metrics['epe']:.4f}",
-                                 "val_d1": f"{metrics['d1']:.3f}", "val_bad2": f"{metrics['bad2']:.3f}"})
-                    on_row(rows[-1])
-                    progress.note(f"step {step}: {validation.name} EPE {metrics['epe']:.3f} px, "
-                                  f"D1 {metrics['d1']:.2f} %, bad-2 {metrics['bad2']:.2f} %")
-                model.train()
-                window_start = time.perf_counter()
+                run.validate(step, validations)
             if step % config.checkpoint_every == 0 or step == config.steps:
-                checkpoint(step)
+                run.checkpoint(step)
             if stop.requested and step < config.steps:
                 if step % config.checkpoint_every:  # else saved just above
-                    checkpoint(step)
+                    run.checkpoint(step)
                 raise TrainingInterrupted(step, state_path)
-    seconds = time.perf_counter() - run_start
-    model.eval()
-    model.to("cpu", memory_format=torch.contiguous_format)
-    # Over the whole run, earlier sessions of a resumed one included.
-    return TrainResult(step, seconds, step * config.batch_size / max(seconds, 1e-9))
+    return run.finish(step)
 
 
 def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadata: dict[str, Any] | None,

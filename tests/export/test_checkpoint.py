@@ -1,28 +1,16 @@
-from pathlib import Path
-
 import pytest
 import torch
 
 from dmn_export.checkpoint import load_checkpoint, load_weights, metadata_for_keras, save_checkpoint
 from dmn_export.onnx_export import metadata_props
-from dmn_runtime.contract import FORMAT_VERSION, REQUIRED, ModelMetadata
+from dmn_runtime.contract import REQUIRED, ModelMetadata
 from dmn_export.errors import CheckpointError
 from dmn_export.model import DenseMapNet
 from dmn_runtime.registry import card_for_keras_sha256
 
 from ..conftest import PUBLISHED_NAMES
 from .keras_h5 import write_keras_h5
-from .test_keras_import import random_state
-
-BUNDLED_PT = Path(__file__).resolve().parents[2] / "export" / "models"
-
-
-def metadata(**changes):
-    base = {"format_version": FORMAT_VERSION, "name": "test", "in_channels": 3, "max_disparity": 192.0,
-            "max_disparity_source": "test", "max_disparity_certain": True, "trained_on": "nothing",
-            "native_resolution": "64x32", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
-            "source_file": "w.h5", "source_sha256": "0" * 64, "license": "MIT"}
-    return {**base, **changes}
+from .helpers import BUNDLED_PT, metadata, random_state
 
 
 def test_save_and_load_round_trip_weights_and_metadata(tmp_path):
@@ -106,3 +94,62 @@ def test_bundled_checkpoints_carry_their_metadata(name, max_disparity, certain, 
         max_disparity, certain, channels)
     assert model.in_channels == channels
     assert meta["license"].startswith("MIT")
+
+
+def _state_with(change: str) -> dict[str, torch.Tensor]:
+    state = random_state(3)
+    if change in ("missing", "all"):
+        del state["left_features.weight"], state["left_features.bias"]
+    if change in ("unexpected", "all"):
+        state["extra.weight"] = torch.zeros(1)
+    if change in ("shape", "all"):
+        state["left_skip.bias"] = torch.zeros(5)
+    if change == "many missing":
+        for key in list(state)[:5]:
+            del state[key]
+    return state
+
+
+@pytest.mark.parametrize("change, problems", [
+    ("missing", "missing left_features.weight, left_features.bias"),
+    ("unexpected", "unexpected extra.weight"),
+    ("shape", "other shape left_skip.bias (5,) (expected (1,))"),
+    ("all", "missing left_features.weight, left_features.bias; unexpected extra.weight; "
+            "other shape left_skip.bias (5,) (expected (1,))"),
+    ("many missing", "missing left_features.weight, left_features.bias, left_skip.weight and 2 more"),
+])
+def test_a_state_dict_that_does_not_fit_names_its_keys_in_one_line(tmp_path, change, problems):
+    from dmn_export.checkpoint import FORMAT
+
+    torch.save({"format": FORMAT, "metadata": metadata(), "state_dict": _state_with(change)}, tmp_path / "w.pt")
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(tmp_path / "w.pt")
+    assert str(error.value) == f"{tmp_path / 'w.pt'}: weights do not fit DenseMapNet: {problems}"
+
+
+def test_save_checkpoint_never_writes_weights_that_are_not_finite(tmp_path):
+    model = DenseMapNet(3)
+    with torch.no_grad():
+        model.refine.weight[0, 0, 0, 0] = float("inf")
+    with pytest.raises(CheckpointError) as error:
+        save_checkpoint(model, metadata(), tmp_path / "m.pt")
+    assert str(error.value) == f"{tmp_path / 'm.pt'}: refine.weight holds NaN or inf values"
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"trained_on": ""}, "trained on must be a non-empty text, got ''"),
+    ({"trained_on": " \t"}, "trained on must be a non-empty text, got ' \\t'"),
+    ({"name": ""}, "name must be a non-empty text, got ''"),
+    ({"max_disparity": 1e39}, "max disparity must be >= 0.00390625 and <= 1e+06, got 1e+39"),
+    ({"max_disparity": float("nan")}, "max disparity must be a finite number, got nan"),
+    ({"max_disparity": float("inf")}, "max disparity must be a finite number, got inf"),
+])
+def test_metadata_for_an_unpublished_h5_refuses_empty_text_and_bad_numbers(tmp_path, changes, message):
+    from dmn_runtime.errors import InputError
+
+    write_keras_h5(random_state(3), tmp_path / "w.h5")
+    arguments = {"max_disparity": 64.0, "trained_on": "rig", **changes}
+    with pytest.raises(InputError) as error:
+        metadata_for_keras(tmp_path / "w.h5", 3, **arguments)
+    assert str(error.value) == message

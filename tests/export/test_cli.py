@@ -5,8 +5,7 @@ from click.testing import CliRunner
 from dmn_export.cli import convert_command, export_command
 
 from .keras_h5 import write_keras_h5
-from .test_checkpoint import BUNDLED_PT
-from .test_keras_import import random_state
+from .helpers import BUNDLED_PT, random_state
 
 
 def test_dmn_export_writes_a_verified_model_from_a_pt(tmp_path):
@@ -129,15 +128,31 @@ def test_bad_export_inputs_fail_before_any_work_and_leave_no_file(tmp_path, comm
     assert sorted(tmp_path.rglob("*")) == before
 
 
-def test_save_checkpoint_refuses_an_infinite_max_disparity(tmp_path):
-    from dmn_export.checkpoint import metadata_for_keras, save_checkpoint
-    from dmn_export.errors import CheckpointError
-    from dmn_export.keras_import import load_keras_checkpoint
-
+@pytest.mark.parametrize("command, arguments, message", [
+    (convert_command, ["--trained-on", ""], "Invalid value for '--trained-on': the value must be a non-empty text, "
+                                            "got ''"),
+    (convert_command, ["--trained-on", "  "], "Invalid value for '--trained-on': the value must be a non-empty "
+                                              "text, got '  '"),
+    (convert_command, ["--name", ""], "Invalid value for '--name': the value must be a non-empty text, got ''"),
+    (export_command, ["--trained-on", "\t"], "Invalid value for '--trained-on': the value must be a non-empty "
+                                              "text, got '\\t'"),
+    (export_command, ["--max-disparity", "1e39"], "Invalid value for '--max-disparity': 1e39 must be <= 1e+06."),
+])
+def test_empty_text_and_out_of_range_numbers_are_usage_errors(tmp_path, command, arguments, message):
     write_keras_h5(random_state(3), tmp_path / "w.h5")
-    model = load_keras_checkpoint(tmp_path / "w.h5")
-    metadata = metadata_for_keras(tmp_path / "w.h5", 3, max_disparity=float("inf"), trained_on="rig")
-    with pytest.raises(CheckpointError) as error:
-        save_checkpoint(model, metadata, tmp_path / "w.pt")
-    assert str(error.value) == f"{tmp_path / 'w.pt'}: metadata: max_disparity must be a finite number > 0, got inf"
-    assert not (tmp_path / "w.pt").exists()
+    output = tmp_path / ("o.pt" if command is convert_command else "o.onnx")
+    result = CliRunner().invoke(command, [str(tmp_path / "w.h5"), str(output), "--max-disparity", "64", *arguments])
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[-1] == f"Error: {message}"
+    assert sorted(tmp_path.iterdir()) == [tmp_path / "w.h5"]
+
+
+def test_dmn_export_onto_its_own_weights_is_refused(tmp_path):
+    (tmp_path / "w.pt").write_bytes((BUNDLED_PT / "kitti2015.pt").read_bytes())
+    (tmp_path / "w.onnx").symlink_to(tmp_path / "w.pt")
+    before = (tmp_path / "w.pt").read_bytes()
+    result = CliRunner().invoke(export_command, [str(tmp_path / "w.pt"), str(tmp_path / "w.onnx")])
+    assert (result.exit_code, result.stderr) == (
+        1, f"error: {tmp_path / 'w.onnx'} (ONNX): is the input {tmp_path / 'w.pt'} (WEIGHTS); it would be "
+           "overwritten\n")
+    assert (tmp_path / "w.pt").read_bytes() == before

@@ -5,7 +5,7 @@ from torch.nn import functional as F
 from dmn_export.fast import FastDenseMapNet, UpsampledConv, deconv_as_conv, phase_classes
 from dmn_export.model import DenseMapNet, pad_to_input
 
-from .test_keras_import import random_state
+from .helpers import random_state
 
 
 @pytest.mark.parametrize("size, classes", [

@@ -7,19 +7,8 @@ from dmn_export.keras_import import convert_keras_weights, keras_layer_map, load
 from dmn_export.model import DenseMapNet
 
 from ..conftest import PUBLISHED_NAMES
+from .helpers import random_state
 from .keras_h5 import KERAS_LAYERS, write_keras_h5
-
-
-def random_state(in_channels: int) -> dict[str, torch.Tensor]:
-    torch.manual_seed(in_channels)
-    model = DenseMapNet(in_channels)
-    state = model.state_dict()
-    for key, value in state.items():
-        if key.endswith("running_var"):
-            state[key] = torch.rand_like(value) + 0.5
-        elif value.dtype.is_floating_point:
-            state[key] = torch.randn_like(value) * 0.2
-    return state
 
 
 def test_layer_map_is_the_hand_written_one():

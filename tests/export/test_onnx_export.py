@@ -12,8 +12,7 @@ from dmn_export.model import DenseMapNet
 from dmn_export.onnx_export import _check_contract, export_onnx, verification_sizes, verify
 from dmn_runtime.registry import BUNDLED
 
-from .test_checkpoint import BUNDLED_PT, metadata
-from .test_keras_import import random_state
+from .helpers import BUNDLED_PT, metadata, random_state
 
 BUNDLED_ONNX = Path(__file__).resolve().parents[2] / "dmn_runtime" / "models"
 NAMES = BUNDLED  # the five published models and the project's own

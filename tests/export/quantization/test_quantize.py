@@ -37,7 +37,7 @@ def _properties(path) -> dict[str, str]:
 
 
 def test_the_calibration_scenes_follow_the_seed():
-    first, again, other = (synthetic_calibration(3, 2, 32, 16, 8.0, seed) for seed in (5, 5, 6))
+    first, again, other = (synthetic_calibration(3, 2, 32, 16, 8.0, seed=seed) for seed in (5, 5, 6))
     assert [pair[0].shape for pair in first.inputs] == [(1, 3, 16, 32)] * 2
     assert all(np.array_equal(a[0], b[0]) for a, b in zip(first.inputs, again.inputs))
     assert not np.array_equal(first.inputs[0][0], other.inputs[0][0])
@@ -181,7 +181,11 @@ def test_dmn_quantize_int8_nodes_quantizes_only_those(tmp_path):
     (["nope", "{tmp}/q.onnx"], "error: nope: neither a bundled model (driving, flying, monkaa, sintel, kitti2015, "
                                "synthetic) nor an existing file\n"),
     (["synthetic", "{tmp}/q.onnx", "--calibration-size", "48by32"],
-     "error: --calibration-size '48by32': expected WxH, e.g. 448x256\n"),
+     "error: --calibration-size must be WIDTHxHEIGHT (e.g. 1024x436), got '48by32'\n"),
+    (["synthetic", "{tmp}/q.onnx", "--calibration-size", "4x32"],
+     "error: --calibration-size 4x32 is below the model's minimum of 8x8\n"),
+    (["synthetic", "{tmp}/q.onnx", "--calibration-list", "{tmp}/pairs.txt", "--calibration-left", "{tmp}"],
+     "error: --calibration-list or --calibration-left/--calibration-right, not both\n"),
     (["synthetic", "{tmp}/q.onnx", "--calibration-left", "{tmp}"],
      "error: --calibration-left and --calibration-right go together\n"),
     (["synthetic", "{tmp}/q.onnx", "--calibration-left", "{samples}", "--calibration-right", "{samples}"],
@@ -208,3 +212,32 @@ def test_a_file_that_is_not_onnx_is_one_line(tmp_path):
     with pytest.raises(QuantizationError) as error:
         read_fp32_model(tmp_path / "broken.onnx")
     assert str(error.value).startswith(f"{tmp_path / 'broken.onnx'}: not an ONNX model (")
+
+
+def _write_calibration_pairs(folder):
+    for side in ("l", "r"):
+        (folder / side).mkdir()
+    for number in range(2):
+        left, right, _ = render_stereo_pair(64, 48, seed=number)
+        write_image(folder / "l" / f"{number}.png", left), write_image(folder / "r" / f"{number}.png", right)
+
+
+@pytest.mark.parametrize("model, output, extra, message", [
+    ("{tmp}/m.onnx", "{tmp}/m.onnx", [], "{tmp}/m.onnx (ONNX): is the input {tmp}/m.onnx (MODEL); it would be "
+                                         "overwritten"),
+    ("{tmp}/m.onnx", "{tmp}/link.onnx", [], "{tmp}/link.onnx (ONNX): is the input {tmp}/m.onnx (MODEL); it would be "
+                                            "overwritten"),
+    ("synthetic", str(SOURCE), [], f"{SOURCE} (ONNX): is the input {SOURCE} (MODEL); it would be overwritten"),
+    ("{tmp}/m.onnx", "{tmp}/l/q.onnx", ["--calibration-left", "{tmp}/l", "--calibration-right", "{tmp}/r"],
+     "{tmp}/l/q.onnx (ONNX): lies inside the input folder {tmp}/l (--calibration-left)"),
+])
+def test_dmn_quantize_never_writes_onto_or_into_what_it_reads(tmp_path, model, output, extra, message):
+    (tmp_path / "m.onnx").write_bytes(SOURCE.read_bytes())
+    (tmp_path / "link.onnx").symlink_to(tmp_path / "m.onnx")
+    _write_calibration_pairs(tmp_path)
+    before = {path: path.read_bytes() for path in (SOURCE, tmp_path / "m.onnx")}
+    arguments = [argument.format(tmp=tmp_path) for argument in (model, output, *extra)]
+    result = CliRunner().invoke(quantize_command, [*arguments, "--calibration-size", "48x32"])
+    assert (result.exit_code, result.stderr) == (1, f"error: {message.format(tmp=tmp_path)}\n")
+    assert {path: path.read_bytes() for path in before} == before
+    assert not (tmp_path / "l" / "q.onnx").exists()

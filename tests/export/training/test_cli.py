@@ -10,7 +10,9 @@ from dmn_export.checkpoint import load_checkpoint
 from dmn_export.cli import export_command
 from dmn_export.training.cli import train_command
 
-TINY = ["--crop", "32x64", "--batch", "2", "--threads", "1", "--precision", "fp32", "--log-every", "1"]
+from ..helpers import BUNDLED_PT
+
+TINY = ["--crop", "64x32", "--batch", "2", "--threads", "1", "--precision", "fp32", "--log-every", "1"]
 
 
 def invoke(arguments):
@@ -86,8 +88,12 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
 @pytest.mark.parametrize("arguments, message", [
     ([], "no training data: give --synthetic, --format/--root or --pairs"),
     (["--synthetic"], "--max-disparity is needed when training from scratch (no --init)"),
-    (["--synthetic", "--max-disparity", "16", "--crop", "abc"], "--crop 'abc': expected HxW, e.g. 256x512"),
-    (["--synthetic", "--max-disparity", "16", "--crop", "16x16"], "--crop 16x16: each side must be at least 32 px"),
+    (["--synthetic", "--max-disparity", "16", "--crop", "abc"], "--crop must be WIDTHxHEIGHT (e.g. 1024x436), got 'abc'"),
+    (["--synthetic", "--max-disparity", "16", "--crop", "16x16"], "--crop width must be >= 32, got 16"),
+    (["--synthetic", "--max-disparity", "100000"], "--synthetic: a max disparity of 100000 px is above the crop "
+     "width (64 px), which no procedural scene can show; use a smaller --max-disparity or a wider --crop"),
+    (["--synthetic", "--init", "sintel"], "--synthetic: a max disparity of 255 px is above the crop width (64 px), "
+     "which no procedural scene can show; use a smaller --max-disparity or a wider --crop"),
     (["--synthetic", "--max-disparity", "16", "--init", "kitti2015", "--in-channels", "3"],
      "--in-channels 3, but --init kitti2015 has 1 input channel(s)"),
     (["--synthetic", "--init", "nosuchmodel"], "--init nosuchmodel: no such file, and not a bundled model "
@@ -96,15 +102,24 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
      "--epochs needs a dataset (procedural scenes have no epoch); use --steps"),
     (["--format", "kitti2015", "--root", "{tmp}/nowhere", "--max-disparity", "16"],
      "{tmp}/nowhere: no such dataset folder"),
+    (["--format", "kitti2015", "--root", "{tmp}/gray", "--max-disparity", "16"],
+     "{tmp}/gray: no kitti2015 samples found (see dmn-eval --help for the layout)"),
     (["--format", "kitti2015", "--root", "{tmp}", "--max-disparity", "16"],
-     "{tmp}: no kitti2015 samples found (see dmn-eval --help for the layout)"),
+     "{tmp}/m.pt (-o): lies inside the input folder {tmp} (--root)"),
+    (["--self-supervised", "--format", "list", "--root", "{tmp}/gray.txt", "--max-disparity", "16", "--in-channels",
+      "1", "--state-dir", "{tmp}/gray"], "{tmp}/gray (--state-dir): the output folder holds the input "
+     "{tmp}/gray/l0.png (data)"),
+    (["--synthetic", "--max-disparity", "16", "--log", "{tmp}/m.train/m.csv"],
+     "{tmp}/m.train/m.csv (--log): lies inside the --state-dir output folder {tmp}/m.train"),
+    (["--synthetic", "--max-disparity", "16", "--tensorboard", "{tmp}/m.train"],
+     "{tmp}/m.train: given to both --state-dir and --tensorboard"),
     (["--format", "kitti2015", "--max-disparity", "16"], "--format and --root go together"),
     (["--self-supervised", "--max-disparity", "16"],
      "--self-supervised uses the pairs of --format/--root; give them (or use --pairs)"),
     (["--self-supervised", "--format", "list", "--root", "{tmp}/empty.txt", "--max-disparity", "16"],
      "{tmp}/empty.txt: the list names no pairs"),
     (["--self-supervised", "--format", "list", "--root", "{tmp}/pairs.txt", "--max-disparity", "16",
-      "--crop", "64x128"], "{tmp}/pairs.txt:1: 80x48 is smaller than the crop 128x64 (use a smaller --crop)"),
+      "--crop", "128x64"], "{tmp}/pairs.txt:1: 80x48 is smaller than the crop 128x64 (use a smaller --crop)"),
     (["--self-supervised", "--format", "list", "--root", "{tmp}/gray.txt", "--max-disparity", "16"],
      "pairs: the images are single-channel, but the model takes RGB (--in-channels 1, or an RGB init)"),
     (["--synthetic", "--distill", "sgbm", "--max-disparity", "16"],
@@ -112,7 +127,7 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
     (["--synthetic", "--max-disparity", "16", "--device", "cuda"], "--device cuda: this torch build sees no CUDA GPU"),
     (["--synthetic", "--max-disparity", "16", "--resume"], "--resume: no saved state at {tmp}/m.train/state.pt"),
     (["--synthetic", "--max-disparity", "16", "--crop", "100000x100000"],
-     "--crop 100000x100000 with --batch 4 needs about 55879.4 GiB to train, {avail} GiB is available: "
+     "--crop 100000x100000 with --batch 4 needs about 178813.9 GiB to train, more than the {avail} available: "
      "use a smaller --crop or --batch"),
 ])
 def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments, message):
@@ -128,7 +143,7 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     result = invoke([*arguments, *steps, *crop, "-o", tmp_path / "m.pt"])
     expected = message.format(tmp=tmp_path, avail="{avail}")
     if "{avail}" in expected:  # the free memory of the moment, as the command read it
-        expected = expected.replace("{avail}", result.stderr.split(" GiB is available")[0].rsplit(" ", 1)[1])
+        expected = expected.replace("{avail}", result.stderr.split("more than the ")[1].split(" available")[0])
     assert (result.exit_code, result.stderr) == (1, f"error: {expected}\n"), result.output
     assert not (tmp_path / "m.pt").exists() and not (tmp_path / "m.train").exists()
 
@@ -136,18 +151,23 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
 @pytest.mark.parametrize("option, value, message", [
     ("--max-disparity", "nan", "nan is not a finite number."),
     ("--max-disparity", "inf", "inf is not a finite number."),
-    ("--max-disparity", "0", "0 must be > 0."),
-    ("--max-disparity", "-4", "-4 must be > 0."),
+    ("--max-disparity", "0", "0 must be >= 0.00390625."),
+    ("--max-disparity", "-4", "-4 must be >= 0.00390625."),
     ("--lr", "nan", "nan is not a finite number."),
     ("--lr", "0", "0 must be > 0."),
     ("--synthetic-weight", "-1", "-1 must be >= 0."),
     ("--smoothness-weight", "inf", "inf is not a finite number."),
+    ("--max-disparity", "1e39", "1e39 must be <= 1e+06."),
+    ("--epochs", "inf", "inf is not a finite number."),
+    ("--steps", "2147483648", "2147483648 is not in the range 1<=x<=2147483647."),
+    ("--name", " ", "the value must be a non-empty text, got ' '"),
     ("--crop", "abc", None),
 ])
 def test_bad_numbers_are_usage_errors(tmp_path, option, value, message):
     result = invoke(["--synthetic", "--steps", "1", "-o", tmp_path / "m.pt", "--max-disparity", "16", option, value])
     if message is None:  # --crop is parsed by the command: a typed error, exit 1
-        assert (result.exit_code, result.stderr) == (1, "error: --crop 'abc': expected HxW, e.g. 256x512\n")
+        assert (result.exit_code, result.stderr) == (
+            1, "error: --crop must be WIDTHxHEIGHT (e.g. 1024x436), got 'abc'\n")
     else:
         assert result.exit_code == 2
         assert f"Invalid value for '{option}': {message}" in result.stderr
@@ -155,7 +175,7 @@ def test_bad_numbers_are_usage_errors(tmp_path, option, value, message):
 
 
 @pytest.mark.parametrize("output, message", [
-    ("m.txt", "-o {tmp}/m.txt: expected a .pt file"),
+    ("m.txt", "{tmp}/m.txt: -o output must end in .pt"),
     ("missing/m.pt", "{tmp}/missing/m.pt: cannot write (No such file or directory)"),
     ("exists.pt", "-o {tmp}/exists.pt: exists (give --overwrite to replace it)"),
     ("folder.pt", "{tmp}/folder.pt: is a folder, expected a file name"),
@@ -175,3 +195,23 @@ def test_an_existing_state_is_not_overwritten_without_resume(trained):
                      "--state-dir", folder / "m.train", "--log", folder / "other.csv"])
     assert result.exit_code == 1
     assert "a run's state is already there (give --resume to continue it, or --overwrite" in result.stderr
+
+
+def test_an_output_onto_the_init_is_refused_and_the_init_kept(tmp_path):
+    (tmp_path / "init.pt").write_bytes((BUNDLED_PT / "synthetic.pt").read_bytes())
+    before = (tmp_path / "init.pt").read_bytes()
+    result = invoke(["--synthetic", "--init", tmp_path / "init.pt", "--max-disparity", "16", "--steps", "1", *TINY,
+                     "--overwrite", "-o", tmp_path / "init.pt"])
+    assert (result.exit_code, result.stderr) == (
+        1, f"error: {tmp_path / 'init.pt'} (-o): is the input {tmp_path / 'init.pt'} (--init); it would be "
+           "overwritten\n")
+    assert (tmp_path / "init.pt").read_bytes() == before
+
+
+def test_a_learning_rate_that_makes_the_weights_infinite_stops_the_run_and_writes_no_model(tmp_path):
+    result = invoke(["--synthetic", "--max-disparity", "16", "--lr", "1e10", "--steps", "5", *TINY,
+                     "--checkpoint-every", "1", "-o", tmp_path / "m.pt"])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (
+        1, f"error: step 2: the weights are NaN or inf after it, so neither they nor a model is written (the state "
+           f"of step 1 is in {tmp_path / 'm.train' / 'state.pt'}); lower --lr or check the data")
+    assert not (tmp_path / "m.pt").exists()

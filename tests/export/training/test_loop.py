@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from dmn_export.model import DenseMapNet
-from dmn_export.training.loop import (TrainingInterrupted, batch_loss, load_state, make_optimizer, synthetic_validation,
-                              train, trained_metadata)
+from dmn_export.training.loop import (TrainingInterrupted, batch_loss, load_state, make_optimizer, make_scaler,
+                                     optimizer_step, save_state, synthetic_validation, train, trained_metadata)
 from dmn_export.training.config import TrainConfig, lr_at
 from dmn_export.training.data import DataMix, SyntheticSource, unlabelled_source
 from dmn_export.errors import TrainingError
@@ -31,15 +31,14 @@ def fresh_model() -> DenseMapNet:
 
 
 def fit(config: TrainConfig, batch, steps: int) -> tuple[list[float], dict[str, float]]:
-    """``steps`` optimiser steps on one fixed batch -> (the loss of each step, the last step's parts)."""
+    """``steps`` of the loop's own optimiser steps on one fixed batch -> (the loss of each step, the last step's
+    parts)."""
     model = fresh_model().train()
-    optimizer = make_optimizer(config, model)
+    optimizer, scaler = make_optimizer(config, model), make_scaler(config)
     losses = []
     for _ in range(steps):
         loss, parts = batch_loss(model, batch, config)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
+        optimizer_step(loss, optimizer, scaler)
         losses.append(float(loss.detach()))
     return losses, parts
 
@@ -54,7 +53,7 @@ def test_a_few_steps_on_one_fixed_batch_reduce_the_loss():
 def test_self_supervised_steps_on_one_fixed_pair_reduce_the_loss():
     config = tiny_config(lr=1e-3)
     sample = tiny_data(config).sources[0].draw(np.random.default_rng(5))
-    pair = StereoPair("a", "a", lambda: (sample.left.transpose(1, 2, 0), sample.right.transpose(1, 2, 0)))
+    pair = StereoPair("a", "a", lambda: (sample.left, sample.right))
     batch = DataMix([unlabelled_source([pair], "test", 32, 64, 3)], [1.0], 2, 0).batch(0)
     assert batch.kind == "self-supervised" and batch.disparity is None
     losses, parts = fit(config, batch, 20)
@@ -64,12 +63,13 @@ def test_self_supervised_steps_on_one_fixed_pair_reduce_the_loss():
 
 def run(tmp_path, config, resume=False, on_row=lambda row: None, name="run", expect_stop=False):
     model = fresh_model()
-    arguments = (model, config, tiny_data(config), tmp_path / f"{name}.state.pt", tmp_path / f"{name}.csv")
+    arguments = {"state_path": tmp_path / f"{name}.state.pt", "log_path": tmp_path / f"{name}.csv",
+                 "resume": resume, "on_row": on_row}
     if expect_stop:
         with pytest.raises(TrainingInterrupted):
-            train(*arguments, resume=resume, on_row=on_row)
+            train(model, config, tiny_data(config), **arguments)
         return model, None
-    return model, train(*arguments, resume=resume, on_row=on_row)
+    return model, train(model, config, tiny_data(config), **arguments)
 
 
 def stop_at(step: int):
@@ -155,3 +155,77 @@ def test_trained_metadata_records_data_init_and_configuration():
     assert metadata["native_resolution"] == "64x32 (training crops)"
     assert TrainConfig(**{k: tuple(v) if isinstance(v, list) else v
                           for k, v in __import__("json").loads(metadata["training_config"]).items()}) == config
+
+
+def one_step(config: TrainConfig, scaler, scale_loss: float = 1.0) -> tuple[DenseMapNet, torch.optim.Optimizer]:
+    """The loop's optimiser step on batch 0 with ``scaler`` (the loss times ``scale_loss``) -> (model, optimiser)."""
+    model = fresh_model().train()
+    optimizer = make_optimizer(config, model)
+    loss, _ = batch_loss(model, tiny_data(config).batch(0), config)
+    optimizer_step(loss * scale_loss, optimizer, scaler)
+    return model, optimizer
+
+
+@pytest.mark.parametrize("precision, scaler", [("fp32", None), ("bf16", None), ("fp16", "cpu")])
+def test_make_scaler_gives_fp16_alone_a_gradient_scaler_on_the_runs_device(precision, scaler):
+    made = make_scaler(tiny_config(precision=precision))
+    assert (None if made is None else (type(made), made.is_enabled(), made.get_scale())) == (
+        None if scaler is None else (torch.amp.GradScaler, True, 65536.0))
+
+
+def test_optimizer_step_without_a_scaler_is_backward_then_step():
+    config = tiny_config()
+    stepped, _ = one_step(config, None)
+    model = fresh_model().train()
+    optimizer = make_optimizer(config, model)
+    loss, _ = batch_loss(model, tiny_data(config).batch(0), config)
+    loss.backward()
+    optimizer.step()
+    assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(), stepped.state_dict().values()))
+
+
+def test_the_fp16_scaler_scales_the_loss_and_unscales_the_gradients_before_the_step():
+    # The scale is a power of two: scaling and unscaling the fp32 gradients is exact, so the step is the same.
+    config = tiny_config()
+    plain, _ = one_step(config, None)
+    scaler = make_scaler(tiny_config(precision="fp16"))
+    scaled, optimizer = one_step(config, scaler)
+    assert all(torch.equal(a, b) for a, b in zip(plain.state_dict().values(), scaled.state_dict().values()))
+    assert scaler.get_scale() == 65536.0 and optimizer.state_dict()["state"][0]["step"] == 1
+
+
+def test_the_fp16_scaler_skips_a_step_whose_gradients_overflow_and_halves_its_scale():
+    config = tiny_config()
+    scaler = make_scaler(tiny_config(precision="fp16"))
+    stepped, optimizer = one_step(config, scaler, scale_loss=float("inf"))
+    before = dict(fresh_model().named_parameters())  # the batch-norm statistics did see the forward pass
+    assert all(torch.equal(before[key], value) for key, value in stepped.named_parameters())
+    assert scaler.get_scale() == 32768.0 and optimizer.state_dict()["state"] == {}
+
+
+@pytest.mark.parametrize("checkpoint_every, saved", [(100, "no state was saved"),
+                                                     (1, "the state of step 1 is in {state}")])
+def test_weights_that_turn_infinite_stop_the_run_and_are_never_saved(tmp_path, checkpoint_every, saved):
+    config = tiny_config(lr=1e10, optimizer="rmsprop", checkpoint_every=checkpoint_every)
+    state = tmp_path / "run.state.pt"
+    with pytest.raises(TrainingError) as error:
+        run(tmp_path, config)
+    assert str(error.value) == (f"step 2: the weights are NaN or inf after it, so neither they nor a model is "
+                                f"written ({saved.format(state=state)}); lower --lr or check the data")
+    if checkpoint_every == 1:
+        assert torch.isfinite(torch.load(state, weights_only=True)["model"]["refine.weight"]).all()
+    else:
+        assert not state.exists()
+
+
+def test_save_state_refuses_weights_that_are_not_finite(tmp_path):
+    from dmn_export.errors import CheckpointError
+
+    config = tiny_config()
+    model = fresh_model()
+    with torch.no_grad():
+        model.refine.bias.fill_(float("nan"))
+    with pytest.raises(CheckpointError) as error:
+        save_state(tmp_path / "s.pt", config, 1, 0.0, model, make_optimizer(config, model), None)
+    assert str(error.value) == f"{tmp_path / 's.pt'}: refine.bias holds NaN or inf values"
+    assert list(tmp_path.iterdir()) == []

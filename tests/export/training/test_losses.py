@@ -8,7 +8,7 @@ from dmn_export.training.losses import (bce_loss, consistent_pixels, distillatio
                                warp_from_right)
 from dmn_export.training.synthetic_stereo import render_planes
 
-from .test_synthetic_stereo import integer_scene, warp_right_to_left
+from ..helpers import integer_scene, warp_right_to_left
 
 
 def as_tensor(image: np.ndarray) -> torch.Tensor:

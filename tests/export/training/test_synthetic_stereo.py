@@ -1,26 +1,10 @@
-import cv2
 import numpy as np
 import pytest
 
 from dmn_export.training.synthetic_stereo import (TEXTURE_KINDS, Plane, make_texture, occlusion_mask, render_planes,
-                                         render_sample)
+                                                  render_sample)
 
-
-def warp_right_to_left(right: np.ndarray, disparity: np.ndarray) -> np.ndarray:
-    """numpy reference: right sampled at x - d(x, y), bilinear."""
-    rows, cols = np.mgrid[0:disparity.shape[0], 0:disparity.shape[1]].astype(np.float32)
-    return cv2.remap(right.astype(np.float32), cols - disparity, rows, cv2.INTER_LINEAR)
-
-
-def integer_scene(seed: int, height: int = 64, width: int = 128) -> list[Plane]:
-    """Random fronto-parallel planes at whole-pixel disparities, textures of every kind, random shapes."""
-    rng = np.random.default_rng(seed)
-    planes = [Plane(0.0, 0.0, 3.0, 0, 0, None, make_texture(rng, height, width + 40, "octaves"))]
-    for number, kind in enumerate(TEXTURE_KINDS):
-        top, left = int(rng.integers(0, height - 16)), int(rng.integers(0, width))
-        mask = (rng.random((16, 24)) < 0.8).astype(np.uint8)
-        planes.append(Plane(0.0, 0.0, float(4 + 3 * number), top, left, mask, make_texture(rng, 16, 24, kind)))
-    return planes
+from ..helpers import integer_scene, warp_right_to_left
 
 
 @pytest.mark.parametrize("seed", range(4))

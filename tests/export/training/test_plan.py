@@ -1,0 +1,83 @@
+from pathlib import Path
+
+import pytest
+
+from dmn_export.errors import TrainingError
+from dmn_export.training.plan import TrainOptions, plan_training
+from dmn_runtime.errors import InputError
+from dmn_runtime.validation.paths import Input, Output
+
+SCRATCH = {"synthetic": True, "max_disparity": 16.0, "steps": 10}
+DATA = {"format_name": "kitti2015", "root": Path("data"), "init": "kitti2015", "steps": 10}
+
+
+def options(**changes) -> TrainOptions:
+    return TrainOptions(output=Path("out/m.pt"), **changes)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({}, "no training data: give --synthetic, --format/--root or --pairs"),
+    ({"synthetic": True, "steps": 1}, "--max-disparity is needed when training from scratch (no --init)"),
+    ({**SCRATCH, "crop": "abc"}, "--crop must be WIDTHxHEIGHT (e.g. 1024x436), got 'abc'"),
+    ({**SCRATCH, "crop": "256"}, "--crop must be WIDTHxHEIGHT (e.g. 1024x436), got '256'"),
+    ({**SCRATCH, "crop": "16x64"}, "--crop width must be >= 32, got 16"),
+    ({**SCRATCH, "crop": "64x31"}, "--crop height must be >= 32, got 31"),
+    ({**SCRATCH, "in_channels": 2}, "--in-channels must be 1 or 3"),
+    ({**SCRATCH, "format_name": "kitti2015"}, "--format and --root go together"),
+    ({**SCRATCH, "root": Path("data")}, "--format and --root go together"),
+    ({**SCRATCH, "val_format": "kitti2015"}, "--val-format and --val-root go together"),
+    ({**SCRATCH, "self_supervised": True}, "--self-supervised uses the pairs of --format/--root; give them "
+                                           "(or use --pairs)"),
+    ({**SCRATCH, "distill": "sgbm"}, "--distill is for self-supervised data (--self-supervised or --pairs)"),
+    ({**DATA, "distill": "sgbm"}, "--distill is for self-supervised data (--self-supervised or --pairs)"),
+    ({"synthetic": True, "max_disparity": 16.0}, "give exactly one of --steps and --epochs"),
+    ({**SCRATCH, "epochs": 2.0}, "give exactly one of --steps and --epochs"),
+    ({**SCRATCH, "steps": None, "epochs": 2.0}, "--epochs needs a dataset (procedural scenes have no epoch); "
+                                                "use --steps"),
+    ({**SCRATCH, "max_disparity": 1e39}, "--max-disparity must be >= 0.00390625 and <= 1e+06, got 1e+39"),
+    ({**SCRATCH, "max_disparity": float("nan")}, "--max-disparity must be a finite number, got nan"),
+    ({**SCRATCH, "max_disparity": 0.0}, "--max-disparity must be >= 0.00390625 and <= 1e+06, got 0"),
+    ({**SCRATCH, "max_disparity": 100000.0}, "--synthetic: a max disparity of 100000 px is above the crop width "
+     "(512 px), which no procedural scene can show; use a smaller --max-disparity or a wider --crop"),
+    ({**SCRATCH, "max_disparity": 65.0, "crop": "64x512"}, "--synthetic: a max disparity of 65 px is above the "
+     "crop width (64 px), which no procedural scene can show; use a smaller --max-disparity or a wider --crop"),
+    ({**SCRATCH, "lr": 0.0}, "--lr must be > 0, got 0"),
+    ({**SCRATCH, "lr": float("inf")}, "--lr must be a finite number, got inf"),
+    ({**SCRATCH, "smoothness_weight": -1.0}, "--smoothness-weight must be >= 0, got -1"),
+    ({**SCRATCH, "distill_weight": float("nan")}, "--distill-weight must be a finite number, got nan"),
+    ({**SCRATCH, "steps": 2 ** 31}, "--steps must be >= 1 and <= 2.14748e+09, got 2.14748e+09"),
+    ({**SCRATCH, "steps": 0}, "--steps must be >= 1 and <= 2.14748e+09, got 0"),
+    ({**SCRATCH, "batch_size": 0}, "--batch must be >= 1, got 0"),
+    ({**DATA, "steps": None, "epochs": float("inf")}, "--epochs must be a finite number, got inf"),
+])
+def test_each_broken_rule_is_refused_with_its_message(changes, message):
+    with pytest.raises((TrainingError, InputError)) as error:
+        plan_training(options(**changes))
+    assert str(error.value) == message
+
+
+@pytest.mark.parametrize("changes", [SCRATCH, DATA, {**DATA, "steps": None, "epochs": 0.5},
+                                     {"pairs": ("l/", "r/"), "distill": "sgbm", "init": "synthetic", "steps": 3},
+                                     {**SCRATCH, "max_disparity": 512.0},
+                                     {**SCRATCH, "init": "sintel", "max_disparity": None}])
+def test_consistent_options_make_a_plan(changes):
+    assert plan_training(options(**changes)).options == options(**changes)
+
+
+def test_the_plan_names_every_path_the_run_reads_and_writes():
+    plan = plan_training(options(**DATA, crop="384x192", pairs=("l/*.png", "r/"), val_format="list",
+                                 val_root=Path("val.txt"), tensorboard=Path("tb")))
+    assert (plan.crop_width, plan.crop_height, plan.passes) == (384, 192, 2)
+    assert (plan.log_path, plan.state_dir, plan.state_path) == (
+        Path("out/m.log.csv"), Path("out/m.train"), Path("out/m.train/state.pt"))
+    assert plan.inputs == (Input("--root", Path("data")), Input("--val-root", Path("val.txt")),
+                           Input("--pairs", Path("l/*.png")), Input("--pairs", Path("r/")))
+    assert plan.outputs == (Output("-o", Path("out/m.pt"), suffixes=(".pt",)),
+                            Output("--log", Path("out/m.log.csv"), suffixes=(".csv",)),
+                            Output("--state-dir", Path("out/m.train"), folder=True),
+                            Output("--tensorboard", Path("tb"), folder=True))
+
+
+def test_given_log_and_state_paths_replace_the_defaults():
+    plan = plan_training(options(**SCRATCH, log_path=Path("l.csv"), state_dir=Path("s")))
+    assert (plan.log_path, plan.state_path, plan.passes) == (Path("l.csv"), Path("s/state.pt"), 1)
