@@ -26,7 +26,9 @@ import numpy as np
 
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.io.atomic import atomic_output, check_writable_file
-from dmn_runtime.preprocess import check_size, prepare_pair
+from dmn_runtime.preprocess import prepare_pair
+from dmn_runtime.validation.numbers import check_max_disparity, check_number
+from dmn_runtime.validation.sizes import check_size
 from dmn_runtime.inputs.pairs import StereoPair
 
 from dmn_export.errors import ExportError
@@ -68,10 +70,8 @@ class QuantizeReport:
 
 
 def _check_calibration_size(count: int, width: int, height: int) -> None:
-    if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= MAX_CALIBRATION_PAIRS:
-        raise QuantizationError(f"calibration count must be a whole number from 1 to {MAX_CALIBRATION_PAIRS}, "
-                                f"got {count!r}")
-    check_size(width, height)
+    check_number(count, "calibration count", minimum=1, maximum=MAX_CALIBRATION_PAIRS, whole=True)
+    check_size(width, height, "calibration size")
 
 
 def synthetic_calibration(channels: int, count: int, width: int, height: int, max_disparity: float, *,
@@ -79,8 +79,7 @@ def synthetic_calibration(channels: int, count: int, width: int, height: int, ma
     """``count`` procedural scenes (dmn_export.training.synthetic_stereo) at width x height, disparities up to
     ``max_disparity`` px, drawn from ``seed``."""
     _check_calibration_size(count, width, height)
-    if not (np.isfinite(max_disparity) and max_disparity > 0):
-        raise QuantizationError(f"calibration max disparity must be a finite number > 0, got {max_disparity}")
+    check_max_disparity(max_disparity, "calibration max disparity")
     rng = np.random.default_rng(seed)
     inputs = []
     for _ in range(count):

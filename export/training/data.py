@@ -50,6 +50,7 @@ def _to_uint8(image: np.ndarray) -> np.ndarray:
 class SyntheticSource:
     """``dmn-train --synthetic``: a new random scene for every crop."""
     kind = "supervised"
+    files = ()  # made, not read
 
     def __init__(self, height: int, width: int, max_disparity: float, channels: int):
         self.height, self.width, self.max_disparity, self.channels = height, width, max_disparity, channels

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Callable
 
 from dmn_runtime.validation.numbers import check_max_disparity, check_number, check_optional
-from dmn_runtime.validation.paths import Input, Output
+from dmn_runtime.validation.paths import Input, Output, check_suffix
 from dmn_runtime.validation.sizes import parse_size
 
 from dmn_export.errors import TrainingError
@@ -156,6 +156,7 @@ def plan_training(options: TrainOptions) -> TrainPlan:
         if broken(options):
             raise TrainingError(message)
     max_disparity = _numbers(options)
+    check_suffix(Output("-o", options.output, suffixes=(".pt",)))  # before the log and state are named after it
     stem = options.output.with_suffix("")
     log_path = options.log_path or stem.with_name(stem.name + ".log.csv")
     state_dir = options.state_dir or stem.with_name(stem.name + ".train")

@@ -113,7 +113,7 @@ def _check_first_pairs(sources: list, channels: int, report: Report) -> None:
 
     for source in sources:
         if isinstance(source, PairSource):
-            source.report = lambda message: report(f"\nwarning: {message}")
+            source.report = lambda message: report(f"warning: {message}")
             if channels == 3 and source.check_first() == 1:
                 raise TrainingError(f"{source.name}: the images are single-channel, but the model takes RGB "
                                     "(--in-channels 1, or an RGB init)")
@@ -137,6 +137,8 @@ def _steps(plan: TrainPlan, sources: list) -> int:
 
 def _config(plan: TrainPlan, sources: list, weights: list[float], steps: int, channels: int, max_disparity: float,
             init_path: Path | None):
+    """What the run computes (stored in its state and in the model) -> TrainConfig; the device and precision
+    resolved (refused where this machine lacks them)."""
     from dmn_export.checkpoint import sha256_of
     from dmn_export.training.config import TrainConfig
     from dmn_export.training.loop import resolve_device, resolve_precision
@@ -157,6 +159,7 @@ def _config(plan: TrainPlan, sources: list, weights: list[float], steps: int, ch
 
 
 def _validations(plan: TrainPlan, config) -> tuple:
+    """The validation sets asked for: fixed procedural scenes and/or a benchmark (read now)."""
     from dmn_export.training.loop import dataset_validation, synthetic_validation
 
     options, validations = plan.options, []
@@ -170,7 +173,7 @@ def _validations(plan: TrainPlan, config) -> tuple:
 def _source_files(sources: list, validations: tuple) -> tuple[Input, ...]:
     """Every file the data and the validation sets read, as inputs no output may be."""
     return tuple(Input(option, path) for option, holders in (("data", sources), ("--val-root", validations))
-                 for holder in holders for path in getattr(holder, "files", ()))
+                 for holder in holders for path in holder.files)
 
 
 def _tensorboard_rows(folder: Path | None):

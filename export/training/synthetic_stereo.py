@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from dmn_runtime.validation.numbers import check_max_disparity
+
 TEXTURE_KINDS = ("noise", "octaves", "stripes", "checker", "gradient", "flat", "dots", "blend")
 
 
@@ -244,8 +246,7 @@ def render_sample(rng: np.random.Generator, height: int, width: int, max_dispari
     """A random scene at H x W with disparities in [0, max_disparity]; ``channels`` 1 (BT.601 luma) or 3."""
     if channels not in (1, 3):
         raise ValueError(f"channels must be 1 or 3, got {channels}")
-    if not (np.isfinite(max_disparity) and max_disparity > 0):
-        raise ValueError(f"max_disparity must be a positive number, got {max_disparity}")
+    check_max_disparity(max_disparity)
     # Scenes of every depth range: some with all disparities small, some reaching the maximum.
     scene_max = max_disparity * float(rng.uniform(0.15, 1.0)) ** 0.7
     background_high = scene_max * float(rng.uniform(0.05, 0.6))

@@ -103,12 +103,14 @@ def test_an_int8_model_or_a_calibration_of_other_channels_is_refused(tmp_path, q
 
 
 @pytest.mark.parametrize("arguments, message", [
-    ((0, 32, 16, 8.0), "calibration count must be a whole number from 1 to 10000, got 0"),
-    ((1, 4, 16, 8.0), "4x16 is below the model's minimum of 8x8"),
-    ((1, 32, 16, float("nan")), "calibration max disparity must be a finite number > 0, got nan"),
+    ((0, 32, 16, 8.0), "calibration count must be >= 1 and <= 10000, got 0"),
+    ((1.5, 32, 16, 8.0), "calibration count must be a whole number, got 1.5"),
+    ((1, 4, 16, 8.0), "calibration size 4x16 is below the model's minimum of 8x8"),
+    ((1, 32, 16, float("nan")), "calibration max disparity must be a finite number, got nan"),
+    ((1, 32, 16, 1e39), "calibration max disparity must be >= 0.00390625 and <= 1e+06, got 1e+39"),
 ])
 def test_bad_calibration_settings_are_refused(arguments, message):
-    with pytest.raises((QuantizationError, InputError)) as error:
+    with pytest.raises(InputError) as error:
         synthetic_calibration(3, *arguments)
     assert str(error.value) == message
 

@@ -4,7 +4,7 @@ import pytest
 
 from dmn_export.errors import TrainingError
 from dmn_export.training.plan import TrainOptions, plan_training
-from dmn_runtime.errors import InputError
+from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.validation.paths import Input, Output
 
 SCRATCH = {"synthetic": True, "max_disparity": 16.0, "steps": 10}
@@ -12,7 +12,7 @@ DATA = {"format_name": "kitti2015", "root": Path("data"), "init": "kitti2015", "
 
 
 def options(**changes) -> TrainOptions:
-    return TrainOptions(output=Path("out/m.pt"), **changes)
+    return TrainOptions(**{"output": Path("out/m.pt"), **changes})
 
 
 @pytest.mark.parametrize("changes, message", [
@@ -49,9 +49,11 @@ def options(**changes) -> TrainOptions:
     ({**SCRATCH, "steps": 0}, "--steps must be >= 1 and <= 2.14748e+09, got 0"),
     ({**SCRATCH, "batch_size": 0}, "--batch must be >= 1, got 0"),
     ({**DATA, "steps": None, "epochs": float("inf")}, "--epochs must be a finite number, got inf"),
+    ({**SCRATCH, "output": Path(".")}, ".: -o output must end in .pt"),
+    ({**SCRATCH, "output": Path("out/m")}, "out/m: -o output must end in .pt"),
 ])
 def test_each_broken_rule_is_refused_with_its_message(changes, message):
-    with pytest.raises((TrainingError, InputError)) as error:
+    with pytest.raises((TrainingError, InputError, OutputError)) as error:
         plan_training(options(**changes))
     assert str(error.value) == message
 

@@ -4,6 +4,8 @@ import pytest
 from dmn_export.training.synthetic_stereo import (TEXTURE_KINDS, Plane, make_texture, occlusion_mask, render_planes,
                                                   render_sample)
 
+from dmn_runtime.errors import InputError
+
 from ..helpers import integer_scene, warp_right_to_left
 
 
@@ -69,9 +71,10 @@ def test_every_texture_kind_is_a_float_image_in_range(kind):
 
 @pytest.mark.parametrize("channels, max_disparity, message", [
     (2, 10.0, "channels must be 1 or 3, got 2"),
-    (3, float("nan"), "max_disparity must be a positive number, got nan"),
-    (3, 0.0, "max_disparity must be a positive number, got 0.0"),
+    (3, float("nan"), "max disparity must be a finite number, got nan"),
+    (3, 0.0, "max disparity must be >= 0.00390625 and <= 1e+06, got 0"),
 ])
 def test_bad_arguments_are_refused(channels, max_disparity, message):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises((ValueError, InputError)) as error:
         render_sample(np.random.default_rng(0), 32, 32, max_disparity, channels)
+    assert str(error.value) == message
