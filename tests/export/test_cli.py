@@ -122,7 +122,7 @@ def test_bad_export_inputs_fail_before_any_work_and_leave_no_file(tmp_path, comm
     if message is None:  # a usage error from the option itself
         value = extra[1]
         assert result.exit_code == 2
-        assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '--max-disparity': {value} is not a finite number."
+        assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '--max-disparity': --max-disparity must be a finite number, got {value}."
     else:
         assert (result.exit_code, result.stderr) == (1, f"error: {message.format(tmp=tmp_path)}\n")
     assert sorted(tmp_path.rglob("*")) == before
@@ -136,7 +136,7 @@ def test_bad_export_inputs_fail_before_any_work_and_leave_no_file(tmp_path, comm
     (convert_command, ["--name", ""], "Invalid value for '--name': the value must be a non-empty text, got ''"),
     (export_command, ["--trained-on", "\t"], "Invalid value for '--trained-on': the value must be a non-empty "
                                               "text, got '\\t'"),
-    (export_command, ["--max-disparity", "1e39"], "Invalid value for '--max-disparity': 1e39 must be <= 1e+06."),
+    (export_command, ["--max-disparity", "1e39"], "Invalid value for '--max-disparity': --max-disparity must be >= 0.00390625 and <= 1e+06, got 1e+39."),
 ])
 def test_empty_text_and_out_of_range_numbers_are_usage_errors(tmp_path, command, arguments, message):
     write_keras_h5(random_state(3), tmp_path / "w.h5")
