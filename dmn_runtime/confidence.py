@@ -15,9 +15,8 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from dmn_runtime.errors import InputError
 from dmn_runtime.preprocess import check_image
-from dmn_runtime.validation.arrays import check_map, check_same_shape
+from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map
 from dmn_runtime.validation.numbers import check_number
 
 # s of exp(-e / s), px: the consistency error at which the confidence falls to 1/e. Chosen as the s whose confidence
@@ -36,6 +35,20 @@ class Predictor(Protocol):
                       scale: float = 1.0) -> np.ndarray: ...
 
 
+def mirrored_batch(left: np.ndarray, right: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """uint8/uint16 H x W[, C] RGB pair -> the batch of 2 that gives both views' disparity: lefts [left,
+    flip(right)] and rights [right, flip(left)] (flip: mirrored left-right)."""
+    check_image(left)
+    check_image(right)
+    return [left, np.ascontiguousarray(right[:, ::-1])], [right, np.ascontiguousarray(left[:, ::-1])]
+
+
+def split_views(both: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """float32 [2, H, W] disparity of a ``mirrored_batch``, px -> (float32 H x W left-view, float32 H x W right-view
+    disparity, px): the second mirrored back."""
+    return both[0], np.ascontiguousarray(both[1][:, ::-1])
+
+
 def predict_left_right(model: Predictor, left: np.ndarray, right: np.ndarray, *,
                        scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """uint8/uint16 H x W[, C] RGB pair -> (float32 H x W left-view, float32 H x W right-view disparity), px.
@@ -43,11 +56,7 @@ def predict_left_right(model: Predictor, left: np.ndarray, right: np.ndarray, *,
     One ``predict_batch`` call on two pairs: (left, right) and the mirrored swapped pair (flip(right), flip(left)),
     whose disparity mirrored back is the right view's.
     """
-    check_image(left)
-    check_image(right)
-    mirrored_right, mirrored_left = np.ascontiguousarray(right[:, ::-1]), np.ascontiguousarray(left[:, ::-1])
-    both = model.predict_batch([left, mirrored_right], [right, mirrored_left], scale)
-    return both[0], np.ascontiguousarray(both[1][:, ::-1])
+    return split_views(model.predict_batch(*mirrored_batch(left, right), scale))
 
 
 def consistency_error(left_disparity: np.ndarray, right_disparity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -95,8 +104,6 @@ def mask_below(disparity: np.ndarray, confidence: np.ndarray, min_confidence: fl
     [0, 1])."""
     threshold = check_number(min_confidence, "min confidence", minimum=0, maximum=1)
     values = check_map(disparity, "disparity")
-    certainty = check_map(confidence, "confidence")
+    certainty = check_unit_map(confidence, "confidence")
     check_same_shape(values, "disparity", certainty, "confidence")
-    if certainty.size and (certainty.min() < 0 or certainty.max() > 1):
-        raise InputError(f"confidence must lie in [0, 1], got values from {certainty.min():g} to {certainty.max():g}")
     return np.where(certainty < threshold, np.float32(np.inf), values).astype(np.float32)

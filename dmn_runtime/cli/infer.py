@@ -52,10 +52,17 @@ MAX_LIVE_SECONDS = 7 * 24 * 3600.0
 @click.option("--depth", type=click.Path(path_type=Path),
               help="Depth in metres: .pfm, .npy or .png (16-bit mm); a folder for many pairs.")
 @click.option("--ply", type=click.Path(path_type=Path), help="Coloured point cloud (.ply); a folder for many pairs.")
+@click.option("--confidence", type=click.Path(path_type=Path),
+              help="Per-pixel confidence in [0, 1] from a left-right check (each pair runs with its mirrored, "
+                   "swapped twin, a batch of 2): .pfm, .npy or .png (16-bit, round(c * 65535)); a folder for many "
+                   "pairs.")
+@click.option("--min-confidence", type=FiniteFloat(0, 1), default=None, metavar="C",
+              help="Mark pixels of confidence below C invalid in -o, --depth and --ply (computes the confidence "
+                   "as --confidence does).")
 @click.option("--sbs", is_flag=True,
               help="LEFT, or the one live stream, is side-by-side video (left half, right half).")
 @click.option("--format", "file_format", type=click.Choice(FOLDER_FORMATS), default="png",
-              show_default=True, help="File type of disparity and depth written into folders.")
+              show_default=True, help="File type of disparity, depth and confidence written into folders.")
 @click.option("--list", "list_file", type=click.Path(path_type=Path), default=None,
               help="A text file of 'left right' lines (paths relative to it), instead of LEFT and RIGHT.")
 @click.option("--skip-existing", is_flag=True, help="Many pairs: skip a pair whose files are all there already.")

@@ -1,4 +1,4 @@
-"""Disparity and depth file formats: KITTI 16-bit PNG, PFM, NPY, a KITTI-colormap visualisation, PLY.
+"""Disparity, depth and confidence file formats: KITTI 16-bit PNG, PFM, NPY, a KITTI-colormap visualisation, PLY.
 
 Every writer writes through ``atomic_output``: on any error no file appears under the target name. Given
 ``files`` (an ``atomic_files`` group), a writer stages its file there, to be renamed with the group's other files.
@@ -16,11 +16,13 @@ import numpy as np
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import AtomicFiles, atomic_output
 from dmn_runtime.io.images import decode_file
+from dmn_runtime.validation.arrays import check_unit_map
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Output, check_readable_file, check_suffix
 
 KITTI_SCALE = 256.0  # KITTI stores round(disparity * 256) in uint16, 0 = invalid
 DEPTH_PNG_SCALE = 1000.0  # depth PNG: uint16 millimetres, 0 = invalid
+CONFIDENCE_PNG_SCALE = 65535.0  # confidence PNG: uint16 round(confidence * 65535)
 DISPARITY_SUFFIXES = (".png", ".pfm", ".npy")
 PLY_SUFFIXES = (".ply",)
 
@@ -158,10 +160,12 @@ def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def disparity_to_depth(disparity: np.ndarray, focal_px: float, baseline_m: float,
                        doffs_px: float = 0.0) -> np.ndarray:
-    """float32 H x W disparity (px) -> float32 H x W depth (m) = f * B / (d + doffs); inf where d + doffs <= 0."""
+    """float32 H x W disparity (px, NaN or inf = unknown) -> float32 H x W depth (m) = f * B / (d + doffs); inf
+    (unknown) where d + doffs <= 0 or d is unknown."""
     shifted = disparity.astype(np.float32) + np.float32(doffs_px)
-    with np.errstate(divide="ignore"):
-        return np.where(shifted > 0, np.float32(focal_px * baseline_m) / shifted, np.float32(np.inf))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.isfinite(shifted) & (shifted > 0), np.float32(focal_px * baseline_m) / shifted,
+                        np.float32(np.inf))
 
 
 def write_depth(path: Path, depth: np.ndarray, *, files: AtomicFiles | None = None) -> None:
@@ -176,6 +180,20 @@ def write_depth(path: Path, depth: np.ndarray, *, files: AtomicFiles | None = No
         write_pfm(path, depth, files=files)
     else:
         _write_npy(path, depth, files)
+
+
+def write_confidence(path: Path, confidence: np.ndarray, *, files: AtomicFiles | None = None) -> None:
+    """float32 H x W confidence in [0, 1] -> .pfm / .npy (float32) or .png (uint16 round(confidence * 65535))."""
+    path = Path(path)
+    check_suffix(Output("confidence", path, suffixes=DISPARITY_SUFFIXES))
+    values = check_unit_map(confidence, "confidence")
+    suffix = path.suffix.lower()
+    if suffix == ".png":
+        _write_png16(path, np.rint(values.astype(np.float64) * CONFIDENCE_PNG_SCALE).astype(np.uint16), files)
+    elif suffix == ".pfm":
+        write_pfm(path, values, files=files)
+    else:
+        _write_npy(path, values, files)
 
 
 # The KITTI devkit's disp_to_color map: RGB anchors and the relative width of each segment.

@@ -1,4 +1,4 @@
-"""Everything dmn-infer writes for one pair: disparity, visualisation, depth and point cloud.
+"""Everything dmn-infer writes for one pair: disparity, visualisation, depth, point cloud and confidence.
 
 ``path_plan`` turns the outputs into the entries ``validation.paths.check_paths`` checks before any inference,
 and ``write_outputs`` writes one pair's files all or none (one ``atomic_files`` group).
@@ -10,24 +10,26 @@ from pathlib import Path
 
 import numpy as np
 
+from dmn_runtime.confidence import mask_below
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import atomic_files
 from dmn_runtime.io.calibration import StereoCalibration
-from dmn_runtime.io.formats import (DISPARITY_SUFFIXES, PLY_SUFFIXES, colorize, disparity_to_depth, write_depth,
-                                    write_disparity, write_ply)
+from dmn_runtime.io.formats import (DISPARITY_SUFFIXES, PLY_SUFFIXES, colorize, disparity_to_depth, write_confidence,
+                                    write_depth, write_disparity, write_ply)
 from dmn_runtime.io.images import VIDEO_OUTPUT_SUFFIXES, VIS_SUFFIXES, write_image
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Output
 
 FILE_SUFFIXES = {"disparity": DISPARITY_SUFFIXES, "vis": VIS_SUFFIXES, "depth": DISPARITY_SUFFIXES,
-                 "ply": PLY_SUFFIXES}
-OPTIONS = {"disparity": "-o", "vis": "--vis", "depth": "--depth", "ply": "--ply"}
+                 "ply": PLY_SUFFIXES, "confidence": DISPARITY_SUFFIXES}
+OPTIONS = {"disparity": "-o", "vis": "--vis", "depth": "--depth", "ply": "--ply", "confidence": "--confidence"}
 
 
 @dataclass(frozen=True)
 class Outputs:
     """Paths to write (None = skip) and how; ``vis_max`` fixes the colour range across frames; ``suffix`` is the
-    file type of disparity and depth written into folders."""
+    file type of disparity, depth and confidence written into folders; ``min_confidence`` marks the disparity,
+    depth and point cloud invalid where the confidence is below it (the colour map shows every pixel)."""
     disparity: Path | None = None
     vis: Path | None = None
     vis_max: float = 0.0
@@ -35,9 +37,11 @@ class Outputs:
     ply: Path | None = None
     calibration: StereoCalibration | None = None
     suffix: str = ".png"
+    confidence: Path | None = None
+    min_confidence: float | None = None
 
     def paths(self) -> dict[str, Path]:
-        """{kind: path} of the outputs that are set (kind: disparity, vis, depth, ply)."""
+        """{kind: path} of the outputs that are set (kind: disparity, vis, depth, ply, confidence)."""
         return {kind: path for kind in OPTIONS if (path := getattr(self, kind)) is not None}
 
     def for_pair(self, name: str) -> "Outputs":
@@ -45,10 +49,15 @@ class Outputs:
         def inside(folder: Path | None, ending: str) -> Path | None:
             return None if folder is None else folder / f"{name}{ending}"
         return replace(self, disparity=inside(self.disparity, self.suffix), vis=inside(self.vis, ".png"),
-                       depth=inside(self.depth, self.suffix), ply=inside(self.ply, ".ply"))
+                       depth=inside(self.depth, self.suffix), ply=inside(self.ply, ".ply"),
+                       confidence=inside(self.confidence, self.suffix))
 
     def needs_calibration(self) -> bool:
         return self.depth is not None or self.ply is not None
+
+    def needs_confidence(self) -> bool:
+        """Whether the pair's confidence is computed: written, or marking pixels invalid."""
+        return self.confidence is not None or self.min_confidence is not None
 
 
 # Suffixes that make an output a file name, where many pairs need a folder.
@@ -85,8 +94,10 @@ def to_uint8_rgb(image: np.ndarray) -> np.ndarray:
     return image[:, :, :3]
 
 
-def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray) -> None:
-    """float32 H x W disparity (px) and its uint8/uint16 left image -> the files ``outputs`` names, all or none.
+def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray, *,
+                  confidence: np.ndarray | None = None) -> None:
+    """float32 H x W disparity (px), its uint8/uint16 left image and, where ``outputs.needs_confidence()``, its
+    float32 H x W confidence in [0, 1] -> the files ``outputs`` names, all or none.
 
     Every file is staged in one ``atomic_files`` group: they are renamed into place only once all are written,
     and a rename that fails takes back the ones before it.
@@ -94,11 +105,18 @@ def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray) -> 
     calibration = outputs.calibration
     if outputs.needs_calibration() and calibration is None:
         raise InputError("depth and point cloud need --focal and --baseline, or --calib")
+    if outputs.needs_confidence() and confidence is None:
+        raise InputError("--confidence and --min-confidence need the pair's confidence")
+    shown = disparity
+    if outputs.min_confidence is not None:
+        disparity = mask_below(disparity, confidence, outputs.min_confidence)
     with atomic_files() as files:
         if outputs.disparity is not None:
             write_disparity(outputs.disparity, disparity, files=files)
         if outputs.vis is not None:
-            write_image(outputs.vis, colorize(disparity, outputs.vis_max), files=files)
+            write_image(outputs.vis, colorize(shown, outputs.vis_max), files=files)
+        if outputs.confidence is not None:
+            write_confidence(outputs.confidence, confidence, files=files)
         if not outputs.needs_calibration():
             return
         depth = disparity_to_depth(disparity, calibration.focal_px, calibration.baseline_m, calibration.doffs_px)

@@ -16,6 +16,7 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+from dmn_runtime.confidence import lr_confidence, mirrored_batch, predict_with_confidence, split_views
 from dmn_runtime.errors import DmnError, InputError, ProviderError
 from dmn_runtime.io.formats import colorize
 from dmn_runtime.io.images import VideoSink
@@ -81,17 +82,24 @@ def _naming(pair: StereoPair) -> Iterator[None]:
         raise type(error)(f"{pair.label}: {error}") from None
 
 
-def predict_pair(model: DisparityModel, pair: StereoPair, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Load and predict one pair -> (float32 H x W disparity in px, its left image); an error names the pair."""
+def predict_pair(model: DisparityModel, pair: StereoPair, scale: float, *,
+                 confidence: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Load and predict one pair -> (float32 H x W disparity in px, its left image, with ``confidence`` float32
+    H x W confidence in [0, 1] from one batch of 2 (``confidence.predict_with_confidence``), else None); an
+    error names the pair."""
     with _naming(pair):
         left, right = pair.load()
-        return model.predict(left, right, scale), left
+        if not confidence:
+            return model.predict(left, right, scale), left, None
+        disparity, certainty = predict_with_confidence(model, left, right, scale=scale)
+        return disparity, left, certainty
 
 
 def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, *, scale: float = 1.0) -> np.ndarray:
-    """Load, predict and write one pair -> float32 H x W disparity (px)."""
-    disparity, left = predict_pair(model, pair, scale)
-    write_outputs(outputs, disparity, left)
+    """Load, predict and write one pair (with its confidence where ``outputs.needs_confidence()``) -> float32
+    H x W disparity (px)."""
+    disparity, left, confidence = predict_pair(model, pair, scale, confidence=outputs.needs_confidence())
+    write_outputs(outputs, disparity, left, confidence=confidence)
     return disparity
 
 
@@ -101,16 +109,17 @@ def already_written(folders: Outputs, name: str) -> bool:
 
 
 def write_pair(folders: Outputs, pair: StereoPair, disparity: np.ndarray, left: np.ndarray, *,
-               vis_video: VideoSink | None = None) -> str | None:
-    """float32 H x W disparity (px) and the pair's left image -> its files in ``folders`` (its colour map into
-    ``vis_video`` first) -> None, or the line that says why they could not be written.
+               vis_video: VideoSink | None = None, confidence: np.ndarray | None = None) -> str | None:
+    """float32 H x W disparity (px), the pair's left image and (where ``folders`` needs it) its float32 H x W
+    confidence in [0, 1] -> its files in ``folders`` (its colour map into ``vis_video`` first) -> None, or the
+    line that says why they could not be written.
 
     An error of the video itself is raised: it stops the run before any file of the pair is written.
     """
     if vis_video is not None:
         vis_video.write(colorize(disparity, folders.vis_max))
     try:
-        write_outputs(folders.for_pair(pair.name), disparity, left)
+        write_outputs(folders.for_pair(pair.name), disparity, left, confidence=confidence)
     except DmnError as error:
         return str(error)
     return None
@@ -120,10 +129,10 @@ def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, *, scale:
     """Predict one pair and write its files into ``folders`` -> None, or the line that says why the pair failed
     (the ray engine runs each pair through this)."""
     try:
-        disparity, left = predict_pair(model, pair, scale)
+        disparity, left, confidence = predict_pair(model, pair, scale, confidence=folders.needs_confidence())
     except DmnError as error:
         return str(error)
-    return write_pair(folders, pair, disparity, left)
+    return write_pair(folders, pair, disparity, left, confidence=confidence)
 
 
 @dataclass
@@ -133,8 +142,9 @@ class _Item:
     failure: str | None = None
     skipped: bool = False
     left: np.ndarray | None = None  # the left image, for the point cloud's colours
-    batch: PreparedBatch | None = None
+    batch: PreparedBatch | None = None  # the pair, or with confidence the pair and its mirrored swap
     disparity: np.ndarray | None = None
+    right_disparity: np.ndarray | None = None  # with confidence: the right view's
 
 
 def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, scale: float,
@@ -156,16 +166,22 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
         try:
             with _naming(pair):
                 left, right = pair.load()
-                yield _Item(pair, left=left, batch=model.prepare_batch([left], [right], scale))
+                lefts, rights = mirrored_batch(left, right) if folders.needs_confidence() else ([left], [right])
+                yield _Item(pair, left=left, batch=model.prepare_batch(lefts, rights, scale))
         except DmnError as error:
             yield _Item(pair, str(error))
 
 
-def _infer(model: DisparityModel, item: _Item) -> _Item:
-    """Stage 2: the network on the item's input (the calling thread: the only one that touches the session)."""
+def _infer(model: DisparityModel, item: _Item, both_views: bool) -> _Item:
+    """Stage 2: the network on the item's input (the calling thread: the only one that touches the session); with
+    ``both_views`` the input is a ``mirrored_batch``, which gives both views' disparity."""
     if item.batch is not None:
         try:
-            item.disparity = model.run_prepared(item.batch)[0]
+            disparity = model.run_prepared(item.batch)
+            if both_views:
+                item.disparity, item.right_disparity = split_views(disparity)
+            else:
+                item.disparity = disparity[0]
         except DmnError as error:
             item.failure = str(error)
         item.batch = None
@@ -179,7 +195,9 @@ def _write(item: _Item, folders: Outputs, vis_video: VideoSink | None, summary: 
         return
     failure = item.failure
     if failure is None:
-        failure = write_pair(folders, item.pair, item.disparity, item.left, vis_video=vis_video)
+        confidence = None if item.right_disparity is None else lr_confidence(item.disparity, item.right_disparity)
+        failure = write_pair(folders, item.pair, item.disparity, item.left, vis_video=vis_video,
+                             confidence=confidence)
     if failure is not None:
         summary.failures.append(failure)
         return
@@ -255,7 +273,8 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
               skip_existing: bool = False, read_ahead: bool = True,
               on_halt: Callable[[], None] | None = None) -> RunSummary:
     """Every pair into ``folders`` (files <name><folders.suffix>), the colour map into ``vis_video`` when given;
-    with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
+    where ``folders.needs_confidence()`` the network runs each pair with its mirrored swap, one batch of 2, and
+    the writing stage turns the two views into the confidence; with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
     wraps the writing stage's stream of items, one per pair, taken as each is about to be written.
 
     A bad pair is recorded in the summary and skipped; so is a source that fails part-way (a video that
@@ -288,7 +307,7 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
     try:
         items = loaded.items(halt.is_set) if read_ahead else _read(model, pairs, folders, scale, skip_existing)
         for item in items:
-            if not predicted.put(_infer(model, item), halt.is_set):
+            if not predicted.put(_infer(model, item, folders.needs_confidence()), halt.is_set):
                 break
         predicted.end()
         stages[0].join()  # the writer finishes every pair before the video is committed

@@ -14,6 +14,7 @@ from dmn_runtime.inputs.pairs import (StereoPair, check_unique_names, file_pair,
                                       is_pattern, is_video, list_pairs)
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
 from dmn_runtime.running.outputs import Outputs, path_plan
+from dmn_runtime.validation.numbers import check_optional
 from dmn_runtime.validation.paths import Input, check_paths
 
 SOURCES = ("pair", "images", "list", "videos", "live")  # one pair, or many: folders/patterns, --list, videos, live
@@ -52,6 +53,8 @@ class InferOptions:
     timeout: float | None = None
     frames: int | None = None
     seconds: float | None = None
+    confidence: Path | None = None
+    min_confidence: float | None = None
 
 
 @dataclass(frozen=True)
@@ -110,12 +113,15 @@ def _check_options(options: InferOptions) -> None:
         raise InputError("--ray-address, --actors and --batch go with --engine ray")
     if ray and options.precision != "fp32":
         raise InputError(f"--engine ray runs fp32; --precision {options.precision} goes with --engine local")
+    check_optional(options.min_confidence, "--min-confidence", minimum=0, maximum=1)
 
 
 def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
     """The rules between the outputs, the calibration and the source."""
-    if not any((options.output, options.vis, options.depth, options.ply)):
-        raise InputError("nothing to write: give -o, --vis, --depth or --ply")
+    if not any((options.output, options.vis, options.depth, options.ply, options.confidence)):
+        raise InputError("nothing to write: give -o, --vis, --depth, --ply or --confidence")
+    if options.min_confidence is not None and not any((options.output, options.depth, options.ply)):
+        raise InputError("--min-confidence marks pixels invalid in -o, --depth and --ply: give one of them")
     if (options.focal is None) != (options.baseline is None):
         raise InputError("--focal and --baseline go together")
     if options.calib is not None and options.focal is not None:
@@ -177,9 +183,10 @@ def plan_infer(options: InferOptions) -> InferPlan:
     source = _source(options)
     vis_video = source in ("videos", "live") and options.vis is not None and bool(Path(options.vis).suffix)
     _check_outputs(options, source, vis_video)
-    output, vis, depth, ply = (None if path is None else Path(path)
-                               for path in (options.output, options.vis, options.depth, options.ply))
-    outputs = Outputs(output, vis, options.vis_max or 0.0, depth, ply, suffix=f".{options.file_format}")
+    output, vis, depth, ply, confidence = (None if path is None else Path(path) for path in (
+        options.output, options.vis, options.depth, options.ply, options.confidence))
+    outputs = Outputs(output, vis, options.vis_max or 0.0, depth, ply, suffix=f".{options.file_format}",
+                      confidence=confidence, min_confidence=options.min_confidence)
     entries = path_plan(outputs, folders=source != "pair", vis_video=vis_video)  # an output's form first
     streams = stream_specs(options.cameras, options.captures) if source == "live" else []
     pairs, unmatched = _pairs(options, source)

@@ -24,6 +24,14 @@ def _calibration(options: InferOptions) -> StereoCalibration | None:
     return None if options.focal is None else StereoCalibration(options.focal, options.baseline)
 
 
+def _confidence_words(outputs: Outputs) -> str:
+    """The model line's words for the confidence: '' where it is off."""
+    if not outputs.needs_confidence():
+        return ""
+    below = "" if outputs.min_confidence is None else f", pixels below {outputs.min_confidence:g} invalid"
+    return f", confidence on (left-right check, a batch of 2 per pair{below})"
+
+
 def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     """The model, loaded and described in a line (and its notes). Many pairs run as a pipeline: ONNX Runtime's
     idle threads sleep, leaving the CPU to reading and writing. The ray engine's actors load their own models;
@@ -34,7 +42,8 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     meta = model.metadata
     say(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px"
         f"{'' if ray else f', provider {model.provider}'}"
-        f"{'' if model.precision == 'fp32' else f', precision {model.precision} (OpenVINO)'}")
+        f"{'' if model.precision == 'fp32' else f', precision {model.precision} (OpenVINO)'}"
+        f"{_confidence_words(plan.outputs)}")
     if not ray and model.session.choice.note:
         say(f"note: {model.session.choice.note}")
     if options.max_disparity is None and not meta.max_disparity_certain:

@@ -1,5 +1,6 @@
 """Arrays given to the API: the one check that a disparity, error or confidence map is a real-valued numpy array
-of the expected number of dimensions, finite where asked, and of the same shape as its partner."""
+of the expected number of dimensions, finite where asked, within [0, 1] where it is a share (a confidence), and
+of the same shape as its partner."""
 from __future__ import annotations
 
 import numpy as np
@@ -35,3 +36,12 @@ def check_same_shape(first: np.ndarray, first_what: str, second: np.ndarray, sec
     """InputError unless ``first`` and ``second`` have one shape."""
     if first.shape != second.shape:
         raise InputError(f"{first_what} has shape {first.shape} but {second_what} has shape {second.shape}")
+
+
+def check_unit_map(array: object, what: str, *, ndim: int | None = 2) -> np.ndarray:
+    """``check_map`` and every value in [0, 1] (a confidence) -> float32 array; InputError naming ``what`` and the
+    range it holds otherwise."""
+    values = check_map(array, what, ndim=ndim)
+    if values.size and (values.min() < 0 or values.max() > 1):
+        raise InputError(f"{what} must lie in [0, 1], got values from {values.min():g} to {values.max():g}")
+    return values
