@@ -43,5 +43,5 @@ def check_unit_map(array: object, what: str, *, ndim: int | None = 2) -> np.ndar
     range it holds otherwise."""
     values = check_map(array, what, ndim=ndim)
     if values.size and (values.min() < 0 or values.max() > 1):
-        raise InputError(f"{what} must lie in [0, 1], got values from {values.min():g} to {values.max():g}")
+        raise InputError(f"{what} must lie in [0, 1], got values from {values.min():.7g} to {values.max():.7g}")
     return values

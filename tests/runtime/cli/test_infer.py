@@ -211,6 +211,10 @@ def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, setup, arg
     ("--threads", "0", "--threads must be >= 1 and <= 256, got 0"),
     ("--threads", "1.5", "--threads must be a whole number, got 1.5"),
     ("--provider", "rocm", "'rocm' is not one of 'auto', 'cpu', 'cuda', 'tensorrt'"),
+    ("--min-confidence", "1.5", "--min-confidence must be >= 0 and <= 1, got 1.5"),
+    ("--min-confidence", "-0.5", "--min-confidence must be >= 0 and <= 1, got -0.5"),
+    ("--min-confidence", "nan", "--min-confidence must be a finite number, got nan"),
+    ("--min-confidence", "high", "--min-confidence must be a number, got 'high'"),
 ])
 def test_a_bad_number_or_choice_is_a_usage_error_before_any_work(tmp_path, option, value, message):
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png", option, value)

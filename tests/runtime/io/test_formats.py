@@ -8,8 +8,8 @@ import pytest
 
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.formats import (SaturationWarning, _kitti_map, colorize, decode_kitti_png, disparity_to_depth,
-                                 encode_kitti_png, read_disparity, read_pfm, write_depth, write_disparity, write_pfm,
-                                 write_ply)
+                                 encode_kitti_png, read_disparity, read_npy, read_pfm, write_confidence, write_depth,
+                                 write_disparity, write_pfm, write_ply)
 
 DISPARITY = np.array([[0.5, 1.0 / 256, 100.123], [255.99, 3.3, 17.0]], np.float32)
 
@@ -96,9 +96,9 @@ def test_an_unknown_suffix_is_refused_before_anything_is_written(tmp_path):
 
 
 def test_depth_is_focal_times_baseline_over_disparity_plus_doffs():
-    depth = disparity_to_depth(np.array([[10.0, 0.0, -1.0, 5.0]], np.float32), focal_px=700, baseline_m=0.5,
-                               doffs_px=0.0)
-    np.testing.assert_allclose(depth, [[35.0, np.inf, np.inf, 70.0]])
+    depth = disparity_to_depth(np.array([[10.0, 0.0, -1.0, 5.0, np.inf, np.nan]], np.float32), focal_px=700,
+                               baseline_m=0.5, doffs_px=0.0)
+    np.testing.assert_array_equal(depth, np.array([[35.0, np.inf, np.inf, 70.0, np.inf, np.inf]], np.float32))
     np.testing.assert_allclose(disparity_to_depth(np.array([[10.0]]), 1000, 0.2, doffs_px=10), [[10.0]])
 
 
@@ -107,6 +107,37 @@ def test_depth_png_is_millimetres_with_zero_invalid(tmp_path):
         write_depth(tmp_path / "z.png", np.array([[1.2345, np.inf], [0.001, 70.0]], np.float32))
     np.testing.assert_array_equal(cv2.imread(str(tmp_path / "z.png"), cv2.IMREAD_UNCHANGED),
                                   [[1234, 0], [1, 65535]])
+
+
+CONFIDENCE = np.array([[0.0, 1.0, 0.5], [1 / 65535, 0.25, 0.999999]], np.float32)
+
+
+def test_a_confidence_png_is_round_c_times_65535_in_16_bits(tmp_path):
+    write_confidence(tmp_path / "c.png", CONFIDENCE)
+    encoded = cv2.imread(str(tmp_path / "c.png"), cv2.IMREAD_UNCHANGED)
+    assert encoded.dtype == np.uint16
+    np.testing.assert_array_equal(encoded, [[0, 65535, 32768], [1, 16384, 65535]])
+    np.testing.assert_array_equal(encoded, np.rint(CONFIDENCE.astype(np.float64) * 65535))
+    assert np.abs(encoded / 65535 - CONFIDENCE).max() <= 0.5 / 65535
+
+
+@pytest.mark.parametrize("suffix, read", [(".pfm", read_pfm), (".npy", read_npy)])
+def test_a_float_confidence_round_trips_exactly(tmp_path, suffix, read):
+    write_confidence(tmp_path / f"c{suffix}", CONFIDENCE)
+    np.testing.assert_array_equal(read(tmp_path / f"c{suffix}"), CONFIDENCE)
+
+
+@pytest.mark.parametrize("name, values, message", [
+    ("c.png", np.array([[0.5, 1.5]], np.float32), "confidence must lie in [0, 1], got values from 0.5 to 1.5"),
+    ("c.pfm", np.array([[-0.25, 0.5]], np.float32), "confidence must lie in [0, 1], got values from -0.25 to 0.5"),
+    ("c.npy", np.array([[np.nan, 0.5]], np.float32), "confidence holds NaN or inf at 1 of 2 elements"),
+    ("c.jpg", CONFIDENCE, "c.jpg: confidence output must end in .png, .pfm, .npy"),
+])
+def test_a_bad_confidence_is_refused_before_anything_is_written(tmp_path, name, values, message):
+    with pytest.raises((InputError, OutputError)) as raised:
+        write_confidence(tmp_path / name, values)
+    assert str(raised.value).replace(f"{tmp_path}/", "") == message
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("fraction, rgb", [(0.0, (0, 0, 0)), (1.0, (255, 255, 255)), (2.0, (255, 255, 255)),

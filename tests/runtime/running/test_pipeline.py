@@ -120,10 +120,10 @@ def test_reading_runs_ahead_while_a_pair_is_written(tmp_path, model, monkeypatch
     third_loaded = threading.Event()
     write = batch.write_outputs
 
-    def write_when_the_third_is_loaded(outputs, disparity, left):
+    def write_when_the_third_is_loaded(outputs, disparity, left, *, confidence=None):
         if outputs.disparity.stem == "a":
             assert third_loaded.wait(timeout=20), "the third pair was not read while the first was written"
-        write(outputs, disparity, left)
+        write(outputs, disparity, left, confidence=confidence)
 
     def third():
         third_loaded.set()
@@ -196,7 +196,7 @@ def test_a_writer_that_fails_halts_a_source_waiting_for_input(tmp_path, model, m
         yield good("a")
         assert halted.wait(timeout=20), "the source was not told the run had halted"
 
-    def failing_write(outputs, disparity, left):
+    def failing_write(outputs, disparity, left, *, confidence=None):
         raise RuntimeError("a bug in writing")
 
     monkeypatch.setattr(batch, "write_outputs", failing_write)
@@ -232,10 +232,31 @@ def test_the_reading_and_writing_threads_yield_to_the_network(tmp_path, model, m
     niceness = {}
     write = batch.write_outputs
 
-    def write_and_look(outputs, disparity, left):
+    def write_and_look(outputs, disparity, left, *, confidence=None):
         niceness["writer"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
-        write(outputs, disparity, left)
+        write(outputs, disparity, left, confidence=confidence)
 
     monkeypatch.setattr(batch, "write_outputs", write_and_look)
     run_pairs(model, [good("a")], folders=into(tmp_path))
     assert niceness == {"writer": min(19, os.getpriority(os.PRIO_PROCESS, 0) + batch.STAGE_NICENESS)}
+
+
+@pytest.mark.parametrize("min_confidence", [None, 0.5])
+def test_the_pipelines_batch_of_two_gives_the_single_pairs_files(tmp_path, model, min_confidence):
+    for engine in ("pipeline", "one", "single"):
+        for kind in ("d", "c"):
+            (tmp_path / engine / kind).mkdir(parents=True)
+    folders = {engine: Outputs(tmp_path / engine / "d", confidence=tmp_path / engine / "c", suffix=".npy",
+                               min_confidence=min_confidence) for engine in ("pipeline", "one", "single")}
+    summary = run_pairs(model, [good("a")], folders=folders["pipeline"])
+    assert (summary.done, summary.failures) == (1, [])
+    assert batch.run_one(model, good("a"), folders["one"]) is None
+    disparity = batch.run_pair(model, good("a"), folders["single"].for_pair("a"))
+    np.testing.assert_array_equal(disparity, model.predict(IMAGE, IMAGE))
+    for kind in ("d/a.npy", "c/a.npy"):
+        single = np.load(tmp_path / "single" / kind)
+        np.testing.assert_array_equal(np.load(tmp_path / "pipeline" / kind), single)
+        np.testing.assert_array_equal(np.load(tmp_path / "one" / kind), single)
+    confidence = np.load(tmp_path / "single" / "c" / "a.npy")
+    expected = disparity if min_confidence is None else np.where(confidence < 0.5, np.float32(np.inf), disparity)
+    np.testing.assert_array_equal(np.load(tmp_path / "single" / "d" / "a.npy"), expected)

@@ -45,6 +45,8 @@ TWO_SOURCES = "give LEFT and RIGHT, --list, or live input (--camera, --capture),
 LIVE_HERE = "live input runs here, each frame once: no --engine ray, no --skip-existing"
 LIVE_ONLY = "--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)"
 RAY_MANY = "--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair"
+NOTHING = "nothing to write: give -o, --vis, --depth, --ply or --confidence"
+MASKS = "--min-confidence marks pixels invalid in -o, --depth and --ply: give one of them"
 SKIP = ("--skip-existing goes with many pairs written into folders (not one pair, not a --vis video, which is "
         "written whole)")
 
@@ -78,8 +80,8 @@ CONFLICTS = [
                  id="sbs_on_an_image"),
     pytest.param(options(left="l.avi", right="r.png", output="out"),
                  "l.avi, r.png: give two videos or two images (or folders), not one of each", id="video_and_image"),
-    pytest.param(options(), "nothing to write: give -o, --vis, --depth or --ply", id="nothing_to_write"),
-    pytest.param(options(LIVE), "nothing to write: give -o, --vis, --depth or --ply", id="live_nothing_to_write"),
+    pytest.param(options(), NOTHING, id="nothing_to_write"),
+    pytest.param(options(LIVE), NOTHING, id="live_nothing_to_write"),
     pytest.param(options(output="d.png", focal=3.0), "--focal and --baseline go together", id="focal_alone"),
     pytest.param(options(output="d.png", focal=3.0, baseline=1.0, calib="calib.txt"),
                  "give --calib or --focal/--baseline, not both", id="calib_and_focal"),
@@ -91,6 +93,15 @@ CONFLICTS = [
     pytest.param(options(VIDEOS, output="out", engine="ray"), RAY_MANY, id="ray_videos"),
     pytest.param(options(output="d.png", skip_existing=True), SKIP, id="skip_one_pair"),
     pytest.param(options(VIDEOS, vis="v.mp4", skip_existing=True), SKIP, id="skip_vis_video"),
+    pytest.param(options(output="d.png", min_confidence=1.5), "--min-confidence must be >= 0 and <= 1, got 1.5",
+                 id="min_confidence_above_one"),
+    pytest.param(options(output="d.png", min_confidence=-0.1), "--min-confidence must be >= 0 and <= 1, got -0.1",
+                 id="min_confidence_below_zero"),
+    pytest.param(options(output="d.png", min_confidence=float("nan")),
+                 "--min-confidence must be a finite number, got nan", id="min_confidence_nan"),
+    pytest.param(options(vis="v.png", min_confidence=0.5), MASKS, id="min_confidence_without_a_masked_output"),
+    pytest.param(options(confidence="c.png", min_confidence=0.5), MASKS, id="min_confidence_with_confidence_only"),
+    pytest.param(options(LIVE, vis="v.avi", min_confidence=0.5), MASKS, id="live_min_confidence_on_vis_only"),
     # the form of an output: files for one pair, folders for many (a --vis video with videos)
     pytest.param(options(FOLDERS, output="d.png"), "d.png: with many pairs, -o names a folder, not a file",
                  id="file_name_for_folder"),
@@ -107,6 +118,18 @@ CONFLICTS = [
                  id="bad_depth_suffix"),
     pytest.param(options(ply="p.txt", focal=5.0, baseline=1.0), "p.txt: --ply output must end in .ply",
                  id="bad_ply_suffix"),
+    pytest.param(options(output="d.png", confidence="c.jpg"), "c.jpg: --confidence output must end in .png, .pfm, "
+                 ".npy", id="bad_confidence_suffix"),
+    pytest.param(options(FOLDERS, output="out", confidence="c.png"),
+                 "c.png: with many pairs, --confidence names a folder, not a file", id="confidence_file_for_folders"),
+    pytest.param(options(output="d.png", confidence="l.png"),
+                 "l.png (--confidence): is the input l.png (LEFT); it would be overwritten",
+                 id="confidence_onto_the_left_image"),
+    pytest.param(options(output="d.png", confidence="d.png"), "d.png: given to both -o and --confidence",
+                 id="confidence_and_disparity_one_file"),
+    pytest.param(options(FOLDERS, output="out", confidence="left/c"),
+                 "left/c (--confidence): lies inside the input folder left (LEFT)",
+                 id="confidence_folder_inside_the_left_folder"),
     pytest.param(options(output="left"), "left: -o output must end in .png, .pfm, .npy", id="folder_for_one_pair"),
     pytest.param(options(output="no/such/d.png"), "no/such/d.png: cannot write (No such file or directory)",
                  id="unwritable"),
@@ -182,6 +205,9 @@ def test_a_conflict_is_refused_with_one_exact_line_before_any_work(scene, given,
     pytest.param(options(VIDEOS, vis="v.mp4"), "videos", True, True, id="videos"),
     pytest.param(options({}, left="sbs.avi", sbs=True, vis="vis"), "videos", True, False, id="side_by_side"),
     pytest.param(options(LIVE, vis="v.avi", frames=2), "live", True, True, id="live"),
+    pytest.param(options(LIVE, confidence="c", frames=2), "live", True, False, id="live_confidence"),
+    pytest.param(options(FOLDERS, output="out", confidence="c", engine="ray"), "images", True, False,
+                 id="ray_confidence"),
 ])
 def test_the_plan_names_the_source_and_the_output_form(given, source, many, vis_video):
     plan = plan_infer(given)
@@ -194,3 +220,19 @@ def test_folders_are_paired_by_name_before_any_work(scene):
     assert [pair.name for pair in plan.pairs] == ["a", "b"]
     assert plan.unmatched == ("only.png: no partner on the other side",)
     assert plan.outputs.for_pair("a").disparity == Path("out/a.pfm")
+
+
+@pytest.mark.parametrize("given, confidence, needs", [
+    pytest.param(options(output="d.png"), None, False, id="off"),
+    pytest.param(options(output="d.png", confidence="c.png"), Path("c.png"), True, id="written"),
+    pytest.param(options(output="d.png", min_confidence=0.25), None, True, id="masking_only"),
+])
+def test_the_plan_computes_the_confidence_where_it_is_written_or_masks(given, confidence, needs):
+    outputs = plan_infer(given).outputs
+    assert (outputs.confidence, outputs.min_confidence, outputs.needs_confidence()) == (
+        confidence, given.min_confidence, needs)
+
+
+def test_a_confidence_folder_holds_one_file_per_pair_in_the_folder_format(scene):
+    plan = plan_infer(options(FOLDERS, confidence="c", file_format="npy"))
+    assert plan.outputs.for_pair("a").confidence == Path("c/a.npy")

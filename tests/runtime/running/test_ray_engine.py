@@ -55,33 +55,38 @@ def sources(root, how):
     return ["--list", root / "pairs.txt"] if how == "list" else [root / "left", root / "right"]
 
 
-def outputs(folder, file_format):
+def outputs(folder, file_format, confidence=False):
+    masked = ["--confidence", folder / "c", "--min-confidence", 0.5] if confidence else []
     return ["-o", folder / "d", "--vis", folder / "v", "--depth", folder / "z", "--ply", folder / "p",
             "--focal", 100, "--baseline", 0.5, "--format", file_format, "--model", MODEL, "--threads", 1,
-            "--provider", "cpu"]
+            "--provider", "cpu", *masked]
 
 
 def files(folder):
     return sorted(str(path.relative_to(folder)) for path in folder.rglob("*") if path.is_file())
 
 
-@pytest.mark.parametrize("how, file_format", [("folder", "pfm"), ("list", "png")])
-def test_the_ray_engine_writes_the_local_engines_files(tmp_path, cluster, how, file_format):
+@pytest.mark.parametrize("how, file_format, confidence", [("folder", "pfm", False), ("list", "png", False),
+                                                         ("folder", "npy", True)])
+def test_the_ray_engine_writes_the_local_engines_files(tmp_path, cluster, how, file_format, confidence):
     write_pairs(tmp_path, ["a", "b", "c"])
-    local = infer(*sources(tmp_path, how), *outputs(tmp_path / "local", file_format))
+    local = infer(*sources(tmp_path, how), *outputs(tmp_path / "local", file_format, confidence))
     assert local.exit_code == 0, local.output
-    result = infer(*sources(tmp_path, how), *outputs(tmp_path / "ray", file_format), "--engine", "ray",
+    result = infer(*sources(tmp_path, how), *outputs(tmp_path / "ray", file_format, confidence), "--engine", "ray",
                    "--batch", 2)
     assert result.exit_code == 0, result.output
     assert result.stderr.splitlines()[-1].startswith("3 pairs done, 0 failed, ")
     assert result.stderr.splitlines()[-1].endswith(" pairs/s on cpu")
     assert files(tmp_path / "ray") == files(tmp_path / "local") == sorted(
         f"{kind}/{name}{suffix}" for name in "abc" for kind, suffix in (
-            ("d", f".{file_format}"), ("z", f".{file_format}"), ("v", ".png"), ("p", ".ply")))
+            ("d", f".{file_format}"), ("z", f".{file_format}"), ("v", ".png"), ("p", ".ply"),
+            *([("c", f".{file_format}")] if confidence else [])))
     for name in files(tmp_path / "local"):
         ours, theirs = tmp_path / "ray" / name, tmp_path / "local" / name
         if ours.suffix == ".pfm":
             np.testing.assert_allclose(read_pfm(ours), read_pfm(theirs), rtol=0, atol=1e-4)
+        elif ours.suffix == ".npy":
+            np.testing.assert_array_equal(np.load(ours), np.load(theirs))
         else:  # the same onnxruntime at the same threads: the same bytes
             assert ours.read_bytes() == theirs.read_bytes(), name
 

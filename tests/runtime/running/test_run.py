@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime import load_model
+from dmn_runtime.confidence import predict_with_confidence
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.formats import colorize, read_pfm
 from dmn_runtime.io.images import video_frames
@@ -266,3 +267,55 @@ def test_a_live_run_holds_the_signal_stop_around_its_pairs(tmp_path, small_pair)
     assert (code, held) == (0, ["enter", "exit"])
     assert lines[-2:] == [f"{sbs}: 0 frames captured, stopped by SIGINT",
                           "0 pairs done, 0 failed, 0.00 pairs/s on cpu"]
+
+
+def every_file(folder):
+    return {str(path.relative_to(folder)): path.read_bytes() for path in sorted(folder.rglob("*")) if path.is_file()}
+
+
+def confident_outputs(folder, many):
+    """-o, --confidence and --depth into ``folder``: folders for many pairs, files for one."""
+    if many:
+        return dict(output=folder / "d", confidence=folder / "c", depth=folder / "z", file_format="npy")
+    return dict(output=folder / "d" / "a.npy", confidence=folder / "c" / "a.npy", depth=folder / "z" / "a.npy")
+
+
+def test_the_pipeline_and_the_single_pair_write_the_same_confident_files(tmp_path, sample_pair):
+    left, right = folders(tmp_path, ["a.png"])
+    for kind in "dcz":
+        (tmp_path / "one" / kind).mkdir(parents=True)
+    masked = dict(min_confidence=0.5, focal=700.0, baseline=0.5)
+    code, one = run(left=LEFT, right=RIGHT, **confident_outputs(tmp_path / "one", many=False), **masked)
+    assert code == 0
+    code, many = run(left=left, right=right, **confident_outputs(tmp_path / "many", many=True), **masked)
+    assert code == 0
+    assert one[0] == many[0] == ("model driving (SceneFlow Driving), max disparity 355 px, provider cpu, confidence "
+                                 "on (left-right check, a batch of 2 per pair, pixels below 0.5 invalid)")
+    assert every_file(tmp_path / "one") == every_file(tmp_path / "many")
+    disparity, confidence = predict_with_confidence(load_model("driving"), *sample_pair)
+    np.testing.assert_array_equal(np.load(tmp_path / "many" / "c" / "a.npy"), confidence)
+    np.testing.assert_array_equal(np.load(tmp_path / "many" / "d" / "a.npy"),
+                                  np.where(confidence < 0.5, np.float32(np.inf), disparity))
+
+
+@pytest.mark.parametrize("many", [False, True])
+def test_the_disparity_with_confidence_is_the_disparity_without(tmp_path, expected, many):
+    left, right = folders(tmp_path, ["a.png"]) if many else (LEFT, RIGHT)
+    target = tmp_path / "d" if many else tmp_path / "d.npy"
+    code, lines = run(left=left, right=right, output=target, confidence=tmp_path / ("c" if many else "c.png"),
+                      file_format="npy")
+    assert code == 0
+    np.testing.assert_array_equal(np.load(tmp_path / "d" / "a.npy" if many else target), expected)
+    assert "confidence on (left-right check, a batch of 2 per pair)" in lines[0]
+
+
+def test_live_input_writes_each_frames_confidence(tmp_path, small_pair):
+    sbs = write_video(tmp_path / "sbs.avi", [np.concatenate(small_pair, axis=1)] * 2)
+    code, lines = run(captures=(str(sbs),), sbs=True, confidence=tmp_path / "c", file_format="npy")
+    assert code == 0
+    assert names(tmp_path / "c") == ["frame_000000.npy", "frame_000001.npy"]
+    frame = next(video_frames(sbs))
+    half = frame.shape[1] // 2
+    _, confidence = predict_with_confidence(load_model("driving"), frame[:, :half], frame[:, half:])
+    np.testing.assert_array_equal(np.load(tmp_path / "c" / "frame_000000.npy"), confidence)
+    assert lines[0].endswith(", confidence on (left-right check, a batch of 2 per pair)")

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.validation.arrays import check_map, check_same_shape
+from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map
 
 
 @pytest.mark.parametrize("array", [np.zeros((2, 3), np.float32), np.zeros((2, 3), np.float64),
@@ -42,3 +42,20 @@ def test_shapes_must_agree():
     with pytest.raises(InputError) as raised:
         check_same_shape(np.zeros((2, 3)), "first", np.zeros((3, 2)), "second")
     assert str(raised.value) == "first has shape (2, 3) but second has shape (3, 2)"
+
+
+@pytest.mark.parametrize("array, message", [
+    (np.array([[0.0, 1.0 + 1e-6]]), "confidence must lie in [0, 1], got values from 0 to 1.000001"),
+    (np.array([[-1.0, 0.5]]), "confidence must lie in [0, 1], got values from -1 to 0.5"),
+    (np.array([[np.inf]]), "confidence holds NaN or inf at 1 of 1 elements"),
+    (np.array([0.5]), "confidence must have 2 dimensions, got shape (1,)"),
+])
+def test_a_unit_map_holds_values_in_zero_to_one(array, message):
+    with pytest.raises(InputError) as raised:
+        check_unit_map(array, "confidence")
+    assert str(raised.value) == message
+
+
+def test_a_unit_map_of_any_shape_passes_as_float32():
+    values = check_unit_map(np.array([0, 1], np.uint8), "confidence", ndim=None)
+    assert (values.dtype, values.tolist()) == (np.float32, [0.0, 1.0])
