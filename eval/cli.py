@@ -13,24 +13,27 @@ from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
 
 from dmn_eval.datasets import FORMATS, NONOCCLUDED_FORMATS
-from dmn_eval.plan import RENDER_PASSES
+from dmn_eval.plan import BASELINES, PLOT_SUFFIXES, RENDER_PASSES
 
-METRIC_COLUMNS = (("epe", "EPE px"), ("d1", "D1 %"), ("bad1", "bad1 %"), ("bad2", "bad2 %"), ("bad3", "bad3 %"))
-BASELINES = ("sgbm",)
+METRIC_COLUMNS = (("epe", "EPE px"), ("d1", "D1 %"), ("bad1", "bad1 %"), ("bad2", "bad2 %"), ("bad3", "bad3 %"),
+                  ("density", "density"))
+CONFIDENCE_COLUMNS = (("auc", "AUC px"), ("auc_optimal", "AUCopt"))
 
 
 def _number(value: float | None, width: int, digits: int) -> str:
     return "-".rjust(width) if value is None or not math.isfinite(value) else f"{value:{width}.{digits}f}"
 
 
-def format_rows(rows: list[dict]) -> str:
-    """Rows (measured, or the paper's with only ``epe``) -> the table; missing and NaN values print as '-'."""
-    header = f"{'model':>16} {'dataset':>14} {'images':>6} " + " ".join(f"{t:>8}" for _, t in METRIC_COLUMNS) + "      Hz"
+def format_rows(rows: list[dict], *, confidence: bool = False) -> str:
+    """Rows (measured, or the paper's with only ``epe``) -> the table, with ``confidence`` the areas under the
+    sparsification curves too; missing and NaN values print as '-'."""
+    columns = METRIC_COLUMNS + (CONFIDENCE_COLUMNS if confidence else ())
+    header = f"{'model':>16} {'dataset':>14} {'images':>6} " + " ".join(f"{t:>8}" for _, t in columns) + "      Hz"
     lines = [header]
     for row in rows:
         images = "-" if row.get("images") is None else str(row["images"])
         lines.append(f"{row['model']:>16} {row['dataset']:>14} {images:>6} "
-                     + " ".join(_number(row.get(key), 8, 3) for key, _ in METRIC_COLUMNS)
+                     + " ".join(_number(row.get(key), 8, 3) for key, _ in columns)
                      + f" {_number(row.get('hz'), 7, 2)}")
     return "\n".join(lines)
 
@@ -63,7 +66,9 @@ def paper_rows(column: str) -> list[dict]:
               help="The dataset's folder (for --format list: the list file).")
 @click.option("--model", "models", multiple=True, metavar="NAME|PATH",
               help=f"Bundled model or .onnx, repeatable. [default: {DEFAULT_MODEL}]")
-@click.option("--baseline", type=click.Choice(BASELINES), default=None, help="Add OpenCV StereoSGBM as a row.")
+@click.option("--baseline", "baselines", type=click.Choice(BASELINES), multiple=True,
+              help="Add OpenCV StereoSGBM as a row, repeatable: sgbm (holes count as errors), sgbm-filled (holes "
+                   "filled along their row), sgbm-valid (only the pixels SGBM matched are scored).")
 @click.option("--max-images", type=click.IntRange(min=1), default=None)
 @click.option("--noc", is_flag=True, help=f"Score non-occluded pixels only ({', '.join(NONOCCLUDED_FORMATS)}).")
 @click.option("--pass", "render_pass", type=click.Choice(RENDER_PASSES), default=None,
@@ -74,6 +79,11 @@ def paper_rows(column: str) -> list[dict]:
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
 @click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
+@click.option("--confidence", is_flag=True,
+              help="Each model's left-right confidence (a batch of 2 per pair): its sparsification curve, AUC and "
+                   "the optimal AUC per row.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help=f"Draw the sparsification curves with --confidence ({', '.join(PLOT_SUFFIXES)}; the plot extra).")
 @reports_errors
 def main(**options) -> int:
     """Measure EPE, D1 and bad-1/2/3 of MODELs on a stereo benchmark, beside the paper's figures.
@@ -90,7 +100,11 @@ def main(**options) -> int:
 
     Metrics are over pixels with valid ground truth (and non-occluded with --noc): EPE = mean absolute
     error; D1 = % off by > 3 px and > 5 %; badN = % off by > N px. The table is pixel-weighted over all
-    images; the JSON also has image-averaged values and each image. SGBM holes count as errors. Ground
+    images; the JSON also has image-averaged values and each image. SGBM holes count as errors (sgbm), are
+    filled (sgbm-filled) or are not scored (sgbm-valid); density is the share of pixels with valid ground truth
+    that have a prediction. With --confidence, the sparsification curve keeps the most confident share of the
+    scored pixels (1.0 .. 0.1) and takes their EPE; AUC is its area, AUCopt that of the curve ranked by the
+    true error (lower is better). Ground
     truth must be one channel of disparities within 0 and 1e6 px (inf where unknown). Every image that
     could not be scored is named on stderr with the reason, and the exit code is then 1. No output may be
     one of the files read.
@@ -104,7 +118,7 @@ def main(**options) -> int:
     report = run_plan(plan, progress=lambda items, length: progress(items, "images", length))
     column = table_ii_column(plan.format_name, report["model_names"])
     paper = paper_rows(column) if column else []
-    click.echo(format_rows(report["results"] + paper))
+    click.echo(format_rows(report["results"] + paper, confidence=plan.confidence))
     click.echo("paper (Table II): no column for this dataset" if column is None else
                f"paper rows: Table II of the paper, EPE px on its own 10 % test split of {column}")
     for problem in report["problems"]:
@@ -115,4 +129,8 @@ def main(**options) -> int:
     if plan.json_path:
         write_json(plan.json_path, {"results": report["results"], "problems": report["problems"],
                                     "paper_table_ii": paper})
+    if plan.plot_path:
+        from dmn_eval.plot import plot_sparsification
+
+        plot_sparsification(plan.plot_path, report["results"])
     return 1 if report["problems"] or any(row["failures"] for row in report["results"]) else 0

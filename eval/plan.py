@@ -13,6 +13,10 @@ from dmn_eval.datasets import NONOCCLUDED_FORMATS
 
 RENDER_PASSES = ("clean", "final")
 PASS_FORMATS = ("sceneflow", "sintel")  # the layouts rendered in more than one pass
+# StereoSGBM rows: holes scored as errors, holes filled along their row (sgbm.fill_holes), or only SGBM's valid
+# pixels scored; each row says its density.
+BASELINES = ("sgbm", "sgbm-filled", "sgbm-valid")
+PLOT_SUFFIXES = (".png",)
 
 
 @dataclass(frozen=True)
@@ -21,7 +25,7 @@ class EvalOptions:
     format_name: str
     root: Path
     models: tuple[str, ...] = ()
-    baseline: str | None = None
+    baselines: tuple[str, ...] = ()
     max_images: int | None = None
     noc: bool = False
     render_pass: str | None = None
@@ -30,15 +34,18 @@ class EvalOptions:
     provider: str = "auto"
     threads: int | None = None
     json_path: Path | None = None
+    confidence: bool = False
+    plot_path: Path | None = None
 
 
 @dataclass(frozen=True)
 class EvalPlan:
-    """A run dmn-eval can make: its models (bundled names or paths), what it reads and what it writes."""
+    """A run dmn-eval can make: its models (bundled names or paths) and baselines, what it reads and what it
+    writes; with ``confidence`` each model row has its sparsification curve (drawn into ``plot_path``)."""
     format_name: str
     root: Path
     models: tuple[str, ...]
-    baseline: str | None
+    baselines: tuple[str, ...]
     max_images: int | None
     noc: bool
     render_pass: str
@@ -49,23 +56,46 @@ class EvalPlan:
     json_path: Path | None
     inputs: tuple[Input, ...]
     outputs: tuple[Output, ...]
+    confidence: bool = False
+    plot_path: Path | None = None
 
 
-def plan_eval(options: EvalOptions) -> EvalPlan:
-    """-> the plan; InputError for options that contradict each other (nothing is read here)."""
+def _given_once(option: str, values: tuple[str, ...]) -> None:
+    repeated = next((value for index, value in enumerate(values) if value in values[:index]), None)
+    if repeated is not None:
+        raise InputError(f"{option} {one_line(repeated)} is given twice")
+
+
+def _check_options(options: EvalOptions) -> None:
+    """The rules between options; InputError for the first they break."""
     if options.noc and options.format_name not in NONOCCLUDED_FORMATS:
         raise InputError(f"--noc: the {options.format_name} layout has no non-occluded masks "
                          f"(those that do: {', '.join(NONOCCLUDED_FORMATS)})")
     if options.render_pass is not None and options.format_name not in PASS_FORMATS:
         raise InputError(f"--pass: the {options.format_name} layout has one rendering pass (--pass goes with "
                          f"{', '.join(PASS_FORMATS)})")
+    _given_once("--model", options.models)
+    _given_once("--baseline", options.baselines)
+    unknown = next((name for name in options.baselines if name not in BASELINES), None)
+    if unknown is not None:
+        raise InputError(f"--baseline {one_line(unknown)}: one of {', '.join(BASELINES)}")
+    if options.plot_path is not None:
+        from dmn_runtime.cli.common import require_modules
+
+        if not options.confidence:
+            raise InputError("--plot draws the sparsification curves of --confidence: give --confidence")
+        require_modules("--plot", "plot", "matplotlib")
+
+
+def plan_eval(options: EvalOptions) -> EvalPlan:
+    """-> the plan; InputError for options that contradict each other (nothing is read here)."""
+    _check_options(options)
     models = options.models or (DEFAULT_MODEL,)
-    repeated = next((model for index, model in enumerate(models) if model in models[:index]), None)
-    if repeated is not None:
-        raise InputError(f"--model {one_line(repeated)} is given twice")
     inputs = (Input("--root", options.root),
               *(Input("--model", Path(model)) for model in models if model not in BUNDLED))
-    outputs = () if options.json_path is None else (Output("--json", options.json_path),)
-    return EvalPlan(options.format_name, options.root, models, options.baseline, options.max_images, options.noc,
+    outputs = (*(() if options.json_path is None else (Output("--json", options.json_path),)),
+               *(() if options.plot_path is None else (Output("--plot", options.plot_path,
+                                                              suffixes=PLOT_SUFFIXES),)))
+    return EvalPlan(options.format_name, options.root, models, options.baselines, options.max_images, options.noc,
                     options.render_pass or "clean", options.kitti_crop, options.scale, options.provider,
-                    options.threads, options.json_path, inputs, outputs)
+                    options.threads, options.json_path, inputs, outputs, options.confidence, options.plot_path)

@@ -1,4 +1,4 @@
-"""dmn-eval's run: a checked plan -> a row per model (and the baseline), every path checked before any work."""
+"""dmn-eval's run: a checked plan -> a row per model (and per baseline), every path checked before any work."""
 from __future__ import annotations
 
 from typing import Callable, Iterable
@@ -18,27 +18,34 @@ def sample_inputs(samples: Iterable[Sample]) -> list[Input]:
             for path in (sample.left, sample.right, sample.truth, sample.nonoccluded, sample.calib) if path is not None]
 
 
-def model_predictor(model, scale: float) -> Predictor:
-    """A model at ``scale`` as a Predictor; each image's memory is checked before the network runs on it."""
+def model_predictor(model, scale: float, *, confidence: bool = False) -> Predictor:
+    """A model at ``scale`` as a Predictor (with ``confidence``: disparity and confidence from one batch of 2,
+    ``confidence.predict_with_confidence``); each image's memory is checked before the network runs on it."""
+    from dmn_runtime.confidence import predict_with_confidence
     from dmn_runtime.preprocess import network_size
     from dmn_runtime.validation.memory import check_memory
 
-    def predict(left: np.ndarray, right: np.ndarray, sample: Sample) -> np.ndarray:
-        check_memory("inference", *network_size(left.shape[1], left.shape[0], scale), scale=scale)
+    def predict(left: np.ndarray, right: np.ndarray, sample: Sample):
+        size = network_size(left.shape[1], left.shape[0], scale)
+        check_memory("inference", *size, batch=2 if confidence else 1, scale=scale)
+        if confidence:
+            return predict_with_confidence(model, left, right, scale=scale)
         return model.predict(left, right, scale)
     return predict
 
 
-def sgbm_predictor(fallback_range: float) -> Predictor:
-    """OpenCV StereoSGBM as a Predictor: Middlebury's ndisp where the calibration gives it, else ``fallback_range``."""
+def sgbm_predictor(fallback_range: float, *, filled: bool = False) -> Predictor:
+    """OpenCV StereoSGBM as a Predictor (NaN = hole; with ``filled`` holes filled along their row,
+    ``sgbm.fill_holes``): Middlebury's ndisp where the calibration gives it, else ``fallback_range``."""
     from dmn_runtime.io.calibration import read_ndisp
     from dmn_runtime.running.outputs import to_uint8_rgb
-    from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range
+    from dmn_runtime.sgbm import fill_holes, sgbm_disparity, sgbm_matcher, sgbm_range
 
     def predict(left: np.ndarray, right: np.ndarray, sample: Sample) -> np.ndarray:
         ndisp = read_ndisp(sample.calib) if sample.calib else None
         matcher = sgbm_matcher(3, sgbm_range(ndisp or fallback_range, left.shape[1]))
-        return sgbm_disparity(matcher, to_uint8_rgb(left), to_uint8_rgb(right))
+        disparity = sgbm_disparity(matcher, to_uint8_rgb(left), to_uint8_rgb(right))
+        return fill_holes(disparity) if filled else disparity
     return predict
 
 
@@ -52,9 +59,11 @@ def run_plan(plan: EvalPlan, *, progress: Callable[[Iterable, int], Iterable] = 
     check_paths([*plan.inputs, *sample_inputs(samples)], plan.outputs)
     samples = samples[:plan.max_images] if plan.max_images else samples
     loaded = [load_model(name, provider=plan.provider, threads=plan.threads) for name in plan.models]
-    predictors = [(model.metadata.name, model_predictor(model, plan.scale)) for model in loaded]
-    if plan.baseline == "sgbm":
-        predictors.append(("sgbm", sgbm_predictor(loaded[0].max_disparity)))
+    runs = [(model.metadata.name, model_predictor(model, plan.scale, confidence=plan.confidence),
+             dict(confidence=plan.confidence)) for model in loaded]
+    runs += [(name, sgbm_predictor(loaded[0].max_disparity, filled=name == "sgbm-filled"),
+              dict(skip_holes=name == "sgbm-valid")) for name in plan.baselines]
     rows = [evaluate(name, plan.format_name, samples, predict, nonoccluded=plan.noc, kitti_crop=plan.kitti_crop,
-                     progress=lambda items: progress(items, len(samples))).row() for name, predict in predictors]
+                     progress=lambda items: progress(items, len(samples)), **how).row()
+            for name, predict, how in runs]
     return {"results": rows, "problems": problems, "model_names": [model.metadata.name for model in loaded]}

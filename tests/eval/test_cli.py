@@ -108,7 +108,8 @@ def test_a_row_without_any_scored_image_prints_dashes_and_writes_null(tmp_path):
     result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--model", "kitti2015",
                                        "--json", str(tmp_path / "e.json")])
     assert result.exit_code == 1
-    assert result.stdout.splitlines()[1].split() == ["kitti2015", "middlebury", "0", "-", "-", "-", "-", "-", "-"]
+    assert result.stdout.splitlines()[1].split() == ["kitti2015", "middlebury", "0", "-", "-", "-", "-", "-", "-",
+                                                     "-"]
     row = strict_json(tmp_path / "e.json")["results"][0]
     assert (row["epe"], row["d1"], row["hz"], row["image_averaged"]["epe"]) == (None, None, None, None)
 
@@ -300,10 +301,10 @@ def test_the_papers_table_ii_rows_are_printed_beside_the_measured_ones(tmp_path)
     result = CliRunner().invoke(main, ["--format", "kitti2015", "--root", str(root), "--model", "kitti2015"])
     assert result.exit_code == 0, result.output
     lines = [line.split() for line in result.stdout.splitlines()]
-    assert lines[2:6] == [["paper", "DenseMapNet", "kitti2015", "-", "2.520", "-", "-", "-", "-", "-"],
-                          ["paper", "DispNet", "kitti2015", "-", "2.190", "-", "-", "-", "-", "-"],
-                          ["paper", "SGM", "kitti2015", "-", "7.210", "-", "-", "-", "-", "-"],
-                          ["paper", "MC-CNN-fast", "kitti2015", "-", "-", "-", "-", "-", "-", "-"]]
+    assert lines[2:6] == [["paper", "DenseMapNet", "kitti2015", "-", "2.520", "-", "-", "-", "-", "-", "-"],
+                          ["paper", "DispNet", "kitti2015", "-", "2.190", "-", "-", "-", "-", "-", "-"],
+                          ["paper", "SGM", "kitti2015", "-", "7.210", "-", "-", "-", "-", "-", "-"],
+                          ["paper", "MC-CNN-fast", "kitti2015", "-", "-", "-", "-", "-", "-", "-", "-"]]
 
 
 def test_a_truncated_truth_png_gives_its_reason_and_no_libpng_line(tmp_path):
@@ -318,3 +319,107 @@ def test_a_truncated_truth_png_gives_its_reason_and_no_libpng_line(tmp_path):
                              "--root", str(root), "--model", "kitti2015"], capture_output=True, text=True)
     assert result.returncode == 1
     assert result.stderr == f"failed: kitti2015: 000000_10: {truth}: not a 16-bit single-channel PNG\n"
+
+
+def sgbm_rows_reference(left, right, truth, ndisp):
+    """The three SGBM rows' EPE, bad3 and density, computed here with numpy alone from SGBM's disparity."""
+    from dmn_runtime.sgbm import fill_holes, sgbm_disparity, sgbm_matcher, sgbm_range
+
+    raw = sgbm_disparity(sgbm_matcher(3, sgbm_range(ndisp, left.shape[1])), left, right)
+    valid = np.isfinite(truth)
+    rows = {}
+    for name, prediction, scored in (("sgbm", raw, valid), ("sgbm-filled", fill_holes(raw), valid),
+                                     ("sgbm-valid", raw, valid & np.isfinite(raw))):
+        hole = ~np.isfinite(prediction[scored])
+        error = np.abs(np.nan_to_num(prediction[scored].astype(np.float64), nan=0.0) - truth[scored])
+        rows[name] = {"epe": error.mean(), "bad3": 100 * ((error > 3) | hole).mean(),
+                      "density": np.isfinite(prediction[valid]).mean(), "pixels": int(scored.sum())}
+    return rows
+
+
+def test_the_three_sgbm_rows_equal_an_independent_computation(tmp_path, middlebury):
+    root, left, right, truth = middlebury
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--model", "kitti2015",
+                                       "--baseline", "sgbm", "--baseline", "sgbm-filled", "--baseline", "sgbm-valid",
+                                       "--json", str(tmp_path / "e.json")])
+    assert result.exit_code == 0, result.output
+    rows = strict_json(tmp_path / "e.json")["results"]
+    assert [row["model"] for row in rows] == ["kitti2015", "sgbm", "sgbm-filled", "sgbm-valid"]
+    expected = sgbm_rows_reference(left, right, truth, 70)
+    assert 0 < expected["sgbm"]["density"] < 1 and expected["sgbm-filled"]["density"] == 1.0
+    for row in rows[1:]:
+        reference = expected[row["model"]]
+        assert row["epe"] == pytest.approx(reference["epe"], rel=1e-9), row["model"]
+        assert row["bad3"] == pytest.approx(reference["bad3"], rel=1e-12), row["model"]
+        assert row["density"] == pytest.approx(reference["density"], rel=1e-12), row["model"]
+        assert row["per_image"][0]["pixels"] == reference["pixels"], row["model"]
+    assert (rows[0]["density"], "sparsification" in rows[0]) == (1.0, False)
+    table = {line.split()[0]: line.split() for line in result.stdout.splitlines()[1:5]}
+    assert table["sgbm-valid"][8] == f"{expected['sgbm-valid']['density']:.3f}"
+
+
+def test_confidence_rows_hold_the_librarys_sparsification_of_the_pooled_pixels(tmp_path, middlebury):
+    from dmn_runtime.confidence import predict_with_confidence
+
+    from dmn_eval.sparsification import DENSITIES, auc, optimal_sparsification, sparsification
+
+    root, left, right, truth = middlebury
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--model", "driving",
+                                       "--baseline", "sgbm", "--confidence", "--json", str(tmp_path / "e.json")])
+    assert result.exit_code == 0, result.output
+    model, sgbm = strict_json(tmp_path / "e.json")["results"]
+    disparity, confidence = predict_with_confidence(load_model("driving"), left, right)
+    valid = np.isfinite(truth)
+    errors = np.abs(disparity[valid].astype(np.float64) - truth[valid]).astype(np.float32)
+    curve, optimal = sparsification(errors, confidence[valid]), optimal_sparsification(errors)
+    assert model["sparsification"] == [[density, epe] for density, epe in curve]
+    assert [density for density, _ in model["sparsification"]] == list(DENSITIES)
+    assert (model["auc"], model["auc_optimal"]) == (auc(curve), auc(optimal))
+    assert model["sparsification_optimal"] == [[density, epe] for density, epe in optimal]
+    assert model["sparsification"][0][1] == pytest.approx(model["epe"], rel=1e-6)  # density 1: every pixel
+    assert model["auc_optimal"] < model["auc"]
+    assert "sparsification" not in sgbm and "auc" not in sgbm
+    header, *lines = result.stdout.splitlines()
+    assert header.split()[-5:] == ["density", "AUC", "px", "AUCopt", "Hz"]
+    assert lines[0].split()[9:11] == [f"{model['auc']:.3f}", f"{model['auc_optimal']:.3f}"]
+    assert lines[1].split()[9:11] == ["-", "-"]
+
+
+def test_plot_without_matplotlib_is_one_line_naming_the_extra(tmp_path, middlebury, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(middlebury[0]), "--confidence",
+                                       "--plot", str(tmp_path / "s.png")])
+    assert (result.exit_code, result.stderr, result.stdout) == (
+        1, "error: --plot needs matplotlib, from the plot extra (pip install '.[plot]')\n", "")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("json_name, name, message", [
+    ("{t}/e.json", "{t}/s.jpg", "{t}/s.jpg: --plot output must end in .png"),
+    ("{t}/s.png", "{t}/s.png", "{t}/s.png: given to both --json and --plot"),
+    ("{t}/e.json", "{r}/s.png", "{r}/s.png (--plot): lies inside the input folder {r} (--root)"),
+])
+def test_the_plot_path_goes_through_the_path_plan(tmp_path, middlebury, monkeypatch, json_name, name, message):
+    import sys
+    import types
+
+    monkeypatch.setitem(sys.modules, "matplotlib", types.ModuleType("matplotlib"))  # the plot extra, installed
+    names = dict(t=tmp_path, r=middlebury[0])
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(middlebury[0]), "--confidence",
+                                       "--json", json_name.format(**names), "--plot", name.format(**names)])
+    assert (result.exit_code, result.stderr) == (1, f"error: {message.format(**names)}\n")
+    assert list(tmp_path.iterdir()) == [] and not (middlebury[0] / "s.png").exists()
+
+
+def test_plot_draws_the_curves_into_a_png(tmp_path, middlebury):
+    pytest.importorskip("matplotlib")
+    import cv2
+
+    result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(middlebury[0]), "--model", "driving",
+                                       "--model", "kitti2015", "--confidence", "--plot", str(tmp_path / "s.png")])
+    assert result.exit_code == 0, result.output
+    image = cv2.imread(str(tmp_path / "s.png"))
+    assert image.shape == (440, 640, 3)
+    assert [path.name for path in tmp_path.iterdir()] == ["s.png"]

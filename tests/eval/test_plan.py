@@ -1,3 +1,5 @@
+import sys
+import types
 from pathlib import Path
 
 import pytest
@@ -18,8 +20,17 @@ from dmn_runtime.validation.paths import Input, Output
      "--pass: the list layout has one rendering pass (--pass goes with sceneflow, sintel)"),
     (dict(format_name="sintel", models=("sintel", "driving", "sintel")), "--model sintel is given twice"),
     (dict(format_name="list", models=("m\x1b.onnx", "m\x1b.onnx")), "--model m\\x1b.onnx is given twice"),
+    (dict(format_name="middlebury", baselines=("sgbm", "sgbm-valid", "sgbm")), "--baseline sgbm is given twice"),
+    (dict(format_name="middlebury", baselines=("sgbm-holes",)),
+     "--baseline sgbm-holes: one of sgbm, sgbm-filled, sgbm-valid"),
+    (dict(format_name="middlebury", plot_path=Path("s.png")),
+     "--plot draws the sparsification curves of --confidence: give --confidence"),
+    (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), matplotlib=None),
+     "--plot needs matplotlib, from the plot extra (pip install '.[plot]')"),
 ])
-def test_options_that_contradict_each_other_are_refused(options, message):
+def test_options_that_contradict_each_other_are_refused(options, message, monkeypatch):
+    if "matplotlib" in options:  # as where the plot extra is not installed
+        monkeypatch.setitem(sys.modules, "matplotlib", options.pop("matplotlib"))
     with pytest.raises(InputError) as raised:
         plan_eval(EvalOptions(root=Path("data"), **options))
     assert str(raised.value) == message
@@ -31,8 +42,18 @@ def test_options_that_contradict_each_other_are_refused(options, message):
      ("sintel", "my.onnx"), "final", [Input("--root", Path("data")), Input("--model", Path("my.onnx"))],
      [Output("--json", Path("e.json"))]),
     (dict(format_name="sceneflow", noc=False), ("driving",), "clean", [Input("--root", Path("data"))], []),
+    (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), json_path=Path("e.json")),
+     ("driving",), "clean", [Input("--root", Path("data"))],
+     [Output("--json", Path("e.json")), Output("--plot", Path("s.png"), suffixes=(".png",))]),
 ])
-def test_a_plan_names_its_models_pass_inputs_and_outputs(options, models, render_pass, inputs, outputs):
+def test_a_plan_names_its_models_pass_inputs_and_outputs(options, models, render_pass, inputs, outputs, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", types.ModuleType("matplotlib"))  # the plot extra, installed
     plan = plan_eval(EvalOptions(root=Path("data"), **options))
     assert (plan.models, plan.render_pass, list(plan.inputs), list(plan.outputs)) == (
         models, render_pass, inputs, outputs)
+
+
+def test_the_plan_keeps_the_baselines_in_their_order():
+    plan = plan_eval(EvalOptions(format_name="middlebury", root=Path("data"),
+                                 baselines=("sgbm-valid", "sgbm", "sgbm-filled")))
+    assert plan.baselines == ("sgbm-valid", "sgbm", "sgbm-filled")
