@@ -11,7 +11,7 @@ import numpy as np
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, bundled_file
 from dmn_runtime.errors import InputError, ModelError, ProviderError
-from dmn_runtime.preprocess import check_image, check_pair, network_size, prepare_pair
+from dmn_runtime.preprocess import check_batch, check_image, check_pair, network_size, prepare_pair
 from dmn_runtime.backends.providers import check_budget, check_precision
 from dmn_runtime.backends.onnxruntime_session import DisparitySession
 from dmn_runtime.backends.session import Session
@@ -79,8 +79,15 @@ class DisparityModel:
             raise ModelError(f"{one_line(self.session.path)}: the network's output holds NaN or inf (broken weights?)")
         return disparity
 
-    def predict(self, left: np.ndarray, right: np.ndarray, *, scale: float = 1.0) -> np.ndarray:
-        """One pair -> float32 H x W disparity in px of the input image (also when ``scale`` != 1)."""
+    def predict(self, left: np.ndarray, right: np.ndarray, *, scale: float = 1.0,
+                confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """One pair -> float32 H x W disparity in px of the input image (also when ``scale`` != 1); with
+        ``confidence``, (that disparity, float32 H x W confidence in [0, 1]) from one batch of 2: the pair and its
+        mirrored, swapped twin (``dmn_runtime.confidence``)."""
+        if confidence:
+            from dmn_runtime.confidence import predict_with_confidence
+
+            return predict_with_confidence(self, left, right, scale=scale)
         return self.predict_batch([left], [right], scale=scale)[0]
 
     def predict_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray], *,
@@ -95,7 +102,7 @@ class DisparityModel:
 
         Touches no session: a pipeline runs it in another thread than ``run_prepared``.
         """
-        lefts, rights = list(lefts), list(rights)
+        lefts, rights = check_batch(lefts, "lefts"), check_batch(rights, "rights")
         if len(lefts) != len(rights) or len(lefts) == 0:
             raise InputError(f"{len(lefts)} left and {len(rights)} right images")
         scale = check_scale(scale)

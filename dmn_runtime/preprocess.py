@@ -8,6 +8,7 @@ import numpy as np
 
 from dmn_runtime.contract import MIN_SIZE
 from dmn_runtime.errors import InputError
+from dmn_runtime.validation.sizes import check_size
 
 
 # (dtype kind, bytes per sample) of the pixels the network takes -> the factor that maps them onto [0, 1].
@@ -74,11 +75,6 @@ def check_batch(images: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np
         raise InputError(f"{what}: one image of shape {images.shape} where a sequence of images is expected; give "
                          "a list of images or an N x H x W[, C] array (predict takes one pair)")
     return list(images)
-
-
-def check_size(width: int, height: int) -> None:
-    if height < MIN_SIZE or width < MIN_SIZE:
-        raise InputError(f"{width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")
 
 
 def check_pair(left: np.ndarray, right: np.ndarray) -> None:

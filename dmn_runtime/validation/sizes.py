@@ -15,7 +15,9 @@ def parse_size(text: str, what: str = "size") -> tuple[int, int]:
     return width, height
 
 
-def check_size(width: int, height: int, what: str = "size") -> None:
-    """InputError unless width x height is at least the network's MIN_SIZE x MIN_SIZE."""
+def check_size(width: int, height: int, what: str = "") -> None:
+    """InputError (naming ``what`` where given) unless width x height is at least the network's MIN_SIZE x
+    MIN_SIZE."""
     if width < MIN_SIZE or height < MIN_SIZE:
-        raise InputError(f"{what} {width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")
+        named = f"{what} " if what else ""
+        raise InputError(f"{named}{width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")

@@ -8,7 +8,7 @@ from dmn_runtime.confidence import (CONSISTENCY_PX, consistency_error, lr_confid
                                     predict_left_right, predict_with_confidence)
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.formats import read_pfm
-from tests.helpers import SAMPLES
+from ..helpers import SAMPLES
 
 
 def constant(value: float, width: int = 6, height: int = 2) -> np.ndarray:
@@ -147,3 +147,12 @@ def test_the_most_confident_half_has_a_lower_error_on_the_sample(kitti2015, samp
     errors, certainty = np.abs(disparity - truth)[valid], confidence[valid]
     confident = certainty >= np.median(certainty)
     assert errors[confident].mean() < errors.mean()
+
+
+def test_predict_with_confidence_true_is_the_confidence_modules_pair(kitti2015, sample_pair):
+    model = kitti2015
+    left, right = (image[:96, :160] for image in sample_pair)
+    disparity, confidence = model.predict(left, right, confidence=True)
+    expected = predict_with_confidence(model, left, right)
+    assert np.array_equal(disparity, expected[0]) and np.array_equal(confidence, expected[1])
+    assert np.array_equal(disparity, model.predict(left, right))
