@@ -7,17 +7,11 @@ from typing import Callable
 
 import numpy as np
 
-def bundled_checkpoint(name: str) -> Path:
-    from importlib import resources
-
-    return Path(str(resources.files("dmn_export") / "models" / f"{name}.pt"))
-
-
 def export_naive(name: str, out_path: Path) -> Path:
     """The straightforward port, exported with torch's legacy TorchScript exporter: the speed baseline."""
     import torch
 
-    from dmn_export.checkpoint import load_checkpoint
+    from dmn_export.checkpoint import bundled_checkpoint, load_checkpoint
     from dmn_export.onnx_export import PixelDisparity, metadata_props
     from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME
 
@@ -41,7 +35,7 @@ def torch_eager(name: str, threads: int | None) -> Callable[[np.ndarray, np.ndar
     """PyTorch eager with the bundled weights: float32 [N, C, H, W] pair in [0, 1] -> float32 [N, 1, H, W] px."""
     import torch
 
-    from dmn_export.checkpoint import load_checkpoint
+    from dmn_export.checkpoint import bundled_checkpoint, load_checkpoint
 
     if threads:
         torch.set_num_threads(threads)

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import warnings
-from importlib import resources
 from pathlib import Path
 from typing import Callable
 
@@ -17,15 +16,15 @@ def write_pairs(folder: Path, *, width: int, height: int, channels: int, count: 
     """``count`` PNG pairs of width x height in ``folder`` (the bundled sample resized, each with its own noise,
     so that no two files compress alike) -> their StereoPairs, named pair_000 ..."""
     from dmn_runtime.io.images import read_image, write_image
+    from dmn_runtime.registry import sample_file
     from dmn_runtime.inputs.pairs import file_pair
 
-    samples = Path(str(resources.files("dmn_runtime") / "samples"))
     rng = np.random.default_rng(0)
     pairs = []
     for index in range(count):
         paths = []
         for side in ("left", "right"):
-            image = cv2.resize(read_image(samples / f"{side}.png"), (width, height), interpolation=cv2.INTER_AREA)
+            image = cv2.resize(read_image(sample_file(f"{side}.png")), (width, height), interpolation=cv2.INTER_AREA)
             if channels == 1:
                 image = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
             noisy = np.clip(image.astype(np.int16) + rng.integers(-3, 4, image.shape), 0, 255).astype(np.uint8)

@@ -54,7 +54,7 @@ def stream_report(plan: BenchPlan) -> dict:
 
     from dmn_runtime import load_model
     from dmn_runtime.backends.flops import graph_macs
-    from dmn_runtime.cli.common import signals_stop
+    from dmn_runtime.running.signals import signals_stop
     from dmn_runtime.inputs.live import open_live, stream_specs
     from dmn_runtime.model import resolve_model
 

@@ -24,10 +24,9 @@ def torch_rows(runs: list[Run], *, device: str, dtypes: tuple[str, ...], budget:
     run x variant x dtype; CUDA calls are synchronised, so each time is a whole frame."""
     import torch
 
-    from dmn_export.checkpoint import load_checkpoint
+    from dmn_export.checkpoint import bundled_checkpoint, load_checkpoint
     from dmn_export.fast import FastDenseMapNet
 
-    from dmn_bench.baselines import bundled_checkpoint
 
     synchronize = torch.cuda.synchronize if torch.device(device).type == "cuda" else (lambda: None)
     rows = []

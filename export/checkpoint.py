@@ -6,6 +6,7 @@ one the runtime reads from ONNX ``metadata_props``); ``validate_metadata`` says 
 from __future__ import annotations
 
 import hashlib
+from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -14,19 +15,26 @@ import torch
 from dmn_runtime.contract import FORMAT_VERSION, ModelMetadata
 from dmn_runtime.errors import ModelError
 from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.registry import card, card_for_keras_sha256
 from dmn_runtime.validation.messages import check_text, one_line
 from dmn_runtime.validation.numbers import check_max_disparity
 
 from dmn_export.errors import CheckpointError
 from dmn_export.keras_import import check_finite, load_keras_checkpoint
 from dmn_export.model import DenseMapNet
-from dmn_runtime.registry import card_for_keras_sha256
 
 FORMAT = "densemapnet-checkpoint"
 INPUT_NORMALIZATION = "uint8 / 255 -> [0, 1]"
 LICENSE = "MIT, Copyright (c) 2018 Rowel Atienza (original DenseMapNet weights)"
 KERAS_SUFFIXES = (".h5", ".hdf5")
 MISMATCHES_NAMED = 3  # keys a state_dict mismatch names of each kind, then the count of the others
+
+
+def bundled_checkpoint(name: str) -> Path:
+    """A bundled name (its registry card) -> the ``.pt`` shipped in dmn_export's models folder."""
+    if "pt" not in card(name).sha256:
+        raise CheckpointError(f"{name}: no bundled .pt of that name")
+    return Path(str(resources.files("dmn_export") / "models" / f"{name}.pt"))
 
 
 def sha256_of(path: Path) -> str:

@@ -1,12 +1,10 @@
 """What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
 line and exit code 1, SIGTERM that still cleans up, number options held to ``validation.numbers.check_number``,
 the lines a run says (``say``: one line each, control characters escaped) and a progress bar only on a terminal,
-the live-input options and the signals that end a live run."""
+and the live-input options (signals: ``dmn_runtime.running.signals``)."""
 from __future__ import annotations
 
-import contextlib
 import functools
-import signal
 import sys
 import warnings
 from typing import Any, Callable, Iterable, Iterator, TypeVar
@@ -14,6 +12,7 @@ from typing import Any, Callable, Iterable, Iterator, TypeVar
 import click
 
 from dmn_runtime.inputs.live import DEFAULT_TIMEOUT
+from dmn_runtime.running.signals import exit_on_sigterm
 from dmn_runtime.validation.messages import one_line
 
 T = TypeVar("T")
@@ -29,11 +28,6 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     say(f"warning: {message}")
 
 
-def _terminate(signum, frame) -> None:
-    # SystemExit unwinds the stack, so every temporary output's cleanup (finally blocks) still runs.
-    sys.exit(128 + signum)
-
-
 def reports_errors(command: Callable) -> Callable:
     """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1; warnings as one line."""
     @functools.wraps(command)
@@ -41,7 +35,7 @@ def reports_errors(command: Callable) -> Callable:
         from dmn_runtime.errors import DmnError
 
         warnings.showwarning = _show_warning
-        signal.signal(signal.SIGTERM, _terminate)
+        exit_on_sigterm()
         try:
             result = command(*args, **kwargs)
         except DmnError as error:
@@ -133,26 +127,3 @@ def live_options(command: Callable) -> Callable:
     for option in reversed(options):
         command = option(command)
     return command
-
-
-@contextlib.contextmanager
-def signals_stop(stop: Callable[[str], None]) -> Iterator[None]:
-    """Within: the first SIGINT (Ctrl-C) or SIGTERM calls ``stop`` with its name, so that a live run ends after
-    the pairs already read and still reports, and gives both signals their handlers back: a second one acts at
-    once."""
-    previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
-
-    def restore() -> None:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
-
-    def handler(signum, frame) -> None:
-        restore()
-        stop(signal.Signals(signum).name)
-
-    for number in previous:
-        signal.signal(number, handler)
-    try:
-        yield
-    finally:
-        restore()

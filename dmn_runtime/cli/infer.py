@@ -11,10 +11,11 @@ from pathlib import Path
 import click
 
 from dmn_runtime.backends.providers import PRECISIONS, PROVIDER_CHOICES
-from dmn_runtime.cli.common import (POSITIVE, FiniteFloat, live_options, progress, reports_errors, say, signals_stop,
+from dmn_runtime.cli.common import (POSITIVE, FiniteFloat, live_options, progress, reports_errors, say,
                                     whole_number)
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
 from dmn_runtime.running.plan import InferOptions
+from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
 
 FOLDER_FORMATS = ("png", "pfm", "npy")

@@ -12,7 +12,6 @@ import contextlib
 import csv
 import hashlib
 import math
-import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -22,6 +21,7 @@ from typing import Any, Callable, TextIO
 import numpy as np
 import torch
 
+from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.io.atomic import atomic_output
 
@@ -197,26 +197,6 @@ class TrainResult:
     steps: int
     seconds: float
     samples_per_s: float
-
-
-class _StopRequests:
-    """SIGINT and SIGTERM end the run after the step in progress, with its state saved."""
-
-    def __init__(self):
-        self.requested = False
-        self._previous = {}
-
-    def __enter__(self):
-        for number in (signal.SIGINT, signal.SIGTERM):
-            self._previous[number] = signal.signal(number, self._request)
-        return self
-
-    def _request(self, number, frame):
-        self.requested = True
-
-    def __exit__(self, *exc):
-        for number, handler in self._previous.items():
-            signal.signal(number, handler)
 
 
 def _read_log(path: Path, up_to_step: int) -> list[dict[str, str]]:
@@ -404,7 +384,8 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, *, state_path:
     run = _Run(model, config, state_path, log_path, resume=resume, progress=progress or Progress(config.steps),
                on_row=on_row)
     step = run.first_step
-    with _StopRequests() as stop:
+    requested: list[str] = []  # the first SIGINT or SIGTERM ends the run after the step in progress, state saved
+    with signals_stop(requested.append):
         for batch in data.batches(run.first_step, config.steps):
             loss_value, parts = run.update(step, batch)
             step += 1
@@ -413,7 +394,7 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, *, state_path:
                 run.validate(step, validations)
             if step % config.checkpoint_every == 0 or step == config.steps:
                 run.checkpoint(step)
-            if stop.requested and step < config.steps:
+            if requested and step < config.steps:
                 if step % config.checkpoint_every:  # else saved just above
                     run.checkpoint(step)
                 raise TrainingInterrupted(step, state_path)
