@@ -17,7 +17,7 @@ from dmn_runtime.inputs.lists import read_list as read_pair_list
 from dmn_runtime.io.formats import decode_kitti_png, read_npy, read_pfm
 from dmn_runtime.io.images import decode_file
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_disparity_map
+from dmn_runtime.validation.arrays import check_disparity_map
 
 FORMATS = ("kitti2015", "sceneflow", "sintel", "middlebury", "middeval3", "list")
 NONOCCLUDED_FORMATS = ("kitti2015", "sintel", "middeval3")  # the layouts that ship non-occluded masks

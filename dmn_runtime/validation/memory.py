@@ -53,14 +53,3 @@ def check_image_memory(width: int, height: int, origin: str, available: int | No
     if available is not None and needed > available:
         raise InputError(f"{origin}: its header says {width}x{height}, which needs about {size_text(needed)} to "
                          f"decode, more than the {size_text(available)} available")
-
-
-def check_training_memory(width: int, height: int, *, batch: int, passes: int = 1,
-                          available: int | None = None) -> None:
-    """InputError unless a training step on ``batch`` crops of width x height, the network run ``passes`` times
-    (self-supervised steps run it twice), fits in ``available`` bytes (default: what the machine has now)."""
-    available = available_memory() if available is None else available
-    needed = BYTES_PER_PIXEL["training"] * batch * passes * width * height
-    if available is not None and needed > available:
-        raise InputError(f"--crop {width}x{height} with --batch {batch} needs about {size_text(needed)} to train, "
-                         f"more than the {size_text(available)} available: use a smaller --crop or --batch")

@@ -80,18 +80,3 @@ def check_product(what: str, *factors: float, limit: float = FLOAT32_MAX, tiny: 
         raise InputError(f"{what} = {' x '.join(f'{factor:g}' for factor in factors)} underflows ({product:g} is "
                          f"below {tiny:g})")
     return product
-
-
-def check_disparity_map(disparity: np.ndarray, what: str) -> None:
-    """float32 H x W disparity in px, inf where unknown (as Middlebury marks it); InputError naming ``what`` unless
-    it has one channel and every value is inf or within [0, MAX_MAX_DISPARITY] (NaN and -inf are refused)."""
-    if disparity.ndim == 3:
-        raise InputError(f"{what} has {disparity.shape[2]} channels, a disparity map has one")
-    if disparity.ndim != 2:
-        raise InputError(f"{what} is no H x W disparity map (shape {disparity.shape})")
-    bad = ~(np.isposinf(disparity) | ((disparity >= 0) & (disparity <= MAX_MAX_DISPARITY)))
-    count = int(np.count_nonzero(bad))
-    if count:
-        example = float(disparity[bad].flat[0])
-        raise InputError(f"{what} holds {count} of {disparity.size} values that are no disparity (e.g. {example:g}; "
-                         f"each must be within 0 and {MAX_MAX_DISPARITY:g} px, or inf where unknown)")

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dmn_runtime.validation.memory import check_training_memory
+from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.paths import Input, check_paths
 
 from dmn_export.errors import TrainingError
@@ -53,7 +53,9 @@ def check_files(plan: TrainPlan) -> None:
                             "or --overwrite to start again)")
     if options.resume and not plan.state_path.is_file():
         raise TrainingError(f"--resume: no saved state at {plan.state_path}")
-    check_training_memory(plan.crop_width, plan.crop_height, batch=options.batch_size, passes=plan.passes)
+    # A self-supervised step runs the network twice (each view, for the left-right check).
+    check_memory("training", plan.crop_width, plan.crop_height, batch=options.batch_size * plan.passes,
+                 hint="use a smaller --crop or --batch")
     if options.tensorboard is not None:
         try:
             import torch.utils.tensorboard  # noqa: F401

@@ -127,7 +127,7 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
     (["--synthetic", "--max-disparity", "16", "--device", "cuda"], "--device cuda: this torch build sees no CUDA GPU"),
     (["--synthetic", "--max-disparity", "16", "--resume"], "--resume: no saved state at {tmp}/m.train/state.pt"),
     (["--synthetic", "--max-disparity", "16", "--crop", "100000x100000"],
-     "--crop 100000x100000 with --batch 4 needs about 178813.9 GiB to train, more than the {avail} available: "
+     "100000x100000 x 4 needs about 178813.9 GiB for training, more than the {avail} available; "
      "use a smaller --crop or --batch"),
 ])
 def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments, message):
