@@ -211,7 +211,7 @@ def test_a_conflict_is_refused_with_one_exact_line_before_any_work(scene, given,
     pytest.param(options(LIVE, vis="v.avi", frames=2), "live", True, True, id="live"),
     pytest.param(options(LIVE, confidence="c", frames=2), "live", True, False, id="live_confidence"),
     pytest.param(options(FOLDERS, output="out", confidence="c", engine="ray"), "images", True, False,
-                 id="ray_confidence"),
+                 id="ray_confidence", marks=pytest.mark.ray),
 ])
 def test_the_plan_names_the_source_and_the_output_form(given, source, many, vis_video):
     plan = plan_infer(given)
