@@ -1,9 +1,9 @@
 """List files: the one reader of 'left right [truth]' lines, for dmn-infer's --list, dmn-eval's and dmn-train's
 --format list and dmn-quantize's calibration list.
 
-The rules, for every command alike: the file is UTF-8 text (a byte-order mark is skipped); a line is fields
-separated by whitespace; '#' starts a comment at the start of a line or after whitespace (inside a file name it is
-part of the name); blank and comment lines are skipped; paths are relative to the list file's folder; a pair is
+The rules, for every command alike: the file is UTF-8 text (a byte-order mark is skipped; ``io.text.read_text``
+reads it, as it reads calibration files); a line is fields separated by whitespace; '#' starts a comment at the
+start of a line or after whitespace (inside a file name it is part of the name); blank and comment lines are skipped; paths are relative to the list file's folder; a pair is
 listed once (a left image on two lines is refused); a line with the wrong fields, or naming a missing file, is a
 problem named ``file:line``, and the other lines are still read.
 """
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.io.text import read_text
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import real
 
@@ -27,18 +28,6 @@ class ListedPair:
     left: Path
     right: Path
     truth: Path | None = None
-
-
-def _text(path: Path) -> str:
-    if not path.is_file():
-        raise InputError(f"{one_line(path)}: no such list file")
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except (UnicodeDecodeError, OSError) as error:
-        raise InputError(f"{one_line(path)}: not a readable text list ({error.__class__.__name__})") from None
-    if "\0" in text:
-        raise InputError(f"{one_line(path)}: not a readable text list (NUL bytes)")
-    return text
 
 
 def _expected(truth_suffixes: tuple[str, ...] | None) -> str:
@@ -64,7 +53,7 @@ def read_list(path: Path | str, *, truth_suffixes: tuple[str, ...] | None = None
     """
     path = Path(path)
     pairs, problems, first_line = [], [], {}
-    for number, line in enumerate(_text(path).split("\n"), 1):
+    for number, line in enumerate(read_text(path, "list file").split("\n"), 1):
         where = f"{one_line(path)}:{number}"
         fields = _fields(line.rstrip("\r"), truth_suffixes)
         if fields is None:

@@ -2,7 +2,9 @@
 
 Reads the KITTI formats (``calib_cam_to_cam.txt`` with P_rect_02/P_rect_03, or the object/odometry
 ``P2:``/``P3:`` lines) and Middlebury's ``calib.txt`` (cam0, baseline in mm, doffs or cam1, ndisp). Every number is
-checked where it is read and a bad one named by file:line; a key given twice is refused.
+checked where it is read and a bad one named by file:line; a key given twice is refused, and so is a KITTI
+camera's projection given in both spellings (P_rect_02 and P2, P_rect_03 and P3). The file is read as every text
+input is (``io.text.read_text``: UTF-8, a byte-order mark skipped).
 """
 from __future__ import annotations
 
@@ -14,9 +16,9 @@ from typing import Mapping
 import numpy as np
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.io.text import read_text
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_number, check_product
-from dmn_runtime.validation.paths import check_readable_file
 
 
 @dataclass(frozen=True)
@@ -72,11 +74,7 @@ class _CalibrationFile:
 
     def __init__(self, path: Path):
         self.name = one_line(path)
-        check_readable_file(path, "calibration file")
-        try:
-            text = path.read_text()
-        except UnicodeDecodeError:
-            raise InputError(f"{self.name}: not a text calibration file") from None
+        text = read_text(path, "calibration file")
         self.entries: dict[str, _Entry] = {}
         for number, line in enumerate(text.splitlines(), 1):
             match = re.match(r"^\s*([A-Za-z0-9_]+)\s*[:=]\s*(.*)$", line)
@@ -121,12 +119,27 @@ class _CalibrationFile:
         return self.number("ndisp", minimum=1, whole=True) if self.has("ndisp") else None
 
 
+# The two spellings of KITTI's rectified colour cameras' projections: cam-to-cam's, then object/odometry's.
+_KITTI_KEYS = (("P_rect_02", "P_rect_03"), ("P2", "P3"))
+
+
+def _check_one_spelling(file: _CalibrationFile) -> None:
+    """InputError where a camera's projection is given in both spellings (P_rect_02 and P2, or P_rect_03 and P3):
+    like a key given twice, whatever the values."""
+    for long_key, short_key in zip(*_KITTI_KEYS):
+        if file.has(long_key, short_key):
+            (first_line, first), (second_line, second) = sorted((file.line(key), key) for key in (long_key, short_key))
+            raise InputError(f"{file.name}:{first_line},{second_line}: {first} and {second} are one camera's "
+                             "projection given twice (give one spelling)")
+
+
 def read_calibration(path: Path) -> StereoCalibration:
     """KITTI or Middlebury calibration file -> StereoCalibration (baseline in metres)."""
     file = _CalibrationFile(Path(path))
     if file.has("cam0", "baseline"):
         return _middlebury(file)
-    for left_key, right_key in (("P_rect_02", "P_rect_03"), ("P2", "P3")):
+    _check_one_spelling(file)
+    for left_key, right_key in _KITTI_KEYS:
         if file.has(left_key, right_key):
             return _kitti(file, left_key, right_key)
     raise InputError(f"{file.name}: not a KITTI (P_rect_02/P_rect_03 or P2/P3) or Middlebury (cam0, baseline) "

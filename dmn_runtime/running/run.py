@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Callable, ContextManager, Iterable, Iterator
 
 from dmn_runtime.io.atomic import create_folder, remove_if_empty
-from dmn_runtime.io.calibration import StereoCalibration, read_calibration
+from dmn_runtime.io.calibration import StereoCalibration, check_depth_range, read_calibration
 from dmn_runtime.io.images import VideoSink, video_fps
 from dmn_runtime.model import DisparityModel, load_model
 from dmn_runtime.running.outputs import Outputs
@@ -140,11 +140,14 @@ def run_plan(plan: InferPlan, *, say: Callable[[str], None], progress: Progress 
     """Run ``plan`` -> exit code (0: every pair done, 1: some failed). ``say`` prints each line the run reports,
     ``progress(items, label, length)`` wraps the stream of pairs, and ``stop_on_signals(stop)`` is held around a
     live run so that a signal ends it through ``stop(name)``. Inputs are read, streams opened and the model
-    loaded in this order before any file is written; live captures are released on every path."""
+    loaded in this order before any file is written; live captures are released on every path; a
+    calibration that leaves no valid depth over the model's disparities is refused before the first pair."""
     with contextlib.ExitStack() as resources:
         calibration = _calibration(plan.options)
         pairs, live = _source(plan, resources, stop_on_signals)
         model = _load(plan, say)
+        if calibration is not None:  # the output's disparities, in px of the input, reach max disparity / scale
+            check_depth_range(calibration, model.max_disparity / plan.options.scale)
         outputs = replace(plan.outputs, vis_max=plan.options.vis_max or model.max_disparity,
                           calibration=calibration)
         if not plan.many:

@@ -9,7 +9,9 @@ from dmn_runtime.errors import InputError
 # Host bytes per network-input pixel and pair. Inference: ONNX Runtime's activations of the shipped graph on the
 # CPU, measured at 315 bytes per pixel (960x540: 205 MiB, 1920x1080: 672 MiB), with a margin. Training: forward
 # activations kept for the backward pass, their gradients and the losses' intermediates, about 12x inference.
-BYTES_PER_PIXEL = {"inference": 400, "training": 4800}
+# Held scenes: procedural pairs kept for a whole run (two uint8 RGB views, float32 disparity, bool occlusion: 11
+# bytes), with a margin.
+BYTES_PER_PIXEL = {"inference": 400, "training": 4800, "held scenes": 16}
 # A decoded image: up to 4 channels of 16 bits, and the float32 copy preprocessing makes of 3 of them.
 IMAGE_BYTES_PER_PIXEL = 4 * 2 + 3 * 4
 
@@ -34,7 +36,7 @@ def size_text(count: float) -> str:
 def check_memory(job: str, width: int, height: int, *, batch: int = 1, scale: float = 1.0,
                  available: int | None = None, hint: str | None = None) -> None:
     """InputError unless ``batch`` network inputs of width x height (already at ``scale``) fit in ``available``
-    bytes (default: what the machine has now) for ``job`` ("inference", "training"); names the --scale that fits,
+    bytes (default: what the machine has now) for ``job`` ("inference", "training", "held scenes"); names the --scale that fits,
     or gives ``hint`` where the command has no --scale."""
     available = available_memory() if available is None else available
     needed = BYTES_PER_PIXEL[job] * batch * width * height

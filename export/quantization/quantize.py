@@ -27,6 +27,7 @@ import numpy as np
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.io.atomic import atomic_output, check_writable_file
 from dmn_runtime.preprocess import prepare_pair
+from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.sizes import check_size
 from dmn_runtime.inputs.pairs import StereoPair
@@ -48,6 +49,7 @@ MAX_CALIBRATION_PAIRS = 10_000
 SELECT_MEAN_PX, SELECT_OFF_BY_1PX = 0.05, 0.005
 # dmn-quantize's defaults (and the bundled int8 artifacts'): procedural scenes to calibrate on and their size
 CALIBRATION_COUNT, CALIBRATION_WIDTH, CALIBRATION_HEIGHT = 32, 448, 256
+MEMORY_HINT = "use a smaller --calibration-size or --calibration-count"
 HELD_OUT_COUNT = 8  # procedural scenes (the next seed) that select_int8_nodes and --sensitivity measure on
 
 
@@ -70,8 +72,11 @@ class QuantizeReport:
 
 
 def _check_calibration_size(count: int, width: int, height: int) -> None:
+    """Before a calibration set is made: its count and size, and the memory of ``count`` network inputs at
+    width x height (the quantizer runs the fp32 model on each and keeps what it records)."""
     check_number(count, "calibration count", minimum=1, maximum=MAX_CALIBRATION_PAIRS, whole=True)
     check_size(width, height, "calibration size")
+    check_memory("inference", width, height, batch=count, hint=MEMORY_HINT)
 
 
 def synthetic_calibration(channels: int, count: int, width: int, height: int, max_disparity: float, *,

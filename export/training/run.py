@@ -41,7 +41,7 @@ def resolve_init(text: str) -> Path:
 
 def check_files(plan: TrainPlan) -> None:
     """Before any work: the outputs against the options' inputs, their suffixes and folders, what an existing
-    file or state allows, the memory a step needs, and TensorBoard where asked for."""
+    file or state allows, the memory a step and the validation scenes need, and TensorBoard where asked for."""
     options = plan.options
     check_paths(plan.inputs, plan.outputs)
     if options.output.is_file() and not options.overwrite:
@@ -56,6 +56,9 @@ def check_files(plan: TrainPlan) -> None:
     # A self-supervised step runs the network twice (each view, for the left-right check).
     check_memory("training", plan.crop_width, plan.crop_height, batch=options.batch_size * plan.passes,
                  hint="use a smaller --crop or --batch")
+    if options.val_synthetic:  # the validation scenes are rendered once and kept for the run
+        check_memory("held scenes", plan.crop_width, plan.crop_height, batch=options.val_synthetic,
+                     hint="use a smaller --val-synthetic or --crop")
     if options.tensorboard is not None:
         try:
             import torch.utils.tensorboard  # noqa: F401

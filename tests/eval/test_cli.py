@@ -211,7 +211,7 @@ def listed(tmp_path):
      "{t}/scene/e.json (--json): lies inside the input folder {t} (--root)"),
     (["--format", "list", "--root", "{t}/pairs.txt", "--json", "{t}/no/e.json"],
      "{t}/no/e.json: cannot write (No such file or directory)"),
-    (["--format", "list", "--root", "{t}/binary.txt"], "{t}/binary.txt: not a readable text list (UnicodeDecodeError)"),
+    (["--format", "list", "--root", "{t}/binary.txt"], "{t}/binary.txt: not a readable text list file (not UTF-8)"),
     (["--format", "list", "--root", "{t}/twice.txt"],
      "{t}/twice.txt:2: the left image {t}/l.png is already on line 1 (a pair is listed once)"),
     (["--format", "list", "--root", "{t}/empty.txt"], "{t}/empty.txt: the list names no pairs"),

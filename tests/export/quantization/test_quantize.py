@@ -115,6 +115,19 @@ def test_bad_calibration_settings_are_refused(arguments, message):
     assert str(error.value) == message
 
 
+@pytest.mark.parametrize("count, size, message", [
+    (1, (100_000, 100_000), "100000x100000 needs about 3725.3 GiB for inference, more than the 1.0 GiB available; "
+                            "use a smaller --calibration-size or --calibration-count"),
+    (10_000, (448, 256), "448x256 x 10000 needs about 427.2 GiB for inference, more than the 1.0 GiB available; use "
+                         "a smaller --calibration-size or --calibration-count"),
+])
+def test_a_calibration_set_beyond_the_memory_is_refused_before_it_is_made(monkeypatch, count, size, message):
+    monkeypatch.setattr("dmn_runtime.validation.memory.available_memory", lambda: 2 ** 30)
+    with pytest.raises(InputError) as error:
+        synthetic_calibration(3, count, *size, 8.0)
+    assert str(error.value) == message
+
+
 def test_node_sensitivity_quantizes_one_node_at_a_time(calibration):
     rows = node_sensitivity(SOURCE, calibration, calibration, nodes=("node_conv2d", "node_Conv_355"))
     assert [row[0] for row in rows] == ["node_conv2d", "node_Conv_355"]
@@ -150,6 +163,16 @@ def test_dmn_quantize_writes_an_int8_model(tmp_path):
     assert result.stdout.startswith(f"{tmp_path / 's.onnx'}: synthetic int8, 20 Conv nodes quantized, 6 kept fp32; "
                                     "calibrated on synthetic (dmn_export.training.synthetic_stereo) (1 at 48x32, percentile)")
     assert json.loads(_properties(tmp_path / "s.onnx")["calibration"])["method"] == "percentile"
+
+
+def test_dmn_quantize_refuses_a_calibration_beyond_the_memory_in_one_line(tmp_path, monkeypatch):
+    monkeypatch.setattr("dmn_runtime.validation.memory.available_memory", lambda: 2 ** 30)
+    result = CliRunner().invoke(quantize_command, ["synthetic", str(tmp_path / "q.onnx"), "--calibration-count", "1",
+                                                   "--calibration-size", "100000x100000"])
+    assert (result.exit_code, result.output) == (1, "error: 100000x100000 needs about 3725.3 GiB for inference, more "
+                                                    "than the 1.0 GiB available; use a smaller --calibration-size or "
+                                                    "--calibration-count\n")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_dmn_quantize_calibrates_on_a_list_of_your_pairs(tmp_path):

@@ -129,6 +129,9 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
     (["--synthetic", "--max-disparity", "16", "--crop", "100000x100000"],
      "100000x100000 x 4 needs about 178813.9 GiB for training, more than the {avail} available; "
      "use a smaller --crop or --batch"),
+    (["--synthetic", "--max-disparity", "16", "--crop", "512x512", "--batch", "1", "--val-synthetic", "10000000"],
+     "512x512 x 10000000 needs about 39062.5 GiB for held scenes, more than the {avail} available; "
+     "use a smaller --val-synthetic or --crop"),
 ])
 def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments, message):
     write_pairs(tmp_path)

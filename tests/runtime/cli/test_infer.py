@@ -175,7 +175,7 @@ BAD_INPUTS = [
     pytest.param(calibration("nan", 100), [LEFT, RIGHT, *DEPTH],
                  "{tmp}/calib.txt:1: each of cam0's numbers must be a finite number, got nan", id="calib_nan_focal"),
     pytest.param(written("calib.txt", b"\xff\xfe\x00binary"), [LEFT, RIGHT, *DEPTH],
-                 "{tmp}/calib.txt: not a text calibration file", id="calib_binary"),
+                 "{tmp}/calib.txt: not a readable text calibration file (not UTF-8)", id="calib_binary"),
     pytest.param(None, [LEFT, RIGHT, "-o", LEFT], f"{LEFT} (-o): is the input {LEFT} (LEFT); it would be overwritten",
                  id="output_onto_the_left_image"),
 ]

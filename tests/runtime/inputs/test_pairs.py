@@ -28,7 +28,7 @@ def test_a_list_gives_pairs_relative_to_its_folder_and_names_every_bad_line(imag
 @pytest.mark.parametrize("content, message", [
     (None, "{path}: no such list file"),
     (b"# nothing here\n\n", "{path}: the list names no pairs"),
-    (b"\xff\xfe\x00binary", "{path}: not a readable text list (UnicodeDecodeError)"),
+    (b"\xff\xfe\x00binary", "{path}: not a readable text list file (not UTF-8)"),
 ])
 def test_unusable_lists_are_one_typed_error(tmp_path, content, message):
     path = tmp_path / "pairs.txt"

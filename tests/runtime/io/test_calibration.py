@@ -61,6 +61,12 @@ CAM0 = "cam0=[400 0 320; 0 400 180; 0 0 1]\n"
     ("P2: 1e300 0 600 1e300 0 700 170 0 0 0 1 0\nP3: 1e300 0 600 -1e300 0 700 170 0 0 0 1 0\n",
      "c.txt:1,2: focal length x baseline = 1e+300 x 2 overflows (2e+300 is above 3.40282e+38)"),
     (CAM0 + "baseline=100\ndoffs=1\nbaseline=200\n", "c.txt:4: baseline is given twice (lines 2 and 4)"),
+    (KITTI_OBJECT + KITTI_CAM_TO_CAM, "c.txt:1,4: P2 and P_rect_02 are one camera's projection given twice (give "
+                                      "one spelling)"),
+    (KITTI_CAM_TO_CAM + KITTI_OBJECT.splitlines(keepends=True)[1], "c.txt:3,4: P_rect_03 and P3 are one camera's "
+                                                                   "projection given twice (give one spelling)"),
+    (KITTI_CAM_TO_CAM + KITTI_CAM_TO_CAM.replace("calib_time", "time").splitlines(keepends=True)[1],
+     "c.txt:4: P_rect_02 is given twice (lines 2 and 4)"),
     ("cam0=[0 0 320; 0 400 180; 0 0 1]\nbaseline=100\ndoffs=1\n",
      "c.txt:1: focal length (cam0[0, 0]) must be > 0, got 0"),
     ("cam0=[nan 0 320; 0 400 180; 0 0 1]\nbaseline=100\ndoffs=1\n", "c.txt:1: each of cam0's numbers must be a finite number, got nan"),
@@ -84,6 +90,13 @@ def test_unusable_calibration_is_named_by_file_and_line(tmp_path, monkeypatch, t
     with pytest.raises(InputError) as error:
         read_calibration("c.txt")
     assert str(error.value) == message
+
+
+@pytest.mark.parametrize("text", [KITTI_CAM_TO_CAM, KITTI_OBJECT, MIDDLEBURY])
+def test_a_byte_order_mark_is_skipped(tmp_path, text):
+    (tmp_path / "plain.txt").write_text(text)
+    (tmp_path / "bom.txt").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert read_calibration(tmp_path / "bom.txt") == read_calibration(tmp_path / "plain.txt")
 
 
 def test_a_middlebury_calibration_with_doffs_needs_no_cam1(tmp_path):

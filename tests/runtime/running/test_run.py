@@ -2,6 +2,7 @@
 live streams): a bad pair is reported and skipped, and has none of its files."""
 import re
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -161,6 +162,26 @@ def test_a_source_that_cannot_run_is_refused_before_any_file(tmp_path, small_pai
         run(**fill)
     assert str(raised.value) == message.format(tmp=tmp_path)
     assert names(tmp_path) == ["l.avi", "short.avi"]
+
+
+NO_DEPTH = "calib.txt:3: doffs -1e+06 leaves no valid depth: disparity + doffs <= 0 for every disparity from 0 to {} px"
+
+
+@pytest.mark.parametrize("many, given, message", [
+    pytest.param(False, {}, NO_DEPTH.format(355), id="one_pair"),
+    pytest.param(True, dict(scale=0.5), NO_DEPTH.format(710), id="many_pairs_at_half_scale"),
+    pytest.param(True, dict(engine="ray"), NO_DEPTH.format(355), id="ray", marks=pytest.mark.ray),
+])
+def test_a_calibration_that_leaves_no_valid_depth_is_refused_before_the_first_pair(tmp_path, monkeypatch, many,
+                                                                                 given, message):
+    monkeypatch.chdir(tmp_path)
+    Path("calib.txt").write_text("cam0=[100 0 32; 0 100 24; 0 0 1]\nbaseline=100\ndoffs=-1000000\n")
+    left, right = folders(tmp_path, ["a.png"]) if many else (LEFT, RIGHT)
+    with pytest.raises(InputError) as raised:
+        run(left=left, right=right, output="out" if many else "out.pfm", depth="depth" if many else "depth.pfm",
+            calib="calib.txt", **given)
+    assert str(raised.value) == message
+    assert names(tmp_path) == (["calib.txt", "left", "right"] if many else ["calib.txt"])
 
 
 def test_a_run_where_every_pair_fails_leaves_no_folders_and_no_video(tmp_path):
