@@ -6,11 +6,11 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import reports_errors, require_modules
+from dmn_runtime.cli.common import MAX_DISPARITY, reports_errors, require_modules
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
-from dmn_export.options import MAX_DISPARITY, TEXT
+from dmn_export.options import TEXT
 from dmn_export.quantization.plan import QuantizeOptions
 from dmn_export.quantization.quantize import CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, METHODS
 

@@ -1,6 +1,6 @@
 """The option types the export side's commands (dmn-export, dmn-convert, dmn-quantize, dmn-train) share: every
-number through the one finite-number type, a max disparity in the project's range, and text that holds more
-than white space. A bad value is a usage error (exit 2) naming the option."""
+number through the one finite-number type (a max disparity: ``dmn_runtime.cli.common.MAX_DISPARITY``), and
+text that holds more than white space. A bad value is a usage error (exit 2) naming the option."""
 from __future__ import annotations
 
 from typing import Any, Callable
@@ -10,11 +10,8 @@ import click
 from dmn_runtime.cli.common import FiniteFloat
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation.messages import check_text
-from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY, MIN_MAX_DISPARITY
 
-POSITIVE = FiniteFloat(0, min_open=True)
 NON_NEGATIVE = FiniteFloat(0)
-MAX_DISPARITY = FiniteFloat(MIN_MAX_DISPARITY, MAX_MAX_DISPARITY)
 Report = Callable[[str], None]  # takes each line a command's run tells the user
 
 

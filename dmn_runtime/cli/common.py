@@ -14,6 +14,7 @@ import click
 from dmn_runtime.inputs.live import DEFAULT_TIMEOUT
 from dmn_runtime.running.signals import exit_on_sigterm
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY, MIN_MAX_DISPARITY
 
 T = TypeVar("T")
 
@@ -77,6 +78,8 @@ class FiniteFloat(click.ParamType):
 
 
 POSITIVE = FiniteFloat(0, min_open=True)
+# Every --max-disparity (and dmn-infer's --vis-max, a disparity scale too): the range of validation.numbers.check_max_disparity.
+MAX_DISPARITY = FiniteFloat(MIN_MAX_DISPARITY, MAX_MAX_DISPARITY)
 
 
 def whole_number(minimum: int, maximum: int) -> FiniteFloat:

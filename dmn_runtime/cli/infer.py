@@ -11,8 +11,8 @@ from pathlib import Path
 import click
 
 from dmn_runtime.backends.providers import PRECISIONS, PROVIDER_CHOICES
-from dmn_runtime.cli.common import (POSITIVE, FiniteFloat, live_options, progress, reports_errors, say,
-                                    whole_number)
+from dmn_runtime.cli.common import (MAX_DISPARITY, POSITIVE, FiniteFloat, live_options, progress, reports_errors,
+                                    say, whole_number)
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
 from dmn_runtime.running.plan import InferOptions
 from dmn_runtime.running.signals import signals_stop
@@ -39,12 +39,12 @@ MAX_LIVE_SECONDS = 7 * 24 * 3600.0
                    "int8: a dmn-quantize model, OpenVINO on the CPU's int8 instructions (each: fp32 with a note "
                    "where the CPU has none).")
 @click.option("--threads", type=whole_number(1, MAX_THREADS), default=None, help="Intra-op threads.")
-@click.option("--max-disparity", type=POSITIVE, default=None, help="Override the model's stored disparity scale (px).")
+@click.option("--max-disparity", type=MAX_DISPARITY, default=None, help="Override the model's stored disparity scale (px).")
 @click.option("--scale", type=FiniteFloat(0, MAX_SCALE, min_open=True), default=1.0, show_default=True,
               help="Run the network at this fraction of the input size; disparity stays in input pixels.")
 @click.option("--vis", type=click.Path(path_type=Path),
               help="Colour visualisation (KITTI colormap): .png; a folder, or a video file for videos.")
-@click.option("--vis-max", type=POSITIVE, default=None,
+@click.option("--vis-max", type=MAX_DISPARITY, default=None,
               help="Disparity (px) at the top of the colour range. [default: the model's max disparity]")
 @click.option("--focal", type=POSITIVE, default=None, help="Focal length (px).")
 @click.option("--baseline", type=POSITIVE, default=None, help="Baseline (m).")

@@ -15,9 +15,12 @@ import numpy as np
 
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import AtomicFiles, atomic_output
+from dmn_runtime.io.calibration import StereoCalibration
 from dmn_runtime.io.images import decode_file
-from dmn_runtime.validation.arrays import check_unit_map
+from dmn_runtime.validation.arrays import check_unit_map, check_written_map
+from dmn_runtime.validation.memory import check_image_memory
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_max_disparity
 from dmn_runtime.validation.paths import Output, check_readable_file, check_suffix
 
 KITTI_SCALE = 256.0  # KITTI stores round(disparity * 256) in uint16, 0 = invalid
@@ -90,28 +93,56 @@ def read_pfm(path: Path) -> np.ndarray:
 
 
 def write_pfm(path: Path, image: np.ndarray, *, files: AtomicFiles | None = None) -> None:
-    """float32 H x W (or H x W x 3) -> little-endian PFM, bottom row first as the format says."""
-    image = np.asarray(image, np.float32)
+    """float32 H x W (or H x W x 3), inf = unknown -> little-endian PFM, bottom row first as the format says;
+    InputError naming the file for NaN, -inf or a value beyond float32 (``check_written_map``)."""
+    _write_pfm(path, check_written_map(image, f"{one_line(path)}: image", color=True), files)
+
+
+def _write_pfm(path: Path, image: np.ndarray, files: AtomicFiles | None) -> None:
     header = b"PF" if image.ndim == 3 else b"Pf"
     with atomic_output(path, files) as temporary, open(temporary, "wb") as handle:
         handle.write(header + b"\n%d %d\n-1.0\n" % (image.shape[1], image.shape[0]))
         np.flipud(image).astype("<f4").tofile(handle)
 
 
+_NPY_HEADERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+
+
 def read_npy(path: Path) -> np.ndarray:
-    """.npy file of an H x W array -> float32 H x W."""
+    """.npy file of an H x W array of numbers -> float32 H x W. Its header is checked before any data is read:
+    the shape and type, the bytes the file holds for them (a huge shape must not allocate) and the memory to load
+    them (``check_image_memory``)."""
+    path = Path(path)
     name = one_line(path)
     check_readable_file(path)
     try:
+        with open(path, "rb") as handle:
+            shape, dtype = _npy_header(handle, name)
+            stored, needed = path.stat().st_size - handle.tell(), math.prod(shape) * dtype.itemsize
+        if stored < needed:
+            raise InputError(f"{name}: truncated .npy ({stored} of {needed} bytes for shape {shape})")
+        check_image_memory(shape[1], shape[0], name)
         array = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError) as error:
         reason = next(iter(str(error).splitlines()), "") or "empty"
         raise InputError(f"{name}: not a readable .npy file ({one_line(reason)})") from None
-    if not isinstance(array, np.ndarray) or array.ndim != 2 or 0 in array.shape:
-        raise InputError(f"{name}: expected an H x W array, got shape {getattr(array, 'shape', None)}")
-    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
-        raise InputError(f"{name}: expected numbers, got {array.dtype} values")
+    except MemoryError:
+        raise InputError(f"{name}: no memory to load its {shape[1]}x{shape[0]} array") from None
     return array.astype(np.float32)
+
+
+def _npy_header(handle, name: str) -> tuple[tuple[int, ...], np.dtype]:
+    """An open .npy file -> (shape, dtype) from its header; InputError unless they are an H x W array of
+    numbers."""
+    version = np.lib.format.read_magic(handle)
+    if version not in _NPY_HEADERS:
+        raise InputError(f"{name}: not a readable .npy file (format version {version[0]}.{version[1]})")
+    shape, _, dtype = _NPY_HEADERS[version](handle)
+    if len(shape) != 2 or 0 in shape:
+        raise InputError(f"{name}: expected an H x W array, got shape {shape}")
+    if not (np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer)):
+        raise InputError(f"{name}: expected numbers, got {dtype} values")
+    return shape, dtype
 
 
 # Huffman coding alone: as small as zlib's default on disparity maps (within 0.1 %), a quarter faster to write.
@@ -126,18 +157,20 @@ def _write_png16(path: Path, encoded: np.ndarray, files: AtomicFiles | None) -> 
 
 def _write_npy(path: Path, array: np.ndarray, files: AtomicFiles | None) -> None:
     with atomic_output(path, files) as temporary, open(temporary, "wb") as handle:
-        np.save(handle, np.asarray(array, np.float32))
+        np.save(handle, array)
 
 
 def write_disparity(path: Path, disparity: np.ndarray, *, files: AtomicFiles | None = None) -> None:
-    """float32 H x W disparity (px) -> .png (KITTI uint16), .pfm or .npy, chosen by suffix."""
+    """float32 H x W disparity (px, inf = unknown) -> .png (KITTI uint16, 0 where unknown), .pfm or .npy (inf
+    kept), chosen by suffix; InputError naming the file for NaN, -inf or a value beyond float32."""
     path = Path(path)
     check_suffix(Output("disparity", path, suffixes=DISPARITY_SUFFIXES))
+    disparity = check_written_map(disparity, f"{one_line(path)}: disparity")
     suffix = path.suffix.lower()
     if suffix == ".png":
         _write_png16(path, encode_kitti_png(disparity), files)
     elif suffix == ".pfm":
-        write_pfm(path, disparity, files=files)
+        _write_pfm(path, disparity, files)
     else:
         _write_npy(path, disparity, files)
 
@@ -161,23 +194,28 @@ def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
 def disparity_to_depth(disparity: np.ndarray, focal_px: float, baseline_m: float,
                        doffs_px: float = 0.0) -> np.ndarray:
     """float32 H x W disparity (px, NaN or inf = unknown) -> float32 H x W depth (m) = f * B / (d + doffs); inf
-    (unknown) where d + doffs <= 0 or d is unknown."""
+    (unknown) where d + doffs <= 0, d is unknown or the depth is beyond float32 (d near 0, as d = 0 gives);
+    InputError unless focal and baseline are finite and > 0, their product within float32 and doffs finite
+    (``StereoCalibration``'s check)."""
+    StereoCalibration(focal_px, baseline_m, doffs_px=doffs_px)  # the one check of these numbers
     shifted = disparity.astype(np.float32) + np.float32(doffs_px)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return np.where(np.isfinite(shifted) & (shifted > 0), np.float32(focal_px * baseline_m) / shifted,
                         np.float32(np.inf))
 
 
 def write_depth(path: Path, depth: np.ndarray, *, files: AtomicFiles | None = None) -> None:
-    """float32 H x W depth (m, inf = invalid) -> .pfm / .npy (metres) or .png (uint16 mm, 0 = invalid)."""
+    """float32 H x W depth (m, inf = invalid) -> .pfm / .npy (metres) or .png (uint16 mm, 0 = invalid); InputError
+    naming the file for NaN, -inf or a value beyond float32."""
     path = Path(path)
     check_suffix(Output("depth", path, suffixes=DISPARITY_SUFFIXES))
+    depth = check_written_map(depth, f"{one_line(path)}: depth")
     suffix = path.suffix.lower()
     if suffix == ".png":
         valid = np.isfinite(depth) & (depth > 0)
         _write_png16(path, _uint16_png(depth, DEPTH_PNG_SCALE, valid, "depth", "m"), files)
     elif suffix == ".pfm":
-        write_pfm(path, depth, files=files)
+        _write_pfm(path, depth, files)
     else:
         _write_npy(path, depth, files)
 
@@ -191,7 +229,7 @@ def write_confidence(path: Path, confidence: np.ndarray, *, files: AtomicFiles |
     if suffix == ".png":
         _write_png16(path, np.rint(values.astype(np.float64) * CONFIDENCE_PNG_SCALE).astype(np.uint16), files)
     elif suffix == ".pfm":
-        write_pfm(path, values, files=files)
+        _write_pfm(path, values, files)
     else:
         _write_npy(path, values, files)
 
@@ -219,9 +257,9 @@ _COLOR_TABLE = _kitti_map(np.linspace(0, 1, _COLOR_STEPS, dtype=np.float32))
 
 
 def colorize(disparity: np.ndarray, max_value: float) -> np.ndarray:
-    """float32 H x W disparity (px) -> uint8 H x W x 3 RGB, KITTI colormap over the fixed range [0, max_value]."""
-    if not max_value > 0:
-        raise ValueError(f"colormap range must be > 0, got {max_value}")
+    """float32 H x W disparity (px) -> uint8 H x W x 3 RGB, KITTI colormap over the fixed range [0, max_value];
+    InputError unless ``max_value`` is a disparity scale (``check_max_disparity``)."""
+    max_value = check_max_disparity(max_value, "colormap range")
     steps = np.multiply(disparity, np.float32((_COLOR_STEPS - 1) / max_value), dtype=np.float32)
     np.nan_to_num(steps, copy=False, nan=0.0)
     np.clip(steps, 0, _COLOR_STEPS - 1, out=steps)

@@ -14,7 +14,7 @@ from dmn_runtime.inputs.pairs import (StereoPair, check_unique_names, file_pair,
                                       is_pattern, is_video, list_pairs)
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
 from dmn_runtime.running.outputs import Outputs, path_plan
-from dmn_runtime.validation.numbers import check_optional
+from dmn_runtime.validation.numbers import check_max_disparity, check_optional
 from dmn_runtime.validation.paths import Input, check_paths
 
 SOURCES = ("pair", "images", "list", "videos", "live")  # one pair, or many: folders/patterns, --list, videos, live
@@ -120,6 +120,8 @@ def _check_options(options: InferOptions) -> None:
     if ray and options.precision != "fp32":
         raise InputError(f"--engine ray runs fp32; --precision {options.precision} goes with --engine local")
     check_optional(options.min_confidence, "--min-confidence", minimum=0, maximum=1)
+    if options.vis_max is not None:
+        check_max_disparity(options.vis_max, "--vis-max")
 
 
 def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:

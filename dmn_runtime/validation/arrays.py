@@ -1,6 +1,6 @@
 """Arrays given to the API: the one check that a disparity, error or confidence map is a real-valued numpy array
-of the expected number of dimensions, finite where asked, within [0, 1] where it is a share (a confidence), and
-of the same shape as its partner."""
+of the expected number of dimensions, finite where asked, within [0, 1] where it is a share (a confidence), of
+the same shape as its partner, and fit to be written (no NaN or -inf, nothing beyond float32)."""
 from __future__ import annotations
 
 import numpy as np
@@ -30,6 +30,21 @@ def check_map(array: object, what: str, *, ndim: int | None = 2, finite: bool = 
     if overflows:
         raise InputError(f"{what} holds {overflows} value{'s' if overflows != 1 else ''} beyond float32's range "
                          f"(+-{np.finfo(np.float32).max:g})")
+    return values
+
+
+def check_written_map(array: object, what: str, *, color: bool = False) -> np.ndarray:
+    """A real H x W map (or H x W x 3 with ``color``) to write to a file -> float32 array; InputError naming
+    ``what`` unless it is one and non-empty, where a finite value overflows float32 (``check_map``), or where it
+    holds NaN or -inf (+inf is kept: the formats' mark of an unknown value)."""
+    values = check_map(array, what, ndim=None, finite=False)
+    if not (values.ndim == 2 or (color and values.ndim == 3 and values.shape[2] == 3)):
+        raise InputError(f"{what} must be H x W{' or H x W x 3' if color else ''}, got shape {values.shape}")
+    if not values.size:
+        raise InputError(f"{what} is empty (shape {values.shape})")
+    bad = int(np.count_nonzero(np.isnan(values) | np.isneginf(values)))
+    if bad:
+        raise InputError(f"{what} holds NaN or -inf at {bad} of {values.size} elements (inf marks an unknown value)")
     return values
 
 

@@ -32,18 +32,28 @@ def check_number(value: object, what: str, *, minimum: float | None = None, maxi
         raise InputError(f"{what} must be a number, got {value!r}")
     number = float(value)
     if not math.isfinite(number):
-        raise InputError(f"{what} must be a finite number, got {number:g}")
+        raise InputError(f"{what} must be a finite number, got {shown(number)}")
     if whole and number != int(number):
-        raise InputError(f"{what} must be a whole number, got {number:g}")
+        raise InputError(f"{what} must be a whole number, got {shown(number)}")
     low_fails = minimum is not None and (number <= minimum if min_open else number < minimum)
     if low_fails or (maximum is not None and number > maximum):
-        raise InputError(f"{what} must be {_range(minimum, maximum, min_open)}, got {number:g}")
+        raise InputError(f"{what} must be {_range(minimum, maximum, min_open)}, got {shown(number)}")
     return int(number) if whole else number
 
 
+def shown(number: float) -> str:
+    """A number as a message prints it: ``:g`` (8, 1e+39) where that reads back as the number, else all its digits
+    (2147483648, 8.0000001: never a rounded 8 that would contradict the bound it is compared with)."""
+    number = float(number)
+    text = f"{number:g}"
+    if float(text) == number:
+        return text
+    return str(int(number)) if number.is_integer() else repr(number)
+
+
 def _range(minimum: float | None, maximum: float | None, min_open: bool) -> str:
-    low = None if minimum is None else f"{'>' if min_open else '>='} {minimum:g}"
-    high = None if maximum is None else f"<= {maximum:g}"
+    low = None if minimum is None else f"{'>' if min_open else '>='} {shown(minimum)}"
+    high = None if maximum is None else f"<= {shown(maximum)}"
     if low and high:
         return f"{low} and {high}"
     return low or high or "a number"

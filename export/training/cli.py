@@ -8,11 +8,11 @@ from pathlib import Path
 import click
 
 from dmn_eval.datasets import FORMATS
-from dmn_runtime.cli.common import reports_errors, require_modules
+from dmn_runtime.cli.common import MAX_DISPARITY, POSITIVE, reports_errors, require_modules
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_THREADS
 
-from dmn_export.options import MAX_DISPARITY, NON_NEGATIVE, POSITIVE, TEXT
+from dmn_export.options import NON_NEGATIVE, TEXT
 from dmn_export.training.config import DEVICES, OPTIMIZERS, PRECISIONS, SCHEDULES, SUPERVISED_LOSS_NAMES
 from dmn_export.training.plan import MAX_STEPS, TrainOptions
 

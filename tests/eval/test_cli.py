@@ -139,7 +139,7 @@ def with_one(value):
 
 
 @pytest.mark.parametrize("suffix, write, reason", [
-    (".npy", truth_bytes(b""), "not a readable .npy file (No data left in file)"),
+    (".npy", truth_bytes(b""), "not a readable .npy file (EOF: reading magic string, expected 8 bytes got 0)"),
     (".npy", truth_npy(np.array([["a", "b"], ["c", "d"]])), "expected numbers, got <U1 values"),
     (".npy", truth_npy(np.zeros(5, np.float32)), "expected an H x W array, got shape (5,)"),
     (".npy", truth_npy(with_one(np.nan)), "ground truth holds 1 of 2048 values that are no disparity (e.g. nan; each "

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from dmn_runtime.cli.common import POSITIVE, FiniteFloat, reports_errors, say
+from dmn_runtime.cli.common import MAX_DISPARITY, POSITIVE, FiniteFloat, reports_errors, say
 from dmn_runtime.errors import InputError
 
 
@@ -47,6 +47,10 @@ def test_a_number_option_takes_what_the_api_takes(kind, value, number):
     pytest.param(POSITIVE, True, "value must be a number, got True.", id="bool"),
     pytest.param(FiniteFloat(1, 8, whole=True), "2.5", "value must be a whole number, got 2.5.", id="not_whole"),
     pytest.param(FiniteFloat(1, 8, whole=True), "9", "value must be >= 1 and <= 8, got 9.", id="above"),
+    pytest.param(MAX_DISPARITY, "1e-30", "value must be >= 0.00390625 and <= 1e+06, got 1e-30.",
+                 id="max_disparity_below"),
+    pytest.param(MAX_DISPARITY, "1000000.5", "value must be >= 0.00390625 and <= 1e+06, got 1000000.5.",
+                 id="max_disparity_above"),
 ])
 def test_a_bad_number_option_is_a_usage_error_in_check_numbers_words(kind, value, message):
     with pytest.raises(click.BadParameter) as raised:

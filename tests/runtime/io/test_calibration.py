@@ -55,7 +55,7 @@ CAM0 = "cam0=[400 0 320; 0 400 180; 0 0 1]\n"
     ("hello\n", "c.txt: not a KITTI (P_rect_02/P_rect_03 or P2/P3) or Middlebury (cam0, baseline) calibration file"),
     ("P2: 1 2 3\nP3: 4 5 6\n", "c.txt:1: P2 must be 12 numbers (a 3x4 matrix), got 3"),
     ("P2: 700 0 600 -300 0 700 170 0 0 0 1 0\nP3: 700 0 600 45 0 700 170 0 0 0 1 0\n",
-     "c.txt:1,2: baseline (P2[0, 3] - P3[0, 3]) / focal length must be > 0, got -0.492857"),
+     "c.txt:1,2: baseline (P2[0, 3] - P3[0, 3]) / focal length must be > 0, got -0.4928571428571429"),
     ("P2: 0 0 600 0 0 700 170 0 0 0 1 0\nP3: 0 0 600 -45 0 700 170 0 0 0 1 0\n",
      "c.txt:1: focal length (P2[0, 0]) must be > 0, got 0"),
     ("P2: 1e300 0 600 1e300 0 700 170 0 0 0 1 0\nP3: 1e300 0 600 -1e300 0 700 170 0 0 0 1 0\n",

@@ -198,5 +198,88 @@ def test_bad_pfm_scale_and_size_are_named(tmp_path, content, message):
 
 def test_an_empty_npy_file_is_named(tmp_path):
     (tmp_path / "d.npy").write_bytes(b"")
-    with pytest.raises(InputError, match=r"d.npy: not a readable .npy file \(No data left in file\)$"):
+    with pytest.raises(InputError, match=r"d.npy: not a readable .npy file \(EOF: reading magic string, expected 8 "
+                                         r"bytes got 0\)$"):
         read_disparity(tmp_path / "d.npy")
+
+
+def _npy_header(shape: tuple[int, ...], descr: str = "<f4", version: bytes = b"\x01\x00") -> bytes:
+    header = repr({"descr": descr, "fortran_order": False, "shape": shape}).encode()
+    header += b" " * (117 - len(header)) + b"\n"
+    return b"\x93NUMPY" + version + len(header).to_bytes(2, "little") + header
+
+
+@pytest.mark.parametrize("content, message", [
+    (_npy_header((100000, 100000)) + b"\0" * 16,
+     "truncated .npy (16 of 40000000000 bytes for shape (100000, 100000))"),
+    (_npy_header((2, 3)) + b"\0" * 20, "truncated .npy (20 of 24 bytes for shape (2, 3))"),
+    (_npy_header((2, 3), "|O"), "expected numbers, got object values"),
+    (_npy_header((2, 3, 1)), "expected an H x W array, got shape (2, 3, 1)"),
+    (_npy_header((2, 3), version=b"\x03\x00"), "not a readable .npy file (format version 3.0)"),
+])
+def test_a_npy_header_is_checked_before_its_data_is_read(tmp_path, content, message):
+    (tmp_path / "d.npy").write_bytes(content)
+    with pytest.raises(InputError) as raised:
+        read_npy(tmp_path / "d.npy")
+    assert str(raised.value) == f"{tmp_path}/d.npy: {message}"
+
+
+def test_a_npy_too_large_for_memory_is_refused_from_its_header(tmp_path, monkeypatch):
+    np.save(tmp_path / "d.npy", np.zeros((1024, 2048), np.float32))
+    monkeypatch.setattr("dmn_runtime.validation.memory.available_memory", lambda: 2 ** 20)
+    with pytest.raises(InputError) as raised:
+        read_npy(tmp_path / "d.npy")
+    assert str(raised.value) == (f"{tmp_path}/d.npy: its header says 2048x1024, which needs about 40 MiB to decode, "
+                                 "more than the 1 MiB available")
+
+
+@pytest.mark.parametrize("write, name, values, message", [
+    (write_pfm, "d.pfm", np.full((4, 4), np.nan, np.float32),
+     "d.pfm: image holds NaN or -inf at 16 of 16 elements (inf marks an unknown value)"),
+    (write_disparity, "d.npy", np.full((4, 4), np.nan, np.float32),
+     "d.npy: disparity holds NaN or -inf at 16 of 16 elements (inf marks an unknown value)"),
+    (write_disparity, "d.png", np.array([[-np.inf, 1.0]], np.float32),
+     "d.png: disparity holds NaN or -inf at 1 of 2 elements (inf marks an unknown value)"),
+    (write_disparity, "d.pfm", np.array([[1e300, 1.0]]), "d.pfm: disparity holds 1 value beyond float32's range "
+                                                           "(+-3.40282e+38)"),
+    (write_depth, "z.pfm", np.zeros((2, 4, 4), np.float32), "z.pfm: depth must be H x W, got shape (2, 4, 4)"),
+    (write_depth, "z.npy", np.array([[np.nan]], np.float32),
+     "z.npy: depth holds NaN or -inf at 1 of 1 elements (inf marks an unknown value)"),
+    (write_pfm, "d.pfm", np.zeros((2, 4, 4), np.float32), "d.pfm: image must be H x W or H x W x 3, got shape "
+                                                          "(2, 4, 4)"),
+])
+def test_a_map_that_no_file_can_hold_is_refused_before_anything_is_written(tmp_path, write, name, values, message):
+    with pytest.raises(InputError) as raised:
+        write(tmp_path / name, values)
+    assert str(raised.value) == f"{tmp_path}/{message}"
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("suffix, read", [(".pfm", read_pfm), (".npy", read_npy)])
+def test_inf_is_kept_as_unknown_in_float_files(tmp_path, suffix, read):
+    disparity = np.array([[np.inf, 2.5]], np.float32)
+    write_disparity(tmp_path / f"d{suffix}", disparity)
+    np.testing.assert_array_equal(read(tmp_path / f"d{suffix}"), disparity)
+
+
+@pytest.mark.parametrize("focal, baseline, doffs, message", [
+    (1e20, 1e20, 0.0, "focal length x baseline = 1e+20 x 1e+20 overflows (1e+40 is above 3.40282e+38)"),
+    (float("nan"), 1.0, 0.0, "focal length must be a finite number, got nan"),
+    (700.0, 0.0, 0.0, "baseline must be > 0, got 0"),
+    (700.0, 0.5, float("inf"), "doffs must be a finite number, got inf"),
+])
+def test_depth_needs_finite_positive_focal_and_baseline_within_float32(focal, baseline, doffs, message):
+    with pytest.raises(InputError) as raised:
+        disparity_to_depth(DISPARITY, focal, baseline, doffs)
+    assert str(raised.value) == message
+
+
+@pytest.mark.parametrize("max_value, message", [
+    (0.0, "colormap range must be >= 0.00390625 and <= 1e+06, got 0"),
+    (1e-300, "colormap range must be >= 0.00390625 and <= 1e+06, got 1e-300"),
+    (float("nan"), "colormap range must be a finite number, got nan"),
+])
+def test_colorize_takes_a_disparity_scale_as_its_range(max_value, message):
+    with pytest.raises(InputError) as raised:
+        colorize(DISPARITY, max_value)
+    assert str(raised.value) == message

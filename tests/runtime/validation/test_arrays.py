@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map
+from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map, check_written_map
 
 
 @pytest.mark.parametrize("array", [np.zeros((2, 3), np.float32), np.zeros((2, 3), np.float64),
@@ -59,3 +59,27 @@ def test_a_unit_map_holds_values_in_zero_to_one(array, message):
 def test_a_unit_map_of_any_shape_passes_as_float32():
     values = check_unit_map(np.array([0, 1], np.uint8), "confidence", ndim=None)
     assert (values.dtype, values.tolist()) == (np.float32, [0.0, 1.0])
+
+
+@pytest.mark.parametrize("array, color, message", [
+    (np.full((2, 2), np.nan, np.float32), False, "d holds NaN or -inf at 4 of 4 elements (inf marks an unknown value)"),
+    (np.array([[-np.inf, 1.0]]), False, "d holds NaN or -inf at 1 of 2 elements (inf marks an unknown value)"),
+    (np.array([[1e300, 1.0]]), False, "d holds 1 value beyond float32's range (+-3.40282e+38)"),
+    (np.zeros((2, 4, 4), np.float32), False, "d must be H x W, got shape (2, 4, 4)"),
+    (np.zeros((2, 4, 4), np.float32), True, "d must be H x W or H x W x 3, got shape (2, 4, 4)"),
+    (np.zeros(4, np.float32), False, "d must be H x W, got shape (4,)"),
+    (np.zeros((0, 4), np.float32), False, "d is empty (shape (0, 4))"),
+    ([[1.0]], False, "d must be a numpy array, got list"),
+])
+def test_a_map_to_write_is_refused_in_one_line(array, color, message):
+    with pytest.raises(InputError) as raised:
+        check_written_map(array, "d", color=color)
+    assert str(raised.value) == message
+
+
+@pytest.mark.parametrize("array, color", [(np.array([[np.inf, 1.0]], np.float64), False),
+                                          (np.zeros((2, 3, 3), np.float32), True)])
+def test_inf_and_a_colour_image_are_written_as_given(array, color):
+    checked = check_written_map(array, "d", color=color)
+    assert checked.dtype == np.float32
+    np.testing.assert_array_equal(checked, array)
