@@ -78,7 +78,8 @@ class FiniteFloat(click.ParamType):
 
 
 POSITIVE = FiniteFloat(0, min_open=True)
-# Every --max-disparity (and dmn-infer's --vis-max, a disparity scale too): the range of validation.numbers.check_max_disparity.
+# Every --max-disparity (and dmn-infer's --vis-max, a disparity scale too): the range of
+# validation.numbers.check_max_disparity.
 MAX_DISPARITY = FiniteFloat(MIN_MAX_DISPARITY, MAX_MAX_DISPARITY)
 
 

@@ -98,6 +98,8 @@ CONFLICTS = [
                  id="min_confidence_above_one"),
     pytest.param(options(output="d.png", min_confidence=-0.1), "--min-confidence must be >= 0 and <= 1, got -0.1",
                  id="min_confidence_below_zero"),
+    pytest.param(options(output="d.png", vis_max=1e-300), "--vis-max must be >= 0.00390625 and <= 1e+06, got 1e-300",
+                 id="vis_max_below_a_disparity_scale"),
     pytest.param(options(output="d.png", min_confidence=float("nan")),
                  "--min-confidence must be a finite number, got nan", id="min_confidence_nan"),
     pytest.param(options(vis="v.png", min_confidence=0.5), MASKS, id="min_confidence_without_a_masked_output"),
