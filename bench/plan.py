@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.registry import BUNDLED, PRESETS, claim_for
+from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, claim_for, model_inputs
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Input, Output
@@ -123,10 +123,15 @@ def _check_once(runs: list[Run], batches: tuple[int, ...]) -> None:
         raise InputError(f"--batch {repeated} is given twice")
 
 
-def _paths(options: BenchOptions) -> tuple[tuple[Input, ...], tuple[Output, ...]]:
-    """What the run reads (a model path, capture files) and writes (--json, --csv, the --profile folder)."""
-    models = [options.model] if options.model is not None and options.model not in BUNDLED else []
-    inputs = [Input("--model", Path(model)) for model in models]
+def _paths(options: BenchOptions, runs: list[Run]) -> tuple[tuple[Input, ...], tuple[Output, ...]]:
+    """What the run reads (the runs' models, bundled or not: live input picks a bundled model by the stream's size
+    where --model is not given; capture files) and writes (--json, --csv, the --profile folder)."""
+    if options.live:
+        models = [options.model] if options.model is not None else BUNDLED_INT8 if options.precision == "int8" \
+            else BUNDLED
+    else:
+        models = dict.fromkeys(run.model for run in runs)
+    inputs = [entry for model in models for entry in model_inputs("--model", model, precision=options.precision)]
     inputs += [Input("--capture", Path(capture)) for capture in options.captures if Path(capture).exists()]
     outputs = [Output(option, path) for option, path in (("--json", options.json_path), ("--csv", options.csv_path))
                if path is not None]
@@ -152,4 +157,5 @@ def plan_bench(options: BenchOptions, *, available: int | None = None) -> BenchP
             check_memory(job, run.width, run.height, batch=batch, available=available, hint=MEMORY_HINT)
     budget = Budget(warmup=min(options.warmup, 2) if mode == "train" else options.warmup, iterations=options.iters,
                     seconds=options.seconds)
-    return BenchPlan(mode, tuple(runs), tuple(batches), budget, options, *_paths(options))
+    paths = _paths(options, runs if mode == "rows" else [])
+    return BenchPlan(mode, tuple(runs), tuple(batches), budget, options, *paths)

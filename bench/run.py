@@ -56,7 +56,7 @@ def stream_report(plan: BenchPlan) -> dict:
     from dmn_runtime.backends.flops import graph_macs
     from dmn_runtime.running.signals import signals_stop
     from dmn_runtime.inputs.live import open_live, stream_specs
-    from dmn_runtime.model import resolve_model
+    from dmn_runtime.registry import resolve_model
 
     from dmn_bench.harness import stream_fields, time_stream
     from dmn_bench.plan import plan_runs
@@ -110,7 +110,7 @@ def _time_run(plan: BenchPlan, run: Run, scratch: Path) -> tuple[list[Row], list
     """One run's rows (every batch size, every baseline) and notes."""
     from dmn_runtime import load_model
     from dmn_runtime.backends.flops import graph_macs
-    from dmn_runtime.model import resolve_model
+    from dmn_runtime.registry import resolve_model
 
     options = plan.options
     model = load_model(run.model, provider=options.provider, threads=options.threads, precision=options.precision)

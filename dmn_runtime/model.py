@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from dmn_runtime.contract import ModelMetadata
-from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, bundled_file
+from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, resolve_model
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.preprocess import check_batch, check_image, check_pair, network_size, prepare_pair
 from dmn_runtime.backends.providers import check_budget, check_precision
@@ -18,17 +18,6 @@ from dmn_runtime.backends.session import Session
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_scale
-
-
-def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
-    """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path."""
-    text = str(name_or_path)
-    if text in BUNDLED:
-        return bundled_file(text, "int8" if precision == "int8" else "onnx")
-    path = Path(text)
-    if not path.exists():
-        raise ModelError(f"{one_line(text)}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing file")
-    return path
 
 
 def _batch(frames: list[np.ndarray]) -> np.ndarray:

@@ -17,6 +17,7 @@ from pathlib import Path
 from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, WHOLE_GRAPH, Stage
 from dmn_runtime.errors import ModelError
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.paths import Input, check_readable_file
 
 # bf16 in the full-resolution tail alone: fp32 up to the 1/8-resolution refine share (cat_10), the left skip
 # features (relu_11) and the full-resolution output share of the upsampled features (permute_5); the refine and
@@ -167,6 +168,29 @@ def bundled_file(name: str, kind: str = "onnx") -> Path:
         raise ModelError(f"{name}: no bundled {kind} model (bundled {kind}: {having}; the others leave the accuracy "
                          "budget); quantize one with dmn-quantize and pass its path")
     return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{ARTIFACT_SUFFIXES[kind]}"))
+
+
+def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
+    """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path;
+    a path must be a regular file (a FIFO or device is named as such, never opened)."""
+    text = str(name_or_path)
+    if text in BUNDLED:
+        return bundled_file(text, "int8" if precision == "int8" else "onnx")
+    path = Path(text)
+    if not path.exists():
+        raise ModelError(f"{one_line(text)}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing file")
+    check_readable_file(path, "model file")
+    return path
+
+
+def model_inputs(option: str, name_or_path: str | Path, *, precision: str = "fp32") -> tuple[Input, ...]:
+    """A model as the path plan's inputs: a bundled name is the files it runs (int8: the int8 artifact and the fp32
+    model it falls back to), so no output is written over a bundled model; a path is itself."""
+    text = str(name_or_path)
+    if text not in BUNDLED:
+        return (Input(option, Path(text)),)
+    kinds = ("int8", "onnx") if precision == "int8" else ("onnx",)
+    return tuple(Input(option, bundled_file(text, kind)) for kind in kinds)
 
 
 def sample_file(name: str) -> Path:

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
+from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Input, Output
 
@@ -92,7 +92,7 @@ def plan_eval(options: EvalOptions) -> EvalPlan:
     _check_options(options)
     models = options.models or (DEFAULT_MODEL,)
     inputs = (Input("--root", options.root),
-              *(Input("--model", Path(model)) for model in models if model not in BUNDLED))
+              *(entry for model in models for entry in model_inputs("--model", model)))
     outputs = (*(() if options.json_path is None else (Output("--json", options.json_path),)),
                *(() if options.plot_path is None else (Output("--plot", options.plot_path,
                                                               suffixes=PLOT_SUFFIXES),)))

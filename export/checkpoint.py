@@ -18,6 +18,7 @@ from dmn_runtime.io.atomic import atomic_output
 from dmn_runtime.registry import card, card_for_keras_sha256
 from dmn_runtime.validation.messages import check_text, one_line
 from dmn_runtime.validation.numbers import check_max_disparity
+from dmn_runtime.validation.paths import check_readable_file
 
 from dmn_export.errors import CheckpointError
 from dmn_export.keras_import import check_finite, load_keras_checkpoint
@@ -126,10 +127,9 @@ def save_checkpoint(model: DenseMapNet, metadata: dict[str, Any], path: Path) ->
 
 def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
     """A ``.pt`` written by ``save_checkpoint`` -> (DenseMapNet in eval mode, metadata)."""
+    check_readable_file(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no such file") from None
     except Exception:  # torch.load raises several unrelated types for a corrupt file
         raise CheckpointError(f"{path}: not a readable checkpoint (corrupt, or not written by torch.save)") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
@@ -148,8 +148,6 @@ def load_weights(path: Path, *, max_disparity: float | None = None,
                  trained_on: str | None = None) -> tuple[DenseMapNet, dict[str, Any]]:
     """A ``.pt`` or an original Keras ``.h5`` -> (DenseMapNet in eval mode, metadata)."""
     path = Path(path)
-    if not path.exists():
-        raise CheckpointError(f"{path}: no such file")
     if is_keras_file(path):
         model = load_keras_checkpoint(path)
         return model, metadata_for_keras(path, model.in_channels, max_disparity=max_disparity,

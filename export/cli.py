@@ -60,7 +60,7 @@ def convert_command(weights: Path, output: Path, name: str | None, max_disparity
 
     if not is_keras_file(weights):
         raise CheckpointError(f"{weights}: expected a Keras .h5 file")
-    if not weights.is_file():
+    if not weights.exists():
         raise CheckpointError(f"{weights}: no such file")
     check_paths([Input("WEIGHTS", weights)], [Output("checkpoint", output, suffixes=(".pt",))])
     model = load_keras_checkpoint(weights)

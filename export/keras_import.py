@@ -13,6 +13,8 @@ from typing import Mapping
 import numpy as np
 import torch
 
+from dmn_runtime.validation.paths import check_readable_file
+
 from dmn_export.errors import CheckpointError
 from dmn_export.model import DENSE_BLOCKS, DenseMapNet
 
@@ -59,6 +61,7 @@ def read_keras_h5(path: Path) -> KerasWeights:
     """The weighted layers of a Keras ``save_weights`` file: {layer: {"kernel": array, ...}}."""
     import h5py
 
+    check_readable_file(path)
     try:
         handle = h5py.File(path, "r")
     except OSError as error:

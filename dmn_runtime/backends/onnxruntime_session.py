@@ -13,6 +13,7 @@ from dmn_runtime.backends.providers import PROVIDER_CHOICES, PROVIDERS
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_threads
+from dmn_runtime.validation.paths import check_readable_file
 
 
 def available_providers() -> list[str]:
@@ -92,8 +93,7 @@ class DisparitySession:
     def __init__(self, path: Path, *, provider: str = "auto", threads: int | None = None, profile: bool = False,
                  busy_wait: bool = True, note: str = ""):
         path = Path(path)
-        if not path.is_file():
-            raise ModelError(f"{one_line(path)}: no such model file")
+        check_readable_file(path, "model file")
         if provider not in PROVIDER_CHOICES:
             raise ProviderError(f"{one_line(provider)}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
         threads = check_threads(threads)

@@ -20,6 +20,7 @@ from dmn_runtime.backends.providers import check_budget
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_threads
+from dmn_runtime.validation.paths import check_readable_file
 
 # OpenVINO's inference precision for each reduced precision of dmn_runtime.backends.providers.PRECISIONS. An int8
 # model's quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact.
@@ -123,8 +124,7 @@ class OpenVinoSession:
     def __init__(self, path: Path, *, precision: str, threads: int | None = None,
                  max_disparity: float | None = None):
         path = Path(path)
-        if not path.is_file():
-            raise ModelError(f"{one_line(path)}: no such model file")
+        check_readable_file(path, "model file")
         threads = check_threads(threads)
         openvino = _openvino(precision)
         self.path = path

@@ -3,9 +3,10 @@
 
 The rules, for every command alike: the file is UTF-8 text (a byte-order mark is skipped); a line is fields
 separated by whitespace; '#' starts a comment at the start of a line or after whitespace (inside a file name it is
-part of the name); blank and comment lines are skipped; paths are relative to the list file's folder; a pair is
-listed once (a left image on two lines is refused); a line with the wrong fields, or naming a missing file, is a
-problem named ``file:line``, and the other lines are still read.
+part of the name); blank and comment lines are skipped; paths are relative to the list file's folder; a third
+field is a ground-truth file of a known suffix (``TRUTH_SUFFIXES``); a pair is listed once (a left image on two
+lines is refused); a line with the wrong fields, or naming a missing file or one that is no regular file (a
+folder, FIFO or device), is a problem named ``file:line``, and the other lines are still read.
 """
 from __future__ import annotations
 
@@ -15,9 +16,10 @@ from pathlib import Path
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.paths import real
+from dmn_runtime.validation.paths import check_readable_file, real
 
 _COMMENT = re.compile(r"(?:^|\s)#.*")
+TRUTH_SUFFIXES = (".pfm", ".png", ".npy")  # a ground-truth file a list line may name third
 
 
 @dataclass(frozen=True)
@@ -30,8 +32,7 @@ class ListedPair:
 
 
 def _text(path: Path) -> str:
-    if not path.is_file():
-        raise InputError(f"{one_line(path)}: no such list file")
+    check_readable_file(path, "list file")
     try:
         text = path.read_bytes().decode("utf-8-sig")
     except (UnicodeDecodeError, OSError) as error:
@@ -42,7 +43,9 @@ def _text(path: Path) -> str:
 
 
 def _expected(truth_suffixes: tuple[str, ...] | None) -> str:
-    return "'left right'" if truth_suffixes is None else f"'left right truth({'|'.join(truth_suffixes)})'"
+    if truth_suffixes is None:
+        return f"'left right [truth({'|'.join(TRUTH_SUFFIXES)})]'"
+    return f"'left right truth({'|'.join(truth_suffixes)})'"
 
 
 def _fields(line: str, truth_suffixes: tuple[str, ...] | None) -> list[str] | None:
@@ -51,16 +54,34 @@ def _fields(line: str, truth_suffixes: tuple[str, ...] | None) -> list[str] | No
     if not fields:
         return fields
     if truth_suffixes is None:
-        return fields if len(fields) in (2, 3) else None
-    return fields if len(fields) == 3 and Path(fields[2]).suffix.lower() in truth_suffixes else None
+        return fields if len(fields) == 2 or len(fields) == 3 and _is_truth(fields[2], TRUTH_SUFFIXES) else None
+    return fields if len(fields) == 3 and _is_truth(fields[2], truth_suffixes) else None
+
+
+def _is_truth(field: str, suffixes: tuple[str, ...]) -> bool:
+    return Path(field).suffix.lower() in suffixes
+
+
+def _unreadable(files: list[Path]) -> str | None:
+    """Why a line's files cannot be read: 'missing ...' for those that do not exist, else the first that is no
+    readable regular file; None where all can be read."""
+    missing = [one_line(file) for file in files if not file.exists()]
+    if missing:
+        return f"missing {', '.join(missing)}"
+    for file in files:
+        try:
+            check_readable_file(file)
+        except InputError as error:
+            return str(error)
+    return None
 
 
 def read_list(path: Path | str, *, truth_suffixes: tuple[str, ...] | None = None) -> tuple[list[ListedPair], list[str]]:
     """A list file -> (its pairs, problems: 'file:line: ...' for each line skipped).
 
-    Without ``truth_suffixes`` a line is 'left right' (a third field, such as ground truth, is kept in ``truth``
-    unchecked); with them it is 'left right truth', the truth file ending in one of those suffixes and checked to
-    exist. InputError for a file that is no text list, that names no pair, or that lists a left image twice.
+    Without ``truth_suffixes`` a line is 'left right' or 'left right truth', the truth a file of
+    ``TRUTH_SUFFIXES`` kept in ``truth`` (not checked to exist); with them it is 'left right truth', the truth file
+    ending in one of those suffixes and checked to be a readable regular file. InputError for a file that is no text list, that names no pair, or that lists a left image twice.
     """
     path = Path(path)
     pairs, problems, first_line = [], [], {}
@@ -79,9 +100,9 @@ def read_list(path: Path | str, *, truth_suffixes: tuple[str, ...] | None = None
                              "(a pair is listed once)")
         first_line[left] = number
         needed = files if truth_suffixes is not None else files[:2]
-        missing = [one_line(file) for file in needed if not file.is_file()]
-        if missing:
-            problems.append(f"{where}: missing {', '.join(missing)}")
+        problem = _unreadable(needed)
+        if problem is not None:
+            problems.append(f"{where}: {problem}")
         else:
             pairs.append(ListedPair(where, files[0], files[1], files[2] if len(files) == 3 else None))
     if not pairs and not problems:

@@ -18,6 +18,8 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.io.images import native_stderr_silenced
 from dmn_runtime.inputs.pairs import StereoPair, check_side_by_side_width, split_side_by_side
 from dmn_runtime.running.channel import Channel
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.paths import check_readable_file
 
 DEFAULT_TIMEOUT = 5.0  # s a live stream may take to open or to give its next frame
 QUEUE_FRAMES = 4  # frames read ahead in order (not realtime): enough to hide a slow decode
@@ -45,6 +47,14 @@ def _is_location(url: str) -> bool:
     return "://" in url or "!" in url or "%" in url
 
 
+def _check_capture_path(url: str) -> None:
+    """InputError unless a --capture that is a path names a video file or a camera device (a FIFO would block the
+    open beyond any timeout)."""
+    if not Path(url).exists():
+        raise InputError(f"{one_line(url)}: no such file (a --capture that is no URL, pipeline or pattern is a path)")
+    check_readable_file(url, devices=True)
+
+
 def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[StreamSpec]:
     """--camera indices and --capture URLs -> the streams, left first; InputError for a bad one or combination."""
     if cameras and captures:
@@ -55,8 +65,8 @@ def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[St
             raise InputError(f"--camera {spec.camera}: a camera index is 0 or more")
         if spec.url is not None and not spec.url.strip():
             raise InputError(f"--capture needs a URL, a video path or a GStreamer pipeline, got {spec.url!r}")
-        if spec.url is not None and not _is_location(spec.url) and not Path(spec.url).exists():
-            raise InputError(f"{spec.url}: no such file (a --capture that is no URL, pipeline or pattern is a path)")
+        if spec.url is not None and not _is_location(spec.url):
+            _check_capture_path(spec.url)
     if len(specs) > 2:
         raise InputError(f"{len(specs)} live streams: give one side-by-side stream (--sbs) or two (left, right)")
     if len(specs) == 2 and specs[0] == specs[1]:

@@ -3,6 +3,7 @@ videos, or one side-by-side video."""
 from __future__ import annotations
 
 import glob
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
@@ -31,8 +32,9 @@ def is_video(path: str | Path) -> bool:
 
 
 def is_pattern(text: str) -> bool:
-    """Whether a LEFT or RIGHT argument is a glob pattern rather than a path."""
-    return any(character in text for character in "*?[")
+    """Whether a LEFT or RIGHT argument is a glob pattern rather than a path: an argument that names an existing
+    file or folder is that file or folder, whatever characters its name holds."""
+    return any(character in text for character in "*?[") and not os.path.lexists(text)
 
 
 def images_in(argument: str) -> dict[str, Path]:

@@ -12,7 +12,7 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.live import StreamSpec, stream_specs
 from dmn_runtime.inputs.pairs import (StereoPair, check_unique_names, file_pair, image_pairs, images_in, is_many,
                                       is_pattern, is_video, list_pairs)
-from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
+from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
 from dmn_runtime.running.outputs import Outputs, path_plan
 from dmn_runtime.validation.numbers import check_optional
 from dmn_runtime.validation.paths import Input, check_paths
@@ -169,7 +169,7 @@ def _side_inputs(option: str, argument: str | None, source: str) -> list[Input]:
 
 def _inputs(options: InferOptions, source: str, pairs: list[StereoPair]) -> list[Input]:
     """Every path the run reads: LEFT and RIGHT, the list and the files it names, capture files, --calib, and
-    --model where it is a path."""
+    the --model files (a bundled name's too)."""
     inputs = [*_side_inputs("LEFT", options.left, source), *_side_inputs("RIGHT", options.right, source)]
     if source == "list":
         inputs.append(Input("--list", Path(options.list_file)))
@@ -177,9 +177,7 @@ def _inputs(options: InferOptions, source: str, pairs: list[StereoPair]) -> list
     inputs += [Input("--capture", Path(url)) for url in options.captures if Path(url).is_file()]
     if options.calib is not None:
         inputs.append(Input("--calib", Path(options.calib)))
-    if str(options.model) not in BUNDLED:
-        inputs.append(Input("--model", Path(options.model)))
-    return inputs
+    return [*inputs, *model_inputs("--model", options.model, precision=options.precision)]
 
 
 def plan_infer(options: InferOptions) -> InferPlan:

@@ -37,10 +37,10 @@ _NOT_REGULAR = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_I
                 (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"))
 
 
-def check_readable_file(path: Path | str, what: str = "file") -> None:
-    """InputError unless ``path`` is a regular file this process may read, checked before it is opened (opening a
-    FIFO would wait for a writer): names a missing ``what``, a folder, FIFO, socket or device, a file it may not
-    read."""
+def check_readable_file(path: Path | str, what: str = "file", *, devices: bool = False) -> None:
+    """InputError unless ``path`` is a regular file this process may read (with ``devices``, or a character device,
+    such as a camera), checked before it is opened (opening a FIFO would wait for a writer): names a missing
+    ``what``, a folder, FIFO, socket or device, a file it may not read."""
     name = one_line(path)
     try:
         mode = os.stat(path).st_mode
@@ -48,7 +48,7 @@ def check_readable_file(path: Path | str, what: str = "file") -> None:
         raise InputError(f"{name}: no such {what}") from None
     except OSError as error:
         raise InputError(f"{name}: cannot be read ({error.strerror.lower()})") from None
-    kind = next((kind for test, kind in _NOT_REGULAR if test(mode)), None)
+    kind = None if devices and stat.S_ISCHR(mode) else next((kind for test, kind in _NOT_REGULAR if test(mode)), None)
     if kind is not None:
         raise InputError(f"{name}: is {kind}, not a regular file")
     if not os.access(path, os.R_OK):

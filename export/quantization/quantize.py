@@ -29,6 +29,7 @@ from dmn_runtime.io.atomic import atomic_output, check_writable_file
 from dmn_runtime.preprocess import prepare_pair
 from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.sizes import check_size
+from dmn_runtime.validation.paths import check_readable_file
 from dmn_runtime.inputs.pairs import StereoPair
 
 from dmn_export.errors import ExportError
@@ -119,8 +120,7 @@ def read_fp32_model(path: Path) -> tuple[onnx.ModelProto, ModelMetadata]:
     from google.protobuf.message import DecodeError
 
     path = Path(path)
-    if not path.is_file():
-        raise QuantizationError(f"{path}: no such model file")
+    check_readable_file(path, "model file")
     try:
         proto = onnx.load(str(path))
     except (onnx.onnx_cpp2py_export.checker.ValidationError, DecodeError, ValueError, OSError) as error:

@@ -74,7 +74,7 @@ def _inputs(source: Path, plan: QuantizePlan, user_pairs) -> list[Input]:
 
 def run_quantize(plan: QuantizePlan, *, report: Report) -> Quantized:
     """Quantize the plan's model to its output, ``report`` taking the --sensitivity lines and the selection."""
-    from dmn_runtime.model import resolve_model
+    from dmn_runtime.registry import resolve_model
 
     options = plan.options
     source = resolve_model(options.model)

@@ -3,11 +3,16 @@ from pathlib import Path
 import pytest
 
 from dmn_bench.plan import BenchOptions, Run, plan_bench, plan_runs
-from dmn_runtime.errors import InputError
-from dmn_runtime.registry import PRESETS
-from dmn_runtime.validation.paths import Input, Output
+from dmn_runtime.errors import InputError, OutputError
+from dmn_runtime.registry import BUNDLED, PRESETS, bundled_file
+from dmn_runtime.validation.paths import Input, Output, check_paths
 
 GIB = 2 ** 30
+
+
+def bundled(name, kind="onnx"):
+    """A bundled model's file as the plan's input: an output may not be written over it."""
+    return Input("--model", bundled_file(name, kind))
 
 
 @pytest.mark.parametrize("options, message", [
@@ -48,14 +53,19 @@ def test_options_that_cannot_run_are_refused_before_anything_is_loaded(options, 
 
 
 @pytest.mark.parametrize("options, mode, runs, batches, inputs, outputs", [
-    (dict(), "rows", [Run("1024x436", 1024, 436, "sintel")], (1,), [], []),
+    (dict(), "rows", [Run("1024x436", 1024, 436, "sintel")], (1,), [bundled("sintel")], []),
     (dict(resolutions=("1224x200", "1280x720"), batches=(1, 8)), "rows",
-     [Run("1224x200", 1224, 200, "kitti2015"), Run("1280x720", 1280, 720, "driving")], (1, 8), [], []),
+     [Run("1224x200", 1224, 200, "kitti2015"), Run("1280x720", 1280, 720, "driving")], (1, 8),
+     [bundled("kitti2015"), bundled("driving")], []),
+    (dict(resolutions=("1024x436", "512x218"), model="sintel", precision="int8"), "rows",
+     [Run("1024x436", 1024, 436, "sintel"), Run("512x218", 512, 218, "sintel")], (1,),
+     [bundled("sintel", "int8"), bundled("sintel")], []),
     (dict(model="m.onnx", json_path=Path("b.json"), csv_path=Path("b.csv"), profile_dir=Path("prof")), "rows",
      [Run("1024x436", 1024, 436, "m.onnx")], (1,), [Input("--model", Path("m.onnx"))],
      [Output("--json", Path("b.json")), Output("--csv", Path("b.csv")), Output("--profile", Path("prof"), True)]),
     (dict(train=True), "train", [Run("512x256", 512, 256, "DenseMapNet")], (4,), [], []),
-    (dict(captures=("rtsp://camera",), sbs=True), "live", [], (1,), [], []),
+    (dict(captures=("rtsp://camera",), sbs=True, model="kitti2015"), "live", [], (1,), [bundled("kitti2015")], []),
+    (dict(captures=("rtsp://camera",), sbs=True), "live", [], (1,), [bundled(name) for name in BUNDLED], []),
 ])
 def test_a_plan_lists_its_runs_batches_and_paths(options, mode, runs, batches, inputs, outputs):
     plan = plan_bench(BenchOptions(**options), available=8 * GIB)
@@ -66,8 +76,8 @@ def test_a_plan_lists_its_runs_batches_and_paths(options, mode, runs, batches, i
 def test_a_capture_file_is_an_input(tmp_path):
     video = tmp_path / "sbs.avi"
     video.write_bytes(b"")
-    plan = plan_bench(BenchOptions(captures=(str(video),), sbs=True), available=8 * GIB)
-    assert list(plan.inputs) == [Input("--capture", video)]
+    plan = plan_bench(BenchOptions(captures=(str(video),), sbs=True, model="m.onnx"), available=8 * GIB)
+    assert list(plan.inputs) == [Input("--model", Path("m.onnx")), Input("--capture", video)]
 
 
 def test_runs_use_the_papers_model_for_its_sizes_and_driving_elsewhere():
@@ -76,3 +86,16 @@ def test_runs_use_the_papers_model_for_its_sizes_and_driving_elsewhere():
     assert [(run.resolution, run.model) for run in plan_runs((), "all", None)] == [
         (p.resolution, p.model) for p in PRESETS.values()]
     assert plan_runs((), None, "flying") == [Run("1024x436", 1024, 436, "flying")]
+
+
+@pytest.mark.parametrize("options, model", [
+    (dict(model="kitti2015", resolutions=("64x48",)), "kitti2015"),
+    (dict(resolutions=("1224x200",)), "kitti2015"),
+    (dict(captures=("rtsp://camera",), sbs=True), "sintel"),
+])
+def test_a_report_onto_a_model_the_run_reads_is_refused(options, model):
+    path = bundled_file(model)
+    plan = plan_bench(BenchOptions(**options, json_path=path), available=8 * GIB)
+    with pytest.raises(OutputError) as raised:
+        check_paths(plan.inputs, plan.outputs)
+    assert str(raised.value) == f"{path} (--json): is the input {path} (--model); it would be overwritten"

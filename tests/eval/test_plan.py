@@ -5,8 +5,9 @@ from pathlib import Path
 import pytest
 
 from dmn_eval.plan import EvalOptions, plan_eval
-from dmn_runtime.errors import InputError
-from dmn_runtime.validation.paths import Input, Output
+from dmn_runtime.errors import InputError, OutputError
+from dmn_runtime.registry import bundled_file
+from dmn_runtime.validation.paths import Input, Output, check_paths
 
 
 @pytest.mark.parametrize("options, message", [
@@ -36,14 +37,21 @@ def test_options_that_contradict_each_other_are_refused(options, message, monkey
     assert str(raised.value) == message
 
 
+ROOT = Input("--root", Path("data"))
+
+
+def bundled(name):
+    return Input("--model", bundled_file(name))
+
+
 @pytest.mark.parametrize("options, models, render_pass, inputs, outputs", [
-    (dict(format_name="kitti2015"), ("driving",), "clean", [Input("--root", Path("data"))], []),
+    (dict(format_name="kitti2015"), ("driving",), "clean", [ROOT, bundled("driving")], []),
     (dict(format_name="sintel", render_pass="final", models=("sintel", "my.onnx"), json_path=Path("e.json")),
-     ("sintel", "my.onnx"), "final", [Input("--root", Path("data")), Input("--model", Path("my.onnx"))],
+     ("sintel", "my.onnx"), "final", [ROOT, bundled("sintel"), Input("--model", Path("my.onnx"))],
      [Output("--json", Path("e.json"))]),
-    (dict(format_name="sceneflow", noc=False), ("driving",), "clean", [Input("--root", Path("data"))], []),
+    (dict(format_name="sceneflow", noc=False), ("driving",), "clean", [ROOT, bundled("driving")], []),
     (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), json_path=Path("e.json")),
-     ("driving",), "clean", [Input("--root", Path("data"))],
+     ("driving",), "clean", [ROOT, bundled("driving")],
      [Output("--json", Path("e.json")), Output("--plot", Path("s.png"), suffixes=(".png",))]),
 ])
 def test_a_plan_names_its_models_pass_inputs_and_outputs(options, models, render_pass, inputs, outputs, monkeypatch):
@@ -57,3 +65,13 @@ def test_the_plan_keeps_the_baselines_in_their_order():
     plan = plan_eval(EvalOptions(format_name="middlebury", root=Path("data"),
                                  baselines=("sgbm-valid", "sgbm", "sgbm-filled")))
     assert plan.baselines == ("sgbm-valid", "sgbm", "sgbm-filled")
+
+
+@pytest.mark.parametrize("models, model", [
+    (("kitti2015",), "kitti2015"), ((), "driving"), (("my.onnx", "sintel"), "sintel")])
+def test_a_report_onto_a_model_named_by_name_is_refused(models, model):
+    path = bundled_file(model)
+    plan = plan_eval(EvalOptions(format_name="list", root=Path("ok.txt"), models=models, json_path=path))
+    with pytest.raises(OutputError) as raised:
+        check_paths(plan.inputs, plan.outputs)
+    assert str(raised.value) == f"{path} (--json): is the input {path} (--model); it would be overwritten"

@@ -1,3 +1,5 @@
+import os
+
 import onnx
 import pytest
 from click.testing import CliRunner
@@ -23,17 +25,26 @@ def test_dmn_export_of_an_unpublished_h5_takes_the_max_disparity(tmp_path):
     assert "m.onnx: mine, 3 channel(s), max disparity 64 px" in result.stdout
 
 
-@pytest.mark.parametrize("content, message", [
-    (None, "error: {path}: no such file\n"),
-    (b"junk", "error: {path}: not a readable checkpoint (corrupt, or not written by torch.save)\n"),
+@pytest.mark.parametrize("command, name, content, message", [
+    (export_command, "w.pt", None, "error: {path}: no such file\n"),
+    (export_command, "w.pt", b"junk",
+     "error: {path}: not a readable checkpoint (corrupt, or not written by torch.save)\n"),
+    (export_command, "w.pt", "fifo", "error: {path}: is a FIFO, not a regular file\n"),
+    (export_command, "w.png", "fifo", "error: {path}: is a FIFO, not a regular file\n"),
+    (export_command, "w.h5", "fifo", "error: {path}: is a FIFO, not a regular file\n"),
+    (convert_command, "w.h5", "fifo", "error: {path}: is a FIFO, not a regular file\n"),
+    (convert_command, "w.h5", None, "error: {path}: no such file\n"),
 ])
-def test_dmn_export_errors_are_one_line_and_leave_no_file(tmp_path, content, message):
-    weights = tmp_path / "w.pt"
-    if content is not None:
+def test_dmn_export_errors_are_one_line_and_leave_no_file(tmp_path, command, name, content, message):
+    weights = tmp_path / name
+    if content == "fifo":
+        os.mkfifo(weights)
+    elif content is not None:
         weights.write_bytes(content)
-    result = CliRunner().invoke(export_command, [str(weights), str(tmp_path / "out.onnx")])
+    output = tmp_path / ("out.onnx" if command is export_command else "out.pt")
+    result = CliRunner().invoke(command, [str(weights), str(output)])
     assert (result.exit_code, result.stderr) == (1, message.format(path=weights))
-    assert not (tmp_path / "out.onnx").exists()
+    assert not output.exists()
 
 
 def test_dmn_export_to_an_unwritable_place_is_one_line(tmp_path):

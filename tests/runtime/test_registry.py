@@ -1,4 +1,5 @@
 import hashlib
+import os
 import re
 from fractions import Fraction
 from pathlib import Path
@@ -7,8 +8,9 @@ import onnxruntime
 import pytest
 
 from dmn_runtime.contract import ModelMetadata
-from dmn_runtime.errors import ModelError
-from dmn_runtime.registry import BUNDLED, CARDS, DEFAULT_MODEL, bundled_file, card
+from dmn_runtime.errors import InputError, ModelError, OutputError
+from dmn_runtime.registry import BUNDLED, CARDS, DEFAULT_MODEL, bundled_file, card, model_inputs, resolve_model
+from dmn_runtime.validation.paths import Input, Output, check_paths
 
 ROOT = Path(__file__).resolve().parents[2]
 PT_DIR = ROOT / "export" / "models"  # dmn_export's artifacts, beside the runtime in the source tree
@@ -93,3 +95,49 @@ def test_a_name_or_kind_that_is_not_bundled_is_refused_in_one_line(name, kind, m
 
 def test_a_card_is_found_by_its_name():
     assert card("sintel") is CARDS["sintel"]
+
+
+def special_file(tmp_path: Path, kind: str) -> Path:
+    """A path of ``kind``: a FIFO, a folder or a device, none of them a model file."""
+    if kind == "device":
+        return Path("/dev/null")
+    path = tmp_path / f"{kind}.onnx"
+    os.mkfifo(path) if kind == "fifo" else path.mkdir()
+    return path
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("fifo", "{path}: is a FIFO, not a regular file"),
+    ("folder", "{path}: is a folder, not a regular file"),
+    ("device", "{path}: is a device, not a regular file"),
+])
+def test_a_model_path_that_is_no_regular_file_is_named_as_such_before_it_is_opened(tmp_path, kind, message):
+    path = special_file(tmp_path, kind)
+    with pytest.raises(InputError) as error:
+        resolve_model(path)
+    assert str(error.value) == message.format(path=path)
+
+
+def test_a_missing_model_path_is_neither_bundled_nor_a_file(tmp_path):
+    with pytest.raises(ModelError) as error:
+        resolve_model(tmp_path / "none.onnx")
+    assert str(error.value) == (f"{tmp_path / 'none.onnx'}: neither a bundled model (driving, flying, monkaa, "
+                                "sintel, kitti2015, synthetic) nor an existing file")
+
+
+@pytest.mark.parametrize("model, precision, files", [
+    ("kitti2015", "fp32", [("kitti2015", "onnx")]),
+    ("driving", "bf16", [("driving", "onnx")]),
+    ("sintel", "int8", [("sintel", "int8"), ("sintel", "onnx")]),
+    ("my.onnx", "int8", ["my.onnx"]),
+])
+def test_a_model_enters_the_path_plan_as_the_files_it_runs(model, precision, files):
+    expected = [Input("--model", Path(entry) if isinstance(entry, str) else bundled_file(*entry)) for entry in files]
+    assert list(model_inputs("--model", model, precision=precision)) == expected
+
+
+def test_an_output_onto_a_bundled_model_named_by_name_is_refused():
+    model = bundled_file("kitti2015")
+    with pytest.raises(OutputError) as error:
+        check_paths(model_inputs("--model", "kitti2015"), [Output("--json", model)])
+    assert str(error.value) == f"{model} (--json): is the input {model} (--model); it would be overwritten"

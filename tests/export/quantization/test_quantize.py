@@ -1,5 +1,6 @@
 import hashlib
 import json
+import os
 
 import numpy as np
 import onnx
@@ -199,8 +200,13 @@ def test_dmn_quantize_int8_nodes_quantizes_only_those(tmp_path):
     (["synthetic", "{tmp}/q.onnx", "--int8-node", "node_conv2d", "--select"],
      "error: --int8-node names the nodes to quantize: not with --fp32-node or --select\n"),
     (["{tmp}/nothing.onnx", "{tmp}/q.onnx"], "error: {tmp}/nothing.onnx: neither a bundled model "),
+    (["{tmp}/fifo.onnx", "{tmp}/q.onnx"], "error: {tmp}/fifo.onnx: is a FIFO, not a regular file\n"),
+    (["/dev/null", "{tmp}/q.onnx"], "error: /dev/null: is a device, not a regular file\n"),
+    (["synthetic", "{tmp}/q.onnx", "--calibration-list", "{tmp}/fifo.onnx"],
+     "error: {tmp}/fifo.onnx: is a FIFO, not a regular file\n"),
 ])
 def test_dmn_quantize_refuses_bad_input_in_one_line(tmp_path, arguments, message):
+    os.mkfifo(tmp_path / "fifo.onnx")
     samples = bundled_file("synthetic").parent.parent / "samples"
     fill = {"tmp": tmp_path, "samples": samples}
     result = CliRunner().invoke(quantize_command, [argument.format(**fill) for argument in arguments])

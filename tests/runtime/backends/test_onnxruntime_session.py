@@ -1,8 +1,10 @@
+import os
+
 import numpy as np
 from ...helpers import onnx
 import pytest
 
-from dmn_runtime.errors import ModelError, ProviderError
+from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.onnxruntime_session import DisparitySession, _session_options, available_providers
 
@@ -61,9 +63,15 @@ def test_a_corrupt_model_file_is_refused(tmp_path, content, message):
         DisparitySession(tmp_path / "m.onnx")
 
 
-def test_a_missing_model_file_is_refused(tmp_path):
-    with pytest.raises(ModelError, match="nope.onnx: no such model file$"):
-        DisparitySession(tmp_path / "nope.onnx")
+@pytest.mark.parametrize("name, message", [
+    ("nope.onnx", "{folder}/nope.onnx: no such model file"),
+    ("fifo.onnx", "{folder}/fifo.onnx: is a FIFO, not a regular file"),
+])
+def test_a_model_path_that_is_no_regular_file_is_refused_before_it_is_opened(tmp_path, name, message):
+    os.mkfifo(tmp_path / "fifo.onnx")
+    with pytest.raises(InputError) as raised:
+        DisparitySession(tmp_path / name)
+    assert str(raised.value) == message.format(folder=tmp_path)
 
 
 def write_graph(path, output_shape, input_shape):

@@ -1,3 +1,5 @@
+import os
+
 import pytest
 
 from dmn_runtime.errors import InputError
@@ -11,6 +13,8 @@ def folder(tmp_path):
     for name in ("a_l.png", "a_r.png", "b_l.png", "b_r.png", "a.pfm", "x#1.png", "sub/c_l.png", "sub/c_r.png"):
         (tmp_path / name).parent.mkdir(exist_ok=True)
         (tmp_path / name).write_bytes(b"")
+    os.mkfifo(tmp_path / "fifo.pfm")
+    (tmp_path / "dir.png").mkdir()
     return tmp_path
 
 
@@ -33,14 +37,21 @@ def test_a_list_gives_its_pairs_relative_to_its_folder(folder, text, truth_suffi
 
 
 @pytest.mark.parametrize("line, truth_suffixes, problem", [
-    ("only_one.png", None, "expected 'left right', got 'only_one.png'"),
-    ("a b c d", None, "expected 'left right', got 'a b c d'"),
+    ("only_one.png", None, "expected 'left right [truth(.pfm|.png|.npy)]', got 'only_one.png'"),
+    ("a b c d", None, "expected 'left right [truth(.pfm|.png|.npy)]', got 'a b c d'"),
+    ("a_l.png a_r.png garbage", None, "expected 'left right [truth(.pfm|.png|.npy)]', got 'a_l.png a_r.png garbage'"),
+    ("a_l.png a_r.png a.txt", None, "expected 'left right [truth(.pfm|.png|.npy)]', got 'a_l.png a_r.png a.txt'"),
     ("a_l.png#x a_r.png", None, "missing {folder}/a_l.png#x"),
     ("a_l.png a_r.png", TRUTH, "expected 'left right truth(.pfm|.png|.npy)', got 'a_l.png a_r.png'"),
     ("a_l.png a_r.png a.txt", TRUTH, "expected 'left right truth(.pfm|.png|.npy)', got 'a_l.png a_r.png a.txt'"),
-    ("one\x1b[31mred", None, "expected 'left right', got 'one\\x1b[31mred'"),
+    ("one\x1b[31mred", None, "expected 'left right [truth(.pfm|.png|.npy)]', got 'one\\x1b[31mred'"),
     ("c_l.png c_r.png", None, "missing {folder}/c_l.png, {folder}/c_r.png"),
     ("a_l.png a_r.png nope.pfm", TRUTH, "missing {folder}/nope.pfm"),
+    ("a_l.png a_r.png fifo.pfm", TRUTH, "{folder}/fifo.pfm: is a FIFO, not a regular file"),
+    ("a_l.png a_r.png dir.png", TRUTH, "{folder}/dir.png: is a folder, not a regular file"),
+    ("fifo.pfm a_r.png", None, "{folder}/fifo.pfm: is a FIFO, not a regular file"),
+    ("a_l.png a_r.png /dev/null", None,
+     "expected 'left right [truth(.pfm|.png|.npy)]', got 'a_l.png a_r.png /dev/null'"),
 ])
 def test_a_bad_line_is_a_problem_named_file_and_line_and_the_rest_is_read(folder, line, truth_suffixes, problem):
     listed = folder / "pairs.txt"
@@ -52,6 +63,7 @@ def test_a_bad_line_is_a_problem_named_file_and_line_and_the_rest_is_read(folder
 
 @pytest.mark.parametrize("content, truth_suffixes, message", [
     (None, None, "{path}: no such list file"),
+    ("fifo", None, "{path}: is a FIFO, not a regular file"),
     (b"# nothing here\n\n", None, "{path}: the list names no pairs"),
     (b"# nothing here\n", TRUTH, "{path}: the list names no pairs"),
     (b"\xff\xfe\x00binary", None, "{path}: not a readable text list (UnicodeDecodeError)"),
@@ -65,7 +77,9 @@ def test_a_bad_line_is_a_problem_named_file_and_line_and_the_rest_is_read(folder
 ])
 def test_an_unusable_list_is_one_typed_error(folder, content, truth_suffixes, message):
     path = folder / "pairs.txt"
-    if content is not None:
+    if content == "fifo":
+        os.mkfifo(path)
+    elif content is not None:
         path.write_bytes(content)
     with pytest.raises(InputError) as raised:
         read_list(path, truth_suffixes=truth_suffixes)

@@ -1,4 +1,5 @@
 import itertools
+import os
 import threading
 import time
 
@@ -143,6 +144,22 @@ def test_two_videos_in_order_that_end_apart_are_an_error_at_the_shorter_ones_end
 def test_bad_stream_arguments_are_one_line(cameras, captures, message):
     with pytest.raises(InputError, match=f"^{message}$".replace("(", r"\(").replace(")", r"\)")):
         stream_specs(cameras, captures)
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("fifo", "{path}: is a FIFO, not a regular file"),
+    ("folder", "{path}: is a folder, not a regular file"),
+])
+def test_a_capture_path_that_is_no_video_file_is_refused_before_it_is_opened(tmp_path, kind, message):
+    path = tmp_path / "capture.png"
+    os.mkfifo(path) if kind == "fifo" else path.mkdir()
+    with pytest.raises(InputError) as raised:
+        stream_specs((), (str(path),))
+    assert str(raised.value) == message.format(path=path)
+
+
+def test_a_capture_path_that_is_a_device_is_a_camera():
+    assert stream_specs((), ("/dev/null",)) == [StreamSpec(url="/dev/null")]
 
 
 def test_a_url_a_pipeline_and_an_image_pattern_are_not_taken_for_missing_files():

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.pairs import list_pairs
+from dmn_runtime.inputs.pairs import is_many, is_pattern, list_pairs
 
 
 @pytest.fixture
@@ -21,7 +21,7 @@ def test_a_list_gives_pairs_relative_to_its_folder_and_names_every_bad_line(imag
     assert [(pair.name, pair.label) for pair in pairs] == [("a_l", f"{listed}:2"), ("b_l", f"{listed}:4")]
     left, right = pairs[0].load()
     assert left.shape == right.shape == (8, 8, 3) and left[0, 0, 0] == 7
-    assert problems == [f"{listed}:5: expected 'left right', got 'only_one.png'",
+    assert problems == [f"{listed}:5: expected 'left right [truth(.pfm|.png|.npy)]', got 'only_one.png'",
                         f"{listed}:6: missing {images / 'c_l.png'}, {images / 'c_r.png'}"]
 
 
@@ -37,3 +37,22 @@ def test_unusable_lists_are_one_typed_error(tmp_path, content, message):
     with pytest.raises(InputError) as raised:
         list_pairs(path)
     assert str(raised.value) == message.format(path=path)
+
+
+@pytest.mark.parametrize("name, exists, pattern", [
+    ("a[1].png", True, False),
+    ("a[1].png", False, True),
+    ("d[x]", True, False),
+    ("*.png", False, True),
+    ("a.png", False, False),
+])
+def test_an_argument_that_names_an_existing_path_is_never_a_pattern(tmp_path, name, exists, pattern):
+    if exists:
+        (tmp_path / name).mkdir() if "." not in name else (tmp_path / name).write_bytes(b"")
+    assert is_pattern(str(tmp_path / name)) is pattern
+
+
+def test_two_existing_files_with_glob_characters_are_one_pair(tmp_path):
+    for name in ("a[1].png", "b?.png"):
+        (tmp_path / name).write_bytes(b"")
+    assert not is_many(str(tmp_path / "a[1].png"), str(tmp_path / "b?.png"))

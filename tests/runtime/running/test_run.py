@@ -105,7 +105,7 @@ def test_a_list_file_runs_its_pairs_and_reports_its_bad_lines(tmp_path, expected
     np.testing.assert_array_equal(read_pfm(tmp_path / "out" / "b_l.pfm"), expected)
     assert lines[-3:-1] == [
         f"failed: {tmp_path / 'pairs.txt'}:4: missing {tmp_path / 'c_l.png'}, {tmp_path / 'c_r.png'}",
-        f"failed: {tmp_path / 'pairs.txt'}:5: expected 'left right', got 'only_one.png'"]
+        f"failed: {tmp_path / 'pairs.txt'}:5: expected 'left right [truth(.pfm|.png|.npy)]', got 'only_one.png'"]
     assert lines[-1].startswith("2 pairs done, 2 failed, ")
 
 
