@@ -34,21 +34,22 @@ def check_number(value: object, what: str, *, minimum: float | None = None, maxi
     if not math.isfinite(number):
         raise InputError(f"{what} must be a finite number, got {shown(number)}")
     if whole and number != int(number):
-        raise InputError(f"{what} must be a whole number, got {shown(number)}")
+        raise InputError(f"{what} must be a whole number, got {shown(value)}")
     low_fails = minimum is not None and (number <= minimum if min_open else number < minimum)
     if low_fails or (maximum is not None and number > maximum):
-        raise InputError(f"{what} must be {_range(minimum, maximum, min_open)}, got {shown(number)}")
+        raise InputError(f"{what} must be {_range(minimum, maximum, min_open)}, got {shown(value)}")
     return int(number) if whole else number
 
 
 def shown(number: float) -> str:
     """A number as a message prints it: ``:g`` (8, 1e+39) where that reads back as the number, else all its digits
-    (2147483648, 8.0000001: never a rounded 8 that would contradict the bound it is compared with)."""
-    number = float(number)
-    text = f"{number:g}"
-    if float(text) == number:
+    (2147483648, 8.0000001: never a rounded 8 that would contradict the bound it is compared with); a float32 or
+    float16 scalar as its own type reads it back (np.float32(1e-30) is 1e-30, not its float64 digits)."""
+    kind = type(number) if isinstance(number, np.floating) else float
+    text = f"{float(number):g}"
+    if kind(text) == number:
         return text
-    return str(int(number)) if number.is_integer() else repr(number)
+    return str(int(number)) if float(number).is_integer() else repr(number) if kind is float else str(number)
 
 
 def _range(minimum: float | None, maximum: float | None, min_open: bool) -> str:

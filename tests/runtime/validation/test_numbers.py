@@ -7,7 +7,7 @@ from dmn_runtime.validation.numbers import check_max_disparity, check_number, ch
 
 @pytest.mark.parametrize("number, text", [(8.0, "8"), (0.5, "0.5"), (1e39, "1e+39"), (1e-300, "1e-300"),
                                           (8.0000001, "8.0000001"), (1e6 + 0.5, "1000000.5"),
-                                          (123456789.0, "123456789"), (2.0 ** 31, "2147483648"), (np.float32(0.1), "0.10000000149011612"),
+                                          (123456789.0, "123456789"), (2.0 ** 31, "2147483648"), (np.float32(0.1), "0.1"),
                                           (float("nan"), "nan"), (float("inf"), "inf")])
 def test_a_number_is_shown_with_the_digits_that_read_back_as_it(number, text):
     assert shown(number) == text
