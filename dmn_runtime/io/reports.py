@@ -1,4 +1,4 @@
-"""What dmn-bench and dmn-eval write: the run plan, the text table, CSV and JSON (valid JSON: NaN -> null)."""
+"""What dmn-bench and dmn-eval write: the text table, CSV and JSON (valid JSON: NaN -> null), each atomically."""
 from __future__ import annotations
 
 import csv
