@@ -11,7 +11,7 @@ from typing import Any, Callable, Iterable, Iterator, TypeVar
 
 import click
 
-from dmn_runtime.inputs.live import DEFAULT_TIMEOUT
+from dmn_runtime.inputs.live import DEFAULT_TIMEOUT, MAX_CAMERA, MAX_TIMEOUT
 from dmn_runtime.running.signals import exit_on_sigterm
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY, MIN_MAX_DISPARITY
@@ -110,14 +110,11 @@ def progress(items: Iterable[T], label: str, length: int | None = None) -> Itera
         yield from bar
 
 
-MAX_TIMEOUT = 3600.0
-
-
 def live_options(command: Callable) -> Callable:
     """Decorate a click command with the live input dmn-infer and dmn-bench share: --camera, --capture,
     --realtime and --timeout (each side's order: left first)."""
     options = [
-        click.option("--camera", "cameras", type=whole_number(0, 9999), multiple=True, metavar="N",
+        click.option("--camera", "cameras", type=whole_number(0, MAX_CAMERA), multiple=True, metavar="N",
                      help="Live input from camera N: once with --sbs (side by side), or twice (left, right)."),
         click.option("--capture", "captures", multiple=True, metavar="URL",
                      help="Live input from an OpenCV capture: rtsp:// or http:// URL, video path or GStreamer "

@@ -14,16 +14,10 @@ from dmn_runtime.backends.providers import PRECISIONS, PROVIDER_CHOICES
 from dmn_runtime.cli.common import (MAX_DISPARITY, POSITIVE, FiniteFloat, live_options, progress, reports_errors,
                                     say, whole_number)
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
-from dmn_runtime.running.plan import InferOptions
+from dmn_runtime.running.plan import (ENGINES, FOLDER_FORMATS, MAX_ACTORS, MAX_BATCH, MAX_FRAMES, MAX_LIVE_SECONDS,
+                                      InferOptions)
 from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
-
-FOLDER_FORMATS = ("png", "pfm", "npy")
-ENGINES = ("local", "ray")
-MAX_ACTORS = 1_000_000
-MAX_BATCH = 4096
-MAX_FRAMES = 10 ** 9
-MAX_LIVE_SECONDS = 7 * 24 * 3600.0
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})

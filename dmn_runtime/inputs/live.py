@@ -19,9 +19,12 @@ from dmn_runtime.io.images import native_stderr_silenced
 from dmn_runtime.inputs.pairs import StereoPair, check_side_by_side_width, split_side_by_side
 from dmn_runtime.running.channel import Channel
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_number
 from dmn_runtime.validation.paths import check_readable_file
 
 DEFAULT_TIMEOUT = 5.0  # s a live stream may take to open or to give its next frame
+MAX_TIMEOUT = 3600.0  # s: --timeout's bound
+MAX_CAMERA = 9999  # the highest --camera index
 QUEUE_FRAMES = 4  # frames read ahead in order (not realtime): enough to hide a slow decode
 CHANNEL_CODES = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGB}
 
@@ -59,10 +62,9 @@ def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[St
     """--camera indices and --capture URLs -> the streams, left first; InputError for a bad one or combination."""
     if cameras and captures:
         raise InputError("give --camera twice or --capture twice (left, right), not one of each")
-    specs = [StreamSpec(camera=index) for index in cameras] + [StreamSpec(url=url) for url in captures]
+    specs = [StreamSpec(camera=check_number(index, "--camera", minimum=0, maximum=MAX_CAMERA, whole=True))
+             for index in cameras] + [StreamSpec(url=url) for url in captures]
     for spec in specs:
-        if spec.camera is not None and spec.camera < 0:
-            raise InputError(f"--camera {spec.camera}: a camera index is 0 or more")
         if spec.url is not None and not spec.url.strip():
             raise InputError(f"--capture needs a URL, a video path or a GStreamer pipeline, got {spec.url!r}")
         if spec.url is not None and not _is_location(spec.url):

@@ -9,15 +9,33 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.live import StreamSpec, stream_specs
+from dmn_runtime.inputs.live import MAX_TIMEOUT, StreamSpec, stream_specs
 from dmn_runtime.inputs.pairs import (StereoPair, check_unique_names, file_pair, image_pairs, images_in, is_many,
                                       is_pattern, is_video, list_pairs)
 from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
 from dmn_runtime.running.outputs import Outputs, path_plan
-from dmn_runtime.validation.numbers import check_max_disparity, check_optional, check_scale
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_max_disparity, check_optional, check_scale, check_threads
 from dmn_runtime.validation.paths import Input, check_paths
 
 SOURCES = ("pair", "images", "list", "videos", "live")  # one pair, or many: folders/patterns, --list, videos, live
+FOLDER_FORMATS = ("png", "pfm", "npy")  # --format: the disparity files written into folders
+ENGINES = ("local", "ray")
+MAX_ACTORS = 1_000_000
+MAX_BATCH = 4096  # pairs per Ray task
+MAX_FRAMES = 10 ** 9
+MAX_LIVE_SECONDS = 7 * 24 * 3600.0
+# The number options beside --scale, --threads and the disparity scales: (field, option, check_number's limits).
+NUMBERS = (
+    ("min_confidence", "--min-confidence", dict(minimum=0, maximum=1)),
+    ("focal", "--focal", dict(minimum=0, min_open=True)),
+    ("baseline", "--baseline", dict(minimum=0, min_open=True)),
+    ("actors", "--actors", dict(minimum=1, maximum=MAX_ACTORS, whole=True)),
+    ("batch", "--batch", dict(minimum=1, maximum=MAX_BATCH, whole=True)),
+    ("timeout", "--timeout", dict(minimum=0, maximum=MAX_TIMEOUT, min_open=True)),
+    ("frames", "--frames", dict(minimum=1, maximum=MAX_FRAMES, whole=True)),
+    ("seconds", "--seconds", dict(minimum=0, maximum=MAX_LIVE_SECONDS, min_open=True)),
+)
 
 
 @dataclass(frozen=True)
@@ -112,17 +130,29 @@ def _source(options: InferOptions) -> str:
     return "images" if is_many(left, right) else "pair"
 
 
+def _check_numbers(options: InferOptions) -> None:
+    """Every number option held to the bounds its click option has (the API gets no click)."""
+    for field, option, limits in NUMBERS:
+        check_optional(getattr(options, field), option, **limits)
+    check_threads(options.threads)
+    check_scale(options.scale)
+    for field, option in (("max_disparity", "--max-disparity"), ("vis_max", "--vis-max")):
+        if getattr(options, field) is not None:
+            check_max_disparity(getattr(options, field), option)
+
+
 def _check_options(options: InferOptions) -> None:
     """The rules between options that hold whatever the input."""
+    _check_numbers(options)
+    for option, value, choices in (("--engine", options.engine, ENGINES), ("--format", options.file_format,
+                                                                           FOLDER_FORMATS)):
+        if value not in choices:
+            raise InputError(f"{option} {one_line(str(value))}: one of {', '.join(choices)}")
     ray = options.engine == "ray"
     if not ray and (options.ray_address, options.actors, options.batch) != (None, None, None):
         raise InputError("--ray-address, --actors and --batch go with --engine ray")
     if ray and options.precision != "fp32":
         raise InputError(f"--engine ray runs fp32; --precision {options.precision} goes with --engine local")
-    check_optional(options.min_confidence, "--min-confidence", minimum=0, maximum=1)
-    check_scale(options.scale)
-    if options.vis_max is not None:
-        check_max_disparity(options.vis_max, "--vis-max")
 
 
 def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:

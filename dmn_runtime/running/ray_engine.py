@@ -27,7 +27,8 @@ from dmn_runtime.io.images import read_image
 from dmn_runtime.model import load_model
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.validation.numbers import check_threads
+from dmn_runtime.running.plan import MAX_ACTORS, MAX_BATCH
+from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
 from dmn_runtime.inputs.pairs import StereoPair, file_pair
 
 GPU_PROVIDERS = ("cuda", "tensorrt")
@@ -45,11 +46,6 @@ class ActorPlan:
     note: str = ""   # why fewer actors run than were asked for ("" where none were cut)
 
 
-def _whole(value, what: str, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise InputError(f"{what} must be a whole number >= {minimum}, got {value!r}")
-
-
 def plan_actors(cpus: float, gpus: float, provider: str = "cpu", actors: int | None = None,
                 threads: int | None = None) -> ActorPlan:
     """The actor pool for a cluster of ``cpus`` logical CPUs and ``gpus`` GPUs.
@@ -59,13 +55,12 @@ def plan_actors(cpus: float, gpus: float, provider: str = "cpu", actors: int | N
     together reserve at most ``cpus - RESERVED_CPUS`` CPUs (each min(threads, that share)), so that a read task
     can always run. Threads default to the whole CPUs of an actor's share, at least 1.
     """
-    if not (isinstance(cpus, (int, float)) and math.isfinite(cpus) and cpus > 0):
-        raise InputError(f"the Ray cluster has no CPUs ({cpus!r})")
+    cpus = check_number(cpus, "the Ray cluster's CPUs", minimum=0, min_open=True)
+    gpus = check_number(gpus, "the Ray cluster's GPUs", minimum=0)
     if provider not in PROVIDER_CHOICES:
         raise InputError(f"{provider}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
-    if actors is not None:
-        _whole(actors, "actors", 1)
-    check_threads(threads)
+    actors = check_optional(actors, "actors", minimum=1, maximum=MAX_ACTORS, whole=True)
+    threads = check_threads(threads)
     spare = max(cpus - RESERVED_CPUS, 0.0)
     on_gpu = provider in GPU_PROVIDERS or (provider == "auto" and gpus >= 1)
     if on_gpu:
@@ -122,7 +117,7 @@ def predict_dataset(ds: "ray.data.Dataset", model: str = DEFAULT_MODEL, *, provi
 
     A bad row raises a DmnError naming the problem when the dataset runs (a path names its file).
     """
-    _whole(batch, "batch", 1)
+    batch = check_number(batch, "batch", minimum=1, maximum=MAX_BATCH, whole=True)
     load_model(model, provider="cpu", max_disparity=max_disparity)  # a bad model fails here, not in an actor
     plan = plan_actors(*_cluster(), provider, actors, threads)
     return ds.map_batches(
@@ -241,7 +236,7 @@ def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, *, job: RayJob,
     (workers may run elsewhere: inputs and outputs must be on a file system every node sees). Ray Data's progress
     bars are off: ``progress`` shows the pairs instead.
     """
-    _whole(job.batch, "batch", 1)
+    job = replace(job, batch=check_number(job.batch, "batch", minimum=1, maximum=MAX_BATCH, whole=True))
     context = ray.data.DataContext.get_current()
     context.enable_progress_bars = False
     context.print_on_execution_start = False

@@ -171,6 +171,7 @@ def test_predict_dataset_refuses_a_bad_model_before_any_actor(cluster, tmp_path)
                                    "(16 CPUs, 1 kept for Ray Data's tasks; 0 GPUs)")),
     (8, 2, "cuda", None, None, ActorPlan(2, 3.0, 1, 3, "cuda")),
     (8, 2, "auto", 1, 2, ActorPlan(1, 2.0, 1, 2, "auto")),
+    (np.float64(16), np.int64(0), "cpu", 4.0, np.int32(3), ActorPlan(4, 3.0, 0, 3, "cpu")),  # numpy, whole floats
     (3, 1, "tensorrt", 2, None, ActorPlan(1, 2.0, 1, 2, "tensorrt", "--actors 2 cut to 1: the cluster has room for "
                                           "1 GPU actor (3 CPUs, 1 kept for Ray Data's tasks; 1 GPU)")),
 ])
@@ -188,12 +189,31 @@ def test_actors_never_reserve_the_last_cpu(cpus, actors, threads):
 
 @pytest.mark.parametrize("arguments, message", [
     ((2, 0, "cuda"), "--provider cuda: the Ray cluster has no GPU"),
-    ((2, 0, "cpu", 0), "actors must be a whole number >= 1, got 0"),
-    ((2, 0, "cpu", 1.5), "actors must be a whole number >= 1, got 1.5"),
+    ((2, 0, "cpu", 0), "actors must be >= 1 and <= 1e+06, got 0"),
+    ((2, 0, "cpu", 1.5), "actors must be a whole number, got 1.5"),
+    ((2, 0, "cpu", float("nan")), "actors must be a finite number, got nan"),
+    ((2, 0, "cpu", True), "actors must be a number, got True"),
+    ((2, 0, "cpu", 10 ** 7), "actors must be >= 1 and <= 1e+06, got 1e+07"),
     ((2, 0, "cpu", None, 0), "threads must be >= 1 and <= 256, got 0"),
-    ((float("nan"), 0, "cpu"), "the Ray cluster has no CPUs (nan)"),
+    ((2, 0, "cpu", None, 1.5), "threads must be a whole number, got 1.5"),
+    ((float("nan"), 0, "cpu"), "the Ray cluster's CPUs must be a finite number, got nan"),
+    ((0, 0, "cpu"), "the Ray cluster's CPUs must be > 0, got 0"),
+    (("2", 0, "cpu"), "the Ray cluster's CPUs must be a number, got '2'"),
+    ((2, float("inf"), "auto"), "the Ray cluster's GPUs must be a finite number, got inf"),
+    ((2, -1, "cpu"), "the Ray cluster's GPUs must be >= 0, got -1"),
 ])
 def test_a_plan_that_cannot_run_is_refused(arguments, message):
     with pytest.raises(InputError) as error:
         plan_actors(*arguments)
+    assert str(error.value) == message
+
+
+@pytest.mark.parametrize("batch, message", [
+    (0, "batch must be >= 1 and <= 4096, got 0"),
+    (2.5, "batch must be a whole number, got 2.5"),
+    (float("inf"), "batch must be a finite number, got inf"),
+])
+def test_predict_dataset_refuses_a_bad_batch_before_any_work(batch, message):
+    with pytest.raises(InputError) as error:
+        predict_dataset(None, batch=batch)
     assert str(error.value) == message
