@@ -10,27 +10,24 @@ from dmn_export.training.config import PRECISIONS  # plain data: no torch at imp
 from dmn_runtime.backends.providers import PRECISIONS as INFER_PRECISIONS  # PRECISIONS above: training's
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.cli.common import FiniteFloat, live_options, reports_errors, whole_number
-from dmn_runtime.registry import PRESETS
 from dmn_runtime.validation.numbers import MAX_THREADS
 
-from dmn_bench.plan import COMPARE
-
-MAX_SECONDS = 3600.0
+from dmn_bench.plan import COMPARE, MAX_BATCH, MAX_ITERS, MAX_SECONDS, MAX_WARMUP, PRESET_CHOICES
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--res", "resolutions", multiple=True, metavar="WxH", help="Resolution, repeatable (e.g. 1024x436).")
-@click.option("--preset", type=click.Choice([*PRESETS, "all"]), default=None,
+@click.option("--preset", type=click.Choice(PRESET_CHOICES), default=None,
               help="The paper's resolutions with their models.")
 @click.option("--model", default=None, metavar="NAME|PATH", help="Model for every resolution.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
 @click.option("--precision", type=click.Choice(INFER_PRECISIONS), default="fp32", show_default=True,
               help="The dmn rows' precision: fp32 (ONNX Runtime, exact), bf16 or int8 (a dmn-quantize model; both "
                    "OpenVINO, the openvino extra; fp32 with a note where the CPU lacks the instructions).")
-@click.option("--batch", "batches", type=whole_number(1, 256), multiple=True, help="Batch size, repeatable. [1]")
+@click.option("--batch", "batches", type=whole_number(1, MAX_BATCH), multiple=True, help="Batch size, repeatable. [1]")
 @click.option("--threads", type=whole_number(1, MAX_THREADS), default=None, help="Intra-op threads. [ORT default]")
-@click.option("--warmup", type=whole_number(0, 10_000), default=3, show_default=True)
-@click.option("--iters", type=whole_number(1, 1_000_000), default=None, help="Timed calls (instead of --seconds).")
+@click.option("--warmup", type=whole_number(0, MAX_WARMUP), default=3, show_default=True)
+@click.option("--iters", type=whole_number(1, MAX_ITERS), default=None, help="Timed calls (instead of --seconds).")
 @click.option("--seconds", type=FiniteFloat(0, MAX_SECONDS, min_open=True), default=5.0, show_default=True,
               help="Time each row (or the live input) for this long.")
 @click.option("--compare", multiple=True, type=click.Choice(COMPARE),

@@ -2,13 +2,15 @@
 are refused here, before a model is loaded or a buffer allocated."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.inputs.live import MAX_TIMEOUT
 from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, claim_for, model_inputs
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
 from dmn_runtime.validation.paths import Input, Output
 from dmn_runtime.validation.sizes import parse_size
 
@@ -18,6 +20,11 @@ COMPARE = ("naive", "torch", "sgbm")
 MEMORY_HINT = "use a smaller --res or --batch"
 DEFAULT_CROP = "512x256"  # --train without --res
 TRAIN_PROVIDERS = ("auto", "cpu", "cuda")
+PRESET_CHOICES = (*PRESETS, "all")
+MAX_BATCH = 256
+MAX_WARMUP = 10_000
+MAX_ITERS = 1_000_000
+MAX_SECONDS = 3600.0
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,24 @@ def plan_runs(resolutions: tuple[str, ...], preset: str | None, model: str | Non
     return runs or [Run(sintel.resolution, *parse_size(sintel.resolution), model or sintel.model)]
 
 
+def _checked(options: BenchOptions) -> BenchOptions:
+    """The options with every number held to the bounds its click option has (the API gets no click) and every
+    choice known; InputError for the first that is not."""
+    if options.preset is not None and options.preset not in PRESET_CHOICES:
+        raise InputError(f"--preset {one_line(str(options.preset))}: one of {', '.join(PRESET_CHOICES)}")
+    unknown = next((name for name in options.compare if name not in COMPARE), None)
+    if unknown is not None:
+        raise InputError(f"--compare {one_line(str(unknown))}: one of {', '.join(COMPARE)}")
+    return replace(
+        options, batches=tuple(check_number(batch, "--batch", minimum=1, maximum=MAX_BATCH, whole=True)
+                               for batch in options.batches),
+        threads=check_threads(options.threads),
+        warmup=check_number(options.warmup, "--warmup", minimum=0, maximum=MAX_WARMUP, whole=True),
+        iters=check_optional(options.iters, "--iters", minimum=1, maximum=MAX_ITERS, whole=True),
+        seconds=check_number(options.seconds, "--seconds", minimum=0, maximum=MAX_SECONDS, min_open=True),
+        timeout=check_optional(options.timeout, "--timeout", minimum=0, maximum=MAX_TIMEOUT, min_open=True))
+
+
 def check_conflicts(options: BenchOptions) -> None:
     """InputError for options that do not go together."""
     if options.live and (options.resolutions or options.preset or options.compare or options.batches
@@ -142,7 +167,9 @@ def _paths(options: BenchOptions, runs: list[Run]) -> tuple[tuple[Input, ...], t
 
 def plan_bench(options: BenchOptions, *, available: int | None = None) -> BenchPlan:
     """-> the plan; InputError for contradicting options, a bad size, a run or batch given twice, or a row that
-    does not fit in ``available`` bytes (default: what the machine has now). Nothing is loaded or written."""
+    does not fit in ``available`` bytes (default: what the machine has now), a number out of its option's range or
+    an unknown choice. Nothing is loaded or written."""
+    options = _checked(options)
     check_conflicts(options)
     mode = "live" if options.live else "train" if options.train else "rows"
     if mode == "train":

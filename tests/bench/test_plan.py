@@ -1,5 +1,6 @@
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dmn_bench.plan import BenchOptions, Run, plan_bench, plan_runs
@@ -38,6 +39,18 @@ def bundled(name, kind="onnx"):
     (dict(resolutions=("1024x436",), preset="sintel"), "1024x436 with sintel is in the plan twice (--res, --preset)"),
     (dict(resolutions=("64x32", "64X32")), "64x32 with driving is in the plan twice (--res, --preset)"),
     (dict(batches=(2, 4, 2)), "--batch 2 is given twice"),
+    (dict(batches=(0,)), "--batch must be >= 1 and <= 256, got 0"),
+    (dict(batches=(1, 1.5)), "--batch must be a whole number, got 1.5"),
+    (dict(threads=0), "threads must be >= 1 and <= 256, got 0"),
+    (dict(warmup=-1), "--warmup must be >= 0 and <= 10000, got -1"),
+    (dict(warmup=float("nan")), "--warmup must be a finite number, got nan"),
+    (dict(iters=0), "--iters must be >= 1 and <= 1e+06, got 0"),
+    (dict(seconds=float("nan")), "--seconds must be a finite number, got nan"),
+    (dict(seconds=0.0), "--seconds must be > 0 and <= 3600, got 0"),
+    (dict(seconds="5"), "--seconds must be a number, got '5'"),
+    (dict(cameras=(0,), timeout=float("inf")), "--timeout must be a finite number, got inf"),
+    (dict(preset="nope"), f"--preset nope: one of {', '.join(PRESETS)}, all"),
+    (dict(compare=("gpu",)), "--compare gpu: one of naive, torch, sgbm"),
     (dict(resolutions=("99999x99999",)), "99999x99999 needs about 3725.2 GiB for inference, more than the 8.0 GiB "
                                          "available; use a smaller --res or --batch"),
     (dict(resolutions=("1920x1080",), batches=(1, 16)), "1920x1080 x 16 needs about 12.4 GiB for inference, more "
@@ -99,3 +112,10 @@ def test_a_report_onto_a_model_the_run_reads_is_refused(options, model):
     with pytest.raises(OutputError) as raised:
         check_paths(plan.inputs, plan.outputs)
     assert str(raised.value) == f"{path} (--json): is the input {path} (--model); it would be overwritten"
+
+
+def test_numbers_given_as_whole_floats_or_numpy_numbers_are_planned_as_ints():
+    plan = plan_bench(BenchOptions(resolutions=("64x32",), batches=(np.int64(2),), warmup=np.int32(1), iters=5.0),
+                      available=8 * GIB)
+    assert (plan.batches, plan.budget.warmup, plan.budget.iterations) == ((2,), 1, 5)
+    assert [type(value) for value in (plan.batches[0], plan.budget.warmup, plan.budget.iterations)] == [int] * 3
