@@ -8,6 +8,7 @@ from pathlib import Path
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.live import MAX_TIMEOUT
 from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, claim_for, model_inputs
+from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
@@ -99,11 +100,10 @@ def plan_runs(resolutions: tuple[str, ...], preset: str | None, model: str | Non
 def _checked(options: BenchOptions) -> BenchOptions:
     """The options with every number held to the bounds its click option has (the API gets no click) and every
     choice known; InputError for the first that is not."""
-    if options.preset is not None and options.preset not in PRESET_CHOICES:
-        raise InputError(f"--preset {one_line(str(options.preset))}: one of {', '.join(PRESET_CHOICES)}")
-    unknown = next((name for name in options.compare if name not in COMPARE), None)
-    if unknown is not None:
-        raise InputError(f"--compare {one_line(str(unknown))}: one of {', '.join(COMPARE)}")
+    if options.preset is not None:
+        check_choice(options.preset, "--preset", PRESET_CHOICES)
+    for name in options.compare:
+        check_choice(name, "--compare", COMPARE)
     return replace(
         options, batches=tuple(check_number(batch, "--batch", minimum=1, maximum=MAX_BATCH, whole=True)
                                for batch in options.batches),

@@ -13,7 +13,7 @@ from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
 
 from dmn_eval.datasets import FORMATS, NONOCCLUDED_FORMATS
-from dmn_eval.plan import BASELINES, PLOT_SUFFIXES, RENDER_PASSES
+from dmn_eval.plan import BASELINES, MAX_IMAGES, PLOT_SUFFIXES, RENDER_PASSES
 
 METRIC_COLUMNS = (("epe", "EPE px"), ("d1", "D1 %"), ("bad1", "bad1 %"), ("bad2", "bad2 %"), ("bad3", "bad3 %"),
                   ("density", "density"))
@@ -69,7 +69,7 @@ def paper_rows(column: str) -> list[dict]:
 @click.option("--baseline", "baselines", type=click.Choice(BASELINES), multiple=True,
               help="Add OpenCV StereoSGBM as a row, repeatable: sgbm (holes count as errors), sgbm-filled (holes "
                    "filled along their row), sgbm-valid (only the pixels SGBM matched are scored).")
-@click.option("--max-images", type=whole_number(1, 10 ** 9), default=None)
+@click.option("--max-images", type=whole_number(1, MAX_IMAGES), default=None)
 @click.option("--noc", is_flag=True, help=f"Score non-occluded pixels only ({', '.join(NONOCCLUDED_FORMATS)}).")
 @click.option("--pass", "render_pass", type=click.Choice(RENDER_PASSES), default=None,
               help="SceneFlow and Sintel rendering pass. [default: clean]")

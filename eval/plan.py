@@ -6,10 +6,12 @@ from pathlib import Path
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
+from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import check_optional, check_scale, check_threads
 from dmn_runtime.validation.paths import Input, Output
 
-from dmn_eval.datasets import NONOCCLUDED_FORMATS
+from dmn_eval.datasets import FORMATS, NONOCCLUDED_FORMATS
 
 RENDER_PASSES = ("clean", "final")
 PASS_FORMATS = ("sceneflow", "sintel")  # the layouts rendered in more than one pass
@@ -17,6 +19,7 @@ PASS_FORMATS = ("sceneflow", "sintel")  # the layouts rendered in more than one 
 # pixels scored; each row says its density.
 BASELINES = ("sgbm", "sgbm-filled", "sgbm-valid")
 PLOT_SUFFIXES = (".png",)
+MAX_IMAGES = 10 ** 9  # --max-images
 
 
 @dataclass(frozen=True)
@@ -66,8 +69,17 @@ def _given_once(option: str, values: tuple[str, ...]) -> None:
         raise InputError(f"{option} {one_line(repeated)} is given twice")
 
 
+def _numbers(options: EvalOptions) -> tuple[int | None, float, int | None]:
+    """(max_images, scale, threads) held to the bounds their click options have (the API gets no click)."""
+    return (check_optional(options.max_images, "--max-images", minimum=1, maximum=MAX_IMAGES, whole=True),
+            check_scale(options.scale), check_threads(options.threads))
+
+
 def _check_options(options: EvalOptions) -> None:
     """The rules between options; InputError for the first they break."""
+    check_choice(options.format_name, "--format", FORMATS)
+    if options.render_pass is not None:
+        check_choice(options.render_pass, "--pass", RENDER_PASSES)
     if options.noc and options.format_name not in NONOCCLUDED_FORMATS:
         raise InputError(f"--noc: the {options.format_name} layout has no non-occluded masks "
                          f"(those that do: {', '.join(NONOCCLUDED_FORMATS)})")
@@ -76,9 +88,8 @@ def _check_options(options: EvalOptions) -> None:
                          f"{', '.join(PASS_FORMATS)})")
     _given_once("--model", options.models)
     _given_once("--baseline", options.baselines)
-    unknown = next((name for name in options.baselines if name not in BASELINES), None)
-    if unknown is not None:
-        raise InputError(f"--baseline {one_line(unknown)}: one of {', '.join(BASELINES)}")
+    for name in options.baselines:
+        check_choice(name, "--baseline", BASELINES)
     if options.plot_path is not None:
         from dmn_runtime.cli.common import require_modules
 
@@ -88,14 +99,16 @@ def _check_options(options: EvalOptions) -> None:
 
 
 def plan_eval(options: EvalOptions) -> EvalPlan:
-    """-> the plan; InputError for options that contradict each other (nothing is read here)."""
+    """-> the plan; InputError for options that contradict each other, an unknown choice or a number out of its
+    option's range (nothing is read here)."""
     _check_options(options)
+    max_images, scale, threads = _numbers(options)
     models = options.models or (DEFAULT_MODEL,)
     inputs = (Input("--root", options.root),
               *(entry for model in models for entry in model_inputs("--model", model)))
     outputs = (*(() if options.json_path is None else (Output("--json", options.json_path),)),
                *(() if options.plot_path is None else (Output("--plot", options.plot_path,
                                                               suffixes=PLOT_SUFFIXES),)))
-    return EvalPlan(options.format_name, options.root, models, options.baselines, options.max_images, options.noc,
-                    options.render_pass or "clean", options.kitti_crop, options.scale, options.provider,
-                    options.threads, options.json_path, inputs, outputs, options.confidence, options.plot_path)
+    return EvalPlan(options.format_name, options.root, models, options.baselines, max_images, options.noc,
+                    options.render_pass or "clean", options.kitti_crop, scale, options.provider, threads,
+                    options.json_path, inputs, outputs, options.confidence, options.plot_path)

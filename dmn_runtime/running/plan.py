@@ -14,7 +14,7 @@ from dmn_runtime.inputs.pairs import (StereoPair, check_unique_names, file_pair,
                                       is_pattern, is_video, list_pairs)
 from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
 from dmn_runtime.running.outputs import Outputs, path_plan
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.numbers import check_max_disparity, check_optional, check_scale, check_threads
 from dmn_runtime.validation.paths import Input, check_paths
 
@@ -144,10 +144,8 @@ def _check_numbers(options: InferOptions) -> None:
 def _check_options(options: InferOptions) -> None:
     """The rules between options that hold whatever the input."""
     _check_numbers(options)
-    for option, value, choices in (("--engine", options.engine, ENGINES), ("--format", options.file_format,
-                                                                           FOLDER_FORMATS)):
-        if value not in choices:
-            raise InputError(f"{option} {one_line(str(value))}: one of {', '.join(choices)}")
+    check_choice(options.engine, "--engine", ENGINES)
+    check_choice(options.file_format, "--format", FOLDER_FORMATS)
     ray = options.engine == "ray"
     if not ray and (options.ray_address, options.actors, options.batch) != (None, None, None):
         raise InputError("--ray-address, --actors and --batch go with --engine ray")

@@ -2,6 +2,7 @@ import sys
 import types
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dmn_eval.plan import EvalOptions, plan_eval
@@ -24,6 +25,15 @@ from dmn_runtime.validation.paths import Input, Output, check_paths
     (dict(format_name="middlebury", baselines=("sgbm", "sgbm-valid", "sgbm")), "--baseline sgbm is given twice"),
     (dict(format_name="middlebury", baselines=("sgbm-holes",)),
      "--baseline sgbm-holes: one of sgbm, sgbm-filled, sgbm-valid"),
+    (dict(format_name="kitti2012"), "--format kitti2012: one of kitti2015, sceneflow, sintel, middlebury, middeval3, "
+     "list"),
+    (dict(format_name="sintel", render_pass="albedo"), "--pass albedo: one of clean, final"),
+    (dict(format_name="list", scale=float("nan")), "scale must be a finite number, got nan"),
+    (dict(format_name="list", scale=9.0), "scale must be > 0 and <= 8, got 9"),
+    (dict(format_name="list", threads=0), "threads must be >= 1 and <= 256, got 0"),
+    (dict(format_name="list", max_images=0), "--max-images must be >= 1 and <= 1e+09, got 0"),
+    (dict(format_name="list", max_images=2.5), "--max-images must be a whole number, got 2.5"),
+    (dict(format_name="list", max_images=float("inf")), "--max-images must be a finite number, got inf"),
     (dict(format_name="middlebury", plot_path=Path("s.png")),
      "--plot draws the sparsification curves of --confidence: give --confidence"),
     (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), matplotlib=None),
@@ -75,3 +85,10 @@ def test_a_report_onto_a_model_named_by_name_is_refused(models, model):
     with pytest.raises(OutputError) as raised:
         check_paths(plan.inputs, plan.outputs)
     assert str(raised.value) == f"{path} (--json): is the input {path} (--model); it would be overwritten"
+
+
+def test_numbers_given_as_whole_floats_or_numpy_numbers_are_planned_as_their_types():
+    plan = plan_eval(EvalOptions(format_name="list", root=Path("ok.txt"), max_images=np.int64(3), threads=2.0,
+                                 scale=np.float32(0.5)))
+    assert (plan.max_images, plan.threads, plan.scale) == (3, 2, 0.5)
+    assert [type(value) for value in (plan.max_images, plan.threads, plan.scale)] == [int, int, float]
