@@ -16,7 +16,10 @@ def __getattr__(name: str) -> Any:
     if name in ("load_model", "DisparityModel"):
         from dmn_runtime import model
         return getattr(model, name)
-    if name in ("ModelMetadata", "BUNDLED", "DEFAULT_MODEL"):
+    if name == "ModelMetadata":
         from dmn_runtime import contract
-        return getattr(contract, name)
+        return contract.ModelMetadata
+    if name in ("BUNDLED", "DEFAULT_MODEL"):
+        from dmn_runtime import registry
+        return getattr(registry, name)
     raise AttributeError(f"module 'dmn_runtime' has no attribute {name!r}")

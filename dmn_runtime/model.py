@@ -15,6 +15,7 @@ from dmn_runtime.preprocess import check_batch, check_image, check_pair, network
 from dmn_runtime.backends.providers import check_budget, check_precision
 from dmn_runtime.backends.onnxruntime_session import DisparitySession
 from dmn_runtime.backends.session import Session
+from dmn_runtime.validation.arrays import check_same_shape
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_scale
@@ -60,7 +61,8 @@ class DisparityModel:
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output (also one
-        that an override's rescaling overflows): ModelError."""
+        that an override's rescaling overflows): ModelError; a left and right of different shapes: InputError."""
+        check_same_shape(left, "left", right, "right")
         disparity = self.session.run(left, right)[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale

@@ -192,8 +192,6 @@ class _BoundBuffers:
         return self._shape
 
     def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        if left.shape != right.shape:
-            raise ValueError(f"left {left.shape} and right {right.shape} differ")
         frames = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         if left.shape != self._shape:
             self._allocate(left.shape)

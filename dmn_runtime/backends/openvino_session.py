@@ -211,8 +211,6 @@ class OpenVinoSession:
 
     def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a graph that fails is a ModelError."""
-        if left.shape != right.shape:
-            raise ValueError(f"left {left.shape} and right {right.shape} differ")
         tensors = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         try:
             if left.shape != self._shape:

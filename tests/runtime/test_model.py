@@ -60,6 +60,13 @@ def test_a_batch_of_mixed_sizes_is_refused():
                             [np.zeros((16, 16), np.uint8), np.zeros((16, 24), np.uint8)])
 
 
+def test_run_arrays_refuses_a_left_and_right_of_different_shapes():
+    model = load_model("kitti2015")
+    with pytest.raises(InputError) as caught:
+        model.run_arrays(np.zeros((1, 1, 16, 16), np.float32), np.zeros((1, 1, 16, 24), np.float32))
+    assert str(caught.value) == "left has shape (1, 1, 16, 16) but right has shape (1, 1, 16, 24)"
+
+
 def test_a_batch_may_be_a_stacked_array(sample_pair):
     model = load_model("driving")
     left, right = sample_pair
