@@ -17,10 +17,10 @@ from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import AtomicFiles, atomic_output
 from dmn_runtime.io.calibration import StereoCalibration
 from dmn_runtime.io.images import decode_file
-from dmn_runtime.validation.arrays import check_unit_map, check_written_map
+from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map, check_written_map
 from dmn_runtime.validation.memory import check_image_memory
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_max_disparity
+from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.paths import Output, check_readable_file, check_suffix
 
 KITTI_SCALE = 256.0  # KITTI stores round(disparity * 256) in uint16, 0 = invalid
@@ -269,8 +269,15 @@ def colorize(disparity: np.ndarray, max_value: float) -> np.ndarray:
 
 def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float,
               principal_point: tuple[float, float], *, files: AtomicFiles | None = None) -> int:
-    """float32 H x W depth (m) + uint8 H x W x 3 RGB -> binary PLY of the finite points; returns their count."""
+    """float32 H x W depth (m) + uint8 H x W (gray) or H x W x 3 RGB -> binary PLY of the finite points; returns
+    their count. InputError for a depth and colours of different sizes, a focal length that is no positive finite
+    number, a principal point that is no finite number."""
     check_suffix(Output("point cloud", path, suffixes=PLY_SUFFIXES))
+    depth = check_map(depth, "depth", finite=False)
+    check_same_shape(depth, "depth", colors, "colours", dims=2)
+    focal_px = check_number(focal_px, "focal length", minimum=0, min_open=True)
+    for value, what in zip(principal_point, ("principal point x", "principal point y")):
+        check_number(value, what)
     rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
     z = depth[rows, cols].astype(np.float32)
     cx, cy = principal_point

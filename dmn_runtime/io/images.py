@@ -14,7 +14,8 @@ from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import AtomicFiles, atomic_output
 from dmn_runtime.io.headers import Header, read_header
 from dmn_runtime.validation.memory import check_image_memory
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.arrays import check_written_image
+from dmn_runtime.validation.messages import one_line, os_reason
 from dmn_runtime.validation.paths import check_readable_file
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm", ".bmp", ".tif", ".tiff", ".webp")
@@ -56,7 +57,7 @@ def _decode(path: Path, flags: int) -> tuple[np.ndarray | None, Header | None]:
     try:
         data = path.read_bytes()
     except OSError as error:
-        raise InputError(f"{name}: cannot be read ({error.strerror.lower()})") from None
+        raise InputError(f"{name}: cannot be read ({os_reason(error).lower()})") from None
     header = read_header(data)
     if header is not None:
         check_header(header, name)
@@ -156,9 +157,10 @@ def full_range(image: np.ndarray, maxval: int, origin: str) -> np.ndarray:
 
 def write_image(path: Path, image: np.ndarray, *, files: AtomicFiles | None = None) -> None:
     """uint8/uint16 H x W or H x W x 3 (RGB) -> file, format by suffix, written atomically (staged in ``files``
-    when given)."""
-    array = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
+    when given); InputError for any other array."""
+    check_written_image(image, f"{one_line(path)}: the image")
     try:
+        array = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
         ok, encoded = cv2.imencode(Path(path).suffix, array)
     except cv2.error:
         ok = False

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import one_line, os_reason
 from dmn_runtime.validation.paths import check_readable_file
 
 
@@ -21,7 +21,7 @@ def read_text(path: Path | str, what: str) -> str:
     except UnicodeDecodeError:
         raise InputError(f"{name}: not a readable text {what} (not UTF-8)") from None
     except OSError as error:
-        raise InputError(f"{name}: cannot be read ({(error.strerror or str(error)).lower()})") from None
+        raise InputError(f"{name}: cannot be read ({os_reason(error).lower()})") from None
     if "\0" in text:
         raise InputError(f"{name}: not a readable text {what} (NUL bytes)")
     return text

@@ -48,9 +48,25 @@ def check_written_map(array: object, what: str, *, color: bool = False) -> np.nd
     return values
 
 
-def check_same_shape(first: np.ndarray, first_what: str, second: np.ndarray, second_what: str) -> None:
-    """InputError unless ``first`` and ``second`` have one shape."""
-    if first.shape != second.shape:
+def check_written_image(image: object, what: str) -> np.ndarray:
+    """A uint8/uint16 H x W (gray) or H x W x 3 (RGB) non-empty image to write to a file -> itself; InputError
+    naming ``what`` unless it is one."""
+    if not isinstance(image, np.ndarray):
+        raise InputError(f"{what} must be a numpy array, got {type(image).__name__}")
+    if image.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"{what} must be uint8 or uint16, got {image.dtype}")
+    if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+        raise InputError(f"{what} must be H x W or H x W x 3, got shape {image.shape}")
+    if not image.size:
+        raise InputError(f"{what} is empty (shape {image.shape})")
+    return image
+
+
+def check_same_shape(first: np.ndarray, first_what: str, second: np.ndarray, second_what: str, *,
+                     dims: int | None = None) -> None:
+    """InputError unless ``first`` and ``second`` have one shape (its first ``dims`` sizes where given: an H x W
+    map and its H x W x 3 image)."""
+    if first.shape[:dims] != second.shape[:dims]:
         raise InputError(f"{first_what} has shape {first.shape} but {second_what} has shape {second.shape}")
 
 

@@ -16,6 +16,12 @@ def one_line(text: object) -> str:
     return _CONTROL.sub(escape, str(text))
 
 
+def os_reason(error: OSError) -> str:
+    """An OSError -> the reason it gives, on one line: its strerror, else its text, else its type's name (an OSError
+    raised without arguments has neither)."""
+    return one_line(error.strerror or str(error) or type(error).__name__)
+
+
 def check_text(value: object, what: str) -> str:
     """A text value -> itself; InputError naming ``what`` unless it is a string holding more than white space."""
     if not isinstance(value, str) or not value.strip():

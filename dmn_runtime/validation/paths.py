@@ -14,7 +14,7 @@ from typing import Iterable, Sequence
 
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import check_writable_file, check_writable_folder
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import one_line, os_reason
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ def check_readable_file(path: Path | str, what: str = "file", *, devices: bool =
     except (FileNotFoundError, NotADirectoryError):
         raise InputError(f"{name}: no such {what}") from None
     except OSError as error:
-        raise InputError(f"{name}: cannot be read ({error.strerror.lower()})") from None
+        raise InputError(f"{name}: cannot be read ({os_reason(error).lower()})") from None
     kind = None if devices and stat.S_ISCHR(mode) else next((kind for test, kind in _NOT_REGULAR if test(mode)), None)
     if kind is not None:
         raise InputError(f"{name}: is {kind}, not a regular file")

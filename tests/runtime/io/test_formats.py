@@ -171,6 +171,21 @@ def test_ply_holds_the_finite_points_with_their_colours(tmp_path):
     assert points.tolist() == [(0.0, 0.0, 2.0, 1, 2, 3), (0.0, 2.0, 4.0, 7, 8, 9), (0.5, 0.5, 1.0, 10, 11, 12)]
 
 
+@pytest.mark.parametrize("depth, colors, focal, message", [
+    (np.ones((2, 2), np.float32), np.zeros((2, 3, 3), np.uint8), 2.0,
+     "depth has shape (2, 2) but colours has shape (2, 3, 3)"),
+    (np.ones((2, 2), np.float32), np.zeros((2, 2, 3), np.uint8), 0.0, "focal length must be > 0, got 0"),
+    (np.ones((2, 2), np.float32), np.zeros((2, 2, 3), np.uint8), np.inf, "focal length must be a finite number, got inf"),
+    (np.ones((2, 2, 1), np.float32), np.zeros((2, 2, 3), np.uint8), 2.0,
+     "depth must have 2 dimensions, got shape (2, 2, 1)"),
+])
+def test_ply_refuses_a_depth_colours_or_focal_that_do_not_fit(tmp_path, depth, colors, focal, message):
+    with pytest.raises(InputError) as caught:
+        write_ply(tmp_path / "p.ply", depth, colors, focal_px=focal, principal_point=(0.0, 0.0))
+    assert str(caught.value) == message
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("suffix", [".png", ".pfm", ".npy"])
 def test_a_disparity_file_that_is_a_fifo_is_named_not_opened(tmp_path, suffix):
     os.mkfifo(tmp_path / f"d{suffix}")

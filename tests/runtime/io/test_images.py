@@ -75,6 +75,30 @@ def test_write_image_refuses_an_unknown_suffix_and_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("image, message", [
+    (np.zeros((2, 2, 1), np.uint8), "must be H x W or H x W x 3, got shape (2, 2, 1)"),
+    (np.zeros((2, 2, 4), np.uint8), "must be H x W or H x W x 3, got shape (2, 2, 4)"),
+    (np.zeros((2, 2, 3), np.float32), "must be uint8 or uint16, got float32"),
+    (np.zeros((0, 2), np.uint8), "is empty (shape (0, 2))"),
+    ([[0, 1]], "must be a numpy array, got list"),
+])
+def test_write_image_refuses_what_is_no_image_and_leaves_nothing(tmp_path, image, message):
+    with pytest.raises(InputError) as caught:
+        write_image(tmp_path / "v.png", image)
+    assert str(caught.value) == f"{tmp_path / 'v.png'}: the image {message}"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_read_error_without_a_reason_is_named_by_its_type(tmp_path, monkeypatch):
+    (tmp_path / "i.png").write_bytes(b"x")
+    def fail(self):
+        raise OSError()
+    monkeypatch.setattr(Path, "read_bytes", fail)
+    with pytest.raises(InputError) as caught:
+        decode_file(tmp_path / "i.png")
+    assert str(caught.value) == f"{tmp_path / 'i.png'}: cannot be read (oserror)"
+
+
 def test_video_frames_come_back_in_rgb_order(tmp_path):
     writer = cv2.VideoWriter(str(tmp_path / "v.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 10, (32, 16))
     for value in (50, 200):
