@@ -30,10 +30,12 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 
 def reports_errors(command: Callable) -> Callable:
-    """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1; warnings as one line."""
+    """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1 (also an OSError, naming its
+    file where it has one, and a MemoryError: 'error: out of memory ...'); warnings as one line."""
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
         from dmn_runtime.errors import DmnError
+        from dmn_runtime.validation.messages import os_reason
 
         warnings.showwarning = _show_warning
         exit_on_sigterm()
@@ -43,7 +45,11 @@ def reports_errors(command: Callable) -> Callable:
             say(f"error: {error}")
             sys.exit(1)
         except OSError as error:  # a file the library opened without a typed error of its own
-            say(f"error: {error.filename or ''}: {error.strerror or error}")
+            say(f"error: {f'{error.filename}: ' if error.filename else ''}{os_reason(error)}")
+            sys.exit(1)
+        except MemoryError as error:
+            say(f"error: out of memory{f' ({error})' if str(error) else ''}; try smaller images, a smaller "
+                "--scale or fewer at once")
             sys.exit(1)
         if isinstance(result, int):
             sys.exit(result)

@@ -173,7 +173,8 @@ class Grabber:
                 try:
                     image = self._stream.read()
                 except (cv2.error, InputError) as error:
-                    self._error = f"{self.label}: {str(error).strip().splitlines()[-1]}"
+                    lines = str(error).strip().splitlines()
+                    self._error = f"{self.label}: {lines[-1] if lines else type(error).__name__}"
                     return
                 captured_at = self._clock()
                 if image is None:

@@ -25,6 +25,27 @@ def test_an_error_is_one_line_with_control_characters_escaped_and_exit_1(text, l
     assert (result.exit_code, result.stderr) == (1, f"{line}\n")
 
 
+@click.command()
+@click.argument("kind")
+@reports_errors
+def raises(kind):
+    raise {"os": OSError(5, "Input/output error"), "os_file": OSError(5, "Input/output error", "a.png"),
+           "os_bare": OSError(), "memory": MemoryError("Unable to allocate 8.00 GiB"), "memory_bare": MemoryError()}[kind]
+
+
+@pytest.mark.parametrize("kind, line", [
+    ("os", "error: Input/output error"),
+    ("os_file", "error: a.png: Input/output error"),
+    ("os_bare", "error: OSError"),
+    ("memory", "error: out of memory (Unable to allocate 8.00 GiB); try smaller images, a smaller --scale or fewer "
+               "at once"),
+    ("memory_bare", "error: out of memory; try smaller images, a smaller --scale or fewer at once"),
+])
+def test_an_os_or_memory_error_is_one_line_and_exit_1(kind, line):
+    result = CliRunner().invoke(raises, [kind])
+    assert (result.exit_code, result.stderr) == (1, f"{line}\n")
+
+
 def test_say_prints_one_line_on_stderr(capsys):
     say("failed: a\rb.png\u2028: not a readable image")
     assert capsys.readouterr().err == "failed: a\\rb.png\\u2028: not a readable image\n"

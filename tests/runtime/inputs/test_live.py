@@ -331,3 +331,30 @@ def test_a_recorded_video_in_realtime_is_read_at_its_frame_rate():
     for _ in range(4):
         stream.read()
     assert sleeps == pytest.approx([0.07, 0.07, 0.07])  # 100 ms a frame: 30 decoding, 70 waiting
+
+
+class FailingStream:
+    """A stream whose first read raises ``error``."""
+
+    def __init__(self, error):
+        self.error = error
+
+    def read(self):
+        raise self.error
+
+    def release(self):
+        pass
+
+
+@pytest.mark.parametrize("error, message", [
+    (InputError(""), "fake: InputError"),
+    (cv2.error(), "fake: error"),
+    (InputError("first\nlast"), "fake: last"),
+])
+def test_a_stream_that_fails_is_an_error_naming_its_last_line_or_its_type(error, message):
+    grabber = Grabber("fake", FailingStream(error), False, 30.0, True, itertools.count().__next__)
+    grabber.start()
+    with pytest.raises(InputError) as caught:
+        grabber.next()
+    grabber.close()
+    assert str(caught.value) == message
