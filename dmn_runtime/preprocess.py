@@ -6,7 +6,6 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from dmn_runtime.contract import MIN_SIZE
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation.sizes import check_size
 
@@ -91,9 +90,8 @@ def scaled_size(width: int, height: int, scale: float) -> tuple[int, int]:
 def network_size(width: int, height: int, scale: float) -> tuple[int, int]:
     """The (width, height) the network runs at for an input of width x height at ``scale``; checks the minimum."""
     size = scaled_size(width, height, scale)
-    if scale != 1.0 and (size[0] < MIN_SIZE or size[1] < MIN_SIZE):
-        raise InputError(f"{width}x{height} at scale {scale:g} is {size[0]}x{size[1]}, below the model's minimum "
-                         f"of {MIN_SIZE}x{MIN_SIZE}")
+    if scale != 1.0:
+        check_size(*size, f"{width}x{height} at scale {scale:g}:")
     return size
 
 

@@ -12,9 +12,7 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.lists import read_list
-from dmn_runtime.io.images import IMAGE_SUFFIXES, frame_count, read_image, video_frames
-
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")
+from dmn_runtime.io.images import IMAGE_SUFFIXES, VIDEO_SUFFIXES, frame_count, read_image, video_frames
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,9 @@ from dmn_runtime.validation.paths import check_readable_file
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm", ".bmp", ".tif", ".tiff", ".webp")
 VIS_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff", ".webp")  # what write_image writes
+# Videos: what a LEFT/RIGHT video may end in (anything OpenCV's FFmpeg reads), and what a --vis video may end in
+# (the containers VIDEO_CODECS writes; OpenCV has no WebM encoder it can rely on, so .webm is read, never written).
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")
 VIDEO_OUTPUT_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v")
 VIDEO_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG", ".mkv": "MJPG"}
 

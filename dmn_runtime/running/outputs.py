@@ -18,7 +18,7 @@ from dmn_runtime.io.formats import (DISPARITY_SUFFIXES, PLY_SUFFIXES, colorize, 
                                     write_depth, write_disparity, write_ply)
 from dmn_runtime.io.images import VIDEO_OUTPUT_SUFFIXES, VIS_SUFFIXES, write_image
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.paths import Output
+from dmn_runtime.validation.paths import Output, check_suffix
 
 FILE_SUFFIXES = {"disparity": DISPARITY_SUFFIXES, "vis": VIS_SUFFIXES, "depth": DISPARITY_SUFFIXES,
                  "ply": PLY_SUFFIXES, "confidence": DISPARITY_SUFFIXES}
@@ -68,10 +68,9 @@ def _folder_entry(kind: str, path: Path, vis_video: bool) -> Output:
     """Many pairs: the output folder (or, for a ``vis_video`` --vis, the video file); OutputError for a file name."""
     suffix = Path(path).suffix.lower()
     if kind == "vis" and vis_video:
-        if suffix not in VIDEO_OUTPUT_SUFFIXES:
-            raise OutputError(f"{one_line(path)}: with videos, --vis is a folder or a video file "
-                              f"({', '.join(VIDEO_OUTPUT_SUFFIXES)})")
-        return Output(OPTIONS[kind], path)
+        video = Output(OPTIONS[kind], path, suffixes=VIDEO_OUTPUT_SUFFIXES)
+        check_suffix(video)
+        return video
     if suffix in FILE_NAME_SUFFIXES and not Path(path).is_dir():
         raise OutputError(f"{one_line(path)}: with many pairs, {OPTIONS[kind]} names a folder, not a file")
     return Output(OPTIONS[kind], path, folder=True)

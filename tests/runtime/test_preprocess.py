@@ -45,7 +45,7 @@ def test_check_pair_refuses_mismatched_or_tiny_pairs(left, right, message):
 
 
 def test_scaling_below_the_minimum_is_refused():
-    with pytest.raises(InputError, match="^10x10 at scale 0.5 is 5x5, below the model's minimum of 8x8$"):
+    with pytest.raises(InputError, match="^10x10 at scale 0.5: 5x5 is below the model's minimum of 8x8$"):
         prepare_pair(np.zeros((10, 10, 3), np.uint8), np.zeros((10, 10, 3), np.uint8), 3, scale=0.5)
 
 

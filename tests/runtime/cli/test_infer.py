@@ -151,7 +151,7 @@ BAD_INPUTS = [
     pytest.param(written("a.png", np.zeros((6, 50, 3), np.uint8)), ["{tmp}/a.png", "{tmp}/a.png", *OUT],
                  "{tmp}/a.png: 50x6 is below the model's minimum of 8x8", id="too_small"),
     pytest.param(None, [LEFT, RIGHT, *OUT, "--scale", "0.01"],
-                 f"{LEFT}: 640x360 at scale 0.01 is 6x4, below the model's minimum of 8x8", id="scaled_too_small"),
+                 f"{LEFT}: 640x360 at scale 0.01: 6x4 is below the model's minimum of 8x8", id="scaled_too_small"),
     pytest.param(written("m.onnx", b"\x08\x07garbage"), [LEFT, RIGHT, *OUT, "--model", "{tmp}/m.onnx"],
                  "{tmp}/m.onnx: cannot be loaded by ONNX Runtime", id="corrupt_model"),
     pytest.param(None, [LEFT, RIGHT, *OUT, "--model", "{bare}"],

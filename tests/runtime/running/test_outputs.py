@@ -8,6 +8,7 @@ import pytest
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.calibration import StereoCalibration
 from dmn_runtime.io.formats import read_npy, read_pfm
+from dmn_runtime.io.images import VIDEO_OUTPUT_SUFFIXES
 from dmn_runtime.running.outputs import Outputs, path_plan, write_outputs
 from dmn_runtime.validation.paths import Output
 
@@ -58,7 +59,7 @@ def test_a_file_that_cannot_be_put_in_place_takes_the_pairs_other_files_with_it(
                   Output("--ply", Path("p"), folder=True), Output("--confidence", Path("c"), folder=True)],
                  id="many_pairs"),
     pytest.param(Outputs(Path("d"), Path("v.mp4")), True, True,
-                 [Output("-o", Path("d"), folder=True), Output("--vis", Path("v.mp4"))], id="vis_video"),
+                 [Output("-o", Path("d"), folder=True), Output("--vis", Path("v.mp4"), suffixes=VIDEO_OUTPUT_SUFFIXES)], id="vis_video"),
 ])
 def test_the_path_plan_gives_each_output_its_form(outputs, folders, vis_video, plan):
     assert path_plan(outputs, folders=folders, vis_video=vis_video) == plan
@@ -70,7 +71,7 @@ def test_the_path_plan_gives_each_output_its_form(outputs, folders, vis_video, p
     pytest.param(Outputs(Path("d"), Path("v.avi")), False, "v.avi: with many pairs, --vis names a folder, not a file",
                  id="vis_video_without_videos"),
     pytest.param(Outputs(vis=Path("v.jpg")), True,
-                 "v.jpg: with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)",
+                 "v.jpg: --vis output must end in .mp4, .avi, .mkv, .mov, .m4v",
                  id="vis_image_with_videos"),
     pytest.param(Outputs(ply=Path("p\n.ply")), False, "p\\n.ply: with many pairs, --ply names a folder, not a file",
                  id="a_newline_in_the_name_stays_one_line"),

@@ -10,7 +10,7 @@ from dmn_runtime.running.plan import InferOptions, plan_infer
 
 from ...helpers import SAMPLES
 
-VIS_VIDEO = "with videos, --vis is a folder or a video file (.mp4, .avi, .mkv, .mov, .m4v)"
+VIS_VIDEO = "--vis output must end in .mp4, .avi, .mkv, .mov, .m4v"
 
 
 @pytest.fixture(autouse=True)
