@@ -55,6 +55,7 @@ def main(**options) -> None:
     """Measure DenseMapNet's speed per resolution, beside the paper's claims; or on live input (--camera,
     --capture) end to end, capture to disparity, for --seconds or --iters pairs."""
     from dmn_runtime.io.reports import format_table, write_csv, write_json
+    from dmn_runtime.validation.messages import one_line
 
     from dmn_bench.plan import BenchOptions, plan_bench
     from dmn_bench.run import run_bench
@@ -64,7 +65,7 @@ def main(**options) -> None:
     report["command"] = ["dmn-bench", *sys.argv[1:]]
     click.echo(format_table(report["results"]))
     for note in report["notes"]:
-        click.echo(note)
+        click.echo(one_line(note))
     if plan.options.json_path:
         write_json(plan.options.json_path, report)
     if plan.options.csv_path:

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.cli.common import FiniteFloat, progress, reports_errors, whole_number
+from dmn_runtime.cli.common import FiniteFloat, progress, reports_errors, say, whole_number
 from dmn_runtime.registry import DEFAULT_MODEL
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
@@ -32,7 +32,7 @@ def format_rows(rows: list[dict], *, confidence: bool = False) -> str:
     lines = [header]
     for row in rows:
         images = "-" if row.get("images") is None else str(row["images"])
-        lines.append(f"{row['model']:>16} {row['dataset']:>14} {images:>6} "
+        lines.append(f"{one_line(row['model']):>16} {row['dataset']:>14} {images:>6} "
                      + " ".join(_number(row.get(key), 8, 3) for key, _ in columns)
                      + f" {_number(row.get('hz'), 7, 2)}")
     return "\n".join(lines)
@@ -122,10 +122,10 @@ def main(**options) -> int:
     click.echo("paper (Table II): no column for this dataset" if column is None else
                f"paper rows: Table II of the paper, EPE px on its own 10 % test split of {column}")
     for problem in report["problems"]:
-        click.echo(f"skipped: {one_line(problem)}", err=True)
+        say(f"skipped: {problem}")
     for row in report["results"]:
         for failure in row["failures"]:
-            click.echo(f"failed: {row['model']}: {one_line(failure)}", err=True)
+            say(f"failed: {row['model']}: {failure}")
     if plan.json_path:
         write_json(plan.json_path, {"results": report["results"], "problems": report["problems"],
                                     "paper_table_ii": paper})

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.validation.messages import one_line
 
 TABLE = [("resolution", "{}", 10), ("variant", "{}", 7), ("model", "{}", 9), ("provider", "{}", 8),
          ("batch", "{}", 5), ("threads", "{}", 7), ("hz", "{:.2f}", 8), ("hz_end_to_end", "{:.2f}", 8),
@@ -19,9 +20,10 @@ HEADERS = {"hz_end_to_end": "e2e_hz", "gflop_per_frame": "GFLOP", "gflops_achiev
 
 
 def format_table(rows: list[dict]) -> str:
-    """Rows -> aligned text table; missing values print as '-'."""
+    """Rows -> aligned text table; missing values print as '-', control characters in a cell (a model's file name)
+    escaped (``one_line``)."""
     def cell(row, key, fmt):
-        return "-" if row.get(key) is None else fmt.format(row[key])
+        return "-" if row.get(key) is None else one_line(fmt.format(row[key]))
     widths = [max(width, len(HEADERS.get(key, key))) for key, _, width in TABLE]
     lines = ["  ".join(HEADERS.get(key, key).rjust(w) for (key, _, _), w in zip(TABLE, widths))]
     lines += ["  ".join(cell(row, key, fmt).rjust(w) for (key, fmt, _), w in zip(TABLE, widths)) for row in rows]

@@ -423,3 +423,10 @@ def test_plot_draws_the_curves_into_a_png(tmp_path, middlebury):
     image = cv2.imread(str(tmp_path / "s.png"))
     assert image.shape == (440, 640, 3)
     assert [path.name for path in tmp_path.iterdir()] == ["s.png"]
+
+
+def test_a_model_name_in_the_table_is_one_line():
+    from dmn_eval.cli import format_rows
+
+    table = format_rows([{"model": "a\nb.onnx", "dataset": "list", "images": 1}])
+    assert len(table.splitlines()) == 2 and table.splitlines()[1].split()[:3] == ["a\\nb.onnx", "list", "1"]
