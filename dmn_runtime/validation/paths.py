@@ -78,7 +78,7 @@ def check_suffix(output: Output) -> None:
 
 def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
     """Before any work: OutputError for the first output that would overwrite or clash with an input or another
-    output, lacks its suffix, or cannot be written."""
+    output, lacks its suffix, exists as a FIFO, socket or device, or cannot be written."""
     inputs = [entry for entry in inputs if entry.path is not None]
     reals = {id(entry): real(entry.path) for entry in (*inputs, *outputs)}
     for output in outputs:
@@ -102,4 +102,19 @@ def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
                     raise OutputError(f"{_name(inner)}: lies inside the {outer.option} output folder "
                                       f"{one_line(outer.path)}")
     for output in outputs:
+        _check_replaceable(output)
         (check_writable_folder if output.folder else check_writable_file)(Path(output.path))
+
+
+def _check_replaceable(output: Output) -> None:
+    """OutputError where ``output`` exists as a FIFO, socket or device: writing a file renames a temporary over its
+    path, which would replace the node (/dev/null) with a regular file. A folder in a file's place, or a file in a
+    folder's, is left to the writable checks."""
+    try:
+        mode = os.stat(output.path).st_mode
+    except OSError:
+        return  # missing (to be created) or out of reach: the writable checks name it
+    kind = next((kind for test, kind in _NOT_REGULAR if test is not stat.S_ISDIR and test(mode)), None)
+    if kind is not None:
+        expected = "a folder" if output.folder else "a regular file"
+        raise OutputError(f"{_name(output)}: is {kind}, not {expected}; it is not replaced")
