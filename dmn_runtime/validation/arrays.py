@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY
+from dmn_runtime.validation.numbers import FLOAT32_TINY, MAX_MAX_DISPARITY
 
 
 def check_map(array: object, what: str, *, ndim: int | None = 2, finite: bool = True) -> np.ndarray:
@@ -81,14 +81,17 @@ def check_unit_map(array: object, what: str, *, ndim: int | None = 2) -> np.ndar
 
 def check_disparity_map(disparity: np.ndarray, what: str) -> None:
     """float32 H x W disparity in px, inf where unknown (as Middlebury marks it); InputError naming ``what`` unless
-    it has one channel and every value is inf or within [0, MAX_MAX_DISPARITY] (NaN and -inf are refused)."""
+    it has one channel and every value is 0, within [FLOAT32_TINY, MAX_MAX_DISPARITY] or inf (NaN and -inf are
+    refused, and so is a subnormal value: no disparity but the trace of bytes read in the wrong order)."""
     if disparity.ndim == 3:
         raise InputError(f"{what} has {disparity.shape[2]} channels, a disparity map has one")
     if disparity.ndim != 2:
         raise InputError(f"{what} is no H x W disparity map (shape {disparity.shape})")
-    bad = ~(np.isposinf(disparity) | ((disparity >= 0) & (disparity <= MAX_MAX_DISPARITY)))
+    bad = ~(np.isposinf(disparity) | (disparity == 0)
+            | ((disparity >= FLOAT32_TINY) & (disparity <= MAX_MAX_DISPARITY)))
     count = int(np.count_nonzero(bad))
     if count:
         example = float(disparity[bad].flat[0])
         raise InputError(f"{what} holds {count} of {disparity.size} values that are no disparity (e.g. {example:g}; "
-                         f"each must be within 0 and {MAX_MAX_DISPARITY:g} px, or inf where unknown)")
+                         f"each must be 0, within {FLOAT32_TINY:g} and {MAX_MAX_DISPARITY:g} px, or inf where "
+                         "unknown)")

@@ -132,6 +132,12 @@ def big_endian_pfm(path):
     path.write_bytes(b"Pf\n64 32\n-1.0\n" + np.flipud(disparity).astype(">f4").tobytes())
 
 
+def tiny_pfm(path):
+    """Whole disparities written little-endian under a positive (big-endian) scale: each read as a subnormal."""
+    disparity = np.round(render_stereo_pair(64, 32, seed=1)[2])
+    path.write_bytes(b"Pf\n64 32\n1.0\n" + np.flipud(disparity).astype("<f4").tobytes())
+
+
 def with_one(value):
     truth = render_stereo_pair(64, 32, seed=1)[2]
     truth[3, 5] = value
@@ -143,15 +149,17 @@ def with_one(value):
     (".npy", truth_npy(np.array([["a", "b"], ["c", "d"]])), "expected numbers, got <U1 values"),
     (".npy", truth_npy(np.zeros(5, np.float32)), "expected an H x W array, got shape (5,)"),
     (".npy", truth_npy(with_one(np.nan)), "ground truth holds 1 of 2048 values that are no disparity (e.g. nan; each "
-                                         "must be within 0 and 1e+06 px, or inf where unknown)"),
+                                         "must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
     (".npy", truth_npy(with_one(-np.inf)), "ground truth holds 1 of 2048 values that are no disparity (e.g. -inf; "
-                                          "each must be within 0 and 1e+06 px, or inf where unknown)"),
+                                          "each must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
     (".npy", truth_npy(with_one(-0.5)), "ground truth holds 1 of 2048 values that are no disparity (e.g. -0.5; each "
-                                       "must be within 0 and 1e+06 px, or inf where unknown)"),
+                                       "must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
     (".npy", truth_npy(with_one(2e6)), "ground truth holds 1 of 2048 values that are no disparity (e.g. 2e+06; each "
-                                      "must be within 0 and 1e+06 px, or inf where unknown)"),
-    (".pfm", big_endian_pfm, "ground truth holds 350 of 2048 values that are no disparity (e.g. -1.22396e+25; each "
-                             "must be within 0 and 1e+06 px, or inf where unknown)"),
+                                      "must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
+    (".pfm", big_endian_pfm, "ground truth holds 1570 of 2048 values that are no disparity (e.g. 5.74869e-41; each "
+                             "must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
+    (".pfm", tiny_pfm, "ground truth holds 2048 of 2048 values that are no disparity (e.g. 5.74869e-41; each "
+                       "must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
     (".pfm", lambda path: write_pfm(path, np.zeros((32, 64, 3), np.float32)),
      "ground truth has 3 channels, a disparity map has one"),
 ])

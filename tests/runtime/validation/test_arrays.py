@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map, check_written_map
+from dmn_runtime.validation.arrays import (check_disparity_map, check_map, check_same_shape, check_unit_map,
+                                          check_written_map)
 
 
 @pytest.mark.parametrize("array", [np.zeros((2, 3), np.float32), np.zeros((2, 3), np.float64),
@@ -83,3 +84,18 @@ def test_inf_and_a_colour_image_are_written_as_given(array, color):
     checked = check_written_map(array, "d", color=color)
     assert checked.dtype == np.float32
     np.testing.assert_array_equal(checked, array)
+
+
+@pytest.mark.parametrize("value, example", [(5.74869e-41, "5.74869e-41"), (-1.0, "-1"), (np.nan, "nan"), (-np.inf, "-inf"),
+                                            (2e6, "2e+06")])
+def test_a_disparity_map_value_that_is_no_disparity_is_refused(value, example):
+    disparity = np.array([[0.0, 1.0, np.inf, value]], np.float32)
+    with pytest.raises(InputError) as raised:
+        check_disparity_map(disparity, "truth")
+    assert str(raised.value) == (f"truth holds 1 of 4 values that are no disparity (e.g. {example}; each must be 0, "
+                                 "within 1.17549e-38 and 1e+06 px, or inf where unknown)")
+
+
+def test_zero_the_smallest_normal_the_largest_disparity_and_inf_pass():
+    tiny = np.finfo(np.float32).tiny
+    assert check_disparity_map(np.array([[0.0, tiny, 1e6, np.inf]], np.float32), "truth") is None
