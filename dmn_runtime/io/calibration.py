@@ -18,13 +18,18 @@ import numpy as np
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.text import read_text
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_max_disparity, check_number, check_product
+from dmn_runtime.validation.numbers import (MAX_MAX_DISPARITY, check_float32, check_max_disparity, check_number,
+                                            check_product)
+
+# Middlebury's ndisp: a whole number of px, held to the project's disparity range.
+NDISP_LIMITS = {"minimum": 1, "maximum": MAX_MAX_DISPARITY, "whole": True}
 
 
 @dataclass(frozen=True)
 class StereoCalibration:
     """Checked when made: focal length and baseline finite and > 0, their product within float32 (depth is
-    computed in float32), principal point and doffs finite; ``source`` and ``lines`` (field -> line number) name
+    computed in float32), principal point and doffs finite, each of them within float32, ndisp (when given) a whole
+    number within [1, MAX_MAX_DISPARITY]; ``source`` and ``lines`` (field -> line number) name
     where a calibration file gave them."""
     focal_px: float
     baseline_m: float
@@ -35,11 +40,13 @@ class StereoCalibration:
     lines: Mapping[str, int] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
-        check_number(self.focal_px, f"{self.where('focal_px')}focal length", minimum=0, min_open=True)
-        check_number(self.baseline_m, f"{self.where('baseline_m')}baseline", minimum=0, min_open=True)
-        check_number(self.doffs_px, f"{self.where('doffs_px')}doffs")
+        check_float32(self.focal_px, f"{self.where('focal_px')}focal length", minimum=0, min_open=True)
+        check_float32(self.baseline_m, f"{self.where('baseline_m')}baseline", minimum=0, min_open=True)
+        check_float32(self.doffs_px, f"{self.where('doffs_px')}doffs")
         for value in self.principal_point or ():
-            check_number(value, f"{self.where('principal_point')}principal point")
+            check_float32(value, f"{self.where('principal_point')}principal point")
+        if self.ndisp is not None:
+            check_number(self.ndisp, f"{self.where('ndisp')}ndisp", **NDISP_LIMITS)
         check_product(f"{self.where('focal_px', 'baseline_m')}focal length x baseline", self.focal_px,
                       self.baseline_m)
 
@@ -108,7 +115,7 @@ class _CalibrationFile:
             kind = "one number" if count == 1 else f"{count} numbers (a {'x'.join(map(str, shape))} matrix)"
             raise InputError(f"{where} must be {kind}, got {len(values)}")
         for value in values:
-            check_number(value, where if count == 1 else f"{self.name}:{self.line(key)}: each of {key}'s numbers")
+            check_float32(value, where if count == 1 else f"{self.name}:{self.line(key)}: each of {key}'s numbers")
         return np.array(values).reshape(shape)
 
     def number(self, key: str, **limits) -> float | int:
@@ -116,7 +123,7 @@ class _CalibrationFile:
         return check_number(float(self.numbers(key, (1,))[0]), f"{self.name}:{self.line(key)}: {key}", **limits)
 
     def ndisp(self) -> int | None:
-        return self.number("ndisp", minimum=1, whole=True) if self.has("ndisp") else None
+        return self.number("ndisp", **NDISP_LIMITS) if self.has("ndisp") else None
 
 
 # The two spellings of KITTI's rectified colour cameras' projections: cam-to-cam's, then object/odometry's.

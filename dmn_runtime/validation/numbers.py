@@ -60,6 +60,15 @@ def _range(minimum: float | None, maximum: float | None, min_open: bool) -> str:
     return low or high or "a number"
 
 
+def check_float32(value: object, what: str, **limits) -> float | int:
+    """``check_number(value, what, **limits)`` and a magnitude float32 holds (at most FLOAT32_MAX): a number the
+    float32 arrays it meets would turn into inf is refused, naming ``what``."""
+    number = check_number(value, what, **limits)
+    if abs(number) > FLOAT32_MAX:
+        raise InputError(f"{what} must fit float32 (at most {FLOAT32_MAX:g} in magnitude), got {shown(value)}")
+    return number
+
+
 def check_optional(value: object, what: str, **limits) -> float | int | None:
     """None, or ``check_number(value, what, **limits)``."""
     return None if value is None else check_number(value, what, **limits)

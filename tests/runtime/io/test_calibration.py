@@ -59,7 +59,7 @@ CAM0 = "cam0=[400 0 320; 0 400 180; 0 0 1]\n"
     ("P2: 0 0 600 0 0 700 170 0 0 0 1 0\nP3: 0 0 600 -45 0 700 170 0 0 0 1 0\n",
      "c.txt:1: focal length (P2[0, 0]) must be > 0, got 0"),
     ("P2: 1e300 0 600 1e300 0 700 170 0 0 0 1 0\nP3: 1e300 0 600 -1e300 0 700 170 0 0 0 1 0\n",
-     "c.txt:1,2: focal length x baseline = 1e+300 x 2 overflows (2e+300 is above 3.40282e+38)"),
+     "c.txt:1: each of P2's numbers must fit float32 (at most 3.40282e+38 in magnitude), got 1e+300"),
     (CAM0 + "baseline=100\ndoffs=1\nbaseline=200\n", "c.txt:4: baseline is given twice (lines 2 and 4)"),
     (KITTI_OBJECT + KITTI_CAM_TO_CAM, "c.txt:1,4: P2 and P_rect_02 are one camera's projection given twice (give "
                                       "one spelling)"),
@@ -77,8 +77,14 @@ CAM0 = "cam0=[400 0 320; 0 400 180; 0 0 1]\n"
     (CAM0 + "baseline=100 200\ndoffs=1\n", "c.txt:2: baseline must be one number, got 2"),
     (CAM0 + "baseline=100\ndoffs=inf\n", "c.txt:3: doffs must be a finite number, got inf"),
     (CAM0 + "baseline=100\n", "c.txt: gives neither doffs nor cam1 (whose cx - cam0's cx is doffs)"),
-    (CAM0 + "baseline=100\ndoffs=1\nndisp=0\n", "c.txt:4: ndisp must be >= 1, got 0"),
+    (CAM0 + "baseline=100\ndoffs=1\nndisp=0\n", "c.txt:4: ndisp must be >= 1 and <= 1e+06, got 0"),
     (CAM0 + "baseline=100\ndoffs=1\nndisp=2.5\n", "c.txt:4: ndisp must be a whole number, got 2.5"),
+    (CAM0 + "baseline=100\ndoffs=1e39\n", "c.txt:3: doffs must fit float32 (at most 3.40282e+38 in magnitude), got 1e+39"),
+    (CAM0 + "baseline=100\ndoffs=1\nndisp=1e39\n",
+     "c.txt:4: ndisp must fit float32 (at most 3.40282e+38 in magnitude), got 1e+39"),
+    (CAM0 + "baseline=100\ndoffs=1\nndisp=2e6\n", "c.txt:4: ndisp must be >= 1 and <= 1e+06, got 2e+06"),
+    ("cam0=[400 0 -1e39; 0 400 180; 0 0 1]\nbaseline=100\ndoffs=1\n",
+     "c.txt:1: each of cam0's numbers must fit float32 (at most 3.40282e+38 in magnitude), got -1e+39"),
     ("cam0=[1e20 0 320; 0 400 180; 0 0 1]\nbaseline=1e23\ndoffs=1\n",
      "c.txt:1,2: focal length x baseline = 1e+20 x 1e+20 overflows (1e+40 is above 3.40282e+38)"),
     ("cam0=[1e-20 0 320; 0 400 180; 0 0 1]\nbaseline=1e-17\ndoffs=1\n",
@@ -137,6 +143,19 @@ def test_read_ndisp(tmp_path, text, ndisp):
 def test_focal_and_baseline_are_checked_when_a_calibration_is_made(focal, baseline, message):
     with pytest.raises(InputError) as error:
         StereoCalibration(focal, baseline)
+    assert str(error.value) == message
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({"doffs_px": 1e39}, "doffs must fit float32 (at most 3.40282e+38 in magnitude), got 1e+39"),
+    ({"principal_point": (320.0, -1e39)}, "principal point must fit float32 (at most 3.40282e+38 in magnitude), "
+                                          "got -1e+39"),
+    ({"ndisp": 10 ** 7}, "ndisp must be >= 1 and <= 1e+06, got 1e+07"),
+    ({"ndisp": 0}, "ndisp must be >= 1 and <= 1e+06, got 0"),
+])
+def test_every_number_of_a_calibration_fits_float32_and_ndisp_the_disparity_range(fields, message):
+    with pytest.raises(InputError) as error:
+        StereoCalibration(700.0, 0.5, **fields)
     assert str(error.value) == message
 
 
