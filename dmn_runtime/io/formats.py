@@ -41,7 +41,8 @@ def _uint16_png(values: np.ndarray, scale: float, valid: np.ndarray, what: str, 
     if saturated.any():
         warnings.warn(f"{int(saturated.sum())} {what} values above {limit:.6g} {unit} saturated in the 16-bit PNG",
                       SaturationWarning, stacklevel=3)
-    encoded = np.clip(np.rint(np.where(valid, values, 0) * scale), 1, 65535).astype(np.uint16)
+    with np.errstate(over="ignore"):  # a value beyond float32 once scaled is inf, saturated as warned above
+        encoded = np.clip(np.rint(np.where(valid, values, 0) * scale), 1, 65535).astype(np.uint16)
     encoded[~valid] = 0
     return encoded
 
@@ -111,7 +112,8 @@ _NPY_HEADERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.form
 def read_npy(path: Path) -> np.ndarray:
     """.npy file of an H x W array of numbers -> float32 H x W. Its header is checked before any data is read:
     the shape and type, the bytes the file holds for them (a huge shape must not allocate) and the memory to load
-    them (``check_image_memory``)."""
+    them (``check_image_memory``); a finite value beyond float32 is refused (``check_map``), NaN and inf are kept
+    for the caller to judge."""
     path = Path(path)
     name = one_line(path)
     check_readable_file(path)
@@ -128,7 +130,7 @@ def read_npy(path: Path) -> np.ndarray:
         raise InputError(f"{name}: not a readable .npy file ({one_line(reason)})") from None
     except MemoryError:
         raise InputError(f"{name}: no memory to load its {shape[1]}x{shape[0]} array") from None
-    return array.astype(np.float32)
+    return check_map(array, f"{name}: the array", finite=False)
 
 
 def _npy_header(handle, name: str) -> tuple[tuple[int, ...], np.dtype]:

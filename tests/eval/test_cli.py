@@ -138,8 +138,8 @@ def tiny_pfm(path):
     path.write_bytes(b"Pf\n64 32\n1.0\n" + np.flipud(disparity).astype("<f4").tobytes())
 
 
-def with_one(value):
-    truth = render_stereo_pair(64, 32, seed=1)[2]
+def with_one(value, dtype=np.float32):
+    truth = render_stereo_pair(64, 32, seed=1)[2].astype(dtype)
     truth[3, 5] = value
     return truth
 
@@ -158,6 +158,8 @@ def with_one(value):
                                       "must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
     (".pfm", big_endian_pfm, "ground truth holds 1570 of 2048 values that are no disparity (e.g. 5.74869e-41; each "
                              "must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
+    (".npy", truth_npy(with_one(1e300, np.float64)),
+     "the array holds 1 value beyond float32's range (+-3.40282e+38)"),
     (".pfm", tiny_pfm, "ground truth holds 2048 of 2048 values that are no disparity (e.g. 5.74869e-41; each "
                        "must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
     (".pfm", lambda path: write_pfm(path, np.zeros((32, 64, 3), np.float32)),

@@ -298,3 +298,25 @@ def test_colorize_takes_a_disparity_scale_as_its_range(max_value, message):
     with pytest.raises(InputError) as raised:
         colorize(DISPARITY, max_value)
     assert str(raised.value) == message
+
+
+@pytest.mark.parametrize("value, message", [(1e300, "holds 1 value beyond float32's range (+-3.40282e+38)"),
+                                            (-1e39, "holds 1 value beyond float32's range (+-3.40282e+38)")])
+def test_a_npy_value_beyond_float32_is_refused_not_cast_to_inf(tmp_path, value, message):
+    array = np.ones((4, 4))
+    array[1, 2] = value
+    np.save(tmp_path / "t.npy", array)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError) as raised:
+            read_npy(tmp_path / "t.npy")
+    assert str(raised.value) == f"{tmp_path / 't.npy'}: the array {message}"
+
+
+def test_a_depth_beyond_float32_once_in_mm_saturates_the_png_without_an_overflow_warning(tmp_path):
+    depth = disparity_to_depth(np.array([[0.5, 10.0]], np.float32), 1e19, 1e19)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        write_depth(tmp_path / "z.png", depth)
+    assert [str(warning.message) for warning in caught] == ["2 depth values above 65.535 m saturated in the 16-bit PNG"]
+    assert cv2.imread(str(tmp_path / "z.png"), cv2.IMREAD_UNCHANGED).tolist() == [[65535, 65535]]
