@@ -17,10 +17,10 @@ from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import AtomicFiles, atomic_output
 from dmn_runtime.io.calibration import StereoCalibration
 from dmn_runtime.io.images import decode_file
-from dmn_runtime.validation.arrays import check_unit_map, check_written_map
+from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map, check_written_map
 from dmn_runtime.validation.memory import check_image_memory
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_max_disparity
+from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.paths import Output, check_readable_file, check_suffix
 
 KITTI_SCALE = 256.0  # KITTI stores round(disparity * 256) in uint16, 0 = invalid
@@ -41,7 +41,8 @@ def _uint16_png(values: np.ndarray, scale: float, valid: np.ndarray, what: str, 
     if saturated.any():
         warnings.warn(f"{int(saturated.sum())} {what} values above {limit:.6g} {unit} saturated in the 16-bit PNG",
                       SaturationWarning, stacklevel=3)
-    encoded = np.clip(np.rint(np.where(valid, values, 0) * scale), 1, 65535).astype(np.uint16)
+    with np.errstate(over="ignore"):  # a value beyond float32 once scaled is inf, saturated as warned above
+        encoded = np.clip(np.rint(np.where(valid, values, 0) * scale), 1, 65535).astype(np.uint16)
     encoded[~valid] = 0
     return encoded
 
@@ -111,7 +112,8 @@ _NPY_HEADERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.form
 def read_npy(path: Path) -> np.ndarray:
     """.npy file of an H x W array of numbers -> float32 H x W. Its header is checked before any data is read:
     the shape and type, the bytes the file holds for them (a huge shape must not allocate) and the memory to load
-    them (``check_image_memory``)."""
+    them (``check_image_memory``); a finite value beyond float32 is refused (``check_map``), NaN and inf are kept
+    for the caller to judge."""
     path = Path(path)
     name = one_line(path)
     check_readable_file(path)
@@ -128,7 +130,7 @@ def read_npy(path: Path) -> np.ndarray:
         raise InputError(f"{name}: not a readable .npy file ({one_line(reason)})") from None
     except MemoryError:
         raise InputError(f"{name}: no memory to load its {shape[1]}x{shape[0]} array") from None
-    return array.astype(np.float32)
+    return check_map(array, f"{name}: the array", finite=False)
 
 
 def _npy_header(handle, name: str) -> tuple[tuple[int, ...], np.dtype]:
@@ -269,8 +271,15 @@ def colorize(disparity: np.ndarray, max_value: float) -> np.ndarray:
 
 def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float,
               principal_point: tuple[float, float], *, files: AtomicFiles | None = None) -> int:
-    """float32 H x W depth (m) + uint8 H x W x 3 RGB -> binary PLY of the finite points; returns their count."""
+    """float32 H x W depth (m) + uint8 H x W (gray) or H x W x 3 RGB -> binary PLY of the finite points; returns
+    their count. InputError for a depth and colours of different sizes, a focal length that is no positive finite
+    number, a principal point that is no finite number."""
     check_suffix(Output("point cloud", path, suffixes=PLY_SUFFIXES))
+    depth = check_map(depth, "depth", finite=False)
+    check_same_shape(depth, "depth", colors, "colours", dims=2)
+    focal_px = check_number(focal_px, "focal length", minimum=0, min_open=True)
+    for value, what in zip(principal_point, ("principal point x", "principal point y")):
+        check_number(value, what)
     rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
     z = depth[rows, cols].astype(np.float32)
     cx, cy = principal_point

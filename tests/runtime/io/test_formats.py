@@ -171,6 +171,21 @@ def test_ply_holds_the_finite_points_with_their_colours(tmp_path):
     assert points.tolist() == [(0.0, 0.0, 2.0, 1, 2, 3), (0.0, 2.0, 4.0, 7, 8, 9), (0.5, 0.5, 1.0, 10, 11, 12)]
 
 
+@pytest.mark.parametrize("depth, colors, focal, message", [
+    (np.ones((2, 2), np.float32), np.zeros((2, 3, 3), np.uint8), 2.0,
+     "depth has shape (2, 2) but colours has shape (2, 3, 3)"),
+    (np.ones((2, 2), np.float32), np.zeros((2, 2, 3), np.uint8), 0.0, "focal length must be > 0, got 0"),
+    (np.ones((2, 2), np.float32), np.zeros((2, 2, 3), np.uint8), np.inf, "focal length must be a finite number, got inf"),
+    (np.ones((2, 2, 1), np.float32), np.zeros((2, 2, 3), np.uint8), 2.0,
+     "depth must have 2 dimensions, got shape (2, 2, 1)"),
+])
+def test_ply_refuses_a_depth_colours_or_focal_that_do_not_fit(tmp_path, depth, colors, focal, message):
+    with pytest.raises(InputError) as caught:
+        write_ply(tmp_path / "p.ply", depth, colors, focal_px=focal, principal_point=(0.0, 0.0))
+    assert str(caught.value) == message
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("suffix", [".png", ".pfm", ".npy"])
 def test_a_disparity_file_that_is_a_fifo_is_named_not_opened(tmp_path, suffix):
     os.mkfifo(tmp_path / f"d{suffix}")
@@ -283,3 +298,25 @@ def test_colorize_takes_a_disparity_scale_as_its_range(max_value, message):
     with pytest.raises(InputError) as raised:
         colorize(DISPARITY, max_value)
     assert str(raised.value) == message
+
+
+@pytest.mark.parametrize("value, message", [(1e300, "holds 1 value beyond float32's range (+-3.40282e+38)"),
+                                            (-1e39, "holds 1 value beyond float32's range (+-3.40282e+38)")])
+def test_a_npy_value_beyond_float32_is_refused_not_cast_to_inf(tmp_path, value, message):
+    array = np.ones((4, 4))
+    array[1, 2] = value
+    np.save(tmp_path / "t.npy", array)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError) as raised:
+            read_npy(tmp_path / "t.npy")
+    assert str(raised.value) == f"{tmp_path / 't.npy'}: the array {message}"
+
+
+def test_a_depth_beyond_float32_once_in_mm_saturates_the_png_without_an_overflow_warning(tmp_path):
+    depth = disparity_to_depth(np.array([[0.5, 10.0]], np.float32), 1e19, 1e19)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        write_depth(tmp_path / "z.png", depth)
+    assert [str(warning.message) for warning in caught] == ["2 depth values above 65.535 m saturated in the 16-bit PNG"]
+    assert cv2.imread(str(tmp_path / "z.png"), cv2.IMREAD_UNCHANGED).tolist() == [[65535, 65535]]
