@@ -6,13 +6,15 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import MAX_DISPARITY, reports_errors, require_modules
+from dmn_runtime.cli.common import MAX_DISPARITY, reports_errors, require_modules, whole_number
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.numbers import MAX_SEED
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
 from dmn_export.options import TEXT
 from dmn_export.quantization.plan import QuantizeOptions
-from dmn_export.quantization.quantize import CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH, METHODS
+from dmn_export.quantization.quantize import (CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH,
+                                              MAX_CALIBRATION_PAIRS, METHODS)
 
 max_disparity_option = click.option(
     "--max-disparity", type=MAX_DISPARITY, default=None,
@@ -83,13 +85,13 @@ def convert_command(weights: Path, output: Path, name: str | None, max_disparity
 @click.option("--select", is_flag=True,
               help="Choose the int8 nodes: the costliest first, each kept where held-out procedural scenes stay "
                    "within half the accuracy budget.")
-@click.option("--calibration-count", type=click.IntRange(1, 10_000), default=None,
+@click.option("--calibration-count", type=whole_number(1, MAX_CALIBRATION_PAIRS), default=None,
               help=f"Procedural scenes to calibrate on. [default: {CALIBRATION_COUNT}]")
 @click.option("--calibration-size", default=f"{CALIBRATION_WIDTH}x{CALIBRATION_HEIGHT}", show_default=True,
               metavar="WxH", help="Calibration input size (user pairs are resized to it).")
 @click.option("--calibration-max-disparity", type=MAX_DISPARITY, default=None,
               help="Largest disparity of the procedural scenes in px. [min(model max, width / 4)]")
-@click.option("--seed", type=click.IntRange(0, 2 ** 32 - 1), default=0, show_default=True,
+@click.option("--seed", type=whole_number(0, MAX_SEED), default=0, show_default=True,
               help="Seed of the procedural scenes.")
 @click.option("--calibration-list", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Calibrate on your own unlabelled pairs instead: a file of 'left right' lines.")

@@ -7,11 +7,9 @@ from typing import Any, Callable
 
 import click
 
-from dmn_runtime.cli.common import FiniteFloat
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation.messages import check_text
 
-NON_NEGATIVE = FiniteFloat(0)
 Report = Callable[[str], None]  # takes each line a command's run tells the user
 
 

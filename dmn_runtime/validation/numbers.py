@@ -21,6 +21,7 @@ MIN_MAX_DISPARITY = 1.0 / 256.0
 MAX_MAX_DISPARITY = 1e6
 MAX_SCALE = 8.0  # --scale: the network at most 8x the input size
 MAX_THREADS = 256
+MAX_SEED = 2 ** 32 - 1  # a random seed: numpy's and torch's generators take every one of these
 
 
 def check_number(value: object, what: str, *, minimum: float | None = None, maximum: float | None = None,

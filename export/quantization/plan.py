@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from dmn_runtime.validation.numbers import check_max_disparity, check_number
+from dmn_runtime.validation.numbers import MAX_SEED, check_max_disparity, check_number
 from dmn_runtime.validation.paths import Output, check_suffix
 from dmn_runtime.validation.sizes import parse_size
 
@@ -70,7 +70,7 @@ def plan_quantize(options: QuantizeOptions) -> QuantizePlan:
     width, height = parse_size(options.calibration_size, "--calibration-size")
     count = CALIBRATION_COUNT if options.calibration_count is None else options.calibration_count
     check_number(count, "--calibration-count", minimum=1, maximum=MAX_CALIBRATION_PAIRS, whole=True)
-    check_number(options.seed, "--seed", minimum=0, whole=True)
+    check_number(options.seed, "--seed", minimum=0, maximum=MAX_SEED, whole=True)
     if options.calibration_max_disparity is not None:
         check_max_disparity(options.calibration_max_disparity, "--calibration-max-disparity")
     return QuantizePlan(options, width, height, count, output)

@@ -8,34 +8,36 @@ from pathlib import Path
 import click
 
 from dmn_eval.datasets import FORMATS
-from dmn_runtime.cli.common import MAX_DISPARITY, POSITIVE, reports_errors, require_modules
+from dmn_runtime.cli.common import (MAX_DISPARITY, POSITIVE, FiniteFloat, reports_errors, require_modules,
+                                   whole_number)
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import MAX_THREADS
 
-from dmn_export.options import NON_NEGATIVE, TEXT
+from dmn_export.options import TEXT
 from dmn_export.training.config import DEVICES, OPTIMIZERS, PRECISIONS, SCHEDULES, SUPERVISED_LOSS_NAMES
-from dmn_export.training.plan import MAX_STEPS, TrainOptions
+from dmn_export.training.plan import COUNTS, MAX_FACTOR, MAX_LR, MAX_STEPS, MIN_LR, TrainOptions
 
+FACTOR = FiniteFloat(0, MAX_FACTOR)  # loss weights, decays, batch shares: what float32 holds
+LEARNING_RATE = FiniteFloat(MIN_LR, MAX_LR)
 CROP_HELP = "Training crop as WxH (width x height, as everywhere), e.g. 512x256."
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="The trained model (.pt).")
 @click.option("--synthetic", is_flag=True, help="Train on procedural scenes with exact disparity, made on the fly.")
-@click.option("--synthetic-weight", type=NON_NEGATIVE, default=1.0, show_default=True,
+@click.option("--synthetic-weight", type=FACTOR, default=1.0, show_default=True,
               help="Share of batches (relative).")
 @click.option("--format", "format_name", type=click.Choice(FORMATS), default=None,
               help="A dataset in its on-disk layout (the readers of dmn-eval).")
 @click.option("--root", type=click.Path(path_type=Path), default=None, help="The dataset's folder (or list file).")
 @click.option("--pass", "render_pass", type=click.Choice(["clean", "final"]), default="clean", show_default=True,
               help="SceneFlow and Sintel rendering pass.")
-@click.option("--data-weight", type=NON_NEGATIVE, default=1.0, show_default=True,
+@click.option("--data-weight", type=FACTOR, default=1.0, show_default=True,
               help="Share of batches from --format.")
 @click.option("--self-supervised", is_flag=True,
               help="Use --format's pairs without their ground truth (a list may have 'left right' lines).")
 @click.option("--pairs", nargs=2, default=None, metavar="LEFT RIGHT",
               help="Unlabelled pairs for self-supervised training: two folders, two glob patterns or two videos.")
-@click.option("--pairs-weight", type=NON_NEGATIVE, default=1.0, show_default=True,
+@click.option("--pairs-weight", type=FACTOR, default=1.0, show_default=True,
               help="Share of batches from --pairs.")
 @click.option("--distill", type=click.Choice(["sgbm"]), default=None,
               help="Self-supervised: also pull towards StereoSGBM's left-right-checked disparity.")
@@ -43,39 +45,40 @@ CROP_HELP = "Training crop as WxH (width x height, as everywhere), e.g. 512x256.
               help="Supervised loss: the paper's binary cross-entropy on d / max, or smooth L1 in px.")
 @click.option("--init", default=None, metavar="NAME|PATH", help="Start from a bundled model, a .pt or a Keras .h5.")
 @click.option("--max-disparity", type=MAX_DISPARITY, default=None, help="px that the output 1.0 means. [the init's]")
-@click.option("--in-channels", type=click.IntRange(1, 3), default=None, help="1 (gray) or 3 (RGB). [the init's, or 3]")
+@click.option("--in-channels", type=click.Choice([1, 3]), default=None,
+              help="1 (gray) or 3 (RGB). [the init's, or 3]")
 @click.option("--crop", default="512x256", show_default=True, metavar="WxH", help=CROP_HELP)
-@click.option("--batch", "batch_size", type=click.IntRange(min=1), default=4, show_default=True)
-@click.option("--steps", type=click.IntRange(1, MAX_STEPS), default=None, help="Optimiser steps.")
+@click.option("--batch", "batch_size", type=whole_number(*COUNTS["batch_size"]), default=4, show_default=True)
+@click.option("--steps", type=whole_number(1, MAX_STEPS), default=None, help="Optimiser steps.")
 @click.option("--epochs", type=POSITIVE, default=None,
               help="Passes over the dataset (instead of --steps; not with --synthetic alone).")
 @click.option("--optimizer", type=click.Choice(OPTIMIZERS), default="rmsprop", show_default=True)
-@click.option("--lr", type=POSITIVE, default=1e-3, show_default=True)
-@click.option("--lr-decay", type=NON_NEGATIVE, default=1e-6, show_default=True,
+@click.option("--lr", type=LEARNING_RATE, default=1e-3, show_default=True)
+@click.option("--lr-decay", type=FACTOR, default=1e-6, show_default=True,
               help="With --schedule keras: lr / (1 + decay x step), the paper's recipe.")
 @click.option("--schedule", type=click.Choice(SCHEDULES), default="keras", show_default=True)
-@click.option("--weight-decay", type=NON_NEGATIVE, default=0.0, show_default=True)
-@click.option("--smoothness-weight", type=NON_NEGATIVE, default=1e-3, show_default=True)
-@click.option("--lr-consistency-weight", type=NON_NEGATIVE, default=1.0, show_default=True)
-@click.option("--distill-weight", type=NON_NEGATIVE, default=1.0, show_default=True)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--weight-decay", type=FACTOR, default=0.0, show_default=True)
+@click.option("--smoothness-weight", type=FACTOR, default=1e-3, show_default=True)
+@click.option("--lr-consistency-weight", type=FACTOR, default=1.0, show_default=True)
+@click.option("--distill-weight", type=FACTOR, default=1.0, show_default=True)
+@click.option("--seed", type=whole_number(*COUNTS["seed"]), default=0, show_default=True)
 @click.option("--device", type=click.Choice(DEVICES), default="auto", show_default=True)
 @click.option("--precision", type=click.Choice(PRECISIONS), default="auto", show_default=True,
               help="auto: bf16 autocast where the CPU (AVX512-BF16/AMX) or GPU has it, else fp32.")
-@click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None, help="torch intra-op threads.")
-@click.option("--checkpoint-every", type=click.IntRange(min=1), default=500, show_default=True)
+@click.option("--threads", type=whole_number(*COUNTS["threads"]), default=None, help="torch intra-op threads.")
+@click.option("--checkpoint-every", type=whole_number(*COUNTS["checkpoint_every"]), default=500, show_default=True)
 @click.option("--state-dir", type=click.Path(path_type=Path), default=None,
               help="Where the resumable state lives. [OUTPUT without .pt, + .train/]")
 @click.option("--resume", is_flag=True, help="Continue the run whose state is in --state-dir.")
 @click.option("--val-format", type=click.Choice(FORMATS), default=None)
 @click.option("--val-root", type=click.Path(path_type=Path), default=None)
-@click.option("--val-max-images", type=click.IntRange(min=1), default=20, show_default=True)
-@click.option("--val-synthetic", type=click.IntRange(min=1), default=None,
+@click.option("--val-max-images", type=whole_number(*COUNTS["val_max_images"]), default=20, show_default=True)
+@click.option("--val-synthetic", type=whole_number(*COUNTS["val_synthetic"]), default=None,
               help="Also validate on this many fixed procedural scenes (seeded apart from training).")
-@click.option("--val-every", type=click.IntRange(min=1), default=500, show_default=True)
+@click.option("--val-every", type=whole_number(*COUNTS["val_every"]), default=500, show_default=True)
 @click.option("--log", "log_path", type=click.Path(path_type=Path), default=None,
               help="CSV log. [OUTPUT without .pt, + .log.csv]")
-@click.option("--log-every", type=click.IntRange(min=1), default=50, show_default=True)
+@click.option("--log-every", type=whole_number(*COUNTS["log_every"]), default=50, show_default=True)
 @click.option("--tensorboard", type=click.Path(path_type=Path), default=None, help="Also log to TensorBoard here.")
 @click.option("--name", type=TEXT, default=None, help="Model name in the metadata. [OUTPUT's stem]")
 @click.option("--overwrite", is_flag=True, help="Replace an existing OUTPUT, log and state.")

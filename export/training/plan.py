@@ -7,15 +7,32 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from dmn_runtime.validation.numbers import check_max_disparity, check_number, check_optional
+from dmn_runtime.validation.numbers import (MAX_SEED, MAX_THREADS, check_max_disparity, check_number,
+                                           check_optional)
 from dmn_runtime.validation.paths import Input, Output, check_suffix
 from dmn_runtime.validation.sizes import parse_size
 
 from dmn_export.errors import TrainingError
+from dmn_export.training.config import DEVICES, OPTIMIZERS, PRECISIONS, SCHEDULES, SUPERVISED_LOSS_NAMES
 
 MIN_CROP = 32  # px, each side of a training crop
 # Validation scenes use the random stream 2**31 (loop.VALIDATION_STREAM): no training step may reach it.
 MAX_STEPS = 2 ** 31 - 1
+# The float hyper-parameters become float32 in torch: a learning rate from 1e-12 (smaller ones round to nothing
+# beside float32 weights; 1e-300 is 0) to 1e3, and the loss weights, weight decay, lr decay and batch shares from
+# 0 to 1e6 (larger ones overflow float32 losses and steps). dmn-train's click types use the same bounds.
+MIN_LR, MAX_LR = 1e-12, 1e3
+MAX_FACTOR = 1e6
+FACTORS = ("synthetic_weight", "data_weight", "pairs_weight", "lr_decay", "weight_decay", "smoothness_weight",
+           "lr_consistency_weight", "distill_weight")
+# Whole-number options -> (minimum, maximum), None = not given allowed; dmn-train's click types use the same.
+COUNTS: dict[str, tuple[int, int]] = {
+    "batch_size": (1, MAX_STEPS), "seed": (0, MAX_SEED), "threads": (1, MAX_THREADS),
+    "checkpoint_every": (1, MAX_STEPS), "val_every": (1, MAX_STEPS), "log_every": (1, MAX_STEPS),
+    "val_max_images": (1, MAX_STEPS), "val_synthetic": (1, MAX_STEPS)}
+# Options that name one of a fixed set -> the set.
+CHOICES: dict[str, tuple[str, ...]] = {"optimizer": OPTIMIZERS, "schedule": SCHEDULES, "loss": SUPERVISED_LOSS_NAMES,
+                                       "device": DEVICES, "precision": PRECISIONS, "render_pass": ("clean", "final")}
 
 
 @dataclass(frozen=True)
@@ -118,15 +135,28 @@ def check_scene_disparity(max_disparity: float, crop_width: int) -> None:
                             "--max-disparity or a wider --crop")
 
 
+def option_name(field: str) -> str:
+    """A TrainOptions field -> its dmn-train option (``batch_size`` -> ``--batch``)."""
+    return {"batch_size": "--batch", "render_pass": "--pass"}.get(field, f"--{field.replace('_', '-')}")
+
+
+def _choices(options: TrainOptions) -> None:
+    """TrainingError unless each option that names one of a set names one of it."""
+    for what, allowed in CHOICES.items():
+        if getattr(options, what) not in allowed:
+            raise TrainingError(f"{option_name(what)} must be one of {', '.join(allowed)}, "
+                                f"got {getattr(options, what)!r}")
+
+
 def _numbers(options: TrainOptions) -> float | None:
     """Every number option through the one check (the API's values as the command line's) -> the max disparity."""
-    for what in ("synthetic_weight", "data_weight", "pairs_weight", "lr_decay", "weight_decay", "smoothness_weight",
-                 "lr_consistency_weight", "distill_weight"):
-        check_number(getattr(options, what), f"--{what.replace('_', '-')}", minimum=0)
-    check_number(options.lr, "--lr", minimum=0, min_open=True)
+    for what in FACTORS:
+        check_number(getattr(options, what), option_name(what), minimum=0, maximum=MAX_FACTOR)
+    check_number(options.lr, "--lr", minimum=MIN_LR, maximum=MAX_LR)
     check_optional(options.epochs, "--epochs", minimum=0, min_open=True)
     check_optional(options.steps, "--steps", minimum=1, maximum=MAX_STEPS, whole=True)
-    check_number(options.batch_size, "--batch", minimum=1, whole=True)
+    for what, (minimum, maximum) in COUNTS.items():
+        check_optional(getattr(options, what), option_name(what), minimum=minimum, maximum=maximum, whole=True)
     if options.max_disparity is None:
         return None
     max_disparity = check_max_disparity(options.max_disparity, "--max-disparity")
@@ -155,6 +185,7 @@ def plan_training(options: TrainOptions) -> TrainPlan:
     for broken, message in RULES:
         if broken(options):
             raise TrainingError(message)
+    _choices(options)
     max_disparity = _numbers(options)
     check_suffix(Output("-o", options.output, suffixes=(".pt",)))  # before the log and state are named after it
     stem = options.output.with_suffix("")

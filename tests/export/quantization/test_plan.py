@@ -34,7 +34,8 @@ def options(**changes) -> QuantizeOptions:
     ({"calibration_max_disparity": float("inf")}, "--calibration-max-disparity must be a finite number, got inf"),
     ({"calibration_max_disparity": 1e7},
      "--calibration-max-disparity must be >= 0.00390625 and <= 1e+06, got 1e+07"),
-    ({"seed": -1}, "--seed must be >= 0, got -1"),
+    ({"seed": -1}, "--seed must be >= 0 and <= 4294967295, got -1"),
+    ({"seed": 2 ** 32}, "--seed must be >= 0 and <= 4294967295, got 4294967296"),
 ])
 def test_each_broken_rule_is_refused_with_its_message(changes, message):
     with pytest.raises((QuantizationError, InputError, OutputError)) as error:

@@ -157,12 +157,21 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     ("--max-disparity", "0", "--max-disparity must be >= 0.00390625 and <= 1e+06, got 0."),
     ("--max-disparity", "-4", "--max-disparity must be >= 0.00390625 and <= 1e+06, got -4."),
     ("--lr", "nan", "--lr must be a finite number, got nan."),
-    ("--lr", "0", "--lr must be > 0, got 0."),
-    ("--synthetic-weight", "-1", "--synthetic-weight must be >= 0, got -1."),
+    ("--lr", "0", "--lr must be >= 1e-12 and <= 1000, got 0."),
+    ("--lr", "1e39", "--lr must be >= 1e-12 and <= 1000, got 1e+39."),
+    ("--lr", "1e-300", "--lr must be >= 1e-12 and <= 1000, got 1e-300."),
+    ("--weight-decay", "1e39", "--weight-decay must be >= 0 and <= 1e+06, got 1e+39."),
+    ("--lr-decay", "1e7", "--lr-decay must be >= 0 and <= 1e+06, got 1e+07."),
+    ("--distill-weight", "2e6", "--distill-weight must be >= 0 and <= 1e+06, got 2e+06."),
+    ("--seed", "-1", "--seed must be >= 0 and <= 4294967295, got -1."),
+    ("--threads", "0", "--threads must be >= 1 and <= 256, got 0."),
+    ("--log-every", "0.5", "--log-every must be a whole number, got 0.5."),
+    ("--in-channels", "2", "'2' is not one of '1', '3'."),
+    ("--synthetic-weight", "-1", "--synthetic-weight must be >= 0 and <= 1e+06, got -1."),
     ("--smoothness-weight", "inf", "--smoothness-weight must be a finite number, got inf."),
     ("--max-disparity", "1e39", "--max-disparity must be >= 0.00390625 and <= 1e+06, got 1e+39."),
     ("--epochs", "inf", "--epochs must be a finite number, got inf."),
-    ("--steps", "2147483648", "2147483648 is not in the range 1<=x<=2147483647."),
+    ("--steps", "2147483648", "--steps must be >= 1 and <= 2147483647, got 2147483648."),
     ("--name", " ", "the value must be a non-empty text, got ' '"),
     ("--crop", "abc", None),
 ])
@@ -212,8 +221,8 @@ def test_an_output_onto_the_init_is_refused_and_the_init_kept(tmp_path):
 
 
 def test_a_learning_rate_that_makes_the_weights_infinite_stops_the_run_and_writes_no_model(tmp_path):
-    result = invoke(["--synthetic", "--max-disparity", "16", "--lr", "1e10", "--steps", "5", *TINY,
-                     "--checkpoint-every", "1", "-o", tmp_path / "m.pt"])
+    result = invoke(["--synthetic", "--max-disparity", "16", "--lr", "1000", "--optimizer", "adamw", "--weight-decay",
+                     "1e6", "--steps", "5", *TINY, "--checkpoint-every", "1", "-o", tmp_path / "m.pt"])
     assert (result.exit_code, result.stderr.splitlines()[-1]) == (
         1, f"error: step 2: the weights are NaN or inf after it, so neither they nor a model is written (the state "
            f"of step 1 is in {tmp_path / 'm.train' / 'state.pt'}); lower --lr or check the data")
