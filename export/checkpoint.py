@@ -130,6 +130,8 @@ def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
     check_readable_file(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
+    except MemoryError:
+        raise
     except Exception:  # torch.load raises several unrelated types for a corrupt file
         raise CheckpointError(f"{path}: not a readable checkpoint (corrupt, or not written by torch.save)") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:

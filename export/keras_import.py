@@ -13,6 +13,8 @@ from typing import Mapping
 import numpy as np
 import torch
 
+from dmn_runtime.errors import InputError
+from dmn_runtime.validation.arrays import check_map
 from dmn_runtime.validation.paths import check_readable_file
 
 from dmn_export.errors import CheckpointError
@@ -94,17 +96,24 @@ def _names(attribute: object, what: str) -> list[str]:
 
 
 def check_finite(arrays: Mapping[str, np.ndarray], origin: str) -> None:
-    """Raise CheckpointError naming the first array that holds NaN or inf."""
+    """Raise CheckpointError naming the first array that is not real numbers, finite and within float32's range
+    (``validation.arrays.check_map``, any number of dimensions)."""
     for name, array in arrays.items():
-        if np.issubdtype(array.dtype, np.floating) and not np.isfinite(array).all():
-            raise CheckpointError(f"{origin}: {name} holds NaN or inf values")
+        try:
+            check_map(array, f"{origin}: {name}", ndim=None)
+        except InputError as error:
+            raise CheckpointError(str(error)) from None
 
 
 def keras_in_channels(weights: KerasWeights) -> int:
     """Input channels of the checkpoint, read off conv2d_3, the conv on concat(left, right)."""
     if "conv2d_3" not in weights or "kernel" not in weights["conv2d_3"]:
         raise CheckpointError("not a DenseMapNet checkpoint: layer 'conv2d_3' (stereo conv) is missing")
-    stereo_in = weights["conv2d_3"]["kernel"].shape[2]
+    kernel = weights["conv2d_3"]["kernel"]
+    if kernel.ndim != 4:
+        raise CheckpointError(f"not a DenseMapNet checkpoint: conv2d_3's kernel has shape {kernel.shape}, expected "
+                              "4 dimensions (height, width, in, out)")
+    stereo_in = kernel.shape[2]
     if stereo_in not in (2, 6):
         raise CheckpointError(f"not a DenseMapNet checkpoint: conv2d_3 takes {stereo_in} channels, "
                               "expected 6 (RGB pair) or 2 (grayscale pair)")

@@ -84,15 +84,26 @@ def _export(module: nn.Module, in_channels: int, path: str) -> None:
             torch.onnx.export(module, example, path, input_names=list(INPUT_NAMES), output_names=[OUTPUT_NAME],
                               dynamic_shapes=shapes, dynamo=True, opset_version=ONNX_OPSET, verbose=False,
                               external_data=False)
+        except MemoryError:
+            raise
         except Exception as error:  # torch.export and torch.onnx raise many unrelated types
             message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
             raise VerificationError(f"torch.onnx.export failed: {message[:300]}") from error
 
 
-def _check_contract(model_proto: Any, in_channels: int) -> None:
+def check_graph(model_proto: Any) -> None:
+    """The ONNX checker (full check) on ``model_proto``; VerificationError with its first line where it fails."""
     import onnx
 
-    onnx.checker.check_model(model_proto, full_check=True)
+    try:
+        onnx.checker.check_model(model_proto, full_check=True)
+    except (onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as error:
+        message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise VerificationError(f"the ONNX checker refuses the graph: {message[:300]}") from None
+
+
+def _check_contract(model_proto: Any, in_channels: int) -> None:
+    check_graph(model_proto)
     inputs = {value.name: value for value in model_proto.graph.input}
     outputs = {value.name: value for value in model_proto.graph.output}
     if set(inputs) != set(INPUT_NAMES) or set(outputs) != {OUTPUT_NAME}:
@@ -147,7 +158,7 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, *,
         if metadata.get("bf16_stages") is not None:
             check_stage_tensors(proto.graph, parse_bf16_stages(metadata["bf16_stages"]), out_path)
         set_ir_version(proto)
-        onnx.checker.check_model(proto, full_check=True)
+        check_graph(proto)
         proto.producer_name = "dmn-export"
         onnx.save(proto, temporary)
         report = verify(temporary, model, max_disparity, sizes=sizes)

@@ -200,10 +200,17 @@ class TrainResult:
 
 
 def _read_log(path: Path, up_to_step: int) -> list[dict[str, str]]:
+    """The rows of the run's CSV log up to ``up_to_step``; TrainingError where a row has no whole step."""
     if not path.is_file():
         return []
     with open(path, newline="") as handle:
-        return [row for row in csv.DictReader(handle) if int(row["step"]) <= up_to_step]
+        rows = list(csv.DictReader(handle))
+    for line, row in enumerate(rows, start=2):
+        step = row.get("step")
+        if not (isinstance(step, str) and step.strip().isdigit()):
+            raise TrainingError(f"{path}: line {line} has no step number (got {step!r}); the log is "
+                                "not one dmn-train wrote: move it away or give --log")
+    return [row for row in rows if int(row["step"]) <= up_to_step]
 
 
 def save_state(path: Path, config: TrainConfig, step: int, elapsed: float, model: DenseMapNet,
@@ -224,6 +231,8 @@ def load_state(path: Path, config: TrainConfig) -> dict[str, Any]:
         raise TrainingError(f"--resume: no saved state at {path}")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
+    except MemoryError:
+        raise
     except Exception:  # torch.load raises several unrelated types for a corrupt file
         raise TrainingError(f"{path}: not a readable training state") from None
     if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or state.get("version") != STATE_VERSION:

@@ -133,7 +133,7 @@ def test_save_checkpoint_never_writes_weights_that_are_not_finite(tmp_path):
         model.refine.weight[0, 0, 0, 0] = float("inf")
     with pytest.raises(CheckpointError) as error:
         save_checkpoint(model, metadata(), tmp_path / "m.pt")
-    assert str(error.value) == f"{tmp_path / 'm.pt'}: refine.weight holds NaN or inf values"
+    assert str(error.value) == f"{tmp_path / 'm.pt'}: refine.weight holds NaN or inf at 1 of 13200 elements"
     assert list(tmp_path.iterdir()) == []
 
 
@@ -153,3 +153,9 @@ def test_metadata_for_an_unpublished_h5_refuses_empty_text_and_bad_numbers(tmp_p
     with pytest.raises(InputError) as error:
         metadata_for_keras(tmp_path / "w.h5", 3, **arguments)
     assert str(error.value) == message
+
+
+def test_running_out_of_memory_reading_a_checkpoint_is_not_called_a_corrupt_file(monkeypatch):
+    monkeypatch.setattr(torch, "load", lambda *arguments, **options: (_ for _ in ()).throw(MemoryError()))
+    with pytest.raises(MemoryError):
+        load_checkpoint(BUNDLED_PT / "synthetic.pt")

@@ -108,11 +108,11 @@ def nan_checkpoint(tmp_path):
     ("convert", "output_suffix", "{tmp}/o.txt: checkpoint output must end in .pt"),
     ("convert", "max_disparity_inf", None),
     ("convert", "max_disparity_nan", None),
-    ("convert", "nan_weights", "{tmp}/w.h5: conv2d_17/kernel holds NaN or inf values"),
+    ("convert", "nan_weights", "{tmp}/w.h5: conv2d_17/kernel holds NaN or inf at 1 of 13200 elements"),
     ("convert", "unwritable", "{tmp}/no/o.pt: cannot write (No such file or directory)"),
     ("export", "output_suffix", "{tmp}/o.txt: ONNX output must end in .onnx"),
     ("export", "max_disparity_nan", None),
-    ("export", "nan_weights", "{tmp}/nan.pt: refine.weight holds NaN or inf values"),
+    ("export", "nan_weights", "{tmp}/nan.pt: refine.weight holds NaN or inf at 1 of 13200 elements"),
 ])
 def test_bad_export_inputs_fail_before_any_work_and_leave_no_file(tmp_path, command, case, message):
     import math

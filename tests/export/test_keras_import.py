@@ -72,6 +72,14 @@ def test_a_file_without_the_stereo_conv_is_not_a_densemapnet():
         convert_keras_weights({"dense_1": {"kernel": np.zeros((2, 2))}})
 
 
+@pytest.mark.parametrize("shape", [(6,), (3, 6), (3, 3, 6)])
+def test_a_stereo_kernel_of_fewer_than_four_dimensions_is_not_a_densemapnet(shape):
+    with pytest.raises(CheckpointError) as error:
+        convert_keras_weights({"conv2d_3": {"kernel": np.zeros(shape, np.float32)}})
+    assert str(error.value) == (f"not a DenseMapNet checkpoint: conv2d_3's kernel has shape {shape}, expected 4 "
+                                "dimensions (height, width, in, out)")
+
+
 def test_a_file_that_is_not_hdf5_is_refused(tmp_path):
     path = tmp_path / "w.h5"
     path.write_bytes(b"not hdf5 at all")
@@ -92,8 +100,8 @@ def test_an_hdf5_file_that_is_not_keras_is_refused(tmp_path):
     ("dangling_weight", "{path}: layer conv2d_5: weight conv2d_5/kernel:0 is listed but missing"),
     ("scalar_layer_names", "{path}: 'layer_names' is not a list of names"),
     ("number_layer_names", "{path}: 'layer_names' is not a list of names"),
-    ("nan_weight", "{path}: conv2d_9/kernel holds NaN or inf values"),
-    ("inf_weight", "{path}: batch_normalization_3/moving_variance holds NaN or inf values"),
+    ("nan_weight", "{path}: conv2d_9/kernel holds NaN or inf at 1 of 25600 elements"),
+    ("inf_weight", "{path}: batch_normalization_3/moving_variance holds NaN or inf at 1 of 64 elements"),
 ])
 def test_a_broken_keras_file_is_one_typed_error(tmp_path, case, message):
     state = random_state(3)

@@ -9,7 +9,7 @@ import torch
 from dmn_export.checkpoint import load_checkpoint
 from dmn_export.errors import VerificationError
 from dmn_export.model import DenseMapNet
-from dmn_export.onnx_export import _check_contract, export_onnx, verification_sizes, verify
+from dmn_export.onnx_export import _check_contract, check_graph, export_onnx, verification_sizes, verify
 from dmn_runtime.registry import BUNDLED
 
 from .helpers import BUNDLED_PT, metadata, random_state
@@ -67,6 +67,17 @@ def test_a_graph_with_a_fixed_size_breaks_the_contract(tmp_path):
     with pytest.raises(VerificationError, match=r"^left: shape \[1, 3, 16, 16\] is not \[N, 3, H, W\] with "
                                                 r"symbolic N, H, W$"):
         _check_contract(onnx.load(tmp_path / "fixed.onnx"), 3)
+
+
+def test_a_graph_the_onnx_checker_refuses_is_one_verification_error():
+    node = onnx.helper.make_node("NoSuchOp", ["left"], ["disparity"])
+    value = onnx.helper.make_tensor_value_info
+    graph = onnx.helper.make_graph([node], "g", [value("left", onnx.TensorProto.FLOAT, [1])],
+                                   [value("disparity", onnx.TensorProto.FLOAT, [1])])
+    with pytest.raises(VerificationError) as error:
+        check_graph(onnx.helper.make_model(graph))
+    assert str(error.value).startswith("the ONNX checker refuses the graph: ")
+    assert "NoSuchOp" in str(error.value) and "\n" not in str(error.value)
 
 
 @pytest.mark.parametrize("name", NAMES)

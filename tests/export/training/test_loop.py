@@ -227,5 +227,24 @@ def test_save_state_refuses_weights_that_are_not_finite(tmp_path):
         model.refine.bias.fill_(float("nan"))
     with pytest.raises(CheckpointError) as error:
         save_state(tmp_path / "s.pt", config, 1, 0.0, model, make_optimizer(config, model), None)
-    assert str(error.value) == f"{tmp_path / 's.pt'}: refine.bias holds NaN or inf values"
+    assert str(error.value) == f"{tmp_path / 's.pt'}: refine.bias holds NaN or inf at 16 of 16 elements"
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("log, got", [("step,loss\nabc,1\n", "'abc'"), ("loss\n1\n", "None"),
+                                      ("step,loss\n2,1\n,1\n", "''")])
+def test_resume_with_a_log_of_no_step_numbers_is_an_error(tmp_path, log, got):
+    run(tmp_path, tiny_config(steps=3), name="r")
+    (tmp_path / "r.csv").write_text(log)
+    line = 3 if log.count("\n") == 3 else 2
+    with pytest.raises(TrainingError) as error:
+        run(tmp_path, tiny_config(), resume=True, name="r")
+    assert str(error.value) == (f"{tmp_path / 'r.csv'}: line {line} has no step number (got {got}); the log is not "
+                                "one dmn-train wrote: move it away or give --log")
+
+
+def test_running_out_of_memory_reading_a_state_is_not_called_a_corrupt_file(tmp_path, monkeypatch):
+    run(tmp_path, tiny_config(steps=3), name="r")
+    monkeypatch.setattr(torch, "load", lambda *arguments, **options: (_ for _ in ()).throw(MemoryError()))
+    with pytest.raises(MemoryError):
+        load_state(tmp_path / "r.state.pt", tiny_config())
