@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dmn_runtime.registry import CARDS
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.paths import Input, check_paths
 
@@ -26,17 +27,16 @@ class Trained:
 
 
 def resolve_init(text: str) -> Path:
-    """A bundled model name (export/models/NAME.pt) or a path to a .pt or Keras .h5 file."""
-    from dmn_export.bundle import PT_DIR
+    """A path to a .pt or Keras .h5 file, or a bundled model's name (its registry card's ``.pt``)."""
+    from dmn_export.checkpoint import bundled_checkpoint
 
     path = Path(text)
     if path.is_file():
         return path
-    bundled = PT_DIR / f"{text}.pt"
-    if bundled.is_file() and path.parent == Path("."):
-        return bundled
-    names = ", ".join(sorted(item.stem for item in PT_DIR.glob("*.pt")))
-    raise TrainingError(f"--init {text}: no such file, and not a bundled model ({names})")
+    with_pt = sorted(name for name, card in CARDS.items() if "pt" in card.sha256)
+    if text in with_pt:
+        return bundled_checkpoint(text)
+    raise TrainingError(f"--init {text}: no such file, and not a bundled model ({', '.join(with_pt)})")
 
 
 def check_files(plan: TrainPlan) -> None:
