@@ -5,7 +5,6 @@ one the runtime reads from ONNX ``metadata_props``); ``validate_metadata`` says 
 """
 from __future__ import annotations
 
-import hashlib
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -15,6 +14,7 @@ import torch
 from dmn_runtime.contract import FORMAT_VERSION, ModelMetadata
 from dmn_runtime.errors import ModelError
 from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.registry import card, card_for_keras_sha256
 from dmn_runtime.validation.messages import check_text, one_line
 from dmn_runtime.validation.numbers import check_max_disparity
@@ -36,14 +36,6 @@ def bundled_checkpoint(name: str) -> Path:
     if "pt" not in card(name).sha256:
         raise CheckpointError(f"{name}: no bundled .pt of that name")
     return Path(str(resources.files("dmn_export") / "models" / f"{name}.pt"))
-
-
-def sha256_of(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def validate_metadata(metadata: dict[str, Any], origin: str) -> dict[str, Any]:

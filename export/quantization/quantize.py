@@ -11,7 +11,6 @@ each of them alone moves the output by 0.1-0.65 px mean. The int8 file carries `
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import json
 import logging
@@ -26,6 +25,7 @@ import numpy as np
 
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.io.atomic import atomic_output, check_writable_file
+from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.preprocess import prepare_pair
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.numbers import check_max_disparity, check_number
@@ -225,7 +225,7 @@ def quantize_model(source: Path, output: Path, calibration: CalibrationSet, *, m
     check_writable_file(output)
     provenance = {**calibration.provenance, "method": method, "per_channel": True, "weights": "int8",
                   "activations": "uint8 (Conv inputs; Conv outputs stay fp32)", "fp32_nodes": list(fp32_nodes),
-                  "fp32_sha256": hashlib.sha256(source.read_bytes()).hexdigest(),
+                  "fp32_sha256": sha256_of(source),
                   "onnxruntime": onnxruntime.__version__}
     with tempfile.TemporaryDirectory(prefix="dmn-quantize-") as scratch:
         graph = Path(scratch) / "int8.onnx"

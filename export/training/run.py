@@ -144,7 +144,7 @@ def _config(plan: TrainPlan, sources: list, weights: list[float], steps: int, ch
             init_path: Path | None):
     """What the run computes (stored in its state and in the model) -> TrainConfig; the device and precision
     resolved (refused where this machine lacks them)."""
-    from dmn_export.checkpoint import sha256_of
+    from dmn_runtime.io.digest import sha256_of
     from dmn_export.training.config import TrainConfig
     from dmn_export.training.loop import resolve_device, resolve_precision
 
