@@ -53,6 +53,7 @@ class DenseBlock(nn.Module):
         self.dropout = nn.Dropout(DROPOUT)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """features float32 [N, in_channels, H, W] -> the block's 16 new features, float32 [N, 16, H, W]."""
         y = self.squeeze(F.relu(self.bn_in(x)))
         return self.dropout(self.conv(F.relu(self.bn_mid(y))))
 
@@ -99,6 +100,7 @@ class DenseMapNet(nn.Module):
         return torch.cat([x, y], 1)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        """(left, right) float32 [N, C, H, W] in [0, 1] -> float32 [N, 1, H, W] in [0, 1], disparity / max."""
         return torch.sigmoid(self.logits(left, right))
 
     def logits(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:

@@ -17,7 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .helpers import IMPLIED, IMPORTS_AT_TOP, MARKERS, SHARED, missing, missing_shared
+from dmn_runtime.registry import bundled_file
+
+from .helpers import IMPLIED, IMPORTS_AT_TOP, MARKERS, SHARED, missing, missing_shared, onnx
+from .model_edits import EDITS
 
 HERE = Path(__file__).resolve().parent
 
@@ -123,3 +126,16 @@ def cones_pair() -> tuple[np.ndarray, np.ndarray]:
     if not (folder / "im0.png").is_file() or not (folder / "im1.png").is_file():
         missing_shared("../shared/data/cones")
     return read_image(folder / "im0.png"), read_image(folder / "im1.png")
+
+
+@pytest.fixture
+def edited_model(tmp_path):
+    """edit name (EDITS) -> the path of an edited copy of the bundled kitti2015 model (tests marked onnx)."""
+
+    def edit(name: str) -> Path:
+        proto = onnx.load(bundled_file("kitti2015"))
+        EDITS[name](proto, onnx)
+        path = tmp_path / f"{name}.onnx"
+        onnx.save(proto, path)
+        return path
+    return edit

@@ -73,12 +73,15 @@ def _inputs(source: Path, plan: QuantizePlan, user_pairs) -> list[Input]:
 
 
 def run_quantize(plan: QuantizePlan, *, report: Report) -> Quantized:
-    """Quantize the plan's model to its output, ``report`` taking the --sensitivity lines and the selection."""
+    """Quantize the plan's model to its output, ``report`` taking the --sensitivity lines and the selection; the
+    model is first held to the runtime's check at load (``dmn_runtime.load_model``), before any calibration."""
+    from dmn_runtime.model import load_model
     from dmn_runtime.registry import resolve_model
 
     options = plan.options
     source = resolve_model(options.model)
     proto, metadata = read_fp32_model(source)
+    load_model(source, provider="cpu")  # the runtime's check at load: never an int8 model of one it refuses
     fp32_nodes = _fp32_nodes(plan, proto)
     user_pairs = _calibration_pairs(plan)
     check_paths(_inputs(source, plan, user_pairs), [plan.output])

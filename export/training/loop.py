@@ -87,7 +87,8 @@ def autocast(config: TrainConfig):
 
 
 def batch_loss(model: DenseMapNet, batch: Batch, config: TrainConfig) -> tuple[torch.Tensor, dict[str, float]]:
-    """One batch -> (the loss to minimise, its parts as floats)."""
+    """One batch (float32 [N, C, H, W] views in [0, 1], disparity [N, 1, H, W] px or None) -> (the loss to
+    minimise, a float32 scalar tensor >= 0, and its parts as floats)."""
     device = config.device
     memory = torch.channels_last if device == "cpu" else torch.contiguous_format
     left = torch.from_numpy(batch.left).to(device).contiguous(memory_format=memory)

@@ -18,20 +18,23 @@ SSIM_C2 = 0.03 ** 2
 
 
 def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean of ``values`` where ``mask`` (same shape, bool); 0 where the mask is empty."""
+    """values float [...] and a bool mask of the same shape -> float scalar: their mean where ``mask``, 0 where it
+    is empty."""
     mask = mask.to(values.dtype)
     return (values * mask).sum() / mask.sum().clamp(min=1.0)
 
 
 def bce_loss(logits: torch.Tensor, disparity: torch.Tensor, valid: torch.Tensor, max_disparity: float) -> torch.Tensor:
-    """The paper's loss: binary cross-entropy of sigmoid(logits) against disparity / max_disparity, on valid pixels."""
+    """logits, disparity (px, NaN allowed), bool valid: float32 [N, 1, H, W] -> float32 scalar >= 0: the paper's
+    binary cross-entropy of sigmoid(logits) against disparity / max_disparity (clamped to [0, 1]), on valid pixels."""
     target = (torch.nan_to_num(disparity, nan=0.0) / max_disparity).clamp(0.0, 1.0)
     return masked_mean(F.binary_cross_entropy_with_logits(logits, target, reduction="none"), valid)
 
 
 def smooth_l1_px_loss(logits: torch.Tensor, disparity: torch.Tensor, valid: torch.Tensor,
                       max_disparity: float) -> torch.Tensor:
-    """Smooth L1 (Huber, beta 1 px) between the predicted and the true disparity in px, on valid pixels."""
+    """logits, disparity (px, NaN allowed), bool valid: float32 [N, 1, H, W] -> float32 scalar >= 0 px: smooth L1
+    (Huber, beta 1 px) between sigmoid(logits) x max_disparity and the true disparity, on valid pixels."""
     prediction = torch.sigmoid(logits) * max_disparity
     error = F.smooth_l1_loss(prediction, torch.nan_to_num(disparity, nan=0.0), reduction="none", beta=1.0)
     return masked_mean(error, valid)
@@ -76,7 +79,8 @@ def photometric_error(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def edge_aware_smoothness(disparity: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-    """Disparity gradients, divided by the mean disparity, weighted by exp(-|image gradient|) (monodepth2)."""
+    """disparity float32 [N, 1, H, W] px, image [N, C, H, W] in [0, 1] -> float32 scalar >= 0: disparity
+    gradients over the mean disparity, weighted by exp(-|image gradient|) (monodepth2)."""
     disparity = disparity / disparity.mean((2, 3), keepdim=True).clamp(min=1e-3)
     grad_x = (disparity[:, :, :, 1:] - disparity[:, :, :, :-1]).abs()
     grad_y = (disparity[:, :, 1:] - disparity[:, :, :-1]).abs()
@@ -87,7 +91,8 @@ def edge_aware_smoothness(disparity: torch.Tensor, image: torch.Tensor) -> torch
 
 def right_view(prediction_of: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], left: torch.Tensor,
                right: torch.Tensor) -> torch.Tensor:
-    """The right view's disparity (px), by running the network on the mirrored, swapped pair.
+    """(left, right) float32 [N, C, H, W] in [0, 1] -> the right view's disparity, float32 [N, 1, H, W] px, by
+    running ``prediction_of`` on the mirrored, swapped pair.
 
     Mirrored, the right image becomes a left image whose matches lie at x - d in the mirrored left image.
     """
@@ -96,7 +101,8 @@ def right_view(prediction_of: Callable[[torch.Tensor, torch.Tensor], torch.Tenso
 
 def consistent_pixels(left_disparity: torch.Tensor, right_disparity: torch.Tensor,
                       tolerance_px: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Left-right check -> (|d_L - d_R(x - d_L)| per left pixel [N, 1, H, W], bool mask of consistent, in-view ones).
+    """(d_L, d_R) float32 [N, 1, H, W] px -> (|d_L - d_R(x - d_L)| float32 [N, 1, H, W] px >= 0, bool [N, 1, H, W]
+    mask of the consistent, in-view left pixels): the left-right check.
 
     A left pixel fails it where it is occluded in the right view (its match shows something nearer) or
     where either prediction is wrong; the failing pixels are left out of the photometric loss.
@@ -108,9 +114,9 @@ def consistent_pixels(left_disparity: torch.Tensor, right_disparity: torch.Tenso
 
 def self_supervised_losses(left: torch.Tensor, right: torch.Tensor, left_disparity: torch.Tensor,
                            right_disparity: torch.Tensor, max_disparity: float) -> dict[str, torch.Tensor]:
-    """Both views' photometric loss on left-right-consistent pixels, smoothness and left-right consistency.
-
-    -> {"photometric", "smoothness", "lr_consistency"}, each a scalar; disparities in px.
+    """views float32 [N, C, H, W] in [0, 1], disparities float32 [N, 1, H, W] px -> {"photometric", "smoothness",
+    "lr_consistency"}, each a float32 scalar >= 0: both views' photometric loss on left-right-consistent pixels,
+    smoothness and left-right consistency.
     """
     losses = {"photometric": 0.0, "smoothness": 0.0, "lr_consistency": 0.0}
     views = ((left, right, left_disparity, right_disparity), (right.flip(3), left.flip(3), right_disparity.flip(3),
@@ -125,7 +131,8 @@ def self_supervised_losses(left: torch.Tensor, right: torch.Tensor, left_dispari
 
 
 def distillation_loss(disparity: torch.Tensor, teacher: torch.Tensor, max_disparity: float) -> torch.Tensor:
-    """Smooth L1 towards a teacher's disparity (px; NaN where it has none), in units of max_disparity."""
+    """disparity, teacher (NaN where it has none) float32 [N, 1, H, W] px -> float32 scalar >= 0: smooth L1
+    towards the teacher in units of max_disparity."""
     valid = torch.isfinite(teacher)
     error = F.smooth_l1_loss(disparity / max_disparity, torch.nan_to_num(teacher, nan=0.0) / max_disparity,
                              reduction="none", beta=0.01)

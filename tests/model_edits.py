@@ -1,10 +1,5 @@
-from pathlib import Path
-
-import pytest
-
-from dmn_runtime.registry import bundled_file
-
-from ...helpers import onnx
+"""Edited copies of a bundled model's graph, as a fuzzer made them: each edit (proto, onnx) -> None changes the
+proto in place."""
 
 
 def _retype(proto, onnx, elem_type: int) -> None:
@@ -33,8 +28,24 @@ def _set_metadata(proto, onnx, **change) -> None:
     onnx.helper.set_model_props(proto, {**properties, **{key: str(value) for key, value in change.items()}})
 
 
+def _scale(proto, onnx, factor: float) -> None:
+    """Append a Mul of the graph's output by ``factor`` (NaN: every output NaN)."""
+    proto.graph.initializer.append(onnx.helper.make_tensor("factor", onnx.TensorProto.FLOAT, [], [factor]))
+    _append(proto, onnx, onnx.helper.make_node("Mul", ["scaled", "factor"], ["disparity"]))
+
+
+def _rename(proto, onnx) -> None:
+    """Name the graph's output "depth" instead of the contract's "disparity"."""
+    for node in proto.graph.node:
+        node.output[:] = ["depth" if name == "disparity" else name for name in node.output]
+    proto.graph.output[0].name = "depth"
+
+
 # Edits of the bundled kitti2015 model (gray input, max disparity 171.43 px) that a fuzzer made
 EDITS = {
+    "nan": lambda proto, onnx: _scale(proto, onnx, float("nan")),
+    "times_1000": lambda proto, onnx: _scale(proto, onnx, 1000.0),
+    "renamed": _rename,
     "int64": lambda proto, onnx: _retype(proto, onnx, onnx.TensorProto.INT64),
     "float16": lambda proto, onnx: _retype(proto, onnx, onnx.TensorProto.FLOAT16),
     "half_size": _halve,
@@ -42,16 +53,3 @@ EDITS = {
     "max_disparity_1e-30": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity="1e-30"),
     "max_disparity_1e38": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity="1e38"),
 }
-
-
-@pytest.fixture
-def edited_model(tmp_path):
-    """edit name (EDITS) -> the path of an edited copy of the bundled kitti2015 model (tests marked onnx)."""
-
-    def edit(name: str) -> Path:
-        proto = onnx.load(bundled_file("kitti2015"))
-        EDITS[name](proto, onnx)
-        path = tmp_path / f"{name}.onnx"
-        onnx.save(proto, path)
-        return path
-    return edit

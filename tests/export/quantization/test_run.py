@@ -1,0 +1,24 @@
+import pytest
+
+from dmn_export.quantization.plan import QuantizeOptions, plan_quantize
+from dmn_export.quantization.run import run_quantize
+from dmn_runtime.errors import ModelError
+
+
+@pytest.mark.parametrize("edit, message", [
+    ("nan", "disparity holds NaN or inf for a 1x1x8x8 input (broken weights?)"),
+    ("times_1000", "disparity is 5.13e+04 to 6.5e+04 px for a 1x1x8x8 input, outside [0, 171.434] px of its "
+                   "metadata max_disparity (an edited scale?)"),
+    ("max_disparity_3", "disparity is 51.3 to 65 px for a 1x1x8x8 input, outside [0, 3] px of its metadata "
+                        "max_disparity (an edited scale?)"),
+    ("renamed", "graph has inputs ['left', 'right'] and outputs ['depth'], expected left, right -> disparity"),
+    ("float16", "disparity is float16, expected float32"),
+    ("half_size", "disparity is 1x1x4x4 for a 1x1x8x8 input, expected 1x1x8x8"),
+])
+def test_a_model_the_runtime_refuses_is_refused_before_calibration(edited_model, tmp_path, edit, message):
+    path = edited_model(edit)
+    output = tmp_path / "out.int8.onnx"
+    with pytest.raises(ModelError) as error:
+        run_quantize(plan_quantize(QuantizeOptions(str(path), output)), report=print)
+    assert str(error.value) == f"{path}: {message}"
+    assert not output.exists()
