@@ -117,15 +117,21 @@ def save_checkpoint(model: DenseMapNet, metadata: dict[str, Any], path: Path) ->
         torch.save(payload, temporary)
 
 
-def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
-    """A ``.pt`` written by ``save_checkpoint`` -> (DenseMapNet in eval mode, metadata)."""
+def read_torch_file(path: Path, error: type[Exception], problem: str) -> Any:
+    """What ``torch.save`` wrote at ``path`` (tensors and plain data only: weights_only), read on the CPU; ``error``
+    naming the path and ``problem`` where it cannot be read (a MemoryError stays one)."""
     check_readable_file(path)
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
     except MemoryError:
         raise
     except Exception:  # torch.load raises several unrelated types for a corrupt file
-        raise CheckpointError(f"{path}: not a readable checkpoint (corrupt, or not written by torch.save)") from None
+        raise error(f"{one_line(path)}: {problem}") from None
+
+
+def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
+    """A ``.pt`` written by ``save_checkpoint`` -> (DenseMapNet in eval mode, metadata)."""
+    payload = read_torch_file(path, CheckpointError, "not a readable checkpoint (corrupt, or not written by torch.save)")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a DenseMapNet checkpoint (format tag '{FORMAT}' missing)")
     metadata = validate_metadata(payload.get("metadata", {}), str(path))

@@ -25,7 +25,8 @@ from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.io.atomic import atomic_output
 
-from dmn_export.checkpoint import FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE, check_finite_state, load_state_dict
+from dmn_export.checkpoint import (FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE, check_finite_state, load_state_dict,
+                                   read_torch_file)
 from dmn_export.errors import TrainingError
 from dmn_export.training.losses import SUPERVISED_LOSSES, distillation_loss, right_view, self_supervised_losses
 from dmn_export.model import DenseMapNet
@@ -230,12 +231,7 @@ def load_state(path: Path, config: TrainConfig) -> dict[str, Any]:
     """A state written by ``save_state`` for a run with the same settings (see RESUMABLE_CHANGES)."""
     if not path.is_file():
         raise TrainingError(f"--resume: no saved state at {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except MemoryError:
-        raise
-    except Exception:  # torch.load raises several unrelated types for a corrupt file
-        raise TrainingError(f"{path}: not a readable training state") from None
+    state = read_torch_file(path, TrainingError, "not a readable training state")
     if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or state.get("version") != STATE_VERSION:
         raise TrainingError(f"{path}: not a dmn-train state (version {STATE_VERSION})")
     saved = state["config"]  # torch.load keeps the tuples torch.save was given
