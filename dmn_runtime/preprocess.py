@@ -57,7 +57,7 @@ def normalise(pixels: np.ndarray, *, channels_last: bool = True) -> np.ndarray:
 
 def check_image(image: np.ndarray) -> None:
     """Raise InputError unless ``image`` is a uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
-    if not isinstance(image, np.ndarray):
+    if not isinstance(image, np.ndarray) or isinstance(image, np.matrix):
         raise InputError(f"an image must be a numpy array, got {type(image).__name__}")
     _unit_scale(image.dtype)
     if image.ndim == 3 and image.shape[2] not in (1, 3, 4) and image.shape[0] in (1, 3, 4):

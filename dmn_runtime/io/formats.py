@@ -83,9 +83,13 @@ def read_pfm(path: Path) -> np.ndarray:
             raise InputError(f"{name}: bad PFM scale line")
         channels = 3 if header == b"PF" else 1
         values = width * height * channels
-        stored = (path.stat().st_size - handle.tell()) // 4
+        data_bytes = path.stat().st_size - handle.tell()
+        stored = data_bytes // 4
         if stored < values:  # checked before reading: a huge size line must not allocate
             raise InputError(f"{name}: truncated PFM ({stored} of {values} values for {width}x{height})")
+        if data_bytes > values * 4:  # a wrong size line would otherwise read a cut of the data
+            raise InputError(f"{name}: {data_bytes - values * 4} bytes after the {values} values a "
+                             f"{width}x{height} PFM holds")
         if width == 0 or height == 0:
             raise InputError(f"{name}: empty PFM ({width}x{height})")
         data = np.fromfile(handle, "<f4" if scale < 0 else ">f4", values)
@@ -276,6 +280,8 @@ def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float
     number, a principal point that is no finite number."""
     check_suffix(Output("point cloud", path, suffixes=PLY_SUFFIXES))
     depth = check_map(depth, "depth", finite=False)
+    if not isinstance(colors, np.ndarray) or colors.dtype != np.uint8:
+        raise InputError(f"colours must be uint8, got {getattr(colors, 'dtype', type(colors).__name__)}")
     check_same_shape(depth, "depth", colors, "colours", dims=2)
     focal_px = check_number(focal_px, "focal length", minimum=0, min_open=True)
     for value, what in zip(principal_point, ("principal point x", "principal point y")):

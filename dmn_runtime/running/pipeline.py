@@ -106,8 +106,9 @@ def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, *, scale
 
 
 def already_written(folders: Outputs, name: str) -> bool:
-    """Whether every file the pair ``name`` would write into ``folders`` exists (what --skip-existing skips)."""
-    return all(path.exists() for path in folders.for_pair(name).paths().values())
+    """Whether every file the pair ``name`` would write into ``folders`` is there as a file (what --skip-existing
+    skips; a folder in a file's place is not a written file, so the pair runs and reports it)."""
+    return all(path.is_file() for path in folders.for_pair(name).paths().values())
 
 
 def write_pair(folders: Outputs, pair: StereoPair, disparity: np.ndarray, left: np.ndarray, *,

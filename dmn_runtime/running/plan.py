@@ -206,6 +206,9 @@ def _inputs(options: InferOptions, source: str, pairs: list[StereoPair]) -> list
         inputs.append(Input("--list", Path(options.list_file)))
         inputs += [Input("--list", path) for pair in pairs for path in pair.paths]
     inputs += [Input("--capture", Path(url)) for url in options.captures if Path(url).is_file()]
+    # A numbered image pattern (frame_%06d.png) reads the files of its folder.
+    inputs += [Input("--capture", Path(url).parent) for url in options.captures
+               if "%" in Path(url).name and Path(url).parent.is_dir()]
     if options.calib is not None:
         inputs.append(Input("--calib", Path(options.calib)))
     return [*inputs, *model_inputs("--model", options.model, precision=options.precision)]

@@ -31,7 +31,10 @@ def check_number(value: object, what: str, *, minimum: float | None = None, maxi
     ``min_open``)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise InputError(f"{what} must be a number, got {value!r}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # a Python int beyond float's range
+        raise InputError(f"{what} must be a finite number, got an integer of {len(str(abs(value)))} digits") from None
     if not math.isfinite(number):
         raise InputError(f"{what} must be a finite number, got {shown(number)}")
     if whole and number != int(number):

@@ -82,6 +82,7 @@ def test_a_batch_may_be_a_stacked_array(sample_pair):
     (np.zeros((16,), np.uint8), "image of shape (16,) is not H x W gray, H x W x 3 RGB or H x W x 4 RGBA"),
     (np.zeros((16, 16), np.float32), "float32 images are not supported (uint8 or uint16)"),
     ([[1, 2], [3, 4]], "an image must be a numpy array, got list"),
+    (np.asmatrix(np.zeros((16, 16), np.uint8)), "an image must be a numpy array, got matrix"),
 ])
 def test_arrays_that_are_not_images_are_refused_by_what_they_are(image, message):
     with pytest.raises(InputError) as error:

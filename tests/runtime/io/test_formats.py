@@ -66,6 +66,7 @@ def test_a_big_endian_pfm_written_by_someone_else_is_read(tmp_path):
     (b"P6\n1 1\n255\n\x00\x00\x00", "not a PFM file$"),
     (b"Pf\n2 2\n-1.0\n" + b"\x00" * 8, r"truncated PFM \(2 of 4 values for 2x2\)$"),
     (b"Pf\nfoo\n-1.0\n", "bad PFM size line$"),
+    (b"Pf\n2 2\n-1.0\n" + b"\x00" * 20, r"x.pfm: 4 bytes after the 4 values a 2x2 PFM holds$"),
 ])
 def test_bad_pfm_files_are_named(tmp_path, content, message):
     (tmp_path / "x.pfm").write_bytes(content)
@@ -178,6 +179,7 @@ def test_ply_holds_the_finite_points_with_their_colours(tmp_path):
     (np.ones((2, 2), np.float32), np.zeros((2, 2, 3), np.uint8), np.inf, "focal length must be a finite number, got inf"),
     (np.ones((2, 2, 1), np.float32), np.zeros((2, 2, 3), np.uint8), 2.0,
      "depth must have 2 dimensions, got shape (2, 2, 1)"),
+    (np.ones((2, 2), np.float32), np.full((2, 2, 3), 0.5, np.float32), 2.0, "colours must be uint8, got float32"),
 ])
 def test_ply_refuses_a_depth_colours_or_focal_that_do_not_fit(tmp_path, depth, colors, focal, message):
     with pytest.raises(InputError) as caught:

@@ -260,3 +260,10 @@ def test_the_pipelines_batch_of_two_gives_the_single_pairs_files(tmp_path, model
     confidence = np.load(tmp_path / "single" / "c" / "a.npy")
     expected = disparity if min_confidence is None else np.where(confidence < 0.5, np.float32(np.inf), disparity)
     np.testing.assert_array_equal(np.load(tmp_path / "single" / "d" / "a.npy"), expected)
+
+
+def test_a_folder_in_a_files_place_is_not_already_written(tmp_path):
+    (tmp_path / "out" / "a.png").mkdir(parents=True)
+    assert not batch.already_written(Outputs(tmp_path / "out"), "a")
+    (tmp_path / "out" / "b.png").write_bytes(b"")
+    assert batch.already_written(Outputs(tmp_path / "out"), "b")

@@ -19,6 +19,7 @@ def test_a_number_is_shown_with_the_digits_that_read_back_as_it(number, text):
     (check_max_disparity, 1e-30, "max disparity must be >= 0.00390625 and <= 1e+06, got 1e-30"),
     (check_max_disparity, 0.00390624, "max disparity must be >= 0.00390625 and <= 1e+06, got 0.00390624"),
     (lambda value: check_number(value, "count", whole=True), 2.0000001, "count must be a whole number, got 2.0000001"),
+    (check_scale, 10 ** 400, "scale must be a finite number, got an integer of 401 digits"),
 ])
 def test_a_refused_number_is_shown_apart_from_its_bound(check, value, message):
     with pytest.raises(InputError) as raised:
