@@ -9,13 +9,13 @@ import click
 from dmn_export.training.config import PRECISIONS  # plain data: no torch at import
 from dmn_runtime.backends.providers import PRECISIONS as INFER_PRECISIONS  # PRECISIONS above: training's
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.cli.common import FiniteFloat, live_options, reports_errors, whole_number
+from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, live_options, reports_errors, whole_number
 from dmn_runtime.validation.numbers import MAX_THREADS
 
 from dmn_bench.plan import COMPARE, MAX_BATCH, MAX_ITERS, MAX_SECONDS, MAX_WARMUP, PRESET_CHOICES
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.command(**COMMAND_SETTINGS)
 @click.option("--res", "resolutions", multiple=True, metavar="WxH", help="Resolution, repeatable (e.g. 1024x436).")
 @click.option("--preset", type=click.Choice(PRESET_CHOICES), default=None,
               help="The paper's resolutions with their models.")

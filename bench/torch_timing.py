@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import reports_errors, whole_number
+from dmn_runtime.cli.common import COMMAND_SETTINGS, reports_errors, whole_number
 
 from dmn_bench.harness import Budget, make_row, time_calls
 from dmn_bench.plan import Run, plan_runs
@@ -51,7 +51,7 @@ def torch_rows(runs: list[Run], *, device: str, dtypes: tuple[str, ...], budget:
     return rows
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.command(**COMMAND_SETTINGS)
 @click.option("--res", "resolutions", multiple=True, metavar="WxH", help="Resolution, repeatable. [the presets]")
 @click.option("--model", default=None, metavar="NAME", help="Bundled model for every resolution.")
 @click.option("--device", default="cuda", show_default=True, help="A torch device: cuda, cuda:1, cpu.")

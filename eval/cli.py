@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.cli.common import FiniteFloat, progress, reports_errors, say, whole_number
+from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, progress, reports_errors, say, whole_number
 from dmn_runtime.registry import DEFAULT_MODEL
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
@@ -60,7 +60,7 @@ def paper_rows(column: str) -> list[dict]:
             for method, epe in table_ii(column).epe.items()]
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.command(**COMMAND_SETTINGS)
 @click.option("--format", "format_name", type=click.Choice(FORMATS), required=True, help="The dataset's layout.")
 @click.option("--root", type=click.Path(path_type=Path), required=True,
               help="The dataset's folder (for --format list: the list file).")

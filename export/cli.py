@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import MAX_DISPARITY, reports_errors, require_modules, whole_number
+from dmn_runtime.cli.common import COMMAND_SETTINGS, MAX_DISPARITY, reports_errors, require_modules, whole_number
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SEED
 from dmn_runtime.validation.paths import Input, Output, check_paths
@@ -23,7 +23,7 @@ trained_on_option = click.option("--trained-on", type=TEXT, default=None,
                                  help="Training set, for unpublished .h5 files.")
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.command(**COMMAND_SETTINGS)
 @click.argument("weights", type=click.Path(path_type=Path))
 @click.argument("output", type=click.Path(dir_okay=False, path_type=Path))
 @max_disparity_option
@@ -45,7 +45,7 @@ def export_command(weights: Path, output: Path, max_disparity: float | None, tra
                         f"(max error {report.max_error_px:.2g} px)"))
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.command(**COMMAND_SETTINGS)
 @click.argument("weights", type=click.Path(path_type=Path))
 @click.argument("output", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--name", type=TEXT, default=None, help="Model name stored in the metadata.")
@@ -73,7 +73,7 @@ def convert_command(weights: Path, output: Path, name: str | None, max_disparity
                         f"sha256 {metadata['source_sha256'][:12]}"))
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.command(**COMMAND_SETTINGS)
 @click.argument("model", metavar="MODEL")
 @click.argument("output", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--method", default="minmax", show_default=True, type=click.Choice(METHODS),

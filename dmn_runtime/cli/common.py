@@ -134,3 +134,21 @@ def live_options(command: Callable) -> Callable:
     for option in reversed(options):
         command = option(command)
     return command
+
+
+class OneValueCommand(click.Command):
+    """A click command whose single-value options may be given once: click would keep the last of two
+    (``-o a.pfm -o b.pfm`` writes b.pfm alone, ``--model x --model y`` runs y), silently dropping the first."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        _, _, order = self.make_parser(ctx).parse_args(args=list(args))
+        seen: set[str] = set()
+        for param in order:
+            if isinstance(param, click.Option) and not (param.multiple or param.count or param.is_flag):
+                if param.name in seen:
+                    raise click.UsageError(f"{'/'.join(param.opts)} is given twice; give it once", ctx)
+                seen.add(param.name)
+        return super().parse_args(ctx, args)
+
+
+COMMAND_SETTINGS = {"cls": OneValueCommand, "context_settings": {"help_option_names": ["-h", "--help"]}}

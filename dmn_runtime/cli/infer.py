@@ -11,8 +11,8 @@ from pathlib import Path
 import click
 
 from dmn_runtime.backends.providers import PRECISIONS, PROVIDER_CHOICES
-from dmn_runtime.cli.common import (MAX_DISPARITY, POSITIVE, FiniteFloat, live_options, progress, reports_errors,
-                                    say, whole_number)
+from dmn_runtime.cli.common import (COMMAND_SETTINGS, FiniteFloat, MAX_DISPARITY, POSITIVE, live_options, progress,
+                                   reports_errors, say, whole_number)
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
 from dmn_runtime.running.plan import (ENGINES, FOLDER_FORMATS, MAX_ACTORS, MAX_BATCH, MAX_FRAMES, MAX_LIVE_SECONDS,
                                       InferOptions)
@@ -20,7 +20,7 @@ from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.command(**COMMAND_SETTINGS)
 @click.argument("left", required=False)
 @click.argument("right", required=False)
 @click.option("-o", "--output", type=click.Path(path_type=Path),

@@ -8,8 +8,8 @@ from pathlib import Path
 import click
 
 from dmn_eval.datasets import FORMATS
-from dmn_runtime.cli.common import (MAX_DISPARITY, POSITIVE, FiniteFloat, reports_errors, require_modules,
-                                   whole_number)
+from dmn_runtime.cli.common import (COMMAND_SETTINGS, FiniteFloat, MAX_DISPARITY, POSITIVE, reports_errors,
+                                   require_modules, whole_number)
 from dmn_runtime.validation.messages import one_line
 
 from dmn_export.options import TEXT
@@ -21,7 +21,7 @@ LEARNING_RATE = FiniteFloat(MIN_LR, MAX_LR)
 CROP_HELP = "Training crop as WxH (width x height, as everywhere), e.g. 512x256."
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.command(**COMMAND_SETTINGS)
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="The trained model (.pt).")
 @click.option("--synthetic", is_flag=True, help="Train on procedural scenes with exact disparity, made on the fly.")
 @click.option("--synthetic-weight", type=FACTOR, default=1.0, show_default=True,

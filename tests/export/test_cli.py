@@ -152,7 +152,8 @@ def test_bad_export_inputs_fail_before_any_work_and_leave_no_file(tmp_path, comm
 def test_empty_text_and_out_of_range_numbers_are_usage_errors(tmp_path, command, arguments, message):
     write_keras_h5(random_state(3), tmp_path / "w.h5")
     output = tmp_path / ("o.pt" if command is convert_command else "o.onnx")
-    result = CliRunner().invoke(command, [str(tmp_path / "w.h5"), str(output), "--max-disparity", "64", *arguments])
+    scale = [] if "--max-disparity" in arguments else ["--max-disparity", "64"]  # an option is given once
+    result = CliRunner().invoke(command, [str(tmp_path / "w.h5"), str(output), *scale, *arguments])
     assert result.exit_code == 2
     assert result.stderr.splitlines()[-1] == f"Error: {message}"
     assert sorted(tmp_path.iterdir()) == [tmp_path / "w.h5"]

@@ -176,7 +176,10 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     ("--crop", "abc", None),
 ])
 def test_bad_numbers_are_usage_errors(tmp_path, option, value, message):
-    result = invoke(["--synthetic", "--steps", "1", "-o", tmp_path / "m.pt", "--max-disparity", "16", option, value])
+    base = {"--steps": "1", "--max-disparity": "16"}
+    base.pop(option, None)  # an option is given once
+    result = invoke(["--synthetic", *[text for pair in base.items() for text in pair], "-o", tmp_path / "m.pt",
+                     option, value])
     if message is None:  # --crop is parsed by the command: a typed error, exit 1
         assert (result.exit_code, result.stderr) == (
             1, "error: --crop must be WIDTHxHEIGHT (e.g. 1024x436), got 'abc'\n")

@@ -77,3 +77,15 @@ def test_a_bad_number_option_is_a_usage_error_in_check_numbers_words(kind, value
     with pytest.raises(click.BadParameter) as raised:
         kind.convert(value, None, None)
     assert raised.value.message == message
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["-o", "a.pfm", "--output", "b.pfm"], "Error: -o/--output is given twice; give it once"),
+    (["--model", "kitti2015", "--model", "synthetic"], "Error: --model is given twice; give it once"),
+    (["--scale=0.5", "--scale", "0.25"], "Error: --scale is given twice; give it once"),
+])
+def test_a_single_value_option_given_twice_is_a_usage_error_not_the_last_one_kept(arguments, message):
+    from dmn_runtime.cli.infer import main
+
+    result = CliRunner().invoke(main, ["l.png", "r.png", *arguments])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)

@@ -315,7 +315,8 @@ def test_a_real_pair_written_as_png_and_pfm_holds_the_networks_disparity(tmp_pat
     ("--engine", "spark", "'spark' is not one of 'local', 'ray'"),
 ])
 def test_a_bad_engine_option_is_a_usage_error(tmp_path, option, value, message):
-    result = infer(tmp_path, tmp_path, "-o", tmp_path / "out", "--engine", "ray", option, value)
+    engine = [] if option == "--engine" else ["--engine", "ray"]  # an option is given once
+    result = infer(tmp_path, tmp_path, "-o", tmp_path / "out", *engine, option, value)
     assert result.exit_code == 2
     assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
     assert list(tmp_path.iterdir()) == []
