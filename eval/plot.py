@@ -2,9 +2,10 @@
 matplotlib (the plot extra) into a PNG written atomically."""
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
-from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.atomic import write_bytes
 
 
 def plot_sparsification(path: Path, rows: list[dict]) -> int:
@@ -29,8 +30,9 @@ def plot_sparsification(path: Path, rows: list[dict]) -> int:
         axes.grid(True, alpha=0.3)
         axes.legend(fontsize="small")
         figure.tight_layout()
-        with atomic_output(Path(path)) as temporary:
-            figure.savefig(temporary, format="png")
+        image = io.BytesIO()
+        figure.savefig(image, format="png")
+        write_bytes(Path(path), image.getbuffer())
     finally:
         pyplot.close(figure)
     return len(drawn)

@@ -5,6 +5,7 @@ one the runtime reads from ONNX ``metadata_props``); ``validate_metadata`` says 
 """
 from __future__ import annotations
 
+import io
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -13,7 +14,7 @@ import torch
 
 from dmn_runtime.contract import FORMAT_VERSION, ModelMetadata
 from dmn_runtime.errors import ModelError
-from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.registry import card, card_for_keras_sha256
 from dmn_runtime.validation.messages import check_text, one_line
@@ -113,8 +114,16 @@ def save_checkpoint(model: DenseMapNet, metadata: dict[str, Any], path: Path) ->
     state = model.state_dict()
     check_finite_state(state, str(path))
     payload = {"format": FORMAT, "metadata": dict(metadata), "state_dict": state}
-    with atomic_output(Path(path)) as temporary:
-        torch.save(payload, temporary)
+    write_torch_file(path, payload)
+
+
+def write_torch_file(path: Path, payload: Any) -> None:
+    """``payload`` as ``torch.save`` writes it -> ``path``, atomically: saved in memory, then written by
+    ``write_bytes``, so a full disk is one line naming ``path`` ('No space left on device'), not torch's
+    RuntimeError."""
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    write_bytes(Path(path), buffer.getbuffer())
 
 
 def read_torch_file(path: Path, error: type[Exception], problem: str) -> Any:

@@ -1,18 +1,34 @@
-"""Atomic file output: a reader never sees a half-written file, and a failure leaves none behind.
+"""Atomic file output: a reader never sees a half-written file, a failure leaves none behind, and a group that
+fails keeps every file that was there before it, byte for byte.
 
 ``atomic_files`` is the one way files are written: each file of a group is written under a temporary name beside
-its target, and the group's files are renamed into place together at the end, all or none. ``atomic_output`` is
-the group of one file, or one file staged in a group the caller holds.
+its target, and only once every one is written are they renamed over their targets, all or none. Before the
+first rename each file about to be replaced gets a second name (a hard link; a copy where the file system has
+none), so that when a later rename fails the targets already replaced get their old files back; the second
+names go once the group is done. ``write_bytes`` is the one way bytes reach a file (an OSError, a full disk
+included, is one line naming the file and the system's reason); ``atomic_output`` gives a library that writes
+by name a temporary path.
+
+A temporary is created as ``open`` creates a file (mode 0666 less the process's umask, which the kernel applies),
+so the written file has the permissions the user's umask gives, and no thread ever changes the umask.
 """
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import secrets
+import shutil
+import stat
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 from dmn_runtime.errors import OutputError
+from dmn_runtime.validation.messages import os_reason
+
+_CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+_KEPT = ".kept"  # the ending of an old file's second name while its group commits
 
 
 def _folder(path: Path) -> Path:
@@ -20,44 +36,103 @@ def _folder(path: Path) -> Path:
 
 
 def _cannot_write(path: Path, error: OSError) -> OutputError:
-    return OutputError(f"{path}: cannot write ({error.strerror or error})")
+    return OutputError(f"{path}: cannot write ({os_reason(error)})")
+
+
+def _new_name(path: Path, ending: str, make: Callable[[Path], None]) -> Path:
+    """A free hidden name beside ``path`` (.<stem>.<8 hex digits><ending>), created by ``make`` -> that name;
+    ``make`` raises FileExistsError where the name is taken, and another is tried."""
+    for _ in range(100):
+        name = _folder(path) / f".{path.stem}.{secrets.token_hex(4)}{ending}"
+        try:
+            make(name)
+        except FileExistsError:
+            continue
+        return name
+    raise FileExistsError(errno.EEXIST, "no free temporary name beside it")
+
+
+def _create(name: Path) -> None:
+    os.close(os.open(name, _CREATE, 0o666))
+
+
+def _second_name(path: Path, name: Path) -> None:
+    """Give the file at ``path`` the second name ``name``: a hard link (of a symbolic link itself, not of what it
+    points to), or a copy where the file system makes no hard links."""
+    try:
+        os.link(path, name, follow_symlinks=False)
+    except FileExistsError:
+        raise
+    except OSError:
+        _create(name)
+        shutil.copy2(path, name)
+
+
+def _keep(path: Path) -> Path | None:
+    """The second name given to the file at ``path`` before a rename replaces it; None where nothing is there, or
+    a folder, which no rename of a file replaces (that rename fails)."""
+    try:
+        if stat.S_ISDIR(os.lstat(path).st_mode):
+            return None
+    except FileNotFoundError:
+        return None
+    return _new_name(path, f"{path.suffix}{_KEPT}", lambda name: _second_name(path, name))
 
 
 class AtomicFiles:
-    """Files staged under temporary names beside their targets; ``commit`` renames them all into place (and, when
-    one rename fails, removes the ones already renamed), ``discard`` removes every temporary still there."""
+    """Files staged under temporary names beside their targets; ``commit`` renames them all into place or, when
+    one rename fails, gives the targets already replaced their old files back; ``discard`` removes every
+    temporary still there."""
 
     def __init__(self) -> None:
         self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
 
     def stage(self, path: Path) -> Path:
-        """A new temporary path beside ``path`` (same suffix) to write instead of it -> that path."""
+        """A new, empty temporary file beside ``path`` (same suffix) to write instead of it -> its path."""
         path = Path(path)
         try:
-            descriptor, temporary = tempfile.mkstemp(dir=_folder(path), prefix=f".{path.stem}.", suffix=path.suffix)
+            temporary = _new_name(path, path.suffix, _create)
         except OSError as error:
             raise _cannot_write(path, error) from None
-        os.close(descriptor)
-        self._staged.append((Path(temporary), path))
-        return Path(temporary)
+        self._staged.append((temporary, path))
+        return temporary
 
     def commit(self) -> None:
-        """Rename every staged file over its target, in the order staged: all of them, or none."""
-        umask = os.umask(0)
-        os.umask(umask)
-        renamed: list[Path] = []
+        """Rename every staged file over its target, in the order staged: all of them, or none, and every file
+        that was there before is then as it was (a signal in between too)."""
+        kept: list[Path | None] = []  # the second name of each target's old file, in the order staged
+        target = None
         try:
-            for temporary, path in self._staged:
-                try:
-                    os.chmod(temporary, 0o666 & ~umask)  # mkstemp creates 0600; give the file normal permissions
-                    os.replace(temporary, path)
-                except OSError as error:
-                    for done in renamed:
-                        done.unlink(missing_ok=True)
-                    raise _cannot_write(path, error) from None
-                renamed.append(path)
+            for _, target in self._staged:
+                kept.append(_keep(target))
+            for temporary, target in self._staged:
+                os.replace(temporary, target)
+        except BaseException as error:
+            self._put_back(kept)
+            if isinstance(error, OSError):
+                raise _cannot_write(target, error) from None
+            raise
         finally:
+            for name in kept:
+                if name is not None:
+                    name.unlink(missing_ok=True)
             self.discard()
+
+    def _put_back(self, kept: list[Path | None]) -> None:
+        """Undo each rename that was done (its temporary is gone), last first: the old file back under its name, or
+        the target removed where it had none. An old file that cannot be put back keeps its second name
+        (``kept`` forgets it)."""
+        for index in reversed(range(len(kept))):
+            temporary, target = self._staged[index]
+            if os.path.lexists(temporary):
+                continue
+            try:
+                if kept[index] is None:
+                    target.unlink(missing_ok=True)
+                else:
+                    os.replace(kept[index], target)
+            except OSError:
+                kept[index] = None
 
     def discard(self) -> None:
         """Remove every staged temporary that is still there; nothing stays staged."""
@@ -89,6 +164,25 @@ def atomic_output(path: Path, files: AtomicFiles | None = None) -> Iterator[Path
             yield temporary
         except OSError as error:
             raise _cannot_write(Path(path), error) from None
+
+
+def _write_all(descriptor: int, data) -> None:
+    view = memoryview(data).cast("B")
+    while view:
+        view = view[os.write(descriptor, view):]
+
+
+def write_bytes(path: Path, *parts, files: AtomicFiles | None = None) -> None:
+    """C-contiguous buffers (bytes, a numpy array's memory), in order -> the file ``path``, written atomically
+    (staged in ``files`` when given). Written by ``os.write``, so a full disk is one OutputError naming ``path``
+    and 'No space left on device', whatever wrote the bytes (numpy, OpenCV's encoder, torch.save)."""
+    with atomic_output(Path(path), files) as temporary:
+        descriptor = os.open(temporary, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
+        try:
+            for part in parts:
+                _write_all(descriptor, part)
+        finally:
+            os.close(descriptor)
 
 
 def check_writable_file(path: Path) -> None:

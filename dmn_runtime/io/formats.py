@@ -1,10 +1,12 @@
 """Disparity, depth and confidence file formats: KITTI 16-bit PNG, PFM, NPY, a KITTI-colormap visualisation, PLY.
 
-Every writer writes through ``atomic_output``: on any error no file appears under the target name. Given
-``files`` (an ``atomic_files`` group), a writer stages its file there, to be renamed with the group's other files.
+Every writer writes its bytes through ``atomic.write_bytes`` (OpenCV encodes in memory, never opens a file): on
+any error no file appears under the target name, and a full disk is one line naming the file. Given ``files`` (an
+``atomic_files`` group), a writer stages its file there, to be renamed with the group's other files.
 """
 from __future__ import annotations
 
+import io
 import math
 import re
 import warnings
@@ -14,7 +16,7 @@ import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.io.atomic import AtomicFiles, atomic_output
+from dmn_runtime.io.atomic import AtomicFiles, write_bytes
 from dmn_runtime.io.calibration import StereoCalibration
 from dmn_runtime.io.images import decode_file
 from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map, check_written_map
@@ -104,10 +106,8 @@ def write_pfm(path: Path, image: np.ndarray, *, files: AtomicFiles | None = None
 
 
 def _write_pfm(path: Path, image: np.ndarray, files: AtomicFiles | None) -> None:
-    header = b"PF" if image.ndim == 3 else b"Pf"
-    with atomic_output(path, files) as temporary, open(temporary, "wb") as handle:
-        handle.write(header + b"\n%d %d\n-1.0\n" % (image.shape[1], image.shape[0]))
-        np.flipud(image).astype("<f4").tofile(handle)
+    header = (b"PF" if image.ndim == 3 else b"Pf") + b"\n%d %d\n-1.0\n" % (image.shape[1], image.shape[0])
+    write_bytes(path, header, np.ascontiguousarray(np.flipud(image), "<f4"), files=files)
 
 
 _NPY_HEADERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
@@ -156,14 +156,18 @@ _PNG16_PARAMS = [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY
 
 
 def _write_png16(path: Path, encoded: np.ndarray, files: AtomicFiles | None) -> None:
-    with atomic_output(path, files) as temporary:
-        if not cv2.imwrite(str(temporary), encoded, _PNG16_PARAMS):
-            raise OutputError(f"{path}: OpenCV could not write the PNG")
+    ok, data = cv2.imencode(".png", encoded, _PNG16_PARAMS)
+    if not ok:
+        raise OutputError(f"{path}: OpenCV could not encode the PNG")
+    write_bytes(path, data, files=files)
 
 
 def _write_npy(path: Path, array: np.ndarray, files: AtomicFiles | None) -> None:
-    with atomic_output(path, files) as temporary, open(temporary, "wb") as handle:
-        np.save(handle, array)
+    """The bytes ``np.save`` writes for a C-order array: its version 1.0 header, then its data."""
+    array = np.ascontiguousarray(array)
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(array))
+    write_bytes(path, header.getvalue(), array, files=files)
 
 
 def write_disparity(path: Path, disparity: np.ndarray, *, files: AtomicFiles | None = None) -> None:
@@ -301,7 +305,5 @@ def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float
               f"element vertex {len(z)}\n"
               "property float x\nproperty float y\nproperty float z\n"
               "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
-    with atomic_output(path, files) as temporary, open(temporary, "wb") as handle:
-        handle.write(header.encode("ascii"))
-        points.tofile(handle)
+    write_bytes(path, header.encode("ascii"), points, files=files)
     return len(z)

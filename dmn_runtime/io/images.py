@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.io.atomic import AtomicFiles, atomic_output
+from dmn_runtime.io.atomic import AtomicFiles, write_bytes
 from dmn_runtime.io.headers import Header, read_header
 from dmn_runtime.validation.memory import check_image_memory
 from dmn_runtime.validation.arrays import check_written_image
@@ -169,8 +169,7 @@ def write_image(path: Path, image: np.ndarray, *, files: AtomicFiles | None = No
         ok = False
     if not ok:
         raise OutputError(f"{path}: OpenCV cannot write images with suffix '{Path(path).suffix}'")
-    with atomic_output(Path(path), files) as temporary:
-        encoded.tofile(temporary)
+    write_bytes(Path(path), encoded, files=files)
 
 
 def open_video(path: Path) -> cv2.VideoCapture:

@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
 from typing import Any
 
-from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.validation.messages import one_line
 
 TABLE = [("resolution", "{}", 10), ("variant", "{}", 7), ("model", "{}", 9), ("provider", "{}", 8),
@@ -32,10 +33,11 @@ def format_table(rows: list[dict]) -> str:
 
 def write_csv(path: Path, rows: list[dict]) -> None:
     keys = [key for key in rows[0] if key != "extra"] if rows else []
-    with atomic_output(path) as temporary, open(temporary, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, keys, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, keys, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_bytes(path, text.getvalue().encode())
 
 
 def json_safe(value: Any) -> Any:
@@ -51,5 +53,4 @@ def json_safe(value: Any) -> Any:
 
 def write_json(path: Path, report: dict) -> None:
     """``report`` -> strict JSON (non-finite numbers as null), written atomically."""
-    with atomic_output(path) as temporary:
-        temporary.write_text(json.dumps(json_safe(report), indent=2, allow_nan=False) + "\n")
+    write_bytes(path, (json.dumps(json_safe(report), indent=2, allow_nan=False) + "\n").encode())

@@ -99,7 +99,7 @@ def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray, *,
     float32 H x W confidence in [0, 1] -> the files ``outputs`` names, all or none.
 
     Every file is staged in one ``atomic_files`` group: they are renamed into place only once all are written,
-    and a rename that fails takes back the ones before it.
+    and a rename that fails puts back the files the ones before it replaced (an earlier run's files stay).
     """
     calibration = outputs.calibration
     if outputs.needs_calibration() and calibration is None:

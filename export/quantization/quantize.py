@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from dmn_runtime.contract import ModelMetadata
-from dmn_runtime.io.atomic import atomic_output, check_writable_file
+from dmn_runtime.io.atomic import check_writable_file, write_bytes
 from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.preprocess import prepare_pair
 from dmn_runtime.validation.memory import check_memory
@@ -242,8 +242,7 @@ def quantize_model(source: Path, output: Path, calibration: CalibrationSet, *, m
         onnx.save(result, str(graph))
         errors = [np.abs(int8 - fp32).mean() for int8, fp32 in
                   zip(_disparities(graph, calibration), _disparities(source, calibration))]
-        with atomic_output(output) as temporary:
-            temporary.write_bytes(graph.read_bytes())
+        write_bytes(output, graph.read_bytes())
     return QuantizeReport(quantized, tuple(fp32_nodes), float(np.mean(errors)))
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
+import io
 import math
 import sys
 import time
@@ -23,10 +24,10 @@ import torch
 
 from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.contract import ModelMetadata
-from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.io.atomic import write_bytes
 
 from dmn_export.checkpoint import (FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE, check_finite_state, load_state_dict,
-                                   read_torch_file)
+                                   read_torch_file, write_torch_file)
 from dmn_export.errors import TrainingError
 from dmn_export.training.losses import SUPERVISED_LOSSES, distillation_loss, right_view, self_supervised_losses
 from dmn_export.model import DenseMapNet
@@ -223,8 +224,7 @@ def save_state(path: Path, config: TrainConfig, step: int, elapsed: float, model
     payload = {"format": STATE_FORMAT, "version": STATE_VERSION, "config": asdict(config), "step": step,
                "elapsed_s": elapsed, "model": weights, "optimizer": optimizer.state_dict(),
                "scaler": scaler.state_dict() if scaler else None, "torch_rng": torch.get_rng_state()}
-    with atomic_output(path) as temporary:
-        torch.save(payload, temporary)
+    write_torch_file(path, payload)
 
 
 def load_state(path: Path, config: TrainConfig) -> dict[str, Any]:
@@ -317,10 +317,11 @@ class _Run:
     def checkpoint(self, step: int) -> None:
         save_state(self.state_path, self.config, step, time.perf_counter() - self.run_start, self.model,
                    self.optimizer, self.scaler)
-        with atomic_output(self.log_path) as temporary, open(temporary, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, LOG_COLUMNS)
-            writer.writeheader()
-            writer.writerows(self.rows)
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, LOG_COLUMNS)
+        writer.writeheader()
+        writer.writerows(self.rows)
+        write_bytes(self.log_path, text.getvalue().encode())
         self.saved_step = step
 
     def update(self, step: int, batch: Batch) -> tuple[float, dict[str, float]]:
@@ -390,7 +391,7 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, *, state_path:
     run = _Run(model, config, state_path, log_path, resume=resume, progress=progress or Progress(config.steps),
                on_row=on_row)
     step = run.first_step
-    requested: list[str] = []  # the first SIGINT or SIGTERM ends the run after the step in progress, state saved
+    requested: list[str] = []  # the first SIGINT, SIGTERM or SIGHUP: the run ends after this step, state saved
     with signals_stop(requested.append):
         for batch in data.batches(run.first_step, config.steps):
             loss_value, parts = run.update(step, batch)

@@ -54,6 +54,26 @@ def test_dmn_export_to_an_unwritable_place_is_one_line(tmp_path):
     assert result.stderr == f"error: {out}: cannot write (No such file or directory)\n"
 
 
+def test_dmn_convert_onto_a_full_disk_is_one_line_and_keeps_the_old_checkpoint(tmp_path, monkeypatch):
+    import errno
+
+    from dmn_runtime.io import atomic
+
+    write_keras_h5(random_state(1), tmp_path / "mine.h5")
+    (tmp_path / "mine.pt").write_bytes(b"an earlier checkpoint")
+
+    def full(descriptor, data):  # torch.save's bytes meet a full disk
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(atomic.os, "write", full)
+    result = CliRunner().invoke(convert_command, [str(tmp_path / "mine.h5"), str(tmp_path / "mine.pt"),
+                                                  "--max-disparity", "100", "--trained-on", "rig"])
+    assert (result.exit_code, result.stderr) == (
+        1, f"error: {tmp_path / 'mine.pt'}: cannot write (No space left on device)\n")
+    assert sorted(os.listdir(tmp_path)) == ["mine.h5", "mine.pt"]
+    assert (tmp_path / "mine.pt").read_bytes() == b"an earlier checkpoint"
+
+
 def test_dmn_convert_turns_an_h5_into_a_checkpoint(tmp_path):
     write_keras_h5(random_state(1), tmp_path / "mine.h5")
     result = CliRunner().invoke(convert_command, [str(tmp_path / "mine.h5"), str(tmp_path / "mine.pt"),

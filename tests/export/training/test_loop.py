@@ -72,11 +72,12 @@ def run(tmp_path, config, resume=False, on_row=lambda row: None, name="run", exp
     return model, train(model, config, tiny_data(config), **arguments)
 
 
-def stop_at(step: int):
-    """An on_row callback that asks the run to stop (as Ctrl-C does) when the log reaches ``step``."""
+def stop_at(step: int, number: int = signal.SIGINT):
+    """An on_row callback that asks the run to stop (as Ctrl-C, or signal ``number``, does) when the log reaches
+    ``step``."""
     def interrupt(row):
         if int(row["step"]) == step:
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), number)
     return interrupt
 
 
@@ -97,10 +98,11 @@ def test_resume_reproduces_an_uninterrupted_run(tmp_path):
     assert [straight_rows[step] for step in ("2", "6")] == [split_rows[step] for step in ("2", "6")]
 
 
-def test_a_stop_request_saves_the_state_and_resume_finishes_the_same_run(tmp_path):
+@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["SIGINT", "SIGTERM", "SIGHUP"])
+def test_a_stop_request_saves_the_state_and_resume_finishes_the_same_run(tmp_path, number):
     straight, _ = run(tmp_path, tiny_config(), name="straight")
     with pytest.raises(TrainingInterrupted, match=r"interrupted at step 2; state saved in .*: run the same command"):
-        run(tmp_path, tiny_config(), on_row=stop_at(2), name="stopped")
+        run(tmp_path, tiny_config(), on_row=stop_at(2, number), name="stopped")
     resumed, _ = run(tmp_path, tiny_config(), resume=True, name="stopped")
     assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), resumed.state_dict().values()))
 
@@ -248,3 +250,24 @@ def test_running_out_of_memory_reading_a_state_is_not_called_a_corrupt_file(tmp_
     monkeypatch.setattr(torch, "load", lambda *arguments, **options: (_ for _ in ()).throw(MemoryError()))
     with pytest.raises(MemoryError):
         load_state(tmp_path / "r.state.pt", tiny_config())
+
+
+def test_a_full_disk_saving_the_state_is_one_line_and_keeps_the_state_saved_before(tmp_path, monkeypatch):
+    import errno
+
+    from dmn_runtime.errors import OutputError
+    from dmn_runtime.io import atomic
+
+    config = tiny_config()
+    model = fresh_model()
+    save_state(tmp_path / "s.pt", config, 1, 0.0, model, make_optimizer(config, model), None)
+    saved = (tmp_path / "s.pt").read_bytes()
+
+    def full(descriptor, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(atomic.os, "write", full)
+    with pytest.raises(OutputError) as error:
+        save_state(tmp_path / "s.pt", config, 2, 0.0, model, make_optimizer(config, model), None)
+    assert str(error.value) == f"{tmp_path / 's.pt'}: cannot write (No space left on device)"
+    assert os.listdir(tmp_path) == ["s.pt"] and (tmp_path / "s.pt").read_bytes() == saved

@@ -1,3 +1,5 @@
+import errno
+import io
 import os
 import re
 import warnings
@@ -7,6 +9,9 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError, OutputError
+from dmn_runtime.io import atomic
+from dmn_runtime.io.images import write_image
+from dmn_runtime.io.reports import write_csv, write_json
 from dmn_runtime.io.formats import (SaturationWarning, _kitti_map, colorize, decode_kitti_png, disparity_to_depth,
                                  encode_kitti_png, read_disparity, read_npy, read_pfm, write_confidence, write_depth,
                                  write_disparity, write_pfm, write_ply)
@@ -74,9 +79,48 @@ def test_bad_pfm_files_are_named(tmp_path, content, message):
         read_pfm(tmp_path / "x.pfm")
 
 
-def test_npy_round_trips_exactly(tmp_path):
-    write_disparity(tmp_path / "d.npy", DISPARITY)
-    np.testing.assert_array_equal(np.load(tmp_path / "d.npy"), DISPARITY)
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_npy_holds_the_bytes_np_save_writes_for_the_array_in_c_order(tmp_path, order):
+    array = np.asarray(np.arange(12, dtype=np.float32).reshape(3, 4), order=order)
+    write_disparity(tmp_path / "d.npy", array)
+    buffer = io.BytesIO()
+    np.save(buffer, np.ascontiguousarray(array))
+    assert (tmp_path / "d.npy").read_bytes() == buffer.getvalue()
+    np.testing.assert_array_equal(np.load(tmp_path / "d.npy"), array)
+
+
+WRITERS = {
+    "disparity.png": lambda path: write_disparity(path, DISPARITY),
+    "disparity.pfm": lambda path: write_disparity(path, DISPARITY),
+    "disparity.npy": lambda path: write_disparity(path, DISPARITY),
+    "depth.png": lambda path: write_depth(path, DISPARITY / 10),
+    "confidence.pfm": lambda path: write_confidence(path, np.zeros((2, 3), np.float32)),
+    "cloud.ply": lambda path: write_ply(path, DISPARITY, np.zeros((2, 3), np.uint8), 1.0, (1.0, 1.0)),
+    "vis.png": lambda path: write_image(path, colorize(DISPARITY, 256)),
+    "report.json": lambda path: write_json(path, {"a": 1}),
+    "rows.csv": lambda path: write_csv(path, [{"a": 1}]),
+}
+
+
+@pytest.mark.parametrize("name", list(WRITERS))
+def test_a_full_disk_is_one_line_naming_the_file_and_the_old_file_stays(tmp_path, monkeypatch, name):
+    (tmp_path / name).write_bytes(b"an earlier run's file")
+
+    def full(descriptor, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(atomic.os, "write", full)
+    with pytest.raises(OutputError) as raised:
+        WRITERS[name](tmp_path / name)
+    assert str(raised.value) == f"{tmp_path / name}: cannot write (No space left on device)"
+    assert {path.name: path.read_bytes() for path in tmp_path.iterdir()} == {name: b"an earlier run's file"}
+
+
+@pytest.mark.parametrize("name", list(WRITERS))
+def test_a_file_name_that_is_not_utf8_is_written_by_the_python_api(tmp_path, name):
+    path = tmp_path / os.fsdecode(b"\xff" + name.encode())  # OpenCV never sees the name
+    WRITERS[name](path)
+    assert [entry.name for entry in tmp_path.iterdir()] == [path.name] and path.stat().st_size > 0
 
 
 @pytest.mark.parametrize("content, message", [(b"junk", "not a readable .npy file"),
