@@ -20,7 +20,7 @@ from dmn_runtime.inputs.pairs import StereoPair, check_side_by_side_width, split
 from dmn_runtime.running.channel import Channel
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_number
-from dmn_runtime.validation.paths import check_readable_file
+from dmn_runtime.validation.paths import check_name, check_readable_file
 
 DEFAULT_TIMEOUT = 5.0  # s a live stream may take to open or to give its next frame
 MAX_TIMEOUT = 3600.0  # s: --timeout's bound
@@ -67,6 +67,8 @@ def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[St
     for spec in specs:
         if spec.url is not None and not spec.url.strip():
             raise InputError(f"--capture needs a URL, a video path or a GStreamer pipeline, got {spec.url!r}")
+        if spec.url is not None:
+            check_name(spec.url, what=f"{one_line(spec.url)} (--capture)")
         if spec.url is not None and not _is_location(spec.url):
             _check_capture_path(spec.url)
     if len(specs) > 2:

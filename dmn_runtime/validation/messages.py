@@ -1,17 +1,22 @@
 """Messages: every line a command prints about a file or a model is one line, whatever the name or the metadata
-holds (newlines, escape sequences and other control characters are shown escaped, never sent to the terminal)."""
+holds (newlines, escape sequences and other control characters are shown escaped, never sent to the terminal; a
+file name's byte that is no UTF-8, which Python holds as a surrogate escape, is shown as \\xff)."""
 from __future__ import annotations
 
 import re
 
 from dmn_runtime.errors import InputError
 
-_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029\ud800-\udfff]")
 
 
 def one_line(text: object) -> str:
-    """Any text -> the same with each control character escaped (a newline as \\n, ESC as \\x1b)."""
+    """Any text -> the same with each control character escaped (a newline as \\n, ESC as \\x1b) and each lone
+    surrogate too (the undecodable byte 0xff of a file name as \\xff)."""
     def escape(match: re.Match) -> str:
+        code = ord(match.group(0))
+        if 0xdc80 <= code <= 0xdcff:  # os.fsdecode's escape of a byte that is no UTF-8
+            return f"\\x{code - 0xdc00:02x}"
         return match.group(0).encode("unicode_escape").decode("ascii")
     return _CONTROL.sub(escape, str(text))
 

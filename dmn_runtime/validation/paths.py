@@ -2,7 +2,12 @@
 be lost: no output is, or lies inside, an input; no two outputs are one path or lie one inside the other; an
 output folder holds no input; every output has its kind's suffix and a folder that takes new files.
 
-Paths are compared as real paths (symbolic links followed, '..' resolved), so two spellings of one file are one.
+Paths are compared as files, not as text: each is named by its file's (st_dev, st_ino), or, where it is not there
+yet, by its deepest existing folder's and the names below it (``_locations``), so every name of one file is one:
+symbolic links, '..', a hard link, a bind mount, another case on a case-insensitive file system.
+
+A path's name must be UTF-8 text (``check_name``): OpenCV, ONNX Runtime and torch take file names as UTF-8, and an
+undecodable one (``$'\xff.png'``) crashed OpenCV; such a name is refused where it enters, in one line.
 """
 from __future__ import annotations
 
@@ -37,11 +42,24 @@ _NOT_REGULAR = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_I
                 (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"))
 
 
+def check_name(path: Path | str, error: type[InputError | OutputError] = InputError, what: str = "") -> None:
+    """``error`` naming ``path`` (``what``: how to name it; the path by default) unless its name is UTF-8 text: a
+    file name of bytes that do not decode (Python holds them as surrogate escapes) cannot be given to the
+    libraries that open files by name."""
+    try:
+        os.fspath(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise error(f"{what or one_line(path)}: the name is not valid UTF-8 (OpenCV and ONNX Runtime take names "
+                    "as UTF-8); rename it") from None
+
+
 def check_readable_file(path: Path | str, what: str = "file", *, devices: bool = False) -> None:
     """InputError unless ``path`` is a regular file this process may read (with ``devices``, or a character device,
     such as a camera), checked before it is opened (opening a FIFO would wait for a writer): names a missing
-    ``what``, a folder, FIFO, socket or device, a file it may not read."""
+    ``what``, a folder, FIFO, socket or device, a file it may not read, a name that is not UTF-8
+    (``check_name``)."""
     name = one_line(path)
+    check_name(path)
     try:
         mode = os.stat(path).st_mode
     except (FileNotFoundError, NotADirectoryError):
@@ -60,8 +78,27 @@ def real(path: Path | str) -> Path:
     return Path(os.path.realpath(os.fspath(path)))
 
 
-def _inside(path: Path, folder: Path) -> bool:
-    return path != folder and path.is_relative_to(folder)
+def _locations(path: Path | str, known: dict[Path, tuple]) -> tuple[tuple, ...]:
+    """The real ``path`` and each folder above it, ``path`` first -> their locations: (st_dev, st_ino) of one that
+    exists; of one not there yet, its deepest existing folder's followed by the names below it. ``known`` holds
+    the locations found so far (the stats of a folder of inputs are made once)."""
+    whole = real(path)
+    chain, above = [], None
+    for prefix in reversed([whole, *whole.parents]):
+        if prefix not in known:
+            try:
+                status = os.stat(prefix)
+                known[prefix] = (status.st_dev, status.st_ino)
+            except OSError:  # not there (or out of reach): named from the folder above
+                known[prefix] = (*above, prefix.name)
+        above = known[prefix]
+        chain.append(above)
+    return tuple(reversed(chain))
+
+
+def _inside(chain: tuple[tuple, ...], folder: tuple[tuple, ...]) -> bool:
+    """Whether the path of locations ``chain`` lies inside the folder of ``folder`` (not the folder itself)."""
+    return folder[0] in chain[1:]
 
 
 def _name(entry: Input | Output) -> str:
@@ -78,32 +115,41 @@ def check_suffix(output: Output) -> None:
 
 def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
     """Before any work: OutputError for the first output that would overwrite or clash with an input or another
-    output, lacks its suffix, exists as a FIFO, socket or device, or cannot be written."""
+    output (compared as files: ``_locations``), lacks its suffix, exists as a FIFO, socket or device, or cannot be
+    written; InputError or OutputError for a name that is not UTF-8 (``check_name``)."""
     inputs = [entry for entry in inputs if entry.path is not None]
-    reals = {id(entry): real(entry.path) for entry in (*inputs, *outputs)}
+    for entry in inputs:
+        check_name(entry.path, InputError, _name(entry))
+    known: dict[Path, tuple] = {}
+    chains = {id(entry): _locations(entry.path, known) for entry in (*inputs, *outputs)}
     for output in outputs:
+        check_name(output.path, OutputError, _name(output))
         check_suffix(output)
-        where = reals[id(output)]
+        where = chains[id(output)]
         for entry in inputs:
-            source = reals[id(entry)]
-            if where == source:
+            source = chains[id(entry)]
+            if where[0] == source[0]:
                 raise OutputError(f"{_name(output)}: is the input {_name(entry)}; it would be overwritten")
             if _inside(where, source):
                 raise OutputError(f"{_name(output)}: lies inside the input folder {_name(entry)}")
             if output.folder and _inside(source, where):
                 raise OutputError(f"{_name(output)}: the output folder holds the input {_name(entry)}")
-    for index, output in enumerate(outputs):
-        for other in outputs[index + 1:]:
-            first, second = reals[id(output)], reals[id(other)]
-            if first == second:
-                raise OutputError(f"{one_line(output.path)}: given to both {output.option} and {other.option}")
-            for outer, inner in ((output, other), (other, output)):
-                if _inside(reals[id(inner)], reals[id(outer)]):
-                    raise OutputError(f"{_name(inner)}: lies inside the {outer.option} output folder "
-                                      f"{one_line(outer.path)}")
+    _check_between(outputs, chains)
     for output in outputs:
         _check_replaceable(output)
         (check_writable_folder if output.folder else check_writable_file)(Path(output.path))
+
+
+def _check_between(outputs: Sequence[Output], chains: dict[int, tuple[tuple, ...]]) -> None:
+    """OutputError where two outputs are one path, or one lies inside the other's folder."""
+    for index, output in enumerate(outputs):
+        for other in outputs[index + 1:]:
+            if chains[id(output)][0] == chains[id(other)][0]:
+                raise OutputError(f"{one_line(output.path)}: given to both {output.option} and {other.option}")
+            for outer, inner in ((output, other), (other, output)):
+                if _inside(chains[id(inner)], chains[id(outer)]):
+                    raise OutputError(f"{_name(inner)}: lies inside the {outer.option} output folder "
+                                      f"{one_line(outer.path)}")
 
 
 def _check_replaceable(output: Output) -> None:

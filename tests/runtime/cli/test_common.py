@@ -19,6 +19,8 @@ def fails(text):
     pytest.param("a.png: no such file", "error: a.png: no such file", id="plain"),
     pytest.param("a\nb.png: no such file", "error: a\\nb.png: no such file", id="newline"),
     pytest.param("\x1b[31mred.png: no such file", "error: \\x1b[31mred.png: no such file", id="escape"),
+    pytest.param("\udcff.png: no such file", "error: \\xff.png: no such file", id="undecodable_byte"),
+    pytest.param("\ud800.png: no such file", "error: \\ud800.png: no such file", id="lone_surrogate"),
 ])
 def test_an_error_is_one_line_with_control_characters_escaped_and_exit_1(text, line):
     result = CliRunner().invoke(fails, [text])
