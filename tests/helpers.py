@@ -118,3 +118,14 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float = 5) -> Path:
         writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
     writer.release()
     return path
+
+
+def wait_for(condition: Callable[[], bool], timeout: float = 60.0) -> None:
+    """Return once ``condition()`` holds (looked at every 50 ms); fail after ``timeout`` s."""
+    import threading
+    import time
+
+    deadline, tick = time.monotonic() + timeout, threading.Event()
+    while not condition():
+        assert time.monotonic() < deadline, "the condition never held"
+        tick.wait(0.05)

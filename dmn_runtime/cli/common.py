@@ -1,7 +1,7 @@
 """What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
-line and exit code 1, SIGTERM that still cleans up, number options held to ``validation.numbers.check_number``,
-the lines a run says (``say``: one line each, control characters escaped) and a progress bar only on a terminal,
-and the live-input options (signals: ``dmn_runtime.running.signals``)."""
+line and exit code 1, SIGTERM and SIGHUP that still clean up, number options held to
+``validation.numbers.check_number``, the lines a run says (``say``: one line each, control characters escaped)
+and a progress bar only on a terminal, and the live-input options (signals: ``dmn_runtime.running.signals``)."""
 from __future__ import annotations
 
 import functools
@@ -12,7 +12,7 @@ from typing import Any, Callable, Iterable, Iterator, TypeVar
 import click
 
 from dmn_runtime.inputs.live import DEFAULT_TIMEOUT, MAX_CAMERA, MAX_TIMEOUT
-from dmn_runtime.running.signals import exit_on_sigterm
+from dmn_runtime.running.signals import exit_on_signals
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY, MIN_MAX_DISPARITY
 
@@ -38,7 +38,7 @@ def reports_errors(command: Callable) -> Callable:
         from dmn_runtime.validation.messages import os_reason
 
         warnings.showwarning = _show_warning
-        exit_on_sigterm()
+        exit_on_signals()
         try:
             result = command(*args, **kwargs)
         except DmnError as error:

@@ -28,6 +28,7 @@ from dmn_runtime.model import load_model
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.running.plan import MAX_ACTORS, MAX_BATCH
+from dmn_runtime.running.signals import signals_kept
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
 from dmn_runtime.inputs.pairs import StereoPair, file_pair
 
@@ -169,7 +170,8 @@ def _start(address: str | None) -> bool:
     if ray.is_initialized():
         return False
     try:
-        ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
+        with signals_kept():  # ray.init takes SIGTERM (a native stack dump, exit 15); the run's handlers stay
+            ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
     except Exception as error:  # ray.init raises plain Exception too (a local node that did not start in 30 s)
         where = "a local Ray cluster" if address is None else f"the Ray cluster at {address}"
         raise InputError(f"cannot reach {where} ({str(error).splitlines()[0][:200]})") from None

@@ -55,7 +55,7 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
 def _source(plan: InferPlan, resources: contextlib.ExitStack,
             stop_on_signals: Callable[[Callable[[str], None]], ContextManager]):
     """-> (the pairs, the live source or None): live streams opened (and closed with ``resources``), videos
-    checked; a live run's first Ctrl-C or SIGTERM ends it after the pairs already read."""
+    checked; a live run's first Ctrl-C, SIGTERM or SIGHUP ends it after the pairs already read."""
     options = plan.options
     if plan.source == "live":
         from dmn_runtime.inputs.live import DEFAULT_TIMEOUT, open_live

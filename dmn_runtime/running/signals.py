@@ -1,6 +1,8 @@
-"""Signals: the one place a run hears SIGINT and SIGTERM. A command's SIGTERM unwinds like Ctrl-C, so every
-temporary output is cleaned up; a long run (live input, training) ends after the item in progress on the first
-signal and still reports, and a second signal acts at once."""
+"""Signals: the one place a run hears SIGINT, SIGTERM and SIGHUP (a closed terminal or ssh session). SIGTERM and
+SIGHUP unwind a command like Ctrl-C, so every temporary output and scratch folder is cleaned up; a long run (live
+input, training) ends after the item in progress on the first signal and still reports (training saves its
+state), and a second signal acts at once. A signal the process was started ignoring (``nohup``'s SIGHUP) stays
+ignored. ``signals_kept`` holds these handlers across a library (Ray) that installs its own."""
 from __future__ import annotations
 
 import contextlib
@@ -8,30 +10,56 @@ import signal
 import sys
 from typing import Callable, Iterator
 
+# The signals that end a command: Ctrl-C, kill and a hang-up (where the platform has it).
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+EXIT_SIGNALS = STOP_SIGNALS[1:]  # those that, outside a long run, exit as SIGINT raises KeyboardInterrupt
+
 
 def _terminate(signum, frame) -> None:
     # SystemExit unwinds the stack, so every temporary output's cleanup (finally blocks) still runs.
     sys.exit(128 + signum)
 
 
-def exit_on_sigterm() -> None:
-    """From now on SIGTERM raises SystemExit(128 + 15) in the main thread, as Ctrl-C raises KeyboardInterrupt."""
-    signal.signal(signal.SIGTERM, _terminate)
+def _heard(numbers: tuple[int, ...]) -> list[int]:
+    """Of ``numbers``, those the process does not ignore."""
+    return [number for number in numbers if signal.getsignal(number) is not signal.SIG_IGN]
+
+
+def _install(handlers: dict[int, object]) -> None:
+    """Give each signal its handler back (one installed outside Python, which ``getsignal`` gives as None, cannot
+    be)."""
+    for number, handler in handlers.items():
+        if handler is not None:
+            signal.signal(number, handler)
+
+
+def exit_on_signals() -> None:
+    """From now on SIGTERM and SIGHUP raise SystemExit(128 + signum) in the main thread, as Ctrl-C raises
+    KeyboardInterrupt (an ignored one stays ignored)."""
+    for number in _heard(EXIT_SIGNALS):
+        signal.signal(number, _terminate)
+
+
+@contextlib.contextmanager
+def signals_kept() -> Iterator[None]:
+    """Within: whatever handlers code installs for the stop signals (``ray.init`` installs its own for SIGTERM,
+    in Python and in C) are replaced at the end by the ones there before."""
+    previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        _install(previous)  # also where getsignal still says so: a C handler may have replaced Python's
 
 
 @contextlib.contextmanager
 def signals_stop(stop: Callable[[str], None]) -> Iterator[None]:
-    """Within: the first SIGINT (Ctrl-C) or SIGTERM calls ``stop`` with its name, so that a live run ends after
-    the pairs already read and still reports, and gives both signals their handlers back: a second one acts at
+    """Within: the first SIGINT (Ctrl-C), SIGTERM or SIGHUP calls ``stop`` with its name, so that a live run ends
+    after the pairs already read and still reports, and gives every signal its handler back: a second one acts at
     once."""
-    previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
-
-    def restore() -> None:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
+    previous = {number: signal.getsignal(number) for number in _heard(STOP_SIGNALS)}
 
     def handler(signum, frame) -> None:
-        restore()
+        _install(previous)
         stop(signal.Signals(signum).name)
 
     for number in previous:
@@ -39,4 +67,4 @@ def signals_stop(stop: Callable[[str], None]) -> Iterator[None]:
     try:
         yield
     finally:
-        restore()
+        _install(previous)

@@ -92,7 +92,7 @@ def train_command(**options) -> None:
     dmn-train --self-supervised --format list --root pairs.txt --init synthetic --steps 300 -o mine.pt
     dmn-train --pairs left/ right/ --distill sgbm --init synthetic --steps 300 -o mine.pt
 
-    Ctrl-C (or SIGTERM) saves the state; the same command with --resume continues it exactly.
+    Ctrl-C (or SIGTERM, SIGHUP) saves the state; the same command with --resume continues it exactly.
     """
     from dmn_export.training.plan import plan_training
 

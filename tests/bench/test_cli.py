@@ -214,3 +214,20 @@ def test_a_benchmark_that_cannot_run_is_one_line_before_any_work(model_copy, mon
                                        *[arg.format(t=folder) for arg in args]])
     assert (result.exit_code, result.stderr, result.stdout) == (1, f"error: {message.format(t=folder)}\n", "")
     assert sorted(path.name for path in folder.iterdir()) == ["m.onnx"] and model_copy.read_bytes() == before
+
+
+def test_a_hang_up_while_timing_removes_the_scratch_folder(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from ..helpers import wait_for
+
+    process = subprocess.Popen([sys.executable, "-c", "from dmn_bench.cli import main; main()", "--res", "64x64",
+                                "--model", "kitti2015", "--seconds", "600"], env={**os.environ, "TMPDIR": str(tmp_path)},
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wait_for(lambda: any(path.name.startswith("dmn-bench-") for path in tmp_path.iterdir()))
+    process.send_signal(signal.SIGHUP)
+    assert process.wait(timeout=60) == 128 + signal.SIGHUP
+    assert list(tmp_path.iterdir()) == []

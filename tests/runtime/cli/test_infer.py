@@ -13,7 +13,7 @@ from dmn_runtime.io.images import read_image
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.onnxruntime_session import available_providers
 
-from ...helpers import SAMPLES, onnx, write_video
+from ...helpers import SAMPLES, onnx, wait_for, write_video
 
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
 
@@ -265,31 +265,55 @@ def test_vis_max_sets_the_top_of_the_colour_range(tmp_path, expected):
     np.testing.assert_array_equal(read_image(tmp_path / "w.png"), colorize(expected, 355))
 
 
-def wait_for(condition, timeout=60.0):
-    """Return once ``condition()`` holds (looked at every 50 ms); fail after ``timeout`` s."""
-    import threading
-    import time
-
-    deadline, tick = time.monotonic() + timeout, threading.Event()
-    while not condition():
-        assert time.monotonic() < deadline, "the condition never held"
-        tick.wait(0.05)
-
-
-def test_sigterm_during_a_video_run_leaves_no_temporary_file(tmp_path, small_pair):
+@pytest.mark.parametrize("name", ["SIGTERM", "SIGHUP"])
+def test_sigterm_or_a_hang_up_during_a_video_run_leaves_no_temporary_file(tmp_path, small_pair, name):
     import signal
     import subprocess
     import sys
+
+    number = getattr(signal, name)
 
     write_video(tmp_path / "l.avi", [small_pair[0]] * 400)
     write_video(tmp_path / "r.avi", [small_pair[1]] * 400)
     process = subprocess.Popen([sys.executable, "-c", "from dmn_runtime.cli.infer import main; main()", "l.avi", "r.avi",
                                 "--vis", "vis.mp4", "-o", "out"], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
     wait_for(lambda: (tmp_path / "out" / "frame_000001.png").exists())  # frames are in the video being written
-    process.send_signal(signal.SIGTERM)
-    assert process.wait(timeout=60) == 128 + signal.SIGTERM
+    process.send_signal(number)
+    assert process.wait(timeout=60) == 128 + number
     assert sorted(p.name for p in tmp_path.iterdir()) == ["l.avi", "out", "r.avi"]
     assert not [p for p in (tmp_path / "out").iterdir() if not p.name.startswith("frame_")]
+
+
+def test_a_pair_whose_files_cannot_all_be_written_keeps_the_files_of_an_earlier_run(tmp_path, small_pair):
+    for side, image in zip("LR", small_pair):
+        (tmp_path / side).mkdir()
+        cv2.imwrite(str(tmp_path / side / "p1.png"), image)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "p1.png").write_bytes(b"an earlier run's disparity")
+    (tmp_path / "vis" / "p1.png").mkdir(parents=True)  # a folder where the pair's --vis file goes
+    (tmp_path / "vis" / "p1.png" / "k").write_bytes(b"")
+    result = infer(tmp_path / "L", tmp_path / "R", "-o", tmp_path / "out", "--vis", tmp_path / "vis")
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-2] == f"failed: {tmp_path}/vis/p1.png: cannot write (Is a directory)"
+    assert [path.name for path in (tmp_path / "out").iterdir()] == ["p1.png"]
+    assert (tmp_path / "out" / "p1.png").read_bytes() == b"an earlier run's disparity"
+    assert [path.name for path in (tmp_path / "vis").iterdir()] == ["p1.png"]
+
+
+@pytest.mark.parametrize("where", ["-o", "LEFT", "--model"])
+def test_a_name_that_is_not_utf8_is_one_line_and_writes_nothing(tmp_path, monkeypatch, where):
+    import os
+
+    monkeypatch.chdir(tmp_path)
+    odd = os.fsdecode(b"\xff.onnx" if where == "--model" else b"\xff.png")
+    shutil.copy(LEFT, odd)
+    arguments = {"-o": [LEFT, RIGHT, "-o", odd], "LEFT": [odd, RIGHT, "-o", "d.png"],
+                 "--model": [LEFT, RIGHT, "-o", "d.png", "--model", odd]}[where]
+    result = infer(*arguments)
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-1] == (f"error: \\xff{odd[1:]} ({where}): the name is not valid UTF-8 (OpenCV "
+                                              "and ONNX Runtime take names as UTF-8); rename it")
+    assert os.listdir(".") == [odd]
 
 
 def test_a_real_pair_written_as_png_and_pfm_holds_the_networks_disparity(tmp_path, golden):
@@ -334,7 +358,8 @@ def test_a_bad_live_number_is_a_usage_error(tmp_path, option, value, message):
     assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
 
 
-def test_ctrl_c_ends_a_live_run_after_the_pair_in_flight_and_still_reports(tmp_path, small_pair):
+@pytest.mark.parametrize("name", ["SIGINT", "SIGHUP"])
+def test_ctrl_c_or_a_hang_up_ends_a_live_run_after_the_pair_in_flight_and_still_reports(tmp_path, small_pair, name):
     import signal
     import subprocess
     import sys
@@ -344,10 +369,10 @@ def test_ctrl_c_ends_a_live_run_after_the_pair_in_flight_and_still_reports(tmp_p
                                 "sbs.avi", "--sbs", "--realtime", "-o", "out"], cwd=tmp_path, stderr=subprocess.PIPE,
                                text=True)
     wait_for((tmp_path / "out" / "frame_000000.png").exists)
-    process.send_signal(signal.SIGINT)
+    process.send_signal(getattr(signal, name))
     assert process.wait(timeout=60) == 0
     lines = process.stderr.read().splitlines()
-    assert lines[-2].endswith(" frames captured, stopped by SIGINT")
+    assert lines[-2].endswith(f" frames captured, stopped by {name}")
     done = int(lines[-1].split()[0])
     assert lines[-1].startswith(f"{done} pairs done, 0 failed") and done >= 1
     assert len(list((tmp_path / "out").iterdir())) == done

@@ -217,3 +217,23 @@ def test_predict_dataset_refuses_a_bad_batch_before_any_work(batch, message):
     with pytest.raises(InputError) as error:
         predict_dataset(None, batch=batch)
     assert str(error.value) == message
+
+
+def test_starting_ray_keeps_the_commands_signal_handlers(monkeypatch):
+    """ray.init installs its own SIGTERM handler (a native stack dump, exit 15): the command's stays."""
+    import signal
+
+    from dmn_runtime.running import ray_engine
+    from dmn_runtime.running.signals import STOP_SIGNALS, exit_on_signals
+
+    before = {number: signal.getsignal(number) for number in STOP_SIGNALS}
+    try:
+        exit_on_signals()
+        ours = {number: signal.getsignal(number) for number in STOP_SIGNALS}
+        monkeypatch.setattr(ray, "is_initialized", lambda: False)
+        monkeypatch.setattr(ray, "init", lambda **options: signal.signal(signal.SIGTERM, lambda *args: None))
+        assert ray_engine._start(None) is True
+        assert {number: signal.getsignal(number) for number in STOP_SIGNALS} == ours
+    finally:
+        for number, handler in before.items():
+            signal.signal(number, handler)
