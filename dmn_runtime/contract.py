@@ -1,7 +1,9 @@
 """The one contract between dmn_export (which writes models) and dmn_runtime (which runs them).
 
 The graph: inputs ``left``, ``right`` float32 [N, C, H, W] in [0, 1], output ``disparity`` float32
-[N, 1, H, W] in px, N, H and W symbolic, H, W >= ``MIN_SIZE``; written at ONNX IR ``ONNX_IR_VERSION`` and
+[N, 1, H, W] in px, N, H and W symbolic, H, W >= ``MIN_SIZE``; a model adapted by ``dmn-adapt`` has a second
+output, ``confidence`` float32 [N, 1, H, W] in [0, 1] (its own estimate that a pixel's disparity is within 1 px);
+written at ONNX IR ``ONNX_IR_VERSION`` and
 opset ``ONNX_OPSET``, which the oldest onnxruntime the project declares (1.17) reads.
 
 The metadata: ``ModelMetadata``, stored as Python values in a ``.pt`` (``to_dict``/``from_dict``) and as
@@ -21,6 +23,7 @@ from dmn_runtime.validation.numbers import check_max_disparity
 
 INPUT_NAMES = ("left", "right")
 OUTPUT_NAME = "disparity"
+CONFIDENCE_NAME = "confidence"  # the optional second output
 MIN_SIZE = 8  # MaxPool(8) needs at least one 8x8 block
 ONNX_IR_VERSION = 9  # onnxruntime 1.17 reads IR <= 9 (1.17.3 refuses IR 10)
 ONNX_OPSET = 18
@@ -57,6 +60,9 @@ class ModelMetadata:
     # Quantized models only, written by dmn-quantize: "int8", and how it was calibrated (a JSON object as text).
     precision: str | None = None
     calibration: str | None = None
+    # Adapted models only, written by dmn-adapt: its lineage (init name and sha256, the pairs' sha256, minutes,
+    # steps, teacher, method, the no-truth score before and after, the head's shape), a JSON object as text.
+    adaptation: str | None = None
 
     def __post_init__(self) -> None:
         """Type and range checks; raises ValueError (the readers turn it into ModelError)."""
@@ -89,13 +95,8 @@ class ModelMetadata:
                              f"got {self.precision!r}")
         if (self.precision is None) != (self.calibration is None):
             raise ValueError("precision and calibration go together (a quantized model carries both)")
-        if self.calibration is not None:
-            try:
-                calibration = json.loads(self.calibration, parse_constant=_refuse_constant)
-            except ValueError:
-                raise ValueError("calibration is not JSON (or holds NaN or Infinity)") from None
-            if not isinstance(calibration, dict):
-                raise ValueError("calibration is not a JSON object")
+        for name in ("calibration", "adaptation"):
+            _check_json_object(getattr(self, name), name)
 
         if self.bf16_stages is not None:
             if self.precision is not None:
@@ -205,6 +206,18 @@ _TYPES: dict[str, type] = {field.name: _TYPE_NAMES[str(field.type).removesuffix(
                            for field in dataclasses.fields(ModelMetadata)}
 REQUIRED = tuple(field.name for field in dataclasses.fields(ModelMetadata)
                  if field.default is dataclasses.MISSING)
+
+
+def _check_json_object(text: str | None, name: str) -> None:
+    """ValueError naming ``name`` unless ``text`` is None or the text of a JSON object without NaN or Infinity."""
+    if text is None:
+        return
+    try:
+        value = json.loads(text, parse_constant=_refuse_constant)
+    except ValueError:
+        raise ValueError(f"{name} is not JSON (or holds NaN or Infinity)") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{name} is not a JSON object")
 
 
 def _refuse_constant(name: str) -> None:

@@ -15,7 +15,7 @@ from typing import Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from dmn_runtime.contract import INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
+from dmn_runtime.contract import CONFIDENCE_NAME, INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
 from dmn_runtime.errors import ModelError
 from dmn_runtime.validation.messages import one_line
 
@@ -66,14 +66,15 @@ def _shape_text(shape: tuple[int | str, ...] | None) -> str:
 
 
 def check_ports(path: Path, metadata: ModelMetadata, inputs: Sequence[Port], outputs: Sequence[Port]) -> None:
-    """ModelError naming the model and the tensor unless the graph declares left, right -> disparity, each
-    float32 [N, C, H, W] (C: the metadata's channels for the inputs, 1 for the output) with symbolic N, H, W."""
+    """ModelError naming the model and the tensor unless the graph declares left, right -> disparity (and, for an
+    adapted model, confidence), each float32 [N, C, H, W] (C: the metadata's channels for the inputs, 1 for the
+    outputs) with symbolic N, H, W."""
     names = sorted(port.name for port in inputs), [port.name for port in outputs]
-    if names != (sorted(INPUT_NAMES), [OUTPUT_NAME]):
+    if names[0] != sorted(INPUT_NAMES) or names[1] not in ([OUTPUT_NAME], [OUTPUT_NAME, CONFIDENCE_NAME]):
         raise ModelError(f"{one_line(path)}: graph has inputs {one_line(names[0])} and outputs {one_line(names[1])}, "
-                         "expected left, right -> disparity")
+                         "expected left, right -> disparity (and optionally confidence)")
     for port in (*inputs, *outputs):
-        channels = 1 if port.name == OUTPUT_NAME else metadata.in_channels
+        channels = 1 if port.name in (OUTPUT_NAME, CONFIDENCE_NAME) else metadata.in_channels
         if port.dtype != "float32":
             raise ModelError(f"{one_line(path)}: {port.name} is {one_line(port.dtype)}, expected float32")
         shape = port.shape

@@ -138,3 +138,35 @@ def check_unique_names(pairs: list[StereoPair]) -> None:
 def is_many(left: str, right: str) -> bool:
     """Whether the two arguments name many pairs (folders or patterns) rather than two image files."""
     return is_pattern(left) or is_pattern(right) or Path(left).is_dir() or Path(right).is_dir()
+
+
+def sampled_video_pairs(left: Path, right: Path | None, count: int) -> list[StereoPair]:
+    """Two videos or one side-by-side video -> up to ``count`` pairs of frames spread evenly over the whole video
+    (every frame where it holds fewer), read now; InputError for a video without frames, or two of different
+    lengths."""
+    frames = frame_count(left) if right is None else None
+    if right is not None:
+        counts = frame_count(left), frame_count(right)
+        if None not in counts and counts[0] != counts[1]:
+            raise InputError(f"{left} has {counts[0]} frames but {right} has {counts[1]}")
+        frames = counts[0]
+    if frames is None:  # the container does not say: read them all, keep an even spread
+        pairs = list(video_pairs(left, right))
+        chosen = np.unique(np.linspace(0, len(pairs) - 1, min(count, len(pairs))).round().astype(int)) if pairs else []
+        pairs = [pairs[index] for index in chosen]
+    else:
+        wanted = set(np.linspace(0, frames - 1, min(count, frames)).round().astype(int).tolist())
+        pairs = [StereoPair(f"frame_{index:06d}", f"{left} frame {index}", lambda pair=pair: pair)
+                 for index, pair in zip(sorted(wanted), _kept_frames(left, right, wanted.__contains__))]
+    if not pairs:
+        raise InputError(f"{left}: the video holds no frames")
+    return pairs
+
+
+def _kept_frames(left: Path, right: Path | None, keep: Callable[[int], bool]) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """The frames ``keep`` keeps, as (left, right) views: each video's, or the halves of a side-by-side one's."""
+    if right is None:
+        for frame in video_frames(left, keep):
+            yield split_side_by_side(frame, str(left))
+        return
+    yield from zip(video_frames(left, keep), video_frames(right, keep))

@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import sys
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -190,11 +191,16 @@ def frame_count(path: Path) -> int | None:
     return count if count > 0 else None
 
 
-def video_frames(path: Path) -> Iterator[np.ndarray]:
-    """Video file -> uint8 H x W x 3 RGB frames, in order."""
+def video_frames(path: Path, keep: Callable[[int], bool] | None = None) -> Iterator[np.ndarray]:
+    """Video file -> uint8 H x W x 3 RGB frames, in order; with ``keep``, only the frames whose index it keeps (the
+    others are demuxed and passed over, not converted)."""
     capture = open_video(path)
     try:
-        while True:
+        for index in itertools.count():
+            if keep is not None and not keep(index):
+                if not capture.grab():
+                    return
+                continue
             ok, frame = capture.read()
             if not ok:
                 return
