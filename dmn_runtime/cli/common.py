@@ -17,6 +17,10 @@ from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY, MIN_MAX_DISPARITY
 
 T = TypeVar("T")
+# The exit codes every command shares: 0 done, 1 an error (one line), 2 a usage error (click's), 130 and 128 + n a
+# signal; and NOT_BETTER_EXIT: a result deliberately not written because it did not beat what it started from
+# (dmn-adapt's never-ships-worse rule), which dmn-eval --adapt-minutes tells from an error.
+NOT_BETTER_EXIT = 3
 
 
 def say(line: object) -> None:

@@ -2,11 +2,13 @@
 ordinary ONNX model (with a confidence output) only where it beats its start on the no-truth score."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, reports_errors, require_modules, say, whole_number
+from dmn_runtime.cli.common import (COMMAND_SETTINGS, NOT_BETTER_EXIT, FiniteFloat, reports_errors, require_modules,
+                                   say, whole_number)
 from dmn_runtime.registry import BUNDLED
 from dmn_runtime.validation.numbers import MAX_SEED, MAX_THREADS
 
@@ -56,8 +58,12 @@ def adapt_command(**options) -> None:
 
     plan = plan_adapt(AdaptOptions(**options))
     require_modules("dmn-adapt", "export", "torch", "onnx")
-    from dmn_export.adapt.run import run_adapt
+    from dmn_export.adapt.run import NotBetter, run_adapt
 
-    adapted = run_adapt(plan, report=say)
+    try:
+        adapted = run_adapt(plan, report=say)
+    except NotBetter as error:
+        say(f"error: {error}")
+        sys.exit(NOT_BETTER_EXIT)
     say(f"{adapted.output}: adapted from {adapted.init} in {adapted.steps} steps ({adapted.train_seconds:.0f} s of "
         f"training, {adapted.seconds:.0f} s in all); no-truth score {adapted.before:.4f} -> {adapted.after:.4f}")

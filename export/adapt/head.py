@@ -145,13 +145,17 @@ class RefineHead(nn.Module):
         return torch.cat([(left * padded[:, :, :, span - shift:span - shift + width]).sum(1, keepdim=True)
                           for shift in range(0, span + 1, self.step)], 1)
 
-    def coarse(self, left_gray: torch.Tensor, right_gray: torch.Tensor,
-               base: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Gray views [N, 1, H, W], base disparity px -> (coarse disparity px, peak probability), [N, 1, h, w] each
-        at 1/4 resolution."""
-        config = self.config
+    def matching(self, left_gray: torch.Tensor, right_gray: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Gray views [N, 1, H, W] in [0, 1] -> (correlation volume [N, cells, h, w], left features [N, F, h, w]) at
+        1/4 resolution: what the coarse stage matches, independent of the base and of the logits' scalars."""
         left_features = self.features(left_gray)
-        volume = self.cost_volume(left_features, self.features(right_gray))
+        return self.cost_volume(left_features, self.features(right_gray)), left_features
+
+    def distribution(self, volume: torch.Tensor, left_features: torch.Tensor,
+                     base: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``matching``'s volume and features, base disparity [N, 1, H, W] px -> (coarse disparity px, peak
+        probability), [N, 1, h, w] each at 1/4 resolution."""
+        config = self.config
         base_quarter = F.avg_pool2d(base, QUARTER)
         shifts = torch.arange(config.cells, dtype=base.dtype, device=base.device).view(1, -1, 1, 1) * config.cell_px
         box = F.avg_pool2d(volume, BOX, 1, BOX // 2, count_include_pad=False)
@@ -160,16 +164,21 @@ class RefineHead(nn.Module):
         probability = torch.softmax(logits, 1)
         return (probability * shifts).sum(1, keepdim=True), probability.amax(1, keepdim=True)
 
+    @staticmethod
+    def upsampled(coarse: torch.Tensor, peak: torch.Tensor, height: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Coarse disparity and peak [N, 1, h, w] -> both at [N, 1, height, width]: x4 bilinear, then the last rows
+        and columns (where height or width is not a multiple of 4) repeated."""
+        low_h, low_w = coarse.shape[2], coarse.shape[3]
+        both = F.pad(F.interpolate(torch.cat([coarse, peak], 1), scale_factor=QUARTER, mode="bilinear"),
+                     (0, width - QUARTER * low_w, 0, height - QUARTER * low_h), mode="replicate")
+        return both[:, :1], both[:, 1:]
+
     def forward(self, left: torch.Tensor, right: torch.Tensor,
                 base: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         scale = self.config.max_disparity
         left_gray, right_gray = to_gray(left), to_gray(right)
-        height, width = left_gray.shape[2], left_gray.shape[3]
-        coarse, peak = self.coarse(left_gray, right_gray, base)
-        low_h, low_w = coarse.shape[2], coarse.shape[3]
-        upsampled = F.pad(F.interpolate(torch.cat([coarse, peak], 1), scale_factor=QUARTER, mode="bilinear"),
-                          (0, width - QUARTER * low_w, 0, height - QUARTER * low_h), mode="replicate")
-        coarse, peak = upsampled[:, :1], upsampled[:, 1:]
+        coarse, peak = self.upsampled(*self.distribution(*self.matching(left_gray, right_gray), base),
+                                      left_gray.shape[2], left_gray.shape[3])
         guide = coarse.detach()  # the fine stage's costs are a fixed function of the coarse map
         costs = [F.avg_pool2d((left_gray - warp_horizontal(right_gray, guide + offset)).abs(), 3, 1, 1,
                               count_include_pad=False) * COST_GAIN for offset in self.config.offsets]

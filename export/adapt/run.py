@@ -45,9 +45,10 @@ class Images:
 def check_files(plan: AdaptPlan) -> None:
     """What an existing output or state allows, before any work."""
     options = plan.options
-    if Path(options.output).exists() and not options.overwrite:
+    replaces = options.overwrite or options.resume  # a resumed run replaces what its first part wrote
+    if Path(options.output).exists() and not replaces:
         raise TrainingError(f"-o {options.output}: exists (give --overwrite to replace it)")
-    if options.vis is not None and Path(options.vis).exists() and not options.overwrite:
+    if options.vis is not None and Path(options.vis).exists() and not replaces:
         raise TrainingError(f"--vis {options.vis}: exists (give --overwrite to replace it)")
     if plan.state_path.exists() and not (options.resume or options.overwrite):
         raise TrainingError(f"{plan.state_path}: a run's state is already there (give --resume to continue it, or "
@@ -283,6 +284,7 @@ def _train(plan: AdaptPlan, head, pairs: list, settings, teachers: list[np.ndarr
     from dmn_runtime.running.signals import signals_stop
 
     from dmn_export.adapt.loop import Loop, Progress, keep_if_better, load_state, save_state, train
+    from dmn_export.adapt.prior import fit_prior
 
     optimizer = torch.optim.Adam(head.parameters(), lr=settings.lr)
     progress, budget = Progress(), None
@@ -294,6 +296,8 @@ def _train(plan: AdaptPlan, head, pairs: list, settings, teachers: list[np.ndarr
         report(f"resumed at step {progress.step} ({progress.seconds:.0f} of {budget:.0f} training seconds)")
     score = head_scorer(pairs, teachers, indices)
     if budget is None:
+        gain, weight, fitted = fit_prior(head, pairs, teachers, indices)
+        report(f"head: matching gain {gain:g}, prior {weight:g} per px around the base (no-truth score {fitted:.4f})")
         timed = time.perf_counter()
         keep_if_better(progress, head, score(head))  # the untrained head: adaptation never ends below it
         budget = _budget(plan, started, _step_seconds(head, pairs, settings), time.perf_counter() - timed)

@@ -18,11 +18,11 @@ from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.model import load_model
 from dmn_runtime.registry import bundled_file
 
-HEIGHT, WIDTH, MAX_DISPARITY = 96, 256, 48
-FAST = ["--init", "synthetic", "--threads", "2"]
+HEIGHT, WIDTH, MAX_DISPARITY = 128, 320, 64
+FAST = ["--init", "synthetic", "--threads", "1"]
 
 
-def write_scene(folder, seed=3, name="l"):
+def write_scene(folder, seed=6, name="l"):
     """A procedural scene as two PNG files in ``folder`` -> (left path, right path, true disparity)."""
     scene = render_sample(np.random.default_rng([7, seed]), HEIGHT, WIDTH, MAX_DISPARITY, channels=3)
     paths = folder / f"{name}.png", folder / f"{name}_right.png"
@@ -84,14 +84,14 @@ def test_an_existing_output_is_kept_without_overwrite(adapted):
 def test_an_adaptation_that_does_not_beat_its_start_writes_nothing(tmp_path, monkeypatch):
     left, right, _ = write_scene(tmp_path)
     monkeypatch.setattr(adapt_run, "base_score", lambda *arguments: (0.0, []))  # an unbeatable start
-    plan = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(left), right=str(right), minutes=0.2,
-                                   init="synthetic", threads=2))
+    plan = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(left), right=str(right), minutes=0.3,
+                                   init="synthetic", threads=1))
     with pytest.raises(NotBetter, match=r"^the adapted model scores 0\.\d+, no better than its start synthetic "
                                          r"\(0\.0000\): nothing written \(--force writes it anyway\)$"):
         run_adapt(plan, report=lambda line: None)
     assert not (tmp_path / "m.onnx").exists()
-    forced = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(left), right=str(right), minutes=0.2,
-                                     init="synthetic", threads=2, force=True, overwrite=True))
+    forced = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(left), right=str(right), minutes=0.3,
+                                     init="synthetic", threads=1, force=True, overwrite=True))
     assert run_adapt(forced, report=lambda line: None).output.is_file()
 
 
@@ -106,24 +106,24 @@ def test_ctrl_c_ships_the_best_head_so_far_and_resume_continues(tmp_path, monkey
     monkeypatch.setattr(adapt_run.StepPrinter, "__call__", interrupt_at_step_two)
     lines = []
     plan = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(left), right=str(right), minutes=0.3,
-                                   init="synthetic", threads=2))
+                                   init="synthetic", threads=1))
     stopped = run_adapt(plan, report=lines.append)
     assert (stopped.stopped_by, stopped.steps) == ("SIGINT", 2) and stopped.output.is_file()
     assert "SIGINT: stopped at step 2; the best head so far is kept" in lines
     monkeypatch.setattr(adapt_run.StepPrinter, "__call__", printer)
     resumed = run_adapt(plan_adapt(AdaptOptions(output=tmp_path / "m2.onnx", left=str(left), right=str(right),
-                                                minutes=0.3, init="synthetic", threads=2)), report=lines.append)
+                                                minutes=0.3, init="synthetic", threads=1)), report=lines.append)
     assert resumed.steps > 0  # another output: a run of its own
 
 
 def test_resume_refuses_the_state_of_another_run(tmp_path):
     left, right, _ = write_scene(tmp_path)
-    first = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(left), right=str(right), minutes=0.15,
-                                    init="synthetic", threads=2, force=True))
+    first = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(left), right=str(right), minutes=0.25,
+                                    init="synthetic", threads=1, force=True))
     run_adapt(first, report=lambda line: None)
     other_left, other_right, _ = write_scene(tmp_path, seed=4, name="o")
     again = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(other_left), right=str(other_right),
-                                    minutes=0.15, init="synthetic", threads=2, resume=True))
+                                    minutes=0.25, init="synthetic", threads=1, resume=True))
     with pytest.raises(Exception) as raised:
         run_adapt(again, report=lambda line: None)
     assert str(raised.value) == (f"--resume: {tmp_path / 'm.adapt' / 'state.pt'} is the state of another run (its "
