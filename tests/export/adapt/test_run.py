@@ -1,4 +1,5 @@
-"""dmn-adapt end to end, on small procedural scenes (each run a few seconds to twenty)."""
+"""dmn-adapt end to end, on small procedural scenes (each run a few seconds to thirty)."""
+import hashlib
 import json
 import os
 import signal
@@ -17,6 +18,8 @@ from dmn_export.training.synthetic_stereo import render_sample
 from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.model import load_model
 from dmn_runtime.registry import bundled_file
+
+from ...helpers import write_video
 
 HEIGHT, WIDTH, MAX_DISPARITY = 128, 320, 64
 FAST = ["--init", "synthetic", "--threads", "1"]
@@ -161,3 +164,21 @@ def test_a_corrupt_init_is_one_line(tmp_path):
     result = invoke(left, right, "-o", tmp_path / "m.onnx", "--init", tmp_path / "bad.onnx", "--threads", "2")
     assert result.exit_code == 1
     assert result.stderr.strip().splitlines()[-1].startswith(f"error: {tmp_path / 'bad.onnx'}: cannot be loaded by ONNX Runtime")
+
+
+def test_videos_give_frames_spread_over_them_and_their_sha256(tmp_path):
+    frames = [np.full((16, 32, 3), 30 * index, np.uint8) for index in range(6)]
+    for name in ("l.avi", "r.avi"):
+        write_video(tmp_path / name, frames)
+    plan = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(tmp_path / "l.avi"),
+                                   right=str(tmp_path / "r.avi"), max_pairs=3))
+    images = adapt_run.read_pairs(plan, lambda line: None)
+    assert [pair.label for pair in images] == [f"{tmp_path / 'l.avi'} frame {index}" for index in (0, 2, 5)]
+    assert images[0].sha256[0] == hashlib.sha256(np.ascontiguousarray(images[0].left).tobytes()).hexdigest()
+
+
+def test_a_video_without_frames_is_one_line(tmp_path):
+    (tmp_path / "l.avi").write_bytes(b"")
+    (tmp_path / "r.avi").write_bytes(b"")
+    result = invoke(tmp_path / "l.avi", tmp_path / "r.avi", "-o", tmp_path / "m.onnx", *FAST)
+    assert result.exit_code == 1 and result.stderr.strip() == f"error: {tmp_path / 'l.avi'}: not a readable video"

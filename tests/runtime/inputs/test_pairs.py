@@ -3,7 +3,9 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.pairs import is_many, is_pattern, list_pairs
+from dmn_runtime.inputs.pairs import is_many, is_pattern, list_pairs, sampled_video_pairs
+
+from ...helpers import write_video
 
 
 @pytest.fixture
@@ -56,3 +58,32 @@ def test_two_existing_files_with_glob_characters_are_one_pair(tmp_path):
     for name in ("a[1].png", "b?.png"):
         (tmp_path / name).write_bytes(b"")
     assert not is_many(str(tmp_path / "a[1].png"), str(tmp_path / "b?.png"))
+
+
+def frames_numbered(count: int, width: int = 16) -> list[np.ndarray]:
+    """``count`` uint8 8 x width x 3 frames whose value is 20 x their index (MJPG keeps flat frames close)."""
+    return [np.full((8, width, 3), 20 * index, np.uint8) for index in range(count)]
+
+
+@pytest.mark.parametrize(("count", "wanted", "kept"), [(10, 4, [0, 3, 6, 9]), (3, 5, [0, 1, 2]), (5, 1, [0])])
+def test_frames_are_sampled_evenly_over_the_whole_video(tmp_path, count, wanted, kept):
+    left = write_video(tmp_path / "l.avi", frames_numbered(count))
+    right = write_video(tmp_path / "r.avi", frames_numbered(count))
+    pairs = sampled_video_pairs(left, right, wanted)
+    assert [pair.name for pair in pairs] == [f"frame_{index:06d}" for index in kept]
+    assert [round(float(pair.load()[0].mean()) / 20) for pair in pairs] == kept
+
+
+def test_a_side_by_side_video_is_split_into_its_halves(tmp_path):
+    frames = [np.concatenate([np.full((8, 8, 3), 40, np.uint8), np.full((8, 8, 3), 200, np.uint8)], 1)] * 3
+    pairs = sampled_video_pairs(write_video(tmp_path / "sbs.avi", frames), None, 2)
+    left, right = pairs[0].load()
+    assert len(pairs) == 2 and left.shape == right.shape == (8, 8, 3)
+    assert abs(float(left.mean()) - 40) < 5 and abs(float(right.mean()) - 200) < 5
+
+
+def test_two_videos_of_different_lengths_are_refused(tmp_path):
+    left = write_video(tmp_path / "l.avi", frames_numbered(4))
+    right = write_video(tmp_path / "r.avi", frames_numbered(3))
+    with pytest.raises(InputError, match=r"l\.avi has 4 frames but .*r\.avi has 3"):
+        sampled_video_pairs(left, right, 2)
