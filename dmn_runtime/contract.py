@@ -1,8 +1,9 @@
 """The one contract between dmn_export (which writes models) and dmn_runtime (which runs them).
 
 The graph: inputs ``left``, ``right`` float32 [N, C, H, W] in [0, 1], output ``disparity`` float32
-[N, 1, H, W] in px, N, H and W symbolic, H, W >= ``MIN_SIZE``; written at ONNX IR ``ONNX_IR_VERSION`` and
-opset ``ONNX_OPSET``, which the oldest onnxruntime the project declares (1.17) reads.
+[N, 1, H, W] in px, N, H and W symbolic, H, W >= ``MIN_SIZE``; or, in a static model (``dmn-export --static``),
+N, H and W fixed at the metadata's ``static_batch`` and ``static_size``; written at ONNX IR ``ONNX_IR_VERSION``
+and opset ``ONNX_OPSET``, which the oldest onnxruntime the project declares (1.17) reads.
 
 The metadata: ``ModelMetadata``, stored as Python values in a ``.pt`` (``to_dict``/``from_dict``) and as
 strings in an ONNX model's ``metadata_props`` (``to_properties``/``from_properties``). Every field without a
@@ -25,6 +26,7 @@ MIN_SIZE = 8  # MaxPool(8) needs at least one 8x8 block
 ONNX_IR_VERSION = 9  # onnxruntime 1.17 reads IR <= 9 (1.17.3 refuses IR 10)
 ONNX_OPSET = 18
 FORMAT_VERSION = 1
+MAX_STATIC_BATCH = 256  # pairs a static model's batch may fix
 
 # Reduced precisions a model file can carry (metadata ``precision``; absent = fp32)
 STORED_PRECISIONS = ("int8",)
@@ -57,6 +59,10 @@ class ModelMetadata:
     # Quantized models only, written by dmn-quantize: "int8", and how it was calibrated (a JSON object as text).
     precision: str | None = None
     calibration: str | None = None
+    # ONNX only, written by dmn-export --static: the one input size ("WxH") and batch the graph takes, or None for
+    # symbolic N, H, W. Both or neither.
+    static_size: str | None = None
+    static_batch: int | None = None
 
     def __post_init__(self) -> None:
         """Type and range checks; raises ValueError (the readers turn it into ModelError)."""
@@ -101,6 +107,33 @@ class ModelMetadata:
             if self.precision is not None:
                 raise ValueError(f"an {self.precision} model carries no bf16_stages (they describe an fp32 graph)")
             parse_bf16_stages(self.bf16_stages)
+        self._check_static()
+
+    def _check_static(self) -> None:
+        """static_size and static_batch go together: a WxH of the sizes' syntax and a batch in 1..MAX_STATIC_BATCH."""
+        # sizes imports this module (MIN_SIZE): imported here, once both are loaded
+        from dmn_runtime.validation.sizes import parse_size
+
+        if (self.static_size is None) != (self.static_batch is None):
+            raise ValueError("static_size and static_batch go together (a static model carries both)")
+        if self.static_size is None:
+            return
+        try:
+            parse_size(self.static_size, "static_size")
+        except InputError as error:
+            raise ValueError(str(error)) from None
+        if not 1 <= self.static_batch <= MAX_STATIC_BATCH:
+            raise ValueError(f"static_batch must be 1 to {MAX_STATIC_BATCH}, got {self.static_batch}")
+
+    @property
+    def static_shape(self) -> tuple[int, int, int] | None:
+        """(N, H, W) the graph is fixed at, or None where they are symbolic."""
+        if self.static_size is None:
+            return None
+        from dmn_runtime.validation.sizes import parse_size
+
+        width, height = parse_size(self.static_size, "static_size")
+        return self.static_batch, height, width
 
     def stages(self, precision: str) -> tuple[Stage, ...] | None:
         """The stages a reduced ``precision`` runs the graph in; None where the model carries none for it."""

@@ -19,6 +19,7 @@ from dmn_runtime.validation.arrays import check_same_shape
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_scale
+from dmn_runtime.validation.sizes import check_static_shape
 
 
 def _batch(frames: list[np.ndarray]) -> np.ndarray:
@@ -50,10 +51,15 @@ class DisparityModel:
         # The graph scales by the stored max (its probe at load stays within it); an override rescales its output,
         # which then stays within the override, in validation.numbers' range: no float32 overflow.
         self._rescale = np.float32(self.max_disparity / self.metadata.max_disparity)
+        self._static = self.metadata.static_shape  # (N, H, W) of a static model, else None
 
     @property
     def provider(self) -> str:
         return self.session.provider
+
+    def _check_static(self, batch: int, width: int, height: int) -> None:
+        """InputError unless the network's input of ``batch`` x width x height is the size a static model takes."""
+        check_static_shape(self._static, batch, width, height, one_line(self.session.path))
 
     @property
     def precision(self) -> str:
@@ -63,6 +69,8 @@ class DisparityModel:
         """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output (also one
         that an override's rescaling overflows): ModelError; a left and right of different shapes: InputError."""
         check_same_shape(left, "left", right, "right")
+        if left.ndim == 4:  # another rank is the session's to refuse
+            self._check_static(left.shape[0], left.shape[3], left.shape[2])
         disparity = self.session.run(left, right)[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale
@@ -106,6 +114,7 @@ class DisparityModel:
             check_pair(left, right)
         height, width = lefts[0].shape[:2]
         net_width, net_height = network_size(width, height, scale)
+        self._check_static(len(lefts), net_width, net_height)
         if self.provider == "cpu":
             check_memory("inference", net_width, net_height, batch=len(lefts), scale=scale)
         pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from dmn_runtime.cli.common import COMMAND_SETTINGS, MAX_DISPARITY, reports_errors, require_modules, whole_number
+from dmn_runtime.contract import MAX_STATIC_BATCH
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SEED
 from dmn_runtime.validation.paths import Input, Output, check_paths
@@ -29,20 +30,29 @@ trained_on_option = click.option("--trained-on", type=TEXT, default=None,
 @max_disparity_option
 @trained_on_option
 @click.option("--plain", is_flag=True, help="Export the layer-for-layer graph instead of the fast rewrite.")
+@click.option("--static", "static_size", metavar="WxH", default=None,
+              help="Fix the input size (and the batch): no shape arithmetic left in the graph, for runtimes that "
+                   "need static shapes (OpenCV 4 DNN, TensorRT engines); the runtime refuses other sizes.")
+@click.option("--batch", type=whole_number(1, MAX_STATIC_BATCH), default=None,
+              help="With --static: the batch the graph is fixed at. [default: 1]")
 @reports_errors
 def export_command(weights: Path, output: Path, max_disparity: float | None, trained_on: str | None,
-                   plain: bool) -> None:
+                   plain: bool, static_size: str | None, batch: int | None) -> None:
     """Export WEIGHTS (.pt or original Keras .h5) to OUTPUT (.onnx), verified against PyTorch."""
+    from dmn_export.plan import plan_static
+
+    static = plan_static(static_size, batch)
     require_modules("dmn-export", "export", "torch", "onnx", "onnxscript", "h5py")
     from dmn_export.checkpoint import load_weights
     from dmn_export.onnx_export import export_onnx
 
     check_paths([Input("WEIGHTS", weights)], [Output("ONNX", output, suffixes=(".onnx",))])
     model, metadata = load_weights(weights, max_disparity=max_disparity, trained_on=trained_on)
-    report = export_onnx(model, metadata, output, fast=not plain)
-    click.echo(one_line(f"{output}: {metadata['name']}, {metadata['in_channels']} channel(s), max disparity "
-                        f"{metadata['max_disparity']:g} px; matches PyTorch on {report.sizes} sizes "
-                        f"(max error {report.max_error_px:.2g} px)"))
+    report = export_onnx(model, metadata, output, fast=not plain, static=static)
+    shape = "" if static is None else f"static {static[2]}x{static[1]}{'' if static[0] == 1 else f' x {static[0]}'}, "
+    click.echo(one_line(f"{output}: {metadata['name']}, {shape}{metadata['in_channels']} channel(s), max disparity "
+                        f"{metadata['max_disparity']:g} px; matches PyTorch on {report.sizes} "
+                        f"size{'' if report.sizes == 1 else 's'} (max error {report.max_error_px:.2g} px)"))
 
 
 @click.command(**COMMAND_SETTINGS)

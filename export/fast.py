@@ -77,7 +77,13 @@ class UpsampledConv(nn.Module):
     distinct phases, not 64. Low-resolution convs compute them in ONNX Runtime's blocked layout, whose
     channels-last reorder is cheap; a column and a row Gather then place them at full resolution, the crop
     to H x W included. The result is a channels-last tensor seen as NCHW, which ONNX Runtime reorders
-    into its blocked layout in one pass (DepthToSpace and a Pad of all 64 phases took ten times as long).
+    into its blocked layout in one pass (DepthToSpace and a Pad of all 64 phases took ten times as long, and a
+    Slice for the crop after constant-index gathers would add a pass over the full-resolution map).
+
+    The gather indices are a Range of block numbers times the class count plus a constant phase -> class table,
+    sliced at the crop (``_index``): int64 Mul, Add and Slice, no modulo, comparison or boolean tensor, so
+    runtimes beyond ONNX Runtime take the graph with dynamic shapes (OpenCV 5 DNN, OpenVINO), and a static export
+    folds them into constants (OpenCV 4 DNN, TensorRT).
     """
 
     def __init__(self, kernel: torch.Tensor):
@@ -101,10 +107,15 @@ class UpsampledConv(nn.Module):
             self.row_pads.append((1 - offsets[0], 1 + offsets[-1]))
 
     def _index(self, length: int, reduced: int) -> torch.Tensor:
-        """Output rows (or columns) 0 .. length-1 -> their row (column) of the class map."""
+        """Output rows (or columns) 0 .. length-1 -> their row (column) of the class map, int64 [length].
+
+        The canvas of blocks -1 .. reduced holds, at pixel 8 * (block + 1) + phase, that block's row of the class
+        of ``phase``; the upsampled map starts at canvas pixel 8, so the output starts ``before`` pixels earlier.
+        """
         before, _ = pad_split(length, reduced)
-        canvas = torch.arange(length, device=self.phase_class.device) + (POOL - before)  # 0 = block -1
-        return canvas // POOL * self.classes + self.phase_class[canvas % POOL]
+        blocks = torch.arange(reduced + 2, device=self.phase_class.device)
+        canvas = (blocks[:, None] * self.classes + self.phase_class).reshape(-1)
+        return canvas[POOL - before:POOL - before + length]
 
     def forward(self, x: torch.Tensor, height: int, width: int) -> torch.Tensor:
         """x [N, I, h, w] -> [N, O, height, width]: the conv of x upsampled x8 and zero-padded as ``pad_split``."""
@@ -195,7 +206,11 @@ class FastDenseMapNet(nn.Module):
         left_pad, right_pad = pad_split(width, low_w)
         refine_up = self.refine_upsampled(head_in[:, :UPSAMPLED], height, width)
         output_up = self.output_upsampled(head_in[:, UPSAMPLED:], height, width)
-        border = 1 - F.pad(left.new_ones(1, 1, POOL * low_h, POOL * low_w), (left_pad, right_pad, top, bottom))
+        # The padded border (1 there, 0 on the upsampled map) from one vector per side: a static export folds the
+        # vectors into constants and computes the H x W map at run time (OpenCV 4 pads no constant tensor).
+        rows = F.pad(left.new_zeros(POOL * low_h), (top, bottom), value=1.0)
+        columns = F.pad(left.new_zeros(POOL * low_w), (left_pad, right_pad), value=1.0)
+        border = torch.maximum(rows[:, None], columns[None, :])
         skip = F.relu(F.conv2d(left, self.skip_weight, self.skip_bias, padding=4, dilation=2))
         full = torch.cat([skip, border.expand(batch, 1, height, width)], 1)
         # The 1x1 max-pool is an identity that ONNX Runtime runs in its blocked layout: the channels-last

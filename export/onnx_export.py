@@ -1,4 +1,5 @@
-"""Export to ONNX with symbolic N, H, W, then verify the file against PyTorch before it is kept.
+"""Export to ONNX with symbolic N, H, W (or, static, at one fixed N x H x W with its shape arithmetic folded into
+constants), then verify the file against PyTorch before it is kept.
 
 The graph contract (names, minimum size, IR version and opset, the metadata schema in ``metadata_props``) is
 ``dmn_runtime.contract``; the disparity is in pixels (sigmoid x max_disparity inside the graph).
@@ -22,9 +23,11 @@ from dmn_runtime.io.atomic import atomic_output
 
 from dmn_export.errors import ExportError, VerificationError
 from dmn_export.fast import FastDenseMapNet
+from dmn_export.folding import SHAPE_OPS, fold_constants
 from dmn_export.model import DenseMapNet
 # Tolerance on the normalised output (sigmoid units), the same bound the Keras parity tests use.
 TOLERANCE = 1e-4
+Shape = tuple[int, int, int]  # (N, H, W) of a static export
 
 
 class PixelDisparity(nn.Module):
@@ -45,9 +48,12 @@ def verification_sizes() -> list[tuple[int, int, int]]:
     return sizes + [(1, MIN_SIZE, MIN_SIZE), (1, 12, 1240), (2, 37, 45), (1, 97, 131)]
 
 
-def metadata_props(metadata: dict[str, Any], graph: str) -> dict[str, str]:
-    """Checkpoint metadata -> ONNX ``metadata_props`` by the contract's schema, plus the graph and exporter."""
+def metadata_props(metadata: dict[str, Any], graph: str, static: Shape | None = None) -> dict[str, str]:
+    """Checkpoint metadata -> ONNX ``metadata_props`` by the contract's schema, plus the graph, the static shape
+    (N, H, W) if any, and the exporter."""
     meta = dataclasses.replace(ModelMetadata.from_dict(metadata, "metadata"), graph=graph)
+    if static is not None:
+        meta = dataclasses.replace(meta, static_size=f"{static[2]}x{static[1]}", static_batch=static[0])
     return {**meta.to_properties(), "exporter": f"torch {torch.__version__}", "opset": str(ONNX_OPSET)}
 
 
@@ -65,13 +71,21 @@ class VerificationReport:
     max_error_normalised: float
 
 
-def _export(module: nn.Module, in_channels: int, path: str) -> None:
+def _example(in_channels: int, static: Shape | None) -> tuple[tuple[torch.Tensor, torch.Tensor], dict | None]:
+    """The example inputs and dynamic shapes of an export: symbolic N, H, W, or none at the static shape."""
+    if static is not None:
+        batch, height, width = static
+        return (torch.rand(batch, in_channels, height, width), torch.rand(batch, in_channels, height, width)), None
     batch = torch.export.Dim("batch", min=1)
     height = torch.export.Dim("height", min=MIN_SIZE)
     width = torch.export.Dim("width", min=MIN_SIZE)
     # Batch 2, not 1: torch.export specialises a dimension whose example size is 0 or 1.
     example = (torch.rand(2, in_channels, 44, 60), torch.rand(2, in_channels, 44, 60))
-    shapes = {"left": {0: batch, 2: height, 3: width}, "right": {0: batch, 2: height, 3: width}}
+    return example, {"left": {0: batch, 2: height, 3: width}, "right": {0: batch, 2: height, 3: width}}
+
+
+def _export(module: nn.Module, in_channels: int, path: str, static: Shape | None) -> None:
+    example, shapes = _example(in_channels, static)
     with warnings.catch_warnings():
         # A size baked into the graph must fail the export, not ship.
         warnings.filterwarnings("error", category=torch.jit.TracerWarning)
@@ -102,7 +116,9 @@ def check_graph(model_proto: Any) -> None:
         raise VerificationError(f"the ONNX checker refuses the graph: {message[:300]}") from None
 
 
-def _check_contract(model_proto: Any, in_channels: int) -> None:
+def _check_contract(model_proto: Any, in_channels: int, static: Shape | None) -> None:
+    """VerificationError unless the graph passes the checker and declares left, right -> disparity, float32
+    [N, C, H, W] with symbolic N, H, W, or (``static``) exactly those sizes, and nothing left to compute its shapes."""
     check_graph(model_proto)
     inputs = {value.name: value for value in model_proto.graph.input}
     outputs = {value.name: value for value in model_proto.graph.output}
@@ -110,9 +126,15 @@ def _check_contract(model_proto: Any, in_channels: int) -> None:
         raise VerificationError(f"graph has inputs {sorted(inputs)} and outputs {sorted(outputs)}")
     for value, channels in [*((inputs[name], in_channels) for name in INPUT_NAMES), (outputs[OUTPUT_NAME], 1)]:
         dims = value.type.tensor_type.shape.dim
-        if len(dims) != 4 or dims[1].dim_value != channels or any(not dims[i].dim_param for i in (0, 2, 3)):
-            raise VerificationError(f"{value.name}: shape {[d.dim_param or d.dim_value for d in dims]} is not "
-                                    f"[N, {channels}, H, W] with symbolic N, H, W")
+        shown = [d.dim_param or d.dim_value for d in dims]
+        if static is not None:
+            if shown != [static[0], channels, *static[1:]]:
+                raise VerificationError(f"{value.name}: shape {shown} is not {[static[0], channels, *static[1:]]}")
+        elif len(dims) != 4 or dims[1].dim_value != channels or any(not dims[i].dim_param for i in (0, 2, 3)):
+            raise VerificationError(f"{value.name}: shape {shown} is not [N, {channels}, H, W] with symbolic N, H, W")
+    shape_ops = sorted({node.op_type for node in model_proto.graph.node} & SHAPE_OPS)
+    if static is not None and shape_ops:
+        raise VerificationError(f"a static graph still computes shapes ({', '.join(shape_ops)})")
 
 
 def verify(path: Path, reference: DenseMapNet, max_disparity: float, *,
@@ -141,27 +163,29 @@ def verify(path: Path, reference: DenseMapNet, max_disparity: float, *,
 
 
 def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, *, fast: bool = True,
-                sizes: list[tuple[int, int, int]] | None = None) -> VerificationReport:
-    """Export, check the graph contract (and that the tensors of any ``bf16_stages`` in ``metadata`` are there),
-    verify against PyTorch, then move into ``out_path`` atomically."""
+                sizes: list[tuple[int, int, int]] | None = None, static: Shape | None = None) -> VerificationReport:
+    """Export (``static``: at that (N, H, W) alone, constants folded), check the graph contract (and that the tensors
+    of any ``bf16_stages`` in ``metadata`` are there), verify against PyTorch (a static graph at its shape), then
+    move into ``out_path`` atomically."""
     import onnx
-
 
     model = model.eval()
     network = FastDenseMapNet(model) if fast else model
     max_disparity = float(metadata["max_disparity"])
     with atomic_output(Path(out_path)) as temporary:
-        _export(PixelDisparity(network, max_disparity).eval(), model.in_channels, str(temporary))
+        _export(PixelDisparity(network, max_disparity).eval(), model.in_channels, str(temporary), static)
         proto = onnx.load(temporary)
-        _check_contract(proto, model.in_channels)
-        onnx.helper.set_model_props(proto, metadata_props(metadata, "fast" if fast else "plain"))
+        if static is not None:
+            fold_constants(proto)
+        _check_contract(proto, model.in_channels, static)
+        onnx.helper.set_model_props(proto, metadata_props(metadata, "fast" if fast else "plain", static))
         if metadata.get("bf16_stages") is not None:
             check_stage_tensors(proto.graph, parse_bf16_stages(metadata["bf16_stages"]), out_path)
         set_ir_version(proto)
         check_graph(proto)
         proto.producer_name = "dmn-export"
         onnx.save(proto, temporary)
-        report = verify(temporary, model, max_disparity, sizes=sizes)
+        report = verify(temporary, model, max_disparity, sizes=[static] if static is not None else sizes)
     return report
 
 

@@ -67,17 +67,24 @@ def _shape_text(shape: tuple[int | str, ...] | None) -> str:
 
 def check_ports(path: Path, metadata: ModelMetadata, inputs: Sequence[Port], outputs: Sequence[Port]) -> None:
     """ModelError naming the model and the tensor unless the graph declares left, right -> disparity, each
-    float32 [N, C, H, W] (C: the metadata's channels for the inputs, 1 for the output) with symbolic N, H, W."""
+    float32 [N, C, H, W] (C: the metadata's channels for the inputs, 1 for the output) with symbolic N, H, W, or
+    in a static model N, H, W as its metadata fixes them."""
     names = sorted(port.name for port in inputs), [port.name for port in outputs]
     if names != (sorted(INPUT_NAMES), [OUTPUT_NAME]):
         raise ModelError(f"{one_line(path)}: graph has inputs {one_line(names[0])} and outputs {one_line(names[1])}, "
                          "expected left, right -> disparity")
+    static = metadata.static_shape
     for port in (*inputs, *outputs):
         channels = 1 if port.name == OUTPUT_NAME else metadata.in_channels
         if port.dtype != "float32":
             raise ModelError(f"{one_line(path)}: {port.name} is {one_line(port.dtype)}, expected float32")
         shape = port.shape
-        if shape is None or len(shape) != 4 or shape[1] != channels or any(
+        if static is not None:
+            expected = (static[0], channels, *static[1:])
+            if shape != expected:
+                raise ModelError(f"{one_line(path)}: {port.name} has shape {one_line(_shape_text(shape))}, expected "
+                                 f"{_shape_text(expected)} (its metadata's static_batch and static_size)")
+        elif shape is None or len(shape) != 4 or shape[1] != channels or any(
                 isinstance(dim, int) for dim in (shape[0], shape[2], shape[3])):
             raise ModelError(f"{one_line(path)}: {port.name} has shape {one_line(_shape_text(shape))}, expected "
                              f"[N, {channels}, H, W] with symbolic N, H, W")
@@ -100,8 +107,9 @@ def check_probe(path: Path, metadata: ModelMetadata, output: np.ndarray, input_s
 
 
 def probe_input(metadata: ModelMetadata) -> np.ndarray:
-    """float32 [1, C, MIN_SIZE, MIN_SIZE] zeros: the smallest input the graph takes."""
-    return np.zeros((1, metadata.in_channels, MIN_SIZE, MIN_SIZE), np.float32)
+    """float32 [1, C, MIN_SIZE, MIN_SIZE] zeros: the smallest input the graph takes; a static model's one shape."""
+    batch, height, width = metadata.static_shape or (1, MIN_SIZE, MIN_SIZE)
+    return np.zeros((batch, metadata.in_channels, height, width), np.float32)
 
 
 def check_model(path: Path, metadata: ModelMetadata, *, inputs: Sequence[Port], outputs: Sequence[Port],

@@ -27,3 +27,17 @@ def check_size(width: int, height: int, what: str = "") -> None:
     if width < MIN_SIZE or height < MIN_SIZE:
         named = f"{what} " if what else ""
         raise InputError(f"{named}{width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")
+
+
+def check_static_shape(static: tuple[int, int, int] | None, batch: int, width: int, height: int,
+                       origin: str) -> None:
+    """InputError naming the model file ``origin`` unless a network input of ``batch`` x width x height is the one
+    shape (N, H, W) a static model (``static``; None: any shape) is fixed at."""
+    if static is None or static == (batch, height, width):
+        return
+    fixed_batch, fixed_height, fixed_width = static
+    def shown(count: int, across: int, down: int) -> str:
+        return f"{across}x{down}" + ("" if count == 1 else f" x {count}")
+    raise InputError(f"{origin}: a static model takes {shown(fixed_batch, fixed_width, fixed_height)} only, got "
+                     f"{shown(batch, width, height)} (run a model exported without --static, or export one with "
+                     f"--static {width}x{height}{'' if batch == 1 else f' --batch {batch}'})")
