@@ -29,3 +29,23 @@ fi
 # The same network in PyTorch eager on the GPU: layer-for-layer and the exported rewrite, fp32 and fp16.
 PYTHONUNBUFFERED=1 timeout 240 python3 -m dmn_bench.torch_timing --device cuda --dtype float32 --dtype float16 \
   --json "$out/torch_gpu.json" || echo "PyTorch timings failed"
+
+# TensorRT itself, not through ONNX Runtime: an engine of a static export (dmn-export --static; docs/PORTABILITY.md)
+# at the sintel preset, fp32 and fp16, by TensorRT's Python API (checked against ONNX Runtime, timed) or trtexec.
+static="$out/sintel_static_1024x436.onnx"
+if ! python3 -c "import tensorrt" 2>/dev/null && ! command -v trtexec >/dev/null 2>&1; then
+  echo "TensorRT: neither the tensorrt module nor trtexec is here: skipped"
+elif ! dmn-export export/models/sintel.pt "$static" --static 1024x436; then
+  echo "TensorRT: dmn-export --static failed (it needs the export extra): skipped"
+elif python3 -c "import tensorrt" 2>/dev/null; then
+  for precision in fp32 fp16; do
+    PYTHONUNBUFFERED=1 timeout 300 python3 -m dmn_bench.tensorrt_check "$static" --precision "$precision" \
+      || echo "TensorRT $precision failed"
+  done
+else
+  for flag in "" --fp16; do
+    timeout 300 trtexec --onnx="$static" $flag --duration=5 > "$out/trtexec${flag:-_fp32}.log" 2>&1 \
+      || echo "trtexec ${flag:-fp32} failed"
+    grep -E "TensorRT version|Throughput|GPU Compute Time|PASSED|FAILED" "$out/trtexec${flag:-_fp32}.log"
+  done
+fi

@@ -105,6 +105,14 @@ def _export(module: nn.Module, in_channels: int, path: str, static: Shape | None
             raise VerificationError(f"torch.onnx.export failed: {message[:300]}") from error
 
 
+def name_nodes(model_proto: Any) -> None:
+    """Name every node after its first output ("node_conv2d_15"), in place: the tensor names follow the network's
+    code, while the exporter numbers the nodes its rewrites make ("node_Conv_355") by a count that shifts with any
+    change elsewhere in the graph, and dmn-quantize's node lists and the int8 metadata hold nodes by name."""
+    for node in model_proto.graph.node:
+        node.name = f"node_{node.output[0]}"
+
+
 def check_graph(model_proto: Any) -> None:
     """The ONNX checker (full check) on ``model_proto``; VerificationError with its first line where it fails."""
     import onnx
@@ -116,7 +124,7 @@ def check_graph(model_proto: Any) -> None:
         raise VerificationError(f"the ONNX checker refuses the graph: {message[:300]}") from None
 
 
-def _check_contract(model_proto: Any, in_channels: int, static: Shape | None) -> None:
+def _check_contract(model_proto: Any, in_channels: int, static: Shape | None = None) -> None:
     """VerificationError unless the graph passes the checker and declares left, right -> disparity, float32
     [N, C, H, W] with symbolic N, H, W, or (``static``) exactly those sizes, and nothing left to compute its shapes."""
     check_graph(model_proto)
@@ -177,6 +185,7 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, *,
         proto = onnx.load(temporary)
         if static is not None:
             fold_constants(proto)
+        name_nodes(proto)
         _check_contract(proto, model.in_channels, static)
         onnx.helper.set_model_props(proto, metadata_props(metadata, "fast" if fast else "plain", static))
         if metadata.get("bf16_stages") is not None:

@@ -11,6 +11,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Callable
 
+import cv2
+import numpy as np
 import pytest
 
 from dmn_runtime.registry import CARDS, sample_file
@@ -118,3 +120,18 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float = 5) -> Path:
         writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
     writer.release()
     return path
+
+
+# Of the max disparity: the bound dmn-export verifies against PyTorch (dmn_export.onnx_export.TOLERANCE)
+PORTABLE_TOLERANCE = 1e-4
+# OpenCV's DNN importer takes symbolic shapes from OpenCV 5 on (4.x: "dynamic 'zero' shapes are not supported")
+OPENCV_DYNAMIC = int(cv2.__version__.split(".")[0]) >= 5
+
+
+def opencv_dnn(path: Path, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """An .onnx file run by OpenCV's DNN module alone, as a user without this package would: float32 (left, right)
+    [N, C, H, W] in [0, 1] -> float32 [N, 1, H, W] disparity in px."""
+    net = cv2.dnn.readNetFromONNX(str(path))
+    net.setInput(np.ascontiguousarray(left, np.float32), "left")
+    net.setInput(np.ascontiguousarray(right, np.float32), "right")
+    return net.forward()

@@ -42,8 +42,8 @@ if TYPE_CHECKING:
 METHODS = ("minmax", "entropy", "percentile")
 # The head's 1x1 convolution and the sub-pixel upsampling convolutions (1/8 resolution -> full): their
 # inputs and outputs scale with the disparity, so 8 bits cost 0.1-0.65 px mean each (sintel, half-size sample).
-DEFAULT_FP32_NODES = ("node_conv2d_14", "node_Conv_355", "node_Conv_356", "node_Conv_357", "node_Conv_363",
-                      "node_Conv_364")
+DEFAULT_FP32_NODES = ("node_conv2d_14", "node_conv2d_15", "node_conv2d_16", "node_conv2d_17", "node_conv2d_18",
+                      "node_conv2d_19")
 MAX_CALIBRATION_PAIRS = 10_000
 # select_int8_nodes' limits on held-out procedural scenes: half the accuracy budget (mean <= 0.1 px, <= 1 % of
 # pixels off by > 1 px), a margin for real images, which the selection never sees.

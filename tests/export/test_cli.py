@@ -17,6 +17,27 @@ def test_dmn_export_writes_a_verified_model_from_a_pt(tmp_path):
     assert {p.key: p.value for p in onnx.load(tmp_path / "k.onnx").metadata_props}["name"] == "kitti2015"
 
 
+def test_dmn_export_static_writes_a_model_fixed_at_its_size(tmp_path):
+    result = CliRunner().invoke(export_command, [str(BUNDLED_PT / "kitti2015.pt"), str(tmp_path / "k.onnx"),
+                                                 "--static", "40x24"])
+    assert result.exit_code == 0, result.output
+    assert ("k.onnx: kitti2015, static 40x24, 1 channel(s), max disparity 171.434 px; matches PyTorch on 1 size"
+            in result.stdout)
+    properties = {p.key: p.value for p in onnx.load(tmp_path / "k.onnx").metadata_props}
+    assert (properties["static_size"], properties["static_batch"]) == ("40x24", "1")
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--batch", "2"], "error: --batch fixes a static model's batch: it goes with --static WxH\n"),
+    (["--static", "7x8"], "error: --static 7x8 is below the model's minimum of 8x8\n"),
+    (["--static", "64"], "error: --static must be WIDTHxHEIGHT (e.g. 1024x436), got '64'\n"),
+])
+def test_dmn_export_static_options_are_checked_before_any_work(tmp_path, options, message):
+    result = CliRunner().invoke(export_command, [str(BUNDLED_PT / "kitti2015.pt"), str(tmp_path / "k.onnx"), *options])
+    assert (result.exit_code, result.stderr) == (1, message)
+    assert not (tmp_path / "k.onnx").exists()
+
+
 def test_dmn_export_of_an_unpublished_h5_takes_the_max_disparity(tmp_path):
     write_keras_h5(random_state(3), tmp_path / "mine.h5")
     result = CliRunner().invoke(export_command, [str(tmp_path / "mine.h5"), str(tmp_path / "m.onnx"),

@@ -9,7 +9,10 @@ import torch
 from dmn_export.checkpoint import load_checkpoint
 from dmn_export.errors import VerificationError
 from dmn_export.model import DenseMapNet
+from dmn_export.folding import SHAPE_OPS
 from dmn_export.onnx_export import _check_contract, check_graph, export_onnx, verification_sizes, verify
+from dmn_runtime import load_model
+from dmn_runtime.errors import InputError
 from dmn_runtime.registry import BUNDLED
 
 from .helpers import BUNDLED_PT, metadata, random_state
@@ -67,6 +70,39 @@ def test_a_graph_with_a_fixed_size_breaks_the_contract(tmp_path):
     with pytest.raises(VerificationError, match=r"^left: shape \[1, 3, 16, 16\] is not \[N, 3, H, W\] with "
                                                 r"symbolic N, H, W$"):
         _check_contract(onnx.load(tmp_path / "fixed.onnx"), 3)
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["fast", "plain"])
+def test_a_static_export_fixes_its_shape_folds_the_shape_arithmetic_and_matches_pytorch(tmp_path, fast):
+    path = tmp_path / "static.onnx"
+    report = export_onnx(random_model(1), metadata(in_channels=1), path, fast=fast, static=(2, 21, 30))
+    assert (report.sizes, report.max_error_normalised < 1e-4) == (1, True)
+    proto = onnx.load(path)
+    dims = [[d.dim_param or d.dim_value for d in value.type.tensor_type.shape.dim]
+            for value in (*proto.graph.input, *proto.graph.output)]
+    assert dims == [[2, 1, 21, 30]] * 2 + [[2, 1, 21, 30]]
+    assert not {node.op_type for node in proto.graph.node} & SHAPE_OPS
+    props = {prop.key: prop.value for prop in proto.metadata_props}
+    assert (props["static_size"], props["static_batch"]) == ("30x21", "2")
+    model = load_model(path, provider="cpu")
+    images = [np.zeros((21, 30), np.uint8)] * 2
+    assert model.predict_batch(images, images).shape == (2, 21, 30)
+    with pytest.raises(InputError, match=r"a static model takes 30x21 x 2 only, got 30x21 \(run"):
+        model.predict(images[0], images[0])
+
+
+def test_a_static_contract_refuses_symbolic_dimensions_and_shape_arithmetic(tmp_path):
+    proto = onnx.load(BUNDLED_ONNX / "kitti2015.onnx")
+    with pytest.raises(VerificationError, match=r"^left: shape \['batch', 1, 'height', 'width'\] is not "
+                                                r"\[1, 1, 16, 24\]$"):
+        _check_contract(proto, 1, (1, 16, 24))
+    for value in (*proto.graph.input, *proto.graph.output):
+        for dim, size in zip(value.type.tensor_type.shape.dim, (1, None, 16, 24)):
+            if size is not None:
+                dim.dim_value = size
+    with pytest.raises(VerificationError) as error:
+        _check_contract(proto, 1, (1, 16, 24))
+    assert str(error.value) == "a static graph still computes shapes (ConstantOfShape, Range, Shape)"
 
 
 def test_a_graph_the_onnx_checker_refuses_is_one_verification_error():

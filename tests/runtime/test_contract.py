@@ -79,6 +79,14 @@ def test_every_required_key_is_required(missing):
     ({"precision": "int8", "calibration": '{"count": NaN}'},
      "metadata: calibration is not JSON (or holds NaN or Infinity)"),
     ({"precision": "int8", "calibration": '["minmax"]'}, "metadata: calibration is not a JSON object"),
+    ({"static_size": "64x32"}, "metadata: static_size and static_batch go together (a static model carries both)"),
+    ({"static_batch": "1"}, "metadata: static_size and static_batch go together (a static model carries both)"),
+    ({"static_size": "64", "static_batch": "1"},
+     "metadata: static_size must be WIDTHxHEIGHT (e.g. 1024x436), got '64'"),
+    ({"static_size": "64x4", "static_batch": "1"}, "metadata: static_size 64x4 is below the model's minimum of 8x8"),
+    ({"static_size": "64x32", "static_batch": "0"}, "metadata: static_batch must be 1 to 256, got 0"),
+    ({"static_size": "64x32", "static_batch": "257"}, "metadata: static_batch must be 1 to 256, got 257"),
+    ({"static_size": "64x32", "static_batch": "2.0"}, "metadata static_batch='2.0' is not a int"),
 ])
 def test_metadata_values_are_checked(change, message):
     with pytest.raises(ModelError) as error:
@@ -133,6 +141,14 @@ def test_bad_bf16_stages_are_refused(stages, message):
     with pytest.raises(ModelError) as error:
         ModelMetadata.from_properties({**PROPERTIES, "bf16_stages": stages}, "m.onnx")
     assert str(error.value) == f"m.onnx: metadata: {message}"
+
+
+def test_a_static_model_carries_its_size_and_batch_and_a_dynamic_one_none():
+    properties = {**PROPERTIES, "static_size": "64x32", "static_batch": "2"}
+    meta = ModelMetadata.from_properties(properties, "m.onnx")
+    assert (meta.static_size, meta.static_batch, meta.static_shape) == ("64x32", 2, (2, 32, 64))
+    assert meta.to_properties() == properties
+    assert ModelMetadata.from_properties(PROPERTIES, "m.onnx").static_shape is None
 
 
 def test_bf16_stages_round_trip_through_their_json():

@@ -203,3 +203,48 @@ def test_a_batch_is_refused_before_any_work_where_the_network_input_needs_more_t
     with pytest.raises(InputError) as error:
         model.prepare_batch(images, images, scale=scale)
     assert str(error.value) == message
+
+
+@pytest.fixture(scope="module")
+def static_model(tmp_path_factory):
+    """A static graph of the contract, fixed at 24x16 and batch 1: the mean of the left channels x 100 px."""
+    from ..helpers import onnx
+
+    helper, tensor = onnx.helper, onnx.TensorProto
+    ports = [helper.make_tensor_value_info(name, tensor.FLOAT, [1, shape, 16, 24])
+             for name, shape in (("left", 3), ("right", 3), ("disparity", 1))]
+    graph = helper.make_graph([helper.make_node("Conv", ["left", "mean"], ["disparity"])], "static", ports[:2],
+                              ports[2:], [helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [100 / 3] * 3)])
+    proto = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
+    helper.set_model_props(proto, {
+        "format_version": "1", "name": "flat", "in_channels": "3", "max_disparity": "100",
+        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
+        "native_resolution": "24x16", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
+        "source_file": "none", "source_sha256": "00", "license": "MIT", "static_size": "24x16", "static_batch": "1"})
+    path = tmp_path_factory.mktemp("static") / "static.onnx"
+    onnx.save(proto, path)
+    return path
+
+
+@pytest.mark.onnx
+def test_a_static_model_runs_its_size_and_another_size_through_scale(static_model):
+    model = load_model(static_model, provider="cpu")
+    image = np.full((16, 24, 3), 255, np.uint8)
+    np.testing.assert_allclose(model.predict(image, image), np.full((16, 24), 100, np.float32), rtol=1e-6)
+    assert model.predict(np.full((32, 48, 3), 255, np.uint8), np.full((32, 48, 3), 255, np.uint8),
+                         scale=0.5).shape == (32, 48)
+
+
+@pytest.mark.onnx
+@pytest.mark.parametrize("call, shown", [
+    (lambda model, image: model.predict(image[:, :20], image[:, :20]), "20x16"),
+    (lambda model, image: model.predict_batch([image, image], [image, image]), "24x16 x 2"),
+    (lambda model, image: model.predict(image, image, confidence=True), "24x16 x 2"),
+    (lambda model, image: model.run_arrays(np.zeros((1, 3, 8, 8), np.float32), np.zeros((1, 3, 8, 8), np.float32)),
+     "8x8"),
+])
+def test_a_static_model_refuses_another_shape_in_one_line_before_running(static_model, call, shown):
+    model = load_model(static_model, provider="cpu")
+    with pytest.raises(InputError) as caught:
+        call(model, np.zeros((16, 24, 3), np.uint8))
+    assert str(caught.value).startswith(f"{static_model}: a static model takes 24x16 only, got {shown} (run a model ")

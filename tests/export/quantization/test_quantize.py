@@ -130,8 +130,8 @@ def test_a_calibration_set_beyond_the_memory_is_refused_before_it_is_made(monkey
 
 
 def test_node_sensitivity_quantizes_one_node_at_a_time(calibration):
-    rows = node_sensitivity(SOURCE, calibration, calibration, nodes=("node_conv2d", "node_Conv_355"))
-    assert [row[0] for row in rows] == ["node_conv2d", "node_Conv_355"]
+    rows = node_sensitivity(SOURCE, calibration, calibration, nodes=("node_conv2d", "node_conv2d_15"))
+    assert [row[0] for row in rows] == ["node_conv2d", "node_conv2d_15"]
     assert all(mean > 0 and 0 <= off <= 1 for _, mean, off in rows)
 
 

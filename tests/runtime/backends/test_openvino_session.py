@@ -374,7 +374,7 @@ def test_a_bundled_int8_artifact_names_its_fp32_source_and_calibration(name):
     calibration = json.loads(meta.calibration)
     # The generator's module path when the artifact was made (dmn-quantize records where its scenes came from).
     assert (meta.precision, meta.name, calibration["source"], calibration["seed"]) == (
-        "int8", name, "synthetic (dmn_export.synthetic_stereo)", 0)
+        "int8", name, "synthetic (dmn_export.training.synthetic_stereo)", 0)
     assert calibration["fp32_sha256"] == hashlib.sha256(bundled_file(name).read_bytes()).hexdigest()
 
 

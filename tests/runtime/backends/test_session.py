@@ -54,6 +54,28 @@ def test_the_contract_passes_with_unnamed_symbolic_dimensions():
     check_ports("m.onnx", METADATA, INPUTS, [Port("disparity", "float32", ("?", 1, "?", "?"))])
 
 
+STATIC = ModelMetadata.from_properties({**PROPERTIES, "static_size": "24x16", "static_batch": "2"}, "m.onnx")
+STATIC_INPUTS = [Port("left", "float32", (2, 3, 16, 24)), Port("right", "float32", (2, 3, 16, 24))]
+
+
+def test_a_static_model_declares_the_shape_of_its_metadata_and_is_probed_at_it():
+    check_ports("m.onnx", STATIC, STATIC_INPUTS, [Port("disparity", "float32", (2, 1, 16, 24))])
+    assert probe_input(STATIC).shape == (2, 3, 16, 24)
+
+
+@pytest.mark.parametrize("inputs, output, message", [
+    pytest.param(STATIC_INPUTS, Port("disparity", "float32", (2, 1, 16, 23)),
+                 "disparity has shape [2, 1, 16, 23], expected [2, 1, 16, 24]", id="another width"),
+    pytest.param([Port("left", "float32", (1, 3, 16, 24)), STATIC_INPUTS[1]], Port("disparity", "float32", (2, 1, 16, 24)),
+                 "left has shape [1, 3, 16, 24], expected [2, 3, 16, 24]", id="another batch"),
+    pytest.param(INPUTS, OUTPUT, "left has shape [n, 3, h, w], expected [2, 3, 16, 24]", id="symbolic"),
+])
+def test_a_static_model_whose_graph_is_not_fixed_at_its_metadatas_shape_is_refused(inputs, output, message):
+    with pytest.raises(ModelError) as error:
+        check_ports("m.onnx", STATIC, inputs, [output])
+    assert str(error.value) == f"m.onnx: {message} (its metadata's static_batch and static_size)"
+
+
 def probe_output(low: float, high: float, shape=(1, 1, 8, 8)) -> np.ndarray:
     """float32 ``shape`` array from ``low`` to ``high``."""
     return np.linspace(low, high, int(np.prod(shape)), dtype=np.float32).reshape(shape)
