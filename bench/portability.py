@@ -25,59 +25,82 @@ from dmn_runtime.preprocess import prepare_pair
 from dmn_runtime.registry import sample_file
 from dmn_runtime.validation.messages import one_line
 
-Runner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # float32 [1, C, H, W] pair -> disparity [.., H, W] in px
+Runner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # float32 [1, C, H, W] pair -> disparity [.., H, W] px
 
 
-def onnxruntime_runner(path: Path) -> tuple[str, Runner]:
+def onnxruntime_runner(path: Path) -> Runner:
     import onnxruntime
 
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    return f"ONNX Runtime {onnxruntime.__version__}", lambda left, right: session.run(
-        None, {"left": left, "right": right})[0]
+    return lambda left, right: session.run(None, {"left": left, "right": right})[0]
 
 
-def openvino_runner(path: Path) -> tuple[str, Runner]:
+def openvino_runner(path: Path) -> Runner:
     import openvino
 
     compiled = openvino.Core().compile_model(str(path), "CPU")
-    return f"OpenVINO {openvino.__version__.split('-')[0]}", lambda left, right: compiled(
-        {"left": left, "right": right})[0]
+    return lambda left, right: compiled({"left": left, "right": right})[0]
 
 
-def opencv_runner(path: Path) -> tuple[str, Runner]:
+def opencv_runner(path: Path) -> Runner:
     net = cv2.dnn.readNetFromONNX(str(path))
 
     def run(left: np.ndarray, right: np.ndarray) -> np.ndarray:
         net.setInput(left, "left")
         net.setInput(right, "right")
         return net.forward()
-    return f"OpenCV {cv2.__version__} DNN", run
+    return run
 
 
-RUNTIMES = {"onnxruntime": onnxruntime_runner, "openvino": openvino_runner, "cv2": opencv_runner}
+# module -> (the runtime's name, its runner of a file)
+RUNTIMES = {"onnxruntime": ("ONNX Runtime", onnxruntime_runner), "openvino": ("OpenVINO", openvino_runner),
+            "cv2": ("OpenCV DNN", opencv_runner)}
 
 
-def calls_per_second(call: Callable[[], object], seconds: float) -> float:
-    """Calls of ``call`` per second over ``seconds`` (at least 3 calls), after one warm-up call."""
-    call()
-    calls, start = 0, time.perf_counter()
-    while calls < 3 or time.perf_counter() - start < seconds:
+def runtime_name(module: str) -> str:
+    version = str(importlib.import_module(module).__version__).split("-")[0]
+    return f"{RUNTIMES[module][0]} {version}"
+
+
+ROUNDS = 5  # the runners are timed in alternating rounds, so that a busy machine slows them alike
+
+
+def failure_line(failure: Exception) -> str:
+    """A runtime's refusal of a graph -> one line: the text after its last 'error: ' (OpenCV's own reason)."""
+    text = " ".join(str(failure).split())
+    return one_line(text[text.rfind("error: ") + 7:] if "error: " in text else text)[:200]
+
+
+def runners(paths: dict[str, Path], inputs: tuple[np.ndarray, np.ndarray], expected: np.ndarray):
+    """Each runtime here on each file -> (runtime, file kind, its runner or None, max |d - expected| px, or why
+    it does not run the file)."""
+    found = []
+    for module in (name for name in RUNTIMES if importlib.util.find_spec(name) is not None):
+        for kind, path in paths.items():
+            try:
+                run = RUNTIMES[module][1](path)
+                error = float(np.abs(np.asarray(run(*inputs)).reshape(expected.shape) - expected).max())
+                found.append((runtime_name(module), kind, run, error))
+            except (cv2.error, RuntimeError, ValueError) as failure:  # each runtime's own refusal of a graph
+                found.append((runtime_name(module), kind, None, failure_line(failure)))
+    return found
+
+
+def rates(calls: list[Callable[[], object]], seconds: float) -> list[float]:
+    """Calls per second of each of ``calls`` (after a warm-up call each), timed in ROUNDS alternating rounds of
+    ``seconds`` / ROUNDS each, at least one call a round."""
+    counts, spent = [0] * len(calls), [0.0] * len(calls)
+    for call in calls:
         call()
-        calls += 1
-    return calls / (time.perf_counter() - start)
-
-
-def row(runtime: str, kind: str, path: Path, inputs: tuple[np.ndarray, np.ndarray], expected: np.ndarray,
-        max_disparity: float, seconds: float) -> str:
-    """One table row: the runtime on the file, or the first line of why it does not run it."""
-    try:
-        name, run = RUNTIMES[runtime](path)
-        error = float(np.abs(np.asarray(run(*inputs)).reshape(expected.shape) - expected).max())
-        hz = calls_per_second(lambda: run(*inputs), seconds)
-    except (cv2.error, RuntimeError, ValueError) as failure:  # each runtime's own refusal of a graph
-        message = next((line for line in str(failure).splitlines() if "error" in line.lower()), str(failure))
-        return f"| {runtime} | {kind} | fails: {one_line(message.strip())[:160]} | | |"
-    return f"| {name} | {kind} | runs | {error:.2g} px ({error / max_disparity:.2g}) | {hz:.2f} |"
+    for _ in range(ROUNDS):
+        for index, call in enumerate(calls):
+            start, done = time.perf_counter(), 0
+            while done == 0 or time.perf_counter() - start < seconds / ROUNDS:
+                call()
+                done += 1
+            counts[index] += done
+            spent[index] += time.perf_counter() - start
+    return [count / elapsed for count, elapsed in zip(counts, spent)]
 
 
 @click.command(**COMMAND_SETTINGS)
@@ -97,13 +120,18 @@ def main(dynamic: Path, static: Path, seconds: float) -> None:
     expected = model.predict(*images)
     inputs = tuple(array[None] for array in prepare_pair(*images, model.metadata.in_channels))
     metadata: ModelMetadata = model.metadata
-    click.echo(f"{metadata.name}, the sample pair resized to {shape[2]}x{shape[1]}; dmn-infer (ONNX Runtime "
-               f"session of the runtime, dynamic file): {calls_per_second(lambda: model.run_arrays(*inputs), seconds):.2f} Hz")
+    found = runners({"dynamic": dynamic, "static": static}, inputs, expected)
+    running = [(name, kind, run, error) for name, kind, run, error in found if run is not None]
+    hz = rates([lambda: model.run_arrays(*inputs)] + [lambda run=run: run(*inputs) for _, _, run, _ in running],
+               seconds)
+    click.echo(f"{metadata.name}, the sample pair resized to {shape[2]}x{shape[1]}; dmn-infer (the runtime's ONNX "
+               f"Runtime session, dynamic file) {hz[0]:.2f} Hz in the same rounds")
     click.echo("| runtime | file | result | max difference from dmn-infer (of the max disparity) | Hz |")
     click.echo("| --- | --- | --- | --- | --- |")
-    for runtime in (name for name in RUNTIMES if importlib.util.find_spec(name) is not None):
-        for kind, path in (("dynamic", dynamic), ("static", static)):
-            click.echo(row(runtime, kind, path, inputs, expected, metadata.max_disparity, seconds))
+    for (name, kind, _, error), rate in zip(running, hz[1:]):
+        click.echo(f"| {name} | {kind} | runs | {error:.2g} px ({error / metadata.max_disparity:.2g}) | {rate:.2f} |")
+    for name, kind, _, reason in (entry for entry in found if entry[2] is None):
+        click.echo(f"| {name} | {kind} | fails: {reason} | | |")
 
 
 if __name__ == "__main__":

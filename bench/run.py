@@ -114,6 +114,8 @@ def _time_run(plan: BenchPlan, run: Run, scratch: Path) -> tuple[list[Row], list
 
     options = plan.options
     model = load_model(run.model, provider=options.provider, threads=options.threads, precision=options.precision)
+    for batch in plan.batches:  # a static model: before anything runs it at this size
+        model.check_shape(batch, run.width, run.height, hint="time it at its own --res and --batch")
     label, notes = _variant(model)
     name, channels = model.metadata.name, model.metadata.in_channels
     macs = {"dmn": graph_macs(resolve_model(run.model), 1, channels, run.height, run.width)}

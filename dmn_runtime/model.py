@@ -57,20 +57,21 @@ class DisparityModel:
     def provider(self) -> str:
         return self.session.provider
 
-    def _check_static(self, batch: int, width: int, height: int) -> None:
-        """InputError unless the network's input of ``batch`` x width x height is the size a static model takes."""
-        check_static_shape(self._static, batch, width, height, one_line(self.session.path))
-
     @property
     def precision(self) -> str:
         return self.session.precision
+
+    def check_shape(self, batch: int, width: int, height: int, *, hint: str | None = None) -> None:
+        """InputError unless this model takes a network input of ``batch`` x width x height: any, or a static
+        model's one shape (``hint``: what to do instead, in place of the default)."""
+        check_static_shape(self._static, batch, width, height, one_line(self.session.path), hint=hint)
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output (also one
         that an override's rescaling overflows): ModelError; a left and right of different shapes: InputError."""
         check_same_shape(left, "left", right, "right")
         if left.ndim == 4:  # another rank is the session's to refuse
-            self._check_static(left.shape[0], left.shape[3], left.shape[2])
+            self.check_shape(left.shape[0], left.shape[3], left.shape[2])
         disparity = self.session.run(left, right)[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale
@@ -114,7 +115,7 @@ class DisparityModel:
             check_pair(left, right)
         height, width = lefts[0].shape[:2]
         net_width, net_height = network_size(width, height, scale)
-        self._check_static(len(lefts), net_width, net_height)
+        self.check_shape(len(lefts), net_width, net_height)
         if self.provider == "cpu":
             check_memory("inference", net_width, net_height, batch=len(lefts), scale=scale)
         pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]

@@ -135,3 +135,21 @@ def opencv_dnn(path: Path, left: np.ndarray, right: np.ndarray) -> np.ndarray:
     net.setInput(np.ascontiguousarray(left, np.float32), "left")
     net.setInput(np.ascontiguousarray(right, np.float32), "right")
     return net.forward()
+
+
+def write_static_model(path: Path) -> Path:
+    """A static graph of the contract at ``path`` (needs onnx): fixed at 24x16, batch 1, RGB; the disparity is the
+    mean of the left image's channels x 100 px."""
+    helper, tensor = onnx.helper, onnx.TensorProto
+    ports = [helper.make_tensor_value_info(name, tensor.FLOAT, [1, channels, 16, 24])
+             for name, channels in (("left", 3), ("right", 3), ("disparity", 1))]
+    graph = helper.make_graph([helper.make_node("Conv", ["left", "mean"], ["disparity"])], "static", ports[:2],
+                              ports[2:], [helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [100 / 3] * 3)])
+    proto = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
+    helper.set_model_props(proto, {
+        "format_version": "1", "name": "flat", "in_channels": "3", "max_disparity": "100",
+        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
+        "native_resolution": "24x16", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
+        "source_file": "none", "source_sha256": "00", "license": "MIT", "static_size": "24x16", "static_batch": "1"})
+    onnx.save(proto, str(path))
+    return path

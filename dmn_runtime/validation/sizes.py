@@ -29,15 +29,17 @@ def check_size(width: int, height: int, what: str = "") -> None:
         raise InputError(f"{named}{width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")
 
 
-def check_static_shape(static: tuple[int, int, int] | None, batch: int, width: int, height: int,
-                       origin: str) -> None:
+def check_static_shape(static: tuple[int, int, int] | None, batch: int, width: int, height: int, origin: str, *,
+                       hint: str | None = None) -> None:
     """InputError naming the model file ``origin`` unless a network input of ``batch`` x width x height is the one
-    shape (N, H, W) a static model (``static``; None: any shape) is fixed at."""
+    shape (N, H, W) a static model (``static``; None: any shape) is fixed at; ``hint`` replaces the default advice."""
     if static is None or static == (batch, height, width):
         return
     fixed_batch, fixed_height, fixed_width = static
+
     def shown(count: int, across: int, down: int) -> str:
         return f"{across}x{down}" + ("" if count == 1 else f" x {count}")
+    hint = hint or (f"run a model exported without --static, or export one with --static {width}x{height}"
+                    f"{'' if batch == 1 else f' --batch {batch}'}")
     raise InputError(f"{origin}: a static model takes {shown(fixed_batch, fixed_width, fixed_height)} only, got "
-                     f"{shown(batch, width, height)} (run a model exported without --static, or export one with "
-                     f"--static {width}x{height}{'' if batch == 1 else f' --batch {batch}'})")
+                     f"{shown(batch, width, height)} ({hint})")

@@ -81,11 +81,13 @@ def run_quantize(plan: QuantizePlan, *, report: Report) -> Quantized:
     options = plan.options
     source = resolve_model(options.model)
     proto, metadata = read_fp32_model(source)
-    load_model(source, provider="cpu")  # the runtime's check at load: never an int8 model of one it refuses
+    model = load_model(source, provider="cpu")  # the runtime's check at load: never an int8 model of one it refuses
+    width, height = plan.width, plan.height
+    model.check_shape(1, width, height, hint=f"calibrate a static model at its size: --calibration-size "
+                                             f"{metadata.static_size}")
     fp32_nodes = _fp32_nodes(plan, proto)
     user_pairs = _calibration_pairs(plan)
     check_paths(_inputs(source, plan, user_pairs), [plan.output])
-    width, height = plan.width, plan.height
     scene_max = options.calibration_max_disparity or scene_disparity(metadata.max_disparity, width)
     if user_pairs is None:
         calibration = synthetic_calibration(metadata.in_channels, plan.count, width, height, scene_max,

@@ -6,6 +6,8 @@ from click.testing import CliRunner
 
 from dmn_bench.cli import main
 
+from ..helpers import write_static_model
+
 ROW_KEYS = {"resolution", "batch", "provider", "threads", "hz", "hz_end_to_end", "p50_ms", "p90_ms", "p99_ms",
             "claim_hz", "ratio_to_claim", "gflop_per_frame", "gflops_achieved", "variant", "model", "iterations"}
 
@@ -214,3 +216,11 @@ def test_a_benchmark_that_cannot_run_is_one_line_before_any_work(model_copy, mon
                                        *[arg.format(t=folder) for arg in args]])
     assert (result.exit_code, result.stderr, result.stdout) == (1, f"error: {message.format(t=folder)}\n", "")
     assert sorted(path.name for path in folder.iterdir()) == ["m.onnx"] and model_copy.read_bytes() == before
+
+
+@pytest.mark.onnx
+def test_dmn_bench_refuses_a_static_model_at_another_size_before_timing(tmp_path):
+    model = write_static_model(tmp_path / "static.onnx")
+    result = CliRunner().invoke(main, ["--model", str(model), "--res", "32x16", "--iters", "1", "--no-peak"])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (
+        1, f"error: {model}: a static model takes 24x16 only, got 32x16 (time it at its own --res and --batch)")

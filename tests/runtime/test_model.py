@@ -4,7 +4,7 @@ import pytest
 from dmn_runtime import load_model
 from dmn_runtime.errors import InputError, ModelError
 
-from ..helpers import PUBLISHED_NAMES
+from ..helpers import PUBLISHED_NAMES, write_static_model
 
 
 @pytest.mark.parametrize("stem", sorted(PUBLISHED_NAMES))
@@ -207,23 +207,7 @@ def test_a_batch_is_refused_before_any_work_where_the_network_input_needs_more_t
 
 @pytest.fixture(scope="module")
 def static_model(tmp_path_factory):
-    """A static graph of the contract, fixed at 24x16 and batch 1: the mean of the left channels x 100 px."""
-    from ..helpers import onnx
-
-    helper, tensor = onnx.helper, onnx.TensorProto
-    ports = [helper.make_tensor_value_info(name, tensor.FLOAT, [1, shape, 16, 24])
-             for name, shape in (("left", 3), ("right", 3), ("disparity", 1))]
-    graph = helper.make_graph([helper.make_node("Conv", ["left", "mean"], ["disparity"])], "static", ports[:2],
-                              ports[2:], [helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [100 / 3] * 3)])
-    proto = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
-    helper.set_model_props(proto, {
-        "format_version": "1", "name": "flat", "in_channels": "3", "max_disparity": "100",
-        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
-        "native_resolution": "24x16", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
-        "source_file": "none", "source_sha256": "00", "license": "MIT", "static_size": "24x16", "static_batch": "1"})
-    path = tmp_path_factory.mktemp("static") / "static.onnx"
-    onnx.save(proto, path)
-    return path
+    return write_static_model(tmp_path_factory.mktemp("static") / "static.onnx")
 
 
 @pytest.mark.onnx

@@ -2,7 +2,9 @@ import pytest
 
 from dmn_export.quantization.plan import QuantizeOptions, plan_quantize
 from dmn_export.quantization.run import run_quantize
-from dmn_runtime.errors import ModelError
+from dmn_runtime.errors import InputError, ModelError
+
+from ...helpers import write_static_model
 
 
 @pytest.mark.parametrize("edit, message", [
@@ -22,3 +24,12 @@ def test_a_model_the_runtime_refuses_is_refused_before_calibration(edited_model,
         run_quantize(plan_quantize(QuantizeOptions(str(path), output)), report=print)
     assert str(error.value) == f"{path}: {message}"
     assert not output.exists()
+
+
+def test_a_static_model_is_calibrated_at_its_own_size_or_refused_before_calibration(tmp_path):
+    model = write_static_model(tmp_path / "static.onnx")
+    with pytest.raises(InputError) as error:
+        run_quantize(plan_quantize(QuantizeOptions(str(model), tmp_path / "out.int8.onnx")), report=print)
+    assert str(error.value) == (f"{model}: a static model takes 24x16 only, got 448x256 (calibrate a static model at "
+                                "its size: --calibration-size 24x16)")
+    assert not (tmp_path / "out.int8.onnx").exists()
