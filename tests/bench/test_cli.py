@@ -6,6 +6,8 @@ from click.testing import CliRunner
 
 from dmn_bench.cli import main
 
+from ..helpers import write_static_model
+
 ROW_KEYS = {"resolution", "batch", "provider", "threads", "hz", "hz_end_to_end", "p50_ms", "p90_ms", "p99_ms",
             "claim_hz", "ratio_to_claim", "gflop_per_frame", "gflops_achieved", "variant", "model", "iterations"}
 
@@ -231,3 +233,11 @@ def test_a_hang_up_while_timing_removes_the_scratch_folder(tmp_path):
     process.send_signal(signal.SIGHUP)
     assert process.wait(timeout=60) == 128 + signal.SIGHUP
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.onnx
+def test_dmn_bench_refuses_a_static_model_at_another_size_before_timing(tmp_path):
+    model = write_static_model(tmp_path / "static.onnx")
+    result = CliRunner().invoke(main, ["--model", str(model), "--res", "32x16", "--iters", "1", "--no-peak"])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (
+        1, f"error: {model}: a static model takes 24x16 only, got 32x16 (time it at its own --res and --batch)")

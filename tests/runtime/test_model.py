@@ -4,7 +4,7 @@ import pytest
 from dmn_runtime import load_model
 from dmn_runtime.errors import InputError, ModelError
 
-from ..helpers import PUBLISHED_NAMES
+from ..helpers import PUBLISHED_NAMES, write_static_model
 
 
 @pytest.mark.parametrize("stem", sorted(PUBLISHED_NAMES))
@@ -203,3 +203,32 @@ def test_a_batch_is_refused_before_any_work_where_the_network_input_needs_more_t
     with pytest.raises(InputError) as error:
         model.prepare_batch(images, images, scale=scale)
     assert str(error.value) == message
+
+
+@pytest.fixture(scope="module")
+def static_model(tmp_path_factory):
+    return write_static_model(tmp_path_factory.mktemp("static") / "static.onnx")
+
+
+@pytest.mark.onnx
+def test_a_static_model_runs_its_size_and_another_size_through_scale(static_model):
+    model = load_model(static_model, provider="cpu")
+    image = np.full((16, 24, 3), 255, np.uint8)
+    np.testing.assert_allclose(model.predict(image, image), np.full((16, 24), 100, np.float32), rtol=1e-6)
+    assert model.predict(np.full((32, 48, 3), 255, np.uint8), np.full((32, 48, 3), 255, np.uint8),
+                         scale=0.5).shape == (32, 48)
+
+
+@pytest.mark.onnx
+@pytest.mark.parametrize("call, shown", [
+    (lambda model, image: model.predict(image[:, :20], image[:, :20]), "20x16"),
+    (lambda model, image: model.predict_batch([image, image], [image, image]), "24x16 x 2"),
+    (lambda model, image: model.predict(image, image, confidence=True), "24x16 x 2"),
+    (lambda model, image: model.run_arrays(np.zeros((1, 3, 8, 8), np.float32), np.zeros((1, 3, 8, 8), np.float32)),
+     "8x8"),
+])
+def test_a_static_model_refuses_another_shape_in_one_line_before_running(static_model, call, shown):
+    model = load_model(static_model, provider="cpu")
+    with pytest.raises(InputError) as caught:
+        call(model, np.zeros((16, 24, 3), np.uint8))
+    assert str(caught.value).startswith(f"{static_model}: a static model takes 24x16 only, got {shown} (run a model ")
