@@ -13,7 +13,8 @@ from ...helpers import write_static_model
                    "metadata max_disparity (an edited scale?)"),
     ("max_disparity_3", "disparity is 51.3 to 65 px for a 1x1x8x8 input, outside [0, 3] px of its metadata "
                         "max_disparity (an edited scale?)"),
-    ("renamed", "graph has inputs ['left', 'right'] and outputs ['depth'], expected left, right -> disparity"),
+    ("renamed", "graph has inputs ['left', 'right'] and outputs ['depth'], expected left, right -> disparity (and "
+                "optionally confidence)"),
     ("float16", "disparity is float16, expected float32"),
     ("half_size", "disparity is 1x1x4x4 for a 1x1x8x8 input, expected 1x1x8x8"),
 ])

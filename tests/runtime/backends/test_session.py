@@ -20,12 +20,16 @@ OUTPUT = Port("disparity", "float32", ("n", 1, "h", "w"))
 
 @pytest.mark.parametrize("inputs, outputs, message", [
     pytest.param(INPUTS[:1], [OUTPUT], "graph has inputs ['left'] and outputs ['disparity'], expected left, right -> "
-                                       "disparity", id="one input"),
+                                       "disparity (and optionally confidence)", id="one input"),
     pytest.param(INPUTS, [Port("depth", "float32", OUTPUT.shape)], "graph has inputs ['left', 'right'] and outputs "
-                                                                   "['depth'], expected left, right -> disparity",
-                 id="another output"),
+                                                                   "['depth'], expected left, right -> disparity (and "
+                                                                   "optionally confidence)", id="another output"),
     pytest.param(INPUTS, [OUTPUT, OUTPUT], "graph has inputs ['left', 'right'] and outputs ['disparity', "
-                                           "'disparity'], expected left, right -> disparity", id="two outputs"),
+                                           "'disparity'], expected left, right -> disparity (and optionally confidence)",
+                 id="two outputs"),
+    pytest.param(INPUTS, [OUTPUT, Port("confidence", "float32", ("n", 2, "h", "w"))],
+                 "confidence has shape [n, 2, h, w], expected [N, 1, H, W] with symbolic N, H, W",
+                 id="a two-channel confidence"),
     pytest.param(INPUTS, [Port("disparity", "int64", OUTPUT.shape)], "disparity is int64, expected float32",
                  id="int64 output"),
     pytest.param(INPUTS, [Port("disparity", "float16", OUTPUT.shape)], "disparity is float16, expected float32",
@@ -42,7 +46,7 @@ OUTPUT = Port("disparity", "float32", ("n", 1, "h", "w"))
                  "left has shape [?, 1, ?, ?], expected [N, 3, H, W] with symbolic N, H, W", id="gray input"),
     pytest.param(INPUTS, [Port("disp\nparity", "float32", OUTPUT.shape)],
                  "graph has inputs ['left', 'right'] and outputs ['disp\\nparity'], expected left, right -> "
-                 "disparity", id="a newline in a name"),
+                 "disparity (and optionally confidence)", id="a newline in a name"),
 ])
 def test_a_graph_that_does_not_declare_the_contract_is_refused(inputs, outputs, message):
     with pytest.raises(ModelError) as error:
