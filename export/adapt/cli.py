@@ -3,6 +3,7 @@ ordinary ONNX model (with a confidence output) only where it beats its start on 
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import click
@@ -15,6 +16,8 @@ from dmn_runtime.validation.numbers import MAX_SEED, MAX_THREADS
 from dmn_export.adapt.plan import (DEFAULT_MAX_PAIRS, DEFAULT_MINUTES, INIT_AUTO, MAX_MINUTES, MAX_PAIRS, TEACHERS,
                                    AdaptOptions)
 from dmn_export.options import TEXT
+
+STARTED = time.perf_counter()  # --minutes counts from here: this module is imported as the command starts
 
 
 @click.command(**COMMAND_SETTINGS)
@@ -61,7 +64,7 @@ def adapt_command(**options) -> None:
     from dmn_export.adapt.run import NotBetter, run_adapt
 
     try:
-        adapted = run_adapt(plan, report=say)
+        adapted = run_adapt(plan, report=say, started=STARTED)
     except NotBetter as error:
         say(f"error: {error}")
         sys.exit(NOT_BETTER_EXIT)

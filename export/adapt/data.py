@@ -15,12 +15,13 @@ STRIP_MULTIPLE = 4  # strip heights and offsets keep the head's 1/4-resolution g
 @dataclass(frozen=True)
 class AdaptPair:
     """One pair, prepared: each tensor float32 [1, 1, H, W]; views in [0, 1], disparities in px (teacher NaN where it
-    has none)."""
+    has none; filled: the teacher's holes filled along their rows, ``sgbm.fill_holes``, NaN where a row has none)."""
     label: str
     left: torch.Tensor
     right: torch.Tensor
     base: torch.Tensor
     teacher: torch.Tensor
+    filled: torch.Tensor
 
     @property
     def size(self) -> tuple[int, int]:
@@ -38,17 +39,22 @@ def gray_tensor(image: np.ndarray) -> torch.Tensor:
 def prepare_pair(label: str, left: np.ndarray, right: np.ndarray, base: np.ndarray,
                  teacher: np.ndarray) -> AdaptPair:
     """uint8/uint16 H x W[, C] pair, float32 H x W base and teacher disparity px -> AdaptPair."""
+    from dmn_runtime.sgbm import fill_holes
+
     as_tensor = lambda array: torch.from_numpy(np.ascontiguousarray(array, np.float32))[None, None]  # noqa: E731
-    return AdaptPair(label, gray_tensor(left), gray_tensor(right), as_tensor(base), as_tensor(teacher))
+    return AdaptPair(label, gray_tensor(left), gray_tensor(right), as_tensor(base), as_tensor(teacher),
+                     as_tensor(fill_holes(teacher)))
 
 
 @dataclass(frozen=True)
 class Strips:
-    """A training step's data: float32 [S, 1, rows, W] each, channels-last (teacher NaN where it has none)."""
+    """A training step's data: float32 [S, 1, rows, W] each, channels-last (teacher and filled NaN where they have
+    none)."""
     left: torch.Tensor
     right: torch.Tensor
     base: torch.Tensor
     teacher: torch.Tensor
+    filled: torch.Tensor
 
 
 def strip_rows(height: int, wanted: int) -> int:
@@ -69,4 +75,4 @@ def draw_strips(pairs: list[AdaptPair], rng: np.random.Generator, count: int, ro
 
     def cut(tensor: torch.Tensor) -> torch.Tensor:
         return torch.cat([tensor[:, :, top:top + rows] for top in tops]).contiguous(memory_format=torch.channels_last)
-    return Strips(cut(pair.left), cut(pair.right), cut(pair.base), cut(pair.teacher))
+    return Strips(cut(pair.left), cut(pair.right), cut(pair.base), cut(pair.teacher), cut(pair.filled))

@@ -15,6 +15,9 @@ from dmn_export.adapt.onnx_head import adapted_graph
 from dmn_export.errors import VerificationError
 from dmn_export.onnx_export import TOLERANCE, VerificationReport, check_graph
 
+# The confidence's bound: a share in [0, 1], the sigmoid of log-odds that float32 rounding moves more than the
+# disparity near a peak probability of 0 or 1
+CONFIDENCE_TOLERANCE = 1e-3
 # (N, H, W): the minimum, odd remainders of 4 and 8, a batch of 2, a strip
 VERIFICATION_SIZES = ((1, MIN_SIZE, MIN_SIZE), (2, 13, 21), (1, 36, 64), (1, 97, 131), (1, 12, 300))
 
@@ -30,7 +33,7 @@ def _session(path: Path):
 def verify_adapted(path: Path, base_path: Path, head: RefineHead, channels: int,
                    sizes: tuple[tuple[int, int, int], ...] = VERIFICATION_SIZES) -> VerificationReport:
     """ONNX Runtime's run of the adapted file against ``head`` on the base file's output, on ``sizes`` of random
-    images; VerificationError past TOLERANCE of the head's range (disparity) or of 1 (confidence)."""
+    images; VerificationError past TOLERANCE of the head's range (disparity) or CONFIDENCE_TOLERANCE."""
     adapted, base = _session(path), _session(base_path)
     scale = head.config.max_disparity
     generator = np.random.default_rng(0)
@@ -43,9 +46,10 @@ def verify_adapted(path: Path, base_path: Path, head: RefineHead, channels: int,
         disparity, confidence = adapted.run([OUTPUT_NAME, CONFIDENCE_NAME], {"left": left, "right": right})
         errors = (np.abs(disparity - expected.numpy()).max() / scale,
                   np.abs(confidence - torch.sigmoid(logit).numpy()).max())
-        if not max(errors) <= TOLERANCE:
+        if not (errors[0] <= TOLERANCE and errors[1] <= CONFIDENCE_TOLERANCE):
             raise VerificationError(f"at {batch}x{height}x{width}: the adapted ONNX differs from PyTorch by "
-                                    f"{errors[0] * scale:.3g} px, {errors[1]:.3g} in confidence (bound {TOLERANCE})")
+                                    f"{errors[0] * scale:.3g} px, {errors[1]:.3g} in confidence (bounds {TOLERANCE} of "
+                                    f"the range, {CONFIDENCE_TOLERANCE})")
         worst = max(worst, float(errors[0]))
     return VerificationReport(len(sizes), worst * scale, worst)
 

@@ -38,6 +38,7 @@ class AdaptSettings:
     rows: int = 128
     strips: int = 2
     coarse_weight: float = 0.5
+    filled_weight: float = 0.3   # smooth L1 towards the teacher's holes filled along their rows, where it has none
     photometric_weight: float = 10.0
     smoothness_weight: float = 0.5
     confidence_weight: float = 0.1
@@ -52,12 +53,14 @@ def step_loss(head: RefineHead, strips: Strips, settings: AdaptSettings) -> tupl
     teacher = torch.nan_to_num(strips.teacher)
     parts = {"teacher": masked_mean(F.smooth_l1_loss(disparity, teacher, reduction="none"), known)
              + settings.coarse_weight * masked_mean(F.smooth_l1_loss(coarse, teacher, reduction="none"), known)}
+    filled = torch.isfinite(strips.filled) & ~known
+    parts["filled"] = masked_mean(F.smooth_l1_loss(disparity, torch.nan_to_num(strips.filled), reduction="none"), filled)
     warped, in_view = warp_from_right(strips.right, disparity)
     parts["photometric"] = masked_mean(photometric_error(strips.left, warped), in_view & ~known)
     parts["smoothness"] = edge_aware_smoothness(disparity, strips.left)
     right = ((disparity.detach() - teacher).abs() <= settings.confidence_px).to(logit.dtype)
     parts["confidence"] = masked_mean(F.binary_cross_entropy_with_logits(logit, right, reduction="none"), known)
-    loss = (parts["teacher"] + settings.photometric_weight * parts["photometric"]
+    loss = (parts["teacher"] + settings.filled_weight * parts["filled"] + settings.photometric_weight * parts["photometric"]
             + settings.smoothness_weight * parts["smoothness"] + settings.confidence_weight * parts["confidence"])
     return loss, {name: float(value.detach()) for name, value in parts.items()}
 
@@ -100,31 +103,38 @@ def _keep_best(loop: Loop, progress: Progress) -> None:
     keep_if_better(progress, loop.head, loop.score(loop.head))
 
 
+def _step(loop: Loop, optimizer: torch.optim.Optimizer, progress: Progress, rng: np.random.Generator) -> dict:
+    """One optimiser step at the learning rate of the budget spent -> the loss's parts."""
+    for group in optimizer.param_groups:
+        group["lr"] = lr_at(loop.settings, progress.seconds / loop.budget_s)
+    loss, parts = step_loss(loop.head, draw_strips(loop.pairs, rng, loop.settings.strips, loop.settings.rows),
+                            loop.settings)
+    if not torch.isfinite(loss):
+        raise TrainingError(f"step {progress.step + 1}: the loss is not finite (lower the learning rate)")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    progress.step += 1
+    return parts
+
+
 def train(loop: Loop, optimizer: torch.optim.Optimizer, progress: Progress, stopped: Callable[[], bool]) -> Progress:
-    """Steps until the budget is spent or ``stopped()``; the head ends holding the best weights by score."""
+    """Steps until the budget (wall-clock seconds of this loop: steps, scoring and saving alike) is spent or
+    ``stopped()``; the head ends holding the best weights by score."""
     rng = np.random.default_rng([loop.settings.seed, progress.step])
     last_save = progress.seconds
     loop.head.train()
     while progress.seconds < loop.budget_s and not stopped():
         started = time.perf_counter()
-        for group in optimizer.param_groups:
-            group["lr"] = lr_at(loop.settings, progress.seconds / loop.budget_s)
-        loss, parts = step_loss(loop.head, draw_strips(loop.pairs, rng, loop.settings.strips, loop.settings.rows),
-                                loop.settings)
-        if not torch.isfinite(loss):
-            raise TrainingError(f"step {progress.step + 1}: the loss is not finite (lower the learning rate)")
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        progress.step += 1
-        progress.seconds += time.perf_counter() - started
-        loop.on_step(progress, parts)
+        parts = _step(loop, optimizer, progress, rng)
         while progress.evaluated < len(EVALUATIONS) and progress.seconds >= EVALUATIONS[progress.evaluated] * loop.budget_s:
             progress.evaluated += 1
             _keep_best(loop, progress)
         if progress.seconds - last_save >= CHECKPOINT_SECONDS:
             loop.save(progress, optimizer)
             last_save = progress.seconds
+        progress.seconds += time.perf_counter() - started
+        loop.on_step(progress, parts)
     _keep_best(loop, progress)
     loop.head.load_state_dict(progress.best_head)
     loop.save(progress, optimizer)

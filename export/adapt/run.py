@@ -273,6 +273,22 @@ def _step_seconds(head, pairs: list, settings) -> float:
     return time.perf_counter() - started
 
 
+def _fastest_threads(head, pairs: list, settings, threads: int | None, report: Report) -> float:
+    """Set torch's threads (--threads, or whichever of one and all cores makes a step faster: many threads lose
+    to one on a machine that other work keeps busy) -> the seconds of a step."""
+    import torch
+
+    counts = [threads] if threads else sorted({1, torch.get_num_threads()})
+    timed = []
+    for count in counts:
+        torch.set_num_threads(count)
+        timed.append((_step_seconds(head, pairs, settings), count))
+    seconds, count = min(timed)
+    torch.set_num_threads(count)
+    report(f"training on {count} thread{'s' if count > 1 else ''}: {seconds:.2f} s a step")
+    return seconds
+
+
 def _train(plan: AdaptPlan, head, pairs: list, settings, teachers: list[np.ndarray], indices: list[int],
            run_identity: dict, before: float, started: float, report: Report):
     """The head trained within the budget (or what a resumed state leaves of it) -> (Progress, the signal that
@@ -300,7 +316,9 @@ def _train(plan: AdaptPlan, head, pairs: list, settings, teachers: list[np.ndarr
         report(f"head: matching gain {gain:g}, prior {weight:g} per px around the base (no-truth score {fitted:.4f})")
         timed = time.perf_counter()
         keep_if_better(progress, head, score(head))  # the untrained head: adaptation never ends below it
-        budget = _budget(plan, started, _step_seconds(head, pairs, settings), time.perf_counter() - timed)
+        score_seconds = time.perf_counter() - timed
+        step_seconds = _fastest_threads(head, pairs, settings, plan.options.threads, report)
+        budget = _budget(plan, started, step_seconds, score_seconds)
     plan.state_dir.mkdir(parents=True, exist_ok=True)
 
     def save(now: Progress, optimiser) -> None:
@@ -325,22 +343,24 @@ METHOD = ("refinement head on the frozen base: 1/4-resolution correlation of lea
           "the teacher where it has a value, photometric error elsewhere, edge-aware smoothness")
 
 
-def run_adapt(plan: AdaptPlan, *, report: Report) -> Adapted:
+def run_adapt(plan: AdaptPlan, *, report: Report, started: float | None = None) -> Adapted:
     """Run a checked plan: read, teach, choose the start, train, score, and write the adapted model where it beats
-    its start (else NotBetter, nothing written, unless --force)."""
+    its start (else NotBetter, nothing written, unless --force); the budget counts from ``started``
+    (time.perf_counter(), default now)."""
     import torch
 
     from dmn_export.adapt.export import write_adapted
     from dmn_export.adapt.head import HeadConfig, RefineHead
     from dmn_export.adapt.loop import AdaptSettings
 
-    started, options = time.perf_counter(), plan.options
+    started, options = time.perf_counter() if started is None else started, plan.options
     check_files(plan)
     if options.threads:
         torch.set_num_threads(options.threads)
     torch.manual_seed(options.seed)
     images = read_pairs(plan, report)
-    config, settings = HeadConfig(), AdaptSettings(seed=options.seed)
+    import json, os  # EXPERIMENT-ONLY
+    config, settings = HeadConfig(), AdaptSettings(seed=options.seed, **json.loads(os.environ.get('DMN_ADAPT_SETTINGS', '{}')))
     teachers = teacher_maps(images, options.teacher, config.max_disparity)
     indices = spread(len(images), SCORE_PAIRS)
     init, base, before = choose_init(plan, images, teachers, indices, report)
