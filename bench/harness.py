@@ -31,10 +31,11 @@ class Row:
     batch: int
     provider: str
     threads: int | None
-    variant: str            # "dmn" (the model dmn-export makes), "naive", "torch" or "sgbm"
+    variant: str            # "dmn", "dmn-ov", "dmn-bf16", "dmn-int8" (the model dmn-export makes, in the variant that
+    #                         runs: bench.variants.LABELS), "naive", "torch" or "sgbm"
     model: str
     iterations: int
-    hz: float               # frames/s, the session (or the baseline's compute) alone
+    hz: float               # frames/s, the session (or the baseline's compute) alone, over all its streams
     hz_end_to_end: float | None  # uint8 arrays -> preprocess -> session -> disparity in px
     p50_ms: float           # latency of one call (one batch)
     p90_ms: float
@@ -43,6 +44,9 @@ class Row:
     ratio_to_claim: float | None = None
     gflop_per_frame: float | None = None
     gflops_achieved: float | None = None
+    streams: int = 1        # calls run at once, one per stream; a timed call is one batch on each
+    backend: str | None = None    # the dmn rows': onnxruntime or openvino
+    precision: str | None = None  # the dmn rows': fp32, bf16 or int8
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -79,22 +83,24 @@ def time_alternating(calls: dict[str, Callable[[], object]], budget: Budget,
 
 
 def make_row(resolution: str, seconds: np.ndarray, *, batch: int, provider: str, threads: int | None,
-             variant: str, model: str, end_to_end: np.ndarray | None = None, macs_per_frame: int | None = None) -> Row:
-    """Seconds per timed call (of ``batch`` frames) -> a Row with throughput, latency percentiles
-    (``dmn_runtime.running.pipeline.latency_ms``), the paper's claim and achieved GFLOP/s filled in."""
+             variant: str, model: str, end_to_end: np.ndarray | None = None, macs_per_frame: int | None = None,
+             streams: int = 1) -> Row:
+    """Seconds per timed call (of ``batch`` frames on each of ``streams`` streams at once) -> a Row with throughput,
+    latency percentiles (``dmn_runtime.running.pipeline.latency_ms``), the paper's claim and achieved GFLOP/s."""
     from dmn_runtime.running.pipeline import latency_ms
 
-    hz = batch * len(seconds) / float(seconds.sum())
+    frames = batch * streams
+    hz = frames * len(seconds) / float(seconds.sum())
     preset = claim_for(resolution)
     claim = preset.claim_hz if preset else None
     gflop = 2 * macs_per_frame / 1e9 if macs_per_frame else None
     latency = latency_ms(seconds)
     return Row(resolution=resolution, batch=batch, provider=provider, threads=threads, variant=variant, model=model,
                iterations=len(seconds), hz=hz,
-               hz_end_to_end=batch * len(end_to_end) / float(end_to_end.sum()) if end_to_end is not None else None,
+               hz_end_to_end=frames * len(end_to_end) / float(end_to_end.sum()) if end_to_end is not None else None,
                p50_ms=latency["p50"], p90_ms=latency["p90"], p99_ms=latency["p99"], claim_hz=claim,
                ratio_to_claim=hz / claim if claim else None, gflop_per_frame=gflop,
-               gflops_achieved=gflop * hz if gflop else None)
+               gflops_achieved=gflop * hz if gflop else None, streams=streams)
 
 
 @dataclass(frozen=True)
@@ -134,16 +140,6 @@ def stream_fields(times: StreamTimes, captured: int, dropped: int, realtime: boo
             "frames_dropped": dropped, **latency, "skew_max_ms": None if max_skew is None else max_skew * 1000}
 
 
-def cpu_model() -> str:
-    fallback = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as handle:
-            names = [line.split(":", 1)[1].strip() for line in handle if line.startswith("model name")]
-    except OSError:  # not Linux
-        return fallback
-    return names[0] if names else fallback
-
-
 def gpu_names() -> list[str]:
     """NVIDIA GPUs as nvidia-smi lists them; empty where there is none (or no driver)."""
     import shutil
@@ -167,21 +163,12 @@ def sgemm_gflops(size: int = 2048, repeats: int = 5) -> float:
 
 
 def machine_info(runtime_version: str, providers: list[str], measure_peak: bool) -> dict:
-    return {"cpu": cpu_model(), "cores": os.cpu_count(), "gpus": gpu_names(), "platform": platform.platform(),
+    """The machine a report was measured on: its CPU (``dmn_runtime.cpu``: name, kind and the flags that decide it),
+    GPUs, platform, runtime versions and, with ``measure_peak``, numpy's SGEMM rate."""
+    from dmn_runtime.cpu import this_cpu
+
+    cpu = this_cpu()
+    return {"cpu": cpu.model, "cpu_kind": cpu.kind, "cpu_flags": cpu.deciding_flags(), "cores": os.cpu_count(),
+            "gpus": gpu_names(), "platform": platform.platform(),
             "python": platform.python_version(), "onnxruntime": runtime_version, "providers": providers,
             "numpy_sgemm_gflops": sgemm_gflops() if measure_peak else None}
-
-
-def profile_summary(trace_path: str, runs: int, top: int = 5) -> list[tuple[str, str, float]]:
-    """ONNX Runtime profile (JSON trace) -> the ``top`` nodes by time: (node, op type, ms per run)."""
-    import json
-    from collections import defaultdict
-
-    with open(trace_path) as handle:
-        events = json.load(handle)
-    totals: dict[tuple[str, str], float] = defaultdict(float)
-    for event in events:
-        if event.get("cat") == "Node" and event["name"].endswith("_kernel_time"):
-            totals[(event["name"][: -len("_kernel_time")], event["args"].get("op_name", "?"))] += event["dur"]
-    ranked = sorted(totals.items(), key=lambda item: -item[1])[:top]
-    return [(node, op, microseconds / runs / 1000) for (node, op), microseconds in ranked]

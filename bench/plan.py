@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from dmn_runtime.backends.choice import Request, check_request, check_streams
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.live import MAX_TIMEOUT
 from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, claim_for, model_inputs
@@ -17,7 +18,9 @@ from dmn_runtime.validation.sizes import parse_size
 
 from dmn_bench.harness import Budget
 
-COMPARE = ("naive", "torch", "sgbm")
+# Extra rows: the naive export, torch eager, StereoSGBM, and every explicit backend and precision that runs here
+# (beside the default's row, which --backend and --precision set).
+COMPARE = ("naive", "torch", "sgbm", "variants")
 MEMORY_HINT = "use a smaller --res or --batch"
 DEFAULT_CROP = "512x256"  # --train without --res
 TRAIN_PROVIDERS = ("auto", "cpu", "cuda")
@@ -35,7 +38,9 @@ class BenchOptions:
     preset: str | None = None
     model: str | None = None
     provider: str = "auto"
-    precision: str = "fp32"
+    backend: str = "auto"
+    precision: str = "auto"
+    streams: int | None = None  # None: auto, the backend's best number for this CPU
     batches: tuple[int, ...] = ()
     threads: int | None = None
     warmup: int = 3
@@ -104,10 +109,12 @@ def _checked(options: BenchOptions) -> BenchOptions:
         check_choice(options.preset, "--preset", PRESET_CHOICES)
     for name in options.compare:
         check_choice(name, "--compare", COMPARE)
+    if not options.train:  # --train's provider is torch's (check_conflicts)
+        check_request(Request(options.backend, options.precision, options.provider))
     return replace(
         options, batches=tuple(check_number(batch, "--batch", minimum=1, maximum=MAX_BATCH, whole=True)
                                for batch in options.batches),
-        threads=check_threads(options.threads),
+        threads=check_threads(options.threads), streams=check_streams(options.streams, check_threads(options.threads)),
         warmup=check_number(options.warmup, "--warmup", minimum=0, maximum=MAX_WARMUP, whole=True),
         iters=check_optional(options.iters, "--iters", minimum=1, maximum=MAX_ITERS, whole=True),
         seconds=check_number(options.seconds, "--seconds", minimum=0, maximum=MAX_SECONDS, min_open=True),
@@ -128,9 +135,11 @@ def check_conflicts(options: BenchOptions) -> None:
         raise InputError("--train-precision goes with --train (the inference rows' precision is --precision)")
     if options.files and set(options.batches) - {1}:
         raise InputError("--files runs dmn-infer's pipeline, one pair at a time: not with --batch above 1")
-    if options.precision != "fp32" and (options.train or options.profile_dir):
-        raise InputError(f"--precision {options.precision} times inference with OpenVINO: not with --train or "
-                         "--profile")
+    if options.train and (options.backend, options.precision, options.streams) != ("auto", "auto", None):
+        raise InputError("--backend, --precision and --streams choose the inference rows' variant: not with --train "
+                         "(its precisions are --train-precision)")
+    if options.live and options.streams not in (None, 1):
+        raise InputError(f"--streams {options.streams}: live input is timed one pair at a time")
     if options.train and options.provider not in TRAIN_PROVIDERS:
         raise InputError(f"--train runs in torch: --provider {', '.join(TRAIN_PROVIDERS[:-1])} or "
                          f"{TRAIN_PROVIDERS[-1]}, not {options.provider}")
@@ -181,7 +190,8 @@ def plan_bench(options: BenchOptions, *, available: int | None = None) -> BenchP
     job = "training" if mode == "train" else "inference"
     for run in runs:
         for batch in batches:
-            check_memory(job, run.width, run.height, batch=batch, available=available, hint=MEMORY_HINT)
+            check_memory(job, run.width, run.height, batch=batch * (options.streams or 1), available=available,
+                         hint=MEMORY_HINT)
     budget = Budget(warmup=min(options.warmup, 2) if mode == "train" else options.warmup, iterations=options.iters,
                     seconds=options.seconds)
     paths = _paths(options, runs if mode == "rows" else [])

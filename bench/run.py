@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import os
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Callable
 
 from dmn_runtime.cli.common import DEFAULT_TIMEOUT, require_modules
 from dmn_runtime.validation.memory import check_memory
@@ -11,26 +13,39 @@ from dmn_runtime.validation.paths import check_paths
 
 from dmn_bench.harness import Row, machine_info, make_row, time_alternating
 from dmn_bench.plan import COMPARE, BenchPlan, Run
+from dmn_bench.profiling import profile_all
 
 LIVE_HINT = "the live frames are too large to time on this machine"
 
 
-def run_bench(plan: BenchPlan) -> dict:
-    """Check every path and the extras the plan needs, then time it -> the report."""
+def run_bench(plan: BenchPlan, say: Callable[[str], None] = lambda line: None) -> dict:
+    """Check every path and the extras the plan needs, then time it -> the report; ``say`` gets each model's variant
+    line as it is loaded ('sintel at 1024x436: bf16 on OpenVINO: AMX'), the first lines of the run."""
     check_paths(plan.inputs, plan.outputs)
     options = plan.options
     if plan.mode == "train" or {"naive", "torch"} & set(options.compare):
         require_modules("--train" if plan.mode == "train" else "--compare naive/torch", "export", "onnx", "torch")
-    report = {"live": stream_report, "train": train_report, "rows": rows_report}[plan.mode](plan)
+    if plan.mode == "train":
+        report = train_report(plan)
+    else:
+        report = (stream_report if plan.mode == "live" else rows_report)(plan, say)
     if options.profile_dir:
-        report["notes"] += profile_all(plan)
+        report["profiles"], notes = profile_all(plan)
+        report["notes"] += notes
     return report
 
 
 def _machine(plan: BenchPlan, measure_peak: bool) -> dict:
+    import importlib.metadata
+
     from dmn_runtime.backends.onnxruntime_session import available_providers, runtime_version
 
-    return machine_info(runtime_version(), available_providers(), measure_peak)
+    machine = machine_info(runtime_version(), available_providers(), measure_peak)
+    try:
+        machine["openvino"] = importlib.metadata.version("openvino")
+    except importlib.metadata.PackageNotFoundError:
+        machine["openvino"] = None
+    return machine
 
 
 def train_report(plan: BenchPlan) -> dict:
@@ -47,7 +62,7 @@ def train_report(plan: BenchPlan) -> dict:
             "notes": ["--train: hz is training samples/s (forward, loss, backward, update) at the crop WxH"]}
 
 
-def stream_report(plan: BenchPlan) -> dict:
+def stream_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
     """dmn-bench on live input: capture -> model -> disparity in memory, for --seconds or --iters pairs; one row,
     its ``extra["stream"]`` the latency capture to disparity and the frames captured and dropped."""
     import numpy as np
@@ -60,6 +75,7 @@ def stream_report(plan: BenchPlan) -> dict:
 
     from dmn_bench.harness import stream_fields, time_stream
     from dmn_bench.plan import plan_runs
+    from dmn_bench.variants import label as variant_label
 
     options = plan.options
     with open_live(stream_specs(options.cameras, options.captures), options.sbs, options.realtime,
@@ -67,13 +83,15 @@ def stream_report(plan: BenchPlan) -> dict:
         width, height = source.size
         check_memory("inference", width, height, hint=LIVE_HINT)
         [run] = plan_runs((f"{width}x{height}",), None, options.model)
-        model = load_model(run.model, provider=options.provider, threads=options.threads, precision=options.precision)
+        model = load_model(run.model, provider=options.provider, backend=options.backend, precision=options.precision,
+                           threads=options.threads)
+        say(f"{run.model} at {run.resolution}: {model.variant.line()}")
         frame = np.zeros((height, width, model.metadata.in_channels), np.uint8)
         for _ in range(plan.budget.warmup):
             model.predict(frame, frame)
         with signals_stop(source.stop):
             times = time_stream(model.predict, source.pairs(options.iters, None if options.iters else options.seconds))
-    label, notes = _variant(model)
+    label, notes = variant_label(model), [f"note: {model.session.choice.note}"] * bool(model.session.choice.note)
     # e2e_hz: disparities out of the live path per second, from the gaps between them
     row = make_row(run.resolution, times.predict_seconds, batch=1, provider=model.provider,
                    threads=options.threads or os.cpu_count(), variant=label, model=model.metadata.name,
@@ -88,14 +106,13 @@ def stream_report(plan: BenchPlan) -> dict:
     return {"machine": _machine(plan, not options.no_peak), "results": [row.as_dict()], "notes": [*notes, note]}
 
 
-def rows_report(plan: BenchPlan) -> dict:
+def rows_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
     """Time every run x batch, with the baselines of --compare (and with --files, dmn-infer's pipeline on PNG
-    files) in the same rounds; the dmn rows in --precision (variant ``dmn`` for fp32, ``dmn-<precision>``
-    otherwise)."""
+    files) in the same rounds; the dmn rows in the variant --backend and --precision choose (``variants``)."""
     rows, notes = [], []
     with tempfile.TemporaryDirectory(prefix="dmn-bench-") as scratch:
         for run in plan.runs:
-            run_rows, run_notes = _time_run(plan, run, Path(scratch))
+            run_rows, run_notes = _time_run(plan, run, Path(scratch), say)
             rows += run_rows
             notes += run_notes
     machine = _machine(plan, not plan.options.no_peak)
@@ -106,139 +123,138 @@ def rows_report(plan: BenchPlan) -> dict:
     return {"machine": machine, "results": [row.as_dict() for row in rows], "notes": notes}
 
 
-def _time_run(plan: BenchPlan, run: Run, scratch: Path) -> tuple[list[Row], list[str]]:
-    """One run's rows (every batch size, every baseline) and notes."""
+def _time_run(plan: BenchPlan, run: Run, scratch: Path, say: Callable[[str], None]) -> tuple[list[Row], list[str]]:
+    """One run's rows (every batch size, every variant and baseline) and notes."""
     from dmn_runtime import load_model
     from dmn_runtime.backends.flops import graph_macs
     from dmn_runtime.registry import resolve_model
 
+    from dmn_bench.variants import load_variants
+
     options = plan.options
-    model = load_model(run.model, provider=options.provider, threads=options.threads, precision=options.precision)
-    label, notes = _variant(model)
-    name, channels = model.metadata.name, model.metadata.in_channels
+    timed, notes = load_variants(options, run.model, run.width, run.height, say)
+    default = timed[0].model
+    name, channels = default.metadata.name, default.metadata.in_channels
     macs = {"dmn": graph_macs(resolve_model(run.model), 1, channels, run.height, run.width)}
     baselines = {}
     if "naive" in options.compare:
         from dmn_bench.baselines import export_naive
 
         naive_path = export_naive(name, scratch / f"{name}-naive.onnx")
-        baselines["naive"] = load_model(naive_path, provider=options.provider, threads=options.threads)
+        baselines["naive"] = load_model(naive_path, provider=options.provider, backend="onnxruntime",
+                                        precision="fp32", threads=options.threads)
         macs["naive"] = graph_macs(naive_path, 1, channels, run.height, run.width)
     files_run = _files_call(plan, run, scratch, name) if options.files else None
     rows = []
-    for batch in plan.batches:
-        calls, providers = _calls(model, baselines, options.compare, batch, channels, run.height, run.width,
-                                  options.threads)
-        if files_run is not None:
-            calls["files"] = files_run
-        times = time_alternating(calls, plan.budget)
-        batch_rows = _batch_rows(plan, run, batch, times, providers, label, name, macs)
-        rows += batch_rows.values()
-        if files_run is not None:
-            files_row, note = _files_row(plan, run, model.provider, label, name, times["files"], batch_rows["dmn"])
-            rows.append(files_row)
-            notes.append(note)
-        notes += _comparisons(run.resolution, batch, label, batch_rows)
+    with ThreadPoolExecutor(max(entry.model.streams for entry in timed), thread_name_prefix="dmn-bench") as pool:
+        for batch in plan.batches:
+            calls, providers = _calls(timed, baselines, options.compare, batch, (channels, run.height, run.width),
+                                      options.threads, pool)
+            if files_run is not None:
+                calls["files"] = files_run
+            times = time_alternating(calls, plan.budget)
+            batch_rows = _batch_rows(plan, run, batch, times, providers, timed, macs)
+            rows += batch_rows.values()
+            if files_run is not None:
+                files_row, note = _files_row(plan, run, default, times["files"], batch_rows[timed[0].label])
+                rows.append(files_row)
+                notes.append(note)
+            notes += _comparisons(run.resolution, batch, timed[0].label, batch_rows)
     return rows, notes
 
 
-def _batch_rows(plan: BenchPlan, run: Run, batch: int, times: dict, providers: dict, label: str, name: str,
+def _batch_rows(plan: BenchPlan, run: Run, batch: int, times: dict, providers: dict, timed: list,
                 macs: dict) -> dict[str, Row]:
-    """One batch size's timings -> a row per variant (dmn first, then --compare's order)."""
+    """One batch size's timings -> a row per variant (the default's first, then --compare's order)."""
     threads = plan.options.threads or os.cpu_count()
     rows = {}
-    for variant in (v for v in ("dmn", *COMPARE) if v in times):
+    for entry in timed:
+        model = entry.model
+        row = make_row(run.resolution, times[entry.label], batch=batch, streams=model.streams,
+                       provider=providers[entry.label], threads=threads, variant=entry.label,
+                       model=model.metadata.name, end_to_end=times["end_to_end"] if entry.default else None,
+                       macs_per_frame=macs["dmn"])
+        row.backend, row.precision = model.backend, model.precision
+        row.extra = {"default": entry.default, "choice": model.variant.line(),
+                     **({"accuracy": vars(entry.accuracy)} if entry.accuracy else {})}
+        rows[entry.label] = row
+    for variant in (v for v in COMPARE if v in times):
         sgbm = variant == "sgbm"  # one pair at a time, OpenCV's own threads
         rows[variant] = make_row(
             run.resolution, times[variant], batch=1 if sgbm else batch, provider=providers[variant],
-            threads=cv2_threads() if sgbm else threads, variant=label if variant == "dmn" else variant,
-            model="StereoSGBM" if sgbm else name, end_to_end=times["dmn_end_to_end"] if variant == "dmn" else None,
-            macs_per_frame=macs.get("naive" if variant == "torch" else variant))
+            threads=cv2_threads() if sgbm else threads, variant=variant, model="StereoSGBM" if sgbm else
+            timed[0].model.metadata.name, macs_per_frame=macs.get("naive" if variant == "torch" else variant))
     return rows
 
 
 def _comparisons(resolution: str, batch: int, label: str, rows: dict[str, Row]) -> list[str]:
-    """Notes: how the dmn row's throughput compares with StereoSGBM's and the naive export's."""
+    """Notes: how each dmn row's throughput compares with StereoSGBM's, and the default's with the naive export's."""
     notes = []
     if "sgbm" in rows:
-        notes.append(f"{resolution} batch {batch}: {label} runs at {rows['dmn'].hz / rows['sgbm'].hz:.2f}x "
-                     "StereoSGBM's throughput")
+        notes += [f"{resolution} batch {batch}: {name}{' (the default)' if name == label else ''} runs at "
+                  f"{row.hz / rows['sgbm'].hz:.2f}x StereoSGBM's throughput"
+                  for name, row in rows.items() if name.startswith("dmn")]
     if "naive" in rows:
         which = "" if label == "dmn" else f" ({label})"
         notes.append(f"{resolution} batch {batch}: the exported model{which} runs at "
-                     f"{rows['dmn'].hz / rows['naive'].hz:.2f}x the naive export's throughput")
+                     f"{rows[label].hz / rows['naive'].hz:.2f}x the naive export's throughput")
     return notes
 
 
 def _files_call(plan: BenchPlan, run: Run, scratch: Path, name: str):
     """dmn-infer's pipeline over PNG pairs of the run's size, as dmn-infer loads the model for many pairs (idle
-    threads sleep)."""
+    threads sleep, --streams as given)."""
     from dmn_runtime import load_model
 
     from dmn_bench.files_timing import files_call
 
     options = plan.options
     folder = Path(tempfile.mkdtemp(prefix=f"files-{name}-{run.resolution}-", dir=scratch))
-    piped = load_model(run.model, provider=options.provider, threads=options.threads, precision=options.precision,
-                       busy_wait=False)
+    piped = load_model(run.model, provider=options.provider, backend=options.backend, precision=options.precision,
+                       threads=options.threads, streams=options.streams, busy_wait=False)
     return files_call(piped, width=run.width, height=run.height, folder=folder)
 
 
-def _files_row(plan: BenchPlan, run: Run, provider: str, label: str, name: str, seconds, dmn: Row) -> tuple[Row, str]:
+def _files_row(plan: BenchPlan, run: Run, model, seconds, dmn: Row) -> tuple[Row, str]:
     """The files pipeline's row (pairs/s end to end) and the note comparing it with the model alone."""
     from dmn_bench.files_timing import PAIRS_PER_CALL
+    from dmn_bench.variants import label
 
-    row = make_row(run.resolution, seconds / PAIRS_PER_CALL, batch=1, provider=provider,
-                   threads=plan.options.threads or os.cpu_count(), variant=f"{label}-files", model=name)
+    row = make_row(run.resolution, seconds / PAIRS_PER_CALL, batch=1, provider=model.provider,
+                   threads=plan.options.threads or os.cpu_count(), variant=f"{label(model)}-files",
+                   model=model.metadata.name)
     row.extra = {"pairs_per_call": PAIRS_PER_CALL, "output": "KITTI 16-bit PNG"}
-    return row, (f"{run.resolution}: dmn-infer's pipeline on PNG files ({label}) runs at {row.hz:.2f} pairs/s, "
+    return row, (f"{run.resolution}: dmn-infer's pipeline on PNG files ({label(model)}) runs at {row.hz:.2f} pairs/s, "
                  f"{100 * row.hz / dmn.hz:.0f} % of the model alone")
 
 
-def profile_all(plan: BenchPlan, iterations: int = 5) -> list[str]:
-    """Profile each run at batch 1 into --profile; -> notes naming the slowest nodes."""
-    import shutil
-
+def _calls(timed: list, baselines: dict, compare: tuple[str, ...], batch: int, size: tuple[int, int, int],
+           threads: int | None, pool):
+    """The callables to time for one batch size (each dmn model on all its streams at once), and the provider each
+    really runs on."""
     import numpy as np
 
-    from dmn_runtime import load_model
-    from dmn_runtime.io.atomic import create_folder
+    from dmn_bench.variants import timed_call
 
-    from dmn_bench.harness import profile_summary
-
-    options = plan.options
-    create_folder(options.profile_dir)
-    notes = []
-    for run in plan.runs:
-        model = load_model(run.model, provider=options.provider, threads=options.threads, profile=True)
-        frame = np.random.default_rng(0).random((1, model.metadata.in_channels, run.height, run.width),
-                                                dtype=np.float32)
-        for _ in range(iterations):
-            model.run_arrays(frame, frame)
-        target = options.profile_dir / f"{model.metadata.name}-{run.resolution}.json"
-        shutil.move(model.session.end_profiling(), target)
-        top = ", ".join(f"{node} ({op}) {ms:.1f} ms" for node, op, ms in profile_summary(str(target), iterations))
-        notes.append(f"profile {run.resolution} -> {target}; slowest nodes per run: {top}")
-    return notes
-
-
-def _calls(model, baselines, compare, batch, channels, height, width, threads):
-    """The callables to time for one batch size, and the provider each really runs on."""
-    import numpy as np
-
+    channels, height, width = size
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 256, (height, width, channels), np.uint8) for _ in range(2 * batch)]
     lefts, rights = images[:batch], images[batch:]
     arrays = [rng.random((batch, channels, height, width), dtype=np.float32) for _ in range(2)]
-    calls = {"dmn": lambda: model.run_arrays(*arrays), "dmn_end_to_end": lambda: model.predict_batch(lefts, rights)}
-    providers = {"dmn": model.provider}
+    calls, providers = {}, {}
+    for entry in timed:
+        model = entry.model
+        calls[entry.label] = timed_call(model, lambda stream, model=model: model.run_arrays(*arrays, stream), pool)
+        providers[entry.label] = model.provider
+    default = timed[0].model
+    calls["end_to_end"] = timed_call(default, lambda stream: default.predict_batch(lefts, rights, stream=stream), pool)
     if "naive" in baselines:
         naive = baselines["naive"]
         calls["naive"], providers["naive"] = (lambda: naive.run_arrays(*arrays)), naive.provider
     if "torch" in compare:
         from dmn_bench.baselines import torch_eager
 
-        run = torch_eager(model.metadata.name, threads)
+        run = torch_eager(default.metadata.name, threads)
         calls["torch"], providers["torch"] = (lambda: run(*arrays)), "torch-cpu"
     if "sgbm" in compare:
         from dmn_runtime.sgbm import SGBM_DISPARITIES, sgbm_disparity, sgbm_matcher, sgbm_range
@@ -246,13 +262,6 @@ def _calls(model, baselines, compare, batch, channels, height, width, threads):
         matcher = sgbm_matcher(channels, sgbm_range(SGBM_DISPARITIES, width))
         calls["sgbm"], providers["sgbm"] = (lambda: sgbm_disparity(matcher, lefts[0], rights[0])), "opencv"
     return calls, providers
-
-
-def _variant(model) -> tuple[str, list[str]]:
-    """The dmn rows' variant, by the precision that runs (fp32 where the CPU lacks the instructions of the one
-    asked for), and the session's note that says so."""
-    label = "dmn" if model.precision == "fp32" else f"dmn-{model.precision}"
-    return label, [f"note: {model.session.choice.note}"] if model.session.choice.note else []
 
 
 def cv2_threads() -> int:

@@ -1,6 +1,7 @@
 """The runtime's Python API: a DenseMapNet ONNX model that maps stereo images to disparity in pixels."""
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -9,16 +10,17 @@ import cv2
 import numpy as np
 
 from dmn_runtime.contract import ModelMetadata
-from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, resolve_model
-from dmn_runtime.errors import InputError, ModelError, ProviderError
+from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, card, resolve_model
+from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.preprocess import check_batch, check_image, check_pair, network_size, prepare_pair
-from dmn_runtime.backends.providers import check_budget, check_precision
-from dmn_runtime.backends.onnxruntime_session import DisparitySession
+from dmn_runtime.backends.choice import ModelFacts, Request, Variant, check_request, check_streams, choose
+from dmn_runtime.backends.onnxruntime_session import DisparitySession, available_providers, read_metadata
 from dmn_runtime.backends.session import Session
+from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.arrays import check_same_shape
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_max_disparity, check_scale
+from dmn_runtime.validation.numbers import check_max_disparity, check_scale, check_threads
 
 
 def _batch(frames: list[np.ndarray]) -> np.ndarray:
@@ -40,11 +42,15 @@ def _override(max_disparity: object) -> float | None:
 
 
 class DisparityModel:
-    """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input."""
+    """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input.
 
-    def __init__(self, session: Session, *, max_disparity: float | None = None):
+    ``variant``: the backend and precision its session runs, and why (``backends.choice``); ``streams``: how many
+    callers may run it at once (``run_prepared(..., stream=i)``, one caller per stream)."""
+
+    def __init__(self, session: Session, *, max_disparity: float | None = None, variant: Variant | None = None):
         max_disparity = _override(max_disparity)
         self.session = session
+        self.variant = variant or Variant(session.backend, session.precision, "the session given")
         self.metadata: ModelMetadata = session.metadata
         self.max_disparity = self.metadata.max_disparity if max_disparity is None else max_disparity
         # The graph scales by the stored max (its probe at load stays within it); an override rescales its output,
@@ -59,11 +65,20 @@ class DisparityModel:
     def precision(self) -> str:
         return self.session.precision
 
-    def run_arrays(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output (also one
-        that an override's rescaling overflows): ModelError; a left and right of different shapes: InputError."""
+    @property
+    def backend(self) -> str:
+        return self.session.backend
+
+    @property
+    def streams(self) -> int:
+        return self.session.streams
+
+    def run_arrays(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
+        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px, on ``stream``; non-finite
+        output (also one that an override's rescaling overflows): ModelError; a left and right of different shapes:
+        InputError."""
         check_same_shape(left, "left", right, "right")
-        disparity = self.session.run(left, right)[:, 0]
+        disparity = self.session.run(left, right, stream)[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale
         if not np.isfinite(disparity).all():
@@ -82,16 +97,17 @@ class DisparityModel:
         return self.predict_batch([left], [right], scale=scale)[0]
 
     def predict_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray], *,
-                      scale: float = 1.0) -> np.ndarray:
-        """N pairs of one size (lists, or [N, H, W[, C]] arrays) -> float32 [N, H, W] disparity in px;
-        ``scale`` resizes the network's input."""
-        return self.run_prepared(self.prepare_batch(lefts, rights, scale=scale))
+                      scale: float = 1.0, stream: int = 0) -> np.ndarray:
+        """N pairs of one size (lists, or [N, H, W[, C]] arrays) -> float32 [N, H, W] disparity in px, on
+        ``stream``; ``scale`` resizes the network's input."""
+        return self.run_prepared(self.prepare_batch(lefts, rights, scale=scale), stream)
 
     def prepare_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray], *,
                       scale: float = 1.0) -> PreparedBatch:
         """N pairs of one size (uint8/uint16 H x W[, C]) -> PreparedBatch; every check happens here.
 
-        Touches no session: a pipeline runs it in another thread than ``run_prepared``.
+        Touches no session: a pipeline runs it in another thread than ``run_prepared``. The memory check counts a
+        batch on every stream, as a pipeline runs them.
         """
         lefts, rights = check_batch(lefts, "lefts"), check_batch(rights, "rights")
         if len(lefts) != len(rights) or len(lefts) == 0:
@@ -107,14 +123,14 @@ class DisparityModel:
         height, width = lefts[0].shape[:2]
         net_width, net_height = network_size(width, height, scale)
         if self.provider == "cpu":
-            check_memory("inference", net_width, net_height, batch=len(lefts), scale=scale)
+            check_memory("inference", net_width, net_height, batch=len(lefts) * self.streams, scale=scale)
         pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
         return PreparedBatch(_batch([pair[0] for pair in pairs]), _batch([pair[1] for pair in pairs]),
                              (height, width))
 
-    def run_prepared(self, batch: PreparedBatch) -> np.ndarray:
-        """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size."""
-        disparity = self.run_arrays(batch.left, batch.right)
+    def run_prepared(self, batch: PreparedBatch, stream: int = 0) -> np.ndarray:
+        """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size, on ``stream``."""
+        disparity = self.run_arrays(batch.left, batch.right, stream)
         height, width = batch.input_size
         if disparity.shape[1:] == (height, width):
             return disparity
@@ -124,33 +140,56 @@ class DisparityModel:
                          for frame in disparity])
 
 
-def load_model(name_or_path: str | Path = DEFAULT_MODEL, *, provider: str = "auto", threads: int | None = None,
-               max_disparity: float | None = None, profile: bool = False,
-               precision: str = "fp32", busy_wait: bool = True) -> DisparityModel:
-    """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in ``precision``
-    (fp32: ONNX Runtime, exact; bf16: OpenVINO on the CPU; int8: a dmn-quantize model in OpenVINO on the CPU; where
-    the CPU lacks the precision's instructions, the exact fp32 model with a note); ``busy_wait=False`` lets ONNX
-    Runtime's idle threads sleep, for a pipeline (DisparitySession)."""
-    check_precision(precision, provider)
-    max_disparity = _override(max_disparity)
-    if precision != "fp32" and profile:
-        raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")
-    path = resolve_model(name_or_path, precision=precision)
-    missing = ""
-    if precision != "fp32":
-        # Imports the precision's engine: a missing extra is an error, a CPU without the instructions is not.
-        from dmn_runtime.backends.openvino_session import OpenVinoSession, missing_instructions
+def model_facts(name_or_path: str | Path) -> ModelFacts:
+    """What the backend choice reads of a model: a bundled name's registry card, a path's own metadata."""
+    text = str(name_or_path)
+    if text in BUNDLED:
+        entry = card(text)
+        return ModelFacts(text, text, entry.max_disparity, entry.bf16_stages is not None, int8_artifact=entry.int8)
+    return ModelFacts.of(text, read_metadata(resolve_model(text)))
 
-        missing = missing_instructions(precision)
-        if not missing:
-            return DisparityModel(OpenVinoSession(path, precision=precision, threads=threads,
-                                                  max_disparity=max_disparity), max_disparity=max_disparity)
-        if precision == "int8" and str(name_or_path) not in BUNDLED:
-            raise ProviderError(f"{missing}: an int8 file has no fp32 model beside it to run instead; run the fp32 "
-                                "model it was quantized from")
-    session = DisparitySession(resolve_model(name_or_path), provider=provider, threads=threads, profile=profile,
-                               busy_wait=busy_wait, note=f"{missing}; running fp32 (exact)" if missing else "")
-    model = DisparityModel(session, max_disparity=max_disparity)
-    if precision == "bf16" and missing:  # the same refusal as where the CPU has bf16: the answer does not depend on it
-        check_budget(precision, model.metadata, model.max_disparity)
-    return model
+
+def choose_variant(name_or_path: str | Path, request: Request, max_disparity: float | None = None) -> Variant:
+    """The variant ``load_model`` runs the model in for ``request`` on this CPU (``backends.choice.choose``)."""
+    request = check_request(request)
+    if request.precision == "int8":
+        resolve_model(name_or_path, precision="int8")  # a bundled name without an int8 artifact: refused here
+    openvino = importlib.util.find_spec("openvino") is not None
+    cpu = cpus.this_cpu()
+    if cpu.flags is None and openvino:
+        from dmn_runtime.backends.openvino_session import capabilities
+
+        found = capabilities()
+    else:
+        found = ()
+    gpu = request.provider == "auto" and "cuda" in available_providers()
+    return choose(cpu, request, model_facts(name_or_path), max_disparity=max_disparity, openvino=openvino, gpu=gpu,
+                  capabilities=found)
+
+
+def load_model(name_or_path: str | Path = DEFAULT_MODEL, *, provider: str = "auto", backend: str = "auto",
+               precision: str = "auto", threads: int | None = None, streams: int | None = 1,
+               max_disparity: float | None = None, profile: bool = False, busy_wait: bool = True) -> DisparityModel:
+    """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in the variant
+    ``choose_variant`` picks for ``backend`` (auto, onnxruntime, openvino) and ``precision`` (auto: the fastest
+    within the accuracy budget on this CPU; fp32: exact; bf16, int8: OpenVINO on the CPU's instructions, where the
+    CPU lacks them the exact fp32 model with a note). ``streams``: sessions (or infer requests) that callers may run
+    at once, ``threads`` shared out among them (None: the backend's best number for this CPU); ``profile``: per-layer
+    counters of one stream (``session.end_profiling``); ``busy_wait=False`` lets ONNX Runtime's idle threads sleep,
+    for a pipeline (DisparitySession)."""
+    max_disparity = _override(max_disparity)
+    threads = check_threads(threads)
+    streams = check_streams(streams, threads)
+    if profile and streams != 1:
+        raise InputError(f"--profile times one stream, not --streams {'auto' if streams is None else streams}")
+    variant = choose_variant(name_or_path, Request(backend, precision, provider), max_disparity)
+    path = resolve_model(name_or_path, precision=variant.precision)
+    if variant.backend == "openvino":
+        from dmn_runtime.backends.openvino_session import OpenVinoSession
+
+        session = OpenVinoSession(path, precision=variant.precision, threads=threads, streams=streams,
+                                  max_disparity=max_disparity, profile=profile, note=variant.note)
+    else:
+        session = DisparitySession(path, provider=provider, threads=threads, streams=streams, profile=profile,
+                                   busy_wait=busy_wait, note=variant.note)
+    return DisparityModel(session, max_disparity=max_disparity, variant=variant)

@@ -183,13 +183,14 @@ def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
     return path
 
 
-def model_inputs(option: str, name_or_path: str | Path, *, precision: str = "fp32") -> tuple[Input, ...]:
-    """A model as the path plan's inputs: a bundled name is the files it runs (int8: the int8 artifact and the fp32
-    model it falls back to), so no output is written over a bundled model; a path is itself."""
+def model_inputs(option: str, name_or_path: str | Path, *, precision: str = "auto") -> tuple[Input, ...]:
+    """A model as the path plan's inputs: a bundled name is the files it may run (int8: the int8 artifact and the
+    fp32 model it falls back to; auto: every artifact it has), so no output is written over a bundled model; a path
+    is itself."""
     text = str(name_or_path)
     if text not in BUNDLED:
         return (Input(option, Path(text)),)
-    kinds = ("int8", "onnx") if precision == "int8" else ("onnx",)
+    kinds = {"int8": ("int8", "onnx"), "auto": ("onnx", *(("int8",) * card(text).int8))}.get(precision, ("onnx",))
     return tuple(Input(option, bundled_file(text, kind)) for kind in kinds)
 
 

@@ -7,7 +7,8 @@ from pathlib import Path
 import click
 
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, progress, reports_errors, say, whole_number
+from dmn_runtime.cli.common import (COMMAND_SETTINGS, FiniteFloat, progress, reports_errors, say, variant_options,
+                                   whole_number)
 from dmn_runtime.registry import DEFAULT_MODEL
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
@@ -77,6 +78,7 @@ def paper_rows(column: str) -> list[dict]:
 @click.option("--scale", type=FiniteFloat(0, MAX_SCALE, min_open=True), default=1.0, show_default=True,
               help="Run the network at this fraction of the image size (disparity stays in full-size px).")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
+@variant_options(streams="")
 @click.option("--threads", type=whole_number(1, MAX_THREADS), default=None)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
 @click.option("--confidence", is_flag=True,
@@ -115,7 +117,7 @@ def main(**options) -> int:
     from dmn_eval.run import run_plan
 
     plan = plan_eval(EvalOptions(**options))
-    report = run_plan(plan, progress=lambda items, length: progress(items, "images", length))
+    report = run_plan(plan, progress=lambda items, length: progress(items, "images", length), say=say)
     column = table_ii_column(plan.format_name, report["model_names"])
     paper = paper_rows(column) if column else []
     click.echo(format_rows(report["results"] + paper, confidence=plan.confidence))

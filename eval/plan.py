@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from dmn_runtime.backends.choice import Request, check_request
 from dmn_runtime.errors import InputError
 from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
 from dmn_runtime.validation.choices import check_choice
@@ -35,6 +36,8 @@ class EvalOptions:
     kitti_crop: bool = False
     scale: float = 1.0
     provider: str = "auto"
+    backend: str = "auto"
+    precision: str = "auto"
     threads: int | None = None
     json_path: Path | None = None
     confidence: bool = False
@@ -61,6 +64,7 @@ class EvalPlan:
     outputs: tuple[Output, ...]
     confidence: bool = False
     plot_path: Path | None = None
+    request: Request = Request()  # the models' --backend, --precision and --provider
 
 
 def _given_once(option: str, values: tuple[str, ...]) -> None:
@@ -78,6 +82,7 @@ def _numbers(options: EvalOptions) -> tuple[int | None, float, int | None]:
 def _check_options(options: EvalOptions) -> None:
     """The rules between options; InputError for the first they break."""
     check_choice(options.format_name, "--format", FORMATS)
+    check_request(Request(options.backend, options.precision, options.provider))
     if options.render_pass is not None:
         check_choice(options.render_pass, "--pass", RENDER_PASSES)
     if options.noc and options.format_name not in NONOCCLUDED_FORMATS:
@@ -105,10 +110,11 @@ def plan_eval(options: EvalOptions) -> EvalPlan:
     max_images, scale, threads = _numbers(options)
     models = options.models or (DEFAULT_MODEL,)
     inputs = (Input("--root", options.root),
-              *(entry for model in models for entry in model_inputs("--model", model)))
+              *(entry for model in models for entry in model_inputs("--model", model, precision=options.precision)))
     outputs = (*(() if options.json_path is None else (Output("--json", options.json_path),)),
                *(() if options.plot_path is None else (Output("--plot", options.plot_path,
                                                               suffixes=PLOT_SUFFIXES),)))
     return EvalPlan(options.format_name, options.root, models, options.baselines, max_images, options.noc,
                     options.render_pass or "clean", options.kitti_crop, scale, options.provider, threads,
-                    options.json_path, inputs, outputs, options.confidence, options.plot_path)
+                    options.json_path, inputs, outputs, options.confidence, options.plot_path,
+                    Request(options.backend, options.precision, options.provider))

@@ -49,16 +49,29 @@ def sgbm_predictor(fallback_range: float, *, filled: bool = False) -> Predictor:
     return predict
 
 
-def run_plan(plan: EvalPlan, *, progress: Callable[[Iterable, int], Iterable] = lambda items, length: items) -> dict:
-    """-> {"results": a row per model (and baseline), "problems": files the layout lacks, "model_names"}.
-
-    The dataset is read and every path checked (no output is an input) before a model is loaded."""
+def _load(plan: EvalPlan, name: str, say: Callable[[str], None]):
+    """One model in the plan's variant, its choice said ('sintel: bf16 on OpenVINO: AMX') and its note."""
     from dmn_runtime import load_model
 
+    request = plan.request
+    model = load_model(name, provider=request.provider, backend=request.backend, precision=request.precision,
+                       threads=plan.threads)
+    say(f"{name}: {model.variant.line()}")
+    if model.session.choice.note:
+        say(f"note: {model.session.choice.note}")
+    return model
+
+
+def run_plan(plan: EvalPlan, *, progress: Callable[[Iterable, int], Iterable] = lambda items, length: items,
+             say: Callable[[str], None] = lambda line: None) -> dict:
+    """-> {"results": a row per model (and baseline), "problems": files the layout lacks, "model_names"}; ``say``
+    gets each model's variant line as it loads (the run's first lines).
+
+    The dataset is read and every path checked (no output is an input) before a model is loaded."""
     samples, problems = read_dataset(plan.format_name, plan.root, plan.render_pass)
     check_paths([*plan.inputs, *sample_inputs(samples)], plan.outputs)
     samples = samples[:plan.max_images] if plan.max_images else samples
-    loaded = [load_model(name, provider=plan.provider, threads=plan.threads) for name in plan.models]
+    loaded = [_load(plan, name, say) for name in plan.models]
     runs = [(model.metadata.name, model_predictor(model, plan.scale, confidence=plan.confidence),
              dict(confidence=plan.confidence)) for model in loaded]
     runs += [(name, sgbm_predictor(loaded[0].max_disparity, filled=name == "sgbm-filled"),

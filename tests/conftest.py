@@ -139,3 +139,15 @@ def edited_model(tmp_path):
         onnx.save(proto, path)
         return path
     return edit
+
+
+@pytest.fixture
+def cpu_with(monkeypatch):
+    """flags -> this CPU seen as one with those /proc/cpuinfo flags by everything that reads it (dmn_runtime.cpu,
+    the one reader; tests that load OpenVINO through it carry the openvino marker)."""
+    from dmn_runtime import cpu
+
+    def set_flags(*flags: str) -> None:
+        fake = cpu.Cpu("a test CPU", frozenset(flags), cpu.this_cpu().cores)
+        monkeypatch.setattr(cpu, "this_cpu", lambda: fake)
+    return set_flags

@@ -15,6 +15,8 @@ import pytest
 
 from dmn_runtime.registry import CARDS, sample_file
 
+# load_model's exact reference, whatever this CPU's default: ONNX Runtime fp32
+EXACT = {"backend": "onnxruntime", "precision": "fp32"}
 # The installed package's sample pair (left.png, right.png, disparity.pfm), wherever the tests run from.
 SAMPLES = sample_file("left.png").parent
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared"
@@ -39,9 +41,15 @@ def why_missing(marker: str, installed: Callable[[str], bool], lacks: Callable[[
 
 
 def _lacks(precision: str) -> str:
-    from dmn_runtime.backends.openvino_session import missing_instructions
+    """'' where this CPU runs ``precision`` natively (its flags, else OpenVINO's capabilities), else which
+    instructions it lacks."""
+    from dmn_runtime import cpu
+    from dmn_runtime.backends.choice import native
+    from dmn_runtime.backends.openvino_session import capabilities
 
-    return missing_instructions(precision)
+    here = cpu.this_cpu()
+    found = capabilities() if here.flags is None else ()
+    return "" if native(here, precision, found) else f"--precision {precision}: {here.lacks(precision)}"
 
 
 @functools.cache

@@ -1,30 +1,19 @@
 """Multiply-accumulates of an ONNX graph at a given input size, from ONNX Runtime's own record of every
-node's input and output shapes (one profiled run, graph optimisations off); needs no ``onnx`` package."""
+node's input and output shapes (one profiled run, graph optimisations off, read by ``profile.read_trace``); needs
+no ``onnx`` package."""
 from __future__ import annotations
 
-import json
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-COUNTED = ("Conv", "ConvTranspose", "MatMul", "Gemm")
-
-
-def _node_macs(op: str, inputs: list[tuple[int, ...]], output: tuple[int, ...]) -> int:
-    """inputs = [data, weight, ...] as ONNX Runtime records them (MatMul's constant operand may be left out)."""
-    data = inputs[0]
-    if op in ("MatMul", "Gemm"):
-        return int(np.prod(output)) * int(data[-1])  # K = last dim of A
-    weight = inputs[1]
-    if op == "Conv":
-        return int(np.prod(output)) * int(np.prod(weight[1:]))  # weight [O, I/group, kh, kw]
-    return int(np.prod(data)) * int(np.prod(weight[1:]))  # ConvTranspose: weight [I, O/group, kh, kw]
+from dmn_runtime.backends.profile import COUNTED, node_macs as macs_of, read_trace
 
 
 def node_macs(model_path: Path, batch: int, channels: int, height: int, width: int) -> dict[str, tuple[str, int]]:
     """Model file and input size -> {node name: (op type, multiply-accumulates per run of the whole batch)} of
-    every counted node (COUNTED)."""
+    every counted node (COUNTED), by the graph's own node names."""
     import onnxruntime
 
     with tempfile.TemporaryDirectory(prefix="dmn-flops-") as scratch:
@@ -36,18 +25,9 @@ def node_macs(model_path: Path, batch: int, channels: int, height: int, width: i
         session = onnxruntime.InferenceSession(str(model_path), options, providers=["CPUExecutionProvider"])
         frame = np.zeros((batch, channels, height, width), np.float32)
         session.run(None, {"left": frame, "right": frame})
-        with open(session.end_profiling()) as handle:
-            events = json.load(handle)
-    macs = {}
-    for event in events:
-        args = event.get("args", {})
-        if event.get("cat") != "Node" or args.get("op_name") not in COUNTED or "output_type_shape" not in args:
-            continue
-        inputs = [tuple(next(iter(entry.values()))) for entry in args["input_type_shape"]]
-        output = tuple(next(iter(args["output_type_shape"][0].values())))
-        macs[event["name"].removesuffix("_kernel_time")] = (args["op_name"],
-                                                            _node_macs(args["op_name"], inputs, output))
-    return macs
+        [run] = read_trace(Path(session.end_profiling()))
+    return {event.name: (event.op, macs_of(event.op, event.inputs, event.outputs)) for event in run
+            if event.op in COUNTED and event.outputs}
 
 
 def graph_macs(model_path: Path, batch: int, channels: int, height: int, width: int) -> int:

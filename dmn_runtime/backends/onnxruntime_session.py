@@ -9,8 +9,11 @@ import onnxruntime
 
 from dmn_runtime.contract import INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
 from dmn_runtime.errors import ModelError, ProviderError
+from dmn_runtime.backends.choice import onnxruntime_streams
+from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs, read_trace
 from dmn_runtime.backends.providers import PROVIDER_CHOICES, PROVIDERS
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
+from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_threads
 from dmn_runtime.validation.paths import check_readable_file
@@ -80,25 +83,54 @@ def _ports(values: list[onnxruntime.NodeArg]) -> list[Port]:
             for value in values]
 
 
+def read_metadata(path: Path) -> ModelMetadata:
+    """The ModelMetadata an .onnx file carries, read by ONNX Runtime without optimising or running the graph (what
+    the backend choice reads of a model that is not bundled); ModelError for a file it cannot load."""
+    path = Path(path)
+    check_readable_file(path, "model file")
+    options = onnxruntime.SessionOptions()
+    options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
+    options.log_severity_level = 3
+    try:
+        session = onnxruntime.InferenceSession(str(path), options, providers=[PROVIDERS["cpu"]])
+    except _LOAD_ERRORS as error:
+        raise ModelError(f"{one_line(path)}: cannot be loaded by ONNX Runtime "
+                         f"({one_line(str(error).splitlines()[0][:200])})") from None
+    return ModelMetadata.from_properties(session.get_modelmeta().custom_metadata_map, str(path))
+
+
+def split_threads(threads: int | None, streams: int) -> int | None:
+    """Each of ``streams`` sessions' intra-op threads: ``threads`` (None: the CPUs this process may use) shared
+    out, at least one each; None (ONNX Runtime's default) for one stream without --threads."""
+    if streams == 1:
+        return threads
+    return max(1, (threads or cpus.this_cpu().cores) // streams)
+
+
 class DisparitySession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale).
 
-    ``busy_wait``: idle intra-op threads spin (the fastest for the network alone) or sleep (for a pipeline whose
-    other threads need the CPU). ``note``: why this session runs where the caller did not ask (appended to the
-    provider choice's note).
+    ``streams`` sessions of the one model (None: ``choice.onnxruntime_streams``), ``threads`` shared out among
+    them, each run by one caller at a time (``run(..., stream=i)``). ``busy_wait``: idle intra-op threads spin (the
+    fastest for the network alone) or sleep (for a pipeline whose other threads need the CPU). ``profile``: ONNX
+    Runtime's trace of stream 0 (``end_profiling``). ``note``: why this session runs where the caller did not ask
+    (appended to the provider choice's note).
     """
 
     precision = "fp32"  # exact; the reduced precisions run in openvino_session.OpenVinoSession
+    backend = "onnxruntime"
 
-    def __init__(self, path: Path, *, provider: str = "auto", threads: int | None = None, profile: bool = False,
-                 busy_wait: bool = True, note: str = ""):
+    def __init__(self, path: Path, *, provider: str = "auto", threads: int | None = None, streams: int | None = 1,
+                 profile: bool = False, busy_wait: bool = True, note: str = ""):
         path = Path(path)
         check_readable_file(path, "model file")
         if provider not in PROVIDER_CHOICES:
             raise ProviderError(f"{one_line(provider)}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
         threads = check_threads(threads)
         self.path = path
-        choice, self._session = self._choose(path, provider, threads, profile, busy_wait)
+        self.streams = streams or onnxruntime_streams(cpus.this_cpu().cores, threads)
+        each = split_threads(threads, self.streams)
+        choice, self._session = self._choose(path, provider, each, profile, busy_wait)
         self.choice = choice.noted(note)
         self.metadata = ModelMetadata.from_properties(
             self._session.get_modelmeta().custom_metadata_map, str(path))
@@ -107,8 +139,11 @@ class DisparitySession:
                              f"pass --precision {self.metadata.precision}")
         check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()),
                     outputs=_ports(self._session.get_outputs()), run=self._run_unbound)
+        sessions = [self._session] + [_open(path, self.choice.provider, each, False, busy_wait)
+                                      for _ in range(self.streams - 1)]
         device = "cpu" if self.choice.provider == "cpu" else "cuda"
-        self._binding = _BoundBuffers(self._session, device)
+        self._bindings = [_BoundBuffers(session, device) for session in sessions]
+        self._profiled = (None, 0)  # stream 0's frame shape and its runs at that shape, for end_profiling
 
     @staticmethod
     def _choose(path: Path, provider: str, threads: int | None, profile: bool,
@@ -140,16 +175,27 @@ class DisparitySession:
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
 
-    def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a failing graph or another shape: ModelError."""
+    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on session ``stream`` (one caller at a time each); a
+        failing graph or another shape: ModelError."""
+        if stream == 0:
+            shape, runs = self._profiled
+            self._profiled = (left.shape, runs + 1 if shape == left.shape else 1)
         try:
-            return self._binding.run(left, right)
+            return self._bindings[stream].run(left, right)
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
 
-    def end_profiling(self) -> str:
-        """Path of the ORT profile (JSON trace), when the session was opened with profile=True."""
-        return self._session.end_profiling()
+    def end_profiling(self) -> Profile:
+        """The per-layer profile of stream 0's runs at its last frame shape (``profile.aggregate``), from ONNX
+        Runtime's trace (each node's multiply-accumulates from the shapes it records); the trace's path in
+        ``trace``. Ends the profiling."""
+        shape, runs = self._profiled
+        trace = Path(self._session.end_profiling())
+        events = read_trace(trace)[-runs:] if runs else []
+        return aggregate(self.backend, tuple(shape or ()), [
+            [Layer(event.name, event.op, event.op, event.microseconds / 1000,
+                   node_macs(event.op, event.inputs, event.outputs)) for event in run] for run in events], trace)
 
 
 def _smoke_test(session: onnxruntime.InferenceSession) -> None:

@@ -1,85 +1,52 @@
-"""OpenVINO sessions for reduced precision (bf16, int8) on the CPU, behind the backends' Session protocol.
+"""OpenVINO sessions on the CPU, exact (f32) or in a reduced precision (bf16, int8), behind the backends' Session
+protocol.
 
-The only module of dmn_runtime that imports openvino, and only when a reduced precision is asked for
-(the openvino extra). OpenVINO reads the same .onnx file; each frame shape gets its own compiled,
+The only module of dmn_runtime that imports openvino, and only when the backend choice (``backends.choice``)
+picks OpenVINO (the openvino extra). OpenVINO reads the same .onnx file; each frame shape gets its own compiled,
 static-shape model (faster than one dynamic-shape model on this graph), kept while the shape is unchanged.
 The model's metadata says which part of its graph keeps the accuracy budget in bf16 (``bf16_stages``, written
 by the bundle where it was measured): the graph is cut into those stages, each compiled in its own precision
-and run in order within one call.
+and run in order within one call. Streams (``streams`` > 1) are OpenVINO's THROUGHPUT mode: one compiled model
+per stage, an infer request per stream, each stream run by its own caller thread.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+import threading
 from pathlib import Path
 
 import numpy as np
 
 from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata, Stage
 from dmn_runtime.errors import InputError, ModelError
-from dmn_runtime.backends.providers import check_budget
+from dmn_runtime.backends.budget import check_budget
+from dmn_runtime.backends.choice import MAX_STREAMS, OPENVINO_EXTRA
+from dmn_runtime.backends.profile import Layer, Profile, aggregate
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_threads
 from dmn_runtime.validation.paths import check_readable_file
 
-# OpenVINO's inference precision for each reduced precision of dmn_runtime.backends.providers.PRECISIONS. An int8
-# model's quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact.
-_HINTS = {"bf16": "bf16", "int8": "f32"}
+# OpenVINO's inference precision for each precision of dmn_runtime.backends.choice.PRECISIONS. An int8 model's
+# quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact. f32 is asked for
+# explicitly: OpenVINO's CPU default on a bf16 CPU is bf16.
+_HINTS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
+EXACT = (Stage(False, INPUT_NAMES, (OUTPUT_NAME,)),)  # fp32: the whole graph, in f32
 
 
-@dataclass(frozen=True)
-class Instructions:
-    """What a reduced precision needs of the CPU: any of these /proc/cpuinfo flags, or, where there is no
-    /proc/cpuinfo, this entry of OpenVINO's OPTIMIZATION_CAPABILITIES."""
-    flags: tuple[str, ...]
-    capability: str
-    what: str  # for the message
-
-
-NEEDS = {"bf16": Instructions(("avx512_bf16", "amx_bf16"), "BF16", "bf16 instructions"),  # AVX512-BF16, AMX tiles
-         "int8": Instructions(("avx512_vnni", "avx_vnni", "amx_int8"), "INT8",  # VNNI on AVX512 or AVX2, AMX
-                              "int8 dot-product instructions")}
-
-
-def _openvino(precision: str):
+def _openvino(what: str):
     try:
         import openvino
     except ImportError:
-        raise InputError(f"--precision {precision} needs OpenVINO: "
-                         "pip install 'densemapnet-runtime[openvino]'") from None
+        raise InputError(f"{what} needs OpenVINO: {OPENVINO_EXTRA}") from None
     return openvino
 
 
-def cpu_flags() -> set[str] | None:
-    """The CPU's feature flags from /proc/cpuinfo; None where there is no such file (not Linux)."""
-    try:
-        with open("/proc/cpuinfo") as handle:
-            for line in handle:
-                if line.startswith("flags"):
-                    return set(line.split(":", 1)[1].split())
-    except OSError:
-        return None
-    return set()
-
-
-def has_native(precision: str, flags: set[str] | None, capabilities: list[str]) -> bool:
-    """Whether this CPU runs ``precision`` natively: its flags where known, else OpenVINO's capabilities."""
-    needs = NEEDS[precision]
-    if flags is not None:
-        return any(flag in flags for flag in needs.flags)
-    return needs.capability in capabilities
-
-
-def missing_instructions(precision: str) -> str:
-    """'' where this CPU has the instructions ``precision`` needs, else which it lacks (a message's start);
-    InputError without the openvino extra, which runs the precision."""
-    openvino = _openvino(precision)
-    known = cpu_flags()
-    capabilities = [] if known is not None else openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
-    if has_native(precision, known, capabilities):
-        return ""
-    needs = NEEDS[precision]
-    return f"--precision {precision}: this CPU has no {needs.what} ({' or '.join(needs.flags)})"
+@functools.cache
+def capabilities() -> tuple[str, ...]:
+    """OpenVINO's OPTIMIZATION_CAPABILITIES of the CPU ('FP32', 'BF16', 'INT8', ...): what the choice reads where
+    the CPU's flags are unknown (no /proc/cpuinfo); InputError without the openvino extra."""
+    return tuple(_openvino("reading the CPU's capabilities").Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
 
 
 def _is_identity_pool(op) -> bool:
@@ -118,30 +85,46 @@ def _ports(ports) -> list[Port]:
 
 
 class OpenVinoSession:
-    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, in ``precision``
-    (the part of the graph the accuracy budget allows for this model; providers.check_budget refuses the rest)."""
+    """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px, in ``precision``: fp32
+    (exact: the whole graph in f32) or a reduced one (the part of the graph the accuracy budget allows for this
+    model; budget.check_budget refuses the rest). ``streams`` infer requests (None: OpenVINO's optimal number in
+    THROUGHPUT mode, read at the first compile), each run by one caller at a time (``run(..., stream=i)``);
+    ``threads``: OpenVINO's inference threads in all; ``profile``: per-node counters (``end_profiling``)."""
 
-    def __init__(self, path: Path, *, precision: str, threads: int | None = None,
-                 max_disparity: float | None = None):
+    backend = "openvino"
+
+    def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
+                 max_disparity: float | None = None, profile: bool = False, note: str = ""):
         path = Path(path)
         check_readable_file(path, "model file")
         threads = check_threads(threads)
-        openvino = _openvino(precision)
-        self.path = path
-        self.precision = precision
-        self._core = openvino.Core()  # load_model runs it only where the CPU has the instructions
+        openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
+        self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
+        self._core = openvino.Core()
         self._model = self._read()
         self.metadata = self._read_metadata()
-        self._stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
+        self._stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity) or EXACT
         ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)}
         _bypass_identity_pools(self._model)
-        self._config = {"PERFORMANCE_HINT": "LATENCY"}
-        if threads:
-            self._config["INFERENCE_NUM_THREADS"] = threads
-        self.choice = SessionChoice("cpu")
-        self._shape: tuple[int, ...] | None = None
-        self._requests: list = []
+        self._threads = threads
+        self._config = self._configured(streams)
+        self.choice = SessionChoice("cpu", note)
+        self._lock = threading.Lock()  # the compiled models and the profile, shared by the streams
+        self._compiled: tuple[tuple[int, ...], list] | None = None
+        self._requests: dict[int, tuple[tuple[int, ...], list]] = {}
+        self._profile: tuple[tuple[int, ...], list[list[Layer]]] | None = None  # a frame shape and its runs
         check_model(path, self.metadata, **ports, run=self.run)
+
+    def _configured(self, streams: int | None) -> dict:
+        """OpenVINO's compile configuration for ``streams`` (None: THROUGHPUT with OpenVINO's number of streams)."""
+        config = {"PERFORMANCE_HINT": "LATENCY" if streams == 1 else "THROUGHPUT"}
+        if streams is not None and streams > 1:
+            config["NUM_STREAMS"] = streams
+        if self._threads:
+            config["INFERENCE_NUM_THREADS"] = self._threads
+        if self.profiling:
+            config["PERF_COUNT"] = "YES"
+        return config
 
     def _read(self):
         try:
@@ -178,7 +161,7 @@ class OpenVinoSession:
 
     def _stage_model(self, model, stage: Stage):
         """The sub-model of ``model`` (reshaped) from ``stage.inputs`` to ``stage.outputs``."""
-        openvino = _openvino(self.precision)
+        openvino = _openvino(f"--precision {self.precision}")
         ports = {name: port for op in model.get_ordered_ops() if op.get_type_name() != "Result"
                  for port in op.outputs() for name in port.get_names()}
         parameters = []
@@ -199,30 +182,71 @@ class OpenVinoSession:
         return openvino.Model(results, parameters)
 
     def _compile(self, shape: tuple[int, ...]) -> None:
+        """Every stage compiled for ``shape`` (under the lock); the first compile of --streams auto fixes the
+        number of streams to OpenVINO's optimal number of infer requests."""
         self._check_stages()
-        requests = []
+        compiled = []
         for stage in self._stages:
             model = self._model.clone()
             model.reshape({name: list(shape) for name in INPUT_NAMES})
             config = {**self._config, "INFERENCE_PRECISION_HINT": _HINTS[self.precision] if stage.reduced else "f32"}
-            compiled = self._core.compile_model(self._stage_model(model, stage), "CPU", config)
-            requests.append(compiled.create_infer_request())
-        self._requests, self._shape = requests, shape
+            compiled.append(self._core.compile_model(self._stage_model(model, stage), "CPU", config))
+        if self.streams is None:
+            self.streams = max(1, min(MAX_STREAMS, int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))))
+            self._config = self._configured(self.streams)
+        self._compiled = (shape, compiled)
 
-    def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W]; a graph that fails is a ModelError."""
+    def _requests_for(self, shape: tuple[int, ...], stream: int) -> list:
+        """The infer requests (one per stage) of ``stream`` for frames of ``shape``, compiled where it is new."""
+        with self._lock:
+            held = self._requests.get(stream)
+            if held is not None and held[0] == shape:
+                return held[1]
+            if self._compiled is None or self._compiled[0] != shape:
+                self._compile(shape)
+            requests = [compiled.create_infer_request() for compiled in self._compiled[1]]
+            self._requests[stream] = (shape, requests)
+            return requests
+
+    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on infer request ``stream`` (one caller at a time
+        each); a graph that fails is a ModelError."""
         tensors = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         try:
-            if left.shape != self._shape:
-                self._compile(left.shape)
-            for stage, request in zip(self._stages, self._requests):
+            requests = self._requests_for(left.shape, stream)
+            for stage, request in zip(self._stages, requests):
                 outputs = request.infer({name: tensors[name] for name in stage.inputs})
                 tensors.update(zip(stage.outputs, outputs.values()))
         except RuntimeError as error:
             raise ModelError(f"{one_line(self.path)}: OpenVINO failed at {left.shape[3]}x{left.shape[2]} "
                              f"({one_line(str(error).splitlines()[0][:200])})") from None
+        if self.profiling:
+            self._record(left.shape, requests)
         # The requests' output buffers are reused by the next frame: hand out a copy.
         return np.array(tensors[OUTPUT_NAME], np.float32)
 
-    def end_profiling(self) -> str:
-        raise InputError("--profile writes ONNX Runtime's trace: it goes with --precision fp32")
+    def _record(self, shape: tuple[int, ...], requests: list) -> None:
+        """Keep one run's per-node counters (a new frame shape starts the profile afresh)."""
+        names = len(requests) > 1  # several stages: their nodes' names get the stage's number
+        run = [Layer(f"{index}:{node.node_name}" if names else node.node_name, node.node_type, node.exec_type,
+                     node.real_time.total_seconds() * 1000, 0)
+               for index, request in enumerate(requests) for node in request.profiling_info]
+        with self._lock:
+            if self._profile is None or self._profile[0] != shape:
+                self._profile = (shape, [])
+            self._profile[1].append(run)
+
+    def end_profiling(self) -> Profile:
+        """The per-layer profile of the runs at the last frame shape (``profile.aggregate``), each layer's
+        multiply-accumulates from the graph's node of its name (``flops.node_macs``); InputError where the session
+        was not opened to profile, or has not run."""
+        from dmn_runtime.backends.flops import node_macs
+
+        if not self.profiling or self._profile is None:
+            raise InputError("no profile: the session was not opened with profile=True, or has not run")
+        shape, runs = self._profile
+        profile = aggregate(self.backend, shape, runs)
+        macs = node_macs(self.path, *shape)
+        for layer in profile.layers:
+            layer.macs = macs.get(layer.name.split(":", 1)[-1].split("/", 1)[0], ("", 0))[1]
+        return profile

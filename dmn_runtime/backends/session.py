@@ -15,6 +15,7 @@ from typing import Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from dmn_runtime.backends.profile import Profile
 from dmn_runtime.contract import INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
 from dmn_runtime.errors import ModelError
 from dmn_runtime.validation.messages import one_line
@@ -39,18 +40,21 @@ class Session(Protocol):
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale)."""
     path: Path
     metadata: ModelMetadata
+    backend: str            # "onnxruntime" or "openvino"
     precision: str          # "fp32", "bf16" or "int8": what the graph runs in
+    streams: int            # how many callers may run it at once, each on its own stream
     choice: SessionChoice
 
     @property
     def provider(self) -> str:
         """The short name of the provider that runs the graph (``choice.provider``)."""
 
-    def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] pair in [0, 1] -> float32 [N, 1, H, W] in px; a failing graph: ModelError."""
+    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
+        """float32 [N, C, H, W] pair in [0, 1] -> float32 [N, 1, H, W] in px on ``stream`` (0 .. streams - 1, one
+        caller at a time each); a failing graph: ModelError."""
 
-    def end_profiling(self) -> str:
-        """The path of the backend's profile of the runs so far."""
+    def end_profiling(self) -> Profile:
+        """The per-layer profile of the runs at the last frame shape (a session opened to profile)."""
 
 
 @dataclass(frozen=True)

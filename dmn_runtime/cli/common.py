@@ -94,6 +94,48 @@ def whole_number(minimum: int, maximum: int) -> FiniteFloat:
     return FiniteFloat(minimum, maximum, whole=True)
 
 
+class Streams(FiniteFloat):
+    """--streams: 'auto' (None: the backend's best for this CPU) or a whole number of streams, held to
+    ``backends.choice.check_streams``'s bounds."""
+
+    def __init__(self):
+        from dmn_runtime.backends.choice import MAX_STREAMS
+
+        super().__init__(1, MAX_STREAMS, whole=True)
+        self.name = "N|auto"
+
+    def convert(self, value: Any, param, ctx) -> int | None:
+        if value is None or (isinstance(value, str) and value.strip() == "auto"):
+            return None
+        return super().convert(value, param, ctx)
+
+
+def variant_options(*, streams: str) -> Callable[[Callable], Callable]:
+    """Decorate a click command with --backend and --precision (backends.choice), and with ``streams`` (the help's
+    words for where they apply; '' for none) --streams."""
+    from dmn_runtime.backends.choice import BACKENDS, PRECISIONS
+
+    options = [
+        click.option("--backend", type=click.Choice(BACKENDS), default="auto", show_default=True,
+                     help="auto: the faster exact backend measured on this kind of CPU; onnxruntime; openvino (the "
+                          "openvino extra)."),
+        click.option("--precision", type=click.Choice(PRECISIONS), default="auto", show_default=True,
+                     help="auto: the fastest variant on this CPU within the accuracy budget of fp32 (the first line "
+                          "says which); fp32: exact; bf16, int8 (a dmn-quantize model): OpenVINO on the CPU's "
+                          "instructions (fp32 with a note where it has none)."),
+    ]
+    if streams:
+        options.append(click.option("--streams", type=Streams(), default="auto", show_default=True,
+                                    help=f"{streams}: models run at once, threads shared out (auto: the backend's "
+                                         "best number for this CPU)."))
+
+    def decorate(command: Callable) -> Callable:
+        for option in reversed(options):
+            command = option(command)
+        return command
+    return decorate
+
+
 def require_modules(purpose: str, extra: str, *modules: str) -> None:
     """Before any work: raise InputError naming the extra to install when an optional module is missing."""
     import importlib

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.backends.providers import PRECISIONS, PROVIDER_CHOICES
+from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.cli.common import (COMMAND_SETTINGS, FiniteFloat, MAX_DISPARITY, POSITIVE, live_options, progress,
-                                   reports_errors, say, whole_number)
+                                   reports_errors, say, variant_options, whole_number)
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
 from dmn_runtime.running.plan import (ENGINES, FOLDER_FORMATS, MAX_ACTORS, MAX_BATCH, MAX_FRAMES, MAX_LIVE_SECONDS,
                                       InferOptions)
@@ -28,10 +28,7 @@ from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
 @click.option("--model", default=DEFAULT_MODEL, metavar="NAME|PATH", show_default=True,
               help=f"Bundled model ({', '.join(BUNDLED)}) or an .onnx file.")
 @click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
-@click.option("--precision", type=click.Choice(PRECISIONS), default="fp32", show_default=True,
-              help="fp32: exact (ONNX Runtime); bf16: OpenVINO on the CPU's bf16 instructions (the openvino extra); "
-                   "int8: a dmn-quantize model, OpenVINO on the CPU's int8 instructions (each: fp32 with a note "
-                   "where the CPU has none).")
+@variant_options(streams="Many pairs (folders, --list, videos, live input in order)")
 @click.option("--threads", type=whole_number(1, MAX_THREADS), default=None, help="Intra-op threads.")
 @click.option("--max-disparity", type=MAX_DISPARITY, default=None, help="Override the model's stored disparity scale (px).")
 @click.option("--scale", type=FiniteFloat(0, MAX_SCALE, min_open=True), default=1.0, show_default=True,

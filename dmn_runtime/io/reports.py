@@ -10,8 +10,8 @@ from typing import Any
 from dmn_runtime.io.atomic import atomic_output
 from dmn_runtime.validation.messages import one_line
 
-TABLE = [("resolution", "{}", 10), ("variant", "{}", 7), ("model", "{}", 9), ("provider", "{}", 8),
-         ("batch", "{}", 5), ("threads", "{}", 7), ("hz", "{:.2f}", 8), ("hz_end_to_end", "{:.2f}", 8),
+TABLE = [("resolution", "{}", 10), ("variant", "{}", 8), ("model", "{}", 9), ("provider", "{}", 8),
+         ("batch", "{}", 5), ("streams", "{}", 7), ("threads", "{}", 7), ("hz", "{:.2f}", 8), ("hz_end_to_end", "{:.2f}", 8),
          ("p50_ms", "{:.1f}", 8), ("p90_ms", "{:.1f}", 8), ("p99_ms", "{:.1f}", 8),
          ("gflop_per_frame", "{:.2f}", 7), ("gflops_achieved", "{:.1f}", 7), ("claim_hz", "{:g}", 5),
          ("ratio_to_claim", "{:.3f}", 6)]

@@ -1,16 +1,19 @@
 """Many pairs in one run (folders, patterns, videos, live streams): each pair's outputs written or the pair
 reported and skipped, never the run stopped; the caller gets a summary.
 
-``run_pairs`` is a pipeline of three threads joined by bounded queues: reading and preprocessing, inference (the
-calling thread) and writing overlap, since OpenCV, numpy and the sessions release the GIL. Each stage is one
-thread, so pairs finish in their order.
+``run_pairs`` is a pipeline of three stages joined by bounded queues: reading and preprocessing, inference and
+writing overlap, since OpenCV, numpy and the sessions release the GIL. Reading and writing are one thread each;
+inference runs in the calling thread, or with a model of several streams on one thread per stream, and the writer
+takes the pairs in the order they were read, so pairs finish in their order.
 """
 from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Iterator
 
@@ -67,7 +70,8 @@ class RunSummary:
                 f"on {provider}{latency}")
 
 
-# Pairs each queue holds: enough to ride out one slow read or write; a 1024x436 pair in flight is ~10 MB.
+# Pairs each queue holds: enough to ride out one slow read or write (and at least one per stream, so that every
+# stream has a pair); a 1024x436 pair in flight is ~10 MB.
 QUEUE_DEPTH = 2
 STAGE_NICENESS = 10  # the reading and writing threads' niceness above the calling thread's
 
@@ -175,12 +179,12 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
             yield _Item(pair, str(error))
 
 
-def _infer(model: DisparityModel, item: _Item, both_views: bool) -> _Item:
-    """Stage 2: the network on the item's input (the calling thread: the only one that touches the session); with
+def _infer(model: DisparityModel, item: _Item, both_views: bool, stream: int = 0) -> _Item:
+    """Stage 2: the network on the item's input, on ``stream`` (the only caller of that stream); with
     ``both_views`` the input is a ``mirrored_batch``, which gives both views' disparity."""
     if item.batch is not None:
         try:
-            disparity = model.run_prepared(item.batch)
+            disparity = model.run_prepared(item.batch, stream)
             if both_views:
                 item.disparity, item.right_disparity = split_views(disparity)
             else:
@@ -189,6 +193,38 @@ def _infer(model: DisparityModel, item: _Item, both_views: bool) -> _Item:
             item.failure = str(error)
         item.batch = None
     return item
+
+
+class _Inference:
+    """Stage 2 on ``streams`` streams of the model: with one, each item runs in the calling thread as it is
+    submitted; with more, on a pool of one thread per stream, each taking a free stream. The futures come back in
+    the order of submission, whatever order the pairs end in."""
+
+    def __init__(self, model: DisparityModel, both_views: bool, streams: int):
+        self._model, self._both_views = model, both_views
+        self._free: queue.SimpleQueue[int] = queue.SimpleQueue()
+        for stream in range(streams):
+            self._free.put(stream)
+        self._pool = ThreadPoolExecutor(streams, thread_name_prefix="dmn-infer") if streams > 1 else None
+
+    def submit(self, item: _Item) -> Future:
+        if self._pool is not None:
+            return self._pool.submit(self._run, item)
+        done: Future = Future()
+        done.set_result(_infer(self._model, item, self._both_views))
+        return done
+
+    def _run(self, item: _Item) -> _Item:
+        stream = self._free.get()  # never waits: the pool runs at most one item per stream
+        try:
+            return _infer(self._model, item, self._both_views, stream)
+        finally:
+            self._free.put(stream)
+
+    def close(self) -> None:
+        """Wait for the items running (one per stream at most); those not started are dropped."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _write(item: _Item, folders: Outputs, vis_video: VideoSink | None, summary: RunSummary) -> None:
@@ -286,10 +322,9 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
     that it is the newest frame, not one that waited in a queue. ``on_halt`` is called once if the run ends
     before its source does (a stage failed, Ctrl-C).
     """
-    summary = RunSummary()
-    start = time.perf_counter()
-    halt = _Halt(on_halt)
-    loaded, predicted = Channel(QUEUE_DEPTH), Channel(QUEUE_DEPTH)
+    summary, start, halt = RunSummary(), time.perf_counter(), _Halt(on_halt)
+    streams = model.streams if read_ahead else 1  # realtime: one stream, each pair the newest frame
+    loaded, predicted = Channel(max(QUEUE_DEPTH, streams)), Channel(max(QUEUE_DEPTH, streams))
 
     def read_into_queue() -> None:
         for item in _read(model, pairs, folders, scale, skip_existing):
@@ -298,19 +333,18 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
         loaded.end()
 
     def write_behind() -> None:
-        for item in progress(predicted.items(halt.is_set)):
+        for item in progress(future.result() for future in predicted.items(halt.is_set)):
             _write(item, folders, vis_video, summary)
 
-    stages = [_Stage("dmn-write", write_behind, halt)]
-    if read_ahead:
-        stages.append(_Stage("dmn-read", read_into_queue, halt))
+    stages = [_Stage("dmn-write", write_behind, halt), *([_Stage("dmn-read", read_into_queue, halt)] * read_ahead)]
     for stage in stages:
         stage.start()
+    inference = _Inference(model, folders.needs_confidence(), streams)
     finished = False
     try:
         items = loaded.items(halt.is_set) if read_ahead else _read(model, pairs, folders, scale, skip_existing)
         for item in items:
-            if not predicted.put(_infer(model, item, folders.needs_confidence()), halt.is_set):
+            if not predicted.put(inference.submit(item), halt.is_set):
                 break
         predicted.end()
         stages[0].join()  # the writer finishes every pair before the video is committed
@@ -321,6 +355,7 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
     finally:
         if not finished:
             halt()
+        inference.close()
         interrupted = _join(stages)
         if vis_video is not None:
             vis_video.discard()

@@ -8,6 +8,7 @@ import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 
+from dmn_runtime.backends.choice import Request, check_request, check_streams
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.live import MAX_TIMEOUT, StreamSpec, stream_specs
 from dmn_runtime.inputs.pairs import (StereoPair, check_unique_names, file_pair, image_pairs, images_in, is_many,
@@ -49,8 +50,10 @@ class InferOptions:
     # the network
     model: str = DEFAULT_MODEL
     provider: str = "auto"
-    precision: str = "fp32"
+    backend: str = "auto"
+    precision: str = "auto"
     threads: int | None = None
+    streams: int | None = None  # None: auto (the backend's best for many pairs; one pair, realtime: 1)
     max_disparity: float | None = None
     scale: float = 1.0
     # what to write
@@ -103,6 +106,11 @@ class InferPlan:
     def video(self) -> bool:
         return self.source in ("videos", "live")
 
+    @property
+    def model_streams(self) -> int | None:
+        """The streams the model is loaded with: --streams for many pairs read ahead (None: auto), else 1."""
+        return self.options.streams if self.many and not self.options.realtime else 1
+
 
 def _source(options: InferOptions) -> str:
     """Which input the options name (one of SOURCES); InputError where they name none, or two."""
@@ -144,13 +152,16 @@ def _check_numbers(options: InferOptions) -> None:
 def _check_options(options: InferOptions) -> None:
     """The rules between options that hold whatever the input."""
     _check_numbers(options)
+    check_request(Request(options.backend, options.precision, options.provider))
+    check_streams(options.streams, options.threads)
     check_choice(options.engine, "--engine", ENGINES)
     check_choice(options.file_format, "--format", FOLDER_FORMATS)
     ray = options.engine == "ray"
     if not ray and (options.ray_address, options.actors, options.batch) != (None, None, None):
         raise InputError("--ray-address, --actors and --batch go with --engine ray")
-    if ray and options.precision != "fp32":
-        raise InputError(f"--engine ray runs fp32; --precision {options.precision} goes with --engine local")
+    if options.streams not in (None, 1) and (ray or options.realtime):
+        raise InputError(f"--streams {options.streams} goes with --engine local, read ahead: "
+                         f"{'--engine ray runs --actors' if ray else '--realtime runs the newest frame, one at a time'}")
 
 
 def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
@@ -167,6 +178,9 @@ def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
         raise InputError("--depth and --ply need --focal and --baseline, or --calib")
     if options.engine == "ray" and source not in ("images", "list"):
         raise InputError("--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair")
+    if source == "pair" and options.streams not in (None, 1):
+        raise InputError(f"--streams {options.streams} goes with many pairs (folders, patterns, --list, videos, live "
+                         "input): one pair runs on one stream")
     if options.skip_existing and (source == "pair" or vis_video):
         raise InputError("--skip-existing goes with many pairs written into folders (not one pair, not a --vis "
                          "video, which is written whole)")

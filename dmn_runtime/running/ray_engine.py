@@ -1,8 +1,9 @@
 """Ray: ``dmn-infer --engine ray`` and ``predict_dataset`` for Ray Data pipelines of one's own. The only module
 of dmn_runtime that imports ray (the ``ray`` extra).
 
-Each actor holds one onnxruntime session (``load_model``) with its intra-op threads set to the actor's CPUs
-(Ray sets OMP_NUM_THREADS=1 in its workers, which onnxruntime's default would not follow). Resources,
+Each actor holds one model (``load_model``: its backend and precision chosen on the actor's node, by that CPU) with
+its threads set to the actor's CPUs (Ray sets OMP_NUM_THREADS=1 in its workers, which onnxruntime's default would
+not follow). Resources,
 ``plan_actors``: the actors together reserve at most the cluster's CPUs less one, so that Ray Data's own tasks
 (reads, splits) always find a CPU; a pool that reserved every CPU waited forever on a 2-CPU machine.
 """
@@ -41,7 +42,7 @@ class ActorPlan:
     actors: int
     num_cpus: float  # logical CPUs each actor reserves (0 on a 1-CPU cluster)
     num_gpus: int    # GPUs each actor reserves (0 or 1)
-    threads: int     # onnxruntime intra-op threads of each actor's session
+    threads: int     # each actor's model's threads (ONNX Runtime's intra-op, OpenVINO's inference threads)
     provider: str    # the provider each actor asks load_model for
     note: str = ""   # why fewer actors run than were asked for ("" where none were cut)
 
@@ -90,8 +91,9 @@ class DisparityPredictor:
 
     def __init__(self, model: str = DEFAULT_MODEL, provider: str = "cpu", threads: int | None = None,
                  max_disparity: float | None = None, scale: float = 1.0, left: str = "left", right: str = "right",
-                 output: str = "disparity"):
-        self.model = load_model(model, provider=provider, threads=threads, max_disparity=max_disparity)
+                 output: str = "disparity", backend: str = "auto", precision: str = "auto"):
+        self.model = load_model(model, provider=provider, backend=backend, precision=precision, threads=threads,
+                                max_disparity=max_disparity)
         self.scale, self.left, self.right, self.output = scale, left, right, output
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -109,21 +111,25 @@ def _cluster() -> tuple[float, float]:
 
 
 def predict_dataset(ds: "ray.data.Dataset", model: str = DEFAULT_MODEL, *, provider: str = "cpu",
-                    actors: int | None = None, threads: int | None = None, batch: int = 4, scale: float = 1.0,
+                    backend: str = "auto", precision: str = "auto", actors: int | None = None,
+                    threads: int | None = None, batch: int = 4, scale: float = 1.0,
                     max_disparity: float | None = None, left: str = "left", right: str = "right",
                     output: str = "disparity") -> "ray.data.Dataset":
     """A dataset with ``left`` and ``right`` columns (uint8/uint16 H x W[, C] images, or image paths) -> a lazy
-    dataset with ``output`` added: float32 H x W disparity in px per row, on a pool of ``plan_actors`` actors.
+    dataset with ``output`` added: float32 H x W disparity in px per row, on a pool of ``plan_actors`` actors, each
+    in the variant ``backend`` and ``precision`` choose on its node (``load_model``).
 
     A bad row raises a DmnError naming the problem when the dataset runs (a path names its file).
     """
     batch = check_number(batch, "batch", minimum=1, maximum=MAX_BATCH, whole=True)
-    load_model(model, provider="cpu", max_disparity=max_disparity)  # a bad model fails here, not in an actor
+    # a bad model or request fails here, not in an actor
+    load_model(model, provider="cpu", backend=backend, precision=precision, max_disparity=max_disparity)
     plan = plan_actors(*_cluster(), provider, actors, threads)
     return ds.map_batches(
-        DisparityPredictor, fn_constructor_kwargs=dict(model=str(model), provider=plan.provider,
-                                                       threads=plan.threads, max_disparity=max_disparity,
-                                                       scale=scale, left=left, right=right, output=output),
+        DisparityPredictor, fn_constructor_kwargs=dict(model=str(model), provider=plan.provider, backend=backend,
+                                                       precision=precision, threads=plan.threads,
+                                                       max_disparity=max_disparity, scale=scale, left=left,
+                                                       right=right, output=output),
         batch_size=batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
         num_cpus=plan.num_cpus, num_gpus=plan.num_gpus)
 

@@ -33,17 +33,19 @@ def _confidence_words(outputs: Outputs) -> str:
 
 
 def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
-    """The model, loaded and described in a line (and its notes). Many pairs run as a pipeline: ONNX Runtime's
-    idle threads sleep, leaving the CPU to reading and writing. The ray engine's actors load their own models;
-    this one checks the model before Ray starts."""
+    """The model, loaded; its variant said first ('bf16 on OpenVINO: AMX'), then the model and its notes. Many pairs
+    run as a pipeline on ``plan.model_streams`` streams: ONNX Runtime's idle threads sleep, leaving the CPU to reading and
+    writing. The ray engine's actors load their own models (each choosing on its node's CPU); this one checks the
+    model before Ray starts."""
     options, ray = plan.options, plan.options.engine == "ray"
-    model = load_model(options.model, provider="cpu" if ray else options.provider, threads=options.threads,
-                       max_disparity=options.max_disparity, precision=options.precision, busy_wait=not plan.many)
+    model = load_model(options.model, provider="cpu" if ray else options.provider, backend=options.backend,
+                       precision=options.precision, threads=options.threads, streams=1 if ray else plan.model_streams,
+                       max_disparity=options.max_disparity, busy_wait=not plan.many)
     meta = model.metadata
+    say(model.variant.line() + (" (here; each Ray actor chooses on its node)" if ray else ""))
+    streams = f", {model.streams} streams" if model.streams > 1 else ""
     say(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px"
-        f"{'' if ray else f', provider {model.provider}'}"
-        f"{'' if model.precision == 'fp32' else f', precision {model.precision} (OpenVINO)'}"
-        f"{_confidence_words(plan.outputs)}")
+        f"{'' if ray else f', provider {model.provider}{streams}'}{_confidence_words(plan.outputs)}")
     if not ray and model.session.choice.note:
         say(f"note: {model.session.choice.note}")
     if options.max_disparity is None and not meta.max_disparity_certain:
@@ -89,7 +91,8 @@ def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Ca
         return RunSummary(skipped=len(pairs)), options.provider
     job = RayJob(plan_for=lambda cpus, gpus: plan_actors(cpus, gpus, options.provider, options.actors,
                                                          options.threads),
-                 model_options=dict(model=options.model, max_disparity=options.max_disparity, scale=options.scale),
+                 model_options=dict(model=options.model, backend=options.backend, precision=options.precision,
+                                    max_disparity=options.max_disparity, scale=options.scale),
                  address=options.ray_address, batch=options.batch or 4)
     run = run_pairs_on_ray(todo, folders, job=job, progress=lambda rows: progress(rows, "pairs", len(todo)),
                            note=say)

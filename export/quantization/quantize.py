@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from dmn_runtime.backends.budget import MEAN_PX, OFF_SHARE
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.io.atomic import atomic_output, check_writable_file
 from dmn_runtime.io.digest import sha256_of
@@ -45,9 +46,9 @@ METHODS = ("minmax", "entropy", "percentile")
 DEFAULT_FP32_NODES = ("node_conv2d_14", "node_Conv_355", "node_Conv_356", "node_Conv_357", "node_Conv_363",
                       "node_Conv_364")
 MAX_CALIBRATION_PAIRS = 10_000
-# select_int8_nodes' limits on held-out procedural scenes: half the accuracy budget (mean <= 0.1 px, <= 1 % of
-# pixels off by > 1 px), a margin for real images, which the selection never sees.
-SELECT_MEAN_PX, SELECT_OFF_BY_1PX = 0.05, 0.005
+# select_int8_nodes' limits on held-out procedural scenes: half the accuracy budget (dmn_runtime.backends.budget),
+# a margin for real images, which the selection never sees.
+SELECT_MEAN_PX, SELECT_OFF_BY_1PX = MEAN_PX / 2, OFF_SHARE / 2
 # dmn-quantize's defaults (and the bundled int8 artifacts'): procedural scenes to calibrate on and their size
 CALIBRATION_COUNT, CALIBRATION_WIDTH, CALIBRATION_HEIGHT = 32, 448, 256
 MEMORY_HINT = "use a smaller --calibration-size or --calibration-count"

@@ -81,7 +81,8 @@ def run_quantize(plan: QuantizePlan, *, report: Report) -> Quantized:
     options = plan.options
     source = resolve_model(options.model)
     proto, metadata = read_fp32_model(source)
-    load_model(source, provider="cpu")  # the runtime's check at load: never an int8 model of one it refuses
+    # the runtime's check at load (exact fp32, the quantizer's reference): never an int8 model of one it refuses
+    load_model(source, provider="cpu", backend="onnxruntime", precision="fp32")
     fp32_nodes = _fp32_nodes(plan, proto)
     user_pairs = _calibration_pairs(plan)
     check_paths(_inputs(source, plan, user_pairs), [plan.output])

@@ -23,6 +23,7 @@ import torch
 
 from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.contract import ModelMetadata
+from dmn_runtime import cpu as cpus
 from dmn_runtime.io.atomic import atomic_output
 
 from dmn_export.checkpoint import (FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE, check_finite_state, load_state_dict,
@@ -57,7 +58,8 @@ def make_optimizer(config: TrainConfig, model: torch.nn.Module) -> torch.optim.O
 
 
 def cpu_has_bf16() -> bool:
-    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+    """Whether this CPU has bf16 instructions (AVX512-BF16, AMX), as dmn_runtime.cpu reads its flags (unknown: no)."""
+    return bool(cpus.this_cpu().runs_natively("bf16"))
 
 
 def resolve_device(device: str) -> str:

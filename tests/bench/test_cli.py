@@ -30,13 +30,25 @@ def test_dmn_bench_reports_a_bad_resolution_in_one_line():
     assert (result.exit_code, result.stderr) == (1, "error: resolution must be WIDTHxHEIGHT (e.g. 1024x436), got '12'\n")
 
 
-def test_profile_writes_the_trace_and_names_the_slowest_nodes(tmp_path):
-    result = CliRunner().invoke(main, ["--res", "48x32", "--iters", "1", "--warmup", "0", "--no-peak",
-                                       "--profile", str(tmp_path / "prof")])
+@pytest.mark.parametrize("backend", ["onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)])
+def test_profile_prints_a_per_layer_table_for_both_backends_and_writes_them(tmp_path, backend):
+    result = CliRunner().invoke(main, ["--res", "48x32", "--iters", "1", "--warmup", "0", "--no-peak", "--backend",
+                                       backend, "--precision", "fp32", "--profile", str(tmp_path / "prof")])
     assert result.exit_code == 0, result.output
-    trace = tmp_path / "prof" / "driving-48x32.json"
-    assert trace.is_file()
-    assert f"profile 48x32 -> {trace}; slowest nodes per run: " in result.stdout
+    prof = tmp_path / "prof"
+    assert sorted(path.name for path in prof.iterdir()) == [
+        "driving-48x32-onnxruntime-fp32.layers.json", "driving-48x32-onnxruntime-fp32.trace.json",
+        "driving-48x32-openvino-fp32.layers.json"]
+    titles = [line for line in result.stdout.splitlines() if line.startswith("per-layer profile: ")]
+    assert len(titles) == 2
+    assert titles[0].startswith("per-layer profile: driving 48x32, fp32 on ONNX Runtime")
+    assert titles[1].startswith("per-layer profile: driving 48x32, fp32 on OpenVINO")
+    assert ("(the default)" in titles[0], "(the default)" in titles[1]) == (backend == "onnxruntime",
+                                                                            backend == "openvino")
+    header = result.stdout.splitlines()[result.stdout.splitlines().index(titles[0]) + 1].split()
+    assert header == ["layer", "op", "kernel", "ms/frame", "GMAC", "GFLOP/s", "share", "%"]
+    layers = json.loads((prof / "driving-48x32-openvino-fp32.layers.json").read_text())["layers"]
+    assert sum(row["share"] for row in layers) == pytest.approx(100) and any(row["gmac"] > 0 for row in layers)
 
 
 @pytest.mark.parametrize("args, line", [
@@ -82,29 +94,29 @@ def test_dmn_bench_times_bf16_beside_sgbm_and_says_how_it_compares(tmp_path):
 
 
 @pytest.mark.openvino
-def test_dmn_bench_labels_the_rows_fp32_where_the_cpu_lacks_bf16_and_says_so(tmp_path, monkeypatch):
-    import dmn_runtime.backends.openvino_session as openvino_session
-
-    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f"})
+def test_dmn_bench_labels_the_rows_fp32_where_the_cpu_lacks_bf16_and_says_so(tmp_path, cpu_with):
+    cpu_with("avx2", "avx512f")
     result = CliRunner().invoke(main, ["--res", "64x32", "--model", "sintel", "--precision", "bf16", "--iters", "2",
                                        "--warmup", "0", "--no-peak", "--json", str(tmp_path / "b.json")])
     assert result.exit_code == 0, result.output
-    assert [row["variant"] for row in json.loads((tmp_path / "b.json").read_text())["results"]] == ["dmn"]
+    rows = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert [(row["variant"], row["precision"]) for row in rows] in ([("dmn", "fp32")], [("dmn-ov", "fp32")])
     assert ("note: --precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); running fp32 "
             "(exact)") in result.stdout.splitlines()
 
 
-@pytest.mark.parametrize("option", [["--profile", "prof"], ["--train"]])
-def test_dmn_bench_refuses_bf16_where_it_times_onnx_runtime_or_torch(tmp_path, option):
-    result = CliRunner().invoke(main, ["--res", "64x32", "--precision", "bf16", "--no-peak", *option])
+@pytest.mark.parametrize("option", [["--precision", "bf16"], ["--backend", "openvino"], ["--streams", "2"]])
+def test_dmn_bench_refuses_a_variant_where_it_times_training(option):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--no-peak", "--train", *option])
     assert result.exit_code == 1
-    assert result.stderr == ("error: --precision bf16 times inference with OpenVINO: not with --train or "
-                             "--profile\n")
+    assert result.stderr == ("error: --backend, --precision and --streams choose the inference rows' variant: not "
+                             "with --train (its precisions are --train-precision)\n")
 
 
 def test_dmn_bench_keeps_training_precisions_apart_from_inference_ones():
     result = CliRunner().invoke(main, ["--help"])
-    assert "--train-precision [fp32|bf16|fp16]" in result.output and "--precision [fp32|bf16|int8]" in result.output
+    assert "--train-precision [fp32|bf16|fp16]" in result.output
+    assert "--precision [auto|fp32|bf16|int8]" in result.output
 
 
 def test_files_rows_time_dmn_infers_pipeline_on_png_pairs_beside_the_model(tmp_path):

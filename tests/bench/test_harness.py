@@ -73,7 +73,7 @@ def test_format_table_prints_missing_values_as_dashes():
                    model="StereoSGBM").as_dict()
     lines = format_table([row]).splitlines()
     assert lines[0].split()[:4] == ["resolution", "variant", "model", "provider"]
-    assert lines[1].split()[:7] == ["64x32", "sgbm", "StereoSGBM", "cpu", "1", "2", "100.00"]
-    assert lines[1].split()[7] == "-"
+    assert lines[1].split()[:8] == ["64x32", "sgbm", "StereoSGBM", "cpu", "1", "1", "2", "100.00"]
+    assert lines[1].split()[8] == "-"
 
 

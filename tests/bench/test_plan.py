@@ -5,7 +5,7 @@ import pytest
 
 from dmn_bench.plan import BenchOptions, Run, plan_bench, plan_runs
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.registry import BUNDLED, PRESETS, bundled_file
+from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, bundled_file
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
 GIB = 2 ** 30
@@ -30,8 +30,14 @@ def bundled(name, kind="onnx"):
     (dict(train_precisions=("bf16",)),
      "--train-precision goes with --train (the inference rows' precision is --precision)"),
     (dict(files=True, batches=(1, 2)), "--files runs dmn-infer's pipeline, one pair at a time: not with --batch above 1"),
-    (dict(precision="bf16", profile_dir=Path("p")),
-     "--precision bf16 times inference with OpenVINO: not with --train or --profile"),
+    (dict(precision="bf16", train=True), "--backend, --precision and --streams choose the inference rows' variant: "
+                                         "not with --train (its precisions are --train-precision)"),
+    (dict(backend="jax"), "--backend jax: one of auto, onnxruntime, openvino"),
+    (dict(precision="fp64"), "--precision fp64: one of auto, fp32, bf16, int8"),
+    (dict(backend="openvino", provider="tensorrt"), "--backend openvino runs on the CPU, not on provider tensorrt"),
+    (dict(streams=0), "--streams must be >= 1 and <= 64, got 0"),
+    (dict(streams=3, threads=2), "--streams 3 with --threads 2: each stream needs a thread of its own"),
+    (dict(cameras=(0,), streams=2), "--streams 2: live input is timed one pair at a time"),
     (dict(train=True, provider="tensorrt"), "--train runs in torch: --provider auto, cpu or cuda, not tensorrt"),
     (dict(resolutions=("12",)), "resolution must be WIDTHxHEIGHT (e.g. 1024x436), got '12'"),
     (dict(resolutions=("4x100",)), "resolution 4x100 is below the model's minimum of 8x8"),
@@ -50,7 +56,7 @@ def bundled(name, kind="onnx"):
     (dict(seconds="5"), "--seconds must be a number, got '5'"),
     (dict(cameras=(0,), timeout=float("inf")), "--timeout must be a finite number, got inf"),
     (dict(preset="nope"), f"--preset nope: one of {', '.join(PRESETS)}, all"),
-    (dict(compare=("gpu",)), "--compare gpu: one of naive, torch, sgbm"),
+    (dict(compare=("gpu",)), "--compare gpu: one of naive, torch, sgbm, variants"),
     (dict(resolutions=("99999x99999",)), "99999x99999 needs about 3725.2 GiB for inference, more than the 8.0 GiB "
                                          "available; use a smaller --res or --batch"),
     (dict(resolutions=("1920x1080",), batches=(1, 16)), "1920x1080 x 16 needs about 12.4 GiB for inference, more "
@@ -66,7 +72,9 @@ def test_options_that_cannot_run_are_refused_before_anything_is_loaded(options, 
 
 
 @pytest.mark.parametrize("options, mode, runs, batches, inputs, outputs", [
-    (dict(), "rows", [Run("1024x436", 1024, 436, "sintel")], (1,), [bundled("sintel")], []),
+    (dict(), "rows", [Run("1024x436", 1024, 436, "sintel")], (1,), [bundled("sintel"), bundled("sintel", "int8")],
+     []),
+    (dict(precision="fp32"), "rows", [Run("1024x436", 1024, 436, "sintel")], (1,), [bundled("sintel")], []),
     (dict(resolutions=("1224x200", "1280x720"), batches=(1, 8)), "rows",
      [Run("1224x200", 1224, 200, "kitti2015"), Run("1280x720", 1280, 720, "driving")], (1, 8),
      [bundled("kitti2015"), bundled("driving")], []),
@@ -78,7 +86,9 @@ def test_options_that_cannot_run_are_refused_before_anything_is_loaded(options, 
      [Output("--json", Path("b.json")), Output("--csv", Path("b.csv")), Output("--profile", Path("prof"), True)]),
     (dict(train=True), "train", [Run("512x256", 512, 256, "DenseMapNet")], (4,), [], []),
     (dict(captures=("rtsp://camera",), sbs=True, model="kitti2015"), "live", [], (1,), [bundled("kitti2015")], []),
-    (dict(captures=("rtsp://camera",), sbs=True), "live", [], (1,), [bundled(name) for name in BUNDLED], []),
+    (dict(captures=("rtsp://camera",), sbs=True), "live", [], (1,),
+     [bundled(name, kind) for name in BUNDLED for kind in ("onnx", "int8") if kind == "onnx" or name in BUNDLED_INT8],
+     []),
 ])
 def test_a_plan_lists_its_runs_batches_and_paths(options, mode, runs, batches, inputs, outputs):
     plan = plan_bench(BenchOptions(**options), available=8 * GIB)

@@ -1,4 +1,5 @@
 import json
+import re
 
 import numpy as np
 import pytest
@@ -9,6 +10,17 @@ from dmn_runtime import load_model
 from dmn_runtime.io.formats import encode_kitti_png, write_pfm
 from dmn_runtime.io.images import write_image
 from ..synthetic import render_stereo_pair
+
+# The first lines of a run: each model's variant ("kitti2015: fp32 on ONNX Runtime: AVX2, ...")
+CHOICE = re.compile(r"[^:\n]+: (fp32|bf16|int8) on (ONNX Runtime|OpenVINO): [^\n]+\n")
+
+
+def said(result) -> str:
+    """A run's stderr after the variant lines that lead it (one per model)."""
+    text = result.stderr
+    while (found := CHOICE.match(text)) is not None:
+        text = text[found.end():]
+    return text
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +104,8 @@ def test_every_failure_is_named_on_stderr_with_its_reason_and_the_json_is_strict
     result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(root), "--model", "kitti2015",
                                        "--json", str(tmp_path / "e.json")])
     assert result.exit_code == 1
-    assert result.stderr.splitlines() == [
+    assert result.stderr.splitlines()[0].startswith("kitti2015: fp32 on ")
+    assert said(result).splitlines() == [
         f"failed: kitti2015: B-header: {broken / 'disp0.pfm'}: bad PFM size line",
         f"failed: kitti2015: C-truncated: {truncated / 'disp0.pfm'}: truncated PFM (25 of 2048 values for 64x32)",
         f"failed: kitti2015: D-small: {small / 'disp0.pfm'}: ground truth is 16x8 but {small / 'im0.png'} is 64x32",
@@ -175,7 +188,7 @@ def test_a_bad_truth_file_fails_its_image_in_one_line_and_the_others_are_scored(
     result = CliRunner().invoke(main, ["--format", "list", "--root", str(tmp_path / "pairs.txt"),
                                        "--model", "kitti2015"])
     bad = tmp_path / f"bad{suffix}"
-    assert (result.exit_code, result.stderr) == (1, f"failed: kitti2015: bad_l: {bad}: {reason}\n")
+    assert (result.exit_code, said(result)) == (1, f"failed: kitti2015: bad_l: {bad}: {reason}\n")
     assert result.stdout.splitlines()[1].split()[:3] == ["kitti2015", "list", "1"]
 
 
@@ -189,7 +202,7 @@ def test_a_list_is_read_as_every_command_reads_it(tmp_path):
     result = CliRunner().invoke(main, ["--format", "list", "--root", str(tmp_path / "pairs.txt"),
                                        "--model", "kitti2015"])
     expected = "expected 'left right truth(.pfm|.png|.npy)', got 'r.png\\x1b t.npy'"
-    assert (result.exit_code, result.stderr) == (1, f"skipped: {tmp_path / 'pairs.txt'}:3: {expected}\n")
+    assert (result.exit_code, said(result)) == (1, f"skipped: {tmp_path / 'pairs.txt'}:3: {expected}\n")
     assert result.stdout.splitlines()[1].split()[:3] == ["kitti2015", "list", "1"]
 
 
@@ -249,7 +262,7 @@ def test_kitti_crop_on_a_small_image_names_each_image(middlebury):
     result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(middlebury[0]), "--kitti-crop",
                                        "--model", "kitti2015"])
     assert result.exit_code == 1
-    assert result.stderr == "failed: kitti2015: Synthetic-perfect: 320x192 is smaller than the 1224x200 KITTI crop\n"
+    assert said(result) == "failed: kitti2015: Synthetic-perfect: 320x192 is smaller than the 1224x200 KITTI crop\n"
 
 
 def sgbm_reference(left, right, truth, ndisp):
@@ -291,7 +304,7 @@ def test_a_bad_ndisp_fails_the_sgbm_row_only_and_says_why(tmp_path, middlebury):
     result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(tmp_path / "data"),
                                        "--model", "kitti2015", "--baseline", "sgbm"])
     assert result.exit_code == 1
-    assert result.stderr == f"failed: sgbm: S: {folder / 'calib.txt'}:1: ndisp holds 'lots', not a number\n"
+    assert said(result) == f"failed: sgbm: S: {folder / 'calib.txt'}:1: ndisp holds 'lots', not a number\n"
 
 
 def one_kitti_frame(root):
@@ -328,7 +341,7 @@ def test_a_truncated_truth_png_gives_its_reason_and_no_libpng_line(tmp_path):
     result = subprocess.run([sys.executable, "-c", "from dmn_eval.cli import main; main()", "--format", "kitti2015",
                              "--root", str(root), "--model", "kitti2015"], capture_output=True, text=True)
     assert result.returncode == 1
-    assert result.stderr == f"failed: kitti2015: 000000_10: {truth}: not a 16-bit single-channel PNG\n"
+    assert said(result) == f"failed: kitti2015: 000000_10: {truth}: not a 16-bit single-channel PNG\n"
 
 
 def sgbm_rows_reference(left, right, truth, ndisp):

@@ -31,6 +31,12 @@ from dmn_runtime.validation.paths import Input, Output, check_paths
     (dict(format_name="list", scale=float("nan")), "scale must be a finite number, got nan"),
     (dict(format_name="list", scale=9.0), "scale must be > 0 and <= 8, got 9"),
     (dict(format_name="list", threads=0), "threads must be >= 1 and <= 256, got 0"),
+    (dict(format_name="list", backend="tvm"), "--backend tvm: one of auto, onnxruntime, openvino"),
+    (dict(format_name="list", precision="fp8"), "--precision fp8: one of auto, fp32, bf16, int8"),
+    (dict(format_name="list", backend="openvino", provider="cuda"),
+     "--backend openvino runs on the CPU, not on provider cuda"),
+    (dict(format_name="list", backend="onnxruntime", precision="int8"),
+     "--precision int8 runs on OpenVINO, not on --backend onnxruntime"),
     (dict(format_name="list", max_images=0), "--max-images must be >= 1 and <= 1e+09, got 0"),
     (dict(format_name="list", max_images=2.5), "--max-images must be a whole number, got 2.5"),
     (dict(format_name="list", max_images=float("inf")), "--max-images must be a finite number, got inf"),
@@ -50,15 +56,17 @@ def test_options_that_contradict_each_other_are_refused(options, message, monkey
 ROOT = Input("--root", Path("data"))
 
 
-def bundled(name):
-    return Input("--model", bundled_file(name))
+def bundled(name, kind="onnx"):
+    return Input("--model", bundled_file(name, kind))
 
 
 @pytest.mark.parametrize("options, models, render_pass, inputs, outputs", [
     (dict(format_name="kitti2015"), ("driving",), "clean", [ROOT, bundled("driving")], []),
     (dict(format_name="sintel", render_pass="final", models=("sintel", "my.onnx"), json_path=Path("e.json")),
-     ("sintel", "my.onnx"), "final", [ROOT, bundled("sintel"), Input("--model", Path("my.onnx"))],
-     [Output("--json", Path("e.json"))]),
+     ("sintel", "my.onnx"), "final", [ROOT, bundled("sintel"), bundled("sintel", "int8"),
+                                      Input("--model", Path("my.onnx"))], [Output("--json", Path("e.json"))]),
+    (dict(format_name="sintel", models=("sintel",), precision="fp32"), ("sintel",), "clean",
+     [ROOT, bundled("sintel")], []),
     (dict(format_name="sceneflow", noc=False), ("driving",), "clean", [ROOT, bundled("driving")], []),
     (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), json_path=Path("e.json")),
      ("driving",), "clean", [ROOT, bundled("driving")],

@@ -14,49 +14,18 @@ from dmn_runtime.registry import BUNDLED, BUNDLED_INT8
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.io.formats import read_pfm
 from dmn_runtime.registry import bundled_file
-from dmn_runtime.backends.openvino_session import has_native
-from dmn_runtime.backends.providers import check_budget, check_precision
+from dmn_runtime.backends.budget import check_accuracy, check_budget
 
-from ...helpers import SAMPLES, missing
+from ...helpers import EXACT, SAMPLES, missing
 
-# The accuracy budget of every reduced-precision path against fp32
-BUDGET_MEAN_PX, BUDGET_OFF_BY_1PX = 0.1, 0.01
 # Small sizes of the sample: half size (area-averaged, 320x180) and a 256x128 crop, at scale 1
 SMALL = {"half": lambda image: cv2.resize(image, (320, 180), interpolation=cv2.INTER_AREA),
          "crop": lambda image: image[100:228, 200:456]}
 
 
-@pytest.mark.parametrize("precision, flags, capabilities, expected", [
-    ("bf16", {"avx512f", "avx512_bf16"}, [], True),
-    ("bf16", {"avx512f", "amx_bf16", "amx_tile"}, [], True),
-    ("bf16", {"avx512f", "avx512_vnni"}, ["BF16", "FP32"], False),  # flags known: they decide
-    ("bf16", None, ["BF16", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
-    ("bf16", None, ["FP32"], False),
-    ("int8", {"avx512f", "avx512_vnni"}, [], True),
-    ("int8", {"avx2", "avx_vnni"}, [], True),
-    ("int8", {"avx512f", "amx_tile", "amx_int8"}, [], True),
-    ("int8", {"avx512f", "avx512_bf16"}, ["INT8", "FP32"], False),  # flags known: they decide
-    ("int8", None, ["INT8", "FP32"], True),                        # no /proc/cpuinfo: OpenVINO's word
-    ("int8", None, ["FP32"], False),
-])
-def test_native_instructions_are_read_from_the_cpu_flags_where_known(precision, flags, capabilities, expected):
-    assert has_native(precision, flags, capabilities) is expected
-
-
-@pytest.mark.parametrize("precision, provider, message", [
-    ("int4", "cpu", "'int4': unknown precision (choose from fp32, bf16, int8)"),
-    ("int8", "tensorrt", "--precision int8 runs on the CPU (OpenVINO), not on provider tensorrt"),
-    ("bf16", "cuda", "--precision bf16 runs on the CPU (OpenVINO), not on provider cuda"),
-])
-def test_an_unknown_or_misplaced_precision_is_refused(precision, provider, message):
-    with pytest.raises(InputError) as error:
-        check_precision(precision, provider)
-    assert str(error.value) == message
-
-
 @pytest.fixture(scope="module")
 def bundled_metadata() -> dict[str, ModelMetadata]:
-    return {name: load_model(name, provider="cpu").metadata for name in BUNDLED}
+    return {name: load_model(name, provider="cpu", **EXACT).metadata for name in BUNDLED}
 
 
 @pytest.mark.parametrize("name", ["flying", "monkaa"])
@@ -88,16 +57,14 @@ def test_bf16_is_refused_above_the_max_disparity_its_budget_was_measured_at(bund
                                 "budget was measured at; use fp32")
 
 
-@pytest.mark.parametrize("precision, provider, name, max_disparity, reduced", [
-    ("fp32", "cuda", "monkaa", 10500.0, []), ("fp32", "cpu", "driving", 800.0, []),
-    ("bf16", "auto", "sintel", 255.0, [True]), ("bf16", "cpu", "sintel", 100.0, [True]),
-    ("bf16", "cpu", "driving", 355.0, [False, True, False]),
-    ("bf16", "cpu", "kitti2015", 171.43359375, [False, True, False]),
-    ("bf16", "cpu", "synthetic", 128.0, [False, True, False])])
-def test_a_precision_within_its_budget_passes_the_checks_and_gives_its_stages(bundled_metadata, precision,
-                                                                              provider, name, max_disparity,
-                                                                              reduced):
-    check_precision(precision, provider)
+@pytest.mark.parametrize("precision, name, max_disparity, reduced", [
+    ("fp32", "monkaa", 10500.0, []), ("fp32", "driving", 800.0, []),
+    ("bf16", "sintel", 255.0, [True]), ("bf16", "sintel", 100.0, [True]),
+    ("bf16", "driving", 355.0, [False, True, False]),
+    ("bf16", "kitti2015", 171.43359375, [False, True, False]),
+    ("bf16", "synthetic", 128.0, [False, True, False])])
+def test_a_precision_within_its_budget_passes_the_checks_and_gives_its_stages(bundled_metadata, precision, name,
+                                                                              max_disparity, reduced):
     assert [stage.reduced for stage in check_budget(precision, bundled_metadata[name], max_disparity)] == reduced
 
 
@@ -122,7 +89,7 @@ def model_pairs():
 
     def get(name):
         if name not in loaded:
-            loaded[name] = load_model(name, provider="cpu"), load_model(name, precision="bf16")
+            loaded[name] = load_model(name, provider="cpu", **EXACT), load_model(name, precision="bf16")
         return loaded[name]
     return get
 
@@ -134,10 +101,7 @@ def test_bf16_stays_within_the_accuracy_budget_of_fp32(model_pairs, sample_pair,
     left, right = (SMALL[size](image) for image in sample_pair)
     exact, reduced = (model.predict(left, right) for model in model_pairs(name))
     assert reduced.shape == exact.shape == left.shape[:2] and reduced.dtype == np.float32
-    error = np.abs(reduced - exact)
-    assert error.mean() <= BUDGET_MEAN_PX
-    assert (error > 1).mean() <= BUDGET_OFF_BY_1PX
-    assert error.max() > 0  # bf16 really ran: it is not bit-exact
+    assert check_accuracy(reduced, exact, f"{name} bf16").max_px > 0  # bf16 really ran: it is not bit-exact
 
 
 @pytest.mark.bf16
@@ -145,8 +109,7 @@ def test_bf16_stays_within_the_accuracy_budget_of_fp32(model_pairs, sample_pair,
 def test_bf16_stays_within_the_accuracy_budget_on_cones_at_half_size(model_pairs, cones_pair, name):
     left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
     exact, reduced = (model.predict(left, right) for model in model_pairs(name))
-    error = np.abs(reduced - exact)
-    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+    check_accuracy(reduced, exact, f"{name} bf16 on Cones")
 
 
 @pytest.mark.bf16
@@ -176,7 +139,7 @@ def test_bf16_refuses_a_graph_without_the_tensors_it_cuts_at(tmp_path):
 
 @pytest.mark.bf16
 def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample_pair):
-    exact, reduced = load_model("sintel", provider="cpu"), load_model("sintel", precision="bf16")
+    exact, reduced = load_model("sintel", provider="cpu", **EXACT), load_model("sintel", precision="bf16")
     assert reduced.metadata == exact.metadata
     assert (reduced.precision, reduced.provider, exact.precision) == ("bf16", "cpu", "fp32")
     small = [image[:64, :96] for image in sample_pair]
@@ -192,9 +155,21 @@ def test_bf16_refuses_a_model_beyond_its_budget():
         load_model("sintel", precision="bf16", max_disparity=400)
 
 
-def test_bf16_does_not_profile():
-    with pytest.raises(InputError, match="--profile writes ONNX Runtime's trace: it goes with --precision fp32"):
-        load_model("sintel", precision="bf16", profile=True)
+@pytest.mark.openvino
+@pytest.mark.parametrize("precision", ["fp32", pytest.param("bf16", marks=pytest.mark.bf16)])
+def test_an_openvino_profile_names_each_layer_its_kernel_time_and_multiply_accumulates(precision):
+    model = load_model("kitti2015", backend="openvino", precision=precision, profile=True)
+    frame = np.zeros((1, 1, 32, 48), np.float32)
+    for _ in range(3):
+        model.run_arrays(frame, frame)
+    profile = model.session.end_profiling()
+    assert (profile.backend, profile.shape, profile.runs) == ("openvino", (1, 1, 32, 48), 2)  # the first left out
+    convolutions = [layer for layer in profile.layers if layer.op == "Convolution"]
+    assert convolutions and all(layer.milliseconds > 0 and layer.kernel for layer in profile.layers)
+    assert sum(layer.macs for layer in convolutions) > 0
+    rows = profile.rows()
+    assert [row["ms"] for row in rows] == sorted((row["ms"] for row in rows), reverse=True)
+    assert sum(row["share"] for row in rows) == pytest.approx(100)
 
 
 @pytest.mark.bf16
@@ -205,19 +180,10 @@ def test_dmn_infer_runs_bf16_and_says_so(tmp_path, model, header):
     left, right = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
     runs = {precision: CliRunner().invoke(main, [left, right, "-o", str(tmp_path / f"{precision}.pfm"), *model,
                                                  "--scale", "0.5", "--precision", precision])
-            for precision in ("fp32", "bf16")}
+            for precision in ("fp32", "bf16")}  # fp32: exact on either backend
     assert [result.exit_code for result in runs.values()] == [0, 0], runs["bf16"].output
-    assert runs["bf16"].stderr.splitlines()[0] == f"{header}, provider cpu, precision bf16 (OpenVINO)"
-    error = np.abs(read_pfm(tmp_path / "bf16.pfm") - read_pfm(tmp_path / "fp32.pfm"))
-    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
-
-
-@pytest.mark.parametrize("precision", ["bf16", "int8"])
-def test_dmn_infer_refuses_a_reduced_precision_on_the_ray_engine(tmp_path, precision):
-    result = CliRunner().invoke(main, [str(SAMPLES), str(SAMPLES), "-o", str(tmp_path), "--engine", "ray",
-                                       "--precision", precision])
-    assert result.exit_code == 1
-    assert result.stderr.strip() == f"error: --engine ray runs fp32; --precision {precision} goes with --engine local"
+    assert runs["bf16"].stderr.splitlines()[:2] == ["bf16 on OpenVINO: --precision bf16", f"{header}, provider cpu"]
+    check_accuracy(read_pfm(tmp_path / "bf16.pfm"), read_pfm(tmp_path / "fp32.pfm"), "dmn-infer --precision bf16")
 
 
 @pytest.mark.openvino
@@ -239,19 +205,18 @@ FP32_NOTE = "--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or
 
 
 @pytest.fixture
-def cpu_without_bf16(monkeypatch):
+def cpu_without_bf16(cpu_with):
     """The CPU's flags without bf16 (its tests are marked openvino)."""
-    import dmn_runtime.backends.openvino_session as openvino_session
-
-    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_vnni"})
+    cpu_with("avx2", "avx512f", "avx512_vnni")
 
 
 @pytest.mark.openvino
 def test_bf16_on_a_cpu_without_the_instructions_says_so_and_runs_fp32(cpu_without_bf16, sample_pair):
     small = [image[:64, :96] for image in sample_pair]
-    model = load_model("sintel", precision="bf16")
+    model, exact = load_model("sintel", precision="bf16"), load_model("sintel", precision="fp32")
     assert (model.precision, model.provider, model.session.choice.note) == ("fp32", "cpu", FP32_NOTE)
-    np.testing.assert_array_equal(model.predict(*small), load_model("sintel", provider="cpu").predict(*small))
+    assert model.backend == exact.backend
+    np.testing.assert_array_equal(model.predict(*small), exact.predict(*small))
 
 
 @pytest.mark.openvino
@@ -261,24 +226,14 @@ def test_bf16_on_a_cpu_without_the_instructions_keeps_the_budget_check(cpu_witho
 
 
 @pytest.mark.openvino
-def test_a_reduced_precision_the_cpu_lacks_runs_fp32_whatever_its_check(monkeypatch):
-    import dmn_runtime.backends.openvino_session as openvino_session
-
-    monkeypatch.setattr(openvino_session, "missing_instructions",
-                        lambda precision: f"--precision {precision}: no such instructions here")
-    model = load_model("sintel", provider="cpu", precision="bf16")
-    assert (model.precision, model.session.choice.note) == ("fp32", "--precision bf16: no such instructions here; "
-                                                                    "running fp32 (exact)")
-
-
-@pytest.mark.openvino
 def test_dmn_infer_says_it_runs_fp32_where_the_cpu_lacks_bf16(cpu_without_bf16, tmp_path):
     result = CliRunner().invoke(main, [str(SAMPLES / "left.png"), str(SAMPLES / "right.png"), "-o",
                                        str(tmp_path / "d.pfm"), "--model", "sintel", "--scale", "0.25",
                                        "--precision", "bf16"])
     assert result.exit_code == 0, result.output
-    assert result.stderr.splitlines()[:2] == ["model sintel (MPI Sintel), max disparity 255 px, provider cpu",
-                                              f"note: {FP32_NOTE}"]
+    assert result.stderr.splitlines()[1:3] == ["model sintel (MPI Sintel), max disparity 255 px, provider cpu",
+                                               f"note: {FP32_NOTE}"]
+    assert result.stderr.splitlines()[0].startswith("fp32 on ")
 
 
 @pytest.fixture(scope="module")
@@ -303,9 +258,10 @@ def test_int8_of_a_bundled_name_without_an_int8_artifact_is_refused():
 
 
 @pytest.mark.onnx
-def test_an_int8_file_is_refused_as_fp32(int8_file):
+@pytest.mark.parametrize("backend", ["auto", "onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)])
+def test_an_int8_file_is_refused_as_fp32(int8_file, backend):
     with pytest.raises(ModelError) as error:
-        load_model(int8_file)
+        load_model(int8_file, backend=backend, precision="fp32")
     assert str(error.value) == f"{int8_file}: an int8 model (quantized by dmn-quantize); pass --precision int8"
 
 
@@ -329,20 +285,20 @@ def test_an_int8_file_runs_in_openvino_close_to_fp32(int8_file, sample_pair):
     left, right = (SMALL["half"](image) for image in sample_pair)
     model = load_model(int8_file, precision="int8")
     assert (model.precision, model.provider, model.metadata.precision) == ("int8", "cpu", "int8")
-    reduced, exact = model.predict(left, right), load_model("sintel", provider="cpu").predict(left, right)
+    reduced, exact = model.predict(left, right), load_model("sintel", provider="cpu", **EXACT).predict(left, right)
     assert reduced.shape == exact.shape == (180, 320) and reduced.dtype == np.float32
     assert 0 < np.abs(reduced - exact).mean() < 1  # int8 really ran, and the graph is the model's
 
 
 @pytest.mark.openvino
 @pytest.mark.onnx
-def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(monkeypatch, int8_file):
-    import dmn_runtime.backends.openvino_session as openvino_session
+@pytest.mark.parametrize("precision", ["int8", "auto"])  # auto: an int8 file runs int8 or not at all
+def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(cpu_with, int8_file, precision):
     from dmn_runtime.errors import ProviderError
 
-    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+    cpu_with("avx2", "avx512f", "avx512_bf16")
     with pytest.raises(ProviderError) as error:
-        load_model(int8_file, precision="int8")
+        load_model(int8_file, precision=precision)
     assert str(error.value) == ("--precision int8: this CPU has no int8 dot-product instructions (avx512_vnni or "
                                 "avx_vnni or amx_int8): an int8 file has no fp32 model beside it to run instead; "
                                 "run the fp32 model it was quantized from")
@@ -355,8 +311,8 @@ def test_dmn_infer_runs_int8_and_says_so(tmp_path, int8_file):
                                        str(tmp_path / "d.pfm"), "--model", str(int8_file), "--scale", "0.25",
                                        "--precision", "int8"])
     assert result.exit_code == 0, result.output
-    assert result.stderr.splitlines()[0] == ("model sintel (MPI Sintel), max disparity 255 px, provider cpu, "
-                                             "precision int8 (OpenVINO)")
+    assert result.stderr.splitlines()[:2] == ["int8 on OpenVINO: --precision int8",
+                                              "model sintel (MPI Sintel), max disparity 255 px, provider cpu"]
     assert read_pfm(tmp_path / "d.pfm").shape == (360, 640)
 
 
@@ -383,30 +339,24 @@ def test_a_bundled_int8_artifact_names_its_fp32_source_and_calibration(name):
 @pytest.mark.parametrize("size", SMALL)
 def test_bundled_int8_stays_within_the_accuracy_budget_of_fp32(sample_pair, name, size):
     left, right = (SMALL[size](image) for image in sample_pair)
-    exact = load_model(name, provider="cpu").predict(left, right)
+    exact = load_model(name, provider="cpu", **EXACT).predict(left, right)
     reduced = load_model(name, precision="int8").predict(left, right)
     assert reduced.shape == exact.shape == left.shape[:2] and reduced.dtype == np.float32
-    error = np.abs(reduced - exact)
-    assert error.mean() <= BUDGET_MEAN_PX
-    assert (error > 1).mean() <= BUDGET_OFF_BY_1PX
-    assert error.max() > 0  # int8 really ran: it is not bit-exact
+    assert check_accuracy(reduced, exact, f"{name} int8").max_px > 0  # int8 really ran: it is not bit-exact
 
 
 @pytest.mark.int8
 @pytest.mark.parametrize("name", BUNDLED_INT8)
 def test_bundled_int8_stays_within_the_accuracy_budget_on_cones_at_half_size(cones_pair, name):
     left, right = (cv2.resize(image, (225, 187), interpolation=cv2.INTER_AREA) for image in cones_pair)
-    error = np.abs(load_model(name, precision="int8").predict(left, right)
-                   - load_model(name, provider="cpu").predict(left, right))
-    assert error.mean() <= BUDGET_MEAN_PX and (error > 1).mean() <= BUDGET_OFF_BY_1PX
+    check_accuracy(load_model(name, precision="int8").predict(left, right),
+                   load_model(name, provider="cpu", **EXACT).predict(left, right), f"{name} int8 on Cones")
 
 
 @pytest.mark.openvino
 @pytest.mark.parametrize("name", BUNDLED_INT8)
-def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_says_so(monkeypatch, name):
-    import dmn_runtime.backends.openvino_session as openvino_session
-
-    monkeypatch.setattr(openvino_session, "cpu_flags", lambda: {"avx2", "avx512f", "avx512_bf16"})
+def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_says_so(cpu_with, name):
+    cpu_with("avx2", "avx512f", "avx512_bf16")
     model = load_model(name, precision="int8")
     assert (model.precision, model.provider, model.metadata.precision) == ("fp32", "cpu", None)
     assert model.session.choice.note == ("--precision int8: this CPU has no int8 dot-product instructions "

@@ -45,7 +45,7 @@ def test_png_holds_the_disparity_within_a_256th_below_saturation(tmp_path, expec
 def test_the_provider_that_runs_is_reported_without_a_note_on_a_cpu_build(tmp_path, provider):
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.pfm", "--provider", provider, "--model", "sintel")
     assert result.exit_code == 0, result.output
-    assert result.stderr.splitlines()[:2] == [
+    assert result.stderr.splitlines()[1:3] == [
         "model sintel (MPI Sintel), max disparity 255 px, provider cpu",
         "note: the stored max disparity is uncertain (assumed: the paper does not state it; the training "
         "disparities were stored as 8-bit grayscale, so 255 is the largest value the normalisation can have "
@@ -254,8 +254,8 @@ def test_a_truncated_png_gives_no_libpng_line_on_the_terminal(tmp_path):
     result = subprocess.run([sys.executable, "-c", "from dmn_runtime.cli.infer import main; main()", str(left), RIGHT,
                              "-o", str(tmp_path / "d.png")], capture_output=True, text=True)
     assert result.returncode == 1
-    assert result.stderr.splitlines() == ["model driving (SceneFlow Driving), max disparity 355 px, provider cpu",
-                                          f"error: {left}: not a readable image (unknown format or truncated)"]
+    assert result.stderr.splitlines()[1:] == ["model driving (SceneFlow Driving), max disparity 355 px, provider cpu",
+                                              f"error: {left}: not a readable image (unknown format or truncated)"]
 
 
 def test_vis_max_sets_the_top_of_the_colour_range(tmp_path, expected):
@@ -383,5 +383,5 @@ def test_a_failed_line_stays_one_line_whatever_the_file_name(tmp_path):
         (tmp_path / side / "a\nb.png").write_bytes(source if isinstance(source, bytes) else open(source, "rb").read())
     result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out")
     assert result.exit_code == 1
-    assert result.stderr.splitlines()[1] == (f"failed: {tmp_path / 'left'}/a\\nb.png: not a readable image (unknown "
+    assert result.stderr.splitlines()[2] == (f"failed: {tmp_path / 'left'}/a\\nb.png: not a readable image (unknown "
                                              "format or truncated)")

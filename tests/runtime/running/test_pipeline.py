@@ -85,9 +85,9 @@ class Recorder:
     def __getattr__(self, name):
         return getattr(self.model, name)
 
-    def run_prepared(self, batch):
+    def run_prepared(self, batch, stream=0):
         self.events.append("infer")
-        return self.model.run_prepared(batch)
+        return self.model.run_prepared(batch, stream)
 
 
 def recorded(name, events, image=IMAGE):

@@ -21,10 +21,15 @@ from ...helpers import SAMPLES, write_video
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
 
 
+VARIANT_LINE = re.compile(r"(fp32|bf16|int8) on (ONNX Runtime|OpenVINO): .+")
+
+
 def run(**given):
-    """-> (exit code, the lines the run said)."""
+    """-> (exit code, the lines the run said after its first, the variant's line, which it checks is there)."""
     lines = []
-    return run_plan(plan_infer(InferOptions(**given)), say=lines.append), lines
+    code = run_plan(plan_infer(InferOptions(**given)), say=lines.append)
+    assert VARIANT_LINE.fullmatch(lines[0]), lines
+    return code, lines[1:]
 
 
 @pytest.fixture(scope="module")
@@ -285,7 +290,7 @@ def test_a_live_run_holds_the_signal_stop_around_its_pairs(tmp_path, small_pair)
     lines = []
     code = run_plan(plan_infer(InferOptions(captures=(str(sbs),), sbs=True, output=tmp_path / "out")),
                     say=lines.append, stop_on_signals=Stop)
-    assert (code, held) == (0, ["enter", "exit"])
+    assert (code, held) == (0, ["enter", "exit"]) and VARIANT_LINE.fullmatch(lines[0])
     assert lines[-2:] == [f"{sbs}: 0 frames captured, stopped by SIGINT",
                           "0 pairs done, 0 failed, 0.00 pairs/s on cpu"]
 
@@ -310,8 +315,10 @@ def test_the_pipeline_and_the_single_pair_write_the_same_confident_files(tmp_pat
     assert code == 0
     code, many = run(left=left, right=right, **confident_outputs(tmp_path / "many", many=True), **masked)
     assert code == 0
-    assert one[0] == many[0] == ("model driving (SceneFlow Driving), max disparity 355 px, provider cpu, confidence "
-                                 "on (left-right check, a batch of 2 per pair, pixels below 0.5 invalid)")
+    assert one[0] == ("model driving (SceneFlow Driving), max disparity 355 px, provider cpu, confidence on "
+                      "(left-right check, a batch of 2 per pair, pixels below 0.5 invalid)")
+    assert re.fullmatch(r"model driving \(SceneFlow Driving\), max disparity 355 px, provider cpu(, \d+ streams)?, "
+                        r"confidence on \(left-right check, a batch of 2 per pair, pixels below 0\.5 invalid\)", many[0])
     assert every_file(tmp_path / "one") == every_file(tmp_path / "many")
     disparity, confidence = predict_with_confidence(load_model("driving"), *sample_pair)
     np.testing.assert_array_equal(np.load(tmp_path / "many" / "c" / "a.npy"), confidence)
