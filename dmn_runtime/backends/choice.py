@@ -31,6 +31,7 @@ REDUCED = ("bf16", "int8")
 GPU_PROVIDERS = ("cuda", "tensorrt")
 OPENVINO_EXTRA = "pip install 'densemapnet-runtime[openvino]'"
 MAX_STREAMS = 64
+AUTO_STREAMS = 8  # the most ONNX Runtime sessions --streams auto opens
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ class Measured:
 MEASURED = {
     "AMX": Measured(1.26, 1.11, "Intel Xeon (AMX), 2 vCPU", "docs/PERFORMANCE.md, int8"),
     "AVX-512": Measured(1.10, None, "Intel Xeon (AVX-512F, no VNNI/BF16/AMX), 2 vCPU", "issue 22"),
-    "AVX2": Measured(1.0, None, "AMD EPYC (AVX2), 2 vCPU", "docs/PERFORMANCE.md, AMD EPYC"),
+    "AVX2": Measured(1.08, None, "AMD EPYC (AVX2), 2 vCPU", "docs/PERFORMANCE.md, AMD EPYC"),
 }
 
 
@@ -117,9 +118,10 @@ def check_streams(streams: object, threads: int | None) -> int | None:
 
 
 def onnxruntime_streams(cores: int, threads: int | None) -> int:
-    """ONNX Runtime's streams for --streams auto: one session of one intra-op thread per core (or per --threads),
-    as measured fastest for many pairs (docs/PERFORMANCE.md, *Streams*), at most MAX_STREAMS."""
-    return max(1, min(MAX_STREAMS, threads or cores))
+    """ONNX Runtime's streams on the CPU for --streams auto: one session of one intra-op thread per core (or per
+    --threads), as measured fastest for many pairs on 2 cores (docs/PERFORMANCE.md, *Streams*); at most
+    AUTO_STREAMS, which share the cores out (each stream's activations are its own: 8 at 1024x436 hold ~1.4 GB)."""
+    return max(1, min(AUTO_STREAMS, threads or cores))
 
 
 def native(cpu: Cpu, precision: str, capabilities: tuple[str, ...]) -> bool:
@@ -128,22 +130,22 @@ def native(cpu: Cpu, precision: str, capabilities: tuple[str, ...]) -> bool:
     return NEEDS[precision].capability in capabilities if known is None else known
 
 
-def _keeps_budget(precision: str, facts: ModelFacts, max_disparity: float | None) -> bool:
-    """Whether ``precision`` keeps the accuracy budget for the model (int8: an int8 file, or a bundled artifact)."""
-    if precision == "int8":
-        return facts.int8_file or facts.int8_artifact
-    return not budget_refusal(precision, facts.name, facts.bf16, facts.max_disparity,
-                              facts.max_disparity if max_disparity is None else max_disparity)
+def _refusal(precision: str, facts: ModelFacts, max_disparity: float | None) -> str:
+    """Why ``precision`` leaves the accuracy budget for the model scaled to ``max_disparity`` px (None: stored), or
+    '' where it keeps it; int8 keeps it only in an int8 file or a bundled int8 artifact."""
+    scale = facts.max_disparity if max_disparity is None else max_disparity
+    if precision == "int8" and not (facts.int8_file or facts.int8_artifact):
+        return f"{one_line(facts.source)}: an fp32 model; --precision int8 needs one quantized by dmn-quantize"
+    has_stages = precision == "int8" or facts.bf16
+    return budget_refusal(precision, facts.name, has_stages, facts.max_disparity, scale)
 
 
 def _check_asked(precision: str, facts: ModelFacts, max_disparity: float | None, openvino: bool) -> None:
     """An explicit reduced precision, refused in one line where the model leaves its budget (whatever the CPU: the
-    answer does not depend on it) or OpenVINO is not installed."""
-    if precision == "int8" and not _keeps_budget(precision, facts, max_disparity):
-        raise ModelError(f"{one_line(facts.source)}: an fp32 model; --precision int8 needs one quantized by "
-                         "dmn-quantize")
-    refusal = precision == "bf16" and budget_refusal(precision, facts.name, facts.bf16, facts.max_disparity,
-                                                     facts.max_disparity if max_disparity is None else max_disparity)
+    answer does not depend on it; ModelError for an fp32 file asked to run int8) or OpenVINO is not installed."""
+    refusal = _refusal(precision, facts, max_disparity)
+    if refusal and precision == "int8" and not (facts.int8_file or facts.int8_artifact):
+        raise ModelError(refusal)
     if refusal:
         raise InputError(refusal)
     if not openvino:
@@ -165,7 +167,7 @@ def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float
     measured = MEASURED.get(cpu.kind)
     for precision in ("int8",) if facts.int8_file else REDUCED:
         pays = precision == "bf16" or facts.int8_file or bool(measured and measured.int8 and measured.int8 > 1)
-        if pays and native(cpu, precision, capabilities) and _keeps_budget(precision, facts, max_disparity):
+        if pays and native(cpu, precision, capabilities) and not _refusal(precision, facts, max_disparity):
             return Variant("openvino", precision, cpu.kind)
     return None
 

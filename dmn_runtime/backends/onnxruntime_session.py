@@ -110,8 +110,8 @@ def split_threads(threads: int | None, streams: int) -> int | None:
 class DisparitySession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale).
 
-    ``streams`` sessions of the one model (None: ``choice.onnxruntime_streams``), ``threads`` shared out among
-    them, each run by one caller at a time (``run(..., stream=i)``). ``busy_wait``: idle intra-op threads spin (the
+    ``streams`` sessions of the one model (None: ``choice.onnxruntime_streams`` on the CPU, one on a GPU),
+    ``threads`` shared out among them, each run by one caller at a time (``run(..., stream=i)``). ``busy_wait``: idle intra-op threads spin (the
     fastest for the network alone) or sleep (for a pipeline whose other threads need the CPU). ``profile``: ONNX
     Runtime's trace of stream 0 (``end_profiling``). ``note``: why this session runs where the caller did not ask
     (appended to the provider choice's note).
@@ -128,7 +128,8 @@ class DisparitySession:
             raise ProviderError(f"{one_line(provider)}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
         threads = check_threads(threads)
         self.path = path
-        self.streams = streams or onnxruntime_streams(cpus.this_cpu().cores, threads)
+        on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in available_providers())
+        self.streams = streams or (1 if on_gpu else onnxruntime_streams(cpus.this_cpu().cores, threads))
         each = split_threads(threads, self.streams)
         choice, self._session = self._choose(path, provider, each, profile, busy_wait)
         self.choice = choice.noted(note)

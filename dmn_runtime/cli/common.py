@@ -107,6 +107,11 @@ class Streams(FiniteFloat):
     def convert(self, value: Any, param, ctx) -> int | None:
         if value is None or (isinstance(value, str) and value.strip() == "auto"):
             return None
+        if isinstance(value, str):
+            try:
+                float(value.strip())
+            except ValueError:
+                self.fail(f"--streams must be auto or a whole number, got {value!r}.", param, ctx)
         return super().convert(value, param, ctx)
 
 

@@ -5,9 +5,11 @@ import pytest
 from click.testing import CliRunner
 
 from dmn_bench.cli import main
+from dmn_bench.variants import LABELS
 
 ROW_KEYS = {"resolution", "batch", "provider", "threads", "hz", "hz_end_to_end", "p50_ms", "p90_ms", "p99_ms",
-            "claim_hz", "ratio_to_claim", "gflop_per_frame", "gflops_achieved", "variant", "model", "iterations"}
+            "claim_hz", "ratio_to_claim", "gflop_per_frame", "gflops_achieved", "variant", "model", "iterations",
+            "streams", "backend", "precision"}
 
 
 def test_dmn_bench_writes_json_and_csv_with_the_promised_fields(tmp_path):
@@ -16,10 +18,13 @@ def test_dmn_bench_writes_json_and_csv_with_the_promised_fields(tmp_path):
                                        "--csv", str(tmp_path / "b.csv")])
     assert result.exit_code == 0, result.output
     report = json.loads((tmp_path / "b.json").read_text())
-    assert {"cpu", "cores", "gpus", "onnxruntime", "providers"} <= set(report["machine"])
-    assert [(r["resolution"], r["variant"]) for r in report["results"]] == [
-        ("64x32", "dmn"), ("64x32", "sgbm"), ("40x24", "dmn"), ("40x24", "sgbm")]
+    assert {"cpu", "cpu_kind", "cpu_flags", "cores", "gpus", "onnxruntime", "openvino", "providers"} <= set(
+        report["machine"])
     dmn = report["results"][0]
+    label = LABELS[(dmn["backend"], dmn["precision"])]  # the default's variant on this CPU
+    assert [(r["resolution"], r["variant"]) for r in report["results"]] == [
+        ("64x32", label), ("64x32", "sgbm"), ("40x24", label), ("40x24", "sgbm")]
+    assert dmn["extra"]["default"] and dmn["extra"]["choice"] == result.stderr.splitlines()[0].split(": ", 1)[1]
     assert ROW_KEYS <= set(dmn) and dmn["provider"] == "cpu" and dmn["claim_hz"] is None
     assert dmn["gflop_per_frame"] > 0 and dmn["hz_end_to_end"] > 0
     assert (tmp_path / "b.csv").read_text().splitlines()[0].startswith("resolution,batch,provider,threads,variant")
@@ -30,7 +35,8 @@ def test_dmn_bench_reports_a_bad_resolution_in_one_line():
     assert (result.exit_code, result.stderr) == (1, "error: resolution must be WIDTHxHEIGHT (e.g. 1024x436), got '12'\n")
 
 
-@pytest.mark.parametrize("backend", ["onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)])
+@pytest.mark.openvino
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
 def test_profile_prints_a_per_layer_table_for_both_backends_and_writes_them(tmp_path, backend):
     result = CliRunner().invoke(main, ["--res", "48x32", "--iters", "1", "--warmup", "0", "--no-peak", "--backend",
                                        backend, "--precision", "fp32", "--profile", str(tmp_path / "prof")])
@@ -53,6 +59,15 @@ def test_profile_prints_a_per_layer_table_for_both_backends_and_writes_them(tmp_
 
 @pytest.mark.parametrize("args, line", [
     (["--seconds", "inf"], "Error: Invalid value for '--seconds': --seconds must be a finite number, got inf."),
+    (["--backend", "tvm"], "Error: Invalid value for '--backend': 'tvm' is not one of 'auto', 'onnxruntime', "
+                           "'openvino'."),
+    (["--precision", "fp16"], "Error: Invalid value for '--precision': 'fp16' is not one of 'auto', 'fp32', 'bf16', "
+                              "'int8'."),
+    (["--streams", "0"], "Error: Invalid value for '--streams': --streams must be >= 1 and <= 64, got 0."),
+    (["--streams", "all"], "Error: Invalid value for '--streams': --streams must be auto or a whole number, got "
+                           "'all'."),
+    (["--compare", "gpu"], "Error: Invalid value for '--compare': 'gpu' is not one of 'naive', 'torch', 'sgbm', "
+                           "'variants'."),
     (["--seconds", "nan"], "Error: Invalid value for '--seconds': --seconds must be a finite number, got nan."),
     (["--seconds", "1e9"], "Error: Invalid value for '--seconds': --seconds must be > 0 and <= 3600, got 1e+09."),
     (["--threads", "5000"], "Error: Invalid value for '--threads': --threads must be >= 1 and <= 256, got 5000."),
@@ -121,7 +136,8 @@ def test_dmn_bench_keeps_training_precisions_apart_from_inference_ones():
 
 def test_files_rows_time_dmn_infers_pipeline_on_png_pairs_beside_the_model(tmp_path):
     result = CliRunner().invoke(main, ["--res", "64x32", "--model", "kitti2015", "--iters", "2", "--warmup", "0",
-                                       "--files", "--no-peak", "--json", str(tmp_path / "b.json")])
+                                       "--files", "--no-peak", "--backend", "onnxruntime", "--json",
+                                       str(tmp_path / "b.json")])
     assert result.exit_code == 0, result.output
     rows = json.loads((tmp_path / "b.json").read_text())["results"]
     assert [(r["variant"], r["model"], r["batch"]) for r in rows] == [("dmn", "kitti2015", 1),
@@ -226,3 +242,50 @@ def test_a_benchmark_that_cannot_run_is_one_line_before_any_work(model_copy, mon
                                        *[arg.format(t=folder) for arg in args]])
     assert (result.exit_code, result.stderr, result.stdout) == (1, f"error: {message.format(t=folder)}\n", "")
     assert sorted(path.name for path in folder.iterdir()) == ["m.onnx"] and model_copy.read_bytes() == before
+
+
+@pytest.mark.openvino
+def test_compare_variants_times_each_explicit_choice_beside_the_default_within_the_budget(tmp_path):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "kitti2015", "--backend", "onnxruntime",
+                                       "--precision", "fp32", "--streams", "1", "--compare", "variants", "--compare",
+                                       "sgbm", "--iters", "2", "--warmup", "0", "--no-peak", "--json",
+                                       str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[0] == "kitti2015 at 64x32: fp32 on ONNX Runtime: --backend onnxruntime"
+    rows = json.loads((tmp_path / "b.json").read_text())["results"]
+    variants = [row["variant"] for row in rows]
+    assert variants[:2] == ["dmn", "dmn-ov"] and variants[-1] == "sgbm" and set(variants) <= {
+        "dmn", "dmn-ov", "dmn-bf16", "dmn-int8", "sgbm"}
+    assert [row["extra"].get("default") for row in rows[:2]] == [True, False]
+    assert [(row["backend"], row["precision"], row["streams"]) for row in rows[:2]] == [
+        ("onnxruntime", "fp32", 1), ("openvino", "fp32", 1)]
+    assert rows[1]["extra"]["accuracy"]["mean_px"] < 1e-3
+    assert "64x32 dmn-ov: within the accuracy budget of exact fp32 on the bundled sample (mean 0.000 px" in \
+        result.stdout
+    assert "64x32 batch 1: dmn (the default) runs at " in result.stdout
+
+
+@pytest.mark.openvino
+def test_a_variant_that_leaves_the_accuracy_budget_is_refused_before_it_is_timed(tmp_path, monkeypatch):
+    from dmn_runtime.backends.openvino_session import OpenVinoSession
+
+    run = OpenVinoSession.run
+    monkeypatch.setattr(OpenVinoSession, "run",
+                        lambda self, left, right, stream=0: run(self, left, right, stream) + np.float32(0.5))
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "kitti2015", "--backend", "openvino",
+                                       "--precision", "fp32", "--iters", "1", "--no-peak", "--json",
+                                       str(tmp_path / "b.json")])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (1, (
+        "error: fp32 on OpenVINO: --backend openvino (kitti2015, the sample at 64x32): leaves the accuracy budget "
+        "against exact fp32 (mean 0.500 px, 0.00 % off by > 1 px, max 0.50 px; the budget: mean <= 0.1 px, <= 1 % "
+        "off by > 1 px)"))
+    assert not (tmp_path / "b.json").exists()
+
+
+def test_streams_time_every_stream_at_once(tmp_path):
+    result = CliRunner().invoke(main, ["--res", "64x32", "--model", "kitti2015", "--backend", "onnxruntime",
+                                       "--streams", "2", "--threads", "2", "--iters", "2", "--warmup", "0",
+                                       "--no-peak", "--json", str(tmp_path / "b.json")])
+    assert result.exit_code == 0, result.output
+    [row] = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert (row["streams"], row["threads"], row["batch"]) == (2, 2, 1) and row["hz_end_to_end"] > 0

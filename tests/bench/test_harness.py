@@ -77,3 +77,9 @@ def test_format_table_prints_missing_values_as_dashes():
     assert lines[1].split()[8] == "-"
 
 
+
+
+def test_a_timed_call_of_several_streams_counts_a_batch_on_each():
+    row = make_row("64x32", np.array([0.5, 0.5]), batch=3, streams=2, provider="cpu", threads=2, variant="dmn",
+                   model="kitti2015", end_to_end=np.array([1.0]))
+    assert (row.hz, row.hz_end_to_end, row.streams, row.p50_ms) == (12.0, 6.0, 2, 500.0)

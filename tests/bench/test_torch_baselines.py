@@ -11,7 +11,8 @@ pytestmark = [pytest.mark.torch, pytest.mark.onnx]
 
 def test_naive_and_torch_rows_are_measured_beside_the_export(tmp_path):
     result = CliRunner().invoke(main, ["--res", "48x32", "--iters", "2", "--warmup", "0", "--compare", "naive",
-                                       "--compare", "torch", "--no-peak", "--json", str(tmp_path / "b.json")])
+                                       "--compare", "torch", "--no-peak", "--backend", "onnxruntime", "--json",
+                                       str(tmp_path / "b.json")])
     assert result.exit_code == 0, result.output
     rows = json.loads((tmp_path / "b.json").read_text())["results"]
     assert [(r["variant"], r["provider"]) for r in rows] == [("dmn", "cpu"), ("naive", "cpu"), ("torch", "torch-cpu")]

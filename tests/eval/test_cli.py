@@ -251,6 +251,24 @@ def test_a_run_that_cannot_be_made_is_one_line_and_touches_nothing(listed, args,
     assert {path: path.read_bytes() for path in listed.rglob("*") if path.is_file()} == before
 
 
+@pytest.mark.parametrize("args, line", [
+    (["--backend", "tvm"], "Error: Invalid value for '--backend': 'tvm' is not one of 'auto', 'onnxruntime', "
+                           "'openvino'."),
+    (["--precision", "fp16"], "Error: Invalid value for '--precision': 'fp16' is not one of 'auto', 'fp32', 'bf16', "
+                              "'int8'."),
+])
+def test_a_bad_variant_is_a_usage_error(listed, args, line):
+    result = CliRunner().invoke(main, ["--format", "list", "--root", str(listed / "pairs.txt"), *args])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, line)
+
+
+def test_each_model_says_its_variant_first_and_an_override_is_taken(listed):
+    result = CliRunner().invoke(main, ["--format", "list", "--root", str(listed / "pairs.txt"), "--model",
+                                       str(listed / "m.onnx"), "--backend", "onnxruntime", "--precision", "fp32"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines()[0] == f"{listed / 'm.onnx'}: fp32 on ONNX Runtime: --backend onnxruntime"
+
+
 def test_a_list_with_json_beside_it_is_scored(listed):
     result = CliRunner().invoke(main, ["--format", "list", "--root", str(listed / "pairs.txt"), "--model",
                                        str(listed / "m.onnx"), "--json", str(listed / "e.json")])

@@ -8,7 +8,7 @@ from dmn_runtime.confidence import (CONSISTENCY_PX, consistency_error, lr_confid
                                     predict_left_right, predict_with_confidence)
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.formats import read_pfm
-from ..helpers import SAMPLES
+from ..helpers import EXACT, SAMPLES
 
 
 def constant(value: float, width: int = 6, height: int = 2) -> np.ndarray:
@@ -130,7 +130,7 @@ def test_both_views_come_from_one_batch_of_the_pair_and_its_mirrored_swap():
 
 @pytest.fixture(scope="module")
 def kitti2015():
-    return load_model("kitti2015")
+    return load_model("kitti2015", **EXACT)  # exact ONNX Runtime: the same bits at batch 1 and 2
 
 
 def test_the_disparity_with_confidence_is_the_plain_prediction(kitti2015, sample_pair):

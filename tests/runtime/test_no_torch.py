@@ -6,11 +6,11 @@ import pytest
 
 @pytest.mark.parametrize("statement", [
     "import dmn_runtime",
-    "import numpy; from dmn_runtime import load_model; load_model('kitti2015').predict(*[numpy.zeros((16, 16), "
-    "'uint8')] * 2)",
+    "import numpy; from dmn_runtime import load_model; load_model('kitti2015', backend='onnxruntime').predict("
+    "*[numpy.zeros((16, 16), 'uint8')] * 2)",
     "import dmn_runtime.cli.infer",
 ])
-def test_the_runtime_never_imports_torch_ray_nor_openvino(statement):
+def test_the_runtime_never_imports_torch_ray_nor_openvino(statement):  # OpenVINO: only where it runs the model
     code = f"import sys; {statement}; print(*(name in sys.modules for name in ('torch', 'ray', 'openvino')))"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False False False"

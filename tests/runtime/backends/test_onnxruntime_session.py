@@ -123,3 +123,25 @@ def test_a_graph_of_the_wrong_shape_is_refused_when_loaded(tmp_path, output_shap
 def test_busy_wait_decides_whether_idle_intra_op_threads_spin(busy_wait, spinning):
     options = _session_options(2, False, busy_wait)
     assert options.get_session_config_entry("session.intra_op.allow_spinning") == spinning
+
+
+@pytest.mark.parametrize("threads, streams, each", [(4, 2, 2), (3, 2, 1), (2, 1, 2), (None, 1, 0)])
+def test_streams_are_sessions_that_share_the_threads_out(threads, streams, each):
+    session = DisparitySession(bundled_file("kitti2015"), provider="cpu", threads=threads, streams=streams)
+    assert session.streams == len(session._bindings) == streams
+    assert [binding._session.get_session_options().intra_op_num_threads for binding in session._bindings] == [
+        each] * streams  # 0: ONNX Runtime's default
+
+
+def test_auto_streams_on_the_cpu_are_one_single_threaded_session_per_core():
+    from dmn_runtime.backends.choice import onnxruntime_streams
+    from dmn_runtime.cpu import this_cpu
+
+    session = DisparitySession(bundled_file("kitti2015"), provider="cpu", streams=None)
+    assert session.streams == onnxruntime_streams(this_cpu().cores, None)
+
+
+def test_every_stream_gives_the_same_disparity():
+    session = DisparitySession(bundled_file("kitti2015"), provider="cpu", threads=2, streams=2)
+    frame = np.random.default_rng(1).random((1, 1, 24, 40), dtype=np.float32)
+    np.testing.assert_array_equal(session.run(frame, frame, 1), session.run(frame, frame, 0))

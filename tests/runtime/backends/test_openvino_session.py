@@ -361,3 +361,19 @@ def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_
     assert (model.precision, model.provider, model.metadata.precision) == ("fp32", "cpu", None)
     assert model.session.choice.note == ("--precision int8: this CPU has no int8 dot-product instructions "
                                          "(avx512_vnni or avx_vnni or amx_int8); running fp32 (exact)")
+
+
+@pytest.mark.openvino
+def test_openvino_f32_is_exact_on_every_stream_and_auto_streams_are_openvinos_number(sample_pair):
+    from dmn_runtime.backends.openvino_session import OpenVinoSession
+
+    small = [image[:96, :128] for image in sample_pair]
+    exact = load_model("kitti2015", provider="cpu", **EXACT).predict(*small)
+    model = load_model("kitti2015", backend="openvino", precision="fp32", streams=2, threads=2)
+    assert (model.backend, model.precision, model.streams) == ("openvino", "fp32", 2)
+    for stream in (1, 0):
+        assert check_accuracy(model.predict_batch([small[0]], [small[1]], stream=stream)[0], exact,
+                              "OpenVINO f32").max_px < 1e-3
+    session = OpenVinoSession(bundled_file("kitti2015"), precision="fp32", streams=None)
+    [probe] = session._compiled[1]  # the first compile (THROUGHPUT, OpenVINO's number of streams) fixed it
+    assert session.streams == probe.get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS") >= 1

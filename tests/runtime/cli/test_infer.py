@@ -217,6 +217,12 @@ def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, setup, arg
     ("--min-confidence", "-0.5", "--min-confidence must be >= 0 and <= 1, got -0.5"),
     ("--min-confidence", "nan", "--min-confidence must be a finite number, got nan"),
     ("--min-confidence", "high", "--min-confidence must be a number, got 'high'"),
+    ("--backend", "tvm", "'tvm' is not one of 'auto', 'onnxruntime', 'openvino'"),
+    ("--precision", "fp16", "'fp16' is not one of 'auto', 'fp32', 'bf16', 'int8'"),
+    ("--streams", "0", "--streams must be >= 1 and <= 64, got 0"),
+    ("--streams", "65", "--streams must be >= 1 and <= 64, got 65"),
+    ("--streams", "1.5", "--streams must be a whole number, got 1.5"),
+    ("--streams", "many", "--streams must be auto or a whole number, got 'many'"),
 ])
 def test_a_bad_number_or_choice_is_a_usage_error_before_any_work(tmp_path, option, value, message):
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png", option, value)

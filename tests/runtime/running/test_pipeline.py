@@ -10,7 +10,7 @@ import pytest
 from dmn_runtime import load_model
 from dmn_runtime.running import pipeline as batch
 from dmn_runtime.running.pipeline import RunSummary, run_pairs
-from dmn_runtime.errors import InputError
+from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.io.formats import read_pfm
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.inputs.pairs import StereoPair
@@ -41,6 +41,12 @@ def into(folder, **given):
 @pytest.fixture(scope="module")
 def model():
     return load_model("kitti2015", provider="cpu")
+
+
+@pytest.fixture(scope="module", params=["onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)])
+def streamed(request):
+    """kitti2015 on two streams of each exact backend."""
+    return load_model("kitti2015", provider="cpu", backend=request.param, precision="fp32", streams=2)
 
 
 def test_good_pairs_are_written_and_a_bad_one_is_recorded_and_skipped(tmp_path, model):
@@ -97,8 +103,10 @@ def recorded(name, events, image=IMAGE):
     return StereoPair(name, f"{name}.png", load)
 
 
+@pytest.mark.parametrize("streams", [1, 2])
 @pytest.mark.parametrize("read_ahead", [True, False])
-def test_pairs_finish_in_their_order_with_failures_in_place(tmp_path, model, read_ahead):
+def test_pairs_finish_in_their_order_with_failures_in_place(tmp_path, model, streamed, read_ahead, streams):
+    model = streamed if streams == 2 else model
     names = [f"p{index:02d}" for index in range(12)]
     pairs = [broken(name) if index % 4 == 1 else good(name) for index, name in enumerate(names)]
     finished = []
@@ -135,14 +143,66 @@ def test_reading_runs_ahead_while_a_pair_is_written(tmp_path, model, monkeypatch
     assert (summary.done, summary.failures) == (3, [])
 
 
-def test_without_read_ahead_a_pair_is_read_only_when_the_network_is_free(tmp_path, model):
+@pytest.mark.parametrize("streams", [1, 2])
+def test_without_read_ahead_a_pair_is_read_only_when_the_network_is_free(tmp_path, model, streamed, streams):
     events = []
-    recorder = Recorder(model)
+    recorder = Recorder(streamed if streams == 2 else model)  # realtime: one stream, whatever the model has
     recorder.events = events
     summary = run_pairs(recorder, [recorded(name, events) for name in "abc"], folders=into(tmp_path),
                         read_ahead=False)
     assert summary.done == 3
     assert events == ["load a", "infer", "load b", "infer", "load c", "infer"]
+
+
+class Racing(Recorder):
+    """Stream 0 waits until another stream has finished a pair: the pairs run at once and end out of order."""
+
+    def __init__(self, model):
+        super().__init__(model)
+        self.other_done = threading.Event()
+
+    def run_prepared(self, batch, stream=0):
+        if stream == 0 and not self.other_done.is_set():
+            assert self.other_done.wait(timeout=20), "the second stream did not run while the first was busy"
+        disparity = self.model.run_prepared(batch, stream)
+        self.events.append(f"stream {stream}")
+        if stream != 0:
+            self.other_done.set()
+        return disparity
+
+
+def test_streams_run_pairs_at_once_and_the_pairs_still_finish_in_their_order(tmp_path, streamed):
+    racing = Racing(streamed)
+    finished = []
+
+    def progress(items):
+        for item in items:
+            finished.append(item.pair.name)
+            yield item
+
+    images = {name: np.roll(IMAGE, 3 * index, axis=1) for index, name in enumerate("abcd")}
+    pairs = [StereoPair(name, f"{name}.png", lambda image=image: (image, image)) for name, image in images.items()]
+    summary = run_pairs(racing, pairs, folders=into(tmp_path), progress=progress)
+    assert (summary.done, finished, racing.events[:2]) == (4, list("abcd"), ["stream 1", "stream 0"])
+    for name, image in images.items():  # each pair's own disparity, whichever stream ran it
+        np.testing.assert_array_equal(np.load(tmp_path / f"{name}.npy"), streamed.predict(image, image))
+
+
+class FailsOnNarrowPairs(Recorder):
+    """The network fails on a pair 8 rows high, on whichever stream runs it."""
+
+    def run_prepared(self, batch, stream=0):
+        if batch.input_size[0] == 8:
+            raise ModelError(f"the graph failed on stream {stream}")
+        return self.model.run_prepared(batch, stream)
+
+
+def test_a_pair_the_network_fails_on_fails_alone_and_in_its_place(tmp_path, streamed):
+    pairs = [good("a"), StereoPair("n", "n.png", lambda: (IMAGE[:8], IMAGE[:8])), good("b"), good("c")]
+    summary = run_pairs(FailsOnNarrowPairs(streamed), pairs, folders=into(tmp_path))
+    assert summary.done == 3 and len(summary.failures) == 1
+    assert summary.failures[0] in ("the graph failed on stream 0", "the graph failed on stream 1")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npy", "b.npy", "c.npy"]
 
 
 def test_live_pairs_get_their_capture_to_output_latency(tmp_path, model):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime import load_model
+from dmn_runtime.backends.budget import check_accuracy
 from dmn_runtime.confidence import predict_with_confidence
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.formats import colorize, read_pfm
@@ -16,7 +17,7 @@ from dmn_runtime.running import run as running
 from dmn_runtime.running.plan import InferOptions, plan_infer
 from dmn_runtime.running.run import run_plan
 
-from ...helpers import SAMPLES, write_video
+from ...helpers import EXACT, SAMPLES, write_video
 
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
 
@@ -25,16 +26,17 @@ VARIANT_LINE = re.compile(r"(fp32|bf16|int8) on (ONNX Runtime|OpenVINO): .+")
 
 
 def run(**given):
-    """-> (exit code, the lines the run said after its first, the variant's line, which it checks is there)."""
+    """-> (exit code, the lines the run said after its first, the variant's line, which it checks is there); exact
+    ONNX Runtime fp32 unless ``given`` says otherwise, whose files are the same bits on any number of streams."""
     lines = []
-    code = run_plan(plan_infer(InferOptions(**given)), say=lines.append)
+    code = run_plan(plan_infer(InferOptions(**{**EXACT, **given})), say=lines.append)
     assert VARIANT_LINE.fullmatch(lines[0]), lines
     return code, lines[1:]
 
 
 @pytest.fixture(scope="module")
 def expected(sample_pair):
-    return load_model("driving").predict(*sample_pair)
+    return load_model("driving", **EXACT).predict(*sample_pair)
 
 
 def folders(tmp_path, names, broken=()):
@@ -64,10 +66,11 @@ def test_folders_are_paired_by_name_and_a_bad_pair_is_reported_and_skipped(tmp_p
     assert re.fullmatch(r"2 pairs done, 2 failed, \d+\.\d\d pairs/s on cpu", lines[3]), lines
 
 
-def test_a_pair_whose_file_cannot_be_put_in_place_has_none_of_its_files(tmp_path):
+@pytest.mark.parametrize("streams", [1, 2])
+def test_a_pair_whose_file_cannot_be_put_in_place_has_none_of_its_files(tmp_path, streams):
     left, right = folders(tmp_path, ["a.png", "b.png"])
     (tmp_path / "vis" / "b.png").mkdir(parents=True)  # b's colour map cannot be renamed into place
-    code, lines = run(left=left, right=right, output=tmp_path / "out", vis=tmp_path / "vis")
+    code, lines = run(left=left, right=right, output=tmp_path / "out", vis=tmp_path / "vis", streams=streams)
     assert code == 1
     assert lines[1] == f"failed: {tmp_path / 'vis' / 'b.png'}: cannot write (Is a directory)"
     assert names(tmp_path / "out") == ["a.png"] and names(tmp_path / "vis") == ["a.png", "b.png"]
@@ -124,7 +127,7 @@ def test_two_videos_give_each_frames_disparity_and_a_visualisation_video(tmp_pat
     assert code == 0, lines
     assert lines[-1].startswith("2 pairs done, 0 failed")
     assert names(tmp_path / "out") == ["frame_000000.pfm", "frame_000001.pfm"]
-    model = load_model("driving")
+    model = load_model("driving", **EXACT)
     frames = zip(video_frames(tmp_path / "l.avi"), video_frames(tmp_path / "r.avi"))
     expected = [model.predict(l_frame, r_frame) for l_frame, r_frame in frames]
     for index, disparity in enumerate(expected):
@@ -144,7 +147,7 @@ def test_a_side_by_side_video_is_split_in_halves_left_first(tmp_path, small_pair
     code, lines = run(left=str(tmp_path / "sbs.avi"), sbs=True, output=tmp_path / "out", file_format="npy")
     assert code == 0, lines
     frame = next(video_frames(tmp_path / "sbs.avi"))
-    model = load_model("driving")
+    model = load_model("driving", **EXACT)
     got = np.load(tmp_path / "out" / "frame_000000.npy")
     np.testing.assert_array_equal(got, model.predict(frame[:, :160], frame[:, 160:]))
     assert np.abs(got - model.predict(frame[:, 160:], frame[:, :160])).mean() > 1  # swapped halves differ
@@ -249,7 +252,7 @@ def test_live_capture_writes_each_frame_like_a_video_and_reports_latency(tmp_pat
                       vis=tmp_path / "vis.avi")
     assert code == 0, lines
     assert names(tmp_path / "out") == ["frame_000000.npy", "frame_000001.npy"]
-    model = load_model("driving")
+    model = load_model("driving", **EXACT)
     for index, frame in zip(range(2), video_frames(sbs)):
         np.testing.assert_array_equal(np.load(tmp_path / "out" / f"frame_{index:06d}.npy"),
                                       model.predict(frame[:, :160], frame[:, 160:]))
@@ -288,7 +291,7 @@ def test_a_live_run_holds_the_signal_stop_around_its_pairs(tmp_path, small_pair)
             held.append("exit")
 
     lines = []
-    code = run_plan(plan_infer(InferOptions(captures=(str(sbs),), sbs=True, output=tmp_path / "out")),
+    code = run_plan(plan_infer(InferOptions(captures=(str(sbs),), sbs=True, output=tmp_path / "out", **EXACT)),
                     say=lines.append, stop_on_signals=Stop)
     assert (code, held) == (0, ["enter", "exit"]) and VARIANT_LINE.fullmatch(lines[0])
     assert lines[-2:] == [f"{sbs}: 0 frames captured, stopped by SIGINT",
@@ -320,7 +323,7 @@ def test_the_pipeline_and_the_single_pair_write_the_same_confident_files(tmp_pat
     assert re.fullmatch(r"model driving \(SceneFlow Driving\), max disparity 355 px, provider cpu(, \d+ streams)?, "
                         r"confidence on \(left-right check, a batch of 2 per pair, pixels below 0\.5 invalid\)", many[0])
     assert every_file(tmp_path / "one") == every_file(tmp_path / "many")
-    disparity, confidence = predict_with_confidence(load_model("driving"), *sample_pair)
+    disparity, confidence = predict_with_confidence(load_model("driving", **EXACT), *sample_pair)
     np.testing.assert_array_equal(np.load(tmp_path / "many" / "c" / "a.npy"), confidence)
     np.testing.assert_array_equal(np.load(tmp_path / "many" / "d" / "a.npy"),
                                   np.where(confidence < 0.5, np.float32(np.inf), disparity))
@@ -344,6 +347,20 @@ def test_live_input_writes_each_frames_confidence(tmp_path, small_pair):
     assert names(tmp_path / "c") == ["frame_000000.npy", "frame_000001.npy"]
     frame = next(video_frames(sbs))
     half = frame.shape[1] // 2
-    _, confidence = predict_with_confidence(load_model("driving"), frame[:, :half], frame[:, half:])
+    _, confidence = predict_with_confidence(load_model("driving", **EXACT), frame[:, :half], frame[:, half:])
     np.testing.assert_array_equal(np.load(tmp_path / "c" / "frame_000000.npy"), confidence)
     assert lines[0].endswith(", confidence on (left-right check, a batch of 2 per pair)")
+
+
+@pytest.mark.parametrize("backend", ["auto", "onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)])
+def test_the_default_keeps_the_budget_and_each_exact_backend_is_exact_on_its_streams(tmp_path, expected, backend):
+    left, right = folders(tmp_path, ["a.png", "b.png"])
+    code, lines = run(left=left, right=right, output=tmp_path / "out", file_format="pfm", backend=backend,
+                      precision="auto" if backend == "auto" else "fp32")
+    assert code == 0, lines
+    for name in ("a", "b"):
+        disparity = read_pfm(tmp_path / "out" / f"{name}.pfm")
+        if backend == "auto":  # the fastest variant on this CPU within the accuracy budget
+            check_accuracy(disparity, expected, "the default variant")
+        else:  # OpenVINO's compiled models for other streams and batches round otherwise: within 1e-3 px
+            np.testing.assert_allclose(disparity, expected, rtol=0, atol=1e-3)
