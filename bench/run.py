@@ -223,6 +223,7 @@ def _files_row(plan: BenchPlan, run: Run, model, seconds, dmn: Row) -> tuple[Row
     row = make_row(run.resolution, seconds / PAIRS_PER_CALL, batch=1, provider=model.provider,
                    threads=plan.options.threads or os.cpu_count(), variant=f"{label(model)}-files",
                    model=model.metadata.name)
+    row.streams = model.streams  # the pipeline's streams; its hz is pairs/s end to end, over all of them
     row.extra = {"pairs_per_call": PAIRS_PER_CALL, "output": "KITTI 16-bit PNG"}
     return row, (f"{run.resolution}: dmn-infer's pipeline on PNG files ({label(model)}) runs at {row.hz:.2f} pairs/s, "
                  f"{100 * row.hz / dmn.hz:.0f} % of the model alone")
