@@ -32,7 +32,9 @@ def test_dmn_bench_runs_with_flops_and_refuses_only_the_torch_rows(tmp_path):
                                       "--no-peak", "--compare", "sgbm")
     assert result.returncode == 0, result.stderr
     row = result.stdout.splitlines()[1].split()
-    assert row[:3] == ["64x32", "dmn", "driving"] and row[11] != "-"  # GFLOP counted
+    header = result.stdout.splitlines()[0].split()
+    assert row[0] == "64x32" and row[1].startswith("dmn") and row[2] == "driving"  # the default's variant
+    assert row[header.index("GFLOP")] != "-"  # GFLOP counted
     refused = run_without_export_extra("dmn_bench.cli", "--res", "64x32", "--compare", "naive")
     assert (refused.returncode, refused.stderr) == (
         1, "error: --compare naive/torch needs onnx, from the export extra (pip install '.[export]')\n")

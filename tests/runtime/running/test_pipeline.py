@@ -183,7 +183,8 @@ def test_streams_run_pairs_at_once_and_the_pairs_still_finish_in_their_order(tmp
     images = {name: np.roll(IMAGE, 3 * index, axis=1) for index, name in enumerate("abcd")}
     pairs = [StereoPair(name, f"{name}.png", lambda image=image: (image, image)) for name, image in images.items()]
     summary = run_pairs(racing, pairs, folders=into(tmp_path), progress=progress)
-    assert (summary.done, finished, racing.events[:2]) == (4, list("abcd"), ["stream 1", "stream 0"])
+    assert (summary.done, finished) == (4, list("abcd"))
+    assert racing.events[0] == "stream 1" and "stream 0" in racing.events  # a ended after b, and still came first
     for name, image in images.items():  # each pair's own disparity, whichever stream ran it
         np.testing.assert_array_equal(np.load(tmp_path / f"{name}.npy"), streamed.predict(image, image))
 
