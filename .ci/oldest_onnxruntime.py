@@ -34,7 +34,7 @@ def disparities() -> dict:
     left, right = read_image(samples / "left.png"), read_image(samples / "right.png")
     results = {}
     for name in BUNDLED:
-        model = load_model(name, provider="cpu")
+        model = load_model(name, provider="cpu", backend="onnxruntime", precision="fp32")  # ONNX Runtime itself
         results[name] = model.predict(left, right)
         results[f"{name}_max_disparity"] = model.max_disparity
     return results

@@ -26,6 +26,12 @@ else
   echo "no onnxruntime-gpu wheels in .wheels/: PyTorch timings only"
 fi
 
+# The host's CPU, another CPU kind to measure: the default beside every explicit backend and precision that runs
+# there, and StereoSGBM, one stream each (docs/PERFORMANCE.md, *By CPU kind*; OpenVINO's rows need the openvino
+# extra, and say so where it is missing).
+PYTHONUNBUFFERED=1 timeout 240 dmn-bench --preset all --provider cpu --compare variants --compare sgbm --streams 1 \
+  --seconds 6 --warmup 1 --json "$out/cpu_variants.json" || echo "the CPU variants failed"
+
 # The same network in PyTorch eager on the GPU: layer-for-layer and the exported rewrite, fp32 and fp16.
 PYTHONUNBUFFERED=1 timeout 240 python3 -m dmn_bench.torch_timing --device cuda --dtype float32 --dtype float16 \
   --json "$out/torch_gpu.json" || echo "PyTorch timings failed"

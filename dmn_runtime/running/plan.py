@@ -108,8 +108,10 @@ class InferPlan:
 
     @property
     def model_streams(self) -> int | None:
-        """The streams the model is loaded with: --streams for many pairs read ahead (None: auto), else 1."""
-        return self.options.streams if self.many and not self.options.realtime else 1
+        """The streams the model is loaded with: --streams for many pairs read ahead here (None: auto), else 1 (one
+        pair, --realtime, and the ray engine's check before its actors load their own)."""
+        here = self.options.engine != "ray" and not self.options.realtime
+        return self.options.streams if self.many and here else 1
 
 
 def _source(options: InferOptions) -> str:

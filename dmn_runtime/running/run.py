@@ -39,7 +39,7 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     model before Ray starts."""
     options, ray = plan.options, plan.options.engine == "ray"
     model = load_model(options.model, provider="cpu" if ray else options.provider, backend=options.backend,
-                       precision=options.precision, threads=options.threads, streams=1 if ray else plan.model_streams,
+                       precision=options.precision, threads=options.threads, streams=plan.model_streams,
                        max_disparity=options.max_disparity, busy_wait=not plan.many)
     meta = model.metadata
     say(model.variant.line() + (" (here; each Ray actor chooses on its node)" if ray else ""))

@@ -4,12 +4,12 @@ import pytest
 from dmn_runtime import load_model
 from dmn_runtime.errors import InputError, ModelError
 
-from ..helpers import PUBLISHED_NAMES
+from ..helpers import EXACT, PUBLISHED_NAMES
 
 
 @pytest.mark.parametrize("stem", sorted(PUBLISHED_NAMES))
 def test_shipped_models_reproduce_the_original_network(golden, stem):
-    model = load_model(PUBLISHED_NAMES[stem], provider="cpu")
+    model = load_model(PUBLISHED_NAMES[stem], provider="cpu", **EXACT)
     disparity = model.predict(golden[f"{stem}_left"], golden[f"{stem}_right"])
     np.testing.assert_allclose(disparity / model.max_disparity, golden[f"{stem}_output"], rtol=0, atol=1e-4)
 
@@ -33,7 +33,7 @@ def test_max_disparity_override_rescales_the_output(sample_pair):
 
 
 def test_a_batch_equals_single_pairs(sample_pair):
-    model = load_model("driving")
+    model = load_model("driving", **EXACT)
     left, right = sample_pair
     flipped = left[:, ::-1].copy(), right[:, ::-1].copy()
     batch = model.predict_batch([left, flipped[0]], [right, flipped[1]])
@@ -203,3 +203,39 @@ def test_a_batch_is_refused_before_any_work_where_the_network_input_needs_more_t
     with pytest.raises(InputError) as error:
         model.prepare_batch(images, images, scale=scale)
     assert str(error.value) == message
+
+
+@pytest.mark.openvino
+def test_the_default_of_every_shipped_model_stays_within_the_budget_of_exact_fp32(golden):
+    from dmn_runtime.backends.budget import check_accuracy
+
+    for stem, name in sorted(PUBLISHED_NAMES.items()):
+        left, right = golden[f"{stem}_left"], golden[f"{stem}_right"]
+        default = load_model(name, provider="cpu")
+        check_accuracy(default.predict(left, right), load_model(name, provider="cpu", **EXACT).predict(left, right),
+                       f"{name}: {default.variant.line()}")
+
+
+@pytest.mark.parametrize("streams", [2, None])
+def test_a_profile_is_of_one_stream(streams):
+    with pytest.raises(InputError) as raised:
+        load_model("kitti2015", profile=True, streams=streams)
+    assert str(raised.value) == f"--profile times one stream, not --streams {streams or 'auto'}"
+
+
+def test_openvino_asked_for_without_the_extra_names_it(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "openvino", None)  # import openvino -> ImportError
+    with pytest.raises(InputError) as raised:
+        load_model("kitti2015", backend="openvino")
+    assert str(raised.value) == "--backend openvino needs OpenVINO: pip install 'densemapnet-runtime[openvino]'"
+    assert load_model("kitti2015").variant.backend == "onnxruntime"  # the default, without it
+
+
+def test_the_variant_and_its_streams_are_the_models():
+    model = load_model("kitti2015", backend="onnxruntime", precision="fp32", streams=2, threads=2)
+    assert (model.backend, model.precision, model.streams, model.variant.line()) == (
+        "onnxruntime", "fp32", 2, "fp32 on ONNX Runtime: --backend onnxruntime")
+    frame = np.zeros((1, 1, 16, 16), np.float32)
+    np.testing.assert_array_equal(model.run_arrays(frame, frame, 1), model.run_arrays(frame, frame))

@@ -308,3 +308,15 @@ def test_the_plan_computes_the_confidence_where_it_is_written_or_masks(given, co
 def test_a_confidence_folder_holds_one_file_per_pair_in_the_folder_format(scene):
     plan = plan_infer(options(FOLDERS, confidence="c", file_format="npy"))
     assert plan.outputs.for_pair("a").confidence == Path("c/a.npy")
+
+
+@pytest.mark.parametrize("given, streams", [
+    (options(output="d.png"), 1),                                   # one pair: one stream
+    (options(FOLDERS, output="out"), None),                         # many pairs: auto
+    (options(FOLDERS, output="out", streams=3), 3),
+    (options(LIVE, output="out"), None),                            # live, in order: read ahead
+    (options(LIVE, output="out", realtime=True), 1),                # realtime: the newest frame, one at a time
+    pytest.param(options(FOLDERS, output="out", engine="ray"), 1, marks=pytest.mark.ray),  # actors load their own
+])
+def test_the_model_is_loaded_with_the_streams_the_run_can_use(given, streams):
+    assert plan_infer(given).model_streams == streams
