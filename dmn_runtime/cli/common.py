@@ -1,7 +1,7 @@
 """What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
-line and exit code 1, SIGTERM that still cleans up, number options held to ``validation.numbers.check_number``,
-the lines a run says (``say``: one line each, control characters escaped) and a progress bar only on a terminal,
-and the live-input options (signals: ``dmn_runtime.running.signals``)."""
+line and exit code 1, SIGTERM and SIGHUP that still clean up, number options held to
+``validation.numbers.check_number``, the lines a run says (``say``: one line each, control characters escaped)
+and a progress bar only on a terminal, and the live-input options (signals: ``dmn_runtime.running.signals``)."""
 from __future__ import annotations
 
 import functools
@@ -12,11 +12,15 @@ from typing import Any, Callable, Iterable, Iterator, TypeVar
 import click
 
 from dmn_runtime.inputs.live import DEFAULT_TIMEOUT, MAX_CAMERA, MAX_TIMEOUT
-from dmn_runtime.running.signals import exit_on_sigterm
+from dmn_runtime.running.signals import exit_on_signals
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY, MIN_MAX_DISPARITY
 
 T = TypeVar("T")
+# The exit codes every command shares: 0 done, 1 an error (one line), 2 a usage error (click's), 130 and 128 + n a
+# signal; and NOT_BETTER_EXIT: a result deliberately not written because it did not beat what it started from
+# (dmn-adapt's never-ships-worse rule), which dmn-eval --adapt-minutes tells from an error.
+NOT_BETTER_EXIT = 3
 
 
 def say(line: object) -> None:
@@ -38,7 +42,7 @@ def reports_errors(command: Callable) -> Callable:
         from dmn_runtime.validation.messages import os_reason
 
         warnings.showwarning = _show_warning
-        exit_on_sigterm()
+        exit_on_signals()
         try:
             result = command(*args, **kwargs)
         except DmnError as error:

@@ -2,16 +2,17 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import sys
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.io.atomic import AtomicFiles, atomic_output
+from dmn_runtime.io.atomic import AtomicFiles, write_bytes
 from dmn_runtime.io.headers import Header, read_header
 from dmn_runtime.validation.memory import check_image_memory
 from dmn_runtime.validation.arrays import check_written_image
@@ -169,8 +170,7 @@ def write_image(path: Path, image: np.ndarray, *, files: AtomicFiles | None = No
         ok = False
     if not ok:
         raise OutputError(f"{path}: OpenCV cannot write images with suffix '{Path(path).suffix}'")
-    with atomic_output(Path(path), files) as temporary:
-        encoded.tofile(temporary)
+    write_bytes(Path(path), encoded, files=files)
 
 
 def open_video(path: Path) -> cv2.VideoCapture:
@@ -191,11 +191,16 @@ def frame_count(path: Path) -> int | None:
     return count if count > 0 else None
 
 
-def video_frames(path: Path) -> Iterator[np.ndarray]:
-    """Video file -> uint8 H x W x 3 RGB frames, in order."""
+def video_frames(path: Path, keep: Callable[[int], bool] | None = None) -> Iterator[np.ndarray]:
+    """Video file -> uint8 H x W x 3 RGB frames, in order; with ``keep``, only the frames whose index it keeps (the
+    others are demuxed and passed over, not converted)."""
     capture = open_video(path)
     try:
-        while True:
+        for index in itertools.count():
+            if keep is not None and not keep(index):
+                if not capture.grab():
+                    return
+                continue
             ok, frame = capture.read()
             if not ok:
                 return

@@ -289,3 +289,20 @@ def test_streams_time_every_stream_at_once(tmp_path):
     assert result.exit_code == 0, result.output
     [row] = json.loads((tmp_path / "b.json").read_text())["results"]
     assert (row["streams"], row["threads"], row["batch"]) == (2, 2, 1) and row["hz_end_to_end"] > 0
+
+
+def test_a_hang_up_while_timing_removes_the_scratch_folder(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from ..helpers import wait_for
+
+    process = subprocess.Popen([sys.executable, "-c", "from dmn_bench.cli import main; main()", "--res", "64x64",
+                                "--model", "kitti2015", "--seconds", "600"], env={**os.environ, "TMPDIR": str(tmp_path)},
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wait_for(lambda: any(path.name.startswith("dmn-bench-") for path in tmp_path.iterdir()))
+    process.send_signal(signal.SIGHUP)
+    assert process.wait(timeout=60) == 128 + signal.SIGHUP
+    assert list(tmp_path.iterdir()) == []
