@@ -132,7 +132,7 @@ def _time_run(plan: BenchPlan, run: Run, scratch: Path, say: Callable[[str], Non
     from dmn_bench.variants import load_variants
 
     options = plan.options
-    timed, notes = load_variants(options, run.model, run.width, run.height, say)
+    timed, notes = load_variants(options, run.model, run.width, run.height, say, batches=plan.batches)
     default = timed[0].model
     name, channels = default.metadata.name, default.metadata.in_channels
     macs = {"dmn": graph_macs(resolve_model(run.model), 1, channels, run.height, run.width)}

@@ -65,16 +65,20 @@ def _explicit(options, model: str, taken: set[tuple[str, str]]) -> tuple[list[tu
     return runnable, notes
 
 
-def load_variants(options, model: str, width: int, height: int,
-                  say: Callable[[str], None]) -> tuple[list[Timed], list[str]]:
+def load_variants(options, model: str, width: int, height: int, say: Callable[[str], None],
+                  batches: tuple[int, ...] = (1,)) -> tuple[list[Timed], list[str]]:
     """The default's model (its variant said first), then with --compare variants every explicit one, each checked
-    against exact fp32 on the bundled sample at width x height -> (the Timed models, notes)."""
+    against exact fp32 on the bundled sample at width x height -> (the Timed models, notes). A static model is held
+    to its shape at every batch before anything runs."""
     from dmn_runtime import load_model
     from dmn_runtime.backends.budget import check_accuracy
 
     def load(backend: str, precision: str, streams: int | None = options.streams):
-        return load_model(model, provider=options.provider, backend=backend, precision=precision,
-                          threads=options.threads, streams=streams)
+        loaded = load_model(model, provider=options.provider, backend=backend, precision=precision,
+                            threads=options.threads, streams=streams)
+        for batch in batches:
+            loaded.check_shape(batch, width, height, hint="time it at its own --res and --batch")
+        return loaded
 
     default = load(options.backend, options.precision)
     say(f"{model} at {width}x{height}: {default.variant.line()}")

@@ -11,6 +11,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Callable
 
+import cv2
+import numpy as np
 import pytest
 
 from dmn_runtime.registry import CARDS, sample_file
@@ -137,3 +139,36 @@ def wait_for(condition: Callable[[], bool], timeout: float = 60.0) -> None:
     while not condition():
         assert time.monotonic() < deadline, "the condition never held"
         tick.wait(0.05)
+
+
+# Of the max disparity: the bound dmn-export verifies against PyTorch (dmn_export.onnx_export.TOLERANCE)
+PORTABLE_TOLERANCE = 1e-4
+# OpenCV's DNN importer takes symbolic shapes from OpenCV 5 on (4.x: "dynamic 'zero' shapes are not supported")
+OPENCV_DYNAMIC = int(cv2.__version__.split(".")[0]) >= 5
+
+
+def opencv_dnn(path: Path, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """An .onnx file run by OpenCV's DNN module alone, as a user without this package would: float32 (left, right)
+    [N, C, H, W] in [0, 1] -> float32 [N, 1, H, W] disparity in px."""
+    net = cv2.dnn.readNetFromONNX(str(path))
+    net.setInput(np.ascontiguousarray(left, np.float32), "left")
+    net.setInput(np.ascontiguousarray(right, np.float32), "right")
+    return net.forward()
+
+
+def write_static_model(path: Path) -> Path:
+    """A static graph of the contract at ``path`` (needs onnx): fixed at 24x16, batch 1, RGB; the disparity is the
+    mean of the left image's channels x 100 px."""
+    helper, tensor = onnx.helper, onnx.TensorProto
+    ports = [helper.make_tensor_value_info(name, tensor.FLOAT, [1, channels, 16, 24])
+             for name, channels in (("left", 3), ("right", 3), ("disparity", 1))]
+    graph = helper.make_graph([helper.make_node("Conv", ["left", "mean"], ["disparity"])], "static", ports[:2],
+                              ports[2:], [helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [100 / 3] * 3)])
+    proto = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
+    helper.set_model_props(proto, {
+        "format_version": "1", "name": "flat", "in_channels": "3", "max_disparity": "100",
+        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
+        "native_resolution": "24x16", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
+        "source_file": "none", "source_sha256": "00", "license": "MIT", "static_size": "24x16", "static_batch": "1"})
+    onnx.save(proto, str(path))
+    return path

@@ -20,12 +20,16 @@ OUTPUT = Port("disparity", "float32", ("n", 1, "h", "w"))
 
 @pytest.mark.parametrize("inputs, outputs, message", [
     pytest.param(INPUTS[:1], [OUTPUT], "graph has inputs ['left'] and outputs ['disparity'], expected left, right -> "
-                                       "disparity", id="one input"),
+                                       "disparity (and optionally confidence)", id="one input"),
     pytest.param(INPUTS, [Port("depth", "float32", OUTPUT.shape)], "graph has inputs ['left', 'right'] and outputs "
-                                                                   "['depth'], expected left, right -> disparity",
-                 id="another output"),
+                                                                   "['depth'], expected left, right -> disparity (and "
+                                                                   "optionally confidence)", id="another output"),
     pytest.param(INPUTS, [OUTPUT, OUTPUT], "graph has inputs ['left', 'right'] and outputs ['disparity', "
-                                           "'disparity'], expected left, right -> disparity", id="two outputs"),
+                                           "'disparity'], expected left, right -> disparity (and optionally confidence)",
+                 id="two outputs"),
+    pytest.param(INPUTS, [OUTPUT, Port("confidence", "float32", ("n", 2, "h", "w"))],
+                 "confidence has shape [n, 2, h, w], expected [N, 1, H, W] with symbolic N, H, W",
+                 id="a two-channel confidence"),
     pytest.param(INPUTS, [Port("disparity", "int64", OUTPUT.shape)], "disparity is int64, expected float32",
                  id="int64 output"),
     pytest.param(INPUTS, [Port("disparity", "float16", OUTPUT.shape)], "disparity is float16, expected float32",
@@ -42,7 +46,7 @@ OUTPUT = Port("disparity", "float32", ("n", 1, "h", "w"))
                  "left has shape [?, 1, ?, ?], expected [N, 3, H, W] with symbolic N, H, W", id="gray input"),
     pytest.param(INPUTS, [Port("disp\nparity", "float32", OUTPUT.shape)],
                  "graph has inputs ['left', 'right'] and outputs ['disp\\nparity'], expected left, right -> "
-                 "disparity", id="a newline in a name"),
+                 "disparity (and optionally confidence)", id="a newline in a name"),
 ])
 def test_a_graph_that_does_not_declare_the_contract_is_refused(inputs, outputs, message):
     with pytest.raises(ModelError) as error:
@@ -52,6 +56,28 @@ def test_a_graph_that_does_not_declare_the_contract_is_refused(inputs, outputs, 
 
 def test_the_contract_passes_with_unnamed_symbolic_dimensions():
     check_ports("m.onnx", METADATA, INPUTS, [Port("disparity", "float32", ("?", 1, "?", "?"))])
+
+
+STATIC = ModelMetadata.from_properties({**PROPERTIES, "static_size": "24x16", "static_batch": "2"}, "m.onnx")
+STATIC_INPUTS = [Port("left", "float32", (2, 3, 16, 24)), Port("right", "float32", (2, 3, 16, 24))]
+
+
+def test_a_static_model_declares_the_shape_of_its_metadata_and_is_probed_at_it():
+    check_ports("m.onnx", STATIC, STATIC_INPUTS, [Port("disparity", "float32", (2, 1, 16, 24))])
+    assert probe_input(STATIC).shape == (2, 3, 16, 24)
+
+
+@pytest.mark.parametrize("inputs, output, message", [
+    pytest.param(STATIC_INPUTS, Port("disparity", "float32", (2, 1, 16, 23)),
+                 "disparity has shape [2, 1, 16, 23], expected [2, 1, 16, 24]", id="another width"),
+    pytest.param([Port("left", "float32", (1, 3, 16, 24)), STATIC_INPUTS[1]], Port("disparity", "float32", (2, 1, 16, 24)),
+                 "left has shape [1, 3, 16, 24], expected [2, 3, 16, 24]", id="another batch"),
+    pytest.param(INPUTS, OUTPUT, "left has shape [n, 3, h, w], expected [2, 3, 16, 24]", id="symbolic"),
+])
+def test_a_static_model_whose_graph_is_not_fixed_at_its_metadatas_shape_is_refused(inputs, output, message):
+    with pytest.raises(ModelError) as error:
+        check_ports("m.onnx", STATIC, inputs, [output])
+    assert str(error.value) == f"m.onnx: {message} (its metadata's static_batch and static_size)"
 
 
 def probe_output(low: float, high: float, shape=(1, 1, 8, 8)) -> np.ndarray:
