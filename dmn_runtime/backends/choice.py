@@ -48,7 +48,7 @@ class Measured:
 MEASURED = {
     "AMX": Measured(1.26, 1.11, "Intel Xeon (AMX), 2 vCPU", "docs/PERFORMANCE.md, int8"),
     "AVX-512": Measured(1.10, None, "Intel Xeon (AVX-512F, no VNNI/BF16/AMX), 2 vCPU", "issue 22"),
-    "AVX2": Measured(1.08, None, "AMD EPYC (AVX2), 2 vCPU", "docs/PERFORMANCE.md, AMD EPYC"),
+    "AVX2": Measured(1.03, None, "AMD EPYC (AVX2), 2 vCPU", "docs/PERFORMANCE.md, AMD EPYC"),
 }
 
 
@@ -207,9 +207,11 @@ def choose(cpu: Cpu, request: Request, facts: ModelFacts, *, max_disparity: floa
     if reduced is not None:
         return reduced
     asked = request.precision
-    if facts.int8_file and asked in ("auto", "int8"):
+    if facts.int8_file and asked in ("auto", "int8"):  # an int8 file runs int8 or not at all
         if not openvino:
             raise InputError(f"--precision int8 needs OpenVINO: {OPENVINO_EXTRA}")
+        if _refusal("int8", facts, max_disparity):
+            raise InputError(_refusal("int8", facts, max_disparity))
         raise ProviderError(f"--precision int8: {cpu.lacks('int8')}: an int8 file has no fp32 model beside it to run "
                             "instead; run the fp32 model it was quantized from")
     exact = _fp32(cpu, request, openvino=openvino)

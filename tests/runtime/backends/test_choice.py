@@ -134,6 +134,8 @@ def test_a_max_disparity_above_the_budgets_leaves_bf16_and_int8_for_the_exact_ch
      "--precision int8: this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or amx_int8): an int8 "
      "file has no fp32 model beside it to run instead; run the fp32 model it was quantized from"),
     (VNNI, INT8_FILE, Request(), False, None, InputError, f"--precision int8 needs OpenVINO: {OPENVINO}"),
+    (VNNI, INT8_FILE, Request(), True, 300.0, InputError,
+     "--precision int8: a max disparity of 300 px is above the 255 px its accuracy budget was measured at; use fp32"),
 ])
 def test_a_request_that_cannot_run_is_one_line(flags, model, request_, openvino, max_disparity, error, message):
     with pytest.raises(error) as raised:
