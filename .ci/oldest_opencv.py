@@ -47,7 +47,7 @@ def reference(folder: Path) -> None:
     for name in BUNDLED:
         subprocess.run(["dmn-export", str(ROOT / "export" / "models" / f"{name}.pt"), str(folder / f"{name}.onnx"),
                         "--static", f"{left.shape[1]}x{left.shape[0]}"], check=True, stdout=subprocess.DEVNULL)
-        model = load_model(name, provider="cpu")
+        model = load_model(name, provider="cpu", backend="onnxruntime", precision="fp32")  # ONNX Runtime itself
         arrays[f"{name}_left"], arrays[f"{name}_right"] = prepare_pair(left, right, model.metadata.in_channels)
         arrays[name] = model.predict(left, right)
     np.savez(folder / "reference.npz", **arrays)
@@ -76,7 +76,8 @@ def compare(folder: Path) -> bool:
     dynamic = int(cv2.__version__.split(".")[0]) >= 5
     for name in BUNDLED:
         inputs = reference[f"{name}_left"], reference[f"{name}_right"]
-        runs = {"dmn-infer": lambda: load_model(name, provider="cpu").predict(left, right),
+        exact = load_model(name, provider="cpu", backend="onnxruntime", precision="fp32")  # ONNX Runtime itself
+        runs = {"dmn-infer": lambda: exact.predict(left, right),
                 "static file in DNN": lambda: opencv_dnn(folder / f"{name}.onnx", *inputs)}
         if dynamic:
             runs["bundled file in DNN"] = lambda: opencv_dnn(bundled_file(name), *inputs)

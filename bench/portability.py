@@ -111,8 +111,8 @@ def rates(calls: list[Callable[[], object]], seconds: float) -> list[float]:
 @reports_errors
 def main(dynamic: Path, static: Path, seconds: float) -> None:
     """The sample pair at STATIC's size through every runtime here, on DYNAMIC and STATIC (one model's exports)."""
-    model = load_model(dynamic, provider="cpu")
-    shape = load_model(static, provider="cpu").metadata.static_shape
+    model = load_model(dynamic, provider="cpu", backend="onnxruntime", precision="fp32")  # ONNX Runtime, exact
+    shape = load_model(static, provider="cpu", backend="onnxruntime", precision="fp32").metadata.static_shape
     if shape is None or shape[0] != 1:
         raise InputError(f"{static}: not a static export of batch 1 (dmn-export --static WxH)")
     images = [cv2.resize(read_image(sample_file(name)), (shape[2], shape[1]), interpolation=cv2.INTER_AREA)

@@ -81,7 +81,8 @@ def run_quantize(plan: QuantizePlan, *, report: Report) -> Quantized:
     options = plan.options
     source = resolve_model(options.model)
     proto, metadata = read_fp32_model(source)
-    model = load_model(source, provider="cpu")  # the runtime's check at load: never an int8 model of one it refuses
+    # the runtime's check at load (exact fp32, the quantizer's reference): never an int8 model of one it refuses
+    model = load_model(source, provider="cpu", backend="onnxruntime", precision="fp32")
     width, height = plan.width, plan.height
     model.check_shape(1, width, height, hint=f"calibrate a static model at its size: --calibration-size "
                                              f"{metadata.static_size}")

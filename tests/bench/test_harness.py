@@ -73,7 +73,13 @@ def test_format_table_prints_missing_values_as_dashes():
                    model="StereoSGBM").as_dict()
     lines = format_table([row]).splitlines()
     assert lines[0].split()[:4] == ["resolution", "variant", "model", "provider"]
-    assert lines[1].split()[:7] == ["64x32", "sgbm", "StereoSGBM", "cpu", "1", "2", "100.00"]
-    assert lines[1].split()[7] == "-"
+    assert lines[1].split()[:8] == ["64x32", "sgbm", "StereoSGBM", "cpu", "1", "1", "2", "100.00"]
+    assert lines[1].split()[8] == "-"
 
 
+
+
+def test_a_timed_call_of_several_streams_counts_a_batch_on_each():
+    row = make_row("64x32", np.array([0.5, 0.5]), batch=3, streams=2, provider="cpu", threads=2, variant="dmn",
+                   model="kitti2015", end_to_end=np.array([1.0]))
+    assert (row.hz, row.hz_end_to_end, row.streams, row.p50_ms) == (12.0, 6.0, 2, 500.0)

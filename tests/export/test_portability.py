@@ -10,7 +10,7 @@ from dmn_runtime.io.images import read_image
 from dmn_runtime.preprocess import prepare_pair
 from dmn_runtime.registry import BUNDLED, CARDS
 
-from ..helpers import PORTABLE_TOLERANCE, SAMPLES, opencv_dnn
+from ..helpers import EXACT, PORTABLE_TOLERANCE, SAMPLES, opencv_dnn
 from .helpers import BUNDLED_PT
 
 # A 165x99 crop of the sample (H % 8 = 3, W % 8 = 5: the padded border on every side): a quick static size.
@@ -27,8 +27,8 @@ def test_every_bundled_model_exported_static_runs_in_opencv_dnn_as_dmn_infer_doe
     model, metadata = load_checkpoint(BUNDLED_PT / f"{name}.pt")
     static = tmp_path / f"{name}.static.onnx"
     export_onnx(model, metadata, static, static=(1, 99, 165))
-    expected = load_model(name, provider="cpu").predict(*crop_pair)
+    expected = load_model(name, provider="cpu", **EXACT).predict(*crop_pair)
     inputs = prepare_pair(*crop_pair, model.in_channels)
     bound = PORTABLE_TOLERANCE * CARDS[name].max_disparity
     assert np.abs(opencv_dnn(static, inputs[0][None], inputs[1][None])[0, 0] - expected).max() <= bound
-    assert np.abs(load_model(static, provider="cpu").predict(*crop_pair) - expected).max() <= bound
+    assert np.abs(load_model(static, provider="cpu", **EXACT).predict(*crop_pair) - expected).max() <= bound

@@ -61,8 +61,31 @@ CONFLICTS = [
     # options that go with other options
     pytest.param(options(output="d.png", actors=2), RAY_OPTIONS, id="actors_without_ray"),
     pytest.param(options(output="d.png", ray_address="auto"), RAY_OPTIONS, id="address_without_ray"),
-    pytest.param(options(FOLDERS, output="out", engine="ray", precision="bf16"),
-                 "--engine ray runs fp32; --precision bf16 goes with --engine local", id="ray_bf16"),
+    # the variant and its streams
+    pytest.param(options(output="d.png", backend="tensorflow"),
+                 "--backend tensorflow: one of auto, onnxruntime, openvino", id="unknown_backend"),
+    pytest.param(options(output="d.png", precision="fp16"), "--precision fp16: one of auto, fp32, bf16, int8",
+                 id="unknown_precision"),
+    pytest.param(options(output="d.png", backend="openvino", provider="cuda"),
+                 "--backend openvino runs on the CPU, not on provider cuda", id="openvino_on_cuda"),
+    pytest.param(options(output="d.png", precision="bf16", backend="onnxruntime"),
+                 "--precision bf16 runs on OpenVINO, not on --backend onnxruntime", id="bf16_on_onnxruntime"),
+    pytest.param(options(output="d.png", precision="int8", provider="tensorrt"),
+                 "--precision int8 runs on the CPU (OpenVINO), not on provider tensorrt", id="int8_on_tensorrt"),
+    pytest.param(options(FOLDERS, output="out", streams=0), "--streams must be >= 1 and <= 64, got 0",
+                 id="no_streams"),
+    pytest.param(options(FOLDERS, output="out", streams=1.5), "--streams must be a whole number, got 1.5",
+                 id="half_a_stream"),
+    pytest.param(options(FOLDERS, output="out", streams=4, threads=2),
+                 "--streams 4 with --threads 2: each stream needs a thread of its own", id="streams_above_threads"),
+    pytest.param(options(output="d.png", streams=2),
+                 "--streams 2 goes with many pairs (folders, patterns, --list, videos, live input): one pair runs on "
+                 "one stream", id="streams_for_one_pair"),
+    pytest.param(options(FOLDERS, output="out", engine="ray", streams=2),
+                 "--streams 2 goes with --engine local, read ahead: --engine ray runs --actors", id="ray_streams"),
+    pytest.param(options(LIVE, output="out", realtime=True, streams=2),
+                 "--streams 2 goes with --engine local, read ahead: --realtime runs the newest frame, one at a time",
+                 id="realtime_streams"),
     pytest.param(options(LIVE, left="l.png", output="out"), TWO_SOURCES, id="live_and_left"),
     pytest.param(options(LIVE, list_file="pairs.txt", output="out"), TWO_SOURCES, id="live_and_list"),
     pytest.param(options(LIVE, output="out", engine="ray"), LIVE_HERE, id="live_on_ray"),
@@ -285,3 +308,15 @@ def test_the_plan_computes_the_confidence_where_it_is_written_or_masks(given, co
 def test_a_confidence_folder_holds_one_file_per_pair_in_the_folder_format(scene):
     plan = plan_infer(options(FOLDERS, confidence="c", file_format="npy"))
     assert plan.outputs.for_pair("a").confidence == Path("c/a.npy")
+
+
+@pytest.mark.parametrize("given, streams", [
+    (options(output="d.png"), 1),                                   # one pair: one stream
+    (options(FOLDERS, output="out"), None),                         # many pairs: auto
+    (options(FOLDERS, output="out", streams=3), 3),
+    (options(LIVE, output="out"), None),                            # live, in order: read ahead
+    (options(LIVE, output="out", realtime=True), 1),                # realtime: the newest frame, one at a time
+    pytest.param(options(FOLDERS, output="out", engine="ray"), 1, marks=pytest.mark.ray),  # actors load their own
+])
+def test_the_model_is_loaded_with_the_streams_the_run_can_use(given, streams):
+    assert plan_infer(given).model_streams == streams
