@@ -29,7 +29,8 @@ CONSISTENCY_PX = 0.75
 
 
 class Predictor(Protocol):
-    """What these functions need of a model: DisparityModel.predict_batch."""
+    """What these functions need of a model: DisparityModel.predict_batch (and, of a ``confident`` one,
+    prepare_batch and run_prepared)."""
 
     def predict_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray],
                       scale: float = 1.0) -> np.ndarray: ...
@@ -91,9 +92,13 @@ def predict_with_confidence(model: Predictor, left: np.ndarray, right: np.ndarra
                             scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """uint8/uint16 H x W[, C] RGB pair -> (float32 H x W disparity, px; float32 H x W confidence in [0, 1]).
 
-    The disparity is exactly ``model.predict(left, right, scale=scale)``; the confidence costs the second pair of the
-    one batch (``predict_left_right``).
+    A model that gives its own confidence (``confident``: a dmn-adapt model) gives both in one run. For any other
+    the disparity is exactly ``model.predict(left, right, scale=scale)`` and the confidence, from the left-right
+    check, costs the second pair of one batch (``predict_left_right``).
     """
+    if getattr(model, "confident", False):
+        disparity, confidence = model.run_prepared(model.prepare_batch([left], [right], scale=scale), confidence=True)
+        return disparity[0], confidence[0]
     left_disparity, right_disparity = predict_left_right(model, left, right, scale=scale)
     return left_disparity, lr_confidence(left_disparity, right_disparity)
 

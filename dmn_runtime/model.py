@@ -37,6 +37,11 @@ class PreparedBatch:
     input_size: tuple[int, int]
 
 
+def _resized(frames: np.ndarray, width: int, height: int) -> np.ndarray:
+    """float32 [N, h, w] -> float32 [N, height, width], bilinear."""
+    return np.stack([cv2.resize(frame, (width, height), interpolation=cv2.INTER_LINEAR) for frame in frames])
+
+
 def _override(max_disparity: object) -> float | None:
     """None (the stored max disparity) or an override in px, in validation.numbers' range."""
     return None if max_disparity is None else check_max_disparity(max_disparity)
@@ -80,25 +85,36 @@ class DisparityModel:
         model's one shape (``hint``: what to do instead, in place of the default)."""
         check_static_shape(self._static, batch, width, height, one_line(self.session.path), hint=hint)
 
-    def run_arrays(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
-        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px, on ``stream``; non-finite
-        output (also one that an override's rescaling overflows): ModelError; a left and right of different shapes:
+    @property
+    def confident(self) -> bool:
+        """Whether the model gives its own confidence (a second graph output: a dmn-adapt model)."""
+        return self.session.confident
+
+    def run_arrays(self, left: np.ndarray, right: np.ndarray, stream: int = 0, *,
+                   confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px, on ``stream``; with
+        ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1]). Non-finite output
+        (also one that an override's rescaling overflows): ModelError; a left and right of different shapes:
         InputError."""
         check_same_shape(left, "left", right, "right")
         if left.ndim == 4:  # another rank is the session's to refuse
             self.check_shape(left.shape[0], left.shape[3], left.shape[2])
-        disparity = self.session.run(left, right, stream)[:, 0]
+        if confidence:
+            disparity, certainty = self.session.run_confidence(left, right, stream)
+        else:
+            disparity, certainty = self.session.run(left, right, stream), None
+        disparity = disparity[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale
-        if not np.isfinite(disparity).all():
+        if not np.isfinite(disparity).all() or (certainty is not None and not np.isfinite(certainty).all()):
             raise ModelError(f"{one_line(self.session.path)}: the network's output holds NaN or inf (broken weights?)")
-        return disparity
+        return disparity if certainty is None else (disparity, certainty[:, 0])
 
     def predict(self, left: np.ndarray, right: np.ndarray, *, scale: float = 1.0,
                 confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """One pair -> float32 H x W disparity in px of the input image (also when ``scale`` != 1); with
-        ``confidence``, (that disparity, float32 H x W confidence in [0, 1]) from one batch of 2: the pair and its
-        mirrored, swapped twin (``dmn_runtime.confidence``)."""
+        ``confidence``, (that disparity, float32 H x W confidence in [0, 1]): the model's own where it gives one,
+        else from one batch of 2, the pair and its mirrored, swapped twin (``dmn_runtime.confidence``)."""
         if confidence:
             from dmn_runtime.confidence import predict_with_confidence
 
@@ -138,16 +154,19 @@ class DisparityModel:
         return PreparedBatch(_batch([pair[0] for pair in pairs]), _batch([pair[1] for pair in pairs]),
                              (height, width))
 
-    def run_prepared(self, batch: PreparedBatch, stream: int = 0) -> np.ndarray:
-        """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size, on ``stream``."""
-        disparity = self.run_arrays(batch.left, batch.right, stream)
+    def run_prepared(self, batch: PreparedBatch, stream: int = 0, *,
+                     confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size, on ``stream``; with
+        ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1] at the same size)."""
+        outputs = self.run_arrays(batch.left, batch.right, stream, confidence=confidence)
+        disparity, certainty = outputs if confidence else (outputs, None)
         height, width = batch.input_size
-        if disparity.shape[1:] == (height, width):
-            return disparity
-        # Back to the input's size, and from the network's pixels to the input's.
-        ratio = np.float32(width / disparity.shape[2])
-        return np.stack([cv2.resize(frame, (width, height), interpolation=cv2.INTER_LINEAR) * ratio
-                         for frame in disparity])
+        if disparity.shape[1:] != (height, width):
+            # Back to the input's size, and from the network's pixels to the input's.
+            ratio = np.float32(width / disparity.shape[2])
+            disparity = _resized(disparity, width, height) * ratio
+            certainty = None if certainty is None else np.clip(_resized(certainty, width, height), 0, 1)
+        return disparity if certainty is None else (disparity, certainty)
 
 
 def model_facts(name_or_path: str | Path) -> ModelFacts:

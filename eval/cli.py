@@ -14,7 +14,7 @@ from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
 
 from dmn_eval.datasets import FORMATS, NONOCCLUDED_FORMATS
-from dmn_eval.plan import BASELINES, MAX_IMAGES, PLOT_SUFFIXES, RENDER_PASSES
+from dmn_eval.plan import BASELINES, MAX_ADAPT_MINUTES, MAX_IMAGES, PLOT_SUFFIXES, RENDER_PASSES
 
 METRIC_COLUMNS = (("epe", "EPE px"), ("d1", "D1 %"), ("bad1", "bad1 %"), ("bad2", "bad2 %"), ("bad3", "bad3 %"),
                   ("density", "density"))
@@ -86,6 +86,9 @@ def paper_rows(column: str) -> list[dict]:
                    "the optimal AUC per row.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help=f"Draw the sparsification curves with --confidence ({', '.join(PLOT_SUFFIXES)}; the plot extra).")
+@click.option("--adapt-minutes", type=FiniteFloat(0, MAX_ADAPT_MINUTES, min_open=True), default=None, metavar="M",
+              help="The online protocol: also adapt each model on each scene's two images alone (dmn-adapt, M "
+                   "minutes; never the truth) and score the adapted model, a row per model (the export extra).")
 @reports_errors
 def main(**options) -> int:
     """Measure EPE, D1 and bad-1/2/3 of MODELs on a stereo benchmark, beside the paper's figures.

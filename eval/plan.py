@@ -21,6 +21,7 @@ PASS_FORMATS = ("sceneflow", "sintel")  # the layouts rendered in more than one 
 BASELINES = ("sgbm", "sgbm-filled", "sgbm-valid")
 PLOT_SUFFIXES = (".png",)
 MAX_IMAGES = 10 ** 9  # --max-images
+MAX_ADAPT_MINUTES = 24 * 60.0  # --adapt-minutes: a day per scene, as dmn-adapt's --minutes
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,7 @@ class EvalOptions:
     json_path: Path | None = None
     confidence: bool = False
     plot_path: Path | None = None
+    adapt_minutes: float | None = None
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,7 @@ class EvalPlan:
     confidence: bool = False
     plot_path: Path | None = None
     request: Request = Request()  # the models' --backend, --precision and --provider
+    adapt_minutes: float | None = None  # the online protocol: each model adapted on each scene's two images first
 
 
 def _given_once(option: str, values: tuple[str, ...]) -> None:
@@ -101,6 +104,11 @@ def _check_options(options: EvalOptions) -> None:
         if not options.confidence:
             raise InputError("--plot draws the sparsification curves of --confidence: give --confidence")
         require_modules("--plot", "plot", "matplotlib")
+    if options.adapt_minutes is not None:
+        from dmn_eval.adaptation import check_adapt_available
+
+        check_optional(options.adapt_minutes, "--adapt-minutes", minimum=0, min_open=True, maximum=MAX_ADAPT_MINUTES)
+        check_adapt_available()
 
 
 def plan_eval(options: EvalOptions) -> EvalPlan:
@@ -117,4 +125,5 @@ def plan_eval(options: EvalOptions) -> EvalPlan:
     return EvalPlan(options.format_name, options.root, models, options.baselines, max_images, options.noc,
                     options.render_pass or "clean", options.kitti_crop, scale, options.provider, threads,
                     options.json_path, inputs, outputs, options.confidence, options.plot_path,
-                    Request(options.backend, options.precision, options.provider))
+                    Request(options.backend, options.precision, options.provider),
+                    None if options.adapt_minutes is None else float(options.adapt_minutes))

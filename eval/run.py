@@ -79,4 +79,33 @@ def run_plan(plan: EvalPlan, *, progress: Callable[[Iterable, int], Iterable] = 
     rows = [evaluate(name, plan.format_name, samples, predict, nonoccluded=plan.noc, kitti_crop=plan.kitti_crop,
                      progress=lambda items: progress(items, len(samples)), **how).row()
             for name, predict, how in runs]
+    if plan.adapt_minutes is not None:
+        rows += [_adapted_row(plan, name, model.metadata.name, samples, progress, say)
+                 for name, model in zip(plan.models, loaded)]
     return {"results": rows, "problems": problems, "model_names": [model.metadata.name for model in loaded]}
+
+
+def _adapted_row(plan: EvalPlan, init: str, shown: str, samples: list[Sample], progress, say) -> dict:
+    """The online protocol's row of one model: each scene adapted on by dmn-adapt first (``dmn_eval.adaptation``),
+    each scene's dmn-adapt line said; no Hz (the timing would hold the adaptation)."""
+    from dmn_runtime import load_model
+
+    from dmn_eval.adaptation import adapted_predictor
+
+    request = plan.request
+
+    def load(model):
+        return load_model(model, provider=request.provider, backend=request.backend, precision=request.precision,
+                          threads=plan.threads)
+
+    predict, cleanup, done = adapted_predictor(init, plan.adapt_minutes, plan.threads, load,
+                                               lambda model: model_predictor(model, plan.scale, confidence=plan.confidence))
+    try:
+        row = evaluate(f"{shown} adapted {plan.adapt_minutes:g} min", plan.format_name, samples, predict,
+                       nonoccluded=plan.noc, kitti_crop=plan.kitti_crop, confidence=plan.confidence,
+                       progress=lambda items: progress(items, len(samples))).row()
+    finally:
+        cleanup()
+    for note in done.notes:
+        say(f"dmn-adapt: {note}")
+    return {**row, "hz": None, "adapted": {name: model is not None for name, model in done.models.items()}}

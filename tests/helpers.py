@@ -172,3 +172,27 @@ def write_static_model(path: Path) -> Path:
         "source_file": "none", "source_sha256": "00", "license": "MIT", "static_size": "24x16", "static_batch": "1"})
     onnx.save(proto, str(path))
     return path
+
+
+def write_confident_model(path: Path, confidence_offset: float = 0.0) -> Path:
+    """A graph of the contract with the optional confidence output at ``path`` (needs onnx), symbolic N, H, W, RGB:
+    the disparity is the mean of the left image's channels x 100 px, the confidence the mean of the right image's
+    channels plus ``confidence_offset`` (an offset that leaves [0, 1] makes a model the load check refuses)."""
+    helper, tensor = onnx.helper, onnx.TensorProto
+    ports = [helper.make_tensor_value_info(name, tensor.FLOAT, ["n", channels, "h", "w"])
+             for name, channels in (("left", 3), ("right", 3), ("disparity", 1), ("confidence", 1))]
+    nodes = [helper.make_node("Conv", ["left", "scaled"], ["disparity"]),
+             helper.make_node("Conv", ["right", "mean"], ["share"]),
+             helper.make_node("Add", ["share", "offset"], ["confidence"])]
+    weights = [helper.make_tensor("scaled", tensor.FLOAT, [1, 3, 1, 1], [100 / 3] * 3),
+               helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [1 / 3] * 3),
+               helper.make_tensor("offset", tensor.FLOAT, [], [confidence_offset])]
+    proto = helper.make_model(helper.make_graph(nodes, "confident", ports[:2], ports[2:], weights),
+                              opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
+    helper.set_model_props(proto, {
+        "format_version": "1", "name": "confident", "in_channels": "3", "max_disparity": "100",
+        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
+        "native_resolution": "unknown", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
+        "source_file": "none", "source_sha256": "00", "license": "MIT", "graph": "adapted"})
+    onnx.save(proto, str(path))
+    return path

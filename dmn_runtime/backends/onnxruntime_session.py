@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime
 
-from dmn_runtime.contract import INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
+from dmn_runtime.contract import CONFIDENCE_NAME, INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
 from dmn_runtime.errors import ModelError, ProviderError
 from dmn_runtime.backends.choice import onnxruntime_streams
 from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs, read_trace
@@ -138,12 +138,15 @@ class DisparitySession:
         if self.metadata.precision is not None:
             raise ModelError(f"{one_line(path)}: an {self.metadata.precision} model (quantized by dmn-quantize); "
                              f"pass --precision {self.metadata.precision}")
-        check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()),
-                    outputs=_ports(self._session.get_outputs()), run=self._run_unbound)
+        outputs = _ports(self._session.get_outputs())
+        self.confident = CONFIDENCE_NAME in [port.name for port in outputs]
+        check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()), outputs=outputs,
+                    run=self._run_unbound, run_confidence=self._run_unbound_both)
         sessions = [self._session] + [_open(path, self.choice.provider, each, False, busy_wait)
                                       for _ in range(self.streams - 1)]
         device = "cpu" if self.choice.provider == "cpu" else "cuda"
-        self._bindings = [_BoundBuffers(session, device) for session in sessions]
+        names = (OUTPUT_NAME, CONFIDENCE_NAME) if self.confident else (OUTPUT_NAME,)
+        self._bindings = [_BoundBuffers(session, device, names) for session in sessions]
         self._profiled = (None, 0)  # stream 0's frame shape and its runs at that shape, for end_profiling
 
     @staticmethod
@@ -176,9 +179,15 @@ class DisparitySession:
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
 
-    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on session ``stream`` (one caller at a time each); a
-        failing graph or another shape: ModelError."""
+    def _run_unbound_both(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] pair -> the graph's disparity and confidence as they come, without IO binding."""
+        try:
+            disparity, confidence = self._session.run([OUTPUT_NAME, CONFIDENCE_NAME], {"left": left, "right": right})
+        except _RUN_ERRORS as error:
+            raise self._failed(left, error) from None
+        return disparity, confidence
+
+    def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int) -> tuple[np.ndarray, ...]:
         if stream == 0:
             shape, runs = self._profiled
             self._profiled = (left.shape, runs + 1 if shape == left.shape else 1)
@@ -186,6 +195,19 @@ class DisparitySession:
             return self._bindings[stream].run(left, right)
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
+
+    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on session ``stream`` (one caller at a time each); a
+        failing graph or another shape: ModelError."""
+        return self._outputs(left, right, stream)[0]
+
+    def run_confidence(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] pair -> (float32 [N, 1, H, W] disparity, float32 [N, 1, H, W] confidence in [0, 1])
+        on session ``stream``; ModelError for a graph without a confidence output."""
+        if not self.confident:
+            raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
+        disparity, confidence = self._outputs(left, right, stream)
+        return disparity, confidence
 
     def end_profiling(self) -> Profile:
         """The per-layer profile of stream 0's runs at its last frame shape (``profile.aggregate``), from ONNX
@@ -213,13 +235,14 @@ class _BoundBuffers:
     copied into input buffers that stay on the device.
     """
 
-    def __init__(self, session: onnxruntime.InferenceSession, device: str):
+    def __init__(self, session: onnxruntime.InferenceSession, device: str, names: tuple[str, ...] = (OUTPUT_NAME,)):
         self._session = session
         self._device = device
+        self._names = names  # the outputs bound: the disparity, and a confidence where the graph has one
         self._binding = session.io_binding()
         self._shape: tuple[int, ...] | None = None
         self._inputs: dict[str, onnxruntime.OrtValue] = {}
-        self._output: onnxruntime.OrtValue | None = None
+        self._outputs: list[onnxruntime.OrtValue] = []
 
     def _allocate(self, shape: tuple[int, ...]) -> None:
         self._binding.clear_binding_outputs()
@@ -230,15 +253,18 @@ class _BoundBuffers:
             for name, value in self._inputs.items():
                 self._binding.bind_ortvalue_input(name, value)
         out_shape = (shape[0], 1, shape[2], shape[3])
-        self._output = onnxruntime.OrtValue.ortvalue_from_shape_and_type(out_shape, np.float32, self._device, 0)
-        self._binding.bind_ortvalue_output(OUTPUT_NAME, self._output)
+        self._outputs = [onnxruntime.OrtValue.ortvalue_from_shape_and_type(out_shape, np.float32, self._device, 0)
+                         for _ in self._names]
+        for name, value in zip(self._names, self._outputs):
+            self._binding.bind_ortvalue_output(name, value)
         self._shape = shape
 
     @property
     def buffers_shape(self) -> tuple[int, ...] | None:
         return self._shape
 
-    def run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    def run(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, ...]:
+        """float32 [N, C, H, W] pair -> each bound output, float32 [N, 1, H, W]."""
         frames = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         if left.shape != self._shape:
             self._allocate(left.shape)
@@ -248,5 +274,5 @@ class _BoundBuffers:
             else:
                 self._inputs[name].update_inplace(frame)
         self._session.run_with_iobinding(self._binding)
-        # The output buffer is reused by the next frame: hand out a copy.
-        return self._output.numpy().copy()
+        # The output buffers are reused by the next frame: hand out copies.
+        return tuple(output.numpy().copy() for output in self._outputs)

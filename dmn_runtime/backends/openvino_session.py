@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, ModelMetadata, Stage
+from dmn_runtime.contract import CONFIDENCE_NAME, INPUT_NAMES, OUTPUT_NAME, ModelMetadata, Stage
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.backends.budget import check_budget
 from dmn_runtime.backends.choice import MAX_STREAMS, OPENVINO_EXTRA
@@ -31,7 +31,11 @@ from dmn_runtime.validation.paths import check_readable_file
 # quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact. f32 is asked for
 # explicitly: OpenVINO's CPU default on a bf16 CPU is bf16.
 _HINTS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
-EXACT = (Stage(False, INPUT_NAMES, (OUTPUT_NAME,)),)  # fp32: the whole graph, in f32
+
+
+def exact_stages(outputs: tuple[str, ...]) -> tuple[Stage, ...]:
+    """fp32: the whole graph, in f32, writing ``outputs`` (the disparity, and a confidence where there is one)."""
+    return (Stage(False, INPUT_NAMES, outputs),)
 
 
 def _openvino(what: str):
@@ -103,8 +107,10 @@ class OpenVinoSession:
         self._core = openvino.Core()
         self._model = self._read()
         self.metadata = self._read_metadata()
-        self._stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity) or EXACT
         ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)}
+        self.confident = CONFIDENCE_NAME in [port.name for port in ports["outputs"]]
+        exact = exact_stages((OUTPUT_NAME, CONFIDENCE_NAME) if self.confident else (OUTPUT_NAME,))
+        self._stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity) or exact
         _bypass_identity_pools(self._model)
         self._threads = threads
         self._config = self._configured(streams)
@@ -113,7 +119,7 @@ class OpenVinoSession:
         self._compiled: tuple[tuple[int, ...], list] | None = None
         self._requests: dict[int, tuple[tuple[int, ...], list]] = {}
         self._profile: tuple[tuple[int, ...], list[list[Layer]]] | None = None  # a frame shape and its runs
-        check_model(path, self.metadata, **ports, run=self.run)
+        check_model(path, self.metadata, **ports, run=self.run, run_confidence=self.run_confidence)
 
     def _configured(self, streams: int | None) -> dict:
         """OpenVINO's compile configuration for ``streams`` (None: THROUGHPUT with OpenVINO's number of streams)."""
@@ -208,9 +214,8 @@ class OpenVinoSession:
             self._requests[stream] = (shape, requests)
             return requests
 
-    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on infer request ``stream`` (one caller at a time
-        each); a graph that fails is a ModelError."""
+    def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int) -> dict[str, np.ndarray]:
+        """float32 [N, C, H, W] pair -> every tensor the stages wrote, on infer request ``stream``."""
         tensors = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         try:
             requests = self._requests_for(left.shape, stream)
@@ -222,8 +227,21 @@ class OpenVinoSession:
                              f"({one_line(str(error).splitlines()[0][:200])})") from None
         if self.profiling:
             self._record(left.shape, requests)
+        return tensors
+
+    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on infer request ``stream`` (one caller at a time
+        each); a graph that fails is a ModelError."""
         # The requests' output buffers are reused by the next frame: hand out a copy.
-        return np.array(tensors[OUTPUT_NAME], np.float32)
+        return np.array(self._outputs(left, right, stream)[OUTPUT_NAME], np.float32)
+
+    def run_confidence(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] pair -> (float32 [N, 1, H, W] disparity, float32 [N, 1, H, W] confidence in [0, 1])
+        on infer request ``stream``; ModelError for a graph without a confidence output."""
+        if not self.confident:
+            raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
+        tensors = self._outputs(left, right, stream)
+        return np.array(tensors[OUTPUT_NAME], np.float32), np.array(tensors[CONFIDENCE_NAME], np.float32)
 
     def _record(self, shape: tuple[int, ...], requests: list) -> None:
         """Keep one run's per-node counters (a new frame shape starts the profile afresh)."""

@@ -44,6 +44,7 @@ class Session(Protocol):
     precision: str          # "fp32", "bf16" or "int8": what the graph runs in
     streams: int            # how many callers may run it at once, each on its own stream
     choice: SessionChoice
+    confident: bool         # the graph has the optional confidence output (a dmn-adapt model)
 
     @property
     def provider(self) -> str:
@@ -52,6 +53,10 @@ class Session(Protocol):
     def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
         """float32 [N, C, H, W] pair in [0, 1] -> float32 [N, 1, H, W] in px on ``stream`` (0 .. streams - 1, one
         caller at a time each); a failing graph: ModelError."""
+
+    def run_confidence(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] pair in [0, 1] -> (float32 [N, 1, H, W] disparity px, float32 [N, 1, H, W] confidence
+        in [0, 1]) on ``stream``, for a ``confident`` graph; a failing graph: ModelError."""
 
     def end_profiling(self) -> Profile:
         """The per-layer profile of the runs at the last frame shape (a session opened to profile)."""
@@ -94,19 +99,23 @@ def check_ports(path: Path, metadata: ModelMetadata, inputs: Sequence[Port], out
                              f"[N, {channels}, H, W] with symbolic N, H, W")
 
 
-def check_probe(path: Path, metadata: ModelMetadata, output: np.ndarray, input_shape: tuple[int, ...]) -> None:
-    """float32 [N, 1, H, W] output of a probe of ``input_shape`` [N, C, H, W] -> None; ModelError naming the model
-    and the field unless it has the input's N, H, W, is finite and lies in [0, the stored max disparity]."""
+def check_probe(path: Path, metadata: ModelMetadata, output: np.ndarray, input_shape: tuple[int, ...], *,
+                name: str = OUTPUT_NAME) -> None:
+    """float32 [N, 1, H, W] output ``name`` of a probe of ``input_shape`` [N, C, H, W] -> None; ModelError naming the
+    model and the field unless it has the input's N, H, W, is finite and lies in [0, the stored max disparity] (a
+    confidence: in [0, 1])."""
     expected = (input_shape[0], 1, *input_shape[2:])
     shown = "x".join(str(dim) for dim in input_shape)
     if output.shape != expected:
-        raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} is {'x'.join(str(dim) for dim in output.shape)} for a "
+        raise ModelError(f"{one_line(path)}: {name} is {'x'.join(str(dim) for dim in output.shape)} for a "
                          f"{shown} input, expected {'x'.join(str(dim) for dim in expected)}")
     if not np.isfinite(output).all():
-        raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} holds NaN or inf for a {shown} input (broken weights?)")
+        raise ModelError(f"{one_line(path)}: {name} holds NaN or inf for a {shown} input (broken weights?)")
     low, high = float(output.min()), float(output.max())
-    if low < 0 or high > metadata.max_disparity * (1 + PROBE_TOLERANCE):
-        raise ModelError(f"{one_line(path)}: {OUTPUT_NAME} is {low:.3g} to {high:.3g} px for a {shown} input, outside "
+    if name == CONFIDENCE_NAME and not 0 <= low <= high <= 1:
+        raise ModelError(f"{one_line(path)}: {name} is {low:.3g} to {high:.3g} for a {shown} input, outside [0, 1]")
+    if name == OUTPUT_NAME and (low < 0 or high > metadata.max_disparity * (1 + PROBE_TOLERANCE)):
+        raise ModelError(f"{one_line(path)}: {name} is {low:.3g} to {high:.3g} px for a {shown} input, outside "
                          f"[0, {metadata.max_disparity:g}] px of its metadata max_disparity (an edited scale?)")
 
 
@@ -117,10 +126,14 @@ def probe_input(metadata: ModelMetadata) -> np.ndarray:
 
 
 def check_model(path: Path, metadata: ModelMetadata, *, inputs: Sequence[Port], outputs: Sequence[Port],
-                run: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
+                run: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                run_confidence: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
     """The one check of a model at load, for every backend: its declared ``inputs`` and ``outputs``
     (``check_ports``), then ``run`` (float32 [N, C, H, W] pair -> the graph's output as it is, [N, 1, H, W]) once on
-    ``probe_input`` (``check_probe``). ModelError naming the model and the field."""
+    ``probe_input`` (``check_probe``), and where the graph declares a confidence ``run_confidence``'s too.
+    ModelError naming the model and the field."""
     check_ports(path, metadata, inputs, outputs)
     frame = probe_input(metadata)
     check_probe(path, metadata, run(frame, frame), frame.shape)
+    if run_confidence is not None and CONFIDENCE_NAME in [port.name for port in outputs]:
+        check_probe(path, metadata, run_confidence(frame, frame)[1], frame.shape, name=CONFIDENCE_NAME)

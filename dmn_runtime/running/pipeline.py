@@ -149,9 +149,10 @@ class _Item:
     failure: str | None = None
     skipped: bool = False
     left: np.ndarray | None = None  # the left image, for the point cloud's colours
-    batch: PreparedBatch | None = None  # the pair, or with confidence the pair and its mirrored swap
+    batch: PreparedBatch | None = None  # the pair, or with a left-right confidence the pair and its mirrored swap
     disparity: np.ndarray | None = None
-    right_disparity: np.ndarray | None = None  # with confidence: the right view's
+    right_disparity: np.ndarray | None = None  # with a left-right confidence: the right view's
+    confidence: np.ndarray | None = None  # with a model's own confidence
 
 
 def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, scale: float,
@@ -173,22 +174,25 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
         try:
             with _naming(pair):
                 left, right = pair.load()
-                lefts, rights = mirrored_batch(left, right) if folders.needs_confidence() else ([left], [right])
+                mirrored = folders.needs_confidence() and not model.confident
+                lefts, rights = mirrored_batch(left, right) if mirrored else ([left], [right])
                 yield _Item(pair, left=left, batch=model.prepare_batch(lefts, rights, scale=scale))
         except DmnError as error:
             yield _Item(pair, str(error))
 
 
-def _infer(model: DisparityModel, item: _Item, both_views: bool, stream: int = 0) -> _Item:
+def _infer(model: DisparityModel, item: _Item, confidence: bool, stream: int = 0) -> _Item:
     """Stage 2: the network on the item's input, on ``stream`` (the only caller of that stream); with
-    ``both_views`` the input is a ``mirrored_batch``, which gives both views' disparity."""
+    ``confidence``, the model's own, or (the input then a ``mirrored_batch``) both views' disparity."""
     if item.batch is not None:
         try:
-            disparity = model.run_prepared(item.batch, stream)
-            if both_views:
-                item.disparity, item.right_disparity = split_views(disparity)
+            if confidence and model.confident:
+                disparity, certainty = model.run_prepared(item.batch, stream, confidence=True)
+                item.disparity, item.confidence = disparity[0], certainty[0]
+            elif confidence:
+                item.disparity, item.right_disparity = split_views(model.run_prepared(item.batch, stream))
             else:
-                item.disparity = disparity[0]
+                item.disparity = model.run_prepared(item.batch, stream)[0]
         except DmnError as error:
             item.failure = str(error)
         item.batch = None
@@ -200,8 +204,8 @@ class _Inference:
     submitted; with more, on a pool of one thread per stream, each taking a free stream. The futures come back in
     the order of submission, whatever order the pairs end in."""
 
-    def __init__(self, model: DisparityModel, both_views: bool, streams: int):
-        self._model, self._both_views = model, both_views
+    def __init__(self, model: DisparityModel, confidence: bool, streams: int):
+        self._model, self._confidence = model, confidence
         self._free: queue.SimpleQueue[int] = queue.SimpleQueue()
         for stream in range(streams):
             self._free.put(stream)
@@ -211,13 +215,13 @@ class _Inference:
         if self._pool is not None:
             return self._pool.submit(self._run, item)
         done: Future = Future()
-        done.set_result(_infer(self._model, item, self._both_views))
+        done.set_result(_infer(self._model, item, self._confidence))
         return done
 
     def _run(self, item: _Item) -> _Item:
         stream = self._free.get()  # never waits: the pool runs at most one item per stream
         try:
-            return _infer(self._model, item, self._both_views, stream)
+            return _infer(self._model, item, self._confidence, stream)
         finally:
             self._free.put(stream)
 
@@ -234,7 +238,8 @@ def _write(item: _Item, folders: Outputs, vis_video: VideoSink | None, summary: 
         return
     failure = item.failure
     if failure is None:
-        confidence = None if item.right_disparity is None else lr_confidence(item.disparity, item.right_disparity)
+        confidence = (item.confidence if item.right_disparity is None
+                      else lr_confidence(item.disparity, item.right_disparity))
         failure = write_pair(folders, item.pair, item.disparity, item.left, vis_video=vis_video,
                              confidence=confidence)
     if failure is not None:
@@ -312,8 +317,8 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
               skip_existing: bool = False, read_ahead: bool = True,
               on_halt: Callable[[], None] | None = None) -> RunSummary:
     """Every pair into ``folders`` (files <name><folders.suffix>), the colour map into ``vis_video`` when given;
-    where ``folders.needs_confidence()`` the network runs each pair with its mirrored swap, one batch of 2, and
-    the writing stage turns the two views into the confidence; with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
+    where ``folders.needs_confidence()`` a model with its own confidence gives it, any other runs each pair with
+    its mirrored swap, one batch of 2, and the writing stage turns the two views into the confidence; with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
     wraps the writing stage's stream of items, one per pair, taken as each is about to be written.
 
     A bad pair is recorded in the summary and skipped; so is a source that fails part-way (a video that

@@ -24,12 +24,13 @@ def _calibration(options: InferOptions) -> StereoCalibration | None:
     return None if options.focal is None else StereoCalibration(options.focal, options.baseline)
 
 
-def _confidence_words(outputs: Outputs) -> str:
+def _confidence_words(outputs: Outputs, model: DisparityModel) -> str:
     """The model line's words for the confidence: '' where it is off."""
     if not outputs.needs_confidence():
         return ""
     below = "" if outputs.min_confidence is None else f", pixels below {outputs.min_confidence:g} invalid"
-    return f", confidence on (left-right check, a batch of 2 per pair{below})"
+    how = "the model's own" if model.confident else "left-right check, a batch of 2 per pair"
+    return f", confidence on ({how}{below})"
 
 
 def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
@@ -45,7 +46,7 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     say(model.variant.line() + (" (here; each Ray actor chooses on its node)" if ray else ""))
     streams = f", {model.streams} streams" if model.streams > 1 else ""
     say(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px"
-        f"{'' if ray else f', provider {model.provider}{streams}'}{_confidence_words(plan.outputs)}")
+        f"{'' if ray else f', provider {model.provider}{streams}'}{_confidence_words(plan.outputs, model)}")
     if not ray and model.session.choice.note:
         say(f"note: {model.session.choice.note}")
     if options.max_disparity is None and not meta.max_disparity_certain:

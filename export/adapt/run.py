@@ -216,7 +216,7 @@ def adapted_metadata(plan: AdaptPlan, base, lineage: dict, images: list[Images])
         ModelMetadata.from_dict(base.to_dict(), "base"), name=plan.options.name or Path(plan.options.output).stem,
         max_disparity=lineage["head"]["cells"] * float(lineage["head"]["cell_px"]),
         max_disparity_source="the refinement head's range (its cost volume's shifts)", max_disparity_certain=True,
-        trained_on=f"{base.trained_on}; adapted by dmn-adapt on {len(images)} pair(s)", native_resolution=native,
+        trained_on=f"{base.name}, adapted by dmn-adapt on {len(images)} pair(s)", native_resolution=native,
         training_config=json.dumps(lineage["settings"], sort_keys=True), training_steps=lineage["steps"],
         init_sha256=lineage["init_sha256"], graph="adapted", bf16_stages=None,
         adaptation=json.dumps(lineage, sort_keys=True))
@@ -258,31 +258,37 @@ def _budget(plan: AdaptPlan, started: float, step_seconds: float, score_seconds:
     return budget
 
 
-def _step_seconds(head, pairs: list, settings) -> float:
-    """Seconds of one training step (forward and backward of one batch of strips, no update), measured on the
-    second of two (the first pays for the kernels' set-up)."""
-    from dmn_export.adapt.data import draw_strips
+def _step_seconds(head, strips, settings, give_up: float = math.inf) -> float:
+    """Seconds of one training step (forward and backward of ``strips``, no update), measured on the second of two
+    (the first pays for the kernels' set-up); inf where the first already took ``give_up`` seconds or more."""
     from dmn_export.adapt.loop import step_loss
 
-    strips = draw_strips(pairs, np.random.default_rng(0), settings.strips, settings.rows)
-    for _ in range(2):
+    seconds = math.inf
+    for attempt in range(2):
         started = time.perf_counter()
         loss, _ = step_loss(head, strips, settings)
         loss.backward()
         head.zero_grad(set_to_none=True)
-    return time.perf_counter() - started
+        seconds = time.perf_counter() - started
+        if attempt == 0 and seconds >= give_up:
+            return math.inf
+    return seconds
 
 
 def _fastest_threads(head, pairs: list, settings, threads: int | None, report: Report) -> float:
     """Set torch's threads (--threads, or whichever of one and all cores makes a step faster: many threads lose
-    to one on a machine that other work keeps busy) -> the seconds of a step."""
+    to one on a machine that other work keeps busy, and are given up on as soon as their first step is twice as
+    slow) -> the seconds of a step."""
     import torch
 
+    from dmn_export.adapt.data import draw_strips
+
+    strips = draw_strips(pairs, np.random.default_rng(0), settings.strips, settings.rows)
     counts = [threads] if threads else sorted({1, torch.get_num_threads()})
-    timed = []
+    timed: list[tuple[float, int]] = []
     for count in counts:
         torch.set_num_threads(count)
-        timed.append((_step_seconds(head, pairs, settings), count))
+        timed.append((_step_seconds(head, strips, settings, give_up=2 * timed[0][0] if timed else math.inf), count))
     seconds, count = min(timed)
     torch.set_num_threads(count)
     report(f"training on {count} thread{'s' if count > 1 else ''}: {seconds:.2f} s a step")
@@ -311,14 +317,13 @@ def _train(plan: AdaptPlan, head, pairs: list, settings, teachers: list[np.ndarr
         progress, budget = Progress(**state["progress"]), state["budget_s"]
         report(f"resumed at step {progress.step} ({progress.seconds:.0f} of {budget:.0f} training seconds)")
     score = head_scorer(pairs, teachers, indices)
+    step_seconds = _fastest_threads(head, pairs, settings, plan.options.threads, report)
     if budget is None:
         gain, weight, fitted = fit_prior(head, pairs, teachers, indices)
         report(f"head: matching gain {gain:g}, prior {weight:g} per px around the base (no-truth score {fitted:.4f})")
         timed = time.perf_counter()
         keep_if_better(progress, head, score(head))  # the untrained head: adaptation never ends below it
-        score_seconds = time.perf_counter() - timed
-        step_seconds = _fastest_threads(head, pairs, settings, plan.options.threads, report)
-        budget = _budget(plan, started, step_seconds, score_seconds)
+        budget = _budget(plan, started, step_seconds, time.perf_counter() - timed)
     plan.state_dir.mkdir(parents=True, exist_ok=True)
 
     def save(now: Progress, optimiser) -> None:

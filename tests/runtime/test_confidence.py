@@ -156,3 +156,38 @@ def test_predict_with_confidence_true_is_the_confidence_modules_pair(kitti2015, 
     expected = predict_with_confidence(model, left, right)
     assert np.array_equal(disparity, expected[0]) and np.array_equal(confidence, expected[1])
     assert np.array_equal(disparity, model.predict(left, right))
+
+
+@pytest.fixture(scope="module")
+def confident_file(tmp_path_factory):
+    pytest.importorskip("onnx")
+    from ..helpers import write_confident_model
+
+    return write_confident_model(tmp_path_factory.mktemp("confident") / "confident.onnx")
+
+
+@pytest.mark.onnx
+@pytest.mark.parametrize("variant", [EXACT, pytest.param({"backend": "openvino", "precision": "fp32"},
+                                                         marks=pytest.mark.openvino)])
+@pytest.mark.parametrize("scale", [1.0, 0.5])
+def test_a_model_with_its_own_confidence_gives_it_in_one_run(confident_file, variant, scale):
+    """Its confidence is the graph's second output (here the right image's mean), not a left-right check."""
+    model = load_model(confident_file, **variant)
+    left = np.full((16, 24, 3), 51, np.uint8)
+    right = np.full((16, 24, 3), 204, np.uint8)
+    disparity, confidence = model.predict(left, right, scale=scale, confidence=True)
+    assert model.confident and disparity.shape == confidence.shape == (16, 24)
+    np.testing.assert_allclose(disparity, 20.0 * (1 / scale), rtol=1e-5)
+    np.testing.assert_allclose(confidence, 0.8, rtol=1e-5)
+
+
+@pytest.mark.onnx
+def test_a_confidence_outside_0_1_is_refused_at_load(tmp_path):
+    from dmn_runtime.errors import ModelError
+
+    from ..helpers import write_confident_model
+
+    path = write_confident_model(tmp_path / "bad.onnx", confidence_offset=1.5)
+    with pytest.raises(ModelError) as raised:
+        load_model(path, **EXACT)
+    assert str(raised.value) == f"{path}: confidence is 1.5 to 1.5 for a 1x3x8x8 input, outside [0, 1]"

@@ -416,3 +416,30 @@ def test_a_failed_line_stays_one_line_whatever_the_file_name(tmp_path):
     assert result.exit_code == 1
     assert result.stderr.splitlines()[2] == (f"failed: {tmp_path / 'left'}/a\\nb.png: not a readable image (unknown "
                                              "format or truncated)")
+
+
+@pytest.mark.onnx
+@pytest.mark.parametrize("many", [False, True])
+def test_a_models_own_confidence_is_written_and_masks_the_disparity(tmp_path, many):
+    """A model with a confidence output: dmn-infer writes that confidence (one pair, or folders through the
+    pipeline) and --min-confidence marks the pixels below it invalid."""
+    from ...helpers import write_confident_model
+
+    model = write_confident_model(tmp_path / "confident.onnx")
+    left = np.full((16, 24, 3), 51, np.uint8)
+    right = np.zeros((16, 24, 3), np.uint8)
+    right[:, 12:] = 255  # confidence 0 on the left half, 1 on the right half
+    for folder in ("l", "r"):
+        (tmp_path / folder).mkdir()
+    cv2.imwrite(str(tmp_path / "l" / "a.png"), left)
+    cv2.imwrite(str(tmp_path / "r" / "a.png"), right)
+    sources = [tmp_path / "l", tmp_path / "r"] if many else [tmp_path / "l" / "a.png", tmp_path / "r" / "a.png"]
+    out, conf = (tmp_path / "out", tmp_path / "conf") if many else (tmp_path / "d.pfm", tmp_path / "c.pfm")
+    result = infer(*sources, "--model", model, "-o", out, "--confidence", conf, "--min-confidence", "0.5",
+                   "--format", "pfm", "--backend", "onnxruntime", "--precision", "fp32")
+    assert result.exit_code == 0, result.output
+    assert "confidence on (the model's own, pixels below 0.5 invalid)" in result.stderr
+    disparity = read_pfm(out / "a.pfm" if many else out)
+    confidence = read_pfm(conf / "a.pfm" if many else conf)
+    assert confidence[:, :12].max() == 0 and confidence[:, 12:].min() == 1
+    assert np.isinf(disparity[:, :12]).all() and np.allclose(disparity[:, 12:], 20.0)
