@@ -17,8 +17,6 @@ from dmn_export.adapt.plan import (DEFAULT_MAX_PAIRS, DEFAULT_MINUTES, INIT_AUTO
                                    AdaptOptions)
 from dmn_export.options import TEXT
 
-STARTED = time.perf_counter()  # --minutes counts from here: this module is imported as the command starts
-
 
 @click.command(**COMMAND_SETTINGS)
 @click.argument("left", required=False)
@@ -59,12 +57,13 @@ def adapt_command(**options) -> None:
     """
     from dmn_export.adapt.plan import plan_adapt
 
+    started = time.perf_counter()  # --minutes counts from here
     plan = plan_adapt(AdaptOptions(**options))
     require_modules("dmn-adapt", "export", "torch", "onnx")
     from dmn_export.adapt.run import NotBetter, run_adapt
 
     try:
-        adapted = run_adapt(plan, report=say, started=STARTED)
+        adapted = run_adapt(plan, report=say, started=started)
     except NotBetter as error:
         say(f"error: {error}")
         sys.exit(NOT_BETTER_EXIT)

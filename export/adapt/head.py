@@ -9,10 +9,10 @@ fine matching it lacks, at a cost of about a fifth of the network's multiply-add
    ``cell_px`` px up to ``cells x cell_px`` px is a cost volume, which 2D convolutions, given the left features and
    DenseMapNet's disparity pooled to 1/4, turn into a distribution over the shifts; its mean is the coarse
    disparity (sub-cell precise) and its peak a first confidence.
-2. *Fine refinement at full resolution.* The right image is warped by the upsampled coarse disparity plus each of a
-   few px offsets; the photometric costs of those warps (3x3 box-filtered), the left image, the coarse and base
-   disparities and the peak go through three small convolutions, which add a residual to the coarse disparity and
-   give a confidence logit.
+2. *Fine refinement at full resolution.* The right image is warped by the upsampled coarse disparity, then shifted
+   by each of a few px offsets; the photometric costs of those (3x3 box-filtered), the left image, the coarse and
+   base disparities and the peak go through three small convolutions, which add a residual to the coarse disparity
+   and correct the confidence's log-odds (which start as the peak's).
 
 All of it is plain convolutions, slices, a softmax and grid sampling, exported to ONNX with dynamic N, H, W.
 """
@@ -93,6 +93,15 @@ def dct_basis(size: int, count: int) -> torch.Tensor:
         raise ValueError(f"a {size}x{size} patch has {len(pairs)} non-constant DCT patterns, not {count}")
     patches = torch.stack([torch.outer(cosines[u], cosines[v]) for u, v in pairs[:count]])
     return (patches / patches.flatten(1).norm(dim=1).view(-1, 1, 1)).unsqueeze(1).float()
+
+
+def shifted(image: torch.Tensor, offset: int) -> torch.Tensor:
+    """[N, C, H, W] -> the image at (x - offset, y), the edge column repeated where that leaves it."""
+    if offset > 0:
+        return F.pad(image[..., :-offset], (offset, 0, 0, 0), mode="replicate")
+    if offset < 0:
+        return F.pad(image[..., -offset:], (0, -offset, 0, 0), mode="replicate")
+    return image
 
 
 class RefineHead(nn.Module):
@@ -179,9 +188,11 @@ class RefineHead(nn.Module):
         left_gray, right_gray = to_gray(left), to_gray(right)
         coarse, peak = self.upsampled(*self.distribution(*self.matching(left_gray, right_gray), base),
                                       left_gray.shape[2], left_gray.shape[3])
-        guide = coarse.detach()  # the fine stage's costs are a fixed function of the coarse map
-        costs = [F.avg_pool2d((left_gray - warp_horizontal(right_gray, guide + offset)).abs(), 3, 1, 1,
-                              count_include_pad=False) * COST_GAIN for offset in self.config.offsets]
+        # The fine stage's costs are a fixed function of the coarse map: the right view warped once by it, then
+        # shifted by each offset (as warping by coarse + offset where the coarse map is locally constant).
+        warped = warp_horizontal(right_gray, coarse.detach())
+        costs = [F.avg_pool2d((left_gray - shifted(warped, offset)).abs(), 3, 1, 1, count_include_pad=False)
+                 * COST_GAIN for offset in self.config.offsets]
         fine_in = torch.cat([left_gray - 0.5, coarse / scale, *costs, peak, base / scale], 1)
         residual, correction = self.refine(fine_in).split(1, 1)
         # The confidence starts as the coarse stage's peak probability (its log-odds), which the fine stage corrects.

@@ -91,15 +91,25 @@ def _features(builder: _Builder, head: RefineHead, gray: str) -> str:
 
 
 def _volume(builder: _Builder, head: RefineHead, left: str, right: str) -> str:
-    span = (head.config.cells - 1) * head.step
+    """The correlation at every shift as a few large ops (ONNX Runtime pays per node): the shifted right features
+    concatenated, times the left features repeated, summed per shift by a grouped 1x1 convolution of ones."""
+    config = head.config
+    span = (config.cells - 1) * head.step
     padded = builder.op("Pad", [right, builder.constant([0, 0, 0, span, 0, 0, 0, 0], "pads", np.int64)])
-    costs = []
-    for shift in range(0, span + 1, head.step):
-        window = builder.op("Slice", [padded, builder.constant([span - shift], "start", np.int64),
-                                      builder.constant([-shift if shift else INT64_MAX], "end", np.int64),
-                                      builder.constant([3], "axis", np.int64)])
-        costs.append(builder.reduce("ReduceSum", builder.op("Mul", [left, window])))
-    return builder.op("Concat", costs, axis=1)
+    windows = [builder.op("Slice", [padded, builder.constant([span - shift], "start", np.int64),
+                                    builder.constant([-shift if shift else INT64_MAX], "end", np.int64),
+                                    builder.constant([3], "axis", np.int64)])
+               for shift in range(0, span + 1, head.step)]
+    repeated = builder.op("Tile", [left, builder.constant([1, config.cells, 1, 1], "repeats", np.int64)])
+    products = builder.op("Mul", [builder.op("Concat", windows, axis=1), repeated])
+    ones = builder.constant(np.ones((config.cells, config.features, 1, 1), np.float32), "ones")
+    return builder.op("Conv", [products, ones], kernel_shape=[1, 1], group=config.cells)
+
+
+def _softmax(builder: _Builder, logits: str) -> str:
+    """Softmax over the channel axis as its arithmetic (ONNX Runtime's Softmax on a non-last axis transposes)."""
+    exponent = builder.op("Exp", [builder.op("Sub", [logits, builder.reduce("ReduceMax", logits)])])
+    return builder.op("Div", [exponent, builder.reduce("ReduceSum", exponent)])
 
 
 def _coarse(builder: _Builder, head: RefineHead, left_features: str, volume: str, base: str) -> tuple[str, str]:
@@ -117,7 +127,7 @@ def _coarse(builder: _Builder, head: RefineHead, left_features: str, volume: str
                                builder.constant(float(head.prior_weight.detach()))])
     matched = builder.op("Mul", [box, builder.constant(float(head.gain.detach()))])
     logits = builder.op("Add", [builder.op("Sub", [matched, prior]), correction])
-    probability = builder.op("Softmax", [logits], axis=1)
+    probability = _softmax(builder, logits)
     coarse = builder.reduce("ReduceSum", builder.op("Mul", [probability, shifts]))
     return coarse, builder.reduce("ReduceMax", probability)
 
@@ -136,8 +146,8 @@ def _upsampled(builder: _Builder, left_gray: str, coarse: str, peak: str) -> tup
     return builder.op("Split", [padded, builder.constant([1, 1], "split", np.int64)], outputs=2, axis=1)
 
 
-def _grid_x(builder: _Builder, left_gray: str, coarse: str) -> tuple[str, str, str]:
-    """-> (normalised x - coarse, [N, 1, H, W]; normalised rows [N, 1, H, W]; 2 / (W - 1), float [1])."""
+def _grid(builder: _Builder, left_gray: str, coarse: str) -> str:
+    """-> GridSample's grid [N, H, W, 2]: (x - coarse, y) normalised to [-1, 1] (align_corners)."""
     as_float = lambda x: builder.op("Cast", [x], to=1)  # noqa: E731
     height, width = (as_float(builder.shape_dim(left_gray, axis)) for axis in (2, 3))
     one, two = builder.constant([1.0]), builder.constant([2.0])
@@ -151,17 +161,26 @@ def _grid_x(builder: _Builder, left_gray: str, coarse: str) -> tuple[str, str, s
     grid_x = builder.op("Sub", [builder.op("Mul", [builder.op("Sub", [columns, coarse]), x_step]), one])
     grid_y = builder.op("Sub", [builder.op("Mul", [rows, y_step]), one])
     grid_y = builder.op("Expand", [grid_y, builder.op("Shape", [grid_x])])
-    return grid_x, grid_y, x_step
+    return builder.op("Transpose", [builder.op("Concat", [grid_x, grid_y], axis=1)], perm=[0, 2, 3, 1])
+
+
+def _shifted(builder: _Builder, image: str, offset: int) -> str:
+    """``head.shifted``: the image at (x - offset, y), its edge column repeated."""
+    if offset == 0:
+        return image
+    start, end, pads = ((0, -offset, [0, 0, 0, offset, 0, 0, 0, 0]) if offset > 0
+                        else (-offset, INT64_MAX, [0, 0, 0, 0, 0, 0, 0, -offset]))
+    cut = builder.op("Slice", [image, builder.constant([start], "start", np.int64),
+                               builder.constant([end], "end", np.int64), builder.constant([3], "axis", np.int64)])
+    return builder.op("Pad", [cut, builder.constant(pads, "pads", np.int64)], mode="edge")
 
 
 def _costs(builder: _Builder, head: RefineHead, left_gray: str, right_gray: str, coarse: str) -> list[str]:
-    grid_x, grid_y, x_step = _grid_x(builder, left_gray, coarse)
+    warped = builder.op("GridSample", [right_gray, _grid(builder, left_gray, coarse)], mode="bilinear",
+                        padding_mode="border", align_corners=1)
     costs = []
     for offset in head.config.offsets:
-        shifted = builder.op("Sub", [grid_x, builder.op("Mul", [x_step, builder.constant([float(offset)])])])
-        grid = builder.op("Transpose", [builder.op("Concat", [shifted, grid_y], axis=1)], perm=[0, 2, 3, 1])
-        warped = builder.op("GridSample", [right_gray, grid], mode="bilinear", padding_mode="border", align_corners=1)
-        error = builder.op("Abs", [builder.op("Sub", [left_gray, warped])])
+        error = builder.op("Abs", [builder.op("Sub", [left_gray, _shifted(builder, warped, offset)])])
         pooled = builder.op("AveragePool", [error], kernel_shape=[3, 3], strides=[1, 1], pads=[1, 1, 1, 1],
                             count_include_pad=0)
         costs.append(builder.op("Mul", [pooled, builder.constant(COST_GAIN)]))
