@@ -19,3 +19,9 @@ class ProviderError(DmnError):
 
 class OutputError(DmnError):
     """An output that cannot be written."""
+
+
+class DmnWarning(DmnError, UserWarning):
+    """Base of dmn_runtime's warnings (each command shows one as a 'warning:' line). Where a warnings filter makes
+    warnings errors (``PYTHONWARNINGS=error``, ``python -W error``), it is raised, and is then a DmnError like any
+    other: one line and a non-zero exit, or the failure of the one pair it is about."""

@@ -11,11 +11,11 @@ import numpy as np
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, resolve_model
 from dmn_runtime.errors import InputError, ModelError, ProviderError
-from dmn_runtime.preprocess import check_batch, check_image, check_pair, network_size, prepare_pair
+from dmn_runtime.preprocess import (check_batch, check_image, check_network_input, check_pair, network_size,
+                                    prepare_pair)
 from dmn_runtime.backends.providers import check_budget, check_precision
 from dmn_runtime.backends.onnxruntime_session import DisparitySession
 from dmn_runtime.backends.session import Session
-from dmn_runtime.validation.arrays import check_same_shape
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_scale
@@ -60,9 +60,15 @@ class DisparityModel:
         return self.session.precision
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; non-finite output (also one
-        that an override's rescaling overflows): ModelError; a left and right of different shapes: InputError."""
-        check_same_shape(left, "left", right, "right")
+        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px; InputError for any other input
+        (``preprocess.check_network_input``: dtype, shape, range); non-finite output (also one that an override's
+        rescaling overflows): ModelError. No memory probe: the benchmark times this call."""
+        check_network_input(left, right, self.metadata.in_channels)
+        return self._run(left, right)
+
+    def _run(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """float32 [N, C, H, W] in [0, 1] pair, already checked (``prepare_batch``'s) -> float32 [N, H, W] disparity
+        in px, as ``run_arrays``."""
         disparity = self.session.run(left, right)[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale
@@ -114,7 +120,7 @@ class DisparityModel:
 
     def run_prepared(self, batch: PreparedBatch) -> np.ndarray:
         """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size."""
-        disparity = self.run_arrays(batch.left, batch.right)
+        disparity = self._run(batch.left, batch.right)
         height, width = batch.input_size
         if disparity.shape[1:] == (height, width):
             return disparity

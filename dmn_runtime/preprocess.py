@@ -1,12 +1,13 @@
 """Images -> network input: channel conversion, [0, 1] scaling, optional resizing."""
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.validation.arrays import check_ndarray
 from dmn_runtime.validation.sizes import check_size
 
 
@@ -56,9 +57,9 @@ def normalise(pixels: np.ndarray, *, channels_last: bool = True) -> np.ndarray:
 
 
 def check_image(image: np.ndarray) -> None:
-    """Raise InputError unless ``image`` is a uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
-    if not isinstance(image, np.ndarray) or isinstance(image, np.matrix):
-        raise InputError(f"an image must be a numpy array, got {type(image).__name__}")
+    """Raise InputError unless ``image`` is a plain (``validation.arrays.check_ndarray``: no matrix, no masked
+    array) uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
+    check_ndarray(image, "an image")
     _unit_scale(image.dtype)
     if image.ndim == 3 and image.shape[2] not in (1, 3, 4) and image.shape[0] in (1, 3, 4):
         raise InputError(f"image of shape {image.shape} looks like C x H x W; give H x W x C "
@@ -69,11 +70,38 @@ def check_image(image: np.ndarray) -> None:
 
 def check_batch(images: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np.ndarray]:
     """N images (a sequence, or an N x H x W[, C] array) -> a list of the N; InputError naming ``what`` where it is
-    one image (an H x W array, or H x W x 1|3|4: a batch of those would be images 1 to 4 px wide)."""
+    one image (an H x W array, or H x W x 1|3|4: a batch of those would be images 1 to 4 px wide) and where it is
+    no sequence (None, a number)."""
     if isinstance(images, np.ndarray) and (images.ndim == 2 or (images.ndim == 3 and images.shape[2] in (1, 3, 4))):
         raise InputError(f"{what}: one image of shape {images.shape} where a sequence of images is expected; give "
                          "a list of images or an N x H x W[, C] array (predict takes one pair)")
+    if (isinstance(images, (str, bytes)) or not isinstance(images, Iterable)
+            or (isinstance(images, np.ndarray) and images.ndim == 0)):
+        raise InputError(f"{what} must be a sequence of images or an N x H x W[, C] array, got "
+                         f"{type(images).__name__}")
     return list(images)
+
+
+def check_network_input(left: object, right: object, in_channels: int) -> None:
+    """InputError unless ``left`` and ``right`` are a pair as the network takes it, float32 [N, C, H, W] in [0, 1]
+    each (what ``normalise`` makes), naming the side for another type, dtype or shape (C = ``in_channels``, N >= 1,
+    H, W at least the network's minimum), a value outside [0, 1] (uint8 0..255 given as float32 included) or NaN,
+    and for two shapes."""
+    for array, what in ((left, "left"), (right, "right")):
+        check_ndarray(array, what)
+        if array.dtype != np.float32:
+            raise InputError(f"{what} must be float32 in [0, 1] (network input; predict takes uint8/uint16 images), "
+                             f"got {array.dtype}")
+        if array.ndim != 4 or array.shape[0] < 1 or array.shape[1] != in_channels:
+            raise InputError(f"{what} must be float32 [N, {in_channels}, H, W] (N >= 1), got shape {array.shape}")
+    if left.shape != right.shape:
+        raise InputError(f"left has shape {left.shape} but right has shape {right.shape}")
+    check_size(left.shape[3], left.shape[2])
+    for array, what in ((left, "left"), (right, "right")):
+        low, high = float(array.min()), float(array.max())
+        if not (low >= 0 and high <= 1):  # NaN fails both
+            raise InputError(f"{what} must lie in [0, 1] (pixels / the dtype's maximum), got values from {low:.7g} "
+                             f"to {high:.7g}")
 
 
 def check_pair(left: np.ndarray, right: np.ndarray) -> None:

@@ -10,6 +10,7 @@ tests hold the artifacts to.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -170,10 +171,22 @@ def bundled_file(name: str, kind: str = "onnx") -> Path:
     return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{ARTIFACT_SUFFIXES[kind]}"))
 
 
+def _model_text(name_or_path: object) -> str:
+    """A model's name or path as given -> its text; ModelError for what is neither a str nor a path, and for an
+    empty one (Path("") is the current folder)."""
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise ModelError(f"a model is a bundled name ({', '.join(BUNDLED)}) or a path, got "
+                         f"{type(name_or_path).__name__}")
+    text = os.fspath(name_or_path)
+    if isinstance(text, bytes) or not text:
+        raise ModelError(f"a model is a bundled name ({', '.join(BUNDLED)}) or a path, got {text!r}")
+    return text
+
+
 def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
     """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path;
     a path must be a regular file (a FIFO or device is named as such, never opened)."""
-    text = str(name_or_path)
+    text = _model_text(name_or_path)
     if text in BUNDLED:
         return bundled_file(text, "int8" if precision == "int8" else "onnx")
     path = Path(text)
@@ -185,8 +198,9 @@ def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
 
 def model_inputs(option: str, name_or_path: str | Path, *, precision: str = "fp32") -> tuple[Input, ...]:
     """A model as the path plan's inputs: a bundled name is the files it runs (int8: the int8 artifact and the fp32
-    model it falls back to), so no output is written over a bundled model; a path is itself."""
-    text = str(name_or_path)
+    model it falls back to), so no output is written over a bundled model; a path is itself (an empty one is
+    refused: it is no folder the outputs lie in)."""
+    text = _model_text(name_or_path)
     if text not in BUNDLED:
         return (Input(option, Path(text)),)
     kinds = ("int8", "onnx") if precision == "int8" else ("onnx",)

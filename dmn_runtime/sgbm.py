@@ -5,7 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from dmn_runtime.validation.arrays import check_map
+from dmn_runtime.errors import InputError
+from dmn_runtime.validation.arrays import check_map, check_ndarray
 
 # StereoSGBM as benchmarked: OpenCV's documented smoothness terms P1 = 8*cn*b^2, P2 = 32*cn*b^2 for a
 # block size b and cn channels, the fast 3-way mode, 128 disparities (a multiple of 16, as it requires;
@@ -15,7 +16,8 @@ SGBM_DISPARITIES = 128
 
 
 def sgbm_range(wanted: float, width: int) -> int:
-    """StereoSGBM's disparity range: ``wanted`` rounded up to a multiple of 16, kept below half the width."""
+    """StereoSGBM's disparity range: ``wanted`` rounded up to a multiple of 16, kept below half the width, and at
+    least 16, its smallest (images up to 16 px wide have no range: ``sgbm_disparity`` refuses them)."""
     rounded = -(-int(np.ceil(wanted)) // 16) * 16
     return max(16, min(rounded, (width // 2) // 16 * 16))
 
@@ -28,8 +30,27 @@ def sgbm_matcher(channels: int, num_disparities: int = SGBM_DISPARITIES) -> cv2.
         uniquenessRatio=10, speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
 
 
+def check_sgbm_pair(matcher: cv2.StereoSGBM, left: object, right: object) -> None:
+    """InputError unless ``left`` and ``right`` are uint8 H x W[, 1|3|4] images of one shape, wider than the
+    matcher's range (OpenCV's StereoSGBM fails on any other pair with an assertion or an allocation of 2^64
+    bytes)."""
+    for image, what in ((left, "left"), (right, "right")):
+        check_ndarray(image, f"StereoSGBM's {what} image")
+        if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (1, 3, 4))):
+            raise InputError(f"StereoSGBM takes uint8 H x W[, 1|3|4] images; {what} is {image.dtype} of shape "
+                             f"{image.shape}")
+    if left.shape != right.shape:
+        raise InputError(f"StereoSGBM: left has shape {left.shape} but right has shape {right.shape}")
+    reach = matcher.getMinDisparity() + matcher.getNumDisparities()
+    if left.shape[1] <= reach:
+        raise InputError(f"StereoSGBM's range of {reach} px needs images wider than {reach} px; this pair is "
+                         f"{left.shape[1]}x{left.shape[0]}")
+
+
 def sgbm_disparity(matcher: cv2.StereoSGBM, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """uint8 H x W[, 3] RGB pair -> float32 H x W disparity in px; holes (no match) are NaN."""
+    """uint8 H x W[, 3] RGB pair -> float32 H x W disparity in px; holes (no match) are NaN; InputError for a pair
+    the matcher cannot take (``check_sgbm_pair``)."""
+    check_sgbm_pair(matcher, left, right)
     fixed = matcher.compute(left, right)  # int16, 4 fractional bits, minDisparity - 1 where invalid
     disparity = fixed.astype(np.float32) / 16.0
     disparity[fixed < matcher.getMinDisparity() * 16] = np.nan

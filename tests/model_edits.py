@@ -41,6 +41,15 @@ def _rename(proto, onnx) -> None:
     proto.graph.output[0].name = "depth"
 
 
+def _flatten_by_64(proto, onnx) -> None:
+    """Reshape the output to [-1, 64] and back: the graph runs where N x H x W is a multiple of 64 (8x8, the probe
+    at load), and fails at run time elsewhere."""
+    proto.graph.initializer.append(onnx.helper.make_tensor("by_64", onnx.TensorProto.INT64, [2], [-1, 64]))
+    _append(proto, onnx, onnx.helper.make_node("Shape", ["scaled"], ["shape"]))
+    proto.graph.node.extend([onnx.helper.make_node("Reshape", ["scaled", "by_64"], ["flat"]),
+                             onnx.helper.make_node("Reshape", ["flat", "shape"], ["disparity"])])
+
+
 # Edits of the bundled kitti2015 model (gray input, max disparity 171.43 px) that a fuzzer made
 EDITS = {
     "nan": lambda proto, onnx: _scale(proto, onnx, float("nan")),
@@ -49,6 +58,7 @@ EDITS = {
     "int64": lambda proto, onnx: _retype(proto, onnx, onnx.TensorProto.INT64),
     "float16": lambda proto, onnx: _retype(proto, onnx, onnx.TensorProto.FLOAT16),
     "half_size": _halve,
+    "fails_off_64": _flatten_by_64,
     "max_disparity_3": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity=3),
     "max_disparity_1e-30": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity="1e-30"),
     "max_disparity_1e38": lambda proto, onnx: _set_metadata(proto, onnx, max_disparity="1e38"),

@@ -27,12 +27,14 @@ def node_macs(model_path: Path, batch: int, channels: int, height: int, width: i
     every counted node (COUNTED)."""
     import onnxruntime
 
+    from dmn_runtime.backends.onnxruntime_session import LOG_SEVERITY
+
     with tempfile.TemporaryDirectory(prefix="dmn-flops-") as scratch:
         options = onnxruntime.SessionOptions()
         options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
         options.enable_profiling = True
         options.profile_file_prefix = str(Path(scratch) / "macs")
-        options.log_severity_level = 3
+        options.log_severity_level = LOG_SEVERITY
         session = onnxruntime.InferenceSession(str(model_path), options, providers=["CPUExecutionProvider"])
         frame = np.zeros((batch, channels, height, width), np.float32)
         session.run(None, {"left": frame, "right": frame})

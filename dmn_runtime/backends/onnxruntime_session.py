@@ -26,6 +26,12 @@ def runtime_version() -> str:
     return onnxruntime.__version__
 
 
+# ONNX Runtime's own log, per session: fatal lines only. Its errors reach the caller as exceptions, which become one
+# line each; at ERROR it also printed each of them itself first, in colour ('[E:onnxruntime:, sequential_executor.cc
+# ...] Non-zero status code returned while running Reshape node'), and at WARNING its fallbacks, replaced by our report.
+LOG_SEVERITY = 4
+
+
 def _session_options(threads: int | None, profile: bool, busy_wait: bool) -> onnxruntime.SessionOptions:
     options = onnxruntime.SessionOptions()
     options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
@@ -37,7 +43,7 @@ def _session_options(threads: int | None, profile: bool, busy_wait: bool) -> onn
     # the CPU they would burn is what dmn-infer's reading and writing threads run on (docs/PERFORMANCE.md).
     options.add_session_config_entry("session.intra_op.allow_spinning", "1" if busy_wait else "0")
     options.enable_profiling = profile
-    options.log_severity_level = 3  # ORT's own fallback warnings are replaced by our explicit report
+    options.log_severity_level = LOG_SEVERITY
     return options
 
 

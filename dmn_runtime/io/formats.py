@@ -15,11 +15,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dmn_runtime.errors import InputError, OutputError
+from dmn_runtime.errors import DmnWarning, InputError, OutputError
 from dmn_runtime.io.atomic import AtomicFiles, write_bytes
 from dmn_runtime.io.calibration import StereoCalibration
 from dmn_runtime.io.images import decode_file
-from dmn_runtime.validation.arrays import check_map, check_same_shape, check_unit_map, check_written_map
+from dmn_runtime.validation.arrays import (check_map, check_ndarray, check_same_shape, check_unit_map,
+                                          check_written_map)
 from dmn_runtime.validation.memory import check_image_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_number
@@ -32,27 +33,32 @@ DISPARITY_SUFFIXES = (".png", ".pfm", ".npy")
 PLY_SUFFIXES = (".ply",)
 
 
-class SaturationWarning(UserWarning):
-    """Values beyond what a 16-bit PNG can hold were clipped."""
+class SaturationWarning(DmnWarning):
+    """Values beyond what a 16-bit PNG can hold were clipped (raised as an error where a filter asks: the file is
+    then not written)."""
 
 
-def _uint16_png(values: np.ndarray, scale: float, valid: np.ndarray, what: str, unit: str) -> np.ndarray:
-    """float H x W -> uint16 H x W: round(value * scale), at least 1 where valid, 0 where not."""
+def _uint16_png(values: np.ndarray, scale: float, valid: np.ndarray, what: str, unit: str,
+                origin: str = "") -> np.ndarray:
+    """float H x W -> uint16 H x W: round(value * scale), at least 1 where valid, 0 where not; a SaturationWarning
+    (naming ``origin``, the file, where given) where values are clipped."""
     limit = 65535 / scale  # 255.996 px for disparity, 65.535 m for depth
     saturated = valid & (values > limit)
     if saturated.any():
-        warnings.warn(f"{int(saturated.sum())} {what} values above {limit:.6g} {unit} saturated in the 16-bit PNG",
-                      SaturationWarning, stacklevel=3)
+        named = f"{origin}: " if origin else ""
+        warnings.warn(f"{named}{int(saturated.sum())} {what} values above {limit:.6g} {unit} saturated in the "
+                      "16-bit PNG", SaturationWarning, stacklevel=3)
     with np.errstate(over="ignore"):  # a value beyond float32 once scaled is inf, saturated as warned above
         encoded = np.clip(np.rint(np.where(valid, values, 0) * scale), 1, 65535).astype(np.uint16)
     encoded[~valid] = 0
     return encoded
 
 
-def encode_kitti_png(disparity: np.ndarray) -> np.ndarray:
-    """float32 H x W disparity (px) -> uint16 H x W KITTI encoding; <= 0 or non-finite -> 0 (invalid)."""
+def encode_kitti_png(disparity: np.ndarray, origin: str = "") -> np.ndarray:
+    """float32 H x W disparity (px) -> uint16 H x W KITTI encoding; <= 0 or non-finite -> 0 (invalid); the
+    saturation warning names ``origin`` where given."""
     valid = np.isfinite(disparity) & (disparity > 0)
-    return _uint16_png(disparity, KITTI_SCALE, valid, "disparity", "px")
+    return _uint16_png(disparity, KITTI_SCALE, valid, "disparity", "px", origin)
 
 
 def decode_kitti_png(encoded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -178,7 +184,7 @@ def write_disparity(path: Path, disparity: np.ndarray, *, files: AtomicFiles | N
     disparity = check_written_map(disparity, f"{one_line(path)}: disparity")
     suffix = path.suffix.lower()
     if suffix == ".png":
-        _write_png16(path, encode_kitti_png(disparity), files)
+        _write_png16(path, encode_kitti_png(disparity, one_line(path)), files)
     elif suffix == ".pfm":
         _write_pfm(path, disparity, files)
     else:
@@ -206,8 +212,9 @@ def disparity_to_depth(disparity: np.ndarray, focal_px: float, baseline_m: float
     """float32 H x W disparity (px, NaN or inf = unknown) -> float32 H x W depth (m) = f * B / (d + doffs); inf
     (unknown) where d + doffs <= 0, d is unknown or the depth is beyond float32 (d near 0, as d = 0 gives);
     InputError unless focal and baseline are finite and > 0, their product within float32 and doffs finite
-    (``StereoCalibration``'s check)."""
+    (``StereoCalibration``'s check) and ``disparity`` a plain array (``check_ndarray``: no masked array)."""
     StereoCalibration(focal_px, baseline_m, doffs_px=doffs_px)  # the one check of these numbers
+    check_ndarray(disparity, "disparity")
     shifted = disparity.astype(np.float32) + np.float32(doffs_px)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return np.where(np.isfinite(shifted) & (shifted > 0), np.float32(focal_px * baseline_m) / shifted,
@@ -223,7 +230,7 @@ def write_depth(path: Path, depth: np.ndarray, *, files: AtomicFiles | None = No
     suffix = path.suffix.lower()
     if suffix == ".png":
         valid = np.isfinite(depth) & (depth > 0)
-        _write_png16(path, _uint16_png(depth, DEPTH_PNG_SCALE, valid, "depth", "m"), files)
+        _write_png16(path, _uint16_png(depth, DEPTH_PNG_SCALE, valid, "depth", "m", one_line(path)), files)
     elif suffix == ".pfm":
         _write_pfm(path, depth, files)
     else:
@@ -268,8 +275,10 @@ _COLOR_TABLE = _kitti_map(np.linspace(0, 1, _COLOR_STEPS, dtype=np.float32))
 
 def colorize(disparity: np.ndarray, max_value: float) -> np.ndarray:
     """float32 H x W disparity (px) -> uint8 H x W x 3 RGB, KITTI colormap over the fixed range [0, max_value];
-    InputError unless ``max_value`` is a disparity scale (``check_max_disparity``)."""
+    InputError unless ``max_value`` is a disparity scale (``check_max_disparity``) and ``disparity`` a plain array
+    (``check_ndarray``: no masked array)."""
     max_value = check_max_disparity(max_value, "colormap range")
+    check_ndarray(disparity, "disparity")
     steps = np.multiply(disparity, np.float32((_COLOR_STEPS - 1) / max_value), dtype=np.float32)
     np.nan_to_num(steps, copy=False, nan=0.0)
     np.clip(steps, 0, _COLOR_STEPS - 1, out=steps)
@@ -284,7 +293,7 @@ def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float
     number, a principal point that is no finite number."""
     check_suffix(Output("point cloud", path, suffixes=PLY_SUFFIXES))
     depth = check_map(depth, "depth", finite=False)
-    if not isinstance(colors, np.ndarray) or colors.dtype != np.uint8:
+    if check_ndarray(colors, "colours").dtype != np.uint8:
         raise InputError(f"colours must be uint8, got {getattr(colors, 'dtype', type(colors).__name__)}")
     check_same_shape(depth, "depth", colors, "colours", dims=2)
     focal_px = check_number(focal_px, "focal length", minimum=0, min_open=True)

@@ -1,5 +1,6 @@
-"""Arrays given to the API: the one check that a disparity, error or confidence map is a real-valued numpy array
-of the expected number of dimensions, finite where asked, within [0, 1] where it is a share (a confidence), of
+"""Arrays given to the API: the one check that an array is a plain numpy array (``check_ndarray``: no matrix, no
+masked array), and that a disparity, error or confidence map is a real-valued one of the expected number of
+dimensions, finite where asked, within [0, 1] where it is a share (a confidence), of
 the same shape as its partner, and fit to be written (no NaN or -inf, nothing beyond float32)."""
 from __future__ import annotations
 
@@ -9,12 +10,23 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.validation.numbers import FLOAT32_TINY, MAX_MAX_DISPARITY
 
 
+def check_ndarray(array: object, what: str) -> np.ndarray:
+    """A plain numpy array -> itself; InputError naming ``what`` for anything else, a numpy.matrix (always 2-D: its
+    rows are no image) and a masked array included: the values under its mask are whatever the array holds there,
+    and they would be used as given, so the caller fills them (``array.filled(value)``) with what they should be."""
+    if isinstance(array, np.ma.MaskedArray):
+        raise InputError(f"{what} is a masked array: its masked samples would be used as the values stored under "
+                         "the mask; give array.filled(value)")
+    if not isinstance(array, np.ndarray) or isinstance(array, np.matrix):
+        raise InputError(f"{what} must be a numpy array, got {type(array).__name__}")
+    return array
+
+
 def check_map(array: object, what: str, *, ndim: int | None = 2, finite: bool = True) -> np.ndarray:
     """A real numpy array of ``ndim`` dimensions (any number where None) -> float32 array of the same shape (no copy where it is float32
-    already); InputError naming ``what`` unless it is one, where a finite value overflows float32, or, with
-    ``finite``, where it holds NaN or inf."""
-    if not isinstance(array, np.ndarray):
-        raise InputError(f"{what} must be a numpy array, got {type(array).__name__}")
+    already); InputError naming ``what`` unless it is one (``check_ndarray``), where a finite value overflows
+    float32, or, with ``finite``, where it holds NaN or inf."""
+    check_ndarray(array, what)
     if array.dtype == np.bool_ or not (np.issubdtype(array.dtype, np.integer)
                                        or np.issubdtype(array.dtype, np.floating)):
         raise InputError(f"{what} must hold real numbers, got {array.dtype}")
@@ -50,9 +62,8 @@ def check_written_map(array: object, what: str, *, color: bool = False) -> np.nd
 
 def check_written_image(image: object, what: str) -> np.ndarray:
     """A uint8/uint16 H x W (gray) or H x W x 3 (RGB) non-empty image to write to a file -> itself; InputError
-    naming ``what`` unless it is one."""
-    if not isinstance(image, np.ndarray):
-        raise InputError(f"{what} must be a numpy array, got {type(image).__name__}")
+    naming ``what`` unless it is one (``check_ndarray``)."""
+    check_ndarray(image, what)
     if image.dtype not in (np.uint8, np.uint16):
         raise InputError(f"{what} must be uint8 or uint16, got {image.dtype}")
     if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):

@@ -67,6 +67,53 @@ def test_run_arrays_refuses_a_left_and_right_of_different_shapes():
     assert str(caught.value) == "left has shape (1, 1, 16, 16) but right has shape (1, 1, 16, 24)"
 
 
+@pytest.mark.parametrize("lefts, rights, message", [
+    (None, None, "lefts must be a sequence of images or an N x H x W[, C] array, got NoneType"),
+    ([np.zeros((16, 16), np.uint8)], 5, "rights must be a sequence of images or an N x H x W[, C] array, got int"),
+    ([np.zeros((16, 16), np.uint8)], [None], "an image must be a numpy array, got NoneType"),
+])
+def test_predict_batch_of_what_is_no_batch_is_one_input_error(lefts, rights, message):
+    with pytest.raises(InputError) as caught:
+        load_model("kitti2015").predict_batch(lefts, rights)
+    assert str(caught.value) == message
+
+
+GRAY = np.zeros((1, 1, 16, 16), np.float32)
+
+
+@pytest.mark.parametrize("left, message", [
+    (np.full((1, 1, 16, 16), 255, np.uint8), "left must be float32 in [0, 1] (network input; predict takes "
+                                             "uint8/uint16 images), got uint8"),
+    (np.full((1, 1, 16, 16), 255, np.float32), "left must lie in [0, 1] (pixels / the dtype's maximum), got values "
+                                               "from 255 to 255"),
+    (np.full((1, 1, 16, 16), np.nan, np.float32), "left must lie in [0, 1] (pixels / the dtype's maximum), got "
+                                                  "values from nan to nan"),
+    (GRAY.astype(np.float64), "left must be float32 in [0, 1] (network input; predict takes uint8/uint16 images), "
+                              "got float64"),
+    (np.zeros((1, 3, 16, 16), np.float32), "left must be float32 [N, 1, H, W] (N >= 1), got shape (1, 3, 16, 16)"),
+    (np.zeros((1, 16, 16), np.float32), "left must be float32 [N, 1, H, W] (N >= 1), got shape (1, 16, 16)"),
+    (np.zeros((0, 1, 16, 16), np.float32), "left must be float32 [N, 1, H, W] (N >= 1), got shape (0, 1, 16, 16)"),
+    (np.zeros((1, 1, 4, 4), np.float32), "4x4 is below the model's minimum of 8x8"),
+    (None, "left must be a numpy array, got NoneType"),
+    (np.ma.masked_array(GRAY), "left is a masked array: its masked samples would be used as the values stored under "
+                               "the mask; give array.filled(value)"),
+])
+def test_run_arrays_takes_only_network_input(left, message):
+    model = load_model("kitti2015")
+    right = GRAY if left is None else left  # left's problem is named before any of the pair's
+    with pytest.raises(InputError) as caught:
+        model.run_arrays(left, right)
+    assert str(caught.value) == message
+
+
+def test_run_arrays_of_network_input_equals_predict(sample_pair):
+    from dmn_runtime.preprocess import prepare_pair
+
+    model = load_model("kitti2015")
+    left, right = prepare_pair(*sample_pair, 1)
+    np.testing.assert_array_equal(model.run_arrays(left[None], right[None])[0], model.predict(*sample_pair))
+
+
 def test_a_batch_may_be_a_stacked_array(sample_pair):
     model = load_model("driving")
     left, right = sample_pair
@@ -83,6 +130,9 @@ def test_a_batch_may_be_a_stacked_array(sample_pair):
     (np.zeros((16, 16), np.float32), "float32 images are not supported (uint8 or uint16)"),
     ([[1, 2], [3, 4]], "an image must be a numpy array, got list"),
     (np.asmatrix(np.zeros((16, 16), np.uint8)), "an image must be a numpy array, got matrix"),
+    (np.ma.masked_array(np.zeros((16, 16), np.uint8), mask=np.eye(16, dtype=bool)),
+     "an image is a masked array: its masked samples would be used as the values stored under the mask; give "
+     "array.filled(value)"),
 ])
 def test_arrays_that_are_not_images_are_refused_by_what_they_are(image, message):
     with pytest.raises(InputError) as error:
@@ -203,3 +253,12 @@ def test_a_batch_is_refused_before_any_work_where_the_network_input_needs_more_t
     with pytest.raises(InputError) as error:
         model.prepare_batch(images, images, scale=scale)
     assert str(error.value) == message
+
+
+@pytest.mark.onnx
+def test_a_graph_that_fails_at_run_time_is_one_model_error_and_onnx_runtime_prints_nothing(edited_model, capfd):
+    model = load_model(edited_model("fails_off_64"))
+    image = np.zeros((9, 10), np.uint8)  # 90 pixels: no multiple of 64
+    with pytest.raises(ModelError, match="the graph failed at 10x9"):
+        model.predict(image, image)
+    assert capfd.readouterr().err == ""  # ONNX Runtime's '[E:onnxruntime:, sequential_executor.cc ...]' in colour

@@ -104,3 +104,11 @@ def test_one_image_given_as_a_batch_is_named(images, message):
 def test_a_batch_becomes_a_list_of_its_images(images, count):
     batch = check_batch(images, "lefts")
     assert isinstance(batch, list) and len(batch) == count
+
+
+@pytest.mark.parametrize("images, kind", [(None, "NoneType"), (3, "int"), ("left.png", "str"), (b"x", "bytes"),
+                                          (np.array(3), "ndarray")])
+def test_what_is_no_sequence_of_images_is_named(images, kind):
+    with pytest.raises(InputError) as error:
+        check_batch(images, "lefts")
+    assert str(error.value) == f"lefts must be a sequence of images or an N x H x W[, C] array, got {kind}"

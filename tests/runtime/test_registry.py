@@ -125,6 +125,15 @@ def test_a_missing_model_path_is_neither_bundled_nor_a_file(tmp_path):
                                 "sintel, kitti2015, synthetic) nor an existing file")
 
 
+@pytest.mark.parametrize("function", [resolve_model, lambda model: model_inputs("--model", model)])
+@pytest.mark.parametrize("model, got", [("", "''"), (None, "NoneType"), (3, "int"), (b"driving", "bytes")])
+def test_an_empty_or_untyped_model_is_named_as_such_not_as_a_folder(function, model, got):
+    with pytest.raises(ModelError) as error:
+        function(model)
+    assert str(error.value) == ("a model is a bundled name (driving, flying, monkaa, sintel, kitti2015, synthetic) or "
+                                f"a path, got {got}")
+
+
 @pytest.mark.parametrize("model, precision, files", [
     ("kitti2015", "fp32", [("kitti2015", "onnx")]),
     ("driving", "bf16", [("driving", "onnx")]),

@@ -49,3 +49,30 @@ def test_sgbm_leaves_holes_that_filling_removes(sample_pair):
     disparity = sgbm_disparity(sgbm_matcher(3, sgbm_range(64, left.shape[1])), left, right)
     assert 0.0 < density(disparity) < 1.0
     assert density(fill_holes(disparity)) == 1.0
+
+
+UINT8 = np.zeros((8, 40, 3), np.uint8)
+
+
+@pytest.mark.parametrize("num_disparities, left, right, message", [
+    (16, np.zeros((8, 16, 3), np.uint8), None, "StereoSGBM's range of 16 px needs images wider than 16 px; this pair "
+                                               "is 16x8"),
+    (32, UINT8[:, :32], None, "StereoSGBM's range of 32 px needs images wider than 32 px; this pair is 32x8"),
+    (16, UINT8.astype(np.uint16), None, "StereoSGBM takes uint8 H x W[, 1|3|4] images; left is uint16 of shape "
+                                        "(8, 40, 3)"),
+    (16, UINT8[:, :, :2], None, "StereoSGBM takes uint8 H x W[, 1|3|4] images; left is uint8 of shape (8, 40, 2)"),
+    (16, UINT8, UINT8[:, :39], "StereoSGBM: left has shape (8, 40, 3) but right has shape (8, 39, 3)"),
+    (16, [[0]], None, "StereoSGBM's left image must be a numpy array, got list"),
+    (16, np.ma.masked_array(UINT8), None, "StereoSGBM's left image is a masked array: its masked samples would be "
+                                          "used as the values stored under the mask; give array.filled(value)"),
+])
+def test_a_pair_stereosgbm_cannot_take_is_one_input_error(num_disparities, left, right, message):
+    with pytest.raises(InputError) as raised:
+        sgbm_disparity(sgbm_matcher(3, num_disparities), left, left if right is None else right)
+    assert str(raised.value) == message
+
+
+@pytest.mark.parametrize("width", [17, 33])
+def test_the_narrowest_pairs_its_range_allows_are_matched(width):
+    image = np.random.default_rng(0).integers(0, 255, (16, width, 3), dtype=np.uint8)
+    assert sgbm_disparity(sgbm_matcher(3, sgbm_range(128, width)), image, image).shape == (16, width)

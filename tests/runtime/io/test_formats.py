@@ -148,7 +148,7 @@ def test_depth_is_focal_times_baseline_over_disparity_plus_doffs():
 
 
 def test_depth_png_is_millimetres_with_zero_invalid(tmp_path):
-    with pytest.warns(SaturationWarning, match="^1 depth values above 65.535 m saturated"):
+    with pytest.warns(SaturationWarning, match="z.png: 1 depth values above 65.535 m saturated"):
         write_depth(tmp_path / "z.png", np.array([[1.2345, np.inf], [0.001, 70.0]], np.float32))
     np.testing.assert_array_equal(cv2.imread(str(tmp_path / "z.png"), cv2.IMREAD_UNCHANGED),
                                   [[1234, 0], [1, 65535]])
@@ -224,6 +224,10 @@ def test_ply_holds_the_finite_points_with_their_colours(tmp_path):
     (np.ones((2, 2, 1), np.float32), np.zeros((2, 2, 3), np.uint8), 2.0,
      "depth must have 2 dimensions, got shape (2, 2, 1)"),
     (np.ones((2, 2), np.float32), np.full((2, 2, 3), 0.5, np.float32), 2.0, "colours must be uint8, got float32"),
+    (np.ones((2, 2), np.float32), np.ma.zeros((2, 2, 3), np.uint8), 2.0, "colours is a masked array: its masked "
+     "samples would be used as the values stored under the mask; give array.filled(value)"),
+    (np.ma.ones((2, 2), np.float32), np.zeros((2, 2, 3), np.uint8), 2.0, "depth is a masked array: its masked "
+     "samples would be used as the values stored under the mask; give array.filled(value)"),
 ])
 def test_ply_refuses_a_depth_colours_or_focal_that_do_not_fit(tmp_path, depth, colors, focal, message):
     with pytest.raises(InputError) as caught:
@@ -364,5 +368,15 @@ def test_a_depth_beyond_float32_once_in_mm_saturates_the_png_without_an_overflow
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         write_depth(tmp_path / "z.png", depth)
-    assert [str(warning.message) for warning in caught] == ["2 depth values above 65.535 m saturated in the 16-bit PNG"]
+    assert [str(warning.message) for warning in caught] == [
+        f"{tmp_path / 'z.png'}: 2 depth values above 65.535 m saturated in the 16-bit PNG"]
     assert cv2.imread(str(tmp_path / "z.png"), cv2.IMREAD_UNCHANGED).tolist() == [[65535, 65535]]
+
+
+@pytest.mark.parametrize("convert", [lambda d: colorize(d, 64.0), lambda d: disparity_to_depth(d, 100.0, 0.5)])
+def test_a_masked_disparity_is_refused_where_it_becomes_colours_or_depth(convert):
+    disparity = np.ma.masked_array(np.ones((2, 2), np.float32), mask=[[True, False], [False, False]])
+    with pytest.raises(InputError) as caught:
+        convert(disparity)
+    assert str(caught.value) == ("disparity is a masked array: its masked samples would be used as the values stored "
+                                 "under the mask; give array.filled(value)")

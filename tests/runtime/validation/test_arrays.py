@@ -2,8 +2,11 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.validation.arrays import (check_disparity_map, check_map, check_same_shape, check_unit_map,
-                                          check_written_map)
+from dmn_runtime.validation.arrays import (check_disparity_map, check_map, check_ndarray, check_same_shape,
+                                          check_unit_map, check_written_image, check_written_map)
+
+MASKED = ("a is a masked array: its masked samples would be used as the values stored under the mask; give "
+          "array.filled(value)")
 
 
 @pytest.mark.parametrize("array", [np.zeros((2, 3), np.float32), np.zeros((2, 3), np.float64),
@@ -99,3 +102,21 @@ def test_a_disparity_map_value_that_is_no_disparity_is_refused(value, example):
 def test_zero_the_smallest_normal_the_largest_disparity_and_inf_pass():
     tiny = np.finfo(np.float32).tiny
     assert check_disparity_map(np.array([[0.0, tiny, 1e6, np.inf]], np.float32), "truth") is None
+
+
+@pytest.mark.parametrize("check", [check_ndarray, check_map, check_written_map, check_written_image, check_unit_map])
+@pytest.mark.parametrize("array, message", [
+    (np.ma.masked_array(np.zeros((2, 2), np.uint8), mask=[[True, False], [False, False]]), MASKED),
+    (np.ma.zeros((2, 2), np.float32), MASKED),  # masked nowhere: still a masked array
+    (np.asmatrix(np.zeros((2, 2), np.uint8)), "a must be a numpy array, got matrix"),
+    (None, "a must be a numpy array, got NoneType"),
+])
+def test_every_array_check_refuses_masked_arrays_and_matrices(check, array, message):
+    with pytest.raises(InputError) as raised:
+        check(array, "a")
+    assert str(raised.value) == message
+
+
+def test_a_plain_array_passes_as_itself():
+    array = np.zeros((2, 2), np.uint8)
+    assert check_ndarray(array, "a") is array
