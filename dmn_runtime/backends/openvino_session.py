@@ -9,8 +9,12 @@ and run in order within one call.
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -70,12 +74,36 @@ def has_native(precision: str, flags: set[str] | None, capabilities: list[str]) 
     return needs.capability in capabilities
 
 
+class _SignalStack(ctypes.Structure):
+    """Linux's stack_t, what sigaltstack reads and writes."""
+    _fields_ = [("ss_sp", ctypes.c_void_p), ("ss_flags", ctypes.c_int), ("ss_size", ctypes.c_size_t)]
+
+
+@contextlib.contextmanager
+def _signal_stack_kept() -> Iterator[None]:
+    """Within: OpenVINO's CPU plugin, which gives the calling thread a signal stack of its own (sigaltstack) when
+    it loads; at the end the thread's own is given back. The plugin frees its stack with itself, and two plugins
+    (two Cores) freed out of order left the thread's stack pointing at freed memory: Python's signal handlers run
+    on it (SA_ONSTACK), so the next Ctrl-C or SIGTERM was a segmentation fault, not a clean stop. Linux only."""
+    if not sys.platform.startswith("linux"):
+        yield
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    own = _SignalStack()
+    libc.sigaltstack(None, ctypes.byref(own))
+    try:
+        yield
+    finally:
+        libc.sigaltstack(ctypes.byref(own), None)
+
+
 def missing_instructions(precision: str) -> str:
     """'' where this CPU has the instructions ``precision`` needs, else which it lacks (a message's start);
     InputError without the openvino extra, which runs the precision."""
     openvino = _openvino(precision)
     known = cpu_flags()
-    capabilities = [] if known is not None else openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    with _signal_stack_kept():  # the query loads the CPU plugin
+        capabilities = [] if known is not None else openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
     if has_native(precision, known, capabilities):
         return ""
     needs = NEEDS[precision]
@@ -205,7 +233,8 @@ class OpenVinoSession:
             model = self._model.clone()
             model.reshape({name: list(shape) for name in INPUT_NAMES})
             config = {**self._config, "INFERENCE_PRECISION_HINT": _HINTS[self.precision] if stage.reduced else "f32"}
-            compiled = self._core.compile_model(self._stage_model(model, stage), "CPU", config)
+            with _signal_stack_kept():  # the first compilation of a Core loads its CPU plugin
+                compiled = self._core.compile_model(self._stage_model(model, stage), "CPU", config)
             requests.append(compiled.create_infer_request())
         self._requests, self._shape = requests, shape
 

@@ -29,9 +29,20 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     say(f"warning: {message}")
 
 
+def _memory_advice() -> str:
+    """What to try after running out of memory, by the options of the running command: images and --scale where it
+    has them (dmn-infer, dmn-eval, dmn-bench), nothing where it has not (dmn-convert's advice was 'smaller
+    images')."""
+    context = click.get_current_context(silent=True)
+    if context is None or "scale" not in {param.name for param in context.command.params}:
+        return ""
+    return "; try smaller images, a smaller --scale or fewer at once"
+
+
 def reports_errors(command: Callable) -> Callable:
     """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1 (also an OSError, naming its
-    file where it has one, and a MemoryError: 'error: out of memory ...'); warnings as one line."""
+    file where it has one, a MemoryError: 'error: out of memory ...', and a warning that a filter made an error);
+    warnings as one line."""
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
         from dmn_runtime.errors import DmnError
@@ -48,8 +59,10 @@ def reports_errors(command: Callable) -> Callable:
             say(f"error: {f'{error.filename}: ' if error.filename else ''}{os_reason(error)}")
             sys.exit(1)
         except MemoryError as error:
-            say(f"error: out of memory{f' ({error})' if str(error) else ''}; try smaller images, a smaller "
-                "--scale or fewer at once")
+            say(f"error: out of memory{f' ({error})' if str(error) else ''}{_memory_advice()}")
+            sys.exit(1)
+        except Warning as warning:  # a library's warning that a filter (PYTHONWARNINGS=error) made an error
+            say(f"error: {warning} ({type(warning).__name__}, an error by the warnings filter)")
             sys.exit(1)
         if isinstance(result, int):
             sys.exit(result)
@@ -138,10 +151,18 @@ def live_options(command: Callable) -> Callable:
 
 class OneValueCommand(click.Command):
     """A click command whose single-value options may be given once: click would keep the last of two
-    (``-o a.pfm -o b.pfm`` writes b.pfm alone, ``--model x --model y`` runs y), silently dropping the first."""
+    (``-o a.pfm -o b.pfm`` writes b.pfm alone, ``--model x --model y`` runs y), silently dropping the first; and
+    whose options and arguments take no empty value (``-o ""`` is the path ".", which then was blamed for its
+    suffix, and ``--model ""`` the current folder, an input every output then lay inside)."""
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        _, _, order = self.make_parser(ctx).parse_args(args=list(args))
+        given, _, order = self.make_parser(ctx).parse_args(args=list(args))
+        for param in order:
+            values = given.get(param.name)
+            if "" in (values if isinstance(values, list) else [values]):
+                name = "/".join(param.opts) if isinstance(param, click.Option) else param.human_readable_name
+                hint = "; give a path" if isinstance(param.type, click.Path) else ""
+                raise click.UsageError(f"{name} is empty ('' given){hint}", ctx)
         seen: set[str] = set()
         for param in order:
             if isinstance(param, click.Option) and not (param.multiple or param.count or param.is_flag):

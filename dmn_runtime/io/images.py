@@ -25,11 +25,17 @@ VIS_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff", ".webp
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")
 VIDEO_OUTPUT_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v")
 VIDEO_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG", ".mkv": "MJPG"}
+# OpenCV's FFmpeg prints what it finds wrong with a video on its own ('[mov,mp4,m4a,3gp,3g2,mj2 @ 0x...] moov atom not
+# found', '[mjpeg @ 0x...] huffman table decode error'), on opening and on each frame read, before the one line
+# that reports it here: it is told to print nothing (AV_LOG_QUIET), unless the user set the level. OpenCV reads the
+# variable when FFmpeg is first used, which is after this module is imported.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 
 
 @contextlib.contextmanager
 def native_stderr_silenced() -> Iterator[None]:
-    """Silence what C libraries print on file descriptor 2 (libpng's 'libpng error: ...' before our message)."""
+    """Silence what C libraries print on file descriptor 2 (libpng's 'libpng error: ...', OpenCV's own '[ WARN:0@...]'
+    and '[ERROR:0@...]' lines of a capture or writer that does not open) before our message."""
     try:
         sys.stderr.flush()
         saved = os.dup(2)
@@ -176,7 +182,8 @@ def open_video(path: Path) -> cv2.VideoCapture:
     """A video file -> an opened cv2.VideoCapture; InputError for what is no readable regular file or video."""
     path = Path(path)
     check_readable_file(path)
-    capture = cv2.VideoCapture(str(path))
+    with native_stderr_silenced():
+        capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
         raise InputError(f"{one_line(path)}: not a readable video")
     return capture
@@ -228,8 +235,9 @@ class VideoSink:
     def write(self, frame: np.ndarray) -> None:
         if self._writer is None:
             codec = VIDEO_CODECS.get(self.path.suffix.lower(), "mp4v")
-            self._writer = cv2.VideoWriter(str(self._temporary), cv2.VideoWriter_fourcc(*codec), self.fps,
-                                           (frame.shape[1], frame.shape[0]))
+            with native_stderr_silenced():  # OpenCV's '[ERROR:0@...] ... Could not open codec' lines
+                self._writer = cv2.VideoWriter(str(self._temporary), cv2.VideoWriter_fourcc(*codec), self.fps,
+                                               (frame.shape[1], frame.shape[0]))
             if not self._writer.isOpened():
                 raise OutputError(f"{self.path}: OpenCV cannot write {self.path.suffix} video ({codec})")
         self._writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
@@ -241,7 +249,8 @@ class VideoSink:
             self.discard()
             return False
         self._writer.release()
-        capture = cv2.VideoCapture(str(self._temporary))
+        with native_stderr_silenced():
+            capture = cv2.VideoCapture(str(self._temporary))
         readable = capture.isOpened() and capture.read()[0]
         count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
         capture.release()

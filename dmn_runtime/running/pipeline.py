@@ -60,11 +60,14 @@ class RunSummary:
         return 1 if self.failures else 0
 
     def line(self, provider: str) -> str:
-        """The run's last line: pairs done, failed (and skipped), pairs per second."""
-        skipped = f"{self.skipped} skipped (already written), " if self.skipped else ""
+        """The run's last line: pairs done, failed (and skipped), and the pairs per second where a pair was done (a
+        rate of 0.00 would say the run was slow, not that nothing was left to run)."""
+        skipped = f", {self.skipped} skipped (already written)" if self.skipped else ""
         latency = f"; {self.latency_line()}" if self.latencies else ""
-        return (f"{self.done} pairs done, {len(self.failures)} failed, {skipped}{self.pairs_per_second:.2f} pairs/s "
-                f"on {provider}{latency}")
+        done = f"{self.done} pairs done, {len(self.failures)} failed{skipped}"
+        if not self.done:
+            return done + (": nothing left to run" if self.skipped and not self.failures else "")
+        return f"{done}, {self.pairs_per_second:.2f} pairs/s on {provider}{latency}"
 
 
 # Pairs each queue holds: enough to ride out one slow read or write; a 1024x436 pair in flight is ~10 MB.

@@ -8,10 +8,12 @@ Each actor holds one onnxruntime session (``load_model``) with its intra-op thre
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import re
 import time
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -29,11 +31,16 @@ from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.running.plan import MAX_ACTORS, MAX_BATCH
 from dmn_runtime.running.signals import signals_kept
+from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
 from dmn_runtime.inputs.pairs import StereoPair, file_pair
 
 GPU_PROVIDERS = ("cuda", "tensorrt")
 RESERVED_CPUS = 1  # logical CPUs no actor reserves: Ray Data's read and split tasks run there
+# Every actor pool's: an actor that dies (killed for memory, a crash in native code) fails the run, which says so
+# in one line. Ray Data's default restarts it and reruns its task without end (a pair that crashes an actor crashes
+# the next one too), and prints on every run a warning that such a restart may fail.
+ACTOR_OPTIONS = {"max_restarts": 0}
 
 
 @dataclass(frozen=True)
@@ -109,6 +116,15 @@ def _cluster() -> tuple[float, float]:
     return float(resources.get("CPU", 0)), float(resources.get("GPU", 0))
 
 
+@contextlib.contextmanager
+def _ray_deprecations_ignored() -> Iterator[None]:
+    """Ray's deprecation warnings, about how this module calls it (``max_restarts`` as a keyword in Ray 2.61) or
+    about its own settings, say nothing to the user; under ``PYTHONWARNINGS=error`` they stopped every run."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        yield
+
+
 def predict_dataset(ds: "ray.data.Dataset", model: str = DEFAULT_MODEL, *, provider: str = "cpu",
                     actors: int | None = None, threads: int | None = None, batch: int = 4, scale: float = 1.0,
                     max_disparity: float | None = None, left: str = "left", right: str = "right",
@@ -121,12 +137,13 @@ def predict_dataset(ds: "ray.data.Dataset", model: str = DEFAULT_MODEL, *, provi
     batch = check_number(batch, "batch", minimum=1, maximum=MAX_BATCH, whole=True)
     load_model(model, provider="cpu", max_disparity=max_disparity)  # a bad model fails here, not in an actor
     plan = plan_actors(*_cluster(), provider, actors, threads)
-    return ds.map_batches(
-        DisparityPredictor, fn_constructor_kwargs=dict(model=str(model), provider=plan.provider,
-                                                       threads=plan.threads, max_disparity=max_disparity,
-                                                       scale=scale, left=left, right=right, output=output),
-        batch_size=batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
-        num_cpus=plan.num_cpus, num_gpus=plan.num_gpus)
+    with _ray_deprecations_ignored():
+        return ds.map_batches(
+            DisparityPredictor, fn_constructor_kwargs=dict(model=str(model), provider=plan.provider,
+                                                           threads=plan.threads, max_disparity=max_disparity,
+                                                           scale=scale, left=left, right=right, output=output),
+            batch_size=batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
+            num_cpus=plan.num_cpus, num_gpus=plan.num_gpus, **ACTOR_OPTIONS)
 
 
 class PairWriter(DisparityPredictor):
@@ -188,6 +205,12 @@ def _carried_error(error: Exception) -> DmnError | None:
     return kind(named[-1][1]) if isinstance(kind, type) and issubclass(kind, DmnError) else None
 
 
+def _first_line(error: Exception) -> str:
+    """A Ray error's first line that says something (Ray's own start with the task's name and a traceback)."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return next((line for line in lines if not line.startswith(("Traceback", "File "))), type(error).__name__)[:300]
+
+
 def _rows(pairs: list[StereoPair], folders: Outputs, job: RayJob, plan: ActorPlan) -> "ray.data.Dataset":
     """The pairs as a lazy dataset of their failure lines, on the actor pool of ``plan``."""
     rows = [{"name": pair.name, "label": pair.label, "left": str(Path(pair.paths[0]).absolute()),
@@ -197,7 +220,7 @@ def _rows(pairs: list[StereoPair], folders: Outputs, job: RayJob, plan: ActorPla
         PairWriter, fn_constructor_kwargs=dict(folders=absolute, provider=plan.provider, threads=plan.threads,
                                                **job.model_options),
         batch_size=job.batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
-        num_cpus=plan.num_cpus, num_gpus=plan.num_gpus)
+        num_cpus=plan.num_cpus, num_gpus=plan.num_gpus, **ACTOR_OPTIONS)
 
 
 def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], Iterator[dict]],
@@ -220,7 +243,7 @@ def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], I
     except ray.exceptions.RayError as error:
         carried = _carried_error(error)
         if carried is None:
-            raise
+            raise DmnError(f"the Ray run failed: {one_line(_first_line(error))}") from None
         raise carried from None
     finally:
         data_logger.setLevel(level)
@@ -239,6 +262,13 @@ def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, *, job: RayJob,
     bars are off: ``progress`` shows the pairs instead.
     """
     job = replace(job, batch=check_number(job.batch, "batch", minimum=1, maximum=MAX_BATCH, whole=True))
+    with _ray_deprecations_ignored():
+        return _run_on_cluster(pairs, folders, job, progress, note)
+
+
+def _run_on_cluster(pairs: list[StereoPair], folders: Outputs, job: RayJob,
+                    progress: Callable[[Iterable[dict]], Iterator[dict]], note: Callable[[str], None]) -> RayRun:
+    """``run_pairs_on_ray`` of a checked job."""
     context = ray.data.DataContext.get_current()
     context.enable_progress_bars = False
     context.print_on_execution_start = False

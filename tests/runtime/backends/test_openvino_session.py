@@ -411,3 +411,31 @@ def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_
     assert (model.precision, model.provider, model.metadata.precision) == ("fp32", "cpu", None)
     assert model.session.choice.note == ("--precision int8: this CPU has no int8 dot-product instructions "
                                          "(avx512_vnni or avx_vnni or amx_int8); running fp32 (exact)")
+
+
+def _signal_stack() -> tuple[int, int, int]:
+    """The calling thread's signal stack (sigaltstack): (address, flags, size)."""
+    import ctypes
+
+    class Stack(ctypes.Structure):
+        _fields_ = [("ss_sp", ctypes.c_void_p), ("ss_flags", ctypes.c_int), ("ss_size", ctypes.c_size_t)]
+
+    stack = Stack()
+    ctypes.CDLL(None).sigaltstack(None, ctypes.byref(stack))
+    return stack.ss_sp or 0, stack.ss_flags, stack.ss_size
+
+
+@pytest.mark.openvino
+@pytest.mark.onnx
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="sigaltstack as Linux lays it out")
+def test_openvinos_cpu_plugin_leaves_the_threads_signal_stack_as_it_was(edited_model):
+    """The plugin gave the thread a stack of its own and freed it with itself: after two Cores freed out of order,
+    a Ctrl-C handled on the freed stack was a segmentation fault (it ended the test suite)."""
+    from dmn_runtime.backends.openvino_session import OpenVinoSession
+
+    before = _signal_stack()
+    kept = OpenVinoSession(bundled_file("kitti2015"), precision="bf16")  # the first Core's plugin loads
+    with pytest.raises(ModelError):
+        OpenVinoSession(edited_model("half_size"), precision="bf16")  # a second, refused after compiling
+    assert _signal_stack() == before
+    del kept

@@ -27,24 +27,46 @@ def test_an_error_is_one_line_with_control_characters_escaped_and_exit_1(text, l
     assert (result.exit_code, result.stderr) == (1, f"{line}\n")
 
 
+def _raise(kind):
+    from dmn_runtime.io.formats import SaturationWarning
+
+    raise {"os": OSError(5, "Input/output error"), "os_file": OSError(5, "Input/output error", "a.png"),
+           "os_bare": OSError(), "memory": MemoryError("Unable to allocate 8.00 GiB"), "memory_bare": MemoryError(),
+           "warning": DeprecationWarning("`x` is deprecated"),
+           "our_warning": SaturationWarning("d.png: 3 disparity values above 255.996 px saturated")}[kind]
+
+
 @click.command()
 @click.argument("kind")
 @reports_errors
 def raises(kind):
-    raise {"os": OSError(5, "Input/output error"), "os_file": OSError(5, "Input/output error", "a.png"),
-           "os_bare": OSError(), "memory": MemoryError("Unable to allocate 8.00 GiB"), "memory_bare": MemoryError()}[kind]
+    _raise(kind)
 
 
-@pytest.mark.parametrize("kind, line", [
-    ("os", "error: Input/output error"),
-    ("os_file", "error: a.png: Input/output error"),
-    ("os_bare", "error: OSError"),
-    ("memory", "error: out of memory (Unable to allocate 8.00 GiB); try smaller images, a smaller --scale or fewer "
-               "at once"),
-    ("memory_bare", "error: out of memory; try smaller images, a smaller --scale or fewer at once"),
+@click.command()
+@click.argument("kind")
+@click.option("--scale", default=1.0)
+@reports_errors
+def raises_with_scale(kind, scale):
+    _raise(kind)
+
+
+@pytest.mark.parametrize("command, kind, line", [
+    (raises, "os", "error: Input/output error"),
+    (raises, "os_file", "error: a.png: Input/output error"),
+    (raises, "os_bare", "error: OSError"),
+    (raises_with_scale, "memory", "error: out of memory (Unable to allocate 8.00 GiB); try smaller images, a smaller "
+                                  "--scale or fewer at once"),
+    (raises_with_scale, "memory_bare", "error: out of memory; try smaller images, a smaller --scale or fewer at once"),
+    # a command without --scale (dmn-convert, dmn-train) is not told to use one
+    (raises, "memory", "error: out of memory (Unable to allocate 8.00 GiB)"),
+    (raises, "memory_bare", "error: out of memory"),
+    # a warning that a filter (PYTHONWARNINGS=error) raised: ours is one of our errors, a library's says what it is
+    (raises, "warning", "error: `x` is deprecated (DeprecationWarning, an error by the warnings filter)"),
+    (raises, "our_warning", "error: d.png: 3 disparity values above 255.996 px saturated"),
 ])
-def test_an_os_or_memory_error_is_one_line_and_exit_1(kind, line):
-    result = CliRunner().invoke(raises, [kind])
+def test_an_os_or_memory_error_or_a_raised_warning_is_one_line_and_exit_1(command, kind, line):
+    result = CliRunner().invoke(command, [kind])
     assert (result.exit_code, result.stderr) == (1, f"{line}\n")
 
 
@@ -90,4 +112,18 @@ def test_a_single_value_option_given_twice_is_a_usage_error_not_the_last_one_kep
     from dmn_runtime.cli.infer import main
 
     result = CliRunner().invoke(main, ["l.png", "r.png", *arguments])
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["l.png", "r.png", "-o", ""], "Error: -o/--output is empty ('' given); give a path"),
+    (["l.png", "r.png", "-o", "d.pfm", "--model", ""], "Error: --model is empty ('' given)"),
+    (["", "r.png", "-o", "d.pfm"], "Error: LEFT is empty ('' given)"),
+    (["l.png", "r.png", "-o", "d.pfm", "--vis", ""], "Error: --vis is empty ('' given); give a path"),
+    (["--capture", "", "--sbs", "-o", "out"], "Error: --capture is empty ('' given)"),
+])
+def test_an_empty_value_is_a_usage_error_naming_its_option(arguments, message):
+    from dmn_runtime.cli.infer import main
+
+    result = CliRunner().invoke(main, arguments)
     assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)

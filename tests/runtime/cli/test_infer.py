@@ -40,6 +40,34 @@ def test_png_holds_the_disparity_within_a_256th_below_saturation(tmp_path, expec
     assert ("saturated in the 16-bit PNG" in result.stderr) == bool((~below).any())
 
 
+def test_with_warnings_as_errors_a_saturating_png_is_one_error_line_and_no_file(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # as PYTHONWARNINGS=error sets it
+        result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png", "--vis", tmp_path / "v.png")
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (
+        1, f"error: {tmp_path / 'd.png'}: 1503 disparity values above 255.996 px saturated in the 16-bit PNG")
+    assert sorted(tmp_path.iterdir()) == []
+
+
+def test_with_warnings_as_errors_a_saturating_pair_fails_alone(tmp_path):
+    import warnings
+
+    for side, image in (("left", LEFT), ("right", RIGHT)):
+        (tmp_path / side).mkdir()
+        shutil.copy(image, tmp_path / side / "a.png")  # saturates the PNG
+        cv2.imwrite(str(tmp_path / side / "b.png"), np.zeros((16, 16), np.uint8))  # does not
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out")
+    assert result.exit_code == 1
+    assert result.stderr.splitlines()[-2:-1] == [
+        f"failed: {tmp_path / 'out' / 'a.png'}: 1503 disparity values above 255.996 px saturated in the 16-bit PNG"]
+    assert result.stderr.splitlines()[-1].startswith("1 pairs done, 1 failed, ")
+    assert sorted(path.name for path in (tmp_path / "out").iterdir()) == ["b.png"]
+
+
 @pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
 @pytest.mark.parametrize("provider", ["auto", "cpu"])
 def test_the_provider_that_runs_is_reported_without_a_note_on_a_cpu_build(tmp_path, provider):

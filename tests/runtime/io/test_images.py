@@ -254,3 +254,46 @@ def test_a_10_bit_pair_gives_the_disparity_of_its_8_bit_version(tmp_path):
         eight.append(rgb)
         ten.append(read_image(tmp_path / f"{side}.ppm"))
     assert np.abs(model.predict(*eight) - model.predict(*ten)).mean() < 0.5
+
+
+# Run in a fresh interpreter: OpenCV reads FFmpeg's log level once, when FFmpeg is first used in the process.
+FFMPEG_SCRIPT = """
+import sys
+import numpy as np
+from dmn_runtime.errors import InputError
+from dmn_runtime.io.images import open_video, video_frames
+try:
+    open_video(sys.argv[1])
+except InputError as error:
+    print(error)
+print(len(list(video_frames(sys.argv[2]))))
+"""
+
+
+def test_ffmpeg_prints_nothing_of_its_own_on_a_broken_or_damaged_video(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.helpers import write_video
+
+    (tmp_path / "text.mp4").write_text("no video\n")
+    write_video(tmp_path / "v.avi", [np.full((48, 64, 3), value, np.uint8) for value in (0, 90, 180)])
+    data = bytearray((tmp_path / "v.avi").read_bytes())
+    for index in range(2000, len(data) - 100, 37):  # the frames' JPEG data damaged, the container's index kept
+        data[index] ^= 0xFF
+    (tmp_path / "damaged.avi").write_bytes(bytes(data))
+    env = {key: value for key, value in os.environ.items() if key != "OPENCV_FFMPEG_LOGLEVEL"}
+    done = subprocess.run([sys.executable, "-c", FFMPEG_SCRIPT, str(tmp_path / "text.mp4"),
+                           str(tmp_path / "damaged.avi")], capture_output=True, text=True, env=env, timeout=120)
+    assert (done.returncode, done.stderr) == (0, "")  # FFmpeg said "moov atom not found", "huffman table ..."
+    assert done.stdout.splitlines()[0] == f"{tmp_path / 'text.mp4'}: not a readable video"
+
+
+def test_a_video_writer_that_does_not_open_is_one_error_and_nothing_on_stderr(tmp_path, capfd):
+    sink = images.VideoSink(tmp_path / "v.mp4", fps=1e9)  # beyond MPEG-4's time base: the codec does not open
+    with pytest.raises(OutputError) as raised:
+        sink.write(np.zeros((48, 64, 3), np.uint8))
+    sink.discard()
+    assert str(raised.value) == f"{tmp_path / 'v.mp4'}: OpenCV cannot write .mp4 video (mp4v)"
+    assert capfd.readouterr().err == ""  # OpenCV's '[ERROR:0@...] ... Could not open codec mpeg4'
+    assert sorted(tmp_path.iterdir()) == []

@@ -76,6 +76,18 @@ def test_the_summary_prints_latency_and_drops_only_for_live_pairs():
     assert RunSummary(done=3, seconds=1.0).line("cpu") == "3 pairs done, 0 failed, 3.00 pairs/s on cpu"
 
 
+@pytest.mark.parametrize("summary, line", [
+    (RunSummary(skipped=3), "0 pairs done, 0 failed, 3 skipped (already written): nothing left to run"),
+    (RunSummary(skipped=1, failures=["a.png: bad"]), "0 pairs done, 1 failed, 1 skipped (already written)"),
+    (RunSummary(failures=["a.png: bad"], seconds=2.0), "0 pairs done, 1 failed"),
+    (RunSummary(), "0 pairs done, 0 failed"),
+    (RunSummary(done=1, skipped=2, seconds=0.5),
+     "1 pairs done, 0 failed, 2 skipped (already written), 2.00 pairs/s on cpu"),
+])
+def test_the_summary_gives_a_rate_only_where_a_pair_was_done(summary, line):
+    assert summary.line("cpu") == line
+
+
 class Recorder:
     """Wraps the model's inference so that a test sees the order of loads and inferences."""
 

@@ -118,7 +118,34 @@ def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
     assert files(tmp_path / "out") == ["a.png", "b.png", "c.png"] and files(tmp_path / "vis") == files(tmp_path / "out")
     assert (tmp_path / "out" / "a.png").stat().st_mtime_ns == kept
     result = infer(*run, "--skip-existing")
-    assert result.stderr.splitlines()[-1].startswith("0 pairs done, 0 failed, 3 skipped (already written), ")
+    assert result.stderr.splitlines()[-1] == "0 pairs done, 0 failed, 3 skipped (already written): nothing left to run"
+
+
+def test_a_ray_run_prints_no_warning_of_rays_own_and_its_actors_are_not_restarted(tmp_path, cluster, capfd):
+    from dmn_runtime.running.ray_engine import ACTOR_OPTIONS
+
+    write_pairs(tmp_path, ["a"])
+    result = infer(*sources(tmp_path, "list"), "-o", tmp_path / "d", "--model", MODEL, "--engine", "ray")
+    assert result.exit_code == 0, result.output
+    assert ACTOR_OPTIONS == {"max_restarts": 0}
+    native = capfd.readouterr().err  # the core worker's '... has constructor arguments in the object store and
+    assert "max_restarts" not in native, native  # max_restarts > 0. If the arguments ... go out of scope ...'
+    assert not [line for line in result.stderr.splitlines() if line.startswith("warning:")], result.stderr
+
+
+def test_an_actor_that_dies_ends_the_run_in_one_line():
+    from dmn_runtime.errors import DmnError
+    from dmn_runtime.running.pipeline import RunSummary
+    from dmn_runtime.running.ray_engine import _collect
+
+    class Died:
+        def iter_rows(self):
+            raise ray.exceptions.ActorDiedError()
+            yield
+
+    with pytest.raises(DmnError) as error:
+        _collect(Died(), iter, RunSummary())
+    assert str(error.value) == "the Ray run failed: The actor died unexpectedly before finishing this task."
 
 
 @pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")

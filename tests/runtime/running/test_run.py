@@ -187,7 +187,7 @@ def test_a_calibration_that_leaves_no_valid_depth_is_refused_before_the_first_pa
 def test_a_run_where_every_pair_fails_leaves_no_folders_and_no_video(tmp_path):
     left, right = folders(tmp_path, ["a.png", "b.png"], broken=("a.png", "b.png"))
     code, lines = run(left=left, right=right, output=tmp_path / "out" / "disparity", vis=tmp_path / "vis")
-    assert code == 1 and lines[-1].startswith("0 pairs done, 2 failed, ")
+    assert code == 1 and lines[-1] == "0 pairs done, 2 failed"
     assert names(tmp_path) == ["left", "right"]
     write_video(tmp_path / "l.avi", [np.zeros((6, 64, 3), np.uint8)])  # below the minimum: the frame fails
     write_video(tmp_path / "r.avi", [np.zeros((6, 64, 3), np.uint8)])
@@ -287,7 +287,7 @@ def test_a_live_run_holds_the_signal_stop_around_its_pairs(tmp_path, small_pair)
                     say=lines.append, stop_on_signals=Stop)
     assert (code, held) == (0, ["enter", "exit"])
     assert lines[-2:] == [f"{sbs}: 0 frames captured, stopped by SIGINT",
-                          "0 pairs done, 0 failed, 0.00 pairs/s on cpu"]
+                          "0 pairs done, 0 failed"]
 
 
 def every_file(folder):
