@@ -15,7 +15,7 @@ import numpy as np
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.lists import read_list as read_pair_list
 from dmn_runtime.io.formats import decode_kitti_png, read_npy, read_pfm
-from dmn_runtime.io.images import decode_file
+from dmn_runtime.io.images import decode_file, read_image
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.arrays import check_disparity_map
 
@@ -67,7 +67,8 @@ def read_sintel_disparity(path: Path) -> np.ndarray:
 
 
 def load_truth(sample: Sample) -> Truth:
-    """A sample's ground truth; raises InputError for a missing or broken file."""
+    """A sample's ground truth; raises InputError for a missing or broken file, and for one without a single valid
+    pixel (nothing to score or to train on)."""
     if sample.truth_kind == "kitti_png":
         disparity, valid = decode_kitti_png(_read_16bit(sample.truth))
     elif sample.truth_kind == "pfm":
@@ -92,7 +93,28 @@ def load_truth(sample: Sample) -> Truth:
             nonoccluded = _read_mask(sample.nonoccluded) == 255  # 255 non-occluded, 128 occluded, 0 unknown
         if nonoccluded.shape != disparity.shape:
             raise InputError(f"{sample.nonoccluded}: mask size differs from the ground truth")
+    if not valid.any():
+        raise InputError(f"{one_line(sample.truth)}: no pixel with valid ground truth")
     return Truth(disparity, valid, nonoccluded)
+
+
+def load_sample(sample: Sample, *, truth: bool = True) -> tuple[np.ndarray, np.ndarray, Truth | None]:
+    """A sample -> (left, right: uint8/uint16 H x W[, C] RGB as ``read_image`` reads them, its Truth of H x W, or
+    None without ``truth``); InputError where the views differ in size or the ground truth is of another size
+    than they are (it would be scored or trained on off-register, or cut)."""
+    left, right = read_image(sample.left), read_image(sample.right)
+    (height, width), (right_height, right_width) = left.shape[:2], right.shape[:2]
+    if (height, width) != (right_height, right_width):
+        raise InputError(f"{one_line(sample.left)} is {width}x{height} but {one_line(sample.right)} is "
+                         f"{right_width}x{right_height}")
+    if not truth:
+        return left, right, None
+    loaded = load_truth(sample)
+    if loaded.disparity.shape != (height, width):
+        truth_height, truth_width = loaded.disparity.shape
+        raise InputError(f"{one_line(sample.truth)}: ground truth is {truth_width}x{truth_height} but "
+                         f"{one_line(sample.left)} is {width}x{height}")
+    return left, right, loaded
 
 
 def _pairs(candidates: list[Sample]) -> tuple[list[Sample], list[str]]:

@@ -9,9 +9,8 @@ from typing import Callable, Iterable
 import numpy as np
 
 from dmn_runtime.errors import DmnError, InputError
-from dmn_runtime.io.images import read_image
 
-from dmn_eval.datasets import Sample, kitti_crop_box, load_truth
+from dmn_eval.datasets import Sample, kitti_crop_box, load_sample
 from dmn_eval.metrics import ImageErrors, end_point_errors, image_averaged, image_errors, pooled, scored_pixels
 from dmn_eval.sparsification import auc, optimal_sparsification, sparsification
 
@@ -66,17 +65,14 @@ class Scoring:
 
 
 def _inputs(sample: Sample, scoring: Scoring) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """A sample's (left, right, truth px, bool scored mask), cropped and checked."""
-    left, right, truth = read_image(sample.left), read_image(sample.right), load_truth(sample)
+    """A sample's (left, right, truth px, bool scored mask), cropped and checked (``load_sample``: sizes)."""
+    left, right, truth = load_sample(sample)
     mask = truth.valid
     if scoring.nonoccluded:
         if truth.nonoccluded is None:
             raise InputError("this layout has no non-occluded mask")
         mask = mask & truth.nonoccluded
     disparity = truth.disparity
-    if left.shape[:2] != disparity.shape:
-        raise InputError(f"{sample.truth}: ground truth is {disparity.shape[1]}x{disparity.shape[0]} but "
-                         f"{sample.left} is {left.shape[1]}x{left.shape[0]}")
     if scoring.kitti_crop:
         box = kitti_crop_box(*disparity.shape)
         left, right, disparity, mask = left[box], right[box], disparity[box], mask[box]

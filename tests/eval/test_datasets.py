@@ -160,3 +160,36 @@ def test_kitti_crop_is_the_bottom_rows_centred():
     assert (rows.start, rows.stop, cols.start, cols.stop) == (175, 375, 9, 1233)
     with pytest.raises(InputError, match="smaller than the 1224x200 KITTI crop"):
         kitti_crop_box(100, 1242)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("small_truth", "{root}/d0.pfm: ground truth is 16x12 but {root}/l0.png is 32x24"),
+    ("unknown_truth", "{root}/d0.pfm: no pixel with valid ground truth"),
+    ("narrow_right", "{root}/l0.png is 32x24 but {root}/r0.png is 31x24"),
+])
+def test_a_sample_whose_sizes_differ_or_whose_truth_is_all_unknown_is_one_error(tmp_path, case, message):
+    from dmn_eval.datasets import load_sample
+
+    build("list", tmp_path)
+    if case == "small_truth":
+        pfm(tmp_path / "d0.pfm", TRUTH[::2, ::2].copy())
+    elif case == "unknown_truth":
+        pfm(tmp_path / "d0.pfm", np.full((H, W), np.inf, np.float32))  # Middlebury's mark of an unknown value
+    else:
+        cv2.imwrite(str(tmp_path / "r0.png"), np.zeros((H, W - 1, 3), np.uint8))
+    samples, _ = read_dataset("list", tmp_path / "pairs.txt")
+    with pytest.raises(InputError) as error:
+        load_sample(samples[0])
+    assert str(error.value) == message.format(root=tmp_path)
+    result = evaluate("fake", "list", samples, offset_predictor(0))  # the sample fails alone, named
+    assert result.failures == [f"l0: {message.format(root=tmp_path)}"] and len(result.per_image) == 1
+
+
+def test_a_sample_loads_its_views_and_truth_of_one_size(tmp_path):
+    from dmn_eval.datasets import load_sample
+
+    build("list", tmp_path)
+    samples, _ = read_dataset("list", tmp_path / "pairs.txt")
+    left, right, truth = load_sample(samples[0])
+    assert (left.shape, right.shape, truth.disparity.shape) == ((H, W, 3), (H, W, 3), (H, W))
+    assert load_sample(samples[0], truth=False)[2] is None

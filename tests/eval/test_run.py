@@ -21,3 +21,19 @@ def test_an_image_too_large_for_memory_fails_alone_and_names_the_scale_that_fits
     [row] = run_plan(plan)["results"]
     assert (row["images"], row["failures"]) == (1, [
         "large_l: 128x64 needs about 3 MiB for inference, more than the 2 MiB available; try --scale 0.8"])
+
+
+def test_stereosgbm_on_a_pair_narrower_than_its_range_fails_that_pair_alone(tmp_path):
+    lines = []
+    for name, (width, height) in (("narrow", (16, 32)), ("wide", (64, 32))):
+        left, right, disparity = render_stereo_pair(width, height, seed=1)
+        write_image(tmp_path / f"{name}_l.png", left), write_image(tmp_path / f"{name}_r.png", right)
+        np.save(tmp_path / f"{name}.npy", disparity)
+        lines.append(f"{name}_l.png {name}_r.png {name}.npy\n")
+    (tmp_path / "pairs.txt").write_text("".join(lines))
+    plan = plan_eval(EvalOptions(format_name="list", root=tmp_path / "pairs.txt", models=("kitti2015",),
+                                 baselines=("sgbm",)))
+    model, sgbm = run_plan(plan)["results"]
+    assert (model["images"], model["failures"]) == (2, [])
+    assert (sgbm["images"], sgbm["failures"]) == (1, [
+        "narrow_l: StereoSGBM's range of 16 px needs images wider than 16 px; this pair is 16x32"])
