@@ -6,6 +6,8 @@ one the runtime reads from ONNX ``metadata_props``); ``validate_metadata`` says 
 from __future__ import annotations
 
 import io
+import re
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -92,9 +94,29 @@ def _named(keys: list[str]) -> str:
     return shown + (f" and {len(keys) - MISMATCHES_NAMED} more" if len(keys) > MISMATCHES_NAMED else "")
 
 
-def load_state_dict(model: torch.nn.Module, state: Mapping[str, torch.Tensor], origin: str) -> None:
-    """``state`` into ``model``, strictly; CheckpointError naming the missing and unexpected keys and the
-    tensors of another shape (the first few of each) in one line."""
+def check_tensors(state: object, origin: str) -> None:
+    """CheckpointError naming ``origin`` unless ``state`` is a dict whose every value is a dense tensor (not
+    sparse, nested, quantized or on the meta device: none is a weight DenseMapNet can take, and each fails far
+    from here, in numpy or in load_state_dict)."""
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{one_line(origin)}: state_dict is not a dict of tensors")
+    for key, value in state.items():
+        if not isinstance(value, torch.Tensor):
+            raise CheckpointError(f"{one_line(origin)}: state_dict is not a dict of tensors ({one_line(key)} is "
+                                  f"{type(value).__name__})")
+        kind = ("nested" if value.is_nested else "quantized" if value.is_quantized
+                else str(value.layout).removeprefix("torch.") if value.layout != torch.strided
+                else "meta" if value.is_meta else None)
+        if kind is not None:
+            raise CheckpointError(f"{one_line(origin)}: {one_line(key)} is a {kind} tensor; weights are dense "
+                                  "tensors")
+
+
+def load_state_dict(model: torch.nn.Module, state: object, origin: str) -> None:
+    """``state`` into ``model``, strictly; CheckpointError where it is no dict of dense tensors
+    (``check_tensors``), naming the missing and unexpected keys and the tensors of another shape (the first few
+    of each) in one line, or the first tensor that is not finite."""
+    check_tensors(state, origin)
     expected = model.state_dict()
     missing = [key for key in expected if key not in state]
     unexpected = [key for key in state if key not in expected]
@@ -104,6 +126,7 @@ def load_state_dict(model: torch.nn.Module, state: Mapping[str, torch.Tensor], o
                 (("missing", missing), ("unexpected", unexpected), ("other shape", shapes)) if keys]
     if problems:
         raise CheckpointError(f"{one_line(origin)}: weights do not fit DenseMapNet: {'; '.join(problems)}")
+    check_finite_state(state, origin)
     model.load_state_dict(state, strict=True)
 
 
@@ -128,14 +151,29 @@ def write_torch_file(path: Path, payload: Any) -> None:
 
 def read_torch_file(path: Path, error: type[Exception], problem: str) -> Any:
     """What ``torch.save`` wrote at ``path`` (tensors and plain data only: weights_only), read on the CPU; ``error``
-    naming the path and ``problem`` where it cannot be read (a MemoryError stays one)."""
+    naming the path and what it holds instead (other Python objects, a TorchScript archive), else ``problem``,
+    where it cannot be read (a MemoryError stays one). torch's own warnings about the file are not shown: the
+    error says what is wrong with it."""
     check_readable_file(path)
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
     except MemoryError:
         raise
-    except Exception:  # torch.load raises several unrelated types for a corrupt file
-        raise error(f"{one_line(path)}: {problem}") from None
+    except Exception as failure:  # torch.load raises several unrelated types for a corrupt file
+        raise error(f"{one_line(path)}: {_unloadable(failure) or problem}") from None
+
+
+def _unloadable(failure: Exception) -> str | None:
+    """What torch.load's error says the file holds instead of tensors and plain data, or None where it does not."""
+    named = re.search(r"Unsupported global: GLOBAL (\S+)", str(failure))
+    if named:
+        return (f"holds a Python object ({one_line(named.group(1))}) besides tensors and plain data, and only "
+                "those are read (torch.load weights_only)")
+    if "TorchScript archive" in str(failure):
+        return "a TorchScript archive (torch.jit.save), not a file torch.save wrote"
+    return None
 
 
 def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
@@ -144,12 +182,8 @@ def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a DenseMapNet checkpoint (format tag '{FORMAT}' missing)")
     metadata = validate_metadata(payload.get("metadata", {}), str(path))
-    state = payload.get("state_dict")
-    if not isinstance(state, dict) or not all(isinstance(value, torch.Tensor) for value in state.values()):
-        raise CheckpointError(f"{path}: state_dict is not a dict of tensors")
-    check_finite_state(state, str(path))
     model = DenseMapNet(metadata["in_channels"])
-    load_state_dict(model, state, str(path))
+    load_state_dict(model, payload.get("state_dict"), str(path))
     return model.eval(), metadata
 
 

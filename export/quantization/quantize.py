@@ -14,7 +14,6 @@ import contextlib
 import io
 import json
 import logging
-import shutil
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -26,7 +25,9 @@ import numpy as np
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.io.atomic import check_writable_file, write_bytes
 from dmn_runtime.io.digest import sha256_of
-from dmn_runtime.preprocess import prepare_pair
+from dmn_runtime.errors import InputError
+from dmn_runtime.preprocess import check_pair, prepare_pair
+from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.sizes import check_size
@@ -109,11 +110,17 @@ def held_out_scenes(channels: int, width: int, height: int, max_disparity: float
 
 def pairs_calibration(pairs: list[StereoPair], origin: str, channels: int, width: int,
                       height: int) -> CalibrationSet:
-    """Unlabelled pairs (a list file or two folders), each resized (area) to width x height."""
+    """Unlabelled pairs (a list file or two folders), each checked as a pair (``preprocess.check_pair``: one size)
+    and resized (area) to width x height."""
     _check_calibration_size(len(pairs), width, height)
     inputs = []
     for pair in pairs:
-        left, right = (cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA) for image in pair.load())
+        left, right = pair.load()
+        try:
+            check_pair(left, right)
+        except InputError as error:
+            raise QuantizationError(f"{one_line(pair.label)}: {error}") from None
+        left, right = (cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA) for image in (left, right))
         left, right = prepare_pair(left, right, channels)
         inputs.append((left[None], right[None]))
     return CalibrationSet(inputs, {"source": f"pairs ({origin})", "count": len(pairs), "size": f"{width}x{height}"})
@@ -161,9 +168,12 @@ def _quantize_graph(source: Path, target: Path, calibration: CalibrationSet, met
     """Write ``source`` with the Conv nodes ``nodes`` quantized (QDQ) to ``target``; metadata not yet updated."""
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
-    # The quantizer writes '<model>-inferred.onnx' beside its input: give it a copy in target's (scratch) folder.
+    import onnx
+
+    # The quantizer writes '<model>-inferred.onnx' beside its input: give it a copy in target's (scratch) folder,
+    # one file with its weights inside (a model stored with external data names files beside the source).
     copy = target.parent / f"{target.stem}.fp32.onnx"
-    shutil.copyfile(source, copy)
+    onnx.save(onnx.load(str(source)), str(copy))
 
     methods = {"minmax": CalibrationMethod.MinMax, "entropy": CalibrationMethod.Entropy,
                "percentile": CalibrationMethod.Percentile}
@@ -187,8 +197,10 @@ def _disparities(path: Path, calibration: CalibrationSet) -> list[np.ndarray]:
     """float32 [H, W] disparity (px) per calibration input, by ONNX Runtime's CPU EP."""
     import onnxruntime
 
+    from dmn_runtime.backends.onnxruntime_session import LOG_SEVERITY
+
     options = onnxruntime.SessionOptions()
-    options.log_severity_level = 3
+    options.log_severity_level = LOG_SEVERITY
     session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     return [session.run(None, {"left": left, "right": right})[0][0, 0] for left, right in calibration.inputs]
 

@@ -149,20 +149,17 @@ def sample_files(samples: Sequence) -> list[Path]:
 def dataset_source(format_name: str, root: Path, height: int, width: int, channels: int, *, supervised: bool,
                    distill_range: float | None = None, render_pass: str = "clean") -> PairSource:
     """A benchmark in its on-disk layout (dmn-eval's readers); without supervision its truth is not read."""
-    from dmn_eval.datasets import load_truth, read_dataset
-    from dmn_runtime.io.images import read_image
+    from dmn_eval.datasets import load_sample, read_dataset
 
     samples, problems = read_dataset(format_name, root, render_pass)
     if not samples:
         raise TrainingError(f"{root}: no usable {format_name} samples ({'; '.join(problems[:3])})")
 
     def loader(sample):
-        def load():
-            truth = None
-            if supervised:
-                loaded = load_truth(sample)
-                truth = np.where(loaded.valid, loaded.disparity, np.nan).astype(np.float32)
-            return read_image(sample.left), read_image(sample.right), truth
+        def load():  # the views and the truth of one size, the truth with a valid pixel (load_sample)
+            left, right, loaded = load_sample(sample, truth=supervised)
+            truth = None if loaded is None else np.where(loaded.valid, loaded.disparity, np.nan).astype(np.float32)
+            return left, right, truth
         return load
 
     kind = "supervised" if supervised else "self-supervised"
@@ -191,8 +188,10 @@ class DataMix:
 
     def __post_init__(self):
         total = float(sum(self.weights))
-        if not self.sources or total <= 0:
+        if not self.sources:
             raise TrainingError("no training data: give --synthetic, --format/--root or --pairs")
+        if total <= 0:
+            raise TrainingError("no training source has a weight above 0: no batch could be drawn")
         self.probabilities = np.asarray(self.weights, np.float64) / total
 
     def describe(self) -> str:

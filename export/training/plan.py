@@ -148,10 +148,22 @@ def _choices(options: TrainOptions) -> None:
                                 f"got {getattr(options, what)!r}")
 
 
+def _source_weights(options: TrainOptions) -> None:
+    """TrainingError where every source given has weight 0: no batch could be drawn from any (a weight of 0 for
+    one of several leaves that one out)."""
+    given = [what for what, source in (("synthetic_weight", options.synthetic), ("data_weight", options.format_name),
+                                       ("pairs_weight", options.pairs)) if source]
+    if given and not any(getattr(options, what) for what in given):
+        zeros = ", ".join(f"{option_name(what)} 0" for what in given)
+        raise TrainingError(f"{zeros}: no batch would come from {'it' if len(given) == 1 else 'any source'}; give "
+                            "a training source a weight above 0")
+
+
 def _numbers(options: TrainOptions) -> float | None:
     """Every number option through the one check (the API's values as the command line's) -> the max disparity."""
     for what in FACTORS:
         check_number(getattr(options, what), option_name(what), minimum=0, maximum=MAX_FACTOR)
+    _source_weights(options)
     check_number(options.lr, "--lr", minimum=MIN_LR, maximum=MAX_LR)
     check_optional(options.epochs, "--epochs", minimum=0, min_open=True)
     check_optional(options.steps, "--steps", minimum=1, maximum=MAX_STEPS, whole=True)

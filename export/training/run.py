@@ -67,12 +67,16 @@ def check_files(plan: TrainPlan) -> None:
 
 
 def _model(plan: TrainPlan) -> tuple[Any, dict[str, Any] | None, Path | None, int, float]:
-    """The model to train -> (model, the init's metadata, its file, input channels, max disparity)."""
+    """The model to train -> (model, the init's metadata, its file, input channels, max disparity); from scratch,
+    its initial weights are drawn from --seed (a run is reproducible from its options)."""
+    import torch
+
     from dmn_export.checkpoint import load_weights
     from dmn_export.model import DenseMapNet
 
     options = plan.options
     if options.init is None:
+        torch.manual_seed(options.seed)
         return DenseMapNet(options.in_channels or 3), None, None, options.in_channels or 3, plan.max_disparity
     init_path = resolve_init(options.init)
     model, metadata = load_weights(init_path)

@@ -159,3 +159,78 @@ def test_running_out_of_memory_reading_a_checkpoint_is_not_called_a_corrupt_file
     monkeypatch.setattr(torch, "load", lambda *arguments, **options: (_ for _ in ()).throw(MemoryError()))
     with pytest.raises(MemoryError):
         load_checkpoint(BUNDLED_PT / "synthetic.pt")
+
+
+class corrupt:  # noqa: N801 - a class named as in the fuzz pass: the message must not read "corrupt" as a verdict
+    pass
+
+
+def _tensor_as(kind: str, tensor: torch.Tensor):
+    import warnings
+
+    with warnings.catch_warnings():  # torch calls sparse CSR beta, quantized tensors deprecated
+        warnings.simplefilter("ignore")
+        return {"sparse_coo": lambda: tensor.to_sparse(), "sparse_csr": lambda: tensor.reshape(16, -1).to_sparse_csr(),
+                "quantized": lambda: torch.quantize_per_tensor(tensor, 0.1, 0, torch.qint8),
+                "meta": lambda: torch.empty(tensor.shape, device="meta"), "number": lambda: 3}[kind]()
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("sparse_coo", "left_features.weight is a sparse_coo tensor; weights are dense tensors"),
+    ("sparse_csr", "left_features.weight is a sparse_csr tensor; weights are dense tensors"),
+    ("quantized", "left_features.weight is a quantized tensor; weights are dense tensors"),
+    ("meta", "left_features.weight is a meta tensor; weights are dense tensors"),
+    ("number", "state_dict is not a dict of tensors (left_features.weight is int)"),
+])
+def test_a_weight_that_is_no_dense_tensor_is_one_checkpoint_error(tmp_path, kind, message):
+    from dmn_export.checkpoint import FORMAT
+
+    state = DenseMapNet(3).state_dict()
+    state["left_features.weight"] = _tensor_as(kind, state["left_features.weight"])
+    torch.save({"format": FORMAT, "metadata": metadata(), "state_dict": state}, tmp_path / "w.pt")
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(tmp_path / "w.pt")
+    assert str(error.value) == f"{tmp_path / 'w.pt'}: {message}"
+
+
+def _write_unloadable(kind: str, path) -> None:
+    import pickle
+
+    import numpy as np
+
+    if kind == "global":
+        torch.save({"format": "densemapnet-checkpoint", "x": corrupt()}, path)
+    elif kind == "numpy":
+        torch.save({"format": "densemapnet-checkpoint", "x": np.zeros(3)}, path)
+    elif kind == "torchscript":
+        import warnings
+
+        with warnings.catch_warnings():  # torch 2.13 calls torch.jit.save deprecated
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.jit.save(torch.jit.script(torch.nn.Linear(2, 2)), path)
+    else:  # a plain pickle, of a protocol torch warns about
+        path.write_bytes(pickle.dumps({"a": 1}, protocol=4))
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("global", "holds a Python object (tests.export.test_checkpoint.corrupt) besides tensors and plain data, and "
+               "only those are read (torch.load weights_only)"),
+    ("numpy", "holds a Python object ({numpy}) besides tensors and plain data, and only those are read (torch.load "
+              "weights_only)"),
+    ("torchscript", "a TorchScript archive (torch.jit.save), not a file torch.save wrote"),
+    ("pickle", "not a readable checkpoint (corrupt, or not written by torch.save)"),
+])
+def test_a_file_torch_will_not_load_says_what_it_holds_and_torch_says_nothing(tmp_path, capfd, kind, message):
+    import warnings
+
+    _write_unloadable(kind, tmp_path / "w.pt")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # torch's own warnings ('Detected pickle protocol 4 ...') would raise here
+        with pytest.raises(CheckpointError) as error:
+            load_checkpoint(tmp_path / "w.pt")
+    import numpy as np
+
+    rebuild = np.zeros(1).__reduce__()[0]  # numpy._core.multiarray._reconstruct (numpy.core... before numpy 2)
+    numpy = f"{rebuild.__module__}.{rebuild.__name__}"
+    assert str(error.value) == f"{tmp_path / 'w.pt'}: {message.format(numpy=numpy)}"
+    assert capfd.readouterr().err == ""

@@ -48,14 +48,16 @@ def test_keras_kernels_are_transposed_from_hwio(tmp_path):
 
 def test_a_missing_layer_is_named(tmp_path):
     write_keras_h5(random_state(3), tmp_path / "w.h5", drop_layer="conv2d_17")
-    with pytest.raises(CheckpointError, match="^not a DenseMapNet checkpoint: missing layers conv2d_17$"):
+    with pytest.raises(CheckpointError) as error:
         load_keras_checkpoint(tmp_path / "w.h5")
+    assert str(error.value) == f"{tmp_path / 'w.h5'}: not a DenseMapNet checkpoint: missing layers conv2d_17"
 
 
 def test_an_unexpected_layer_is_named(tmp_path):
     write_keras_h5(random_state(3), tmp_path / "w.h5", extra_layers=("dense_1",))
-    with pytest.raises(CheckpointError, match="^not a DenseMapNet checkpoint: unexpected layers dense_1$"):
+    with pytest.raises(CheckpointError) as error:
         load_keras_checkpoint(tmp_path / "w.h5")
+    assert str(error.value) == f"{tmp_path / 'w.h5'}: not a DenseMapNet checkpoint: unexpected layers dense_1"
 
 
 def test_a_wrong_shape_is_named():
@@ -134,3 +136,56 @@ def test_pytorch_reproduces_the_original_network(shared_weights, golden, stem):
         out = model(to_input(golden[f"{stem}_left"]), to_input(golden[f"{stem}_right"]))[0, 0].numpy()
     assert out.shape == golden[f"{stem}_output"].shape
     np.testing.assert_allclose(out, golden[f"{stem}_output"], rtol=0, atol=1e-4)
+
+
+def _edit(path, case):
+    """One malformed Keras file of the fuzz pass, made from a good one."""
+    import h5py
+
+    with h5py.File(path, "a") as handle:
+        group = handle["conv2d_9"]
+        if case == "declared_60000x60000":  # 1.3 MB on disk, 13.4 GiB once read: chunked, compressed, never written
+            del group["conv2d_9/kernel:0"]
+            group.create_dataset("conv2d_9/kernel:0", shape=(60000, 60000), dtype="f4", chunks=(1000, 1000),
+                                 compression="gzip")
+        elif case == "no_dataspace":
+            del group["conv2d_9/kernel:0"]
+            group.create_dataset("conv2d_9/kernel:0", data=h5py.Empty("f4"))
+        elif case == "layer_loop":
+            del handle["conv2d_5"]
+            handle["conv2d_5"] = h5py.SoftLink("/conv2d_5")
+        elif case == "weight_loop":
+            del group["conv2d_9/kernel:0"]
+            group["conv2d_9/kernel:0"] = h5py.SoftLink("/conv2d_9/conv2d_9/kernel:0")
+        elif case == "external":
+            del group["conv2d_9/kernel:0"]
+            group["conv2d_9/kernel:0"] = h5py.ExternalLink("/elsewhere.h5", "/kernel")
+        elif case == "layer_not_utf8":
+            handle.attrs["layer_names"] = [b"input_1", b"conv2d_\xff"]
+        elif case == "weight_not_utf8":
+            group.attrs["weight_names"] = [b"conv2d_9/\xff:0"]
+
+
+@pytest.mark.parametrize("case, message", [
+    ("declared_60000x60000", "layer conv2d_9/kernel: shape (60000, 60000) does not fit dense_blocks.0.conv.weight "
+                             "(16, 64, 5, 5)"),
+    ("no_dataspace", "layer conv2d_9/kernel: shape () does not fit dense_blocks.0.conv.weight (16, 64, 5, 5)"),
+    ("layer_loop", "layer conv2d_5: conv2d_5 is a soft link (to /conv2d_5); a Keras weights file holds its layers and "
+                   "weights themselves"),
+    ("weight_loop", "layer conv2d_9: weight conv2d_9/kernel:0: kernel:0 is a soft link (to "
+                    "/conv2d_9/conv2d_9/kernel:0); a Keras weights file holds its layers and weights themselves"),
+    ("external", "layer conv2d_9: weight conv2d_9/kernel:0: kernel:0 is an external link (to /kernel); a Keras "
+                 "weights file holds its layers and weights themselves"),
+    ("layer_not_utf8", "'layer_names': conv2d_\\xff is not UTF-8 text"),
+    ("weight_not_utf8", "layer conv2d_9: 'weight_names': conv2d_9/\\xff:0 is not UTF-8 text"),
+])
+def test_a_malformed_keras_file_is_refused_before_any_weight_is_read(tmp_path, monkeypatch, case, message):
+    from dmn_export import keras_import
+
+    write_keras_h5(random_state(3), tmp_path / "w.h5")
+    _edit(tmp_path / "w.h5", case)
+    read = []
+    monkeypatch.setattr(keras_import, "_read", lambda dataset, what: read.append(what))
+    with pytest.raises(CheckpointError) as error:
+        load_keras_checkpoint(tmp_path / "w.h5")
+    assert (str(error.value), read) == (f"{tmp_path / 'w.h5'}: {message}", [])

@@ -193,6 +193,29 @@ def test_dmn_quantize_calibrates_on_a_list_of_your_pairs(tmp_path):
         1, "error: --calibration-count sets the procedural scenes: your pairs are all used\n")
 
 
+def test_dmn_quantize_refuses_a_calibration_pair_of_two_sizes_naming_its_line(tmp_path):
+    for name, (width, height) in (("l", (64, 48)), ("r", (128, 96))):
+        write_image(tmp_path / f"{name}.png", render_stereo_pair(width, height, seed=0)[0])
+    (tmp_path / "pairs.txt").write_text("l.png r.png\n")
+    result = CliRunner().invoke(quantize_command, ["synthetic", str(tmp_path / "s.onnx"), "--calibration-size",
+                                                   "48x32", "--calibration-list", str(tmp_path / "pairs.txt")])
+    assert (result.exit_code, result.stderr) == (1, f"error: {tmp_path / 'pairs.txt'}:1: left is 64x48 but right is "
+                                                    "128x96\n")
+    assert not (tmp_path / "s.onnx").exists()
+
+
+def test_dmn_quantize_of_a_model_stored_with_external_data_writes_one_int8_file(tmp_path):
+    (tmp_path / "m").mkdir()
+    onnx.save(onnx.load(str(SOURCE)), str(tmp_path / "m" / "m.onnx"), save_as_external_data=True,
+              location="m.data")
+    result = CliRunner().invoke(quantize_command, [str(tmp_path / "m" / "m.onnx"), str(tmp_path / "s.onnx"),
+                                                   "--calibration-count", "1", "--calibration-size", "48x32"])
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith(f"{tmp_path / 's.onnx'}: synthetic int8, 20 Conv nodes quantized")
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["m", "s.onnx"]  # the weights inside
+    assert sorted(path.name for path in (tmp_path / "m").iterdir()) == ["m.data", "m.onnx"]
+
+
 def test_dmn_quantize_int8_nodes_quantizes_only_those(tmp_path):
     result = CliRunner().invoke(quantize_command, ["synthetic", str(tmp_path / "s.onnx"), "--calibration-count", "1",
                                                    "--calibration-size", "48x32", "--int8-node", "node_conv2d"])

@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import onnx
 import pytest
+import torch
 from click.testing import CliRunner
 
 from dmn_export.checkpoint import load_checkpoint
@@ -50,6 +51,18 @@ def test_dmn_train_writes_a_model_with_its_metadata_log_and_state(trained):
     assert (folder / "m.log.csv").read_text().splitlines()[0].startswith("step,elapsed_s,source,loss")
     assert (folder / "m.train" / "state.pt").is_file()
     assert f"{folder / 'm.pt'}: 2 steps in" in result.stderr
+
+
+def test_a_run_from_scratch_is_the_same_for_the_same_seed(tmp_path):
+    def weights(name, seed):
+        result = invoke(["--synthetic", "--max-disparity", "16", "--steps", "1", *TINY, "--seed", seed,
+                         "-o", tmp_path / name])
+        assert result.exit_code == 0, result.output
+        return load_checkpoint(tmp_path / name)[0].state_dict()
+
+    first, again, other = weights("a.pt", 3), weights("b.pt", 3), weights("c.pt", 4)
+    assert all(torch.equal(first[key], again[key]) for key in first)  # the initial weights too come from --seed
+    assert not torch.equal(first["left_features.weight"], other["left_features.weight"])
 
 
 def test_a_trained_model_exports_and_passes_the_exports_verification(trained, tmp_path):
@@ -125,6 +138,16 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
     (["--synthetic", "--distill", "sgbm", "--max-disparity", "16"],
      "--distill is for self-supervised data (--self-supervised or --pairs)"),
     (["--synthetic", "--max-disparity", "16", "--device", "cuda"], "--device cuda: this torch build sees no CUDA GPU"),
+    (["--format", "list", "--root", "{tmp}/small_truth.txt", "--max-disparity", "16"],
+     "{tmp}/small.npy: ground truth is 40x24 but {tmp}/l0.png is 80x48"),
+    (["--format", "list", "--root", "{tmp}/unknown_truth.txt", "--max-disparity", "16"],
+     "{tmp}/unknown.npy: no pixel with valid ground truth"),
+    (["--synthetic", "--synthetic-weight", "0", "--max-disparity", "16"],
+     "--synthetic-weight 0: no batch would come from it; give a training source a weight above 0"),
+    (["--synthetic", "--synthetic-weight", "0", "--format", "list", "--root", "{tmp}/pairs.txt", "--data-weight", "0",
+      "--self-supervised", "--max-disparity", "16"],
+     "--synthetic-weight 0, --data-weight 0: no batch would come from any source; give a training source a weight "
+     "above 0"),
     (["--synthetic", "--max-disparity", "16", "--resume"], "--resume: no saved state at {tmp}/m.train/state.pt"),
     (["--synthetic", "--max-disparity", "16", "--crop", "100000x100000"],
      "100000x100000 x 4 needs about 178813.9 GiB for training, more than the {avail} available; "
@@ -140,6 +163,10 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     write_pairs(gray, channels=1)
     (tmp_path / "gray.txt").write_text("gray/l0.png gray/r0.png\n")
     (tmp_path / "empty.txt").write_text("# nothing\n")
+    np.save(tmp_path / "small.npy", np.ones((24, 40), np.float32))  # the pairs are 80x48
+    np.save(tmp_path / "unknown.npy", np.full((48, 80), np.inf, np.float32))
+    (tmp_path / "small_truth.txt").write_text("l0.png r0.png small.npy\n")
+    (tmp_path / "unknown_truth.txt").write_text("l0.png r0.png unknown.npy\n")
     steps = [] if "--epochs" in arguments else ["--steps", "1"]
     crop = [] if "--crop" in arguments else TINY[:2]
     arguments = [str(a).replace("{tmp}", str(tmp_path)) for a in arguments]
