@@ -64,6 +64,13 @@ def reports_errors(command: Callable) -> Callable:
         except Warning as warning:  # a library's warning that a filter (PYTHONWARNINGS=error) made an error
             say(f"error: {warning} ({type(warning).__name__}, an error by the warnings filter)")
             sys.exit(1)
+        except ImportError as error:
+            # A stop signal while a C extension initialises (onnxruntime's pybind11 module) comes wrapped in
+            # ImportError('initialization failed'): it stops the command as it would anywhere else, with 128 + N.
+            stop = error.__cause__ or error.__context__
+            if isinstance(stop, (SystemExit, KeyboardInterrupt)):
+                raise stop from None
+            raise
         if isinstance(result, int):
             sys.exit(result)
         return result

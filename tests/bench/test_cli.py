@@ -228,6 +228,7 @@ def test_a_hang_up_while_timing_removes_the_scratch_folder(tmp_path):
                                 "--model", "kitti2015", "--seconds", "600"], env={**os.environ, "TMPDIR": str(tmp_path)},
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wait_for(lambda: any(path.name.startswith("dmn-bench-") for path in tmp_path.iterdir()))
-    process.send_signal(signal.SIGHUP)
+    process.send_signal(signal.SIGHUP)  # before, during or after onnxruntime's import
     assert process.wait(timeout=60) == 128 + signal.SIGHUP
-    assert list(tmp_path.iterdir()) == []
+    # onnxruntime writes its telemetry session file, $TMPDIR/.ses, when it is imported, and leaves it
+    assert [path.name for path in tmp_path.iterdir() if path.name != ".ses"] == []

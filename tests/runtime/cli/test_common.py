@@ -44,6 +44,20 @@ def raises(kind):
 
 
 @click.command()
+@reports_errors
+def stopped_while_importing():
+    try:
+        raise SystemExit(129)  # exit_on_signals' SIGHUP, raised inside onnxruntime's module initialisation
+    except SystemExit as stop:
+        raise ImportError("initialization failed") from stop
+
+
+def test_a_stop_signal_during_a_c_extensions_import_stops_the_command_as_anywhere_else():
+    result = CliRunner().invoke(stopped_while_importing, [])
+    assert (result.exit_code, result.stderr) == (129, "")
+
+
+@click.command()
 @click.argument("kind")
 @click.option("--scale", default=1.0)
 @reports_errors
