@@ -12,12 +12,12 @@ import numpy as np
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, card, resolve_model
 from dmn_runtime.errors import InputError, ModelError
-from dmn_runtime.preprocess import check_batch, check_image, check_pair, network_size, prepare_pair
+from dmn_runtime.preprocess import (check_batch, check_image, check_network_input, check_pair, network_size,
+                                    prepare_pair)
 from dmn_runtime.backends.choice import ModelFacts, Request, Variant, check_request, check_streams, choose
 from dmn_runtime.backends.onnxruntime_session import DisparitySession, available_providers, read_metadata
 from dmn_runtime.backends.session import Session
 from dmn_runtime import cpu as cpus
-from dmn_runtime.validation.arrays import check_same_shape
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_scale, check_threads
@@ -93,12 +93,17 @@ class DisparityModel:
     def run_arrays(self, left: np.ndarray, right: np.ndarray, stream: int = 0, *,
                    confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px, on ``stream``; with
-        ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1]). Non-finite output
-        (also one that an override's rescaling overflows): ModelError; a left and right of different shapes:
-        InputError."""
-        check_same_shape(left, "left", right, "right")
-        if left.ndim == 4:  # another rank is the session's to refuse
-            self.check_shape(left.shape[0], left.shape[3], left.shape[2])
+        ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1]). InputError for any
+        other input (``preprocess.check_network_input``: dtype, shape, range) or a static model's other size;
+        non-finite output (also one that an override's rescaling overflows): ModelError. No memory probe: the
+        benchmark times this call."""
+        check_network_input(left, right, self.metadata.in_channels)
+        self.check_shape(left.shape[0], left.shape[3], left.shape[2])
+        return self._run(left, right, stream, confidence)
+
+    def _run(self, left: np.ndarray, right: np.ndarray, stream: int = 0,
+             confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] in [0, 1] pair, already checked (``prepare_batch``'s) -> as ``run_arrays``."""
         if confidence:
             disparity, certainty = self.session.run_confidence(left, right, stream)
         else:
@@ -158,7 +163,7 @@ class DisparityModel:
                      confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size, on ``stream``; with
         ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1] at the same size)."""
-        outputs = self.run_arrays(batch.left, batch.right, stream, confidence=confidence)
+        outputs = self._run(batch.left, batch.right, stream, confidence)
         disparity, certainty = outputs if confidence else (outputs, None)
         height, width = batch.input_size
         if disparity.shape[1:] != (height, width):

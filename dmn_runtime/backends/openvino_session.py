@@ -11,9 +11,13 @@ per stage, an infer request per stream, each stream run by its own caller thread
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import functools
+import sys
 import threading
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -46,11 +50,37 @@ def _openvino(what: str):
     return openvino
 
 
+class _SignalStack(ctypes.Structure):
+    """Linux's stack_t, what sigaltstack reads and writes."""
+    _fields_ = [("ss_sp", ctypes.c_void_p), ("ss_flags", ctypes.c_int), ("ss_size", ctypes.c_size_t)]
+
+
+@contextlib.contextmanager
+def _signal_stack_kept() -> Iterator[None]:
+    """Within: OpenVINO's CPU plugin, which gives the calling thread a signal stack of its own (sigaltstack) when
+    it loads; at the end the thread's own is given back. The plugin frees its stack with itself, and two plugins
+    (two Cores) freed out of order left the thread's stack pointing at freed memory: Python's signal handlers run
+    on it (SA_ONSTACK), so the next Ctrl-C or SIGTERM was a segmentation fault, not a clean stop. Linux only."""
+    if not sys.platform.startswith("linux"):
+        yield
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    own = _SignalStack()
+    libc.sigaltstack(None, ctypes.byref(own))
+    try:
+        yield
+    finally:
+        libc.sigaltstack(ctypes.byref(own), None)
+
+
+
 @functools.cache
 def capabilities() -> tuple[str, ...]:
     """OpenVINO's OPTIMIZATION_CAPABILITIES of the CPU ('FP32', 'BF16', 'INT8', ...): what the choice reads where
     the CPU's flags are unknown (no /proc/cpuinfo); InputError without the openvino extra."""
-    return tuple(_openvino("reading the CPU's capabilities").Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
+    openvino = _openvino("reading the CPU's capabilities")
+    with _signal_stack_kept():  # the query loads the CPU plugin
+        return tuple(openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
 
 
 def _is_identity_pool(op) -> bool:
@@ -196,7 +226,8 @@ class OpenVinoSession:
             model = self._model.clone()
             model.reshape({name: list(shape) for name in INPUT_NAMES})
             config = {**self._config, "INFERENCE_PRECISION_HINT": _HINTS[self.precision] if stage.reduced else "f32"}
-            compiled.append(self._core.compile_model(self._stage_model(model, stage), "CPU", config))
+            with _signal_stack_kept():  # the first compilation of a Core loads its CPU plugin
+                compiled.append(self._core.compile_model(self._stage_model(model, stage), "CPU", config))
         if self.streams is None:
             self.streams = max(1, min(MAX_STREAMS, int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))))
             self._config = self._configured(self.streams)
