@@ -43,7 +43,7 @@ def files_call(model, *, width: int, height: int, folder: Path) -> Callable[[], 
     from dmn_runtime.running.outputs import Outputs
 
     pairs = write_pairs(folder, width=width, height=height, channels=model.metadata.in_channels)
-    outputs = Outputs(folder / "out")
+    outputs = Outputs(disparity=folder / "out")
     outputs.disparity.mkdir()
 
     def call():

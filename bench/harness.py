@@ -11,7 +11,8 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 
-from dmn_runtime.registry import claim_for
+from dmn_bench.presets import claim_for
+
 
 if TYPE_CHECKING:
     from dmn_runtime.inputs.pairs import StereoPair

@@ -8,7 +8,7 @@ from pathlib import Path
 from dmn_runtime.backends.choice import Request, check_request, check_streams
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.live import MAX_TIMEOUT
-from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, claim_for, model_inputs
+from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, model_inputs
 from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
@@ -16,6 +16,7 @@ from dmn_runtime.validation.numbers import check_number, check_optional, check_t
 from dmn_runtime.validation.paths import Input, Output
 from dmn_runtime.validation.sizes import parse_size
 
+from dmn_bench.presets import PRESETS, claim_for
 from dmn_bench.harness import Budget
 
 # Extra rows: the naive export, torch eager, StereoSGBM, and every explicit backend and precision that runs here

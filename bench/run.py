@@ -7,7 +7,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable
 
-from dmn_runtime.cli.common import DEFAULT_TIMEOUT, require_modules
+from dmn_runtime.inputs.live import DEFAULT_TIMEOUT
+from dmn_runtime.extras import require_modules
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.paths import check_paths
 

@@ -21,11 +21,11 @@ from typing import Any, Mapping
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity
+from dmn_runtime.validation.sizes import MIN_SIZE, parse_size
 
 INPUT_NAMES = ("left", "right")
 OUTPUT_NAME = "disparity"
 CONFIDENCE_NAME = "confidence"  # the optional second output
-MIN_SIZE = 8  # MaxPool(8) needs at least one 8x8 block
 ONNX_IR_VERSION = 9  # onnxruntime 1.17 reads IR <= 9 (1.17.3 refuses IR 10)
 ONNX_OPSET = 18
 FORMAT_VERSION = 1
@@ -112,9 +112,6 @@ class ModelMetadata:
 
     def _check_static(self) -> None:
         """static_size and static_batch go together: a WxH of the sizes' syntax and a batch in 1..MAX_STATIC_BATCH."""
-        # sizes imports this module (MIN_SIZE): imported here, once both are loaded
-        from dmn_runtime.validation.sizes import parse_size
-
         if (self.static_size is None) != (self.static_batch is None):
             raise ValueError("static_size and static_batch go together (a static model carries both)")
         if self.static_size is None:
@@ -131,8 +128,6 @@ class ModelMetadata:
         """(N, H, W) the graph is fixed at, or None where they are symbolic."""
         if self.static_size is None:
             return None
-        from dmn_runtime.validation.sizes import parse_size
-
         width, height = parse_size(self.static_size, "static_size")
         return self.static_batch, height, width
 

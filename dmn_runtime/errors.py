@@ -1,5 +1,10 @@
 """Typed errors of the runtime; the CLIs print each as one line and exit non-zero."""
 
+# The exit codes every command shares: 0 done, 1 an error (one line), 2 a usage error (click's), 130 and 128 + n a
+# signal; and NOT_BETTER_EXIT: a result deliberately not written because it did not beat what it started from
+# (dmn-adapt's never-ships-worse rule), which dmn-eval --adapt-minutes tells from an error.
+NOT_BETTER_EXIT = 3
+
 
 class DmnError(Exception):
     """Base of every error dmn_runtime reports to the user."""

@@ -1,7 +1,6 @@
 """The runtime's Python API: a DenseMapNet ONNX model that maps stereo images to disparity in pixels."""
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -10,12 +9,13 @@ import cv2
 import numpy as np
 
 from dmn_runtime.contract import ModelMetadata
-from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, card, resolve_model
+from dmn_runtime.registry import DEFAULT_MODEL, ResolvedModel, resolve
 from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.extras import installed
 from dmn_runtime.preprocess import (check_batch, check_image, check_network_input, check_pair, network_size,
-                                    prepare_pair)
+                                    to_network)
 from dmn_runtime.backends.choice import ModelFacts, Request, Variant, check_request, check_streams, choose
-from dmn_runtime.backends.onnxruntime_session import DisparitySession, available_providers, read_metadata
+from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession, available_providers, read_metadata
 from dmn_runtime.backends.session import Session
 from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.memory import check_memory
@@ -42,11 +42,6 @@ def _resized(frames: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.stack([cv2.resize(frame, (width, height), interpolation=cv2.INTER_LINEAR) for frame in frames])
 
 
-def _override(max_disparity: object) -> float | None:
-    """None (the stored max disparity) or an override in px, in validation.numbers' range."""
-    return None if max_disparity is None else check_max_disparity(max_disparity)
-
-
 class DisparityModel:
     """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input.
 
@@ -54,7 +49,8 @@ class DisparityModel:
     callers may run it at once (``run_prepared(..., stream=i)``, one caller per stream)."""
 
     def __init__(self, session: Session, *, max_disparity: float | None = None, variant: Variant | None = None):
-        max_disparity = _override(max_disparity)
+        """``session`` of the model; ``max_disparity``: an override in px, checked by the caller (``load_model``'s
+        door: ``check_max_disparity``); ``variant``: why the session runs where it does."""
         self.session = session
         self.variant = variant or Variant(session.backend, session.precision, "the session given")
         self.metadata: ModelMetadata = session.metadata
@@ -63,6 +59,8 @@ class DisparityModel:
         # which then stays within the override, in validation.numbers' range: no float32 overflow.
         self._rescale = np.float32(self.max_disparity / self.metadata.max_disparity)
         self._static = self.metadata.static_shape  # (N, H, W) of a static model, else None
+        self._on_cpu = session.provider == "cpu"
+        self._fitting: set[tuple[int, int, int]] = set()  # (batch, width, height) whose memory check passed
 
     @property
     def provider(self) -> str:
@@ -134,10 +132,10 @@ class DisparityModel:
 
     def prepare_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray], *,
                       scale: float = 1.0) -> PreparedBatch:
-        """N pairs of one size (uint8/uint16 H x W[, C]) -> PreparedBatch; every check happens here.
+        """N pairs of one size (uint8/uint16 H x W[, C]) -> PreparedBatch; every argument is checked here (the
+        door of predict and predict_batch), then ``prepare_images``.
 
-        Touches no session: a pipeline runs it in another thread than ``run_prepared``. The memory check counts a
-        batch on every stream, as a pipeline runs them.
+        Touches no session: a pipeline runs it in another thread than ``run_prepared``.
         """
         lefts, rights = check_batch(lefts, "lefts"), check_batch(rights, "rights")
         if len(lefts) != len(rights) or len(lefts) == 0:
@@ -145,6 +143,13 @@ class DisparityModel:
         scale = check_scale(scale)
         for image in (*lefts, *rights):
             check_image(image)
+        return self.prepare_images(lefts, rights, scale)
+
+    def prepare_images(self, lefts: list[np.ndarray], rights: list[np.ndarray], scale: float) -> PreparedBatch:
+        """N >= 1 pairs of uint8/uint16 H x W[, C] images, as ``io.images.read_image`` reads them (or checked by
+        ``prepare_batch``), and a checked ``scale`` -> PreparedBatch; InputError for pairs of other sizes, a size
+        the network or a static model does not take, or one that does not fit in memory (checked once per size:
+        the memory of every stream, as a pipeline runs them)."""
         sizes = {image.shape[:2] for image in lefts}
         if len(sizes) != 1:
             raise InputError(f"a batch needs images of one size, got {sorted(sizes)}")
@@ -152,10 +157,13 @@ class DisparityModel:
             check_pair(left, right)
         height, width = lefts[0].shape[:2]
         net_width, net_height = network_size(width, height, scale)
-        self.check_shape(len(lefts), net_width, net_height)
-        if self.provider == "cpu":
-            check_memory("inference", net_width, net_height, batch=len(lefts) * self.streams, scale=scale)
-        pairs = [prepare_pair(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
+        shape = (len(lefts), net_width, net_height)
+        if shape not in self._fitting:
+            self.check_shape(*shape)
+            if self._on_cpu:
+                check_memory("inference", net_width, net_height, batch=len(lefts) * self.streams, scale=scale)
+            self._fitting.add(shape)
+        pairs = [to_network(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
         return PreparedBatch(_batch([pair[0] for pair in pairs]), _batch([pair[1] for pair in pairs]),
                              (height, width))
 
@@ -174,21 +182,18 @@ class DisparityModel:
         return disparity if certainty is None else (disparity, certainty)
 
 
-def model_facts(name_or_path: str | Path) -> ModelFacts:
-    """What the backend choice reads of a model: a bundled name's registry card, a path's own metadata."""
-    text = str(name_or_path)
-    if text in BUNDLED:
-        entry = card(text)
-        return ModelFacts(text, text, entry.max_disparity, entry.bf16_stages is not None, int8_artifact=entry.int8)
-    return ModelFacts.of(text, read_metadata(resolve_model(text)))
+def model_facts(model: ResolvedModel) -> ModelFacts:
+    """What the backend choice reads of a resolved model: a bundled name's registry card, a path's own metadata."""
+    entry = model.card
+    if entry is not None:
+        return ModelFacts(entry.name, entry.name, entry.max_disparity, entry.bf16_stages is not None,
+                          int8_artifact=entry.int8)
+    return ModelFacts.of(model.given, read_metadata(model.path))
 
 
-def choose_variant(name_or_path: str | Path, request: Request, max_disparity: float | None = None) -> Variant:
-    """The variant ``load_model`` runs the model in for ``request`` on this CPU (``backends.choice.choose``)."""
-    request = check_request(request)
-    if request.precision == "int8":
-        resolve_model(name_or_path, precision="int8")  # a bundled name without an int8 artifact: refused here
-    openvino = importlib.util.find_spec("openvino") is not None
+def _variant(model: ResolvedModel, request: Request, max_disparity: float | None) -> Variant:
+    """The variant of a resolved model for a checked ``request`` on this CPU (``backends.choice.choose``)."""
+    openvino = installed("openvino")
     cpu = cpus.this_cpu()
     if cpu.flags is None and openvino:
         from dmn_runtime.backends.openvino_session import capabilities
@@ -197,8 +202,40 @@ def choose_variant(name_or_path: str | Path, request: Request, max_disparity: fl
     else:
         found = ()
     gpu = request.provider == "auto" and "cuda" in available_providers()
-    return choose(cpu, request, model_facts(name_or_path), max_disparity=max_disparity, openvino=openvino, gpu=gpu,
+    return choose(cpu, request, model_facts(model), max_disparity=max_disparity, openvino=openvino, gpu=gpu,
                   capabilities=found)
+
+
+def _resolved(name_or_path: str | Path, request: Request) -> ResolvedModel:
+    """The door's resolution of a model: its file there, and for int8 a bundled name's int8 artifact."""
+    model = resolve(name_or_path)
+    model.check_file()
+    if request.precision == "int8":
+        model.file("int8")  # a bundled name without an int8 artifact: refused here
+    return model
+
+
+def choose_variant(name_or_path: str | Path, request: Request, max_disparity: float | None = None) -> Variant:
+    """The variant ``load_model`` runs the model in for ``request`` on this CPU (``backends.choice.choose``)."""
+    request = check_request(request)
+    return _variant(_resolved(name_or_path, request), request, max_disparity)
+
+
+def open_model(model: ResolvedModel, request: Request, *, threads: int | None, streams: int | None,
+               max_disparity: float | None, profile: bool = False, busy_wait: bool = True) -> DisparityModel:
+    """A resolved model and checked values (``load_model``'s door, or a command's plan) -> DisparityModel in the
+    variant ``choose`` picks; nothing is checked again."""
+    variant = _variant(model, request, max_disparity)
+    path = model.file(variant.precision)
+    if variant.backend == "openvino":
+        from dmn_runtime.backends.openvino_session import OpenVinoSession
+
+        session = OpenVinoSession(path, precision=variant.precision, threads=threads, streams=streams,
+                                  max_disparity=max_disparity, profile=profile, note=variant.note)
+    else:
+        session = OnnxRuntimeSession(path, provider=request.provider, threads=threads, streams=streams,
+                                     profile=profile, busy_wait=busy_wait, note=variant.note)
+    return DisparityModel(session, max_disparity=max_disparity, variant=variant)
 
 
 def load_model(name_or_path: str | Path = DEFAULT_MODEL, *, provider: str = "auto", backend: str = "auto",
@@ -210,20 +247,12 @@ def load_model(name_or_path: str | Path = DEFAULT_MODEL, *, provider: str = "aut
     CPU lacks them the exact fp32 model with a note). ``streams``: sessions (or infer requests) that callers may run
     at once, ``threads`` shared out among them (None: the backend's best number for this CPU); ``profile``: per-layer
     counters of one stream (``session.end_profiling``); ``busy_wait=False`` lets ONNX Runtime's idle threads sleep,
-    for a pipeline (DisparitySession)."""
-    max_disparity = _override(max_disparity)
+    for a pipeline (OnnxRuntimeSession). Every argument is checked here, once."""
+    max_disparity = None if max_disparity is None else check_max_disparity(max_disparity)
     threads = check_threads(threads)
     streams = check_streams(streams, threads)
     if profile and streams != 1:
         raise InputError(f"--profile times one stream, not --streams {'auto' if streams is None else streams}")
-    variant = choose_variant(name_or_path, Request(backend, precision, provider), max_disparity)
-    path = resolve_model(name_or_path, precision=variant.precision)
-    if variant.backend == "openvino":
-        from dmn_runtime.backends.openvino_session import OpenVinoSession
-
-        session = OpenVinoSession(path, precision=variant.precision, threads=threads, streams=streams,
-                                  max_disparity=max_disparity, profile=profile, note=variant.note)
-    else:
-        session = DisparitySession(path, provider=provider, threads=threads, streams=streams, profile=profile,
-                                   busy_wait=busy_wait, note=variant.note)
-    return DisparityModel(session, max_disparity=max_disparity, variant=variant)
+    request = check_request(Request(backend, precision, provider))
+    return open_model(_resolved(name_or_path, request), request, threads=threads, streams=streams,
+                      max_disparity=max_disparity, profile=profile, busy_wait=busy_wait)

@@ -134,10 +134,18 @@ def resize(image: np.ndarray, scale: float) -> np.ndarray:
 
 def prepare_pair(left: np.ndarray, right: np.ndarray, in_channels: int,
                  scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Two images H x W[, C] -> two float32 [C, h, w] in [0, 1] at ``scale`` x their size."""
+    """Two images H x W[, C] -> two float32 [C, h, w] in [0, 1] at ``scale`` x their size; InputError for two
+    sizes, or a size the network does not take at ``scale``."""
     check_pair(left, right)
+    network_size(left.shape[1], left.shape[0], scale)
+    return to_network(left, right, in_channels, scale)
+
+
+def to_network(left: np.ndarray, right: np.ndarray, in_channels: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Two uint8/uint16 images H x W[, C] of one size the network takes at ``scale`` (checked by the caller:
+    ``prepare_pair``, ``DisparityModel.prepare_images``) -> two float32 [C, h, w] in [0, 1] at ``scale`` x their
+    size."""
     left, right = to_channels(left, in_channels), to_channels(right, in_channels)
     if scale != 1.0:
-        network_size(left.shape[1], left.shape[0], scale)
         left, right = resize(left, scale), resize(right, scale)
     return normalise(left), normalise(right)

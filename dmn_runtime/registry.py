@@ -30,13 +30,9 @@ BF16_TAIL = (Stage(False, INPUT_NAMES, ("cat_10", "relu_11", "permute_5")),
              Stage(True, ("cat_10", "relu_11", *INPUT_NAMES), ("conv2d_25",)),
              Stage(False, ("permute_5", "conv2d_25"), (OUTPUT_NAME,)))
 
-TABLE_II_METHODS = ("DenseMapNet", "DispNet", "SGM", "MC-CNN-fast")
-
-
 @dataclass(frozen=True)
 class PaperSpeed:
-    """A speed the paper (Atienza, ICRA 2018) claims on a GTX 1080Ti; ``preset`` is dmn-bench's name for it."""
-    preset: str
+    """A speed the paper (Atienza, ICRA 2018) claims for a model on a GTX 1080Ti."""
     resolution: str  # "WxH"
     hz: float
     words: str
@@ -90,7 +86,7 @@ CARDS: dict[str, ModelCard] = {card.name: card for card in (
          "pt": "5272e798edacb3dc70bed921aa658970607ac020983ea24d21a14884410d5c92"},
         "driving.densemapnet.weights.h5", "65b40c813d9eae79f9e7387f5ed80c15a9264e39f39cabce6280e779f6037062",
         "paper: max disparity 355 px on Driving", BF16_TAIL,
-        PaperSpeed("driving", "960x540", 30.0, ">= 30 Hz at 960x540 (SceneFlow), GTX 1080Ti"),
+        PaperSpeed("960x540", 30.0, ">= 30 Hz at 960x540 (SceneFlow), GTX 1080Ti"),
         TableII("driving", {"DenseMapNet": 6.56, "DispNet": 15.62, "SGM": 40.19, "MC-CNN-fast": 19.58})),
     _doubtful("flying", "SceneFlow FlyingThings3D (test subset)", 6772.0, {
         "onnx": "e828f3dd9a6ede80976b75c7b7b20dbf4b9a30232055173a9315fe9a9fe304f0",
@@ -110,7 +106,7 @@ CARDS: dict[str, ModelCard] = {card.name: card for card in (
         "mpi.densemapnet.weights.h5", "f8fe4b90c7c67ec813f99ec33a327a6e9a62f378d012d8adf90e33792c57c0d3",
         "assumed: the paper does not state it; the training disparities were stored as 8-bit grayscale, "
         "so 255 is the largest value the normalisation can have used", WHOLE_GRAPH,
-        PaperSpeed("sintel", "1024x436", 35.0, "35 Hz at 1024x436 (MPI Sintel), GTX 1080Ti"),
+        PaperSpeed("1024x436", 35.0, "35 Hz at 1024x436 (MPI Sintel), GTX 1080Ti"),
         TableII("sintel", {"DenseMapNet": 4.41, "DispNet": 5.38, "SGM": 19.62, "MC-CNN-fast": 11.94})),
     ModelCard(
         "kitti2015", 1, 43887.0 / 256.0, True, "KITTI 2015 (cropped 1224x200)", "1224x200",
@@ -118,7 +114,7 @@ CARDS: dict[str, ModelCard] = {card.name: card for card in (
          "pt": "cd0111f1fa9202a50db06207c08fb83bb84fc8caaf94dcaf8e05b991af29782d"},
         "kitti2015.densemapnet.weights.h5", "c02bd4417f7051b8ce25d7f379312837560b1524fe8b64d9217266d59efd5d92",
         "paper: max disparity 43887/256 px (KITTI 16-bit PNG value 43887)", BF16_TAIL,
-        PaperSpeed("kitti", "1224x200", 66.0, "66 Hz at 1224x200 (KITTI crop, gray), GTX 1080Ti"),
+        PaperSpeed("1224x200", 66.0, "66 Hz at 1224x200 (KITTI crop, gray), GTX 1080Ti"),
         TableII("kitti2015", {"DenseMapNet": 2.52, "DispNet": 2.19, "SGM": 7.21, "MC-CNN-fast": None})),
     ModelCard(
         "synthetic", 1, 128.0, True, "this project's procedural scenes (dmn-train --synthetic), from kitti2015",
@@ -134,20 +130,6 @@ BUNDLED_INT8 = tuple(name for name, entry in CARDS.items() if entry.int8)
 DEFAULT_MODEL = "driving"
 
 
-@dataclass(frozen=True)
-class Preset:
-    """dmn-bench's --preset: a resolution the paper timed, the bundled model it timed there, and its claim."""
-    name: str
-    resolution: str  # "WxH"
-    model: str
-    claim_hz: float
-    claim: str
-
-
-PRESETS: dict[str, Preset] = {
-    entry.paper_speed.preset: Preset(entry.paper_speed.preset, entry.paper_speed.resolution, entry.name,
-                                     entry.paper_speed.hz, entry.paper_speed.words)
-    for entry in CARDS.values() if entry.paper_speed is not None}
 ARTIFACT_SUFFIXES = {"onnx": ".onnx", "int8": ".int8.onnx"}  # the runtime's artifacts; "pt" is dmn_export's
 
 
@@ -168,7 +150,7 @@ def bundled_file(name: str, kind: str = "onnx") -> Path:
         having = ", ".join(entry.name for entry in CARDS.values() if kind in entry.sha256) or "none"
         raise ModelError(f"{name}: no bundled {kind} model (bundled {kind}: {having}; the others leave the accuracy "
                          "budget); quantize one with dmn-quantize and pass its path")
-    return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{ARTIFACT_SUFFIXES[kind]}"))
+    return _artifact(name, kind)
 
 
 def _model_text(name_or_path: object) -> str:
@@ -183,28 +165,70 @@ def _model_text(name_or_path: object) -> str:
     return text
 
 
-def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
-    """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path;
-    a path must be a regular file (a FIFO or device is named as such, never opened)."""
+@dataclass(frozen=True, kw_only=True)
+class ResolvedModel:
+    """A model named once: the text given, its card where it is a bundled name (None: a file of its own), its fp32
+    file, and its bundled int8 artifact where it has one."""
+    given: str
+    card: ModelCard | None
+    path: Path
+    int8_path: Path | None = None
+
+    def file(self, precision: str) -> Path:
+        """The file ``precision`` runs: a bundled name's int8 artifact for int8 (ModelError where there is none)."""
+        if self.card is None or precision != "int8":
+            return self.path
+        return self.int8_path or bundled_file(self.card.name, "int8")
+
+    def inputs(self, option: str, precision: str = "auto") -> tuple[Input, ...]:
+        """The model as the path plan's inputs: a bundled name is the files it may run (int8: the int8 artifact
+        and the fp32 model it falls back to; auto: every artifact it has), so no output is written over a bundled
+        model; a path is itself."""
+        if self.card is None:
+            return (Input(option, self.path),)
+        if precision == "int8":
+            return Input(option, self.file("int8")), Input(option, self.path)
+        files = (self.path, self.int8_path) if precision == "auto" else (self.path,)
+        return tuple(Input(option, path) for path in files if path is not None)
+
+    def check_file(self) -> None:
+        """A path must be a regular file this process may read (a FIFO or device is named as such, never opened);
+        ModelError where it is not there. A bundled name's files are the package's."""
+        if self.card is not None:
+            return
+        if not self.path.exists():
+            raise ModelError(f"{one_line(self.given)}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing "
+                             "file")
+        check_readable_file(self.path, "model file")
+
+
+def _artifact(name: str, kind: str) -> Path:
+    return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{ARTIFACT_SUFFIXES[kind]}"))
+
+
+def resolve(name_or_path: object) -> ResolvedModel:
+    """A bundled name or a path to an .onnx file, as given -> ResolvedModel (a path's file is ``check_file``'s);
+    ModelError for what is neither a str nor a path."""
     text = _model_text(name_or_path)
     if text in BUNDLED:
-        return bundled_file(text, "int8" if precision == "int8" else "onnx")
-    path = Path(text)
-    if not path.exists():
-        raise ModelError(f"{one_line(text)}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing file")
-    check_readable_file(path, "model file")
-    return path
+        entry = CARDS[text]
+        return ResolvedModel(given=text, card=entry, path=_artifact(text, "onnx"),
+                             int8_path=_artifact(text, "int8") if entry.int8 else None)
+    return ResolvedModel(given=text, card=None, path=Path(text))
+
+
+def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
+    """A bundled name (its artifact for ``precision``: int8 has its own) or a path to an .onnx file -> its path
+    (``resolve``, ``ResolvedModel.check_file``)."""
+    model = resolve(name_or_path)
+    model.check_file()
+    return model.file(precision)
 
 
 def model_inputs(option: str, name_or_path: str | Path, *, precision: str = "auto") -> tuple[Input, ...]:
-    """A model as the path plan's inputs: a bundled name is the files it may run (int8: the int8 artifact and the
-    fp32 model it falls back to; auto: every artifact it has), so no output is written over a bundled model; a path
-    is itself (an empty one is refused: it is no folder the outputs lie in)."""
-    text = _model_text(name_or_path)
-    if text not in BUNDLED:
-        return (Input(option, Path(text)),)
-    kinds = {"int8": ("int8", "onnx"), "auto": ("onnx", *(("int8",) * card(text).int8))}.get(precision, ("onnx",))
-    return tuple(Input(option, bundled_file(text, kind)) for kind in kinds)
+    """A model as the path plan's inputs (``ResolvedModel.inputs``; an empty one is refused: it is no folder the
+    outputs lie in)."""
+    return resolve(name_or_path).inputs(option, precision)
 
 
 def sample_file(name: str) -> Path:
@@ -216,13 +240,3 @@ def card_for_keras_sha256(digest: str) -> ModelCard | None:
     """The card of the published Keras checkpoint with this sha256, if it is one."""
     return next((card for card in CARDS.values() if card.keras_sha256 == digest), None)
 
-
-def claim_for(resolution: str) -> Preset | None:
-    """The paper's speed claim at exactly this "WxH", if it made one."""
-    return next((preset for preset in PRESETS.values() if preset.resolution == resolution), None)
-
-
-def table_ii(dataset: str) -> TableII | None:
-    """Table II's row for one of its datasets (driving, flyingthings3d, monkaa, sintel, kitti2015)."""
-    return next((card.table_ii for card in CARDS.values() if card.table_ii and card.table_ii.dataset == dataset),
-                None)

@@ -18,8 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-from dmn_runtime.cli.common import NOT_BETTER_EXIT
-from dmn_runtime.errors import InputError
+from dmn_runtime.errors import NOT_BETTER_EXIT, InputError
+from dmn_runtime.extras import require_modules
 from dmn_runtime.validation.messages import one_line
 
 from dmn_eval.datasets import Sample
@@ -67,10 +67,5 @@ def adapted_predictor(init: str, minutes: float, threads: int | None, load: Call
 
 def check_adapt_available() -> None:
     """InputError unless dmn-adapt can run here (the export extra: torch and onnx)."""
-    import importlib.util
-
-    for module in ("torch", "onnx"):
-        if importlib.util.find_spec(module) is None:
-            raise InputError(f"--adapt-minutes runs dmn-adapt, which needs {module}, from the export extra "
-                             "(pip install '.[export]')")
+    require_modules("--adapt-minutes runs dmn-adapt, which", "export", "torch", "onnx")
 

@@ -55,10 +55,10 @@ def table_ii_column(format_name: str, model_names: list[str]) -> str | None:
 
 def paper_rows(column: str) -> list[dict]:
     """Table II's EPE of every method on ``column``, as rows beside the measured ones (None = not reported)."""
-    from dmn_runtime.registry import table_ii
+    from dmn_runtime.registry import CARDS
 
-    return [{"model": f"paper {method}", "dataset": column, "images": None, "epe": epe}
-            for method, epe in table_ii(column).epe.items()]
+    row = next(card.table_ii for card in CARDS.values() if card.table_ii and card.table_ii.dataset == column)
+    return [{"model": f"paper {method}", "dataset": column, "images": None, "epe": epe} for method, epe in row.epe.items()]
 
 
 @click.command(**COMMAND_SETTINGS)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from dmn_runtime.backends.choice import Request, check_request
 from dmn_runtime.errors import InputError
+from dmn_runtime.extras import require_modules
 from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
 from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.messages import one_line
@@ -99,8 +100,6 @@ def _check_options(options: EvalOptions) -> None:
     for name in options.baselines:
         check_choice(name, "--baseline", BASELINES)
     if options.plot_path is not None:
-        from dmn_runtime.cli.common import require_modules
-
         if not options.confidence:
             raise InputError("--plot draws the sparsification curves of --confidence: give --confidence")
         require_modules("--plot", "plot", "matplotlib")

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import COMMAND_SETTINGS, MAX_DISPARITY, reports_errors, require_modules, whole_number
+from dmn_runtime.extras import require_modules
+from dmn_runtime.cli.common import COMMAND_SETTINGS, MAX_DISPARITY, reports_errors, whole_number
 from dmn_runtime.contract import MAX_STATIC_BATCH
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SEED

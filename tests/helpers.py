@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
+from dmn_runtime.extras import missing_extra
 from dmn_runtime.registry import CARDS, sample_file
 
 # load_model's exact reference, whatever this CPU's default: ONNX Runtime fp32
@@ -38,7 +39,7 @@ def why_missing(marker: str, installed: Callable[[str], bool], lacks: Callable[[
     (bf16, int8) OpenVINO is not, or the CPU ``lacks`` the precision's instructions (its message, '' if none)."""
     for module in IMPLIED.get(marker, (marker,)):
         if not installed(module):
-            return f"needs {module}, from the {EXTRA_OF[module]} extra (pip install '.[{EXTRA_OF[module]}]')"
+            return str(missing_extra("", module, EXTRA_OF[module])).lstrip()
     return lacks(marker) if marker in IMPLIED else ""
 
 

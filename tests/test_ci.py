@@ -10,7 +10,7 @@ from dmn_runtime.registry import bundled_file
 from .helpers import IMPORTS_AT_TOP, MARKERS, marked, onnx, why_missing, without_metadata
 
 ROOT = Path(__file__).resolve().parent.parent
-OPENVINO = "needs openvino, from the openvino extra (pip install '.[openvino]')"
+OPENVINO = "needs openvino, from the openvino extra (pip install 'densemapnet-runtime[openvino]')"
 LACKS = "--precision {}: this CPU has none"
 
 
@@ -42,9 +42,9 @@ def test_every_path_marked_whole_exists(where):
 
 
 @pytest.mark.parametrize("marker, installed, expected", [
-    ("onnx", set(), "needs onnx, from the export extra (pip install '.[export]')"),
-    ("torch", {"onnx"}, "needs torch, from the export extra (pip install '.[export]')"),
-    ("ray", set(), "needs ray, from the ray extra (pip install '.[ray]')"),
+    ("onnx", set(), "needs onnx, from the export extra (pip install 'densemapnet-runtime[export]')"),
+    ("torch", {"onnx"}, "needs torch, from the export extra (pip install 'densemapnet-runtime[export]')"),
+    ("ray", set(), "needs ray, from the ray extra (pip install 'densemapnet-runtime[ray]')"),
     ("openvino", {"ray"}, OPENVINO),
     ("onnx", {"onnx"}, ""),
     ("openvino", {"openvino"}, ""),

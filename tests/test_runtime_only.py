@@ -37,7 +37,7 @@ def test_dmn_bench_runs_with_flops_and_refuses_only_the_torch_rows(tmp_path):
     assert row[header.index("GFLOP")] != "-"  # GFLOP counted
     refused = run_without_export_extra("dmn_bench.cli", "--res", "64x32", "--compare", "naive")
     assert (refused.returncode, refused.stderr) == (
-        1, "error: --compare naive/torch needs onnx, from the export extra (pip install '.[export]')\n")
+        1, "error: --compare naive/torch needs onnx, from the export extra (pip install 'densemapnet-runtime[export]')\n")
 
 
 def test_dmn_eval_runs(tmp_path):
@@ -69,5 +69,5 @@ def test_runtime_modules_import_without_the_export_extra(module):
 def test_the_torch_commands_name_the_missing_extra(tmp_path, module, command, args, message):
     result = run_without_export_extra(module, *[a.replace("{tmp}", str(tmp_path)) for a in args], command=command)
     assert (result.returncode, result.stderr) == (
-        1, f"error: {message}, from the export extra (pip install '.[export]')\n")
+        1, f"error: {message}, from the export extra (pip install 'densemapnet-runtime[export]')\n")
     assert list(tmp_path.iterdir()) == []

@@ -18,6 +18,7 @@ from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.cpu import NEEDS, Cpu
 from dmn_runtime.errors import InputError, ModelError, ProviderError
+from dmn_runtime.extras import install_hint, missing_extra
 from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_optional
@@ -29,7 +30,6 @@ BACKEND_NAMES = {"onnxruntime": "ONNX Runtime", "openvino": "OpenVINO"}
 PRECISIONS = ("auto", "fp32", "bf16", "int8")
 REDUCED = ("bf16", "int8")
 GPU_PROVIDERS = ("cuda", "tensorrt")
-OPENVINO_EXTRA = "pip install 'densemapnet-runtime[openvino]'"
 MAX_STREAMS = 64
 AUTO_STREAMS = 8  # the most ONNX Runtime sessions --streams auto opens
 
@@ -97,6 +97,12 @@ def check_request(request: Request) -> Request:
     check_choice(request.backend, "--backend", BACKENDS)
     check_choice(request.precision, "--precision", PRECISIONS)
     check_choice(request.provider, "--provider", PROVIDER_CHOICES)
+    return check_combination(request)
+
+
+def check_combination(request: Request) -> Request:
+    """``request``, of known choices -> itself; InputError for a backend or precision that does not run on the
+    provider."""
     on_gpu = request.provider in GPU_PROVIDERS
     if request.precision in REDUCED and on_gpu:
         raise InputError(f"--precision {request.precision} runs on the CPU (OpenVINO), not on provider "
@@ -112,9 +118,14 @@ def check_streams(streams: object, threads: int | None) -> int | None:
     """--streams (None: auto) -> a whole number in [1, MAX_STREAMS] or None; InputError where ``threads`` (intra-op
     threads in all) leaves a stream without a thread."""
     streams = check_optional(streams, "--streams", minimum=1, maximum=MAX_STREAMS, whole=True)
+    check_stream_threads(streams, threads)
+    return streams
+
+
+def check_stream_threads(streams: int | None, threads: int | None) -> None:
+    """InputError where ``threads`` (intra-op threads in all) leaves one of ``streams`` without a thread."""
     if streams is not None and threads is not None and streams > threads:
         raise InputError(f"--streams {streams} with --threads {threads}: each stream needs a thread of its own")
-    return streams
 
 
 def onnxruntime_streams(cores: int, threads: int | None) -> int:
@@ -149,7 +160,7 @@ def _check_asked(precision: str, facts: ModelFacts, max_disparity: float | None,
     if refusal:
         raise InputError(refusal)
     if not openvino:
-        raise InputError(f"--precision {precision} needs OpenVINO: {OPENVINO_EXTRA}")
+        raise missing_extra(f"--precision {precision}", "openvino", "openvino")
 
 
 def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float | None, *, openvino: bool,
@@ -178,7 +189,7 @@ def _fp32(cpu: Cpu, request: Request, *, openvino: bool) -> Variant:
         return Variant("onnxruntime", "fp32", "--backend onnxruntime")
     if request.backend == "openvino":
         if not openvino:
-            raise InputError(f"--backend openvino needs OpenVINO: {OPENVINO_EXTRA}")
+            raise missing_extra("--backend openvino", "openvino", "openvino")
         return Variant("openvino", "fp32", "--backend openvino")
     measured = MEASURED.get(cpu.kind)
     if measured is None:
@@ -187,7 +198,7 @@ def _fp32(cpu: Cpu, request: Request, *, openvino: bool) -> Variant:
     if measured.openvino_f32 <= 1:
         return Variant("onnxruntime", "fp32", f"{cpu.kind}, {faster}")
     if not openvino:
-        return Variant("onnxruntime", "fp32", f"{cpu.kind}; {faster}: {OPENVINO_EXTRA}")
+        return Variant("onnxruntime", "fp32", f"{cpu.kind}; {faster}: {install_hint('openvino')}")
     return Variant("openvino", "fp32", f"{cpu.kind}, measured {measured.openvino_f32:.2f}x ONNX Runtime")
 
 
@@ -209,7 +220,7 @@ def choose(cpu: Cpu, request: Request, facts: ModelFacts, *, max_disparity: floa
     asked = request.precision
     if facts.int8_file and asked in ("auto", "int8"):  # an int8 file runs int8 or not at all
         if not openvino:
-            raise InputError(f"--precision int8 needs OpenVINO: {OPENVINO_EXTRA}")
+            raise missing_extra("--precision int8", "openvino", "openvino")
         if _refusal("int8", facts, max_disparity):
             raise InputError(_refusal("int8", facts, max_disparity))
         raise ProviderError(f"--precision int8: {cpu.lacks('int8')}: an int8 file has no fp32 model beside it to run "

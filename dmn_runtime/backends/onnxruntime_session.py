@@ -15,7 +15,6 @@ from dmn_runtime.backends.providers import PROVIDER_CHOICES, PROVIDERS
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_threads
 from dmn_runtime.validation.paths import check_readable_file
 
 
@@ -113,7 +112,7 @@ def split_threads(threads: int | None, streams: int) -> int | None:
     return max(1, (threads or cpus.this_cpu().cores) // streams)
 
 
-class DisparitySession:
+class OnnxRuntimeSession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale).
 
     ``streams`` sessions of the one model (None: ``choice.onnxruntime_streams`` on the CPU, one on a GPU),
@@ -132,7 +131,6 @@ class DisparitySession:
         check_readable_file(path, "model file")
         if provider not in PROVIDER_CHOICES:
             raise ProviderError(f"{one_line(provider)}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
-        threads = check_threads(threads)
         self.path = path
         on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in available_providers())
         self.streams = streams or (1 if on_gpu else onnxruntime_streams(cpus.this_cpu().cores, threads))

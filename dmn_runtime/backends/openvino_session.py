@@ -23,12 +23,12 @@ import numpy as np
 
 from dmn_runtime.contract import CONFIDENCE_NAME, INPUT_NAMES, OUTPUT_NAME, ModelMetadata, Stage
 from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.extras import missing_extra
 from dmn_runtime.backends.budget import check_budget
-from dmn_runtime.backends.choice import MAX_STREAMS, OPENVINO_EXTRA
+from dmn_runtime.backends.choice import MAX_STREAMS
 from dmn_runtime.backends.profile import Layer, Profile, aggregate
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_threads
 from dmn_runtime.validation.paths import check_readable_file
 
 # OpenVINO's inference precision for each precision of dmn_runtime.backends.choice.PRECISIONS. An int8 model's
@@ -46,7 +46,7 @@ def _openvino(what: str):
     try:
         import openvino
     except ImportError:
-        raise InputError(f"{what} needs OpenVINO: {OPENVINO_EXTRA}") from None
+        raise missing_extra(what, "openvino", "openvino") from None
     return openvino
 
 
@@ -131,7 +131,6 @@ class OpenVinoSession:
                  max_disparity: float | None = None, profile: bool = False, note: str = ""):
         path = Path(path)
         check_readable_file(path, "model file")
-        threads = check_threads(threads)
         openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
         self._core = openvino.Core()

@@ -5,22 +5,20 @@ and a progress bar only on a terminal, and the live-input options (signals: ``dm
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 import sys
 import warnings
+from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, TypeVar
 
 import click
 
-from dmn_runtime.inputs.live import DEFAULT_TIMEOUT, MAX_CAMERA, MAX_TIMEOUT
+from dmn_runtime.options import Option, OptionError, specs
 from dmn_runtime.running.signals import exit_on_signals
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY, MIN_MAX_DISPARITY
 
 T = TypeVar("T")
-# The exit codes every command shares: 0 done, 1 an error (one line), 2 a usage error (click's), 130 and 128 + n a
-# signal; and NOT_BETTER_EXIT: a result deliberately not written because it did not beat what it started from
-# (dmn-adapt's never-ships-worse rule), which dmn-eval --adapt-minutes tells from an error.
-NOT_BETTER_EXIT = 3
 
 
 def say(line: object) -> None:
@@ -56,6 +54,8 @@ def reports_errors(command: Callable) -> Callable:
         exit_on_signals()
         try:
             result = command(*args, **kwargs)
+        except OptionError as error:  # a value its option's spec refuses: a usage error, as click's own
+            raise usage_error(error) from None
         except DmnError as error:
             say(f"error: {error}")
             sys.exit(1)
@@ -82,34 +82,25 @@ def reports_errors(command: Callable) -> Callable:
 
 
 class FiniteFloat(click.ParamType):
-    """A number option held to ``validation.numbers.check_number``: finite, in (or at) its bounds, whole with
-    ``whole``; the option's value is what the API would get (a float, an int with ``whole``)."""
+    """A number option held to ``validation.numbers.check_number`` as click parses it (the export side's commands,
+    whose plans take typed values); the option's value is what the API would get (a float, an int with ``whole``)."""
 
     def __init__(self, minimum: float | None = None, maximum: float | None = None, min_open: bool = False, *,
                  whole: bool = False):
-        self.minimum, self.maximum, self.min_open, self.whole = minimum, maximum, min_open, whole
+        self.spec = Option(flag="value", kind="number", minimum=minimum, maximum=maximum, min_open=min_open,
+                           whole=whole)
         self.name = "integer" if whole else "number"
 
     def convert(self, value: Any, param, ctx) -> float | int:
-        from dmn_runtime.errors import InputError
-        from dmn_runtime.validation.numbers import check_number
-
-        if isinstance(value, str):
-            try:
-                value = float(value.strip())
-            except ValueError:
-                pass  # check_number names what it got
         what = param.opts[0] if param is not None and param.opts else "value"
         try:
-            return check_number(value, what, minimum=self.minimum, maximum=self.maximum, min_open=self.min_open,
-                                whole=self.whole)
-        except InputError as error:
+            return replace(self.spec, flag=what).check(value)
+        except OptionError as error:
             self.fail(f"{error}.", param, ctx)
 
 
 POSITIVE = FiniteFloat(0, min_open=True)
-# Every --max-disparity (and dmn-infer's --vis-max, a disparity scale too): the range of
-# validation.numbers.check_max_disparity.
+# Every --max-disparity: the range of validation.numbers.check_max_disparity.
 MAX_DISPARITY = FiniteFloat(MIN_MAX_DISPARITY, MAX_MAX_DISPARITY)
 
 
@@ -118,64 +109,75 @@ def whole_number(minimum: int, maximum: int) -> FiniteFloat:
     return FiniteFloat(minimum, maximum, whole=True)
 
 
-class Streams(FiniteFloat):
-    """--streams: 'auto' (None: the backend's best for this CPU) or a whole number of streams, held to
-    ``backends.choice.check_streams``'s bounds."""
+class _Checked(click.ParamType):
+    """An option checked by its spec as click parses it (a command whose plan takes typed values)."""
 
-    def __init__(self):
-        from dmn_runtime.backends.choice import MAX_STREAMS
+    def __init__(self, spec: Option):
+        self.spec, self.name = spec, spec.kind
 
-        super().__init__(1, MAX_STREAMS, whole=True)
-        self.name = "N|auto"
-
-    def convert(self, value: Any, param, ctx) -> int | None:
-        if value is None or (isinstance(value, str) and value.strip() == "auto"):
-            return None
-        if isinstance(value, str):
-            try:
-                float(value.strip())
-            except ValueError:
-                self.fail(f"--streams must be auto or a whole number, got {value!r}.", param, ctx)
-        return super().convert(value, param, ctx)
+    def convert(self, value: Any, param, ctx) -> Any:
+        try:
+            return self.spec.check((value,))[0] if self.spec.multiple else self.spec.check(value)
+        except OptionError as error:
+            self.fail(f"{error}.", param, ctx)
 
 
-def variant_options(*, streams: str) -> Callable[[Callable], Callable]:
-    """Decorate a click command with --backend and --precision (backends.choice), and with ``streams`` (the help's
-    words for where they apply; '' for none) --streams."""
-    from dmn_runtime.backends.choice import BACKENDS, PRECISIONS
+def click_param(name: str, spec: Option, *, checking: bool = False) -> Callable[[Callable], Callable]:
+    """The click argument or option of the field ``name`` of a command's options record, from its spec. Its text is
+    left to the command's plan to check (``options.checked``, once), or with ``checking`` checked by the spec as
+    click parses it; a choice is then click's own."""
+    if spec.flag.isupper():
+        return click.argument(name, required=False)
+    settings = dict(default=spec.default, help=spec.help, show_default=spec.show_default, multiple=spec.multiple)
+    if spec.kind == "flag":
+        return click.option(spec.flag, name, is_flag=True, **settings)
+    if spec.kind == "path":
+        kind = click.Path(path_type=Path)
+    elif spec.kind == "choice" and checking:
+        kind = click.Choice(spec.choices)
+    else:
+        kind = _Checked(spec) if checking else click.STRING
+    metavar = spec.metavar or {"choice": f"[{'|'.join(spec.choices)}]",
+                               "number": "INTEGER" if spec.whole else "NUMBER"}.get(spec.kind)
+    return click.option(*filter(None, (spec.short, spec.flag)), name, type=kind, metavar=metavar, **settings)
 
-    options = [
-        click.option("--backend", type=click.Choice(BACKENDS), default="auto", show_default=True,
-                     help="auto: the faster exact backend measured on this kind of CPU; onnxruntime; openvino (the "
-                          "openvino extra)."),
-        click.option("--precision", type=click.Choice(PRECISIONS), default="auto", show_default=True,
-                     help="auto: the fastest variant on this CPU within the accuracy budget of fp32 (the first line "
-                          "says which); fp32: exact; bf16, int8 (a dmn-quantize model): OpenVINO on the CPU's "
-                          "instructions (fp32 with a note where it has none)."),
-    ]
-    if streams:
-        options.append(click.option("--streams", type=Streams(), default="auto", show_default=True,
-                                    help=f"{streams}: models run at once, threads shared out (auto: the backend's "
-                                         "best number for this CPU)."))
 
+def options_of(record: type) -> Callable[[Callable], Callable]:
+    """Decorate a click command with every option of its options record (``dmn_runtime.options.specs``), in order,
+    each left to the command's plan to check."""
     def decorate(command: Callable) -> Callable:
-        for option in reversed(options):
-            command = option(command)
+        for name, spec in reversed(specs(record)):
+            command = click_param(name, spec)(command)
         return command
     return decorate
 
 
-def require_modules(purpose: str, extra: str, *modules: str) -> None:
-    """Before any work: raise InputError naming the extra to install when an optional module is missing."""
-    import importlib
-
-    from dmn_runtime.errors import InputError
-
-    for name in modules:
+def usage_error(error: OptionError) -> click.UsageError:
+    """An option's value the plan refused -> the usage error click gives for it (exit 2): 'Invalid value for
+    '--scale': ...', a choice in click's own words."""
+    ctx = click.get_current_context()
+    param = next(param for param in ctx.command.params if error.flag in param.opts)
+    if error.choices:
         try:
-            importlib.import_module(name)
-        except ImportError:
-            raise InputError(f"{purpose} needs {name}, from the {extra} extra (pip install '.[{extra}]')") from None
+            click.Choice(error.choices).convert(error.value, param, ctx)
+        except click.BadParameter as bad:
+            return bad
+    return click.BadParameter(f"{error}.", ctx=ctx, param=param)
+
+
+def variant_options(*, streams: str) -> Callable[[Callable], Callable]:
+    """Decorate a click command (one whose plan takes typed values) with --backend and --precision, and with
+    ``streams`` (the help's words for where they apply; '' for none) --streams, checked as click parses them."""
+    from dmn_runtime import options
+
+    params = [("backend", options.BACKEND), ("precision", options.PRECISION)]
+    params += [("streams", options.streams(streams))] if streams else []
+
+    def decorate(command: Callable) -> Callable:
+        for name, spec in reversed(params):
+            command = click_param(name, spec, checking=True)(command)
+        return command
+    return decorate
 
 
 def progress(items: Iterable[T], label: str, length: int | None = None) -> Iterator[T]:
@@ -188,22 +190,14 @@ def progress(items: Iterable[T], label: str, length: int | None = None) -> Itera
 
 
 def live_options(command: Callable) -> Callable:
-    """Decorate a click command with the live input dmn-infer and dmn-bench share: --camera, --capture,
-    --realtime and --timeout (each side's order: left first)."""
-    options = [
-        click.option("--camera", "cameras", type=whole_number(0, MAX_CAMERA), multiple=True, metavar="N",
-                     help="Live input from camera N: once with --sbs (side by side), or twice (left, right)."),
-        click.option("--capture", "captures", multiple=True, metavar="URL",
-                     help="Live input from an OpenCV capture: rtsp:// or http:// URL, video path or GStreamer "
-                          "pipeline; once with --sbs, or twice (left, right)."),
-        click.option("--realtime", is_flag=True,
-                     help="Live input: run the newest frame, drop (and count) the ones that came meanwhile."),
-        click.option("--timeout", type=FiniteFloat(0, MAX_TIMEOUT, min_open=True), default=None,
-                     help=f"Live input: seconds a stream may take to open or to give a frame. [default: "
-                          f"{DEFAULT_TIMEOUT:g}]"),
-    ]
-    for option in reversed(options):
-        command = option(command)
+    """Decorate a click command (one whose plan takes typed values) with the live input dmn-infer and dmn-bench
+    share: --camera, --capture, --realtime and --timeout (each side's order: left first), checked as click parses
+    them."""
+    from dmn_runtime import options
+
+    for name, spec in reversed((("cameras", options.CAMERAS), ("captures", options.CAPTURES),
+                                ("realtime", options.REALTIME), ("timeout", options.TIMEOUT))):
+        command = click_param(name, spec, checking=True)(command)
     return command
 
 

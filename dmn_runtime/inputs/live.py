@@ -17,7 +17,7 @@ import numpy as np
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.images import native_stderr_silenced
 from dmn_runtime.inputs.pairs import StereoPair, check_side_by_side_width, split_side_by_side
-from dmn_runtime.running.channel import Channel
+from dmn_runtime.inputs.channel import Channel
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_number
 from dmn_runtime.validation.paths import check_name, check_readable_file

@@ -20,30 +20,21 @@ import os
 import secrets
 import shutil
 import stat
-import tempfile
 from pathlib import Path
 from typing import Callable, Iterator
 
 from dmn_runtime.errors import OutputError
-from dmn_runtime.validation.messages import os_reason
+from dmn_runtime.validation.paths import cannot_write, folder_of
 
 _CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
 _KEPT = ".kept"  # the ending of an old file's second name while its group commits
-
-
-def _folder(path: Path) -> Path:
-    return path.parent if str(path.parent) else Path(".")
-
-
-def _cannot_write(path: Path, error: OSError) -> OutputError:
-    return OutputError(f"{path}: cannot write ({os_reason(error)})")
 
 
 def _new_name(path: Path, ending: str, make: Callable[[Path], None]) -> Path:
     """A free hidden name beside ``path`` (.<stem>.<8 hex digits><ending>), created by ``make`` -> that name;
     ``make`` raises FileExistsError where the name is taken, and another is tried."""
     for _ in range(100):
-        name = _folder(path) / f".{path.stem}.{secrets.token_hex(4)}{ending}"
+        name = folder_of(path) / f".{path.stem}.{secrets.token_hex(4)}{ending}"
         try:
             make(name)
         except FileExistsError:
@@ -93,7 +84,7 @@ class AtomicFiles:
         try:
             temporary = _new_name(path, path.suffix, _create)
         except OSError as error:
-            raise _cannot_write(path, error) from None
+            raise cannot_write(path, error) from None
         self._staged.append((temporary, path))
         return temporary
 
@@ -110,7 +101,7 @@ class AtomicFiles:
         except BaseException as error:
             self._put_back(kept)
             if isinstance(error, OSError):
-                raise _cannot_write(target, error) from None
+                raise cannot_write(target, error) from None
             raise
         finally:
             for name in kept:
@@ -163,7 +154,7 @@ def atomic_output(path: Path, files: AtomicFiles | None = None) -> Iterator[Path
         try:
             yield temporary
         except OSError as error:
-            raise _cannot_write(Path(path), error) from None
+            raise cannot_write(Path(path), error) from None
 
 
 def _write_all(descriptor: int, data) -> None:
@@ -183,33 +174,6 @@ def write_bytes(path: Path, *parts, files: AtomicFiles | None = None) -> None:
                 _write_all(descriptor, part)
         finally:
             os.close(descriptor)
-
-
-def check_writable_file(path: Path) -> None:
-    """Raise OutputError unless a file can be created at ``path`` (its folder exists and takes a new file)."""
-    path = Path(path)
-    if path.is_dir():
-        raise OutputError(f"{path}: is a folder, expected a file name")
-    try:
-        with tempfile.TemporaryFile(dir=_folder(path), prefix=f".{path.stem}."):
-            pass
-    except OSError as error:
-        raise _cannot_write(path, error) from None
-
-
-def check_writable_folder(path: Path) -> None:
-    """Raise OutputError unless ``path`` is a folder, or can be created as one, that takes new files."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise OutputError(f"{path}: exists and is not a folder")
-    existing = path
-    while not existing.exists():
-        existing = existing.parent
-    try:
-        with tempfile.TemporaryFile(dir=existing, prefix=".dmn."):
-            pass
-    except OSError as error:
-        raise OutputError(f"{path}: cannot create files there ({error.strerror or error})") from None
 
 
 def create_folder(path: Path) -> list[Path]:

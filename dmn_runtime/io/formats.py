@@ -176,19 +176,36 @@ def _write_npy(path: Path, array: np.ndarray, files: AtomicFiles | None) -> None
     write_bytes(path, header.getvalue(), array, files=files)
 
 
+def _png_values(kind: str, values: np.ndarray, origin: str) -> np.ndarray:
+    """float32 H x W map of ``kind`` -> its uint16 PNG encoding: disparity KITTI's (0 where unknown), depth in mm
+    (0 where unknown), confidence round(c * 65535)."""
+    if kind == "disparity":
+        return encode_kitti_png(values, origin)
+    if kind == "depth":
+        return _uint16_png(values, DEPTH_PNG_SCALE, np.isfinite(values) & (values > 0), "depth", "m", origin)
+    return np.rint(values.astype(np.float64) * CONFIDENCE_PNG_SCALE).astype(np.uint16)
+
+
+def write_map(path: Path, values: np.ndarray, kind: str, *, files: AtomicFiles | None = None) -> None:
+    """float32 H x W map of ``kind`` (disparity px or depth m, inf = unknown; a confidence in [0, 1]), checked by
+    the caller (``write_disparity``, ``write_depth``, ``write_confidence``; a run writes the network's own,
+    checked output to a path its plan checked) -> .png (uint16, ``_png_values``), .pfm or .npy (float32, inf
+    kept), chosen by the suffix: the one switch of the three formats."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".png":
+        _write_png16(path, _png_values(kind, values, one_line(path)), files)
+    elif suffix == ".pfm":
+        _write_pfm(path, values, files)
+    else:
+        _write_npy(path, values, files)
+
+
 def write_disparity(path: Path, disparity: np.ndarray, *, files: AtomicFiles | None = None) -> None:
     """float32 H x W disparity (px, inf = unknown) -> .png (KITTI uint16, 0 where unknown), .pfm or .npy (inf
     kept), chosen by suffix; InputError naming the file for NaN, -inf or a value beyond float32."""
     path = Path(path)
     check_suffix(Output("disparity", path, suffixes=DISPARITY_SUFFIXES))
-    disparity = check_written_map(disparity, f"{one_line(path)}: disparity")
-    suffix = path.suffix.lower()
-    if suffix == ".png":
-        _write_png16(path, encode_kitti_png(disparity, one_line(path)), files)
-    elif suffix == ".pfm":
-        _write_pfm(path, disparity, files)
-    else:
-        _write_npy(path, disparity, files)
+    write_map(path, check_written_map(disparity, f"{one_line(path)}: disparity"), "disparity", files=files)
 
 
 def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -226,29 +243,14 @@ def write_depth(path: Path, depth: np.ndarray, *, files: AtomicFiles | None = No
     naming the file for NaN, -inf or a value beyond float32."""
     path = Path(path)
     check_suffix(Output("depth", path, suffixes=DISPARITY_SUFFIXES))
-    depth = check_written_map(depth, f"{one_line(path)}: depth")
-    suffix = path.suffix.lower()
-    if suffix == ".png":
-        valid = np.isfinite(depth) & (depth > 0)
-        _write_png16(path, _uint16_png(depth, DEPTH_PNG_SCALE, valid, "depth", "m", one_line(path)), files)
-    elif suffix == ".pfm":
-        _write_pfm(path, depth, files)
-    else:
-        _write_npy(path, depth, files)
+    write_map(path, check_written_map(depth, f"{one_line(path)}: depth"), "depth", files=files)
 
 
 def write_confidence(path: Path, confidence: np.ndarray, *, files: AtomicFiles | None = None) -> None:
     """float32 H x W confidence in [0, 1] -> .pfm / .npy (float32) or .png (uint16 round(confidence * 65535))."""
     path = Path(path)
     check_suffix(Output("confidence", path, suffixes=DISPARITY_SUFFIXES))
-    values = check_unit_map(confidence, "confidence")
-    suffix = path.suffix.lower()
-    if suffix == ".png":
-        _write_png16(path, np.rint(values.astype(np.float64) * CONFIDENCE_PNG_SCALE).astype(np.uint16), files)
-    elif suffix == ".pfm":
-        _write_pfm(path, values, files)
-    else:
-        _write_npy(path, values, files)
+    write_map(path, check_unit_map(confidence, "confidence"), "confidence", files=files)
 
 
 # The KITTI devkit's disp_to_color map: RGB anchors and the relative width of each segment.

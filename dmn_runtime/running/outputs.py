@@ -14,8 +14,7 @@ from dmn_runtime.confidence import mask_below
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import atomic_files
 from dmn_runtime.io.calibration import StereoCalibration
-from dmn_runtime.io.formats import (DISPARITY_SUFFIXES, PLY_SUFFIXES, colorize, disparity_to_depth, write_confidence,
-                                    write_depth, write_disparity, write_ply)
+from dmn_runtime.io.formats import DISPARITY_SUFFIXES, PLY_SUFFIXES, colorize, disparity_to_depth, write_map, write_ply
 from dmn_runtime.io.images import VIDEO_OUTPUT_SUFFIXES, VIS_SUFFIXES, write_image
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Output, check_suffix
@@ -25,14 +24,15 @@ FILE_SUFFIXES = {"disparity": DISPARITY_SUFFIXES, "vis": VIS_SUFFIXES, "depth": 
 OPTIONS = {"disparity": "-o", "vis": "--vis", "depth": "--depth", "ply": "--ply", "confidence": "--confidence"}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Outputs:
-    """Paths to write (None = skip) and how; ``vis_max`` fixes the colour range across frames; ``suffix`` is the
-    file type of disparity, depth and confidence written into folders; ``min_confidence`` marks the disparity,
-    depth and point cloud invalid where the confidence is below it (the colour map shows every pixel)."""
+    """Paths to write (None = skip) and how; ``vis_max`` (px) fixes the colour range across frames (required where
+    ``vis`` is written: ``colorize`` refuses None); ``suffix`` is the file type of disparity, depth and confidence
+    written into folders; ``min_confidence`` marks the disparity, depth and point cloud invalid where the confidence
+    is below it (the colour map shows every pixel)."""
     disparity: Path | None = None
     vis: Path | None = None
-    vis_max: float = 0.0
+    vis_max: float | None = None
     depth: Path | None = None
     ply: Path | None = None
     calibration: StereoCalibration | None = None
@@ -96,7 +96,8 @@ def to_uint8_rgb(image: np.ndarray) -> np.ndarray:
 def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray, *,
                   confidence: np.ndarray | None = None) -> None:
     """float32 H x W disparity (px), its uint8/uint16 left image and, where ``outputs.needs_confidence()``, its
-    float32 H x W confidence in [0, 1] -> the files ``outputs`` names, all or none.
+    float32 H x W confidence in [0, 1] -> the files ``outputs`` names, all or none. The maps are the network's own
+    (checked finite where it ran) and the paths the plan's (checked), so neither is checked again.
 
     Every file is staged in one ``atomic_files`` group: they are renamed into place only once all are written,
     and a rename that fails puts back the files the ones before it replaced (an earlier run's files stay).
@@ -111,16 +112,16 @@ def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray, *,
         disparity = mask_below(disparity, confidence, outputs.min_confidence)
     with atomic_files() as files:
         if outputs.disparity is not None:
-            write_disparity(outputs.disparity, disparity, files=files)
+            write_map(outputs.disparity, disparity, "disparity", files=files)
         if outputs.vis is not None:
             write_image(outputs.vis, colorize(shown, outputs.vis_max), files=files)
         if outputs.confidence is not None:
-            write_confidence(outputs.confidence, confidence, files=files)
+            write_map(outputs.confidence, confidence, "confidence", files=files)
         if not outputs.needs_calibration():
             return
         depth = disparity_to_depth(disparity, calibration.focal_px, calibration.baseline_m, calibration.doffs_px)
         if outputs.depth is not None:
-            write_depth(outputs.depth, depth, files=files)
+            write_map(outputs.depth, depth, "depth", files=files)
         if outputs.ply is not None:
             height, width = disparity.shape
             center = calibration.principal_point or ((width - 1) / 2, (height - 1) / 2)

@@ -24,7 +24,7 @@ from dmn_runtime.errors import DmnError, InputError, ProviderError
 from dmn_runtime.io.formats import colorize
 from dmn_runtime.io.images import VideoSink
 from dmn_runtime.model import DisparityModel, PreparedBatch
-from dmn_runtime.running.channel import Channel
+from dmn_runtime.inputs.channel import Channel
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.running.outputs import Outputs, write_outputs
 from dmn_runtime.inputs.pairs import StereoPair
@@ -99,7 +99,7 @@ def predict_pair(model: DisparityModel, pair: StereoPair, scale: float, *,
     with _naming(pair):
         left, right = pair.load()
         if not confidence:
-            return model.predict(left, right, scale=scale), left, None
+            return model.run_prepared(model.prepare_images([left], [right], scale))[0], left, None
         disparity, certainty = predict_with_confidence(model, left, right, scale=scale)
         return disparity, left, certainty
 
@@ -179,7 +179,7 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
                 left, right = pair.load()
                 mirrored = folders.needs_confidence() and not model.confident
                 lefts, rights = mirrored_batch(left, right) if mirrored else ([left], [right])
-                yield _Item(pair, left=left, batch=model.prepare_batch(lefts, rights, scale=scale))
+                yield _Item(pair, left=left, batch=model.prepare_images(lefts, rights, scale))
         except DmnError as error:
             yield _Item(pair, str(error))
 

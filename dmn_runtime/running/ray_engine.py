@@ -30,7 +30,7 @@ from dmn_runtime.io.images import read_image
 from dmn_runtime.model import load_model
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.running.plan import MAX_ACTORS, MAX_BATCH
+from dmn_runtime.running.options import MAX_ACTORS, MAX_BATCH
 from dmn_runtime.running.signals import signals_kept
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads

@@ -10,18 +10,13 @@ from typing import Callable, ContextManager, Iterable, Iterator
 from dmn_runtime.io.atomic import create_folder, remove_if_empty
 from dmn_runtime.io.calibration import StereoCalibration, check_depth_range, read_calibration
 from dmn_runtime.io.images import VideoSink, video_fps
-from dmn_runtime.model import DisparityModel, load_model
+from dmn_runtime.model import DisparityModel, open_model
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.running.pipeline import RunSummary, already_written, run_pair, run_pairs
-from dmn_runtime.running.plan import InferOptions, InferPlan
+from dmn_runtime.running.options import InferOptions
+from dmn_runtime.running.plan import InferPlan
 
 Progress = Callable[[Iterable, str, "int | None"], Iterator]
-
-
-def _calibration(options: InferOptions) -> StereoCalibration | None:
-    if options.calib is not None:
-        return read_calibration(options.calib)
-    return None if options.focal is None else StereoCalibration(options.focal, options.baseline)
 
 
 def _confidence_words(outputs: Outputs, model: DisparityModel) -> str:
@@ -39,8 +34,8 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     writing. The ray engine's actors load their own models (each choosing on its node's CPU); this one checks the
     model before Ray starts."""
     options, ray = plan.options, plan.options.engine == "ray"
-    model = load_model(options.model, provider="cpu" if ray else options.provider, backend=options.backend,
-                       precision=options.precision, threads=options.threads, streams=plan.model_streams,
+    request = replace(plan.request, provider="cpu") if ray else plan.request
+    model = open_model(plan.model, request, threads=options.threads, streams=plan.model_streams,
                        max_disparity=options.max_disparity, busy_wait=not plan.many)
     meta = model.metadata
     say(model.variant.line() + (" (here; each Ray actor chooses on its node)" if ray else ""))
@@ -57,11 +52,12 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
 
 def _source(plan: InferPlan, resources: contextlib.ExitStack,
             stop_on_signals: Callable[[Callable[[str], None]], ContextManager]):
-    """-> (the pairs, the live source or None): live streams opened (and closed with ``resources``), videos
-    checked; a live run's first Ctrl-C, SIGTERM or SIGHUP ends it after the pairs already read."""
+    """Many pairs -> (the pairs, the live source or None): live streams opened (and closed with ``resources``),
+    videos checked; a live run's first Ctrl-C, SIGTERM or SIGHUP ends it after the pairs already read."""
     options = plan.options
     if plan.source == "live":
-        from dmn_runtime.inputs.live import DEFAULT_TIMEOUT, open_live
+        from dmn_runtime.inputs.live import open_live
+        from dmn_runtime.options import DEFAULT_TIMEOUT
 
         source = resources.enter_context(open_live(list(plan.streams), options.sbs, options.realtime,
                                                    options.timeout or DEFAULT_TIMEOUT))
@@ -146,14 +142,16 @@ def run_plan(plan: InferPlan, *, say: Callable[[str], None], progress: Progress 
     live run so that a signal ends it through ``stop(name)``. Inputs are read, streams opened and the model
     loaded in this order before any file is written; live captures are released on every path; a
     calibration that leaves no valid depth over the model's disparities is refused before the first pair."""
+    options = plan.options
     with contextlib.ExitStack() as resources:
-        calibration = _calibration(plan.options)
-        pairs, live = _source(plan, resources, stop_on_signals)
+        calibration = (read_calibration(options.calib) if options.calib is not None else None if options.focal is None
+                       else StereoCalibration(options.focal, options.baseline))
+        pairs, live = _source(plan, resources, stop_on_signals) if plan.many else (plan.pairs, None)
         model = _load(plan, say)
         if calibration is not None:  # the output's disparities, in px of the input, reach max disparity / scale
-            check_depth_range(calibration, model.max_disparity / plan.options.scale)
-        outputs = replace(plan.outputs, vis_max=plan.options.vis_max or model.max_disparity,
-                          calibration=calibration)
+            check_depth_range(calibration, model.max_disparity / options.scale)
+        vis_max = model.max_disparity if plan.outputs.vis_max is None else plan.outputs.vis_max
+        outputs = replace(plan.outputs, vis_max=vis_max, calibration=calibration)
         if not plan.many:
             return _run_one(plan, model, outputs, say)
         return _run_many(plan, model, outputs, pairs, live, say=say, progress=progress, resources=resources)

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import os
 import stat
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.io.atomic import check_writable_file, check_writable_folder
 from dmn_runtime.validation.messages import one_line, os_reason
 
 
@@ -42,15 +42,22 @@ _NOT_REGULAR = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_I
                 (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"))
 
 
+def _utf8(path: Path | str) -> bool:
+    """Whether ``path``'s name is UTF-8 text (no surrogate escape of an undecodable byte)."""
+    try:
+        os.fspath(path).encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def check_name(path: Path | str, error: type[InputError | OutputError] = InputError, what: str = "") -> None:
     """``error`` naming ``path`` (``what``: how to name it; the path by default) unless its name is UTF-8 text: a
     file name of bytes that do not decode (Python holds them as surrogate escapes) cannot be given to the
     libraries that open files by name."""
-    try:
-        os.fspath(path).encode("utf-8")
-    except UnicodeEncodeError:
+    if not _utf8(path):
         raise error(f"{what or one_line(path)}: the name is not valid UTF-8 (OpenCV and ONNX Runtime take names "
-                    "as UTF-8); rename it") from None
+                    "as UTF-8); rename it")
 
 
 def check_readable_file(path: Path | str, what: str = "file", *, devices: bool = False) -> None:
@@ -82,7 +89,7 @@ def _locations(path: Path | str, known: dict[Path, tuple]) -> tuple[tuple, ...]:
     """The real ``path`` and each folder above it, ``path`` first -> their locations: (st_dev, st_ino) of one that
     exists; of one not there yet, its deepest existing folder's followed by the names below it. ``known`` holds
     the locations found so far (the stats of a folder of inputs are made once)."""
-    whole = real(path)
+    whole = Path(os.path.realpath(os.fspath(path)))
     chain, above = [], None
     for prefix in reversed([whole, *whole.parents]):
         if prefix not in known:
@@ -94,11 +101,6 @@ def _locations(path: Path | str, known: dict[Path, tuple]) -> tuple[tuple, ...]:
         above = known[prefix]
         chain.append(above)
     return tuple(reversed(chain))
-
-
-def _inside(chain: tuple[tuple, ...], folder: tuple[tuple, ...]) -> bool:
-    """Whether the path of locations ``chain`` lies inside the folder of ``folder`` (not the folder itself)."""
-    return folder[0] in chain[1:]
 
 
 def _name(entry: Input | Output) -> str:
@@ -118,21 +120,21 @@ def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
     output (compared as files: ``_locations``), lacks its suffix, exists as a FIFO, socket or device, or cannot be
     written; InputError or OutputError for a name that is not UTF-8 (``check_name``)."""
     inputs = [entry for entry in inputs if entry.path is not None]
-    for entry in inputs:
-        check_name(entry.path, InputError, _name(entry))
+    for entry in (*inputs, *outputs):
+        if not _utf8(entry.path):
+            check_name(entry.path, OutputError if isinstance(entry, Output) else InputError, _name(entry))
     known: dict[Path, tuple] = {}
     chains = {id(entry): _locations(entry.path, known) for entry in (*inputs, *outputs)}
     for output in outputs:
-        check_name(output.path, OutputError, _name(output))
         check_suffix(output)
         where = chains[id(output)]
         for entry in inputs:
             source = chains[id(entry)]
             if where[0] == source[0]:
                 raise OutputError(f"{_name(output)}: is the input {_name(entry)}; it would be overwritten")
-            if _inside(where, source):
+            if source[0] in where[1:]:
                 raise OutputError(f"{_name(output)}: lies inside the input folder {_name(entry)}")
-            if output.folder and _inside(source, where):
+            if output.folder and where[0] in source[1:]:
                 raise OutputError(f"{_name(output)}: the output folder holds the input {_name(entry)}")
     _check_between(outputs, chains)
     for output in outputs:
@@ -147,7 +149,7 @@ def _check_between(outputs: Sequence[Output], chains: dict[int, tuple[tuple, ...
             if chains[id(output)][0] == chains[id(other)][0]:
                 raise OutputError(f"{one_line(output.path)}: given to both {output.option} and {other.option}")
             for outer, inner in ((output, other), (other, output)):
-                if _inside(chains[id(inner)], chains[id(outer)]):
+                if chains[id(outer)][0] in chains[id(inner)][1:]:
                     raise OutputError(f"{_name(inner)}: lies inside the {outer.option} output folder "
                                       f"{one_line(outer.path)}")
 
@@ -164,3 +166,40 @@ def _check_replaceable(output: Output) -> None:
     if kind is not None:
         expected = "a folder" if output.folder else "a regular file"
         raise OutputError(f"{_name(output)}: is {kind}, not {expected}; it is not replaced")
+
+
+def folder_of(path: Path) -> Path:
+    """The folder a file ``path`` is in ('.' for a bare name)."""
+    return path.parent if str(path.parent) else Path(".")
+
+
+def cannot_write(path: Path, error: OSError) -> OutputError:
+    """The one line for a file that cannot be written: its name and the system's reason."""
+    return OutputError(f"{path}: cannot write ({os_reason(error)})")
+
+
+def check_writable_file(path: Path) -> None:
+    """Raise OutputError unless a file can be created at ``path`` (its folder exists and takes a new file)."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder, expected a file name")
+    try:
+        with tempfile.TemporaryFile(dir=folder_of(path), prefix=f".{path.stem}."):
+            pass
+    except OSError as error:
+        raise cannot_write(path, error) from None
+
+
+def check_writable_folder(path: Path) -> None:
+    """Raise OutputError unless ``path`` is a folder, or can be created as one, that takes new files."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{path}: exists and is not a folder")
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    try:
+        with tempfile.TemporaryFile(dir=existing, prefix=".dmn."):
+            pass
+    except OSError as error:
+        raise OutputError(f"{path}: cannot create files there ({error.strerror or error})") from None

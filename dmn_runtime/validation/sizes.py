@@ -1,9 +1,9 @@
 """Sizes: the one WxH syntax (width first, as the paper writes it) and the network's minimum size."""
 from __future__ import annotations
 
-from dmn_runtime.contract import MIN_SIZE
 from dmn_runtime.errors import InputError
 
+MIN_SIZE = 8  # the network's smallest input side: MaxPool(8) needs at least one 8x8 block
 MAX_SIDE = 1 << 20  # px a side: OpenCV's own limit on an image's width and height
 
 

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import (COMMAND_SETTINGS, NOT_BETTER_EXIT, FiniteFloat, reports_errors, require_modules,
+from dmn_runtime.errors import NOT_BETTER_EXIT
+from dmn_runtime.extras import require_modules
+from dmn_runtime.cli.common import (COMMAND_SETTINGS, FiniteFloat, reports_errors,
                                    say, whole_number)
 from dmn_runtime.registry import BUNDLED
 from dmn_runtime.validation.numbers import MAX_SEED, MAX_THREADS

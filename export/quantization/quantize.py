@@ -24,7 +24,7 @@ import numpy as np
 
 from dmn_runtime.backends.budget import MEAN_PX, OFF_SHARE
 from dmn_runtime.contract import ModelMetadata
-from dmn_runtime.io.atomic import check_writable_file, write_bytes
+from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.errors import InputError
 from dmn_runtime.preprocess import check_pair, prepare_pair
@@ -32,7 +32,7 @@ from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.sizes import check_size
-from dmn_runtime.validation.paths import check_readable_file
+from dmn_runtime.validation.paths import check_readable_file, check_writable_file
 from dmn_runtime.inputs.pairs import StereoPair
 
 from dmn_export.errors import ExportError

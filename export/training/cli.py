@@ -9,7 +9,8 @@ import click
 
 from dmn_eval.datasets import FORMATS
 from dmn_runtime.cli.common import (COMMAND_SETTINGS, FiniteFloat, MAX_DISPARITY, POSITIVE, reports_errors,
-                                   require_modules, whole_number)
+                                   whole_number)
+from dmn_runtime.extras import require_modules
 from dmn_runtime.validation.messages import one_line
 
 from dmn_export.options import TEXT

@@ -2,7 +2,7 @@ import numpy as np
 from ..helpers import onnx
 import pytest
 
-from dmn_runtime.registry import claim_for
+from dmn_bench.presets import claim_for
 from dmn_runtime.io.reports import format_table
 from dmn_runtime.backends.flops import graph_macs
 from dmn_bench.harness import Budget, make_row, time_alternating, time_calls

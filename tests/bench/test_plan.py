@@ -5,7 +5,8 @@ import pytest
 
 from dmn_bench.plan import BenchOptions, Run, plan_bench, plan_runs
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, bundled_file
+from dmn_bench.presets import PRESETS
+from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, bundled_file
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
 GIB = 2 ** 30

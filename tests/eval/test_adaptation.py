@@ -9,7 +9,7 @@ import pytest
 from dmn_eval import adaptation
 from dmn_eval.plan import EvalOptions, plan_eval
 from dmn_eval.run import run_plan
-from dmn_runtime.cli.common import NOT_BETTER_EXIT
+from dmn_runtime.errors import NOT_BETTER_EXIT
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.images import write_image
 from dmn_runtime.registry import bundled_file

@@ -433,7 +433,7 @@ def test_plot_without_matplotlib_is_one_line_naming_the_extra(tmp_path, middlebu
     result = CliRunner().invoke(main, ["--format", "middlebury", "--root", str(middlebury[0]), "--confidence",
                                        "--plot", str(tmp_path / "s.png")])
     assert (result.exit_code, result.stderr, result.stdout) == (
-        1, "error: --plot needs matplotlib, from the plot extra (pip install '.[plot]')\n", "")
+        1, "error: --plot needs matplotlib, from the plot extra (pip install 'densemapnet-runtime[plot]')\n", "")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -43,7 +43,7 @@ from dmn_runtime.validation.paths import Input, Output, check_paths
     (dict(format_name="middlebury", plot_path=Path("s.png")),
      "--plot draws the sparsification curves of --confidence: give --confidence"),
     (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), matplotlib=None),
-     "--plot needs matplotlib, from the plot extra (pip install '.[plot]')"),
+     "--plot needs matplotlib, from the plot extra (pip install 'densemapnet-runtime[plot]')"),
 ])
 def test_options_that_contradict_each_other_are_refused(options, message, monkeypatch):
     if "matplotlib" in options:  # as where the plot extra is not installed

@@ -279,7 +279,8 @@ def test_openvino_asked_for_without_the_extra_names_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "openvino", None)  # import openvino -> ImportError
     with pytest.raises(InputError) as raised:
         load_model("kitti2015", backend="openvino")
-    assert str(raised.value) == "--backend openvino needs OpenVINO: pip install 'densemapnet-runtime[openvino]'"
+    assert str(raised.value) == ("--backend openvino needs openvino, from the openvino extra "
+                                 "(pip install 'densemapnet-runtime[openvino]')")
     assert load_model("kitti2015").variant.backend == "onnxruntime"  # the default, without it
 
 

@@ -126,14 +126,14 @@ def test_a_max_disparity_above_the_budgets_leaves_bf16_and_int8_for_the_exact_ch
     (AMX, "sintel", Request(precision="int8"), True, 400.0, InputError,
      "--precision int8: a max disparity of 400 px is above the 255 px its accuracy budget was measured at; use fp32"),
     # OpenVINO asked for, and not installed
-    (AMX, "sintel", Request(precision="bf16"), False, None, InputError, f"--precision bf16 needs OpenVINO: {OPENVINO}"),
+    (AMX, "sintel", Request(precision="bf16"), False, None, InputError, f"--precision bf16 needs openvino, from the openvino extra ({OPENVINO})"),
     (AVX2, "sintel", Request(backend="openvino"), False, None, InputError,
-     f"--backend openvino needs OpenVINO: {OPENVINO}"),
+     f"--backend openvino needs openvino, from the openvino extra ({OPENVINO})"),
     # an int8 file runs int8 or not at all
     (AVX2, INT8_FILE, Request(), True, None, ProviderError,
      "--precision int8: this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or amx_int8): an int8 "
      "file has no fp32 model beside it to run instead; run the fp32 model it was quantized from"),
-    (VNNI, INT8_FILE, Request(), False, None, InputError, f"--precision int8 needs OpenVINO: {OPENVINO}"),
+    (VNNI, INT8_FILE, Request(), False, None, InputError, f"--precision int8 needs openvino, from the openvino extra ({OPENVINO})"),
     (VNNI, INT8_FILE, Request(), True, 300.0, InputError,
      "--precision int8: a max disparity of 300 px is above the 255 px its accuracy budget was measured at; use fp32"),
 ])

@@ -6,17 +6,17 @@ import pytest
 
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.registry import bundled_file
-from dmn_runtime.backends.onnxruntime_session import DisparitySession, _session_options, available_providers
+from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession, _session_options, available_providers
 
 
 def test_cpu_is_used_and_reported():
-    session = DisparitySession(bundled_file("kitti2015"), provider="cpu", threads=1)
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu", threads=1)
     assert (session.provider, session.choice.note) == ("cpu", "")
 
 
 @pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
 def test_auto_without_cuda_is_cpu_without_a_note():
-    session = DisparitySession(bundled_file("kitti2015"))
+    session = OnnxRuntimeSession(bundled_file("kitti2015"))
     assert (session.provider, session.choice.note) == ("cpu", "")
 
 
@@ -25,21 +25,21 @@ def test_auto_without_cuda_is_cpu_without_a_note():
 def test_asking_for_a_gpu_provider_that_is_missing_fails_instead_of_falling_back(provider):
     with pytest.raises(ProviderError, match=f"^{provider}: requested, but this onnxruntime build has no "
                                             ".*; install onnxruntime-gpu for cuda/tensorrt\\)$"):
-        DisparitySession(bundled_file("kitti2015"), provider=provider)
+        OnnxRuntimeSession(bundled_file("kitti2015"), provider=provider)
 
 
 def test_an_unknown_provider_is_refused():
     with pytest.raises(ProviderError, match="^rocm: unknown provider"):
-        DisparitySession(bundled_file("kitti2015"), provider="rocm")
+        OnnxRuntimeSession(bundled_file("kitti2015"), provider="rocm")
 
 
 def test_buffers_are_kept_across_frames_of_one_size_and_results_are_not_aliased():
-    session = DisparitySession(bundled_file("kitti2015"), provider="cpu")
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu")
     zeros, ones = np.zeros((1, 1, 16, 24), np.float32), np.ones((1, 1, 16, 24), np.float32)
     first = session.run(zeros, zeros)
-    buffer = session._bindings[0]._output
+    buffer = session._bindings[0]._outputs
     second = session.run(ones, ones)
-    assert session._bindings[0]._output is buffer and session._bindings[0].buffers_shape == (1, 1, 16, 24)
+    assert session._bindings[0]._outputs is buffer and session._bindings[0].buffers_shape == (1, 1, 16, 24)
     assert not np.array_equal(first, second)
     np.testing.assert_array_equal(first, session.run(zeros, zeros))
     assert session.run(np.zeros((2, 1, 8, 8), np.float32), np.zeros((2, 1, 8, 8), np.float32)).shape == (2, 1, 8, 8)
@@ -50,7 +50,7 @@ def test_a_model_without_metadata_is_refused(model_without_metadata):
                                          "in_channels, max_disparity, max_disparity_source, max_disparity_certain, "
                                          "trained_on, native_resolution, input_normalization, color_order, "
                                          "source_file, source_sha256, license$"):
-        DisparitySession(model_without_metadata)
+        OnnxRuntimeSession(model_without_metadata)
 
 
 @pytest.mark.parametrize("content, message", [
@@ -60,7 +60,7 @@ def test_a_model_without_metadata_is_refused(model_without_metadata):
 def test_a_corrupt_model_file_is_refused(tmp_path, content, message):
     (tmp_path / "m.onnx").write_bytes(content)
     with pytest.raises(ModelError, match=message):
-        DisparitySession(tmp_path / "m.onnx")
+        OnnxRuntimeSession(tmp_path / "m.onnx")
 
 
 @pytest.mark.parametrize("name, message", [
@@ -70,7 +70,7 @@ def test_a_corrupt_model_file_is_refused(tmp_path, content, message):
 def test_a_model_path_that_is_no_regular_file_is_refused_before_it_is_opened(tmp_path, name, message):
     os.mkfifo(tmp_path / "fifo.onnx")
     with pytest.raises(InputError) as raised:
-        DisparitySession(tmp_path / name)
+        OnnxRuntimeSession(tmp_path / name)
     assert str(raised.value) == message.format(folder=tmp_path)
 
 
@@ -102,7 +102,7 @@ def test_a_model_of_another_signature_is_refused(tmp_path):
     onnx.helper.set_model_props(proto, {p.key: p.value for p in onnx.load(bundled_file("driving")).metadata_props})
     onnx.save(proto, tmp_path / "other.onnx")
     with pytest.raises(ModelError, match=r"graph has inputs \['x'\] and outputs \['y'\], expected left, right"):
-        DisparitySession(tmp_path / "other.onnx")
+        OnnxRuntimeSession(tmp_path / "other.onnx")
 
 
 @pytest.mark.onnx
@@ -115,7 +115,7 @@ def test_a_model_of_another_signature_is_refused(tmp_path):
 def test_a_graph_of_the_wrong_shape_is_refused_when_loaded(tmp_path, output_shape, input_shape, shown):
     path = write_graph(tmp_path / "m.onnx", output_shape, input_shape)
     with pytest.raises(ModelError) as error:
-        DisparitySession(path)
+        OnnxRuntimeSession(path)
     assert str(error.value) == f"{path}: {shown} with symbolic N, H, W"
 
 
@@ -127,7 +127,7 @@ def test_busy_wait_decides_whether_idle_intra_op_threads_spin(busy_wait, spinnin
 
 @pytest.mark.parametrize("threads, streams, each", [(4, 2, 2), (3, 2, 1), (2, 1, 2), (None, 1, 0)])
 def test_streams_are_sessions_that_share_the_threads_out(threads, streams, each):
-    session = DisparitySession(bundled_file("kitti2015"), provider="cpu", threads=threads, streams=streams)
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu", threads=threads, streams=streams)
     assert session.streams == len(session._bindings) == streams
     assert [binding._session.get_session_options().intra_op_num_threads for binding in session._bindings] == [
         each] * streams  # 0: ONNX Runtime's default
@@ -137,11 +137,11 @@ def test_auto_streams_on_the_cpu_are_one_single_threaded_session_per_core():
     from dmn_runtime.backends.choice import onnxruntime_streams
     from dmn_runtime.cpu import this_cpu
 
-    session = DisparitySession(bundled_file("kitti2015"), provider="cpu", streams=None)
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu", streams=None)
     assert session.streams == onnxruntime_streams(this_cpu().cores, None)
 
 
 def test_every_stream_gives_the_same_disparity():
-    session = DisparitySession(bundled_file("kitti2015"), provider="cpu", threads=2, streams=2)
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu", threads=2, streams=2)
     frame = np.random.default_rng(1).random((1, 1, 24, 40), dtype=np.float32)
     np.testing.assert_array_equal(session.run(frame, frame, 1), session.run(frame, frame, 0))

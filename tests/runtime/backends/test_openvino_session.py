@@ -74,7 +74,8 @@ def test_int8_runs_the_whole_quantized_graph(bundled_metadata):
 
 def test_bf16_without_openvino_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "openvino", None)  # import openvino -> ImportError
-    with pytest.raises(InputError, match=r"needs OpenVINO: pip install 'densemapnet-runtime\[openvino\]'"):
+    hint = r"needs openvino, from the openvino extra \(pip install 'densemapnet-runtime\[openvino\]'\)"
+    with pytest.raises(InputError, match=hint):
         load_model("sintel", precision="bf16")
 
 

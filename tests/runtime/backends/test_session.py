@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dmn_runtime.backends.onnxruntime_session import DisparitySession
+from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession
 from dmn_runtime.backends.session import (PROBE_TOLERANCE, Port, Session, SessionChoice, check_ports, check_probe,
                                           probe_input)
 from dmn_runtime.contract import ModelMetadata
@@ -130,7 +130,7 @@ def openvino_session(path):
     return OpenVinoSession(path, precision="bf16")
 
 
-BACKENDS = {"onnxruntime": DisparitySession, "openvino": openvino_session}
+BACKENDS = {"onnxruntime": OnnxRuntimeSession, "openvino": openvino_session}
 BACKEND_NAMES = ["onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)]
 RANGE = "must be >= 0.00390625 and <= 1e+06"
 
@@ -173,5 +173,5 @@ def test_an_edited_model_is_refused_at_load_in_one_line_naming_the_field(edited_
 def test_a_model_path_with_a_newline_is_named_on_one_line(edited_model, tmp_path):
     path = edited_model("max_disparity_3").rename(tmp_path / "bad\nname.onnx")
     with pytest.raises(ModelError) as error:
-        DisparitySession(path)
+        OnnxRuntimeSession(path)
     assert str(error.value).startswith(f"{tmp_path}/bad\\nname.onnx: disparity is 51.3 to 65 px")

@@ -22,7 +22,7 @@ KINDS = {"d": "disparity", "v": "vis", "z": "depth", "p": "ply", "c": "confidenc
 
 
 def every(folder, **given):
-    return Outputs(folder / "d", folder / "v", depth=folder / "z", ply=folder / "p", confidence=folder / "c",
+    return Outputs(disparity=folder / "d", vis=folder / "v", depth=folder / "z", ply=folder / "p", confidence=folder / "c",
                    **ALL, **given)
 
 
@@ -49,16 +49,16 @@ def test_a_file_that_cannot_be_put_in_place_takes_the_pairs_other_files_with_it(
 
 
 @pytest.mark.parametrize("outputs, folders, vis_video, plan", [
-    pytest.param(Outputs(Path("d.png"), Path("v.png"), confidence=Path("c.npy")), False, False,
+    pytest.param(Outputs(disparity=Path("d.png"), vis=Path("v.png"), confidence=Path("c.npy")), False, False,
                  [Output("-o", Path("d.png"), suffixes=(".png", ".pfm", ".npy")),
                   Output("--vis", Path("v.png"), suffixes=(".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff",
                                                            ".webp")),
                   Output("--confidence", Path("c.npy"), suffixes=(".png", ".pfm", ".npy"))], id="one_pair"),
-    pytest.param(Outputs(Path("d"), depth=Path("z"), ply=Path("p"), confidence=Path("c")), True, False,
+    pytest.param(Outputs(disparity=Path("d"), depth=Path("z"), ply=Path("p"), confidence=Path("c")), True, False,
                  [Output("-o", Path("d"), folder=True), Output("--depth", Path("z"), folder=True),
                   Output("--ply", Path("p"), folder=True), Output("--confidence", Path("c"), folder=True)],
                  id="many_pairs"),
-    pytest.param(Outputs(Path("d"), Path("v.mp4")), True, True,
+    pytest.param(Outputs(disparity=Path("d"), vis=Path("v.mp4")), True, True,
                  [Output("-o", Path("d"), folder=True), Output("--vis", Path("v.mp4"), suffixes=VIDEO_OUTPUT_SUFFIXES)], id="vis_video"),
 ])
 def test_the_path_plan_gives_each_output_its_form(outputs, folders, vis_video, plan):
@@ -66,9 +66,9 @@ def test_the_path_plan_gives_each_output_its_form(outputs, folders, vis_video, p
 
 
 @pytest.mark.parametrize("outputs, vis_video, message", [
-    pytest.param(Outputs(Path("d.npy")), False, "d.npy: with many pairs, -o names a folder, not a file",
+    pytest.param(Outputs(disparity=Path("d.npy")), False, "d.npy: with many pairs, -o names a folder, not a file",
                  id="disparity_file"),
-    pytest.param(Outputs(Path("d"), Path("v.avi")), False, "v.avi: with many pairs, --vis names a folder, not a file",
+    pytest.param(Outputs(disparity=Path("d"), vis=Path("v.avi")), False, "v.avi: with many pairs, --vis names a folder, not a file",
                  id="vis_video_without_videos"),
     pytest.param(Outputs(vis=Path("v.jpg")), True,
                  "v.jpg: --vis output must end in .mp4, .avi, .mkv, .mov, .m4v",
@@ -84,7 +84,7 @@ def test_many_pairs_given_a_file_name_is_refused(outputs, vis_video, message):
 
 def test_a_folder_named_like_a_file_that_exists_is_a_folder(tmp_path):
     (tmp_path / "out.png").mkdir()
-    assert path_plan(Outputs(tmp_path / "out.png"), folders=True) == [Output("-o", tmp_path / "out.png", folder=True)]
+    assert path_plan(Outputs(disparity=tmp_path / "out.png"), folders=True) == [Output("-o", tmp_path / "out.png", folder=True)]
 
 
 def ply_points(path: Path) -> int:
@@ -116,7 +116,7 @@ def test_min_confidence_marks_disparity_depth_and_points_invalid_exactly_below_i
 
 
 def test_min_confidence_in_a_pfm_is_inf(tmp_path):
-    write_outputs(Outputs(tmp_path / "d.pfm", min_confidence=0.5), DISPARITY, LEFT, confidence=CONFIDENCE)
+    write_outputs(Outputs(disparity=tmp_path / "d.pfm", min_confidence=0.5), DISPARITY, LEFT, confidence=CONFIDENCE)
     np.testing.assert_array_equal(read_pfm(tmp_path / "d.pfm"),
                                   np.where(CONFIDENCE < 0.5, np.float32(np.inf), DISPARITY))
 

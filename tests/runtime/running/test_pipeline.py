@@ -35,7 +35,7 @@ def source_that_fails_after_one():
 
 def into(folder, **given):
     """The pairs' disparity as .npy files in ``folder``."""
-    return Outputs(folder, suffix=".npy", **given)
+    return Outputs(disparity=folder, suffix=".npy", **given)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +51,7 @@ def streamed(request):
 
 def test_good_pairs_are_written_and_a_bad_one_is_recorded_and_skipped(tmp_path, model):
     (tmp_path / "out").mkdir()
-    summary = run_pairs(model, [good("a"), broken("b"), good("c")], folders=Outputs(tmp_path / "out", suffix=".pfm"))
+    summary = run_pairs(model, [good("a"), broken("b"), good("c")], folders=Outputs(disparity=tmp_path / "out", suffix=".pfm"))
     assert (summary.done, summary.failures, summary.exit_code) == (2, ["b.png: not a readable image"], 1)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.pfm", "c.pfm"]
     np.testing.assert_array_equal(read_pfm(tmp_path / "out" / "a.pfm"), model.predict(IMAGE, IMAGE))
@@ -66,7 +66,7 @@ def test_a_source_that_fails_part_way_keeps_the_pairs_before_it(tmp_path, model)
 
 def test_a_model_error_names_the_pair(tmp_path, model):
     small = StereoPair("s", "s.png", lambda: (IMAGE[:4], IMAGE[:4]))
-    summary = run_pairs(model, [small], folders=Outputs(tmp_path, suffix=".png"))
+    summary = run_pairs(model, [small], folders=Outputs(disparity=tmp_path, suffix=".png"))
     assert summary.failures == ["s.png: 32x4 is below the model's minimum of 8x8"]
 
 
@@ -319,7 +319,7 @@ def test_the_pipelines_batch_of_two_gives_the_single_pairs_files(tmp_path, model
     for engine in ("pipeline", "one", "single"):
         for kind in ("d", "c"):
             (tmp_path / engine / kind).mkdir(parents=True)
-    folders = {engine: Outputs(tmp_path / engine / "d", confidence=tmp_path / engine / "c", suffix=".npy",
+    folders = {engine: Outputs(disparity=tmp_path / engine / "d", confidence=tmp_path / engine / "c", suffix=".npy",
                                min_confidence=min_confidence) for engine in ("pipeline", "one", "single")}
     summary = run_pairs(model, [good("a")], folders=folders["pipeline"])
     assert (summary.done, summary.failures) == (1, [])
@@ -337,6 +337,6 @@ def test_the_pipelines_batch_of_two_gives_the_single_pairs_files(tmp_path, model
 
 def test_a_folder_in_a_files_place_is_not_already_written(tmp_path):
     (tmp_path / "out" / "a.png").mkdir(parents=True)
-    assert not batch.already_written(Outputs(tmp_path / "out"), "a")
+    assert not batch.already_written(Outputs(disparity=tmp_path / "out"), "a")
     (tmp_path / "out" / "b.png").write_bytes(b"")
-    assert batch.already_written(Outputs(tmp_path / "out"), "b")
+    assert batch.already_written(Outputs(disparity=tmp_path / "out"), "b")

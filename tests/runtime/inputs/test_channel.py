@@ -3,7 +3,7 @@ import threading
 
 import pytest
 
-from dmn_runtime.running.channel import Channel
+from dmn_runtime.inputs.channel import Channel
 
 
 def test_items_come_out_in_order_up_to_the_end():
