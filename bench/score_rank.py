@@ -46,7 +46,7 @@ def estimates(left: np.ndarray, right: np.ndarray, models: dict) -> dict[str, np
 
 
 def main() -> None:
-    from dmn_export.adapt.run import sgbm_teacher
+    from dmn_export.adapt.pairs import sgbm_teacher
     from dmn_runtime.model import load_model
     from dmn_runtime.registry import BUNDLED
     from dmn_runtime.scoring import score_pair

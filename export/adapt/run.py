@@ -1,45 +1,27 @@
-"""dmn-adapt's run of a checked plan (``plan.plan_adapt``): the pairs read (a bad one reported and skipped), the
-teacher's disparity, the start chosen by the no-truth score, the frozen base run once per pair, the head trained
-within the budget, and the adapted model written only where it beats its start (or with --force)."""
+"""dmn-adapt's run of a checked plan (``plan.plan_adapt``): the pairs read and taught (``pairs``), the start chosen
+by the no-truth score (``start``), the frozen base run once per pair, the head trained within the budget
+(``loop``), and the adapted model written only where it beats its start (or with --force)."""
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.pairs import StereoPair, sampled_video_pairs
 from dmn_runtime.io.digest import sha256_of
-from dmn_runtime.model import DisparityModel, load_model
-from dmn_runtime.preprocess import check_pair
-from dmn_runtime.registry import BUNDLED, resolve_model
-from dmn_runtime.scoring import score_pair
-from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range
-from dmn_runtime.validation.memory import check_memory
+from dmn_runtime.registry import resolve_model
 
-from dmn_export.adapt.plan import INIT_AUTO, AdaptPlan
+from dmn_export.adapt.pairs import Images, read_pairs, spread, teacher_maps
+from dmn_export.adapt.plan import AdaptPlan
+from dmn_export.adapt.start import SCORE_PAIRS, choose_init, head_scorer
 from dmn_export.errors import TrainingError
 from dmn_export.options import Report
-
-SCORE_PAIRS = 4  # pairs, spread over the input, that the no-truth score is taken on
 
 
 class NotBetter(TrainingError):
     """The adapted model does not beat its start on the no-truth score: nothing is written."""
-
-
-@dataclass(frozen=True)
-class Images:
-    """A pair read for adaptation: uint8/uint16 H x W[, C] RGB views, the sha256 of each."""
-    label: str
-    left: np.ndarray
-    right: np.ndarray
-    sha256: tuple[str, str]
 
 
 def check_files(plan: AdaptPlan) -> None:
@@ -57,130 +39,11 @@ def check_files(plan: AdaptPlan) -> None:
         raise TrainingError(f"--resume: no saved state at {plan.state_path}")
 
 
-def spread(count: int, wanted: int) -> list[int]:
-    """Up to ``wanted`` indices of 0 .. count - 1, spread evenly (all of them where there are fewer)."""
-    return sorted({int(index) for index in np.linspace(0, count - 1, min(count, wanted)).round()}) if count else []
-
-
-def _listed(plan: AdaptPlan) -> list[StereoPair]:
-    options = plan.options
-    if plan.source == "videos":
-        right = None if options.sbs else Path(options.right)
-        return sampled_video_pairs(Path(options.left), right, options.max_pairs)
-    return [plan.pairs[index] for index in spread(len(plan.pairs), options.max_pairs)]
-
-
-def _digest(pair: StereoPair, views: tuple[np.ndarray, np.ndarray]) -> tuple[str, str]:
-    if pair.paths is not None:
-        return sha256_of(pair.paths[0]), sha256_of(pair.paths[1])
-    return tuple(hashlib.sha256(np.ascontiguousarray(view).tobytes()).hexdigest() for view in views)
-
-
-def read_pairs(plan: AdaptPlan, report: Report) -> list[Images]:
-    """The pairs to adapt on, read; a pair that cannot be read, whose sides differ in size, or that is below the
-    minimum is reported and skipped; TrainingError where none is left."""
-    for problem in plan.problems:
-        report(f"skipped: {problem}")
-    read, skipped = [], []
-    for pair in _listed(plan):
-        try:
-            left, right = pair.load()
-            check_pair(left, right)
-        except InputError as error:
-            skipped.append(f"{pair.label}: {error}")
-            report(f"skipped: {pair.label}: {error}")
-            continue
-        read.append(Images(pair.label, left, right, _digest(pair, (left, right))))
-    if not read:
-        raise TrainingError("no pair to adapt on" + (f" ({skipped[0]})" if skipped else ""))
-    largest = max(read, key=lambda images: images.left.shape[0] * images.left.shape[1]).left.shape
-    check_memory("inference", largest[1], largest[0], hint="adapt on smaller images")
-    return read
-
-
-TEACHER_MARGIN = 1.25  # the teacher's second pass searches its first pass's 99.5th percentile times this (+16 px)
-
-
-def sgbm_teacher(left: np.ndarray, right: np.ndarray, max_disparity: float) -> np.ndarray:
-    """uint8/uint16 H x W[, C] RGB pair -> StereoSGBM's left-right-checked disparity (float32 H x W px, NaN where it
-    has none), in two passes: over [0, max_disparity], then over the range that pass found (rounded up to 16, with
-    a margin), because SGBM leaves the first ``range`` columns of every row empty."""
-    channels = 1 if left.ndim == 2 else min(left.shape[2], 3)
-    views = [view if view.dtype == np.uint8 else (view >> 8).astype(np.uint8) for view in (left, right)]
-    first_range = sgbm_range(max_disparity, left.shape[1])
-    first = sgbm_disparity(sgbm_matcher(channels, first_range), *views)
-    known = first[np.isfinite(first)]
-    if not known.size:
-        return first
-    second_range = sgbm_range(float(np.percentile(known, 99.5)) * TEACHER_MARGIN + 16, left.shape[1])
-    return first if second_range >= first_range else sgbm_disparity(sgbm_matcher(channels, second_range), *views)
-
-
-def teacher_maps(images: list[Images], teacher: str, max_disparity: float) -> list[np.ndarray]:
-    """The teacher's disparity of each pair (``sgbm_teacher``), or all-NaN maps with --teacher none."""
-    return [sgbm_teacher(pair.left, pair.right, max_disparity) if teacher == "sgbm"
-            else np.full(pair.left.shape[:2], np.nan, np.float32) for pair in images]
-
-
-def base_score(model: DisparityModel, images: list[Images], teachers: list[np.ndarray],
-               indices: list[int]) -> tuple[float, list[np.ndarray]]:
-    """A model's mean no-truth score on the pairs ``indices`` -> (the score, its disparity of each of them)."""
-    maps = [model.predict(images[index].left, images[index].right) for index in indices]
-    scores = [score_pair(images[index].left, images[index].right, disparity, teachers[index]).total
-              for index, disparity in zip(indices, maps)]
-    return float(np.mean(scores)), maps
-
-
-def choose_init(plan: AdaptPlan, images: list[Images], teachers: list[np.ndarray], indices: list[int],
-                report: Report) -> tuple[str, DisparityModel, float]:
-    """--init -> (its name as given, the loaded model, its no-truth score); auto: the bundled model that scores
-    best, each one's score reported."""
-    options = plan.options
-    load: Callable[[str], DisparityModel] = lambda name: load_model(  # noqa: E731
-        name, provider="cpu", threads=options.threads)
-    if options.init != INIT_AUTO:
-        model = load(options.init)
-        if model.metadata.adaptation is not None:
-            raise TrainingError(f"--init {options.init}: already adapted by dmn-adapt; adapt from its start "
-                                "(its metadata's adaptation names it) on all the pairs, or --resume its run")
-        return options.init, model, base_score(model, images, teachers, indices)[0]
-    best = ("", None, math.inf)
-    for name in BUNDLED:
-        model = load(name)
-        score = base_score(model, images, teachers, indices)[0]
-        report(f"init {name}: no-truth score {score:.4f}")
-        if score < best[2]:
-            best = (name, model, score)
-    report(f"init: {best[0]} scores best ({best[2]:.4f})")
-    return best
-
-
 def _prepared(images: list[Images], bases: list[np.ndarray], teachers: list[np.ndarray]) -> list:
     from dmn_export.adapt.data import prepare_pair
 
     return [prepare_pair(pair.label, pair.left, pair.right, base, teacher)
             for pair, base, teacher in zip(images, bases, teachers)]
-
-
-def head_scorer(pairs: list, teachers: list[np.ndarray], indices: list[int]) -> Callable:
-    """-> score(head): the head's mean no-truth score on the pairs ``indices`` (eval mode, no gradients)."""
-    import torch
-
-    from dmn_runtime.scoring import score_map
-
-    def score(head) -> float:
-        was_training = head.training
-        head.eval()
-        totals = []
-        with torch.no_grad():
-            for index in indices:
-                pair = pairs[index]
-                disparity = head(pair.left, pair.right, pair.base)[0][0, 0].numpy()
-                totals.append(score_map(pair.left[0, 0].numpy(), pair.right[0, 0].numpy(), disparity,
-                                        teachers[index]).total)
-        head.train(was_training)
-        return float(np.mean(totals))
-    return score
 
 
 def identity(plan: AdaptPlan, images: list[Images], init: str, init_sha256: str, settings, config) -> dict:
@@ -223,14 +86,15 @@ def adapted_metadata(plan: AdaptPlan, base, lineage: dict, images: list[Images])
 
 
 class StepPrinter:
-    """The run's progress on stderr: one line kept up to date on a terminal, a line every ``every_s`` elsewhere."""
+    """The run's progress on stderr: on a terminal one line kept up to date (``stream``, ended by ``close``), else a
+    line through ``report`` every ``every_s`` seconds of training."""
 
-    def __init__(self, report: Report, budget_s: float, before: float, live: bool, every_s: float = 15.0):
-        self.report, self.budget_s, self.before, self.live, self.every_s = report, budget_s, before, live, every_s
+    def __init__(self, report: Report, budget_s: float, before: float, stream=None, every_s: float = 15.0):
+        self.report, self.budget_s, self.before, self.stream, self.every_s = report, budget_s, before, stream, every_s
         self._last = -math.inf
 
     def __call__(self, progress, parts: dict[str, float]) -> None:
-        if not self.live and progress.seconds - self._last < self.every_s:
+        if self.stream is None and progress.seconds - self._last < self.every_s:
             return
         self._last = progress.seconds
         left = max(0.0, self.budget_s - progress.seconds)
@@ -238,7 +102,17 @@ class StepPrinter:
         line = (f"step {progress.step}, {int(left // 60)}:{int(left % 60):02d} left, teacher loss "
                 f"{parts['teacher']:.3f} px, photometric {parts['photometric']:.4f}; score {best} "
                 f"(start {self.before:.4f})")
-        self.report(line)
+        if self.stream is None:
+            self.report(line)
+            return
+        self.stream.write(f"\r{line}\x1b[K")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the terminal's progress line."""
+        if self.stream is not None and math.isfinite(self._last):
+            self.stream.write("\n")
+            self.stream.flush()
 
 
 # Seconds the end of a run needs beyond training and scoring: writing, checking and verifying the model.
@@ -329,11 +203,14 @@ def _train(plan: AdaptPlan, head, pairs: list, settings, teachers: list[np.ndarr
     def save(now: Progress, optimiser) -> None:
         save_state(plan.state_path, {**run_identity}, head.config, head, optimiser, now, budget)
 
-    loop = Loop(head, pairs, settings, budget, score, save,
-                StepPrinter(report, budget, before, sys.stderr.isatty()))
+    printer = StepPrinter(report, budget, before, sys.stderr if sys.stderr.isatty() else None)
+    loop = Loop(head, pairs, settings, budget, score, save, printer)
     stop: list[str] = []
-    with signals_stop(stop.append):
-        progress = train(loop, optimizer, progress, lambda: bool(stop))
+    try:
+        with signals_stop(stop.append):
+            progress = train(loop, optimizer, progress, lambda: bool(stop))
+    finally:
+        printer.close()
     return progress, (stop[0] if stop else None)
 
 

@@ -10,7 +10,9 @@ import onnx
 import pytest
 from click.testing import CliRunner
 
+from dmn_export.adapt import pairs as adapt_pairs
 from dmn_export.adapt import run as adapt_run
+from dmn_export.adapt import start as adapt_start
 from dmn_export.adapt.cli import adapt_command
 from dmn_export.adapt.plan import AdaptOptions, plan_adapt
 from dmn_export.adapt.run import NotBetter, run_adapt
@@ -86,7 +88,7 @@ def test_an_existing_output_is_kept_without_overwrite(adapted):
 
 def test_an_adaptation_that_does_not_beat_its_start_writes_nothing(tmp_path, monkeypatch):
     left, right, _ = write_scene(tmp_path)
-    monkeypatch.setattr(adapt_run, "base_score", lambda *arguments: (0.0, []))  # an unbeatable start
+    monkeypatch.setattr(adapt_start, "base_score", lambda *arguments: (0.0, []))  # an unbeatable start
     plan = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(left), right=str(right), minutes=0.3,
                                    init="synthetic", threads=1))
     with pytest.raises(NotBetter, match=r"^the adapted model scores 0\.\d+, no better than its start synthetic "
@@ -172,7 +174,7 @@ def test_videos_give_frames_spread_over_them_and_their_sha256(tmp_path):
         write_video(tmp_path / name, frames)
     plan = plan_adapt(AdaptOptions(output=tmp_path / "m.onnx", left=str(tmp_path / "l.avi"),
                                    right=str(tmp_path / "r.avi"), max_pairs=3))
-    images = adapt_run.read_pairs(plan, lambda line: None)
+    images = adapt_pairs.read_pairs(plan, lambda line: None)
     assert [pair.label for pair in images] == [f"{tmp_path / 'l.avi'} frame {index}" for index in (0, 2, 5)]
     assert images[0].sha256[0] == hashlib.sha256(np.ascontiguousarray(images[0].left).tobytes()).hexdigest()
 
