@@ -37,9 +37,9 @@ def test_buffers_are_kept_across_frames_of_one_size_and_results_are_not_aliased(
     session = DisparitySession(bundled_file("kitti2015"), provider="cpu")
     zeros, ones = np.zeros((1, 1, 16, 24), np.float32), np.ones((1, 1, 16, 24), np.float32)
     first = session.run(zeros, zeros)
-    buffer = session._bindings[0]._output
+    buffer = session._bindings[0]._outputs[0]
     second = session.run(ones, ones)
-    assert session._bindings[0]._output is buffer and session._bindings[0].buffers_shape == (1, 1, 16, 24)
+    assert session._bindings[0]._outputs[0] is buffer and session._bindings[0].buffers_shape == (1, 1, 16, 24)
     assert not np.array_equal(first, second)
     np.testing.assert_array_equal(first, session.run(zeros, zeros))
     assert session.run(np.zeros((2, 1, 8, 8), np.float32), np.zeros((2, 1, 8, 8), np.float32)).shape == (2, 1, 8, 8)
