@@ -17,7 +17,7 @@ from dmn_export.adapt.pairs import Images, read_pairs, spread, teacher_maps
 from dmn_export.adapt.plan import AdaptPlan
 from dmn_export.adapt.start import SCORE_PAIRS, choose_init, head_scorer
 from dmn_export.errors import TrainingError
-from dmn_export.options import Report
+from dmn_export.options import Report, check_run_files
 
 
 class NotBetter(TrainingError):
@@ -25,18 +25,11 @@ class NotBetter(TrainingError):
 
 
 def check_files(plan: AdaptPlan) -> None:
-    """What an existing output or state allows, before any work."""
+    """What an existing output or state allows, before any work (a resumed run replaces what its first part
+    wrote)."""
     options = plan.options
-    replaces = options.overwrite or options.resume  # a resumed run replaces what its first part wrote
-    if Path(options.output).exists() and not replaces:
-        raise TrainingError(f"-o {options.output}: exists (give --overwrite to replace it)")
-    if options.vis is not None and Path(options.vis).exists() and not replaces:
-        raise TrainingError(f"--vis {options.vis}: exists (give --overwrite to replace it)")
-    if plan.state_path.exists() and not (options.resume or options.overwrite):
-        raise TrainingError(f"{plan.state_path}: a run's state is already there (give --resume to continue it, or "
-                            "--overwrite to start again)")
-    if options.resume and not plan.state_path.is_file():
-        raise TrainingError(f"--resume: no saved state at {plan.state_path}")
+    check_run_files([("-o", options.output, True), ("--vis", options.vis, True)], plan.state_path,
+                    overwrite=options.overwrite, resume=options.resume)
 
 
 def _prepared(images: list[Images], bases: list[np.ndarray], teachers: list[np.ndarray]) -> list:

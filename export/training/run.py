@@ -12,7 +12,7 @@ from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.paths import Input, check_paths
 
 from dmn_export.errors import TrainingError
-from dmn_export.options import Report
+from dmn_export.options import Report, check_run_files
 from dmn_export.training.plan import TrainPlan, check_scene_disparity
 
 
@@ -44,15 +44,8 @@ def check_files(plan: TrainPlan) -> None:
     file or state allows, the memory a step and the validation scenes need, and TensorBoard where asked for."""
     options = plan.options
     check_paths(plan.inputs, plan.outputs)
-    if options.output.is_file() and not options.overwrite:
-        raise TrainingError(f"-o {options.output}: exists (give --overwrite to replace it)")
-    if plan.log_path.is_file() and not (options.overwrite or options.resume):
-        raise TrainingError(f"--log {plan.log_path}: exists (give --overwrite to replace it)")
-    if plan.state_path.exists() and not (options.resume or options.overwrite):
-        raise TrainingError(f"{plan.state_path}: a run's state is already there (give --resume to continue it, "
-                            "or --overwrite to start again)")
-    if options.resume and not plan.state_path.is_file():
-        raise TrainingError(f"--resume: no saved state at {plan.state_path}")
+    check_run_files([("-o", options.output, False), ("--log", plan.log_path, True)], plan.state_path,
+                    overwrite=options.overwrite, resume=options.resume)
     # A self-supervised step runs the network twice (each view, for the left-right check).
     check_memory("training", plan.crop_width, plan.crop_height, batch=options.batch_size * plan.passes,
                  hint="use a smaller --crop or --batch")
