@@ -11,9 +11,14 @@ rewrite must keep exact:
 
 * the zero padding that brings 8*(H//8) back to H: ZeroPadding happens *before* BatchNorm, so its rows
   hold relu(BN(0)), a constant per channel; its share is a convolution of that constant with a mask of
-  the padded border, computed as one more input channel at full resolution;
+  the padded border, computed as one more input channel at full resolution (the third output channel of the
+  left skip conv, whose weights there are zero, takes the mask by a maximum after its ReLU: no concatenation);
 * the convolutions' own zero padding at the image border, which the low-resolution convolutions get
   from their own zero padding (the blocks outside the map are zero, the crop happens in the gather).
+
+The single-output 9x9 output conv of the rest (16 refined channels, the skip and the border) is a sum of
+shifted 2x3 tiles (``OutputTiles``): 96 multiply-adds per input channel and pixel where a 9x9 kernel has 81 and
+the column form it replaces had 144 (9 columns in 16 channels).
 
 The result equals ``DenseMapNet.forward`` up to float32 summation order (verified on export).
 """
@@ -28,9 +33,12 @@ from torch.nn import functional as F
 from dmn_export.model import POOL, DenseMapNet, pad_split
 
 UPSAMPLED = 32  # channels of the upsampled head map inside the 33- and 49-channel inputs
-# ONNX Runtime's blocked (NCHWc) CPU convolutions work in blocks of 16 channels (AVX-512); a conv whose
-# outputs do not fill a block falls back to a much slower kernel.
+# ONNX Runtime's blocked (NCHWc) CPU convolutions work in blocks of 8 (AVX2) or 16 (AVX-512) channels; a conv
+# whose outputs do not fill a block falls back to a much slower kernel.
 BLOCK = 16
+# The output conv's tiles (rows, columns): 5 x 3 of them cover 9x9 in BLOCK channels. Measured against 3x2 tiles
+# (3 x 5) and 9x1 columns on both backends (docs/PERFORMANCE.md, "Graph work").
+TILE = (2, 3)
 
 
 def batchnorm_affine(bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
@@ -130,14 +138,57 @@ class UpsampledConv(nn.Module):
         return columns.index_select(1, self._index(height, low_h)).permute(0, 3, 1, 2)
 
 
+class OutputTiles(nn.Module):
+    """A single-output KxK conv with zero padding, as BLOCK channels of tiles shifted into place and summed.
+
+    Tile (i, j), of TILE's shape, holds kernel rows i*kh .. i*kh + kh - 1 and columns j*kw .. (zero beyond K).
+    One conv per input tensor computes every tile's partial sums on a grid that reaches K // 2 pixels beyond the
+    image (zero padding, asymmetric where the tiles overhang K), so that the next stage never reads a partial
+    sum that the zero padding of a plain conv would have cut; a depthwise conv dilated by the tile shape moves
+    each channel's tile to its offset (one-hot weights, no padding) and a 1x1 conv sums the channels. The inputs
+    come as two tensors (the kernel's first ``split`` channels, then the rest), so none is concatenated.
+    """
+
+    def __init__(self, kernel: torch.Tensor, bias: torch.Tensor, split: int, tile: tuple[int, int] = TILE):
+        super().__init__()
+        size, (kh, kw) = kernel.shape[-1], tile
+        rows, columns = -(-size // kh), -(-size // kw)
+        count = rows * columns
+        if kernel.shape[0] != 1 or count > BLOCK:
+            raise ValueError(f"{kernel.shape[0]} outputs of {count} tiles of {kh}x{kw}: one output, "
+                             f"at most {BLOCK} tiles")
+        padded = F.pad(kernel[0], (0, columns * kw - size, 0, rows * kh - size))
+        # [I, rows * kh, columns * kw] -> [tile (i, j), I, kh, kw], zero tiles up to BLOCK
+        tiles = padded.reshape(-1, rows, kh, columns, kw).permute(1, 3, 0, 2, 4).reshape(count, -1, kh, kw)
+        tiles = F.pad(tiles, (0, 0, 0, 0, 0, 0, 0, BLOCK - count))
+        self.register_buffer("tiles_first", tiles[:, :split].contiguous())
+        self.register_buffer("tiles_second", tiles[:, split:].contiguous())
+        radius = size // 2
+        # (left, right, top, bottom): partial sums from -radius to the last offset the shift reads
+        self.padding = (radius, columns * kw - 1 - radius, radius, rows * kh - 1 - radius)
+        self.dilation = (kh, kw)
+        shift = kernel.new_zeros(BLOCK, 1, rows, columns)
+        shift[torch.arange(count), 0, torch.arange(count) // columns, torch.arange(count) % columns] = 1
+        self.register_buffer("shift", shift)
+        self.register_buffer("tile_sum", kernel.new_ones(1, BLOCK, 1, 1))
+        self.register_buffer("bias", bias)
+
+    def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        """[N, split, H, W] and [N, I - split, H, W] -> their concatenation's conv plus bias, [N, 1, H, W]."""
+        tiles = (F.conv2d(F.pad(first, self.padding), self.tiles_first)
+                 + F.conv2d(F.pad(second, self.padding), self.tiles_second))
+        shifted = F.conv2d(tiles, self.shift, dilation=self.dilation, groups=BLOCK)
+        return F.conv2d(shifted, self.tile_sum, self.bias)
+
+
 class FastDenseMapNet(nn.Module):
     """Same contract and numbers as ``DenseMapNet``; built from a trained one (eval mode only).
 
     The 32 upsampled channels' shares of both full-resolution convs come from ``UpsampledConv``. Full-resolution
-    work left: the three input convolutions, a 3->16 5x5 conv over [skip for refine, skip for output, border
-    mask], and the 9x9 output conv over those plus the 16 refined channels, split into 9x1 convs to one
-    channel per kernel column, a one-hot depthwise 1x9 shift and a 1x1 sum (a single-output 9x9 conv is
-    several times slower in ONNX Runtime).
+    work left: the three input convolutions (the left skip's with a third output channel that takes the border
+    mask), a 3->16 5x5 conv over [skip for refine, skip for output, border mask], and the 9x9 output conv over
+    those plus the 16 refined channels as ``OutputTiles`` (a single-output 9x9 conv is several times slower in
+    ONNX Runtime).
     """
 
     def __init__(self, model: DenseMapNet):
@@ -164,12 +215,14 @@ class FastDenseMapNet(nn.Module):
         refine_bias = refine_bias * tail_scale + tail_shift
         self.refine_upsampled = UpsampledConv(refine_weight[:, up])
         self.output_upsampled = UpsampledConv(output_weight[:, up])
-        # left_skip feeds refine_bn and output_bn: one conv with both affines folded in, 2 channels.
+        # left_skip feeds refine_bn and output_bn: one conv with both affines folded in, 2 channels, and a third of
+        # zero weights and bias, whose ReLU (0) the border mask replaces by a maximum.
         skip_weight, skip_bias = model.left_skip.weight.detach(), model.left_skip.bias.detach()
-        skip_scale = torch.stack([refine_scale[UPSAMPLED], output_scale[UPSAMPLED]])
-        skip_shift = torch.stack([refine_shift[UPSAMPLED], output_shift[UPSAMPLED]])
-        self.register_buffer("skip_weight", skip_weight * skip_scale.reshape(2, 1, 1, 1))
+        skip_scale = torch.stack([refine_scale[UPSAMPLED], output_scale[UPSAMPLED], torch.zeros(())])
+        skip_shift = torch.stack([refine_shift[UPSAMPLED], output_shift[UPSAMPLED], torch.zeros(())])
+        self.register_buffer("skip_weight", skip_weight * skip_scale.reshape(3, 1, 1, 1))
         self.register_buffer("skip_bias", skip_bias * skip_scale + skip_shift)
+        self.register_buffer("border_channel", torch.tensor([0.0, 0.0, 1.0]).reshape(3, 1, 1))
         # The padded border holds relu(BN(0)) on the 32 upsampled channels: its share is a mask channel.
         refine_border = torch.einsum("oikl,i->okl", refine_weight[:, up], F.relu(refine_shift[up]))
         output_border = torch.einsum("oikl,i->okl", output_weight[:, up], F.relu(output_shift[up]))
@@ -177,28 +230,15 @@ class FastDenseMapNet(nn.Module):
         zeros = torch.zeros_like(refine_border)
         self.register_buffer("refine_full", torch.stack([refine_weight[:, UPSAMPLED], zeros, refine_border], 1))
         self.register_buffer("refine_bias", refine_bias)
-        # The 9x9 output conv: 9x1 convs to one channel per kernel column (BLOCK channels, the last 7
-        # zero), each column channel shifted into place by a one-hot depthwise 1x9 conv, and a 1x1 sum.
-        size = output_weight.shape[-1]
-
-        def kernel_columns(weight: torch.Tensor) -> torch.Tensor:
-            """[1, I, k, k] -> [BLOCK, I, k, 1]: output channel c holds kernel column c."""
-            return F.pad(weight[0].permute(2, 0, 1)[..., None], (0, 0, 0, 0, 0, 0, 0, BLOCK - size))
-
-        # [relu(skip for refine), relu(skip for output), border] and the 16 refined channels -> column sums.
-        self.register_buffer("output_columns_full", kernel_columns(torch.cat([
+        # The 9x9 output conv over [relu(skip for refine), relu(skip for output), border] and the 16 refined channels.
+        self.output_tiles = OutputTiles(torch.cat([
             torch.zeros_like(output_border)[:, None], output_weight[:, UPSAMPLED:UPSAMPLED + 1],
-            output_border[:, None]], 1)))
-        self.register_buffer("output_columns_refined", kernel_columns(output_weight[:, UPSAMPLED + 1:]))
-        column_shift = torch.zeros(BLOCK, 1, 1, size)
-        column_shift[torch.arange(size), 0, 0, torch.arange(size)] = 1
-        self.register_buffer("output_column_shift", column_shift)
-        self.register_buffer("output_column_sum", torch.ones(1, BLOCK, 1, 1))
-        self.register_buffer("output_bias", output_bias)
+            output_border[:, None], output_weight[:, UPSAMPLED + 1:]], 1), output_bias, split=3)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        """(left, right) float32 [N, C, H, W] in [0, 1] -> float32 [N, 1, H, W] in (0, 1), as DenseMapNet's."""
         model = self.model
-        batch, height, width = left.shape[0], left.shape[2], left.shape[3]
+        height, width = left.shape[2], left.shape[3]
         features = F.relu(model.head_bn(model.dense_features(left, right)))
         head_in = F.relu(F.conv2d(features, self.head_weight, self.head_bias))
         low_h, low_w = head_in.shape[2], head_in.shape[3]
@@ -206,19 +246,17 @@ class FastDenseMapNet(nn.Module):
         left_pad, right_pad = pad_split(width, low_w)
         refine_up = self.refine_upsampled(head_in[:, :UPSAMPLED], height, width)
         output_up = self.output_upsampled(head_in[:, UPSAMPLED:], height, width)
-        # The padded border (1 there, 0 on the upsampled map) from one vector per side: a static export folds the
-        # vectors into constants and computes the H x W map at run time (OpenCV 4 pads no constant tensor).
+        # The padded border (1 there, 0 on the upsampled map) from one vector per side, in the third of three
+        # channels: a static export folds the vectors into constants and computes the 3 x H x W map at run time
+        # (OpenCV 4 pads no constant tensor).
         rows = F.pad(left.new_zeros(POOL * low_h), (top, bottom), value=1.0)
         columns = F.pad(left.new_zeros(POOL * low_w), (left_pad, right_pad), value=1.0)
-        border = torch.maximum(rows[:, None], columns[None, :])
-        skip = F.relu(F.conv2d(left, self.skip_weight, self.skip_bias, padding=4, dilation=2))
-        full = torch.cat([skip, border.expand(batch, 1, height, width)], 1)
+        border = torch.maximum(rows[:, None], columns[None, :]) * self.border_channel
+        # [relu(skip for refine), relu(skip for output), border]: the skip conv's third channel is 0.
+        full = torch.maximum(F.relu(F.conv2d(left, self.skip_weight, self.skip_bias, padding=4, dilation=2)), border)
         # The 1x1 max-pool is an identity that ONNX Runtime runs in its blocked layout: the channels-last
         # map is reordered once and the add and ReLU fuse into the refine conv, instead of a transpose and
         # reorders around a plain-layout Add.
         refined = F.relu(F.max_pool2d(refine_up, 1) + F.conv2d(full, self.refine_full, self.refine_bias, padding=2))
-        columns = (F.conv2d(refined, self.output_columns_refined, padding=(4, 0))  # 4: the 9x9 kernel's radius
-                   + F.conv2d(full, self.output_columns_full, padding=(4, 0)))
-        shifted = F.conv2d(columns, self.output_column_shift, padding=(0, 4), groups=BLOCK)
-        output = output_up + F.conv2d(shifted, self.output_column_sum, self.output_bias)
+        output = output_up + self.output_tiles(full, refined)
         return torch.sigmoid(output)

@@ -2,7 +2,7 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from dmn_export.fast import FastDenseMapNet, UpsampledConv, deconv_as_conv, phase_classes
+from dmn_export.fast import FastDenseMapNet, OutputTiles, UpsampledConv, deconv_as_conv, phase_classes
 from dmn_export.model import DenseMapNet, pad_to_input
 
 from .helpers import random_state
@@ -32,6 +32,27 @@ def test_upsampled_conv_equals_the_convolution_of_the_upsampled_padded_map(size,
 def test_phase_decomposition_refuses_kernels_wider_than_a_block():
     with pytest.raises(ValueError, match="radius <= 8, got 19"):
         UpsampledConv(torch.zeros(1, 1, 19, 19))
+
+
+@pytest.mark.parametrize("size, tile", [(9, (2, 3)), (9, (3, 2)), (9, (9, 1)), (9, (3, 3)), (5, (2, 3)), (5, (5, 1)),
+                                        (3, (2, 2)), (1, (1, 1))])
+@pytest.mark.parametrize("height, width", [(8, 8), (13, 21), (20, 9)])
+def test_output_tiles_equal_the_single_output_convolution_of_the_concatenation(size, tile, height, width):
+    torch.manual_seed(size * 10 + tile[0])
+    kernel, bias = torch.randn(1, 5, size, size, dtype=torch.float64), torch.randn(1, dtype=torch.float64)
+    first, second = torch.randn(2, 2, height, width, dtype=torch.float64), torch.randn(2, 3, height, width,
+                                                                                         dtype=torch.float64)
+    expected = F.conv2d(torch.cat([first, second], 1), kernel, bias, padding=size // 2)
+    tiles = OutputTiles(kernel, bias, split=2, tile=tile)
+    torch.testing.assert_close(tiles(first, second), expected, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("outputs, size, message", [
+    (1, 17, "1 outputs of 54 tiles of 2x3: one output, at most 16 tiles"),
+    (2, 9, "2 outputs of 15 tiles of 2x3: one output, at most 16 tiles")])
+def test_output_tiles_refuse_more_tiles_than_a_block_or_a_second_output(outputs, size, message):
+    with pytest.raises(ValueError, match=message):
+        OutputTiles(torch.zeros(outputs, 3, size, size), torch.zeros(outputs), split=1)
 
 
 def test_deconv_as_conv_is_the_same_operator():
