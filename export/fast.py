@@ -11,7 +11,7 @@ rewrite must keep exact:
 
 * the zero padding that brings 8*(H//8) back to H: ZeroPadding happens *before* BatchNorm, so its rows
   hold relu(BN(0)), a constant per channel; its share is a convolution of that constant with a mask of
-  the padded border, computed as one more input channel at full resolution (the third output channel of the
+  the padded border, computed as one more input channel at full resolution (the middle output channel of the
   left skip conv, whose weights there are zero, takes the mask by a maximum after its ReLU: no concatenation);
 * the convolutions' own zero padding at the image border, which the low-resolution convolutions get
   from their own zero padding (the blocks outside the map are zero, the crop happens in the gather).
@@ -185,9 +185,9 @@ class FastDenseMapNet(nn.Module):
     """Same contract and numbers as ``DenseMapNet``; built from a trained one (eval mode only).
 
     The 32 upsampled channels' shares of both full-resolution convs come from ``UpsampledConv``. Full-resolution
-    work left: the three input convolutions (the left skip's with a third output channel that takes the border
-    mask), a 3->16 5x5 conv over [skip for refine, skip for output, border mask], and the 9x9 output conv over
-    those plus the 16 refined channels as ``OutputTiles`` (a single-output 9x9 conv is several times slower in
+    work left: the three input convolutions (the left skip's with a middle output channel that takes the border
+    mask), a 2->16 5x5 conv over [skip for refine, border mask], and the 9x9 output conv over those, the skip for
+    the output and the 16 refined channels as ``OutputTiles`` (a single-output 9x9 conv is several times slower in
     ONNX Runtime).
     """
 
@@ -215,25 +215,24 @@ class FastDenseMapNet(nn.Module):
         refine_bias = refine_bias * tail_scale + tail_shift
         self.refine_upsampled = UpsampledConv(refine_weight[:, up])
         self.output_upsampled = UpsampledConv(output_weight[:, up])
-        # left_skip feeds refine_bn and output_bn: one conv with both affines folded in, 2 channels, and a third of
-        # zero weights and bias, whose ReLU (0) the border mask replaces by a maximum.
+        # left_skip feeds refine_bn and output_bn: one conv with both affines folded in, 2 channels, and one between
+        # them of zero weights and bias, whose ReLU (0) the border mask replaces by a maximum.
         skip_weight, skip_bias = model.left_skip.weight.detach(), model.left_skip.bias.detach()
-        skip_scale = torch.stack([refine_scale[UPSAMPLED], output_scale[UPSAMPLED], torch.zeros(())])
-        skip_shift = torch.stack([refine_shift[UPSAMPLED], output_shift[UPSAMPLED], torch.zeros(())])
+        skip_scale = torch.stack([refine_scale[UPSAMPLED], torch.zeros(()), output_scale[UPSAMPLED]])
+        skip_shift = torch.stack([refine_shift[UPSAMPLED], torch.zeros(()), output_shift[UPSAMPLED]])
         self.register_buffer("skip_weight", skip_weight * skip_scale.reshape(3, 1, 1, 1))
         self.register_buffer("skip_bias", skip_bias * skip_scale + skip_shift)
-        self.register_buffer("border_channel", torch.tensor([0.0, 0.0, 1.0]).reshape(3, 1, 1))
+        self.register_buffer("border_channel", torch.tensor([0.0, 1.0, 0.0]).reshape(3, 1, 1))
         # The padded border holds relu(BN(0)) on the 32 upsampled channels: its share is a mask channel.
         refine_border = torch.einsum("oikl,i->okl", refine_weight[:, up], F.relu(refine_shift[up]))
         output_border = torch.einsum("oikl,i->okl", output_weight[:, up], F.relu(output_shift[up]))
-        # Input [relu(skip for refine), relu(skip for output), border] -> 16 refined channels.
-        zeros = torch.zeros_like(refine_border)
-        self.register_buffer("refine_full", torch.stack([refine_weight[:, UPSAMPLED], zeros, refine_border], 1))
+        # Input [relu(skip for refine), border] -> 16 refined channels.
+        self.register_buffer("refine_full", torch.stack([refine_weight[:, UPSAMPLED], refine_border], 1))
         self.register_buffer("refine_bias", refine_bias)
-        # The 9x9 output conv over [relu(skip for refine), relu(skip for output), border] and the 16 refined channels.
+        # The 9x9 output conv over [relu(skip for refine), border, relu(skip for output)] and the 16 refined channels.
         self.output_tiles = OutputTiles(torch.cat([
-            torch.zeros_like(output_border)[:, None], output_weight[:, UPSAMPLED:UPSAMPLED + 1],
-            output_border[:, None], output_weight[:, UPSAMPLED + 1:]], 1), output_bias, split=3)
+            torch.zeros_like(output_border)[:, None], output_border[:, None],
+            output_weight[:, UPSAMPLED:UPSAMPLED + 1], output_weight[:, UPSAMPLED + 1:]], 1), output_bias, split=3)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         """(left, right) float32 [N, C, H, W] in [0, 1] -> float32 [N, 1, H, W] in (0, 1), as DenseMapNet's."""
@@ -246,17 +245,19 @@ class FastDenseMapNet(nn.Module):
         left_pad, right_pad = pad_split(width, low_w)
         refine_up = self.refine_upsampled(head_in[:, :UPSAMPLED], height, width)
         output_up = self.output_upsampled(head_in[:, UPSAMPLED:], height, width)
-        # The padded border (1 there, 0 on the upsampled map) from one vector per side, in the third of three
+        # The padded border (1 there, 0 on the upsampled map) from one vector per side, in the middle of three
         # channels: a static export folds the vectors into constants and computes the 3 x H x W map at run time
         # (OpenCV 4 pads no constant tensor).
         rows = F.pad(left.new_zeros(POOL * low_h), (top, bottom), value=1.0)
         columns = F.pad(left.new_zeros(POOL * low_w), (left_pad, right_pad), value=1.0)
         border = torch.maximum(rows[:, None], columns[None, :]) * self.border_channel
-        # [relu(skip for refine), relu(skip for output), border]: the skip conv's third channel is 0.
+        # [relu(skip for refine), border, relu(skip for output)]: the skip conv's middle channel is 0.
         full = torch.maximum(F.relu(F.conv2d(left, self.skip_weight, self.skip_bias, padding=4, dilation=2)), border)
         # The 1x1 max-pool is an identity that ONNX Runtime runs in its blocked layout: the channels-last
         # map is reordered once and the add and ReLU fuse into the refine conv, instead of a transpose and
-        # reorders around a plain-layout Add.
-        refined = F.relu(F.max_pool2d(refine_up, 1) + F.conv2d(full, self.refine_full, self.refine_bias, padding=2))
+        # reorders around a plain-layout Add. The refine conv reads the first two channels of full (a third
+        # input channel of zero weights cost a third of its time in ONNX Runtime).
+        refined = F.relu(F.max_pool2d(refine_up, 1)
+                         + F.conv2d(full[:, :2], self.refine_full, self.refine_bias, padding=2))
         output = output_up + self.output_tiles(full, refined)
         return torch.sigmoid(output)
