@@ -85,27 +85,27 @@ def _doubtful(name: str, trained_on: str, max_disparity: float, sha256: dict[str
 CARDS: dict[str, ModelCard] = {card.name: card for card in (
     ModelCard(
         "driving", 3, 355.0, True, "SceneFlow Driving", "960x540",
-        {"onnx": "bcc7cd5fdc4ab371a34acd2a52416469a954a2e180404336f5c2305aabd9982a",
+        {"onnx": "0ad71a167a334317b45f651084f653cc5edbc81650b3cd6732c409c2b2ac47d6",
          "pt": "5272e798edacb3dc70bed921aa658970607ac020983ea24d21a14884410d5c92"},
         "driving.densemapnet.weights.h5", "65b40c813d9eae79f9e7387f5ed80c15a9264e39f39cabce6280e779f6037062",
         "paper: max disparity 355 px on Driving", BF16_TAIL,
         PaperSpeed("driving", "960x540", 30.0, ">= 30 Hz at 960x540 (SceneFlow), GTX 1080Ti"),
         TableII("driving", {"DenseMapNet": 6.56, "DispNet": 15.62, "SGM": 40.19, "MC-CNN-fast": 19.58})),
     _doubtful("flying", "SceneFlow FlyingThings3D (test subset)", 6772.0, {
-        "onnx": "e828f3dd9a6ede80976b75c7b7b20dbf4b9a30232055173a9315fe9a9fe304f0",
+        "onnx": "955e9835204462b88792840bbbd5039f733e92f9890735c768f4b2033cc72821",
         "pt": "a1287a40a59aa181bb02cd55fe310bf02690e84cf1989462baca3c2e68e18ad9",
         "keras": "91784166e824901cd05563ee1c35f5183864ef3aa61bd593869b3aaf6a05900b"},
         TableII("flyingthings3d", {"DenseMapNet": 5.07, "DispNet": 2.02, "SGM": 8.70, "MC-CNN-fast": 4.09})),
     _doubtful("monkaa", "SceneFlow Monkaa", 10500.0, {
-        "onnx": "430ce2cb6a023559f45b2bcab7bfa6f2869abf0dd75bf0f453603553d425ae89",
+        "onnx": "e6c3ec35cca80ca2a88f6805570510f73f27616f564a054a7d3f99080819645e",
         "pt": "0c0eeb7b45b87fbc8d73b5571c05a3f633cbece301c5c9634db07522581c144a",
         "keras": "5ddc2f39f3b5ba26a852cc1a26fcca82ecfe9a823928209401511e5ccb121580"},
         TableII("monkaa", {"DenseMapNet": 4.45, "DispNet": 5.99, "SGM": 20.16, "MC-CNN-fast": 6.71})),
     ModelCard(
         "sintel", 3, 255.0, False, "MPI Sintel", "1024x436",
-        {"onnx": "09565dab932dbe1c6f94911eb1649402073b90cd7174c4ad7b643c49d06829b2",
+        {"onnx": "12b89b52ade7fe8312aa8431446f4d642d66bb8f298f28c1c9b405b824774c5f",
          "pt": "3ea9333d2537608543e5b76cc3b554b62609407d6643210a7a41da2599f63988",
-         "int8": "79ec00ce6eb69dbce0c3603ebe4a05b862594e6bd78606c4e579e316ba34f64c"},
+         "int8": "f589e8eac152ca5717945994d74ce4e54ba4fb69815bf7b549621cfa9ead3968"},
         "mpi.densemapnet.weights.h5", "f8fe4b90c7c67ec813f99ec33a327a6e9a62f378d012d8adf90e33792c57c0d3",
         "assumed: the paper does not state it; the training disparities were stored as 8-bit grayscale, "
         "so 255 is the largest value the normalisation can have used", WHOLE_GRAPH,
@@ -113,7 +113,7 @@ CARDS: dict[str, ModelCard] = {card.name: card for card in (
         TableII("sintel", {"DenseMapNet": 4.41, "DispNet": 5.38, "SGM": 19.62, "MC-CNN-fast": 11.94})),
     ModelCard(
         "kitti2015", 1, 43887.0 / 256.0, True, "KITTI 2015 (cropped 1224x200)", "1224x200",
-        {"onnx": "3587ce15772eca32445037f29e9f0a25955c52ae824cf151ff56a0008b3e4488",
+        {"onnx": "e575552982c9a6f9e361c5473f62716ce0290da6c55bd17f8f1d3a2d1cf08e85",
          "pt": "cd0111f1fa9202a50db06207c08fb83bb84fc8caaf94dcaf8e05b991af29782d"},
         "kitti2015.densemapnet.weights.h5", "c02bd4417f7051b8ce25d7f379312837560b1524fe8b64d9217266d59efd5d92",
         "paper: max disparity 43887/256 px (KITTI 16-bit PNG value 43887)", BF16_TAIL,
@@ -122,7 +122,7 @@ CARDS: dict[str, ModelCard] = {card.name: card for card in (
     ModelCard(
         "synthetic", 1, 128.0, True, "this project's procedural scenes (dmn-train --synthetic), from kitti2015",
         "384x192 (training crops)",
-        {"onnx": "99d277c3c2dad9067f25f70349b2656c0a821c2c8f908f65df3f22d7999d9cbb",
+        {"onnx": "5aa5448ffd7c97923fb6150d67da3633a68f9da086d2dc2377927d49d3efd729",
          "pt": "14aba6577e89a2e7fb37f845a9937491fb9eea076b06b08d95b66b6011cf3f49"},
         max_disparity_source="dmn-train: the training targets were disparity / this value",
         bf16_stages=BF16_TAIL),
