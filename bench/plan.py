@@ -7,7 +7,7 @@ from pathlib import Path
 
 from dmn_runtime.backends.choice import Request, check_request, check_streams
 from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.live import MAX_TIMEOUT
+from dmn_runtime.options import MAX_TIMEOUT
 from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, model_inputs
 from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.memory import check_memory

@@ -18,13 +18,11 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.io.images import native_stderr_silenced
 from dmn_runtime.inputs.pairs import StereoPair, check_side_by_side_width, split_side_by_side
 from dmn_runtime.inputs.channel import Channel
+from dmn_runtime.options import MAX_CAMERA
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_number
 from dmn_runtime.validation.paths import check_name, check_readable_file
 
-DEFAULT_TIMEOUT = 5.0  # s a live stream may take to open or to give its next frame
-MAX_TIMEOUT = 3600.0  # s: --timeout's bound
-MAX_CAMERA = 9999  # the highest --camera index
 QUEUE_FRAMES = 4  # frames read ahead in order (not realtime): enough to hide a slow decode
 CHANNEL_CODES = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGB}
 
