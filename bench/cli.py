@@ -56,6 +56,7 @@ def main(**options) -> None:
     from dmn_runtime.io.reports import format_table, write_csv, write_json
     from dmn_runtime.validation.messages import one_line
 
+    from dmn_bench.harness import ROW_COLUMNS
     from dmn_bench.plan import BenchOptions, plan_bench
     from dmn_bench.profiling import format_profile
     from dmn_bench.run import run_bench
@@ -63,7 +64,7 @@ def main(**options) -> None:
     plan = plan_bench(BenchOptions(**options))
     report = run_bench(plan, say=say)
     report["command"] = ["dmn-bench", *sys.argv[1:]]
-    click.echo(format_table(report["results"]))
+    click.echo(format_table(report["results"], ROW_COLUMNS))
     for note in report["notes"]:
         click.echo(one_line(note))
     for profile in report.get("profiles", ()):

@@ -21,6 +21,7 @@ import click
 import numpy as np
 
 from dmn_runtime.backends.openvino_session import _bypass_identity_pools
+from dmn_runtime.backends.profile import node_macs, read_trace
 from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, reports_errors, whole_number
 from dmn_runtime.extras import require_modules
 from dmn_runtime.contract import ModelMetadata
@@ -70,30 +71,20 @@ def runners(path: Path, inputs: dict[str, np.ndarray], threads: int | None) -> l
     return [lambda: session.run(None, inputs)[0], lambda: request.infer(inputs)[0]]
 
 
-def conv_gmac(inputs: list[dict], outputs: list[dict]) -> float:
-    """An ONNX Runtime trace's Conv shapes ([{dtype: shape}], data and weight first) -> its GMAC."""
-    weight = next(iter(inputs[1].values()))
-    return float(np.prod(next(iter(outputs[0].values()))) * np.prod(weight[1:])) / 1e9
-
-
 def onnxruntime_layers(path: Path, inputs: dict[str, np.ndarray], threads: int | None, runs: int) -> list[Layer]:
-    """Every node's mean time over ``runs`` profiled runs of ``path`` (ONNX Runtime's trace), costliest first."""
-    import json
-
+    """Every node's mean time over ``runs`` profiled runs of ``path`` (ONNX Runtime's trace, read by the runtime's
+    one reader: ``profile.read_trace``), costliest first; a convolution's GMAC from its shapes (``node_macs``)."""
     with tempfile.TemporaryDirectory(prefix="dmn-graph-") as scratch:
         session = onnxruntime_session(path, threads, scratch)
         for _ in range(runs):
             session.run(None, inputs)
-        with open(session.end_profiling()) as handle:
-            events = json.load(handle)
+        traced = read_trace(Path(session.end_profiling()))
     totals, kinds = defaultdict(float), {}
-    for event in events:
-        if event.get("cat") == "Node" and event["name"].endswith("_kernel_time"):
-            name, args = event["name"].removesuffix("_kernel_time"), event.get("args", {})
-            totals[name] += event["dur"] / 1000 / runs
-            op = args.get("op_name", "?")
-            kinds[name] = (op, conv_gmac(args["input_type_shape"], args["output_type_shape"]) if op == "Conv" else None)
-    return sorted(((name, *kinds[name][:1], ms, kinds[name][1]) for name, ms in totals.items()), key=lambda x: -x[2])
+    for event in (event for run in traced for event in run):
+        totals[event.name] += event.microseconds / 1000 / runs
+        kinds[event.name] = (event.op, node_macs(event.op, event.inputs, event.outputs) / 1e9
+                             if event.op == "Conv" else None)
+    return sorted(((name, kinds[name][0], ms, kinds[name][1]) for name, ms in totals.items()), key=lambda x: -x[2])
 
 
 def openvino_layers(path: Path, inputs: dict[str, np.ndarray], threads: int | None, runs: int) -> list[Layer]:

@@ -10,8 +10,17 @@ from typing import TYPE_CHECKING, Callable, Iterable
 import numpy as np
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.io.reports import Column
 
 from dmn_bench.presets import claim_for
+
+# The table dmn-bench prints: one line per row of ``make_row`` (``io.reports.format_table``).
+ROW_COLUMNS = (Column("resolution", width=10), Column("variant", width=8), Column("model", width=9),
+               Column("provider", width=8), Column("batch", width=5), Column("streams", width=7),
+               Column("threads", width=7), Column("hz", "{:.2f}", 8), Column("hz_end_to_end", "{:.2f}", 8, "e2e_hz"),
+               Column("p50_ms", "{:.1f}", 8), Column("p90_ms", "{:.1f}", 8), Column("p99_ms", "{:.1f}", 8),
+               Column("gflop_per_frame", "{:.2f}", 7, "GFLOP"), Column("gflops_achieved", "{:.1f}", 7, "GFLOP/s"),
+               Column("claim_hz", "{:g}", 5, "paper"), Column("ratio_to_claim", "{:.3f}", 6, "ratio"))
 
 
 if TYPE_CHECKING:

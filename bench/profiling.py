@@ -3,14 +3,16 @@ default's precision where the default runs there, else f32), as the tables dmn-b
 --profile folder (ONNX Runtime's trace; every profile's layers as JSON)."""
 from __future__ import annotations
 
+from dmn_runtime.io.reports import Column, format_table
 from dmn_runtime.validation.messages import one_line
 
 from dmn_bench.plan import BenchPlan
 
 TOP = 15  # layers per printed table; the rest are summed in one row
-COLUMNS = (("layer", "{}", 36), ("op", "{}", 16), ("kernel", "{}", 24), ("ms", "{:.2f}", 8), ("gmac", "{:.3f}", 7),
-           ("gflops", "{:.1f}", 7), ("share", "{:.1f}", 6))
-HEADERS = {"ms": "ms/frame", "gmac": "GMAC", "gflops": "GFLOP/s", "share": "share %"}
+NAME_WIDTH = 36  # a layer's name is cut to this
+COLUMNS = (Column("layer", width=NAME_WIDTH), Column("op", width=16), Column("kernel", width=24),
+           Column("ms", "{:.2f}", 8, "ms/frame"), Column("gmac", "{:.3f}", 7, "GMAC"),
+           Column("gflops", "{:.1f}", 7, "GFLOP/s"), Column("share", "{:.1f}", 6, "share %"))
 
 
 def _profiled(default) -> list[tuple[str, str]]:
@@ -86,10 +88,5 @@ def format_profile(entry: dict, top: int = TOP) -> str:
     title = (f"per-layer profile: {entry['model']} {entry['resolution']}, {entry['precision']} on "
              f"{BACKEND_NAMES[entry['backend']]}{' (the default)' if entry['default'] else ''}: "
              f"{entry['frame_ms']:.1f} ms a frame (layers summed, mean of {entry['runs']} runs)")
-    widths = [max(width, len(HEADERS.get(key, key))) for key, _, width in COLUMNS]
-
-    def cell(row, key, fmt):
-        return "-" if row.get(key) is None else one_line(fmt.format(row[key]))[:36]
-    lines = [title, "  ".join(HEADERS.get(key, key).rjust(w) for (key, _, _), w in zip(COLUMNS, widths))]
-    lines += ["  ".join(cell(row, key, fmt).rjust(w) for (key, fmt, _), w in zip(COLUMNS, widths)) for row in layers]
-    return "\n".join(lines)
+    layers = [{**row, "layer": one_line(row["layer"])[:NAME_WIDTH]} for row in layers]
+    return f"{title}\n{format_table(layers, COLUMNS)}"

@@ -1,7 +1,6 @@
 """``dmn-eval``: accuracy of exported models (and StereoSGBM) on a benchmark in its real on-disk layout."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import click
@@ -9,34 +8,28 @@ import click
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.cli.common import (COMMAND_SETTINGS, FiniteFloat, progress, reports_errors, say, variant_options,
                                    whole_number)
+from dmn_runtime.io.reports import Column, format_table
 from dmn_runtime.registry import DEFAULT_MODEL
-from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
 
 from dmn_eval.datasets import FORMATS, NONOCCLUDED_FORMATS
 from dmn_eval.plan import BASELINES, MAX_ADAPT_MINUTES, MAX_IMAGES, PLOT_SUFFIXES, RENDER_PASSES
 
-METRIC_COLUMNS = (("epe", "EPE px"), ("d1", "D1 %"), ("bad1", "bad1 %"), ("bad2", "bad2 %"), ("bad3", "bad3 %"),
-                  ("density", "density"))
-CONFIDENCE_COLUMNS = (("auc", "AUC px"), ("auc_optimal", "AUCopt"))
-
-
-def _number(value: float | None, width: int, digits: int) -> str:
-    return "-".rjust(width) if value is None or not math.isfinite(value) else f"{value:{width}.{digits}f}"
+# The table dmn-eval prints (``io.reports.format_table``): the metrics, the areas under the sparsification curves
+# with --confidence, and the rate.
+FIRST_COLUMNS = (Column("model", width=16), Column("dataset", width=14), Column("images", width=6))
+METRIC_COLUMNS = tuple(Column(key, "{:.3f}", 8, header) for key, header in (
+    ("epe", "EPE px"), ("d1", "D1 %"), ("bad1", "bad1 %"), ("bad2", "bad2 %"), ("bad3", "bad3 %"),
+    ("density", "density")))
+CONFIDENCE_COLUMNS = (Column("auc", "{:.3f}", 8, "AUC px"), Column("auc_optimal", "{:.3f}", 8, "AUCopt"))
+RATE_COLUMN = Column("hz", "{:.2f}", 7, "Hz")
 
 
 def format_rows(rows: list[dict], *, confidence: bool = False) -> str:
     """Rows (measured, or the paper's with only ``epe``) -> the table, with ``confidence`` the areas under the
     sparsification curves too; missing and NaN values print as '-'."""
-    columns = METRIC_COLUMNS + (CONFIDENCE_COLUMNS if confidence else ())
-    header = f"{'model':>16} {'dataset':>14} {'images':>6} " + " ".join(f"{t:>8}" for _, t in columns) + "      Hz"
-    lines = [header]
-    for row in rows:
-        images = "-" if row.get("images") is None else str(row["images"])
-        lines.append(f"{one_line(row['model']):>16} {row['dataset']:>14} {images:>6} "
-                     + " ".join(_number(row.get(key), 8, 3) for key, _ in columns)
-                     + f" {_number(row.get('hz'), 7, 2)}")
-    return "\n".join(lines)
+    columns = (*FIRST_COLUMNS, *METRIC_COLUMNS, *(CONFIDENCE_COLUMNS if confidence else ()), RATE_COLUMN)
+    return format_table(rows, columns, gap=" ")
 
 
 def table_ii_column(format_name: str, model_names: list[str]) -> str | None:

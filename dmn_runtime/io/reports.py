@@ -1,4 +1,4 @@
-"""What dmn-bench and dmn-eval write: the text table, CSV and JSON (valid JSON: NaN -> null), each atomically."""
+"""What dmn-bench and dmn-eval write: the one text-table printer, CSV and JSON (valid JSON: NaN -> null), each atomically."""
 from __future__ import annotations
 
 import csv
@@ -6,28 +6,36 @@ import io
 import json
 import math
 from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Sequence
 
 from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.validation.messages import one_line
 
-TABLE = [("resolution", "{}", 10), ("variant", "{}", 8), ("model", "{}", 9), ("provider", "{}", 8),
-         ("batch", "{}", 5), ("streams", "{}", 7), ("threads", "{}", 7), ("hz", "{:.2f}", 8), ("hz_end_to_end", "{:.2f}", 8),
-         ("p50_ms", "{:.1f}", 8), ("p90_ms", "{:.1f}", 8), ("p99_ms", "{:.1f}", 8),
-         ("gflop_per_frame", "{:.2f}", 7), ("gflops_achieved", "{:.1f}", 7), ("claim_hz", "{:g}", 5),
-         ("ratio_to_claim", "{:.3f}", 6)]
-HEADERS = {"hz_end_to_end": "e2e_hz", "gflop_per_frame": "GFLOP", "gflops_achieved": "GFLOP/s",
-           "claim_hz": "paper", "ratio_to_claim": "ratio"}
+@dataclass(frozen=True)
+class Column:
+    """One column of a text table: the row's ``key``, its ``header`` (the key by default), the ``fmt`` of a value and
+    the least ``width``."""
+    key: str
+    fmt: str = "{}"
+    width: int = 0
+    header: str = ""
 
 
-def format_table(rows: list[dict]) -> str:
-    """Rows -> aligned text table; missing values print as '-', control characters in a cell (a model's file name)
-    escaped (``one_line``)."""
-    def cell(row, key, fmt):
-        return "-" if row.get(key) is None else one_line(fmt.format(row[key]))
-    widths = [max(width, len(HEADERS.get(key, key))) for key, _, width in TABLE]
-    lines = ["  ".join(HEADERS.get(key, key).rjust(w) for (key, _, _), w in zip(TABLE, widths))]
-    lines += ["  ".join(cell(row, key, fmt).rjust(w) for (key, fmt, _), w in zip(TABLE, widths)) for row in rows]
+def format_table(rows: list[dict], columns: Sequence[Column], *, gap: str = "  ") -> str:
+    """Rows -> the aligned text table every command prints (dmn-bench's rows and profiles, dmn-eval's metrics):
+    right-justified columns; a missing or non-finite value prints as '-', control characters in a cell (a model's
+    file name) escaped (``one_line``)."""
+    def cell(row: dict, column: Column) -> str:
+        value = row.get(column.key)
+        if value is None or (isinstance(value, float) and not math.isfinite(value)):
+            return "-"
+        return one_line(column.fmt.format(value))
+
+    headers = [column.header or column.key for column in columns]
+    widths = [max(column.width, len(header)) for column, header in zip(columns, headers)]
+    lines = [gap.join(header.rjust(width) for header, width in zip(headers, widths))]
+    lines += [gap.join(cell(row, column).rjust(width) for column, width in zip(columns, widths)) for row in rows]
     return "\n".join(lines)
 
 

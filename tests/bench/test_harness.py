@@ -5,7 +5,7 @@ import pytest
 from dmn_bench.presets import claim_for
 from dmn_runtime.io.reports import format_table
 from dmn_runtime.backends.flops import graph_macs
-from dmn_bench.harness import Budget, make_row, time_alternating, time_calls
+from dmn_bench.harness import ROW_COLUMNS, Budget, make_row, time_alternating, time_calls
 
 
 def test_a_rows_latency_percentiles_interpolate_between_order_statistics():
@@ -71,7 +71,7 @@ def test_graph_macs_counts_conv_and_matmul_work(tmp_path):
 def test_format_table_prints_missing_values_as_dashes():
     row = make_row("64x32", np.array([0.01]), batch=1, provider="cpu", threads=2, variant="sgbm",
                    model="StereoSGBM").as_dict()
-    lines = format_table([row]).splitlines()
+    lines = format_table([row], ROW_COLUMNS).splitlines()
     assert lines[0].split()[:4] == ["resolution", "variant", "model", "provider"]
     assert lines[1].split()[:8] == ["64x32", "sgbm", "StereoSGBM", "cpu", "1", "1", "2", "100.00"]
     assert lines[1].split()[8] == "-"
