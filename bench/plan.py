@@ -9,7 +9,7 @@ from dmn_runtime.backends.choice import Request, check_request, check_streams
 from dmn_runtime.errors import InputError
 from dmn_runtime.options import MAX_TIMEOUT
 from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, model_inputs
-from dmn_runtime.validation.choices import check_choice
+from dmn_runtime.validation.choices import check_choice, check_given_once, first_repeated
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
@@ -148,14 +148,10 @@ def check_conflicts(options: BenchOptions) -> None:
 
 def _check_once(runs: list[Run], batches: tuple[int, ...]) -> None:
     """InputError for a run or a batch size given twice (two rows of one thing, a profile written over)."""
-    seen = set()
-    for run in runs:
-        if (run.resolution, run.model) in seen:
-            raise InputError(f"{run.resolution} with {one_line(run.model)} is in the plan twice (--res, --preset)")
-        seen.add((run.resolution, run.model))
-    repeated = next((batch for index, batch in enumerate(batches) if batch in batches[:index]), None)
+    repeated = first_repeated((run.resolution, run.model) for run in runs)
     if repeated is not None:
-        raise InputError(f"--batch {repeated} is given twice")
+        raise InputError(f"{repeated[0]} with {one_line(repeated[1])} is in the plan twice (--res, --preset)")
+    check_given_once(batches, "--batch")
 
 
 def _paths(options: BenchOptions, runs: list[Run]) -> tuple[tuple[Input, ...], tuple[Output, ...]]:

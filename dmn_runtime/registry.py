@@ -46,7 +46,7 @@ class TableII:
     epe: dict[str, float | None]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ModelCard:
     name: str
     in_channels: int             # 3 (RGB) or 1 (gray)
@@ -73,21 +73,24 @@ def _doubtful(name: str, trained_on: str, max_disparity: float, sha256: dict[str
     """A SceneFlow checkpoint whose stored max disparity (the paper's) is doubtful; ``sha256`` holds the Keras
     file's under "keras"."""
     artifacts = {kind: digest for kind, digest in sha256.items() if kind != "keras"}
-    return ModelCard(name, 3, max_disparity, False, trained_on, "960x540", artifacts,
-                     f"{name}.densemapnet.weights.h5", sha256["keras"],
-                     f"paper: max disparity {max_disparity:g} px; but samples with disparity above the image width "
-                     "were removed before training, so the normalisation actually used may have been smaller "
-                     "(doubtful)", table_ii=table)
+    return ModelCard(name=name, in_channels=3, max_disparity=max_disparity, max_disparity_certain=False,
+                     trained_on=trained_on, native_resolution="960x540", sha256=artifacts,
+                     keras_file=f"{name}.densemapnet.weights.h5", keras_sha256=sha256["keras"],
+                     max_disparity_source=f"paper: max disparity {max_disparity:g} px; but samples with disparity "
+                     "above the image width were removed before training, so the normalisation actually used may "
+                     "have been smaller (doubtful)", table_ii=table)
 
 CARDS: dict[str, ModelCard] = {card.name: card for card in (
     ModelCard(
-        "driving", 3, 355.0, True, "SceneFlow Driving", "960x540",
-        {"onnx": "0ad71a167a334317b45f651084f653cc5edbc81650b3cd6732c409c2b2ac47d6",
-         "pt": "5272e798edacb3dc70bed921aa658970607ac020983ea24d21a14884410d5c92"},
-        "driving.densemapnet.weights.h5", "65b40c813d9eae79f9e7387f5ed80c15a9264e39f39cabce6280e779f6037062",
-        "paper: max disparity 355 px on Driving", BF16_TAIL,
-        PaperSpeed("960x540", 30.0, ">= 30 Hz at 960x540 (SceneFlow), GTX 1080Ti"),
-        TableII("driving", {"DenseMapNet": 6.56, "DispNet": 15.62, "SGM": 40.19, "MC-CNN-fast": 19.58})),
+        name="driving", in_channels=3, max_disparity=355.0, max_disparity_certain=True,
+        trained_on="SceneFlow Driving", native_resolution="960x540",
+        sha256={"onnx": "0ad71a167a334317b45f651084f653cc5edbc81650b3cd6732c409c2b2ac47d6",
+                "pt": "5272e798edacb3dc70bed921aa658970607ac020983ea24d21a14884410d5c92"},
+        keras_file="driving.densemapnet.weights.h5",
+        keras_sha256="65b40c813d9eae79f9e7387f5ed80c15a9264e39f39cabce6280e779f6037062",
+        max_disparity_source="paper: max disparity 355 px on Driving", bf16_stages=BF16_TAIL,
+        paper_speed=PaperSpeed("960x540", 30.0, ">= 30 Hz at 960x540 (SceneFlow), GTX 1080Ti"),
+        table_ii=TableII("driving", {"DenseMapNet": 6.56, "DispNet": 15.62, "SGM": 40.19, "MC-CNN-fast": 19.58})),
     _doubtful("flying", "SceneFlow FlyingThings3D (test subset)", 6772.0, {
         "onnx": "955e9835204462b88792840bbbd5039f733e92f9890735c768f4b2033cc72821",
         "pt": "a1287a40a59aa181bb02cd55fe310bf02690e84cf1989462baca3c2e68e18ad9",
@@ -99,28 +102,34 @@ CARDS: dict[str, ModelCard] = {card.name: card for card in (
         "keras": "5ddc2f39f3b5ba26a852cc1a26fcca82ecfe9a823928209401511e5ccb121580"},
         TableII("monkaa", {"DenseMapNet": 4.45, "DispNet": 5.99, "SGM": 20.16, "MC-CNN-fast": 6.71})),
     ModelCard(
-        "sintel", 3, 255.0, False, "MPI Sintel", "1024x436",
-        {"onnx": "12b89b52ade7fe8312aa8431446f4d642d66bb8f298f28c1c9b405b824774c5f",
-         "pt": "3ea9333d2537608543e5b76cc3b554b62609407d6643210a7a41da2599f63988",
-         "int8": "f589e8eac152ca5717945994d74ce4e54ba4fb69815bf7b549621cfa9ead3968"},
-        "mpi.densemapnet.weights.h5", "f8fe4b90c7c67ec813f99ec33a327a6e9a62f378d012d8adf90e33792c57c0d3",
-        "assumed: the paper does not state it; the training disparities were stored as 8-bit grayscale, "
-        "so 255 is the largest value the normalisation can have used", WHOLE_GRAPH,
-        PaperSpeed("1024x436", 35.0, "35 Hz at 1024x436 (MPI Sintel), GTX 1080Ti"),
-        TableII("sintel", {"DenseMapNet": 4.41, "DispNet": 5.38, "SGM": 19.62, "MC-CNN-fast": 11.94})),
+        name="sintel", in_channels=3, max_disparity=255.0, max_disparity_certain=False, trained_on="MPI Sintel",
+        native_resolution="1024x436",
+        sha256={"onnx": "12b89b52ade7fe8312aa8431446f4d642d66bb8f298f28c1c9b405b824774c5f",
+                "pt": "3ea9333d2537608543e5b76cc3b554b62609407d6643210a7a41da2599f63988",
+                "int8": "f589e8eac152ca5717945994d74ce4e54ba4fb69815bf7b549621cfa9ead3968"},
+        keras_file="mpi.densemapnet.weights.h5",
+        keras_sha256="f8fe4b90c7c67ec813f99ec33a327a6e9a62f378d012d8adf90e33792c57c0d3",
+        max_disparity_source="assumed: the paper does not state it; the training disparities were stored as 8-bit "
+        "grayscale, so 255 is the largest value the normalisation can have used", bf16_stages=WHOLE_GRAPH,
+        paper_speed=PaperSpeed("1024x436", 35.0, "35 Hz at 1024x436 (MPI Sintel), GTX 1080Ti"),
+        table_ii=TableII("sintel", {"DenseMapNet": 4.41, "DispNet": 5.38, "SGM": 19.62, "MC-CNN-fast": 11.94})),
     ModelCard(
-        "kitti2015", 1, 43887.0 / 256.0, True, "KITTI 2015 (cropped 1224x200)", "1224x200",
-        {"onnx": "e575552982c9a6f9e361c5473f62716ce0290da6c55bd17f8f1d3a2d1cf08e85",
-         "pt": "cd0111f1fa9202a50db06207c08fb83bb84fc8caaf94dcaf8e05b991af29782d"},
-        "kitti2015.densemapnet.weights.h5", "c02bd4417f7051b8ce25d7f379312837560b1524fe8b64d9217266d59efd5d92",
-        "paper: max disparity 43887/256 px (KITTI 16-bit PNG value 43887)", BF16_TAIL,
-        PaperSpeed("1224x200", 66.0, "66 Hz at 1224x200 (KITTI crop, gray), GTX 1080Ti"),
-        TableII("kitti2015", {"DenseMapNet": 2.52, "DispNet": 2.19, "SGM": 7.21, "MC-CNN-fast": None})),
+        name="kitti2015", in_channels=1, max_disparity=43887.0 / 256.0, max_disparity_certain=True,
+        trained_on="KITTI 2015 (cropped 1224x200)", native_resolution="1224x200",
+        sha256={"onnx": "e575552982c9a6f9e361c5473f62716ce0290da6c55bd17f8f1d3a2d1cf08e85",
+                "pt": "cd0111f1fa9202a50db06207c08fb83bb84fc8caaf94dcaf8e05b991af29782d"},
+        keras_file="kitti2015.densemapnet.weights.h5",
+        keras_sha256="c02bd4417f7051b8ce25d7f379312837560b1524fe8b64d9217266d59efd5d92",
+        max_disparity_source="paper: max disparity 43887/256 px (KITTI 16-bit PNG value 43887)",
+        bf16_stages=BF16_TAIL,
+        paper_speed=PaperSpeed("1224x200", 66.0, "66 Hz at 1224x200 (KITTI crop, gray), GTX 1080Ti"),
+        table_ii=TableII("kitti2015", {"DenseMapNet": 2.52, "DispNet": 2.19, "SGM": 7.21, "MC-CNN-fast": None})),
     ModelCard(
-        "synthetic", 1, 128.0, True, "this project's procedural scenes (dmn-train --synthetic), from kitti2015",
-        "384x192 (training crops)",
-        {"onnx": "5aa5448ffd7c97923fb6150d67da3633a68f9da086d2dc2377927d49d3efd729",
-         "pt": "14aba6577e89a2e7fb37f845a9937491fb9eea076b06b08d95b66b6011cf3f49"},
+        name="synthetic", in_channels=1, max_disparity=128.0, max_disparity_certain=True,
+        trained_on="this project's procedural scenes (dmn-train --synthetic), from kitti2015",
+        native_resolution="384x192 (training crops)",
+        sha256={"onnx": "5aa5448ffd7c97923fb6150d67da3633a68f9da086d2dc2377927d49d3efd729",
+                "pt": "14aba6577e89a2e7fb37f845a9937491fb9eea076b06b08d95b66b6011cf3f49"},
         max_disparity_source="dmn-train: the training targets were disparity / this value",
         bf16_stages=BF16_TAIL),
 )}

@@ -14,7 +14,7 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.lists import read_list as read_pair_list
-from dmn_runtime.io.formats import decode_kitti_png, read_npy, read_pfm
+from dmn_runtime.io.formats import read_disparity
 from dmn_runtime.io.images import decode_file, read_image
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.arrays import check_disparity_map
@@ -69,17 +69,11 @@ def read_sintel_disparity(path: Path) -> np.ndarray:
 def load_truth(sample: Sample) -> Truth:
     """A sample's ground truth; raises InputError for a missing or broken file, and for one without a single valid
     pixel (nothing to score or to train on)."""
-    if sample.truth_kind == "kitti_png":
-        disparity, valid = decode_kitti_png(_read_16bit(sample.truth))
-    elif sample.truth_kind == "pfm":
-        disparity = read_pfm(sample.truth)
-        valid = np.isfinite(disparity)  # Middlebury marks unknown disparity with inf
-    elif sample.truth_kind == "sintel_png":
+    if sample.truth_kind == "sintel_png":
         disparity = read_sintel_disparity(sample.truth)
         valid = np.ones(disparity.shape, bool)  # Sintel's ground truth is dense
-    elif sample.truth_kind == "npy":
-        disparity = read_npy(sample.truth)
-        valid = np.isfinite(disparity)
+    elif sample.truth_kind in ("kitti_png", "pfm", "npy"):  # the runtime's one reader of disparity files
+        disparity, valid = read_disparity(sample.truth)  # Middlebury marks unknown disparity with inf, KITTI with 0
     else:
         raise ValueError(f"unknown ground-truth kind {sample.truth_kind!r}")
     check_disparity_map(disparity, f"{one_line(sample.truth)}: ground truth")

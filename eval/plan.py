@@ -8,8 +8,7 @@ from dmn_runtime.backends.choice import Request, check_request
 from dmn_runtime.errors import InputError
 from dmn_runtime.extras import require_modules
 from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
-from dmn_runtime.validation.choices import check_choice
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.choices import check_choice, check_given_once
 from dmn_runtime.validation.numbers import check_optional, check_scale, check_threads
 from dmn_runtime.validation.paths import Input, Output
 
@@ -47,7 +46,7 @@ class EvalOptions:
     adapt_minutes: float | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class EvalPlan:
     """A run dmn-eval can make: its models (bundled names or paths) and baselines, what it reads and what it
     writes; with ``confidence`` each model row has its sparsification curve (drawn into ``plot_path``)."""
@@ -71,12 +70,6 @@ class EvalPlan:
     adapt_minutes: float | None = None  # the online protocol: each model adapted on each scene's two images first
 
 
-def _given_once(option: str, values: tuple[str, ...]) -> None:
-    repeated = next((value for index, value in enumerate(values) if value in values[:index]), None)
-    if repeated is not None:
-        raise InputError(f"{option} {one_line(repeated)} is given twice")
-
-
 def _numbers(options: EvalOptions) -> tuple[int | None, float, int | None]:
     """(max_images, scale, threads) held to the bounds their click options have (the API gets no click)."""
     return (check_optional(options.max_images, "--max-images", minimum=1, maximum=MAX_IMAGES, whole=True),
@@ -95,8 +88,8 @@ def _check_options(options: EvalOptions) -> None:
     if options.render_pass is not None and options.format_name not in PASS_FORMATS:
         raise InputError(f"--pass: the {options.format_name} layout has one rendering pass (--pass goes with "
                          f"{', '.join(PASS_FORMATS)})")
-    _given_once("--model", options.models)
-    _given_once("--baseline", options.baselines)
+    check_given_once(options.models, "--model")
+    check_given_once(options.baselines, "--baseline")
     for name in options.baselines:
         check_choice(name, "--baseline", BASELINES)
     if options.plot_path is not None:
@@ -121,8 +114,9 @@ def plan_eval(options: EvalOptions) -> EvalPlan:
     outputs = (*(() if options.json_path is None else (Output("--json", options.json_path),)),
                *(() if options.plot_path is None else (Output("--plot", options.plot_path,
                                                               suffixes=PLOT_SUFFIXES),)))
-    return EvalPlan(options.format_name, options.root, models, options.baselines, max_images, options.noc,
-                    options.render_pass or "clean", options.kitti_crop, scale, options.provider, threads,
-                    options.json_path, inputs, outputs, options.confidence, options.plot_path,
-                    Request(options.backend, options.precision, options.provider),
-                    None if options.adapt_minutes is None else float(options.adapt_minutes))
+    return EvalPlan(format_name=options.format_name, root=options.root, models=models, baselines=options.baselines,
+                    max_images=max_images, noc=options.noc, render_pass=options.render_pass or "clean",
+                    kitti_crop=options.kitti_crop, scale=scale, provider=options.provider, threads=threads,
+                    json_path=options.json_path, inputs=inputs, outputs=outputs, confidence=options.confidence,
+                    plot_path=options.plot_path, request=Request(options.backend, options.precision, options.provider),
+                    adapt_minutes=None if options.adapt_minutes is None else float(options.adapt_minutes))

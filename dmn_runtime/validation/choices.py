@@ -1,8 +1,13 @@
-"""Choices: an option that takes one of a few names (click's ``Choice``), held to the same rule through the API."""
+"""Choices: an option that takes one of a few names (click's ``Choice``), held to the same rule through the API;
+and the one rule for an option given many values: none of them twice."""
 from __future__ import annotations
+
+from typing import Hashable, Iterable, TypeVar
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation.messages import one_line
+
+T = TypeVar("T", bound=Hashable)
 
 
 def check_choice(value: object, what: str, choices: tuple[str, ...]) -> str:
@@ -10,3 +15,20 @@ def check_choice(value: object, what: str, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise InputError(f"{what} {one_line(str(value))}: one of {', '.join(choices)}")
     return value
+
+
+def first_repeated(values: Iterable[T]) -> T | None:
+    """The first of ``values`` that an earlier one equals, or None where each is there once."""
+    seen: set = set()
+    for value in values:
+        if value in seen:
+            return value
+        seen.add(value)
+    return None
+
+
+def check_given_once(values: Iterable[object], what: str) -> None:
+    """InputError '``what`` VALUE is given twice' for the first value of a many-valued option given twice."""
+    repeated = first_repeated(values)
+    if repeated is not None:
+        raise InputError(f"{what} {one_line(str(repeated))} is given twice")
