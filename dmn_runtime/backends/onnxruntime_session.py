@@ -11,11 +11,10 @@ from dmn_runtime.contract import CONFIDENCE_NAME, INPUT_NAMES, MIN_SIZE, OUTPUT_
 from dmn_runtime.errors import ModelError, ProviderError
 from dmn_runtime.backends.choice import onnxruntime_streams
 from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs, read_trace
-from dmn_runtime.backends.providers import PROVIDER_CHOICES, PROVIDERS
+from dmn_runtime.backends.providers import PROVIDERS
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.paths import check_readable_file
 
 
 def available_providers() -> list[str]:
@@ -91,8 +90,7 @@ def _ports(values: list[onnxruntime.NodeArg]) -> list[Port]:
 def read_metadata(path: Path) -> ModelMetadata:
     """The ModelMetadata an .onnx file carries, read by ONNX Runtime without optimising or running the graph (what
     the backend choice reads of a model that is not bundled); ModelError for a file it cannot load."""
-    path = Path(path)
-    check_readable_file(path, "model file")
+    path = Path(path)  # a readable file: registry.ResolvedModel.check_file, at the door
     options = onnxruntime.SessionOptions()
     options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
     options.log_severity_level = 3
@@ -127,10 +125,7 @@ class OnnxRuntimeSession:
 
     def __init__(self, path: Path, *, provider: str = "auto", threads: int | None = None, streams: int | None = 1,
                  profile: bool = False, busy_wait: bool = True, note: str = ""):
-        path = Path(path)
-        check_readable_file(path, "model file")
-        if provider not in PROVIDER_CHOICES:
-            raise ProviderError(f"{one_line(provider)}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
+        path = Path(path)  # a readable file and a known provider: checked at the door (model.load_model)
         self.path = path
         on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in available_providers())
         self.streams = streams or (1 if on_gpu else onnxruntime_streams(cpus.this_cpu().cores, threads))

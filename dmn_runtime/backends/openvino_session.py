@@ -29,7 +29,6 @@ from dmn_runtime.backends.choice import MAX_STREAMS
 from dmn_runtime.backends.profile import Layer, Profile, aggregate
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.paths import check_readable_file
 
 # OpenVINO's inference precision for each precision of dmn_runtime.backends.choice.PRECISIONS. An int8 model's
 # quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact. f32 is asked for
@@ -129,8 +128,7 @@ class OpenVinoSession:
 
     def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
                  max_disparity: float | None = None, profile: bool = False, note: str = ""):
-        path = Path(path)
-        check_readable_file(path, "model file")
+        path = Path(path)  # a readable file: checked at the door (model.load_model)
         openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
         self._core = openvino.Core()

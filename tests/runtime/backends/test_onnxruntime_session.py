@@ -5,6 +5,7 @@ from ...helpers import onnx
 import pytest
 
 from dmn_runtime.errors import InputError, ModelError, ProviderError
+from dmn_runtime.model import load_model
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession, _session_options, available_providers
 
@@ -28,9 +29,9 @@ def test_asking_for_a_gpu_provider_that_is_missing_fails_instead_of_falling_back
         OnnxRuntimeSession(bundled_file("kitti2015"), provider=provider)
 
 
-def test_an_unknown_provider_is_refused():
-    with pytest.raises(ProviderError, match="^rocm: unknown provider"):
-        OnnxRuntimeSession(bundled_file("kitti2015"), provider="rocm")
+def test_an_unknown_provider_is_refused_at_the_door():
+    with pytest.raises(InputError, match="^--provider rocm: one of auto, cpu, cuda, tensorrt$"):
+        load_model("kitti2015", provider="rocm")
 
 
 def test_buffers_are_kept_across_frames_of_one_size_and_results_are_not_aliased():
@@ -63,14 +64,16 @@ def test_a_corrupt_model_file_is_refused(tmp_path, content, message):
         OnnxRuntimeSession(tmp_path / "m.onnx")
 
 
-@pytest.mark.parametrize("name, message", [
-    ("nope.onnx", "{folder}/nope.onnx: no such model file"),
-    ("fifo.onnx", "{folder}/fifo.onnx: is a FIFO, not a regular file"),
+@pytest.mark.parametrize("name, error, message", [
+    ("nope.onnx", ModelError, "{folder}/nope.onnx: neither a bundled model (driving, flying, monkaa, sintel, "
+                              "kitti2015, synthetic) nor an existing file"),
+    ("fifo.onnx", InputError, "{folder}/fifo.onnx: is a FIFO, not a regular file"),
 ])
-def test_a_model_path_that_is_no_regular_file_is_refused_before_it_is_opened(tmp_path, name, message):
+def test_a_model_path_that_is_no_regular_file_is_refused_at_the_door_before_it_is_opened(tmp_path, name, error,
+                                                                                          message):
     os.mkfifo(tmp_path / "fifo.onnx")
-    with pytest.raises(InputError) as raised:
-        OnnxRuntimeSession(tmp_path / name)
+    with pytest.raises(error) as raised:
+        load_model(tmp_path / name, backend="onnxruntime")
     assert str(raised.value) == message.format(folder=tmp_path)
 
 
