@@ -20,7 +20,7 @@ def export_naive(name: str, out_path: Path) -> Path:
     axes = {name: {0: "batch", 2: "height", 3: "width"} for name in (*INPUT_NAMES, OUTPUT_NAME)}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the legacy exporter's deprecation notice
-        torch.onnx.export(PixelDisparity(model, metadata["max_disparity"]).eval(), example, str(out_path),
+        torch.onnx.export(PixelDisparity(model, metadata.max_disparity).eval(), example, str(out_path),
                           input_names=list(INPUT_NAMES), output_names=[OUTPUT_NAME], dynamic_axes=axes,
                           dynamo=False, opset_version=17)
     import onnx
@@ -43,5 +43,5 @@ def torch_eager(name: str, threads: int | None) -> Callable[[np.ndarray, np.ndar
 
     def run(left: np.ndarray, right: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
-            return (model(torch.from_numpy(left), torch.from_numpy(right)) * metadata["max_disparity"]).numpy()
+            return (model(torch.from_numpy(left), torch.from_numpy(right)) * metadata.max_disparity).numpy()
     return run

@@ -9,6 +9,7 @@ quantizes the models of the registry's cards with an int8 artifact to ``dmn_runt
 """
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import sys
 from pathlib import Path
@@ -63,7 +64,7 @@ def export_bundled(pt_path: Path) -> VerificationReport:
     model, metadata = load_checkpoint(pt_path)
     stages = CARDS[pt_path.stem].bf16_stages if pt_path.stem in CARDS else None
     if stages is not None:
-        metadata = {**metadata, "bf16_stages": bf16_stages_json(stages)}
+        metadata = dataclasses.replace(metadata, bf16_stages=bf16_stages_json(stages))
     return export_onnx(model, metadata, ONNX_DIR / f"{pt_path.stem}.onnx")  # which checks the stages' tensors
 
 

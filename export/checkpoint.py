@@ -1,10 +1,12 @@
 """The project's ``.pt`` checkpoint: a state_dict with the metadata that travels with the weights.
 
-The metadata is a dict of Python values whose schema is ``dmn_runtime.contract.ModelMetadata`` (the same
-one the runtime reads from ONNX ``metadata_props``); ``validate_metadata`` says which key is missing or wrong.
+The metadata is a ``dmn_runtime.contract.ModelMetadata`` on both sides (the one the runtime reads from ONNX
+``metadata_props``), stored in the file as its dict of Python values (``ModelMetadata.to_dict``);
+``validate_metadata`` reads that dict back and says which key is missing or wrong.
 """
 from __future__ import annotations
 
+import dataclasses
 import io
 import re
 import warnings
@@ -41,12 +43,13 @@ def bundled_checkpoint(name: str) -> Path:
     return Path(str(resources.files("dmn_export") / "models" / f"{name}.pt"))
 
 
-def validate_metadata(metadata: dict[str, Any], origin: str) -> dict[str, Any]:
-    """A ``.pt``'s metadata dict, checked against the contract's schema -> the dict as the schema writes it."""
+def validate_metadata(metadata: object, origin: str) -> ModelMetadata:
+    """A ``.pt``'s metadata dict (or the values a conversion gives), checked against the contract's schema ->
+    ModelMetadata; CheckpointError naming ``origin`` and the key that is missing or wrong."""
     if not isinstance(metadata, dict):
         raise CheckpointError(f"{origin}: metadata is not a dict")
     try:
-        return ModelMetadata.from_dict(metadata, origin).to_dict()
+        return ModelMetadata.from_dict(metadata, origin)
     except ModelError as error:
         raise CheckpointError(str(error)) from None
 
@@ -56,7 +59,7 @@ def is_keras_file(path: Path) -> bool:
 
 
 def metadata_for_keras(path: Path, in_channels: int, *, name: str | None = None,
-                       max_disparity: float | None = None, trained_on: str | None = None) -> dict[str, Any]:
+                       max_disparity: float | None = None, trained_on: str | None = None) -> ModelMetadata:
     """Metadata for a Keras checkpoint: from its registry card (found by checksum), else from the caller's values."""
     name = None if name is None else check_text(name, "name")
     trained_on = None if trained_on is None else check_text(trained_on, "trained on")
@@ -67,7 +70,7 @@ def metadata_for_keras(path: Path, in_channels: int, *, name: str | None = None,
         raise CheckpointError(f"{path}: not one of the published checkpoints (sha256 {digest[:12]}...); "
                               "give --max-disparity and --trained-on")
     overridden = max_disparity is not None
-    return {
+    return validate_metadata({
         "format_version": FORMAT_VERSION,
         "name": name or (known.name if known else path.name.split(".")[0]),
         "in_channels": in_channels,
@@ -81,7 +84,7 @@ def metadata_for_keras(path: Path, in_channels: int, *, name: str | None = None,
         "source_file": path.name,
         "source_sha256": digest,
         "license": LICENSE,
-    }
+    }, str(path))
 
 
 def check_finite_state(state: Mapping[str, torch.Tensor], origin: str) -> None:
@@ -130,13 +133,12 @@ def load_state_dict(model: torch.nn.Module, state: object, origin: str) -> None:
     model.load_state_dict(state, strict=True)
 
 
-def save_checkpoint(model: DenseMapNet, metadata: dict[str, Any], path: Path) -> None:
+def save_checkpoint(model: DenseMapNet, metadata: ModelMetadata, path: Path) -> None:
     """Write atomically: a half-written checkpoint, or one whose weights are not finite, never appears under
-    ``path``."""
-    validate_metadata(metadata, str(path))
+    ``path``; ``metadata`` is written as its dict (``ModelMetadata.to_dict``)."""
     state = model.state_dict()
     check_finite_state(state, str(path))
-    payload = {"format": FORMAT, "metadata": dict(metadata), "state_dict": state}
+    payload = {"format": FORMAT, "metadata": metadata.to_dict(), "state_dict": state}
     write_torch_file(path, payload)
 
 
@@ -176,19 +178,19 @@ def _unloadable(failure: Exception) -> str | None:
     return None
 
 
-def load_checkpoint(path: Path) -> tuple[DenseMapNet, dict[str, Any]]:
+def load_checkpoint(path: Path) -> tuple[DenseMapNet, ModelMetadata]:
     """A ``.pt`` written by ``save_checkpoint`` -> (DenseMapNet in eval mode, metadata)."""
     payload = read_torch_file(path, CheckpointError, "not a readable checkpoint (corrupt, or not written by torch.save)")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a DenseMapNet checkpoint (format tag '{FORMAT}' missing)")
     metadata = validate_metadata(payload.get("metadata", {}), str(path))
-    model = DenseMapNet(metadata["in_channels"])
+    model = DenseMapNet(metadata.in_channels)
     load_state_dict(model, payload.get("state_dict"), str(path))
     return model.eval(), metadata
 
 
 def load_weights(path: Path, *, max_disparity: float | None = None,
-                 trained_on: str | None = None) -> tuple[DenseMapNet, dict[str, Any]]:
+                 trained_on: str | None = None) -> tuple[DenseMapNet, ModelMetadata]:
     """A ``.pt`` or an original Keras ``.h5`` -> (DenseMapNet in eval mode, metadata)."""
     path = Path(path)
     if is_keras_file(path):
@@ -197,6 +199,6 @@ def load_weights(path: Path, *, max_disparity: float | None = None,
                                          trained_on=trained_on)
     model, metadata = load_checkpoint(path)
     if max_disparity is not None:
-        metadata = {**metadata, "max_disparity": check_max_disparity(max_disparity),
-                    "max_disparity_source": "given at export", "max_disparity_certain": True}
+        metadata = dataclasses.replace(metadata, max_disparity=check_max_disparity(max_disparity),
+                                       max_disparity_source="given at export", max_disparity_certain=True)
     return model, metadata

@@ -51,8 +51,8 @@ def export_command(weights: Path, output: Path, max_disparity: float | None, tra
     model, metadata = load_weights(weights, max_disparity=max_disparity, trained_on=trained_on)
     report = export_onnx(model, metadata, output, fast=not plain, static=static)
     shape = "" if static is None else f"static {static[2]}x{static[1]}{'' if static[0] == 1 else f' x {static[0]}'}, "
-    click.echo(one_line(f"{output}: {metadata['name']}, {shape}{metadata['in_channels']} channel(s), max disparity "
-                        f"{metadata['max_disparity']:g} px; matches PyTorch on {report.sizes} "
+    click.echo(one_line(f"{output}: {metadata.name}, {shape}{metadata.in_channels} channel(s), max disparity "
+                        f"{metadata.max_disparity:g} px; matches PyTorch on {report.sizes} "
                         f"size{'' if report.sizes == 1 else 's'} (max error {report.max_error_px:.2g} px)"))
 
 
@@ -80,8 +80,8 @@ def convert_command(weights: Path, output: Path, name: str | None, max_disparity
     metadata = metadata_for_keras(weights, model.in_channels, name=name, max_disparity=max_disparity,
                                   trained_on=trained_on)
     save_checkpoint(model, metadata, output)
-    click.echo(one_line(f"{output}: {metadata['name']} ({metadata['trained_on']}), "
-                        f"sha256 {metadata['source_sha256'][:12]}"))
+    click.echo(one_line(f"{output}: {metadata.name} ({metadata.trained_on}), "
+                        f"sha256 {metadata.source_sha256[:12]}"))
 
 
 @click.command(**COMMAND_SETTINGS)

@@ -48,10 +48,10 @@ def verification_sizes() -> list[tuple[int, int, int]]:
     return sizes + [(1, MIN_SIZE, MIN_SIZE), (1, 12, 1240), (2, 37, 45), (1, 97, 131)]
 
 
-def metadata_props(metadata: dict[str, Any], graph: str, static: Shape | None = None) -> dict[str, str]:
-    """Checkpoint metadata -> ONNX ``metadata_props`` by the contract's schema, plus the graph, the static shape
+def metadata_props(metadata: ModelMetadata, graph: str, static: Shape | None = None) -> dict[str, str]:
+    """A checkpoint's metadata -> ONNX ``metadata_props`` by the contract's schema, plus the graph, the static shape
     (N, H, W) if any, and the exporter."""
-    meta = dataclasses.replace(ModelMetadata.from_dict(metadata, "metadata"), graph=graph)
+    meta = dataclasses.replace(metadata, graph=graph)
     if static is not None:
         meta = dataclasses.replace(meta, static_size=f"{static[2]}x{static[1]}", static_batch=static[0])
     return {**meta.to_properties(), "exporter": f"torch {torch.__version__}", "opset": str(ONNX_OPSET)}
@@ -170,7 +170,7 @@ def verify(path: Path, reference: DenseMapNet, max_disparity: float, *,
     return VerificationReport(len(sizes), worst, worst / max_disparity)
 
 
-def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, *, fast: bool = True,
+def export_onnx(model: DenseMapNet, metadata: ModelMetadata, out_path: Path, *, fast: bool = True,
                 sizes: list[tuple[int, int, int]] | None = None, static: Shape | None = None) -> VerificationReport:
     """Export (``static``: at that (N, H, W) alone, constants folded), check the graph contract (and that the tensors
     of any ``bf16_stages`` in ``metadata`` are there), verify against PyTorch (a static graph at its shape), then
@@ -179,7 +179,7 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, *,
 
     model = model.eval()
     network = FastDenseMapNet(model) if fast else model
-    max_disparity = float(metadata["max_disparity"])
+    max_disparity = metadata.max_disparity
     with atomic_output(Path(out_path)) as temporary:
         _export(PixelDisparity(network, max_disparity).eval(), model.in_channels, str(temporary), static)
         proto = onnx.load(temporary)
@@ -188,8 +188,8 @@ def export_onnx(model: DenseMapNet, metadata: dict[str, Any], out_path: Path, *,
         name_nodes(proto)
         _check_contract(proto, model.in_channels, static)
         onnx.helper.set_model_props(proto, metadata_props(metadata, "fast" if fast else "plain", static))
-        if metadata.get("bf16_stages") is not None:
-            check_stage_tensors(proto.graph, parse_bf16_stages(metadata["bf16_stages"]), out_path)
+        if metadata.bf16_stages is not None:
+            check_stage_tensors(proto.graph, parse_bf16_stages(metadata.bf16_stages), out_path)
         set_ir_version(proto)
         check_graph(proto)
         proto.producer_name = "dmn-export"

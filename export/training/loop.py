@@ -27,7 +27,7 @@ from dmn_runtime.contract import ModelMetadata
 from dmn_runtime import cpu as cpus
 from dmn_runtime.io.atomic import write_bytes
 
-from dmn_export.checkpoint import (FORMAT_VERSION, INPUT_NORMALIZATION, LICENSE, check_finite_state, load_state_dict,
+from dmn_export.checkpoint import (FORMAT_VERSION, INPUT_NORMALIZATION, check_finite_state, load_state_dict,
                                    read_torch_file, write_torch_file)
 from dmn_export.errors import TrainingError
 from dmn_export.training.losses import SUPERVISED_LOSSES, distillation_loss, right_view, self_supervised_losses
@@ -410,12 +410,12 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, *, state_path:
     return run.finish(step)
 
 
-def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadata: dict[str, Any] | None,
-                     steps: int) -> dict[str, Any]:
+def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadata: ModelMetadata | None,
+                     steps: int) -> ModelMetadata:
     """The ``.pt`` metadata of a trained model: provenance from the data, the init and the configuration."""
     trained_on = data.describe()
     if init_metadata is not None:
-        trained_on += f"; initialised from {init_metadata['name']} ({init_metadata['trained_on']})"
+        trained_on += f"; initialised from {init_metadata.name} ({init_metadata.trained_on})"
     configuration = config.as_json()
     # Built through the one schema (dmn_runtime.contract), which checks every field's type and range.
     return ModelMetadata(
@@ -429,6 +429,6 @@ def trained_metadata(config: TrainConfig, data: DataMix, name: str, init_metadat
         # The weights' source is the run: its configuration's digest identifies it.
         source_sha256=hashlib.sha256(configuration.encode()).hexdigest(),
         # Weights derived from an init keep its licence; the published ones are MIT (Atienza).
-        license=init_metadata.get("license", LICENSE) if init_metadata else SCRATCH_LICENSE,
-        training_config=configuration, training_steps=int(steps), init_sha256=config.init_sha256).to_dict()
+        license=init_metadata.license if init_metadata else SCRATCH_LICENSE,
+        training_config=configuration, training_steps=int(steps), init_sha256=config.init_sha256)
 

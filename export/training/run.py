@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.registry import CARDS
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.paths import Input, check_paths
@@ -59,7 +60,7 @@ def check_files(plan: TrainPlan) -> None:
             raise TrainingError("--tensorboard needs the tensorboard package (pip install tensorboard)") from None
 
 
-def _model(plan: TrainPlan) -> tuple[Any, dict[str, Any] | None, Path | None, int, float]:
+def _model(plan: TrainPlan) -> tuple[Any, ModelMetadata | None, Path | None, int, float]:
     """The model to train -> (model, the init's metadata, its file, input channels, max disparity); from scratch,
     its initial weights are drawn from --seed (a run is reproducible from its options)."""
     import torch
@@ -73,10 +74,10 @@ def _model(plan: TrainPlan) -> tuple[Any, dict[str, Any] | None, Path | None, in
         return DenseMapNet(options.in_channels or 3), None, None, options.in_channels or 3, plan.max_disparity
     init_path = resolve_init(options.init)
     model, metadata = load_weights(init_path)
-    if options.in_channels is not None and options.in_channels != metadata["in_channels"]:
+    if options.in_channels is not None and options.in_channels != metadata.in_channels:
         raise TrainingError(f"--in-channels {options.in_channels}, but --init {options.init} has "
-                            f"{metadata['in_channels']} input channel(s)")
-    return model, metadata, init_path, metadata["in_channels"], plan.max_disparity or float(metadata["max_disparity"])
+                            f"{metadata.in_channels} input channel(s)")
+    return model, metadata, init_path, metadata.in_channels, plan.max_disparity or metadata.max_disparity
 
 
 def _sources(plan: TrainPlan, channels: int, max_disparity: float, report: Report) -> tuple[list, list[float]]:

@@ -11,7 +11,7 @@ import torch
 
 from dmn_export.model import DenseMapNet
 from dmn_export.training.synthetic_stereo import TEXTURE_KINDS, Plane, make_texture
-from dmn_runtime.contract import FORMAT_VERSION
+from dmn_runtime.contract import FORMAT_VERSION, ModelMetadata
 
 BUNDLED_PT = Path(str(resources.files("dmn_export") / "models"))
 
@@ -30,13 +30,18 @@ def random_state(in_channels: int) -> dict[str, torch.Tensor]:
     return state
 
 
-def metadata(**changes) -> dict:
-    """Complete checkpoint metadata of a test model, with ``changes`` applied."""
+def metadata_dict(**changes) -> dict:
+    """Complete checkpoint metadata of a test model as a ``.pt`` stores it, with ``changes`` applied."""
     base = {"format_version": FORMAT_VERSION, "name": "test", "in_channels": 3, "max_disparity": 192.0,
             "max_disparity_source": "test", "max_disparity_certain": True, "trained_on": "nothing",
             "native_resolution": "64x32", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
             "source_file": "w.h5", "source_sha256": "0" * 64, "license": "MIT"}
     return {**base, **changes}
+
+
+def metadata(**changes) -> ModelMetadata:
+    """Complete ModelMetadata of a test model, with ``changes`` applied."""
+    return ModelMetadata.from_dict(metadata_dict(**changes), "test")
 
 
 def warp_right_to_left(right: np.ndarray, disparity: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from dmn_runtime.registry import card_for_keras_sha256
 
 from ..helpers import PUBLISHED_NAMES
 from .keras_h5 import write_keras_h5
-from .helpers import BUNDLED_PT, metadata, random_state
+from .helpers import BUNDLED_PT, metadata, metadata_dict, random_state
 
 
 def test_save_and_load_round_trip_weights_and_metadata(tmp_path):
@@ -23,13 +23,16 @@ def test_save_and_load_round_trip_weights_and_metadata(tmp_path):
     assert not loaded.training
 
 
-def test_metadata_missing_a_key_is_refused_on_save(tmp_path):
-    incomplete = metadata()
+def test_metadata_missing_a_key_is_refused_on_load(tmp_path):
+    from dmn_export.checkpoint import FORMAT
+
+    incomplete = metadata_dict()
     del incomplete["max_disparity"], incomplete["source_sha256"]
+    torch.save({"format": FORMAT, "metadata": incomplete, "state_dict": DenseMapNet(3).state_dict()},
+               tmp_path / "m.pt")
     with pytest.raises(CheckpointError, match="m.pt: not a DenseMapNet model: metadata lacks max_disparity, "
                                               "source_sha256$"):
-        save_checkpoint(DenseMapNet(3), incomplete, tmp_path / "m.pt")
-    assert list(tmp_path.iterdir()) == []
+        load_checkpoint(tmp_path / "m.pt")
 
 
 def test_a_foreign_torch_file_is_refused(tmp_path):
@@ -48,8 +51,8 @@ def test_a_corrupt_file_is_refused(tmp_path):
 def test_a_newer_format_version_is_refused(tmp_path):
     from dmn_export.checkpoint import FORMAT
 
-    torch.save({"format": FORMAT, "metadata": metadata(format_version=99), "state_dict": DenseMapNet(3).state_dict()},
-               tmp_path / "m.pt")
+    torch.save({"format": FORMAT, "metadata": metadata_dict(format_version=99),
+                "state_dict": DenseMapNet(3).state_dict()}, tmp_path / "m.pt")
     with pytest.raises(CheckpointError) as error:
         load_checkpoint(tmp_path / "m.pt")
     assert str(error.value) == f"{tmp_path / 'm.pt'}: metadata: format version 99 is not supported (this reads 1)"
@@ -73,16 +76,16 @@ def test_an_unpublished_h5_needs_max_disparity_and_training_set(tmp_path):
                                               r"--max-disparity and --trained-on$"):
         load_weights(tmp_path / "mine.h5")
     _, meta = load_weights(tmp_path / "mine.h5", max_disparity=128, trained_on="my rig")
-    assert (meta["name"], meta["max_disparity"], meta["trained_on"], meta["max_disparity_source"]) == (
+    assert (meta.name, meta.max_disparity, meta.trained_on, meta.max_disparity_source) == (
         "mine", 128.0, "my rig", "given at conversion")
-    assert set(meta) == set(REQUIRED)
+    assert set(meta.to_dict()) == set(REQUIRED)
 
 
 @pytest.mark.parametrize("stem", sorted(PUBLISHED_NAMES))
 def test_published_checkpoints_are_recognised_by_checksum(shared_weights, stem):
     meta = metadata_for_keras(shared_weights / f"{stem}.densemapnet.weights.h5", 1 if stem == "kitti2015" else 3)
-    assert meta["name"] == PUBLISHED_NAMES[stem]
-    assert card_for_keras_sha256(meta["source_sha256"]).name == PUBLISHED_NAMES[stem]
+    assert meta.name == PUBLISHED_NAMES[stem]
+    assert card_for_keras_sha256(meta.source_sha256).name == PUBLISHED_NAMES[stem]
 
 
 @pytest.mark.parametrize("name, max_disparity, certain, channels", [
@@ -90,10 +93,10 @@ def test_published_checkpoints_are_recognised_by_checksum(shared_weights, stem):
     ("sintel", 255.0, False, 3), ("kitti2015", 43887 / 256, True, 1)])
 def test_bundled_checkpoints_carry_their_metadata(name, max_disparity, certain, channels):
     model, meta = load_checkpoint(BUNDLED_PT / f"{name}.pt")
-    assert (meta["max_disparity"], meta["max_disparity_certain"], meta["in_channels"]) == (
+    assert (meta.max_disparity, meta.max_disparity_certain, meta.in_channels) == (
         max_disparity, certain, channels)
     assert model.in_channels == channels
-    assert meta["license"].startswith("MIT")
+    assert meta.license.startswith("MIT")
 
 
 def _state_with(change: str) -> dict[str, torch.Tensor]:
@@ -121,7 +124,7 @@ def _state_with(change: str) -> dict[str, torch.Tensor]:
 def test_a_state_dict_that_does_not_fit_names_its_keys_in_one_line(tmp_path, change, problems):
     from dmn_export.checkpoint import FORMAT
 
-    torch.save({"format": FORMAT, "metadata": metadata(), "state_dict": _state_with(change)}, tmp_path / "w.pt")
+    torch.save({"format": FORMAT, "metadata": metadata_dict(), "state_dict": _state_with(change)}, tmp_path / "w.pt")
     with pytest.raises(CheckpointError) as error:
         load_checkpoint(tmp_path / "w.pt")
     assert str(error.value) == f"{tmp_path / 'w.pt'}: weights do not fit DenseMapNet: {problems}"
@@ -187,7 +190,7 @@ def test_a_weight_that_is_no_dense_tensor_is_one_checkpoint_error(tmp_path, kind
 
     state = DenseMapNet(3).state_dict()
     state["left_features.weight"] = _tensor_as(kind, state["left_features.weight"])
-    torch.save({"format": FORMAT, "metadata": metadata(), "state_dict": state}, tmp_path / "w.pt")
+    torch.save({"format": FORMAT, "metadata": metadata_dict(), "state_dict": state}, tmp_path / "w.pt")
     with pytest.raises(CheckpointError) as error:
         load_checkpoint(tmp_path / "w.pt")
     assert str(error.value) == f"{tmp_path / 'w.pt'}: {message}"

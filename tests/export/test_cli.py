@@ -141,7 +141,7 @@ def nan_checkpoint(tmp_path):
     model, metadata = load_checkpoint(BUNDLED_PT / "kitti2015.pt")
     state = model.state_dict()
     state["refine.weight"][0, 0, 0, 0] = float("nan")
-    torch.save({"format": FORMAT, "metadata": metadata, "state_dict": state}, tmp_path / "nan.pt")
+    torch.save({"format": FORMAT, "metadata": metadata.to_dict(), "state_dict": state}, tmp_path / "nan.pt")
     return tmp_path / "nan.pt"
 
 

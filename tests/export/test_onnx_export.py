@@ -124,7 +124,7 @@ def test_shipped_models_match_pytorch_at_sizes_the_original_could_not_run(name, 
     left, right = (torch.rand(1, model.in_channels, height, width, generator=generator) for _ in range(2))
     with torch.no_grad():
         expected = model(left, right).numpy()
-    got = run(BUNDLED_ONNX / f"{name}.onnx", left, right) / meta["max_disparity"]
+    got = run(BUNDLED_ONNX / f"{name}.onnx", left, right) / meta.max_disparity
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-4)
 
 
@@ -133,8 +133,8 @@ def test_re_export_of_the_shipped_pt_agrees_with_the_shipped_onnx(tmp_path, name
     model, meta = load_checkpoint(BUNDLED_PT / f"{name}.pt")
     export_onnx(model, meta, tmp_path / "again.onnx", sizes=[(1, 37, 45)])
     shipped = onnx.load(BUNDLED_ONNX / f"{name}.onnx")
-    assert {p.key: p.value for p in shipped.metadata_props}["source_sha256"] == meta["source_sha256"]
+    assert {p.key: p.value for p in shipped.metadata_props}["source_sha256"] == meta.source_sha256
     left, right = (torch.rand(2, model.in_channels, 45, 67) for _ in range(2))
-    np.testing.assert_allclose(run(tmp_path / "again.onnx", left, right) / meta["max_disparity"],
-                               run(BUNDLED_ONNX / f"{name}.onnx", left, right) / meta["max_disparity"],
+    np.testing.assert_allclose(run(tmp_path / "again.onnx", left, right) / meta.max_disparity,
+                               run(BUNDLED_ONNX / f"{name}.onnx", left, right) / meta.max_disparity,
                                rtol=0, atol=1e-4)

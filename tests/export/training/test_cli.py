@@ -44,10 +44,10 @@ def trained(tmp_path_factory):
 def test_dmn_train_writes_a_model_with_its_metadata_log_and_state(trained):
     folder, result = trained
     model, metadata = load_checkpoint(folder / "m.pt")
-    assert (metadata["name"], metadata["max_disparity"], metadata["in_channels"]) == ("m", 24.0, 3)
-    assert metadata["training_steps"] == 2 and metadata["init_sha256"] == ""
-    assert json.loads(metadata["training_config"])["crop_height"] == 32
-    assert metadata["trained_on"].startswith("procedural synthetic scenes")
+    assert (metadata.name, metadata.max_disparity, metadata.in_channels) == ("m", 24.0, 3)
+    assert metadata.training_steps == 2 and metadata.init_sha256 == ""
+    assert json.loads(metadata.training_config)["crop_height"] == 32
+    assert metadata.trained_on.startswith("procedural synthetic scenes")
     assert (folder / "m.log.csv").read_text().splitlines()[0].startswith("step,elapsed_s,source,loss")
     assert (folder / "m.train" / "state.pt").is_file()
     assert f"{folder / 'm.pt'}: 2 steps in" in result.stderr
@@ -80,8 +80,8 @@ def test_self_supervised_adaptation_from_a_bundled_model(tmp_path):
                      *TINY, "-o", tmp_path / "a.pt"])
     assert result.exit_code == 0, result.output
     _, metadata = load_checkpoint(tmp_path / "a.pt")
-    assert metadata["max_disparity"] == 255.0 and len(metadata["init_sha256"]) == 64
-    assert "unlabelled pairs" in metadata["trained_on"] and "initialised from sintel" in metadata["trained_on"]
+    assert metadata.max_disparity == 255.0 and len(metadata.init_sha256) == 64
+    assert "unlabelled pairs" in metadata.trained_on and "initialised from sintel" in metadata.trained_on
 
 
 def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):

@@ -13,6 +13,8 @@ from dmn_export.training.data import DataMix, SyntheticSource, unlabelled_source
 from dmn_export.errors import TrainingError
 from dmn_runtime.inputs.pairs import StereoPair
 
+from ..helpers import metadata as metadata_of
+
 
 def tiny_config(**changes) -> TrainConfig:
     settings = dict(max_disparity=16.0, in_channels=3, crop_height=32, crop_width=64, steps=6, batch_size=2,
@@ -148,15 +150,15 @@ def test_synthetic_validation_scores_with_the_eval_metrics():
 
 def test_trained_metadata_records_data_init_and_configuration():
     config = tiny_config(init="sintel", init_sha256="ab" * 32)
-    init = {"name": "sintel", "trained_on": "MPI Sintel", "license": "MIT, Copyright (c) 2018 Rowel Atienza"}
+    init = metadata_of(name="sintel", trained_on="MPI Sintel", license="MIT, Copyright (c) 2018 Rowel Atienza")
     metadata = trained_metadata(config, tiny_data(config), "mine", init, 6)
-    assert metadata["trained_on"] == ("procedural synthetic scenes (dmn_export.training.synthetic_stereo), disparity 0-16 px: "
+    assert metadata.trained_on == ("procedural synthetic scenes (dmn_export.training.synthetic_stereo), disparity 0-16 px: "
                                       "100% of batches; initialised from sintel (MPI Sintel)")
-    assert (metadata["max_disparity"], metadata["in_channels"], metadata["training_steps"]) == (16.0, 3, 6)
-    assert metadata["init_sha256"] == "ab" * 32 and metadata["license"] == init["license"]
-    assert metadata["native_resolution"] == "64x32 (training crops)"
+    assert (metadata.max_disparity, metadata.in_channels, metadata.training_steps) == (16.0, 3, 6)
+    assert metadata.init_sha256 == "ab" * 32 and metadata.license == init.license
+    assert metadata.native_resolution == "64x32 (training crops)"
     assert TrainConfig(**{k: tuple(v) if isinstance(v, list) else v
-                          for k, v in __import__("json").loads(metadata["training_config"]).items()}) == config
+                          for k, v in __import__("json").loads(metadata.training_config).items()}) == config
 
 
 def one_step(config: TrainConfig, scaler, scale_loss: float = 1.0) -> tuple[DenseMapNet, torch.optim.Optimizer]:
