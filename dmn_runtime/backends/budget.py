@@ -5,13 +5,14 @@ part of a model's graph keeps it in a reduced precision, as measured and recorde
 from __future__ import annotations
 
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from dmn_runtime.contract import WHOLE_GRAPH, ModelMetadata, Stage
 from dmn_runtime.errors import InputError, ModelError
-from dmn_runtime.validation.arrays import check_same_shape
 from dmn_runtime.validation.messages import one_line
+
+if TYPE_CHECKING:  # numpy is imported where an accuracy is measured: the backend choice (--help) needs none
+    import numpy as np
 
 MEAN_PX = 0.1     # mean |d - d_fp32|, px
 OFF_SHARE = 0.01  # the share of pixels off by more than OFF_PX
@@ -38,6 +39,10 @@ class Accuracy:
 
 def measure_accuracy(disparity: np.ndarray, exact: np.ndarray) -> Accuracy:
     """float32 disparity (any shape, px) and exact fp32 disparity of the same shape -> Accuracy."""
+    import numpy as np
+
+    from dmn_runtime.validation.arrays import check_same_shape
+
     check_same_shape(disparity, "disparity", exact, "exact disparity")
     error = np.abs(disparity.astype(np.float64) - exact.astype(np.float64))
     return Accuracy(float(error.mean()), float((error > OFF_PX).mean()), float(error.max()))

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import math
 import numbers
-
-import numpy as np
+import sys
 
 from dmn_runtime.errors import InputError
 
-FLOAT32_MAX = float(np.finfo(np.float32).max)
-FLOAT32_TINY = float(np.finfo(np.float32).tiny)  # the smallest normal float32; below it precision is lost, then 0
+# float32's limits (numpy.finfo(numpy.float32).max and .tiny) written out: this module, which every option's check
+# imports (dmn-infer --help too), does not import numpy.
+FLOAT32_MAX = 3.4028234663852886e38
+FLOAT32_TINY = 1.1754943508222875e-38  # the smallest normal float32; below it precision is lost, then 0
 # Disparity scales the project accepts, px: from a KITTI PNG's step (1/256 px) to far beyond the widest image a
 # model can run on (the largest published scale is 10500 px); outside, the output is no disparity anyone can use.
 MIN_MAX_DISPARITY = 1.0 / 256.0
@@ -29,7 +30,7 @@ def check_number(value: object, what: str, *, minimum: float | None = None, maxi
     """A real number (int, float, numpy scalar; not bool) -> float (int with ``whole``); InputError naming
     ``what`` unless it is finite, whole where asked, and within [minimum, maximum] (minimum excluded if
     ``min_open``)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+    if isinstance(value, bool) or _numpy_scalar(value, "bool_") or not isinstance(value, numbers.Real):
         raise InputError(f"{what} must be a number, got {value!r}")
     try:
         number = float(value)
@@ -45,11 +46,18 @@ def check_number(value: object, what: str, *, minimum: float | None = None, maxi
     return int(number) if whole else number
 
 
+def _numpy_scalar(value: object, kind: str) -> bool:
+    """Whether ``value`` is a numpy scalar of ``kind`` ("bool_", "floating"), without importing numpy: a numpy
+    scalar exists only where numpy is imported."""
+    numpy = sys.modules.get("numpy")
+    return numpy is not None and isinstance(value, getattr(numpy, kind))
+
+
 def shown(number: float) -> str:
     """A number as a message prints it: ``:g`` (8, 1e+39) where that reads back as the number, else all its digits
     (2147483648, 8.0000001: never a rounded 8 that would contradict the bound it is compared with); a float32 or
     float16 scalar as its own type reads it back (np.float32(1e-30) is 1e-30, not its float64 digits)."""
-    kind = type(number) if isinstance(number, np.floating) else float
+    kind = type(number) if _numpy_scalar(number, "floating") else float
     text = f"{float(number):g}"
     if kind(text) == number:
         return text

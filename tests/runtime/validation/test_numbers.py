@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.validation.numbers import check_max_disparity, check_number, check_scale, shown
+from dmn_runtime.validation.numbers import (FLOAT32_MAX, FLOAT32_TINY, check_max_disparity, check_number, check_scale,
+                                            shown)
 
 
 @pytest.mark.parametrize("number, text", [(8.0, "8"), (0.5, "0.5"), (1e39, "1e+39"), (1e-300, "1e-300"),
@@ -25,3 +26,7 @@ def test_a_refused_number_is_shown_apart_from_its_bound(check, value, message):
     with pytest.raises(InputError) as raised:
         check(value)
     assert str(raised.value) == message
+
+
+def test_the_float32_limits_written_out_are_numpys():
+    assert (FLOAT32_MAX, FLOAT32_TINY) == (float(np.finfo(np.float32).max), float(np.finfo(np.float32).tiny))
