@@ -32,6 +32,7 @@ from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.running.options import MAX_ACTORS, MAX_BATCH
 from dmn_runtime.running.signals import signals_kept
+from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
 from dmn_runtime.inputs.pairs import StereoPair, file_pair
@@ -62,14 +63,12 @@ def plan_actors(cpus: float, gpus: float, provider: str = "cpu", actors: int | N
     CPU actors (provider cpu, or auto without GPUs): at most one per CPU beyond the reserved one (at least one);
     GPU actors (cuda, tensorrt, or auto with GPUs): one GPU each, at most one per GPU. Either way the actors
     together reserve at most ``cpus - RESERVED_CPUS`` CPUs (each min(threads, that share)), so that a read task
-    can always run. Threads default to the whole CPUs of an actor's share, at least 1.
+    can always run. Threads default to the whole CPUs of an actor's share, at least 1. ``provider``, ``actors`` and
+    ``threads`` are checked by the caller (dmn-infer's plan, ``predict_dataset``'s door); the cluster's figures, as
+    Ray gives them, here.
     """
     cpus = check_number(cpus, "the Ray cluster's CPUs", minimum=0, min_open=True)
     gpus = check_number(gpus, "the Ray cluster's GPUs", minimum=0)
-    if provider not in PROVIDER_CHOICES:
-        raise InputError(f"{provider}: unknown provider (choose from {', '.join(PROVIDER_CHOICES)})")
-    actors = check_optional(actors, "actors", minimum=1, maximum=MAX_ACTORS, whole=True)
-    threads = check_threads(threads)
     spare = max(cpus - RESERVED_CPUS, 0.0)
     on_gpu = provider in GPU_PROVIDERS or (provider == "auto" and gpus >= 1)
     if on_gpu:
@@ -136,9 +135,13 @@ def predict_dataset(ds: "ray.data.Dataset", model: str = DEFAULT_MODEL, *, provi
     dataset with ``output`` added: float32 H x W disparity in px per row, on a pool of ``plan_actors`` actors, each
     in the variant ``backend`` and ``precision`` choose on its node (``load_model``).
 
-    A bad row raises a DmnError naming the problem when the dataset runs (a path names its file).
+    A bad row raises a DmnError naming the problem when the dataset runs (a path names its file). Every argument is
+    checked here, before any work.
     """
     batch = check_number(batch, "batch", minimum=1, maximum=MAX_BATCH, whole=True)
+    provider = check_choice(provider, "provider", PROVIDER_CHOICES)
+    actors = check_optional(actors, "actors", minimum=1, maximum=MAX_ACTORS, whole=True)
+    threads = check_threads(threads)
     # a bad model or request fails here, not in an actor
     load_model(model, provider="cpu", backend=backend, precision=precision, max_disparity=max_disparity)
     plan = plan_actors(*_cluster(), provider, actors, threads)
@@ -267,14 +270,13 @@ def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, *, job: RayJob,
     (workers may run elsewhere: inputs and outputs must be on a file system every node sees). Ray Data's progress
     bars are off: ``progress`` shows the pairs instead.
     """
-    job = replace(job, batch=check_number(job.batch, "batch", minimum=1, maximum=MAX_BATCH, whole=True))
-    with _ray_deprecations_ignored():
+    with _ray_deprecations_ignored():  # job.batch: checked by dmn-infer's plan
         return _run_on_cluster(pairs, folders, job, progress, note)
 
 
 def _run_on_cluster(pairs: list[StereoPair], folders: Outputs, job: RayJob,
                     progress: Callable[[Iterable[dict]], Iterator[dict]], note: Callable[[str], None]) -> RayRun:
-    """``run_pairs_on_ray`` of a checked job."""
+    """``run_pairs_on_ray``'s run."""
     context = ray.data.DataContext.get_current()
     context.enable_progress_bars = False
     context.print_on_execution_start = False

@@ -216,13 +216,6 @@ def test_actors_never_reserve_the_last_cpu(cpus, actors, threads):
 
 @pytest.mark.parametrize("arguments, message", [
     ((2, 0, "cuda"), "--provider cuda: the Ray cluster has no GPU"),
-    ((2, 0, "cpu", 0), "actors must be >= 1 and <= 1e+06, got 0"),
-    ((2, 0, "cpu", 1.5), "actors must be a whole number, got 1.5"),
-    ((2, 0, "cpu", float("nan")), "actors must be a finite number, got nan"),
-    ((2, 0, "cpu", True), "actors must be a number, got True"),
-    ((2, 0, "cpu", 10 ** 7), "actors must be >= 1 and <= 1e+06, got 1e+07"),
-    ((2, 0, "cpu", None, 0), "threads must be >= 1 and <= 256, got 0"),
-    ((2, 0, "cpu", None, 1.5), "threads must be a whole number, got 1.5"),
     ((float("nan"), 0, "cpu"), "the Ray cluster's CPUs must be a finite number, got nan"),
     ((0, 0, "cpu"), "the Ray cluster's CPUs must be > 0, got 0"),
     (("2", 0, "cpu"), "the Ray cluster's CPUs must be a number, got '2'"),
@@ -235,14 +228,22 @@ def test_a_plan_that_cannot_run_is_refused(arguments, message):
     assert str(error.value) == message
 
 
-@pytest.mark.parametrize("batch, message", [
-    (0, "batch must be >= 1 and <= 4096, got 0"),
-    (2.5, "batch must be a whole number, got 2.5"),
-    (float("inf"), "batch must be a finite number, got inf"),
+@pytest.mark.parametrize("arguments, message", [
+    (dict(batch=0), "batch must be >= 1 and <= 4096, got 0"),
+    (dict(batch=2.5), "batch must be a whole number, got 2.5"),
+    (dict(batch=float("inf")), "batch must be a finite number, got inf"),
+    (dict(provider="rocm"), "provider rocm: one of auto, cpu, cuda, tensorrt"),
+    (dict(actors=0), "actors must be >= 1 and <= 1e+06, got 0"),
+    (dict(actors=1.5), "actors must be a whole number, got 1.5"),
+    (dict(actors=float("nan")), "actors must be a finite number, got nan"),
+    (dict(actors=True), "actors must be a number, got True"),
+    (dict(actors=10 ** 7), "actors must be >= 1 and <= 1e+06, got 1e+07"),
+    (dict(threads=0), "threads must be >= 1 and <= 256, got 0"),
+    (dict(threads=1.5), "threads must be a whole number, got 1.5"),
 ])
-def test_predict_dataset_refuses_a_bad_batch_before_any_work(batch, message):
+def test_predict_dataset_refuses_a_bad_argument_at_its_door_before_any_work(arguments, message):
     with pytest.raises(InputError) as error:
-        predict_dataset(None, batch=batch)
+        predict_dataset(None, **arguments)
     assert str(error.value) == message
 
 
