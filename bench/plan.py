@@ -2,17 +2,19 @@
 are refused here, before a model is loaded or a buffer allocated."""
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
-from dmn_runtime.backends.choice import Request, check_request, check_streams
+from dmn_export.training.config import PRECISIONS as TRAINING_PRECISIONS  # plain data: no torch at import
+from dmn_runtime.backends.choice import Request, check_combination, check_stream_threads
 from dmn_runtime.errors import InputError
-from dmn_runtime.options import MAX_TIMEOUT
+from dmn_runtime.options import (BACKEND, CAMERAS, CAPTURES, PRECISION, PROVIDER, REALTIME, TIMEOUT, Option, checked,
+                                 choice, flag, number, path, streams)
 from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, model_inputs
-from dmn_runtime.validation.choices import check_choice, check_given_once, first_repeated
+from dmn_runtime.validation.choices import check_given_once, first_repeated
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
+from dmn_runtime.validation.numbers import MAX_THREADS
 from dmn_runtime.validation.paths import Input, Output
 from dmn_runtime.validation.sizes import parse_size
 
@@ -30,36 +32,52 @@ MAX_BATCH = 256
 MAX_WARMUP = 10_000
 MAX_ITERS = 1_000_000
 MAX_SECONDS = 3600.0
+TRAIN_PRECISIONS = tuple(precision for precision in TRAINING_PRECISIONS if precision != "auto")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class BenchOptions:
-    """What the command line gave (click's parameter names)."""
-    resolutions: tuple[str, ...] = ()
-    preset: str | None = None
-    model: str | None = None
-    provider: str = "auto"
-    backend: str = "auto"
-    precision: str = "auto"
-    streams: int | None = None  # None: auto, the backend's best number for this CPU
-    batches: tuple[int, ...] = ()
-    threads: int | None = None
-    warmup: int = 3
-    iters: int | None = None
-    seconds: float = 5.0
-    compare: tuple[str, ...] = ()
-    files: bool = False
-    json_path: Path | None = None
-    csv_path: Path | None = None
-    no_peak: bool = False
-    profile_dir: Path | None = None
-    train: bool = False
-    train_precisions: tuple[str, ...] = ()
-    cameras: tuple[int, ...] = ()
-    captures: tuple[str, ...] = ()
-    realtime: bool = False
-    timeout: float | None = None
-    sbs: bool = False
+    """dmn-bench's command line, as given, each option declared once (``dmn_runtime.options``): the click command is
+    built from this record and ``plan_bench`` checks it (``options.checked``), as given there or to the API."""
+    resolutions: tuple[str, ...] = Option(flag="--res", multiple=True, metavar="WxH",
+                                          help="Resolution, repeatable (e.g. 1024x436).").field()
+    preset: str | None = choice("--preset", PRESET_CHOICES, help="The paper's resolutions with their models.").field()
+    model: str | None = Option(flag="--model", metavar="NAME|PATH", help="Model for every resolution.").field()
+    provider: str = PROVIDER.field()
+    backend: str = BACKEND.field()
+    precision: str = PRECISION.field()
+    streams: int | str | None = streams("Each dmn row").field()
+    batches: tuple[int, ...] = number("--batch", minimum=1, maximum=MAX_BATCH, whole=True, multiple=True,
+                                      help="Batch size, repeatable. [1]").field()
+    threads: int | None = number("--threads", minimum=1, maximum=MAX_THREADS, whole=True,
+                                 help="Intra-op threads. [ORT default]").field()
+    warmup: int = number("--warmup", minimum=0, maximum=MAX_WARMUP, whole=True, default=3, show_default=True).field()
+    iters: int | None = number("--iters", minimum=1, maximum=MAX_ITERS, whole=True,
+                               help="Timed calls (instead of --seconds).").field()
+    seconds: float = number("--seconds", minimum=0, maximum=MAX_SECONDS, min_open=True, default=5.0,
+                            show_default=True, help="Time each row (or the live input) for this long.").field()
+    compare: tuple[str, ...] = choice(
+        "--compare", COMPARE, multiple=True,
+        help="Extra rows: naive (legacy export of the plain port), torch (eager), sgbm (OpenCV), variants (every "
+             "explicit --backend/--precision that runs here, beside the default's row).").field()
+    files: bool = flag("--files", "Also time dmn-infer's pipeline on PNG pairs in a temporary folder (read, run, KITTI "
+                                  "PNGs written): the dmn-files rows, pairs/s end to end.").field()
+    json_path: Path | None = path("--json", "Write the report as JSON.").field()
+    csv_path: Path | None = path("--csv", "Write the rows as CSV.").field()
+    no_peak: bool = flag("--no-peak", "Skip the numpy SGEMM measurement of the CPU's practical peak.").field()
+    profile_dir: Path | None = path(
+        "--profile", "Also profile each resolution per layer on both backends (ONNX Runtime fp32; OpenVINO in the "
+                     "default's precision): print the tables (time, multiply-adds, GFLOP/s, share of the frame) and "
+                     "write them and ONNX Runtime's trace here.").field()
+    train: bool = flag("--train", "Time training steps instead: samples/s at each --res as the crop WxH (needs the "
+                                  "export extra).").field()
+    train_precisions: tuple[str, ...] = choice("--train-precision", TRAIN_PRECISIONS, multiple=True,
+                                               help="With --train, repeatable. [fp32 and bf16]").field()
+    cameras: tuple[int, ...] = CAMERAS.field()
+    captures: tuple[str, ...] = CAPTURES.field()
+    realtime: bool = REALTIME.field()
+    timeout: float | None = TIMEOUT.field()
+    sbs: bool = flag("--sbs", "The one live stream is side-by-side (left half, right half).").field()
 
     @property
     def live(self) -> bool:
@@ -104,22 +122,13 @@ def plan_runs(resolutions: tuple[str, ...], preset: str | None, model: str | Non
 
 
 def _checked(options: BenchOptions) -> BenchOptions:
-    """The options with every number held to the bounds its click option has (the API gets no click) and every
-    choice known; InputError for the first that is not."""
-    if options.preset is not None:
-        check_choice(options.preset, "--preset", PRESET_CHOICES)
-    for name in options.compare:
-        check_choice(name, "--compare", COMPARE)
+    """The options, as given -> every value checked and typed by its spec (``options.checked``, once), and the
+    variant asked for runs on the provider; InputError (OptionError for a value its option refuses) otherwise."""
+    options = checked(options)
     if not options.train:  # --train's provider is torch's (check_conflicts)
-        check_request(Request(options.backend, options.precision, options.provider))
-    return replace(
-        options, batches=tuple(check_number(batch, "--batch", minimum=1, maximum=MAX_BATCH, whole=True)
-                               for batch in options.batches),
-        threads=check_threads(options.threads), streams=check_streams(options.streams, check_threads(options.threads)),
-        warmup=check_number(options.warmup, "--warmup", minimum=0, maximum=MAX_WARMUP, whole=True),
-        iters=check_optional(options.iters, "--iters", minimum=1, maximum=MAX_ITERS, whole=True),
-        seconds=check_number(options.seconds, "--seconds", minimum=0, maximum=MAX_SECONDS, min_open=True),
-        timeout=check_optional(options.timeout, "--timeout", minimum=0, maximum=MAX_TIMEOUT, min_open=True))
+        check_combination(Request(options.backend, options.precision, options.provider))
+    check_stream_threads(options.streams, options.threads)
+    return options
 
 
 def check_conflicts(options: BenchOptions) -> None:

@@ -1,7 +1,8 @@
 """What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
 line and exit code 1, SIGTERM and SIGHUP that still clean up, number options held to
 ``validation.numbers.check_number``, the lines a run says (``say``: one line each, control characters escaped)
-and a progress bar only on a terminal, and the live-input options (signals: ``dmn_runtime.running.signals``)."""
+and a progress bar only on a terminal (signals: ``dmn_runtime.running.signals``), and the click options built from
+each option's one spec (``dmn_runtime.options``)."""
 from __future__ import annotations
 
 import functools
@@ -187,18 +188,6 @@ def progress(items: Iterable[T], label: str, length: int | None = None) -> Itera
         return
     with click.progressbar(items, length=length, label=label, file=sys.stderr) as bar:
         yield from bar
-
-
-def live_options(command: Callable) -> Callable:
-    """Decorate a click command (one whose plan takes typed values) with the live input dmn-infer and dmn-bench
-    share: --camera, --capture, --realtime and --timeout (each side's order: left first), checked as click parses
-    them."""
-    from dmn_runtime import options
-
-    for name, spec in reversed((("cameras", options.CAMERAS), ("captures", options.CAPTURES),
-                                ("realtime", options.REALTIME), ("timeout", options.TIMEOUT))):
-        command = click_param(name, spec, checking=True)(command)
-    return command
 
 
 class OneValueCommand(click.Command):

@@ -48,13 +48,13 @@ def bundled(name, kind="onnx"):
     (dict(batches=(2, 4, 2)), "--batch 2 is given twice"),
     (dict(batches=(0,)), "--batch must be >= 1 and <= 256, got 0"),
     (dict(batches=(1, 1.5)), "--batch must be a whole number, got 1.5"),
-    (dict(threads=0), "threads must be >= 1 and <= 256, got 0"),
+    (dict(threads=0), "--threads must be >= 1 and <= 256, got 0"),
     (dict(warmup=-1), "--warmup must be >= 0 and <= 10000, got -1"),
     (dict(warmup=float("nan")), "--warmup must be a finite number, got nan"),
     (dict(iters=0), "--iters must be >= 1 and <= 1e+06, got 0"),
     (dict(seconds=float("nan")), "--seconds must be a finite number, got nan"),
     (dict(seconds=0.0), "--seconds must be > 0 and <= 3600, got 0"),
-    (dict(seconds="5"), "--seconds must be a number, got '5'"),
+    (dict(seconds="five"), "--seconds must be a number, got 'five'"),
     (dict(cameras=(0,), timeout=float("inf")), "--timeout must be a finite number, got inf"),
     (dict(preset="nope"), f"--preset nope: one of {', '.join(PRESETS)}, all"),
     (dict(compare=("gpu",)), "--compare gpu: one of naive, torch, sgbm, variants"),
@@ -125,8 +125,8 @@ def test_a_report_onto_a_model_the_run_reads_is_refused(options, model):
     assert str(raised.value) == f"{path} (--json): is the input {path} (--model); it would be overwritten"
 
 
-def test_numbers_given_as_whole_floats_or_numpy_numbers_are_planned_as_ints():
-    plan = plan_bench(BenchOptions(resolutions=("64x32",), batches=(np.int64(2),), warmup=np.int32(1), iters=5.0),
+def test_numbers_given_as_whole_floats_numpy_numbers_or_command_line_text_are_planned_as_ints():
+    plan = plan_bench(BenchOptions(resolutions=("64x32",), batches=(np.int64(2),), warmup=np.int32(1), iters="5"),
                       available=8 * GIB)
     assert (plan.batches, plan.budget.warmup, plan.budget.iterations) == ((2,), 1, 5)
     assert [type(value) for value in (plan.batches[0], plan.budget.warmup, plan.budget.iterations)] == [int] * 3
