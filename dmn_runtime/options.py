@@ -55,9 +55,12 @@ class Option:
     min_open: bool = False
     whole: bool = False
     auto: bool = False
+    required: bool = False     # no default: the command line and the API must give it
 
     def field(self) -> Any:
         """This option as a dataclass field of a command's options record (its default, the spec as metadata)."""
+        if self.required:
+            return dataclasses.field(metadata={"option": self})
         default = tuple(self.default or ()) if self.multiple else self.default
         return dataclasses.field(default=default, metadata={"option": self})
 

@@ -1,19 +1,12 @@
 """``dmn-eval``: accuracy of exported models (and StereoSGBM) on a benchmark in its real on-disk layout."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
-from dmn_runtime.backends.providers import PROVIDER_CHOICES
-from dmn_runtime.cli.common import (COMMAND_SETTINGS, FiniteFloat, progress, reports_errors, say, variant_options,
-                                   whole_number)
+from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, progress, reports_errors, say
 from dmn_runtime.io.reports import Column, format_table
-from dmn_runtime.registry import DEFAULT_MODEL
-from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
 
-from dmn_eval.datasets import FORMATS, NONOCCLUDED_FORMATS
-from dmn_eval.plan import BASELINES, MAX_ADAPT_MINUTES, MAX_IMAGES, PLOT_SUFFIXES, RENDER_PASSES
+from dmn_eval.plan import EvalOptions
 
 # The table dmn-eval prints (``io.reports.format_table``): the metrics, the areas under the sparsification curves
 # with --confidence, and the rate.
@@ -55,33 +48,7 @@ def paper_rows(column: str) -> list[dict]:
 
 
 @click.command(**COMMAND_SETTINGS)
-@click.option("--format", "format_name", type=click.Choice(FORMATS), required=True, help="The dataset's layout.")
-@click.option("--root", type=click.Path(path_type=Path), required=True,
-              help="The dataset's folder (for --format list: the list file).")
-@click.option("--model", "models", multiple=True, metavar="NAME|PATH",
-              help=f"Bundled model or .onnx, repeatable. [default: {DEFAULT_MODEL}]")
-@click.option("--baseline", "baselines", type=click.Choice(BASELINES), multiple=True,
-              help="Add OpenCV StereoSGBM as a row, repeatable: sgbm (holes count as errors), sgbm-filled (holes "
-                   "filled along their row), sgbm-valid (only the pixels SGBM matched are scored).")
-@click.option("--max-images", type=whole_number(1, MAX_IMAGES), default=None)
-@click.option("--noc", is_flag=True, help=f"Score non-occluded pixels only ({', '.join(NONOCCLUDED_FORMATS)}).")
-@click.option("--pass", "render_pass", type=click.Choice(RENDER_PASSES), default=None,
-              help="SceneFlow and Sintel rendering pass. [default: clean]")
-@click.option("--kitti-crop", is_flag=True, help="Evaluate the paper's 1224x200 crop (bottom rows, centred).")
-@click.option("--scale", type=FiniteFloat(0, MAX_SCALE, min_open=True), default=1.0, show_default=True,
-              help="Run the network at this fraction of the image size (disparity stays in full-size px).")
-@click.option("--provider", type=click.Choice(PROVIDER_CHOICES), default="auto", show_default=True)
-@variant_options(streams="")
-@click.option("--threads", type=whole_number(1, MAX_THREADS), default=None)
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
-@click.option("--confidence", is_flag=True,
-              help="Each model's left-right confidence (a batch of 2 per pair): its sparsification curve, AUC and "
-                   "the optimal AUC per row.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help=f"Draw the sparsification curves with --confidence ({', '.join(PLOT_SUFFIXES)}; the plot extra).")
-@click.option("--adapt-minutes", type=FiniteFloat(0, MAX_ADAPT_MINUTES, min_open=True), default=None, metavar="M",
-              help="The online protocol: also adapt each model on each scene's two images alone (dmn-adapt, M "
-                   "minutes; never the truth) and score the adapted model, a row per model (the export extra).")
+@options_of(EvalOptions)
 @reports_errors
 def main(**options) -> int:
     """Measure EPE, D1 and bad-1/2/3 of MODELs on a stereo benchmark, beside the paper's figures.
@@ -109,7 +76,7 @@ def main(**options) -> int:
     """
     from dmn_runtime.io.reports import write_json
 
-    from dmn_eval.plan import EvalOptions, plan_eval
+    from dmn_eval.plan import plan_eval
     from dmn_eval.run import run_plan
 
     plan = plan_eval(EvalOptions(**options))

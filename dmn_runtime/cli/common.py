@@ -110,34 +110,16 @@ def whole_number(minimum: int, maximum: int) -> FiniteFloat:
     return FiniteFloat(minimum, maximum, whole=True)
 
 
-class _Checked(click.ParamType):
-    """An option checked by its spec as click parses it (a command whose plan takes typed values)."""
-
-    def __init__(self, spec: Option):
-        self.spec, self.name = spec, spec.kind
-
-    def convert(self, value: Any, param, ctx) -> Any:
-        try:
-            return self.spec.check((value,))[0] if self.spec.multiple else self.spec.check(value)
-        except OptionError as error:
-            self.fail(f"{error}.", param, ctx)
-
-
-def click_param(name: str, spec: Option, *, checking: bool = False) -> Callable[[Callable], Callable]:
+def click_param(name: str, spec: Option) -> Callable[[Callable], Callable]:
     """The click argument or option of the field ``name`` of a command's options record, from its spec. Its text is
-    left to the command's plan to check (``options.checked``, once), or with ``checking`` checked by the spec as
-    click parses it; a choice is then click's own."""
+    left to the command's plan to check (``options.checked``, once)."""
     if spec.flag.isupper():
         return click.argument(name, required=False)
-    settings = dict(default=spec.default, help=spec.help, show_default=spec.show_default, multiple=spec.multiple)
+    settings = dict(default=spec.default, help=spec.help, show_default=spec.show_default, multiple=spec.multiple,
+                    required=spec.required)
     if spec.kind == "flag":
         return click.option(spec.flag, name, is_flag=True, **settings)
-    if spec.kind == "path":
-        kind = click.Path(path_type=Path)
-    elif spec.kind == "choice" and checking:
-        kind = click.Choice(spec.choices)
-    else:
-        kind = _Checked(spec) if checking else click.STRING
+    kind = click.Path(path_type=Path) if spec.kind == "path" else click.STRING
     metavar = spec.metavar or {"choice": f"[{'|'.join(spec.choices)}]",
                                "number": "INTEGER" if spec.whole else "NUMBER"}.get(spec.kind)
     return click.option(*filter(None, (spec.short, spec.flag)), name, type=kind, metavar=metavar, **settings)
@@ -164,21 +146,6 @@ def usage_error(error: OptionError) -> click.UsageError:
         except click.BadParameter as bad:
             return bad
     return click.BadParameter(f"{error}.", ctx=ctx, param=param)
-
-
-def variant_options(*, streams: str) -> Callable[[Callable], Callable]:
-    """Decorate a click command (one whose plan takes typed values) with --backend and --precision, and with
-    ``streams`` (the help's words for where they apply; '' for none) --streams, checked as click parses them."""
-    from dmn_runtime import options
-
-    params = [("backend", options.BACKEND), ("precision", options.PRECISION)]
-    params += [("streams", options.streams(streams))] if streams else []
-
-    def decorate(command: Callable) -> Callable:
-        for name, spec in reversed(params):
-            command = click_param(name, spec, checking=True)(command)
-        return command
-    return decorate
 
 
 def progress(items: Iterable[T], label: str, length: int | None = None) -> Iterator[T]:

@@ -28,9 +28,9 @@ from dmn_runtime.validation.paths import Input, Output, check_paths
     (dict(format_name="kitti2012"), "--format kitti2012: one of kitti2015, sceneflow, sintel, middlebury, middeval3, "
      "list"),
     (dict(format_name="sintel", render_pass="albedo"), "--pass albedo: one of clean, final"),
-    (dict(format_name="list", scale=float("nan")), "scale must be a finite number, got nan"),
-    (dict(format_name="list", scale=9.0), "scale must be > 0 and <= 8, got 9"),
-    (dict(format_name="list", threads=0), "threads must be >= 1 and <= 256, got 0"),
+    (dict(format_name="list", scale=float("nan")), "--scale must be a finite number, got nan"),
+    (dict(format_name="list", scale=9.0), "--scale must be > 0 and <= 8, got 9"),
+    (dict(format_name="list", threads=0), "--threads must be >= 1 and <= 256, got 0"),
     (dict(format_name="list", backend="tvm"), "--backend tvm: one of auto, onnxruntime, openvino"),
     (dict(format_name="list", precision="fp8"), "--precision fp8: one of auto, fp32, bf16, int8"),
     (dict(format_name="list", backend="openvino", provider="cuda"),
