@@ -18,9 +18,7 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.io.images import native_stderr_silenced
 from dmn_runtime.inputs.pairs import StereoPair, check_side_by_side_width, split_side_by_side
 from dmn_runtime.inputs.channel import Channel
-from dmn_runtime.options import MAX_CAMERA
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import check_number
 from dmn_runtime.validation.paths import check_name, check_readable_file
 
 QUEUE_FRAMES = 4  # frames read ahead in order (not realtime): enough to hide a slow decode
@@ -57,11 +55,11 @@ def _check_capture_path(url: str) -> None:
 
 
 def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[StreamSpec]:
-    """--camera indices and --capture URLs -> the streams, left first; InputError for a bad one or combination."""
+    """--camera indices (whole numbers in range, checked by the command's plan: ``options.CAMERAS``) and --capture
+    URLs -> the streams, left first; InputError for a bad URL or combination."""
     if cameras and captures:
         raise InputError("give --camera twice or --capture twice (left, right), not one of each")
-    specs = [StreamSpec(camera=check_number(index, "--camera", minimum=0, maximum=MAX_CAMERA, whole=True))
-             for index in cameras] + [StreamSpec(url=url) for url in captures]
+    specs = [StreamSpec(camera=index) for index in cameras] + [StreamSpec(url=url) for url in captures]
     for spec in specs:
         if spec.url is not None and not spec.url.strip():
             raise InputError(f"--capture needs a URL, a video path or a GStreamer pipeline, got {spec.url!r}")

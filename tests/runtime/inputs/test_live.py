@@ -140,20 +140,10 @@ def test_two_videos_in_order_that_end_apart_are_an_error_at_the_shorter_ones_end
     ((), ("missing.avi",), "missing.avi: no such file (a --capture that is no URL, pipeline or pattern is a path)"),
     ((0, 1, 2), (), "3 live streams: give one side-by-side stream (--sbs) or two (left, right)"),
     ((1, 1), (), "camera 1 given twice: left and right are two streams"),
-    ((-1,), (), "--camera must be >= 0 and <= 9999, got -1"),
-    ((0, 1.5), (), "--camera must be a whole number, got 1.5"),
-    ((0, float("nan")), (), "--camera must be a finite number, got nan"),
-    (("0",), (), "--camera must be a number, got '0'"),
 ])
 def test_bad_stream_arguments_are_one_line(cameras, captures, message):
     with pytest.raises(InputError, match=f"^{message}$".replace("(", r"\(").replace(")", r"\)")):
         stream_specs(cameras, captures)
-
-
-def test_a_camera_index_given_as_a_whole_float_or_numpy_number_is_an_int():
-    specs = stream_specs((0.0, np.int64(1)), ())
-    assert specs == [StreamSpec(camera=0), StreamSpec(camera=1)]
-    assert [type(spec.camera) for spec in specs] == [int, int]
 
 
 @pytest.mark.parametrize("kind, message", [

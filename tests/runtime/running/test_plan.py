@@ -158,6 +158,10 @@ CONFLICTS = [
                  id="unknown_format"),
     pytest.param(options(LIVE, cameras=(-1,), captures=(), output="out"),
                  "--camera must be >= 0 and <= 9999, got -1", id="camera_negative"),
+    pytest.param(options(LIVE, cameras=(0, 1.5), captures=(), output="out"),
+                 "--camera must be a whole number, got 1.5", id="camera_half"),
+    pytest.param(options(LIVE, cameras=(0, float("nan")), captures=(), output="out"),
+                 "--camera must be a finite number, got nan", id="camera_nan"),
     pytest.param(options(vis="v.png", min_confidence=0.5), MASKS, id="min_confidence_without_a_masked_output"),
     pytest.param(options(confidence="c.png", min_confidence=0.5), MASKS, id="min_confidence_with_confidence_only"),
     pytest.param(options(LIVE, vis="v.avi", min_confidence=0.5), MASKS, id="live_min_confidence_on_vis_only"),
@@ -320,3 +324,11 @@ def test_a_confidence_folder_holds_one_file_per_pair_in_the_folder_format(scene)
 ])
 def test_the_model_is_loaded_with_the_streams_the_run_can_use(given, streams):
     assert plan_infer(given).model_streams == streams
+
+
+def test_camera_indices_given_as_whole_floats_numpy_numbers_or_text_are_planned_as_ints():
+    import numpy as np
+
+    plan = plan_infer(options({}, cameras=(np.float64(0.0), "1"), output=Path("out")))
+    assert [spec.camera for spec in plan.streams] == [0, 1]
+    assert [type(spec.camera) for spec in plan.streams] == [int, int]
