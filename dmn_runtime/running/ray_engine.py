@@ -188,7 +188,8 @@ class RayRun:
     summary: RunSummary
     provider: str
     cluster_seconds: float      # connecting to, or starting, the cluster
-    first_result_seconds: float  # from submitting the work to the first pair back (actors start, models load)
+    first_result_seconds: float | None  # from submitting the work to the first pair back (actors start, models
+    # load); None where no pair came back
 
 
 def _start(address: str | None) -> bool:
@@ -234,7 +235,7 @@ def _rows(pairs: list[StereoPair], folders: Outputs, job: RayJob, plan: ActorPla
 
 def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], Iterator[dict]],
              summary: RunSummary) -> tuple[set[str], float | None]:
-    """Count each row back into ``summary`` -> (the providers the actors ran on, s to the first row); a Ray error
+    """Count each row back into ``summary`` -> (the providers the actors ran on, s to the first row or None); a Ray error
     that carries a DmnError is raised as that error."""
     providers, first, submitted = set(), None, time.perf_counter()
     # Ray Data logs a failure's whole stack on the console before raising it; this engine reports it itself.
@@ -243,7 +244,7 @@ def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], I
     data_logger.setLevel(logging.CRITICAL)
     try:
         for row in progress(results.iter_rows()):
-            first = first or time.perf_counter() - submitted
+            first = time.perf_counter() - submitted if first is None else first
             providers.add(row["provider"])
             if row["failure"]:
                 summary.failures.append(row["failure"])
@@ -294,7 +295,7 @@ def _run_on_cluster(pairs: list[StereoPair], folders: Outputs, job: RayJob,
             note(f"note: {plan.note}")
         summary = RunSummary()
         providers, first = _collect(_rows(pairs, folders, job, plan), progress, summary)
-        return RayRun(summary, ", ".join(sorted(providers)) or plan.provider, cluster_seconds, first or 0.0)
+        return RayRun(summary, ", ".join(sorted(providers)) or plan.provider, cluster_seconds, first)
     finally:
         if connected:
             ray.shutdown()

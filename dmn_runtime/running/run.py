@@ -94,8 +94,9 @@ def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Ca
     run = run_pairs_on_ray(todo, folders, job=job, progress=lambda rows: progress(rows, "pairs", len(todo)),
                            note=say)
     run.summary.skipped = len(pairs) - len(todo)
-    say(f"ray: cluster {run.cluster_seconds:.1f} s, first pair back after {run.first_result_seconds:.1f} s "
-        f"(actors start, models load), all {len(todo)} after {run.summary.seconds:.1f} s")
+    first = "no pair back" if run.first_result_seconds is None else (
+        f"first pair back after {run.first_result_seconds:.1f} s (actors start, models load)")
+    say(f"ray: cluster {run.cluster_seconds:.1f} s, {first}, all {len(todo)} after {run.summary.seconds:.1f} s")
     return run.summary, run.provider
 
 
