@@ -18,6 +18,7 @@ from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.errors import InputError
 from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
 from dmn_runtime.validation.choices import check_choice
+from dmn_runtime.validation.messages import check_text
 from dmn_runtime.validation.numbers import (MAX_MAX_DISPARITY, MAX_SCALE, MAX_THREADS, MIN_MAX_DISPARITY,
                                             check_number)
 
@@ -37,7 +38,8 @@ class OptionError(InputError):
 
 @dataclass(frozen=True, kw_only=True)
 class Option:
-    """One option's spec. ``kind``: "text" and "flag" (taken as given), "path" (-> Path), "choice" (one of
+    """One option's spec. ``kind``: "text" and "flag" (taken as given), "name" (text holding more than white space:
+    ``validation.messages.check_text``), "path" (-> Path), "choice" (one of
     ``choices``: ``validation.choices.check_choice``) or "number" (``validation.numbers.check_number`` within its
     bounds; an int with ``whole``; with ``auto`` the text 'auto' is None, the backend's choice). ``multiple``: given
     any number of times, a tuple of them."""
@@ -74,11 +76,13 @@ class Option:
     def _one(self, value: Any) -> Any:
         if self.kind == "path":
             return Path(value)
-        if self.kind not in ("number", "choice"):
+        if self.kind not in ("number", "choice", "name"):
             return value
         try:
             if self.kind == "choice":
                 return check_choice(value, self.flag, self.choices)
+            if self.kind == "name":
+                return check_text(value, self.flag)
             if isinstance(value, str):  # a command line's text: a number, 'auto', or what the check names
                 text = value.strip()
                 if self.auto and text == "auto":

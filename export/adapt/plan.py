@@ -10,8 +10,8 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.pairs import StereoPair
 from dmn_runtime.inputs.sources import listed_pairs, recorded_source, source_inputs
 from dmn_runtime.registry import BUNDLED, model_inputs
-from dmn_runtime.validation.choices import check_choice
-from dmn_runtime.validation.numbers import MAX_SEED, check_number, check_threads
+from dmn_runtime.options import Option, checked, choice, flag, number, path
+from dmn_runtime.validation.numbers import MAX_SEED, MAX_THREADS
 from dmn_runtime.validation.paths import Input, Output, check_paths, check_readable_file, check_suffix
 
 from dmn_export.errors import TrainingError
@@ -24,28 +24,41 @@ TEACHERS = ("sgbm", "none")
 INIT_AUTO = "auto"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class AdaptOptions:
-    """dmn-adapt's command line, as given (None = not given)."""
-    output: Path
-    left: str | None = None
-    right: str | None = None
-    list_file: Path | None = None
-    sbs: bool = False
-    minutes: float = DEFAULT_MINUTES
-    init: str = INIT_AUTO
-    teacher: str = "sgbm"
-    vis: Path | None = None
-    max_pairs: int = DEFAULT_MAX_PAIRS
-    resume: bool = False
-    force: bool = False
-    overwrite: bool = False
-    threads: int | None = None
-    seed: int = 0
-    name: str | None = None
+    """dmn-adapt's command line, as given (None = not given), each option declared once (``dmn_runtime.options``):
+    the click command is built from this record and ``plan_adapt`` checks it (``options.checked``)."""
+    left: str | None = Option(flag="LEFT").field()
+    right: str | None = Option(flag="RIGHT").field()
+    output: Path = path("--output", "The adapted model (.onnx).", short="-o", required=True).field()
+    list_file: Path | None = path("--list", "A file of 'left right' lines (paths relative to it) instead of LEFT "
+                                            "RIGHT.").field()
+    sbs: bool = flag("--sbs", "LEFT is a side-by-side video (left half, right half).").field()
+    minutes: float = number("--minutes", minimum=0, maximum=MAX_MINUTES, min_open=True, default=DEFAULT_MINUTES,
+                            show_default=True, help="Wall-clock budget of the whole run on this machine, writing "
+                                                    "included.").field()
+    init: str = Option(flag="--init", default=INIT_AUTO, show_default=True, metavar="auto|NAME|PATH",
+                       help=f"The start: auto (the bundled model that scores best on the pairs), {', '.join(BUNDLED)}, "
+                            "or an .onnx file.").field()
+    teacher: str = choice("--teacher", TEACHERS, default="sgbm", show_default=True,
+                          help="sgbm: StereoSGBM's left-right-checked disparity guides the head where it has "
+                               "one.").field()
+    vis: Path | None = path("--vis", "A picture (.png): per pair, the left image, the start, the adapted model, the "
+                                     "teacher and the confidence.").field()
+    max_pairs: int = number("--max-pairs", minimum=1, maximum=MAX_PAIRS, whole=True, default=DEFAULT_MAX_PAIRS,
+                            show_default=True, help="Pairs to adapt on, spread over a video or over many "
+                                                    "files.").field()
+    resume: bool = flag("--resume", "Continue the run whose state is beside -o (OUTPUT without .onnx + "
+                                    ".adapt/).").field()
+    force: bool = flag("--force", "Write the model even where it does not beat its start.").field()
+    overwrite: bool = flag("--overwrite", "Replace an existing OUTPUT, --vis and state.").field()
+    threads: int | None = number("--threads", minimum=1, maximum=MAX_THREADS, whole=True,
+                                 help="torch and ONNX Runtime threads.").field()
+    seed: int = number("--seed", minimum=0, maximum=MAX_SEED, whole=True, default=0, show_default=True).field()
+    name: str | None = Option(flag="--name", kind="name", help="Model name in the metadata. [OUTPUT's stem]").field()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class AdaptPlan:
     """Checked options: the source (``inputs.sources.RECORDED``), the pairs listed before any work (videos are
     sampled when the run reads them), the lines of those that cannot run, and the state folder."""
@@ -61,15 +74,11 @@ class AdaptPlan:
 
     @property
     def seconds(self) -> float:
-        return float(self.options.minutes) * 60.0
+        return self.options.minutes * 60.0
 
 
-def _numbers(options: AdaptOptions) -> None:
-    check_number(options.minutes, "--minutes", minimum=0, min_open=True, maximum=MAX_MINUTES)
-    check_number(options.max_pairs, "--max-pairs", minimum=1, maximum=MAX_PAIRS, whole=True)
-    check_number(options.seed, "--seed", minimum=0, maximum=MAX_SEED, whole=True)
-    check_threads(options.threads)
-    check_choice(options.teacher, "--teacher", TEACHERS)
+def _check_options(options: AdaptOptions) -> None:
+    """The rules between options (each value checked by its spec)."""
     if options.resume and options.overwrite:
         raise TrainingError("--resume continues the saved run; --overwrite starts again: give one of them")
 
@@ -89,8 +98,9 @@ def _init_inputs(init: str) -> tuple[Input, ...]:
 def plan_adapt(options: AdaptOptions) -> AdaptPlan:
     """Options -> the plan; InputError, OutputError or TrainingError naming the first broken rule. Reads no image
     and writes nothing (the folders and patterns are listed)."""
-    _numbers(options)
-    output = Output("-o", Path(options.output), suffixes=(".onnx",))
+    options = checked(options)
+    _check_options(options)
+    output = Output("-o", options.output, suffixes=(".onnx",))
     check_suffix(output)
     source = recorded_source(options.left, options.right, options.list_file, options.sbs)
     pairs, problems = listed_pairs(source, options.left, options.right, options.list_file)
@@ -101,8 +111,8 @@ def plan_adapt(options: AdaptOptions) -> AdaptPlan:
     state_dir = stem.with_name(stem.name + ".adapt")
     outputs = [output, Output("state", state_dir, folder=True)]
     if options.vis is not None:
-        outputs.append(Output("--vis", Path(options.vis), suffixes=(".png",)))
+        outputs.append(Output("--vis", options.vis, suffixes=(".png",)))
     inputs = [*source_inputs(source, options.left, options.right, options.list_file, pairs),
               *_init_inputs(options.init)]
     check_paths(inputs, outputs)
-    return AdaptPlan(options, source, tuple(pairs), tuple(problems), state_dir)
+    return AdaptPlan(options=options, source=source, pairs=tuple(pairs), problems=tuple(problems), state_dir=state_dir)

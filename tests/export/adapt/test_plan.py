@@ -35,7 +35,7 @@ def test_a_pair_plans_its_state_beside_the_output(tmp_path, pair):
     ({"max_pairs": 0}, "--max-pairs must be >= 1 and <= 10000, got 0"),
     ({"max_pairs": 2.5}, "--max-pairs must be a whole number, got 2.5"),
     ({"seed": -1}, "--seed must be >= 0 and <= 4294967295, got -1"),
-    ({"threads": 0}, "threads must be >= 1 and <= 256, got 0"),
+    ({"threads": 0}, "--threads must be >= 1 and <= 256, got 0"),
     ({"teacher": "bm"}, "--teacher bm: one of sgbm, none"),
     ({"resume": True, "overwrite": True},
      "--resume continues the saved run; --overwrite starts again: give one of them"),
