@@ -7,16 +7,13 @@ from pathlib import Path
 import click
 
 from dmn_runtime.extras import require_modules
-from dmn_runtime.cli.common import COMMAND_SETTINGS, MAX_DISPARITY, reports_errors, whole_number
+from dmn_runtime.cli.common import COMMAND_SETTINGS, MAX_DISPARITY, options_of, reports_errors, whole_number
 from dmn_runtime.contract import MAX_STATIC_BATCH
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import MAX_SEED
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
 from dmn_export.options import TEXT
 from dmn_export.quantization.plan import QuantizeOptions
-from dmn_export.quantization.quantize import (CALIBRATION_COUNT, CALIBRATION_HEIGHT, CALIBRATION_WIDTH,
-                                              MAX_CALIBRATION_PAIRS, METHODS)
 
 max_disparity_option = click.option(
     "--max-disparity", type=MAX_DISPARITY, default=None,
@@ -85,31 +82,7 @@ def convert_command(weights: Path, output: Path, name: str | None, max_disparity
 
 
 @click.command(**COMMAND_SETTINGS)
-@click.argument("model", metavar="MODEL")
-@click.argument("output", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--method", default="minmax", show_default=True, type=click.Choice(METHODS),
-              help="Calibration method.")
-@click.option("--fp32-node", "fp32_nodes", multiple=True, metavar="NODE",
-              help="Conv node kept fp32, repeatable; replaces the default list (see docs/PERFORMANCE.md).")
-@click.option("--int8-node", "int8_nodes", multiple=True, metavar="NODE",
-              help="Quantize only these Conv nodes, repeatable (instead of --fp32-node).")
-@click.option("--select", is_flag=True,
-              help="Choose the int8 nodes: the costliest first, each kept where held-out procedural scenes stay "
-                   "within half the accuracy budget.")
-@click.option("--calibration-count", type=whole_number(1, MAX_CALIBRATION_PAIRS), default=None,
-              help=f"Procedural scenes to calibrate on. [default: {CALIBRATION_COUNT}]")
-@click.option("--calibration-size", default=f"{CALIBRATION_WIDTH}x{CALIBRATION_HEIGHT}", show_default=True,
-              metavar="WxH", help="Calibration input size (user pairs are resized to it).")
-@click.option("--calibration-max-disparity", type=MAX_DISPARITY, default=None,
-              help="Largest disparity of the procedural scenes in px. [min(model max, width / 4)]")
-@click.option("--seed", type=whole_number(0, MAX_SEED), default=0, show_default=True,
-              help="Seed of the procedural scenes.")
-@click.option("--calibration-list", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Calibrate on your own unlabelled pairs instead: a file of 'left right' lines.")
-@click.option("--calibration-left", default=None, metavar="DIR|GLOB", help="... or left images, paired by name.")
-@click.option("--calibration-right", default=None, metavar="DIR|GLOB", help="... with these right images.")
-@click.option("--sensitivity", is_flag=True,
-              help="First print each Conv node's error when it alone is quantized (held-out procedural scenes).")
+@options_of(QuantizeOptions)
 @reports_errors
 def quantize_command(**options) -> None:
     """Quantize MODEL (a bundled name or an fp32 .onnx) to int8 OUTPUT (.onnx) for --precision int8."""

@@ -114,7 +114,8 @@ def click_param(name: str, spec: Option) -> Callable[[Callable], Callable]:
     """The click argument or option of the field ``name`` of a command's options record, from its spec. Its text is
     left to the command's plan to check (``options.checked``, once)."""
     if spec.flag.isupper():
-        return click.argument(name, required=False)
+        kind = click.Path(path_type=Path) if spec.kind == "path" else click.STRING
+        return click.argument(name, type=kind, required=spec.required)  # shown as NAME in capitals, its flag
     settings = dict(default=spec.default, help=spec.help, show_default=spec.show_default, multiple=spec.multiple,
                     required=spec.required)
     if spec.kind == "flag":

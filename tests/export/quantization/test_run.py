@@ -22,7 +22,7 @@ def test_a_model_the_runtime_refuses_is_refused_before_calibration(edited_model,
     path = edited_model(edit)
     output = tmp_path / "out.int8.onnx"
     with pytest.raises(ModelError) as error:
-        run_quantize(plan_quantize(QuantizeOptions(str(path), output)), report=print)
+        run_quantize(plan_quantize(QuantizeOptions(model=str(path), output=output)), report=print)
     assert str(error.value) == f"{path}: {message}"
     assert not output.exists()
 
@@ -30,7 +30,7 @@ def test_a_model_the_runtime_refuses_is_refused_before_calibration(edited_model,
 def test_a_static_model_is_calibrated_at_its_own_size_or_refused_before_calibration(tmp_path):
     model = write_static_model(tmp_path / "static.onnx")
     with pytest.raises(InputError) as error:
-        run_quantize(plan_quantize(QuantizeOptions(str(model), tmp_path / "out.int8.onnx")), report=print)
+        run_quantize(plan_quantize(QuantizeOptions(model=str(model), output=tmp_path / "out.int8.onnx")), report=print)
     assert str(error.value) == (f"{model}: a static model takes 24x16 only, got 448x256 (calibrate a static model at "
                                 "its size: --calibration-size 24x16)")
     assert not (tmp_path / "out.int8.onnx").exists()
