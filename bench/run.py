@@ -72,7 +72,6 @@ def stream_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
     from dmn_runtime.backends.flops import graph_macs
     from dmn_runtime.running.signals import signals_stop
     from dmn_runtime.inputs.live import open_live, stream_specs
-    from dmn_runtime.registry import resolve_model
 
     from dmn_bench.harness import stream_fields, time_stream
     from dmn_bench.plan import plan_runs
@@ -97,7 +96,7 @@ def stream_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
     row = make_row(run.resolution, times.predict_seconds, batch=1, provider=model.provider,
                    threads=options.threads or os.cpu_count(), variant=label, model=model.metadata.name,
                    end_to_end=np.diff(times.done_at) if len(times.done_at) > 1 else None,
-                   macs_per_frame=graph_macs(resolve_model(run.model), 1, model.metadata.in_channels, height, width))
+                   macs_per_frame=graph_macs(model.session.path, 1, model.metadata.in_channels, height, width))
     stream = stream_fields(times, source.captured, source.dropped, options.realtime, source.max_skew)
     row.extra["stream"] = {"source": source.label, "sbs": options.sbs, **stream, "end": source.end}
     note = (f"stream{' (realtime)' if options.realtime else ''}: {stream['pairs']} pairs in {stream['seconds']:.1f} s "
@@ -128,7 +127,6 @@ def _time_run(plan: BenchPlan, run: Run, scratch: Path, say: Callable[[str], Non
     """One run's rows (every batch size, every variant and baseline) and notes."""
     from dmn_runtime import load_model
     from dmn_runtime.backends.flops import graph_macs
-    from dmn_runtime.registry import resolve_model
 
     from dmn_bench.variants import load_variants
 
@@ -136,7 +134,7 @@ def _time_run(plan: BenchPlan, run: Run, scratch: Path, say: Callable[[str], Non
     timed, notes = load_variants(options, run.model, run.width, run.height, say, batches=plan.batches)
     default = timed[0].model
     name, channels = default.metadata.name, default.metadata.in_channels
-    macs = {"dmn": graph_macs(resolve_model(run.model), 1, channels, run.height, run.width)}
+    macs = {"dmn": graph_macs(default.session.path, 1, channels, run.height, run.width)}  # the file it runs
     baselines = {}
     if "naive" in options.compare:
         from dmn_bench.baselines import export_naive
