@@ -43,7 +43,7 @@ class HeadConfig:
     cell_px: int = 4         # a multiple of QUARTER (one shift = cell_px / 4 px at 1/4 resolution)
     features: int = 12       # channels of the matching features (at most 15: the 4x4 patch's DCT patterns)
     width: int = 16          # channels of the coarse stage's aggregation
-    fine: int = 8            # channels of the fine stage
+    fine: int = 7            # channels of the fine stage (7: the head within 1.25x the fast graph's multiply-adds)
     offsets: tuple[int, ...] = (-2, -1, 0, 1, 2)  # px around the coarse disparity the fine stage compares
 
     @property
