@@ -8,21 +8,9 @@
 """
 from __future__ import annotations
 
-import re
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-TOLERANCE = 1e-4  # of the max disparity: the bound dmn-export verifies against PyTorch
-
-
-def minimum() -> str:
-    """'onnxruntime>=1.17' in pyproject.toml -> '1.17.0'."""
-    match = re.search(r'"onnxruntime>=([0-9.]+)"', (ROOT / "pyproject.toml").read_text())
-    if match is None:
-        raise SystemExit("pyproject.toml declares no onnxruntime>= minimum")
-    parts = match.group(1).split(".")
-    return ".".join(parts + ["0"] * (3 - len(parts)))
+from declared import ROOT, TOLERANCE, minimum  # .ci/declared.py, beside this script
 
 
 def disparities() -> dict:
@@ -44,7 +32,7 @@ def main(argv: list[str]) -> int:
     import numpy as np
 
     if argv[:1] == ["minimum"]:
-        print(minimum())
+        print(minimum("onnxruntime"))
         return 0
     if argv[:1] == ["reference"] and len(argv) == 2:
         np.savez(argv[1], **disparities())

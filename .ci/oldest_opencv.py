@@ -10,21 +10,11 @@ exports of every bundled model (from OpenCV 5 on also the bundled files, whose s
 """
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-TOLERANCE = 1e-4  # of the max disparity: the bound dmn-export verifies against PyTorch
-
-
-def minimum() -> str:
-    """'opencv-python-headless>=4.8.0.76' in pyproject.toml -> '4.8.0.76'."""
-    match = re.search(r'"opencv-python-headless>=([0-9.]+)"', (ROOT / "pyproject.toml").read_text())
-    if match is None:
-        raise SystemExit("pyproject.toml declares no opencv-python-headless>= minimum")
-    return match.group(1)
+from declared import ROOT, TOLERANCE, minimum  # .ci/declared.py, beside this script
 
 
 def sample_pair():
@@ -93,7 +83,7 @@ def compare(folder: Path) -> bool:
 
 def main(argv: list[str]) -> int:
     if argv[:1] == ["minimum"]:
-        print(minimum())
+        print(minimum("opencv-python-headless"))
         return 0
     if argv[:1] == ["reference"] and len(argv) == 2:
         reference(Path(argv[1]))

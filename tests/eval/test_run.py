@@ -6,16 +6,21 @@ from dmn_runtime.io.images import write_image
 from ..synthetic import render_stereo_pair
 
 
+def write_list(folder, sizes: dict[str, tuple[int, int]]) -> None:
+    """A rendered pair and its truth for each name's (width, height), listed in ``folder/pairs.txt``."""
+    lines = []
+    for name, (width, height) in sizes.items():
+        left, right, disparity = render_stereo_pair(width, height, seed=1)
+        write_image(folder / f"{name}_l.png", left), write_image(folder / f"{name}_r.png", right)
+        np.save(folder / f"{name}.npy", disparity)
+        lines.append(f"{name}_l.png {name}_r.png {name}.npy\n")
+    (folder / "pairs.txt").write_text("".join(lines))
+
+
 def test_an_image_too_large_for_memory_fails_alone_and_names_the_scale_that_fits(tmp_path, monkeypatch):
     import dmn_runtime.validation.memory as memory
 
-    lines = []
-    for name, (width, height) in (("small", (64, 32)), ("large", (128, 64))):
-        left, right, disparity = render_stereo_pair(width, height, seed=1)
-        write_image(tmp_path / f"{name}_l.png", left), write_image(tmp_path / f"{name}_r.png", right)
-        np.save(tmp_path / f"{name}.npy", disparity)
-        lines.append(f"{name}_l.png {name}_r.png {name}.npy\n")
-    (tmp_path / "pairs.txt").write_text("".join(lines))
+    write_list(tmp_path, {"small": (64, 32), "large": (128, 64)})
     monkeypatch.setattr(memory, "available_memory", lambda: 2 * 2 ** 20)
     plan = plan_eval(EvalOptions(format_name="list", root=tmp_path / "pairs.txt", models=("kitti2015",)))
     [row] = run_plan(plan)["results"]
@@ -24,13 +29,7 @@ def test_an_image_too_large_for_memory_fails_alone_and_names_the_scale_that_fits
 
 
 def test_stereosgbm_on_a_pair_narrower_than_its_range_fails_that_pair_alone(tmp_path):
-    lines = []
-    for name, (width, height) in (("narrow", (16, 32)), ("wide", (64, 32))):
-        left, right, disparity = render_stereo_pair(width, height, seed=1)
-        write_image(tmp_path / f"{name}_l.png", left), write_image(tmp_path / f"{name}_r.png", right)
-        np.save(tmp_path / f"{name}.npy", disparity)
-        lines.append(f"{name}_l.png {name}_r.png {name}.npy\n")
-    (tmp_path / "pairs.txt").write_text("".join(lines))
+    write_list(tmp_path, {"narrow": (16, 32), "wide": (64, 32)})
     plan = plan_eval(EvalOptions(format_name="list", root=tmp_path / "pairs.txt", models=("kitti2015",),
                                  baselines=("sgbm",)))
     model, sgbm = run_plan(plan)["results"]
