@@ -8,7 +8,7 @@ from pathlib import Path
 from dmn_runtime.backends.choice import Request, check_request, check_streams
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.live import MAX_TIMEOUT
-from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, claim_for, model_inputs
+from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, PRESETS, claim_for, model_inputs
 from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
@@ -88,8 +88,8 @@ class BenchPlan:
 
 
 def plan_runs(resolutions: tuple[str, ...], preset: str | None, model: str | None) -> list[Run]:
-    """The runs: a preset's own model, else ``model``, else the paper's model for that size (driving elsewhere);
-    the sintel preset where neither sizes nor a preset is given."""
+    """The runs: a preset's own model, else ``model``, else the paper's model for that size (the default model
+    elsewhere); the sintel preset where neither sizes nor a preset is given."""
     runs = []
     if preset:
         chosen = PRESETS.values() if preset == "all" else [PRESETS[preset]]
@@ -97,7 +97,7 @@ def plan_runs(resolutions: tuple[str, ...], preset: str | None, model: str | Non
     for resolution in resolutions:
         width, height = parse_size(resolution, "resolution")
         known = claim_for(f"{width}x{height}")
-        runs.append(Run(f"{width}x{height}", width, height, model or (known.model if known else "driving")))
+        runs.append(Run(f"{width}x{height}", width, height, model or (known.model if known else DEFAULT_MODEL)))
     sintel = PRESETS["sintel"]
     return runs or [Run(sintel.resolution, *parse_size(sintel.resolution), model or sintel.model)]
 

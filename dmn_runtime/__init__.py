@@ -1,7 +1,7 @@
 """DenseMapNet runtime: stereo disparity with ONNX Runtime, without torch.
 
     from dmn_runtime import load_model
-    model = load_model("driving")            # or a path to an exported .onnx
+    model = load_model()                     # the default model; or a bundled name, or an exported .onnx
     disparity = model.predict(left, right)   # uint8 H x W x 3 RGB -> float32 H x W, px
 """
 from __future__ import annotations

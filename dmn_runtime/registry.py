@@ -131,7 +131,8 @@ CARDS: dict[str, ModelCard] = {card.name: card for card in (
 
 BUNDLED = tuple(CARDS)
 BUNDLED_INT8 = tuple(name for name, entry in CARDS.items() if entry.int8)
-DEFAULT_MODEL = "driving"
+# The best bundled model on real scenes (docs/MODELS.md, *Accuracy*); every default reads this one name.
+DEFAULT_MODEL = "kitti2015"
 
 
 @dataclass(frozen=True)

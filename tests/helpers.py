@@ -15,13 +15,16 @@ import cv2
 import numpy as np
 import pytest
 
-from dmn_runtime.registry import CARDS, sample_file
+from dmn_runtime.registry import CARDS, DEFAULT_MODEL, sample_file
 
 # load_model's exact reference, whatever this CPU's default: ONNX Runtime fp32
 EXACT = {"backend": "onnxruntime", "precision": "fp32"}
 # The installed package's sample pair (left.png, right.png, disparity.pfm), wherever the tests run from.
 SAMPLES = sample_file("left.png").parent
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared"
+# The first line a run of the default model on the CPU prints about its model (dmn_runtime.running.run).
+DEFAULT_LINE = (f"model {DEFAULT_MODEL} ({CARDS[DEFAULT_MODEL].trained_on}), max disparity "
+                f"{CARDS[DEFAULT_MODEL].max_disparity:g} px, provider cpu")
 # Checkpoint file stem in ../shared -> the project's model name (from the registry's cards).
 PUBLISHED_NAMES = {card.keras_file.split(".")[0]: card.name for card in CARDS.values() if card.keras_file}
 # The markers of tests that need an extra (pyproject.toml registers them), and what bf16 / int8 imply.

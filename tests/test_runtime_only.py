@@ -7,6 +7,7 @@ import pytest
 
 from dmn_runtime.io.formats import write_pfm
 from dmn_runtime.io.images import write_image
+from dmn_runtime.registry import DEFAULT_MODEL
 
 from .helpers import SAMPLES
 from .synthetic import render_stereo_pair
@@ -33,7 +34,7 @@ def test_dmn_bench_runs_with_flops_and_refuses_only_the_torch_rows(tmp_path):
     assert result.returncode == 0, result.stderr
     row = result.stdout.splitlines()[1].split()
     header = result.stdout.splitlines()[0].split()
-    assert row[0] == "64x32" and row[1].startswith("dmn") and row[2] == "driving"  # the default's variant
+    assert row[0] == "64x32" and row[1].startswith("dmn") and row[2] == DEFAULT_MODEL  # the default's variant
     assert row[header.index("GFLOP")] != "-"  # GFLOP counted
     refused = run_without_export_extra("dmn_bench.cli", "--res", "64x32", "--compare", "naive")
     assert (refused.returncode, refused.stderr) == (

@@ -6,6 +6,7 @@ from click.testing import CliRunner
 
 from dmn_bench.cli import main
 from dmn_bench.variants import LABELS
+from dmn_runtime.registry import DEFAULT_MODEL
 
 from ..helpers import write_static_model
 
@@ -45,17 +46,17 @@ def test_profile_prints_a_per_layer_table_for_both_backends_and_writes_them(tmp_
     assert result.exit_code == 0, result.output
     prof = tmp_path / "prof"
     assert sorted(path.name for path in prof.iterdir()) == [
-        "driving-48x32-onnxruntime-fp32.layers.json", "driving-48x32-onnxruntime-fp32.trace.json",
-        "driving-48x32-openvino-fp32.layers.json"]
+        f"{DEFAULT_MODEL}-48x32-onnxruntime-fp32.layers.json", f"{DEFAULT_MODEL}-48x32-onnxruntime-fp32.trace.json",
+        f"{DEFAULT_MODEL}-48x32-openvino-fp32.layers.json"]
     titles = [line for line in result.stdout.splitlines() if line.startswith("per-layer profile: ")]
     assert len(titles) == 2
-    assert titles[0].startswith("per-layer profile: driving 48x32, fp32 on ONNX Runtime")
-    assert titles[1].startswith("per-layer profile: driving 48x32, fp32 on OpenVINO")
+    assert titles[0].startswith(f"per-layer profile: {DEFAULT_MODEL} 48x32, fp32 on ONNX Runtime")
+    assert titles[1].startswith(f"per-layer profile: {DEFAULT_MODEL} 48x32, fp32 on OpenVINO")
     assert ("(the default)" in titles[0], "(the default)" in titles[1]) == (backend == "onnxruntime",
                                                                             backend == "openvino")
     header = result.stdout.splitlines()[result.stdout.splitlines().index(titles[0]) + 1].split()
     assert header == ["layer", "op", "kernel", "ms/frame", "GMAC", "GFLOP/s", "share", "%"]
-    layers = json.loads((prof / "driving-48x32-openvino-fp32.layers.json").read_text())["layers"]
+    layers = json.loads((prof / f"{DEFAULT_MODEL}-48x32-openvino-fp32.layers.json").read_text())["layers"]
     assert sum(row["share"] for row in layers) == pytest.approx(100) and any(row["gmac"] > 0 for row in layers)
 
 
@@ -176,7 +177,7 @@ def test_dmn_bench_on_live_input_reports_latency_and_frames_in_its_row(tmp_path)
                                        "0", "--no-peak", "--json", str(tmp_path / "b.json")])
     assert result.exit_code == 0, result.output
     [row] = json.loads((tmp_path / "b.json").read_text())["results"]
-    assert ROW_KEYS <= set(row) and (row["resolution"], row["model"], row["iterations"]) == ("64x32", "driving", 3)
+    assert ROW_KEYS <= set(row) and (row["resolution"], row["model"], row["iterations"]) == ("64x32", DEFAULT_MODEL, 3)
     stream = row["extra"]["stream"]
     assert {key: stream[key] for key in ("source", "sbs", "realtime", "pairs", "frames_dropped", "skew_max_ms",
                                          "end")} == {

@@ -5,7 +5,7 @@ import pytest
 
 from dmn_bench.plan import BenchOptions, Run, plan_bench, plan_runs
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, PRESETS, bundled_file
+from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, PRESETS, bundled_file
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
 GIB = 2 ** 30
@@ -43,7 +43,7 @@ def bundled(name, kind="onnx"):
     (dict(resolutions=("4x100",)), "resolution 4x100 is below the model's minimum of 8x8"),
     (dict(train=True, resolutions=("64x3x2",)), "resolution must be WIDTHxHEIGHT (e.g. 1024x436), got '64x3x2'"),
     (dict(resolutions=("1024x436",), preset="sintel"), "1024x436 with sintel is in the plan twice (--res, --preset)"),
-    (dict(resolutions=("64x32", "64X32")), "64x32 with driving is in the plan twice (--res, --preset)"),
+    (dict(resolutions=("64x32", "64X32")), f"64x32 with {DEFAULT_MODEL} is in the plan twice (--res, --preset)"),
     (dict(batches=(2, 4, 2)), "--batch 2 is given twice"),
     (dict(batches=(0,)), "--batch must be >= 1 and <= 256, got 0"),
     (dict(batches=(1, 1.5)), "--batch must be a whole number, got 1.5"),
@@ -75,9 +75,9 @@ def test_options_that_cannot_run_are_refused_before_anything_is_loaded(options, 
     (dict(), "rows", [Run("1024x436", 1024, 436, "sintel")], (1,), [bundled("sintel"), bundled("sintel", "int8")],
      []),
     (dict(precision="fp32"), "rows", [Run("1024x436", 1024, 436, "sintel")], (1,), [bundled("sintel")], []),
-    (dict(resolutions=("1224x200", "1280x720"), batches=(1, 8)), "rows",
-     [Run("1224x200", 1224, 200, "kitti2015"), Run("1280x720", 1280, 720, "driving")], (1, 8),
-     [bundled("kitti2015"), bundled("driving")], []),
+    (dict(resolutions=("1024x436", "1280x720"), batches=(1, 8), precision="fp32"), "rows",
+     [Run("1024x436", 1024, 436, "sintel"), Run("1280x720", 1280, 720, DEFAULT_MODEL)], (1, 8),
+     [bundled("sintel"), bundled(DEFAULT_MODEL)], []),
     (dict(resolutions=("1024x436", "512x218"), model="sintel", precision="int8"), "rows",
      [Run("1024x436", 1024, 436, "sintel"), Run("512x218", 512, 218, "sintel")], (1,),
      [bundled("sintel", "int8"), bundled("sintel")], []),
@@ -103,9 +103,9 @@ def test_a_capture_file_is_an_input(tmp_path):
     assert list(plan.inputs) == [Input("--model", Path("m.onnx")), Input("--capture", video)]
 
 
-def test_runs_use_the_papers_model_for_its_sizes_and_driving_elsewhere():
-    assert plan_runs(("1224x200", "1280x720"), None, None) == [Run("1224x200", 1224, 200, "kitti2015"),
-                                                               Run("1280x720", 1280, 720, "driving")]
+def test_runs_use_the_papers_model_for_its_sizes_and_the_default_model_elsewhere():
+    assert plan_runs(("1024x436", "1280x720"), None, None) == [Run("1024x436", 1024, 436, "sintel"),
+                                                               Run("1280x720", 1280, 720, DEFAULT_MODEL)]
     assert [(run.resolution, run.model) for run in plan_runs((), "all", None)] == [
         (p.resolution, p.model) for p in PRESETS.values()]
     assert plan_runs((), None, "flying") == [Run("1024x436", 1024, 436, "flying")]

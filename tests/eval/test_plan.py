@@ -7,7 +7,7 @@ import pytest
 
 from dmn_eval.plan import EvalOptions, plan_eval
 from dmn_runtime.errors import InputError, OutputError
-from dmn_runtime.registry import bundled_file
+from dmn_runtime.registry import DEFAULT_MODEL, bundled_file
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
 
@@ -61,15 +61,15 @@ def bundled(name, kind="onnx"):
 
 
 @pytest.mark.parametrize("options, models, render_pass, inputs, outputs", [
-    (dict(format_name="kitti2015"), ("driving",), "clean", [ROOT, bundled("driving")], []),
+    (dict(format_name="kitti2015"), (DEFAULT_MODEL,), "clean", [ROOT, bundled(DEFAULT_MODEL)], []),
     (dict(format_name="sintel", render_pass="final", models=("sintel", "my.onnx"), json_path=Path("e.json")),
      ("sintel", "my.onnx"), "final", [ROOT, bundled("sintel"), bundled("sintel", "int8"),
                                       Input("--model", Path("my.onnx"))], [Output("--json", Path("e.json"))]),
     (dict(format_name="sintel", models=("sintel",), precision="fp32"), ("sintel",), "clean",
      [ROOT, bundled("sintel")], []),
-    (dict(format_name="sceneflow", noc=False), ("driving",), "clean", [ROOT, bundled("driving")], []),
+    (dict(format_name="sceneflow", noc=False), (DEFAULT_MODEL,), "clean", [ROOT, bundled(DEFAULT_MODEL)], []),
     (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), json_path=Path("e.json")),
-     ("driving",), "clean", [ROOT, bundled("driving")],
+     (DEFAULT_MODEL,), "clean", [ROOT, bundled(DEFAULT_MODEL)],
      [Output("--json", Path("e.json")), Output("--plot", Path("s.png"), suffixes=(".png",))]),
 ])
 def test_a_plan_names_its_models_pass_inputs_and_outputs(options, models, render_pass, inputs, outputs, monkeypatch):
@@ -86,7 +86,7 @@ def test_the_plan_keeps_the_baselines_in_their_order():
 
 
 @pytest.mark.parametrize("models, model", [
-    (("kitti2015",), "kitti2015"), ((), "driving"), (("my.onnx", "sintel"), "sintel")])
+    (("driving",), "driving"), ((), DEFAULT_MODEL), (("my.onnx", "sintel"), "sintel")])
 def test_a_report_onto_a_model_named_by_name_is_refused(models, model):
     path = bundled_file(model)
     plan = plan_eval(EvalOptions(format_name="list", root=Path("ok.txt"), models=models, json_path=path))

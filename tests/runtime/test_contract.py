@@ -8,7 +8,7 @@ from dmn_runtime.contract import REQUIRED, ModelMetadata, Stage, bf16_stages_jso
 from dmn_runtime.errors import ModelError
 from dmn_runtime.registry import bundled_file
 
-# Written by hand: the schema as the README states it.
+# Written by hand: the schema as docs/MODELS.md states it.
 EXPECTED_REQUIRED = ("format_version", "name", "in_channels", "max_disparity", "max_disparity_source",
                      "max_disparity_certain", "trained_on", "native_resolution", "input_normalization",
                      "color_order", "source_file", "source_sha256", "license")

@@ -13,6 +13,7 @@ from dmn_runtime.registry import BUNDLED, CARDS, DEFAULT_MODEL, bundled_file, ca
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
 ROOT = Path(__file__).resolve().parents[2]
+MODELS_PAGE = ROOT / "docs" / "MODELS.md"  # the bundled models as users read them
 PT_DIR = ROOT / "export" / "models"  # dmn_export's artifacts, beside the runtime in the source tree
 ARTIFACTS = [(name, kind) for name, entry in CARDS.items() for kind in entry.sha256]
 PUBLISHED = [name for name, entry in CARDS.items() if entry.keras_file]
@@ -55,10 +56,9 @@ def test_every_published_model_names_its_keras_source_and_dataset(name):
         entry.trained_on, entry.native_resolution, entry.keras_file, entry.keras_sha256)
 
 
-def readme_models() -> dict[str, tuple[int, float]]:
-    """The README's "Bundled models" table: name -> (input channels, max disparity in px)."""
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = text.split("### Bundled models", 1)[1].split("\n#", 1)[0]
+def documented_models() -> dict[str, tuple[int, float]]:
+    """docs/MODELS.md's "Bundled models" table: name -> (input channels, max disparity in px)."""
+    section = MODELS_PAGE.read_text(encoding="utf-8").split("## Bundled models", 1)[1].split("\n#", 1)[0]
     rows = [line for line in section.splitlines() if line.startswith("| `")]
     models = {}
     for row in rows:
@@ -68,13 +68,14 @@ def readme_models() -> dict[str, tuple[int, float]]:
     return models
 
 
-def test_the_readme_lists_exactly_the_bundled_models_with_their_channels_and_max_disparity():
-    assert readme_models() == {name: (entry.in_channels, entry.max_disparity) for name, entry in CARDS.items()}
+def test_the_models_page_lists_exactly_the_bundled_models_with_their_channels_and_max_disparity():
+    assert documented_models() == {name: (entry.in_channels, entry.max_disparity) for name, entry in CARDS.items()}
 
 
-def test_the_readme_marks_the_default_model():
-    section = (ROOT / "README.md").read_text(encoding="utf-8").split("### Bundled models", 1)[1]
-    assert f"| `{DEFAULT_MODEL}` (default) |" in section and DEFAULT_MODEL in BUNDLED
+def test_the_models_page_marks_the_default_model_and_only_it():
+    section = MODELS_PAGE.read_text(encoding="utf-8").split("## Bundled models", 1)[1].split("\n#", 1)[0]
+    assert [line.split("|")[1].strip() for line in section.splitlines() if "(default)" in line] == [
+        f"`{DEFAULT_MODEL}` (default)"] and DEFAULT_MODEL in BUNDLED
 
 
 @pytest.mark.parametrize("name, kind, message", [

@@ -16,7 +16,7 @@ from dmn_runtime.io.formats import read_pfm
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.budget import check_accuracy, check_budget
 
-from ...helpers import EXACT, SAMPLES, missing
+from ...helpers import DEFAULT_LINE, EXACT, SAMPLES, missing
 
 # Small sizes of the sample: half size (area-averaged, 320x180) and a 256x128 crop, at scale 1
 SMALL = {"half": lambda image: cv2.resize(image, (320, 180), interpolation=cv2.INTER_AREA),
@@ -174,15 +174,15 @@ def test_an_openvino_profile_names_each_layer_its_kernel_time_and_multiply_accum
 
 @pytest.mark.bf16
 @pytest.mark.parametrize("model, header", [
-    (["--model", "sintel"], "model sintel (MPI Sintel), max disparity 255 px"),
-    ([], "model driving (SceneFlow Driving), max disparity 355 px")])  # the default model
+    (["--model", "sintel"], "model sintel (MPI Sintel), max disparity 255 px, provider cpu"),
+    ([], DEFAULT_LINE)])  # the default model
 def test_dmn_infer_runs_bf16_and_says_so(tmp_path, model, header):
     left, right = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
     runs = {precision: CliRunner().invoke(main, [left, right, "-o", str(tmp_path / f"{precision}.pfm"), *model,
                                                  "--scale", "0.5", "--precision", precision])
             for precision in ("fp32", "bf16")}  # fp32: exact on either backend
     assert [result.exit_code for result in runs.values()] == [0, 0], runs["bf16"].output
-    assert runs["bf16"].stderr.splitlines()[:2] == ["bf16 on OpenVINO: --precision bf16", f"{header}, provider cpu"]
+    assert runs["bf16"].stderr.splitlines()[:2] == ["bf16 on OpenVINO: --precision bf16", header]
     check_accuracy(read_pfm(tmp_path / "bf16.pfm"), read_pfm(tmp_path / "fp32.pfm"), "dmn-infer --precision bf16")
 
 

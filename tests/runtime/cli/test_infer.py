@@ -10,10 +10,10 @@ from dmn_runtime.cli.infer import main
 from dmn_runtime.io.formats import colorize, read_disparity, read_pfm
 from dmn_runtime.io.images import read_image
 
-from dmn_runtime.registry import bundled_file
+from dmn_runtime.registry import DEFAULT_MODEL, bundled_file, card
 from dmn_runtime.backends.onnxruntime_session import available_providers
 
-from ...helpers import SAMPLES, onnx, wait_for, write_video
+from ...helpers import DEFAULT_LINE, SAMPLES, onnx, wait_for, write_video
 
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
 
@@ -24,13 +24,13 @@ def infer(*args):
 
 @pytest.fixture(scope="module")
 def expected(sample_pair):
-    return load_model("driving").predict(*sample_pair)
+    return load_model(DEFAULT_MODEL).predict(*sample_pair)
 
 
 def test_png_holds_the_disparity_within_a_256th_below_saturation(tmp_path, expected):
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png")
     assert result.exit_code == 0, result.output
-    assert "model driving (SceneFlow Driving), max disparity 355 px, provider cpu" in result.stderr
+    assert DEFAULT_LINE in result.stderr
     decoded, valid = read_disparity(tmp_path / "d.png")
     below = expected < 255.99
     np.testing.assert_array_equal(valid, expected > 0)  # KITTI: 0 means no disparity
@@ -45,7 +45,7 @@ def test_with_warnings_as_errors_a_saturating_png_is_one_error_line_and_no_file(
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # as PYTHONWARNINGS=error sets it
-        result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png", "--vis", tmp_path / "v.png")
+        result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png", "--vis", tmp_path / "v.png", "--model", "driving")
     assert (result.exit_code, result.stderr.splitlines()[-1]) == (
         1, f"error: {tmp_path / 'd.png'}: 1503 disparity values above 255.996 px saturated in the 16-bit PNG")
     assert sorted(tmp_path.iterdir()) == []
@@ -56,11 +56,11 @@ def test_with_warnings_as_errors_a_saturating_pair_fails_alone(tmp_path):
 
     for side, image in (("left", LEFT), ("right", RIGHT)):
         (tmp_path / side).mkdir()
-        shutil.copy(image, tmp_path / side / "a.png")  # saturates the PNG
+        shutil.copy(image, tmp_path / side / "a.png")  # saturates the PNG with driving (its 355 px range)
         cv2.imwrite(str(tmp_path / side / "b.png"), np.zeros((16, 16), np.uint8))  # does not
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out")
+        result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out", "--model", "driving")
     assert result.exit_code == 1
     assert result.stderr.splitlines()[-2:-1] == [
         f"failed: {tmp_path / 'out' / 'a.png'}: 1503 disparity values above 255.996 px saturated in the 16-bit PNG"]
@@ -288,7 +288,7 @@ def test_a_truncated_png_gives_no_libpng_line_on_the_terminal(tmp_path):
     result = subprocess.run([sys.executable, "-c", "from dmn_runtime.cli.infer import main; main()", str(left), RIGHT,
                              "-o", str(tmp_path / "d.png")], capture_output=True, text=True)
     assert result.returncode == 1
-    assert result.stderr.splitlines()[1:] == ["model driving (SceneFlow Driving), max disparity 355 px, provider cpu",
+    assert result.stderr.splitlines()[1:] == [DEFAULT_LINE,
                                               f"error: {left}: not a readable image (unknown format or truncated)"]
 
 
@@ -296,7 +296,8 @@ def test_vis_max_sets_the_top_of_the_colour_range(tmp_path, expected):
     assert infer(LEFT, RIGHT, "--vis", tmp_path / "v.png", "--vis-max", 40).exit_code == 0
     np.testing.assert_array_equal(read_image(tmp_path / "v.png"), colorize(expected, 40))
     assert infer(LEFT, RIGHT, "--vis", tmp_path / "w.png").exit_code == 0
-    np.testing.assert_array_equal(read_image(tmp_path / "w.png"), colorize(expected, 355))
+    default_range = card(DEFAULT_MODEL).max_disparity
+    np.testing.assert_array_equal(read_image(tmp_path / "w.png"), colorize(expected, default_range))
 
 
 @pytest.mark.parametrize("name", ["SIGTERM", "SIGHUP"])

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from dmn_runtime.errors import DmnError
-from dmn_runtime.registry import bundled_file
+from dmn_runtime.registry import DEFAULT_MODEL, bundled_file
 from dmn_runtime.running.plan import InferOptions, plan_infer
 
 from ...helpers import SAMPLES
@@ -245,9 +245,9 @@ CONFLICTS = [
     pytest.param(options(FOLDERS, output=str(bundled_file("kitti2015")), model="kitti2015"),
                  f"{bundled_file('kitti2015')} (-o): is the input {bundled_file('kitti2015')} (--model); it would be "
                  "overwritten", id="output_onto_a_model_named_by_name"),
-    pytest.param(options(FOLDERS, output=str(bundled_file("driving").parent)),
-                 f"{bundled_file('driving').parent} (-o): the output folder holds the input "
-                 f"{bundled_file('driving')} (--model)", id="output_folder_holding_the_default_model"),
+    pytest.param(options(FOLDERS, output=str(bundled_file(DEFAULT_MODEL).parent)),
+                 f"{bundled_file(DEFAULT_MODEL).parent} (-o): the output folder holds the input "
+                 f"{bundled_file(DEFAULT_MODEL)} (--model)", id="output_folder_holding_the_default_model"),
     pytest.param(options(output="d.png", vis="d.png"), "d.png: given to both -o and --vis", id="same_file_twice"),
     pytest.param(options(FOLDERS, output="out", vis="out"), "out: given to both -o and --vis",
                  id="disparity_and_vis_in_one_folder"),

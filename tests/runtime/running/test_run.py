@@ -13,13 +13,15 @@ from dmn_runtime.confidence import predict_with_confidence
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.formats import colorize, read_pfm
 from dmn_runtime.io.images import video_frames
+from dmn_runtime.registry import DEFAULT_MODEL, card
 from dmn_runtime.running import run as running
 from dmn_runtime.running.plan import InferOptions, plan_infer
 from dmn_runtime.running.run import run_plan
 
-from ...helpers import EXACT, SAMPLES, write_video
+from ...helpers import DEFAULT_LINE, EXACT, SAMPLES, write_video
 
 LEFT, RIGHT = str(SAMPLES / "left.png"), str(SAMPLES / "right.png")
+DEFAULT_RANGE = card(DEFAULT_MODEL).max_disparity  # px
 
 
 VARIANT_LINE = re.compile(r"(fp32|bf16|int8) on (ONNX Runtime|OpenVINO): .+")
@@ -36,7 +38,7 @@ def run(**given):
 
 @pytest.fixture(scope="module")
 def expected(sample_pair):
-    return load_model("driving", **EXACT).predict(*sample_pair)
+    return load_model(DEFAULT_MODEL, **EXACT).predict(*sample_pair)
 
 
 def folders(tmp_path, names, broken=()):
@@ -127,7 +129,7 @@ def test_two_videos_give_each_frames_disparity_and_a_visualisation_video(tmp_pat
     assert code == 0, lines
     assert lines[-1].startswith("2 pairs done, 0 failed")
     assert names(tmp_path / "out") == ["frame_000000.pfm", "frame_000001.pfm"]
-    model = load_model("driving", **EXACT)
+    model = load_model(DEFAULT_MODEL, **EXACT)
     frames = zip(video_frames(tmp_path / "l.avi"), video_frames(tmp_path / "r.avi"))
     expected = [model.predict(l_frame, r_frame) for l_frame, r_frame in frames]
     for index, disparity in enumerate(expected):
@@ -147,7 +149,7 @@ def test_a_side_by_side_video_is_split_in_halves_left_first(tmp_path, small_pair
     code, lines = run(left=str(tmp_path / "sbs.avi"), sbs=True, output=tmp_path / "out", file_format="npy")
     assert code == 0, lines
     frame = next(video_frames(tmp_path / "sbs.avi"))
-    model = load_model("driving", **EXACT)
+    model = load_model(DEFAULT_MODEL, **EXACT)
     got = np.load(tmp_path / "out" / "frame_000000.npy")
     np.testing.assert_array_equal(got, model.predict(frame[:, :160], frame[:, 160:]))
     assert np.abs(got - model.predict(frame[:, 160:], frame[:, :160])).mean() > 1  # swapped halves differ
@@ -176,9 +178,9 @@ NO_DEPTH = "calib.txt:3: doffs -1e+06 leaves no valid depth: disparity + doffs <
 
 
 @pytest.mark.parametrize("many, given, message", [
-    pytest.param(False, {}, NO_DEPTH.format(355), id="one_pair"),
-    pytest.param(True, dict(scale=0.5), NO_DEPTH.format(710), id="many_pairs_at_half_scale"),
-    pytest.param(True, dict(engine="ray"), NO_DEPTH.format(355), id="ray", marks=pytest.mark.ray),
+    pytest.param(False, {}, NO_DEPTH.format(f"{DEFAULT_RANGE:g}"), id="one_pair"),
+    pytest.param(True, dict(scale=0.5), NO_DEPTH.format(f"{2 * DEFAULT_RANGE:g}"), id="many_pairs_at_half_scale"),
+    pytest.param(True, dict(engine="ray"), NO_DEPTH.format(f"{DEFAULT_RANGE:g}"), id="ray", marks=pytest.mark.ray),
 ])
 def test_a_calibration_that_leaves_no_valid_depth_is_refused_before_the_first_pair(tmp_path, monkeypatch, many,
                                                                                  given, message):
@@ -252,7 +254,7 @@ def test_live_capture_writes_each_frame_like_a_video_and_reports_latency(tmp_pat
                       vis=tmp_path / "vis.avi")
     assert code == 0, lines
     assert names(tmp_path / "out") == ["frame_000000.npy", "frame_000001.npy"]
-    model = load_model("driving", **EXACT)
+    model = load_model(DEFAULT_MODEL, **EXACT)
     for index, frame in zip(range(2), video_frames(sbs)):
         np.testing.assert_array_equal(np.load(tmp_path / "out" / f"frame_{index:06d}.npy"),
                                       model.predict(frame[:, :160], frame[:, 160:]))
@@ -318,12 +320,11 @@ def test_the_pipeline_and_the_single_pair_write_the_same_confident_files(tmp_pat
     assert code == 0
     code, many = run(left=left, right=right, **confident_outputs(tmp_path / "many", many=True), **masked)
     assert code == 0
-    assert one[0] == ("model driving (SceneFlow Driving), max disparity 355 px, provider cpu, confidence on "
-                      "(left-right check, a batch of 2 per pair, pixels below 0.5 invalid)")
-    assert re.fullmatch(r"model driving \(SceneFlow Driving\), max disparity 355 px, provider cpu(, \d+ streams)?, "
-                        r"confidence on \(left-right check, a batch of 2 per pair, pixels below 0\.5 invalid\)", many[0])
+    confident = "confidence on (left-right check, a batch of 2 per pair, pixels below 0.5 invalid)"
+    assert one[0] == f"{DEFAULT_LINE}, {confident}"
+    assert re.fullmatch(rf"{re.escape(DEFAULT_LINE)}(, \d+ streams)?, {re.escape(confident)}", many[0])
     assert every_file(tmp_path / "one") == every_file(tmp_path / "many")
-    disparity, confidence = predict_with_confidence(load_model("driving", **EXACT), *sample_pair)
+    disparity, confidence = predict_with_confidence(load_model(DEFAULT_MODEL, **EXACT), *sample_pair)
     np.testing.assert_array_equal(np.load(tmp_path / "many" / "c" / "a.npy"), confidence)
     np.testing.assert_array_equal(np.load(tmp_path / "many" / "d" / "a.npy"),
                                   np.where(confidence < 0.5, np.float32(np.inf), disparity))
@@ -347,7 +348,7 @@ def test_live_input_writes_each_frames_confidence(tmp_path, small_pair):
     assert names(tmp_path / "c") == ["frame_000000.npy", "frame_000001.npy"]
     frame = next(video_frames(sbs))
     half = frame.shape[1] // 2
-    _, confidence = predict_with_confidence(load_model("driving", **EXACT), frame[:, :half], frame[:, half:])
+    _, confidence = predict_with_confidence(load_model(DEFAULT_MODEL, **EXACT), frame[:, :half], frame[:, half:])
     np.testing.assert_array_equal(np.load(tmp_path / "c" / "frame_000000.npy"), confidence)
     assert lines[0].endswith(", confidence on (left-right check, a batch of 2 per pair)")
 
