@@ -78,6 +78,10 @@ def test_the_models_page_marks_the_default_model_and_only_it():
         f"`{DEFAULT_MODEL}` (default)"] and DEFAULT_MODEL in BUNDLED
 
 
+def test_the_readme_names_the_default_model():
+    assert f"The default is `{DEFAULT_MODEL}`" in (ROOT / "README.md").read_text(encoding="utf-8")
+
+
 @pytest.mark.parametrize("name, kind, message", [
     ("kitti2012", "onnx", "kitti2012: no bundled model of that name (bundled: driving, flying, monkaa, sintel, "
                           "kitti2015, synthetic)"),
