@@ -2,11 +2,11 @@
 with --adapt-minutes, that model adapted to the pair by dmn-adapt) makes of it, each row with its error map and
 its EPE / D1 against the sample's exact truth.
 
-    python docs/sample_figure.py -o docs/images/sample.png --adapt-minutes 5 [--adapted kept.onnx]
+    python docs/sample_figure.py -o docs/images/sample.png --adapt-minutes 2 [--adapted kept.onnx]
     python docs/sample_figure.py -o docs/images/sample.png --adapted kept.onnx     # an adapted model kept before
 
-Every disparity, depth and colour map comes from the commands themselves (dmn-infer -o/--depth/--vis, dmn-adapt);
-this script only lays them out. Depth is for a camera with a 500 px focal length and a 10 cm baseline: the sample
+Every model's disparity, depth and disparity colours come from the commands themselves (dmn-infer -o, --depth,
+--vis; dmn-adapt); this script scores them, colours the depth and the error and lays them out. Depth is for a camera with a 500 px focal length and a 10 cm baseline: the sample
 is rendered, so it has no calibration of its own.
 """
 from __future__ import annotations
