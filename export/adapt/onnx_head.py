@@ -91,19 +91,19 @@ def _features(builder: _Builder, head: RefineHead, gray: str) -> str:
 
 
 def _volume(builder: _Builder, head: RefineHead, left: str, right: str) -> str:
-    """The correlation at every shift as a few large ops (ONNX Runtime pays per node): the shifted right features
-    concatenated, times the left features repeated, summed per shift by a grouped 1x1 convolution of ones."""
+    """The correlation at every shift: per shift, the right features' window times the left features, summed over
+    the channels, then the shifts' maps concatenated. Small tensors that stay in cache: one large product of every
+    shift (64 MB at 1024x436) was 9 % slower in OpenVINO, whose reference Concat copied it."""
     config = head.config
     span = (config.cells - 1) * head.step
     padded = builder.op("Pad", [right, builder.constant([0, 0, 0, span, 0, 0, 0, 0], "pads", np.int64)])
-    windows = [builder.op("Slice", [padded, builder.constant([span - shift], "start", np.int64),
-                                    builder.constant([-shift if shift else INT64_MAX], "end", np.int64),
-                                    builder.constant([3], "axis", np.int64)])
-               for shift in range(0, span + 1, head.step)]
-    repeated = builder.op("Tile", [left, builder.constant([1, config.cells, 1, 1], "repeats", np.int64)])
-    products = builder.op("Mul", [builder.op("Concat", windows, axis=1), repeated])
-    ones = builder.constant(np.ones((config.cells, config.features, 1, 1), np.float32), "ones")
-    return builder.op("Conv", [products, ones], kernel_shape=[1, 1], group=config.cells)
+    maps = []
+    for shift in range(0, span + 1, head.step):
+        window = builder.op("Slice", [padded, builder.constant([span - shift], "start", np.int64),
+                                      builder.constant([-shift if shift else INT64_MAX], "end", np.int64),
+                                      builder.constant([3], "axis", np.int64)])
+        maps.append(builder.reduce("ReduceSum", builder.op("Mul", [window, left])))
+    return builder.op("Concat", maps, axis=1)
 
 
 def _softmax(builder: _Builder, logits: str) -> str:
