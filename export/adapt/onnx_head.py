@@ -93,7 +93,7 @@ def _features(builder: _Builder, head: RefineHead, gray: str) -> str:
 def _volume(builder: _Builder, head: RefineHead, left: str, right: str) -> str:
     """The correlation at every shift: per shift, the right features' window times the left features, summed over
     the channels, then the shifts' maps concatenated. Small tensors that stay in cache: one large product of every
-    shift (64 MB at 1024x436) was 9 % slower in OpenVINO, whose reference Concat copied it."""
+    shift (64 MB at 1024x436) was 5 % slower in ONNX Runtime and OpenVINO, whose reference Concat copied it."""
     config = head.config
     span = (config.cells - 1) * head.step
     padded = builder.op("Pad", [right, builder.constant([0, 0, 0, span, 0, 0, 0, 0], "pads", np.int64)])
