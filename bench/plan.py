@@ -10,7 +10,7 @@ from dmn_runtime.backends.choice import Request, check_combination, check_stream
 from dmn_runtime.errors import InputError
 from dmn_runtime.options import (BACKEND, CAMERAS, CAPTURES, PRECISION, PROVIDER, REALTIME, TIMEOUT, Option, checked,
                                  choice, flag, number, path, streams)
-from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, model_inputs
+from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, model_inputs
 from dmn_runtime.validation.choices import check_given_once, first_repeated
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
@@ -107,8 +107,8 @@ class BenchPlan:
 
 
 def plan_runs(resolutions: tuple[str, ...], preset: str | None, model: str | None) -> list[Run]:
-    """The runs: a preset's own model, else ``model``, else the paper's model for that size (driving elsewhere);
-    the sintel preset where neither sizes nor a preset is given."""
+    """The runs: a preset's own model, else ``model``, else the paper's model for that size (the default model
+    elsewhere); the sintel preset where neither sizes nor a preset is given."""
     runs = []
     if preset:
         chosen = PRESETS.values() if preset == "all" else [PRESETS[preset]]
@@ -116,7 +116,7 @@ def plan_runs(resolutions: tuple[str, ...], preset: str | None, model: str | Non
     for resolution in resolutions:
         width, height = parse_size(resolution, "resolution")
         known = claim_for(f"{width}x{height}")
-        runs.append(Run(f"{width}x{height}", width, height, model or (known.model if known else "driving")))
+        runs.append(Run(f"{width}x{height}", width, height, model or (known.model if known else DEFAULT_MODEL)))
     sintel = PRESETS["sintel"]
     return runs or [Run(sintel.resolution, *parse_size(sintel.resolution), model or sintel.model)]
 
