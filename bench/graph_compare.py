@@ -20,7 +20,7 @@ from typing import Callable
 import click
 import numpy as np
 
-from dmn_runtime.backends.openvino_session import _bypass_identity_pools
+from dmn_runtime.backends.openvino_session import _bypass_identity_pools, compile_on_cpu
 from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, reports_errors, require_modules, whole_number
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.model import load_model
@@ -59,7 +59,7 @@ def openvino_request(path: Path, shape: tuple[int, ...], threads: int | None, pr
         config["INFERENCE_NUM_THREADS"] = threads
     if profile:
         config["PERF_COUNT"] = "YES"
-    return core.compile_model(model, "CPU", config).create_infer_request()
+    return compile_on_cpu(core, model, config).create_infer_request()
 
 
 def runners(path: Path, inputs: dict[str, np.ndarray], threads: int | None) -> list[Callable[[], np.ndarray]]:

@@ -38,7 +38,9 @@ def onnxruntime_runner(path: Path) -> Runner:
 def openvino_runner(path: Path) -> Runner:
     import openvino
 
-    compiled = openvino.Core().compile_model(str(path), "CPU")
+    from dmn_runtime.backends.openvino_session import compile_on_cpu
+
+    compiled = compile_on_cpu(openvino.Core(), str(path))
     return lambda left, right: compiled({"left": left, "right": right})[0]
 
 

@@ -199,3 +199,15 @@ def write_confident_model(path: Path, confidence_offset: float = 0.0) -> Path:
         "source_file": "none", "source_sha256": "00", "license": "MIT", "graph": "adapted"})
     onnx.save(proto, str(path))
     return path
+
+
+def signal_stack() -> tuple[int, int, int]:
+    """The calling thread's signal stack (sigaltstack): (address, flags, size)."""
+    import ctypes
+
+    class Stack(ctypes.Structure):
+        _fields_ = [("ss_sp", ctypes.c_void_p), ("ss_flags", ctypes.c_int), ("ss_size", ctypes.c_size_t)]
+
+    stack = Stack()
+    ctypes.CDLL(None).sigaltstack(None, ctypes.byref(stack))
+    return stack.ss_sp or 0, stack.ss_flags, stack.ss_size

@@ -73,6 +73,12 @@ def _signal_stack_kept() -> Iterator[None]:
         libc.sigaltstack(ctypes.byref(own), None)
 
 
+def compile_on_cpu(core, model, config: dict | None = None):
+    """``core.compile_model(model, "CPU", config)`` with the calling thread's signal stack kept: the one way this
+    project compiles an OpenVINO model (a Core's first compilation loads its CPU plugin)."""
+    with _signal_stack_kept():
+        return core.compile_model(model, "CPU", config or {})
+
 
 @functools.cache
 def capabilities() -> tuple[str, ...]:
@@ -226,8 +232,7 @@ class OpenVinoSession:
             model = self._model.clone()
             model.reshape({name: list(shape) for name in INPUT_NAMES})
             config = {**self._config, "INFERENCE_PRECISION_HINT": _HINTS[self.precision] if stage.reduced else "f32"}
-            with _signal_stack_kept():  # the first compilation of a Core loads its CPU plugin
-                compiled.append(self._core.compile_model(self._stage_model(model, stage), "CPU", config))
+            compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage), config))
         if self.streams is None:
             self.streams = max(1, min(MAX_STREAMS, int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))))
             self._config = self._configured(self.streams)

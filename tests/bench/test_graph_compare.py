@@ -1,8 +1,12 @@
+import sys
+
 import pytest
 from click.testing import CliRunner
 
-from dmn_bench.graph_compare import layer_table, main
+from dmn_bench.graph_compare import layer_table, main, openvino_request
 from dmn_runtime.registry import bundled_file
+
+from ..helpers import signal_stack
 
 
 def test_the_layer_table_shows_the_costliest_layers_their_rate_and_the_rest_in_one_row():
@@ -34,3 +38,14 @@ def test_a_bad_resolution_is_one_line():
     synthetic = str(bundled_file("synthetic"))
     result = CliRunner().invoke(main, [synthetic, synthetic, "--res", "24"])
     assert (result.exit_code, result.stderr) == (1, "error: --res must be WIDTHxHEIGHT (e.g. 1024x436), got '24'\n")
+
+
+@pytest.mark.openvino
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="sigaltstack as Linux lays it out")
+def test_two_requests_freed_out_of_order_leave_the_threads_signal_stack_as_it_was():
+    """Each request's Core loads a CPU plugin that sets a signal stack and frees it with itself: left set, the next
+    Ctrl-C (a later test's SIGINT) was a segmentation fault of the whole test run."""
+    before = signal_stack()
+    first, second = (openvino_request(bundled_file(name), (1, 1, 16, 24), None) for name in ("synthetic", "kitti2015"))
+    del first, second
+    assert signal_stack() == before

@@ -16,7 +16,7 @@ from dmn_runtime.io.formats import read_pfm
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.budget import check_accuracy, check_budget
 
-from ...helpers import DEFAULT_LINE, EXACT, SAMPLES, missing
+from ...helpers import DEFAULT_LINE, EXACT, SAMPLES, missing, signal_stack
 
 # Small sizes of the sample: half size (area-averaged, 320x180) and a 256x128 crop, at scale 1
 SMALL = {"half": lambda image: cv2.resize(image, (320, 180), interpolation=cv2.INTER_AREA),
@@ -379,18 +379,6 @@ def test_openvino_f32_is_exact_on_every_stream_and_auto_streams_are_openvinos_nu
     assert session.streams == probe.get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS") >= 1
 
 
-def _signal_stack() -> tuple[int, int, int]:
-    """The calling thread's signal stack (sigaltstack): (address, flags, size)."""
-    import ctypes
-
-    class Stack(ctypes.Structure):
-        _fields_ = [("ss_sp", ctypes.c_void_p), ("ss_flags", ctypes.c_int), ("ss_size", ctypes.c_size_t)]
-
-    stack = Stack()
-    ctypes.CDLL(None).sigaltstack(None, ctypes.byref(stack))
-    return stack.ss_sp or 0, stack.ss_flags, stack.ss_size
-
-
 @pytest.mark.openvino
 @pytest.mark.onnx
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="sigaltstack as Linux lays it out")
@@ -399,9 +387,9 @@ def test_openvinos_cpu_plugin_leaves_the_threads_signal_stack_as_it_was(edited_m
     a Ctrl-C handled on the freed stack was a segmentation fault (it ended the test suite)."""
     from dmn_runtime.backends.openvino_session import OpenVinoSession
 
-    before = _signal_stack()
+    before = signal_stack()
     kept = OpenVinoSession(bundled_file("kitti2015"), precision="fp32")  # the first Core's plugin loads
     with pytest.raises(ModelError):
         OpenVinoSession(edited_model("half_size"), precision="fp32")  # a second, refused after compiling
-    assert _signal_stack() == before
+    assert signal_stack() == before
     del kept
