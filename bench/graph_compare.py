@@ -134,8 +134,8 @@ def random_pair(metadata: ModelMetadata, width: int, height: int) -> dict[str, n
 def main(old: Path, new: Path, res: str, seconds: float, rounds: int, threads: int | None, profile: bool,
          runs: int) -> None:
     """OLD.onnx and NEW.onnx (two exports of one model) timed side by side in ONNX Runtime and OpenVINO f32."""
+    width, height = parse_size(res, "--res")  # a bad value is refused with or without the openvino extra
     require_modules("dmn_bench.graph_compare", "openvino", "openvino")
-    width, height = parse_size(res, "--res")
     metadata = load_model(old, provider="cpu").metadata
     inputs = random_pair(metadata, width, height)
     calls = dict(zip([f"{backend}, {kind}" for kind in ("old", "new") for backend in BACKENDS],
