@@ -140,7 +140,7 @@ class OnnxRuntimeSession:
         outputs = _ports(self._session.get_outputs())
         self.confident = CONFIDENCE_NAME in [port.name for port in outputs]
         check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()), outputs=outputs,
-                    run=self._run_unbound, run_confidence=self._run_unbound_both)
+                    run=self._run_unbound)
         sessions = [self._session] + [_open(path, self.choice.provider, each, False, busy_wait)
                                       for _ in range(self.streams - 1)]
         device = "cpu" if self.choice.provider == "cpu" else "cuda"
@@ -171,20 +171,14 @@ class OnnxRuntimeSession:
         return ModelError(f"{one_line(self.path)}: the graph failed at {left.shape[3]}x{left.shape[2]} "
                           f"({one_line(str(error).splitlines()[0][:200])})")
 
-    def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> the graph's output as it comes (any shape or type), without IO binding."""
+    def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, ...]:
+        """float32 [N, C, H, W] pair -> the graph's disparity (and confidence, where it has one) as they come (any
+        shape or type), without IO binding."""
+        names = [OUTPUT_NAME, CONFIDENCE_NAME] if self.confident else [OUTPUT_NAME]
         try:
-            return self._session.run([OUTPUT_NAME], {"left": left, "right": right})[0]
+            return tuple(self._session.run(names, {"left": left, "right": right}))
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
-
-    def _run_unbound_both(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """float32 [N, C, H, W] pair -> the graph's disparity and confidence as they come, without IO binding."""
-        try:
-            disparity, confidence = self._session.run([OUTPUT_NAME, CONFIDENCE_NAME], {"left": left, "right": right})
-        except _RUN_ERRORS as error:
-            raise self._failed(left, error) from None
-        return disparity, confidence
 
     def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int) -> tuple[np.ndarray, ...]:
         if stream == 0:

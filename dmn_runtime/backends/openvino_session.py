@@ -152,7 +152,8 @@ class OpenVinoSession:
         self._compiled: tuple[tuple[int, ...], list] | None = None
         self._requests: dict[int, tuple[tuple[int, ...], list]] = {}
         self._profile: tuple[tuple[int, ...], list[list[Layer]]] | None = None  # a frame shape and its runs
-        check_model(path, self.metadata, **ports, run=self.run, run_confidence=self.run_confidence)
+        check_model(path, self.metadata, **ports, run=self.run_confidence if self.confident else
+                    lambda left, right: (self.run(left, right),))
 
     def _configured(self, streams: int | None) -> dict:
         """OpenVINO's compile configuration for ``streams`` (None: THROUGHPUT with OpenVINO's number of streams)."""

@@ -126,14 +126,13 @@ def probe_input(metadata: ModelMetadata) -> np.ndarray:
 
 
 def check_model(path: Path, metadata: ModelMetadata, *, inputs: Sequence[Port], outputs: Sequence[Port],
-                run: Callable[[np.ndarray, np.ndarray], np.ndarray],
-                run_confidence: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+                run: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]) -> None:
     """The one check of a model at load, for every backend: its declared ``inputs`` and ``outputs``
-    (``check_ports``), then ``run`` (float32 [N, C, H, W] pair -> the graph's output as it is, [N, 1, H, W]) once on
-    ``probe_input`` (``check_probe``), and where the graph declares a confidence ``run_confidence``'s too.
-    ModelError naming the model and the field."""
+    (``check_ports``), then ``run`` (float32 [N, C, H, W] pair -> the graph's outputs as they are, each [N, 1, H, W]:
+    the disparity, and the confidence where the graph declares one) once on ``probe_input``, each output held to
+    ``check_probe``. ModelError naming the model and the field."""
     check_ports(path, metadata, inputs, outputs)
     frame = probe_input(metadata)
-    check_probe(path, metadata, run(frame, frame), frame.shape)
-    if run_confidence is not None and CONFIDENCE_NAME in [port.name for port in outputs]:
-        check_probe(path, metadata, run_confidence(frame, frame)[1], frame.shape, name=CONFIDENCE_NAME)
+    names = (OUTPUT_NAME, CONFIDENCE_NAME) if CONFIDENCE_NAME in [port.name for port in outputs] else (OUTPUT_NAME,)
+    for name, output in zip(names, run(frame, frame)):
+        check_probe(path, metadata, output, frame.shape, name=name)
