@@ -136,7 +136,8 @@ def main(old: Path, new: Path, res: str, seconds: float, rounds: int, threads: i
     """OLD.onnx and NEW.onnx (two exports of one model) timed side by side in ONNX Runtime and OpenVINO f32."""
     width, height = parse_size(res, "--res")  # a bad value is refused with or without the openvino extra
     require_modules("dmn_bench.graph_compare", "openvino", "openvino")
-    metadata = load_model(old, provider="cpu").metadata
+    # Both files through the runtime's load check first: a file that is not a model is one line, not a traceback.
+    metadata, _ = (load_model(path, provider="cpu").metadata for path in (old, new))
     inputs = random_pair(metadata, width, height)
     calls = dict(zip([f"{backend}, {kind}" for kind in ("old", "new") for backend in BACKENDS],
                      runners(old, inputs, threads) + runners(new, inputs, threads)))

@@ -4,9 +4,10 @@ head on each, on procedural scenes and the bundled sample (scenes with exact tru
 evaluation). ``python -m dmn_bench.score_rank [--scenes N]`` prints a row per scene and the correlations."""
 from __future__ import annotations
 
-import argparse
-
+import click
 import numpy as np
+
+from dmn_runtime.cli.common import COMMAND_SETTINGS, reports_errors, whole_number
 
 
 def spearman(a: list[float], b: list[float]) -> float:
@@ -45,19 +46,21 @@ def estimates(left: np.ndarray, right: np.ndarray, models: dict) -> dict[str, np
     return maps
 
 
-def main() -> None:
+@click.command(**COMMAND_SETTINGS)
+@click.option("--scenes", "scenes_count", type=whole_number(0, 64), default=8, show_default=True,
+              help="Procedural scenes (the bundled sample is added).")
+@click.option("--seed", type=whole_number(0, 2 ** 31 - 1), default=5, show_default=True)
+@reports_errors
+def main(scenes_count: int, seed: int) -> None:
+    """How well the no-truth score ranks disparity maps by their true error (Spearman, per scene and overall)."""
     from dmn_export.adapt.pairs import sgbm_teacher
     from dmn_runtime.model import load_model
     from dmn_runtime.registry import BUNDLED
     from dmn_runtime.scoring import score_pair
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenes", type=int, default=8, help="procedural scenes (the bundled sample is added)")
-    parser.add_argument("--seed", type=int, default=5)
-    arguments = parser.parse_args()
     models = {name: load_model(name, provider="cpu") for name in BUNDLED}
     every_score, every_error, within = [], [], []
-    for name, left, right, truth in scenes(arguments.scenes, arguments.seed):
+    for name, left, right, truth in scenes(scenes_count, seed):
         teacher = sgbm_teacher(left, right, 192)
         known = np.isfinite(truth)
         rows = [(score_pair(left, right, disparity, teacher).total, float(np.abs(disparity - truth)[known].mean()))

@@ -49,3 +49,12 @@ def test_two_requests_freed_out_of_order_leave_the_threads_signal_stack_as_it_wa
     first, second = (openvino_request(bundled_file(name), (1, 1, 16, 24), None) for name in ("synthetic", "kitti2015"))
     del first, second
     assert signal_stack() == before
+
+
+def test_a_file_that_is_not_a_model_is_one_line(tmp_path):
+    synthetic, text = str(bundled_file("synthetic")), tmp_path / "notes.onnx"
+    text.write_text("not a model\n")
+    result = CliRunner().invoke(main, [synthetic, str(text), "--res", "24x16"])
+    assert result.exit_code == 1
+    assert result.stderr.startswith(f"error: {text}: cannot be loaded by ONNX Runtime (")
+    assert result.stderr.count("\n") == 1
