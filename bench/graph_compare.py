@@ -134,10 +134,11 @@ def random_pair(metadata: ModelMetadata, width: int, height: int) -> dict[str, n
 def main(old: Path, new: Path, res: str, seconds: float, rounds: int, threads: int | None, profile: bool,
          runs: int) -> None:
     """OLD.onnx and NEW.onnx (two exports of one model) timed side by side in ONNX Runtime and OpenVINO f32."""
-    width, height = parse_size(res, "--res")  # a bad value is refused with or without the openvino extra
-    require_modules("dmn_bench.graph_compare", "openvino", "openvino")
-    # Both files through the runtime's load check first: a file that is not a model is one line, not a traceback.
+    # The inputs first, with or without the openvino extra: --res, then both files through the runtime's load check
+    # (a file that is not a model is one line, not a traceback).
+    width, height = parse_size(res, "--res")
     metadata, _ = (load_model(path, provider="cpu").metadata for path in (old, new))
+    require_modules("dmn_bench.graph_compare", "openvino", "openvino")
     inputs = random_pair(metadata, width, height)
     calls = dict(zip([f"{backend}, {kind}" for kind in ("old", "new") for backend in BACKENDS],
                      runners(old, inputs, threads) + runners(new, inputs, threads)))
