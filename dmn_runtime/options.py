@@ -67,13 +67,8 @@ class Option:
         return dataclasses.field(default=default, metadata={"option": self})
 
     def check(self, value: Any) -> Any:
-        """A value as given (the API's, or a command line's text) -> the typed value; OptionError naming the option
-        where its spec refuses it."""
-        if self.multiple:
-            return tuple(self._one(item) for item in value)
-        return None if value is None else self._one(value)
-
-    def _one(self, value: Any) -> Any:
+        """One value as given (the API's, or a command line's text; not None) -> the typed value; OptionError naming
+        the option where its spec refuses it."""
         if self.kind == "path":
             return Path(value)
         if self.kind not in ("number", "choice", "name"):
@@ -83,25 +78,19 @@ class Option:
                 return check_choice(value, self.flag, self.choices)
             if self.kind == "name":
                 return check_text(value, self.flag)
-            if isinstance(value, str):  # a command line's text: a number, 'auto', or what the check names
+            if isinstance(value, str):  # a command line's text: a number, 'auto', or what check_number names
                 text = value.strip()
                 if self.auto and text == "auto":
                     return None
-                if self.auto and not _is_number(text):
-                    raise InputError(f"{self.flag} must be auto or a whole number, got {value!r}")
-                value = float(text) if _is_number(text) else value
+                try:
+                    value = float(text)
+                except ValueError:
+                    if self.auto:
+                        raise InputError(f"{self.flag} must be auto or a whole number, got {value!r}") from None
             return check_number(value, self.flag, minimum=self.minimum, maximum=self.maximum, min_open=self.min_open,
                                 whole=self.whole)
         except InputError as error:
             raise OptionError(str(error), flag=self.flag, value=value, choices=self.choices) from None
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def flag(name: str, help: str) -> Option:
@@ -133,8 +122,11 @@ def specs(record: type) -> list[tuple[str, Option]]:
 def checked(options: Any) -> Any:
     """A command's options as given (its record, from click or the API) -> the same record with every value checked
     and typed by its spec (ints, floats, Paths, tuples); OptionError for the first that its spec refuses."""
-    return dataclasses.replace(options, **{field.name: field.metadata["option"].check(getattr(options, field.name))
-                                           for field in dataclasses.fields(options) if "option" in field.metadata})
+    given = {field.name: (field.metadata["option"], getattr(options, field.name))
+             for field in dataclasses.fields(options) if "option" in field.metadata}
+    return dataclasses.replace(options, **{
+        name: tuple(spec.check(item) for item in value) if spec.multiple else None if value is None
+        else spec.check(value) for name, (spec, value) in given.items()})
 
 
 # The options more than one command takes.

@@ -30,7 +30,7 @@ def check_number(value: object, what: str, *, minimum: float | None = None, maxi
     """A real number (int, float, numpy scalar; not bool) -> float (int with ``whole``); InputError naming
     ``what`` unless it is finite, whole where asked, and within [minimum, maximum] (minimum excluded if
     ``min_open``)."""
-    if isinstance(value, bool) or _numpy_scalar(value, "bool_") or not isinstance(value, numbers.Real):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):  # numpy's bool_ is no numbers.Real
         raise InputError(f"{what} must be a number, got {value!r}")
     try:
         number = float(value)
