@@ -11,7 +11,7 @@ tests hold the artifacts to.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -61,11 +61,10 @@ class ModelCard:
     bf16_stages: tuple[Stage, ...] | None = None  # None: bf16 leaves the budget
     paper_speed: PaperSpeed | None = None
     table_ii: TableII | None = None
+    int8: bool = field(init=False)  # whether an int8 artifact (<name>.int8.onnx) that keeps the budget is bundled
 
-    @property
-    def int8(self) -> bool:
-        """Whether an int8 artifact (``<name>.int8.onnx``) that keeps the accuracy budget is bundled."""
-        return "int8" in self.sha256
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "int8", "int8" in self.sha256)  # read from the sha256 it lists, once
 
 
 def _doubtful(name: str, trained_on: str, max_disparity: float, sha256: dict[str, str],
@@ -163,18 +162,6 @@ def bundled_file(name: str, kind: str = "onnx") -> Path:
     return _artifact(name, kind)
 
 
-def _model_text(name_or_path: object) -> str:
-    """A model's name or path as given -> its text; ModelError for what is neither a str nor a path, and for an
-    empty one (Path("") is the current folder)."""
-    if not isinstance(name_or_path, (str, os.PathLike)):
-        raise ModelError(f"a model is a bundled name ({', '.join(BUNDLED)}) or a path, got "
-                         f"{type(name_or_path).__name__}")
-    text = os.fspath(name_or_path)
-    if isinstance(text, bytes) or not text:
-        raise ModelError(f"a model is a bundled name ({', '.join(BUNDLED)}) or a path, got {text!r}")
-    return text
-
-
 @dataclass(frozen=True, kw_only=True)
 class ResolvedModel:
     """A model named once: the text given, its card where it is a bundled name (None: a file of its own), its fp32
@@ -216,15 +203,22 @@ def _artifact(name: str, kind: str) -> Path:
     return Path(str(resources.files("dmn_runtime") / "models" / f"{name}{ARTIFACT_SUFFIXES[kind]}"))
 
 
+# Each bundled name, resolved once (at import): its card, its fp32 file and its int8 artifact where it has one.
+RESOLVED = {name: ResolvedModel(given=name, card=entry, path=_artifact(name, "onnx"),
+                                int8_path=_artifact(name, "int8") if entry.int8 else None)
+            for name, entry in CARDS.items()}
+
+
 def resolve(name_or_path: object) -> ResolvedModel:
     """A bundled name or a path to an .onnx file, as given -> ResolvedModel (a path's file is ``check_file``'s);
-    ModelError for what is neither a str nor a path."""
-    text = _model_text(name_or_path)
-    if text in BUNDLED:
-        entry = CARDS[text]
-        return ResolvedModel(given=text, card=entry, path=_artifact(text, "onnx"),
-                             int8_path=_artifact(text, "int8") if entry.int8 else None)
-    return ResolvedModel(given=text, card=None, path=Path(text))
+    ModelError for what is neither a str nor a path, and for an empty one (Path("") is the current folder)."""
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise ModelError(f"a model is a bundled name ({', '.join(BUNDLED)}) or a path, got "
+                         f"{type(name_or_path).__name__}")
+    text = os.fspath(name_or_path)
+    if isinstance(text, bytes) or not text:
+        raise ModelError(f"a model is a bundled name ({', '.join(BUNDLED)}) or a path, got {text!r}")
+    return RESOLVED[text] if text in RESOLVED else ResolvedModel(given=text, card=None, path=Path(text))
 
 
 def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:

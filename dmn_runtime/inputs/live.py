@@ -64,7 +64,7 @@ def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[St
         if spec.url is not None and not spec.url.strip():
             raise InputError(f"--capture needs a URL, a video path or a GStreamer pipeline, got {spec.url!r}")
         if spec.url is not None:
-            check_name(spec.url, what=f"{one_line(spec.url)} (--capture)")
+            check_name(spec.url, option="--capture")
         if spec.url is not None and not _is_location(spec.url):
             _check_capture_path(spec.url)
     if len(specs) > 2:

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from dmn_runtime.errors import OutputError
-from dmn_runtime.validation.paths import cannot_write, folder_of
+from dmn_runtime.validation.paths import cannot_write
 
 _CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
 _KEPT = ".kept"  # the ending of an old file's second name while its group commits
@@ -34,7 +34,7 @@ def _new_name(path: Path, ending: str, make: Callable[[Path], None]) -> Path:
     """A free hidden name beside ``path`` (.<stem>.<8 hex digits><ending>), created by ``make`` -> that name;
     ``make`` raises FileExistsError where the name is taken, and another is tried."""
     for _ in range(100):
-        name = folder_of(path) / f".{path.stem}.{secrets.token_hex(4)}{ending}"
+        name = path.parent / f".{path.stem}.{secrets.token_hex(4)}{ending}"
         try:
             make(name)
         except FileExistsError:

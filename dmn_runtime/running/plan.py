@@ -34,25 +34,15 @@ class InferPlan:
     model: ResolvedModel
     request: Request
     outputs: Outputs
+    model_streams: int | None = 1  # --streams for many pairs read ahead here (None: auto), else 1
     pairs: tuple[StereoPair, ...] = ()
     unmatched: tuple[str, ...] = ()
     vis_video: bool = False
     streams: tuple[StreamSpec, ...] = ()  # live: the streams, left first
 
     @property
-    def many(self) -> bool:
-        return self.source != "pair"
-
-    @property
     def video(self) -> bool:
         return self.source in ("videos", "live")
-
-    @property
-    def model_streams(self) -> int | None:
-        """The streams the model is loaded with: --streams for many pairs read ahead here (None: auto), else 1 (one
-        pair, --realtime, and the ray engine's check before its actors load their own)."""
-        here = self.options.engine != "ray" and not self.options.realtime
-        return self.options.streams if self.many and here else 1
 
 
 def _source(options: InferOptions) -> str:
@@ -133,5 +123,8 @@ def plan_infer(options: InferOptions) -> InferPlan:
     inputs += [Input("--calib", options.calib)] if options.calib is not None else []
     check_paths([*inputs, *model.inputs("--model", options.precision)], entries)
     model.check_file()
+    # One pair, --realtime, and the ray engine's check before its actors load their own run on one stream.
+    read_ahead = source != "pair" and options.engine != "ray" and not options.realtime
     return InferPlan(options=options, source=source, model=model, request=request, outputs=outputs,
-                     pairs=tuple(pairs), unmatched=tuple(unmatched), vis_video=vis_video, streams=tuple(streams))
+                     model_streams=options.streams if read_ahead else 1, pairs=tuple(pairs),
+                     unmatched=tuple(unmatched), vis_video=vis_video, streams=tuple(streams))

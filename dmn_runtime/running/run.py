@@ -19,15 +19,6 @@ from dmn_runtime.running.plan import InferPlan
 Progress = Callable[[Iterable, str, "int | None"], Iterator]
 
 
-def _confidence_words(outputs: Outputs, model: DisparityModel) -> str:
-    """The model line's words for the confidence: '' where it is off."""
-    if not outputs.needs_confidence():
-        return ""
-    below = "" if outputs.min_confidence is None else f", pixels below {outputs.min_confidence:g} invalid"
-    how = "the model's own" if model.confident else "left-right check, a batch of 2 per pair"
-    return f", confidence on ({how}{below})"
-
-
 def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     """The model, loaded; its variant said first ('bf16 on OpenVINO: AMX'), then the model and its notes. Many pairs
     run as a pipeline on ``plan.model_streams`` streams: ONNX Runtime's idle threads sleep, leaving the CPU to reading and
@@ -36,12 +27,17 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     options, ray = plan.options, plan.options.engine == "ray"
     request = replace(plan.request, provider="cpu") if ray else plan.request
     model = open_model(plan.model, request, threads=options.threads, streams=plan.model_streams,
-                       max_disparity=options.max_disparity, busy_wait=not plan.many)
+                       max_disparity=options.max_disparity, busy_wait=plan.source == "pair")
     meta = model.metadata
     say(model.variant.line() + (" (here; each Ray actor chooses on its node)" if ray else ""))
     streams = f", {model.streams} streams" if model.streams > 1 else ""
+    confidence = ""
+    if plan.outputs.needs_confidence():
+        below = "" if options.min_confidence is None else f", pixels below {options.min_confidence:g} invalid"
+        how = "the model's own" if model.confident else "left-right check, a batch of 2 per pair"
+        confidence = f", confidence on ({how}{below})"
     say(f"model {meta.name} ({meta.trained_on}), max disparity {model.max_disparity:g} px"
-        f"{'' if ray else f', provider {model.provider}{streams}'}{_confidence_words(plan.outputs, model)}")
+        f"{'' if ray else f', provider {model.provider}{streams}'}{confidence}")
     if not ray and model.session.choice.note:
         say(f"note: {model.session.choice.note}")
     if options.max_disparity is None and not meta.max_disparity_certain:
@@ -68,14 +64,6 @@ def _source(plan: InferPlan, resources: contextlib.ExitStack,
 
         return video_pairs(Path(options.left), None if options.sbs else Path(options.right)), None
     return list(plan.pairs), None
-
-
-def _run_one(plan: InferPlan, model: DisparityModel, outputs: Outputs, say: Callable[[str], None]) -> int:
-    disparity = run_pair(model, plan.pairs[0], outputs, scale=plan.options.scale)
-    written = ", ".join(str(path) for path in outputs.paths().values())
-    say(f"{plan.options.left}: {disparity.shape[1]}x{disparity.shape[0]}, disparity {disparity.min():.2f} .. "
-        f"{disparity.max():.2f} px -> {written}")
-    return 0
 
 
 def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Callable[[str], None],
@@ -147,12 +135,17 @@ def run_plan(plan: InferPlan, *, say: Callable[[str], None], progress: Progress 
     with contextlib.ExitStack() as resources:
         calibration = (read_calibration(options.calib) if options.calib is not None else None if options.focal is None
                        else StereoCalibration(options.focal, options.baseline))
-        pairs, live = _source(plan, resources, stop_on_signals) if plan.many else (plan.pairs, None)
+        one = plan.source == "pair"
+        pairs, live = (plan.pairs, None) if one else _source(plan, resources, stop_on_signals)
         model = _load(plan, say)
         if calibration is not None:  # the output's disparities, in px of the input, reach max disparity / scale
             check_depth_range(calibration, model.max_disparity / options.scale)
         vis_max = model.max_disparity if plan.outputs.vis_max is None else plan.outputs.vis_max
         outputs = replace(plan.outputs, vis_max=vis_max, calibration=calibration)
-        if not plan.many:
-            return _run_one(plan, model, outputs, say)
-        return _run_many(plan, model, outputs, pairs, live, say=say, progress=progress, resources=resources)
+        if not one:
+            return _run_many(plan, model, outputs, pairs, live, say=say, progress=progress, resources=resources)
+        disparity = run_pair(model, plan.pairs[0], outputs, scale=options.scale)
+        written = ", ".join(str(path) for path in outputs.paths().values())
+        say(f"{options.left}: {disparity.shape[1]}x{disparity.shape[0]}, disparity {disparity.min():.2f} .. "
+            f"{disparity.max():.2f} px -> {written}")
+        return 0

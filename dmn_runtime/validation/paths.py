@@ -42,22 +42,15 @@ _NOT_REGULAR = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_I
                 (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"))
 
 
-def _utf8(path: Path | str) -> bool:
-    """Whether ``path``'s name is UTF-8 text (no surrogate escape of an undecodable byte)."""
+def check_name(path: Path | str, error: type[InputError | OutputError] = InputError, option: str = "") -> None:
+    """``error`` naming ``path`` (and the ``option`` that gave it) unless its name is UTF-8 text: a file name of
+    bytes that do not decode (Python holds them as surrogate escapes) cannot be given to the libraries that open
+    files by name."""
     try:
         os.fspath(path).encode("utf-8")
     except UnicodeEncodeError:
-        return False
-    return True
-
-
-def check_name(path: Path | str, error: type[InputError | OutputError] = InputError, what: str = "") -> None:
-    """``error`` naming ``path`` (``what``: how to name it; the path by default) unless its name is UTF-8 text: a
-    file name of bytes that do not decode (Python holds them as surrogate escapes) cannot be given to the
-    libraries that open files by name."""
-    if not _utf8(path):
-        raise error(f"{what or one_line(path)}: the name is not valid UTF-8 (OpenCV and ONNX Runtime take names "
-                    "as UTF-8); rename it")
+        raise error(f"{one_line(path)}{f' ({option})' if option else ''}: the name is not valid UTF-8 (OpenCV and "
+                    "ONNX Runtime take names as UTF-8); rename it") from None
 
 
 def check_readable_file(path: Path | str, what: str = "file", *, devices: bool = False) -> None:
@@ -121,8 +114,7 @@ def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
     written; InputError or OutputError for a name that is not UTF-8 (``check_name``)."""
     inputs = [entry for entry in inputs if entry.path is not None]
     for entry in (*inputs, *outputs):
-        if not _utf8(entry.path):
-            check_name(entry.path, OutputError if isinstance(entry, Output) else InputError, _name(entry))
+        check_name(entry.path, OutputError if isinstance(entry, Output) else InputError, entry.option)
     known: dict[Path, tuple] = {}
     chains = {id(entry): _locations(entry.path, known) for entry in (*inputs, *outputs)}
     for output in outputs:
@@ -136,15 +128,7 @@ def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
                 raise OutputError(f"{_name(output)}: lies inside the input folder {_name(entry)}")
             if output.folder and where[0] in source[1:]:
                 raise OutputError(f"{_name(output)}: the output folder holds the input {_name(entry)}")
-    _check_between(outputs, chains)
-    for output in outputs:
-        _check_replaceable(output)
-        (check_writable_folder if output.folder else check_writable_file)(Path(output.path))
-
-
-def _check_between(outputs: Sequence[Output], chains: dict[int, tuple[tuple, ...]]) -> None:
-    """OutputError where two outputs are one path, or one lies inside the other's folder."""
-    for index, output in enumerate(outputs):
+    for index, output in enumerate(outputs):  # no two outputs one path, nor one inside the other's folder
         for other in outputs[index + 1:]:
             if chains[id(output)][0] == chains[id(other)][0]:
                 raise OutputError(f"{one_line(output.path)}: given to both {output.option} and {other.option}")
@@ -152,6 +136,9 @@ def _check_between(outputs: Sequence[Output], chains: dict[int, tuple[tuple, ...
                 if chains[id(outer)][0] in chains[id(inner)][1:]:
                     raise OutputError(f"{_name(inner)}: lies inside the {outer.option} output folder "
                                       f"{one_line(outer.path)}")
+    for output in outputs:
+        _check_replaceable(output)
+        (check_writable_folder if output.folder else check_writable_file)(Path(output.path))
 
 
 def _check_replaceable(output: Output) -> None:
@@ -168,11 +155,6 @@ def _check_replaceable(output: Output) -> None:
         raise OutputError(f"{_name(output)}: is {kind}, not {expected}; it is not replaced")
 
 
-def folder_of(path: Path) -> Path:
-    """The folder a file ``path`` is in ('.' for a bare name)."""
-    return path.parent if str(path.parent) else Path(".")
-
-
 def cannot_write(path: Path, error: OSError) -> OutputError:
     """The one line for a file that cannot be written: its name and the system's reason."""
     return OutputError(f"{path}: cannot write ({os_reason(error)})")
@@ -184,7 +166,7 @@ def check_writable_file(path: Path) -> None:
     if path.is_dir():
         raise OutputError(f"{path}: is a folder, expected a file name")
     try:
-        with tempfile.TemporaryFile(dir=folder_of(path), prefix=f".{path.stem}."):
+        with tempfile.TemporaryFile(dir=path.parent, prefix=f".{path.stem}."):
             pass
     except OSError as error:
         raise cannot_write(path, error) from None

@@ -273,21 +273,21 @@ def test_a_conflict_is_refused_with_one_exact_line_before_any_work(scene, given,
     assert sorted(scene.rglob("*")) == before
 
 
-@pytest.mark.parametrize("given, source, many, vis_video", [
-    pytest.param(options(output="d.png"), "pair", False, False, id="pair"),
-    pytest.param(options(FOLDERS, output="out", vis="vis"), "images", True, False, id="folders"),
-    pytest.param(options(left="x/*_l.png", right="x/*_r.png", output="out"), "images", True, False, id="patterns"),
-    pytest.param(options({}, list_file="pairs.txt", output="out"), "list", True, False, id="list"),
-    pytest.param(options(VIDEOS, vis="v.mp4"), "videos", True, True, id="videos"),
-    pytest.param(options({}, left="sbs.avi", sbs=True, vis="vis"), "videos", True, False, id="side_by_side"),
-    pytest.param(options(LIVE, vis="v.avi", frames=2), "live", True, True, id="live"),
-    pytest.param(options(LIVE, confidence="c", frames=2), "live", True, False, id="live_confidence"),
-    pytest.param(options(FOLDERS, output="out", confidence="c", engine="ray"), "images", True, False,
+@pytest.mark.parametrize("given, source, vis_video", [
+    pytest.param(options(output="d.png"), "pair", False, id="pair"),
+    pytest.param(options(FOLDERS, output="out", vis="vis"), "images", False, id="folders"),
+    pytest.param(options(left="x/*_l.png", right="x/*_r.png", output="out"), "images", False, id="patterns"),
+    pytest.param(options({}, list_file="pairs.txt", output="out"), "list", False, id="list"),
+    pytest.param(options(VIDEOS, vis="v.mp4"), "videos", True, id="videos"),
+    pytest.param(options({}, left="sbs.avi", sbs=True, vis="vis"), "videos", False, id="side_by_side"),
+    pytest.param(options(LIVE, vis="v.avi", frames=2), "live", True, id="live"),
+    pytest.param(options(LIVE, confidence="c", frames=2), "live", False, id="live_confidence"),
+    pytest.param(options(FOLDERS, output="out", confidence="c", engine="ray"), "images", False,
                  id="ray_confidence", marks=pytest.mark.ray),
 ])
-def test_the_plan_names_the_source_and_the_output_form(given, source, many, vis_video):
+def test_the_plan_names_the_source_and_the_output_form(given, source, vis_video):
     plan = plan_infer(given)
-    assert (plan.source, plan.many, plan.vis_video) == (source, many, vis_video)
+    assert (plan.source, plan.vis_video) == (source, vis_video)
 
 
 def test_folders_are_paired_by_name_before_any_work(scene):
