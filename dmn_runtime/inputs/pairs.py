@@ -25,19 +25,21 @@ class StereoPair:
     captured_at: float | None = None  # time.perf_counter() when a live source captured it (latency's start)
 
 
-def is_video(path: str | Path) -> bool:
-    return Path(path).suffix.lower() in VIDEO_SUFFIXES
-
-
-def is_pattern(text: str) -> bool:
-    """Whether a LEFT or RIGHT argument is a glob pattern rather than a path: an argument that names an existing
-    file or folder is that file or folder, whatever characters its name holds."""
-    return any(character in text for character in "*?[") and not os.path.lexists(text)
+def argument_kind(argument: str | Path) -> str:
+    """What a LEFT or RIGHT argument names: "video" (by its suffix), "pattern" (a glob pattern: an argument that
+    names an existing file or folder is that file or folder, whatever characters its name holds), "folder" or
+    "file" (whether or not it is there)."""
+    text = str(argument)
+    if Path(text).suffix.lower() in VIDEO_SUFFIXES:
+        return "video"
+    if any(character in text for character in "*?[") and not os.path.lexists(text):
+        return "pattern"
+    return "folder" if Path(text).is_dir() else "file"
 
 
 def images_in(argument: str) -> dict[str, Path]:
     """A folder or a glob pattern -> {file name: path} of the images in it."""
-    if is_pattern(argument):
+    if argument_kind(argument) == "pattern":
         paths = [Path(match) for match in glob.glob(argument)]
     elif Path(argument).is_dir():
         paths = list(Path(argument).iterdir())
@@ -133,11 +135,6 @@ def check_unique_names(pairs: list[StereoPair]) -> None:
             raise InputError(f"{seen[pair.name].label}, {pair.label}: both would be written as {pair.name}.* "
                              "(outputs are named by the left file's stem; rename one)")
         seen[pair.name] = pair
-
-
-def is_many(left: str, right: str) -> bool:
-    """Whether the two arguments name many pairs (folders or patterns) rather than two image files."""
-    return is_pattern(left) or is_pattern(right) or Path(left).is_dir() or Path(right).is_dir()
 
 
 def sampled_video_pairs(left: Path, right: Path | None, count: int) -> list[StereoPair]:

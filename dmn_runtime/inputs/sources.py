@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.pairs import (StereoPair, check_unique_names, file_pair, image_pairs, images_in, is_many,
-                                      is_pattern, is_video, list_pairs)
+from dmn_runtime.inputs.pairs import (StereoPair, argument_kind, check_unique_names, file_pair, image_pairs, images_in,
+                                      list_pairs)
 from dmn_runtime.validation.paths import Input
 
 RECORDED = ("pair", "images", "list", "videos")  # one pair, folders or patterns, a --list, two videos or one --sbs
@@ -21,45 +21,31 @@ def recorded_source(left: str | None, right: str | None, list_file: Path | None,
         return "list"
     if left is None or (right is None) != sbs:
         raise InputError("give LEFT and RIGHT, or one side-by-side video with --sbs (see --help)")
-    if sbs and not is_video(left):
+    kinds = [argument_kind(side) for side in (left, right) if side is not None]
+    if sbs and kinds[0] != "video":
         raise InputError(f"{left}: --sbs needs a side-by-side video")
-    if not sbs and is_video(left) != is_video(right):
+    if not sbs and (kinds[0] == "video") != (kinds[1] == "video"):
         raise InputError(f"{left}, {right}: give two videos or two images (or folders), not one of each")
-    if sbs or is_video(left):
+    if "video" in kinds:
         return "videos"
-    return "images" if is_many(left, right) else "pair"
+    return "pair" if kinds == ["file", "file"] else "images"
 
 
-def listed_pairs(source: str, left: str | None, right: str | None,
-                 list_file: Path | None) -> tuple[list[StereoPair], list[str]]:
-    """The pairs a source lists before any work (videos give theirs as they are read), and the lines of the ones
-    that cannot run (no partner, bad list lines)."""
-    if source == "pair":
-        return [file_pair(left, right)], []
+def recorded_pairs(source: str, left: str | None, right: str | None,
+                   list_file: Path | None) -> tuple[list[StereoPair], list[str], list[Input]]:
+    """A recorded source (one of RECORDED) -> (the pairs it lists before any work: videos give theirs as they are
+    read; the lines of the ones that cannot run: no partner, bad list lines; every path it reads: LEFT and RIGHT,
+    each file a pattern matches, the list and the files it names)."""
+    sides = [("LEFT", left), ("RIGHT", right)]
     if source == "list":
         pairs, problems = list_pairs(list_file)
         check_unique_names(pairs)
-        return pairs, problems
+        return pairs, problems, [Input("--list", Path(list_file)),
+                                 *(Input("--list", path) for pair in pairs for path in pair.paths)]
     if source == "images":
         pairs, unmatched = image_pairs(left, right)
-        return pairs, [f"{name}: no partner on the other side" for name in unmatched]
-    return [], []
-
-
-def _side_inputs(option: str, argument: str | None, source: str) -> list[Input]:
-    """LEFT or RIGHT as inputs: a file, a folder, or each file a pattern matches."""
-    if argument is None:
-        return []
-    if source == "images" and is_pattern(argument):
-        return [Input(option, path) for path in images_in(argument).values()]
-    return [Input(option, Path(argument))]
-
-
-def source_inputs(source: str, left: str | None, right: str | None, list_file: Path | None,
-                  pairs: list[StereoPair]) -> list[Input]:
-    """Every path a recorded source reads: LEFT and RIGHT (a pattern's files), the list and the files it names."""
-    inputs = [*_side_inputs("LEFT", left, source), *_side_inputs("RIGHT", right, source)]
-    if source == "list":
-        inputs.append(Input("--list", Path(list_file)))
-        inputs += [Input("--list", path) for pair in pairs for path in pair.paths]
-    return inputs
+        inputs = [Input(option, path) for option, side in sides for path in (
+            images_in(side).values() if argument_kind(side) == "pattern" else [Path(side)])]
+        return pairs, [f"{name}: no partner on the other side" for name in unmatched], inputs
+    inputs = [Input(option, Path(side)) for option, side in sides if side is not None]
+    return ([file_pair(left, right)] if source == "pair" else []), [], inputs

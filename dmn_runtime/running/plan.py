@@ -12,7 +12,7 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.extras import require_modules
 from dmn_runtime.inputs.live import StreamSpec, stream_specs
 from dmn_runtime.inputs.pairs import StereoPair
-from dmn_runtime.inputs.sources import listed_pairs, recorded_source, source_inputs
+from dmn_runtime.inputs.sources import recorded_pairs, recorded_source
 from dmn_runtime.options import checked
 from dmn_runtime.registry import ResolvedModel, resolve
 from dmn_runtime.running.options import InferOptions
@@ -45,21 +45,9 @@ class InferPlan:
         return self.source in ("videos", "live")
 
 
-def _source(options: InferOptions) -> str:
-    """Which input the options name (one of SOURCES); InputError where they name none, or two."""
-    if options.cameras or options.captures:
-        if options.left is not None or options.list_file is not None:
-            raise InputError("give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them")
-        if options.engine == "ray" or options.skip_existing:
-            raise InputError("live input runs here, each frame once: no --engine ray, no --skip-existing")
-        return "live"
-    if options.realtime or (options.timeout, options.frames, options.seconds) != (None, None, None):
-        raise InputError("--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)")
-    return recorded_source(options.left, options.right, options.list_file, options.sbs)
-
-
-def _check_options(options: InferOptions) -> Request:
-    """The rules between options that hold whatever the input -> the variant asked for."""
+def _check_options(options: InferOptions) -> tuple[Request, str]:
+    """The rules between options that hold whatever the input -> (the variant asked for, which input the options
+    name: one of SOURCES); InputError where they break one, or name no input, or two."""
     request = check_combination(Request(options.backend, options.precision, options.provider))
     check_stream_threads(options.streams, options.threads)
     ray = options.engine == "ray"
@@ -68,7 +56,15 @@ def _check_options(options: InferOptions) -> Request:
     if options.streams not in (None, 1) and (ray or options.realtime):
         raise InputError(f"--streams {options.streams} goes with --engine local, read ahead: "
                          f"{'--engine ray runs --actors' if ray else '--realtime runs the newest frame, one at a time'}")
-    return request
+    if options.cameras or options.captures:
+        if options.left is not None or options.list_file is not None:
+            raise InputError("give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them")
+        if ray or options.skip_existing:
+            raise InputError("live input runs here, each frame once: no --engine ray, no --skip-existing")
+        return request, "live"
+    if options.realtime or (options.timeout, options.frames, options.seconds) != (None, None, None):
+        raise InputError("--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)")
+    return request, recorded_source(options.left, options.right, options.list_file, options.sbs)
 
 
 def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
@@ -107,8 +103,7 @@ def plan_infer(options: InferOptions) -> InferPlan:
     value its option refuses) or OutputError for the first rule they break, before any work (no model loaded, no
     stream opened, nothing written)."""
     options = checked(options)
-    request = _check_options(options)
-    source = _source(options)
+    request, source = _check_options(options)
     vis_video = source in ("videos", "live") and options.vis is not None and bool(options.vis.suffix)
     _check_outputs(options, source, vis_video)
     outputs = Outputs(disparity=options.output, vis=options.vis, vis_max=options.vis_max, depth=options.depth,
@@ -116,10 +111,11 @@ def plan_infer(options: InferOptions) -> InferPlan:
                       min_confidence=options.min_confidence)
     entries = path_plan(outputs, folders=source != "pair", vis_video=vis_video)  # an output's form first
     streams = stream_specs(options.cameras, options.captures) if source == "live" else []
-    pairs, unmatched = listed_pairs(source, options.left, options.right, options.list_file)
+    if source == "live":
+        pairs, unmatched, inputs = [], [], _live_inputs(options)
+    else:
+        pairs, unmatched, inputs = recorded_pairs(source, options.left, options.right, options.list_file)
     model = resolve(options.model)
-    inputs = source_inputs(source, options.left, options.right, options.list_file, pairs)
-    inputs += _live_inputs(options) if source == "live" else []
     inputs += [Input("--calib", options.calib)] if options.calib is not None else []
     check_paths([*inputs, *model.inputs("--model", options.precision)], entries)
     model.check_file()

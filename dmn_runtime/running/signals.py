@@ -20,11 +20,6 @@ def _terminate(signum, frame) -> None:
     sys.exit(128 + signum)
 
 
-def _heard(numbers: tuple[int, ...]) -> list[int]:
-    """Of ``numbers``, those the process does not ignore."""
-    return [number for number in numbers if signal.getsignal(number) is not signal.SIG_IGN]
-
-
 def _install(handlers: dict[int, object]) -> None:
     """Give each signal its handler back (one installed outside Python, which ``getsignal`` gives as None, cannot
     be)."""
@@ -36,8 +31,9 @@ def _install(handlers: dict[int, object]) -> None:
 def exit_on_signals() -> None:
     """From now on SIGTERM and SIGHUP raise SystemExit(128 + signum) in the main thread, as Ctrl-C raises
     KeyboardInterrupt (an ignored one stays ignored)."""
-    for number in _heard(EXIT_SIGNALS):
-        signal.signal(number, _terminate)
+    for number in EXIT_SIGNALS:
+        if signal.getsignal(number) is not signal.SIG_IGN:
+            signal.signal(number, _terminate)
 
 
 @contextlib.contextmanager
@@ -56,7 +52,8 @@ def signals_stop(stop: Callable[[str], None]) -> Iterator[None]:
     """Within: the first SIGINT (Ctrl-C), SIGTERM or SIGHUP calls ``stop`` with its name, so that a live run ends
     after the pairs already read and still reports, and gives every signal its handler back: a second one acts at
     once."""
-    previous = {number: signal.getsignal(number) for number in _heard(STOP_SIGNALS)}
+    previous = {number: signal.getsignal(number) for number in STOP_SIGNALS  # an ignored one stays ignored
+                if signal.getsignal(number) is not signal.SIG_IGN}
 
     def handler(signum, frame) -> None:
         _install(previous)

@@ -246,10 +246,10 @@ def _listed_pairs(root: Path, report: Report) -> list:
 def _unlabelled_pairs(left: str, right: str, report: Report) -> list:
     """--pairs LEFT RIGHT: two videos, or two folders or glob patterns paired by file name."""
     from dmn_runtime.errors import InputError
-    from dmn_runtime.inputs.pairs import image_pairs, is_video, video_pairs
+    from dmn_runtime.inputs.pairs import argument_kind, image_pairs, video_pairs
 
     try:
-        if is_video(left) and is_video(right):
+        if argument_kind(left) == argument_kind(right) == "video":
             return list(video_pairs(Path(left), Path(right)))
         found, unmatched = image_pairs(left, right)
     except InputError as error:

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.pairs import is_many, is_pattern, list_pairs, sampled_video_pairs
+from dmn_runtime.inputs.pairs import argument_kind, list_pairs, sampled_video_pairs
+from dmn_runtime.inputs.sources import recorded_source
 
 from ...helpers import write_video
 
@@ -51,13 +52,13 @@ def test_unusable_lists_are_one_typed_error(tmp_path, content, message):
 def test_an_argument_that_names_an_existing_path_is_never_a_pattern(tmp_path, name, exists, pattern):
     if exists:
         (tmp_path / name).mkdir() if "." not in name else (tmp_path / name).write_bytes(b"")
-    assert is_pattern(str(tmp_path / name)) is pattern
+    assert (argument_kind(str(tmp_path / name)) == "pattern") is pattern
 
 
 def test_two_existing_files_with_glob_characters_are_one_pair(tmp_path):
     for name in ("a[1].png", "b?.png"):
         (tmp_path / name).write_bytes(b"")
-    assert not is_many(str(tmp_path / "a[1].png"), str(tmp_path / "b?.png"))
+    assert recorded_source(str(tmp_path / "a[1].png"), str(tmp_path / "b?.png"), None, False) == "pair"
 
 
 def frames_numbered(count: int, width: int = 16) -> list[np.ndarray]:
