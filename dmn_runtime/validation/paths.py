@@ -137,22 +137,7 @@ def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
                     raise OutputError(f"{_name(inner)}: lies inside the {outer.option} output folder "
                                       f"{one_line(outer.path)}")
     for output in outputs:
-        _check_replaceable(output)
-        (check_writable_folder if output.folder else check_writable_file)(Path(output.path))
-
-
-def _check_replaceable(output: Output) -> None:
-    """OutputError where ``output`` exists as a FIFO, socket or device: writing a file renames a temporary over its
-    path, which would replace the node (/dev/null) with a regular file. A folder in a file's place, or a file in a
-    folder's, is left to the writable checks."""
-    try:
-        mode = os.stat(output.path).st_mode
-    except OSError:
-        return  # missing (to be created) or out of reach: the writable checks name it
-    kind = next((kind for test, kind in _NOT_REGULAR if test is not stat.S_ISDIR and test(mode)), None)
-    if kind is not None:
-        expected = "a folder" if output.folder else "a regular file"
-        raise OutputError(f"{_name(output)}: is {kind}, not {expected}; it is not replaced")
+        check_writable(output)
 
 
 def cannot_write(path: Path, error: OSError) -> OutputError:
@@ -160,21 +145,29 @@ def cannot_write(path: Path, error: OSError) -> OutputError:
     return OutputError(f"{path}: cannot write ({os_reason(error)})")
 
 
-def check_writable_file(path: Path) -> None:
-    """Raise OutputError unless a file can be created at ``path`` (its folder exists and takes a new file)."""
-    path = Path(path)
-    if path.is_dir():
-        raise OutputError(f"{path}: is a folder, expected a file name")
+def check_writable(output: Output) -> None:
+    """OutputError unless ``output`` can be written: never over a FIFO, socket or device (writing renames a
+    temporary over its path, which would replace the node, /dev/null, with a regular file); a file where its
+    folder takes a new file; a folder that is there, or can be created, and takes new files."""
+    path = Path(output.path)
     try:
-        with tempfile.TemporaryFile(dir=path.parent, prefix=f".{path.stem}."):
-            pass
-    except OSError as error:
-        raise cannot_write(path, error) from None
-
-
-def check_writable_folder(path: Path) -> None:
-    """Raise OutputError unless ``path`` is a folder, or can be created as one, that takes new files."""
-    path = Path(path)
+        mode = os.stat(path).st_mode
+    except OSError:
+        mode = None  # missing (to be created) or out of reach: the checks below name it
+    # _NOT_REGULAR[1:]: all but the folder (a folder in a file's place, or a file in a folder's, is named below)
+    kind = None if mode is None else next((kind for test, kind in _NOT_REGULAR[1:] if test(mode)), None)
+    if kind is not None:
+        raise OutputError(f"{_name(output)}: is {kind}, not {'a folder' if output.folder else 'a regular file'}; "
+                          "it is not replaced")
+    if not output.folder:
+        if path.is_dir():
+            raise OutputError(f"{path}: is a folder, expected a file name")
+        try:
+            with tempfile.TemporaryFile(dir=path.parent, prefix=f".{path.stem}."):
+                pass
+        except OSError as error:
+            raise cannot_write(path, error) from None
+        return
     if path.exists() and not path.is_dir():
         raise OutputError(f"{path}: exists and is not a folder")
     existing = path

@@ -32,7 +32,7 @@ from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.sizes import check_size
-from dmn_runtime.validation.paths import check_readable_file, check_writable_file
+from dmn_runtime.validation.paths import Output, check_readable_file, check_writable
 from dmn_runtime.inputs.pairs import StereoPair
 
 from dmn_export.errors import ExportError
@@ -235,7 +235,7 @@ def quantize_model(source: Path, output: Path, calibration: CalibrationSet, *, m
     if channels != metadata.in_channels:
         raise QuantizationError(f"calibration inputs have {channels} channel(s), the model takes "
                                 f"{metadata.in_channels}")
-    check_writable_file(output)
+    check_writable(Output("output", output))
     provenance = {**calibration.provenance, "method": method, "per_channel": True, "weights": "int8",
                   "activations": "uint8 (Conv inputs; Conv outputs stay fp32)", "fp32_nodes": list(fp32_nodes),
                   "fp32_sha256": sha256_of(source),
