@@ -39,8 +39,8 @@ class OptionError(InputError):
 @dataclass(frozen=True, kw_only=True)
 class Option:
     """One option's spec. ``kind``: "text" and "flag" (taken as given), "name" (text holding more than white space:
-    ``validation.messages.check_text``), "path" (-> Path), "choice" (one of
-    ``choices``: ``validation.choices.check_choice``) or "number" (``validation.numbers.check_number`` within its
+    ``validation.messages.check_text``), "path" (-> Path), "choice" (one of ``choices``:
+    ``validation.choices.check_choice``, its default checked once, where it is declared) or "number" (``validation.numbers.check_number`` within its
     bounds; an int with ``whole``; with ``auto`` the text 'auto' is None, the backend's choice). ``multiple``: given
     any number of times, a tuple of them."""
     flag: str                  # "--scale"; an argument's name in capitals ("LEFT")
@@ -59,6 +59,11 @@ class Option:
     auto: bool = False
     required: bool = False     # no default: the command line and the API must give it
 
+    def __post_init__(self) -> None:
+        # A choice's default is checked here, once, where it is declared; a run trusts it (``check``).
+        if self.kind == "choice" and self.default is not None:
+            check_choice(self.default, self.flag, self.choices)
+
     def field(self) -> Any:
         """This option as a dataclass field of a command's options record (its default, the spec as metadata)."""
         if self.required:
@@ -75,7 +80,8 @@ class Option:
             return value
         try:
             if self.kind == "choice":
-                return check_choice(value, self.flag, self.choices)
+                default = value is self.default or isinstance(value, str) and value == self.default
+                return value if default else check_choice(value, self.flag, self.choices)
             if self.kind == "name":
                 return check_text(value, self.flag)
             if isinstance(value, str):  # a command line's text: a number, 'auto', or what check_number names
