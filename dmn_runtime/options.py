@@ -58,6 +58,7 @@ class Option:
     whole: bool = False
     auto: bool = False
     required: bool = False     # no default: the command line and the API must give it
+    nargs: int = 1
 
     def field(self) -> Any:
         """This option as a dataclass field of a command's options record (its default, the spec as metadata)."""
@@ -71,7 +72,12 @@ class Option:
         where its spec refuses it."""
         if self.multiple:
             return tuple(self._one(item) for item in value)
-        return None if value is None else self._one(value)
+        if value is None or self.nargs == 1:
+            return None if value is None else self._one(value)
+        if isinstance(value, str) or not isinstance(value, (tuple, list)) or len(value) != self.nargs:
+            raise OptionError(f"{self.flag} takes {self.nargs} values ({self.metavar}), got {value!r}", flag=self.flag,
+                              value=value)
+        return tuple(self._one(item) for item in value)
 
     def _one(self, value: Any) -> Any:
         if self.kind == "path":

@@ -21,18 +21,17 @@ from dmn_runtime.errors import ModelError
 from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.registry import card, card_for_keras_sha256
-from dmn_runtime.validation.messages import check_text, one_line
-from dmn_runtime.validation.numbers import check_max_disparity
+from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import check_readable_file
 
 from dmn_export.errors import CheckpointError
 from dmn_export.keras_import import check_finite, load_keras_checkpoint
+from dmn_export.plan import is_keras_file
 from dmn_export.model import DenseMapNet
 
 FORMAT = "densemapnet-checkpoint"
 INPUT_NORMALIZATION = "uint8 / 255 -> [0, 1]"
 LICENSE = "MIT, Copyright (c) 2018 Rowel Atienza (original DenseMapNet weights)"
-KERAS_SUFFIXES = (".h5", ".hdf5")
 MISMATCHES_NAMED = 3  # keys a state_dict mismatch names of each kind, then the count of the others
 
 
@@ -54,16 +53,10 @@ def validate_metadata(metadata: object, origin: str) -> ModelMetadata:
         raise CheckpointError(str(error)) from None
 
 
-def is_keras_file(path: Path) -> bool:
-    return Path(path).suffix.lower() in KERAS_SUFFIXES
-
-
 def metadata_for_keras(path: Path, in_channels: int, *, name: str | None = None,
                        max_disparity: float | None = None, trained_on: str | None = None) -> ModelMetadata:
-    """Metadata for a Keras checkpoint: from its registry card (found by checksum), else from the caller's values."""
-    name = None if name is None else check_text(name, "name")
-    trained_on = None if trained_on is None else check_text(trained_on, "trained on")
-    max_disparity = None if max_disparity is None else check_max_disparity(max_disparity)
+    """Metadata for a Keras checkpoint: from its registry card (found by checksum), else from the caller's values
+    (checked by the command's plan: ``dmn_export.plan``)."""
     digest = sha256_of(path)
     known = card_for_keras_sha256(digest)
     if known is None and (max_disparity is None or trained_on is None):
@@ -191,7 +184,8 @@ def load_checkpoint(path: Path) -> tuple[DenseMapNet, ModelMetadata]:
 
 def load_weights(path: Path, *, max_disparity: float | None = None,
                  trained_on: str | None = None) -> tuple[DenseMapNet, ModelMetadata]:
-    """A ``.pt`` or an original Keras ``.h5`` -> (DenseMapNet in eval mode, metadata)."""
+    """A ``.pt`` or an original Keras ``.h5`` -> (DenseMapNet in eval mode, metadata); ``max_disparity`` and
+    ``trained_on`` as the command's plan checked them (``dmn_export.plan``)."""
     path = Path(path)
     if is_keras_file(path):
         model = load_keras_checkpoint(path)
@@ -199,6 +193,6 @@ def load_weights(path: Path, *, max_disparity: float | None = None,
                                          trained_on=trained_on)
     model, metadata = load_checkpoint(path)
     if max_disparity is not None:
-        metadata = dataclasses.replace(metadata, max_disparity=check_max_disparity(max_disparity),
+        metadata = dataclasses.replace(metadata, max_disparity=max_disparity,
                                        max_disparity_source="given at export", max_disparity_certain=True)
     return model, metadata

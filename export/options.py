@@ -1,31 +1,26 @@
-"""The option types the export side's commands (dmn-export, dmn-convert, dmn-quantize, dmn-train) share: every
-number through the one finite-number type (a max disparity: ``dmn_runtime.cli.common.MAX_DISPARITY``), and
-text that holds more than white space. A bad value is a usage error (exit 2) naming the option."""
+"""What the export side's commands (dmn-export, dmn-convert, dmn-quantize, dmn-train, dmn-adapt) share beside the
+option specs of ``dmn_runtime.options``: the options shared by dmn-export and dmn-convert, a choice among whole
+numbers, what existing files allow a resumable run, and the type of a run's report."""
 from __future__ import annotations
 
 from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-import click
-
-from dmn_runtime.errors import InputError
-from dmn_runtime.validation.messages import check_text
+from dmn_runtime.options import Option
 
 Report = Callable[[str], None]  # takes each line a command's run tells the user
 
 
-class Text(click.ParamType):
-    """A text option that holds more than white space (``validation.messages.check_text``)."""
-    name = "text"
+@dataclass(frozen=True, kw_only=True)
+class WholeChoice(Option):
+    """A choice among whole numbers (``--in-channels`` 1 or 3; ``choices`` as their texts): the command line's text
+    or the API's int -> the int, held to ``validation.choices.check_choice`` as every choice."""
 
-    def convert(self, value: Any, param, ctx) -> str:
-        try:
-            return check_text(value, "the value")
-        except InputError as error:
-            self.fail(str(error), param, ctx)
-
-
-TEXT = Text()
+    def check(self, value: Any) -> int | None:
+        if value is None:
+            return None
+        return int(super().check(str(value)))
 
 
 def check_run_files(outputs: Sequence[tuple[str, Path | None, bool]], state: Path, *, overwrite: bool,

@@ -117,7 +117,7 @@ def click_param(name: str, spec: Option) -> Callable[[Callable], Callable]:
         kind = click.Path(path_type=Path) if spec.kind == "path" else click.STRING
         return click.argument(name, type=kind, required=spec.required)  # shown as NAME in capitals, its flag
     settings = dict(default=spec.default, help=spec.help, show_default=spec.show_default, multiple=spec.multiple,
-                    required=spec.required)
+                    required=spec.required, nargs=spec.nargs)
     if spec.kind == "flag":
         return click.option(spec.flag, name, is_flag=True, **settings)
     kind = click.Path(path_type=Path) if spec.kind == "path" else click.STRING

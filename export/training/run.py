@@ -71,13 +71,13 @@ def _model(plan: TrainPlan) -> tuple[Any, ModelMetadata | None, Path | None, int
     options = plan.options
     if options.init is None:
         torch.manual_seed(options.seed)
-        return DenseMapNet(options.in_channels or 3), None, None, options.in_channels or 3, plan.max_disparity
+        return DenseMapNet(options.in_channels or 3), None, None, options.in_channels or 3, options.max_disparity
     init_path = resolve_init(options.init)
     model, metadata = load_weights(init_path)
     if options.in_channels is not None and options.in_channels != metadata.in_channels:
         raise TrainingError(f"--in-channels {options.in_channels}, but --init {options.init} has "
                             f"{metadata.in_channels} input channel(s)")
-    return model, metadata, init_path, metadata.in_channels, plan.max_disparity or metadata.max_disparity
+    return model, metadata, init_path, metadata.in_channels, options.max_disparity or metadata.max_disparity
 
 
 def _sources(plan: TrainPlan, channels: int, max_disparity: float, report: Report) -> tuple[list, list[float]]:

@@ -140,24 +140,6 @@ def test_save_checkpoint_never_writes_weights_that_are_not_finite(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("changes, message", [
-    ({"trained_on": ""}, "trained on must be a non-empty text, got ''"),
-    ({"trained_on": " \t"}, "trained on must be a non-empty text, got ' \\t'"),
-    ({"name": ""}, "name must be a non-empty text, got ''"),
-    ({"max_disparity": 1e39}, "max disparity must be >= 0.00390625 and <= 1e+06, got 1e+39"),
-    ({"max_disparity": float("nan")}, "max disparity must be a finite number, got nan"),
-    ({"max_disparity": float("inf")}, "max disparity must be a finite number, got inf"),
-])
-def test_metadata_for_an_unpublished_h5_refuses_empty_text_and_bad_numbers(tmp_path, changes, message):
-    from dmn_runtime.errors import InputError
-
-    write_keras_h5(random_state(3), tmp_path / "w.h5")
-    arguments = {"max_disparity": 64.0, "trained_on": "rig", **changes}
-    with pytest.raises(InputError) as error:
-        metadata_for_keras(tmp_path / "w.h5", 3, **arguments)
-    assert str(error.value) == message
-
-
 def test_running_out_of_memory_reading_a_checkpoint_is_not_called_a_corrupt_file(monkeypatch):
     monkeypatch.setattr(torch, "load", lambda *arguments, **options: (_ for _ in ()).throw(MemoryError()))
     with pytest.raises(MemoryError):

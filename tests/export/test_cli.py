@@ -182,11 +182,11 @@ def test_bad_export_inputs_fail_before_any_work_and_leave_no_file(tmp_path, comm
 
 @pytest.mark.parametrize("command, arguments, message", [
     (convert_command, ["--trained-on", ""], "--trained-on is empty ('' given)"),
-    (convert_command, ["--trained-on", "  "], "Invalid value for '--trained-on': the value must be a non-empty "
-                                              "text, got '  '"),
+    (convert_command, ["--trained-on", "  "], "Invalid value for '--trained-on': --trained-on must be a "
+                                              "non-empty text, got '  '."),
     (convert_command, ["--name", ""], "--name is empty ('' given)"),
-    (export_command, ["--trained-on", "\t"], "Invalid value for '--trained-on': the value must be a non-empty "
-                                              "text, got '\\t'"),
+    (export_command, ["--trained-on", "\t"], "Invalid value for '--trained-on': --trained-on must be a "
+                                              "non-empty text, got '\\t'."),
     (export_command, ["--max-disparity", "1e39"], "Invalid value for '--max-disparity': --max-disparity must be >= 0.00390625 and <= 1e+06, got 1e+39."),
 ])
 def test_empty_text_and_out_of_range_numbers_are_usage_errors(tmp_path, command, arguments, message):

@@ -199,7 +199,7 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     ("--max-disparity", "1e39", "--max-disparity must be >= 0.00390625 and <= 1e+06, got 1e+39."),
     ("--epochs", "inf", "--epochs must be a finite number, got inf."),
     ("--steps", "2147483648", "--steps must be >= 1 and <= 2147483647, got 2147483648."),
-    ("--name", " ", "the value must be a non-empty text, got ' '"),
+    ("--name", " ", "--name must be a non-empty text, got ' '."),
     ("--crop", "abc", None),
 ])
 def test_bad_numbers_are_usage_errors(tmp_path, option, value, message):

@@ -1,10 +1,13 @@
 from pathlib import Path
 
+import numpy as np
+
 import pytest
 
 from dmn_export.errors import TrainingError
 from dmn_export.training.plan import TrainOptions, plan_training
 from dmn_runtime.errors import InputError, OutputError
+from dmn_runtime.options import OptionError
 from dmn_runtime.validation.paths import Input, Output
 
 SCRATCH = {"synthetic": True, "max_disparity": 16.0, "steps": 10}
@@ -22,7 +25,7 @@ def options(**changes) -> TrainOptions:
     ({**SCRATCH, "crop": "256"}, "--crop must be WIDTHxHEIGHT (e.g. 1024x436), got '256'"),
     ({**SCRATCH, "crop": "16x64"}, "--crop width must be >= 32, got 16"),
     ({**SCRATCH, "crop": "64x31"}, "--crop height must be >= 32, got 31"),
-    ({**SCRATCH, "in_channels": 2}, "--in-channels must be 1 or 3"),
+    ({**SCRATCH, "in_channels": 2}, "--in-channels 2: one of 1, 3"),
     ({**SCRATCH, "format_name": "kitti2015"}, "--format and --root go together"),
     ({**SCRATCH, "root": Path("data")}, "--format and --root go together"),
     ({**SCRATCH, "val_format": "kitti2015"}, "--val-format and --val-root go together"),
@@ -53,11 +56,11 @@ def options(**changes) -> TrainOptions:
     ({**SCRATCH, "log_every": float("nan")}, "--log-every must be a finite number, got nan"),
     ({**SCRATCH, "val_max_images": 0}, "--val-max-images must be >= 1 and <= 2147483647, got 0"),
     ({**SCRATCH, "val_synthetic": 0}, "--val-synthetic must be >= 1 and <= 2147483647, got 0"),
-    ({**SCRATCH, "optimizer": "sgd"}, "--optimizer must be one of rmsprop, adam, adamw, got 'sgd'"),
-    ({**SCRATCH, "schedule": "step"}, "--schedule must be one of keras, cosine, constant, got 'step'"),
-    ({**SCRATCH, "loss": "l2"}, "--loss must be one of bce, smooth-l1, got 'l2'"),
-    ({**SCRATCH, "device": "tpu"}, "--device must be one of auto, cpu, cuda, got 'tpu'"),
-    ({**SCRATCH, "precision": "int8"}, "--precision must be one of auto, fp32, bf16, fp16, got 'int8'"),
+    ({**SCRATCH, "optimizer": "sgd"}, "--optimizer sgd: one of rmsprop, adam, adamw"),
+    ({**SCRATCH, "schedule": "step"}, "--schedule step: one of keras, cosine, constant"),
+    ({**SCRATCH, "loss": "l2"}, "--loss l2: one of bce, smooth-l1"),
+    ({**SCRATCH, "device": "tpu"}, "--device tpu: one of auto, cpu, cuda"),
+    ({**SCRATCH, "precision": "int8"}, "--precision int8: one of auto, fp32, bf16, fp16"),
     ({**SCRATCH, "lr": float("inf")}, "--lr must be a finite number, got inf"),
     ({**SCRATCH, "smoothness_weight": -1.0}, "--smoothness-weight must be >= 0 and <= 1e+06, got -1"),
     ({**SCRATCH, "distill_weight": float("nan")}, "--distill-weight must be a finite number, got nan"),
@@ -99,3 +102,29 @@ def test_the_plan_names_every_path_the_run_reads_and_writes():
 def test_given_log_and_state_paths_replace_the_defaults():
     plan = plan_training(options(**SCRATCH, log_path=Path("l.csv"), state_dir=Path("s")))
     assert (plan.log_path, plan.state_path, plan.passes) == (Path("l.csv"), Path("s/state.pt"), 1)
+
+
+@pytest.mark.parametrize("changes, typed", [
+    ({"in_channels": "1"}, {"in_channels": 1}),
+    ({"in_channels": np.int64(3)}, {"in_channels": 3}),
+    ({"steps": np.float64(10.0), "seed": "7"}, {"steps": 10, "seed": 7}),
+    ({"pairs": ["l/", "r/"], "init": "synthetic", "max_disparity": None}, {"pairs": ("l/", "r/")}),
+    ({"output": "out/m.pt", "root": "data", "format_name": "list"}, {"output": Path("out/m.pt"), "root": Path("data")}),
+])
+def test_the_plan_holds_typed_values(changes, typed):
+    checked = plan_training(options(**{**SCRATCH, **changes})).options
+    assert {key: getattr(checked, key) for key in typed} == typed
+    assert all(type(getattr(checked, key)) is type(value) for key, value in typed.items())
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"pairs": ("l/",)}, "--pairs takes 2 values (LEFT RIGHT), got ('l/',)"),
+    ({"pairs": "l/ r/"}, "--pairs takes 2 values (LEFT RIGHT), got 'l/ r/'"),
+    ({"in_channels": 3.0}, "--in-channels 3.0: one of 1, 3"),
+    ({"in_channels": True}, "--in-channels True: one of 1, 3"),
+    ({"name": " "}, "--name must be a non-empty text, got ' '"),
+])
+def test_a_value_its_spec_refuses_is_named_by_its_option(changes, message):
+    with pytest.raises(OptionError) as error:
+        plan_training(options(**SCRATCH, **changes))
+    assert str(error.value) == message
