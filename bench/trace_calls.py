@@ -2,11 +2,12 @@
 counting the calls into the project's own functions (dmn_runtime, dmn_eval, dmn_export, dmn_bench), the distinct
 functions and modules they reach, and the changes of module between one project call and the next.
 
-    python -m dmn_bench.trace_calls dmn-infer dmn_runtime/samples/left.png dmn_runtime/samples/right.png -o /tmp/d.pfm
+    python -m dmn_bench.trace_calls [--list] dmn-infer dmn_runtime/samples/left.png dmn_runtime/samples/right.png \
+        -o /tmp/d.pfm
 
 A module's and a class's top level (their import) are not counted, nor what a module's top level calls (once, at its
-import), nor comprehensions and generator expressions (part of the function they are written in). The figure is the one issue 23 sizes the runtime by: a command that checks each
-value once reaches few functions.
+import), nor comprehensions and generator expressions (part of the function they are written in). The figure is the
+one issue 23 sizes the runtime by: a command that checks each value once reaches few functions.
 """
 from __future__ import annotations
 
@@ -17,6 +18,10 @@ from dataclasses import dataclass, field
 from importlib import import_module, metadata
 from pathlib import Path
 from typing import Callable
+
+import click
+
+from dmn_runtime.cli.common import reports_errors
 
 PACKAGES = ("dmn_runtime", "dmn_eval", "dmn_export", "dmn_bench")
 TOOL = "dmn_bench.trace_calls"  # this module, whatever name it runs under: not counted
@@ -91,25 +96,32 @@ def trace(command: Callable[[], object]) -> Trace:
     return result
 
 
-def _entry_point(script: str) -> Callable:
-    """A console script of this project ('dmn-infer') -> its click command."""
-    [entry] = [entry for entry in metadata.entry_points(group="console_scripts") if entry.name == script]
-    return entry.load()
+def project_scripts() -> dict[str, metadata.EntryPoint]:
+    """This project's console scripts ('dmn-infer', ...) -> their entry points."""
+    return {entry.name: entry for entry in metadata.entry_points(group="console_scripts")
+            if entry.value.split(".")[0].split(":")[0] in PACKAGES}
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``trace_calls SCRIPT ARGS...`` (``--list`` first: every function with its count) -> prints the figures."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    listing = argv[:1] == ["--list"]
-    script, *args = argv[1:] if listing else argv
-    command = _entry_point(script)
-    found = trace(lambda: command.main(args, prog_name=script))
+@click.command(context_settings={"help_option_names": ["-h", "--help"], "allow_interspersed_args": False})
+@click.option("--list", "listing", is_flag=True, help="Also print every function reached, with its count.")
+@click.argument("script")
+@click.argument("args", nargs=-1, type=click.UNPROCESSED)
+@reports_errors
+def main(listing: bool, script: str, args: tuple[str, ...]) -> None:
+    """Trace SCRIPT (one of this project's commands: dmn-infer, dmn-bench, ...) run with ARGS in this process, and
+    print how many calls into the project's functions it makes, in how many functions and modules, with how many
+    changes of module."""
+    scripts = project_scripts()
+    if script not in scripts:
+        raise click.BadParameter(f"{script!r} is not one of this project's commands ({', '.join(sorted(scripts))})",
+                                 param_hint="'SCRIPT'")
+    command = scripts[script].load()
+    found = trace(lambda: command.main(list(args), prog_name=script))
     if listing:
         for (module, function), count in found.calls.items():
-            print(f"{count:4d}  {module}.{function}")
-    print(f"{script}: exit {found.exit_code}; {found.line()}")
-    return 0
+            click.echo(f"{count:4d}  {module}.{function}")
+    click.echo(f"{script}: exit {found.exit_code}; {found.line()}")
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
