@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import tempfile
 from collections import defaultdict
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -22,16 +23,19 @@ import numpy as np
 
 from dmn_runtime.backends.openvino_session import _bypass_identity_pools, compile_on_cpu
 from dmn_runtime.backends.profile import node_macs, read_trace
-from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, reports_errors, whole_number
+from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors
 from dmn_runtime.extras import require_modules
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.model import load_model
+from dmn_runtime.options import THREADS, Option, checked, flag, number, path
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.sizes import parse_size
 
 from dmn_bench.harness import Budget, time_alternating
+from dmn_bench.plan import seconds_option
 
 BACKENDS = ("ONNX Runtime", "OpenVINO f32")
+MAX_ROUNDS, MAX_RUNS = 1000, 100  # --rounds, --runs
 Layer = tuple[str, str, float, float | None]  # name, op, ms per frame, GMAC per frame (None: not known)
 
 
@@ -120,23 +124,31 @@ def random_pair(metadata: ModelMetadata, width: int, height: int) -> dict[str, n
     return {"left": left, "right": np.ascontiguousarray(np.roll(left, -7, axis=3))}
 
 
+@dataclass(frozen=True, kw_only=True)
+class CompareOptions:
+    """The command line, each option declared once (``dmn_runtime.options``): the click command is built from this
+    record and ``main`` checks it once (``options.checked``)."""
+    old: Path = path("OLD", "", required=True).field()
+    new: Path = path("NEW", "", required=True).field()
+    res: str = Option(flag="--res", default="1024x436", show_default=True, metavar="WxH").field()
+    seconds: float = seconds_option("Time the four runners for this long in all.", default=60.0).field()
+    rounds: int = number("--rounds", minimum=1, maximum=MAX_ROUNDS, whole=True, default=10, show_default=True).field()
+    threads: int | None = replace(THREADS, help="Intra-op threads. [each backend's default]").field()
+    profile: bool = flag("--profile", "Also print each file's ten costliest layers in each backend.").field()
+    runs: int = number("--runs", minimum=1, maximum=MAX_RUNS, whole=True, default=8, show_default=True,
+                       help="Profiled runs.").field()
+
+
 @click.command(**COMMAND_SETTINGS)
-@click.argument("old", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.argument("new", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--res", default="1024x436", show_default=True, metavar="WxH")
-@click.option("--seconds", type=FiniteFloat(0, 3600, min_open=True), default=60.0, show_default=True,
-              help="Time the four runners for this long in all.")
-@click.option("--rounds", type=whole_number(1, 1000), default=10, show_default=True)
-@click.option("--threads", type=whole_number(1, 256), default=None, help="Intra-op threads. [each backend's default]")
-@click.option("--profile", is_flag=True, help="Also print each file's ten costliest layers in each backend.")
-@click.option("--runs", type=whole_number(1, 100), default=8, show_default=True, help="Profiled runs.")
+@options_of(CompareOptions)
 @reports_errors
-def main(old: Path, new: Path, res: str, seconds: float, rounds: int, threads: int | None, profile: bool,
-         runs: int) -> None:
+def main(**given) -> None:
     """OLD.onnx and NEW.onnx (two exports of one model) timed side by side in ONNX Runtime and OpenVINO f32."""
-    # The inputs first, with or without the openvino extra: --res, then both files through the runtime's load check
-    # (a file that is not a model is one line, not a traceback).
-    width, height = parse_size(res, "--res")
+    # The inputs first, with or without the openvino extra: every value, --res, then both files through the
+    # runtime's load check (a file that is not a model is one line, not a traceback).
+    options = checked(CompareOptions(**given))
+    old, new, seconds, rounds, threads = options.old, options.new, options.seconds, options.rounds, options.threads
+    width, height = parse_size(options.res, "--res")
     metadata, _ = (load_model(path, provider="cpu").metadata for path in (old, new))
     require_modules("dmn_bench.graph_compare", "openvino", "openvino")
     inputs = random_pair(metadata, width, height)
@@ -153,11 +165,11 @@ def main(old: Path, new: Path, res: str, seconds: float, rounds: int, threads: i
         old_hz, new_hz = hz[f"{backend}, old"], hz[f"{backend}, new"]
         click.echo(f"| {backend} | {old_hz:.2f} | {new_hz:.2f} | {new_hz / old_hz:.3f} | "
                    f"{len(times[f'{backend}, old'])}, {len(times[f'{backend}, new'])} |")
-    if profile:
-        for kind, path in (("old", old), ("new", new)):
+    if options.profile:
+        for kind, file in (("old", old), ("new", new)):
             for backend, layers in zip(BACKENDS, (onnxruntime_layers, openvino_layers)):
-                click.echo("\n".join(layer_table(f"{backend}, {kind} ({path.name})",
-                                                 layers(path, inputs, threads, runs))))
+                click.echo("\n".join(layer_table(f"{backend}, {kind} ({file.name})",
+                                                 layers(file, inputs, threads, options.runs))))
 
 
 if __name__ == "__main__":

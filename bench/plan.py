@@ -2,19 +2,18 @@
 are refused here, before a model is loaded or a buffer allocated."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from dmn_export.training.config import PRECISIONS as TRAINING_PRECISIONS  # plain data: no torch at import
 from dmn_runtime.backends.choice import Request, check_combination, check_stream_threads
 from dmn_runtime.errors import InputError
-from dmn_runtime.options import (BACKEND, CAMERAS, CAPTURES, PRECISION, PROVIDER, REALTIME, TIMEOUT, Option, checked,
-                                 choice, flag, number, path, streams)
+from dmn_runtime.options import (BACKEND, CAMERAS, CAPTURES, PRECISION, PROVIDER, REALTIME, THREADS, TIMEOUT, Option,
+                                 checked, choice, flag, number, path, streams)
 from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, model_inputs
 from dmn_runtime.validation.choices import check_given_once, first_repeated
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import MAX_THREADS
 from dmn_runtime.validation.paths import Input, Output
 from dmn_runtime.validation.sizes import parse_size
 
@@ -34,13 +33,23 @@ MAX_ITERS = 1_000_000
 MAX_SECONDS = 3600.0
 TRAIN_PRECISIONS = tuple(precision for precision in TRAINING_PRECISIONS if precision != "auto")
 
+# The options dmn-bench shares with the benchmark's scripts (python -m dmn_bench.<script>): one bound each.
+RESOLUTIONS = Option(flag="--res", multiple=True, metavar="WxH", help="Resolution, repeatable (e.g. 1024x436).")
+WARMUP = number("--warmup", minimum=0, maximum=MAX_WARMUP, whole=True, default=3, show_default=True)
+ITERS = number("--iters", minimum=1, maximum=MAX_ITERS, whole=True, help="Timed calls (instead of --seconds).")
+
+
+def seconds_option(help: str, default: float = 5.0) -> Option:
+    """--seconds: a timing's budget, above 0 and at most MAX_SECONDS."""
+    return number("--seconds", minimum=0, maximum=MAX_SECONDS, min_open=True, default=default, show_default=True,
+                  help=help)
+
 
 @dataclass(frozen=True, kw_only=True)
 class BenchOptions:
     """dmn-bench's command line, as given, each option declared once (``dmn_runtime.options``): the click command is
     built from this record and ``plan_bench`` checks it (``options.checked``), as given there or to the API."""
-    resolutions: tuple[str, ...] = Option(flag="--res", multiple=True, metavar="WxH",
-                                          help="Resolution, repeatable (e.g. 1024x436).").field()
+    resolutions: tuple[str, ...] = RESOLUTIONS.field()
     preset: str | None = choice("--preset", PRESET_CHOICES, help="The paper's resolutions with their models.").field()
     model: str | None = Option(flag="--model", metavar="NAME|PATH", help="Model for every resolution.").field()
     provider: str = PROVIDER.field()
@@ -49,13 +58,10 @@ class BenchOptions:
     streams: int | str | None = streams("Each dmn row").field()
     batches: tuple[int, ...] = number("--batch", minimum=1, maximum=MAX_BATCH, whole=True, multiple=True,
                                       help="Batch size, repeatable. [1]").field()
-    threads: int | None = number("--threads", minimum=1, maximum=MAX_THREADS, whole=True,
-                                 help="Intra-op threads. [ORT default]").field()
-    warmup: int = number("--warmup", minimum=0, maximum=MAX_WARMUP, whole=True, default=3, show_default=True).field()
-    iters: int | None = number("--iters", minimum=1, maximum=MAX_ITERS, whole=True,
-                               help="Timed calls (instead of --seconds).").field()
-    seconds: float = number("--seconds", minimum=0, maximum=MAX_SECONDS, min_open=True, default=5.0,
-                            show_default=True, help="Time each row (or the live input) for this long.").field()
+    threads: int | None = replace(THREADS, help="Intra-op threads. [ORT default]").field()
+    warmup: int = WARMUP.field()
+    iters: int | None = ITERS.field()
+    seconds: float = seconds_option("Time each row (or the live input) for this long.").field()
     compare: tuple[str, ...] = choice(
         "--compare", COMPARE, multiple=True,
         help="Extra rows: naive (legacy export of the plain port), torch (eager), sgbm (OpenCV), variants (every "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -16,14 +17,17 @@ import click
 import cv2
 import numpy as np
 
-from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, reports_errors
+from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.images import read_image
 from dmn_runtime.model import load_model
+from dmn_runtime.options import checked, path
 from dmn_runtime.preprocess import prepare_pair
 from dmn_runtime.registry import sample_file
 from dmn_runtime.validation.messages import one_line
+
+from dmn_bench.plan import seconds_option
 
 Runner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # float32 [1, C, H, W] pair -> disparity [.., H, W] px
 
@@ -105,14 +109,22 @@ def rates(calls: list[Callable[[], object]], seconds: float) -> list[float]:
     return [count / elapsed for count, elapsed in zip(counts, spent)]
 
 
+@dataclass(frozen=True, kw_only=True)
+class PortabilityOptions:
+    """The command line, each option declared once (``dmn_runtime.options``): the click command is built from this
+    record and ``main`` checks it once (``options.checked``)."""
+    dynamic: Path = path("DYNAMIC", "", required=True).field()
+    static: Path = path("STATIC", "", required=True).field()
+    seconds: float = seconds_option("Time each runtime on each file for this long.").field()
+
+
 @click.command(**COMMAND_SETTINGS)
-@click.argument("dynamic", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.argument("static", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--seconds", type=FiniteFloat(0, 600, min_open=True), default=5.0, show_default=True,
-              help="Time each runtime on each file for this long.")
+@options_of(PortabilityOptions)
 @reports_errors
-def main(dynamic: Path, static: Path, seconds: float) -> None:
+def main(**given) -> None:
     """The sample pair at STATIC's size through every runtime here, on DYNAMIC and STATIC (one model's exports)."""
+    options = checked(PortabilityOptions(**given))
+    dynamic, static, seconds = options.dynamic, options.static, options.seconds
     model = load_model(dynamic, provider="cpu", backend="onnxruntime", precision="fp32")  # ONNX Runtime, exact
     shape = load_model(static, provider="cpu", backend="onnxruntime", precision="fp32").metadata.static_shape
     if shape is None or shape[0] != 1:

@@ -4,10 +4,16 @@ head on each, on procedural scenes and the bundled sample (scenes with exact tru
 evaluation). ``python -m dmn_bench.score_rank [--scenes N]`` prints a row per scene and the correlations."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import click
 import numpy as np
 
-from dmn_runtime.cli.common import COMMAND_SETTINGS, reports_errors, whole_number
+from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors
+from dmn_runtime.options import checked, number
+from dmn_runtime.validation.numbers import MAX_SEED
+
+MAX_SCENES = 64
 
 
 def spearman(a: list[float], b: list[float]) -> float:
@@ -46,13 +52,22 @@ def estimates(left: np.ndarray, right: np.ndarray, models: dict) -> dict[str, np
     return maps
 
 
+@dataclass(frozen=True, kw_only=True)
+class ScoreRankOptions:
+    """The command line, each option declared once (``dmn_runtime.options``): the click command is built from this
+    record and ``main`` checks it once (``options.checked``)."""
+    scenes_count: int = number("--scenes", minimum=0, maximum=MAX_SCENES, whole=True, default=8, show_default=True,
+                               help="Procedural scenes (the bundled sample is added).").field()
+    seed: int = number("--seed", minimum=0, maximum=MAX_SEED, whole=True, default=5, show_default=True).field()
+
+
 @click.command(**COMMAND_SETTINGS)
-@click.option("--scenes", "scenes_count", type=whole_number(0, 64), default=8, show_default=True,
-              help="Procedural scenes (the bundled sample is added).")
-@click.option("--seed", type=whole_number(0, 2 ** 31 - 1), default=5, show_default=True)
+@options_of(ScoreRankOptions)
 @reports_errors
-def main(scenes_count: int, seed: int) -> None:
+def main(**given) -> None:
     """How well the no-truth score ranks disparity maps by their true error (Spearman, per scene and overall)."""
+    options = checked(ScoreRankOptions(**given))
+
     from dmn_export.adapt.pairs import sgbm_teacher
     from dmn_runtime.model import load_model
     from dmn_runtime.registry import BUNDLED
@@ -60,7 +75,7 @@ def main(scenes_count: int, seed: int) -> None:
 
     models = {name: load_model(name, provider="cpu") for name in BUNDLED}
     every_score, every_error, within = [], [], []
-    for name, left, right, truth in scenes(scenes_count, seed):
+    for name, left, right, truth in scenes(options.scenes_count, options.seed):
         teacher = sgbm_teacher(left, right, 192)
         known = np.isfinite(truth)
         rows = [(score_pair(left, right, disparity, teacher).total, float(np.abs(disparity - truth)[known].mean()))

@@ -8,14 +8,21 @@ from __future__ import annotations
 
 import importlib.util
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import click
 import numpy as np
 
-from dmn_runtime.cli.common import COMMAND_SETTINGS, FiniteFloat, reports_errors
+from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors
 from dmn_runtime.contract import OUTPUT_NAME, ModelMetadata
 from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.options import checked, choice, path
+from dmn_runtime.validation.paths import check_readable_file
+
+from dmn_bench.plan import seconds_option
+
+ENGINE_PRECISIONS = ("fp32", "fp16")
 
 
 def build_engine(path: Path, precision: str) -> bytes:
@@ -63,14 +70,23 @@ def run_engine(engine: bytes, inputs: dict[str, np.ndarray], seconds: float) -> 
     return output.cpu().numpy(), calls / (time.perf_counter() - start)
 
 
+@dataclass(frozen=True, kw_only=True)
+class TensorrtOptions:
+    """The command line, each option declared once (``dmn_runtime.options``): the click command is built from this
+    record and ``main`` checks it once (``options.checked``)."""
+    model: Path = path("MODEL", "", required=True).field()
+    precision: str = choice("--precision", ENGINE_PRECISIONS, default="fp32", show_default=True).field()
+    seconds: float = seconds_option("Time the engine for this long.").field()
+
+
 @click.command(**COMMAND_SETTINGS)
-@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--precision", type=click.Choice(["fp32", "fp16"]), default="fp32", show_default=True)
-@click.option("--seconds", type=FiniteFloat(0, 600, min_open=True), default=5.0, show_default=True,
-              help="Time the engine for this long.")
+@options_of(TensorrtOptions)
 @reports_errors
-def main(model: Path, precision: str, seconds: float) -> None:
+def main(**given) -> None:
     """Build, check against ONNX Runtime and time a TensorRT engine of a static MODEL (dmn-export --static)."""
+    options = checked(TensorrtOptions(**given))
+    model, precision, seconds = options.model, options.precision, options.seconds
+    check_readable_file(model, "model file")
     missing = [module for module in ("tensorrt", "torch") if importlib.util.find_spec(module) is None]
     if missing:
         raise InputError(f"no {' or '.join(missing)} module here: this check needs TensorRT's Python API and torch "

@@ -7,14 +7,17 @@ against the paper's claims; ``bench/gpu_check.sh`` runs it.
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import COMMAND_SETTINGS, reports_errors, whole_number
+from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors
+from dmn_runtime.extras import require_modules
+from dmn_runtime.options import Option, checked, choice, path
 
 from dmn_bench.harness import Budget, make_row, time_calls
-from dmn_bench.plan import Run, plan_runs
+from dmn_bench.plan import ITERS, RESOLUTIONS, WARMUP, Run, plan_runs
 
 DTYPES = ("float32", "float16", "bfloat16")
 
@@ -51,30 +54,42 @@ def torch_rows(runs: list[Run], *, device: str, dtypes: tuple[str, ...], budget:
     return rows
 
 
+@dataclass(frozen=True, kw_only=True)
+class TorchTimingOptions:
+    """The command line, each option declared once (dmn-bench's where they are dmn-bench's: ``dmn_bench.plan``): the
+    click command is built from this record and ``main`` checks it once (``options.checked``)."""
+    resolutions: tuple[str, ...] = replace(RESOLUTIONS, help="Resolution, repeatable. [the presets]").field()
+    model: str | None = Option(flag="--model", metavar="NAME", help="Bundled model for every resolution.").field()
+    device: str = Option(flag="--device", default="cuda", show_default=True,
+                         help="A torch device: cuda, cuda:1, cpu.").field()
+    dtypes: tuple[str, ...] = choice("--dtype", DTYPES, multiple=True, help="Repeatable. [float32]").field()
+    warmup: int = replace(WARMUP, default=10).field()
+    iters: int = replace(ITERS, default=100, show_default=True, help=None).field()
+    json_path: Path | None = path("--json", "Write the rows as JSON.").field()
+
+
 @click.command(**COMMAND_SETTINGS)
-@click.option("--res", "resolutions", multiple=True, metavar="WxH", help="Resolution, repeatable. [the presets]")
-@click.option("--model", default=None, metavar="NAME", help="Bundled model for every resolution.")
-@click.option("--device", default="cuda", show_default=True, help="A torch device: cuda, cuda:1, cpu.")
-@click.option("--dtype", "dtypes", multiple=True, type=click.Choice(DTYPES), help="Repeatable. [float32]")
-@click.option("--warmup", type=whole_number(0, 10 ** 9), default=10, show_default=True)
-@click.option("--iters", type=whole_number(1, 10 ** 9), default=100, show_default=True)
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None)
+@options_of(TorchTimingOptions)
 @reports_errors
-def main(resolutions, model, device, dtypes, warmup, iters, json_path):
+def main(**given) -> None:
+    """The layer-for-layer network and its rewrite timed in PyTorch eager on --device, per --dtype."""
+    options = checked(TorchTimingOptions(**given))
+    runs = plan_runs(options.resolutions, None if options.resolutions else "all", options.model)
+    require_modules("dmn_bench.torch_timing", "export", "torch")
     import torch
 
     from dmn_runtime.io.reports import write_json
 
-    runs = plan_runs(resolutions, None if resolutions else "all", model)
-    budget = Budget(warmup=warmup, iterations=iters)
-    rows = torch_rows(runs, device=device, dtypes=dtypes or ("float32",), budget=budget)
+    budget = Budget(warmup=options.warmup, iterations=options.iters)
+    device = options.device
+    rows = torch_rows(runs, device=device, dtypes=options.dtypes or ("float32",), budget=budget)
     for row in rows:
         ratio = "" if row["ratio_to_claim"] is None else f" ({row['ratio_to_claim']:.1f}x the paper)"
         click.echo(f"{row['resolution']} {row['variant']:5s} {row['extra']['dtype']:8s} {row['hz']:8.1f} Hz, "
                    f"p50 {row['p50_ms']:.2f} ms{ratio}")
-    if json_path:
+    if options.json_path:
         name = torch.cuda.get_device_name(device) if torch.device(device).type == "cuda" else device
-        write_json(json_path, {"device": name, "torch": torch.__version__, "results": rows})
+        write_json(options.json_path, {"device": name, "torch": torch.__version__, "results": rows})
 
 
 if __name__ == "__main__":

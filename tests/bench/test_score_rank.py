@@ -12,7 +12,7 @@ def test_spearman_is_one_for_the_same_order_and_minus_one_for_the_reverse():
 @pytest.mark.parametrize(("args", "message"), [
     (["--scenes", "100000"], "--scenes must be >= 0 and <= 64, got 100000"),
     (["--scenes", "x"], "--scenes must be a number, got 'x'"),
-    (["--seed", "-1"], "--seed must be >= 0 and <= 2147483647, got -1"),
+    (["--seed", "-1"], "--seed must be >= 0 and <= 4294967295, got -1"),
 ])
 def test_bad_options_are_one_line(args, message):
     result = CliRunner().invoke(main, args)

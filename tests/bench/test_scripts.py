@@ -1,0 +1,34 @@
+"""The benchmark's scripts (python -m dmn_bench.<script>) check their options by the same specs as dmn-bench: a
+value out of bounds is a usage error naming its option, a missing file one line."""
+import pytest
+from click.testing import CliRunner
+
+from dmn_bench import graph_compare, portability, tensorrt_check, torch_timing
+from dmn_runtime.registry import bundled_file
+
+SYNTHETIC = str(bundled_file("synthetic"))
+
+
+@pytest.mark.parametrize("command, arguments, message", [
+    (graph_compare.main, [SYNTHETIC, SYNTHETIC, "--threads", "0"], "--threads must be >= 1 and <= 256, got 0."),
+    (graph_compare.main, [SYNTHETIC, SYNTHETIC, "--seconds", "4000"], "--seconds must be > 0 and <= 3600, got 4000."),
+    (graph_compare.main, [SYNTHETIC, SYNTHETIC, "--rounds", "1.5"], "--rounds must be a whole number, got 1.5."),
+    (portability.main, [SYNTHETIC, SYNTHETIC, "--seconds", "0"], "--seconds must be > 0 and <= 3600, got 0."),
+    (tensorrt_check.main, [SYNTHETIC, "--seconds", "nan"], "--seconds must be a finite number, got nan."),
+    (torch_timing.main, ["--iters", "0"], "--iters must be >= 1 and <= 1e+06, got 0."),
+    (torch_timing.main, ["--warmup", "-1"], "--warmup must be >= 0 and <= 10000, got -1."),
+])
+def test_a_value_out_of_bounds_is_a_usage_error_naming_its_option(command, arguments, message):
+    result = CliRunner().invoke(command, arguments)
+    option = next(argument for argument in arguments if argument.startswith("--"))
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, f"Error: Invalid value for '{option}': {message}")
+
+
+@pytest.mark.parametrize("command, arguments, message", [
+    (tensorrt_check.main, ["nope.onnx"], "error: nope.onnx: no such model file\n"),
+    (portability.main, ["nope.onnx", SYNTHETIC], "error: nope.onnx: neither a bundled model (driving, flying, monkaa, "
+                                               "sintel, kitti2015, synthetic) nor an existing file\n"),
+])
+def test_a_missing_model_file_is_one_line(command, arguments, message):
+    result = CliRunner().invoke(command, arguments)
+    assert (result.exit_code, result.stderr) == (1, message)
