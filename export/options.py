@@ -1,10 +1,10 @@
 """What the export side's commands (dmn-export, dmn-convert, dmn-quantize, dmn-train, dmn-adapt) share beside the
-option specs of ``dmn_runtime.options``: the options shared by dmn-export and dmn-convert, a choice among whole
-numbers, what existing files allow a resumable run, and the type of a run's report."""
+option specs of ``dmn_runtime.options``: a choice among whole numbers (an option spec), what existing files allow a
+resumable run, and the type of a run's report."""
 from __future__ import annotations
 
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from dmn_runtime.options import Option

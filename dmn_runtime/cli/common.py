@@ -1,23 +1,20 @@
 """What every command (dmn-infer, dmn-bench, dmn-eval, dmn-export, dmn-convert) shares: typed errors as one
-line and exit code 1, SIGTERM and SIGHUP that still clean up, number options held to
-``validation.numbers.check_number``, the lines a run says (``say``: one line each, control characters escaped)
-and a progress bar only on a terminal (signals: ``dmn_runtime.running.signals``), and the click options built from
-each option's one spec (``dmn_runtime.options``)."""
+line and exit code 1, SIGTERM and SIGHUP that still clean up, the lines a run says (``say``: one line each, control
+characters escaped) and a progress bar only on a terminal (signals: ``dmn_runtime.running.signals``), and the click
+options built from each option's one spec (``dmn_runtime.options``)."""
 from __future__ import annotations
 
 import functools
-from dataclasses import replace
 import sys
 import warnings
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, TypeVar
+from typing import Callable, Iterable, Iterator, TypeVar
 
 import click
 
 from dmn_runtime.options import Option, OptionError, specs
 from dmn_runtime.running.signals import exit_on_signals
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.validation.numbers import MAX_MAX_DISPARITY, MIN_MAX_DISPARITY
 
 T = TypeVar("T")
 
@@ -80,34 +77,6 @@ def reports_errors(command: Callable) -> Callable:
             sys.exit(result)
         return result
     return wrapper
-
-
-class FiniteFloat(click.ParamType):
-    """A number option held to ``validation.numbers.check_number`` as click parses it (the export side's commands,
-    whose plans take typed values); the option's value is what the API would get (a float, an int with ``whole``)."""
-
-    def __init__(self, minimum: float | None = None, maximum: float | None = None, min_open: bool = False, *,
-                 whole: bool = False):
-        self.spec = Option(flag="value", kind="number", minimum=minimum, maximum=maximum, min_open=min_open,
-                           whole=whole)
-        self.name = "integer" if whole else "number"
-
-    def convert(self, value: Any, param, ctx) -> float | int:
-        what = param.opts[0] if param is not None and param.opts else "value"
-        try:
-            return replace(self.spec, flag=what).check(value)
-        except OptionError as error:
-            self.fail(f"{error}.", param, ctx)
-
-
-POSITIVE = FiniteFloat(0, min_open=True)
-# Every --max-disparity: the range of validation.numbers.check_max_disparity.
-MAX_DISPARITY = FiniteFloat(MIN_MAX_DISPARITY, MAX_MAX_DISPARITY)
-
-
-def whole_number(minimum: int, maximum: int) -> FiniteFloat:
-    """A whole-number option from ``minimum`` to ``maximum``, held to ``check_number`` as the others."""
-    return FiniteFloat(minimum, maximum, whole=True)
 
 
 def click_param(name: str, spec: Option) -> Callable[[Callable], Callable]:

@@ -1,8 +1,8 @@
 """Numbers: the one check every option and API argument goes through (Python and numpy numbers alike, finite,
 in range, whole where counted), the ranges the project allows, and the products that must not overflow.
 
-The click option types (``dmn_runtime.cli.common``) wrap ``check_number``, so that a number on the command line
-and the same number given to the API are held to the same rule and named in the same words.
+Every number option's spec (``dmn_runtime.options``) checks through ``check_number``, so that a number on the
+command line and the same number given to the API are held to the same rule and named in the same words.
 """
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
 """What every command shares: one-line errors and reports, number options held to check_number."""
 import click
-import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from dmn_runtime.cli.common import MAX_DISPARITY, POSITIVE, FiniteFloat, reports_errors, say
+from dmn_runtime.cli.common import reports_errors, say
 from dmn_runtime.errors import InputError
 
 
@@ -87,34 +86,6 @@ def test_an_os_or_memory_error_or_a_raised_warning_is_one_line_and_exit_1(comman
 def test_say_prints_one_line_on_stderr(capsys):
     say("failed: a\rb.png\u2028: not a readable image")
     assert capsys.readouterr().err == "failed: a\\rb.png\\u2028: not a readable image\n"
-
-
-@pytest.mark.parametrize("kind, value, number", [
-    pytest.param(POSITIVE, "2.5", 2.5, id="text"),
-    pytest.param(POSITIVE, np.float32(0.5), 0.5, id="numpy_float32"),
-    pytest.param(FiniteFloat(1, 8, whole=True), np.int64(3), 3, id="numpy_int64"),
-    pytest.param(FiniteFloat(1, 8, whole=True), "4", 4, id="whole_text"),
-])
-def test_a_number_option_takes_what_the_api_takes(kind, value, number):
-    converted = kind.convert(value, None, None)
-    assert (converted, type(converted)) == (number, type(number))
-
-
-@pytest.mark.parametrize("kind, value, message", [
-    pytest.param(POSITIVE, "0", "value must be > 0, got 0.", id="zero"),
-    pytest.param(POSITIVE, np.float64("nan"), "value must be a finite number, got nan.", id="numpy_nan"),
-    pytest.param(POSITIVE, True, "value must be a number, got True.", id="bool"),
-    pytest.param(FiniteFloat(1, 8, whole=True), "2.5", "value must be a whole number, got 2.5.", id="not_whole"),
-    pytest.param(FiniteFloat(1, 8, whole=True), "9", "value must be >= 1 and <= 8, got 9.", id="above"),
-    pytest.param(MAX_DISPARITY, "1e-30", "value must be >= 0.00390625 and <= 1e+06, got 1e-30.",
-                 id="max_disparity_below"),
-    pytest.param(MAX_DISPARITY, "1000000.5", "value must be >= 0.00390625 and <= 1e+06, got 1000000.5.",
-                 id="max_disparity_above"),
-])
-def test_a_bad_number_option_is_a_usage_error_in_check_numbers_words(kind, value, message):
-    with pytest.raises(click.BadParameter) as raised:
-        kind.convert(value, None, None)
-    assert raised.value.message == message
 
 
 @pytest.mark.parametrize("arguments, message", [
