@@ -4,13 +4,13 @@ paths the run reads and writes (``dmn_runtime.validation``), before anything is 
 here."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
 from dmn_eval.datasets import FORMATS
-from dmn_runtime.options import Option, checked, choice, disparity_scale, flag, number, path, specs
-from dmn_runtime.validation.numbers import MAX_SEED, MAX_THREADS, check_number
+from dmn_runtime.options import THREADS, Option, checked, choice, disparity_scale, flag, number, path, specs
+from dmn_runtime.validation.numbers import MAX_SEED, check_number
 from dmn_runtime.validation.paths import Input, Output, check_suffix
 from dmn_runtime.validation.sizes import parse_size
 
@@ -92,7 +92,7 @@ class TrainOptions:
     precision: str = choice("--precision", PRECISIONS, default="auto", show_default=True,
                             help="auto: bf16 autocast where the CPU (AVX512-BF16/AMX) or GPU has it, else "
                                  "fp32.").field()
-    threads: int | None = count("--threads", help="torch intra-op threads.", maximum=MAX_THREADS).field()
+    threads: int | None = replace(THREADS, help="torch intra-op threads.").field()
     checkpoint_every: int = count("--checkpoint-every", 500).field()
     state_dir: Path | None = path("--state-dir", "Where the resumable state lives. [OUTPUT without .pt, + "
                                                  ".train/]").field()
