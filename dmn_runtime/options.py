@@ -58,6 +58,7 @@ class Option:
     whole: bool = False
     auto: bool = False
     required: bool = False     # no default: the command line and the API must give it
+    nargs: int = 1
 
     def __post_init__(self) -> None:
         # A choice's default is checked here, once, where it is declared; a run trusts it (``check``).
@@ -70,6 +71,20 @@ class Option:
             return dataclasses.field(metadata={"option": self})
         default = tuple(self.default or ()) if self.multiple else self.default
         return dataclasses.field(default=default, metadata={"option": self})
+
+    def take(self, value: Any) -> Any:
+        """What a command's options record holds for this option (None where not given; a tuple for a ``multiple``
+        option or one of ``nargs`` values) -> the typed value or tuple; OptionError naming the option."""
+        if value is None:
+            return None
+        if self.multiple:
+            return tuple(self.check(item) for item in value)
+        if self.nargs == 1:
+            return self.check(value)
+        if isinstance(value, str) or not isinstance(value, (tuple, list)) or len(value) != self.nargs:
+            raise OptionError(f"{self.flag} takes {self.nargs} values ({self.metavar}), got {value!r}", flag=self.flag,
+                              value=value)
+        return tuple(self.check(item) for item in value)
 
     def check(self, value: Any) -> Any:
         """One value as given (the API's, or a command line's text; not None) -> the typed value; OptionError naming
@@ -130,9 +145,7 @@ def checked(options: Any) -> Any:
     and typed by its spec (ints, floats, Paths, tuples); OptionError for the first that its spec refuses."""
     given = {field.name: (field.metadata["option"], getattr(options, field.name))
              for field in dataclasses.fields(options) if "option" in field.metadata}
-    return dataclasses.replace(options, **{
-        name: tuple(spec.check(item) for item in value) if spec.multiple else None if value is None
-        else spec.check(value) for name, (spec, value) in given.items()})
+    return dataclasses.replace(options, **{name: spec.take(value) for name, (spec, value) in given.items()})
 
 
 # The options more than one command takes.
