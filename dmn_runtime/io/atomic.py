@@ -3,11 +3,11 @@ fails keeps every file that was there before it, byte for byte.
 
 ``atomic_files`` is the one way files are written: each file of a group is written under a temporary name beside
 its target, and only once every one is written are they renamed over their targets, all or none. Before the
-first rename each file about to be replaced gets a second name (a hard link; a copy where the file system has
-none), so that when a later rename fails the targets already replaced get their old files back; the second
-names go once the group is done. ``write_bytes`` is the one way bytes reach a file (an OSError, a full disk
-included, is one line naming the file and the system's reason); ``atomic_output`` gives a library that writes
-by name a temporary path.
+first rename each file about to be replaced but the last gets a second name (a hard link; a copy where the file
+system has none), so that when a later rename fails the targets already replaced get their old files back (the
+last rename's target is untouched where it fails); the second names go once the group is done.
+``write_bytes`` is the one way bytes reach a file (an OSError, a full disk included, is one line naming the file
+and the system's reason); ``atomic_output`` gives a library that writes by name a temporary path.
 
 A temporary is created as ``open`` creates a file (mode 0666 less the process's umask, which the kernel applies),
 so the written file has the permissions the user's umask gives, and no thread ever changes the umask.
@@ -16,35 +16,36 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import functools
 import os
 import secrets
 import shutil
 import stat
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterator, TypeVar
 
 from dmn_runtime.errors import OutputError
 from dmn_runtime.validation.paths import cannot_write, folder_of
 
-_CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+T = TypeVar("T")
+
+# Makes a temporary as ``open`` makes a file (mode 0666 less the umask) and refuses a name that is taken.
+_OPEN_NEW = functools.partial(os.open, flags=os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0),
+                              mode=0o666)
 _KEPT = ".kept"  # the ending of an old file's second name while its group commits
 
 
-def _new_name(path: Path, ending: str, make: Callable[[Path], None]) -> Path:
-    """A free hidden name beside ``path`` (.<stem>.<8 hex digits><ending>), created by ``make`` -> that name;
-    ``make`` raises FileExistsError where the name is taken, and another is tried."""
+def _new_name(path: Path, ending: str, make: Callable[[Path], T]) -> tuple[Path, T]:
+    """A free hidden name beside ``path`` (.<stem>.<8 hex digits><ending>), made by ``make`` -> (that name, what
+    ``make`` returned); ``make`` raises FileExistsError where the name is taken, and another is tried."""
     for _ in range(100):
         name = folder_of(path) / f".{path.stem}.{secrets.token_hex(4)}{ending}"
         try:
-            make(name)
+            return name, make(name)
         except FileExistsError:
             continue
-        return name
     raise FileExistsError(errno.EEXIST, "no free temporary name beside it")
-
-
-def _create(name: Path) -> None:
-    os.close(os.open(name, _CREATE, 0o666))
 
 
 def _second_name(path: Path, name: Path) -> None:
@@ -55,7 +56,7 @@ def _second_name(path: Path, name: Path) -> None:
     except FileExistsError:
         raise
     except OSError:
-        _create(name)
+        os.close(_OPEN_NEW(name))
         shutil.copy2(path, name)
 
 
@@ -67,39 +68,42 @@ def _keep(path: Path) -> Path | None:
             return None
     except FileNotFoundError:
         return None
-    return _new_name(path, f"{path.suffix}{_KEPT}", lambda name: _second_name(path, name))
+    return _new_name(path, f"{path.suffix}{_KEPT}", functools.partial(_second_name, path))[0]
 
 
+@dataclass
 class AtomicFiles:
     """Files staged under temporary names beside their targets; ``commit`` renames them all into place or, when
     one rename fails, gives the targets already replaced their old files back; ``discard`` removes every
     temporary still there."""
-
-    def __init__(self) -> None:
-        self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
+    _staged: list[tuple[Path, Path]] = field(default_factory=list)  # (temporary, target)
 
     def stage(self, path: Path) -> Path:
         """A new, empty temporary file beside ``path`` (same suffix) to write instead of it -> its path."""
         path = Path(path)
         try:
-            temporary = _new_name(path, path.suffix, _create)
+            temporary, descriptor = _new_name(path, path.suffix, _OPEN_NEW)
         except OSError as error:
             raise cannot_write(path, error) from None
+        os.close(descriptor)
         self._staged.append((temporary, path))
         return temporary
 
     def commit(self) -> None:
         """Rename every staged file over its target, in the order staged: all of them, or none, and every file
-        that was there before is then as it was (a signal in between too)."""
-        kept: list[Path | None] = []  # the second name of each target's old file, in the order staged
+        that was there before is then as it was (a signal in between too). The last rename needs no second name
+        of its target's old file: when it fails, that file was not replaced."""
+        kept: list[Path | None] = []  # the second name of each target's old file but the last, in the order staged
         target = None
         try:
-            for _, target in self._staged:
+            for _, target in self._staged[:-1]:
                 kept.append(_keep(target))
             for temporary, target in self._staged:
                 os.replace(temporary, target)
         except BaseException as error:
-            self._put_back(kept)
+            if self._staged and os.path.lexists(self._staged[-1][0]):  # the last is not renamed: none may be
+                self._put_back(kept)
+            self.discard()
             if isinstance(error, OSError):
                 raise cannot_write(target, error) from None
             raise
@@ -107,7 +111,7 @@ class AtomicFiles:
             for name in kept:
                 if name is not None:
                     name.unlink(missing_ok=True)
-            self.discard()
+        self._staged.clear()
 
     def _put_back(self, kept: list[Path | None]) -> None:
         """Undo each rename that was done (its temporary is gone), last first: the old file back under its name, or
@@ -139,9 +143,10 @@ def atomic_files() -> Iterator[AtomicFiles]:
     group = AtomicFiles()
     try:
         yield group
-        group.commit()
-    finally:
+    except BaseException:
         group.discard()
+        raise
+    group.commit()
 
 
 @contextlib.contextmanager
@@ -157,23 +162,27 @@ def atomic_output(path: Path, files: AtomicFiles | None = None) -> Iterator[Path
             raise cannot_write(Path(path), error) from None
 
 
-def _write_all(descriptor: int, data) -> None:
-    view = memoryview(data).cast("B")
-    while view:
-        view = view[os.write(descriptor, view):]
-
-
 def write_bytes(path: Path, *parts, files: AtomicFiles | None = None) -> None:
     """C-contiguous buffers (bytes, a numpy array's memory), in order -> the file ``path``, written atomically
     (staged in ``files`` when given). Written by ``os.write``, so a full disk is one OutputError naming ``path``
     and 'No space left on device', whatever wrote the bytes (numpy, OpenCV's encoder, torch.save)."""
-    with atomic_output(Path(path), files) as temporary:
+    path = Path(path)
+    if files is None:
+        with atomic_files() as group:
+            write_bytes(path, *parts, files=group)
+        return
+    temporary = files.stage(path)
+    try:
         descriptor = os.open(temporary, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
         try:
             for part in parts:
-                _write_all(descriptor, part)
+                view = memoryview(part).cast("B")
+                while view:  # os.write may take less than it is given
+                    view = view[os.write(descriptor, view):]
         finally:
             os.close(descriptor)
+    except OSError as error:
+        raise cannot_write(path, error) from None
 
 
 def create_folder(path: Path) -> list[Path]:
