@@ -52,9 +52,6 @@ class Outputs:
                        depth=inside(self.depth, self.suffix), ply=inside(self.ply, ".ply"),
                        confidence=inside(self.confidence, self.suffix))
 
-    def needs_calibration(self) -> bool:
-        return self.depth is not None or self.ply is not None
-
     def needs_confidence(self) -> bool:
         """Whether the pair's confidence is computed: written, or marking pixels invalid."""
         return self.confidence is not None or self.min_confidence is not None
@@ -103,7 +100,8 @@ def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray, *,
     and a rename that fails puts back the files the ones before it replaced (an earlier run's files stay).
     """
     calibration = outputs.calibration
-    if outputs.needs_calibration() and calibration is None:
+    calibrated = outputs.depth is not None or outputs.ply is not None
+    if calibrated and calibration is None:
         raise InputError("depth and point cloud need --focal and --baseline, or --calib")
     if outputs.needs_confidence() and confidence is None:
         raise InputError("--confidence and --min-confidence need the pair's confidence")
@@ -117,7 +115,7 @@ def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray, *,
             write_image(outputs.vis, colorize(shown, outputs.vis_max), files=files)
         if outputs.confidence is not None:
             write_map(outputs.confidence, confidence, "confidence", files=files)
-        if not outputs.needs_calibration():
+        if not calibrated:
             return
         depth = disparity_to_depth(disparity, calibration.focal_px, calibration.baseline_m, calibration.doffs_px)
         if outputs.depth is not None:

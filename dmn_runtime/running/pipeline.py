@@ -8,7 +8,6 @@ takes the pairs in the order they were read, so pairs finish in their order.
 """
 from __future__ import annotations
 
-import contextlib
 import os
 import queue
 import threading
@@ -79,35 +78,25 @@ QUEUE_DEPTH = 2
 STAGE_NICENESS = 10  # the reading and writing threads' niceness above the calling thread's
 
 
-@contextlib.contextmanager
-def _naming(pair: StereoPair) -> Iterator[None]:
-    """Errors about the model name it already; input and provider errors get the pair's name unless they have it."""
-    try:
-        yield
-    except (InputError, ProviderError) as error:
-        label = one_line(pair.label)
-        if str(error).startswith(label):
-            raise
-        raise type(error)(f"{label}: {error}") from None
-
-
-def predict_pair(model: DisparityModel, pair: StereoPair, scale: float, *,
-                 confidence: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Load and predict one pair -> (float32 H x W disparity in px, its left image, with ``confidence`` float32
-    H x W confidence in [0, 1] from one batch of 2 (``confidence.predict_with_confidence``), else None); an
-    error names the pair."""
-    with _naming(pair):
-        left, right = pair.load()
-        if not confidence:
-            return model.run_prepared(model.prepare_images([left], [right], scale))[0], left, None
-        disparity, certainty = predict_with_confidence(model, left, right, scale=scale)
-        return disparity, left, certainty
+def _named(pair: StereoPair, error: InputError | ProviderError) -> InputError | ProviderError:
+    """An input or provider error of ``pair`` -> the same error, its line led by the pair's name unless it has it
+    (errors about the model name the model, and are not passed here)."""
+    label = one_line(pair.label)
+    return error if str(error).startswith(label) else type(error)(f"{label}: {error}")
 
 
 def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, *, scale: float = 1.0) -> np.ndarray:
-    """Load, predict and write one pair (with its confidence where ``outputs.needs_confidence()``) -> float32
-    H x W disparity (px)."""
-    disparity, left, confidence = predict_pair(model, pair, scale, confidence=outputs.needs_confidence())
+    """Load, predict and write one pair, with its float32 H x W confidence in [0, 1] where
+    ``outputs.needs_confidence()`` (``confidence.predict_with_confidence``: the model's own, or one batch of 2) ->
+    float32 H x W disparity (px); an input or provider error names the pair."""
+    try:
+        left, right = pair.load()
+        if outputs.needs_confidence():
+            disparity, confidence = predict_with_confidence(model, left, right, scale=scale)
+        else:
+            disparity, confidence = model.run_prepared(model.prepare_images([left], [right], scale))[0], None
+    except (InputError, ProviderError) as error:
+        raise _named(pair, error) from None
     write_outputs(outputs, disparity, left, confidence=confidence)
     return disparity
 
@@ -139,10 +128,10 @@ def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, *, scale:
     """Predict one pair and write its files into ``folders`` -> None, or the line that says why the pair failed
     (the ray engine runs each pair through this)."""
     try:
-        disparity, left, confidence = predict_pair(model, pair, scale, confidence=folders.needs_confidence())
+        run_pair(model, pair, folders.for_pair(pair.name), scale=scale)
     except DmnError as error:
         return str(error)
-    return write_pair(folders, pair, disparity, left, confidence=confidence)
+    return None
 
 
 @dataclass
@@ -175,13 +164,15 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
             yield _Item(pair, skipped=True)
             continue
         try:
-            with _naming(pair):
-                left, right = pair.load()
-                mirrored = folders.needs_confidence() and not model.confident
-                lefts, rights = mirrored_batch(left, right) if mirrored else ([left], [right])
-                yield _Item(pair, left=left, batch=model.prepare_images(lefts, rights, scale))
+            left, right = pair.load()
+            mirrored = folders.needs_confidence() and not model.confident
+            lefts, rights = mirrored_batch(left, right) if mirrored else ([left], [right])
+            item = _Item(pair, left=left, batch=model.prepare_images(lefts, rights, scale))
+        except (InputError, ProviderError) as error:
+            item = _Item(pair, str(_named(pair, error)))
         except DmnError as error:
-            yield _Item(pair, str(error))
+            item = _Item(pair, str(error))
+        yield item
 
 
 def _infer(model: DisparityModel, item: _Item, confidence: bool, stream: int = 0) -> _Item:
