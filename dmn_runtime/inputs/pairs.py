@@ -2,6 +2,7 @@
 videos, or one side-by-side video."""
 from __future__ import annotations
 
+import functools
 import glob
 import os
 from dataclasses import dataclass
@@ -12,7 +13,7 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.lists import read_list
-from dmn_runtime.io.images import IMAGE_SUFFIXES, VIDEO_SUFFIXES, frame_count, read_image, video_frames
+from dmn_runtime.io.images import IMAGE_SUFFIXES, VIDEO_SUFFIXES, frame_count, read_images, video_frames
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ def file_pair(left: Path, right: Path, name: str | None = None, label: str | Non
     """Two image files -> a pair named ``name`` (default: the left file's stem), labelled ``label`` (its path)."""
     left, right = Path(left), Path(right)
     return StereoPair(left.stem if name is None else name, str(left) if label is None else label,
-                      lambda: (read_image(left), read_image(right)), (left, right))
+                      functools.partial(read_images, left, right), (left, right))
 
 
 def image_pairs(left: str, right: str) -> tuple[list[StereoPair], list[str]]:

@@ -14,7 +14,7 @@ import numpy as np
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import AtomicFiles, write_bytes
 from dmn_runtime.io.headers import Header, read_header
-from dmn_runtime.validation.memory import check_image_memory
+from dmn_runtime.validation import memory
 from dmn_runtime.validation.arrays import check_written_image
 from dmn_runtime.validation.messages import one_line, os_reason
 from dmn_runtime.validation.paths import check_readable_file
@@ -55,27 +55,34 @@ def native_stderr_silenced() -> Iterator[None]:
 def decode_file(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray | None:
     """An image file as OpenCV decodes it (BGR order, any dtype), or None where it cannot; nothing on stderr.
 
-    InputError, before decoding, for what is no readable regular file and for a header ``check_header`` refuses;
-    also for an error OpenCV raises while decoding."""
-    return _decode(Path(path), flags)[0]
-
-
-def _decode(path: Path, flags: int) -> tuple[np.ndarray | None, Header | None]:
-    """(decode_file's image, the file's header or None where read_header does not know its format)."""
-    name = one_line(path)
+    InputError, before decoding, for what is no readable regular file and for a header beyond OpenCV's limits, the
+    memory or one frame (``_decode``); also for an error OpenCV raises while decoding."""
+    path = Path(path)
     check_readable_file(path)
+    return _decode(path, flags, memory.available_memory())[0]
+
+
+def _decode(path: Path, flags: int, available: int | None) -> tuple[np.ndarray | None, Header | None]:
+    """A readable regular file -> (decode_file's image, the file's header or None where read_header does not know
+    its format). Before decoding, InputError where the header's size is beyond OpenCV's limits or would not fit in
+    ``available`` bytes (``memory.check_image_memory``), or where the file holds more than one frame."""
+    name = one_line(path)
     try:
         data = path.read_bytes()
     except OSError as error:
         raise InputError(f"{name}: cannot be read ({os_reason(error).lower()})") from None
     header = read_header(data)
     if header is not None:
-        check_header(header, name)
+        width, height = header.width, header.height
+        memory.check_image_memory(width, height, name, available)
+        if max(width, height) > OPENCV_MAX_SIDE or width * height > OPENCV_MAX_PIXELS:
+            raise InputError(f"{name}: its header says {width}x{height}, beyond what OpenCV decodes (at most "
+                             f"{OPENCV_MAX_SIDE} px a side and {OPENCV_MAX_PIXELS} pixels)")
     if not data:
         return None, header
-    frames = _opencv_frames(path) if header is None else 1
+    frames = _opencv_frames(path) if header is None else header.frames
     if frames > 1:
-        raise _several_frames(name, frames)
+        raise InputError(f"{name}: holds {frames} frames; give one image per file")
     try:
         with native_stderr_silenced():
             return cv2.imdecode(np.frombuffer(data, np.uint8), flags), header
@@ -93,22 +100,6 @@ def _opencv_limit(variable: str, default: int) -> int:
 OPENCV_MAX_SIDE = min(_opencv_limit("CV_IO_MAX_IMAGE_WIDTH", 1 << 20),
                       _opencv_limit("CV_IO_MAX_IMAGE_HEIGHT", 1 << 20))
 OPENCV_MAX_PIXELS = _opencv_limit("CV_IO_MAX_IMAGE_PIXELS", 1 << 30)
-
-
-def check_header(header: Header, origin: str) -> None:
-    """Before decoding: InputError naming ``origin`` where the header's size is beyond OpenCV's limits or would not
-    fit in memory, or where the file holds more than one frame."""
-    width, height = header.width, header.height
-    check_image_memory(width, height, origin)
-    if max(width, height) > OPENCV_MAX_SIDE or width * height > OPENCV_MAX_PIXELS:
-        raise InputError(f"{origin}: its header says {width}x{height}, beyond what OpenCV decodes (at most "
-                         f"{OPENCV_MAX_SIDE} px a side and {OPENCV_MAX_PIXELS} pixels)")
-    if header.frames > 1:
-        raise _several_frames(origin, header.frames)
-
-
-def _several_frames(origin: str, frames: int) -> InputError:
-    return InputError(f"{origin}: holds {frames} frames; give one image per file")
 
 
 def _opencv_frames(path: Path) -> int:
@@ -129,24 +120,37 @@ def opencv_reason(error: cv2.error) -> str:
 
 def read_image(path: Path) -> np.ndarray:
     """File -> uint8 or uint16 array, H x W (gray), H x W x 3 (RGB) or H x W x 4 (RGBA); a PNM file whose maxval is
-    neither 255 nor 65535 comes back as uint16 over the full range (see ``full_range``)."""
-    path = Path(path)
-    name = one_line(path)
-    image, header = _decode(path, cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise InputError(f"{name}: not a readable image (unknown format or truncated)")
-    if image.dtype not in (np.uint8, np.uint16):
-        raise InputError(f"{name}: {image.dtype} pixels are not supported (8- or 16-bit only)")
-    if header is not None and header.maxval not in (None, 255, 65535):
-        image = full_range(image, header.maxval, name)
-    if image.ndim == 3 and image.shape[2] == 1:
-        image = image[:, :, 0]
-    if image.ndim == 3:
-        code = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGBA}.get(image.shape[2])
-        if code is None:
-            raise InputError(f"{name}: {image.shape[2]} channels are not supported")
-        image = cv2.cvtColor(image, code)
-    return image
+    neither 255 nor 65535 comes back as uint16 over the full range (see ``full_range``). InputError for what is no
+    readable image (``read_images``)."""
+    return read_images(path)[0]
+
+
+def read_images(*paths: Path) -> tuple[np.ndarray, ...]:
+    """Image files (a pair's left and right) -> their images, each as ``read_image`` gives it; the memory available
+    is read once for all their headers. InputError naming the file for what is no readable regular file (checked
+    for every file before any is read), no image, or one the header checks refuse (``_decode``)."""
+    paths = tuple(Path(path) for path in paths)
+    for path in paths:
+        check_readable_file(path)
+    available, images = memory.available_memory(), []
+    for path in paths:
+        name = one_line(path)
+        image, header = _decode(path, cv2.IMREAD_UNCHANGED, available)
+        if image is None:
+            raise InputError(f"{name}: not a readable image (unknown format or truncated)")
+        if image.dtype not in (np.uint8, np.uint16):
+            raise InputError(f"{name}: {image.dtype} pixels are not supported (8- or 16-bit only)")
+        if header is not None and header.maxval not in (None, 255, 65535):
+            image = full_range(image, header.maxval, name)
+        if image.ndim == 3 and image.shape[2] == 1:
+            image = image[:, :, 0]
+        if image.ndim == 3:
+            code = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGBA}.get(image.shape[2])
+            if code is None:
+                raise InputError(f"{name}: {image.shape[2]} channels are not supported")
+            image = cv2.cvtColor(image, code)
+        images.append(image)
+    return tuple(images)
 
 
 def full_range(image: np.ndarray, maxval: int, origin: str) -> np.ndarray:

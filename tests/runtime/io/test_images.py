@@ -9,7 +9,7 @@ import pytest
 
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io import images
-from dmn_runtime.io.images import decode_file, open_video, read_image, video_frames, write_image
+from dmn_runtime.io.images import decode_file, open_video, read_image, read_images, video_frames, write_image
 from dmn_runtime.model import load_model
 from dmn_runtime.registry import sample_file
 from dmn_runtime.validation import memory, paths
@@ -254,6 +254,24 @@ def test_a_10_bit_pair_gives_the_disparity_of_its_8_bit_version(tmp_path):
         eight.append(rgb)
         ten.append(read_image(tmp_path / f"{side}.ppm"))
     assert np.abs(model.predict(*eight) - model.predict(*ten)).mean() < 0.5
+
+
+def test_a_pair_is_read_as_two_images_with_one_look_at_the_memory(tmp_path, monkeypatch):
+    looks = []
+    monkeypatch.setattr(memory, "available_memory", lambda: looks.append(1) or 8 * 2 ** 30)
+    write_image(tmp_path / "l.png", RGB)
+    write_image(tmp_path / "r.png", RGB[::-1])
+    left, right = read_images(tmp_path / "l.png", tmp_path / "r.png")
+    np.testing.assert_array_equal(left, RGB)
+    np.testing.assert_array_equal(right, RGB[::-1])
+    assert looks == [1]
+
+
+def test_a_pair_with_a_missing_side_is_refused_before_any_file_is_read(tmp_path, monkeypatch):
+    write_image(tmp_path / "l.png", RGB)
+    monkeypatch.setattr(images, "_decode", None)  # nothing is decoded
+    with pytest.raises(InputError, match=f"^{re.escape(str(tmp_path / 'r.png'))}: no such file$"):
+        read_images(tmp_path / "l.png", tmp_path / "r.png")
 
 
 # Run in a fresh interpreter: OpenCV reads FFmpeg's log level once, when FFmpeg is first used in the process.
