@@ -12,8 +12,7 @@ from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.registry import DEFAULT_MODEL, ResolvedModel, resolve
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.extras import installed
-from dmn_runtime.preprocess import (check_batch, check_image, check_network_input, check_pair, network_size,
-                                    to_network)
+from dmn_runtime.preprocess import check_batch, check_image, check_network_input, check_pair, to_network
 from dmn_runtime.backends.choice import ModelFacts, Request, Variant, check_request, check_streams, choose
 from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession, available_providers, read_metadata
 from dmn_runtime.backends.session import Session
@@ -22,11 +21,6 @@ from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_scale, check_threads
 from dmn_runtime.validation.sizes import check_static_shape
-
-
-def _batch(frames: list[np.ndarray]) -> np.ndarray:
-    """N float32 [C, h, w] -> [N, C, h, w]; one frame becomes a view (no copy on the per-frame path)."""
-    return frames[0][None] if len(frames) == 1 else np.stack(frames)
 
 
 @dataclass(frozen=True)
@@ -97,21 +91,7 @@ class DisparityModel:
         benchmark times this call."""
         check_network_input(left, right, self.metadata.in_channels)
         self.check_shape(left.shape[0], left.shape[3], left.shape[2])
-        return self._run(left, right, stream, confidence)
-
-    def _run(self, left: np.ndarray, right: np.ndarray, stream: int = 0,
-             confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-        """float32 [N, C, H, W] in [0, 1] pair, already checked (``prepare_batch``'s) -> as ``run_arrays``."""
-        if confidence:
-            disparity, certainty = self.session.run_confidence(left, right, stream)
-        else:
-            disparity, certainty = self.session.run(left, right, stream), None
-        disparity = disparity[:, 0]
-        if self._rescale != 1:
-            disparity = disparity * self._rescale
-        if not np.isfinite(disparity).all() or (certainty is not None and not np.isfinite(certainty).all()):
-            raise ModelError(f"{one_line(self.session.path)}: the network's output holds NaN or inf (broken weights?)")
-        return disparity if certainty is None else (disparity, certainty[:, 0])
+        return self.run_prepared(PreparedBatch(left, right, left.shape[2:]), stream, confidence=confidence)
 
     def predict(self, left: np.ndarray, right: np.ndarray, *, scale: float = 1.0,
                 confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -154,25 +134,33 @@ class DisparityModel:
         if len(sizes) != 1:
             raise InputError(f"a batch needs images of one size, got {sorted(sizes)}")
         for left, right in zip(lefts, rights):
-            check_pair(left, right)
-        height, width = lefts[0].shape[:2]
-        net_width, net_height = network_size(width, height, scale)
+            net_width, net_height = check_pair(left, right, scale)
         shape = (len(lefts), net_width, net_height)
         if shape not in self._fitting:
-            self.check_shape(*shape)
+            check_static_shape(self._static, *shape, one_line(self.session.path))
             if self._on_cpu:
                 check_memory("inference", net_width, net_height, batch=len(lefts) * self.streams, scale=scale)
             self._fitting.add(shape)
         pairs = [to_network(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
-        return PreparedBatch(_batch([pair[0] for pair in pairs]), _batch([pair[1] for pair in pairs]),
-                             (height, width))
+        # One pair's frames become views (no copy on the per-frame path); more are stacked.
+        left, right = (frames[0][None] if len(frames) == 1 else np.stack(frames) for frames in zip(*pairs))
+        return PreparedBatch(left, right, lefts[0].shape[:2])
 
     def run_prepared(self, batch: PreparedBatch, stream: int = 0, *,
                      confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size, on ``stream``; with
-        ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1] at the same size)."""
-        outputs = self._run(batch.left, batch.right, stream, confidence)
-        disparity, certainty = outputs if confidence else (outputs, None)
+        ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1] at the same size).
+        ModelError for a non-finite output (also one that an override's rescaling overflows)."""
+        if confidence:
+            disparity, certainty = self.session.run_confidence(batch.left, batch.right, stream)
+            certainty = certainty[:, 0]
+        else:
+            disparity, certainty = self.session.run(batch.left, batch.right, stream), None
+        disparity = disparity[:, 0]
+        if self._rescale != 1:
+            disparity = disparity * self._rescale
+        if not np.isfinite(disparity).all() or (certainty is not None and not np.isfinite(certainty).all()):
+            raise ModelError(f"{one_line(self.session.path)}: the network's output holds NaN or inf (broken weights?)")
         height, width = batch.input_size
         if disparity.shape[1:] != (height, width):
             # Back to the input's size, and from the network's pixels to the input's.

@@ -23,15 +23,11 @@ def _unit_scale(dtype: np.dtype) -> np.float32:
     return scale
 
 
-def native(image: np.ndarray) -> np.ndarray:
-    """uint8/uint16 [...] of either byte order -> the same values in the machine's byte order (no copy if so)."""
-    return image if image.dtype.isnative else image.astype(image.dtype.newbyteorder("="))
-
-
 def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
     """uint8/uint16 H x W[, 1|3|4] -> same dtype H x W x in_channels (RGB->luma BT.601, gray->RGB, alpha dropped),
     in the machine's byte order."""
-    image = native(image)
+    if not image.dtype.isnative:  # a big-endian uint16 image: the same values in the machine's byte order
+        image = image.astype(image.dtype.newbyteorder("="))
     if image.ndim == 2:
         image = image[:, :, None]
     if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
@@ -104,10 +100,12 @@ def check_network_input(left: object, right: object, in_channels: int) -> None:
                              f"to {high:.7g}")
 
 
-def check_pair(left: np.ndarray, right: np.ndarray) -> None:
+def check_pair(left: np.ndarray, right: np.ndarray, scale: float = 1.0) -> tuple[int, int]:
+    """Two images H x W[, C] -> the (width, height) the network runs at for them at ``scale``
+    (``network_size``); InputError for two sizes, or a size the network does not take."""
     if left.shape[:2] != right.shape[:2]:
         raise InputError(f"left is {left.shape[1]}x{left.shape[0]} but right is {right.shape[1]}x{right.shape[0]}")
-    check_size(left.shape[1], left.shape[0])
+    return network_size(left.shape[1], left.shape[0], scale)
 
 
 def scaled_size(width: int, height: int, scale: float) -> tuple[int, int]:
@@ -116,10 +114,13 @@ def scaled_size(width: int, height: int, scale: float) -> tuple[int, int]:
 
 
 def network_size(width: int, height: int, scale: float) -> tuple[int, int]:
-    """The (width, height) the network runs at for an input of width x height at ``scale``; checks the minimum."""
+    """The (width, height) the network runs at for an input of width x height at ``scale``; InputError where the
+    input, or at ``scale`` its scaled size, is below the network's minimum."""
+    check_size(width, height)
+    if scale == 1.0:
+        return width, height
     size = scaled_size(width, height, scale)
-    if scale != 1.0:
-        check_size(*size, f"{width}x{height} at scale {scale:g}:")
+    check_size(*size, f"{width}x{height} at scale {scale:g}:")
     return size
 
 
@@ -136,8 +137,7 @@ def prepare_pair(left: np.ndarray, right: np.ndarray, in_channels: int,
                  scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Two images H x W[, C] -> two float32 [C, h, w] in [0, 1] at ``scale`` x their size; InputError for two
     sizes, or a size the network does not take at ``scale``."""
-    check_pair(left, right)
-    network_size(left.shape[1], left.shape[0], scale)
+    check_pair(left, right, scale)
     return to_network(left, right, in_channels, scale)
 
 
