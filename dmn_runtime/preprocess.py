@@ -8,7 +8,7 @@ import numpy as np
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation.arrays import check_ndarray
-from dmn_runtime.validation.sizes import check_size
+from dmn_runtime.validation.sizes import check_size, scaled_size
 
 
 # (dtype kind, bytes per sample) of the pixels the network takes -> the factor that maps them onto [0, 1].
@@ -102,26 +102,10 @@ def check_network_input(left: object, right: object, in_channels: int) -> None:
 
 def check_pair(left: np.ndarray, right: np.ndarray, scale: float = 1.0) -> tuple[int, int]:
     """Two images H x W[, C] -> the (width, height) the network runs at for them at ``scale``
-    (``network_size``); InputError for two sizes, or a size the network does not take."""
+    (``validation.sizes.check_size``); InputError for two sizes, or a size the network does not take."""
     if left.shape[:2] != right.shape[:2]:
         raise InputError(f"left is {left.shape[1]}x{left.shape[0]} but right is {right.shape[1]}x{right.shape[0]}")
-    return network_size(left.shape[1], left.shape[0], scale)
-
-
-def scaled_size(width: int, height: int, scale: float) -> tuple[int, int]:
-    """(round(width * scale), round(height * scale)), at least 1 each."""
-    return max(1, round(width * scale)), max(1, round(height * scale))
-
-
-def network_size(width: int, height: int, scale: float) -> tuple[int, int]:
-    """The (width, height) the network runs at for an input of width x height at ``scale``; InputError where the
-    input, or at ``scale`` its scaled size, is below the network's minimum."""
-    check_size(width, height)
-    if scale == 1.0:
-        return width, height
-    size = scaled_size(width, height, scale)
-    check_size(*size, f"{width}x{height} at scale {scale:g}:")
-    return size
+    return check_size(left.shape[1], left.shape[0], scale=scale)
 
 
 def resize(image: np.ndarray, scale: float) -> np.ndarray:

@@ -22,11 +22,11 @@ def model_predictor(model, scale: float, *, confidence: bool = False) -> Predict
     """A model at ``scale`` as a Predictor (with ``confidence``: disparity and confidence from one batch of 2,
     ``confidence.predict_with_confidence``); each image's memory is checked before the network runs on it."""
     from dmn_runtime.confidence import predict_with_confidence
-    from dmn_runtime.preprocess import network_size
     from dmn_runtime.validation.memory import check_memory
+    from dmn_runtime.validation.sizes import check_size
 
     def predict(left: np.ndarray, right: np.ndarray, sample: Sample):
-        size = network_size(left.shape[1], left.shape[0], scale)
+        size = check_size(left.shape[1], left.shape[0], scale=scale)
         check_memory("inference", *size, batch=2 if confidence else 1, scale=scale)
         if confidence:
             return predict_with_confidence(model, left, right, scale=scale)

@@ -21,12 +21,25 @@ def parse_size(text: str, what: str = "size") -> tuple[int, int]:
     return width, height
 
 
-def check_size(width: int, height: int, what: str = "") -> None:
-    """InputError (naming ``what`` where given) unless width x height is at least the network's MIN_SIZE x
-    MIN_SIZE."""
+def scaled_size(width: int, height: int, scale: float) -> tuple[int, int]:
+    """(round(width * scale), round(height * scale)), at least 1 each."""
+    return max(1, round(width * scale)), max(1, round(height * scale))
+
+
+def check_size(width: int, height: int, what: str = "", *, scale: float = 1.0) -> tuple[int, int]:
+    """The (width, height) the network runs at for an input of width x height at ``scale`` (``scaled_size``);
+    InputError (naming ``what`` where given) where the input, or at ``scale`` its scaled size, is below the
+    network's MIN_SIZE x MIN_SIZE."""
     if width < MIN_SIZE or height < MIN_SIZE:
         named = f"{what} " if what else ""
         raise InputError(f"{named}{width}x{height} is below the model's minimum of {MIN_SIZE}x{MIN_SIZE}")
+    if scale == 1.0:
+        return width, height
+    scaled_width, scaled_height = scaled_size(width, height, scale)
+    if scaled_width < MIN_SIZE or scaled_height < MIN_SIZE:
+        raise InputError(f"{width}x{height} at scale {scale:g}: {scaled_width}x{scaled_height} is below the model's "
+                         f"minimum of {MIN_SIZE}x{MIN_SIZE}")
+    return scaled_width, scaled_height
 
 
 def check_static_shape(static: tuple[int, int, int] | None, batch: int, width: int, height: int, origin: str, *,
