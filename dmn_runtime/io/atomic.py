@@ -76,7 +76,7 @@ class AtomicFiles:
     """Files staged under temporary names beside their targets; ``commit`` renames them all into place or, when
     one rename fails, gives the targets already replaced their old files back; ``discard`` removes every
     temporary still there."""
-    _staged: list[tuple[Path, Path]] = field(default_factory=list)  # (temporary, target)
+    _staged: list[tuple[Path, Path]] = field(default_factory=list, init=False)  # (temporary, target)
 
     def stage(self, path: Path) -> Path:
         """A new, empty temporary file beside ``path`` (same suffix) to write instead of it -> its path."""
