@@ -192,3 +192,22 @@ def test_discard_removes_what_is_staged_and_a_later_commit_renames_nothing(tmp_p
     files.discard()
     files.commit()
     assert names(tmp_path) == []
+
+
+@pytest.mark.parametrize("count, links", [(1, 0), (2, 1), (3, 2)])
+def test_only_the_old_files_of_renames_before_the_last_get_a_second_name(tmp_path, monkeypatch, count, links):
+    made, real_link = [], os.link
+
+    def link(*args, **kwargs):
+        made.append(args[0])
+        return real_link(*args, **kwargs)
+
+    monkeypatch.setattr(atomic.os, "link", link)
+    targets = [tmp_path / f"{index}.png" for index in range(count)]
+    for target in targets:
+        target.write_bytes(b"old")
+    with atomic_files() as files:
+        for target in targets:
+            write_bytes(target, b"new", files=files)
+    assert made == targets[:-1]  # the last rename fails without touching its target: nothing to put back
+    assert contents(tmp_path) == {target.name: b"new" for target in targets}
