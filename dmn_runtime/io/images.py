@@ -63,9 +63,10 @@ def decode_file(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray | N
 
 
 def _decode(path: Path, flags: int, available: int | None) -> tuple[np.ndarray | None, Header | None]:
-    """A readable regular file -> (decode_file's image, the file's header or None where read_header does not know
-    its format). Before decoding, InputError where the header's size is beyond OpenCV's limits or would not fit in
-    ``available`` bytes (``memory.check_image_memory``), or where the file holds more than one frame."""
+    """A readable regular file -> (its image as OpenCV decodes it with ``flags``, BGR order, any dtype, or None
+    where it cannot; the file's header, or None where read_header does not know its format). Before decoding,
+    InputError where the header's size is beyond OpenCV's limits or would not fit in ``available`` bytes
+    (``memory.check_image_memory``), or where the file holds more than one frame."""
     name = one_line(path)
     try:
         data = path.read_bytes()
@@ -126,9 +127,10 @@ def read_image(path: Path) -> np.ndarray:
 
 
 def read_images(*paths: Path) -> tuple[np.ndarray, ...]:
-    """Image files (a pair's left and right) -> their images, each as ``read_image`` gives it; the memory available
-    is read once for all their headers. InputError naming the file for what is no readable regular file (checked
-    for every file before any is read), no image, or one the header checks refuse (``_decode``)."""
+    """Image files (a pair's left and right) -> uint8/uint16 H x W, H x W x 3 (RGB) or H x W x 4 (RGBA) images, one
+    per file, as ``read_image`` gives them; the memory available is read once for all their headers. InputError
+    naming the file for what is no readable regular file (checked for every file before any is read), no image, or
+    one the header checks refuse (``_decode``)."""
     paths = tuple(Path(path) for path in paths)
     for path in paths:
         check_readable_file(path)
