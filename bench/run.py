@@ -39,9 +39,9 @@ def run_bench(plan: BenchPlan, say: Callable[[str], None] = lambda line: None) -
 def _machine(plan: BenchPlan, measure_peak: bool) -> dict:
     import importlib.metadata
 
-    from dmn_runtime.backends.onnxruntime_session import available_providers, runtime_version
+    from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, runtime_version
 
-    machine = machine_info(runtime_version(), available_providers(), measure_peak)
+    machine = machine_info(runtime_version(), list(AVAILABLE_PROVIDERS), measure_peak)
     try:
         machine["openvino"] = importlib.metadata.version("openvino")
     except importlib.metadata.PackageNotFoundError:

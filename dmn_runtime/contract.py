@@ -14,6 +14,7 @@ default is required; a model that lacks one, or holds a non-finite number, is re
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -108,27 +109,23 @@ class ModelMetadata:
             if self.precision is not None:
                 raise ValueError(f"an {self.precision} model carries no bf16_stages (they describe an fp32 graph)")
             parse_bf16_stages(self.bf16_stages)
-        self._check_static()
+        self.static_shape  # parsed (and cached) here: a model holding other values is refused at load
 
-    def _check_static(self) -> None:
-        """static_size and static_batch go together: a WxH of the sizes' syntax and a batch in 1..MAX_STATIC_BATCH."""
+    @functools.cached_property
+    def static_shape(self) -> tuple[int, int, int] | None:
+        """(N, H, W) the graph is fixed at, or None where they are symbolic; parsed once (by ``__post_init__``):
+        ValueError unless static_size and static_batch go together, a WxH of the sizes' syntax and a batch in
+        1..MAX_STATIC_BATCH."""
         if (self.static_size is None) != (self.static_batch is None):
             raise ValueError("static_size and static_batch go together (a static model carries both)")
         if self.static_size is None:
-            return
+            return None
         try:
-            parse_size(self.static_size, "static_size")
+            width, height = parse_size(self.static_size, "static_size")
         except InputError as error:
             raise ValueError(str(error)) from None
         if not 1 <= self.static_batch <= MAX_STATIC_BATCH:
             raise ValueError(f"static_batch must be 1 to {MAX_STATIC_BATCH}, got {self.static_batch}")
-
-    @property
-    def static_shape(self) -> tuple[int, int, int] | None:
-        """(N, H, W) the graph is fixed at, or None where they are symbolic."""
-        if self.static_size is None:
-            return None
-        width, height = parse_size(self.static_size, "static_size")
         return self.static_batch, height, width
 
     def stages(self, precision: str) -> tuple[Stage, ...] | None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import functools
 import os
 import platform
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 CPUINFO = "/proc/cpuinfo"
 
@@ -39,24 +39,15 @@ DECIDING_FLAGS = ("avx2", "fma", "avx512f", "avx_vnni", "avx512_vnni", "avx512_b
 
 @dataclass(frozen=True)
 class Cpu:
-    """A CPU as /proc/cpuinfo describes it: ``flags`` None where there is no such file."""
+    """A CPU as /proc/cpuinfo describes it (``parse_cpuinfo``): ``flags`` None where there is no such file; its
+    ``kind`` (the first of KINDS whose flag it has, NO_AVX2, or UNKNOWN without flags) and ``native``, the reduced
+    precisions ("bf16", "int8") it has the instructions for: by its flags where known, else by OpenVINO's
+    OPTIMIZATION_CAPABILITIES (``with_capabilities``), else none."""
     model: str
     flags: frozenset[str] | None
     cores: int
-
-    @property
-    def kind(self) -> str:
-        """The first of KINDS whose flag this CPU has ("AMX", ..., "AVX2"), NO_AVX2, or UNKNOWN without flags."""
-        if self.flags is None:
-            return UNKNOWN
-        return next((kind for kind, flag in KINDS if flag in self.flags), NO_AVX2)
-
-    def runs_natively(self, precision: str) -> bool | None:
-        """Whether this CPU has the instructions ``precision`` ("bf16", "int8") needs; None where its flags are
-        unknown."""
-        if self.flags is None:
-            return None
-        return any(flag in self.flags for flag in NEEDS[precision].flags)
+    kind: str
+    native: frozenset[str]
 
     def lacks(self, precision: str) -> str:
         """Which instructions ``precision`` needs and this CPU lacks (a message's part)."""
@@ -71,28 +62,34 @@ class Cpu:
 def parse_cpuinfo(text: str | None, cores: int) -> Cpu:
     """The text of /proc/cpuinfo (None: there is none) -> Cpu; its first processor's 'model name' and 'flags'."""
     if text is None:
-        return Cpu(platform.processor() or platform.machine(), None, cores)
+        return Cpu(platform.processor() or platform.machine(), None, cores, UNKNOWN, frozenset())
     fields: dict[str, str] = {}
     for line in text.splitlines():
         key, _, value = line.partition(":")
         fields.setdefault(key.strip(), value.strip())
-    return Cpu(fields.get("model name") or platform.processor() or platform.machine(),
-               frozenset(fields.get("flags", "").split()), cores)
+    flags = frozenset(fields.get("flags", "").split())
+    return Cpu(fields.get("model name") or platform.processor() or platform.machine(), flags, cores,
+               next((kind for kind, flag in KINDS if flag in flags), NO_AVX2),
+               frozenset(precision for precision, needs in NEEDS.items() if flags & set(needs.flags)))
 
 
-def _cores() -> int:
-    """The CPUs this process may run on (its affinity where the platform has it)."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
+def with_capabilities(cpu: Cpu, capabilities: tuple[str, ...]) -> Cpu:
+    """A CPU without flags (no /proc/cpuinfo) -> the same, its ``native`` precisions those of OpenVINO's
+    OPTIMIZATION_CAPABILITIES ('FP32', 'BF16', 'INT8', ...); a CPU with flags: itself (they decide)."""
+    if cpu.flags is not None:
+        return cpu
+    return replace(cpu, native=frozenset(precision for precision, needs in NEEDS.items()
+                                         if needs.capability in capabilities))
 
 
 @functools.cache
 def this_cpu() -> Cpu:
-    """This machine's CPU, read once."""
+    """This machine's CPU, read once; its cores: those this process may run on (its affinity where the platform
+    has it)."""
     try:
         with open(CPUINFO) as handle:
             text = handle.read()
     except OSError:
         text = None
-    return parse_cpuinfo(text, _cores())
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return parse_cpuinfo(text, cores)

@@ -15,7 +15,7 @@ from dmn_runtime.extras import installed
 from dmn_runtime.preprocess import (check_batch, check_image, check_network_input, check_pair, network_size,
                                     to_network)
 from dmn_runtime.backends.choice import ModelFacts, Request, Variant, check_request, check_streams, choose
-from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession, available_providers, read_metadata
+from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, read_metadata
 from dmn_runtime.backends.session import Session
 from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.memory import check_memory
@@ -46,7 +46,9 @@ class DisparityModel:
     """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input.
 
     ``variant``: the backend and precision its session runs, and why (``backends.choice``); ``streams``: how many
-    callers may run it at once (``run_prepared(..., stream=i)``, one caller per stream)."""
+    callers may run it at once (``run_prepared(..., stream=i)``, one caller per stream); ``provider``,
+    ``precision``, ``backend``, ``confident``: its session's (fixed at load), ``confident``: whether the model gives
+    its own confidence (a second graph output: a dmn-adapt model)."""
 
     def __init__(self, session: Session, *, max_disparity: float | None = None, variant: Variant | None = None):
         """``session`` of the model; ``max_disparity``: an override in px, checked by the caller (``load_model``'s
@@ -59,34 +61,15 @@ class DisparityModel:
         # which then stays within the override, in validation.numbers' range: no float32 overflow.
         self._rescale = np.float32(self.max_disparity / self.metadata.max_disparity)
         self._static = self.metadata.static_shape  # (N, H, W) of a static model, else None
-        self._on_cpu = session.provider == "cpu"
+        self.provider, self.precision, self.backend = session.provider, session.precision, session.backend
+        self.streams, self.confident = session.streams, session.confident
+        self._on_cpu = self.provider == "cpu"
         self._fitting: set[tuple[int, int, int]] = set()  # (batch, width, height) whose memory check passed
-
-    @property
-    def provider(self) -> str:
-        return self.session.provider
-
-    @property
-    def precision(self) -> str:
-        return self.session.precision
-
-    @property
-    def backend(self) -> str:
-        return self.session.backend
-
-    @property
-    def streams(self) -> int:
-        return self.session.streams
 
     def check_shape(self, batch: int, width: int, height: int, *, hint: str | None = None) -> None:
         """InputError unless this model takes a network input of ``batch`` x width x height: any, or a static
         model's one shape (``hint``: what to do instead, in place of the default)."""
         check_static_shape(self._static, batch, width, height, one_line(self.session.path), hint=hint)
-
-    @property
-    def confident(self) -> bool:
-        """Whether the model gives its own confidence (a second graph output: a dmn-adapt model)."""
-        return self.session.confident
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray, stream: int = 0, *,
                    confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -195,15 +178,12 @@ def _variant(model: ResolvedModel, request: Request, max_disparity: float | None
     """The variant of a resolved model for a checked ``request`` on this CPU (``backends.choice.choose``)."""
     openvino = installed("openvino")
     cpu = cpus.this_cpu()
-    if cpu.flags is None and openvino:
+    if cpu.flags is None and openvino:  # no /proc/cpuinfo: OpenVINO's word for the instructions
         from dmn_runtime.backends.openvino_session import capabilities
 
-        found = capabilities()
-    else:
-        found = ()
-    gpu = request.provider == "auto" and "cuda" in available_providers()
-    return choose(cpu, request, model_facts(model), max_disparity=max_disparity, openvino=openvino, gpu=gpu,
-                  capabilities=found)
+        cpu = cpus.with_capabilities(cpu, capabilities())
+    gpu = request.provider == "auto" and "cuda" in AVAILABLE_PROVIDERS
+    return choose(cpu, request, model_facts(model), max_disparity=max_disparity, openvino=openvino, gpu=gpu)
 
 
 def _resolved(name_or_path: str | Path, request: Request) -> ResolvedModel:

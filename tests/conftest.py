@@ -19,7 +19,7 @@ import pytest
 
 from dmn_runtime.registry import bundled_file
 
-from .helpers import IMPLIED, IMPORTS_AT_TOP, MARKERS, SHARED, missing, missing_shared, onnx
+from .helpers import IMPLIED, IMPORTS_AT_TOP, MARKERS, SHARED, cpu_of, missing, missing_shared, onnx
 from .model_edits import EDITS
 
 HERE = Path(__file__).resolve().parent
@@ -148,6 +148,6 @@ def cpu_with(monkeypatch):
     from dmn_runtime import cpu
 
     def set_flags(*flags: str) -> None:
-        fake = cpu.Cpu("a test CPU", frozenset(flags), cpu.this_cpu().cores)
+        fake = cpu_of(set(flags), cpu.this_cpu().cores)
         monkeypatch.setattr(cpu, "this_cpu", lambda: fake)
     return set_flags

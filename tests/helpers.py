@@ -50,12 +50,19 @@ def _lacks(precision: str) -> str:
     """'' where this CPU runs ``precision`` natively (its flags, else OpenVINO's capabilities), else which
     instructions it lacks."""
     from dmn_runtime import cpu
-    from dmn_runtime.backends.choice import native
     from dmn_runtime.backends.openvino_session import capabilities
 
     here = cpu.this_cpu()
-    found = capabilities() if here.flags is None else ()
-    return "" if native(here, precision, found) else f"--precision {precision}: {here.lacks(precision)}"
+    here = cpu.with_capabilities(here, capabilities()) if here.flags is None else here
+    return "" if precision in here.native else f"--precision {precision}: {here.lacks(precision)}"
+
+
+def cpu_of(flags: set[str] | None, cores: int = 2, model: str = "a test CPU"):
+    """A dmn_runtime.cpu.Cpu with these /proc/cpuinfo ``flags`` (None: no /proc/cpuinfo), as parse_cpuinfo reads it."""
+    from dmn_runtime.cpu import parse_cpuinfo
+
+    return parse_cpuinfo(None if flags is None else f"model name\t: {model}\nflags\t\t: {' '.join(sorted(flags))}\n",
+                         cores)
 
 
 @functools.cache

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from dmn_runtime.backends.budget import budget_refusal
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.contract import ModelMetadata
-from dmn_runtime.cpu import NEEDS, Cpu
+from dmn_runtime.cpu import Cpu
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.extras import install_hint, missing_extra
 from dmn_runtime.validation.choices import check_choice
@@ -135,12 +135,6 @@ def onnxruntime_streams(cores: int, threads: int | None) -> int:
     return max(1, min(AUTO_STREAMS, threads or cores))
 
 
-def native(cpu: Cpu, precision: str, capabilities: tuple[str, ...]) -> bool:
-    """Whether the CPU runs ``precision`` natively: its flags where known, else OpenVINO's capabilities."""
-    known = cpu.runs_natively(precision)
-    return NEEDS[precision].capability in capabilities if known is None else known
-
-
 def _refusal(precision: str, facts: ModelFacts, max_disparity: float | None) -> str:
     """Why ``precision`` leaves the accuracy budget for the model scaled to ``max_disparity`` px (None: stored), or
     '' where it keeps it; int8 keeps it only in an int8 file or a bundled int8 artifact."""
@@ -163,8 +157,8 @@ def _check_asked(precision: str, facts: ModelFacts, max_disparity: float | None,
         raise missing_extra(f"--precision {precision}", "openvino", "openvino")
 
 
-def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float | None, *, openvino: bool,
-             capabilities: tuple[str, ...]) -> Variant | None:
+def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float | None, *,
+             openvino: bool) -> Variant | None:
     """The reduced precision that runs, or None (fp32 then; one the CPU lacks is fp32 with a note). An int8 file
     asked to run otherwise is left to the session, which refuses it naming the file."""
     asked = request.precision
@@ -172,13 +166,13 @@ def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float
         return None
     if asked in REDUCED:
         _check_asked(asked, facts, max_disparity, openvino)
-        return Variant("openvino", asked, f"--precision {asked}") if native(cpu, asked, capabilities) else None
+        return Variant("openvino", asked, f"--precision {asked}") if asked in cpu.native else None
     if asked != "auto" or request.backend == "onnxruntime" or not openvino:
         return None
     measured = MEASURED.get(cpu.kind)
     for precision in ("int8",) if facts.int8_file else REDUCED:
         pays = precision == "bf16" or facts.int8_file or bool(measured and measured.int8 and measured.int8 > 1)
-        if pays and native(cpu, precision, capabilities) and not _refusal(precision, facts, max_disparity):
+        if pays and precision in cpu.native and not _refusal(precision, facts, max_disparity):
             return Variant("openvino", precision, cpu.kind)
     return None
 
@@ -203,18 +197,18 @@ def _fp32(cpu: Cpu, request: Request, *, openvino: bool) -> Variant:
 
 
 def choose(cpu: Cpu, request: Request, facts: ModelFacts, *, max_disparity: float | None = None,
-           openvino: bool, gpu: bool = False, capabilities: tuple[str, ...] = ()) -> Variant:
+           openvino: bool, gpu: bool = False) -> Variant:
     """The variant that runs the model of ``facts`` on ``cpu`` for ``request`` (checked), its output scaled to
     ``max_disparity`` px (None: the stored scale). ``openvino``: whether the openvino extra is installed; ``gpu``:
-    whether this onnxruntime has CUDA (provider auto runs it there); ``capabilities``: OpenVINO's
-    OPTIMIZATION_CAPABILITIES, read where the CPU's flags are unknown. InputError (ProviderError for an int8 file
-    this CPU cannot run) for a request that cannot run."""
+    whether this onnxruntime has CUDA (provider auto runs it there); what ``cpu`` runs natively: ``cpu.native``
+    (its flags, or OpenVINO's capabilities where they are unknown: ``cpu.with_capabilities``). InputError
+    (ProviderError for an int8 file this CPU cannot run) for a request that cannot run."""
     if request.provider in GPU_PROVIDERS:
         return Variant("onnxruntime", "fp32", f"provider {request.provider}")
     if gpu and request.provider == "auto" and request.backend == "auto" and request.precision in ("auto", "fp32") \
             and not facts.int8_file:
         return Variant("onnxruntime", "fp32", "provider auto, this onnxruntime has CUDA")
-    reduced = _reduced(cpu, request, facts, max_disparity, openvino=openvino, capabilities=capabilities)
+    reduced = _reduced(cpu, request, facts, max_disparity, openvino=openvino)
     if reduced is not None:
         return reduced
     asked = request.precision

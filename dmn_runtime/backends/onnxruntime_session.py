@@ -17,10 +17,9 @@ from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.messages import one_line
 
 
-def available_providers() -> list[str]:
-    """Short names of the providers this onnxruntime build has (not a promise that they run)."""
-    built = set(onnxruntime.get_available_providers())
-    return [name for name, provider in PROVIDERS.items() if provider in built]
+# Short names of the providers this onnxruntime build has (not a promise that they run), read once at import
+AVAILABLE_PROVIDERS = tuple(name for name, provider in PROVIDERS.items()
+                            if provider in onnxruntime.get_available_providers())
 
 
 def runtime_version() -> str:
@@ -56,9 +55,9 @@ _RUN_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.RuntimeException, RuntimeEr
 
 def _open(path: Path, provider: str, threads: int | None, profile: bool,
           busy_wait: bool) -> onnxruntime.InferenceSession:
-    if provider not in available_providers():
+    if provider not in AVAILABLE_PROVIDERS:
         raise ProviderError(f"{provider}: requested, but this onnxruntime build has no {PROVIDERS[provider]} "
-                            f"(it has {', '.join(available_providers())}; install onnxruntime-gpu for cuda/tensorrt)")
+                            f"(it has {', '.join(AVAILABLE_PROVIDERS)}; install onnxruntime-gpu for cuda/tensorrt)")
     # CPU stays second so that nodes the GPU provider lacks can run; the first provider is checked below.
     providers = [PROVIDERS[provider]] if provider == "cpu" else [PROVIDERS[provider], PROVIDERS["cpu"]]
     try:
@@ -79,12 +78,10 @@ _DTYPES = {"float": "float32", "double": "float64"}
 
 def _ports(values: list[onnxruntime.NodeArg]) -> list[Port]:
     """ONNX Runtime's declared inputs or outputs -> Ports (an unnamed symbolic dimension is "?")."""
-    def dtype(kind: str) -> str:
-        name = kind.removeprefix("tensor(").removesuffix(")")
-        return _DTYPES.get(name, name)
-    return [Port(value.name, dtype(value.type),
+    kinds = [value.type.removeprefix("tensor(").removesuffix(")") for value in values]
+    return [Port(value.name, _DTYPES.get(kind, kind),
                  None if value.shape is None else tuple("?" if dim is None else dim for dim in value.shape))
-            for value in values]
+            for value, kind in zip(values, kinds)]
 
 
 def read_metadata(path: Path) -> ModelMetadata:
@@ -127,11 +124,12 @@ class OnnxRuntimeSession:
                  profile: bool = False, busy_wait: bool = True, note: str = ""):
         path = Path(path)  # a readable file and a known provider: checked at the door (model.load_model)
         self.path = path
-        on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in available_providers())
+        on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in AVAILABLE_PROVIDERS)
         self.streams = streams or (1 if on_gpu else onnxruntime_streams(cpus.this_cpu().cores, threads))
         each = split_threads(threads, self.streams)
         choice, self._session = self._choose(path, provider, each, profile, busy_wait)
         self.choice = choice.noted(note)
+        self.provider = self.choice.provider
         self.metadata = ModelMetadata.from_properties(
             self._session.get_modelmeta().custom_metadata_map, str(path))
         if self.metadata.precision is not None:
@@ -153,7 +151,7 @@ class OnnxRuntimeSession:
                 busy_wait: bool) -> tuple[SessionChoice, onnxruntime.InferenceSession]:
         if provider != "auto":
             return SessionChoice(provider), _open(path, provider, threads, profile, busy_wait)
-        if "cuda" in available_providers():
+        if "cuda" in AVAILABLE_PROVIDERS:
             try:
                 session = _open(path, "cuda", threads, profile, busy_wait)
                 _smoke_test(session)
@@ -163,20 +161,16 @@ class OnnxRuntimeSession:
                 return SessionChoice("cpu", note), _open(path, "cpu", threads, profile, busy_wait)
         return SessionChoice("cpu"), _open(path, "cpu", threads, profile, busy_wait)
 
-    @property
-    def provider(self) -> str:
-        return self.choice.provider
-
     def _failed(self, left: np.ndarray, error: Exception) -> ModelError:
         return ModelError(f"{one_line(self.path)}: the graph failed at {left.shape[3]}x{left.shape[2]} "
                           f"({one_line(str(error).splitlines()[0][:200])})")
 
-    def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, ...]:
-        """float32 [N, C, H, W] pair -> the graph's disparity (and confidence, where it has one) as they come (any
-        shape or type), without IO binding."""
+    def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> dict[str, np.ndarray]:
+        """float32 [N, C, H, W] pair -> the graph's disparity (and confidence, where it has one) by name, as they
+        come (any shape or type), without IO binding."""
         names = [OUTPUT_NAME, CONFIDENCE_NAME] if self.confident else [OUTPUT_NAME]
         try:
-            return tuple(self._session.run(names, {"left": left, "right": right}))
+            return dict(zip(names, self._session.run(names, {"left": left, "right": right})))
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
 

@@ -36,11 +36,6 @@ from dmn_runtime.validation.messages import one_line
 _HINTS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
 
 
-def exact_stages(outputs: tuple[str, ...]) -> tuple[Stage, ...]:
-    """fp32: the whole graph, in f32, writing ``outputs`` (the disparity, and a confidence where there is one)."""
-    return (Stage(False, INPUT_NAMES, outputs),)
-
-
 def _openvino(what: str):
     try:
         import openvino
@@ -113,14 +108,12 @@ _DTYPES = {"f32": "float32", "f16": "float16", "f64": "float64", "bf16": "bfloat
 
 
 def _ports(ports) -> list[Port]:
-    """OpenVINO's inputs or outputs of a model -> Ports (a dynamic dimension is "?")."""
-    def dims(shape) -> tuple[int | str, ...] | None:
-        if shape.rank.is_dynamic:
-            return None
-        return tuple(dim.get_length() if dim.is_static else "?" for dim in shape)
+    """OpenVINO's inputs or outputs of a model -> Ports (a dynamic dimension is "?"; a dynamic rank: None)."""
     kinds = [port.get_element_type().get_type_name() for port in ports]
-    return [Port(port.get_any_name(), _DTYPES.get(kind, kind), dims(port.get_partial_shape()))
-            for port, kind in zip(ports, kinds)]
+    shapes = [port.get_partial_shape() for port in ports]
+    return [Port(port.get_any_name(), _DTYPES.get(kind, kind), None if shape.rank.is_dynamic else
+                 tuple(dim.get_length() if dim.is_static else "?" for dim in shape))
+            for port, kind, shape in zip(ports, kinds, shapes)]
 
 
 class OpenVinoSession:
@@ -135,25 +128,29 @@ class OpenVinoSession:
     def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
                  max_disparity: float | None = None, profile: bool = False, note: str = ""):
         path = Path(path)  # a readable file: checked at the door (model.load_model)
-        openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
+        self._openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
-        self._core = openvino.Core()
-        self._model = self._read()
-        self.metadata = self._read_metadata()
+        self._core = self._openvino.Core()
+        self._model, self.metadata = self._read()
         ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)}
         self.confident = CONFIDENCE_NAME in [port.name for port in ports["outputs"]]
-        exact = exact_stages((OUTPUT_NAME, CONFIDENCE_NAME) if self.confident else (OUTPUT_NAME,))
-        self._stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity) or exact
+        # A reduced precision: the stages the budget allows, each cut out of the graph; fp32: the whole graph, uncut
+        stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
+        self._cut = bool(stages)
+        self._stages = stages or (Stage(False, INPUT_NAMES, tuple(port.name for port in ports["outputs"])),)
         _bypass_identity_pools(self._model)
+        if self._cut:
+            self._check_stages()
         self._threads = threads
         self._config = self._configured(streams)
         self.choice = SessionChoice("cpu", note)
+        self.provider = self.choice.provider
         self._lock = threading.Lock()  # the compiled models and the profile, shared by the streams
         self._compiled: tuple[tuple[int, ...], list] | None = None
         self._requests: dict[int, tuple[tuple[int, ...], list]] = {}
         self._profile: tuple[tuple[int, ...], list[list[Layer]]] | None = None  # a frame shape and its runs
-        check_model(path, self.metadata, **ports, run=self.run_confidence if self.confident else
-                    lambda left, right: (self.run(left, right),))
+        # The probe compiles the first shape, which fixes --streams auto (None) to OpenVINO's number
+        check_model(path, self.metadata, **ports, run=functools.partial(self._outputs, stream=0))
 
     def _configured(self, streams: int | None) -> dict:
         """OpenVINO's compile configuration for ``streams`` (None: THROUGHPUT with OpenVINO's number of streams)."""
@@ -166,17 +163,16 @@ class OpenVinoSession:
             config["PERF_COUNT"] = "YES"
         return config
 
-    def _read(self):
+    def _read(self) -> tuple[object, ModelMetadata]:
+        """The file's OpenVINO model and its metadata (OpenVINO's ONNX reader keeps metadata_props in its rt_info,
+        under "framework"); ModelError for a file OpenVINO cannot read, or unless the file's precision is the one
+        asked for."""
         try:
-            return self._core.read_model(str(self.path))
+            model = self._core.read_model(str(self.path))
         except RuntimeError as error:
             raise ModelError(f"{one_line(self.path)}: cannot be read by OpenVINO "
                              f"({one_line(str(error).splitlines()[0][:200])})") from None
-
-    def _read_metadata(self) -> ModelMetadata:
-        """The model's metadata (OpenVINO's ONNX reader keeps metadata_props in its rt_info, under "framework");
-        ModelError unless the file's precision is the one asked for."""
-        info = self._model.get_rt_info()
+        info = model.get_rt_info()
         properties = ({key: value.astype(str) for key, value in info["framework"].items()}
                       if "framework" in info else {})
         metadata = ModelMetadata.from_properties(properties, str(self.path))
@@ -186,13 +182,10 @@ class OpenVinoSession:
                              "dmn-quantize")
         if self.precision != "int8" and stored == "int8":
             raise ModelError(f"{one_line(self.path)}: an int8 model (quantized by dmn-quantize); pass --precision int8")
-        return metadata
-
-    @property
-    def provider(self) -> str:
-        return self.choice.provider
+        return model, metadata
 
     def _check_stages(self) -> None:
+        """ModelError unless the graph has every tensor that its stages read or write."""
         names = {name for op in self._model.get_ordered_ops() for port in op.outputs() for name in port.get_names()}
         missing = sorted({name for stage in self._stages for name in stage.inputs + stage.outputs} - names)
         if missing:
@@ -201,7 +194,7 @@ class OpenVinoSession:
 
     def _stage_model(self, model, stage: Stage):
         """The sub-model of ``model`` (reshaped) from ``stage.inputs`` to ``stage.outputs``."""
-        openvino = _openvino(f"--precision {self.precision}")
+        openvino = self._openvino
         ports = {name: port for op in model.get_ordered_ops() if op.get_type_name() != "Result"
                  for port in op.outputs() for name in port.get_names()}
         parameters = []
@@ -222,15 +215,15 @@ class OpenVinoSession:
         return openvino.Model(results, parameters)
 
     def _compile(self, shape: tuple[int, ...]) -> None:
-        """Every stage compiled for ``shape`` (under the lock); the first compile of --streams auto fixes the
-        number of streams to OpenVINO's optimal number of infer requests."""
-        self._check_stages()
+        """Every stage (fp32: the whole graph) compiled for ``shape`` (under the lock); the first compile of
+        --streams auto fixes the number of streams to OpenVINO's optimal number of infer requests."""
         compiled = []
         for stage in self._stages:
             model = self._model.clone()
             model.reshape({name: list(shape) for name in INPUT_NAMES})
             config = {**self._config, "INFERENCE_PRECISION_HINT": _HINTS[self.precision] if stage.reduced else "f32"}
-            compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage), config))
+            compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage) if self._cut else model,
+                                           config))
         if self.streams is None:
             self.streams = max(1, min(MAX_STREAMS, int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))))
             self._config = self._configured(self.streams)
@@ -249,7 +242,8 @@ class OpenVinoSession:
             return requests
 
     def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int) -> dict[str, np.ndarray]:
-        """float32 [N, C, H, W] pair -> every tensor the stages wrote, on infer request ``stream``."""
+        """float32 [N, C, H, W] pair -> every tensor the graph (or its stages) wrote, by name, on infer request
+        ``stream`` (its buffers: the next run overwrites them)."""
         tensors = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         try:
             requests = self._requests_for(left.shape, stream)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Protocol, Sequence, runtime_checkable
+from typing import Callable, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -42,13 +42,10 @@ class Session(Protocol):
     metadata: ModelMetadata
     backend: str            # "onnxruntime" or "openvino"
     precision: str          # "fp32", "bf16" or "int8": what the graph runs in
-    streams: int            # how many callers may run it at once, each on its own stream
+    streams: int            # how many callers may run it at once, each on its own stream (fixed at load)
     choice: SessionChoice
+    provider: str           # the short name of the provider that runs the graph (``choice.provider``)
     confident: bool         # the graph has the optional confidence output (a dmn-adapt model)
-
-    @property
-    def provider(self) -> str:
-        """The short name of the provider that runs the graph (``choice.provider``)."""
 
     def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
         """float32 [N, C, H, W] pair in [0, 1] -> float32 [N, 1, H, W] in px on ``stream`` (0 .. streams - 1, one
@@ -119,20 +116,16 @@ def check_probe(path: Path, metadata: ModelMetadata, output: np.ndarray, input_s
                          f"[0, {metadata.max_disparity:g}] px of its metadata max_disparity (an edited scale?)")
 
 
-def probe_input(metadata: ModelMetadata) -> np.ndarray:
-    """float32 [1, C, MIN_SIZE, MIN_SIZE] zeros: the smallest input the graph takes; a static model's one shape."""
-    batch, height, width = metadata.static_shape or (1, MIN_SIZE, MIN_SIZE)
-    return np.zeros((batch, metadata.in_channels, height, width), np.float32)
-
-
 def check_model(path: Path, metadata: ModelMetadata, *, inputs: Sequence[Port], outputs: Sequence[Port],
-                run: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]) -> None:
+                run: Callable[[np.ndarray, np.ndarray], Mapping[str, np.ndarray]]) -> None:
     """The one check of a model at load, for every backend: its declared ``inputs`` and ``outputs``
-    (``check_ports``), then ``run`` (float32 [N, C, H, W] pair -> the graph's outputs as they are, each [N, 1, H, W]:
-    the disparity, and the confidence where the graph declares one) once on ``probe_input``, each output held to
-    ``check_probe``. ModelError naming the model and the field."""
+    (``check_ports``), then ``run`` (float32 [N, C, H, W] pair -> the graph's outputs by name as they are, each
+    [N, 1, H, W]: the disparity, and the confidence where the graph declares one) once on the probe: zeros of the
+    smallest input the graph takes, float32 [1, C, MIN_SIZE, MIN_SIZE] (a static model's one shape), each output
+    held to ``check_probe``. ModelError naming the model and the field."""
     check_ports(path, metadata, inputs, outputs)
-    frame = probe_input(metadata)
-    names = (OUTPUT_NAME, CONFIDENCE_NAME) if CONFIDENCE_NAME in [port.name for port in outputs] else (OUTPUT_NAME,)
-    for name, output in zip(names, run(frame, frame)):
-        check_probe(path, metadata, output, frame.shape, name=name)
+    batch, height, width = metadata.static_shape or (1, MIN_SIZE, MIN_SIZE)
+    frame = np.zeros((batch, metadata.in_channels, height, width), np.float32)
+    got = run(frame, frame)
+    for name in (OUTPUT_NAME, CONFIDENCE_NAME) if CONFIDENCE_NAME in got else (OUTPUT_NAME,):
+        check_probe(path, metadata, got[name], frame.shape, name=name)

@@ -60,7 +60,7 @@ def make_optimizer(config: TrainConfig, model: torch.nn.Module) -> torch.optim.O
 
 def cpu_has_bf16() -> bool:
     """Whether this CPU has bf16 instructions (AVX512-BF16, AMX), as dmn_runtime.cpu reads its flags (unknown: no)."""
-    return bool(cpus.this_cpu().runs_natively("bf16"))
+    return "bf16" in cpus.this_cpu().native
 
 
 def resolve_device(device: str) -> str:

@@ -2,7 +2,9 @@
 import pytest
 
 from dmn_runtime import cpu
-from dmn_runtime.cpu import Cpu, parse_cpuinfo
+from dmn_runtime.cpu import parse_cpuinfo, with_capabilities
+
+from ..helpers import cpu_of
 
 CPUINFO = """processor\t: 0
 vendor_id\t: AuthenticAMD
@@ -24,8 +26,7 @@ def test_cpuinfo_gives_the_first_processors_name_and_flags():
 
 def test_without_cpuinfo_the_flags_are_unknown_not_empty():
     read = parse_cpuinfo(None, cores=4)
-    assert (read.flags, read.kind, read.runs_natively("bf16"), read.deciding_flags()) == (None, "unknown CPU", None,
-                                                                                          "-")
+    assert (read.flags, read.kind, read.native, read.deciding_flags()) == (None, "unknown CPU", frozenset(), "-")
 
 
 @pytest.mark.parametrize("flags, kind, bf16, int8", [
@@ -39,12 +40,29 @@ def test_without_cpuinfo_the_flags_are_unknown_not_empty():
     (set(), "no AVX2", False, False),  # an ARM's /proc/cpuinfo names its flags 'Features'
 ])
 def test_the_kind_and_native_precisions_follow_the_flags(flags, kind, bf16, int8):
-    read = Cpu("x", frozenset(flags), 2)
-    assert (read.kind, read.runs_natively("bf16"), read.runs_natively("int8")) == (kind, bf16, int8)
+    read = cpu_of(flags)
+    assert (read.kind, "bf16" in read.native, "int8" in read.native) == (kind, bf16, int8)
+
+
+@pytest.mark.parametrize("precision, flags, capabilities, expected", [
+    ("bf16", {"avx512f", "avx512_bf16"}, (), True),
+    ("bf16", {"avx512f", "amx_bf16", "amx_tile"}, (), True),
+    ("bf16", {"avx512f", "avx512_vnni"}, ("BF16", "FP32"), False),  # flags known: they decide
+    ("bf16", None, ("BF16", "FP32"), True),                        # no /proc/cpuinfo: OpenVINO's word
+    ("bf16", None, ("FP32",), False),
+    ("int8", {"avx512f", "avx512_vnni"}, (), True),
+    ("int8", {"avx2", "avx_vnni"}, (), True),
+    ("int8", {"avx512f", "amx_tile", "amx_int8"}, (), True),
+    ("int8", {"avx2", "fma"}, ("INT8", "FP32"), False),  # flags known: they decide (OpenVINO says INT8 on AVX2)
+    ("int8", None, ("INT8", "FP32"), True),
+    ("int8", None, ("FP32",), False),
+])
+def test_native_instructions_are_read_from_the_cpu_flags_where_known(precision, flags, capabilities, expected):
+    assert (precision in with_capabilities(cpu_of(flags), capabilities).native) is expected
 
 
 def test_what_a_cpu_lacks_is_named_with_the_flags_that_would_do():
-    assert Cpu("x", frozenset({"avx2"}), 2).lacks("int8") == (
+    assert cpu_of({"avx2"}).lacks("int8") == (
         "this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or amx_int8)")
 
 

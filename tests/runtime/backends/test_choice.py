@@ -4,10 +4,12 @@ import pytest
 
 from dmn_runtime.backends import choice
 from dmn_runtime.backends.choice import (MEASURED, Measured, ModelFacts, Request, Variant, check_request,
-                                         check_streams, choose, native, onnxruntime_streams)
-from dmn_runtime.cpu import Cpu
+                                         check_streams, choose, onnxruntime_streams)
+from dmn_runtime.cpu import with_capabilities
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.registry import CARDS
+
+from ...helpers import cpu_of
 
 AMX = {"avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16", "amx_int8"}
 ZEN4 = {"avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16"}
@@ -36,9 +38,9 @@ def measured(monkeypatch):
 
 
 def picked(flags, model, request=Request(), *, openvino=True, gpu=False, max_disparity=None, capabilities=()):
-    cpu = Cpu("a test CPU", None if flags is None else frozenset(flags), 2)
+    cpu = with_capabilities(cpu_of(flags), capabilities)
     variant = choose(cpu, request, model if isinstance(model, ModelFacts) else facts(model),
-                     max_disparity=max_disparity, openvino=openvino, gpu=gpu, capabilities=capabilities)
+                     max_disparity=max_disparity, openvino=openvino, gpu=gpu)
     return variant.line(), variant.note
 
 
@@ -101,7 +103,7 @@ def test_provider_auto_with_cuda_in_onnxruntime_runs_there_unless_a_cpu_precisio
     (AVX512, "int8", "fp32 on OpenVINO: AVX-512, measured 1.10x ONNX Runtime"),
 ])
 def test_an_explicit_precision_the_cpu_lacks_runs_the_exact_choice_with_a_note(flags, precision, line):
-    lacks = Cpu("x", frozenset(flags), 2).lacks(precision)
+    lacks = cpu_of(flags).lacks(precision)
     assert picked(flags, "sintel", Request(precision=precision)) == (
         line, f"--precision {precision}: {lacks}; running fp32 (exact)")
 
@@ -185,24 +187,6 @@ def test_bad_streams_are_one_line(streams, threads, message):
                                                    (200, None, 8)])
 def test_onnxruntime_runs_one_single_threaded_session_per_core_for_many_pairs_up_to_eight(cores, threads, streams):
     assert onnxruntime_streams(cores, threads) == streams
-
-
-@pytest.mark.parametrize("precision, flags, capabilities, expected", [
-    ("bf16", {"avx512f", "avx512_bf16"}, (), True),
-    ("bf16", {"avx512f", "amx_bf16", "amx_tile"}, (), True),
-    ("bf16", {"avx512f", "avx512_vnni"}, ("BF16", "FP32"), False),  # flags known: they decide
-    ("bf16", None, ("BF16", "FP32"), True),                        # no /proc/cpuinfo: OpenVINO's word
-    ("bf16", None, ("FP32",), False),
-    ("int8", {"avx512f", "avx512_vnni"}, (), True),
-    ("int8", {"avx2", "avx_vnni"}, (), True),
-    ("int8", {"avx512f", "amx_tile", "amx_int8"}, (), True),
-    ("int8", {"avx2", "fma"}, ("INT8", "FP32"), False),  # flags known: they decide (OpenVINO says INT8 on AVX2)
-    ("int8", None, ("INT8", "FP32"), True),
-    ("int8", None, ("FP32",), False),
-])
-def test_native_instructions_are_read_from_the_cpu_flags_where_known(precision, flags, capabilities, expected):
-    cpu = Cpu("x", None if flags is None else frozenset(flags), 2)
-    assert native(cpu, precision, capabilities) is expected
 
 
 def test_the_line_says_precision_backend_and_why():

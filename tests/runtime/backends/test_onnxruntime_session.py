@@ -7,7 +7,7 @@ import pytest
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.model import load_model
 from dmn_runtime.registry import bundled_file
-from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession, _session_options, available_providers
+from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, _session_options
 
 
 def test_cpu_is_used_and_reported():
@@ -15,13 +15,13 @@ def test_cpu_is_used_and_reported():
     assert (session.provider, session.choice.note) == ("cpu", "")
 
 
-@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+@pytest.mark.skipif("cuda" in AVAILABLE_PROVIDERS, reason="this onnxruntime has CUDA")
 def test_auto_without_cuda_is_cpu_without_a_note():
     session = OnnxRuntimeSession(bundled_file("kitti2015"))
     assert (session.provider, session.choice.note) == ("cpu", "")
 
 
-@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+@pytest.mark.skipif("cuda" in AVAILABLE_PROVIDERS, reason="this onnxruntime has CUDA")
 @pytest.mark.parametrize("provider", ["cuda", "tensorrt"])
 def test_asking_for_a_gpu_provider_that_is_missing_fails_instead_of_falling_back(provider):
     with pytest.raises(ProviderError, match=f"^{provider}: requested, but this onnxruntime build has no "

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession
-from dmn_runtime.backends.session import (PROBE_TOLERANCE, Port, Session, SessionChoice, check_ports, check_probe,
-                                          probe_input)
+from dmn_runtime.backends.session import (PROBE_TOLERANCE, Port, Session, SessionChoice, check_model, check_ports,
+                                          check_probe)
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import ModelError
 from dmn_runtime.registry import CARDS, bundled_file
@@ -16,6 +16,17 @@ METADATA = ModelMetadata.from_properties(PROPERTIES, "m.onnx")
 SHAPE = ("n", 3, "h", "w")
 INPUTS = [Port("left", "float32", SHAPE), Port("right", "float32", SHAPE)]
 OUTPUT = Port("disparity", "float32", ("n", 1, "h", "w"))
+
+
+def probed(metadata, inputs, outputs):
+    """The frames check_model runs a model's probe on (a graph that outputs zeros)."""
+    frames = []
+
+    def run(left, right):
+        frames.append((left, right))
+        return {"disparity": np.zeros((left.shape[0], 1, *left.shape[2:]), np.float32)}
+    check_model("m.onnx", metadata, inputs=inputs, outputs=outputs, run=run)
+    return frames
 
 
 @pytest.mark.parametrize("inputs, outputs, message", [
@@ -63,8 +74,8 @@ STATIC_INPUTS = [Port("left", "float32", (2, 3, 16, 24)), Port("right", "float32
 
 
 def test_a_static_model_declares_the_shape_of_its_metadata_and_is_probed_at_it():
-    check_ports("m.onnx", STATIC, STATIC_INPUTS, [Port("disparity", "float32", (2, 1, 16, 24))])
-    assert probe_input(STATIC).shape == (2, 3, 16, 24)
+    [(left, right)] = probed(STATIC, STATIC_INPUTS, [Port("disparity", "float32", (2, 1, 16, 24))])
+    assert left.shape == right.shape == (2, 3, 16, 24)
 
 
 @pytest.mark.parametrize("inputs, output, message", [
@@ -109,8 +120,8 @@ def test_a_probe_output_up_to_the_stored_scale_passes(high):
 
 
 def test_the_probe_is_the_smallest_input_in_the_models_channels():
-    frame = probe_input(METADATA)
-    assert (frame.shape, frame.dtype, frame.any()) == ((1, 3, 8, 8), np.float32, False)
+    [(left, right)] = probed(METADATA, INPUTS, [OUTPUT])
+    assert all((frame.shape, frame.dtype, frame.any()) == ((1, 3, 8, 8), np.float32, False) for frame in (left, right))
 
 
 @pytest.mark.parametrize("choice, note, expected", [

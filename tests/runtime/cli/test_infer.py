@@ -11,7 +11,7 @@ from dmn_runtime.io.formats import colorize, read_disparity, read_pfm
 from dmn_runtime.io.images import read_image
 
 from dmn_runtime.registry import DEFAULT_MODEL, bundled_file, card
-from dmn_runtime.backends.onnxruntime_session import available_providers
+from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS
 
 from ...helpers import DEFAULT_LINE, SAMPLES, onnx, wait_for, write_video
 
@@ -68,7 +68,7 @@ def test_with_warnings_as_errors_a_saturating_pair_fails_alone(tmp_path):
     assert sorted(path.name for path in (tmp_path / "out").iterdir()) == ["b.png"]
 
 
-@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+@pytest.mark.skipif("cuda" in AVAILABLE_PROVIDERS, reason="this onnxruntime has CUDA")
 @pytest.mark.parametrize("provider", ["auto", "cpu"])
 def test_the_provider_that_runs_is_reported_without_a_note_on_a_cpu_build(tmp_path, provider):
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.pfm", "--provider", provider, "--model", "sintel")

@@ -12,7 +12,7 @@ from dmn_runtime.cli.infer import main
 from dmn_runtime.running.ray_engine import ActorPlan, plan_actors, predict_dataset
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.io.formats import read_pfm
-from dmn_runtime.backends.onnxruntime_session import available_providers
+from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS
 
 MODEL = "kitti2015"  # gray: the smallest input
 HEIGHT, WIDTH = 64, 96
@@ -148,7 +148,7 @@ def test_an_actor_that_dies_ends_the_run_in_one_line():
     assert str(error.value) == "the Ray run failed: The actor died unexpectedly before finishing this task."
 
 
-@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+@pytest.mark.skipif("cuda" in AVAILABLE_PROVIDERS, reason="this onnxruntime has CUDA")
 def test_an_actor_whose_model_does_not_load_is_one_error_line(tmp_path, cluster):
     write_pairs(tmp_path, ["a"])
     result = infer(*sources(tmp_path, "list"), "-o", tmp_path / "out", "--model", MODEL, "--engine", "ray",
