@@ -165,17 +165,12 @@ class DisparityModel:
         return disparity if certainty is None else (disparity, certainty)
 
 
-def model_facts(model: ResolvedModel) -> ModelFacts:
-    """What the backend choice reads of a resolved model: a bundled name's registry card, a path's own metadata."""
-    entry = model.card
-    if entry is not None:
-        return ModelFacts(entry.name, entry.name, entry.max_disparity, entry.bf16_stages is not None,
-                          int8_artifact=entry.int8)
-    return ModelFacts.of(model.given, read_metadata(model.path))
-
-
 def _variant(model: ResolvedModel, request: Request, max_disparity: float | None) -> Variant:
-    """The variant of a resolved model for a checked ``request`` on this CPU (``backends.choice.choose``)."""
+    """The variant of a resolved model for a checked ``request`` on this CPU (``backends.choice.choose``), from
+    what the choice reads of the model: a bundled name's registry card, a path's own metadata."""
+    card = model.card
+    facts = (ModelFacts(card.name, card.name, card.max_disparity, card.bf16_stages is not None, int8_artifact=card.int8)
+             if card is not None else ModelFacts.of(model.given, read_metadata(model.path)))
     openvino = installed("openvino")
     cpu = cpus.this_cpu()
     if cpu.flags is None and openvino:  # no /proc/cpuinfo: OpenVINO's word for the instructions
@@ -183,7 +178,7 @@ def _variant(model: ResolvedModel, request: Request, max_disparity: float | None
 
         cpu = cpus.with_capabilities(cpu, capabilities())
     gpu = request.provider == "auto" and "cuda" in AVAILABLE_PROVIDERS
-    return choose(cpu, request, model_facts(model), max_disparity=max_disparity, openvino=openvino, gpu=gpu)
+    return choose(cpu, request, facts, max_disparity=max_disparity, openvino=openvino, gpu=gpu)
 
 
 def _resolved(name_or_path: str | Path, request: Request) -> ResolvedModel:

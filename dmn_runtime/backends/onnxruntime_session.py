@@ -128,7 +128,7 @@ class OnnxRuntimeSession:
         self.streams = streams or (1 if on_gpu else onnxruntime_streams(cpus.this_cpu().cores, threads))
         each = split_threads(threads, self.streams)
         choice, self._session = self._choose(path, provider, each, profile, busy_wait)
-        self.choice = choice.noted(note)
+        self.choice = SessionChoice(choice.provider, "; ".join(filter(None, (choice.note, note))))
         self.provider = self.choice.provider
         self.metadata = ModelMetadata.from_properties(
             self._session.get_modelmeta().custom_metadata_map, str(path))

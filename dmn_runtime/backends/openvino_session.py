@@ -83,22 +83,18 @@ def capabilities() -> tuple[str, ...]:
         return tuple(openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
 
 
-def _is_identity_pool(op) -> bool:
-    """A 1x1, stride-1, unpadded MaxPool whose indices nobody reads: a copy of its input."""
-    if op.get_type_name() != "MaxPool":
-        return False
-    attributes = op.get_attributes()
-    return (all(list(attributes[key]) == [1, 1] for key in ("kernel", "strides"))
-            and all(not any(attributes[key]) for key in ("pads_begin", "pads_end"))
-            and list(attributes.get("dilations", [1, 1])) == [1, 1]
-            and all(not output.get_target_inputs() for output in op.outputs()[1:]))
-
-
 def _bypass_identity_pools(model) -> None:
-    """Connect each identity MaxPool's readers to its input. The shipped graph has one to steer ONNX Runtime's
-    layout (docs/PERFORMANCE.md, step 4); in OpenVINO it is a full-resolution copy, 27 % of a 1024x436 frame."""
+    """Connect the readers of each identity MaxPool (1x1, stride 1, unpadded, its indices read by nobody: a copy of
+    its input) to its input. The shipped graph has one to steer ONNX Runtime's layout (docs/PERFORMANCE.md, step 4);
+    in OpenVINO it is a full-resolution copy, 27 % of a 1024x436 frame."""
     for op in model.get_ordered_ops():
-        if _is_identity_pool(op):
+        if op.get_type_name() != "MaxPool":
+            continue
+        attributes = op.get_attributes()
+        if (all(list(attributes[key]) == [1, 1] for key in ("kernel", "strides"))
+                and all(not any(attributes[key]) for key in ("pads_begin", "pads_end"))
+                and list(attributes.get("dilations", [1, 1])) == [1, 1]
+                and all(not output.get_target_inputs() for output in op.outputs()[1:])):
             op.output(0).replace(op.input_value(0))
 
 

@@ -30,10 +30,6 @@ class SessionChoice:
     provider: str   # short name of the provider that actually runs the graph
     note: str = ""  # why, where it is not the one asked for (auto passed over cuda, a precision the CPU lacks)
 
-    def noted(self, note: str) -> SessionChoice:
-        """The same provider with ``note`` appended to the note ('; ' between them)."""
-        return SessionChoice(self.provider, "; ".join(filter(None, (self.note, note))))
-
 
 @runtime_checkable
 class Session(Protocol):

@@ -8,6 +8,16 @@ from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.model import load_model
 from dmn_runtime.registry import bundled_file
 from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, _session_options
+from dmn_runtime.backends.session import SessionChoice
+
+
+@pytest.mark.parametrize("found, note, expected", [("", "", ""), ("", "b", "b"), ("a", "", "a"), ("a", "b", "a; b")])
+def test_the_callers_note_follows_the_provider_choices(monkeypatch, found, note, expected):
+    choose = OnnxRuntimeSession._choose
+    monkeypatch.setattr(OnnxRuntimeSession, "_choose",
+                        staticmethod(lambda *args: (SessionChoice("cpu", found), choose(*args)[1])))
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu", note=note)
+    assert session.choice == SessionChoice("cpu", expected)
 
 
 def test_cpu_is_used_and_reported():

@@ -191,15 +191,16 @@ def test_dmn_infer_runs_bf16_and_says_so(tmp_path, model, header):
 def test_only_the_identity_max_pool_is_bypassed():
     import openvino
 
-    from dmn_runtime.backends.openvino_session import _bypass_identity_pools, _is_identity_pool
+    from dmn_runtime.backends.openvino_session import _bypass_identity_pools
 
     model = openvino.Core().read_model(str(bundled_file("sintel")))
-    pools = lambda: [(op.get_type_name(), _is_identity_pool(op)) for op in model.get_ordered_ops()  # noqa: E731
-                     if op.get_type_name() == "MaxPool"]
-    assert sorted(pools()) == [("MaxPool", False)] * 2 + [("MaxPool", True)]
+    pools = lambda: sorted(list(op.get_attributes()["kernel"]) for op in model.get_ordered_ops()  # noqa: E731
+                           if op.get_type_name() == "MaxPool")
+    before = pools()
     _bypass_identity_pools(model)
     model.validate_nodes_and_infer_types()
-    assert pools() == [("MaxPool", False)] * 2  # the 8x8 and 1/8-resolution pools stay
+    assert [kernel for kernel in before if kernel != [1, 1]] == pools() and len(before) == 3
+    assert [1, 1] in before and [1, 1] not in pools()  # the identity pool goes; the 8x8 and 1/8-resolution pools stay
 
 
 FP32_NOTE = "--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); running fp32 (exact)"

@@ -2,8 +2,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession
-from dmn_runtime.backends.session import (PROBE_TOLERANCE, Port, Session, SessionChoice, check_model, check_ports,
-                                          check_probe)
+from dmn_runtime.backends.session import PROBE_TOLERANCE, Port, Session, check_model, check_ports, check_probe
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import ModelError
 from dmn_runtime.registry import CARDS, bundled_file
@@ -122,16 +121,6 @@ def test_a_probe_output_up_to_the_stored_scale_passes(high):
 def test_the_probe_is_the_smallest_input_in_the_models_channels():
     [(left, right)] = probed(METADATA, INPUTS, [OUTPUT])
     assert all((frame.shape, frame.dtype, frame.any()) == ((1, 3, 8, 8), np.float32, False) for frame in (left, right))
-
-
-@pytest.mark.parametrize("choice, note, expected", [
-    (SessionChoice("cpu"), "", SessionChoice("cpu", "")),
-    (SessionChoice("cpu"), "b", SessionChoice("cpu", "b")),
-    (SessionChoice("cpu", "a"), "", SessionChoice("cpu", "a")),
-    (SessionChoice("cpu", "a"), "b", SessionChoice("cpu", "a; b")),
-])
-def test_a_note_is_appended_to_the_choice(choice, note, expected):
-    assert choice.noted(note) == expected
 
 
 def openvino_session(path):
