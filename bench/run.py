@@ -63,13 +63,18 @@ def train_report(plan: BenchPlan) -> dict:
             "notes": ["--train: hz is training samples/s (forward, loss, backward, update) at the crop WxH"]}
 
 
+def _macs(model, height: int, width: int) -> int:
+    """A loaded model's multiply-accumulates per frame at height x width, counted by its session from the file it
+    runs (OpenVINO: from its own graph, no second session; ONNX Runtime: ``flops.node_macs``)."""
+    return sum(count for _, count in model.session.macs((1, model.metadata.in_channels, height, width)).values())
+
+
 def stream_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
     """dmn-bench on live input: capture -> model -> disparity in memory, for --seconds or --iters pairs; one row,
     its ``extra["stream"]`` the latency capture to disparity and the frames captured and dropped."""
     import numpy as np
 
     from dmn_runtime import load_model
-    from dmn_runtime.backends.flops import graph_macs
     from dmn_runtime.running.signals import signals_stop
     from dmn_runtime.inputs.live import open_live, stream_specs
 
@@ -96,7 +101,7 @@ def stream_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
     row = make_row(run.resolution, times.predict_seconds, batch=1, provider=model.provider,
                    threads=options.threads or os.cpu_count(), variant=label, model=model.metadata.name,
                    end_to_end=np.diff(times.done_at) if len(times.done_at) > 1 else None,
-                   macs_per_frame=graph_macs(model.session.path, 1, model.metadata.in_channels, height, width))
+                   macs_per_frame=_macs(model, height, width))
     stream = stream_fields(times, source.captured, source.dropped, options.realtime, source.max_skew)
     row.extra["stream"] = {"source": source.label, "sbs": options.sbs, **stream, "end": source.end}
     note = (f"stream{' (realtime)' if options.realtime else ''}: {stream['pairs']} pairs in {stream['seconds']:.1f} s "
@@ -126,7 +131,6 @@ def rows_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
 def _time_run(plan: BenchPlan, run: Run, scratch: Path, say: Callable[[str], None]) -> tuple[list[Row], list[str]]:
     """One run's rows (every batch size, every variant and baseline) and notes."""
     from dmn_runtime import load_model
-    from dmn_runtime.backends.flops import graph_macs
 
     from dmn_bench.variants import load_variants
 
@@ -134,7 +138,7 @@ def _time_run(plan: BenchPlan, run: Run, scratch: Path, say: Callable[[str], Non
     timed, notes = load_variants(options, run.model, run.width, run.height, say, batches=plan.batches)
     default = timed[0].model
     name, channels = default.metadata.name, default.metadata.in_channels
-    macs = {"dmn": graph_macs(default.session.path, 1, channels, run.height, run.width)}  # the file it runs
+    macs = {"dmn": _macs(default, run.height, run.width)}  # the file it runs
     baselines = {}
     if "naive" in options.compare:
         from dmn_bench.baselines import export_naive
@@ -142,7 +146,7 @@ def _time_run(plan: BenchPlan, run: Run, scratch: Path, say: Callable[[str], Non
         naive_path = export_naive(name, scratch / f"{name}-naive.onnx")
         baselines["naive"] = load_model(naive_path, provider=options.provider, backend="onnxruntime",
                                         precision="fp32", threads=options.threads)
-        macs["naive"] = graph_macs(naive_path, 1, channels, run.height, run.width)
+        macs["naive"] = _macs(baselines["naive"], run.height, run.width)
     files_run = _files_call(plan, run, scratch, name) if options.files else None
     rows = []
     with ThreadPoolExecutor(max(entry.model.streams for entry in timed), thread_name_prefix="dmn-bench") as pool:

@@ -9,6 +9,7 @@ import onnxruntime
 
 from dmn_runtime.contract import CONFIDENCE_NAME, INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
 from dmn_runtime.errors import ModelError, ProviderError
+from dmn_runtime.backends import flops
 from dmn_runtime.backends.choice import onnxruntime_streams
 from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs, read_trace
 from dmn_runtime.backends.providers import PROVIDERS
@@ -195,6 +196,12 @@ class OnnxRuntimeSession:
             raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
         disparity, confidence = self._outputs(left, right, stream)
         return disparity, confidence
+
+    def macs(self, shape: tuple[int, ...]) -> dict[str, tuple[str, int]]:
+        """Frame shape [N, C, H, W] -> {node name: (op type, multiply-accumulates per run of the whole batch)} of
+        every counted node of this session's file (``flops.node_macs``: ONNX Runtime exposes no graph shapes, so
+        they come from a profiled run of the unoptimised graph in a session of its own)."""
+        return flops.node_macs(self.path, *shape)
 
     def end_profiling(self) -> Profile:
         """The per-layer profile of stream 0's runs at its last frame shape (``profile.aggregate``), from ONNX

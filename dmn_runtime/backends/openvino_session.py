@@ -26,7 +26,7 @@ from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.extras import missing_extra
 from dmn_runtime.backends.budget import check_budget
 from dmn_runtime.backends.choice import MAX_STREAMS
-from dmn_runtime.backends.profile import Layer, Profile, aggregate
+from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.messages import one_line
 
@@ -97,6 +97,12 @@ def _bypass_identity_pools(model) -> None:
                 and all(not output.get_target_inputs() for output in op.outputs()[1:])):
             op.output(0).replace(op.input_value(0))
 
+
+# OpenVINO's op types of the ONNX ops whose multiply-accumulates are counted (profile.COUNTED): the ONNX op, and
+# whether OpenVINO's weight has a leading group axis ([G, O/G, ...] where ONNX has [O, ...])
+_COUNTED = {"Convolution": ("Conv", False), "GroupConvolution": ("Conv", True),
+            "ConvolutionBackpropData": ("ConvTranspose", False),
+            "GroupConvolutionBackpropData": ("ConvTranspose", True), "MatMul": ("MatMul", False)}
 
 # OpenVINO's element types by numpy's names (bfloat16 has none in numpy)
 _DTYPES = {"f32": "float32", "f16": "float16", "f64": "float64", "bf16": "bfloat16", "i64": "int64", "i32": "int32",
@@ -278,17 +284,34 @@ class OpenVinoSession:
                 self._profile = (shape, [])
             self._profile[1].append(run)
 
+    def macs(self, shape: tuple[int, ...]) -> dict[str, tuple[str, int]]:
+        """Frame shape [N, C, H, W] -> {node name: (ONNX op type, multiply-accumulates per run of the whole batch)}
+        of every counted node (``profile.COUNTED``) by the graph's own node names, from the shapes OpenVINO infers
+        for this session's graph reshaped to ``shape``: no run and no second session, the figures of
+        ``flops.node_macs`` (ONNX Runtime's record of an unoptimised run)."""
+        model = self._model.clone()
+        model.reshape({name: list(shape) for name in INPUT_NAMES})
+        counted = {}
+        for op in model.get_ordered_ops():
+            if op.get_type_name() not in _COUNTED:
+                continue
+            kind, grouped = _COUNTED[op.get_type_name()]
+            weight = tuple(op.get_input_shape(1))
+            weight = (weight[0] * weight[1], *weight[2:]) if grouped else weight
+            # OpenVINO names a node after the ONNX node it came from ("node_conv2d/WithoutBiases")
+            counted[op.get_friendly_name().split("/", 1)[0]] = (kind, node_macs(
+                kind, (tuple(op.get_input_shape(0)), weight), (tuple(op.get_output_shape(0)),)))
+        return counted
+
     def end_profiling(self) -> Profile:
         """The per-layer profile of the runs at the last frame shape (``profile.aggregate``), each layer's
-        multiply-accumulates from the graph's node of its name (``flops.node_macs``); InputError where the session
-        was not opened to profile, or has not run."""
-        from dmn_runtime.backends.flops import node_macs
-
+        multiply-accumulates from the graph's node of its name (``macs``); InputError where the session was not
+        opened to profile, or has not run."""
         if not self.profiling or self._profile is None:
             raise InputError("no profile: the session was not opened with profile=True, or has not run")
         shape, runs = self._profile
         profile = aggregate(self.backend, shape, runs)
-        macs = node_macs(self.path, *shape)
+        macs = self.macs(shape)
         for layer in profile.layers:
             layer.macs = macs.get(layer.name.split(":", 1)[-1].split("/", 1)[0], ("", 0))[1]
         return profile

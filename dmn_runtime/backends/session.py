@@ -51,6 +51,10 @@ class Session(Protocol):
         """float32 [N, C, H, W] pair in [0, 1] -> (float32 [N, 1, H, W] disparity px, float32 [N, 1, H, W] confidence
         in [0, 1]) on ``stream``, for a ``confident`` graph; a failing graph: ModelError."""
 
+    def macs(self, shape: tuple[int, ...]) -> dict[str, tuple[str, int]]:
+        """Frame shape [N, C, H, W] -> {node name: (op type, multiply-accumulates per run of the whole batch)} of
+        every counted node of the graph (``profile.COUNTED``), the figures of ``flops.node_macs``."""
+
     def end_profiling(self) -> Profile:
         """The per-layer profile of the runs at the last frame shape (a session opened to profile)."""
 

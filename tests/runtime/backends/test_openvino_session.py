@@ -395,3 +395,17 @@ def test_openvinos_cpu_plugin_leaves_the_threads_signal_stack_as_it_was(edited_m
         OpenVinoSession(edited_model("half_size"), precision="fp32")  # a second, refused after compiling
     assert signal_stack() == before
     del kept
+
+
+@pytest.mark.openvino
+@pytest.mark.parametrize("name, file, precision, shape", [
+    ("sintel", "onnx", "fp32", (1, 3, 436, 1024)),  # dmn-bench --res 1024x436
+    ("kitti2015", "onnx", "fp32", (2, 1, 37, 51)),  # gray, a batch, sides that are no multiple of 8
+    ("sintel", "int8", "int8", (1, 3, 40, 56)),     # the quantized graph
+])
+def test_the_multiply_adds_come_from_the_sessions_own_graph_with_onnx_runtimes_figures(name, file, precision, shape):
+    from dmn_runtime.backends.flops import node_macs
+    from dmn_runtime.backends.openvino_session import OpenVinoSession
+
+    path = bundled_file(name, file)
+    assert OpenVinoSession(path, precision=precision).macs(shape) == node_macs(path, *shape)
