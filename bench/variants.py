@@ -44,9 +44,9 @@ def sample_at(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
                  for side in ("left", "right"))
 
 
-def _explicit(options, model: str, taken: set[tuple[str, str]]) -> tuple[list[tuple[str, str]], list[str]]:
-    """The explicit (backend, precision) pairs that run here as asked and are not yet ``taken``, and a note for each
-    that does not run here."""
+def _explicit(options, model, taken: set[tuple[str, str]]) -> tuple[list[tuple[str, str]], list[str]]:
+    """The explicit (backend, precision) pairs that run ``model`` (a registry.ResolvedModel) here as asked and are
+    not yet ``taken``, and a note for each that does not run here."""
     from dmn_runtime.backends.choice import Request
     from dmn_runtime.errors import DmnError
     from dmn_runtime.model import choose_variant
@@ -72,9 +72,12 @@ def load_variants(options, model: str, width: int, height: int, say: Callable[[s
     to its shape at every batch before anything runs."""
     from dmn_runtime import load_model
     from dmn_runtime.backends.budget import check_accuracy
+    from dmn_runtime.registry import resolve
+
+    resolved = resolve(model)  # once, for every variant
 
     def load(backend: str, precision: str, streams: int | None = options.streams):
-        loaded = load_model(model, provider=options.provider, backend=backend, precision=precision,
+        loaded = load_model(resolved, provider=options.provider, backend=backend, precision=precision,
                             threads=options.threads, streams=streams)
         for batch in batches:
             loaded.check_shape(batch, width, height, hint="time it at its own --res and --batch")
@@ -85,7 +88,7 @@ def load_variants(options, model: str, width: int, height: int, say: Callable[[s
     timed = [Timed(label(default), default, True)]
     notes = [f"note: {default.session.choice.note}"] if default.session.choice.note else []
     if "variants" in options.compare:
-        runnable, skipped = _explicit(options, model, {(default.backend, default.precision)})
+        runnable, skipped = _explicit(options, resolved, {(default.backend, default.precision)})
         timed += [Timed(LABELS[pair], load(*pair), False) for pair in runnable]
         notes += skipped
     inexact = [entry for entry in timed if entry.label != "dmn"]

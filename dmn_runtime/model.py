@@ -181,16 +181,17 @@ def _variant(model: ResolvedModel, request: Request, max_disparity: float | None
     return choose(cpu, request, facts, max_disparity=max_disparity, openvino=openvino, gpu=gpu)
 
 
-def _resolved(name_or_path: str | Path, request: Request) -> ResolvedModel:
-    """The door's resolution of a model: its file there, and for int8 a bundled name's int8 artifact."""
-    model = resolve(name_or_path)
+def _resolved(name_or_path: str | Path | ResolvedModel, request: Request) -> ResolvedModel:
+    """The door's resolution of a model (one resolved already, ``registry.resolve``'s, is not resolved again): its
+    file there, and for int8 a bundled name's int8 artifact."""
+    model = name_or_path if isinstance(name_or_path, ResolvedModel) else resolve(name_or_path)
     model.check_file()
     if request.precision == "int8":
         model.file("int8")  # a bundled name without an int8 artifact: refused here
     return model
 
 
-def choose_variant(name_or_path: str | Path, request: Request, max_disparity: float | None = None) -> Variant:
+def choose_variant(name_or_path: str | Path | ResolvedModel, request: Request, max_disparity: float | None = None) -> Variant:
     """The variant ``load_model`` runs the model in for ``request`` on this CPU (``backends.choice.choose``)."""
     request = check_request(request)
     return _variant(_resolved(name_or_path, request), request, max_disparity)
@@ -213,10 +214,10 @@ def open_model(model: ResolvedModel, request: Request, *, threads: int | None, s
     return DisparityModel(session, max_disparity=max_disparity, variant=variant)
 
 
-def load_model(name_or_path: str | Path = DEFAULT_MODEL, *, provider: str = "auto", backend: str = "auto",
+def load_model(name_or_path: str | Path | ResolvedModel = DEFAULT_MODEL, *, provider: str = "auto", backend: str = "auto",
                precision: str = "auto", threads: int | None = None, streams: int | None = 1,
                max_disparity: float | None = None, profile: bool = False, busy_wait: bool = True) -> DisparityModel:
-    """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in the variant
+    """A bundled name or .onnx path (or a model ``registry.resolve`` resolved) -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in the variant
     ``choose_variant`` picks for ``backend`` (auto, onnxruntime, openvino) and ``precision`` (auto: the fastest
     within the accuracy budget on this CPU; fp32: exact; bf16, int8: OpenVINO on the CPU's instructions, where the
     CPU lacks them the exact fp32 model with a note). ``streams``: sessions (or infer requests) that callers may run
