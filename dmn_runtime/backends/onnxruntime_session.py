@@ -100,14 +100,6 @@ def read_metadata(path: Path) -> ModelMetadata:
     return ModelMetadata.from_properties(session.get_modelmeta().custom_metadata_map, str(path))
 
 
-def split_threads(threads: int | None, streams: int) -> int | None:
-    """Each of ``streams`` sessions' intra-op threads: ``threads`` (None: the CPUs this process may use) shared
-    out, at least one each; None (ONNX Runtime's default) for one stream without --threads."""
-    if streams == 1:
-        return threads
-    return max(1, (threads or cpus.this_cpu().cores) // streams)
-
-
 class OnnxRuntimeSession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale).
 
@@ -127,7 +119,9 @@ class OnnxRuntimeSession:
         self.path = path
         on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in AVAILABLE_PROVIDERS)
         self.streams = streams or (1 if on_gpu else onnxruntime_streams(cpus.this_cpu().cores, threads))
-        each = split_threads(threads, self.streams)
+        # Each session's intra-op threads: --threads (None: the CPUs this process may use) shared out, at least one
+        # each; None (ONNX Runtime's default) for one stream without --threads.
+        each = threads if self.streams == 1 else max(1, (threads or cpus.this_cpu().cores) // self.streams)
         choice, self._session = self._choose(path, provider, each, profile, busy_wait)
         self.choice = SessionChoice(choice.provider, "; ".join(filter(None, (choice.note, note))))
         self.provider = self.choice.provider
