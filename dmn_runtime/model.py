@@ -14,7 +14,7 @@ from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.extras import installed
 from dmn_runtime.preprocess import check_batch, check_image, check_network_input, check_pair, to_network
 from dmn_runtime.backends.choice import ModelFacts, Request, Variant, check_request, check_streams, choose
-from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession, available_providers, read_metadata
+from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, read_metadata
 from dmn_runtime.backends.session import Session
 from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.memory import check_memory
@@ -40,7 +40,9 @@ class DisparityModel:
     """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input.
 
     ``variant``: the backend and precision its session runs, and why (``backends.choice``); ``streams``: how many
-    callers may run it at once (``run_prepared(..., stream=i)``, one caller per stream)."""
+    callers may run it at once (``run_prepared(..., stream=i)``, one caller per stream); ``provider``,
+    ``precision``, ``backend``, ``confident``: its session's (fixed at load), ``confident``: whether the model gives
+    its own confidence (a second graph output: a dmn-adapt model)."""
 
     def __init__(self, session: Session, *, max_disparity: float | None = None, variant: Variant | None = None):
         """``session`` of the model; ``max_disparity``: an override in px, checked by the caller (``load_model``'s
@@ -53,34 +55,15 @@ class DisparityModel:
         # which then stays within the override, in validation.numbers' range: no float32 overflow.
         self._rescale = np.float32(self.max_disparity / self.metadata.max_disparity)
         self._static = self.metadata.static_shape  # (N, H, W) of a static model, else None
-        self._on_cpu = session.provider == "cpu"
+        self.provider, self.precision, self.backend = session.provider, session.precision, session.backend
+        self.streams, self.confident = session.streams, session.confident
+        self._on_cpu = self.provider == "cpu"
         self._fitting: set[tuple[int, int, int]] = set()  # (batch, width, height) whose memory check passed
-
-    @property
-    def provider(self) -> str:
-        return self.session.provider
-
-    @property
-    def precision(self) -> str:
-        return self.session.precision
-
-    @property
-    def backend(self) -> str:
-        return self.session.backend
-
-    @property
-    def streams(self) -> int:
-        return self.session.streams
 
     def check_shape(self, batch: int, width: int, height: int, *, hint: str | None = None) -> None:
         """InputError unless this model takes a network input of ``batch`` x width x height: any, or a static
         model's one shape (``hint``: what to do instead, in place of the default)."""
         check_static_shape(self._static, batch, width, height, one_line(self.session.path), hint=hint)
-
-    @property
-    def confident(self) -> bool:
-        """Whether the model gives its own confidence (a second graph output: a dmn-adapt model)."""
-        return self.session.confident
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray, stream: int = 0, *,
                    confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -170,40 +153,33 @@ class DisparityModel:
         return disparity if certainty is None else (disparity, certainty)
 
 
-def model_facts(model: ResolvedModel) -> ModelFacts:
-    """What the backend choice reads of a resolved model: a bundled name's registry card, a path's own metadata."""
-    entry = model.card
-    if entry is not None:
-        return ModelFacts(entry.name, entry.name, entry.max_disparity, entry.bf16_stages is not None,
-                          int8_artifact=entry.int8)
-    return ModelFacts.of(model.given, read_metadata(model.path))
-
-
 def _variant(model: ResolvedModel, request: Request, max_disparity: float | None) -> Variant:
-    """The variant of a resolved model for a checked ``request`` on this CPU (``backends.choice.choose``)."""
+    """The variant of a resolved model for a checked ``request`` on this CPU (``backends.choice.choose``), from
+    what the choice reads of the model: a bundled name's registry card, a path's own metadata."""
+    card = model.card
+    facts = (ModelFacts(card.name, card.name, card.max_disparity, card.bf16_stages is not None, int8_artifact=card.int8)
+             if card is not None else ModelFacts.of(model.given, read_metadata(model.path)))
     openvino = installed("openvino")
     cpu = cpus.this_cpu()
-    if cpu.flags is None and openvino:
+    if cpu.flags is None and openvino:  # no /proc/cpuinfo: OpenVINO's word for the instructions
         from dmn_runtime.backends.openvino_session import capabilities
 
-        found = capabilities()
-    else:
-        found = ()
-    gpu = request.provider == "auto" and "cuda" in available_providers()
-    return choose(cpu, request, model_facts(model), max_disparity=max_disparity, openvino=openvino, gpu=gpu,
-                  capabilities=found)
+        cpu = cpus.with_capabilities(cpu, capabilities())
+    gpu = request.provider == "auto" and "cuda" in AVAILABLE_PROVIDERS
+    return choose(cpu, request, facts, max_disparity=max_disparity, openvino=openvino, gpu=gpu)
 
 
-def _resolved(name_or_path: str | Path, request: Request) -> ResolvedModel:
-    """The door's resolution of a model: its file there, and for int8 a bundled name's int8 artifact."""
-    model = resolve(name_or_path)
+def _resolved(name_or_path: str | Path | ResolvedModel, request: Request) -> ResolvedModel:
+    """The door's resolution of a model (one resolved already, ``registry.resolve``'s, is not resolved again): its
+    file there, and for int8 a bundled name's int8 artifact."""
+    model = name_or_path if isinstance(name_or_path, ResolvedModel) else resolve(name_or_path)
     model.check_file()
     if request.precision == "int8":
         model.file("int8")  # a bundled name without an int8 artifact: refused here
     return model
 
 
-def choose_variant(name_or_path: str | Path, request: Request, max_disparity: float | None = None) -> Variant:
+def choose_variant(name_or_path: str | Path | ResolvedModel, request: Request, max_disparity: float | None = None) -> Variant:
     """The variant ``load_model`` runs the model in for ``request`` on this CPU (``backends.choice.choose``)."""
     request = check_request(request)
     return _variant(_resolved(name_or_path, request), request, max_disparity)
@@ -226,10 +202,10 @@ def open_model(model: ResolvedModel, request: Request, *, threads: int | None, s
     return DisparityModel(session, max_disparity=max_disparity, variant=variant)
 
 
-def load_model(name_or_path: str | Path = DEFAULT_MODEL, *, provider: str = "auto", backend: str = "auto",
+def load_model(name_or_path: str | Path | ResolvedModel = DEFAULT_MODEL, *, provider: str = "auto", backend: str = "auto",
                precision: str = "auto", threads: int | None = None, streams: int | None = 1,
                max_disparity: float | None = None, profile: bool = False, busy_wait: bool = True) -> DisparityModel:
-    """A bundled name or .onnx path -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in the variant
+    """A bundled name or .onnx path (or a model ``registry.resolve`` resolved) -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in the variant
     ``choose_variant`` picks for ``backend`` (auto, onnxruntime, openvino) and ``precision`` (auto: the fastest
     within the accuracy budget on this CPU; fp32: exact; bf16, int8: OpenVINO on the CPU's instructions, where the
     CPU lacks them the exact fp32 model with a note). ``streams``: sessions (or infer requests) that callers may run

@@ -9,6 +9,7 @@ import onnxruntime
 
 from dmn_runtime.contract import CONFIDENCE_NAME, INPUT_NAMES, MIN_SIZE, OUTPUT_NAME, ModelMetadata
 from dmn_runtime.errors import ModelError, ProviderError
+from dmn_runtime.backends import flops
 from dmn_runtime.backends.choice import onnxruntime_streams
 from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs, read_trace
 from dmn_runtime.backends.providers import PROVIDERS
@@ -17,10 +18,9 @@ from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.messages import one_line
 
 
-def available_providers() -> list[str]:
-    """Short names of the providers this onnxruntime build has (not a promise that they run)."""
-    built = set(onnxruntime.get_available_providers())
-    return [name for name, provider in PROVIDERS.items() if provider in built]
+# Short names of the providers this onnxruntime build has (not a promise that they run), read once at import
+AVAILABLE_PROVIDERS = tuple(name for name, provider in PROVIDERS.items()
+                            if provider in onnxruntime.get_available_providers())
 
 
 def runtime_version() -> str:
@@ -56,9 +56,9 @@ _RUN_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.RuntimeException, RuntimeEr
 
 def _open(path: Path, provider: str, threads: int | None, profile: bool,
           busy_wait: bool) -> onnxruntime.InferenceSession:
-    if provider not in available_providers():
+    if provider not in AVAILABLE_PROVIDERS:
         raise ProviderError(f"{provider}: requested, but this onnxruntime build has no {PROVIDERS[provider]} "
-                            f"(it has {', '.join(available_providers())}; install onnxruntime-gpu for cuda/tensorrt)")
+                            f"(it has {', '.join(AVAILABLE_PROVIDERS)}; install onnxruntime-gpu for cuda/tensorrt)")
     # CPU stays second so that nodes the GPU provider lacks can run; the first provider is checked below.
     providers = [PROVIDERS[provider]] if provider == "cpu" else [PROVIDERS[provider], PROVIDERS["cpu"]]
     try:
@@ -79,12 +79,10 @@ _DTYPES = {"float": "float32", "double": "float64"}
 
 def _ports(values: list[onnxruntime.NodeArg]) -> list[Port]:
     """ONNX Runtime's declared inputs or outputs -> Ports (an unnamed symbolic dimension is "?")."""
-    def dtype(kind: str) -> str:
-        name = kind.removeprefix("tensor(").removesuffix(")")
-        return _DTYPES.get(name, name)
-    return [Port(value.name, dtype(value.type),
+    kinds = [value.type.removeprefix("tensor(").removesuffix(")") for value in values]
+    return [Port(value.name, _DTYPES.get(kind, kind),
                  None if value.shape is None else tuple("?" if dim is None else dim for dim in value.shape))
-            for value in values]
+            for value, kind in zip(values, kinds)]
 
 
 def read_metadata(path: Path) -> ModelMetadata:
@@ -100,14 +98,6 @@ def read_metadata(path: Path) -> ModelMetadata:
         raise ModelError(f"{one_line(path)}: cannot be loaded by ONNX Runtime "
                          f"({one_line(str(error).splitlines()[0][:200])})") from None
     return ModelMetadata.from_properties(session.get_modelmeta().custom_metadata_map, str(path))
-
-
-def split_threads(threads: int | None, streams: int) -> int | None:
-    """Each of ``streams`` sessions' intra-op threads: ``threads`` (None: the CPUs this process may use) shared
-    out, at least one each; None (ONNX Runtime's default) for one stream without --threads."""
-    if streams == 1:
-        return threads
-    return max(1, (threads or cpus.this_cpu().cores) // streams)
 
 
 class OnnxRuntimeSession:
@@ -127,11 +117,14 @@ class OnnxRuntimeSession:
                  profile: bool = False, busy_wait: bool = True, note: str = ""):
         path = Path(path)  # a readable file and a known provider: checked at the door (model.load_model)
         self.path = path
-        on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in available_providers())
+        on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in AVAILABLE_PROVIDERS)
         self.streams = streams or (1 if on_gpu else onnxruntime_streams(cpus.this_cpu().cores, threads))
-        each = split_threads(threads, self.streams)
+        # Each session's intra-op threads: --threads (None: the CPUs this process may use) shared out, at least one
+        # each; None (ONNX Runtime's default) for one stream without --threads.
+        each = threads if self.streams == 1 else max(1, (threads or cpus.this_cpu().cores) // self.streams)
         choice, self._session = self._choose(path, provider, each, profile, busy_wait)
-        self.choice = choice.noted(note)
+        self.choice = SessionChoice(choice.provider, "; ".join(filter(None, (choice.note, note))))
+        self.provider = self.choice.provider
         self.metadata = ModelMetadata.from_properties(
             self._session.get_modelmeta().custom_metadata_map, str(path))
         if self.metadata.precision is not None:
@@ -153,7 +146,7 @@ class OnnxRuntimeSession:
                 busy_wait: bool) -> tuple[SessionChoice, onnxruntime.InferenceSession]:
         if provider != "auto":
             return SessionChoice(provider), _open(path, provider, threads, profile, busy_wait)
-        if "cuda" in available_providers():
+        if "cuda" in AVAILABLE_PROVIDERS:
             try:
                 session = _open(path, "cuda", threads, profile, busy_wait)
                 _smoke_test(session)
@@ -163,20 +156,16 @@ class OnnxRuntimeSession:
                 return SessionChoice("cpu", note), _open(path, "cpu", threads, profile, busy_wait)
         return SessionChoice("cpu"), _open(path, "cpu", threads, profile, busy_wait)
 
-    @property
-    def provider(self) -> str:
-        return self.choice.provider
-
     def _failed(self, left: np.ndarray, error: Exception) -> ModelError:
         return ModelError(f"{one_line(self.path)}: the graph failed at {left.shape[3]}x{left.shape[2]} "
                           f"({one_line(str(error).splitlines()[0][:200])})")
 
-    def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, ...]:
-        """float32 [N, C, H, W] pair -> the graph's disparity (and confidence, where it has one) as they come (any
-        shape or type), without IO binding."""
+    def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> dict[str, np.ndarray]:
+        """float32 [N, C, H, W] pair -> the graph's disparity (and confidence, where it has one) by name, as they
+        come (any shape or type), without IO binding."""
         names = [OUTPUT_NAME, CONFIDENCE_NAME] if self.confident else [OUTPUT_NAME]
         try:
-            return tuple(self._session.run(names, {"left": left, "right": right}))
+            return dict(zip(names, self._session.run(names, {"left": left, "right": right})))
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
 
@@ -201,6 +190,12 @@ class OnnxRuntimeSession:
             raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
         disparity, confidence = self._outputs(left, right, stream)
         return disparity, confidence
+
+    def macs(self, shape: tuple[int, ...]) -> dict[str, tuple[str, int]]:
+        """Frame shape [N, C, H, W] -> {node name: (op type, multiply-accumulates per run of the whole batch)} of
+        every counted node of this session's file (``flops.node_macs``: ONNX Runtime exposes no graph shapes, so
+        they come from a profiled run of the unoptimised graph in a session of its own)."""
+        return flops.node_macs(self.path, *shape)
 
     def end_profiling(self) -> Profile:
         """The per-layer profile of stream 0's runs at its last frame shape (``profile.aggregate``), from ONNX

@@ -7,7 +7,17 @@ import pytest
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.model import load_model
 from dmn_runtime.registry import bundled_file
-from dmn_runtime.backends.onnxruntime_session import OnnxRuntimeSession, _session_options, available_providers
+from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, _session_options
+from dmn_runtime.backends.session import SessionChoice
+
+
+@pytest.mark.parametrize("found, note, expected", [("", "", ""), ("", "b", "b"), ("a", "", "a"), ("a", "b", "a; b")])
+def test_the_callers_note_follows_the_provider_choices(monkeypatch, found, note, expected):
+    choose = OnnxRuntimeSession._choose
+    monkeypatch.setattr(OnnxRuntimeSession, "_choose",
+                        staticmethod(lambda *args: (SessionChoice("cpu", found), choose(*args)[1])))
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu", note=note)
+    assert session.choice == SessionChoice("cpu", expected)
 
 
 def test_cpu_is_used_and_reported():
@@ -15,13 +25,13 @@ def test_cpu_is_used_and_reported():
     assert (session.provider, session.choice.note) == ("cpu", "")
 
 
-@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+@pytest.mark.skipif("cuda" in AVAILABLE_PROVIDERS, reason="this onnxruntime has CUDA")
 def test_auto_without_cuda_is_cpu_without_a_note():
     session = OnnxRuntimeSession(bundled_file("kitti2015"))
     assert (session.provider, session.choice.note) == ("cpu", "")
 
 
-@pytest.mark.skipif("cuda" in available_providers(), reason="this onnxruntime has CUDA")
+@pytest.mark.skipif("cuda" in AVAILABLE_PROVIDERS, reason="this onnxruntime has CUDA")
 @pytest.mark.parametrize("provider", ["cuda", "tensorrt"])
 def test_asking_for_a_gpu_provider_that_is_missing_fails_instead_of_falling_back(provider):
     with pytest.raises(ProviderError, match=f"^{provider}: requested, but this onnxruntime build has no "
