@@ -21,6 +21,7 @@ from dmn_runtime.errors import ModelError
 from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.registry import card, card_for_keras_sha256
+from dmn_runtime.running.signals import raise_stop
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import check_readable_file
 
@@ -156,7 +157,8 @@ def read_torch_file(path: Path, error: type[Exception], problem: str) -> Any:
             return torch.load(path, map_location="cpu", weights_only=True)
     except MemoryError:
         raise
-    except Exception as failure:  # torch.load raises several unrelated types for a corrupt file
+    except Exception as failure:  # torch.load raises several unrelated types for a corrupt file, a stop signal wrapped
+        raise_stop(failure)
         raise error(f"{one_line(path)}: {_unloadable(failure) or problem}") from None
 
 

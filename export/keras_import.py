@@ -15,7 +15,7 @@ import torch
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation.arrays import check_map
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason, one_line
 from dmn_runtime.validation.paths import check_readable_file
 
 from dmn_export.errors import CheckpointError
@@ -130,7 +130,7 @@ def _read(dataset, what: str) -> np.ndarray:
     try:
         return np.asarray(dataset)
     except (OSError, ValueError, TypeError) as error:
-        raise CheckpointError(f"{what}: cannot be read ({one_line(str(error).splitlines()[0][:200])})") from None
+        raise CheckpointError(f"{what}: cannot be read ({library_reason(error, 200)})") from None
 
 
 def _names(attribute: object, what: str) -> list[str]:

@@ -20,6 +20,8 @@ from torch import nn
 from dmn_runtime.contract import (INPUT_NAMES, MIN_SIZE, ONNX_IR_VERSION, ONNX_OPSET, OUTPUT_NAME, ModelMetadata, Stage,
                                   parse_bf16_stages)
 from dmn_runtime.io.atomic import atomic_output
+from dmn_runtime.running.signals import raise_stop
+from dmn_runtime.validation.messages import library_reason
 
 from dmn_export.errors import ExportError, VerificationError
 from dmn_export.fast import FastDenseMapNet
@@ -100,9 +102,9 @@ def _export(module: nn.Module, in_channels: int, path: str, static: Shape | None
                               external_data=False)
         except MemoryError:
             raise
-        except Exception as error:  # torch.export and torch.onnx raise many unrelated types
-            message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-            raise VerificationError(f"torch.onnx.export failed: {message[:300]}") from error
+        except Exception as error:  # torch.export and torch.onnx raise many unrelated types, a stop signal wrapped too
+            raise_stop(error)
+            raise VerificationError(f"torch.onnx.export failed: {library_reason(error)}") from error
 
 
 def name_nodes(model_proto: Any) -> None:
@@ -120,8 +122,7 @@ def check_graph(model_proto: Any) -> None:
     try:
         onnx.checker.check_model(model_proto, full_check=True)
     except (onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as error:
-        message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        raise VerificationError(f"the ONNX checker refuses the graph: {message[:300]}") from None
+        raise VerificationError(f"the ONNX checker refuses the graph: {library_reason(error)}") from None
 
 
 def _check_contract(model_proto: Any, in_channels: int, static: Shape | None = None) -> None:

@@ -13,7 +13,7 @@ from typing import Callable, Iterable, Iterator, TypeVar
 import click
 
 from dmn_runtime.options import Option, OptionError, specs
-from dmn_runtime.running.signals import exit_on_signals
+from dmn_runtime.running.signals import exit_on_signals, raise_stop
 from dmn_runtime.validation.messages import one_line
 
 T = TypeVar("T")
@@ -39,6 +39,17 @@ def _memory_advice() -> str:
     return "; try smaller images, a smaller --scale or fewer at once"
 
 
+def _stops_unwrapped(command: Callable, *args, **kwargs):
+    """``command(*args, **kwargs)``; a stop signal that a library wrapped in an error of its own (onnxruntime's
+    pybind11 import: ImportError('initialization failed'); torch.onnx.export: a TorchExportError) stops the command
+    as it would anywhere else, with 128 + N."""
+    try:
+        return command(*args, **kwargs)
+    except Exception as error:
+        raise_stop(error)
+        raise
+
+
 def reports_errors(command: Callable) -> Callable:
     """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1 (also an OSError, naming its
     file where it has one, a MemoryError: 'error: out of memory ...', and a warning that a filter made an error);
@@ -51,7 +62,7 @@ def reports_errors(command: Callable) -> Callable:
         warnings.showwarning = _show_warning
         exit_on_signals()
         try:
-            result = command(*args, **kwargs)
+            result = _stops_unwrapped(command, *args, **kwargs)
         except OptionError as error:  # a value its option's spec refuses: a usage error, as click's own
             raise usage_error(error) from None
         except DmnError as error:
@@ -66,13 +77,6 @@ def reports_errors(command: Callable) -> Callable:
         except Warning as warning:  # a library's warning that a filter (PYTHONWARNINGS=error) made an error
             say(f"error: {warning} ({type(warning).__name__}, an error by the warnings filter)")
             sys.exit(1)
-        except ImportError as error:
-            # A stop signal while a C extension initialises (onnxruntime's pybind11 module) comes wrapped in
-            # ImportError('initialization failed'): it stops the command as it would anywhere else, with 128 + N.
-            stop = error.__cause__ or error.__context__
-            if isinstance(stop, (SystemExit, KeyboardInterrupt)):
-                raise stop from None
-            raise
         if isinstance(result, int):
             sys.exit(result)
         return result

@@ -2,7 +2,9 @@
 SIGHUP unwind a command like Ctrl-C, so every temporary output and scratch folder is cleaned up; a long run (live
 input, training) ends after the item in progress on the first signal and still reports (training saves its
 state), and a second signal acts at once. A signal the process was started ignoring (``nohup``'s SIGHUP) stays
-ignored. ``signals_kept`` holds these handlers across a library (Ray) that installs its own."""
+ignored. ``signals_kept`` holds these handlers across a library (Ray) that installs its own, and ``raise_stop``
+ends as the signal a stop that a library call wrapped in an error of its own (torch.onnx.export, a C extension's
+import)."""
 from __future__ import annotations
 
 import contextlib
@@ -26,6 +28,22 @@ def _install(handlers: dict[int, object]) -> None:
     for number, handler in handlers.items():
         if handler is not None:
             signal.signal(number, handler)
+
+
+def raise_stop(error: BaseException) -> None:
+    """Raise the stop (KeyboardInterrupt, or ``_terminate``'s SystemExit(128 + signum)) that ``error`` was raised
+    while handling, at any depth of its causes and contexts, so that a signal heard inside a library call that
+    wraps whatever it meets ends the command as the signal, not as that call's failure; return where there is none."""
+    codes = {128 + number for number in EXIT_SIGNALS}
+    pending, seen = [error], set()
+    while pending:
+        link = pending.pop()
+        if link is None or id(link) in seen:
+            continue
+        seen.add(id(link))
+        if isinstance(link, KeyboardInterrupt) or (isinstance(link, SystemExit) and link.code in codes):
+            raise link from None
+        pending += [link.__cause__, link.__context__]
 
 
 def exit_on_signals() -> None:

@@ -8,6 +8,9 @@ import re
 from dmn_runtime.errors import InputError
 
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029\ud800-\udfff]")
+# A terminal's escape sequence (a colour: CSI ... m; a title: OSC ... BEL) that a library puts in its messages.
+_ESCAPE = re.compile(r"\x1b(?:\[[0-?]*[ -/]*[@-~]|\][^\x07\x1b]*(?:\x07|\x1b\\)|[@-Z\\-_])")
+_SENTENCE_END = re.compile(r"(?<=[.!?])\s+")
 
 
 def one_line(text: object) -> str:
@@ -19,6 +22,25 @@ def one_line(text: object) -> str:
             return f"\\x{code - 0xdc00:02x}"
         return match.group(0).encode("unicode_escape").decode("ascii")
     return _CONTROL.sub(escape, str(text))
+
+
+def library_reason(error: BaseException, limit: int = 300) -> str:
+    """A library's exception -> its reason as one line of ours, never cut mid-way: the whole sentences of its first
+    line that fit in ``limit`` characters (a list it introduces, 'Next steps:', left out; a first sentence past
+    ``limit`` ends in '...' at a word), terminal escape sequences removed, then its explicit cause's reason in
+    brackets; its type's name where it has no text."""
+    text = _ESCAPE.sub("", str(error)).strip().split("\n")[0]
+    sentences = [s for s in _SENTENCE_END.split(text.strip()) if s and not s.endswith(":")]
+    reason = sentences[0] if sentences else type(error).__name__
+    if len(reason) > limit:
+        reason = reason[:limit].rsplit(" ", 1)[0] + " ..."
+    for sentence in sentences[1:]:
+        if len(reason) + 1 + len(sentence) > limit:
+            break
+        reason += " " + sentence
+    if error.__cause__ is not None and len(reason) < limit:
+        reason += f" ({library_reason(error.__cause__, max(limit - len(reason), 40))})"
+    return one_line(reason)
 
 
 def os_reason(error: OSError) -> str:

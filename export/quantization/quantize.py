@@ -28,7 +28,7 @@ from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.errors import InputError
 from dmn_runtime.preprocess import check_pair, prepare_pair
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason, one_line
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.sizes import check_size
@@ -137,7 +137,7 @@ def read_fp32_model(path: Path) -> tuple[onnx.ModelProto, ModelMetadata]:
     try:
         proto = onnx.load(str(path))
     except (onnx.onnx_cpp2py_export.checker.ValidationError, DecodeError, ValueError, OSError) as error:
-        raise QuantizationError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:120]})") from None
+        raise QuantizationError(f"{path}: not an ONNX model ({library_reason(error, 120)})") from None
     metadata = ModelMetadata.from_properties({entry.key: entry.value for entry in proto.metadata_props}, str(path))
     if metadata.precision is not None:
         raise QuantizationError(f"{path}: already quantized ({metadata.precision}); start from the fp32 model")

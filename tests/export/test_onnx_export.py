@@ -138,3 +138,30 @@ def test_re_export_of_the_shipped_pt_agrees_with_the_shipped_onnx(tmp_path, name
     np.testing.assert_allclose(run(tmp_path / "again.onnx", left, right) / meta.max_disparity,
                                run(BUNDLED_ONNX / f"{name}.onnx", left, right) / meta.max_disparity,
                                rtol=0, atol=1e-4)
+
+
+def _wrapping_export(stop: BaseException):
+    def export(*args, **kwargs):
+        try:
+            raise stop
+        except BaseException as heard:
+            raise RuntimeError("Failed to export the model with torch.export. \x1b[96mThis is step 1/3\x1b[0m of "
+                               "exporting the model to ONNX. Next steps:\n- Modify the model code.") from heard
+    return export
+
+
+@pytest.mark.parametrize("stop, expected", [(SystemExit(143), SystemExit), (KeyboardInterrupt(), KeyboardInterrupt)])
+def test_a_stop_signal_torch_onnx_export_wraps_ends_the_export_as_the_signal_and_leaves_no_file(
+        tmp_path, monkeypatch, stop, expected):
+    monkeypatch.setattr(torch.onnx, "export", _wrapping_export(stop))
+    with pytest.raises(expected):
+        export_onnx(DenseMapNet(), metadata(), tmp_path / "x.onnx")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_torch_onnx_export_is_whole_sentences_without_escapes(tmp_path, monkeypatch):
+    monkeypatch.setattr(torch.onnx, "export", _wrapping_export(ValueError("Dim 'height' was specialized")))
+    with pytest.raises(VerificationError) as error:
+        export_onnx(DenseMapNet(), metadata(), tmp_path / "x.onnx")
+    assert str(error.value) == ("torch.onnx.export failed: Failed to export the model with torch.export. This is step "
+                                "1/3 of exporting the model to ONNX. (Dim 'height' was specialized)")

@@ -57,6 +57,32 @@ def test_a_stop_signal_during_a_c_extensions_import_stops_the_command_as_anywher
 
 
 @click.command()
+@click.argument("stop", type=int)
+@reports_errors
+def stopped_inside_a_library(stop):
+    """torch.onnx.export heard SIGTERM while importing torch._dynamo: its next line met a half-imported module (an
+    AttributeError while handling the SystemExit), which it wrapped in a TorchExportError of its own."""
+    try:
+        try:
+            raise KeyboardInterrupt() if stop == 130 else SystemExit(stop)
+        except BaseException:
+            raise AttributeError("module 'torch._dynamo' has no attribute 'exc'")
+    except AttributeError as first:
+        raise InputError("torch.onnx.export failed: Failed to export the model with torch.export.") from first
+
+
+@pytest.mark.parametrize("stop, exit_code, stderr", [
+    (143, 143, ""), (129, 129, ""),
+    (130, 1, "\nAborted!\n"),  # Ctrl-C's KeyboardInterrupt, which click reports as it reports any Ctrl-C
+    # a SystemExit that is no stop signal's (a library's own sys.exit(1)) leaves the error as it is
+    (1, 1, "error: torch.onnx.export failed: Failed to export the model with torch.export.\n"),
+])
+def test_a_stop_signal_a_library_wrapped_in_its_own_error_stops_the_command_as_the_signal(stop, exit_code, stderr):
+    result = CliRunner().invoke(stopped_inside_a_library, [str(stop)])
+    assert (result.exit_code, result.stderr) == (exit_code, stderr)
+
+
+@click.command()
 @click.argument("kind")
 @click.option("--scale", default=1.0)
 @reports_errors
