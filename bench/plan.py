@@ -161,11 +161,15 @@ def check_conflicts(options: BenchOptions) -> None:
                          f"{TRAIN_PROVIDERS[-1]}, not {options.provider}")
 
 
-def _check_once(runs: list[Run], batches: tuple[int, ...]) -> None:
-    """InputError for a run or a batch size given twice (two rows of one thing, a profile written over)."""
+def _check_once(runs: list[Run], options: BenchOptions, batches: tuple[int, ...]) -> None:
+    """InputError for a run or a batch size given twice (two rows of one thing, a profile written over), named by
+    the options that gave it: --res twice (as written, 64x32 and 64X32 alike), or --res and --preset. The runs of
+    --res are the last of ``runs`` (``plan_runs``)."""
+    check_given_once([run.resolution for run in runs[len(runs) - len(options.resolutions):]], "--res")
     repeated = first_repeated((run.resolution, run.model) for run in runs)
     if repeated is not None:
-        raise InputError(f"{repeated[0]} with {one_line(repeated[1])} is in the plan twice (--res, --preset)")
+        raise InputError(f"{repeated[0]} with {one_line(repeated[1])} is in the plan twice (--res and --preset "
+                         f"{options.preset})")
     check_given_once(batches, "--batch")
 
 
@@ -198,7 +202,7 @@ def plan_bench(options: BenchOptions, *, available: int | None = None) -> BenchP
     else:
         runs = [] if mode == "live" else plan_runs(options.resolutions, options.preset, options.model)
     batches = options.batches or ((4,) if mode == "train" else (1,))
-    _check_once(runs, batches)
+    _check_once(runs, options, batches)
     job = "training" if mode == "train" else "inference"
     for run in runs:
         for batch in batches:
