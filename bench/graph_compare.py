@@ -26,6 +26,7 @@ from dmn_runtime.backends.profile import node_macs, read_trace
 from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors
 from dmn_runtime.extras import require_modules
 from dmn_runtime.contract import ModelMetadata
+from dmn_runtime.errors import InputError
 from dmn_runtime.model import load_model
 from dmn_runtime.options import THREADS, Option, checked, flag, number, path
 from dmn_runtime.validation.messages import one_line
@@ -124,6 +125,18 @@ def random_pair(metadata: ModelMetadata, width: int, height: int) -> dict[str, n
     return {"left": left, "right": np.ascontiguousarray(np.roll(left, -7, axis=3))}
 
 
+def check_one_model(old: tuple[Path, ModelMetadata], new: tuple[Path, ModelMetadata]) -> ModelMetadata:
+    """(OLD, its metadata) and (NEW, its) -> OLD's metadata; InputError, before any timing, unless both are exports
+    of one model: its weights (their source's sha256) and so its input channels."""
+    (old_path, old_meta), (new_path, new_meta) = old, new
+    if (old_meta.source_sha256, old_meta.in_channels) != (new_meta.source_sha256, new_meta.in_channels):
+        shown = [f"{one_line(path)} is {one_line(meta.name)} ({meta.in_channels} input channel"
+                 f"{'s' * (meta.in_channels > 1)}, weights {meta.source_sha256[:12]})"
+                 for path, meta in (old, new)]
+        raise InputError(f"OLD and NEW are not exports of one model: {shown[0]}, {shown[1]}")
+    return old_meta
+
+
 @dataclass(frozen=True, kw_only=True)
 class CompareOptions:
     """The command line, each option declared once (``dmn_runtime.options``): the click command is built from this
@@ -149,7 +162,7 @@ def main(**given) -> None:
     options = checked(CompareOptions(**given))
     old, new, seconds, rounds, threads = options.old, options.new, options.seconds, options.rounds, options.threads
     width, height = parse_size(options.res, "--res")
-    metadata, _ = (load_model(path, provider="cpu").metadata for path in (old, new))
+    metadata = check_one_model(*((path, load_model(path, provider="cpu").metadata) for path in (old, new)))
     require_modules("dmn_bench.graph_compare", "openvino", "openvino")
     inputs = random_pair(metadata, width, height)
     calls = dict(zip([f"{backend}, {kind}" for kind in ("old", "new") for backend in BACKENDS],

@@ -51,16 +51,15 @@ def _machine(plan: BenchPlan, measure_peak: bool) -> dict:
 
 def train_report(plan: BenchPlan) -> dict:
     """dmn-bench --train: training samples/s per crop x batch x precision."""
-    from dmn_bench.train_timing import train_rows
+    from dmn_bench.train_timing import train_precisions, train_rows
 
     options = plan.options
     crops = [(run.height, run.width) for run in plan.runs]
-    precisions = options.train_precisions or ("fp32", "bf16")
+    device, precisions, notes = train_precisions(options.train_precisions, options.provider)
     rows = [row for batch in plan.batches for row in train_rows(
-        crops, batch=batch, precisions=precisions, device=options.provider, threads=options.threads,
-        budget=plan.budget)]
+        crops, batch=batch, precisions=precisions, device=device, threads=options.threads, budget=plan.budget)]
     return {"machine": _machine(plan, False), "results": rows,
-            "notes": ["--train: hz is training samples/s (forward, loss, backward, update) at the crop WxH"]}
+            "notes": [*notes, "--train: hz is training samples/s (forward, loss, backward, update) at the crop WxH"]}
 
 
 def _macs(model, height: int, width: int) -> int:

@@ -78,10 +78,11 @@ def main(**given) -> None:
     require_modules("dmn_bench.torch_timing", "export", "torch")
     import torch
 
+    from dmn_export.training.loop import resolve_device
     from dmn_runtime.io.reports import write_json
 
+    device = resolve_device(options.device)  # before any work: a device torch cannot read or does not see
     budget = Budget(warmup=options.warmup, iterations=options.iters)
-    device = options.device
     rows = torch_rows(runs, device=device, dtypes=options.dtypes or ("float32",), budget=budget)
     for row in rows:
         ratio = "" if row["ratio_to_claim"] is None else f" ({row['ratio_to_claim']:.1f}x the paper)"

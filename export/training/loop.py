@@ -26,6 +26,7 @@ from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime import cpu as cpus
 from dmn_runtime.io.atomic import write_bytes
+from dmn_runtime.validation.messages import one_line
 
 from dmn_export.checkpoint import (FORMAT_VERSION, INPUT_NORMALIZATION, check_finite_state, load_state_dict,
                                    read_torch_file, write_torch_file)
@@ -63,23 +64,40 @@ def cpu_has_bf16() -> bool:
     return "bf16" in cpus.this_cpu().native
 
 
-def resolve_device(device: str) -> str:
+def resolve_device(device: str, flag: str = "--device") -> str:
+    """A torch device's text (auto: cuda where this torch sees a GPU, else cpu) -> the device; TrainingError naming
+    ``flag`` for a text torch does not read as a device, a device other than cpu and cuda, or a CUDA GPU this torch
+    does not see."""
     if device == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
-    if device == "cuda" and not torch.cuda.is_available():
-        raise TrainingError("--device cuda: this torch build sees no CUDA GPU")
+    try:
+        kind, index = torch.device(device).type, torch.device(device).index
+    except (RuntimeError, TypeError):
+        raise TrainingError(f"{flag} {one_line(device)}: not a torch device (cpu, cuda or cuda:N)") from None
+    if kind not in ("cpu", "cuda"):
+        raise TrainingError(f"{flag} {one_line(device)}: runs on cpu or cuda, not {kind}")
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise TrainingError(f"{flag} {one_line(device)}: this torch build sees no CUDA GPU")
+    if kind == "cuda" and (index or 0) >= torch.cuda.device_count():
+        raise TrainingError(f"{flag} {one_line(device)}: this torch sees {torch.cuda.device_count()} CUDA GPU(s)")
     return device
 
 
-def resolve_precision(precision: str, device: str) -> str:
-    """auto: bf16 where the hardware has it (AVX512-BF16/AMX CPUs, bf16 GPUs), else fp32."""
-    bf16 = cpu_has_bf16() if device == "cpu" else torch.cuda.is_bf16_supported()
+def has_bf16(device: str) -> bool:
+    """Whether ``device`` (cpu, cuda) has bf16: AVX512-BF16/AMX on the CPU, a bf16 GPU."""
+    return cpu_has_bf16() if device == "cpu" else torch.cuda.is_bf16_supported()
+
+
+def resolve_precision(precision: str, device: str, flag: str = "--precision") -> str:
+    """auto: bf16 where the hardware has it (AVX512-BF16/AMX CPUs, bf16 GPUs), else fp32; TrainingError naming
+    ``flag`` for bf16 where it has not."""
+    bf16 = has_bf16(device)
     if precision == "auto":
         return "bf16" if bf16 else "fp32"
     if precision == "bf16" and not bf16:
-        raise TrainingError(f"--precision bf16: this {device} has no bf16 support (AVX512-BF16 or AMX); use fp32")
+        raise TrainingError(f"{flag} bf16: this {device} has no bf16 support (AVX512-BF16 or AMX); use fp32")
     if precision == "fp16" and device != "cuda":
-        raise TrainingError("--precision fp16 is for CUDA; on a CPU use bf16 or fp32")
+        raise TrainingError(f"{flag} fp16 is for CUDA; on a CPU use bf16 or fp32")
     return precision
 
 

@@ -4,6 +4,7 @@ import pytest
 from click.testing import CliRunner
 
 from dmn_bench import graph_compare, portability, tensorrt_check, torch_timing
+from dmn_runtime import load_model
 from dmn_runtime.registry import bundled_file
 
 SYNTHETIC = str(bundled_file("synthetic"))
@@ -32,3 +33,25 @@ def test_a_value_out_of_bounds_is_a_usage_error_naming_its_option(command, argum
 def test_a_missing_model_file_is_one_line(command, arguments, message):
     result = CliRunner().invoke(command, arguments)
     assert (result.exit_code, result.stderr) == (1, message)
+
+
+@pytest.mark.parametrize("command, arguments, message", [
+    (torch_timing.main, ["--res", "16x16", "--iters", "1", "--device", "potato"],
+     "error: --device potato: not a torch device (cpu, cuda or cuda:N)\n"),
+    (torch_timing.main, ["--res", "16x16", "--iters", "1", "--device", "meta"],
+     "error: --device meta: runs on cpu or cuda, not meta\n"),
+    (graph_compare.main, [str(bundled_file("sintel")), str(bundled_file("kitti2015")), "--res", "16x16"],
+     f"error: OLD and NEW are not exports of one model: {bundled_file('sintel')} is sintel (3 input channels, "
+     f"weights {load_model('sintel', backend='onnxruntime').metadata.source_sha256[:12]}), {bundled_file('kitti2015')} "
+     f"is kitti2015 (1 input channel, weights "
+     f"{load_model('kitti2015', backend='onnxruntime').metadata.source_sha256[:12]})\n"),
+])
+def test_a_device_or_a_pair_of_models_that_cannot_run_is_one_line_before_any_timing(command, arguments, message):
+    result = CliRunner().invoke(command, arguments)
+    assert (result.exit_code, result.stderr) == (1, message)
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this torch sees a CUDA GPU")
+def test_torch_timing_default_device_on_a_machine_without_cuda_is_one_line():
+    result = CliRunner().invoke(torch_timing.main, ["--res", "16x16", "--iters", "1"])
+    assert (result.exit_code, result.stderr) == (1, "error: --device cuda: this torch build sees no CUDA GPU\n")

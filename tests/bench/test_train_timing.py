@@ -36,3 +36,40 @@ def test_dmn_bench_train_writes_its_rows_to_json(tmp_path):
 def test_dmn_bench_train_refuses_what_does_not_apply(arguments, message):
     result = CliRunner().invoke(main, ["--train", "--res", "64x32", "--iters", "1", *arguments])
     assert (result.exit_code, result.stderr) == (1, f"error: {message}\n")
+
+
+@pytest.mark.parametrize("flags, given, precisions, notes", [
+    (("avx2",), (), ("fp32",), ["note: --train-precision's default bf16 left out: this cpu has no bf16 support "
+                                "(AVX512-BF16 or AMX)"]),
+    (("avx2", "avx512_bf16"), (), ("fp32", "bf16"), []),
+    (("avx2",), ("fp32",), ("fp32",), []),
+])
+def test_train_precisions_default_to_what_this_cpu_runs_and_say_what_they_left_out(cpu_with, flags, given,
+                                                                                  precisions, notes):
+    from dmn_bench.train_timing import train_precisions
+
+    cpu_with(*flags)
+    assert train_precisions(given, "cpu") == ("cpu", precisions, notes)
+
+
+@pytest.mark.parametrize("given, provider, message", [
+    (("bf16",), "cpu", "--train-precision bf16: this cpu has no bf16 support (AVX512-BF16 or AMX); use fp32"),
+    (("fp16",), "cpu", "--train-precision fp16 is for CUDA; on a CPU use bf16 or fp32"),
+])
+def test_train_precisions_given_are_refused_in_their_options_words(cpu_with, given, provider, message):
+    from dmn_bench.train_timing import train_precisions
+    from dmn_export.errors import TrainingError
+
+    cpu_with("avx2")
+    with pytest.raises(TrainingError) as error:
+        train_precisions(given, provider)
+    assert str(error.value) == message
+
+
+def test_dmn_bench_train_with_its_defaults_runs_on_a_cpu_without_bf16(cpu_with):
+    cpu_with("avx2")
+    result = CliRunner().invoke(main, ["--train", "--res", "16x16", "--batch", "1", "--iters", "1", "--warmup", "0",
+                                       "--no-peak"])
+    assert result.exit_code == 0, result.output
+    assert "train-fp32" in result.stdout and "train-bf16" not in result.stdout
+    assert "note: --train-precision's default bf16 left out: this cpu has no bf16 support" in result.stdout
