@@ -4,7 +4,7 @@ ONNX Runtime's static QDQ quantizer: per-channel int8 weights and uint8 activati
 convolutions, calibrated on real-looking pairs (procedural scenes by default, or the user's own unlabelled
 pairs; never the Middlebury or bundled-sample images the accuracy budget is measured on). Convolution
 outputs stay fp32 (``OpTypesToExcludeOutputQuantization``): quantizing them too put every model 0.3-3 px off
-fp32. ``DEFAULT_FP32_NODES`` keep fp32 weights and inputs: the per-node sweep (``node_sensitivity``) found
+fp32. ``default_fp32_nodes`` keep fp32 weights and inputs: the per-node sweep (``node_sensitivity``) found
 each of them alone moves the output by 0.1-0.65 px mean. The int8 file carries ``precision`` and its
 ``calibration`` provenance in its metadata; dmn_runtime runs it with ``--precision int8`` (OpenVINO).
 """
@@ -42,10 +42,13 @@ if TYPE_CHECKING:
     import onnx  # imported where used: dmn-quantize's options are read without it
 
 METHODS = ("minmax", "entropy", "percentile")
-# The head's 1x1 convolution and the sub-pixel upsampling convolutions (1/8 resolution -> full): their
+# The head's 1x1 convolution and the convolutions over its upsampled output (1/8 resolution -> full): their
 # inputs and outputs scale with the disparity, so 8 bits cost 0.1-0.65 px mean each (sintel, half-size sample).
-DEFAULT_FP32_NODES = ("node_conv2d_14", "node_conv2d_15", "node_conv2d_16", "node_conv2d_17", "node_conv2d_18",
-                      "node_conv2d_19")
+# Held by their weights' names, which every graph the project writes keeps (node names differ between graphs):
+# dmn-export's fast graph (node_conv2d_14 to _19), its --plain graph (head_squeeze and refine; its output
+# ConvTranspose is no Conv and stays fp32) and dmn-adapt's base graph under its prefix.
+DEFAULT_FP32_WEIGHTS = ("network.head_weight", "network.refine_upsampled.", "network.output_upsampled.",
+                        "network.head_squeeze.", "network.refine.")
 MAX_CALIBRATION_PAIRS = 10_000
 # select_int8_nodes' limits on held-out procedural scenes: half the accuracy budget (dmn_runtime.backends.budget),
 # a margin for real images, which the selection never sees.
@@ -149,6 +152,17 @@ def conv_nodes(proto: onnx.ModelProto) -> tuple[str, ...]:
     return tuple(node.name for node in proto.graph.node if node.op_type == "Conv")
 
 
+def default_fp32_nodes(proto: onnx.ModelProto) -> tuple[str, ...]:
+    """The Conv nodes kept fp32 where none are named, in graph order: those whose weights are
+    ``DEFAULT_FP32_WEIGHTS`` (a dmn-adapt model's base graph's under its prefix), and a dmn-adapt model's head,
+    which refines the disparity itself; so every fp32 model the project writes quantizes by default."""
+    from dmn_export.adapt.onnx_head import BASE_PREFIX, HEAD_PREFIX
+
+    return tuple(node.name for node in proto.graph.node if node.op_type == "Conv" and (
+        node.name.startswith(HEAD_PREFIX)
+        or node.input[1].removeprefix(BASE_PREFIX).startswith(DEFAULT_FP32_WEIGHTS)))
+
+
 class _Reader:
     """onnxruntime.quantization's CalibrationDataReader over a CalibrationSet."""
 
@@ -211,6 +225,9 @@ def check_options(proto: onnx.ModelProto, method: str, fp32_nodes: tuple[str, ..
     if method not in METHODS:
         raise QuantizationError(f"{method!r}: unknown calibration method (choose from {', '.join(METHODS)})")
     convs = conv_nodes(proto)
+    if "" in convs:  # dmn-export names every node (onnx_export.name_nodes); a hand-made graph may not
+        raise QuantizationError(f"{convs.count('')} of the graph's {len(convs)} Conv nodes have no name, and the "
+                                "quantizer picks nodes by name; name them (or export the model with dmn-export)")
     unknown = [name for name in fp32_nodes if name not in convs]
     if unknown:
         raise QuantizationError(f"{', '.join(unknown)}: not a Conv node of this graph (its Conv nodes: "
@@ -222,7 +239,7 @@ def check_options(proto: onnx.ModelProto, method: str, fp32_nodes: tuple[str, ..
 
 
 def quantize_model(source: Path, output: Path, calibration: CalibrationSet, *, method: str = "minmax",
-                   fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> QuantizeReport:
+                   fp32_nodes: tuple[str, ...] | None = None) -> QuantizeReport:
     """fp32 DenseMapNet .onnx -> int8 QDQ .onnx at ``output`` (written atomically), its metadata extended by
     ``precision`` = int8 and the ``calibration`` provenance."""
     import onnx
@@ -230,7 +247,8 @@ def quantize_model(source: Path, output: Path, calibration: CalibrationSet, *, m
 
     source, output = Path(source), Path(output)
     proto, metadata = read_fp32_model(source)
-    quantized = check_options(proto, method, tuple(fp32_nodes))
+    fp32_nodes = default_fp32_nodes(proto) if fp32_nodes is None else tuple(fp32_nodes)
+    quantized = check_options(proto, method, fp32_nodes)
     channels = calibration.inputs[0][0].shape[1]
     if channels != metadata.in_channels:
         raise QuantizationError(f"calibration inputs have {channels} channel(s), the model takes "
@@ -269,12 +287,12 @@ def conv_macs(source: Path, channels: int, width: int = 64, height: int = 64) ->
 
 def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: CalibrationSet, *, method: str = "minmax",
                       mean_limit: float = SELECT_MEAN_PX, off_limit: float = SELECT_OFF_BY_1PX,
-                      fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> tuple[str, ...]:
+                      fp32_nodes: tuple[str, ...] | None = None) -> tuple[str, ...]:
     """Greedy, the costliest Conv node first: quantize it too where the ``held_out`` inputs' error against fp32
     stays within ``mean_limit`` px mean and ``off_limit`` share of pixels off by > 1 px -> the nodes kept int8."""
     source = Path(source)
     proto, metadata = read_fp32_model(source)
-    candidates = check_options(proto, method, fp32_nodes)
+    candidates = check_options(proto, method, default_fp32_nodes(proto) if fp32_nodes is None else fp32_nodes)
     macs = conv_macs(source, metadata.in_channels)
     chosen: list[str] = []
     with tempfile.TemporaryDirectory(prefix="dmn-quantize-") as scratch:
@@ -290,7 +308,7 @@ def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: Calib
 
 def quantize_selected(source: Path, output: Path, calibration: CalibrationSet, held_out: CalibrationSet, *,
                       method: str = "minmax",
-                      fp32_nodes: tuple[str, ...] = DEFAULT_FP32_NODES) -> tuple[tuple[str, ...], QuantizeReport]:
+                      fp32_nodes: tuple[str, ...] | None = None) -> tuple[tuple[str, ...], QuantizeReport]:
     """``select_int8_nodes``, then ``quantize_model`` with every other Conv node fp32 -> (the int8 nodes, its
     report); QuantizationError where no node keeps the held-out scenes within the limits."""
     chosen = select_int8_nodes(source, calibration, held_out, method=method, fp32_nodes=fp32_nodes)

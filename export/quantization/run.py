@@ -9,8 +9,8 @@ from dmn_runtime.validation.paths import Input, check_paths
 
 from dmn_export.options import Report
 from dmn_export.quantization.plan import QuantizePlan
-from dmn_export.quantization.quantize import (DEFAULT_FP32_NODES, CalibrationSet, QuantizationError,
-                                              QuantizeReport, check_options, conv_nodes, held_out_scenes,
+from dmn_export.quantization.quantize import (CalibrationSet, QuantizationError,
+                                              QuantizeReport, check_options, conv_nodes, default_fp32_nodes, held_out_scenes,
                                               node_sensitivity, pairs_calibration, quantize_model,
                                               quantize_selected, read_fp32_model, scene_disparity,
                                               synthetic_calibration)
@@ -54,7 +54,7 @@ def _fp32_nodes(plan: QuantizePlan, proto) -> tuple[str, ...]:
     if options.int8_nodes:
         check_options(proto, options.method, tuple(name for name in options.int8_nodes if name not in conv_nodes(proto)))
         return tuple(name for name in conv_nodes(proto) if name not in options.int8_nodes)
-    fp32_nodes = options.fp32_nodes or DEFAULT_FP32_NODES
+    fp32_nodes = options.fp32_nodes or default_fp32_nodes(proto)
     check_options(proto, options.method, fp32_nodes)
     return fp32_nodes
 

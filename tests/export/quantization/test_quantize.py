@@ -9,8 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 from dmn_export.cli import quantize_command
-from dmn_export.quantization.quantize import (DEFAULT_FP32_NODES, QuantizationError, conv_macs, conv_nodes, node_sensitivity,
-                                 quantize_model, read_fp32_model, select_int8_nodes, synthetic_calibration)
+from dmn_export.quantization.quantize import (QuantizationError, check_options, conv_macs, conv_nodes,
+                                              default_fp32_nodes, node_sensitivity, quantize_model, read_fp32_model,
+                                              select_int8_nodes, synthetic_calibration)
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import InputError
 from dmn_runtime.io.images import write_image
@@ -20,6 +21,9 @@ from ...synthetic import render_stereo_pair
 
 # The gray bundled model, calibrated on two procedural scenes at 64x48: quick, and enough to check the graph.
 SOURCE = bundled_file("synthetic")
+# The fast graph's head 1x1 conv and its sub-pixel upsampling convs (docs/PERFORMANCE.md, the per-node sweep).
+FAST_FP32 = ("node_conv2d_14", "node_conv2d_15", "node_conv2d_16", "node_conv2d_17", "node_conv2d_18",
+             "node_conv2d_19")
 
 
 @pytest.fixture(scope="module")
@@ -59,10 +63,10 @@ def test_the_int8_model_carries_its_precision_and_calibration(quantized):
     assert calibration == {
         "source": "synthetic (dmn_export.training.synthetic_stereo)", "count": 2, "size": "64x48", "seed": 3,
         "max_disparity": 16.0, "method": "minmax", "per_channel": True, "weights": "int8",
-        "activations": "uint8 (Conv inputs; Conv outputs stay fp32)", "fp32_nodes": list(DEFAULT_FP32_NODES),
+        "activations": "uint8 (Conv inputs; Conv outputs stay fp32)", "fp32_nodes": list(FAST_FP32),
         "fp32_sha256": hashlib.sha256(SOURCE.read_bytes()).hexdigest(), "onnxruntime": onnxruntime.__version__}
-    assert report.fp32_nodes == DEFAULT_FP32_NODES
-    assert len(report.quantized_nodes) == len(conv_nodes(onnx.load(str(SOURCE)))) - len(DEFAULT_FP32_NODES)
+    assert report.fp32_nodes == FAST_FP32
+    assert len(report.quantized_nodes) == len(conv_nodes(onnx.load(str(SOURCE)))) - len(FAST_FP32)
 
 
 def test_the_int8_graph_keeps_the_contract_signature_and_the_fp32_nodes(quantized):
@@ -72,8 +76,8 @@ def test_the_int8_graph_keeps_the_contract_signature_and_the_fp32_nodes(quantize
     types = {node.op_type for node in proto.graph.node}
     assert {"QuantizeLinear", "DequantizeLinear"} <= types
     initializers = {entry.name for entry in proto.graph.initializer}
-    kept = [node for node in proto.graph.node if node.name in DEFAULT_FP32_NODES]
-    assert len(kept) == len(DEFAULT_FP32_NODES) and all(node.input[1] in initializers for node in kept)
+    kept = [node for node in proto.graph.node if node.name in FAST_FP32]
+    assert len(kept) == len(FAST_FP32) and all(node.input[1] in initializers for node in kept)
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     shapes = {value.name: value.shape for value in (*session.get_inputs(), *session.get_outputs())}
     assert all(len(shape) == 4 and shape[1] == 1 and all(isinstance(dim, str) for dim in (shape[0], *shape[2:]))
@@ -295,3 +299,61 @@ def test_dmn_quantize_never_writes_onto_or_into_what_it_reads(tmp_path, model, o
     assert (result.exit_code, result.stderr) == (1, f"error: {message.format(tmp=tmp_path)}\n")
     assert {path: path.read_bytes() for path in before} == before
     assert not (tmp_path / "l" / "q.onnx").exists()
+
+
+def _conv_graph(weights: list[tuple[str, str]]):
+    """A chain of 1x1 Conv nodes (node name, weight name) over a [1, 1, 8, 8] input."""
+    value = onnx.helper.make_tensor_value_info
+    nodes, inits, previous = [], [], "left"
+    for index, (name, weight) in enumerate(weights):
+        inits.append(onnx.helper.make_tensor(weight, onnx.TensorProto.FLOAT, [1, 1, 1, 1], [1.0]))
+        output = "disparity" if index == len(weights) - 1 else f"t{index}"
+        nodes.append(onnx.helper.make_node("Conv", [previous, weight], [output], name=name))
+        previous = output
+    graph = onnx.helper.make_graph(nodes, "g", [value("left", onnx.TensorProto.FLOAT, [1, 1, 8, 8])],
+                                   [value("disparity", onnx.TensorProto.FLOAT, [1, 1, 8, 8])], inits)
+    return onnx.helper.make_model(graph)
+
+
+# dmn-export --plain's graph: the head's 1x1 conv and refine by their modules' weights, not left_skip (its node
+# names are the fast graph's for other layers); dmn-adapt's: its base (the fast graph) under base/, and its head.
+PLAIN = [("node_conv2d_13", "network.dense_blocks.3.conv.weight"), ("node_conv2d_14", "network.head_squeeze.weight"),
+         ("node_conv2d_15", "network.left_skip.weight"), ("node_conv2d_16", "network.refine.weight")]
+ADAPTED = [("base/node_conv2d_14", "base/network.head_weight"),
+           ("base/node_conv2d_15", "base/network.refine_upsampled.weight_0"),
+           ("base/node_conv2d_21", "base/network.refine_full"), ("head/Conv_3", "head/weight_0")]
+
+
+@pytest.mark.parametrize("weights, expected", [
+    (PLAIN, ("node_conv2d_14", "node_conv2d_16")),
+    (ADAPTED, ("base/node_conv2d_14", "base/node_conv2d_15", "head/Conv_3")),
+])
+def test_the_default_fp32_nodes_follow_the_layers_in_every_graph_the_project_writes(weights, expected):
+    assert default_fp32_nodes(_conv_graph(weights)) == expected
+
+
+def test_the_default_fp32_nodes_of_the_fast_graph_are_its_six_measured_ones():
+    assert default_fp32_nodes(onnx.load(str(SOURCE))) == FAST_FP32
+
+
+def test_conv_nodes_without_names_are_refused_in_words():
+    with pytest.raises(QuantizationError) as error:
+        check_options(_conv_graph([("", "w0"), ("b", "w1")]), "minmax", ())
+    assert str(error.value) == ("1 of the graph's 2 Conv nodes have no name, and the quantizer picks nodes by name; "
+                                "name them (or export the model with dmn-export)")
+
+
+def test_an_adapted_models_base_graph_quantizes_with_its_defaults(tmp_path, calibration):
+    proto = onnx.load(str(SOURCE))
+    graph, keep = proto.graph, {"left", "right", "disparity"}
+    rename = lambda name: name if not name or name in keep else f"base/{name}"  # noqa: E731
+    for node in graph.node:
+        node.name = rename(node.name)
+        node.input[:] = [rename(name) for name in node.input]
+        node.output[:] = [rename(name) for name in node.output]
+    for entry in (*graph.initializer, *graph.value_info):
+        entry.name = rename(entry.name)
+    onnx.save(proto, tmp_path / "adapted.onnx")
+    report = quantize_model(tmp_path / "adapted.onnx", tmp_path / "adapted.int8.onnx", calibration)
+    assert report.fp32_nodes == tuple(f"base/{name}" for name in FAST_FP32)
+    assert len(report.quantized_nodes) == len(conv_nodes(proto)) - len(FAST_FP32)
