@@ -213,11 +213,13 @@ def choose(cpu: Cpu, request: Request, facts: ModelFacts, *, max_disparity: floa
         return reduced
     asked = request.precision
     if facts.int8_file and asked in ("auto", "int8"):  # an int8 file runs int8 or not at all
+        # named by what asked for int8: --precision, else the file the user gave (dmn-adapt has no --precision)
+        what = "--precision int8" if asked == "int8" else f"{one_line(facts.source)}: an int8 model"
         if not openvino:
-            raise missing_extra("--precision int8", "openvino", "openvino")
+            raise missing_extra(what, "openvino", "openvino")
         if _refusal("int8", facts, max_disparity):
             raise InputError(_refusal("int8", facts, max_disparity))
-        raise ProviderError(f"--precision int8: {cpu.lacks('int8')}: an int8 file has no fp32 model beside it to run "
+        raise ProviderError(f"{what}: {cpu.lacks('int8')}: an int8 file has no fp32 model beside it to run "
                             "instead; run the fp32 model it was quantized from")
     exact = _fp32(cpu, request, openvino=openvino)
     if asked in REDUCED:  # the CPU lacks its instructions

@@ -168,6 +168,18 @@ def test_a_corrupt_init_is_one_line(tmp_path):
     assert result.stderr.strip().splitlines()[-1].startswith(f"error: {tmp_path / 'bad.onnx'}: cannot be loaded by ONNX Runtime")
 
 
+@pytest.mark.openvino
+def test_an_int8_init_on_a_cpu_without_its_instructions_names_the_file_not_an_option(tmp_path, cpu_with):
+    cpu_with("avx2")
+    left, right, _ = write_scene(tmp_path)
+    init = bundled_file("sintel", "int8")
+    result = invoke(left, right, "-o", tmp_path / "m.onnx", "--init", init, "--threads", "1")
+    assert (result.exit_code, result.stderr.splitlines()[-1]) == (1, (
+        f"error: {init}: an int8 model: this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or "
+        "amx_int8): an int8 file has no fp32 model beside it to run instead; run the fp32 model it was quantized from"))
+    assert not (tmp_path / "m.onnx").exists()
+
+
 def test_videos_give_frames_spread_over_them_and_their_sha256(tmp_path):
     frames = [np.full((16, 32, 3), 30 * index, np.uint8) for index in range(6)]
     for name in ("l.avi", "r.avi"):

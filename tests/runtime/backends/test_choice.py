@@ -131,11 +131,15 @@ def test_a_max_disparity_above_the_budgets_leaves_bf16_and_int8_for_the_exact_ch
     (AMX, "sintel", Request(precision="bf16"), False, None, InputError, f"--precision bf16 needs openvino, from the openvino extra ({OPENVINO})"),
     (AVX2, "sintel", Request(backend="openvino"), False, None, InputError,
      f"--backend openvino needs openvino, from the openvino extra ({OPENVINO})"),
-    # an int8 file runs int8 or not at all
+    # an int8 file runs int8 or not at all, named by what asked for int8: the file itself, or --precision
     (AVX2, INT8_FILE, Request(), True, None, ProviderError,
+     "mine.int8.onnx: an int8 model: this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or "
+     "amx_int8): an int8 file has no fp32 model beside it to run instead; run the fp32 model it was quantized from"),
+    (AVX2, INT8_FILE, Request(precision="int8"), True, None, ProviderError,
      "--precision int8: this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or amx_int8): an int8 "
      "file has no fp32 model beside it to run instead; run the fp32 model it was quantized from"),
-    (VNNI, INT8_FILE, Request(), False, None, InputError, f"--precision int8 needs openvino, from the openvino extra ({OPENVINO})"),
+    (VNNI, INT8_FILE, Request(), False, None, InputError,
+     f"mine.int8.onnx: an int8 model needs openvino, from the openvino extra ({OPENVINO})"),
     (VNNI, INT8_FILE, Request(), True, 300.0, InputError,
      "--precision int8: a max disparity of 300 px is above the 255 px its accuracy budget was measured at; use fp32"),
 ])

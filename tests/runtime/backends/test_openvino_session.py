@@ -301,7 +301,9 @@ def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(cpu_with,
     cpu_with("avx2", "avx512f", "avx512_bf16")
     with pytest.raises(ProviderError) as error:
         load_model(int8_file, precision=precision)
-    assert str(error.value) == ("--precision int8: this CPU has no int8 dot-product instructions (avx512_vnni or "
+    # named by what asked for int8: --precision, else the file itself (dmn-adapt --init, dmn-infer --model)
+    what = "--precision int8" if precision == "int8" else f"{int8_file}: an int8 model"
+    assert str(error.value) == (f"{what}: this CPU has no int8 dot-product instructions (avx512_vnni or "
                                 "avx_vnni or amx_int8): an int8 file has no fp32 model beside it to run instead; "
                                 "run the fp32 model it was quantized from")
 
