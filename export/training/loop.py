@@ -25,6 +25,7 @@ import torch
 from dmn_runtime.running.signals import signals_stop
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime import cpu as cpus
+from dmn_runtime.errors import InputError
 from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.validation.messages import one_line
 
@@ -172,20 +173,30 @@ def synthetic_validation(config: TrainConfig, count: int) -> Validation:
 
 
 def dataset_validation(config: TrainConfig, format_name: str, root: Path, max_images: int | None) -> Validation:
-    """A benchmark in its on-disk layout, scored with dmn-eval's code at full image size."""
-    from dmn_eval.datasets import read_dataset
+    """A benchmark in its on-disk layout, scored with dmn-eval's code at full image size; TrainingError naming the
+    file, before the first step, for ground truth that cannot be scored (dmn-eval's ``load_truth``: none valid, NaN),
+    and at a validation for a sample that fails there (an EPE of NaN would be logged otherwise)."""
+    from dmn_eval.datasets import load_truth, read_dataset
     from dmn_eval.evaluate import evaluate
     from dmn_runtime.preprocess import prepare_pair
 
     samples, _ = read_dataset(format_name, root)
     if not samples:
-        raise TrainingError(f"--val-root {root}: no usable {format_name} samples")
+        raise TrainingError(f"--val-root {one_line(root)}: no usable {format_name} samples")
     samples = samples[:max_images] if max_images else samples
+    for sample in samples:
+        try:
+            load_truth(sample)
+        except InputError as error:
+            raise TrainingError(f"--val-root {one_line(root)}: {error}") from None
 
     def score(model: DenseMapNet) -> dict[str, float]:
         def predict(left, right, sample):
             return predict_px(model, config, *prepare_pair(left, right, config.in_channels))
         result = evaluate("model", format_name, samples, predict)
+        if result.failures:
+            raise TrainingError(f"--val-root {one_line(root)}: {len(result.failures)} of {len(samples)} samples "
+                                f"cannot be scored, first: {result.failures[0]}")
         return result.row()
     return Validation(f"{format_name}:{root.name}", score, tuple(sample_files(samples)))
 

@@ -142,6 +142,12 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
      "{tmp}/small.npy: ground truth is 40x24 but {tmp}/l0.png is 80x48"),
     (["--format", "list", "--root", "{tmp}/unknown_truth.txt", "--max-disparity", "16"],
      "{tmp}/unknown.npy: no pixel with valid ground truth"),
+    # validation truth is held to the same rule, before the first step (it logged an EPE of NaN)
+    (["--synthetic", "--max-disparity", "16", "--val-format", "list", "--val-root", "{tmp}/unknown_truth.txt"],
+     "--val-root {tmp}/unknown_truth.txt: {tmp}/unknown.npy: no pixel with valid ground truth"),
+    (["--synthetic", "--max-disparity", "16", "--val-format", "list", "--val-root", "{tmp}/nan_truth.txt"],
+     "--val-root {tmp}/nan_truth.txt: {tmp}/nan.npy: ground truth holds 3840 of 3840 values that are no disparity "
+     "(e.g. nan; each must be 0, within 1.17549e-38 and 1e+06 px, or inf where unknown)"),
     (["--synthetic", "--synthetic-weight", "0", "--max-disparity", "16"],
      "--synthetic-weight 0: no batch would come from it; give a training source a weight above 0"),
     (["--synthetic", "--synthetic-weight", "0", "--format", "list", "--root", "{tmp}/pairs.txt", "--data-weight", "0",
@@ -167,6 +173,8 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     np.save(tmp_path / "unknown.npy", np.full((48, 80), np.inf, np.float32))
     (tmp_path / "small_truth.txt").write_text("l0.png r0.png small.npy\n")
     (tmp_path / "unknown_truth.txt").write_text("l0.png r0.png unknown.npy\n")
+    np.save(tmp_path / "nan.npy", np.full((48, 80), np.nan, np.float32))
+    (tmp_path / "nan_truth.txt").write_text("l0.png r0.png nan.npy\n")
     steps = [] if "--epochs" in arguments else ["--steps", "1"]
     crop = [] if "--crop" in arguments else TINY[:2]
     arguments = [str(a).replace("{tmp}", str(tmp_path)) for a in arguments]

@@ -1,6 +1,7 @@
 import os
 import signal
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -273,3 +274,19 @@ def test_a_full_disk_saving_the_state_is_one_line_and_keeps_the_state_saved_befo
         save_state(tmp_path / "s.pt", config, 2, 0.0, model, make_optimizer(config, model), None)
     assert str(error.value) == f"{tmp_path / 's.pt'}: cannot write (No space left on device)"
     assert os.listdir(tmp_path) == ["s.pt"] and (tmp_path / "s.pt").read_bytes() == saved
+
+
+def test_a_validation_sample_that_fails_when_scored_stops_the_run_naming_it_not_an_epe_of_nan(tmp_path):
+    from dmn_export.training.loop import dataset_validation
+
+    rng = np.random.default_rng(0)
+    for name in ("l.png", "r.png"):
+        cv2.imwrite(str(tmp_path / name), rng.integers(0, 255, (48, 80, 3), np.uint8))
+    np.save(tmp_path / "d.npy", np.full((48, 80), 4.0, np.float32))
+    (tmp_path / "val.txt").write_text("l.png r.png d.npy\n")
+    validation = dataset_validation(tiny_config(), "list", tmp_path / "val.txt", None)  # its truth is fine
+    (tmp_path / "l.png").write_bytes(b"no longer a PNG")  # and its left view breaks after the run started
+    with pytest.raises(TrainingError) as error:
+        validation.score(fresh_model().eval())
+    assert str(error.value) == (f"--val-root {tmp_path / 'val.txt'}: 1 of 1 samples cannot be scored, first: l: "
+                                f"{tmp_path / 'l.png'}: not a readable image (unknown format or truncated)")
