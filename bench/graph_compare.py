@@ -125,15 +125,17 @@ def random_pair(metadata: ModelMetadata, width: int, height: int) -> dict[str, n
     return {"left": left, "right": np.ascontiguousarray(np.roll(left, -7, axis=3))}
 
 
-def check_one_model(old: tuple[Path, ModelMetadata], new: tuple[Path, ModelMetadata]) -> ModelMetadata:
-    """(OLD, its metadata) and (NEW, its) -> OLD's metadata; InputError, before any timing, unless both are exports
-    of one model: its weights (their source's sha256) and so its input channels."""
-    (old_path, old_meta), (new_path, new_meta) = old, new
+def check_one_model(old: tuple[Path, ModelMetadata], new: tuple[Path, ModelMetadata],
+                    names: tuple[str, str] = ("OLD", "NEW")) -> ModelMetadata:
+    """(OLD, its metadata) and (NEW, its) -> OLD's metadata; InputError naming the two arguments (``names``), before
+    any timing, unless both are exports of one model: its weights (their source's sha256) and so its input
+    channels (graph_compare's OLD and NEW, portability's DYNAMIC and STATIC)."""
+    (_, old_meta), (_, new_meta) = old, new
     if (old_meta.source_sha256, old_meta.in_channels) != (new_meta.source_sha256, new_meta.in_channels):
         shown = [f"{one_line(path)} is {one_line(meta.name)} ({meta.in_channels} input channel"
                  f"{'s' * (meta.in_channels > 1)}, weights {meta.source_sha256[:12]})"
                  for path, meta in (old, new)]
-        raise InputError(f"OLD and NEW are not exports of one model: {shown[0]}, {shown[1]}")
+        raise InputError(f"{names[0]} and {names[1]} are not exports of one model: {shown[0]}, {shown[1]}")
     return old_meta
 
 

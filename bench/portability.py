@@ -27,6 +27,7 @@ from dmn_runtime.preprocess import prepare_pair
 from dmn_runtime.registry import sample_file
 from dmn_runtime.validation.messages import one_line
 
+from dmn_bench.graph_compare import check_one_model
 from dmn_bench.plan import seconds_option
 
 Runner = Callable[[np.ndarray, np.ndarray], np.ndarray]  # float32 [1, C, H, W] pair -> disparity [.., H, W] px
@@ -126,7 +127,9 @@ def main(**given) -> None:
     options = checked(PortabilityOptions(**given))
     dynamic, static, seconds = options.dynamic, options.static, options.seconds
     model = load_model(dynamic, provider="cpu", backend="onnxruntime", precision="fp32")  # ONNX Runtime, exact
-    shape = load_model(static, provider="cpu", backend="onnxruntime", precision="fp32").metadata.static_shape
+    static_metadata = load_model(static, provider="cpu", backend="onnxruntime", precision="fp32").metadata
+    check_one_model((dynamic, model.metadata), (static, static_metadata), ("DYNAMIC", "STATIC"))
+    shape = static_metadata.static_shape
     if shape is None or shape[0] != 1:
         raise InputError(f"{static}: not a static export of batch 1 (dmn-export --static WxH)")
     images = [cv2.resize(read_image(sample_file(name)), (shape[2], shape[1]), interpolation=cv2.INTER_AREA)

@@ -15,6 +15,7 @@ import click
 from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors
 from dmn_runtime.extras import require_modules
 from dmn_runtime.options import Option, checked, choice, path
+from dmn_runtime.validation.choices import check_given_once
 
 from dmn_bench.harness import Budget, make_row, time_calls
 from dmn_bench.plan import ITERS, RESOLUTIONS, WARMUP, Run, plan_runs
@@ -75,6 +76,7 @@ def main(**given) -> None:
     """The layer-for-layer network and its rewrite timed in PyTorch eager on --device, per --dtype."""
     options = checked(TorchTimingOptions(**given))
     runs = plan_runs(options.resolutions, None if options.resolutions else "all", options.model)
+    check_given_once([run.resolution for run in runs], "--res")  # as dmn-bench: 64x32 and 64X32 are one size
     require_modules("dmn_bench.torch_timing", "export", "torch")
     import torch
 

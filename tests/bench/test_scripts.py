@@ -35,23 +35,39 @@ def test_a_missing_model_file_is_one_line(command, arguments, message):
     assert (result.exit_code, result.stderr) == (1, message)
 
 
+@pytest.mark.torch
+@pytest.mark.parametrize("arguments, message", [
+    (["--device", "potato"], "error: --device potato: not a torch device (cpu, cuda or cuda:N)\n"),
+    (["--device", "meta"], "error: --device meta: runs on cpu or cuda, not meta\n"),
+    (["--res", "16X16", "--device", "cpu"], "error: --res 16x16 is given twice\n"),
+])
+def test_torch_timing_refuses_a_device_it_cannot_run_on_or_a_size_twice_in_one_line(arguments, message):
+    result = CliRunner().invoke(torch_timing.main, ["--res", "16x16", "--iters", "1", *arguments])
+    assert (result.exit_code, result.stderr) == (1, message)
+
+
+@pytest.mark.torch
+def test_torch_timing_default_device_on_a_machine_without_cuda_is_one_line():
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this torch sees a CUDA GPU")
+    result = CliRunner().invoke(torch_timing.main, ["--res", "16x16", "--iters", "1"])
+    assert (result.exit_code, result.stderr) == (1, "error: --device cuda: this torch build sees no CUDA GPU\n")
+
+
 @pytest.mark.parametrize("command, arguments, message", [
-    (torch_timing.main, ["--res", "16x16", "--iters", "1", "--device", "potato"],
-     "error: --device potato: not a torch device (cpu, cuda or cuda:N)\n"),
-    (torch_timing.main, ["--res", "16x16", "--iters", "1", "--device", "meta"],
-     "error: --device meta: runs on cpu or cuda, not meta\n"),
     (graph_compare.main, [str(bundled_file("sintel")), str(bundled_file("kitti2015")), "--res", "16x16"],
      f"error: OLD and NEW are not exports of one model: {bundled_file('sintel')} is sintel (3 input channels, "
      f"weights {load_model('sintel', backend='onnxruntime').metadata.source_sha256[:12]}), {bundled_file('kitti2015')} "
      f"is kitti2015 (1 input channel, weights "
      f"{load_model('kitti2015', backend='onnxruntime').metadata.source_sha256[:12]})\n"),
+    (portability.main, [str(bundled_file("sintel")), str(bundled_file("kitti2015"))],
+     f"error: DYNAMIC and STATIC are not exports of one model: {bundled_file('sintel')} is sintel (3 input channels, "
+     f"weights {load_model('sintel', backend='onnxruntime').metadata.source_sha256[:12]}), {bundled_file('kitti2015')} "
+     f"is kitti2015 (1 input channel, weights "
+     f"{load_model('kitti2015', backend='onnxruntime').metadata.source_sha256[:12]})\n"),
 ])
-def test_a_device_or_a_pair_of_models_that_cannot_run_is_one_line_before_any_timing(command, arguments, message):
+def test_two_files_that_are_not_exports_of_one_model_are_one_line_before_any_timing(command, arguments, message):
     result = CliRunner().invoke(command, arguments)
     assert (result.exit_code, result.stderr) == (1, message)
-
-
-@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this torch sees a CUDA GPU")
-def test_torch_timing_default_device_on_a_machine_without_cuda_is_one_line():
-    result = CliRunner().invoke(torch_timing.main, ["--res", "16x16", "--iters", "1"])
-    assert (result.exit_code, result.stderr) == (1, "error: --device cuda: this torch build sees no CUDA GPU\n")

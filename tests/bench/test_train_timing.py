@@ -55,11 +55,16 @@ def test_train_precisions_default_to_what_this_cpu_runs_and_say_what_they_left_o
 @pytest.mark.parametrize("given, provider, message", [
     (("bf16",), "cpu", "--train-precision bf16: this cpu has no bf16 support (AVX512-BF16 or AMX); use fp32"),
     (("fp16",), "cpu", "--train-precision fp16 is for CUDA; on a CPU use bf16 or fp32"),
+    (("fp32",), "cuda", "--provider cuda: this torch build sees no CUDA GPU"),
 ])
 def test_train_precisions_given_are_refused_in_their_options_words(cpu_with, given, provider, message):
+    import torch
+
     from dmn_bench.train_timing import train_precisions
     from dmn_export.errors import TrainingError
 
+    if provider == "cuda" and torch.cuda.is_available():
+        pytest.skip("this torch sees a CUDA GPU")
     cpu_with("avx2")
     with pytest.raises(TrainingError) as error:
         train_precisions(given, provider)
