@@ -77,8 +77,9 @@ class BenchOptions:
                      "write them and ONNX Runtime's trace here.").field()
     train: bool = flag("--train", "Time training steps instead: samples/s at each --res as the crop WxH (needs the "
                                   "export extra).").field()
-    train_precisions: tuple[str, ...] = choice("--train-precision", TRAIN_PRECISIONS, multiple=True,
-                                               help="With --train, repeatable. [fp32 and bf16]").field()
+    train_precisions: tuple[str, ...] = choice(
+        "--train-precision", TRAIN_PRECISIONS, multiple=True,
+        help="With --train, repeatable. [fp32, and bf16 where the device has it]").field()
     cameras: tuple[int, ...] = CAMERAS.field()
     captures: tuple[str, ...] = CAPTURES.field()
     realtime: bool = REALTIME.field()

@@ -9,8 +9,8 @@ from dmn_runtime.validation.paths import Input, check_paths
 
 from dmn_export.options import Report
 from dmn_export.quantization.plan import QuantizePlan
-from dmn_export.quantization.quantize import (CalibrationSet, QuantizationError,
-                                              QuantizeReport, check_options, conv_nodes, default_fp32_nodes, held_out_scenes,
+from dmn_export.quantization.quantize import (CalibrationSet, QuantizationError, QuantizeReport, check_options,
+                                              conv_nodes, default_fp32_nodes, held_out_scenes,
                                               node_sensitivity, pairs_calibration, quantize_model,
                                               quantize_selected, read_fp32_model, scene_disparity,
                                               synthetic_calibration)

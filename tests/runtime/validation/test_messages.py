@@ -4,8 +4,8 @@ import pytest
 from dmn_runtime.validation.messages import library_reason
 
 # torch.onnx.export's step-one header, as torch 2.13 writes it (colours, a list it introduces, a summary).
-TORCH_STEP_ONE = ("Failed to export the model with torch.export. \x1b[96mThis is step 1/3\x1b[0m of exporting the model "
-                  "to ONNX. Next steps:\n- Modify the model code for `torch.export.export` to succeed.\n\n## Summary")
+TORCH_STEP_ONE = ("Failed to export the model with torch.export. \x1b[96mThis is step 1/3\x1b[0m of exporting the "
+                  "model to ONNX. Next steps:\n- Modify the model code for `torch.export.export` to succeed.\n\n## Summary")
 
 
 def _caused(error: Exception, cause: Exception) -> Exception:
@@ -17,7 +17,8 @@ def _caused(error: Exception, cause: Exception) -> Exception:
     pytest.param(_caused(RuntimeError(TORCH_STEP_ONE), AttributeError("module 'torch._dynamo' has no attribute 'exc'")),
                  300, "Failed to export the model with torch.export. This is step 1/3 of exporting the model to ONNX. "
                       "(module 'torch._dynamo' has no attribute 'exc')", id="torch_export"),
-    pytest.param(RuntimeError(TORCH_STEP_ONE), 60, "Failed to export the model with torch.export.", id="whole_sentences"),
+    pytest.param(RuntimeError(TORCH_STEP_ONE), 60, "Failed to export the model with torch.export.",
+                 id="whole_sentences"),
     pytest.param(ValueError("word " * 20), 30, "word word word word word word ...", id="one_long_sentence"),
     pytest.param(ValueError("\x1b]0;title\x07bad\tfile"), 300, "bad\\tfile", id="osc_and_control"),
     pytest.param(ValueError(), 300, "ValueError", id="no_text"),
