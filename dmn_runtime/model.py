@@ -191,14 +191,15 @@ def open_model(model: ResolvedModel, request: Request, *, threads: int | None, s
     variant ``choose`` picks; nothing is checked again."""
     variant = _variant(model, request, max_disparity)
     path = model.file(variant.precision)
+    probe = not model.pinned(path)  # a bundled file of the registry's bytes was checked when it was bundled
     if variant.backend == "openvino":
         from dmn_runtime.backends.openvino_session import OpenVinoSession
 
         session = OpenVinoSession(path, precision=variant.precision, threads=threads, streams=streams,
-                                  max_disparity=max_disparity, profile=profile, note=variant.note)
+                                  max_disparity=max_disparity, profile=profile, note=variant.note, probe=probe)
     else:
         session = OnnxRuntimeSession(path, provider=request.provider, threads=threads, streams=streams,
-                                     profile=profile, busy_wait=busy_wait, note=variant.note)
+                                     profile=profile, busy_wait=busy_wait, note=variant.note, probe=probe)
     return DisparityModel(session, max_disparity=max_disparity, variant=variant)
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from dmn_runtime.contract import INPUT_NAMES, OUTPUT_NAME, WHOLE_GRAPH, Stage
 from dmn_runtime.errors import ModelError
+from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Input, check_readable_file
 
@@ -176,6 +177,14 @@ class ResolvedModel:
         if self.card is None or precision != "int8":
             return self.path
         return self.int8_path or bundled_file(self.card.name, "int8")
+
+    def pinned(self, path: Path) -> bool:
+        """Whether ``path`` (one of ``file``'s) holds the bytes this bundled name's card pins by sha256: an artifact
+        whose graph the bundle wrote and checked, so a load need not probe it again. False for a file of its own
+        (no card) and for a bundled file whose bytes differ (it is probed like any other file)."""
+        if self.card is None:
+            return False
+        return sha256_of(path) == self.card.sha256["int8" if path == self.int8_path else "onnx"]
 
     def inputs(self, option: str, precision: str = "auto") -> tuple[Input, ...]:
         """The model as the path plan's inputs: a bundled name is the files it may run (int8: the int8 artifact

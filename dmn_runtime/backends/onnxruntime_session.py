@@ -107,14 +107,15 @@ class OnnxRuntimeSession:
     ``threads`` shared out among them, each run by one caller at a time (``run(..., stream=i)``). ``busy_wait``: idle intra-op threads spin (the
     fastest for the network alone) or sleep (for a pipeline whose other threads need the CPU). ``profile``: ONNX
     Runtime's trace of stream 0 (``end_profiling``). ``note``: why this session runs where the caller did not ask
-    (appended to the provider choice's note).
+    (appended to the provider choice's note). ``probe=False`` skips the load's check of the graph
+    (``session.check_model``) for a file the registry pins (``registry.ResolvedModel.pinned``).
     """
 
     precision = "fp32"  # exact; the reduced precisions run in openvino_session.OpenVinoSession
     backend = "onnxruntime"
 
     def __init__(self, path: Path, *, provider: str = "auto", threads: int | None = None, streams: int | None = 1,
-                 profile: bool = False, busy_wait: bool = True, note: str = ""):
+                 profile: bool = False, busy_wait: bool = True, note: str = "", probe: bool = True):
         path = Path(path)  # a readable file and a known provider: checked at the door (model.load_model)
         self.path = path
         on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in AVAILABLE_PROVIDERS)
@@ -132,8 +133,9 @@ class OnnxRuntimeSession:
                              f"pass --precision {self.metadata.precision}")
         outputs = _ports(self._session.get_outputs())
         self.confident = CONFIDENCE_NAME in [port.name for port in outputs]
-        check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()), outputs=outputs,
-                    run=self._run_unbound)
+        if probe:
+            check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()), outputs=outputs,
+                        run=self._run_unbound)
         sessions = [self._session] + [_open(path, self.choice.provider, each, False, busy_wait)
                                       for _ in range(self.streams - 1)]
         device = "cpu" if self.choice.provider == "cpu" else "cuda"

@@ -123,12 +123,14 @@ class OpenVinoSession:
     (exact: the whole graph in f32) or a reduced one (the part of the graph the accuracy budget allows for this
     model; budget.check_budget refuses the rest). ``streams`` infer requests (None: OpenVINO's optimal number in
     THROUGHPUT mode, read at the first compile), each run by one caller at a time (``run(..., stream=i)``);
-    ``threads``: OpenVINO's inference threads in all; ``profile``: per-node counters (``end_profiling``)."""
+    ``threads``: OpenVINO's inference threads in all; ``profile``: per-node counters (``end_profiling``);
+    ``probe=False``: no load-time check of the graph (``session.check_model``) for a file the registry pins
+    (``registry.ResolvedModel.pinned``), but with ``streams=None``, whose first compile fixes their number."""
 
     backend = "openvino"
 
     def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
-                 max_disparity: float | None = None, profile: bool = False, note: str = ""):
+                 max_disparity: float | None = None, profile: bool = False, note: str = "", probe: bool = True):
         path = Path(path)  # a readable file: checked at the door (model.load_model)
         self._openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
@@ -151,8 +153,10 @@ class OpenVinoSession:
         self._compiled: tuple[tuple[int, ...], list] | None = None
         self._requests: dict[int, tuple[tuple[int, ...], list]] = {}
         self._profile: tuple[tuple[int, ...], list[list[Layer]]] | None = None  # a frame shape and its runs
-        # The probe compiles the first shape, which fixes --streams auto (None) to OpenVINO's number
-        check_model(path, self.metadata, **ports, run=functools.partial(self._outputs, stream=0))
+        # The probe compiles the first shape, which fixes --streams auto (None) to OpenVINO's number: it runs for
+        # that too where the file is one the registry pins (``probe=False``)
+        if probe or streams is None:
+            check_model(path, self.metadata, **ports, run=functools.partial(self._outputs, stream=0))
 
     def _configured(self, streams: int | None) -> dict:
         """OpenVINO's compile configuration for ``streams`` (None: THROUGHPUT with OpenVINO's number of streams)."""

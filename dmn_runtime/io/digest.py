@@ -12,6 +12,6 @@ def sha256_of(path: Path) -> str:
     """The file's sha256 as 64 lowercase hex digits."""
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
-        for chunk in iter(lambda: handle.read(CHUNK), b""):
+        while chunk := handle.read(CHUNK):
             digest.update(chunk)
     return digest.hexdigest()

@@ -1,8 +1,11 @@
+import importlib
+
 import numpy as np
 import pytest
 
 from dmn_runtime import load_model
 from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.registry import bundled_file
 
 from ..helpers import EXACT, PUBLISHED_NAMES, write_static_model
 
@@ -290,6 +293,21 @@ def test_the_variant_and_its_streams_are_the_models():
         "onnxruntime", "fp32", 2, "fp32 on ONNX Runtime: --backend onnxruntime")
     frame = np.zeros((1, 1, 16, 16), np.float32)
     np.testing.assert_array_equal(model.run_arrays(frame, frame, 1), model.run_arrays(frame, frame))
+
+
+@pytest.mark.parametrize("backend", ["onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)])
+@pytest.mark.parametrize("given, probed", [("kitti2015", []), ("copy", ["copy"])])
+def test_a_bundled_file_the_registry_pins_is_not_probed_at_load_and_any_other_file_is(monkeypatch, tmp_path, backend,
+                                                                                      given, probed):
+    module = importlib.import_module(f"dmn_runtime.backends.{backend}_session")
+    checked, check = [], module.check_model
+    monkeypatch.setattr(module, "check_model", lambda path, *args, **kwargs: (
+        checked.append(path.stem), check(path, *args, **kwargs)))
+    if given == "copy":  # the same bytes, given as a file of its own: probed like any other file
+        given = tmp_path / "copy.onnx"
+        given.write_bytes(bundled_file("kitti2015").read_bytes())
+    load_model(given, backend=backend, precision="fp32")
+    assert checked == probed
 
 
 @pytest.fixture(scope="module")

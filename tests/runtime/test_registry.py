@@ -1,3 +1,4 @@
+import dataclasses
 import hashlib
 import os
 import re
@@ -9,7 +10,8 @@ import pytest
 
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.errors import InputError, ModelError, OutputError
-from dmn_runtime.registry import BUNDLED, CARDS, DEFAULT_MODEL, bundled_file, card, model_inputs, resolve_model
+from dmn_runtime.registry import (BUNDLED, CARDS, DEFAULT_MODEL, RESOLVED, bundled_file, card, model_inputs, resolve,
+                                  resolve_model)
 from dmn_runtime.validation.paths import Input, Output, check_paths
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -37,6 +39,20 @@ def stored_metadata(path: Path) -> ModelMetadata:
 @pytest.mark.parametrize("name, kind", ARTIFACTS)
 def test_every_bundled_artifact_has_the_sha256_of_its_card(name, kind):
     assert hashlib.sha256(artifact(name, kind).read_bytes()).hexdigest() == CARDS[name].sha256[kind]
+
+
+@pytest.mark.parametrize("name, kind", [(name, kind) for name, kind in ARTIFACTS if kind != "pt"])
+def test_every_bundled_artifact_is_pinned_by_its_cards_sha256(name, kind):
+    assert RESOLVED[name].pinned(RESOLVED[name].file("int8" if kind == "int8" else "fp32"))
+
+
+@pytest.mark.parametrize("edit", [b"", b"\0"])
+def test_a_file_of_its_own_or_a_bundled_name_of_other_bytes_is_not_pinned(tmp_path, edit):
+    copy = tmp_path / "kitti2015.onnx"
+    copy.write_bytes(bundled_file("kitti2015").read_bytes() + edit)
+    assert not resolve(copy).pinned(copy)  # no card, whatever its bytes
+    # the card's bytes are pinned wherever they lie; one byte more is not
+    assert dataclasses.replace(RESOLVED["kitti2015"], path=copy).pinned(copy) is (edit == b"")
 
 
 @pytest.mark.parametrize("name, kind", [(name, kind) for name, kind in ARTIFACTS if kind != "pt"])
