@@ -103,7 +103,8 @@ class ModelMetadata:
         if (self.precision is None) != (self.calibration is None):
             raise ValueError("precision and calibration go together (a quantized model carries both)")
         for name in ("calibration", "adaptation"):
-            _check_json_object(getattr(self, name), name)
+            if getattr(self, name) is not None:
+                _check_json_object(getattr(self, name), name)
 
         if self.bf16_stages is not None:
             if self.precision is not None:
@@ -233,10 +234,8 @@ REQUIRED = tuple(field.name for field in dataclasses.fields(ModelMetadata)
                  if field.default is dataclasses.MISSING)
 
 
-def _check_json_object(text: str | None, name: str) -> None:
-    """ValueError naming ``name`` unless ``text`` is None or the text of a JSON object without NaN or Infinity."""
-    if text is None:
-        return
+def _check_json_object(text: str, name: str) -> None:
+    """ValueError naming ``name`` unless ``text`` is the text of a JSON object without NaN or Infinity."""
     try:
         value = json.loads(text, parse_constant=_refuse_constant)
     except ValueError:

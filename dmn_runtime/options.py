@@ -40,9 +40,9 @@ class OptionError(InputError):
 class Option:
     """One option's spec. ``kind``: "text" and "flag" (taken as given), "name" (text holding more than white space:
     ``validation.messages.check_text``), "path" (-> Path), "choice" (one of ``choices``:
-    ``validation.choices.check_choice``, its default checked once, where it is declared) or "number" (``validation.numbers.check_number`` within its
-    bounds; an int with ``whole``; with ``auto`` the text 'auto' is None, the backend's choice). ``multiple``: given
-    any number of times, a tuple of them."""
+    ``validation.choices.check_choice``) or "number" (``validation.numbers.check_number`` within its bounds; an int
+    with ``whole``; with ``auto`` the text 'auto' is None, the backend's choice). ``multiple``: given any number of
+    times, a tuple of them. A default of one value is checked once, where it is declared (``typed``)."""
     flag: str                  # "--scale"; an argument's name in capitals ("LEFT")
     kind: str = "text"
     short: str | None = None   # "-o"
@@ -59,11 +59,13 @@ class Option:
     auto: bool = False
     required: bool = False     # no default: the command line and the API must give it
     nargs: int = 1
+    typed: Any = dataclasses.field(init=False, default=None, repr=False, compare=False)  # the default, checked
 
     def __post_init__(self) -> None:
-        # A choice's default is checked here, once, where it is declared; a run trusts it (``check``).
-        if self.kind == "choice" and self.default is not None:
-            check_choice(self.default, self.flag, self.choices)
+        # The default of one value is checked here, once, where it is declared (``typed``); a run that leaves the
+        # option at it trusts it (``take``).
+        if self.default is not None and not self.multiple and self.nargs == 1:
+            object.__setattr__(self, "typed", self.check(self.default))
 
     def field(self) -> Any:
         """This option as a dataclass field of a command's options record (its default, the spec as metadata)."""
@@ -80,7 +82,9 @@ class Option:
         if self.multiple:
             return tuple(self.check(item) for item in value)
         if self.nargs == 1:
-            return self.check(value)
+            # The default as the API gives it, or as its text (click gives its defaults as text): checked already
+            given = value is self.default or (isinstance(value, str) and value == str(self.default))
+            return self.typed if given and self.default is not None else self.check(value)
         if isinstance(value, str) or not isinstance(value, (tuple, list)) or len(value) != self.nargs:
             raise OptionError(f"{self.flag} takes {self.nargs} values ({self.metavar}), got {value!r}", flag=self.flag,
                               value=value)
@@ -95,8 +99,7 @@ class Option:
             return value
         try:
             if self.kind == "choice":
-                default = value is self.default or isinstance(value, str) and value == self.default
-                return value if default else check_choice(value, self.flag, self.choices)
+                return check_choice(value, self.flag, self.choices)
             if self.kind == "name":
                 return check_text(value, self.flag)
             if isinstance(value, str):  # a command line's text: a number, 'auto', or what check_number names

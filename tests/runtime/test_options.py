@@ -19,6 +19,22 @@ def test_a_choice_whose_default_is_not_one_of_its_choices_is_refused_where_it_is
     assert str(raised.value) == "--engine remote: one of local, ray"
 
 
+def test_a_number_whose_default_is_out_of_its_bounds_is_refused_where_it_is_declared():
+    with pytest.raises(InputError) as raised:
+        number("--scale", minimum=0, maximum=8, default=9.0)
+    assert str(raised.value) == "--scale must be >= 0 and <= 8, got 9"
+
+
+@pytest.mark.parametrize("spec, value, typed", [
+    pytest.param(number("--scale", minimum=0, maximum=8, default=1.0), "1.0", 1.0, id="text_of_the_default"),
+    pytest.param(number("--scale", minimum=0, maximum=8, default=1.0), 1.0, 1.0, id="the_default"),
+    pytest.param(number("--streams", minimum=1, whole=True, auto=True, default="auto"), "auto", None, id="auto"),
+    pytest.param(ENGINE, "local", "local", id="choice"),
+])
+def test_a_value_left_at_its_default_is_the_default_typed_where_it_was_declared(spec, value, typed):
+    assert spec.typed == spec.take(value) == typed
+
+
 @pytest.mark.parametrize("value, typed", [("local", "local"), ("ray", "ray")])
 def test_a_choice_takes_its_default_and_each_of_its_choices(value, typed):
     assert ENGINE.check(value) == typed
