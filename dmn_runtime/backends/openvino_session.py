@@ -220,29 +220,27 @@ class OpenVinoSession:
                    or openvino.opset13.result(ports[name]) for name in stage.outputs]
         return openvino.Model(results, parameters)
 
-    def _compile(self, shape: tuple[int, ...]) -> None:
-        """Every stage (fp32: the whole graph) compiled for ``shape`` (under the lock); the first compile of
-        --streams auto fixes the number of streams to OpenVINO's optimal number of infer requests."""
-        compiled = []
-        for stage in self._stages:
-            model = self._model.clone()
-            model.reshape({name: list(shape) for name in INPUT_NAMES})
-            config = {**self._config, "INFERENCE_PRECISION_HINT": _HINTS[self.precision] if stage.reduced else "f32"}
-            compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage) if self._cut else model,
-                                           config))
-        if self.streams is None:
-            self.streams = max(1, min(MAX_STREAMS, int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))))
-            self._config = self._configured(self.streams)
-        self._compiled = (shape, compiled)
-
     def _requests_for(self, shape: tuple[int, ...], stream: int) -> list:
-        """The infer requests (one per stage) of ``stream`` for frames of ``shape``, compiled where it is new."""
+        """The infer requests (one per stage) of ``stream`` for frames of ``shape``. A new shape first has every
+        stage (fp32: the whole graph) compiled for it; the first compile of --streams auto fixes the number of
+        streams to OpenVINO's optimal number of infer requests."""
         with self._lock:
             held = self._requests.get(stream)
             if held is not None and held[0] == shape:
                 return held[1]
             if self._compiled is None or self._compiled[0] != shape:
-                self._compile(shape)
+                compiled = []
+                for stage in self._stages:
+                    model = self._model.clone()
+                    model.reshape({name: list(shape) for name in INPUT_NAMES})
+                    hint = _HINTS[self.precision] if stage.reduced else "f32"
+                    compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage) if self._cut else model,
+                                                   {**self._config, "INFERENCE_PRECISION_HINT": hint}))
+                if self.streams is None:
+                    optimal = int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))
+                    self.streams = max(1, min(MAX_STREAMS, optimal))
+                    self._config = self._configured(self.streams)
+                self._compiled = (shape, compiled)
             requests = [compiled.create_infer_request() for compiled in self._compiled[1]]
             self._requests[stream] = (shape, requests)
             return requests
