@@ -131,11 +131,10 @@ class OnnxRuntimeSession:
         if self.metadata.precision is not None:
             raise ModelError(f"{one_line(path)}: an {self.metadata.precision} model (quantized by dmn-quantize); "
                              f"pass --precision {self.metadata.precision}")
-        outputs = _ports(self._session.get_outputs())
-        self.confident = CONFIDENCE_NAME in [port.name for port in outputs]
+        self.confident = CONFIDENCE_NAME in [value.name for value in self._session.get_outputs()]
         if probe:
-            check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()), outputs=outputs,
-                        run=self._run_unbound)
+            check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()),
+                        outputs=_ports(self._session.get_outputs()), run=self._run_unbound)
         sessions = [self._session] + [_open(path, self.choice.provider, each, False, busy_wait)
                                       for _ in range(self.streams - 1)]
         device = "cpu" if self.choice.provider == "cpu" else "cuda"

@@ -136,12 +136,16 @@ class OpenVinoSession:
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
         self._core = self._openvino.Core()
         self._model, self.metadata = self._read()
-        ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)}
-        self.confident = CONFIDENCE_NAME in [port.name for port in ports["outputs"]]
+        outputs = tuple(port.get_any_name() for port in self._model.outputs)
+        self.confident = CONFIDENCE_NAME in outputs
+        # The probe (``check_model``) of the graph as declared; a file the registry pins skips it, but with --streams
+        # auto (None), whose first compile (the probe's) fixes their number to OpenVINO's
+        probe = probe or streams is None
+        ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)} if probe else {}
         # A reduced precision: the stages the budget allows, each cut out of the graph; fp32: the whole graph, uncut
         stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
         self._cut = bool(stages)
-        self._stages = stages or (Stage(False, INPUT_NAMES, tuple(port.name for port in ports["outputs"])),)
+        self._stages = stages or (Stage(False, INPUT_NAMES, outputs),)
         _bypass_identity_pools(self._model)
         if self._cut:
             self._check_stages()
@@ -153,9 +157,7 @@ class OpenVinoSession:
         self._compiled: tuple[tuple[int, ...], list] | None = None
         self._requests: dict[int, tuple[tuple[int, ...], list]] = {}
         self._profile: tuple[tuple[int, ...], list[list[Layer]]] | None = None  # a frame shape and its runs
-        # The probe compiles the first shape, which fixes --streams auto (None) to OpenVINO's number: it runs for
-        # that too where the file is one the registry pins (``probe=False``)
-        if probe or streams is None:
+        if probe:
             check_model(path, self.metadata, **ports, run=functools.partial(self._outputs, stream=0))
 
     def _configured(self, streams: int | None) -> dict:
