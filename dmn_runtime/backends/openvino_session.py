@@ -123,23 +123,29 @@ class OpenVinoSession:
     (exact: the whole graph in f32) or a reduced one (the part of the graph the accuracy budget allows for this
     model; budget.check_budget refuses the rest). ``streams`` infer requests (None: OpenVINO's optimal number in
     THROUGHPUT mode, read at the first compile), each run by one caller at a time (``run(..., stream=i)``);
-    ``threads``: OpenVINO's inference threads in all; ``profile``: per-node counters (``end_profiling``)."""
+    ``threads``: OpenVINO's inference threads in all; ``profile``: per-node counters (``end_profiling``);
+    ``probe=False``: no load-time check of the graph (``session.check_model``) for a file the registry pins
+    (``registry.ResolvedModel.pinned``), but with ``streams=None``, whose first compile fixes their number."""
 
     backend = "openvino"
 
     def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
-                 max_disparity: float | None = None, profile: bool = False, note: str = ""):
+                 max_disparity: float | None = None, profile: bool = False, note: str = "", probe: bool = True):
         path = Path(path)  # a readable file: checked at the door (model.load_model)
         self._openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
         self._core = self._openvino.Core()
         self._model, self.metadata = self._read()
-        ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)}
-        self.confident = CONFIDENCE_NAME in [port.name for port in ports["outputs"]]
+        outputs = tuple(port.get_any_name() for port in self._model.outputs)
+        self.confident = CONFIDENCE_NAME in outputs
+        # The probe (``check_model``) of the graph as declared; a file the registry pins skips it, but with --streams
+        # auto (None), whose first compile (the probe's) fixes their number to OpenVINO's
+        probe = probe or streams is None
+        ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)} if probe else {}
         # A reduced precision: the stages the budget allows, each cut out of the graph; fp32: the whole graph, uncut
         stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
         self._cut = bool(stages)
-        self._stages = stages or (Stage(False, INPUT_NAMES, tuple(port.name for port in ports["outputs"])),)
+        self._stages = stages or (Stage(False, INPUT_NAMES, outputs),)
         _bypass_identity_pools(self._model)
         if self._cut:
             self._check_stages()
@@ -151,8 +157,8 @@ class OpenVinoSession:
         self._compiled: tuple[tuple[int, ...], list] | None = None
         self._requests: dict[int, tuple[tuple[int, ...], list]] = {}
         self._profile: tuple[tuple[int, ...], list[list[Layer]]] | None = None  # a frame shape and its runs
-        # The probe compiles the first shape, which fixes --streams auto (None) to OpenVINO's number
-        check_model(path, self.metadata, **ports, run=functools.partial(self._outputs, stream=0))
+        if probe:
+            check_model(path, self.metadata, **ports, run=functools.partial(self._outputs, stream=0))
 
     def _configured(self, streams: int | None) -> dict:
         """OpenVINO's compile configuration for ``streams`` (None: THROUGHPUT with OpenVINO's number of streams)."""
@@ -216,29 +222,27 @@ class OpenVinoSession:
                    or openvino.opset13.result(ports[name]) for name in stage.outputs]
         return openvino.Model(results, parameters)
 
-    def _compile(self, shape: tuple[int, ...]) -> None:
-        """Every stage (fp32: the whole graph) compiled for ``shape`` (under the lock); the first compile of
-        --streams auto fixes the number of streams to OpenVINO's optimal number of infer requests."""
-        compiled = []
-        for stage in self._stages:
-            model = self._model.clone()
-            model.reshape({name: list(shape) for name in INPUT_NAMES})
-            config = {**self._config, "INFERENCE_PRECISION_HINT": _HINTS[self.precision] if stage.reduced else "f32"}
-            compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage) if self._cut else model,
-                                           config))
-        if self.streams is None:
-            self.streams = max(1, min(MAX_STREAMS, int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))))
-            self._config = self._configured(self.streams)
-        self._compiled = (shape, compiled)
-
     def _requests_for(self, shape: tuple[int, ...], stream: int) -> list:
-        """The infer requests (one per stage) of ``stream`` for frames of ``shape``, compiled where it is new."""
+        """The infer requests (one per stage) of ``stream`` for frames of ``shape``. A new shape first has every
+        stage (fp32: the whole graph) compiled for it; the first compile of --streams auto fixes the number of
+        streams to OpenVINO's optimal number of infer requests."""
         with self._lock:
             held = self._requests.get(stream)
             if held is not None and held[0] == shape:
                 return held[1]
             if self._compiled is None or self._compiled[0] != shape:
-                self._compile(shape)
+                compiled = []
+                for stage in self._stages:
+                    model = self._model.clone()
+                    model.reshape({name: list(shape) for name in INPUT_NAMES})
+                    hint = _HINTS[self.precision] if stage.reduced else "f32"
+                    compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage) if self._cut else model,
+                                                   {**self._config, "INFERENCE_PRECISION_HINT": hint}))
+                if self.streams is None:
+                    optimal = int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))
+                    self.streams = max(1, min(MAX_STREAMS, optimal))
+                    self._config = self._configured(self.streams)
+                self._compiled = (shape, compiled)
             requests = [compiled.create_infer_request() for compiled in self._compiled[1]]
             self._requests[stream] = (shape, requests)
             return requests
