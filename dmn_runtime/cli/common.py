@@ -85,8 +85,10 @@ def click_param(name: str, spec: Option) -> Callable[[Callable], Callable]:
     if spec.flag.isupper():
         kind = click.Path(path_type=Path) if spec.kind == "path" else click.STRING
         return click.argument(name, type=kind, required=spec.required)  # shown as NAME in capitals, its flag
-    settings = dict(default=spec.default, help=spec.help, show_default=spec.show_default, multiple=spec.multiple,
-                    required=spec.required, nargs=spec.nargs)
+    settings = dict(help=spec.help, show_default=spec.show_default, multiple=spec.multiple, required=spec.required,
+                    nargs=spec.nargs)
+    if not spec.required:  # click 8.2+ takes a given default, even None, as a value: a required option never missed
+        settings["default"] = spec.default
     if spec.kind == "flag":
         return click.option(spec.flag, name, is_flag=True, **settings)
     kind = click.Path(path_type=Path) if spec.kind == "path" else click.STRING

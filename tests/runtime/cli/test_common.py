@@ -1,9 +1,13 @@
 """What every command shares: one-line errors and reports, number options held to check_number."""
+import dataclasses
+from pathlib import Path
+
 import click
 import pytest
 from click.testing import CliRunner
 
-from dmn_runtime.cli.common import reports_errors, say
+from dmn_runtime import options
+from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors, say
 from dmn_runtime.errors import InputError
 
 
@@ -112,3 +116,24 @@ def test_an_empty_value_is_a_usage_error_naming_its_option(arguments, message):
 
     result = CliRunner().invoke(main, arguments)
     assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)
+
+
+@dataclasses.dataclass(kw_only=True)
+class _Required:
+    output: Path = options.path("--output", "", short="-o", required=True).field()
+    scale: float = options.number("--scale", minimum=0, min_open=True, default=1.0).field()
+
+
+@click.command(**COMMAND_SETTINGS)
+@options_of(_Required)
+def _required_command(**given):
+    click.echo(f"ran {given['output']} {given['scale']}")
+
+
+@pytest.mark.parametrize("args, code, output", [
+    ([], 2, "Missing option '-o' / '--output'."),      # click 8.2+ took the given default None as a value
+    (["-o", "x.pfm"], 0, "ran x.pfm 1.0"),
+])
+def test_a_required_option_built_from_its_spec_is_required(args, code, output):
+    result = CliRunner().invoke(_required_command, args)
+    assert (result.exit_code, result.output.strip().splitlines()[-1].endswith(output)) == (code, True)
