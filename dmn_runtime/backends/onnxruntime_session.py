@@ -2,6 +2,7 @@
 kept across frames. The only module of dmn_runtime that imports onnxruntime."""
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,8 @@ def _session_options(threads: int | None, profile: bool, busy_wait: bool) -> onn
     # the CPU they would burn is what dmn-infer's reading and writing threads run on (docs/PERFORMANCE.md).
     options.add_session_config_entry("session.intra_op.allow_spinning", "1" if busy_wait else "0")
     options.enable_profiling = profile
+    if profile:  # ONNX Runtime's trace goes to the temporary folder, not into the caller's working folder
+        options.profile_file_prefix = str(Path(tempfile.gettempdir()) / "dmn-onnxruntime-profile")
     options.log_severity_level = LOG_SEVERITY
     return options
 

@@ -1,5 +1,7 @@
 """backends.profile: the one reader of ONNX Runtime's trace, multiply-accumulates from shapes, per-layer tables."""
 import json
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,4 +72,7 @@ def test_an_onnxruntime_profile_covers_the_runs_at_the_last_shape():
     profile = model.session.end_profiling()
     assert (profile.backend, profile.shape, profile.runs) == ("onnxruntime", (1, 1, 32, 48), 2)
     assert profile.trace.is_file() and sum(layer.macs for layer in profile.layers) > 0
+    # ONNX Runtime's trace lies in the temporary folder, not in the caller's working folder
+    assert profile.trace.parent == Path(tempfile.gettempdir())
+    profile.trace.unlink()
     assert sum(row["share"] for row in profile.rows()) == pytest.approx(100)
