@@ -39,14 +39,22 @@ def argument_kind(argument: str | Path) -> str:
 
 
 def images_in(argument: str) -> dict[str, Path]:
-    """A folder or a glob pattern -> {file name: path} of the images in it."""
+    """A folder or a glob pattern -> {file name: path} of the images in it; InputError where a pattern matches one
+    file name in two folders (pairs are matched, and outputs named, by file name: one of them would be dropped)."""
     if argument_kind(argument) == "pattern":
         paths = [Path(match) for match in glob.glob(argument)]
     elif Path(argument).is_dir():
         paths = list(Path(argument).iterdir())
     else:
         raise InputError(f"{argument}: no such folder (the other side is a folder or a pattern)")
-    return {path.name: path for path in sorted(paths) if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES}
+    images: dict[str, Path] = {}
+    for path in sorted(paths):
+        if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES:
+            if path.name in images:
+                raise InputError(f"{images[path.name]}, {path} ({argument}): one file name in two folders; pairs "
+                                 "are matched and outputs named by file name (rename one, or run each folder alone)")
+            images[path.name] = path
+    return images
 
 
 def file_pair(left: Path, right: Path, name: str | None = None, label: str | None = None) -> StereoPair:

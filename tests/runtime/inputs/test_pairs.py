@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.pairs import argument_kind, list_pairs, sampled_video_pairs
+from dmn_runtime.inputs.pairs import argument_kind, image_pairs, list_pairs, sampled_video_pairs
 from dmn_runtime.inputs.sources import recorded_source
 
 from ...helpers import write_video
@@ -59,6 +59,19 @@ def test_two_existing_files_with_glob_characters_are_one_pair(tmp_path):
     for name in ("a[1].png", "b?.png"):
         (tmp_path / name).write_bytes(b"")
     assert recorded_source(str(tmp_path / "a[1].png"), str(tmp_path / "b?.png"), None, False) == "pair"
+
+
+def test_a_pattern_matching_one_file_name_in_two_folders_is_refused_not_dropped(tmp_path):
+    for side in ("L", "R"):
+        for scene in ("s1", "s2"):
+            (tmp_path / side / scene).mkdir(parents=True)
+            (tmp_path / side / scene / "a.png").write_bytes(b"")
+    left, right = str(tmp_path / "L" / "*" / "a.png"), str(tmp_path / "R" / "*" / "a.png")
+    with pytest.raises(InputError) as raised:
+        image_pairs(left, right)
+    assert str(raised.value) == (f"{tmp_path}/L/s1/a.png, {tmp_path}/L/s2/a.png ({left}): one file name in two "
+                                 "folders; pairs are matched and outputs named by file name (rename one, or run "
+                                 "each folder alone)")
 
 
 def frames_numbered(count: int, width: int = 16) -> list[np.ndarray]:
