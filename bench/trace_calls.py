@@ -21,7 +21,7 @@ from typing import Callable
 
 import click
 
-from dmn_runtime.cli.common import reports_errors
+from dmn_runtime.cli.common import OneLineUsageCommand, reports_errors
 
 PACKAGES = ("dmn_runtime", "dmn_eval", "dmn_export", "dmn_bench")
 TOOL = "dmn_bench.trace_calls"  # this module, whatever name it runs under: not counted
@@ -102,7 +102,7 @@ def project_scripts() -> dict[str, metadata.EntryPoint]:
             if entry.value.split(".")[0].split(":")[0] in PACKAGES}
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"], "allow_interspersed_args": False})
+@click.command(cls=OneLineUsageCommand, context_settings={"help_option_names": ["-h", "--help"], "allow_interspersed_args": False})
 @click.option("--list", "listing", is_flag=True, help="Also print every function reached, with its count.")
 @click.argument("script")
 @click.argument("args", nargs=-1, type=click.UNPROCESSED)

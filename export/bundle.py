@@ -16,7 +16,7 @@ from pathlib import Path
 
 import click
 
-from dmn_runtime.cli.common import reports_errors
+from dmn_runtime.cli.common import OneLineUsageCommand, reports_errors
 from dmn_runtime.contract import bf16_stages_json
 from dmn_runtime.registry import BUNDLED_INT8, CARDS
 
@@ -30,7 +30,7 @@ PT_DIR = Path(__file__).resolve().parent / "models"
 ONNX_DIR = Path(__file__).resolve().parent.parent / "dmn_runtime" / "models"
 
 
-@click.command()
+@click.command(cls=OneLineUsageCommand)
 @click.argument("weights_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @reports_errors
 def main(weights_dir: Path) -> None:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator, TypeVar
 
 import click
+from click.exceptions import NoArgsIsHelpError
 
 from dmn_runtime.options import Option, OptionError, specs
 from dmn_runtime.running.signals import exit_on_signals
@@ -42,7 +43,8 @@ def _memory_advice() -> str:
 def reports_errors(command: Callable) -> Callable:
     """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1 (also an OSError, naming its
     file where it has one, a MemoryError: 'error: out of memory ...', and a warning that a filter made an error);
-    warnings as one line."""
+    a usage error one line and exit 2 (``OneLineUsageError``); Ctrl-C exit 130, as SIGTERM's 143; warnings as one
+    line."""
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
         from dmn_runtime.errors import DmnError
@@ -54,6 +56,10 @@ def reports_errors(command: Callable) -> Callable:
             result = command(*args, **kwargs)
         except OptionError as error:  # a value its option's spec refuses: a usage error, as click's own
             raise usage_error(error) from None
+        except click.UsageError as error:  # one a command raised itself (click.BadParameter)
+            raise OneLineUsageError.of(error) from None
+        except KeyboardInterrupt:  # Ctrl-C: a stop like SIGTERM's and SIGHUP's (128 + N), not click's 'Aborted!'
+            sys.exit(130)
         except DmnError as error:
             say(f"error: {error}")
             sys.exit(1)
@@ -70,7 +76,9 @@ def reports_errors(command: Callable) -> Callable:
             # A stop signal while a C extension initialises (onnxruntime's pybind11 module) comes wrapped in
             # ImportError('initialization failed'): it stops the command as it would anywhere else, with 128 + N.
             stop = error.__cause__ or error.__context__
-            if isinstance(stop, (SystemExit, KeyboardInterrupt)):
+            if isinstance(stop, KeyboardInterrupt):
+                sys.exit(130)
+            if isinstance(stop, SystemExit):
                 raise stop from None
             raise
         if isinstance(result, int):
@@ -106,16 +114,16 @@ def options_of(record: type) -> Callable[[Callable], Callable]:
 
 
 def usage_error(error: OptionError) -> click.UsageError:
-    """An option's value the plan refused -> the usage error click gives for it (exit 2): 'Invalid value for
-    '--scale': ...', a choice in click's own words."""
+    """An option's value the plan refused -> the usage error click gives for it (exit 2), as one line: 'error:
+    Invalid value for '--scale': ...', a choice in click's own words."""
     ctx = click.get_current_context()
     param = next(param for param in ctx.command.params if error.flag in param.opts)
     if error.choices:
         try:
             click.Choice(error.choices).convert(error.value, param, ctx)
         except click.BadParameter as bad:
-            return bad
-    return click.BadParameter(f"{error}.", ctx=ctx, param=param)
+            return OneLineUsageError.of(bad)
+    return OneLineUsageError.of(click.BadParameter(f"{error}.", ctx=ctx, param=param))
 
 
 def progress(items: Iterable[T], label: str, length: int | None = None) -> Iterator[T]:
@@ -127,27 +135,57 @@ def progress(items: Iterable[T], label: str, length: int | None = None) -> Itera
         yield from bar
 
 
+class OneLineUsageError(click.UsageError):
+    """A usage error (exit 2) shown as ONE line, 'error: <click's message>', as every other error: click's own
+    show is four (Usage, Try, a blank line, Error). A missing argument or option also gives the usage line."""
+
+    @classmethod
+    def of(cls, error: click.UsageError) -> click.UsageError:
+        """``error`` as one line (the same message and context); click's help for no arguments stays help."""
+        if isinstance(error, (cls, NoArgsIsHelpError)):
+            return error
+        usage = f" ({error.ctx.get_usage()})" if isinstance(error, click.MissingParameter) and error.ctx else ""
+        return cls(f"{error.format_message()}{usage}", error.ctx)
+
+    def show(self, file=None) -> None:
+        say(f"error: {self.format_message()}")
+
+
+class OneLineUsageCommand(click.Command):
+    """A click command whose usage errors (a bad or missing value, an unknown option) are one line and exit 2."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as error:
+            raise OneLineUsageError.of(error) from None
+
+
 class OneValueCommand(click.Command):
     """A click command whose single-value options may be given once: click would keep the last of two
     (``-o a.pfm -o b.pfm`` writes b.pfm alone, ``--model x --model y`` runs y), silently dropping the first; and
     whose options and arguments take no empty value (``-o ""`` is the path ".", which then was blamed for its
-    suffix, and ``--model ""`` the current folder, an input every output then lay inside)."""
+    suffix, and ``--model ""`` the current folder, an input every output then lay inside). Its usage errors are
+    one line and exit 2, as ``OneLineUsageCommand``'s."""
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        given, _, order = self.make_parser(ctx).parse_args(args=list(args))
-        for param in order:
-            values = given.get(param.name)
-            if "" in (values if isinstance(values, list) else [values]):
-                name = "/".join(param.opts) if isinstance(param, click.Option) else param.human_readable_name
-                hint = "; give a path" if isinstance(param.type, click.Path) else ""
-                raise click.UsageError(f"{name} is empty ('' given){hint}", ctx)
-        seen: set[str] = set()
-        for param in order:
-            if isinstance(param, click.Option) and not (param.multiple or param.count or param.is_flag):
-                if param.name in seen:
-                    raise click.UsageError(f"{'/'.join(param.opts)} is given twice; give it once", ctx)
-                seen.add(param.name)
-        return super().parse_args(ctx, args)
+        try:
+            given, _, order = self.make_parser(ctx).parse_args(args=list(args))
+            for param in order:
+                values = given.get(param.name)
+                if "" in (values if isinstance(values, list) else [values]):
+                    name = "/".join(param.opts) if isinstance(param, click.Option) else param.human_readable_name
+                    hint = "; give a path" if isinstance(param.type, click.Path) else ""
+                    raise click.UsageError(f"{name} is empty ('' given){hint}", ctx)
+            seen: set[str] = set()
+            for param in order:
+                if isinstance(param, click.Option) and not (param.multiple or param.count or param.is_flag):
+                    if param.name in seen:
+                        raise click.UsageError(f"{'/'.join(param.opts)} is given twice; give it once", ctx)
+                    seen.add(param.name)
+            return super().parse_args(ctx, args)
+        except click.UsageError as error:
+            raise OneLineUsageError.of(error) from None
 
 
 COMMAND_SETTINGS = {"cls": OneValueCommand, "context_settings": {"help_option_names": ["-h", "--help"]}}

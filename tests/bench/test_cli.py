@@ -61,26 +61,26 @@ def test_profile_prints_a_per_layer_table_for_both_backends_and_writes_them(tmp_
 
 
 @pytest.mark.parametrize("args, line", [
-    (["--seconds", "inf"], "Error: Invalid value for '--seconds': --seconds must be a finite number, got inf."),
-    (["--backend", "tvm"], "Error: Invalid value for '--backend': 'tvm' is not one of 'auto', 'onnxruntime', "
+    (["--seconds", "inf"], "error: Invalid value for '--seconds': --seconds must be a finite number, got inf."),
+    (["--backend", "tvm"], "error: Invalid value for '--backend': 'tvm' is not one of 'auto', 'onnxruntime', "
                            "'openvino'."),
-    (["--precision", "fp16"], "Error: Invalid value for '--precision': 'fp16' is not one of 'auto', 'fp32', 'bf16', "
+    (["--precision", "fp16"], "error: Invalid value for '--precision': 'fp16' is not one of 'auto', 'fp32', 'bf16', "
                               "'int8'."),
-    (["--streams", "0"], "Error: Invalid value for '--streams': --streams must be >= 1 and <= 64, got 0."),
-    (["--streams", "all"], "Error: Invalid value for '--streams': --streams must be auto or a whole number, got "
+    (["--streams", "0"], "error: Invalid value for '--streams': --streams must be >= 1 and <= 64, got 0."),
+    (["--streams", "all"], "error: Invalid value for '--streams': --streams must be auto or a whole number, got "
                            "'all'."),
-    (["--compare", "gpu"], "Error: Invalid value for '--compare': 'gpu' is not one of 'naive', 'torch', 'sgbm', "
+    (["--compare", "gpu"], "error: Invalid value for '--compare': 'gpu' is not one of 'naive', 'torch', 'sgbm', "
                            "'variants'."),
-    (["--seconds", "nan"], "Error: Invalid value for '--seconds': --seconds must be a finite number, got nan."),
-    (["--seconds", "1e9"], "Error: Invalid value for '--seconds': --seconds must be > 0 and <= 3600, got 1e+09."),
-    (["--threads", "5000"], "Error: Invalid value for '--threads': --threads must be >= 1 and <= 256, got 5000."),
-    (["--batch", "0"], "Error: Invalid value for '--batch': --batch must be >= 1 and <= 256, got 0."),
-    (["--provider", "rocm"], "Error: Invalid value for '--provider': 'rocm' is not one of 'auto', 'cpu', 'cuda', "
+    (["--seconds", "nan"], "error: Invalid value for '--seconds': --seconds must be a finite number, got nan."),
+    (["--seconds", "1e9"], "error: Invalid value for '--seconds': --seconds must be > 0 and <= 3600, got 1e+09."),
+    (["--threads", "5000"], "error: Invalid value for '--threads': --threads must be >= 1 and <= 256, got 5000."),
+    (["--batch", "0"], "error: Invalid value for '--batch': --batch must be >= 1 and <= 256, got 0."),
+    (["--provider", "rocm"], "error: Invalid value for '--provider': 'rocm' is not one of 'auto', 'cpu', 'cuda', "
                              "'tensorrt'."),
 ])
 def test_dmn_bench_refuses_bad_numbers_before_timing(args, line):
     result = CliRunner().invoke(main, ["--res", "64x32", *args])
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, line)
+    assert (result.exit_code, result.stderr) == (2, f"{line}\n")
 
 
 @pytest.mark.parametrize("option", ["--json", "--csv"])

@@ -21,7 +21,7 @@ SYNTHETIC = str(bundled_file("synthetic"))
 def test_a_value_out_of_bounds_is_a_usage_error_naming_its_option(command, arguments, message):
     result = CliRunner().invoke(command, arguments)
     option = next(argument for argument in arguments if argument.startswith("--"))
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, f"Error: Invalid value for '{option}': {message}")
+    assert (result.exit_code, result.stderr) == (2, f"error: Invalid value for '{option}': {message}\n")
 
 
 @pytest.mark.parametrize("command, arguments, message", [

@@ -11,13 +11,13 @@ def test_the_help_names_the_script_and_its_arguments():
 
 
 @pytest.mark.parametrize("arguments, message", [
-    (["dmn-foo"], "Error: Invalid value for 'SCRIPT': 'dmn-foo' is not one of this project's commands (dmn-adapt, "
+    (["dmn-foo"], "error: Invalid value for 'SCRIPT': 'dmn-foo' is not one of this project's commands (dmn-adapt, "
                   "dmn-bench, dmn-convert, dmn-eval, dmn-export, dmn-infer, dmn-quantize, dmn-train)"),
-    ([], "Error: Missing argument 'SCRIPT'."),
+    ([], "error: Missing argument 'SCRIPT'. (Usage: main [OPTIONS] SCRIPT [ARGS]...)"),
 ])
 def test_an_unknown_or_missing_script_is_a_one_line_usage_error(arguments, message):
     result = CliRunner().invoke(main, arguments)
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)
+    assert (result.exit_code, result.stderr) == (2, f"{message}\n")
 
 
 def test_a_traced_command_keeps_its_exit_code_and_its_calls_are_listed():

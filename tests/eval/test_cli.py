@@ -252,14 +252,14 @@ def test_a_run_that_cannot_be_made_is_one_line_and_touches_nothing(listed, args,
 
 
 @pytest.mark.parametrize("args, line", [
-    (["--backend", "tvm"], "Error: Invalid value for '--backend': 'tvm' is not one of 'auto', 'onnxruntime', "
+    (["--backend", "tvm"], "error: Invalid value for '--backend': 'tvm' is not one of 'auto', 'onnxruntime', "
                            "'openvino'."),
-    (["--precision", "fp16"], "Error: Invalid value for '--precision': 'fp16' is not one of 'auto', 'fp32', 'bf16', "
+    (["--precision", "fp16"], "error: Invalid value for '--precision': 'fp16' is not one of 'auto', 'fp32', 'bf16', "
                               "'int8'."),
 ])
 def test_a_bad_variant_is_a_usage_error(listed, args, line):
     result = CliRunner().invoke(main, ["--format", "list", "--root", str(listed / "pairs.txt"), *args])
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, line)
+    assert (result.exit_code, result.stderr) == (2, f"{line}\n")
 
 
 def test_each_model_says_its_variant_first_and_an_override_is_taken(listed):

@@ -174,7 +174,7 @@ def test_bad_export_inputs_fail_before_any_work_and_leave_no_file(tmp_path, comm
     if message is None:  # a usage error from the option itself
         value = extra[1]
         assert result.exit_code == 2
-        assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '--max-disparity': --max-disparity must be a finite number, got {value}."
+        assert result.stderr == f"error: Invalid value for '--max-disparity': --max-disparity must be a finite number, got {value}.\n"
     else:
         assert (result.exit_code, result.stderr) == (1, f"error: {message.format(tmp=tmp_path)}\n")
     assert sorted(tmp_path.rglob("*")) == before
@@ -195,7 +195,7 @@ def test_empty_text_and_out_of_range_numbers_are_usage_errors(tmp_path, command,
     scale = [] if "--max-disparity" in arguments else ["--max-disparity", "64"]  # an option is given once
     result = CliRunner().invoke(command, [str(tmp_path / "w.h5"), str(output), *scale, *arguments])
     assert result.exit_code == 2
-    assert result.stderr.splitlines()[-1] == f"Error: {message}"
+    assert result.stderr == f"error: {message}\n"
     assert sorted(tmp_path.iterdir()) == [tmp_path / "w.h5"]
 
 

@@ -3,7 +3,7 @@ import click
 import pytest
 from click.testing import CliRunner
 
-from dmn_runtime.cli.common import reports_errors, say
+from dmn_runtime.cli.common import OneLineUsageCommand, reports_errors, say
 from dmn_runtime.errors import InputError
 
 
@@ -89,26 +89,65 @@ def test_say_prints_one_line_on_stderr(capsys):
 
 
 @pytest.mark.parametrize("arguments, message", [
-    (["-o", "a.pfm", "--output", "b.pfm"], "Error: -o/--output is given twice; give it once"),
-    (["--model", "kitti2015", "--model", "synthetic"], "Error: --model is given twice; give it once"),
-    (["--scale=0.5", "--scale", "0.25"], "Error: --scale is given twice; give it once"),
+    (["-o", "a.pfm", "--output", "b.pfm"], "error: -o/--output is given twice; give it once"),
+    (["--model", "kitti2015", "--model", "synthetic"], "error: --model is given twice; give it once"),
+    (["--scale=0.5", "--scale", "0.25"], "error: --scale is given twice; give it once"),
 ])
 def test_a_single_value_option_given_twice_is_a_usage_error_not_the_last_one_kept(arguments, message):
     from dmn_runtime.cli.infer import main
 
     result = CliRunner().invoke(main, ["l.png", "r.png", *arguments])
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)
+    assert (result.exit_code, result.stderr) == (2, f"{message}\n")
 
 
 @pytest.mark.parametrize("arguments, message", [
-    (["l.png", "r.png", "-o", ""], "Error: -o/--output is empty ('' given); give a path"),
-    (["l.png", "r.png", "-o", "d.pfm", "--model", ""], "Error: --model is empty ('' given)"),
-    (["", "r.png", "-o", "d.pfm"], "Error: LEFT is empty ('' given)"),
-    (["l.png", "r.png", "-o", "d.pfm", "--vis", ""], "Error: --vis is empty ('' given); give a path"),
-    (["--capture", "", "--sbs", "-o", "out"], "Error: --capture is empty ('' given)"),
+    (["l.png", "r.png", "-o", ""], "error: -o/--output is empty ('' given); give a path"),
+    (["l.png", "r.png", "-o", "d.pfm", "--model", ""], "error: --model is empty ('' given)"),
+    (["", "r.png", "-o", "d.pfm"], "error: LEFT is empty ('' given)"),
+    (["l.png", "r.png", "-o", "d.pfm", "--vis", ""], "error: --vis is empty ('' given); give a path"),
+    (["--capture", "", "--sbs", "-o", "out"], "error: --capture is empty ('' given)"),
 ])
 def test_an_empty_value_is_a_usage_error_naming_its_option(arguments, message):
     from dmn_runtime.cli.infer import main
 
     result = CliRunner().invoke(main, arguments)
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)
+    assert (result.exit_code, result.stderr) == (2, f"{message}\n")
+
+
+@click.command(cls=OneLineUsageCommand)
+@click.argument("name")
+@click.option("--count", type=int, default=1)
+@click.option("--kind", default="a")
+@reports_errors
+def counted(name, count, kind):
+    if kind != "a":
+        raise click.BadParameter(f"{kind!r} is not a kind", param_hint="'--kind'")
+    if name == "stop":
+        raise KeyboardInterrupt
+    if name == "stop_while_importing":
+        try:
+            raise KeyboardInterrupt  # Ctrl-C inside onnxruntime's module initialisation
+        except KeyboardInterrupt as stop:
+            raise ImportError("initialization failed") from stop
+
+
+@pytest.mark.parametrize("arguments, line", [
+    (["a", "--count", "x"], "error: Invalid value for '--count': 'x' is not a valid integer."),
+    (["a", "--cuont", "2"], "error: No such option '--cuont'. Did you mean '--count'?"),
+    ([], "error: Missing argument 'NAME'. (Usage: counted [OPTIONS] NAME)"),
+    (["a", "--kind", "b"], "error: Invalid value for '--kind': 'b' is not a kind"),  # raised by the command
+])
+def test_a_usage_error_is_one_line_and_exit_2_not_clicks_four(arguments, line):
+    result = CliRunner().invoke(counted, arguments)
+    assert (result.exit_code, result.stderr) == (2, f"{line}\n")
+
+
+@pytest.mark.parametrize("name", ["stop", "stop_while_importing"])
+def test_ctrl_c_is_a_clean_stop_with_exit_130_as_sigterm_is_143(name):
+    result = CliRunner().invoke(counted, [name])
+    assert (result.exit_code, result.stderr) == (130, "")
+
+
+def test_help_stays_clicks_help():
+    result = CliRunner().invoke(counted, ["--help"])
+    assert result.exit_code == 0 and result.stdout.splitlines()[0] == "Usage: counted [OPTIONS] NAME"

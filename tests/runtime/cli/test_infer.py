@@ -255,7 +255,7 @@ def test_bad_input_is_one_line_a_nonzero_exit_and_no_output(tmp_path, setup, arg
 def test_a_bad_number_or_choice_is_a_usage_error_before_any_work(tmp_path, option, value, message):
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png", option, value)
     assert result.exit_code == 2
-    assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
+    assert result.stderr == f"error: Invalid value for '{option}': {message}.\n"
     assert list(tmp_path.iterdir()) == []
 
 
@@ -264,7 +264,8 @@ def test_a_bad_number_or_choice_is_a_usage_error_before_any_work(tmp_path, optio
 def test_focal_and_baseline_must_be_finite_and_positive(tmp_path, option, value):
     other = {"--focal": ["--baseline", "0.1"], "--baseline": ["--focal", "500"]}[option]
     result = infer(LEFT, RIGHT, "--depth", tmp_path / "z.pfm", option, value, *other)
-    assert result.exit_code == 2 and f"Error: Invalid value for '{option}': " in result.stderr
+    assert result.exit_code == 2 and result.stderr.startswith(f"error: Invalid value for '{option}': ")
+    assert len(result.stderr.splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
 
 
@@ -377,7 +378,7 @@ def test_a_bad_engine_option_is_a_usage_error(tmp_path, option, value, message):
     engine = [] if option == "--engine" else ["--engine", "ray"]  # an option is given once
     result = infer(tmp_path, tmp_path, "-o", tmp_path / "out", *engine, option, value)
     assert result.exit_code == 2
-    assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
+    assert result.stderr == f"error: Invalid value for '{option}': {message}.\n"
     assert list(tmp_path.iterdir()) == []
 
 
@@ -390,7 +391,7 @@ def test_a_bad_engine_option_is_a_usage_error(tmp_path, option, value, message):
 def test_a_bad_live_number_is_a_usage_error(tmp_path, option, value, message):
     result = infer("--camera", "0", "--sbs", "-o", tmp_path / "out", option, value)
     assert result.exit_code == 2
-    assert result.stderr.splitlines()[-1] == f"Error: Invalid value for '{option}': {message}."
+    assert result.stderr == f"error: Invalid value for '{option}': {message}.\n"
 
 
 @pytest.mark.parametrize("name", ["SIGINT", "SIGHUP"])
