@@ -28,6 +28,7 @@ from dmn_runtime.backends.budget import check_budget
 from dmn_runtime.backends.choice import MAX_STREAMS
 from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
+from dmn_runtime.validation.memory import limit_note, memory_shortage
 from dmn_runtime.validation.messages import one_line
 
 # OpenVINO's inference precision for each precision of dmn_runtime.backends.choice.PRECISIONS. An int8 model's
@@ -39,9 +40,19 @@ _HINTS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
 def _openvino(what: str):
     try:
         import openvino
-    except ImportError:
+    except ImportError as error:
+        if memory_shortage(error) is not None:  # installed, but cannot be mapped: memory, not a missing extra
+            raise
         raise missing_extra(what, "openvino", "openvino") from None
     return openvino
+
+
+def _reason(error: RuntimeError) -> str:
+    """What an OpenVINO exception says, in one line: memory where it ran out (``memory.memory_shortage``), else its
+    last line (the first lines only say where it was raised: 'Exception from src/...cpp:117:'), and the
+    address-space limit where there is one."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()] or [type(error).__name__]
+    return memory_shortage(error) or "; ".join(filter(None, (one_line(lines[-1][:200]), limit_note())))
 
 
 class _SignalStack(ctypes.Structure):
@@ -172,8 +183,7 @@ class OpenVinoSession:
         try:
             model = self._core.read_model(str(self.path))
         except RuntimeError as error:
-            raise ModelError(f"{one_line(self.path)}: cannot be read by OpenVINO "
-                             f"({one_line(str(error).splitlines()[0][:200])})") from None
+            raise ModelError(f"{one_line(self.path)}: cannot be read by OpenVINO: {_reason(error)}") from None
         info = model.get_rt_info()
         properties = ({key: value.astype(str) for key, value in info["framework"].items()}
                       if "framework" in info else {})
@@ -253,8 +263,8 @@ class OpenVinoSession:
                 outputs = request.infer({name: tensors[name] for name in stage.inputs})
                 tensors.update(zip(stage.outputs, outputs.values()))
         except RuntimeError as error:
-            raise ModelError(f"{one_line(self.path)}: OpenVINO failed at {left.shape[3]}x{left.shape[2]} "
-                             f"({one_line(str(error).splitlines()[0][:200])})") from None
+            raise ModelError(f"{one_line(self.path)}: OpenVINO failed at {left.shape[3]}x{left.shape[2]}: "
+                             f"{_reason(error)}") from None
         if self.profiling:
             self._record(left.shape, requests)
         return tensors

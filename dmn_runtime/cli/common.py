@@ -42,12 +42,14 @@ def _memory_advice() -> str:
 
 def reports_errors(command: Callable) -> Callable:
     """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1 (also an OSError, naming its
-    file where it has one, a MemoryError: 'error: out of memory ...', and a warning that a filter made an error);
+    file where it has one, a MemoryError, or a native library's ImportError or RuntimeError for want of memory:
+    'error: out of memory ...' (``memory.memory_shortage``), and a warning that a filter made an error);
     a usage error one line and exit 2 (``OneLineUsageError``); Ctrl-C exit 130, as SIGTERM's 143; warnings as one
     line."""
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
         from dmn_runtime.errors import DmnError
+        from dmn_runtime.validation.memory import limit_note, memory_shortage
         from dmn_runtime.validation.messages import os_reason
 
         warnings.showwarning = _show_warning
@@ -67,10 +69,16 @@ def reports_errors(command: Callable) -> Callable:
             say(f"error: {f'{error.filename}: ' if error.filename else ''}{os_reason(error)}")
             sys.exit(1)
         except MemoryError as error:
-            say(f"error: out of memory{f' ({error})' if str(error) else ''}{_memory_advice()}")
+            say(f"error: {memory_shortage(error)}{_memory_advice()}")
             sys.exit(1)
         except Warning as warning:  # a library's warning that a filter (PYTHONWARNINGS=error) made an error
             say(f"error: {warning} ({type(warning).__name__}, an error by the warnings filter)")
+            sys.exit(1)
+        except RuntimeError as error:  # a native library's allocation refused (torch's, oneDNN's) for want of memory
+            if memory_shortage(error) is None and not limit_note():
+                raise
+            first = one_line(str(error).strip().splitlines()[0][:200]) if str(error).strip() else "RuntimeError"
+            say(f"error: {memory_shortage(error) or f'{first} ({limit_note()}: too low?)'}{_memory_advice()}")
             sys.exit(1)
         except ImportError as error:
             # A stop signal while a C extension initialises (onnxruntime's pybind11 module) comes wrapped in
@@ -80,7 +88,10 @@ def reports_errors(command: Callable) -> Callable:
                 sys.exit(130)
             if isinstance(stop, SystemExit):
                 raise stop from None
-            raise
+            if memory_shortage(error) is None:
+                raise
+            say(f"error: {memory_shortage(error)}")  # a native library's file not mapped for want of memory
+            sys.exit(1)
         if isinstance(result, int):
             sys.exit(result)
         return result

@@ -3,6 +3,12 @@ any work (inference, benchmarks, evaluation, training, and an image's header bef
 from __future__ import annotations
 
 import math
+from pathlib import Path
+
+try:
+    import resource  # POSIX: the address-space limit
+except ImportError:
+    resource = None
 
 from dmn_runtime.errors import InputError
 
@@ -17,15 +23,66 @@ IMAGE_BYTES_PER_PIXEL = 4 * 2 + 3 * 4
 
 
 def available_memory() -> int | None:
-    """Bytes of memory available to a new allocation (Linux MemAvailable); None where unknown."""
+    """Bytes of memory available to a new allocation: Linux's MemAvailable, or less where the process's
+    address-space limit (RLIMIT_AS, ``ulimit -v``) leaves less (``address_space_left``); None where unknown."""
     try:
         with open("/proc/meminfo") as handle:
-            for line in handle:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
+            available = next((int(line.split()[1]) * 1024 for line in handle if line.startswith("MemAvailable:")),
+                             None)
     except OSError:
+        available = None
+    left = address_space_left()
+    return available if left is None else left if available is None else min(available, left)
+
+
+def address_space_left() -> int | None:
+    """Bytes the address-space limit (RLIMIT_AS, ``ulimit -v``) leaves beside what the process has mapped
+    (VmSize); None without such a limit."""
+    limit = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
+    if limit in (None, getattr(resource, "RLIM_INFINITY", None)):
         return None
-    return None
+    try:
+        with open("/proc/self/status") as handle:
+            mapped = next((int(line.split()[1]) * 1024 for line in handle if line.startswith("VmSize:")), 0)
+    except OSError:
+        mapped = 0
+    return max(limit - mapped, 0)
+
+
+def limit_note() -> str:
+    """Where the process has an address-space limit: 'the address-space limit (ulimit -v) is 1.0 GiB'; else ''."""
+    if address_space_left() is None:
+        return ""
+    return f"the address-space limit (ulimit -v) is {size_text(resource.getrlimit(resource.RLIMIT_AS)[0])}"
+
+
+# How native libraries say that memory ran out: the loader (a shared object's segment not mapped), glibc's ENOMEM
+# text, C++'s std::bad_alloc, OpenVINO's "can't alloc" and torch's allocator.
+SHORTAGE_TEXTS = ("failed to map segment", "cannot allocate memory", "bad_alloc", "can't alloc",
+                  "can't allocate memory")
+
+
+def memory_shortage(error: BaseException) -> str | None:
+    """An error whose cause is memory (a MemoryError, or a native library's ImportError or RuntimeError in one of
+    SHORTAGE_TEXTS) -> one line naming it: 'not enough memory to load onnxruntime (failed to map segment from
+    shared object)', 'out of memory (can't alloc)', with the address-space limit where there is one; None where
+    memory is not the cause."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    reason = " ".join(lines) if isinstance(error, MemoryError) else lines[-1].rsplit(": ", 1)[-1] if lines else ""
+    last = lines[-1].lower() if lines else ""
+    found = any(text in last for text in SHORTAGE_TEXTS) and "static tls" not in last
+    if not (found or isinstance(error, MemoryError)):  # glibc's 'static TLS block' is no shortage of memory
+        return None
+    what = f"not enough memory to load {_package(error)}" if isinstance(error, ImportError) else "out of memory"
+    details = "; ".join(filter(None, (reason, limit_note())))
+    return f"{what} ({details})" if details else what
+
+
+def _package(error: ImportError) -> str:
+    """The installed package whose module failed to import: 'onnxruntime' for its capi/...so."""
+    parts = Path(error.path or "").parts
+    found = [after for before, after in zip(parts, parts[1:]) if before in ("site-packages", "dist-packages")]
+    return found[-1] if found else error.name or "a native library"
 
 
 def size_text(count: float) -> str:
@@ -45,7 +102,11 @@ def check_memory(job: str, width: int, height: int, *, batch: int = 1, scale: fl
     fits = math.floor(scale * math.sqrt(available / needed) * 100) / 100
     hint = hint or (f"try --scale {fits:g}" if fits > 0 else "the input is far too large")
     raise InputError(f"{width}x{height}{'' if batch == 1 else f' x {batch}'} needs about {size_text(needed)} for "
-                     f"{job}, more than the {size_text(available)} available; {hint}")
+                     f"{job}, more than the {size_text(available)} available{_limit_in_brackets()}; {hint}")
+
+
+def _limit_in_brackets() -> str:
+    return f" ({limit_note()})" if limit_note() else ""
 
 
 def check_image_memory(width: int, height: int, origin: str, available: int | None = None) -> None:
@@ -54,4 +115,4 @@ def check_image_memory(width: int, height: int, origin: str, available: int | No
     needed = IMAGE_BYTES_PER_PIXEL * width * height
     if available is not None and needed > available:
         raise InputError(f"{origin}: its header says {width}x{height}, which needs about {size_text(needed)} to "
-                         f"decode, more than the {size_text(available)} available")
+                         f"decode, more than the {size_text(available)} available{_limit_in_brackets()}")

@@ -409,3 +409,18 @@ def test_the_multiply_adds_come_from_the_sessions_own_graph_with_onnx_runtimes_f
 
     path = bundled_file(name, file)
     assert OpenVinoSession(path, precision=precision).macs(shape) == node_macs(path, *shape)
+
+
+@pytest.mark.parametrize("text, reason", [
+    ("Exception from src/inference/src/cpp/infer_request.cpp:224:\nParameterMismatch: Can not clone with new dims.\n\n",
+     "ParameterMismatch: Can not clone with new dims."),
+    ("Exception from src/inference/src/cpp/core.cpp:117:\nException from src/inference/src/dev/plugin.cpp:54:\n"
+     "can't alloc\n\n", "out of memory (can't alloc)"),
+    ("", "RuntimeError"),
+])
+def test_an_openvino_failure_is_told_by_its_last_line_and_memory_named(monkeypatch, text, reason):
+    from dmn_runtime.backends.openvino_session import _reason
+    from dmn_runtime.validation import memory
+
+    monkeypatch.setattr(memory, "address_space_left", lambda: None)  # no `ulimit -v` here
+    assert _reason(RuntimeError(text)) == reason

@@ -151,3 +151,24 @@ def test_ctrl_c_is_a_clean_stop_with_exit_130_as_sigterm_is_143(name):
 def test_help_stays_clicks_help():
     result = CliRunner().invoke(counted, ["--help"])
     assert result.exit_code == 0 and result.stdout.splitlines()[0] == "Usage: counted [OPTIONS] NAME"
+
+
+@click.command()
+@click.argument("kind")
+@reports_errors
+def fails_natively(kind):
+    raise {"import": ImportError("/venv/lib/python3.11/site-packages/onnxruntime/capi/x.so: failed to map segment "
+                                 "from shared object", path="/venv/lib/python3.11/site-packages/onnxruntime/capi/x.so"),
+           "runtime": RuntimeError("DefaultCPUAllocator: can't allocate memory: you tried to allocate 8 bytes")}[kind]
+
+
+@pytest.mark.parametrize("kind, line", [
+    ("import", "error: not enough memory to load onnxruntime (failed to map segment from shared object)"),
+    ("runtime", "error: out of memory (you tried to allocate 8 bytes)"),
+])
+def test_a_native_library_out_of_memory_at_a_commands_top_is_one_line_naming_memory(monkeypatch, kind, line):
+    from dmn_runtime.validation import memory
+
+    monkeypatch.setattr(memory, "address_space_left", lambda: None)  # no `ulimit -v` here
+    result = CliRunner().invoke(fails_natively, [kind])
+    assert (result.exit_code, result.stderr) == (1, f"{line}\n")

@@ -1,0 +1,67 @@
+"""Memory: the address-space limit (ulimit -v) counts beside MemAvailable, and a native library's failure for want
+of memory is named as such."""
+import types
+
+import pytest
+
+from dmn_runtime.errors import InputError
+from dmn_runtime.validation import memory
+
+INFINITY = memory.resource.RLIM_INFINITY
+MiB = 2 ** 20
+
+
+def mapped() -> int:
+    with open("/proc/self/status") as handle:
+        return next(int(line.split()[1]) * 1024 for line in handle if line.startswith("VmSize:"))
+
+
+@pytest.fixture
+def limit(monkeypatch):
+    """Pretend `ulimit -v` leaves ``left`` bytes beside what this process has mapped."""
+    def set_limit(left: int | None) -> None:
+        soft = INFINITY if left is None else mapped() + left
+        fake = types.SimpleNamespace(RLIMIT_AS=memory.resource.RLIMIT_AS, RLIM_INFINITY=INFINITY,
+                                     getrlimit=lambda which: (soft, INFINITY))
+        monkeypatch.setattr(memory, "resource", fake)
+    return set_limit
+
+
+def test_the_address_space_limit_bounds_the_memory_available(limit):
+    limit(None)
+    unlimited = memory.available_memory()
+    assert memory.address_space_left() is None and unlimited > 300 * MiB and memory.limit_note() == ""
+    limit(300 * MiB)
+    assert memory.available_memory() == pytest.approx(300 * MiB, abs=16 * MiB)  # VmSize moves a little
+    assert memory.limit_note().startswith("the address-space limit (ulimit -v) is ")
+
+
+def test_a_job_over_the_address_space_limit_is_refused_naming_it(monkeypatch):
+    fake = types.SimpleNamespace(RLIMIT_AS=0, RLIM_INFINITY=-1, getrlimit=lambda which: (2 ** 30, -1))
+    monkeypatch.setattr(memory, "resource", fake)
+    with pytest.raises(InputError) as raised:
+        memory.check_memory("inference", 2560, 1440, scale=4.0, available=300 * MiB)
+    assert str(raised.value) == ("2560x1440 needs about 1.4 GiB for inference, more than the 300 MiB available (the "
+                                 "address-space limit (ulimit -v) is 1.0 GiB); try --scale 1.84")
+
+
+ORT_SO = "/venv/lib/python3.11/site-packages/onnxruntime/capi/onnxruntime_pybind11_state.so"
+
+
+@pytest.mark.parametrize("error, line", [
+    (ImportError(f"{ORT_SO}: failed to map segment from shared object", name="onnxruntime_pybind11_state",
+                 path=ORT_SO), "not enough memory to load onnxruntime (failed to map segment from shared object)"),
+    (RuntimeError("Exception from src/inference/src/cpp/core.cpp:117:\nException from src/inference/src/dev/"
+                  "plugin.cpp:54:\ncan't alloc\n\n"), "out of memory (can't alloc)"),
+    (RuntimeError("[enforce fail at alloc_cpu.cpp:127] data. DefaultCPUAllocator: not enough memory: you tried to "
+                  "allocate 100 bytes. Error code 12 (Cannot allocate memory)"),
+     "out of memory (you tried to allocate 100 bytes. Error code 12 (Cannot allocate memory))"),
+    (MemoryError("Unable to allocate 8.00 GiB"), "out of memory (Unable to allocate 8.00 GiB)"),
+    (MemoryError(), "out of memory"),
+    (ImportError("libgomp.so.1: cannot allocate memory in static TLS block"), None),
+    (ImportError("No module named 'openvino'"), None),
+    (RuntimeError("a bug"), None),
+])
+def test_a_native_librarys_failure_for_want_of_memory_is_named(limit, error, line):
+    limit(None)
+    assert memory.memory_shortage(error) == line
