@@ -13,7 +13,8 @@ from dmn_runtime.registry import DEFAULT_MODEL, ResolvedModel, resolve
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.extras import installed
 from dmn_runtime.preprocess import check_batch, check_image, check_network_input, check_pair, to_network
-from dmn_runtime.backends.choice import ModelFacts, Request, Variant, check_request, check_streams, choose
+from dmn_runtime.backends.choice import (ModelFacts, Request, Variant, check_request, check_stream, check_streams,
+                                         choose)
 from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, read_metadata
 from dmn_runtime.backends.session import Session
 from dmn_runtime import cpu as cpus
@@ -67,14 +68,15 @@ class DisparityModel:
 
     def run_arrays(self, left: np.ndarray, right: np.ndarray, stream: int = 0, *,
                    confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px, on ``stream``; with
+        """float32 [N, C, H, W] in [0, 1] pair -> float32 [N, H, W] disparity in px, on ``stream`` (checked); with
         ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1]). InputError for any
         other input (``preprocess.check_network_input``: dtype, shape, range) or a static model's other size;
         non-finite output (also one that an override's rescaling overflows): ModelError. No memory probe: the
         benchmark times this call."""
         check_network_input(left, right, self.metadata.in_channels)
         self.check_shape(left.shape[0], left.shape[3], left.shape[2])
-        return self.run_prepared(PreparedBatch(left, right, left.shape[2:]), stream, confidence=confidence)
+        return self.run_prepared(PreparedBatch(left, right, left.shape[2:]), check_stream(stream, self.streams),
+                                 confidence=confidence)
 
     def predict(self, left: np.ndarray, right: np.ndarray, *, scale: float = 1.0,
                 confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -90,7 +92,8 @@ class DisparityModel:
     def predict_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray], *,
                       scale: float = 1.0, stream: int = 0) -> np.ndarray:
         """N pairs of one size (lists, or [N, H, W[, C]] arrays) -> float32 [N, H, W] disparity in px, on
-        ``stream``; ``scale`` resizes the network's input."""
+        ``stream`` (0 to streams - 1; InputError for another); ``scale`` resizes the network's input."""
+        stream = check_stream(stream, self.streams)
         return self.run_prepared(self.prepare_batch(lefts, rights, scale=scale), stream)
 
     def prepare_batch(self, lefts: Sequence[np.ndarray], rights: Sequence[np.ndarray], *,

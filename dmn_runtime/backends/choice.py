@@ -11,6 +11,7 @@ on a GPU provider. ``--precision`` and ``--backend`` override it; fp32 is exact 
 once (``dmn_runtime.cpu``)."""
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 from dmn_runtime.backends.budget import budget_refusal
@@ -120,6 +121,17 @@ def check_streams(streams: object, threads: int | None) -> int | None:
     streams = check_optional(streams, "--streams", minimum=1, maximum=MAX_STREAMS, whole=True)
     check_stream_threads(streams, threads)
     return streams
+
+
+def check_stream(stream: object, streams: int) -> int:
+    """A caller's stream (``predict_batch(stream=...)``) -> int in [0, streams): a whole number (an int or a numpy
+    integer; not a float, a bool or a text), not negative (-1 is no 'last stream'); InputError naming the valid
+    ones."""
+    if isinstance(stream, bool) or not isinstance(stream, numbers.Integral) or not 0 <= stream < streams:
+        valid = "0" if streams == 1 else f"0 to {streams - 1}"
+        raise InputError(f"stream must be {valid} (the model has {streams} stream{'s' * (streams > 1)}; "
+                         f"load_model(streams=N) opens more), got {stream!r}")
+    return int(stream)
 
 
 def check_stream_threads(streams: int | None, threads: int | None) -> None:

@@ -328,3 +328,24 @@ def test_a_graph_that_fails_at_run_time_is_one_model_error_and_onnx_runtime_prin
     with pytest.raises(ModelError, match="the graph failed at 10x9"):
         model.predict(image, image)
     assert capfd.readouterr().err == ""  # ONNX Runtime's '[E:onnxruntime:, sequential_executor.cc ...]' in colour
+
+
+@pytest.mark.parametrize("backend, streams, stream, message", [
+    ("onnxruntime", 1, 1, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got 1"),
+    ("onnxruntime", 1, 1.0, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got 1.0"),
+    ("onnxruntime", 1, -1, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got -1"),
+    ("openvino", 2, 2, "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got 2"),
+    ("openvino", 2, None, "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got "
+                          "None"),
+    ("openvino", 2, "0", "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got '0'"),
+])
+def test_a_stream_outside_the_models_streams_is_one_input_error(backend, streams, stream, message):
+    image = np.zeros((16, 16, 3), np.uint8)
+    model = load_model("sintel", backend=backend, streams=streams)
+    with pytest.raises(InputError) as raised:
+        model.predict_batch([image], [image], stream=stream)
+    assert str(raised.value) == message
+    with pytest.raises(InputError) as raised:
+        model.run_arrays(np.zeros((1, 3, 16, 16), np.float32), np.zeros((1, 3, 16, 16), np.float32), stream)
+    assert str(raised.value) == message
+    assert model.predict_batch([image], [image], stream=np.int64(streams - 1)).shape == (1, 16, 16)
