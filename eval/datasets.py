@@ -193,7 +193,8 @@ def read_dataset(format_name: str, root: Path, render_pass: str = "clean") -> tu
     if format_name == "list":
         return read_list(root)
     if not root.is_dir():
-        raise InputError(f"{root}: no such dataset folder")
+        raise InputError(f"{root}: is a file, not a {format_name} dataset folder (a list of pairs is the format "
+                         "'list')" if root.exists() else f"{root}: no such dataset folder")
     readers = {"kitti2015": read_kitti2015, "middlebury": read_middlebury, "middeval3": read_middeval3,
                "sceneflow": lambda r: read_sceneflow(r, render_pass), "sintel": lambda r: read_sintel(r, render_pass)}
     samples, problems = readers[format_name](root)

@@ -39,14 +39,14 @@ def argument_kind(argument: str | Path) -> str:
 
 
 def images_in(argument: str) -> dict[str, Path]:
-    """A folder or a glob pattern -> {file name: path} of the images in it; InputError where a pattern matches one
-    file name in two folders (pairs are matched, and outputs named, by file name: one of them would be dropped)."""
-    if argument_kind(argument) == "pattern":
-        paths = [Path(match) for match in glob.glob(argument)]
-    elif Path(argument).is_dir():
-        paths = list(Path(argument).iterdir())
-    else:
-        raise InputError(f"{argument}: no such folder (the other side is a folder or a pattern)")
+    """A folder or a glob pattern -> {file name: path} of the images in it; InputError where it is neither, or a
+    pattern that matches nothing (``not_images``), or one that matches one file name in two folders (pairs are
+    matched, and outputs named, by file name: one of them would be dropped)."""
+    kind = argument_kind(argument)
+    paths = ([Path(match) for match in glob.glob(argument)] if kind == "pattern" else
+             list(Path(argument).iterdir()) if kind == "folder" else [])
+    if not paths and kind != "folder":
+        raise not_images(argument)
     images: dict[str, Path] = {}
     for path in sorted(paths):
         if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES:
@@ -55,6 +55,17 @@ def images_in(argument: str) -> dict[str, Path]:
                                  "are matched and outputs named by file name (rename one, or run each folder alone)")
             images[path.name] = path
     return images
+
+
+def not_images(argument: str) -> InputError:
+    """Why ``argument``, one side of pairs matched by file name, names no folder and no pattern that matches: an
+    existing file, a name that is nothing, a pattern (or a file name with glob characters) that matches nothing."""
+    if argument_kind(argument) == "pattern":
+        return InputError(f"{argument}: no such file, and no file matches it as a pattern")
+    if os.path.lexists(argument):
+        return InputError(f"{argument}: is a file, not a folder or a pattern (pairs are matched by file name "
+                          "between two folders or patterns)")
+    return InputError(f"{argument}: no such file or folder")
 
 
 def file_pair(left: Path, right: Path, name: str | None = None, label: str | None = None) -> StereoPair:

@@ -3,11 +3,12 @@ paths it reads: the one reading of those arguments for every command that takes 
 recorded inputs, dmn-adapt)."""
 from __future__ import annotations
 
+import glob
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.pairs import (StereoPair, argument_kind, check_unique_names, file_pair, image_pairs, images_in,
-                                      list_pairs)
+                                      list_pairs, not_images)
 from dmn_runtime.validation.paths import Input
 
 RECORDED = ("pair", "images", "list", "videos")  # one pair, folders or patterns, a --list, two videos or one --sbs
@@ -28,7 +29,14 @@ def recorded_source(left: str | None, right: str | None, list_file: Path | None,
         raise InputError(f"{left}, {right}: give two videos or two images (or folders), not one of each")
     if "video" in kinds:
         return "videos"
-    return "pair" if kinds == ["file", "file"] else "images"
+    if kinds == ["file", "file"]:
+        return "pair"
+    # Before the outputs are checked as folders ('shot[1].png', a missing file, is no many pairs); a name that
+    # matches nothing first: the likelier slip.
+    for side in sorted((left, right), key=lambda side: argument_kind(side) != "pattern"):
+        if argument_kind(side) == "file" or (argument_kind(side) == "pattern" and not glob.glob(side)):
+            raise not_images(side)
+    return "images"
 
 
 def recorded_pairs(source: str, left: str | None, right: str | None,

@@ -240,6 +240,8 @@ def listed(tmp_path):
     (["--format", "list", "--root", "{t}/empty.txt"], "{t}/empty.txt: the list names no pairs"),
     (["--format", "list", "--root", "{t}/nope.txt"], "{t}/nope.txt: no such list file"),
     (["--format", "kitti2015", "--root", "{t}/nope"], "{t}/nope: no such dataset folder"),
+    (["--format", "sceneflow", "--root", "{t}/pairs.txt"],
+     "{t}/pairs.txt: is a file, not a sceneflow dataset folder (a list of pairs is the format 'list')"),
 ])
 def test_a_run_that_cannot_be_made_is_one_line_and_touches_nothing(listed, args, message):
     (listed / "binary.txt").write_bytes(b"\x00\xff\xfe binary")

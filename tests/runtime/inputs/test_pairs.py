@@ -101,3 +101,17 @@ def test_two_videos_of_different_lengths_are_refused(tmp_path):
     right = write_video(tmp_path / "r.avi", frames_numbered(3))
     with pytest.raises(InputError, match=r"l\.avi has 4 frames but .*r\.avi has 3"):
         sampled_video_pairs(left, right, 2)
+
+
+@pytest.mark.parametrize("side, message", [
+    ("a.png", "{t}/a.png: is a file, not a folder or a pattern (pairs are matched by file name between two folders "
+              "or patterns)"),
+    ("nothing", "{t}/nothing: no such file or folder"),
+    ("shot[1].png", "{t}/shot[1].png: no such file, and no file matches it as a pattern"),
+])
+def test_a_side_that_is_no_folder_and_no_matching_pattern_is_named_for_what_it_is(tmp_path, side, message):
+    (tmp_path / "a.png").write_bytes(b"")
+    (tmp_path / "L").mkdir()
+    with pytest.raises(InputError) as raised:
+        image_pairs(str(tmp_path / "L"), str(tmp_path / side))
+    assert str(raised.value) == message.format(t=tmp_path)

@@ -209,7 +209,12 @@ CONFLICTS = [
                  "a.jpg, a.png in clash_l: both would be written as a.* (outputs are named by file stem; rename one)",
                  id="folder_names_clash"),
     pytest.param(options(left="left", right="nope", output="out"),
-                 "nope: no such folder (the other side is a folder or a pattern)", id="missing_folder"),
+                 "nope: no such file or folder", id="missing_folder"),
+    pytest.param(options(left="left", right="r.png", output="out"),
+                 "r.png: is a file, not a folder or a pattern (pairs are matched by file name between two folders or "
+                 "patterns)", id="a_file_beside_a_folder"),
+    pytest.param(options(left="shot[1].png", right="r.png", output="d.pfm"),
+                 "shot[1].png: no such file, and no file matches it as a pattern", id="missing_file_with_glob_characters"),
     pytest.param(options(LIVE, cameras=(0,), output="out"),
                  "give --camera twice or --capture twice (left, right), not one of each", id="camera_and_capture"),
     pytest.param(options({}, captures=("nothing.avi",), sbs=True, output="out"),
