@@ -78,9 +78,9 @@ QUEUE_DEPTH = 2
 STAGE_NICENESS = 10  # the reading and writing threads' niceness above the calling thread's
 
 
-def _named(pair: StereoPair, error: InputError | ProviderError) -> InputError | ProviderError:
-    """An input or provider error of ``pair`` -> the same error, its line led by the pair's name unless it has it
-    (errors about the model name the model, and are not passed here)."""
+def _named(pair: StereoPair, error: DmnError) -> DmnError:
+    """An error of ``pair`` -> the same error, its line led by the pair's name unless it has it (one about the
+    model, in a run of many pairs, then names the pair and the model: 'L/01.png: m.onnx: ... NaN')."""
     label = one_line(pair.label)
     return error if str(error).startswith(label) else type(error)(f"{label}: {error}")
 
@@ -130,7 +130,7 @@ def run_one(model: DisparityModel, pair: StereoPair, folders: Outputs, *, scale:
     try:
         run_pair(model, pair, folders.for_pair(pair.name), scale=scale)
     except DmnError as error:
-        return str(error)
+        return str(_named(pair, error))
     return None
 
 
@@ -168,10 +168,8 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
             mirrored = folders.needs_confidence() and not model.confident
             lefts, rights = mirrored_batch(left, right) if mirrored else ([left], [right])
             item = _Item(pair, left=left, batch=model.prepare_images(lefts, rights, scale))
-        except (InputError, ProviderError) as error:
-            item = _Item(pair, str(_named(pair, error)))
         except DmnError as error:
-            item = _Item(pair, str(error))
+            item = _Item(pair, str(_named(pair, error)))
         yield item
 
 
@@ -188,7 +186,7 @@ def _infer(model: DisparityModel, item: _Item, confidence: bool, stream: int = 0
             else:
                 item.disparity = model.run_prepared(item.batch, stream)[0]
         except DmnError as error:
-            item.failure = str(error)
+            item.failure = str(_named(item.pair, error))
         item.batch = None
     return item
 

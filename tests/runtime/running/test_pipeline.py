@@ -214,7 +214,8 @@ def test_a_pair_the_network_fails_on_fails_alone_and_in_its_place(tmp_path, stre
     pairs = [good("a"), StereoPair("n", "n.png", lambda: (IMAGE[:8], IMAGE[:8])), good("b"), good("c")]
     summary = run_pairs(FailsOnNarrowPairs(streamed), pairs, folders=into(tmp_path))
     assert summary.done == 3 and len(summary.failures) == 1
-    assert summary.failures[0] in ("the graph failed on stream 0", "the graph failed on stream 1")
+    # the pair named first, then the model's own line (fuzz M5: it was the model's line alone)
+    assert summary.failures[0] in ("n.png: the graph failed on stream 0", "n.png: the graph failed on stream 1")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npy", "b.npy", "c.npy"]
 
 
