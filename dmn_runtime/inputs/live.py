@@ -5,6 +5,8 @@ with ``realtime`` only the newest one is, and every frame superseded unread is c
 """
 from __future__ import annotations
 
+import glob
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -54,6 +56,16 @@ def _check_capture_path(url: str) -> None:
     check_readable_file(url, devices=True)
 
 
+def _check_numbered_pattern(url: str) -> None:
+    """InputError unless a numbered image pattern (frame_%06d.png) matches a file, before the outputs are checked
+    against its folder: OpenCV would only say later that it does not open."""
+    path = Path(url)
+    matches = re.sub(r"%0?\d*d", "[0-9]*", glob.escape(path.name).replace("%%", "%"))
+    if not path.parent.is_dir() or not any(path.parent.glob(matches)):
+        raise InputError(f"{one_line(url)}: no file matches the numbered pattern (looked for "
+                         f"{one_line(path.parent / matches)})")
+
+
 def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[StreamSpec]:
     """--camera indices (whole numbers in range, checked by the command's plan: ``options.CAMERAS``) and --capture
     URLs -> the streams, left first; InputError for a bad URL or combination."""
@@ -67,6 +79,8 @@ def stream_specs(cameras: tuple[int, ...], captures: tuple[str, ...]) -> list[St
             check_name(spec.url, option="--capture")
         if spec.url is not None and not _is_location(spec.url):
             _check_capture_path(spec.url)
+        elif spec.url is not None and "%" in spec.url and "://" not in spec.url and "!" not in spec.url:
+            _check_numbered_pattern(spec.url)
     if len(specs) > 2:
         raise InputError(f"{len(specs)} live streams: give one side-by-side stream (--sbs) or two (left, right)")
     if len(specs) == 2 and specs[0] == specs[1]:

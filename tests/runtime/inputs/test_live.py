@@ -162,7 +162,10 @@ def test_a_capture_path_that_is_a_device_is_a_camera():
     assert stream_specs((), ("/dev/null",)) == [StreamSpec(url="/dev/null")]
 
 
-def test_a_url_a_pipeline_and_an_image_pattern_are_not_taken_for_missing_files():
+def test_a_url_a_pipeline_and_an_image_pattern_are_not_taken_for_missing_files(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "frames" / "0001.png").write_bytes(b"")
     urls = ("rtsp://camera.local/stream", "videotestsrc ! appsink", "frames/%04d.png")
     assert stream_specs((), urls[:2]) == [StreamSpec(url=url) for url in urls[:2]]
     assert stream_specs((), urls[2:]) == [StreamSpec(url=urls[2])]
@@ -358,3 +361,18 @@ def test_a_stream_that_fails_is_an_error_naming_its_last_line_or_its_type(error,
         grabber.next()
     grabber.close()
     assert str(caught.value) == message
+
+
+@pytest.mark.parametrize("pattern, written", [("f_%04d.png", []), ("f_%04d.png", ["g_0000.png"]),
+                                              ("no/f_%04d.png", [])])
+def test_a_numbered_pattern_that_matches_no_file_is_refused_for_that_first(tmp_path, pattern, written):
+    for name in written:
+        (tmp_path / name).write_bytes(b"")
+    url = str(tmp_path / pattern)
+    with pytest.raises(InputError) as raised:
+        stream_specs((), (url,))
+    assert str(raised.value) == (f"{url}: no file matches the numbered pattern (looked for "
+                                 f"{tmp_path / pattern.replace('%04d', '[0-9]*')})")
+    (tmp_path / "f_0003.png").write_bytes(b"")  # one file that matches is enough here; OpenCV reads the rest
+    if not pattern.startswith("no/"):
+        assert stream_specs((), (url,)) == [StreamSpec(url=url)]

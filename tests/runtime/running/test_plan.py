@@ -15,7 +15,7 @@ VIS_VIDEO = "--vis output must end in .mp4, .avi, .mkv, .mov, .m4v"
 
 @pytest.fixture(autouse=True)
 def scene(tmp_path, monkeypatch):
-    """The working folder: a.png, b.png pairs in left/ and right/, x/a_l.png + x/a_r.png, a pair file
+    """The working folder: a.png, b.png pairs in left/ and right/, x/a_l.png + x/a_r.png (and x/frame_000000.png), a pair file
     (l.png, r.png), two (empty) videos, a list of the folders' pairs, a calibration and a model file."""
     monkeypatch.chdir(tmp_path)
     for folder, source in (("left", "left.png"), ("right", "right.png")):
@@ -24,6 +24,7 @@ def scene(tmp_path, monkeypatch):
             shutil.copy(SAMPLES / source, Path(folder) / name)
     Path("x").mkdir()
     shutil.copy(SAMPLES / "left.png", "x/a_l.png"), shutil.copy(SAMPLES / "right.png", "x/a_r.png")
+    shutil.copy(SAMPLES / "left.png", "x/frame_000000.png")  # what x/frame_%06d.png, a numbered pattern, reads
     shutil.copy(SAMPLES / "left.png", "l.png"), shutil.copy(SAMPLES / "right.png", "r.png")
     for name in ("l.avi", "r.avi", "sbs.avi", "calib.txt", "m.onnx"):
         Path(name).write_bytes(b"")
@@ -242,6 +243,9 @@ CONFLICTS = [
                  "x (-o): is the input x (--capture); it would be overwritten", id="output_onto_a_numbered_pattern"),
     pytest.param(options({}, captures=("x/frame_%06d.png",), sbs=True, output="x/out"),
                  "x/out (-o): lies inside the input folder x (--capture)", id="output_inside_a_numbered_pattern"),
+    pytest.param(options({}, captures=("x/f_%04d.png",), sbs=True, output="x/out"),
+                 "x/f_%04d.png: no file matches the numbered pattern (looked for x/f_[0-9]*.png)",
+                 id="a_numbered_pattern_that_matches_nothing_is_named_first"),
     pytest.param(options({}, list_file="pairs.txt", output="pairs.txt"),
                  "pairs.txt (-o): is the input pairs.txt (--list); it would be overwritten", id="output_onto_the_list"),
     pytest.param(options({}, list_file="pairs.txt", vis="left"),
