@@ -31,8 +31,10 @@ def available_memory() -> int | None:
                              None)
     except OSError:
         available = None
+    if resource is None or resource.getrlimit(resource.RLIMIT_AS)[0] == resource.RLIM_INFINITY:
+        return available  # no address-space limit (the usual case: no call more on the one-pair path)
     left = address_space_left()
-    return available if left is None else left if available is None else min(available, left)
+    return left if available is None else min(available, left)
 
 
 def address_space_left() -> int | None:
