@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.inputs.pairs import argument_kind, list_pairs, sampled_video_pairs
+from dmn_runtime.inputs.pairs import argument_kind, image_pairs, list_pairs, sampled_video_pairs
 from dmn_runtime.inputs.sources import recorded_source
 
 from ...helpers import write_video
@@ -61,6 +61,19 @@ def test_two_existing_files_with_glob_characters_are_one_pair(tmp_path):
     assert recorded_source(str(tmp_path / "a[1].png"), str(tmp_path / "b?.png"), None, False) == "pair"
 
 
+def test_a_pattern_matching_one_file_name_in_two_folders_is_refused_not_dropped(tmp_path):
+    for side in ("L", "R"):
+        for scene in ("s1", "s2"):
+            (tmp_path / side / scene).mkdir(parents=True)
+            (tmp_path / side / scene / "a.png").write_bytes(b"")
+    left, right = str(tmp_path / "L" / "*" / "a.png"), str(tmp_path / "R" / "*" / "a.png")
+    with pytest.raises(InputError) as raised:
+        image_pairs(left, right)
+    assert str(raised.value) == (f"{tmp_path}/L/s1/a.png, {tmp_path}/L/s2/a.png ({left}): one file name in two "
+                                 "folders; pairs are matched and outputs named by file name (rename one, or run "
+                                 "each folder alone)")
+
+
 def frames_numbered(count: int, width: int = 16) -> list[np.ndarray]:
     """``count`` uint8 8 x width x 3 frames whose value is 20 x their index (MJPG keeps flat frames close)."""
     return [np.full((8, width, 3), 20 * index, np.uint8) for index in range(count)]
@@ -88,3 +101,17 @@ def test_two_videos_of_different_lengths_are_refused(tmp_path):
     right = write_video(tmp_path / "r.avi", frames_numbered(3))
     with pytest.raises(InputError, match=r"l\.avi has 4 frames but .*r\.avi has 3"):
         sampled_video_pairs(left, right, 2)
+
+
+@pytest.mark.parametrize("side, message", [
+    ("a.png", "{t}/a.png: is a file, not a folder or a pattern (pairs are matched by file name between two folders "
+              "or patterns)"),
+    ("nothing", "{t}/nothing: no such file or folder"),
+    ("shot[1].png", "{t}/shot[1].png: no such file, and no file matches it as a pattern"),
+])
+def test_a_side_that_is_no_folder_and_no_matching_pattern_is_named_for_what_it_is(tmp_path, side, message):
+    (tmp_path / "a.png").write_bytes(b"")
+    (tmp_path / "L").mkdir()
+    with pytest.raises(InputError) as raised:
+        image_pairs(str(tmp_path / "L"), str(tmp_path / side))
+    assert str(raised.value) == message.format(t=tmp_path)
