@@ -240,6 +240,8 @@ def listed(tmp_path):
     (["--format", "list", "--root", "{t}/empty.txt"], "{t}/empty.txt: the list names no pairs"),
     (["--format", "list", "--root", "{t}/nope.txt"], "{t}/nope.txt: no such list file"),
     (["--format", "kitti2015", "--root", "{t}/nope"], "{t}/nope: no such dataset folder"),
+    (["--format", "sceneflow", "--root", "{t}/pairs.txt"],
+     "{t}/pairs.txt: is a file, not a sceneflow dataset folder (a list of pairs is the format 'list')"),
 ])
 def test_a_run_that_cannot_be_made_is_one_line_and_touches_nothing(listed, args, message):
     (listed / "binary.txt").write_bytes(b"\x00\xff\xfe binary")
@@ -252,14 +254,14 @@ def test_a_run_that_cannot_be_made_is_one_line_and_touches_nothing(listed, args,
 
 
 @pytest.mark.parametrize("args, line", [
-    (["--backend", "tvm"], "Error: Invalid value for '--backend': 'tvm' is not one of 'auto', 'onnxruntime', "
+    (["--backend", "tvm"], "error: Invalid value for '--backend': 'tvm' is not one of 'auto', 'onnxruntime', "
                            "'openvino'."),
-    (["--precision", "fp16"], "Error: Invalid value for '--precision': 'fp16' is not one of 'auto', 'fp32', 'bf16', "
+    (["--precision", "fp16"], "error: Invalid value for '--precision': 'fp16' is not one of 'auto', 'fp32', 'bf16', "
                               "'int8'."),
 ])
 def test_a_bad_variant_is_a_usage_error(listed, args, line):
     result = CliRunner().invoke(main, ["--format", "list", "--root", str(listed / "pairs.txt"), *args])
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, line)
+    assert (result.exit_code, result.stderr) == (2, f"{line}\n")
 
 
 def test_each_model_says_its_variant_first_and_an_override_is_taken(listed):

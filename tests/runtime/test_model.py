@@ -1,8 +1,11 @@
+import importlib
+
 import numpy as np
 import pytest
 
 from dmn_runtime import load_model
 from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.registry import bundled_file
 
 from ..helpers import EXACT, PUBLISHED_NAMES, write_static_model
 
@@ -292,6 +295,21 @@ def test_the_variant_and_its_streams_are_the_models():
     np.testing.assert_array_equal(model.run_arrays(frame, frame, 1), model.run_arrays(frame, frame))
 
 
+@pytest.mark.parametrize("backend", ["onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)])
+@pytest.mark.parametrize("given, probed", [("kitti2015", []), ("copy", ["copy"])])
+def test_a_bundled_file_the_registry_pins_is_not_probed_at_load_and_any_other_file_is(monkeypatch, tmp_path, backend,
+                                                                                      given, probed):
+    module = importlib.import_module(f"dmn_runtime.backends.{backend}_session")
+    checked, check = [], module.check_model
+    monkeypatch.setattr(module, "check_model", lambda path, *args, **kwargs: (
+        checked.append(path.stem), check(path, *args, **kwargs)))
+    if given == "copy":  # the same bytes, given as a file of its own: probed like any other file
+        given = tmp_path / "copy.onnx"
+        given.write_bytes(bundled_file("kitti2015").read_bytes())
+    load_model(given, backend=backend, precision="fp32")
+    assert checked == probed
+
+
 @pytest.fixture(scope="module")
 def static_model(tmp_path_factory):
     return write_static_model(tmp_path_factory.mktemp("static") / "static.onnx")
@@ -328,3 +346,24 @@ def test_a_graph_that_fails_at_run_time_is_one_model_error_and_onnx_runtime_prin
     with pytest.raises(ModelError, match="the graph failed at 10x9"):
         model.predict(image, image)
     assert capfd.readouterr().err == ""  # ONNX Runtime's '[E:onnxruntime:, sequential_executor.cc ...]' in colour
+
+
+@pytest.mark.parametrize("backend, streams, stream, message", [
+    ("onnxruntime", 1, 1, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got 1"),
+    ("onnxruntime", 1, 1.0, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got 1.0"),
+    ("onnxruntime", 1, -1, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got -1"),
+    ("openvino", 2, 2, "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got 2"),
+    ("openvino", 2, None, "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got "
+                          "None"),
+    ("openvino", 2, "0", "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got '0'"),
+])
+def test_a_stream_outside_the_models_streams_is_one_input_error(backend, streams, stream, message):
+    image = np.zeros((16, 16, 3), np.uint8)
+    model = load_model("sintel", backend=backend, streams=streams)
+    with pytest.raises(InputError) as raised:
+        model.predict_batch([image], [image], stream=stream)
+    assert str(raised.value) == message
+    with pytest.raises(InputError) as raised:
+        model.run_arrays(np.zeros((1, 3, 16, 16), np.float32), np.zeros((1, 3, 16, 16), np.float32), stream)
+    assert str(raised.value) == message
+    assert model.predict_batch([image], [image], stream=np.int64(streams - 1)).shape == (1, 16, 16)

@@ -1,9 +1,13 @@
 """What every command shares: one-line errors and reports, number options held to check_number."""
+import dataclasses
+from pathlib import Path
+
 import click
 import pytest
 from click.testing import CliRunner
 
-from dmn_runtime.cli.common import reports_errors, say
+from dmn_runtime import options
+from dmn_runtime.cli.common import COMMAND_SETTINGS, OneLineUsageCommand, options_of, reports_errors, say
 from dmn_runtime.errors import InputError
 
 
@@ -72,8 +76,7 @@ def stopped_inside_a_library(stop):
 
 
 @pytest.mark.parametrize("stop, exit_code, stderr", [
-    (143, 143, ""), (129, 129, ""),
-    (130, 1, "\nAborted!\n"),  # Ctrl-C's KeyboardInterrupt, which click reports as it reports any Ctrl-C
+    (143, 143, ""), (129, 129, ""), (130, 130, ""),
     # a SystemExit that is no stop signal's (a library's own sys.exit(1)) leaves the error as it is
     (1, 1, "error: torch.onnx.export failed: Failed to export the model with torch.export.\n"),
 ])
@@ -115,26 +118,107 @@ def test_say_prints_one_line_on_stderr(capsys):
 
 
 @pytest.mark.parametrize("arguments, message", [
-    (["-o", "a.pfm", "--output", "b.pfm"], "Error: -o/--output is given twice; give it once"),
-    (["--model", "kitti2015", "--model", "synthetic"], "Error: --model is given twice; give it once"),
-    (["--scale=0.5", "--scale", "0.25"], "Error: --scale is given twice; give it once"),
+    (["-o", "a.pfm", "--output", "b.pfm"], "error: -o/--output is given twice; give it once"),
+    (["--model", "kitti2015", "--model", "synthetic"], "error: --model is given twice; give it once"),
+    (["--scale=0.5", "--scale", "0.25"], "error: --scale is given twice; give it once"),
 ])
 def test_a_single_value_option_given_twice_is_a_usage_error_not_the_last_one_kept(arguments, message):
     from dmn_runtime.cli.infer import main
 
     result = CliRunner().invoke(main, ["l.png", "r.png", *arguments])
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)
+    assert (result.exit_code, result.stderr) == (2, f"{message}\n")
 
 
 @pytest.mark.parametrize("arguments, message", [
-    (["l.png", "r.png", "-o", ""], "Error: -o/--output is empty ('' given); give a path"),
-    (["l.png", "r.png", "-o", "d.pfm", "--model", ""], "Error: --model is empty ('' given)"),
-    (["", "r.png", "-o", "d.pfm"], "Error: LEFT is empty ('' given)"),
-    (["l.png", "r.png", "-o", "d.pfm", "--vis", ""], "Error: --vis is empty ('' given); give a path"),
-    (["--capture", "", "--sbs", "-o", "out"], "Error: --capture is empty ('' given)"),
+    (["l.png", "r.png", "-o", ""], "error: -o/--output is empty ('' given); give a path"),
+    (["l.png", "r.png", "-o", "d.pfm", "--model", ""], "error: --model is empty ('' given)"),
+    (["", "r.png", "-o", "d.pfm"], "error: LEFT is empty ('' given)"),
+    (["l.png", "r.png", "-o", "d.pfm", "--vis", ""], "error: --vis is empty ('' given); give a path"),
+    (["--capture", "", "--sbs", "-o", "out"], "error: --capture is empty ('' given)"),
 ])
 def test_an_empty_value_is_a_usage_error_naming_its_option(arguments, message):
     from dmn_runtime.cli.infer import main
 
     result = CliRunner().invoke(main, arguments)
-    assert (result.exit_code, result.stderr.splitlines()[-1]) == (2, message)
+    assert (result.exit_code, result.stderr) == (2, f"{message}\n")
+
+
+@click.command(cls=OneLineUsageCommand)
+@click.argument("name")
+@click.option("--count", type=int, default=1)
+@click.option("--kind", default="a")
+@reports_errors
+def counted(name, count, kind):
+    if kind != "a":
+        raise click.BadParameter(f"{kind!r} is not a kind", param_hint="'--kind'")
+    if name == "stop":
+        raise KeyboardInterrupt
+    if name == "stop_while_importing":
+        try:
+            raise KeyboardInterrupt  # Ctrl-C inside onnxruntime's module initialisation
+        except KeyboardInterrupt as stop:
+            raise ImportError("initialization failed") from stop
+
+
+@pytest.mark.parametrize("arguments, line", [
+    (["a", "--count", "x"], "error: Invalid value for '--count': 'x' is not a valid integer."),
+    (["a", "--cuont", "2"], "error: No such option '--cuont'. Did you mean '--count'?"),
+    ([], "error: Missing argument 'NAME'. (Usage: counted [OPTIONS] NAME)"),
+    (["a", "--kind", "b"], "error: Invalid value for '--kind': 'b' is not a kind"),  # raised by the command
+])
+def test_a_usage_error_is_one_line_and_exit_2_not_clicks_four(arguments, line):
+    result = CliRunner().invoke(counted, arguments)
+    assert (result.exit_code, result.stderr) == (2, f"{line}\n")
+
+
+@pytest.mark.parametrize("name", ["stop", "stop_while_importing"])
+def test_ctrl_c_is_a_clean_stop_with_exit_130_as_sigterm_is_143(name):
+    result = CliRunner().invoke(counted, [name])
+    assert (result.exit_code, result.stderr) == (130, "")
+
+
+def test_help_stays_clicks_help():
+    result = CliRunner().invoke(counted, ["--help"])
+    assert result.exit_code == 0 and result.stdout.splitlines()[0] == "Usage: counted [OPTIONS] NAME"
+
+
+@click.command()
+@click.argument("kind")
+@reports_errors
+def fails_natively(kind):
+    raise {"import": ImportError("/venv/lib/python3.11/site-packages/onnxruntime/capi/x.so: failed to map segment "
+                                 "from shared object", path="/venv/lib/python3.11/site-packages/onnxruntime/capi/x.so"),
+           "runtime": RuntimeError("DefaultCPUAllocator: can't allocate memory: you tried to allocate 8 bytes")}[kind]
+
+
+@pytest.mark.parametrize("kind, line", [
+    ("import", "error: not enough memory to load onnxruntime (failed to map segment from shared object)"),
+    ("runtime", "error: out of memory (you tried to allocate 8 bytes)"),
+])
+def test_a_native_library_out_of_memory_at_a_commands_top_is_one_line_naming_memory(monkeypatch, kind, line):
+    from dmn_runtime.validation import memory
+
+    monkeypatch.setattr(memory, "address_space_left", lambda: None)  # no `ulimit -v` here
+    result = CliRunner().invoke(fails_natively, [kind])
+    assert (result.exit_code, result.stderr) == (1, f"{line}\n")
+
+
+@dataclasses.dataclass(kw_only=True)
+class _Required:
+    output: Path = options.path("--output", "", short="-o", required=True).field()
+    scale: float = options.number("--scale", minimum=0, min_open=True, default=1.0).field()
+
+
+@click.command("needs-o", **COMMAND_SETTINGS)
+@options_of(_Required)
+def _required_command(**given):
+    click.echo(f"ran {given['output']} {given['scale']}")
+
+
+@pytest.mark.parametrize("args, code, output", [
+    ([], 2, "error: Missing option '-o' / '--output'. (Usage: needs-o [OPTIONS])"),      # click 8.2+ took the given default None as a value
+    (["-o", "x.pfm"], 0, "ran x.pfm 1.0"),
+])
+def test_a_required_option_built_from_its_spec_is_required(args, code, output):
+    result = CliRunner().invoke(_required_command, args)
+    assert (result.exit_code, result.output.strip().splitlines()[0]) == (code, output)

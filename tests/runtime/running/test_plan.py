@@ -15,7 +15,7 @@ VIS_VIDEO = "--vis output must end in .mp4, .avi, .mkv, .mov, .m4v"
 
 @pytest.fixture(autouse=True)
 def scene(tmp_path, monkeypatch):
-    """The working folder: a.png, b.png pairs in left/ and right/, x/a_l.png + x/a_r.png, a pair file
+    """The working folder: a.png, b.png pairs in left/ and right/, x/a_l.png + x/a_r.png (and x/frame_000000.png), a pair file
     (l.png, r.png), two (empty) videos, a list of the folders' pairs, a calibration and a model file."""
     monkeypatch.chdir(tmp_path)
     for folder, source in (("left", "left.png"), ("right", "right.png")):
@@ -24,6 +24,7 @@ def scene(tmp_path, monkeypatch):
             shutil.copy(SAMPLES / source, Path(folder) / name)
     Path("x").mkdir()
     shutil.copy(SAMPLES / "left.png", "x/a_l.png"), shutil.copy(SAMPLES / "right.png", "x/a_r.png")
+    shutil.copy(SAMPLES / "left.png", "x/frame_000000.png")  # what x/frame_%06d.png, a numbered pattern, reads
     shutil.copy(SAMPLES / "left.png", "l.png"), shutil.copy(SAMPLES / "right.png", "r.png")
     for name in ("l.avi", "r.avi", "sbs.avi", "calib.txt", "m.onnx"):
         Path(name).write_bytes(b"")
@@ -209,7 +210,12 @@ CONFLICTS = [
                  "a.jpg, a.png in clash_l: both would be written as a.* (outputs are named by file stem; rename one)",
                  id="folder_names_clash"),
     pytest.param(options(left="left", right="nope", output="out"),
-                 "nope: no such folder (the other side is a folder or a pattern)", id="missing_folder"),
+                 "nope: no such file or folder", id="missing_folder"),
+    pytest.param(options(left="left", right="r.png", output="out"),
+                 "r.png: is a file, not a folder or a pattern (pairs are matched by file name between two folders or "
+                 "patterns)", id="a_file_beside_a_folder"),
+    pytest.param(options(left="shot[1].png", right="r.png", output="d.pfm"),
+                 "shot[1].png: no such file, and no file matches it as a pattern", id="missing_file_with_glob_characters"),
     pytest.param(options(LIVE, cameras=(0,), output="out"),
                  "give --camera twice or --capture twice (left, right), not one of each", id="camera_and_capture"),
     pytest.param(options({}, captures=("nothing.avi",), sbs=True, output="out"),
@@ -237,6 +243,9 @@ CONFLICTS = [
                  "x (-o): is the input x (--capture); it would be overwritten", id="output_onto_a_numbered_pattern"),
     pytest.param(options({}, captures=("x/frame_%06d.png",), sbs=True, output="x/out"),
                  "x/out (-o): lies inside the input folder x (--capture)", id="output_inside_a_numbered_pattern"),
+    pytest.param(options({}, captures=("x/f_%04d.png",), sbs=True, output="x/out"),
+                 "x/f_%04d.png: no file matches the numbered pattern (looked for x/f_[0-9]*.png)",
+                 id="a_numbered_pattern_that_matches_nothing_is_named_first"),
     pytest.param(options({}, list_file="pairs.txt", output="pairs.txt"),
                  "pairs.txt (-o): is the input pairs.txt (--list); it would be overwritten", id="output_onto_the_list"),
     pytest.param(options({}, list_file="pairs.txt", vis="left"),
