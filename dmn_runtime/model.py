@@ -1,6 +1,7 @@
 """The runtime's Python API: a DenseMapNet ONNX model that maps stereo images to disparity in pixels."""
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -41,7 +42,7 @@ class DisparityModel:
     """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input.
 
     ``variant``: the backend and precision its session runs, and why (``backends.choice``); ``streams``: how many
-    callers may run it at once (``run_prepared(..., stream=i)``, one caller per stream); ``provider``,
+    callers run it at once (``run_prepared(..., stream=i)``; callers of one stream take turns); ``provider``,
     ``precision``, ``backend``, ``confident``: its session's (fixed at load), ``confident``: whether the model gives
     its own confidence (a second graph output: a dmn-adapt model)."""
 
@@ -60,6 +61,9 @@ class DisparityModel:
         self.streams, self.confident = session.streams, session.confident
         self._on_cpu = self.provider == "cpu"
         self._fitting: set[tuple[int, int, int]] = set()  # (batch, width, height) whose memory check passed
+        # Callers of one stream take turns: its session's buffers (ONNX Runtime's IO binding, OpenVINO's infer
+        # request) serve one frame at a time; two threads on one stream got each other's disparity, or hung
+        self._turns = tuple(threading.Lock() for _ in range(self.streams))
 
     def check_shape(self, batch: int, width: int, height: int, *, hint: str | None = None) -> None:
         """InputError unless this model takes a network input of ``batch`` x width x height: any, or a static
@@ -137,11 +141,12 @@ class DisparityModel:
         """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size, on ``stream``; with
         ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1] at the same size).
         ModelError for a non-finite output (also one that an override's rescaling overflows)."""
-        if confidence:
-            disparity, certainty = self.session.run_confidence(batch.left, batch.right, stream)
-            certainty = certainty[:, 0]
-        else:
-            disparity, certainty = self.session.run(batch.left, batch.right, stream), None
+        with self._turns[stream]:
+            if confidence:
+                disparity, certainty = self.session.run_confidence(batch.left, batch.right, stream)
+                certainty = certainty[:, 0]
+            else:
+                disparity, certainty = self.session.run(batch.left, batch.right, stream), None
         disparity = disparity[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale

@@ -367,3 +367,29 @@ def test_a_stream_outside_the_models_streams_is_one_input_error(backend, streams
         model.run_arrays(np.zeros((1, 3, 16, 16), np.float32), np.zeros((1, 3, 16, 16), np.float32), stream)
     assert str(raised.value) == message
     assert model.predict_batch([image], [image], stream=np.int64(streams - 1)).shape == (1, 16, 16)
+
+
+@pytest.mark.parametrize("backend", ["onnxruntime", pytest.param("openvino", marks=pytest.mark.openvino)])
+def test_threads_calling_one_stream_take_turns_and_each_gets_its_own_pair(backend):
+    import threading
+
+    model = load_model("kitti2015", backend=backend, precision="fp32")
+    rng = np.random.default_rng(0)
+    pairs = [(rng.integers(0, 256, (48, 64, 3), np.uint8), rng.integers(0, 256, (48, 64, 3), np.uint8))
+             for _ in range(4)]
+    expected = [model.predict(left, right) for left, right in pairs]
+    start, got = threading.Barrier(len(pairs)), {}
+
+    def caller(index: int) -> None:
+        start.wait()
+        got[index] = [model.predict(*pairs[index]) for _ in range(5)]
+
+    threads = [threading.Thread(target=caller, args=(index,)) for index in range(len(pairs))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=120)
+    assert sorted(got) == list(range(len(pairs)))
+    for index, results in got.items():
+        for result in results:
+            np.testing.assert_array_equal(result, expected[index])
