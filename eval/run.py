@@ -72,17 +72,25 @@ def run_plan(plan: EvalPlan, *, progress: Callable[[Iterable, int], Iterable] = 
     check_paths([*plan.inputs, *sample_inputs(samples)], plan.outputs)
     samples = samples[:plan.max_images] if plan.max_images else samples
     loaded = [_load(plan, name, say) for name in plan.models]
-    runs = [(model.metadata.name, model_predictor(model, plan.scale, confidence=plan.confidence),
-             dict(confidence=plan.confidence)) for model in loaded]
+    labels = _labels(plan.models, loaded)
+    runs = [(label, model_predictor(model, plan.scale, confidence=plan.confidence),
+             dict(confidence=plan.confidence)) for label, model in zip(labels, loaded)]
     runs += [(name, sgbm_predictor(loaded[0].max_disparity, filled=name == "sgbm-filled"),
               dict(skip_holes=name == "sgbm-valid")) for name in plan.baselines]
     rows = [evaluate(name, plan.format_name, samples, predict, nonoccluded=plan.noc, kitti_crop=plan.kitti_crop,
                      progress=lambda items: progress(items, len(samples)), **how).row()
             for name, predict, how in runs]
     if plan.adapt_minutes is not None:
-        rows += [_adapted_row(plan, name, model.metadata.name, samples, progress, say)
-                 for name, model in zip(plan.models, loaded)]
-    return {"results": rows, "problems": problems, "model_names": [model.metadata.name for model in loaded]}
+        rows += [_adapted_row(plan, name, label, samples, progress, say)
+                 for name, label in zip(plan.models, labels)]
+    return {"results": rows, "problems": problems, "model_names": labels}
+
+
+def _labels(given: tuple[str, ...], loaded: list) -> list[str]:
+    """--model as given and the models loaded from it (DisparityModel) -> each row's label: its stored name, and
+    where two models share one (a bundled model and a copy of it), 'name (--model as given)': no two rows alike."""
+    names = [model.metadata.name for model in loaded]
+    return [name if names.count(name) == 1 else f"{name} ({text})" for name, text in zip(names, given)]
 
 
 def _adapted_row(plan: EvalPlan, init: str, shown: str, samples: list[Sample], progress, say) -> dict:

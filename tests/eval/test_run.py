@@ -36,3 +36,18 @@ def test_stereosgbm_on_a_pair_narrower_than_its_range_fails_that_pair_alone(tmp_
     assert (model["images"], model["failures"]) == (2, [])
     assert (sgbm["images"], sgbm["failures"]) == (1, [
         "narrow_l: StereoSGBM's range of 16 px needs images wider than 16 px; this pair is 16x32"])
+
+
+def test_two_models_of_one_name_get_rows_that_say_which_is_which(tmp_path):
+    import shutil
+
+    from dmn_runtime.registry import bundled_file
+
+    write_list(tmp_path, {"small": (64, 32)})
+    copy = tmp_path / "mine.onnx"
+    shutil.copyfile(bundled_file("kitti2015"), copy)
+    plan = plan_eval(EvalOptions(format_name="list", root=tmp_path / "pairs.txt", models=("kitti2015", str(copy)),
+                                 baselines=("sgbm",)))
+    run = run_plan(plan)
+    assert [row["model"] for row in run["results"]] == ["kitti2015 (kitti2015)", f"kitti2015 ({copy})", "sgbm"]
+    assert run["model_names"] == ["kitti2015 (kitti2015)", f"kitti2015 ({copy})"]
