@@ -41,9 +41,8 @@ def _openvino(what: str):
     try:
         import openvino
     except ImportError as error:
-        if memory_shortage(error) is not None:  # installed, but cannot be mapped: memory, not a missing extra
-            raise
-        raise missing_extra(what, "openvino", "openvino") from None
+        shortage = memory_shortage(error)  # installed, but cannot be mapped: memory, not a missing extra
+        raise (missing_extra(what, "openvino", "openvino") if shortage is None else InputError(shortage)) from None
     return openvino
 
 

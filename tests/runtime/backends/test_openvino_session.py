@@ -426,3 +426,22 @@ def test_an_openvino_failure_is_told_by_its_last_line_and_memory_named(monkeypat
 
     monkeypatch.setattr(memory, "address_space_left", lambda: None)  # no `ulimit -v` here
     assert _reason(RuntimeError(text)) == reason
+
+
+def test_openvino_that_cannot_be_mapped_for_want_of_memory_is_an_input_error_naming_memory(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+    so = "/venv/lib/python3.11/site-packages/openvino/_pyopenvino.so"
+
+    def low_memory_import(name, *args, **kwargs):
+        if name == "openvino":
+            raise ImportError(f"{so}: failed to map segment from shared object", name="openvino._pyopenvino", path=so)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.delitem(sys.modules, "openvino", raising=False)
+    monkeypatch.setattr(builtins, "__import__", low_memory_import)
+    monkeypatch.setattr("dmn_runtime.validation.memory.limit_note", lambda: "")
+    with pytest.raises(InputError) as raised:
+        load_model("kitti2015", backend="openvino")
+    assert str(raised.value) == "not enough memory to load openvino (failed to map segment from shared object)"
