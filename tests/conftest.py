@@ -12,6 +12,7 @@ Tests that need ../shared (the published checkpoints) skip cleanly without it, e
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +75,16 @@ def pytest_pycollect_makemodule(module_path: Path, parent):
     if _skip_reason(module_path):
         return _SkippedModule.from_parent(parent, path=module_path)
     return None
+
+
+def pytest_configure(config) -> None:
+    # The signal tests start from the default dispositions, whatever the suite's launcher ignored (nohup ignores
+    # SIGHUP, a shell's background job SIGINT): the commands rightly leave an ignored stop signal ignored, in this
+    # process and in the children the tests start, so under nohup they would test nothing.
+    for number, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGHUP, signal.SIG_DFL),
+                            (signal.SIGTERM, signal.SIG_DFL)):
+        if signal.getsignal(number) is signal.SIG_IGN:
+            signal.signal(number, default)
 
 
 def _markers(item: pytest.Item) -> set[str]:

@@ -352,10 +352,12 @@ def test_a_graph_that_fails_at_run_time_is_one_model_error_and_onnx_runtime_prin
     ("onnxruntime", 1, 1, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got 1"),
     ("onnxruntime", 1, 1.0, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got 1.0"),
     ("onnxruntime", 1, -1, "stream must be 0 (the model has 1 stream; load_model(streams=N) opens more), got -1"),
-    ("openvino", 2, 2, "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got 2"),
-    ("openvino", 2, None, "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got "
-                          "None"),
-    ("openvino", 2, "0", "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), got '0'"),
+    pytest.param("openvino", 2, 2, "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens more), "
+                 "got 2", marks=pytest.mark.openvino),
+    pytest.param("openvino", 2, None, "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens "
+                 "more), got None", marks=pytest.mark.openvino),
+    pytest.param("openvino", 2, "0", "stream must be 0 to 1 (the model has 2 streams; load_model(streams=N) opens "
+                 "more), got '0'", marks=pytest.mark.openvino),
 ])
 def test_a_stream_outside_the_models_streams_is_one_input_error(backend, streams, stream, message):
     image = np.zeros((16, 16, 3), np.uint8)
