@@ -60,12 +60,13 @@ def reports_errors(command: Callable) -> Callable:
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
         from dmn_runtime.errors import DmnError
-        from dmn_runtime.validation.memory import limit_note, memory_shortage
+        from dmn_runtime.validation.memory import check_address_space, limit_note, memory_shortage
         from dmn_runtime.validation.messages import os_reason
 
         warnings.showwarning = _show_warning
         exit_on_signals()
         try:
+            check_address_space()
             result = _stops_unwrapped(command, *args, **kwargs)
         except OptionError as error:  # a value its option's spec refuses: a usage error, as click's own
             raise usage_error(error) from None

@@ -51,6 +51,23 @@ def address_space_left() -> int | None:
     return max(limit - mapped, 0)
 
 
+# The address space a command needs to load its native libraries (OpenCV, ONNX Runtime, OpenVINO, torch): below
+# 1 GiB of ``ulimit -v`` they crashed as they loaded or ran on the AMD EPYC development VM (a segmentation fault in
+# OpenCV's import at 440 MiB, std::bad_alloc aborts in OpenVINO at 590 MiB, dmn-eval at 680 MiB); dmn-infer ran
+# the sample at 980 MiB.
+MIN_ADDRESS_SPACE = 2 ** 30
+
+
+def check_address_space() -> None:
+    """Before a command imports its native libraries: InputError where the address-space limit (RLIMIT_AS,
+    ``ulimit -v``) is below MIN_ADDRESS_SPACE, in which they crash instead of failing."""
+    limit = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
+    if limit is not None and limit != resource.RLIM_INFINITY and limit < MIN_ADDRESS_SPACE:
+        raise InputError(f"the address-space limit (ulimit -v) is {size_text(limit)}; the commands need at least "
+                         f"{size_text(MIN_ADDRESS_SPACE)} to load their native libraries (OpenCV, ONNX Runtime, "
+                         "OpenVINO, torch), which crash below it")
+
+
 def limit_note() -> str:
     """Where the process has an address-space limit: 'the address-space limit (ulimit -v) is 1.0 GiB'; else ''."""
     if address_space_left() is None:

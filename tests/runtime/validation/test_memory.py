@@ -65,3 +65,27 @@ ORT_SO = "/venv/lib/python3.11/site-packages/onnxruntime/capi/onnxruntime_pybind
 def test_a_native_librarys_failure_for_want_of_memory_is_named(limit, error, line):
     limit(None)
     assert memory.memory_shortage(error) == line
+
+
+def _absolute_limit(monkeypatch, soft: int) -> None:
+    fake = types.SimpleNamespace(RLIMIT_AS=memory.resource.RLIMIT_AS, RLIM_INFINITY=INFINITY,
+                                 getrlimit=lambda which: (soft, INFINITY))
+    monkeypatch.setattr(memory, "resource", fake)
+
+
+@pytest.mark.parametrize("soft", [INFINITY, 2 ** 30, 4 * 2 ** 30])
+def test_an_address_space_of_at_least_1_gib_or_none_set_is_enough(monkeypatch, soft):
+    _absolute_limit(monkeypatch, soft)
+    assert memory.check_address_space() is None
+
+
+def test_a_command_under_an_address_space_limit_its_libraries_crash_in_is_refused_before_it_loads_them(monkeypatch):
+    from click.testing import CliRunner
+
+    from dmn_runtime.cli.infer import main
+
+    _absolute_limit(monkeypatch, 440 * MiB)
+    result = CliRunner().invoke(main, ["l.png", "r.png", "-o", "d.pfm"])
+    assert (result.exit_code, result.stderr) == (1, (
+        "error: the address-space limit (ulimit -v) is 440 MiB; the commands need at least 1.0 GiB to load their "
+        "native libraries (OpenCV, ONNX Runtime, OpenVINO, torch), which crash below it\n"))
