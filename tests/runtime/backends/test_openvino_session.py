@@ -428,6 +428,7 @@ def test_an_openvino_failure_is_told_by_its_last_line_and_memory_named(monkeypat
     assert _reason(RuntimeError(text)) == reason
 
 
+@pytest.mark.openvino  # installed, but its library not mapped
 def test_openvino_that_cannot_be_mapped_for_want_of_memory_is_an_input_error_naming_memory(monkeypatch):
     import builtins
 
