@@ -87,10 +87,10 @@ def reports_errors(command: Callable) -> Callable:
             say(f"error: {warning} ({type(warning).__name__}, an error by the warnings filter)")
             sys.exit(1)
         except RuntimeError as error:  # a native library's allocation refused (torch's, oneDNN's) for want of memory
-            if memory_shortage(error) is None and not limit_note():
+            shortage, note = memory_shortage(error), limit_note()
+            if shortage is None and not note:
                 raise
-            first = library_reason(error, 200)
-            say(f"error: {memory_shortage(error) or f'{first} ({limit_note()}: too low?)'}{_memory_advice()}")
+            say(f"error: {shortage or f'{library_reason(error, 200)} ({note}: too low?)'}{_memory_advice()}")
             sys.exit(1)
         except ImportError as error:  # a stop signal wrapped in one (onnxruntime's import) is _stops_unwrapped's
             if memory_shortage(error) is None:

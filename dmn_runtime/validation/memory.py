@@ -31,17 +31,21 @@ def available_memory() -> int | None:
                              None)
     except OSError:
         available = None
-    if resource is None or resource.getrlimit(resource.RLIMIT_AS)[0] == resource.RLIM_INFINITY:
-        return available  # no address-space limit (the usual case: no call more on the one-pair path)
-    left = address_space_left()
-    return left if available is None else min(available, left)
+    left = address_space_left()  # None without an address-space limit (the usual case: /proc/self/status unread)
+    return available if left is None else left if available is None else min(available, left)
+
+
+def address_space_limit() -> int | None:
+    """The process's address-space limit in bytes (RLIMIT_AS, ``ulimit -v``); None where none is set."""
+    limit = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
+    return None if limit is None or limit == resource.RLIM_INFINITY else limit
 
 
 def address_space_left() -> int | None:
     """Bytes the address-space limit (RLIMIT_AS, ``ulimit -v``) leaves beside what the process has mapped
     (VmSize); None without such a limit."""
-    limit = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
-    if limit in (None, getattr(resource, "RLIM_INFINITY", None)):
+    limit = address_space_limit()
+    if limit is None:
         return None
     try:
         with open("/proc/self/status") as handle:
@@ -61,8 +65,8 @@ MIN_ADDRESS_SPACE = 2 ** 30
 def check_address_space() -> None:
     """Before a command imports its native libraries: InputError where the address-space limit (RLIMIT_AS,
     ``ulimit -v``) is below MIN_ADDRESS_SPACE, in which they crash instead of failing."""
-    limit = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
-    if limit is not None and limit != resource.RLIM_INFINITY and limit < MIN_ADDRESS_SPACE:
+    limit = address_space_limit()
+    if limit is not None and limit < MIN_ADDRESS_SPACE:
         raise InputError(f"the address-space limit (ulimit -v) is {size_text(limit)}; the commands need at least "
                          f"{size_text(MIN_ADDRESS_SPACE)} to load their native libraries (OpenCV, ONNX Runtime, "
                          "OpenVINO, torch), which crash below it")
@@ -70,9 +74,8 @@ def check_address_space() -> None:
 
 def limit_note() -> str:
     """Where the process has an address-space limit: 'the address-space limit (ulimit -v) is 1.0 GiB'; else ''."""
-    if address_space_left() is None:
-        return ""
-    return f"the address-space limit (ulimit -v) is {size_text(resource.getrlimit(resource.RLIMIT_AS)[0])}"
+    limit = address_space_limit()
+    return "" if limit is None else f"the address-space limit (ulimit -v) is {size_text(limit)}"
 
 
 # How native libraries say that memory ran out: the loader (a shared object's segment not mapped), glibc's ENOMEM
@@ -125,7 +128,8 @@ def check_memory(job: str, width: int, height: int, *, batch: int = 1, scale: fl
 
 
 def _limit_in_brackets() -> str:
-    return f" ({limit_note()})" if limit_note() else ""
+    note = limit_note()
+    return f" ({note})" if note else ""
 
 
 def check_image_memory(width: int, height: int, origin: str, available: int | None = None) -> None:
