@@ -187,7 +187,8 @@ def _resolved(name_or_path: str | Path | ResolvedModel, request: Request) -> Res
     return model
 
 
-def choose_variant(name_or_path: str | Path | ResolvedModel, request: Request, max_disparity: float | None = None) -> Variant:
+def choose_variant(name_or_path: str | Path | ResolvedModel, request: Request,
+                   max_disparity: float | None = None) -> Variant:
     """The variant ``load_model`` runs the model in for ``request`` on this CPU (``backends.choice.choose``)."""
     request = check_request(request)
     return _variant(_resolved(name_or_path, request), request, max_disparity)
@@ -211,12 +212,12 @@ def open_model(model: ResolvedModel, request: Request, *, threads: int | None, s
     return DisparityModel(session, max_disparity=max_disparity, variant=variant)
 
 
-def load_model(name_or_path: str | Path | ResolvedModel = DEFAULT_MODEL, *, provider: str = "auto", backend: str = "auto",
-               precision: str = "auto", threads: int | None = None, streams: int | None = 1,
+def load_model(name_or_path: str | Path | ResolvedModel = DEFAULT_MODEL, *, provider: str = "auto",
+               backend: str = "auto", precision: str = "auto", threads: int | None = None, streams: int | None = 1,
                max_disparity: float | None = None, profile: bool = False, busy_wait: bool = True) -> DisparityModel:
-    """A bundled name or .onnx path (or a model ``registry.resolve`` resolved) -> DisparityModel on ``provider`` (auto, cpu, cuda, tensorrt) in the variant
-    ``choose_variant`` picks for ``backend`` (auto, onnxruntime, openvino) and ``precision`` (auto: the fastest
-    within the accuracy budget on this CPU; fp32: exact; bf16, int8: OpenVINO on the CPU's instructions, where the
+    """A bundled name or .onnx path (or a model ``registry.resolve`` resolved) -> DisparityModel on ``provider``
+    (auto, cpu, cuda, tensorrt) in the variant ``choose_variant`` picks for ``backend`` (auto, onnxruntime,
+    openvino) and ``precision`` (auto: the fastest within the accuracy budget on this CPU; fp32: exact; bf16, int8: OpenVINO on the CPU's instructions, where the
     CPU lacks them the exact fp32 model with a note). ``streams``: sessions (or infer requests) that callers may run
     at once, ``threads`` shared out among them (None: the backend's best number for this CPU); ``profile``: per-layer
     counters of one stream (``session.end_profiling``); ``busy_wait=False`` lets ONNX Runtime's idle threads sleep,
