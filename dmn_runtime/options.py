@@ -63,7 +63,7 @@ class Option:
 
     def __post_init__(self) -> None:
         # The default of one value is checked here, once, where it is declared (``typed``); a run that leaves the
-        # option at it trusts it (``take``).
+        # option at it trusts it (``checked``).
         if self.default is not None and not self.multiple and self.nargs == 1:
             object.__setattr__(self, "typed", self.check(self.default))
 
@@ -73,22 +73,6 @@ class Option:
             return dataclasses.field(metadata={"option": self})
         default = tuple(self.default or ()) if self.multiple else self.default
         return dataclasses.field(default=default, metadata={"option": self})
-
-    def take(self, value: Any) -> Any:
-        """What a command's options record holds for this option (None where not given; a tuple for a ``multiple``
-        option or one of ``nargs`` values) -> the typed value or tuple; OptionError naming the option."""
-        if value is None:
-            return None
-        if self.multiple:
-            return tuple(self.check(item) for item in value)
-        if self.nargs == 1:
-            # The default as the API gives it, or as its text (click gives its defaults as text): checked already
-            given = value is self.default or (isinstance(value, str) and value == str(self.default))
-            return self.typed if given and self.default is not None else self.check(value)
-        if isinstance(value, str) or not isinstance(value, (tuple, list)) or len(value) != self.nargs:
-            raise OptionError(f"{self.flag} takes {self.nargs} values ({self.metavar}), got {value!r}", flag=self.flag,
-                              value=value)
-        return tuple(self.check(item) for item in value)
 
     def check(self, value: Any) -> Any:
         """One value as given (the API's, or a command line's text; not None) -> the typed value; OptionError naming
@@ -145,10 +129,31 @@ def specs(record: type) -> list[tuple[str, Option]]:
 
 def checked(options: Any) -> Any:
     """A command's options as given (its record, from click or the API) -> the same record with every value checked
-    and typed by its spec (ints, floats, Paths, tuples); OptionError for the first that its spec refuses."""
-    given = {field.name: (field.metadata["option"], getattr(options, field.name))
-             for field in dataclasses.fields(options) if "option" in field.metadata}
-    return dataclasses.replace(options, **{name: spec.take(value) for name, (spec, value) in given.items()})
+    and typed by its spec (ints, floats, Paths, tuples); OptionError for the first that its spec refuses. None is
+    not given; a ``multiple`` option is a tuple of checked values, one of ``nargs`` values a tuple of that many; a
+    value left at its default (as the API gives it, or as its text: click gives defaults as text) is the default
+    checked where it was declared (``typed``); text and flags are taken as given, a path as a Path, and any other
+    value is checked by ``Option.check``."""
+    typed = {}
+    for field in dataclasses.fields(options):
+        spec, value = field.metadata.get("option"), getattr(options, field.name)
+        if spec is None or value is None:
+            continue
+        if spec.multiple:
+            typed[field.name] = tuple(spec.check(item) for item in value)
+        elif spec.nargs != 1:
+            if isinstance(value, str) or not isinstance(value, (tuple, list)) or len(value) != spec.nargs:
+                raise OptionError(f"{spec.flag} takes {spec.nargs} values ({spec.metavar}), got {value!r}",
+                                  flag=spec.flag, value=value)
+            typed[field.name] = tuple(spec.check(item) for item in value)
+        elif spec.default is not None and (value is spec.default or isinstance(value, str)
+                                           and value == str(spec.default)):
+            typed[field.name] = spec.typed
+        elif spec.kind == "path":
+            typed[field.name] = Path(value)
+        elif spec.kind not in ("text", "flag"):
+            typed[field.name] = spec.check(value)
+    return dataclasses.replace(options, **typed)
 
 
 # The options more than one command takes.

@@ -40,17 +40,6 @@ def _memory_advice() -> str:
     return "; try smaller images, a smaller --scale or fewer at once"
 
 
-def _stops_unwrapped(command: Callable, *args, **kwargs):
-    """``command(*args, **kwargs)``; a stop signal that a library wrapped in an error of its own (onnxruntime's
-    pybind11 import: ImportError('initialization failed'); torch.onnx.export: a TorchExportError) stops the command
-    as it would anywhere else, with 128 + N."""
-    try:
-        return command(*args, **kwargs)
-    except Exception as error:
-        raise_stop(error)
-        raise
-
-
 def reports_errors(command: Callable) -> Callable:
     """Decorate a click command: DmnError -> 'error: <message>' on stderr and exit 1 (also an OSError, naming its
     file where it has one, a MemoryError, or a native library's ImportError or RuntimeError for want of memory:
@@ -67,7 +56,11 @@ def reports_errors(command: Callable) -> Callable:
         exit_on_signals()
         try:
             check_address_space()
-            result = _stops_unwrapped(command, *args, **kwargs)
+            try:
+                result = command(*args, **kwargs)
+            except Exception as error:  # a stop signal a library wrapped in an error of its own (onnxruntime's
+                raise_stop(error)  # pybind11 import: ImportError; torch.onnx.export's TorchExportError): 128 + N
+                raise
         except OptionError as error:  # a value its option's spec refuses: a usage error, as click's own
             raise usage_error(error) from None
         except click.UsageError as error:  # one a command raised itself (click.BadParameter)
@@ -92,7 +85,7 @@ def reports_errors(command: Callable) -> Callable:
                 raise
             say(f"error: {shortage or f'{library_reason(error, 200)} ({note}: too low?)'}{_memory_advice()}")
             sys.exit(1)
-        except ImportError as error:  # a stop signal wrapped in one (onnxruntime's import) is _stops_unwrapped's
+        except ImportError as error:  # a stop signal wrapped in one (onnxruntime's import) was raised above
             if memory_shortage(error) is None:
                 raise
             say(f"error: {memory_shortage(error)}")  # a native library's file not mapped for want of memory

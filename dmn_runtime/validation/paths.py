@@ -3,7 +3,7 @@ be lost: no output is, or lies inside, an input; no two outputs are one path or 
 output folder holds no input; every output has its kind's suffix and a folder that takes new files.
 
 Paths are compared as files, not as text: each is named by its file's (st_dev, st_ino), or, where it is not there
-yet, by its deepest existing folder's and the names below it (``_locations``), so every name of one file is one:
+yet, by its deepest existing folder's and the names below it (``check_paths``), so every name of one file is one:
 symbolic links, '..', a hard link, a bind mount, another case on a case-insensitive file system.
 
 A path's name must be UTF-8 text (``check_name``): OpenCV, ONNX Runtime and torch take file names as UTF-8, and an
@@ -78,24 +78,6 @@ def real(path: Path | str) -> Path:
     return Path(os.path.realpath(os.fspath(path)))
 
 
-def _locations(path: Path | str, known: dict[Path, tuple]) -> tuple[tuple, ...]:
-    """The real ``path`` and each folder above it, ``path`` first -> their locations: (st_dev, st_ino) of one that
-    exists; of one not there yet, its deepest existing folder's followed by the names below it. ``known`` holds
-    the locations found so far (the stats of a folder of inputs are made once)."""
-    whole = Path(os.path.realpath(os.fspath(path)))
-    chain, above = [], None
-    for prefix in reversed([whole, *whole.parents]):
-        if prefix not in known:
-            try:
-                status = os.stat(prefix)
-                known[prefix] = (status.st_dev, status.st_ino)
-            except OSError:  # not there (or out of reach): named from the folder above
-                known[prefix] = (*above, prefix.name)
-        above = known[prefix]
-        chain.append(above)
-    return tuple(reversed(chain))
-
-
 def _name(entry: Input | Output) -> str:
     return f"{one_line(entry.path)} ({entry.option})"
 
@@ -110,13 +92,26 @@ def check_suffix(output: Output) -> None:
 
 def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
     """Before any work: OutputError for the first output that would overwrite or clash with an input or another
-    output (compared as files: ``_locations``), lacks its suffix, exists as a FIFO, socket or device, or cannot be
-    written; InputError or OutputError for a name that is not UTF-8 (``check_name``)."""
+    output, lacks its suffix, exists as a FIFO, socket or device, or cannot be written; InputError or OutputError
+    for a name that is not UTF-8 (``check_name``). Paths are compared as files: by the location of each (its real
+    path's) and of each folder above it, ``(st_dev, st_ino)`` of one that exists, of one not there yet its deepest
+    existing folder's followed by the names below it."""
     inputs = [entry for entry in inputs if entry.path is not None]
+    known: dict[Path, tuple] = {}  # the location of each folder met so far (stated once)
+    chains: dict[int, tuple[tuple, ...]] = {}  # an entry's location, then each folder's above it
     for entry in (*inputs, *outputs):
         check_name(entry.path, OutputError if isinstance(entry, Output) else InputError, entry.option)
-    known: dict[Path, tuple] = {}
-    chains = {id(entry): _locations(entry.path, known) for entry in (*inputs, *outputs)}
+        whole, chain, above = Path(os.path.realpath(os.fspath(entry.path))), [], None
+        for prefix in reversed([whole, *whole.parents]):
+            if prefix not in known:
+                try:
+                    status = os.stat(prefix)
+                    known[prefix] = (status.st_dev, status.st_ino)
+                except OSError:  # not there (or out of reach): named from the folder above
+                    known[prefix] = (*above, prefix.name)
+            above = known[prefix]
+            chain.append(above)
+        chains[id(entry)] = tuple(reversed(chain))
     for output in outputs:
         check_suffix(output)
         where = chains[id(output)]

@@ -1,16 +1,25 @@
 """A number option's spec takes what the API takes (Python and numpy numbers, the command line's text) and refuses a
 bad value in ``check_number``'s words, naming its option; an option of ``nargs`` values takes that many; a
 choice takes its choices (its default checked where it is declared) and ``auto`` where its spec allows it."""
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.options import Option, OptionError, choice, disparity_scale, number
+from dmn_runtime.options import Option, OptionError, checked, choice, disparity_scale, number
 
 ENGINE = choice("--engine", ("local", "ray"), default="local")
 POSITIVE = number("--value", minimum=0, min_open=True)
 WHOLE = number("--value", minimum=1, maximum=8, whole=True)
 MAX_DISPARITY = disparity_scale("--value", "")
+
+
+def take(spec: Option, value):
+    """``value`` given to a record of the one option ``spec`` -> what ``checked`` makes of it."""
+    record = dataclasses.make_dataclass("Record", [("value", object, spec.field())], frozen=True, kw_only=True)
+    return checked(record(value=value)).value
 
 
 def test_a_choice_whose_default_is_not_one_of_its_choices_is_refused_where_it_is_declared():
@@ -32,7 +41,7 @@ def test_a_number_whose_default_is_out_of_its_bounds_is_refused_where_it_is_decl
     pytest.param(ENGINE, "local", "local", id="choice"),
 ])
 def test_a_value_left_at_its_default_is_the_default_typed_where_it_was_declared(spec, value, typed):
-    assert spec.typed == spec.take(value) == typed
+    assert spec.typed == take(spec, value) == typed
 
 
 @pytest.mark.parametrize("value, typed", [("local", "local"), ("ray", "ray")])
@@ -100,11 +109,21 @@ def test_a_bad_number_is_refused_in_check_numbers_words(spec, value, message):
 @pytest.mark.parametrize("value, expected", [(("l/", "r/"), ("l/", "r/")), (["l/", "r/"], ("l/", "r/")),
                                              (None, None)])
 def test_an_option_of_two_values_is_a_tuple_of_them(value, expected):
-    assert Option(flag="--pair", nargs=2, metavar="A B").take(value) == expected
+    assert take(Option(flag="--pair", nargs=2, metavar="A B"), value) == expected
 
 
 @pytest.mark.parametrize("value", [("l/",), "l/ r/", ("a", "b", "c")])
 def test_an_option_of_two_values_refuses_another_count(value):
     with pytest.raises(OptionError) as raised:
-        Option(flag="--pair", nargs=2, metavar="A B").take(value)
+        take(Option(flag="--pair", nargs=2, metavar="A B"), value)
     assert str(raised.value) == f"--pair takes 2 values (A B), got {value!r}"
+
+
+@pytest.mark.parametrize("spec, value, expected", [
+    pytest.param(Option(flag="LEFT"), "l.png", "l.png", id="text"),
+    pytest.param(Option(flag="--sbs", kind="flag", default=False), True, True, id="flag"),
+    pytest.param(Option(flag="-o", kind="path"), "d.pfm", Path("d.pfm"), id="path"),
+    pytest.param(Option(flag="--camera", kind="number", whole=True, multiple=True), ("0", 1.0), (0, 1), id="multiple"),
+])
+def test_a_record_takes_text_and_flags_as_given_a_path_as_a_path_and_checks_each_of_many(spec, value, expected):
+    assert take(spec, value) == expected
