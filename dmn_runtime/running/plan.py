@@ -45,9 +45,10 @@ class InferPlan:
         return self.source in ("videos", "live")
 
 
-def _check_options(options: InferOptions) -> tuple[Request, str]:
-    """The rules between options that hold whatever the input -> (the variant asked for, which input the options
-    name: one of SOURCES); InputError where they break one, or name no input, or two."""
+def _check_rules(options: InferOptions) -> tuple[Request, str, bool]:
+    """The rules between the options -> (the variant asked for, which input they name: one of SOURCES, whether --vis
+    is one video file); InputError for the first they break (the variant's, the engine's, live input's, the input's,
+    then the outputs', the calibration's and the source's), or where they name no input, or two."""
     request = check_combination(Request(options.backend, options.precision, options.provider))
     check_stream_threads(options.streams, options.threads)
     ray = options.engine == "ray"
@@ -61,14 +62,12 @@ def _check_options(options: InferOptions) -> tuple[Request, str]:
             raise InputError("give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them")
         if ray or options.skip_existing:
             raise InputError("live input runs here, each frame once: no --engine ray, no --skip-existing")
-        return request, "live"
-    if options.realtime or (options.timeout, options.frames, options.seconds) != (None, None, None):
+        source = "live"
+    elif options.realtime or (options.timeout, options.frames, options.seconds) != (None, None, None):
         raise InputError("--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)")
-    return request, recorded_source(options.left, options.right, options.list_file, options.sbs)
-
-
-def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
-    """The rules between the outputs, the calibration and the source."""
+    else:
+        source = recorded_source(options.left, options.right, options.list_file, options.sbs)
+    vis_video = source in ("videos", "live") and options.vis is not None and bool(options.vis.suffix)
     if not any((options.output, options.vis, options.depth, options.ply, options.confidence)):
         raise InputError("nothing to write: give -o, --vis, --depth, --ply or --confidence")
     if options.min_confidence is not None and not any((options.output, options.depth, options.ply)):
@@ -79,7 +78,7 @@ def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
         raise InputError("give --calib or --focal/--baseline, not both")
     if (options.depth or options.ply) and options.calib is None and options.focal is None:
         raise InputError("--depth and --ply need --focal and --baseline, or --calib")
-    if options.engine == "ray" and source not in ("images", "list"):
+    if ray and source not in ("images", "list"):
         raise InputError("--engine ray runs many image pairs (folders, patterns or --list), not videos or one pair")
     if source == "pair" and options.streams not in (None, 1):
         raise InputError(f"--streams {options.streams} goes with many pairs (folders, patterns, --list, videos, live "
@@ -87,8 +86,9 @@ def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
     if options.skip_existing and (source == "pair" or vis_video):
         raise InputError("--skip-existing goes with many pairs written into folders (not one pair, not a --vis "
                          "video, which is written whole)")
-    if options.engine == "ray":
+    if ray:
         require_modules("--engine ray", "ray", "ray")
+    return request, source, vis_video
 
 
 def _live_inputs(options: InferOptions) -> list[Input]:
@@ -103,9 +103,7 @@ def plan_infer(options: InferOptions) -> InferPlan:
     value its option refuses) or OutputError for the first rule they break, before any work (no model loaded, no
     stream opened, nothing written)."""
     options = checked(options)
-    request, source = _check_options(options)
-    vis_video = source in ("videos", "live") and options.vis is not None and bool(options.vis.suffix)
-    _check_outputs(options, source, vis_video)
+    request, source, vis_video = _check_rules(options)
     outputs = Outputs(disparity=options.output, vis=options.vis, vis_max=options.vis_max, depth=options.depth,
                       ply=options.ply, suffix=f".{options.file_format}", confidence=options.confidence,
                       min_confidence=options.min_confidence)
