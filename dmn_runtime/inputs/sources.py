@@ -4,6 +4,7 @@ recorded inputs, dmn-adapt)."""
 from __future__ import annotations
 
 import glob
+from dataclasses import dataclass
 from pathlib import Path
 
 from dmn_runtime.errors import InputError
@@ -14,12 +15,29 @@ from dmn_runtime.validation.paths import Input
 RECORDED = ("pair", "images", "list", "videos")  # one pair, folders or patterns, a --list, two videos or one --sbs
 
 
-def recorded_source(left: str | None, right: str | None, list_file: Path | None, sbs: bool) -> str:
-    """Which of RECORDED the arguments name; InputError where they name none, or two."""
+@dataclass(frozen=True, kw_only=True)
+class Recorded:
+    """What a command's recorded-input arguments name: the ``source`` (one of RECORDED), the pairs it lists before
+    any work (videos give theirs as they are read), the lines of those that cannot run (no partner, bad list lines)
+    and every path it reads (LEFT and RIGHT, each file a pattern matches, the list and the files it names)."""
+    source: str
+    pairs: tuple[StereoPair, ...] = ()
+    problems: tuple[str, ...] = ()
+    inputs: tuple[Input, ...] = ()
+
+
+def recorded(left: str | None, right: str | None, list_file: Path | None, sbs: bool) -> Recorded:
+    """LEFT, RIGHT, --list and --sbs as given -> the recorded input they name, its pairs listed; InputError where
+    they name none, or two, or a side names no folder and no pattern that matches (a missing file among many pairs:
+    before the outputs are checked as folders, 'shot[1].png' is no many pairs; a name that matches nothing first,
+    the likelier slip), or for what the listing refuses."""
     if list_file is not None:
         if left is not None or sbs:
             raise InputError("give LEFT and RIGHT, or --list, not both")
-        return "list"
+        pairs, problems = list_pairs(list_file)
+        check_unique_names(pairs)
+        return Recorded(source="list", pairs=tuple(pairs), problems=tuple(problems), inputs=(
+            Input("--list", Path(list_file)), *(Input("--list", path) for pair in pairs for path in pair.paths)))
     if left is None or (right is None) != sbs:
         raise InputError("give LEFT and RIGHT, or one side-by-side video with --sbs (see --help)")
     kinds = [argument_kind(side) for side in (left, right) if side is not None]
@@ -27,33 +45,18 @@ def recorded_source(left: str | None, right: str | None, list_file: Path | None,
         raise InputError(f"{left}: --sbs needs a side-by-side video")
     if not sbs and (kinds[0] == "video") != (kinds[1] == "video"):
         raise InputError(f"{left}, {right}: give two videos or two images (or folders), not one of each")
-    if "video" in kinds:
-        return "videos"
-    if kinds == ["file", "file"]:
-        return "pair"
-    # Before the outputs are checked as folders ('shot[1].png', a missing file, is no many pairs); a name that
-    # matches nothing first: the likelier slip.
-    for side in sorted((left, right), key=lambda side: argument_kind(side) != "pattern"):
-        if argument_kind(side) == "file" or (argument_kind(side) == "pattern" and not glob.glob(side)):
-            raise not_images(side)
-    return "images"
-
-
-def recorded_pairs(source: str, left: str | None, right: str | None,
-                   list_file: Path | None) -> tuple[list[StereoPair], list[str], list[Input]]:
-    """A recorded source (one of RECORDED) -> (the pairs it lists before any work: videos give theirs as they are
-    read; the lines of the ones that cannot run: no partner, bad list lines; every path it reads: LEFT and RIGHT,
-    each file a pattern matches, the list and the files it names)."""
     sides = [("LEFT", left), ("RIGHT", right)]
-    if source == "list":
-        pairs, problems = list_pairs(list_file)
-        check_unique_names(pairs)
-        return pairs, problems, [Input("--list", Path(list_file)),
-                                 *(Input("--list", path) for pair in pairs for path in pair.paths)]
-    if source == "images":
-        pairs, unmatched = image_pairs(left, right)
-        inputs = [Input(option, path) for option, side in sides for path in (
-            images_in(side).values() if argument_kind(side) == "pattern" else [Path(side)])]
-        return pairs, [f"{name}: no partner on the other side" for name in unmatched], inputs
-    inputs = [Input(option, Path(side)) for option, side in sides if side is not None]
-    return ([file_pair(left, right)] if source == "pair" else []), [], inputs
+    if "video" in kinds or kinds == ["file", "file"]:
+        inputs = tuple(Input(option, Path(side)) for option, side in sides if side is not None)
+        if "video" in kinds:
+            return Recorded(source="videos", inputs=inputs)
+        return Recorded(source="pair", pairs=(file_pair(left, right),), inputs=inputs)
+    named = dict(zip((left, right), kinds))
+    for side in sorted(named, key=lambda side: named[side] != "pattern"):
+        if named[side] == "file" or (named[side] == "pattern" and not glob.glob(side)):
+            raise not_images(side)
+    pairs, unmatched = image_pairs(left, right)
+    inputs = tuple(Input(option, path) for (option, side), kind in zip(sides, kinds)
+                   for path in (images_in(side).values() if kind == "pattern" else [Path(side)]))
+    return Recorded(source="images", pairs=tuple(pairs), inputs=inputs,
+                    problems=tuple(f"{name}: no partner on the other side" for name in unmatched))

@@ -12,7 +12,7 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.extras import require_modules
 from dmn_runtime.inputs.live import StreamSpec, stream_specs
 from dmn_runtime.inputs.pairs import StereoPair
-from dmn_runtime.inputs.sources import recorded_pairs, recorded_source
+from dmn_runtime.inputs.sources import Recorded, recorded
 from dmn_runtime.options import checked
 from dmn_runtime.registry import ResolvedModel, resolve
 from dmn_runtime.running.options import InferOptions
@@ -45,10 +45,11 @@ class InferPlan:
         return self.source in ("videos", "live")
 
 
-def _check_rules(options: InferOptions) -> tuple[Request, str, bool]:
-    """The rules between the options -> (the variant asked for, which input they name: one of SOURCES, whether --vis
-    is one video file); InputError for the first they break (the variant's, the engine's, live input's, the input's,
-    then the outputs', the calibration's and the source's), or where they name no input, or two."""
+def _check_rules(options: InferOptions) -> tuple[Request, Recorded, bool]:
+    """The rules between the options -> (the variant asked for, the input they name: its source, one of SOURCES, and
+    a recorded one's pairs, listed; whether --vis is one video file); InputError for the first they break (the
+    variant's, the engine's, live input's, the input's, then the outputs', the calibration's and the source's), or
+    where they name no input, or two."""
     request = check_combination(Request(options.backend, options.precision, options.provider))
     check_stream_threads(options.streams, options.threads)
     ray = options.engine == "ray"
@@ -62,11 +63,12 @@ def _check_rules(options: InferOptions) -> tuple[Request, str, bool]:
             raise InputError("give LEFT and RIGHT, --list, or live input (--camera, --capture), not two of them")
         if ray or options.skip_existing:
             raise InputError("live input runs here, each frame once: no --engine ray, no --skip-existing")
-        source = "live"
+        named = Recorded(source="live")
     elif options.realtime or (options.timeout, options.frames, options.seconds) != (None, None, None):
         raise InputError("--realtime, --timeout, --frames and --seconds go with live input (--camera, --capture)")
     else:
-        source = recorded_source(options.left, options.right, options.list_file, options.sbs)
+        named = recorded(options.left, options.right, options.list_file, options.sbs)
+    source = named.source
     vis_video = source in ("videos", "live") and options.vis is not None and bool(options.vis.suffix)
     if not any((options.output, options.vis, options.depth, options.ply, options.confidence)):
         raise InputError("nothing to write: give -o, --vis, --depth, --ply or --confidence")
@@ -88,7 +90,7 @@ def _check_rules(options: InferOptions) -> tuple[Request, str, bool]:
                          "video, which is written whole)")
     if ray:
         require_modules("--engine ray", "ray", "ray")
-    return request, source, vis_video
+    return request, named, vis_video
 
 
 def _live_inputs(options: InferOptions) -> list[Input]:
@@ -103,22 +105,20 @@ def plan_infer(options: InferOptions) -> InferPlan:
     value its option refuses) or OutputError for the first rule they break, before any work (no model loaded, no
     stream opened, nothing written)."""
     options = checked(options)
-    request, source, vis_video = _check_rules(options)
+    request, named, vis_video = _check_rules(options)
+    source = named.source
     outputs = Outputs(disparity=options.output, vis=options.vis, vis_max=options.vis_max, depth=options.depth,
                       ply=options.ply, suffix=f".{options.file_format}", confidence=options.confidence,
                       min_confidence=options.min_confidence)
     entries = path_plan(outputs, folders=source != "pair", vis_video=vis_video)  # an output's form first
     streams = stream_specs(options.cameras, options.captures) if source == "live" else []
-    if source == "live":
-        pairs, unmatched, inputs = [], [], _live_inputs(options)
-    else:
-        pairs, unmatched, inputs = recorded_pairs(source, options.left, options.right, options.list_file)
+    live = _live_inputs(options) if source == "live" else []
+    calib = [Input("--calib", options.calib)] if options.calib is not None else []
     model = resolve(options.model)
-    inputs += [Input("--calib", options.calib)] if options.calib is not None else []
-    check_paths([*inputs, *model.inputs("--model", options.precision)], entries)
+    check_paths([*named.inputs, *live, *calib, *model.inputs("--model", options.precision)], entries)
     model.check_file()
     # One pair, --realtime, and the ray engine's check before its actors load their own run on one stream.
     read_ahead = source != "pair" and options.engine != "ray" and not options.realtime
     return InferPlan(options=options, source=source, model=model, request=request, outputs=outputs,
-                     model_streams=options.streams if read_ahead else 1, pairs=tuple(pairs),
-                     unmatched=tuple(unmatched), vis_video=vis_video, streams=tuple(streams))
+                     model_streams=options.streams if read_ahead else 1, pairs=named.pairs,
+                     unmatched=named.problems, vis_video=vis_video, streams=tuple(streams))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.pairs import StereoPair
-from dmn_runtime.inputs.sources import recorded_pairs, recorded_source
+from dmn_runtime.inputs.sources import recorded
 from dmn_runtime.registry import BUNDLED, model_inputs
 from dmn_runtime.options import Option, checked, choice, flag, number, path
 from dmn_runtime.validation.numbers import MAX_SEED, MAX_THREADS
@@ -102,8 +102,8 @@ def plan_adapt(options: AdaptOptions) -> AdaptPlan:
     _check_options(options)
     output = Output("-o", options.output, suffixes=(".onnx",))
     check_suffix(output)
-    source = recorded_source(options.left, options.right, options.list_file, options.sbs)
-    pairs, problems, inputs = recorded_pairs(source, options.left, options.right, options.list_file)
+    named = recorded(options.left, options.right, options.list_file, options.sbs)
+    source, pairs, problems = named.source, named.pairs, named.problems
     if source in ("images", "list") and not pairs:
         raise InputError(f"{options.list_file or options.left}: no pairs to adapt on"
                          + (f" ({problems[0]})" if problems else ""))
@@ -112,5 +112,5 @@ def plan_adapt(options: AdaptOptions) -> AdaptPlan:
     outputs = [output, Output("state", state_dir, folder=True)]
     if options.vis is not None:
         outputs.append(Output("--vis", options.vis, suffixes=(".png",)))
-    check_paths([*inputs, *_init_inputs(options.init)], outputs)
+    check_paths([*named.inputs, *_init_inputs(options.init)], outputs)
     return AdaptPlan(options=options, source=source, pairs=tuple(pairs), problems=tuple(problems), state_dir=state_dir)

@@ -4,7 +4,7 @@ import pytest
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.pairs import argument_kind, image_pairs, list_pairs, sampled_video_pairs
-from dmn_runtime.inputs.sources import recorded_source
+from dmn_runtime.inputs.sources import recorded
 
 from ...helpers import write_video
 
@@ -58,7 +58,7 @@ def test_an_argument_that_names_an_existing_path_is_never_a_pattern(tmp_path, na
 def test_two_existing_files_with_glob_characters_are_one_pair(tmp_path):
     for name in ("a[1].png", "b?.png"):
         (tmp_path / name).write_bytes(b"")
-    assert recorded_source(str(tmp_path / "a[1].png"), str(tmp_path / "b?.png"), None, False) == "pair"
+    assert recorded(str(tmp_path / "a[1].png"), str(tmp_path / "b?.png"), None, False).source == "pair"
 
 
 def test_a_pattern_matching_one_file_name_in_two_folders_is_refused_not_dropped(tmp_path):
