@@ -16,7 +16,7 @@ from typing import Any
 from dmn_runtime.backends.choice import BACKENDS, MAX_STREAMS, PRECISIONS
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.errors import InputError
-from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL
+from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, resolve
 from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.messages import check_text
 from dmn_runtime.validation.numbers import (MAX_MAX_DISPARITY, MAX_SCALE, MAX_THREADS, MIN_MAX_DISPARITY,
@@ -39,7 +39,9 @@ class OptionError(InputError):
 @dataclass(frozen=True, kw_only=True)
 class Option:
     """One option's spec. ``kind``: "text" and "flag" (taken as given), "name" (text holding more than white space:
-    ``validation.messages.check_text``), "path" (-> Path), "choice" (one of ``choices``:
+    ``validation.messages.check_text``), "path" (-> Path), "model" (a bundled name or a model file: -> the
+    ``registry.ResolvedModel``, its file checked; its refusal is the model's, not a usage error), "choice" (one of
+    ``choices``:
     ``validation.choices.check_choice``) or "number" (``validation.numbers.check_number`` within its bounds; an int
     with ``whole``; with ``auto`` the text 'auto' is None, the backend's choice). ``multiple``: given any number of
     times, a tuple of them. A default of one value is checked once, where it is declared (``typed``)."""
@@ -79,6 +81,10 @@ class Option:
         the option where its spec refuses it."""
         if self.kind == "path":
             return Path(value)
+        if self.kind == "model":
+            model = resolve(value)
+            model.check_file(self.flag)
+            return model
         if self.kind not in ("number", "choice", "name"):
             return value
         try:
@@ -157,7 +163,7 @@ def checked(options: Any) -> Any:
 
 
 # The options more than one command takes.
-MODEL = Option(flag="--model", default=DEFAULT_MODEL, metavar="NAME|PATH", show_default=True,
+MODEL = Option(flag="--model", kind="model", default=DEFAULT_MODEL, metavar="NAME|PATH", show_default=True,
                help=f"Bundled model ({', '.join(BUNDLED)}) or an .onnx file.")
 PROVIDER = choice("--provider", PROVIDER_CHOICES, default="auto", show_default=True)
 BACKEND = choice("--backend", BACKENDS, default="auto", show_default=True,

@@ -197,15 +197,16 @@ class ResolvedModel:
         files = (self.path, self.int8_path) if precision == "auto" else (self.path,)
         return tuple(Input(option, path) for path in files if path is not None)
 
-    def check_file(self) -> None:
-        """A path must be a regular file this process may read (a FIFO or device is named as such, never opened);
-        ModelError where it is not there. A bundled name's files are the package's."""
+    def check_file(self, option: str = "") -> None:
+        """A path must be a regular file this process may read (a FIFO or device is named as such, never opened)
+        whose name is UTF-8 (named with the ``option`` that gave it); ModelError where it is not there. A bundled
+        name's files are the package's."""
         if self.card is not None:
             return
         if not self.path.exists():
             raise ModelError(f"{one_line(self.given)}: neither a bundled model ({', '.join(BUNDLED)}) nor an existing "
                              "file")
-        check_readable_file(self.path, "model file")
+        check_readable_file(self.path, "model file", option=option)
 
 
 def _artifact(name: str, kind: str) -> Path:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from dmn_runtime.options import (BACKEND, CAMERAS, CAPTURES, MODEL, PRECISION, PROVIDER, REALTIME, SCALE, THREADS,
                                  TIMEOUT, Option, choice, disparity_scale, flag, number, path, streams)
+from dmn_runtime.registry import ResolvedModel
 
 FOLDER_FORMATS = ("png", "pfm", "npy")  # --format: the disparity files written into folders
 ENGINES = ("local", "ray")
@@ -23,7 +24,7 @@ class InferOptions:
     right: str | None = Option(flag="RIGHT").field()
     output: Path | None = path("--output", "Disparity: .png (KITTI 16-bit), .pfm or .npy; a folder for many pairs.",
                                short="-o").field()
-    model: str = MODEL.field()
+    model: str | ResolvedModel = MODEL.field()  # checked: the ResolvedModel
     provider: str = PROVIDER.field()
     backend: str = BACKEND.field()
     precision: str = PRECISION.field()

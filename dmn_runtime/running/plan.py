@@ -14,7 +14,7 @@ from dmn_runtime.inputs.live import StreamSpec, stream_specs
 from dmn_runtime.inputs.pairs import StereoPair
 from dmn_runtime.inputs.sources import Recorded, recorded
 from dmn_runtime.options import checked
-from dmn_runtime.registry import ResolvedModel, resolve
+from dmn_runtime.registry import ResolvedModel
 from dmn_runtime.running.options import InferOptions
 from dmn_runtime.running.outputs import Outputs, path_plan
 from dmn_runtime.validation.paths import Input, check_paths
@@ -114,9 +114,8 @@ def plan_infer(options: InferOptions) -> InferPlan:
     streams = stream_specs(options.cameras, options.captures) if source == "live" else []
     live = _live_inputs(options) if source == "live" else []
     calib = [Input("--calib", options.calib)] if options.calib is not None else []
-    model = resolve(options.model)
+    model = options.model  # resolved, its file checked, by its spec (the default where it was declared)
     check_paths([*named.inputs, *live, *calib, *model.inputs("--model", options.precision)], entries)
-    model.check_file()
     # One pair, --realtime, and the ray engine's check before its actors load their own run on one stream.
     read_ahead = source != "pair" and options.engine != "ray" and not options.realtime
     return InferPlan(options=options, source=source, model=model, request=request, outputs=outputs,

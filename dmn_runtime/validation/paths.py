@@ -53,13 +53,13 @@ def check_name(path: Path | str, error: type[InputError | OutputError] = InputEr
                     "ONNX Runtime take names as UTF-8); rename it") from None
 
 
-def check_readable_file(path: Path | str, what: str = "file", *, devices: bool = False) -> None:
+def check_readable_file(path: Path | str, what: str = "file", *, devices: bool = False, option: str = "") -> None:
     """InputError unless ``path`` is a regular file this process may read (with ``devices``, or a character device,
     such as a camera), checked before it is opened (opening a FIFO would wait for a writer): names a missing
-    ``what``, a folder, FIFO, socket or device, a file it may not read, a name that is not UTF-8
-    (``check_name``)."""
+    ``what``, a folder, FIFO, socket or device, a file it may not read, a name that is not UTF-8 (``check_name``,
+    with the ``option`` that gave it)."""
     name = one_line(path)
-    check_name(path)
+    check_name(path, option=option)
     try:
         mode = os.stat(path).st_mode
     except (FileNotFoundError, NotADirectoryError):

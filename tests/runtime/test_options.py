@@ -127,3 +127,18 @@ def test_an_option_of_two_values_refuses_another_count(value):
 ])
 def test_a_record_takes_text_and_flags_as_given_a_path_as_a_path_and_checks_each_of_many(spec, value, expected):
     assert take(spec, value) == expected
+
+
+def test_the_model_option_is_resolved_where_it_is_declared_and_a_given_one_once_with_its_file_checked(tmp_path):
+    from dmn_runtime.errors import ModelError
+    from dmn_runtime.options import MODEL
+    from dmn_runtime.registry import DEFAULT_MODEL, RESOLVED
+
+    assert MODEL.typed is RESOLVED[DEFAULT_MODEL] is take(MODEL, DEFAULT_MODEL)
+    assert take(MODEL, "sintel") is RESOLVED["sintel"]
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"")
+    assert take(MODEL, str(model)).path == model
+    with pytest.raises(ModelError) as raised:  # the model's refusal, not a usage error
+        take(MODEL, str(tmp_path / "none.onnx"))
+    assert str(raised.value).startswith(f"{tmp_path / 'none.onnx'}: neither a bundled model (")
