@@ -5,7 +5,7 @@ and ``write_outputs`` writes one pair's files all or none (one ``atomic_files`` 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,9 @@ class Outputs:
     """Paths to write (None = skip) and how; ``vis_max`` (px) fixes the colour range across frames (required where
     ``vis`` is written: ``colorize`` refuses None); ``suffix`` is the file type of disparity, depth and confidence
     written into folders; ``min_confidence`` marks the disparity, depth and point cloud invalid where the confidence
-    is below it (the colour map shows every pixel)."""
+    is below it (the colour map shows every pixel). Made once with the record: ``paths``, {kind: path} of the
+    outputs that are set (kind: disparity, vis, depth, ply, confidence), and ``needs_confidence``, whether the
+    pair's confidence is computed (written, or marking pixels invalid)."""
     disparity: Path | None = None
     vis: Path | None = None
     vis_max: float | None = None
@@ -39,10 +41,12 @@ class Outputs:
     suffix: str = ".png"
     confidence: Path | None = None
     min_confidence: float | None = None
+    paths: dict[str, Path] = field(init=False, repr=False, compare=False)
+    needs_confidence: bool = field(init=False, repr=False, compare=False)
 
-    def paths(self) -> dict[str, Path]:
-        """{kind: path} of the outputs that are set (kind: disparity, vis, depth, ply, confidence)."""
-        return {kind: path for kind in OPTIONS if (path := getattr(self, kind)) is not None}
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "paths", {kind: path for kind in OPTIONS if (path := getattr(self, kind)) is not None})
+        object.__setattr__(self, "needs_confidence", self.confidence is not None or self.min_confidence is not None)
 
     def for_pair(self, name: str) -> "Outputs":
         """The per-pair files inside output folders: <folder>/<name><suffix> (vis: .png, ply: .ply)."""
@@ -51,10 +55,6 @@ class Outputs:
         return replace(self, disparity=inside(self.disparity, self.suffix), vis=inside(self.vis, ".png"),
                        depth=inside(self.depth, self.suffix), ply=inside(self.ply, ".ply"),
                        confidence=inside(self.confidence, self.suffix))
-
-    def needs_confidence(self) -> bool:
-        """Whether the pair's confidence is computed: written, or marking pixels invalid."""
-        return self.confidence is not None or self.min_confidence is not None
 
 
 # Suffixes that make an output a file name, where many pairs need a folder.
@@ -77,8 +77,8 @@ def path_plan(outputs: Outputs, *, folders: bool, vis_video: bool = False) -> li
     """The outputs as ``check_paths`` entries: files with their kind's suffixes, or with ``folders`` folders (a
     ``vis_video`` --vis: one video file); OutputError where many pairs are given a file name."""
     if folders:
-        return [_folder_entry(kind, path, vis_video) for kind, path in outputs.paths().items()]
-    return [Output(OPTIONS[kind], path, suffixes=FILE_SUFFIXES[kind]) for kind, path in outputs.paths().items()]
+        return [_folder_entry(kind, path, vis_video) for kind, path in outputs.paths.items()]
+    return [Output(OPTIONS[kind], path, suffixes=FILE_SUFFIXES[kind]) for kind, path in outputs.paths.items()]
 
 
 def to_uint8_rgb(image: np.ndarray) -> np.ndarray:
@@ -92,7 +92,7 @@ def to_uint8_rgb(image: np.ndarray) -> np.ndarray:
 
 def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray, *,
                   confidence: np.ndarray | None = None) -> None:
-    """float32 H x W disparity (px), its uint8/uint16 left image and, where ``outputs.needs_confidence()``, its
+    """float32 H x W disparity (px), its uint8/uint16 left image and, where ``outputs.needs_confidence``, its
     float32 H x W confidence in [0, 1] -> the files ``outputs`` names, all or none. The maps are the network's own
     (checked finite where it ran) and the paths the plan's (checked), so neither is checked again.
 
@@ -103,7 +103,7 @@ def write_outputs(outputs: Outputs, disparity: np.ndarray, left: np.ndarray, *,
     calibrated = outputs.depth is not None or outputs.ply is not None
     if calibrated and calibration is None:
         raise InputError("depth and point cloud need --focal and --baseline, or --calib")
-    if outputs.needs_confidence() and confidence is None:
+    if outputs.needs_confidence and confidence is None:
         raise InputError("--confidence and --min-confidence need the pair's confidence")
     shown = disparity
     if outputs.min_confidence is not None:

@@ -87,11 +87,11 @@ def _named(pair: StereoPair, error: DmnError) -> DmnError:
 
 def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, *, scale: float = 1.0) -> np.ndarray:
     """Load, predict and write one pair, with its float32 H x W confidence in [0, 1] where
-    ``outputs.needs_confidence()`` (``confidence.predict_with_confidence``: the model's own, or one batch of 2) ->
+    ``outputs.needs_confidence`` (``confidence.predict_with_confidence``: the model's own, or one batch of 2) ->
     float32 H x W disparity (px); an input or provider error names the pair."""
     try:
         left, right = pair.load()
-        if outputs.needs_confidence():
+        if outputs.needs_confidence:
             disparity, confidence = predict_with_confidence(model, left, right, scale=scale)
         else:
             disparity, confidence = model.run_prepared(model.prepare_images([left], [right], scale))[0], None
@@ -104,7 +104,7 @@ def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, *, scale
 def already_written(folders: Outputs, name: str) -> bool:
     """Whether every file the pair ``name`` would write into ``folders`` is there as a file (what --skip-existing
     skips; a folder in a file's place is not a written file, so the pair runs and reports it)."""
-    return all(path.is_file() for path in folders.for_pair(name).paths().values())
+    return all(path.is_file() for path in folders.for_pair(name).paths.values())
 
 
 def write_pair(folders: Outputs, pair: StereoPair, disparity: np.ndarray, left: np.ndarray, *,
@@ -165,7 +165,7 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
             continue
         try:
             left, right = pair.load()
-            mirrored = folders.needs_confidence() and not model.confident
+            mirrored = folders.needs_confidence and not model.confident
             lefts, rights = mirrored_batch(left, right) if mirrored else ([left], [right])
             item = _Item(pair, left=left, batch=model.prepare_images(lefts, rights, scale))
         except DmnError as error:
@@ -309,7 +309,7 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
               skip_existing: bool = False, read_ahead: bool = True,
               on_halt: Callable[[], None] | None = None) -> RunSummary:
     """Every pair into ``folders`` (files <name><folders.suffix>), the colour map into ``vis_video`` when given;
-    where ``folders.needs_confidence()`` a model with its own confidence gives it, any other runs each pair with
+    where ``folders.needs_confidence`` a model with its own confidence gives it, any other runs each pair with
     its mirrored swap, one batch of 2, and the writing stage turns the two views into the confidence; with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
     wraps the writing stage's stream of items, one per pair, taken as each is about to be written.
 
@@ -336,7 +336,7 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
     stages = [_Stage("dmn-write", write_behind, halt), *([_Stage("dmn-read", read_into_queue, halt)] * read_ahead)]
     for stage in stages:
         stage.start()
-    inference = _Inference(model, folders.needs_confidence(), streams)
+    inference = _Inference(model, folders.needs_confidence, streams)
     finished = False
     try:
         items = loaded.items(halt.is_set) if read_ahead else _read(model, pairs, folders, scale, skip_existing)

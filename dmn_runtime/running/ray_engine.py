@@ -225,7 +225,7 @@ def _rows(pairs: list[StereoPair], folders: Outputs, job: RayJob, plan: ActorPla
     """The pairs as a lazy dataset of their failure lines, on the actor pool of ``plan``."""
     rows = [{"name": pair.name, "label": pair.label, "left": str(Path(pair.paths[0]).absolute()),
              "right": str(Path(pair.paths[1]).absolute())} for pair in pairs]
-    absolute = replace(folders, **{kind: path.absolute() for kind, path in folders.paths().items()})
+    absolute = replace(folders, **{kind: path.absolute() for kind, path in folders.paths.items()})
     return ray.data.from_items(rows).map_batches(
         PairWriter, fn_constructor_kwargs=dict(folders=absolute, provider=plan.provider, threads=plan.threads,
                                                **job.model_options),

@@ -32,7 +32,7 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     say(model.variant.line() + (" (here; each Ray actor chooses on its node)" if ray else ""))
     streams = f", {model.streams} streams" if model.streams > 1 else ""
     confidence = ""
-    if plan.outputs.needs_confidence():
+    if plan.outputs.needs_confidence:
         below = "" if options.min_confidence is None else f", pixels below {options.min_confidence:g} invalid"
         how = "the model's own" if model.confident else "left-right check, a batch of 2 per pair"
         confidence = f", confidence on ({how}{below})"
@@ -97,7 +97,7 @@ def _run_many(plan: InferPlan, model: DisparityModel, outputs: Outputs, pairs, l
         sink = VideoSink(options.vis, live.fps if live else video_fps(Path(options.left)))
         resources.callback(sink.discard)
     folders = replace(outputs, vis=None) if plan.vis_video else outputs
-    created = [made for folder in folders.paths().values() for made in create_folder(folder)]
+    created = [made for folder in folders.paths.values() for made in create_folder(folder)]
     try:
         if options.engine == "ray":
             summary, provider = _run_on_ray(options, pairs, folders, say=say, progress=progress)
@@ -145,7 +145,7 @@ def run_plan(plan: InferPlan, *, say: Callable[[str], None], progress: Progress 
         if not one:
             return _run_many(plan, model, outputs, pairs, live, say=say, progress=progress, resources=resources)
         disparity = run_pair(model, plan.pairs[0], outputs, scale=options.scale)
-        written = ", ".join(str(path) for path in outputs.paths().values())
+        written = ", ".join(str(path) for path in outputs.paths.values())
         say(f"{options.left}: {disparity.shape[1]}x{disparity.shape[0]}, disparity {disparity.min():.2f} .. "
             f"{disparity.max():.2f} px -> {written}")
         return 0

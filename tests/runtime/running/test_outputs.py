@@ -40,7 +40,7 @@ def test_a_pair_writes_its_five_files_into_their_folders(tmp_path):
 def test_a_file_that_cannot_be_put_in_place_takes_the_pairs_other_files_with_it(tmp_path, blocked):
     for kind in KINDS:
         (tmp_path / kind).mkdir()
-    target = every(tmp_path).for_pair("a").paths()[KINDS[blocked]]
+    target = every(tmp_path).for_pair("a").paths[KINDS[blocked]]
     target.mkdir()  # a folder where the file goes: its rename fails
     with pytest.raises(OutputError) as raised:
         write_outputs(every(tmp_path).for_pair("a"), DISPARITY, LEFT, confidence=CONFIDENCE)

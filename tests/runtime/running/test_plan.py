@@ -314,7 +314,7 @@ def test_folders_are_paired_by_name_before_any_work(scene):
 ])
 def test_the_plan_computes_the_confidence_where_it_is_written_or_masks(given, confidence, needs):
     outputs = plan_infer(given).outputs
-    assert (outputs.confidence, outputs.min_confidence, outputs.needs_confidence()) == (
+    assert (outputs.confidence, outputs.min_confidence, outputs.needs_confidence) == (
         confidence, given.min_confidence, needs)
 
 
