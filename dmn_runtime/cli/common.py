@@ -48,14 +48,15 @@ def reports_errors(command: Callable) -> Callable:
     line."""
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
-        from dmn_runtime.errors import DmnError
-        from dmn_runtime.validation.memory import check_address_space, limit_note, memory_shortage
+        from dmn_runtime.errors import DmnError, InputError
+        from dmn_runtime.validation.memory import ADDRESS_SPACE_REFUSAL, limit_note, memory_shortage
         from dmn_runtime.validation.messages import os_reason
 
         warnings.showwarning = _show_warning
         exit_on_signals()
         try:
-            check_address_space()
+            if ADDRESS_SPACE_REFUSAL is not None:  # before the command imports its native libraries
+                raise InputError(ADDRESS_SPACE_REFUSAL)
             try:
                 result = command(*args, **kwargs)
             except Exception as error:  # a stop signal a library wrapped in an error of its own (onnxruntime's

@@ -12,6 +12,11 @@ except ImportError:
 
 from dmn_runtime.errors import InputError
 
+_SOFT_LIMIT = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
+# The process's address-space limit in bytes (RLIMIT_AS, ``ulimit -v``; None where none is set): a fact of the
+# process, read once at import (no command changes it).
+ADDRESS_SPACE_LIMIT = None if _SOFT_LIMIT is None or _SOFT_LIMIT == resource.RLIM_INFINITY else _SOFT_LIMIT
+
 # Host bytes per network-input pixel and pair. Inference: ONNX Runtime's activations of the shipped graph on the
 # CPU, measured at 315 bytes per pixel (960x540: 205 MiB, 1920x1080: 672 MiB), with a margin. Training: forward
 # activations kept for the backward pass, their gradients and the losses' intermediates, about 12x inference.
@@ -35,16 +40,10 @@ def available_memory() -> int | None:
     return available if left is None else left if available is None else min(available, left)
 
 
-def address_space_limit() -> int | None:
-    """The process's address-space limit in bytes (RLIMIT_AS, ``ulimit -v``); None where none is set."""
-    limit = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
-    return None if limit is None or limit == resource.RLIM_INFINITY else limit
-
-
 def address_space_left() -> int | None:
     """Bytes the address-space limit (RLIMIT_AS, ``ulimit -v``) leaves beside what the process has mapped
     (VmSize); None without such a limit."""
-    limit = address_space_limit()
+    limit = ADDRESS_SPACE_LIMIT
     if limit is None:
         return None
     try:
@@ -62,19 +61,20 @@ def address_space_left() -> int | None:
 MIN_ADDRESS_SPACE = 2 ** 30
 
 
-def check_address_space() -> None:
-    """Before a command imports its native libraries: InputError where the address-space limit (RLIMIT_AS,
-    ``ulimit -v``) is below MIN_ADDRESS_SPACE, in which they crash instead of failing."""
-    limit = address_space_limit()
-    if limit is not None and limit < MIN_ADDRESS_SPACE:
-        raise InputError(f"the address-space limit (ulimit -v) is {size_text(limit)}; the commands need at least "
-                         f"{size_text(MIN_ADDRESS_SPACE)} to load their native libraries (OpenCV, ONNX Runtime, "
-                         "OpenVINO, torch), which crash below it")
+def address_space_refusal(limit: int | None) -> str | None:
+    """What every command says, refusing to start before it imports its native libraries, under an address-space
+    limit (RLIMIT_AS, ``ulimit -v``) of ``limit`` bytes below MIN_ADDRESS_SPACE, in which they crash instead of
+    failing; None where the limit is enough, or none is set (this process's: ``ADDRESS_SPACE_REFUSAL``)."""
+    if limit is None or limit >= MIN_ADDRESS_SPACE:
+        return None
+    return (f"the address-space limit (ulimit -v) is {size_text(limit)}; the commands need at least "
+            f"{size_text(MIN_ADDRESS_SPACE)} to load their native libraries (OpenCV, ONNX Runtime, OpenVINO, torch), "
+            "which crash below it")
 
 
 def limit_note() -> str:
     """Where the process has an address-space limit: 'the address-space limit (ulimit -v) is 1.0 GiB'; else ''."""
-    limit = address_space_limit()
+    limit = ADDRESS_SPACE_LIMIT
     return "" if limit is None else f"the address-space limit (ulimit -v) is {size_text(limit)}"
 
 
@@ -110,6 +110,9 @@ def _package(error: ImportError) -> str:
 def size_text(count: float) -> str:
     """Bytes -> '1.5 GiB' or '12 MiB'."""
     return f"{count / 2 ** 30:.1f} GiB" if count >= 2 ** 30 else f"{count / 2 ** 20:.0f} MiB"
+
+
+ADDRESS_SPACE_REFUSAL = address_space_refusal(ADDRESS_SPACE_LIMIT)  # this process's, once
 
 
 def check_memory(job: str, width: int, height: int, *, batch: int = 1, scale: float = 1.0,

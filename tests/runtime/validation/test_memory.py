@@ -1,7 +1,5 @@
 """Memory: the address-space limit (ulimit -v) counts beside MemAvailable, and a native library's failure for want
 of memory is named as such."""
-import types
-
 import pytest
 
 from dmn_runtime.errors import InputError
@@ -20,10 +18,7 @@ def mapped() -> int:
 def limit(monkeypatch):
     """Pretend `ulimit -v` leaves ``left`` bytes beside what this process has mapped."""
     def set_limit(left: int | None) -> None:
-        soft = INFINITY if left is None else mapped() + left
-        fake = types.SimpleNamespace(RLIMIT_AS=memory.resource.RLIMIT_AS, RLIM_INFINITY=INFINITY,
-                                     getrlimit=lambda which: (soft, INFINITY))
-        monkeypatch.setattr(memory, "resource", fake)
+        monkeypatch.setattr(memory, "ADDRESS_SPACE_LIMIT", None if left is None else mapped() + left)
     return set_limit
 
 
@@ -37,8 +32,7 @@ def test_the_address_space_limit_bounds_the_memory_available(limit):
 
 
 def test_a_job_over_the_address_space_limit_is_refused_naming_it(monkeypatch):
-    fake = types.SimpleNamespace(RLIMIT_AS=0, RLIM_INFINITY=-1, getrlimit=lambda which: (2 ** 30, -1))
-    monkeypatch.setattr(memory, "resource", fake)
+    monkeypatch.setattr(memory, "ADDRESS_SPACE_LIMIT", 2 ** 30)
     with pytest.raises(InputError) as raised:
         memory.check_memory("inference", 2560, 1440, scale=4.0, available=300 * MiB)
     assert str(raised.value) == ("2560x1440 needs about 1.4 GiB for inference, more than the 300 MiB available (the "
@@ -67,16 +61,15 @@ def test_a_native_librarys_failure_for_want_of_memory_is_named(limit, error, lin
     assert memory.memory_shortage(error) == line
 
 
-def _absolute_limit(monkeypatch, soft: int) -> None:
-    fake = types.SimpleNamespace(RLIMIT_AS=memory.resource.RLIMIT_AS, RLIM_INFINITY=INFINITY,
-                                 getrlimit=lambda which: (soft, INFINITY))
-    monkeypatch.setattr(memory, "resource", fake)
+@pytest.mark.parametrize("limit", [None, 2 ** 30, 4 * 2 ** 30])
+def test_an_address_space_of_at_least_1_gib_or_none_set_is_enough(limit):
+    assert memory.address_space_refusal(limit) is None
 
 
-@pytest.mark.parametrize("soft", [INFINITY, 2 ** 30, 4 * 2 ** 30])
-def test_an_address_space_of_at_least_1_gib_or_none_set_is_enough(monkeypatch, soft):
-    _absolute_limit(monkeypatch, soft)
-    assert memory.check_address_space() is None
+def test_this_processs_address_space_limit_is_read_once_from_rlimit_as():
+    soft = memory.resource.getrlimit(memory.resource.RLIMIT_AS)[0]
+    assert memory.ADDRESS_SPACE_LIMIT == (None if soft == INFINITY else soft)
+    assert memory.ADDRESS_SPACE_REFUSAL == memory.address_space_refusal(memory.ADDRESS_SPACE_LIMIT)
 
 
 def test_a_command_under_an_address_space_limit_its_libraries_crash_in_is_refused_before_it_loads_them(monkeypatch):
@@ -84,7 +77,7 @@ def test_a_command_under_an_address_space_limit_its_libraries_crash_in_is_refuse
 
     from dmn_runtime.cli.infer import main
 
-    _absolute_limit(monkeypatch, 440 * MiB)
+    monkeypatch.setattr(memory, "ADDRESS_SPACE_REFUSAL", memory.address_space_refusal(440 * MiB))
     result = CliRunner().invoke(main, ["l.png", "r.png", "-o", "d.pfm"])
     assert (result.exit_code, result.stderr) == (1, (
         "error: the address-space limit (ulimit -v) is 440 MiB; the commands need at least 1.0 GiB to load their "
