@@ -166,11 +166,16 @@ def bundled_file(name: str, kind: str = "onnx") -> Path:
 @dataclass(frozen=True, kw_only=True)
 class ResolvedModel:
     """A model named once: the text given, its card where it is a bundled name (None: a file of its own), its fp32
-    file, and its bundled int8 artifact where it has one."""
+    file, and its bundled int8 artifact where it has one; ``files``, made with the record, are both (a path: itself),
+    every file a run may read, so that no output is written over a bundled model whatever the precision."""
     given: str
     card: ModelCard | None
     path: Path
     int8_path: Path | None = None
+    files: tuple[Path, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "files", tuple(path for path in (self.path, self.int8_path) if path is not None))
 
     def file(self, precision: str) -> Path:
         """The file ``precision`` runs: a bundled name's int8 artifact for int8 (ModelError where there is none)."""
@@ -185,17 +190,6 @@ class ResolvedModel:
         if self.card is None:
             return False
         return sha256_of(path) == self.card.sha256["int8" if path == self.int8_path else "onnx"]
-
-    def inputs(self, option: str, precision: str = "auto") -> tuple[Input, ...]:
-        """The model as the path plan's inputs: a bundled name is the files it may run (int8: the int8 artifact
-        and the fp32 model it falls back to; auto: every artifact it has), so no output is written over a bundled
-        model; a path is itself."""
-        if self.card is None:
-            return (Input(option, self.path),)
-        if precision == "int8":
-            return Input(option, self.file("int8")), Input(option, self.path)
-        files = (self.path, self.int8_path) if precision == "auto" else (self.path,)
-        return tuple(Input(option, path) for path in files if path is not None)
 
     def check_file(self, option: str = "") -> None:
         """A path must be a regular file this process may read (a FIFO or device is named as such, never opened)
@@ -240,9 +234,12 @@ def resolve_model(name_or_path: str | Path, *, precision: str = "fp32") -> Path:
 
 
 def model_inputs(option: str, name_or_path: str | Path, *, precision: str = "auto") -> tuple[Input, ...]:
-    """A model as the path plan's inputs (``ResolvedModel.inputs``; an empty one is refused: it is no folder the
-    outputs lie in)."""
-    return resolve(name_or_path).inputs(option, precision)
+    """A model as the path plan's inputs: its ``files`` (an empty one is refused: it is no folder the outputs lie
+    in); for ``precision`` int8, ModelError for a bundled name without an int8 artifact."""
+    model = resolve(name_or_path)
+    if precision == "int8":
+        model.file("int8")  # a bundled name without an int8 artifact: refused, naming those that have one
+    return tuple(Input(option, path) for path in model.files)
 
 
 def sample_file(name: str) -> Path:

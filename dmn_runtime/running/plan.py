@@ -51,6 +51,8 @@ def _check_rules(options: InferOptions) -> tuple[Request, Recorded, bool]:
     variant's, the engine's, live input's, the input's, then the outputs', the calibration's and the source's), or
     where they name no input, or two."""
     request = check_combination(Request(options.backend, options.precision, options.provider))
+    if options.precision == "int8":
+        options.model.file("int8")  # a bundled name without an int8 artifact: refused, naming those that have one
     check_stream_threads(options.streams, options.threads)
     ray = options.engine == "ray"
     if not ray and (options.ray_address, options.actors, options.batch) != (None, None, None):
@@ -115,7 +117,7 @@ def plan_infer(options: InferOptions) -> InferPlan:
     live = _live_inputs(options) if source == "live" else []
     calib = [Input("--calib", options.calib)] if options.calib is not None else []
     model = options.model  # resolved, its file checked, by its spec (the default where it was declared)
-    check_paths([*named.inputs, *live, *calib, *model.inputs("--model", options.precision)], entries)
+    check_paths([*named.inputs, *live, *calib, *(Input("--model", path) for path in model.files)], entries)
     # One pair, --realtime, and the ray engine's check before its actors load their own run on one stream.
     read_ahead = source != "pair" and options.engine != "ray" and not options.realtime
     return InferPlan(options=options, source=source, model=model, request=request, outputs=outputs,

@@ -66,7 +66,7 @@ def bundled(name, kind="onnx"):
      ("sintel", "my.onnx"), "final", [ROOT, bundled("sintel"), bundled("sintel", "int8"),
                                       Input("--model", Path("my.onnx"))], [Output("--json", Path("e.json"))]),
     (dict(format_name="sintel", models=("sintel",), precision="fp32"), ("sintel",), "clean",
-     [ROOT, bundled("sintel")], []),
+     [ROOT, bundled("sintel"), bundled("sintel", "int8")], []),  # every file of a model, whatever the precision
     (dict(format_name="sceneflow", noc=False), (DEFAULT_MODEL,), "clean", [ROOT, bundled(DEFAULT_MODEL)], []),
     (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), json_path=Path("e.json")),
      (DEFAULT_MODEL,), "clean", [ROOT, bundled(DEFAULT_MODEL)],

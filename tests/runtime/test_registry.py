@@ -158,12 +158,19 @@ def test_an_empty_or_untyped_model_is_named_as_such_not_as_a_folder(function, mo
 @pytest.mark.parametrize("model, precision, files", [
     ("kitti2015", "fp32", [("kitti2015", "onnx")]),
     ("driving", "bf16", [("driving", "onnx")]),
-    ("sintel", "int8", [("sintel", "int8"), ("sintel", "onnx")]),
+    ("sintel", "int8", [("sintel", "onnx"), ("sintel", "int8")]),
+    ("sintel", "fp32", [("sintel", "onnx"), ("sintel", "int8")]),
     ("my.onnx", "int8", ["my.onnx"]),
 ])
-def test_a_model_enters_the_path_plan_as_the_files_it_runs(model, precision, files):
+def test_a_model_enters_the_path_plan_as_every_file_it_has(model, precision, files):
     expected = [Input("--model", Path(entry) if isinstance(entry, str) else bundled_file(*entry)) for entry in files]
     assert list(model_inputs("--model", model, precision=precision)) == expected
+
+
+def test_int8_of_a_bundled_name_without_an_int8_artifact_is_refused_in_the_path_plan():
+    with pytest.raises(ModelError) as error:
+        model_inputs("--model", "driving", precision="int8")
+    assert str(error.value).startswith("driving: no bundled int8 model (bundled int8: sintel;")
 
 
 def test_an_output_onto_a_bundled_model_named_by_name_is_refused():

@@ -73,6 +73,9 @@ CONFLICTS = [
                  "--precision bf16 runs on OpenVINO, not on --backend onnxruntime", id="bf16_on_onnxruntime"),
     pytest.param(options(output="d.png", precision="int8", provider="tensorrt"),
                  "--precision int8 runs on the CPU (OpenVINO), not on provider tensorrt", id="int8_on_tensorrt"),
+    pytest.param(options(output="d.png", precision="int8"), "kitti2015: no bundled int8 model (bundled int8: sintel; "
+                 "the others leave the accuracy budget); quantize one with dmn-quantize and pass its path",
+                 id="int8_of_a_model_without_an_int8_artifact"),
     pytest.param(options(FOLDERS, output="out", streams=0), "--streams must be >= 1 and <= 64, got 0",
                  id="no_streams"),
     pytest.param(options(FOLDERS, output="out", streams=1.5), "--streams must be a whole number, got 1.5",
