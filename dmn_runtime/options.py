@@ -16,7 +16,7 @@ from typing import Any
 from dmn_runtime.backends.choice import BACKENDS, MAX_STREAMS, PRECISIONS
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.errors import InputError
-from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, resolve
+from dmn_runtime.registry import BUNDLED, DEFAULT_MODEL, ResolvedModel, resolve
 from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.messages import check_text
 from dmn_runtime.validation.numbers import (MAX_MAX_DISPARITY, MAX_SCALE, MAX_THREADS, MIN_MAX_DISPARITY,
@@ -81,8 +81,8 @@ class Option:
         the option where its spec refuses it."""
         if self.kind == "path":
             return Path(value)
-        if self.kind == "model":
-            model = resolve(value)
+        if self.kind == "model":  # a model resolved already (the API's, or a checked record's) is not resolved again
+            model = value if isinstance(value, ResolvedModel) else resolve(value)
             model.check_file(self.flag)
             return model
         if self.kind not in ("number", "choice", "name"):

@@ -135,7 +135,7 @@ def test_the_model_option_is_resolved_where_it_is_declared_and_a_given_one_once_
     from dmn_runtime.registry import DEFAULT_MODEL, RESOLVED
 
     assert MODEL.typed is RESOLVED[DEFAULT_MODEL] is take(MODEL, DEFAULT_MODEL)
-    assert take(MODEL, "sintel") is RESOLVED["sintel"]
+    assert take(MODEL, "sintel") is RESOLVED["sintel"] is take(MODEL, RESOLVED["sintel"])  # resolved once
     model = tmp_path / "m.onnx"
     model.write_bytes(b"")
     assert take(MODEL, str(model)).path == model

@@ -344,3 +344,12 @@ def test_camera_indices_given_as_whole_floats_numpy_numbers_or_text_are_planned_
     plan = plan_infer(options({}, cameras=(np.float64(0.0), "1"), output=Path("out")))
     assert [spec.camera for spec in plan.streams] == [0, 1]
     assert [type(spec.camera) for spec in plan.streams] == [int, int]
+
+
+def test_a_plans_options_are_typed_and_planned_again_unchanged():
+    from dmn_runtime.registry import RESOLVED
+
+    plan = plan_infer(options(output="d.png", scale="0.5", model="sintel"))
+    assert (plan.model, plan.options.model, plan.options.scale, plan.options.output) == (
+        RESOLVED["sintel"], RESOLVED["sintel"], 0.5, Path("d.png"))
+    assert plan_infer(plan.options).options == plan.options
