@@ -1,6 +1,7 @@
-"""dmn-infer's run, planned before any work: ``plan_infer`` checks every option's value (once: ``options.checked``),
-applies every rule that relates the options to each other, resolves the model, lists the pairs that files,
-folders, patterns or a list name, and checks every output against every input (``validation.paths.check_paths``).
+"""dmn-infer's run, planned before any work: ``plan_infer`` checks every option's value (once: ``options.checked``,
+which also resolves the model), applies every rule that relates the options to each other, lists the pairs that
+files, folders, patterns or a list name (``inputs.sources.recorded``), and checks every output against every input
+(``validation.paths.check_paths``).
 It loads no model, opens no stream and writes nothing; ``run.run_plan`` runs what it returns, trusting it."""
 from __future__ import annotations
 
