@@ -39,12 +39,12 @@ class OptionError(InputError):
 @dataclass(frozen=True, kw_only=True)
 class Option:
     """One option's spec. ``kind``: "text" and "flag" (taken as given), "name" (text holding more than white space:
-    ``validation.messages.check_text``), "path" (-> Path), "model" (a bundled name or a model file: -> the
+    ``validation.messages.check_text``), "path" (-> Path), "model" (a bundled name or a model file -> the
     ``registry.ResolvedModel``, its file checked; its refusal is the model's, not a usage error), "choice" (one of
-    ``choices``:
-    ``validation.choices.check_choice``) or "number" (``validation.numbers.check_number`` within its bounds; an int
-    with ``whole``; with ``auto`` the text 'auto' is None, the backend's choice). ``multiple``: given any number of
-    times, a tuple of them. A default of one value is checked once, where it is declared (``typed``)."""
+    ``choices``: ``validation.choices.check_choice``) or "number" (``validation.numbers.check_number`` within its
+    bounds; an int with ``whole``; with ``auto`` the text 'auto' is None, the backend's choice). ``multiple``: given
+    any number of times, a tuple of them. A default of one value is checked once, where it is declared
+    (``typed``)."""
     flag: str                  # "--scale"; an argument's name in capitals ("LEFT")
     kind: str = "text"
     short: str | None = None   # "-o"
