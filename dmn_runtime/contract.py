@@ -14,7 +14,6 @@ default is required; a model that lacks one, or holds a non-finite number, is re
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -38,6 +37,8 @@ STORED_PRECISIONS = ("int8",)
 
 @dataclass(frozen=True)
 class ModelMetadata:
+    """A model's metadata, checked when it is made (but for a file the registry pins: ``check=False``), and its
+    ``static_shape``, parsed once: (N, H, W) of a static model, None for symbolic N, H, W."""
     format_version: int
     name: str
     in_channels: int             # 3 (RGB) or 1 (grayscale)
@@ -71,8 +72,31 @@ class ModelMetadata:
     static_size: str | None = None
     static_batch: int | None = None
 
-    def __post_init__(self) -> None:
-        """Type and range checks; raises ValueError (the readers turn it into ModelError)."""
+    # False: a file whose bytes the registry pins (``registry.ResolvedModel.pinned``), checked when it was bundled
+    check: dataclasses.InitVar[bool] = True
+
+    def __post_init__(self, check: bool) -> None:
+        """Unless ``check`` is False, the type and range checks (``_check``); then ``static_shape``, parsed once:
+        (N, H, W) the graph is fixed at, or None where they are symbolic (an attribute, not a field: read at every
+        frame). ValueError (the readers turn it into ModelError) for a bad value, for static_size and static_batch
+        not given together, a static_size not a WxH of the sizes' syntax and a batch outside 1..MAX_STATIC_BATCH."""
+        if check:
+            self._check()
+        if (self.static_size is None) != (self.static_batch is None):
+            raise ValueError("static_size and static_batch go together (a static model carries both)")
+        static = None
+        if self.static_size is not None:
+            try:
+                width, height = parse_size(self.static_size, "static_size")
+            except InputError as error:
+                raise ValueError(str(error)) from None
+            if not 1 <= self.static_batch <= MAX_STATIC_BATCH:
+                raise ValueError(f"static_batch must be 1 to {MAX_STATIC_BATCH}, got {self.static_batch}")
+            static = (self.static_batch, height, width)
+        object.__setattr__(self, "static_shape", static)
+
+    def _check(self) -> None:
+        """Each field's type, and the ranges and syntax of its value; ValueError naming the first that is wrong."""
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             expected = _TYPES[field.name]
@@ -105,29 +129,10 @@ class ModelMetadata:
         for name in ("calibration", "adaptation"):
             if getattr(self, name) is not None:
                 _check_json_object(getattr(self, name), name)
-
         if self.bf16_stages is not None:
             if self.precision is not None:
                 raise ValueError(f"an {self.precision} model carries no bf16_stages (they describe an fp32 graph)")
             parse_bf16_stages(self.bf16_stages)
-        self.static_shape  # parsed (and cached) here: a model holding other values is refused at load
-
-    @functools.cached_property
-    def static_shape(self) -> tuple[int, int, int] | None:
-        """(N, H, W) the graph is fixed at, or None where they are symbolic; parsed once (by ``__post_init__``):
-        ValueError unless static_size and static_batch go together, a WxH of the sizes' syntax and a batch in
-        1..MAX_STATIC_BATCH."""
-        if (self.static_size is None) != (self.static_batch is None):
-            raise ValueError("static_size and static_batch go together (a static model carries both)")
-        if self.static_size is None:
-            return None
-        try:
-            width, height = parse_size(self.static_size, "static_size")
-        except InputError as error:
-            raise ValueError(str(error)) from None
-        if not 1 <= self.static_batch <= MAX_STATIC_BATCH:
-            raise ValueError(f"static_batch must be 1 to {MAX_STATIC_BATCH}, got {self.static_batch}")
-        return self.static_batch, height, width
 
     def stages(self, precision: str) -> tuple[Stage, ...] | None:
         """The stages a reduced ``precision`` runs the graph in; None where the model carries none for it."""
@@ -156,9 +161,12 @@ class ModelMetadata:
         return {key: text(value) for key, value in self.to_dict().items()}
 
     @classmethod
-    def from_properties(cls, properties: Mapping[str, str], origin: str) -> "ModelMetadata":
-        """ONNX ``metadata_props`` -> ModelMetadata; raises ModelError naming ``origin``."""
-        _require(properties, origin)
+    def from_properties(cls, properties: Mapping[str, str], origin: str, *, pinned: bool = False) -> "ModelMetadata":
+        """ONNX ``metadata_props`` -> ModelMetadata; raises ModelError naming ``origin``. ``pinned``: the file's bytes
+        are those the registry pins (``registry.ResolvedModel.pinned``): its metadata was checked when it was bundled,
+        and is read, not checked again."""
+        if not pinned:
+            _require(properties, origin)
         values: dict[str, Any] = {}
         for key, kind in _TYPES.items():
             if key not in properties:
@@ -174,7 +182,7 @@ class ModelMetadata:
             except ValueError:
                 raise ModelError(f"{one_line(origin)}: metadata {key}={text!r} is not a {kind.__name__}") from None
         try:
-            return cls(**values)
+            return cls(**values, check=not pinned)
         except ValueError as error:
             raise ModelError(f"{one_line(origin)}: metadata: {error}") from None
 

@@ -200,15 +200,15 @@ def open_model(model: ResolvedModel, request: Request, *, threads: int | None, s
     variant ``choose`` picks; nothing is checked again."""
     variant = _variant(model, request, max_disparity)
     path = model.file(variant.precision)
-    probe = not model.pinned(path)  # a bundled file of the registry's bytes was checked when it was bundled
+    pinned = model.pinned(path)  # a bundled file of the registry's bytes: its graph and metadata checked when bundled
     if variant.backend == "openvino":
         from dmn_runtime.backends.openvino_session import OpenVinoSession
 
         session = OpenVinoSession(path, precision=variant.precision, threads=threads, streams=streams,
-                                  max_disparity=max_disparity, profile=profile, note=variant.note, probe=probe)
+                                  max_disparity=max_disparity, profile=profile, note=variant.note, pinned=pinned)
     else:
         session = OnnxRuntimeSession(path, provider=request.provider, threads=threads, streams=streams,
-                                     profile=profile, busy_wait=busy_wait, note=variant.note, probe=probe)
+                                     profile=profile, busy_wait=busy_wait, note=variant.note, pinned=pinned)
     return DisparityModel(session, max_disparity=max_disparity, variant=variant)
 
 

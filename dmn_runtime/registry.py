@@ -180,7 +180,7 @@ class ResolvedModel:
 
     def pinned(self, path: Path) -> bool:
         """Whether ``path`` (one of ``file``'s) holds the bytes this bundled name's card pins by sha256: an artifact
-        whose graph the bundle wrote and checked, so a load need not probe it again. False for a file of its own
+        whose graph and metadata the bundle wrote and checked, so a load checks neither again. False for a file of its own
         (no card) and for a bundled file whose bytes differ (it is probed like any other file)."""
         if self.card is None:
             return False

@@ -34,7 +34,19 @@ def runtime_version() -> str:
 LOG_SEVERITY = 4
 
 
-def _session_options(threads: int | None, profile: bool, busy_wait: bool) -> onnxruntime.SessionOptions:
+_ORT = onnxruntime.capi.onnxruntime_pybind11_state
+_LOAD_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.InvalidProtobuf, _ORT.InvalidGraph, _ORT.NoSuchFile)
+# run_with_iobinding reports a failing graph as a plain RuntimeError ("Error in execution: ...")
+_RUN_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.RuntimeException, RuntimeError)
+
+
+def _open(path: Path, provider: str, threads: int | None, profile: bool,
+          busy_wait: bool) -> onnxruntime.InferenceSession:
+    """A session of the file on ``provider`` (nodes it lacks on the CPU), all graph optimisations on, ``threads``
+    intra-op threads (None: ONNX Runtime's default); ProviderError where the provider does not run it."""
+    if provider not in AVAILABLE_PROVIDERS:
+        raise ProviderError(f"{provider}: requested, but this onnxruntime build has no {PROVIDERS[provider]} "
+                            f"(it has {', '.join(AVAILABLE_PROVIDERS)}; install onnxruntime-gpu for cuda/tensorrt)")
     options = onnxruntime.SessionOptions()
     options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
     if threads:
@@ -48,25 +60,10 @@ def _session_options(threads: int | None, profile: bool, busy_wait: bool) -> onn
     if profile:  # ONNX Runtime's trace goes to the temporary folder, not into the caller's working folder
         options.profile_file_prefix = str(Path(tempfile.gettempdir()) / "dmn-onnxruntime-profile")
     options.log_severity_level = LOG_SEVERITY
-    return options
-
-
-_ORT = onnxruntime.capi.onnxruntime_pybind11_state
-_LOAD_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.InvalidProtobuf, _ORT.InvalidGraph, _ORT.NoSuchFile)
-# run_with_iobinding reports a failing graph as a plain RuntimeError ("Error in execution: ...")
-_RUN_ERRORS = (_ORT.Fail, _ORT.InvalidArgument, _ORT.RuntimeException, RuntimeError)
-
-
-def _open(path: Path, provider: str, threads: int | None, profile: bool,
-          busy_wait: bool) -> onnxruntime.InferenceSession:
-    if provider not in AVAILABLE_PROVIDERS:
-        raise ProviderError(f"{provider}: requested, but this onnxruntime build has no {PROVIDERS[provider]} "
-                            f"(it has {', '.join(AVAILABLE_PROVIDERS)}; install onnxruntime-gpu for cuda/tensorrt)")
     # CPU stays second so that nodes the GPU provider lacks can run; the first provider is checked below.
     providers = [PROVIDERS[provider]] if provider == "cpu" else [PROVIDERS[provider], PROVIDERS["cpu"]]
     try:
-        session = onnxruntime.InferenceSession(str(path), _session_options(threads, profile, busy_wait),
-                                               providers=providers)
+        session = onnxruntime.InferenceSession(str(path), options, providers=providers)
     except _LOAD_ERRORS as error:
         raise ModelError(f"{one_line(path)}: cannot be loaded by ONNX Runtime "
                          f"({one_line(str(error).splitlines()[0][:200])})") from None
@@ -107,18 +104,19 @@ class OnnxRuntimeSession:
     """float32 (left, right) [N, C, H, W] in [0, 1] -> float32 disparity [N, 1, H, W] in px (stored scale).
 
     ``streams`` sessions of the one model (None: ``choice.onnxruntime_streams`` on the CPU, one on a GPU),
-    ``threads`` shared out among them, each run by one caller at a time (``run(..., stream=i)``). ``busy_wait``: idle intra-op threads spin (the
-    fastest for the network alone) or sleep (for a pipeline whose other threads need the CPU). ``profile``: ONNX
-    Runtime's trace of stream 0 (``end_profiling``). ``note``: why this session runs where the caller did not ask
-    (appended to the provider choice's note). ``probe=False`` skips the load's check of the graph
-    (``session.check_model``) for a file the registry pins (``registry.ResolvedModel.pinned``).
+    ``threads`` shared out among them, each run by one caller at a time (``run(..., stream=i)``). ``busy_wait``:
+    idle intra-op threads spin (the fastest for the network alone) or sleep (for a pipeline whose other threads need
+    the CPU). ``profile``: ONNX Runtime's trace of stream 0 (``end_profiling``). ``note``: why this session runs
+    where the caller did not ask (appended to the provider choice's note). ``pinned``: a file whose bytes the
+    registry pins (``registry.ResolvedModel.pinned``), whose graph and metadata were checked when it was bundled:
+    no load-time probe of the graph (``session.check_model``), its metadata read, not checked again.
     """
 
     precision = "fp32"  # exact; the reduced precisions run in openvino_session.OpenVinoSession
     backend = "onnxruntime"
 
     def __init__(self, path: Path, *, provider: str = "auto", threads: int | None = None, streams: int | None = 1,
-                 profile: bool = False, busy_wait: bool = True, note: str = "", probe: bool = True):
+                 profile: bool = False, busy_wait: bool = True, note: str = "", pinned: bool = False):
         path = Path(path)  # a readable file and a known provider: checked at the door (model.load_model)
         self.path = path
         on_gpu = provider in ("cuda", "tensorrt") or (provider == "auto" and "cuda" in AVAILABLE_PROVIDERS)
@@ -126,16 +124,20 @@ class OnnxRuntimeSession:
         # Each session's intra-op threads: --threads (None: the CPUs this process may use) shared out, at least one
         # each; None (ONNX Runtime's default) for one stream without --threads.
         each = threads if self.streams == 1 else max(1, (threads or cpus.this_cpu().cores) // self.streams)
-        choice, self._session = self._choose(path, provider, each, profile, busy_wait)
+        if provider == "auto" and "cuda" in AVAILABLE_PROVIDERS:
+            choice, self._session = self._cuda_or_cpu(path, each, profile, busy_wait)
+        else:  # auto, on a build without CUDA, is the CPU
+            choice = SessionChoice("cpu" if provider == "auto" else provider)
+            self._session = _open(path, choice.provider, each, profile, busy_wait)
         self.choice = SessionChoice(choice.provider, "; ".join(filter(None, (choice.note, note))))
         self.provider = self.choice.provider
-        self.metadata = ModelMetadata.from_properties(
-            self._session.get_modelmeta().custom_metadata_map, str(path))
+        self.metadata = ModelMetadata.from_properties(self._session.get_modelmeta().custom_metadata_map, str(path),
+                                                      pinned=pinned)
         if self.metadata.precision is not None:
             raise ModelError(f"{one_line(path)}: an {self.metadata.precision} model (quantized by dmn-quantize); "
                              f"pass --precision {self.metadata.precision}")
         self.confident = CONFIDENCE_NAME in [value.name for value in self._session.get_outputs()]
-        if probe:
+        if not pinned:
             check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()),
                         outputs=_ports(self._session.get_outputs()), run=self._run_unbound)
         sessions = [self._session] + [_open(path, self.choice.provider, each, False, busy_wait)
@@ -146,19 +148,16 @@ class OnnxRuntimeSession:
         self._profiled = (None, 0)  # stream 0's frame shape and its runs at that shape, for end_profiling
 
     @staticmethod
-    def _choose(path: Path, provider: str, threads: int | None, profile: bool,
-                busy_wait: bool) -> tuple[SessionChoice, onnxruntime.InferenceSession]:
-        if provider != "auto":
-            return SessionChoice(provider), _open(path, provider, threads, profile, busy_wait)
-        if "cuda" in AVAILABLE_PROVIDERS:
-            try:
-                session = _open(path, "cuda", threads, profile, busy_wait)
-                _smoke_test(session)
-                return SessionChoice("cuda"), session
-            except (ProviderError, _ORT.RuntimeException, *_LOAD_ERRORS) as error:
-                note = f"cuda did not run ({one_line(str(error).splitlines()[0][:120])}); using cpu"
-                return SessionChoice("cpu", note), _open(path, "cpu", threads, profile, busy_wait)
-        return SessionChoice("cpu"), _open(path, "cpu", threads, profile, busy_wait)
+    def _cuda_or_cpu(path: Path, threads: int | None, profile: bool,
+                     busy_wait: bool) -> tuple[SessionChoice, onnxruntime.InferenceSession]:
+        """Provider auto on a build with CUDA: a CUDA session that runs its smoke test, else the CPU's, with a note."""
+        try:
+            session = _open(path, "cuda", threads, profile, busy_wait)
+            _smoke_test(session)
+            return SessionChoice("cuda"), session
+        except (ProviderError, _ORT.RuntimeException, *_LOAD_ERRORS) as error:
+            note = f"cuda did not run ({one_line(str(error).splitlines()[0][:120])}); using cpu"
+            return SessionChoice("cpu", note), _open(path, "cpu", threads, profile, busy_wait)
 
     def _failed(self, left: np.ndarray, error: Exception) -> ModelError:
         return ModelError(f"{one_line(self.path)}: the graph failed at {left.shape[3]}x{left.shape[2]} "

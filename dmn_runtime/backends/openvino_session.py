@@ -134,23 +134,37 @@ class OpenVinoSession:
     model; budget.check_budget refuses the rest). ``streams`` infer requests (None: OpenVINO's optimal number in
     THROUGHPUT mode, read at the first compile), each run by one caller at a time (``run(..., stream=i)``);
     ``threads``: OpenVINO's inference threads in all; ``profile``: per-node counters (``end_profiling``);
-    ``probe=False``: no load-time check of the graph (``session.check_model``) for a file the registry pins
-    (``registry.ResolvedModel.pinned``), but with ``streams=None``, whose first compile fixes their number."""
+    ``pinned``: a file whose bytes the registry pins (``registry.ResolvedModel.pinned``), whose graph and metadata
+    were checked when it was bundled: no load-time probe of the graph (``session.check_model``), but with
+    ``streams=None``, whose first compile fixes their number, and its metadata read, not checked again. ModelError
+    for a file OpenVINO cannot read, or unless the file's precision is the one asked for."""
 
     backend = "openvino"
 
     def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
-                 max_disparity: float | None = None, profile: bool = False, note: str = "", probe: bool = True):
+                 max_disparity: float | None = None, profile: bool = False, note: str = "", pinned: bool = False):
         path = Path(path)  # a readable file: checked at the door (model.load_model)
         self._openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
         self._core = self._openvino.Core()
-        self._model, self.metadata = self._read()
+        try:
+            self._model = self._core.read_model(str(path))
+        except RuntimeError as error:
+            raise ModelError(f"{one_line(path)}: cannot be read by OpenVINO: {_reason(error)}") from None
+        # OpenVINO's ONNX reader keeps the file's metadata_props in its rt_info, under "framework"
+        info = self._model.get_rt_info()
+        properties = {key: value.astype(str) for key, value in info["framework"].items()} if "framework" in info else {}
+        self.metadata = ModelMetadata.from_properties(properties, str(path), pinned=pinned)
+        stored = self.metadata.precision or "fp32"
+        if precision == "int8" and stored != "int8":
+            raise ModelError(f"{one_line(path)}: an {stored} model; --precision int8 needs one quantized by "
+                             "dmn-quantize")
+        if precision != "int8" and stored == "int8":
+            raise ModelError(f"{one_line(path)}: an int8 model (quantized by dmn-quantize); pass --precision int8")
         outputs = tuple(port.get_any_name() for port in self._model.outputs)
         self.confident = CONFIDENCE_NAME in outputs
-        # The probe (``check_model``) of the graph as declared; a file the registry pins skips it, but with --streams
-        # auto (None), whose first compile (the probe's) fixes their number to OpenVINO's
-        probe = probe or streams is None
+        # --streams auto (None) probes even a pinned file: the probe's first compile fixes their number to OpenVINO's
+        probe = not pinned or streams is None
         ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)} if probe else {}
         # A reduced precision: the stages the budget allows, each cut out of the graph; fp32: the whole graph, uncut
         stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
@@ -180,26 +194,6 @@ class OpenVinoSession:
         if self.profiling:
             config["PERF_COUNT"] = "YES"
         return config
-
-    def _read(self) -> tuple[object, ModelMetadata]:
-        """The file's OpenVINO model and its metadata (OpenVINO's ONNX reader keeps metadata_props in its rt_info,
-        under "framework"); ModelError for a file OpenVINO cannot read, or unless the file's precision is the one
-        asked for."""
-        try:
-            model = self._core.read_model(str(self.path))
-        except RuntimeError as error:
-            raise ModelError(f"{one_line(self.path)}: cannot be read by OpenVINO: {_reason(error)}") from None
-        info = model.get_rt_info()
-        properties = ({key: value.astype(str) for key, value in info["framework"].items()}
-                      if "framework" in info else {})
-        metadata = ModelMetadata.from_properties(properties, str(self.path))
-        stored = metadata.precision or "fp32"
-        if self.precision == "int8" and stored != "int8":
-            raise ModelError(f"{one_line(self.path)}: an {stored} model; --precision int8 needs one quantized by "
-                             "dmn-quantize")
-        if self.precision != "int8" and stored == "int8":
-            raise ModelError(f"{one_line(self.path)}: an int8 model (quantized by dmn-quantize); pass --precision int8")
-        return model, metadata
 
     def _check_stages(self) -> None:
         """ModelError unless the graph has every tensor that its stages read or write."""

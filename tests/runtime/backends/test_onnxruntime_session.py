@@ -7,16 +7,18 @@ import pytest
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.model import load_model
 from dmn_runtime.registry import bundled_file
-from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, _session_options
+from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession
 from dmn_runtime.backends.session import SessionChoice
 
 
 @pytest.mark.parametrize("found, note, expected", [("", "", ""), ("", "b", "b"), ("a", "", "a"), ("a", "b", "a; b")])
 def test_the_callers_note_follows_the_provider_choices(monkeypatch, found, note, expected):
-    choose = OnnxRuntimeSession._choose
-    monkeypatch.setattr(OnnxRuntimeSession, "_choose",
-                        staticmethod(lambda *args: (SessionChoice("cpu", found), choose(*args)[1])))
-    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu", note=note)
+    from dmn_runtime.backends import onnxruntime_session
+
+    monkeypatch.setattr(onnxruntime_session, "AVAILABLE_PROVIDERS", ("cpu", "cuda"))  # auto tries cuda first
+    monkeypatch.setattr(OnnxRuntimeSession, "_cuda_or_cpu", staticmethod(
+        lambda path, *args: (SessionChoice("cpu", found), onnxruntime_session._open(path, "cpu", *args))))
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="auto", note=note)
     assert session.choice == SessionChoice("cpu", expected)
 
 
@@ -134,7 +136,8 @@ def test_a_graph_of_the_wrong_shape_is_refused_when_loaded(tmp_path, output_shap
 
 @pytest.mark.parametrize("busy_wait, spinning", [(True, "1"), (False, "0")])
 def test_busy_wait_decides_whether_idle_intra_op_threads_spin(busy_wait, spinning):
-    options = _session_options(2, False, busy_wait)
+    session = OnnxRuntimeSession(bundled_file("kitti2015"), provider="cpu", busy_wait=busy_wait)
+    options = session._session.get_session_options()
     assert options.get_session_config_entry("session.intra_op.allow_spinning") == spinning
 
 
