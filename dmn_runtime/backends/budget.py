@@ -71,11 +71,10 @@ def budget_refusal(precision: str, name: str, has_stages: bool, stored: float, m
 
 
 def check_budget(precision: str, metadata: ModelMetadata, max_disparity: float) -> tuple[Stage, ...]:
-    """The stages the model of ``metadata`` runs ``precision`` in (bf16: its ``bf16_stages``, where the accuracy
-    budget was measured to hold; int8: the whole graph), its output scaled to ``max_disparity`` px; () for fp32.
-    InputError where the model carries none, or the scale is above the stored one that the budget was measured at."""
-    if precision == "fp32":
-        return ()
+    """The stages the model of ``metadata`` runs a reduced ``precision`` in (bf16: its ``bf16_stages``, where the
+    accuracy budget was measured to hold; int8: the whole graph), its output scaled to ``max_disparity`` px (fp32 is
+    exact: no budget). InputError where the model carries none, or the scale is above the stored one that the budget
+    was measured at."""
     # An int8 model (dmn-quantize's, which the session checks it is) runs whole: its budget was measured when it
     # was quantized, and its fp32 nodes are in the graph itself.
     stages = WHOLE_GRAPH if precision == "int8" else metadata.stages(precision)

@@ -171,16 +171,15 @@ def _check_asked(precision: str, facts: ModelFacts, max_disparity: float | None,
 
 def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float | None, *,
              openvino: bool) -> Variant | None:
-    """The reduced precision that runs, or None (fp32 then; one the CPU lacks is fp32 with a note). An int8 file
-    asked to run otherwise is left to the session, which refuses it naming the file."""
+    """For a reduced precision asked for, or auto where OpenVINO is installed and this CPU runs one natively (the
+    caller's ``choose``): the reduced precision that runs, or None (fp32 then; one the CPU lacks is fp32 with a
+    note). An int8 file asked to run otherwise is left to the session, which refuses it naming the file."""
     asked = request.precision
     if facts.int8_file and asked not in ("auto", "int8"):
         return None
     if asked in REDUCED:
         _check_asked(asked, facts, max_disparity, openvino)
         return Variant("openvino", asked, f"--precision {asked}") if asked in cpu.native else None
-    if asked != "auto" or request.backend == "onnxruntime" or not openvino:
-        return None
     measured = MEASURED.get(cpu.kind)
     for precision in ("int8",) if facts.int8_file else REDUCED:
         pays = precision == "bf16" or facts.int8_file or bool(measured and measured.int8 and measured.int8 > 1)
@@ -190,9 +189,8 @@ def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float
 
 
 def _fp32(cpu: Cpu, request: Request, *, openvino: bool) -> Variant:
-    """The exact variant: the backend asked for, else OpenVINO f32 where it was measured faster on this CPU kind."""
-    if request.backend == "onnxruntime":
-        return Variant("onnxruntime", "fp32", "--backend onnxruntime")
+    """The exact variant: OpenVINO's where asked for (``choose`` answers --backend onnxruntime), else OpenVINO f32
+    where it was measured faster on this CPU kind."""
     if request.backend == "openvino":
         if not openvino:
             raise missing_extra("--backend openvino", "openvino", "openvino")
@@ -220,10 +218,13 @@ def choose(cpu: Cpu, request: Request, facts: ModelFacts, *, max_disparity: floa
     if gpu and request.provider == "auto" and request.backend == "auto" and request.precision in ("auto", "fp32") \
             and not facts.int8_file:
         return Variant("onnxruntime", "fp32", "provider auto, this onnxruntime has CUDA")
-    reduced = _reduced(cpu, request, facts, max_disparity, openvino=openvino)
-    if reduced is not None:
-        return reduced
+    if request.backend == "onnxruntime" and not facts.int8_file:  # fp32 alone (check_combination refused the rest)
+        return Variant("onnxruntime", "fp32", "--backend onnxruntime")
     asked = request.precision
+    if asked in REDUCED or asked == "auto" and request.backend != "onnxruntime" and openvino and cpu.native:
+        reduced = _reduced(cpu, request, facts, max_disparity, openvino=openvino)
+        if reduced is not None:
+            return reduced
     if facts.int8_file and asked in ("auto", "int8"):  # an int8 file runs int8 or not at all
         # named by what asked for int8: --precision, else the file the user gave (dmn-adapt has no --precision)
         what = "--precision int8" if asked == "int8" else f"{one_line(facts.source)}: an int8 model"

@@ -166,8 +166,10 @@ class OpenVinoSession:
         # --streams auto (None) probes even a pinned file: the probe's first compile fixes their number to OpenVINO's
         probe = not pinned or streams is None
         ports = {"inputs": _ports(self._model.inputs), "outputs": _ports(self._model.outputs)} if probe else {}
-        # A reduced precision: the stages the budget allows, each cut out of the graph; fp32: the whole graph, uncut
-        stages = check_budget(precision, self.metadata, max_disparity or self.metadata.max_disparity)
+        # fp32 (exact, no budget): the whole graph, uncut; a reduced precision: the stages the budget allows, each cut
+        # out of the graph
+        stages = () if precision == "fp32" else check_budget(precision, self.metadata,
+                                                              max_disparity or self.metadata.max_disparity)
         self._cut = bool(stages)
         self._stages = stages or (Stage(False, INPUT_NAMES, outputs),)
         _bypass_identity_pools(self._model)

@@ -169,3 +169,12 @@ def test_a_model_named_with_a_newline_is_named_on_one_line():
     with pytest.raises(ModelError) as error:
         ModelMetadata.from_properties({**PROPERTIES, "in_channels": "4"}, "bad\nname.onnx")
     assert str(error.value) == "bad\\nname.onnx: metadata: in_channels must be 1 or 3, got 4"
+
+
+@pytest.mark.parametrize("static", [{}, {"static_size": "64x32", "static_batch": "2"}])
+def test_a_pinned_files_metadata_reads_as_the_checked_one_with_its_static_shape(static):
+    properties = {**PROPERTIES, **static}
+    assert ModelMetadata.from_properties(properties, "m.onnx", pinned=True) == ModelMetadata.from_properties(
+        properties, "m.onnx")
+    assert ModelMetadata.from_properties(properties, "m.onnx", pinned=True).static_shape == (
+        (2, 32, 64) if static else None)

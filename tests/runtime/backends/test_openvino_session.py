@@ -57,8 +57,14 @@ def test_bf16_is_refused_above_the_max_disparity_its_budget_was_measured_at(bund
                                 "budget was measured at; use fp32")
 
 
+@pytest.mark.openvino
+@pytest.mark.parametrize("name, max_disparity", [("monkaa", None), ("driving", 800.0)])
+def test_fp32_is_exact_and_held_to_no_budget(name, max_disparity):  # not even where bf16 has none, or above it
+    model = load_model(name, backend="openvino", precision="fp32", max_disparity=max_disparity)
+    assert (model.backend, model.precision, model.max_disparity) == ("openvino", "fp32", max_disparity or 10500.0)
+
+
 @pytest.mark.parametrize("precision, name, max_disparity, reduced", [
-    ("fp32", "monkaa", 10500.0, []), ("fp32", "driving", 800.0, []),
     ("bf16", "sintel", 255.0, [True]), ("bf16", "sintel", 100.0, [True]),
     ("bf16", "driving", 355.0, [False, True, False]),
     ("bf16", "kitti2015", 171.43359375, [False, True, False]),
