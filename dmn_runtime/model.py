@@ -39,18 +39,31 @@ def _resized(frames: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 class DisparityModel:
-    """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input.
+    """Stereo images (uint8/uint16, H x W[, C], RGB order) -> float32 H x W disparity in px of the input; made by
+    ``load_model`` (or from a command's plan).
 
     ``variant``: the backend and precision its session runs, and why (``backends.choice``); ``streams``: how many
     callers run it at once (``run_prepared(..., stream=i)``; callers of one stream take turns); ``provider``,
     ``precision``, ``backend``, ``confident``: its session's (fixed at load), ``confident``: whether the model gives
     its own confidence (a second graph output: a dmn-adapt model)."""
 
-    def __init__(self, session: Session, *, max_disparity: float | None = None, variant: Variant | None = None):
-        """``session`` of the model; ``max_disparity``: an override in px, checked by the caller (``load_model``'s
-        door: ``check_max_disparity``); ``variant``: why the session runs where it does."""
-        self.session = session
-        self.variant = variant or Variant(session.backend, session.precision, "the session given")
+    def __init__(self, model: ResolvedModel, request: Request, *, threads: int | None, streams: int | None,
+                 max_disparity: float | None, profile: bool = False, busy_wait: bool = True):
+        """A resolved model and checked values (``load_model``'s door, or a command's plan), opened in the variant
+        ``choose`` picks; nothing is checked again. ``max_disparity``: an override in px (None: the stored one)."""
+        self.variant = variant = _variant(model, request, max_disparity)
+        path = model.file(variant.precision)
+        pinned = model.pinned(path)  # a bundled file of the registry's bytes: graph and metadata checked when bundled
+        if variant.backend == "openvino":
+            from dmn_runtime.backends.openvino_session import OpenVinoSession
+
+            self.session: Session = OpenVinoSession(path, precision=variant.precision, threads=threads,
+                                                    streams=streams, max_disparity=max_disparity, profile=profile,
+                                                    note=variant.note, pinned=pinned)
+        else:
+            self.session = OnnxRuntimeSession(path, provider=request.provider, threads=threads, streams=streams,
+                                              profile=profile, busy_wait=busy_wait, note=variant.note, pinned=pinned)
+        session = self.session
         self.metadata: ModelMetadata = session.metadata
         self.max_disparity = self.metadata.max_disparity if max_disparity is None else max_disparity
         # The graph scales by the stored max (its probe at load stays within it); an override rescales its output,
@@ -194,24 +207,6 @@ def choose_variant(name_or_path: str | Path | ResolvedModel, request: Request,
     return _variant(_resolved(name_or_path, request), request, max_disparity)
 
 
-def open_model(model: ResolvedModel, request: Request, *, threads: int | None, streams: int | None,
-               max_disparity: float | None, profile: bool = False, busy_wait: bool = True) -> DisparityModel:
-    """A resolved model and checked values (``load_model``'s door, or a command's plan) -> DisparityModel in the
-    variant ``choose`` picks; nothing is checked again."""
-    variant = _variant(model, request, max_disparity)
-    path = model.file(variant.precision)
-    pinned = model.pinned(path)  # a bundled file of the registry's bytes: its graph and metadata checked when bundled
-    if variant.backend == "openvino":
-        from dmn_runtime.backends.openvino_session import OpenVinoSession
-
-        session = OpenVinoSession(path, precision=variant.precision, threads=threads, streams=streams,
-                                  max_disparity=max_disparity, profile=profile, note=variant.note, pinned=pinned)
-    else:
-        session = OnnxRuntimeSession(path, provider=request.provider, threads=threads, streams=streams,
-                                     profile=profile, busy_wait=busy_wait, note=variant.note, pinned=pinned)
-    return DisparityModel(session, max_disparity=max_disparity, variant=variant)
-
-
 def load_model(name_or_path: str | Path | ResolvedModel = DEFAULT_MODEL, *, provider: str = "auto",
                backend: str = "auto", precision: str = "auto", threads: int | None = None, streams: int | None = 1,
                max_disparity: float | None = None, profile: bool = False, busy_wait: bool = True) -> DisparityModel:
@@ -228,5 +223,5 @@ def load_model(name_or_path: str | Path | ResolvedModel = DEFAULT_MODEL, *, prov
     if profile and streams != 1:
         raise InputError(f"--profile times one stream, not --streams {'auto' if streams is None else streams}")
     request = check_request(Request(backend, precision, provider))
-    return open_model(_resolved(name_or_path, request), request, threads=threads, streams=streams,
-                      max_disparity=max_disparity, profile=profile, busy_wait=busy_wait)
+    return DisparityModel(_resolved(name_or_path, request), request, threads=threads, streams=streams,
+                          max_disparity=max_disparity, profile=profile, busy_wait=busy_wait)

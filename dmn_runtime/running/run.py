@@ -10,7 +10,7 @@ from typing import Callable, ContextManager, Iterable, Iterator
 from dmn_runtime.io.atomic import create_folder, remove_if_empty
 from dmn_runtime.io.calibration import StereoCalibration, check_depth_range, read_calibration
 from dmn_runtime.io.images import VideoSink, video_fps
-from dmn_runtime.model import DisparityModel, open_model
+from dmn_runtime.model import DisparityModel
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.running.pipeline import RunSummary, already_written, run_pair, run_pairs
 from dmn_runtime.running.options import InferOptions
@@ -26,8 +26,8 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     model before Ray starts."""
     options, ray = plan.options, plan.options.engine == "ray"
     request = replace(plan.request, provider="cpu") if ray else plan.request
-    model = open_model(plan.model, request, threads=options.threads, streams=plan.model_streams,
-                       max_disparity=options.max_disparity, busy_wait=plan.source == "pair")
+    model = DisparityModel(plan.model, request, threads=options.threads, streams=plan.model_streams,
+                           max_disparity=options.max_disparity, busy_wait=plan.source == "pair")
     meta = model.metadata
     say(model.variant.line() + (" (here; each Ray actor chooses on its node)" if ray else ""))
     streams = f", {model.streams} streams" if model.streams > 1 else ""

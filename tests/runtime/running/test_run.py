@@ -90,13 +90,13 @@ def test_glob_patterns_select_pairs(tmp_path):
 @pytest.mark.parametrize("many, busy_wait", [(False, True), (True, False)])
 def test_many_pairs_load_the_model_with_sleeping_idle_threads(tmp_path, monkeypatch, many, busy_wait):
     asked = []
-    load = running.open_model
+    load = running.DisparityModel
 
     def recording_load(*args, **kwargs):
         asked.append(kwargs["busy_wait"])
         return load(*args, **kwargs)
 
-    monkeypatch.setattr(running, "open_model", recording_load)
+    monkeypatch.setattr(running, "DisparityModel", recording_load)
     if many:
         left, right = folders(tmp_path, ["a.png"])
         code, _ = run(left=left, right=right, output=tmp_path / "out")
