@@ -37,13 +37,11 @@ from dmn_runtime.validation.messages import one_line
 _HINTS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
 
 
-def _openvino(what: str):
-    try:
-        import openvino
-    except ImportError as error:
-        shortage = memory_shortage(error)  # installed, but cannot be mapped: memory, not a missing extra
-        raise (missing_extra(what, "openvino", "openvino") if shortage is None else InputError(shortage)) from None
-    return openvino
+def _not_imported(what: str, error: ImportError) -> InputError:
+    """Why ``import openvino`` failed for ``what`` (an option): the missing extra, or memory where it is installed
+    but its library cannot be mapped."""
+    shortage = memory_shortage(error)
+    return missing_extra(what, "openvino", "openvino") if shortage is None else InputError(shortage)
 
 
 def _reason(error: RuntimeError) -> str:
@@ -88,7 +86,10 @@ def compile_on_cpu(core, model, config: dict | None = None):
 def capabilities() -> tuple[str, ...]:
     """OpenVINO's OPTIMIZATION_CAPABILITIES of the CPU ('FP32', 'BF16', 'INT8', ...): what the choice reads where
     the CPU's flags are unknown (no /proc/cpuinfo); InputError without the openvino extra."""
-    openvino = _openvino("reading the CPU's capabilities")
+    try:
+        import openvino
+    except ImportError as error:
+        raise _not_imported("reading the CPU's capabilities", error) from None
     with _signal_stack_kept():  # the query loads the CPU plugin
         return tuple(openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
 
@@ -144,9 +145,14 @@ class OpenVinoSession:
     def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
                  max_disparity: float | None = None, profile: bool = False, note: str = "", pinned: bool = False):
         path = Path(path)  # a readable file: checked at the door (model.load_model)
-        self._openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
+        try:
+            import openvino
+        except ImportError as error:
+            raise _not_imported("--backend openvino" if precision == "fp32" else f"--precision {precision}",
+                                error) from None
+        self._openvino = openvino
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
-        self._core = self._openvino.Core()
+        self._core = openvino.Core()
         try:
             self._model = self._core.read_model(str(path))
         except RuntimeError as error:
