@@ -9,7 +9,8 @@ declares (1.17) reads.
 
 The metadata: ``ModelMetadata``, stored as Python values in a ``.pt`` (``to_dict``/``from_dict``) and as
 strings in an ONNX model's ``metadata_props`` (``to_properties``/``from_properties``). Every field without a
-default is required; a model that lacks one, or holds a non-finite number, is refused.
+default is required; a model that lacks one, or holds a non-finite number, is refused (a file whose bytes the
+registry pins was checked when it was bundled: its metadata is read, not checked again).
 """
 from __future__ import annotations
 
