@@ -127,7 +127,8 @@ class DisparityModel:
             net_width, net_height = check_pair(left, right, scale)
         shape = (len(lefts), net_width, net_height)
         if shape not in self._fitting:
-            check_static_shape(self._static, *shape, one_line(self.session.path))
+            if self._static is not None:  # a dynamic model takes any size check_pair lets through
+                check_static_shape(self._static, *shape, one_line(self.session.path))
             if self._on_cpu:
                 check_memory("inference", net_width, net_height, batch=len(lefts) * self.streams, scale=scale)
             self._fitting.add(shape)

@@ -11,16 +11,9 @@ from dmn_runtime.validation.arrays import check_ndarray
 from dmn_runtime.validation.sizes import check_size, scaled_size
 
 
-# (dtype kind, bytes per sample) of the pixels the network takes -> the factor that maps them onto [0, 1].
+# (dtype kind, bytes per sample) of the pixels the network takes (uint8, uint16 in either byte order) -> the factor
+# that maps them onto [0, 1].
 _UNIT_SCALES = {("u", 1): np.float32(1.0 / 255.0), ("u", 2): np.float32(1.0 / 65535.0)}
-
-
-def _unit_scale(dtype: np.dtype) -> np.float32:
-    """uint8 -> 1/255, uint16 (either byte order) -> 1/65535; InputError for any other dtype."""
-    scale = _UNIT_SCALES.get((dtype.kind, dtype.itemsize))
-    if scale is None:
-        raise InputError(f"{dtype} images are not supported (uint8 or uint16)")
-    return scale
 
 
 def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
@@ -43,8 +36,9 @@ def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
 
 def normalise(pixels: np.ndarray, *, channels_last: bool = True) -> np.ndarray:
     """uint8/uint16 [..., H, W, C] (or [..., C, H, W] where not ``channels_last``), either byte order -> float32
-    [..., C, H, W] in [0, 1]: value / the dtype's maximum. The one scaling of inference and training alike."""
-    scale = _unit_scale(pixels.dtype)
+    [..., C, H, W] in [0, 1]: value / the dtype's maximum. The one scaling of inference and training alike; the
+    dtype is the caller's to check (``check_image``, or images as ``io.images.read_images`` reads them)."""
+    scale = _UNIT_SCALES[pixels.dtype.kind, pixels.dtype.itemsize]
     # One copy into C-contiguous [..., C, H, W] (astype's default keeps the channels-last memory order, which the
     # session would copy again), then scaled in place.
     unit = (np.moveaxis(pixels, -1, -3) if channels_last else pixels).astype(np.float32, order="C")
@@ -56,7 +50,8 @@ def check_image(image: np.ndarray) -> None:
     """Raise InputError unless ``image`` is a plain (``validation.arrays.check_ndarray``: no matrix, no masked
     array) uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
     check_ndarray(image, "an image")
-    _unit_scale(image.dtype)
+    if (image.dtype.kind, image.dtype.itemsize) not in _UNIT_SCALES:
+        raise InputError(f"{image.dtype} images are not supported (uint8 or uint16)")
     if image.ndim == 3 and image.shape[2] not in (1, 3, 4) and image.shape[0] in (1, 3, 4):
         raise InputError(f"image of shape {image.shape} looks like C x H x W; give H x W x C "
                          "(image.transpose(1, 2, 0))")

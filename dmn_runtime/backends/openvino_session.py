@@ -78,8 +78,8 @@ def _signal_stack_kept() -> Iterator[None]:
 
 
 def compile_on_cpu(core, model, config: dict | None = None):
-    """``core.compile_model(model, "CPU", config)`` with the calling thread's signal stack kept: the one way this
-    project compiles an OpenVINO model (a Core's first compilation loads its CPU plugin)."""
+    """``core.compile_model(model, "CPU", config)`` with the calling thread's signal stack kept (a Core's first
+    compilation loads its CPU plugin), as a session compiles its stages: for the benchmarks' own models."""
     with _signal_stack_kept():
         return core.compile_model(model, "CPU", config or {})
 
@@ -241,12 +241,14 @@ class OpenVinoSession:
                 return held[1]
             if self._compiled is None or self._compiled[0] != shape:
                 compiled = []
-                for stage in self._stages:
-                    model = self._model.clone()
-                    model.reshape({name: list(shape) for name in INPUT_NAMES})
-                    hint = _HINTS[self.precision] if stage.reduced else "f32"
-                    compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage) if self._cut else model,
-                                                   {**self._config, "INFERENCE_PRECISION_HINT": hint}))
+                with _signal_stack_kept():  # the Core's first compilation loads its CPU plugin
+                    for stage in self._stages:
+                        model = self._model.clone()
+                        model.reshape({name: list(shape) for name in INPUT_NAMES})
+                        hint = _HINTS[self.precision] if stage.reduced else "f32"
+                        compiled.append(self._core.compile_model(
+                            self._stage_model(model, stage) if self._cut else model, "CPU",
+                            {**self._config, "INFERENCE_PRECISION_HINT": hint}))
                 if self.streams is None:
                     optimal = int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))
                     self.streams = max(1, min(MAX_STREAMS, optimal))

@@ -23,29 +23,15 @@ import shutil
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator, TypeVar
+from typing import Iterator
 
 from dmn_runtime.errors import OutputError
 from dmn_runtime.validation.paths import cannot_write
-
-T = TypeVar("T")
 
 # Makes a temporary as ``open`` makes a file (mode 0666 less the umask) and refuses a name that is taken.
 _OPEN_NEW = functools.partial(os.open, flags=os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0),
                               mode=0o666)
 _KEPT = ".kept"  # the ending of an old file's second name while its group commits
-
-
-def _new_name(path: Path, ending: str, make: Callable[[Path], T]) -> tuple[Path, T]:
-    """A free hidden name beside ``path`` (.<stem>.<8 hex digits><ending>), made by ``make`` -> (that name, what
-    ``make`` returned); ``make`` raises FileExistsError where the name is taken, and another is tried."""
-    for _ in range(100):
-        name = path.parent / f".{path.stem}.{secrets.token_hex(4)}{ending}"
-        try:
-            return name, make(name)
-        except FileExistsError:
-            continue
-    raise FileExistsError(errno.EEXIST, "no free temporary name beside it")
 
 
 def _second_name(path: Path, name: Path) -> None:
@@ -60,15 +46,18 @@ def _second_name(path: Path, name: Path) -> None:
         shutil.copy2(path, name)
 
 
-def _keep(path: Path) -> Path | None:
-    """The second name given to the file at ``path`` before a rename replaces it; None where nothing is there, or
-    a folder, which no rename of a file replaces (that rename fails)."""
+def _keep(path: Path, temporary: Path) -> Path | None:
+    """The second name (the name of ``temporary``, the file staged for ``path``, and .kept) given to the file at
+    ``path`` before a rename replaces it; None where nothing is there, or a folder, which no rename of a file
+    replaces (that rename fails). A name that is taken is a FileExistsError: the group then fails whole."""
     try:
         if stat.S_ISDIR(os.lstat(path).st_mode):
             return None
     except FileNotFoundError:
         return None
-    return _new_name(path, f"{path.suffix}{_KEPT}", functools.partial(_second_name, path))[0]
+    name = temporary.with_name(f"{temporary.name}{_KEPT}")
+    _second_name(path, name)
+    return name
 
 
 @dataclass
@@ -78,15 +67,31 @@ class AtomicFiles:
     temporary still there."""
     _staged: list[tuple[Path, Path]] = field(default_factory=list, init=False)  # (temporary, target)
 
-    def stage(self, path: Path) -> Path:
-        """A new, empty temporary file beside ``path`` (same suffix) to write instead of it -> its path."""
+    def stage(self, path: Path, *parts) -> Path:
+        """A new temporary file beside ``path`` (.<stem>.<8 hex digits><suffix>, hidden) to write instead of it,
+        holding ``parts`` (C-contiguous buffers, in order; none: empty) -> its path. Written by ``os.write``, so a
+        full disk is one OutputError naming ``path`` and 'No space left on device'."""
         path = Path(path)
         try:
-            temporary, descriptor = _new_name(path, path.suffix, _OPEN_NEW)
+            for _ in range(100):
+                temporary = path.parent / f".{path.stem}.{secrets.token_hex(4)}{path.suffix}"
+                try:
+                    descriptor = _OPEN_NEW(temporary)
+                    break
+                except FileExistsError:
+                    continue
+            else:
+                raise FileExistsError(errno.EEXIST, "no free temporary name beside it")
+            self._staged.append((temporary, path))
+            try:
+                for part in parts:
+                    view = memoryview(part).cast("B")
+                    while view:  # os.write may take less than it is given
+                        view = view[os.write(descriptor, view):]
+            finally:
+                os.close(descriptor)
         except OSError as error:
             raise cannot_write(path, error) from None
-        os.close(descriptor)
-        self._staged.append((temporary, path))
         return temporary
 
     def commit(self) -> None:
@@ -96,8 +101,8 @@ class AtomicFiles:
         kept: list[Path | None] = []  # the second name of each target's old file but the last, in the order staged
         target = None
         try:
-            for _, target in self._staged[:-1]:
-                kept.append(_keep(target))
+            for temporary, target in self._staged[:-1]:
+                kept.append(_keep(target, temporary))
             for temporary, target in self._staged:
                 os.replace(temporary, target)
         except BaseException as error:
@@ -164,25 +169,13 @@ def atomic_output(path: Path, files: AtomicFiles | None = None) -> Iterator[Path
 
 def write_bytes(path: Path, *parts, files: AtomicFiles | None = None) -> None:
     """C-contiguous buffers (bytes, a numpy array's memory), in order -> the file ``path``, written atomically
-    (staged in ``files`` when given). Written by ``os.write``, so a full disk is one OutputError naming ``path``
-    and 'No space left on device', whatever wrote the bytes (numpy, OpenCV's encoder, torch.save)."""
-    path = Path(path)
-    if files is None:
-        with atomic_files() as group:
-            write_bytes(path, *parts, files=group)
+    (staged in ``files`` when given: ``AtomicFiles.stage``), so a full disk is one OutputError naming ``path`` and
+    'No space left on device', whatever made the bytes (numpy, OpenCV's encoder, torch.save)."""
+    if files is not None:
+        files.stage(path, *parts)
         return
-    temporary = files.stage(path)
-    try:
-        descriptor = os.open(temporary, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
-        try:
-            for part in parts:
-                view = memoryview(part).cast("B")
-                while view:  # os.write may take less than it is given
-                    view = view[os.write(descriptor, view):]
-        finally:
-            os.close(descriptor)
-    except OSError as error:
-        raise cannot_write(path, error) from None
+    with atomic_files() as group:
+        group.stage(path, *parts)
 
 
 def create_folder(path: Path) -> list[Path]:

@@ -106,14 +106,12 @@ def read_pfm(path: Path) -> np.ndarray:
 
 
 def write_pfm(path: Path, image: np.ndarray, *, files: AtomicFiles | None = None) -> None:
-    """float32 H x W (or H x W x 3), inf = unknown -> little-endian PFM, bottom row first as the format says;
-    InputError naming the file for NaN, -inf or a value beyond float32 (``check_written_map``)."""
-    _write_pfm(path, check_written_map(image, f"{one_line(path)}: image", color=True), files)
-
-
-def _write_pfm(path: Path, image: np.ndarray, files: AtomicFiles | None) -> None:
-    header = (b"PF" if image.ndim == 3 else b"Pf") + b"\n%d %d\n-1.0\n" % (image.shape[1], image.shape[0])
-    write_bytes(path, header, np.ascontiguousarray(np.flipud(image), "<f4"), files=files)
+    """float32 H x W (or H x W x 3), inf = unknown -> little-endian PFM, bottom row first as the format says
+    (``write_map``); OutputError unless the name ends in .pfm, InputError naming the file for NaN, -inf or a value
+    beyond float32 (``check_written_map``)."""
+    path = Path(path)
+    check_suffix(Output("PFM", path, suffixes=(".pfm",)))
+    write_map(path, check_written_map(image, f"{one_line(path)}: image", color=True), "image", files=files)
 
 
 _NPY_HEADERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
@@ -161,21 +159,6 @@ def _npy_header(handle, name: str) -> tuple[tuple[int, ...], np.dtype]:
 _PNG16_PARAMS = [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
 
 
-def _write_png16(path: Path, encoded: np.ndarray, files: AtomicFiles | None) -> None:
-    ok, data = cv2.imencode(".png", encoded, _PNG16_PARAMS)
-    if not ok:
-        raise OutputError(f"{path}: OpenCV could not encode the PNG")
-    write_bytes(path, data, files=files)
-
-
-def _write_npy(path: Path, array: np.ndarray, files: AtomicFiles | None) -> None:
-    """The bytes ``np.save`` writes for a C-order array: its version 1.0 header, then its data."""
-    array = np.ascontiguousarray(array)
-    header = io.BytesIO()
-    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(array))
-    write_bytes(path, header.getvalue(), array, files=files)
-
-
 def _png_values(kind: str, values: np.ndarray, origin: str) -> np.ndarray:
     """float32 H x W map of ``kind`` -> its uint16 PNG encoding: disparity KITTI's (0 where unknown), depth in mm
     (0 where unknown), confidence round(c * 65535)."""
@@ -187,17 +170,26 @@ def _png_values(kind: str, values: np.ndarray, origin: str) -> np.ndarray:
 
 
 def write_map(path: Path, values: np.ndarray, kind: str, *, files: AtomicFiles | None = None) -> None:
-    """float32 H x W map of ``kind`` (disparity px or depth m, inf = unknown; a confidence in [0, 1]), checked by
-    the caller (``write_disparity``, ``write_depth``, ``write_confidence``; a run writes the network's own,
-    checked output to a path its plan checked) -> .png (uint16, ``_png_values``), .pfm or .npy (float32, inf
-    kept), chosen by the suffix: the one switch of the three formats."""
+    """float32 H x W map of ``kind`` (disparity px or depth m, inf = unknown; a confidence in [0, 1]; for a PFM an
+    H x W x 3 "image" too), checked by the caller (``write_disparity``, ``write_depth``, ``write_confidence``,
+    ``write_pfm``; a run writes the network's own, checked output to a path its plan checked) -> .png (uint16,
+    ``_png_values``), .pfm (little-endian, bottom row first) or .npy (float32, inf kept: the bytes ``np.save``
+    writes, its version 1.0 header and the C-order data), chosen by the suffix: the one switch of the three
+    formats."""
     suffix = Path(path).suffix.lower()
     if suffix == ".png":
-        _write_png16(path, _png_values(kind, values, one_line(path)), files)
+        ok, data = cv2.imencode(".png", _png_values(kind, values, one_line(path)), _PNG16_PARAMS)
+        if not ok:
+            raise OutputError(f"{path}: OpenCV could not encode the PNG")
+        parts = (data,)
     elif suffix == ".pfm":
-        _write_pfm(path, values, files)
+        header = b"%s\n%d %d\n-1.0\n" % (b"PF" if values.ndim == 3 else b"Pf", values.shape[1], values.shape[0])
+        parts = (header, np.ascontiguousarray(np.flipud(values), "<f4"))
     else:
-        _write_npy(path, values, files)
+        array, header = np.ascontiguousarray(values), io.BytesIO()
+        np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(array))
+        parts = (header.getvalue(), array)
+    write_bytes(path, *parts, files=files)
 
 
 def write_disparity(path: Path, disparity: np.ndarray, *, files: AtomicFiles | None = None) -> None:

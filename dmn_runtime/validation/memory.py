@@ -24,35 +24,30 @@ IMAGE_BYTES_PER_PIXEL = 4 * 2 + 3 * 4
 
 def available_memory() -> int | None:
     """Bytes of memory available to a new allocation: Linux's MemAvailable, or less where the process's
-    address-space limit (RLIMIT_AS, ``ulimit -v``) leaves less (``address_space_left``); None where unknown."""
+    address-space limit (RLIMIT_AS, ``ulimit -v``) leaves less beside what it has mapped (VmSize); None where
+    unknown."""
     try:
         with open("/proc/meminfo") as handle:
             available = next((int(line.split()[1]) * 1024 for line in handle if line.startswith("MemAvailable:")),
                              None)
     except OSError:
         available = None
-    left = address_space_left()  # None without an address-space limit (the usual case: /proc/self/status unread)
-    return available if left is None else left if available is None else min(available, left)
+    limit = address_space_limit()
+    if limit is None:  # the usual case: no address-space limit, /proc/self/status unread
+        return available
+    try:
+        with open("/proc/self/status") as handle:
+            mapped = next((int(line.split()[1]) * 1024 for line in handle if line.startswith("VmSize:")), 0)
+    except OSError:
+        mapped = 0
+    left = max(limit - mapped, 0)
+    return left if available is None else min(available, left)
 
 
 def address_space_limit() -> int | None:
     """The process's address-space limit in bytes (RLIMIT_AS, ``ulimit -v``); None where none is set."""
     limit = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
     return None if limit is None or limit == resource.RLIM_INFINITY else limit
-
-
-def address_space_left() -> int | None:
-    """Bytes the address-space limit (RLIMIT_AS, ``ulimit -v``) leaves beside what the process has mapped
-    (VmSize); None without such a limit."""
-    limit = address_space_limit()
-    if limit is None:
-        return None
-    try:
-        with open("/proc/self/status") as handle:
-            mapped = next((int(line.split()[1]) * 1024 for line in handle if line.startswith("VmSize:")), 0)
-    except OSError:
-        mapped = 0
-    return max(limit - mapped, 0)
 
 
 # The address space a command needs to load its native libraries (OpenCV, ONNX Runtime, OpenVINO, torch): below

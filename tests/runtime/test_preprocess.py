@@ -31,7 +31,7 @@ def test_normalise_scales_by_the_dtype_maximum_to_chw(dtype, top):
 
 def test_float_images_are_refused():
     with pytest.raises(InputError, match="^float32 images are not supported"):
-        normalise(np.zeros((2, 2, 3), np.float32))
+        check_image(np.zeros((2, 2, 3), np.float32))
 
 
 @pytest.mark.parametrize("left, right, message", [

@@ -424,7 +424,7 @@ def test_an_openvino_failure_is_told_by_its_last_line_and_memory_named(monkeypat
     from dmn_runtime.backends.openvino_session import _reason
     from dmn_runtime.validation import memory
 
-    monkeypatch.setattr(memory, "address_space_left", lambda: None)  # no `ulimit -v` here
+    monkeypatch.setattr(memory, "address_space_limit", lambda: None)  # no `ulimit -v` here
     assert _reason(RuntimeError(text)) == reason
 
 

@@ -198,7 +198,7 @@ def fails_natively(kind):
 def test_a_native_library_out_of_memory_at_a_commands_top_is_one_line_naming_memory(monkeypatch, kind, line):
     from dmn_runtime.validation import memory
 
-    monkeypatch.setattr(memory, "address_space_left", lambda: None)  # no `ulimit -v` here
+    monkeypatch.setattr(memory, "address_space_limit", lambda: None)  # no `ulimit -v` here
     result = CliRunner().invoke(fails_natively, [kind])
     assert (result.exit_code, result.stderr) == (1, f"{line}\n")
 

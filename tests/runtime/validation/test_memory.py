@@ -30,7 +30,7 @@ def limit(monkeypatch):
 def test_the_address_space_limit_bounds_the_memory_available(limit):
     limit(None)
     unlimited = memory.available_memory()
-    assert memory.address_space_left() is None and unlimited > 300 * MiB and memory.limit_note() == ""
+    assert memory.address_space_limit() is None and unlimited > 300 * MiB and memory.limit_note() == ""
     limit(300 * MiB)
     assert memory.available_memory() == pytest.approx(300 * MiB, abs=16 * MiB)  # VmSize moves a little
     assert memory.limit_note().startswith("the address-space limit (ulimit -v) is ")
