@@ -132,9 +132,10 @@ class DisparityModel:
             if self._on_cpu:
                 check_memory("inference", net_width, net_height, batch=len(lefts) * self.streams, scale=scale)
             self._fitting.add(shape)
-        pairs = [to_network(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
+        channels = self.metadata.in_channels
+        sides = [[to_network(image, channels, scale) for image in images] for images in (lefts, rights)]
         # One pair's frames become views (no copy on the per-frame path); more are stacked.
-        left, right = (frames[0][None] if len(frames) == 1 else np.stack(frames) for frames in zip(*pairs))
+        left, right = (frames[0][None] if len(frames) == 1 else np.stack(frames) for frames in sides)
         return PreparedBatch(left, right, lefts[0].shape[:2])
 
     def run_prepared(self, batch: PreparedBatch, stream: int = 0, *,

@@ -34,18 +34,6 @@ def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
     return np.repeat(image, 3, axis=2)
 
 
-def normalise(pixels: np.ndarray, *, channels_last: bool = True) -> np.ndarray:
-    """uint8/uint16 [..., H, W, C] (or [..., C, H, W] where not ``channels_last``), either byte order -> float32
-    [..., C, H, W] in [0, 1]: value / the dtype's maximum. The one scaling of inference and training alike; the
-    dtype is the caller's to check (``check_image``, or images as ``io.images.read_images`` reads them)."""
-    scale = _UNIT_SCALES[pixels.dtype.kind, pixels.dtype.itemsize]
-    # One copy into C-contiguous [..., C, H, W] (astype's default keeps the channels-last memory order, which the
-    # session would copy again), then scaled in place.
-    unit = (np.moveaxis(pixels, -1, -3) if channels_last else pixels).astype(np.float32, order="C")
-    unit *= scale
-    return unit
-
-
 def check_image(image: np.ndarray) -> None:
     """Raise InputError unless ``image`` is a plain (``validation.arrays.check_ndarray``: no matrix, no masked
     array) uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
@@ -75,7 +63,7 @@ def check_batch(images: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np
 
 def check_network_input(left: object, right: object, in_channels: int) -> None:
     """InputError unless ``left`` and ``right`` are a pair as the network takes it, float32 [N, C, H, W] in [0, 1]
-    each (what ``normalise`` makes), naming the side for another type, dtype or shape (C = ``in_channels``, N >= 1,
+    each (what ``to_network`` makes), naming the side for another type, dtype or shape (C = ``in_channels``, N >= 1,
     H, W at least the network's minimum), a value outside [0, 1] (uint8 0..255 given as float32 included) or NaN,
     and for two shapes."""
     for array, what in ((left, "left"), (right, "right")):
@@ -117,14 +105,19 @@ def prepare_pair(left: np.ndarray, right: np.ndarray, in_channels: int,
     """Two images H x W[, C] -> two float32 [C, h, w] in [0, 1] at ``scale`` x their size; InputError for two
     sizes, or a size the network does not take at ``scale``."""
     check_pair(left, right, scale)
-    return to_network(left, right, in_channels, scale)
+    return to_network(left, in_channels, scale), to_network(right, in_channels, scale)
 
 
-def to_network(left: np.ndarray, right: np.ndarray, in_channels: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Two uint8/uint16 images H x W[, C] of one size the network takes at ``scale`` (checked by the caller:
-    ``prepare_pair``, ``DisparityModel.prepare_images``) -> two float32 [C, h, w] in [0, 1] at ``scale`` x their
-    size."""
-    left, right = to_channels(left, in_channels), to_channels(right, in_channels)
+def to_network(image: np.ndarray, in_channels: int, scale: float = 1.0) -> np.ndarray:
+    """A uint8/uint16 image H x W[, 1|3|4], either byte order, checked by the caller (``check_image``, an image
+    ``io.images.read_images`` read; at ``scale`` of a size the network takes: ``check_pair``) -> float32
+    [in_channels, h, w] in [0, 1] at ``scale`` x its size: its channels converted (``to_channels``), resized,
+    then value / the dtype's maximum. The one scaling of inference and training alike."""
+    image = to_channels(image, in_channels)
     if scale != 1.0:
-        left, right = resize(left, scale), resize(right, scale)
-    return normalise(left), normalise(right)
+        image = resize(image, scale)
+    # One copy into C-contiguous [C, H, W] (astype's default keeps the channels-last memory order, which the
+    # session would copy again), then scaled in place.
+    unit = np.moveaxis(image, -1, -3).astype(np.float32, order="C")
+    unit *= _UNIT_SCALES[image.dtype.kind, image.dtype.itemsize]
+    return unit

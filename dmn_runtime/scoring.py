@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from dmn_runtime.preprocess import check_image, normalise, to_channels
+from dmn_runtime.preprocess import check_image, to_network
 from dmn_runtime.validation.arrays import check_map, check_same_shape
 
 TEACHER_CAP_PX = 8.0  # a teacher disagreement beyond this counts as this much: an SGBM outlier weighs little
@@ -43,7 +43,7 @@ class Score:
 def gray_unit(image: np.ndarray) -> np.ndarray:
     """uint8/uint16 H x W[, C] RGB image -> float32 H x W gray (BT.601) in [0, 1]."""
     check_image(image)
-    return normalise(to_channels(image, 1))[0]
+    return to_network(image, 1)[0]
 
 
 def warp_right(right: np.ndarray, disparity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dmn_runtime.preprocess import normalise, to_channels
+from dmn_runtime.preprocess import to_network
 
 STRIP_MULTIPLE = 4  # strip heights and offsets keep the head's 1/4-resolution grid where inference has it
 
@@ -31,7 +31,7 @@ class AdaptPair:
 
 def gray_tensor(image: np.ndarray) -> torch.Tensor:
     """uint8/uint16 H x W[, C] RGB image -> float32 [1, 1, H, W] gray in [0, 1], the luma ``RefineHead`` computes."""
-    unit = normalise(to_channels(image, 3))  # [3, H, W]
+    unit = to_network(image, 3)  # [3, H, W]
     luma = np.tensordot(np.asarray((0.299, 0.587, 0.114), np.float32), unit, axes=1)
     return torch.from_numpy(np.ascontiguousarray(luma, np.float32))[None, None]
 

@@ -15,7 +15,7 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from dmn_runtime.errors import DmnError, InputError
-from dmn_runtime.preprocess import normalise, to_channels
+from dmn_runtime.preprocess import to_channels, to_network
 from dmn_runtime.inputs.pairs import StereoPair
 
 from dmn_export.errors import TrainingError
@@ -206,8 +206,8 @@ class DataMix:
         crops = [source.draw(rng) for _ in range(self.batch_size)]
         # The runtime's own scaling to [0, 1] (value / the dtype's maximum): a pixel gives the network the same
         # input in training as in inference, 8- or 16-bit.
-        left = np.stack([normalise(crop.left) for crop in crops])
-        right = np.stack([normalise(crop.right) for crop in crops])
+        left = np.stack([to_network(crop.left, source.channels) for crop in crops])
+        right = np.stack([to_network(crop.right, source.channels) for crop in crops])
         disparity = None if crops[0].disparity is None else np.stack([c.disparity for c in crops])[:, None]
         teacher = None if crops[0].teacher is None else np.stack([c.teacher for c in crops])[:, None]
         return Batch(source.kind, source.name, left, right, disparity, teacher)

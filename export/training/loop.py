@@ -156,7 +156,7 @@ def predict_px(model: DenseMapNet, config: TrainConfig, left: np.ndarray, right:
 def synthetic_validation(config: TrainConfig, count: int) -> Validation:
     """``count`` fixed procedural scenes at the crop size, seeded apart from every training batch."""
     from dmn_eval.metrics import image_errors, pooled
-    from dmn_runtime.preprocess import normalise
+    from dmn_runtime.preprocess import to_network
 
     from dmn_export.training.synthetic_stereo import render_sample
 
@@ -166,7 +166,8 @@ def synthetic_validation(config: TrainConfig, count: int) -> Validation:
     def score(model: DenseMapNet) -> dict[str, float]:
         errors = []
         for sample in samples:
-            prediction = predict_px(model, config, normalise(sample.left), normalise(sample.right))
+            prediction = predict_px(model, config, to_network(sample.left, config.in_channels),
+                                    to_network(sample.right, config.in_channels))
             errors.append(image_errors(prediction, sample.disparity, np.ones(sample.disparity.shape, bool)))
         return pooled(errors).metrics()
     return Validation(f"synthetic-{count}", score)

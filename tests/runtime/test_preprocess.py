@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.preprocess import (check_batch, check_image, check_pair, normalise, prepare_pair, resize,
-                                   to_channels)
+from dmn_runtime.preprocess import (check_batch, check_image, check_pair, prepare_pair, resize, to_channels,
+                                   to_network)
 
 
 @pytest.mark.parametrize("shape, channels, expected", [
@@ -22,9 +22,9 @@ def test_gray_to_rgb_replicates_and_rgb_to_gray_is_bt601_luma():
 
 
 @pytest.mark.parametrize("dtype, top", [(np.uint8, 255), (np.uint16, 65535)])
-def test_normalise_scales_by_the_dtype_maximum_to_chw(dtype, top):
+def test_to_network_scales_by_the_dtype_maximum_to_chw(dtype, top):
     image = np.array([[[0, top // 2, top]]], dtype)
-    out = normalise(image)
+    out = to_network(image, 3)
     assert (out.shape, out.dtype) == ((3, 1, 1), np.float32)
     np.testing.assert_allclose(out[:, 0, 0], [0, (top // 2) / top, 1], rtol=1e-6)
 
@@ -63,7 +63,7 @@ def test_big_endian_uint16_images_are_the_same_values_as_native_ones(channels):
     converted = to_channels(swapped, channels)
     assert converted.dtype.isnative
     np.testing.assert_array_equal(converted, to_channels(BIG_ENDIAN, channels))
-    np.testing.assert_array_equal(normalise(swapped), normalise(BIG_ENDIAN))
+    np.testing.assert_array_equal(to_network(swapped, channels), to_network(BIG_ENDIAN, channels))
 
 
 def test_a_big_endian_pair_is_prepared_as_a_native_one():
@@ -71,14 +71,6 @@ def test_a_big_endian_pair_is_prepared_as_a_native_one():
     expected = prepare_pair(left, left, 1, scale=1.5)
     for got, want in zip(prepare_pair(left.astype(">u2"), left.astype(">u2"), 1, scale=1.5), expected):
         np.testing.assert_array_equal(got, want)
-
-
-@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
-def test_normalise_of_a_channels_first_batch_is_each_image_normalised(dtype):
-    images = np.random.default_rng(1).integers(0, np.iinfo(dtype).max, (2, 4, 5, 3)).astype(dtype)
-    batch = normalise(images.transpose(0, 3, 1, 2), channels_last=False)
-    assert (batch.shape, batch.dtype, batch.flags.c_contiguous) == ((2, 3, 4, 5), np.float32, True)
-    np.testing.assert_array_equal(batch, np.stack([normalise(image) for image in images]))
 
 
 @pytest.mark.parametrize("images, message", [
