@@ -16,24 +16,6 @@ from dmn_runtime.validation.sizes import check_size, scaled_size
 _UNIT_SCALES = {("u", 1): np.float32(1.0 / 255.0), ("u", 2): np.float32(1.0 / 65535.0)}
 
 
-def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
-    """uint8/uint16 H x W[, 1|3|4] -> same dtype H x W x in_channels (RGB->luma BT.601, gray->RGB, alpha dropped),
-    in the machine's byte order."""
-    if not image.dtype.isnative:  # a big-endian uint16 image: the same values in the machine's byte order
-        image = image.astype(image.dtype.newbyteorder("="))
-    if image.ndim == 2:
-        image = image[:, :, None]
-    if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
-        raise InputError(f"image of shape {image.shape} is not gray, RGB or RGBA")
-    if image.shape[2] == 4:
-        image = image[:, :, :3]
-    if image.shape[2] == in_channels:
-        return image
-    if in_channels == 1:
-        return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)[:, :, None]
-    return np.repeat(image, 3, axis=2)
-
-
 def check_image(image: np.ndarray) -> None:
     """Raise InputError unless ``image`` is a plain (``validation.arrays.check_ndarray``: no matrix, no masked
     array) uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
@@ -111,9 +93,20 @@ def prepare_pair(left: np.ndarray, right: np.ndarray, in_channels: int,
 def to_network(image: np.ndarray, in_channels: int, scale: float = 1.0) -> np.ndarray:
     """A uint8/uint16 image H x W[, 1|3|4], either byte order, checked by the caller (``check_image``, an image
     ``io.images.read_images`` read; at ``scale`` of a size the network takes: ``check_pair``) -> float32
-    [in_channels, h, w] in [0, 1] at ``scale`` x its size: its channels converted (``to_channels``), resized,
-    then value / the dtype's maximum. The one scaling of inference and training alike."""
-    image = to_channels(image, in_channels)
+    [in_channels, h, w] in [0, 1] at ``scale`` x its size: its channels converted (RGB -> luma BT.601, gray ->
+    RGB, alpha dropped), resized, then value / the dtype's maximum. The one conversion of inference and training
+    alike."""
+    if not image.dtype.isnative:  # a big-endian uint16 image: the same values in the machine's byte order
+        image = image.astype(image.dtype.newbyteorder("="))
+    if image.ndim == 2:
+        image = image[:, :, None]
+    if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
+        raise InputError(f"image of shape {image.shape} is not gray, RGB or RGBA")
+    if image.shape[2] == 4:
+        image = image[:, :, :3]
+    if image.shape[2] != in_channels:
+        image = (cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)[:, :, None] if in_channels == 1
+                 else np.repeat(image, 3, axis=2))
     if scale != 1.0:
         image = resize(image, scale)
     # One copy into C-contiguous [C, H, W] (astype's default keeps the channels-last memory order, which the

@@ -26,7 +26,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-LUMA = (0.299, 0.587, 0.114)  # BT.601, as dmn_runtime.preprocess.to_channels
+LUMA = (0.299, 0.587, 0.114)  # BT.601, as dmn_runtime.preprocess.to_network
 QUARTER = 4  # the coarse stage's resolution: 1/4
 BOX = 5  # the cost volume's fixed aggregation: a 5x5 box at 1/4 resolution (20 x 20 px)
 INITIAL_GAIN = 60.0  # box-summed correlation (in [-1, 1]) -> logits

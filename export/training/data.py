@@ -15,7 +15,7 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from dmn_runtime.errors import DmnError, InputError
-from dmn_runtime.preprocess import to_channels, to_network
+from dmn_runtime.preprocess import to_network
 from dmn_runtime.inputs.pairs import StereoPair
 
 from dmn_export.errors import TrainingError
@@ -136,8 +136,8 @@ class PairSource:
         start = int(rng.integers(0, left.shape[1] - self.width + 1))
         box = (slice(top, top + self.height), slice(start, start + self.width))
         teacher = self._teacher(index, left, right)[box] if self.distill_range else None
-        views = [to_channels(view[box], self.channels) for view in (left, right)]
-        return Crop(*views, None if disparity is None else disparity[box], teacher)
+        # The views as read: ``DataMix.batch`` gives them the model's channels (``to_network``).
+        return Crop(left[box], right[box], None if disparity is None else disparity[box], teacher)
 
 
 def sample_files(samples: Sequence) -> list[Path]:

@@ -2,23 +2,22 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.preprocess import (check_batch, check_image, check_pair, prepare_pair, resize, to_channels,
-                                   to_network)
+from dmn_runtime.preprocess import check_batch, check_image, check_pair, prepare_pair, resize, to_network
 
 
 @pytest.mark.parametrize("shape, channels, expected", [
-    ((4, 5), 3, (4, 5, 3)), ((4, 5, 1), 3, (4, 5, 3)), ((4, 5, 3), 3, (4, 5, 3)), ((4, 5, 4), 3, (4, 5, 3)),
-    ((4, 5), 1, (4, 5, 1)), ((4, 5, 3), 1, (4, 5, 1)), ((4, 5, 4), 1, (4, 5, 1)),
+    ((4, 5), 3, (3, 4, 5)), ((4, 5, 1), 3, (3, 4, 5)), ((4, 5, 3), 3, (3, 4, 5)), ((4, 5, 4), 3, (3, 4, 5)),
+    ((4, 5), 1, (1, 4, 5)), ((4, 5, 3), 1, (1, 4, 5)), ((4, 5, 4), 1, (1, 4, 5)),
 ])
-def test_to_channels_converts_to_the_models_channels(shape, channels, expected):
-    assert to_channels(np.zeros(shape, np.uint8), channels).shape == expected
+def test_to_network_converts_to_the_models_channels(shape, channels, expected):
+    assert to_network(np.zeros(shape, np.uint8), channels).shape == expected
 
 
 def test_gray_to_rgb_replicates_and_rgb_to_gray_is_bt601_luma():
     gray = np.array([[10, 200]], np.uint8)
-    np.testing.assert_array_equal(to_channels(gray, 3), np.repeat(gray[:, :, None], 3, 2))
+    np.testing.assert_allclose(to_network(gray, 3) * 255, np.repeat(gray[None].astype(np.float32), 3, 0), rtol=1e-6)
     rgb = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255]]], np.uint8)
-    np.testing.assert_array_equal(to_channels(rgb, 1)[0, :, 0], [76, 150, 29])  # 0.299, 0.587, 0.114
+    np.testing.assert_allclose(to_network(rgb, 1)[0, 0] * 255, [76, 150, 29], rtol=1e-6)  # 0.299, 0.587, 0.114
 
 
 @pytest.mark.parametrize("dtype, top", [(np.uint8, 255), (np.uint16, 65535)])
@@ -60,9 +59,6 @@ BIG_ENDIAN = np.arange(2 * 3 * 3, dtype=np.uint16).reshape(2, 3, 3) * 3000
 def test_big_endian_uint16_images_are_the_same_values_as_native_ones(channels):
     swapped = BIG_ENDIAN.astype(">u2")
     check_image(swapped)
-    converted = to_channels(swapped, channels)
-    assert converted.dtype.isnative
-    np.testing.assert_array_equal(converted, to_channels(BIG_ENDIAN, channels))
     np.testing.assert_array_equal(to_network(swapped, channels), to_network(BIG_ENDIAN, channels))
 
 
