@@ -258,9 +258,13 @@ class OpenVinoSession:
             self._requests[stream] = (shape, requests)
             return requests
 
-    def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int) -> dict[str, np.ndarray]:
-        """float32 [N, C, H, W] pair -> every tensor the graph (or its stages) wrote, by name, on infer request
-        ``stream`` (its buffers: the next run overwrites them)."""
+    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0, *,
+            confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] disparity on infer request ``stream`` (one caller at a
+        time each); with ``confidence`` (a ``confident`` graph), (that, float32 [N, 1, H, W] confidence in [0, 1]).
+        A graph that fails is a ModelError."""
+        if confidence and not self.confident:
+            raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
         tensors = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         try:
             requests = self._requests_for(left.shape, stream)
@@ -272,21 +276,21 @@ class OpenVinoSession:
                              f"{_reason(error)}") from None
         if self.profiling:
             self._record(left.shape, requests)
-        return tensors
-
-    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on infer request ``stream`` (one caller at a time
-        each); a graph that fails is a ModelError."""
-        # The requests' output buffers are reused by the next frame: hand out a copy.
-        return np.array(self._outputs(left, right, stream)[OUTPUT_NAME], np.float32)
+        # The requests' output buffers are reused by the next frame: hand out copies.
+        disparity = np.array(tensors[OUTPUT_NAME], np.float32)
+        return (disparity, np.array(tensors[CONFIDENCE_NAME], np.float32)) if confidence else disparity
 
     def run_confidence(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """float32 [N, C, H, W] pair -> (float32 [N, 1, H, W] disparity, float32 [N, 1, H, W] confidence in [0, 1])
         on infer request ``stream``; ModelError for a graph without a confidence output."""
+        return self.run(left, right, stream, confidence=True)
+
+    def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> dict[str, np.ndarray]:
+        """float32 [N, C, H, W] pair -> the graph's outputs by name (the disparity, and the confidence where it has
+        one), on infer request ``stream``: what the load's probe (``session.check_model``) checks."""
         if not self.confident:
-            raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
-        tensors = self._outputs(left, right, stream)
-        return np.array(tensors[OUTPUT_NAME], np.float32), np.array(tensors[CONFIDENCE_NAME], np.float32)
+            return {OUTPUT_NAME: self.run(left, right, stream)}
+        return dict(zip((OUTPUT_NAME, CONFIDENCE_NAME), self.run(left, right, stream, confidence=True)))
 
     def _record(self, shape: tuple[int, ...], requests: list) -> None:
         """Keep one run's per-node counters (a new frame shape starts the profile afresh)."""

@@ -67,32 +67,11 @@ class AtomicFiles:
     temporary still there."""
     _staged: list[tuple[Path, Path]] = field(default_factory=list, init=False)  # (temporary, target)
 
-    def stage(self, path: Path, *parts) -> Path:
-        """A new temporary file beside ``path`` (.<stem>.<8 hex digits><suffix>, hidden) to write instead of it,
-        holding ``parts`` (C-contiguous buffers, in order; none: empty) -> its path. Written by ``os.write``, so a
-        full disk is one OutputError naming ``path`` and 'No space left on device'."""
-        path = Path(path)
-        try:
-            for _ in range(100):
-                temporary = path.parent / f".{path.stem}.{secrets.token_hex(4)}{path.suffix}"
-                try:
-                    descriptor = _OPEN_NEW(temporary)
-                    break
-                except FileExistsError:
-                    continue
-            else:
-                raise FileExistsError(errno.EEXIST, "no free temporary name beside it")
-            self._staged.append((temporary, path))
-            try:
-                for part in parts:
-                    view = memoryview(part).cast("B")
-                    while view:  # os.write may take less than it is given
-                        view = view[os.write(descriptor, view):]
-            finally:
-                os.close(descriptor)
-        except OSError as error:
-            raise cannot_write(path, error) from None
-        return temporary
+    def stage(self, path: Path) -> Path:
+        """A new, empty temporary file beside ``path`` (``write_bytes`` of nothing) for a library that writes by
+        name to write instead of it -> its path."""
+        write_bytes(path, files=self)
+        return self._staged[-1][0]
 
     def commit(self) -> None:
         """Rename every staged file over its target, in the order staged: all of them, or none, and every file
@@ -168,14 +147,35 @@ def atomic_output(path: Path, files: AtomicFiles | None = None) -> Iterator[Path
 
 
 def write_bytes(path: Path, *parts, files: AtomicFiles | None = None) -> None:
-    """C-contiguous buffers (bytes, a numpy array's memory), in order -> the file ``path``, written atomically
-    (staged in ``files`` when given: ``AtomicFiles.stage``), so a full disk is one OutputError naming ``path`` and
+    """C-contiguous buffers (bytes, a numpy array's memory), in order -> the file ``path``, written atomically: a
+    new temporary file beside it (.<stem>.<8 hex digits><suffix>, hidden) staged in ``files`` (renamed with the
+    group's other files), or alone. Written by ``os.write``, so a full disk is one OutputError naming ``path`` and
     'No space left on device', whatever made the bytes (numpy, OpenCV's encoder, torch.save)."""
-    if files is not None:
-        files.stage(path, *parts)
+    path = Path(path)
+    if files is None:
+        with atomic_files() as group:
+            write_bytes(path, *parts, files=group)
         return
-    with atomic_files() as group:
-        group.stage(path, *parts)
+    try:
+        for _ in range(100):
+            temporary = path.parent / f".{path.stem}.{secrets.token_hex(4)}{path.suffix}"
+            try:
+                descriptor = _OPEN_NEW(temporary)
+                break
+            except FileExistsError:
+                continue
+        else:
+            raise FileExistsError(errno.EEXIST, "no free temporary name beside it")
+        files._staged.append((temporary, path))
+        try:
+            for part in parts:
+                view = memoryview(part).cast("B")
+                while view:  # os.write may take less than it is given
+                    view = view[os.write(descriptor, view):]
+        finally:
+            os.close(descriptor)
+    except OSError as error:
+        raise cannot_write(path, error) from None
 
 
 def create_folder(path: Path) -> list[Path]:
