@@ -173,27 +173,26 @@ class OnnxRuntimeSession:
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
 
-    def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int) -> tuple[np.ndarray, ...]:
+    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0, *,
+            confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] disparity on session ``stream`` (one caller at a time
+        each); with ``confidence`` (a ``confident`` graph), (that, float32 [N, 1, H, W] confidence in [0, 1]). A
+        failing graph or another shape: ModelError."""
+        if confidence and not self.confident:
+            raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
         if stream == 0:
             shape, runs = self._profiled
             self._profiled = (left.shape, runs + 1 if shape == left.shape else 1)
         try:
-            return self._bindings[stream].run(left, right)
+            outputs = self._bindings[stream].run(left, right)
         except _RUN_ERRORS as error:
             raise self._failed(left, error) from None
-
-    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on session ``stream`` (one caller at a time each); a
-        failing graph or another shape: ModelError."""
-        return self._outputs(left, right, stream)[0]
+        return outputs if confidence else outputs[0]
 
     def run_confidence(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """float32 [N, C, H, W] pair -> (float32 [N, 1, H, W] disparity, float32 [N, 1, H, W] confidence in [0, 1])
         on session ``stream``; ModelError for a graph without a confidence output."""
-        if not self.confident:
-            raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
-        disparity, confidence = self._outputs(left, right, stream)
-        return disparity, confidence
+        return self.run(left, right, stream, confidence=True)
 
     def macs(self, shape: tuple[int, ...]) -> dict[str, tuple[str, int]]:
         """Frame shape [N, C, H, W] -> {node name: (op type, multiply-accumulates per run of the whole batch)} of
