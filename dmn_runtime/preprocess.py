@@ -11,52 +11,17 @@ from dmn_runtime.validation.arrays import check_ndarray
 from dmn_runtime.validation.sizes import check_size, scaled_size
 
 
-# (dtype kind, bytes per sample) of the pixels the network takes -> the factor that maps them onto [0, 1].
+# (dtype kind, bytes per sample) of the pixels the network takes (uint8, uint16 in either byte order) -> the factor
+# that maps them onto [0, 1].
 _UNIT_SCALES = {("u", 1): np.float32(1.0 / 255.0), ("u", 2): np.float32(1.0 / 65535.0)}
-
-
-def _unit_scale(dtype: np.dtype) -> np.float32:
-    """uint8 -> 1/255, uint16 (either byte order) -> 1/65535; InputError for any other dtype."""
-    scale = _UNIT_SCALES.get((dtype.kind, dtype.itemsize))
-    if scale is None:
-        raise InputError(f"{dtype} images are not supported (uint8 or uint16)")
-    return scale
-
-
-def to_channels(image: np.ndarray, in_channels: int) -> np.ndarray:
-    """uint8/uint16 H x W[, 1|3|4] -> same dtype H x W x in_channels (RGB->luma BT.601, gray->RGB, alpha dropped),
-    in the machine's byte order."""
-    if not image.dtype.isnative:  # a big-endian uint16 image: the same values in the machine's byte order
-        image = image.astype(image.dtype.newbyteorder("="))
-    if image.ndim == 2:
-        image = image[:, :, None]
-    if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
-        raise InputError(f"image of shape {image.shape} is not gray, RGB or RGBA")
-    if image.shape[2] == 4:
-        image = image[:, :, :3]
-    if image.shape[2] == in_channels:
-        return image
-    if in_channels == 1:
-        return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)[:, :, None]
-    return np.repeat(image, 3, axis=2)
-
-
-def normalise(pixels: np.ndarray, *, channels_last: bool = True) -> np.ndarray:
-    """uint8/uint16 [..., H, W, C] (or [..., C, H, W] where not ``channels_last``), either byte order -> float32
-    [..., C, H, W] in [0, 1]: value / the dtype's maximum. The one scaling of inference and training alike."""
-    scale = _unit_scale(pixels.dtype)
-    # One copy into C-contiguous [..., C, H, W] (astype's default keeps the channels-last memory order, which the
-    # session would copy again), then scaled in place.
-    unit = (np.moveaxis(pixels, -1, -3) if channels_last else pixels).astype(np.float32, order="C")
-    unit *= scale
-    return unit
 
 
 def check_image(image: np.ndarray) -> None:
     """Raise InputError unless ``image`` is a plain (``validation.arrays.check_ndarray``: no matrix, no masked
     array) uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
     check_ndarray(image, "an image")
-    _unit_scale(image.dtype)
+    if (image.dtype.kind, image.dtype.itemsize) not in _UNIT_SCALES:
+        raise InputError(f"{image.dtype} images are not supported (uint8 or uint16)")
     if image.ndim == 3 and image.shape[2] not in (1, 3, 4) and image.shape[0] in (1, 3, 4):
         raise InputError(f"image of shape {image.shape} looks like C x H x W; give H x W x C "
                          "(image.transpose(1, 2, 0))")
@@ -80,7 +45,7 @@ def check_batch(images: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np
 
 def check_network_input(left: object, right: object, in_channels: int) -> None:
     """InputError unless ``left`` and ``right`` are a pair as the network takes it, float32 [N, C, H, W] in [0, 1]
-    each (what ``normalise`` makes), naming the side for another type, dtype or shape (C = ``in_channels``, N >= 1,
+    each (what ``to_network`` makes), naming the side for another type, dtype or shape (C = ``in_channels``, N >= 1,
     H, W at least the network's minimum), a value outside [0, 1] (uint8 0..255 given as float32 included) or NaN,
     and for two shapes."""
     for array, what in ((left, "left"), (right, "right")):
@@ -122,14 +87,30 @@ def prepare_pair(left: np.ndarray, right: np.ndarray, in_channels: int,
     """Two images H x W[, C] -> two float32 [C, h, w] in [0, 1] at ``scale`` x their size; InputError for two
     sizes, or a size the network does not take at ``scale``."""
     check_pair(left, right, scale)
-    return to_network(left, right, in_channels, scale)
+    return to_network(left, in_channels, scale), to_network(right, in_channels, scale)
 
 
-def to_network(left: np.ndarray, right: np.ndarray, in_channels: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Two uint8/uint16 images H x W[, C] of one size the network takes at ``scale`` (checked by the caller:
-    ``prepare_pair``, ``DisparityModel.prepare_images``) -> two float32 [C, h, w] in [0, 1] at ``scale`` x their
-    size."""
-    left, right = to_channels(left, in_channels), to_channels(right, in_channels)
+def to_network(image: np.ndarray, in_channels: int, scale: float = 1.0) -> np.ndarray:
+    """A uint8/uint16 image H x W[, 1|3|4], either byte order, checked by the caller (``check_image``, an image
+    ``io.images.read_images`` read; at ``scale`` of a size the network takes: ``check_pair``) -> float32
+    [in_channels, h, w] in [0, 1] at ``scale`` x its size: its channels converted (RGB -> luma BT.601, gray ->
+    RGB, alpha dropped), resized, then value / the dtype's maximum. The one conversion of inference and training
+    alike."""
+    if not image.dtype.isnative:  # a big-endian uint16 image: the same values in the machine's byte order
+        image = image.astype(image.dtype.newbyteorder("="))
+    if image.ndim == 2:
+        image = image[:, :, None]
+    if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
+        raise InputError(f"image of shape {image.shape} is not gray, RGB or RGBA")
+    if image.shape[2] == 4:
+        image = image[:, :, :3]
+    if image.shape[2] != in_channels:
+        image = (cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)[:, :, None] if in_channels == 1
+                 else np.repeat(image, 3, axis=2))
     if scale != 1.0:
-        left, right = resize(left, scale), resize(right, scale)
-    return normalise(left), normalise(right)
+        image = resize(image, scale)
+    # One copy into C-contiguous [C, H, W] (astype's default keeps the channels-last memory order, which the
+    # session would copy again), then scaled in place.
+    unit = np.moveaxis(image, -1, -3).astype(np.float32, order="C")
+    unit *= _UNIT_SCALES[image.dtype.kind, image.dtype.itemsize]
+    return unit

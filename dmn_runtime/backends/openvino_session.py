@@ -76,8 +76,8 @@ def _signal_stack_kept() -> Iterator[None]:
 
 
 def compile_on_cpu(core, model, config: dict | None = None):
-    """``core.compile_model(model, "CPU", config)`` with the calling thread's signal stack kept: the one way this
-    project compiles an OpenVINO model (a Core's first compilation loads its CPU plugin)."""
+    """``core.compile_model(model, "CPU", config)`` with the calling thread's signal stack kept (a Core's first
+    compilation loads its CPU plugin), as a session compiles its stages: for the benchmarks' own models."""
     with _signal_stack_kept():
         return core.compile_model(model, "CPU", config or {})
 
@@ -243,12 +243,14 @@ class OpenVinoSession:
                 return held[1]
             if self._compiled is None or self._compiled[0] != shape:
                 compiled = []
-                for stage in self._stages:
-                    model = self._model.clone()
-                    model.reshape({name: list(shape) for name in INPUT_NAMES})
-                    hint = _HINTS[self.precision] if stage.reduced else "f32"
-                    compiled.append(compile_on_cpu(self._core, self._stage_model(model, stage) if self._cut else model,
-                                                   {**self._config, "INFERENCE_PRECISION_HINT": hint}))
+                with _signal_stack_kept():  # the Core's first compilation loads its CPU plugin
+                    for stage in self._stages:
+                        model = self._model.clone()
+                        model.reshape({name: list(shape) for name in INPUT_NAMES})
+                        hint = _HINTS[self.precision] if stage.reduced else "f32"
+                        compiled.append(self._core.compile_model(
+                            self._stage_model(model, stage) if self._cut else model, "CPU",
+                            {**self._config, "INFERENCE_PRECISION_HINT": hint}))
                 if self.streams is None:
                     optimal = int(compiled[0].get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS"))
                     self.streams = max(1, min(MAX_STREAMS, optimal))
@@ -258,9 +260,13 @@ class OpenVinoSession:
             self._requests[stream] = (shape, requests)
             return requests
 
-    def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int) -> dict[str, np.ndarray]:
-        """float32 [N, C, H, W] pair -> every tensor the graph (or its stages) wrote, by name, on infer request
-        ``stream`` (its buffers: the next run overwrites them)."""
+    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0, *,
+            confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] disparity on infer request ``stream`` (one caller at a
+        time each); with ``confidence`` (a ``confident`` graph), (that, float32 [N, 1, H, W] confidence in [0, 1]).
+        A graph that fails is a ModelError."""
+        if confidence and not self.confident:
+            raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
         tensors = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         try:
             requests = self._requests_for(left.shape, stream)
@@ -272,21 +278,21 @@ class OpenVinoSession:
                              f"{_reason(error)}") from None
         if self.profiling:
             self._record(left.shape, requests)
-        return tensors
-
-    def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
-        """float32 [N, C, H, W] pair -> float32 [N, 1, H, W] on infer request ``stream`` (one caller at a time
-        each); a graph that fails is a ModelError."""
-        # The requests' output buffers are reused by the next frame: hand out a copy.
-        return np.array(self._outputs(left, right, stream)[OUTPUT_NAME], np.float32)
+        # The requests' output buffers are reused by the next frame: hand out copies.
+        disparity = np.array(tensors[OUTPUT_NAME], np.float32)
+        return (disparity, np.array(tensors[CONFIDENCE_NAME], np.float32)) if confidence else disparity
 
     def run_confidence(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """float32 [N, C, H, W] pair -> (float32 [N, 1, H, W] disparity, float32 [N, 1, H, W] confidence in [0, 1])
         on infer request ``stream``; ModelError for a graph without a confidence output."""
+        return self.run(left, right, stream, confidence=True)
+
+    def _outputs(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> dict[str, np.ndarray]:
+        """float32 [N, C, H, W] pair -> the graph's outputs by name (the disparity, and the confidence where it has
+        one), on infer request ``stream``: what the load's probe (``session.check_model``) checks."""
         if not self.confident:
-            raise ModelError(f"{one_line(self.path)}: the graph has no confidence output")
-        tensors = self._outputs(left, right, stream)
-        return np.array(tensors[OUTPUT_NAME], np.float32), np.array(tensors[CONFIDENCE_NAME], np.float32)
+            return {OUTPUT_NAME: self.run(left, right, stream)}
+        return dict(zip((OUTPUT_NAME, CONFIDENCE_NAME), self.run(left, right, stream, confidence=True)))
 
     def _record(self, shape: tuple[int, ...], requests: list) -> None:
         """Keep one run's per-node counters (a new frame shape starts the profile afresh)."""

@@ -2,36 +2,35 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.preprocess import (check_batch, check_image, check_pair, normalise, prepare_pair, resize,
-                                   to_channels)
+from dmn_runtime.preprocess import check_batch, check_image, check_pair, prepare_pair, resize, to_network
 
 
 @pytest.mark.parametrize("shape, channels, expected", [
-    ((4, 5), 3, (4, 5, 3)), ((4, 5, 1), 3, (4, 5, 3)), ((4, 5, 3), 3, (4, 5, 3)), ((4, 5, 4), 3, (4, 5, 3)),
-    ((4, 5), 1, (4, 5, 1)), ((4, 5, 3), 1, (4, 5, 1)), ((4, 5, 4), 1, (4, 5, 1)),
+    ((4, 5), 3, (3, 4, 5)), ((4, 5, 1), 3, (3, 4, 5)), ((4, 5, 3), 3, (3, 4, 5)), ((4, 5, 4), 3, (3, 4, 5)),
+    ((4, 5), 1, (1, 4, 5)), ((4, 5, 3), 1, (1, 4, 5)), ((4, 5, 4), 1, (1, 4, 5)),
 ])
-def test_to_channels_converts_to_the_models_channels(shape, channels, expected):
-    assert to_channels(np.zeros(shape, np.uint8), channels).shape == expected
+def test_to_network_converts_to_the_models_channels(shape, channels, expected):
+    assert to_network(np.zeros(shape, np.uint8), channels).shape == expected
 
 
 def test_gray_to_rgb_replicates_and_rgb_to_gray_is_bt601_luma():
     gray = np.array([[10, 200]], np.uint8)
-    np.testing.assert_array_equal(to_channels(gray, 3), np.repeat(gray[:, :, None], 3, 2))
+    np.testing.assert_allclose(to_network(gray, 3) * 255, np.repeat(gray[None].astype(np.float32), 3, 0), rtol=1e-6)
     rgb = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255]]], np.uint8)
-    np.testing.assert_array_equal(to_channels(rgb, 1)[0, :, 0], [76, 150, 29])  # 0.299, 0.587, 0.114
+    np.testing.assert_allclose(to_network(rgb, 1)[0, 0] * 255, [76, 150, 29], rtol=1e-6)  # 0.299, 0.587, 0.114
 
 
 @pytest.mark.parametrize("dtype, top", [(np.uint8, 255), (np.uint16, 65535)])
-def test_normalise_scales_by_the_dtype_maximum_to_chw(dtype, top):
+def test_to_network_scales_by_the_dtype_maximum_to_chw(dtype, top):
     image = np.array([[[0, top // 2, top]]], dtype)
-    out = normalise(image)
+    out = to_network(image, 3)
     assert (out.shape, out.dtype) == ((3, 1, 1), np.float32)
     np.testing.assert_allclose(out[:, 0, 0], [0, (top // 2) / top, 1], rtol=1e-6)
 
 
 def test_float_images_are_refused():
     with pytest.raises(InputError, match="^float32 images are not supported"):
-        normalise(np.zeros((2, 2, 3), np.float32))
+        check_image(np.zeros((2, 2, 3), np.float32))
 
 
 @pytest.mark.parametrize("left, right, message", [
@@ -60,10 +59,7 @@ BIG_ENDIAN = np.arange(2 * 3 * 3, dtype=np.uint16).reshape(2, 3, 3) * 3000
 def test_big_endian_uint16_images_are_the_same_values_as_native_ones(channels):
     swapped = BIG_ENDIAN.astype(">u2")
     check_image(swapped)
-    converted = to_channels(swapped, channels)
-    assert converted.dtype.isnative
-    np.testing.assert_array_equal(converted, to_channels(BIG_ENDIAN, channels))
-    np.testing.assert_array_equal(normalise(swapped), normalise(BIG_ENDIAN))
+    np.testing.assert_array_equal(to_network(swapped, channels), to_network(BIG_ENDIAN, channels))
 
 
 def test_a_big_endian_pair_is_prepared_as_a_native_one():
@@ -71,14 +67,6 @@ def test_a_big_endian_pair_is_prepared_as_a_native_one():
     expected = prepare_pair(left, left, 1, scale=1.5)
     for got, want in zip(prepare_pair(left.astype(">u2"), left.astype(">u2"), 1, scale=1.5), expected):
         np.testing.assert_array_equal(got, want)
-
-
-@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
-def test_normalise_of_a_channels_first_batch_is_each_image_normalised(dtype):
-    images = np.random.default_rng(1).integers(0, np.iinfo(dtype).max, (2, 4, 5, 3)).astype(dtype)
-    batch = normalise(images.transpose(0, 3, 1, 2), channels_last=False)
-    assert (batch.shape, batch.dtype, batch.flags.c_contiguous) == ((2, 3, 4, 5), np.float32, True)
-    np.testing.assert_array_equal(batch, np.stack([normalise(image) for image in images]))
 
 
 @pytest.mark.parametrize("images, message", [
