@@ -1,4 +1,5 @@
-"""A rendered stereo scene with exact disparity: the bundled sample, and test data with known truth.
+"""A rendered stereo scene with exact disparity: test data with known truth (the bundled sample is the street
+of tests/street.py).
 
 Fronto-parallel textured shapes in front of a background and a ground plane whose disparity grows
 towards the bottom row. The right view is rendered from the left one layer by layer, far to near, so

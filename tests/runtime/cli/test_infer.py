@@ -47,7 +47,7 @@ def test_with_warnings_as_errors_a_saturating_png_is_one_error_line_and_no_file(
         warnings.simplefilter("error")  # as PYTHONWARNINGS=error sets it
         result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png", "--vis", tmp_path / "v.png", "--model", "driving")
     assert (result.exit_code, result.stderr.splitlines()[-1]) == (
-        1, f"error: {tmp_path / 'd.png'}: 1503 disparity values above 255.996 px saturated in the 16-bit PNG")
+        1, f"error: {tmp_path / 'd.png'}: 13843 disparity values above 255.996 px saturated in the 16-bit PNG")
     assert sorted(tmp_path.iterdir()) == []
 
 
@@ -63,7 +63,7 @@ def test_with_warnings_as_errors_a_saturating_pair_fails_alone(tmp_path):
         result = infer(tmp_path / "left", tmp_path / "right", "-o", tmp_path / "out", "--model", "driving")
     assert result.exit_code == 1
     assert result.stderr.splitlines()[-2:-1] == [
-        f"failed: {tmp_path / 'out' / 'a.png'}: 1503 disparity values above 255.996 px saturated in the 16-bit PNG"]
+        f"failed: {tmp_path / 'out' / 'a.png'}: 13843 disparity values above 255.996 px saturated in the 16-bit PNG"]
     assert result.stderr.splitlines()[-1].startswith("1 pairs done, 1 failed, ")
     assert sorted(path.name for path in (tmp_path / "out").iterdir()) == ["b.png"]
 
@@ -90,7 +90,7 @@ def test_npy_vis_depth_and_ply_in_one_run(tmp_path, expected):
                    "--depth", tmp_path / "z.pfm", "--ply", tmp_path / "p.ply", "--focal", 500, "--baseline", 0.1)
     assert result.exit_code == 0, result.output
     np.testing.assert_array_equal(np.load(tmp_path / "d.npy"), expected)
-    assert cv2.imread(str(tmp_path / "v.png")).shape == (360, 640, 3)
+    assert cv2.imread(str(tmp_path / "v.png")).shape == (200, 1224, 3)
     np.testing.assert_allclose(read_pfm(tmp_path / "z.pfm"), 50 / expected, rtol=1e-6)
     assert b"element vertex %d\n" % (expected > 0).sum() in (tmp_path / "p.ply").read_bytes()[:200]
 
@@ -175,11 +175,11 @@ BAD_INPUTS = [
     pytest.param(written("empty.png", b""), ["{tmp}/empty.png", RIGHT, *OUT], f"{{tmp}}/empty.png: {UNREADABLE}",
                  id="empty_file"),
     pytest.param(written("small.png", np.zeros((100, 200, 3), np.uint8)), [LEFT, "{tmp}/small.png", *OUT],
-                 f"{LEFT}: left is 640x360 but right is 200x100", id="size_mismatch"),
+                 f"{LEFT}: left is 1224x200 but right is 200x100", id="size_mismatch"),
     pytest.param(written("a.png", np.zeros((6, 50, 3), np.uint8)), ["{tmp}/a.png", "{tmp}/a.png", *OUT],
                  "{tmp}/a.png: 50x6 is below the model's minimum of 8x8", id="too_small"),
     pytest.param(None, [LEFT, RIGHT, *OUT, "--scale", "0.01"],
-                 f"{LEFT}: 640x360 at scale 0.01: 6x4 is below the model's minimum of 8x8", id="scaled_too_small"),
+                 f"{LEFT}: 1224x200 at scale 0.01: 12x2 is below the model's minimum of 8x8", id="scaled_too_small"),
     pytest.param(written("m.onnx", b"\x08\x07garbage"), [LEFT, RIGHT, *OUT, "--model", "{tmp}/m.onnx"],
                  "{tmp}/m.onnx: cannot be loaded by ONNX Runtime", id="corrupt_model"),
     pytest.param(None, [LEFT, RIGHT, *OUT, "--model", "{bare}"],
@@ -272,11 +272,11 @@ def test_focal_and_baseline_must_be_finite_and_positive(tmp_path, option, value)
 def test_a_size_that_does_not_fit_in_memory_is_refused_with_a_scale_to_try(tmp_path, monkeypatch):
     from dmn_runtime.validation import memory
 
-    monkeypatch.setattr(memory, "available_memory", lambda: memory.BYTES_PER_PIXEL["inference"] * 640 * 360 // 4)
+    monkeypatch.setattr(memory, "available_memory", lambda: memory.BYTES_PER_PIXEL["inference"] * 1224 * 200 // 4)
     result = infer(LEFT, RIGHT, "-o", tmp_path / "d.png")
     assert result.exit_code == 1
-    assert result.stderr.splitlines()[-1] == (f"error: {LEFT}: 640x360 needs about 88 MiB for inference, more than the "
-                                              "22 MiB available; try --scale 0.5")
+    assert result.stderr.splitlines()[-1] == (f"error: {LEFT}: 1224x200 needs about 93 MiB for inference, more than "
+                                              "the 23 MiB available; try --scale 0.5")
     assert list(tmp_path.iterdir()) == []
 
 
