@@ -1,13 +1,13 @@
-"""The README's picture: the bundled sample pair, its true disparity and depth, and what the default model (and,
-with --adapt-minutes, that model adapted to the pair by dmn-adapt) makes of it, each row with its error map and
-its EPE / D1 against the sample's exact truth.
+"""The README's picture: the bundled sample pair and its true disparity, what the default model (and, with
+--adapt-minutes, that model adapted to the pair by dmn-adapt) makes of it, each row a disparity and its error map
+with its EPE / D1 against the sample's exact truth, and the depth, true and the default model's.
 
     python docs/sample_figure.py -o docs/images/sample.png --adapt-minutes 2 [--adapted kept.onnx]
     python docs/sample_figure.py -o docs/images/sample.png --adapted kept.onnx     # an adapted model kept before
 
 Every model's disparity, depth and disparity colours come from the commands themselves (dmn-infer -o, --depth,
---vis; dmn-adapt); this script scores them, colours the depth and the error and lays them out. Depth is for a camera with a 500 px focal length and a 10 cm baseline: the sample
-is rendered, so it has no calibration of its own.
+--vis; dmn-adapt); this script scores them, colours the depth and the error and lays them out. Depth is for the
+sample's camera (tests/street.py: KITTI's, a 721.5377 px focal length and a 0.5327 m baseline).
 """
 from __future__ import annotations
 
@@ -25,9 +25,9 @@ from dmn_runtime.io.formats import colorize, read_pfm
 from dmn_runtime.io.images import read_image
 from dmn_runtime.registry import DEFAULT_MODEL, sample_file
 
-FOCAL, BASELINE = 500.0, 0.1           # px, m: the depth's camera
-VIS_MAX, DEPTH_MAX, ERROR_MAX = 64.0, 12.0, 10.0  # px, m, px: the colour ranges of every panel
-PANEL = (256, 144)                     # width, height of a panel
+FOCAL, BASELINE = 721.5377, 0.5327    # px, m: the sample's camera (tests/street.py)
+VIS_MAX, DEPTH_MAX, ERROR_MAX = 64.0, 40.0, 10.0  # px, m, px: the colour ranges of every panel
+PANEL = (612, 100)                     # width, height of a panel: half the sample's 1224x200
 LINE_ROWS = 14                         # a label's line
 
 
@@ -72,31 +72,34 @@ def panel(image: np.ndarray, *label: str) -> np.ndarray:
     return np.vstack([strip, body])
 
 
-def model_row(name: str, model: str, truth: np.ndarray, folder: Path) -> tuple[np.ndarray, str]:
-    """One model's row (error map, disparity, depth) -> (uint8 RGB row, 'name: EPE x px, D1 y %')."""
+def model_row(name: str, model: str, truth: np.ndarray, folder: Path) -> tuple[np.ndarray, np.ndarray, str]:
+    """One model's row (disparity, error map) -> (uint8 RGB row, its depth's panel, 'name: EPE x px, D1 y %')."""
     disparity, depth, vis = infer(model, folder)
     scores = image_errors(disparity, truth, np.isfinite(truth)).metrics()
     score = f"EPE {scores['epe']:.2f} px, D1 {scores['d1']:.1f} %"
     error = coloured(np.abs(disparity - truth), ERROR_MAX, cv2.COLORMAP_INFERNO)
-    return np.hstack([panel(error, name, f"{score}; error 0-{ERROR_MAX:g} px"), panel(vis, name, "disparity"),
-                      panel(coloured(depth, DEPTH_MAX, cv2.COLORMAP_TURBO), name, "depth")]), f"{name}: {score}"
+    row = np.hstack([panel(vis, name, f"disparity, 0-{VIS_MAX:g} px"),
+                     panel(error, name, f"{score}; error 0-{ERROR_MAX:g} px")])
+    depth_panel = panel(coloured(depth, DEPTH_MAX, cv2.COLORMAP_TURBO), name, f"depth, 0-{DEPTH_MAX:g} m")
+    return row, depth_panel, f"{name}: {score}"
 
 
 def figure(adapted: Path | None, folder: Path) -> tuple[np.ndarray, list[str]]:
-    """-> (uint8 RGB picture: the truth's row, then one row per model, the lines of figures it shows)."""
+    """-> (uint8 RGB picture: the sample's row, one row per model, the depths' row; the lines of figures it shows)."""
     truth = read_pfm(sample_file("disparity.pfm"))
     rows = [np.hstack([panel(read_image(sample_file("left.png")), "the bundled sample", "left image"),
-                       panel(colorize(truth, VIS_MAX), "truth (exact)", f"disparity, 0-{VIS_MAX:g} px"),
-                       panel(coloured(FOCAL * BASELINE / truth, DEPTH_MAX, cv2.COLORMAP_TURBO), "truth",
-                             f"depth, 0-{DEPTH_MAX:g} m")])]
+                       panel(colorize(truth, VIS_MAX), "truth (exact)", f"disparity, 0-{VIS_MAX:g} px")])]
     models = [(f"{DEFAULT_MODEL} (the default)", DEFAULT_MODEL)]
     if adapted is not None:
         models.append((adapted_name(adapted), str(adapted)))
-    lines = []
+    lines, depths = [], [panel(coloured(FOCAL * BASELINE / truth, DEPTH_MAX, cv2.COLORMAP_TURBO), "truth",
+                               f"depth, 0-{DEPTH_MAX:g} m")]
     for number, (name, model) in enumerate(models):
-        row, line = model_row(name, model, truth, folder / f"run{number}")
+        row, depth, line = model_row(name, model, truth, folder / f"run{number}")
         rows.append(row)
         lines.append(line)
+        depths.append(depth)
+    rows.append(np.hstack(depths[:2]))
     return np.vstack(rows), lines
 
 

@@ -121,7 +121,7 @@ def test_a_batch_may_be_a_stacked_array(sample_pair):
     model = load_model("driving")
     left, right = sample_pair
     batch = model.predict_batch(np.stack([left, left]), np.stack([right, right]))
-    assert batch.shape == (2, 360, 640)
+    assert batch.shape == (2, 200, 1224)
     np.testing.assert_array_equal(batch[0], batch[1])
 
 

@@ -145,7 +145,7 @@ def test_a_bf16_model_reads_the_same_metadata_and_follows_the_frame_shape(sample
     assert (reduced.precision, reduced.provider, exact.precision) == ("bf16", "cpu", "fp32")
     small = [image[:64, :96] for image in sample_pair]
     assert reduced.predict(*small).shape == (64, 96)
-    assert reduced.predict(*sample_pair, scale=0.25).shape == (360, 640)  # recompiled for the new shape
+    assert reduced.predict(*sample_pair, scale=0.25).shape == (200, 1224)  # recompiled for the new shape
 
 
 @pytest.mark.bf16
@@ -317,7 +317,7 @@ def test_dmn_infer_runs_int8_and_says_so(tmp_path, int8_file):
     assert result.exit_code == 0, result.output
     assert result.stderr.splitlines()[:2] == ["int8 on OpenVINO: --precision int8",
                                               "model sintel (MPI Sintel), max disparity 255 px, provider cpu"]
-    assert read_pfm(tmp_path / "d.pfm").shape == (360, 640)
+    assert read_pfm(tmp_path / "d.pfm").shape == (200, 1224)
 
 
 @pytest.mark.onnx
