@@ -51,8 +51,9 @@ def test_scale_returns_disparity_at_the_input_size_in_input_pixels(sample_pair):
     left, right = sample_pair
     half = model.predict(left, right, scale=0.5)
     assert half.shape == left.shape[:2]
-    small = model.predict(cv2.resize(left, (320, 180), interpolation=cv2.INTER_AREA),
-                          cv2.resize(right, (320, 180), interpolation=cv2.INTER_AREA))
+    size = (left.shape[1] // 2, left.shape[0] // 2)
+    small = model.predict(cv2.resize(left, size, interpolation=cv2.INTER_AREA),
+                          cv2.resize(right, size, interpolation=cv2.INTER_AREA))
     np.testing.assert_allclose(half[::2, ::2].mean(), 2 * small.mean(), rtol=0.01)
 
 
