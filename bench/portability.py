@@ -25,7 +25,7 @@ from dmn_runtime.model import load_model
 from dmn_runtime.options import checked, path
 from dmn_runtime.preprocess import prepare_pair
 from dmn_runtime.registry import sample_file
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason
 
 from dmn_bench.graph_compare import check_one_model
 from dmn_bench.plan import seconds_option
@@ -73,9 +73,8 @@ ROUNDS = 5  # the runners are timed in alternating rounds, so that a busy machin
 
 
 def failure_line(failure: Exception) -> str:
-    """A runtime's refusal of a graph -> one line: the text after its last 'error: ' (OpenCV's own reason)."""
-    text = " ".join(str(failure).split())
-    return one_line(text[text.rfind("error: ") + 7:] if "error: " in text else text)[:200]
+    """A runtime's refusal of a graph -> one line: ``library_reason``'s (OpenCV's own reason, after its place)."""
+    return library_reason(failure, 200)
 
 
 def runners(paths: dict[str, Path], inputs: tuple[np.ndarray, np.ndarray], expected: np.ndarray):

@@ -16,7 +16,7 @@ from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs, r
 from dmn_runtime.backends.providers import PROVIDERS
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime import cpu as cpus
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason, one_line
 
 
 # Short names of the providers this onnxruntime build has (not a promise that they run), read once at import
@@ -162,7 +162,7 @@ class OnnxRuntimeSession:
 
     def _failed(self, left: np.ndarray, error: Exception) -> ModelError:
         return ModelError(f"{one_line(self.path)}: the graph failed at {left.shape[3]}x{left.shape[2]} "
-                          f"({one_line(str(error).splitlines()[0][:200])})")
+                          f"({library_reason(error, 200)})")
 
     def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> dict[str, np.ndarray]:
         """float32 [N, C, H, W] pair -> the graph's disparity (and confidence, where it has one) by name, as they

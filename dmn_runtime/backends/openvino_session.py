@@ -29,7 +29,7 @@ from dmn_runtime.backends.choice import MAX_STREAMS
 from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.memory import limit_note, memory_shortage
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason, one_line
 
 # OpenVINO's inference precision for each precision of dmn_runtime.backends.choice.PRECISIONS. An int8 model's
 # quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact. f32 is asked for
@@ -47,11 +47,10 @@ def _openvino(what: str):
 
 
 def _reason(error: RuntimeError) -> str:
-    """What an OpenVINO exception says, in one line: memory where it ran out (``memory.memory_shortage``), else its
-    last line (the first lines only say where it was raised: 'Exception from src/...cpp:117:'), and the
+    """What an OpenVINO exception says, in one line: memory where it ran out (``memory.memory_shortage``), else
+    ``library_reason``'s (the first lines only say where it was raised: 'Exception from src/...cpp:117:'), and the
     address-space limit where there is one."""
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()] or [type(error).__name__]
-    return memory_shortage(error) or "; ".join(filter(None, (one_line(lines[-1][:200]), limit_note())))
+    return memory_shortage(error) or "; ".join(filter(None, (library_reason(error, 200), limit_note())))
 
 
 class _SignalStack(ctypes.Structure):

@@ -33,7 +33,7 @@ from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.running.options import MAX_ACTORS, MAX_BATCH
 from dmn_runtime.running.signals import signals_kept
 from dmn_runtime.validation.choices import check_choice
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
 from dmn_runtime.inputs.pairs import StereoPair, file_pair
 
@@ -201,7 +201,7 @@ def _start(address: str | None) -> bool:
             ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
     except Exception as error:  # ray.init raises plain Exception too (a local node that did not start in 30 s)
         where = "a local Ray cluster" if address is None else f"the Ray cluster at {address}"
-        raise InputError(f"cannot reach {where} ({str(error).splitlines()[0][:200]})") from None
+        raise InputError(f"cannot reach {where} ({library_reason(error, 200)})") from None
     return True
 
 
@@ -213,12 +213,6 @@ def _carried_error(error: Exception) -> DmnError | None:
     named = re.findall(r"^dmn_runtime\.errors\.(\w+): (.*)$", str(error), re.MULTILINE)
     kind = getattr(errors, named[-1][0], None) if named else None
     return kind(named[-1][1]) if isinstance(kind, type) and issubclass(kind, DmnError) else None
-
-
-def _first_line(error: Exception) -> str:
-    """A Ray error's first line that says something (Ray's own start with the task's name and a traceback)."""
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
-    return next((line for line in lines if not line.startswith(("Traceback", "File "))), type(error).__name__)[:300]
 
 
 def _rows(pairs: list[StereoPair], folders: Outputs, job: RayJob, plan: ActorPlan) -> "ray.data.Dataset":
@@ -253,7 +247,7 @@ def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], I
     except ray.exceptions.RayError as error:
         carried = _carried_error(error)
         if carried is None:
-            raise DmnError(f"the Ray run failed: {one_line(_first_line(error))}") from None
+            raise DmnError(f"the Ray run failed: {library_reason(error)}") from None
         raise carried from None
     finally:
         data_logger.setLevel(level)

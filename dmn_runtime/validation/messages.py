@@ -11,6 +11,12 @@ _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029\ud800-\udfff]")
 # A terminal's escape sequence (a colour: CSI ... m; a title: OSC ... BEL) that a library puts in its messages.
 _ESCAPE = re.compile(r"\x1b(?:\[[0-?]*[ -/]*[@-~]|\][^\x07\x1b]*(?:\x07|\x1b\\)|[@-Z\\-_])")
 _SENTENCE_END = re.compile(r"(?<=[.!?])\s+")
+# A line that only says where a library raised (OpenVINO's 'Exception from src/.../core.cpp:117:', Ray's task
+# 'ray::Runner.run() (pid=7, ip=10.0.0.1)', a traceback's header and frames), and the place that leads a line of
+# OpenCV's ('OpenCV(4.12) /src/resize.cpp:4208: error: ').
+_WHERE_LINE = re.compile(r"^(Exception from \S+:\d+:|ray::\S+ \(pid=\d+.*\)|Traceback \(most recent call last\):"
+                         r"|File \".*)$")
+_WHERE_PREFIX = re.compile(r"^.*?\S+:\d+: error: ")
 
 
 def one_line(text: object) -> str:
@@ -26,10 +32,12 @@ def one_line(text: object) -> str:
 
 def library_reason(error: BaseException, limit: int = 300) -> str:
     """A library's exception -> its reason as one line of ours, never cut mid-way: the whole sentences of its first
-    line that fit in ``limit`` characters (a list it introduces, 'Next steps:', left out; a first sentence past
-    ``limit`` ends in '...' at a word), terminal escape sequences removed, then its explicit cause's reason in
-    brackets; its type's name where it has no text."""
-    text = _ESCAPE.sub("", str(error)).strip().split("\n")[0]
+    line that says more than where it was raised (``_WHERE_LINE``, ``_WHERE_PREFIX``) that fit in ``limit``
+    characters (a list it introduces, 'Next steps:', left out; a first sentence past ``limit`` ends in '...' at a
+    word), terminal escape sequences removed, then its explicit cause's reason in brackets; its type's name where
+    it has no text."""
+    lines = [line.strip() for line in _ESCAPE.sub("", str(error)).split("\n")]
+    text = _WHERE_PREFIX.sub("", next((line for line in lines if line and not _WHERE_LINE.match(line)), ""))
     sentences = [s for s in _SENTENCE_END.split(text.strip()) if s and not s.endswith(":")]
     reason = sentences[0] if sentences else type(error).__name__
     if len(reason) > limit:

@@ -22,6 +22,16 @@ def _caused(error: Exception, cause: Exception) -> Exception:
     pytest.param(ValueError("word " * 20), 30, "word word word word word word ...", id="one_long_sentence"),
     pytest.param(ValueError("\x1b]0;title\x07bad\tfile"), 300, "bad\\tfile", id="osc_and_control"),
     pytest.param(ValueError(), 300, "ValueError", id="no_text"),
+    pytest.param(RuntimeError("Exception from src/inference/src/cpp/core.cpp:117:\nException from src/inference/src/"
+                              "dev/plugin.cpp:54:\nInfer Request is busy\n\n"), 300, "Infer Request is busy",
+                 id="openvino_places_skipped"),
+    pytest.param(RuntimeError("OpenCV(4.12.0) /io/opencv/modules/dnn/src/onnx/onnx_importer.cpp:1061: error: "
+                              "(-2:Unspecified error) Node [Conv] parse error. Blob w not found"), 40,
+                 "(-2:Unspecified error) Node [Conv] ...", id="opencv_place_skipped"),
+    pytest.param(RuntimeError("ray::_Runner.run() (pid=4711, ip=10.0.0.1)\n  File \"/x/ray_engine.py\", line 3, in "
+                              "run\nValueError: no such pair"), 300, "ValueError: no such pair", id="ray_task_skipped"),
+    pytest.param(RuntimeError("Exception from src/a.cpp:1:\n" + "long " * 60), 50,
+                 "long long long long long long long long long long ...", id="openvino_cut_at_a_word"),
 ])
 def test_a_library_reason_is_whole_sentences_without_escapes(error, limit, reason):
     assert library_reason(error, limit) == reason
