@@ -5,6 +5,7 @@ import click
 
 from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, progress, reports_errors, say
 from dmn_runtime.io.reports import Column, format_table
+from dmn_runtime.running.signals import signal_exit_code, signals_stop
 
 from dmn_eval.plan import EvalOptions
 
@@ -80,7 +81,14 @@ def main(**options) -> int:
     from dmn_eval.run import run_plan
 
     plan = plan_eval(EvalOptions(**options))
-    report = run_plan(plan, progress=lambda items, length: progress(items, "images", length), say=say)
+    heard: list[str] = []
+    with signals_stop(heard.append):  # the first signal ends the scoring after the image in progress
+        report = run_plan(plan, progress=lambda items, length: progress(items, "images", length), say=say,
+                          heard=heard)
+    if heard:  # scores of a part of the set would read as the set's: no table, no --json
+        scored = ", ".join(f"{row['model']} {row['images']}" for row in report["results"])
+        say(f"interrupted by {heard[0]}: images scored of {report['samples']}: {scored}; no table, nothing written")
+        return signal_exit_code(heard[0])
     column = table_ii_column(plan.format_name, report["model_names"])
     paper = paper_rows(column) if column else []
     click.echo(format_rows(report["results"] + paper, confidence=plan.confidence))

@@ -1,10 +1,11 @@
 """dmn-eval's run: a checked plan -> a row per model (and per baseline), every path checked before any work."""
 from __future__ import annotations
 
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
+from dmn_runtime.running.signals import until_stopped
 from dmn_runtime.validation.paths import Input, check_paths
 
 from dmn_eval.datasets import Sample, read_dataset
@@ -63,9 +64,11 @@ def _load(plan: EvalPlan, name: str, say: Callable[[str], None]):
 
 
 def run_plan(plan: EvalPlan, *, progress: Callable[[Iterable, int], Iterable] = lambda items, length: items,
-             say: Callable[[str], None] = lambda line: None) -> dict:
-    """-> {"results": a row per model (and baseline), "problems": files the layout lacks, "model_names"}; ``say``
-    gets each model's variant line as it loads (the run's first lines).
+             say: Callable[[str], None] = lambda line: None, heard: Sequence[str] = ()) -> dict:
+    """-> {"results": a row per model (and baseline), "problems": files the layout lacks, "model_names",
+    "samples": how many images each row was to score}; ``say`` gets each model's variant line as it loads (the
+    run's first lines). A stop signal's name in ``heard`` (``signals_stop(heard.append)``) ends the scoring after
+    the image in progress (the rows then hold fewer images) and no adapted row is trained.
 
     The dataset is read and every path checked (no output is an input) before a model is loaded."""
     samples, problems = read_dataset(plan.format_name, plan.root, plan.render_pass)
@@ -78,12 +81,12 @@ def run_plan(plan: EvalPlan, *, progress: Callable[[Iterable, int], Iterable] = 
     runs += [(name, sgbm_predictor(loaded[0].max_disparity, filled=name == "sgbm-filled"),
               dict(skip_holes=name == "sgbm-valid")) for name in plan.baselines]
     rows = [evaluate(name, plan.format_name, samples, predict, nonoccluded=plan.noc, kitti_crop=plan.kitti_crop,
-                     progress=lambda items: progress(items, len(samples)), **how).row()
+                     progress=lambda items: progress(until_stopped(items, heard), len(samples)), **how).row()
             for name, predict, how in runs]
-    if plan.adapt_minutes is not None:
+    if plan.adapt_minutes is not None and not heard:
         rows += [_adapted_row(plan, name, label, samples, progress, say)
                  for name, label in zip(plan.models, labels)]
-    return {"results": rows, "problems": problems, "model_names": labels}
+    return {"results": rows, "problems": problems, "model_names": labels, "samples": len(samples)}
 
 
 def _labels(given: tuple[str, ...], loaded: list) -> list[str]:

@@ -27,6 +27,7 @@ from dmn_runtime.inputs.channel import Channel
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.running.outputs import Outputs, write_outputs
 from dmn_runtime.inputs.pairs import StereoPair
+from dmn_runtime.running.signals import signal_exit_code
 
 
 def latency_ms(latencies: Iterable[float]) -> dict[str, float]:
@@ -44,6 +45,8 @@ class RunSummary:
     skipped: int = 0  # pairs whose files were all there already (--skip-existing)
     dropped: int = 0  # live frames never run because a newer one came first (--realtime)
     latencies: list[float] = field(default_factory=list)  # s from capture to written, for live pairs
+    interrupted: str | None = None  # the stop signal that ended the run early ('SIGINT')
+    left: int | None = None  # with ``interrupted``: the pairs never run, where the run knew how many it had
 
     def latency_line(self) -> str:
         """'latency p50 .. ms, p90 .. ms, max .. ms (capture to output), N frames dropped'; '' without live pairs."""
@@ -59,16 +62,22 @@ class RunSummary:
 
     @property
     def exit_code(self) -> int:
+        """128 + N where a stop signal ended the run (SIGINT: 130), else 1 where a pair failed, else 0."""
+        if self.interrupted:
+            return signal_exit_code(self.interrupted)
         return 1 if self.failures else 0
 
     def line(self, provider: str) -> str:
         """The run's last line: pairs done, failed (and skipped), and the pairs per second where a pair was done (a
-        rate of 0.00 would say the run was slow, not that nothing was left to run)."""
+        rate of 0.00 would say the run was slow, not that nothing was left to run); led by 'interrupted by SIGINT: '
+        and with the pairs left where a signal ended it."""
         skipped = f", {self.skipped} skipped (already written)" if self.skipped else ""
         latency = f"; {self.latency_line()}" if self.latencies else ""
-        done = f"{self.done} pairs done, {len(self.failures)} failed{skipped}"
+        left = "" if self.left is None else f", {self.left} left"
+        done = (f"interrupted by {self.interrupted}: " if self.interrupted else "") + (
+            f"{self.done} pairs done, {len(self.failures)} failed{skipped}{left}")
         if not self.done:
-            return done + (": nothing left to run" if self.skipped and not self.failures else "")
+            return done + (": nothing left to run" if self.skipped and not (self.failures or self.interrupted) else "")
         return f"{done}, {self.pairs_per_second:.2f} pairs/s on {provider}{latency}"
 
 

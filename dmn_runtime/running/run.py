@@ -15,6 +15,7 @@ from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.running.pipeline import RunSummary, already_written, run_pair, run_pairs
 from dmn_runtime.running.options import InferOptions
 from dmn_runtime.running.plan import InferPlan
+from dmn_runtime.running.signals import until_stopped
 
 Progress = Callable[[Iterable, str, "int | None"], Iterator]
 
@@ -67,8 +68,9 @@ def _source(plan: InferPlan, resources: contextlib.ExitStack,
 
 
 def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Callable[[str], None],
-                progress: Progress) -> tuple[RunSummary, str]:
-    """The ray engine over image-file pairs -> (RunSummary, the provider the actors ran on)."""
+                progress: Progress, heard: list[str]) -> tuple[RunSummary, str]:
+    """The ray engine over image-file pairs -> (RunSummary, the provider the actors ran on); a stop signal's name
+    in ``heard`` ends it after the pairs already back."""
     from dmn_runtime.running.ray_engine import RayJob, plan_actors, run_pairs_on_ray
 
     todo = [pair for pair in pairs if not (options.skip_existing and already_written(folders, pair.name))]
@@ -79,7 +81,8 @@ def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Ca
                  model_options=dict(model=options.model, backend=options.backend, precision=options.precision,
                                     max_disparity=options.max_disparity, scale=options.scale),
                  address=options.ray_address, batch=options.batch or 4)
-    run = run_pairs_on_ray(todo, folders, job=job, progress=lambda rows: progress(rows, "pairs", len(todo)),
+    run = run_pairs_on_ray(todo, folders, job=job,
+                           progress=lambda rows: progress(until_stopped(rows, heard), "pairs", len(todo)),
                            note=say)
     run.summary.skipped = len(pairs) - len(todo)
     first = "no pair back" if run.first_result_seconds is None else (
@@ -89,8 +92,10 @@ def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Ca
 
 
 def _run_many(plan: InferPlan, model: DisparityModel, outputs: Outputs, pairs, live, *,
-              say: Callable[[str], None], progress: Progress, resources: contextlib.ExitStack) -> int:
-    """Many pairs into the output folders (and a --vis video) -> exit code; every failure is said as a line."""
+              say: Callable[[str], None], progress: Progress, resources: contextlib.ExitStack,
+              heard: list[str]) -> int:
+    """Many pairs into the output folders (and a --vis video) -> exit code; every failure is said as a line, and a
+    run that a signal stopped (its name in ``heard``) says so and exits as the signal (130, 143)."""
     options = plan.options
     sink = None
     if plan.vis_video:
@@ -100,15 +105,20 @@ def _run_many(plan: InferPlan, model: DisparityModel, outputs: Outputs, pairs, l
     created = [made for folder in folders.paths().values() for made in create_folder(folder)]
     try:
         if options.engine == "ray":
-            summary, provider = _run_on_ray(options, pairs, folders, say=say, progress=progress)
+            summary, provider = _run_on_ray(options, pairs, folders, say=say, progress=progress, heard=heard)
         else:
-            summary = run_pairs(model, pairs, folders=folders, scale=options.scale, vis_video=sink,
-                                progress=lambda items: progress(items, "pairs", None if plan.video else len(pairs)),
+            length = None if plan.video else len(pairs)
+            summary = run_pairs(model, until_stopped(pairs, heard), folders=folders, scale=options.scale,
+                                vis_video=sink, progress=lambda items: progress(items, "pairs", length),
                                 skip_existing=options.skip_existing, read_ahead=not options.realtime,
                                 on_halt=(lambda: live.stop("an error")) if live else None)
             provider = model.provider
     finally:
         remove_if_empty(created)
+    if heard:
+        summary.interrupted = heard[0]
+        summary.left = None if plan.video else (len(pairs) - summary.done - len(summary.failures)
+                                                - summary.skipped)
     summary.failures[:0] = plan.unmatched
     if live:
         live.close()  # the grabbers stop counting
@@ -128,7 +138,8 @@ def run_plan(plan: InferPlan, *, say: Callable[[str], None], progress: Progress 
              stop_on_signals: Callable[[Callable[[str], None]], ContextManager] = contextlib.nullcontext) -> int:
     """Run ``plan`` -> exit code (0: every pair done, 1: some failed). ``say`` prints each line the run reports,
     ``progress(items, label, length)`` wraps the stream of pairs, and ``stop_on_signals(stop)`` is held around a
-    live run so that a signal ends it through ``stop(name)``. Inputs are read, streams opened and the model
+    run of many pairs so that a signal ends it through ``stop(name)`` (a live one's source; any other after the
+    pairs it took, its summary saying so, and the exit code the signal's). Inputs are read, streams opened and the model
     loaded in this order before any file is written; live captures are released on every path; a
     calibration that leaves no valid depth over the model's disparities is refused before the first pair."""
     options = plan.options
@@ -137,13 +148,17 @@ def run_plan(plan: InferPlan, *, say: Callable[[str], None], progress: Progress 
                        else StereoCalibration(options.focal, options.baseline))
         one = plan.source == "pair"
         pairs, live = (plan.pairs, None) if one else _source(plan, resources, stop_on_signals)
+        heard: list[str] = []  # a live run's stop is its source's (_source); any other ends after the pairs it took
+        if not (one or live):
+            resources.enter_context(stop_on_signals(heard.append))
         model = _load(plan, say)
         if calibration is not None:  # the output's disparities, in px of the input, reach max disparity / scale
             check_depth_range(calibration, model.max_disparity / options.scale)
         vis_max = model.max_disparity if plan.outputs.vis_max is None else plan.outputs.vis_max
         outputs = replace(plan.outputs, vis_max=vis_max, calibration=calibration)
         if not one:
-            return _run_many(plan, model, outputs, pairs, live, say=say, progress=progress, resources=resources)
+            return _run_many(plan, model, outputs, pairs, live, say=say, progress=progress, resources=resources,
+                             heard=heard)
         disparity = run_pair(model, plan.pairs[0], outputs, scale=options.scale)
         written = ", ".join(str(path) for path in outputs.paths().values())
         say(f"{options.left}: {disparity.shape[1]}x{disparity.shape[0]}, disparity {disparity.min():.2f} .. "

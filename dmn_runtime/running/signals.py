@@ -10,7 +10,9 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator, TypeVar
+
+T = TypeVar("T")
 
 # The signals that end a command: Ctrl-C, kill and a hang-up (where the platform has it).
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
@@ -44,6 +46,20 @@ def raise_stop(error: BaseException) -> None:
         if isinstance(link, KeyboardInterrupt) or (isinstance(link, SystemExit) and link.code in codes):
             raise link from None
         pending += [link.__cause__, link.__context__]
+
+
+def signal_exit_code(name: str) -> int:
+    """A stop signal's name ('SIGTERM') -> the exit code of a command it stopped (128 + N: 143)."""
+    return 128 + signal.Signals[name].value
+
+
+def until_stopped(items: Iterable[T], heard: list[str]) -> Iterator[T]:
+    """``items`` until a stop signal's name is in ``heard`` (what ``signals_stop(heard.append)`` fills): a run of
+    many pairs then ends after the pairs it already took, and still reports."""
+    for item in items:
+        if heard:
+            return
+        yield item
 
 
 def exit_on_signals() -> None:

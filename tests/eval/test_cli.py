@@ -473,3 +473,22 @@ def test_a_model_name_in_the_table_is_one_line():
 
     table = format_rows([{"model": "a\nb.onnx", "dataset": "list", "images": 1}])
     assert len(table.splitlines()) == 2 and table.splitlines()[1].split()[:3] == ["a\\nb.onnx", "list", "1"]
+
+
+@pytest.mark.parametrize("name, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_run_stopped_by_a_signal_says_how_far_it_got_and_writes_no_table(listed, monkeypatch, name, code):
+    import contextlib
+
+    from dmn_eval import cli
+
+    def stop_on_enter(stop):  # as a signal before the first image would
+        stop(name)
+        return contextlib.nullcontext()
+
+    monkeypatch.setattr(cli, "signals_stop", stop_on_enter)
+    result = CliRunner().invoke(main, ["--format", "list", "--root", str(listed / "pairs.txt"), "--model",
+                                       "kitti2015", "--baseline", "sgbm", "--json", str(listed / "e.json")])
+    assert (result.exit_code, result.stdout) == (code, "")
+    assert said(result).splitlines()[-1] == (f"interrupted by {name}: images scored of 1: kitti2015 0, sgbm 0; "
+                                             "no table, nothing written")
+    assert not (listed / "e.json").exists()

@@ -1,7 +1,11 @@
 """run_plan: what a planned dmn-infer run writes and says, for many pairs (folders, patterns, a list, videos,
 live streams): a bad pair is reported and skipped, and has none of its files."""
+import contextlib
+import os
 import re
 import shutil
+import signal
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -12,11 +16,12 @@ from dmn_runtime.backends.budget import check_accuracy
 from dmn_runtime.confidence import predict_with_confidence
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.formats import colorize, read_pfm
-from dmn_runtime.io.images import video_frames
+from dmn_runtime.io.images import video_frames, write_image
 from dmn_runtime.registry import DEFAULT_MODEL, card
 from dmn_runtime.running import run as running
 from dmn_runtime.running.plan import InferOptions, plan_infer
 from dmn_runtime.running.run import run_plan
+from dmn_runtime.running.signals import signals_stop
 
 from ...helpers import DEFAULT_LINE, EXACT, SAMPLES, write_video
 
@@ -298,6 +303,54 @@ def test_a_live_run_holds_the_signal_stop_around_its_pairs(tmp_path, small_pair)
     assert (code, held) == (0, ["enter", "exit"]) and VARIANT_LINE.fullmatch(lines[0])
     assert lines[-2:] == [f"{sbs}: 0 frames captured, stopped by SIGINT",
                           "0 pairs done, 0 failed"]
+
+
+class StopOnEnter:
+    """A signal stop that hears ``name`` as the run enters it, as a signal before the first pair would."""
+
+    def __init__(self, name):
+        self.name = name
+
+    def __call__(self, stop):
+        stop(self.name)
+        return contextlib.nullcontext()
+
+
+@pytest.mark.parametrize("name, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_folder_run_stopped_by_a_signal_says_so_in_its_summary_and_exits_as_the_signal(tmp_path, name, code):
+    left, right = folders(tmp_path, ["a.png", "b.png", "c.png"])
+    lines = []
+    got = run_plan(plan_infer(InferOptions(left=left, right=right, output=tmp_path / "out", **EXACT)),
+                   say=lines.append, stop_on_signals=StopOnEnter(name))
+    assert (got, lines[-1]) == (code, f"interrupted by {name}: 0 pairs done, 0 failed, 3 left")
+    assert not (tmp_path / "out").exists()  # the folders it made for nothing are gone
+
+
+def test_a_real_sigint_ends_a_folder_run_after_the_pairs_it_took_with_a_summary(tmp_path, small_pair):
+    for side, image in zip(("left", "right"), small_pair):
+        (tmp_path / side).mkdir()
+        for index in range(16):
+            write_image(tmp_path / side / f"{index:02d}.png", image)
+    heard = threading.Event()
+
+    def stop_on_signals(stop):
+        return signals_stop(lambda signal_name: (stop(signal_name), heard.set()))
+
+    def interrupt_after_the_first(items, label, length):
+        for index, item in enumerate(items):
+            if index == 1:
+                os.kill(os.getpid(), signal.SIGINT)  # heard by the main thread's handler
+                assert heard.wait(10)
+            yield item
+
+    lines = []
+    got = run_plan(plan_infer(InferOptions(left=str(tmp_path / "left"), right=str(tmp_path / "right"),
+                                           output=tmp_path / "out", **EXACT)),
+                   say=lines.append, progress=interrupt_after_the_first, stop_on_signals=stop_on_signals)
+    done, left = map(int, re.fullmatch(r"interrupted by SIGINT: (\d+) pairs done, 0 failed, (\d+) left, "
+                                       r"[0-9.]+ pairs/s on cpu", lines[-1]).groups())
+    assert (got, done + left) == (130, 16) and 1 <= done < 16 and len(names(tmp_path / "out")) == done
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the run's handler is gone
 
 
 def every_file(folder):
