@@ -52,8 +52,21 @@ def recorded_pairs(source: str, left: str | None, right: str | None,
                                  *(Input("--list", path) for pair in pairs for path in pair.paths)]
     if source == "images":
         pairs, unmatched = image_pairs(left, right)
-        inputs = [Input(option, path) for option, side in sides for path in (
-            images_in(side).values() if argument_kind(side) == "pattern" else [Path(side)])]
+        inputs = [entry for option, side in sides for entry in side_inputs(option, side)]
         return pairs, [f"{name}: no partner on the other side" for name in unmatched], inputs
     inputs = [Input(option, Path(side)) for option, side in sides if side is not None]
     return ([file_pair(left, right)] if source == "pair" else []), [], inputs
+
+
+def side_inputs(option: str, side: str) -> list[Input]:
+    """A folder or a glob pattern of images (``images_in``) given as ``option`` -> what it reads, as inputs no
+    output may be or be read back as: the folder, by its own files; a pattern's files, and the folder its
+    matching starts from, by its own files or (a folder part with glob characters, 'L/*/a.png', which an output
+    folder L/out's a.png would match) whole."""
+    if argument_kind(side) != "pattern":
+        return [Input(option, Path(side), whole=False)]
+    parts = Path(side).parts
+    magic = next(index for index, part in enumerate(parts) if any(character in part for character in "*?["))
+    start = Path(*parts[:magic]) if magic else Path(".")
+    return [*(Input(option, path) for path in images_in(side).values()),
+            Input(option, start, whole=magic < len(parts) - 1)]

@@ -94,7 +94,7 @@ def _check_outputs(options: InferOptions, source: str, vis_video: bool) -> None:
 def _live_inputs(options: InferOptions) -> list[Input]:
     """The capture files live input reads, and the folder of a numbered image pattern (frame_%06d.png)."""
     inputs = [Input("--capture", Path(url)) for url in options.captures if Path(url).is_file()]
-    return inputs + [Input("--capture", Path(url).parent) for url in options.captures
+    return inputs + [Input("--capture", Path(url).parent, whole=False) for url in options.captures
                      if "%" in Path(url).name and Path(url).parent.is_dir()]
 
 

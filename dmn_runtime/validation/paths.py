@@ -1,5 +1,6 @@
 """Paths: one plan of a run's inputs and outputs, checked before any work, so that nothing a command is given can
-be lost: no output is, or lies inside, an input; no two outputs are one path or lie one inside the other; an
+be lost: no output is an input, or lies where the run reads its inputs (inside an input folder read whole, a file
+in a folder whose own files are read: ``Input.whole``), so that no output is read back as an input; no two outputs are one path or lie one inside the other; an
 output folder holds no input; every output has its kind's suffix and a folder that takes new files.
 
 Paths are compared as files, not as text: each is named by its file's (st_dev, st_ino), or, where it is not there
@@ -24,9 +25,13 @@ from dmn_runtime.validation.messages import one_line, os_reason
 
 @dataclass(frozen=True)
 class Input:
-    """A path the run reads: a file, or a folder whose files it reads. ``option`` names it in messages."""
+    """A path the run reads: a file, or a folder whose files it reads. ``option`` names it in messages. A folder
+    ``whole`` is read with everything below it (a dataset's root); one not ``whole`` only by its own files (a
+    folder of images, the folder of a pattern 'L/*.png' or of a numbered capture 'C/%02d.png'): an output folder
+    inside it is never read back, a file written into it could be."""
     option: str
     path: Path
+    whole: bool = True
 
 
 @dataclass(frozen=True)
@@ -124,7 +129,7 @@ def check_paths(inputs: Iterable[Input], outputs: Sequence[Output]) -> None:
             source = chains[id(entry)]
             if where[0] == source[0]:
                 raise OutputError(f"{_name(output)}: is the input {_name(entry)}; it would be overwritten")
-            if source[0] in where[1:]:
+            if source[0] in where[1:] and (entry.whole or (where[1] == source[0] and not output.folder)):
                 raise OutputError(f"{_name(output)}: lies inside the input folder {_name(entry)}")
             if output.folder and where[0] in source[1:]:
                 raise OutputError(f"{_name(output)}: the output folder holds the input {_name(entry)}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from dmn_runtime.inputs.sources import side_inputs
 from dmn_runtime.validation.paths import Input, check_paths
 
 from dmn_export.options import Report
@@ -63,11 +64,12 @@ def _inputs(source: Path, plan: QuantizePlan, user_pairs) -> list[Input]:
     """What the run reads: the source model, the calibration list or folders, and each calibration image."""
     options = plan.options
     inputs = [Input("MODEL", source)]
-    for option, value in (("--calibration-list", options.calibration_list),
-                          ("--calibration-left", options.calibration_left),
+    if options.calibration_list is not None:
+        inputs.append(Input("--calibration-list", Path(options.calibration_list)))
+    for option, value in (("--calibration-left", options.calibration_left),
                           ("--calibration-right", options.calibration_right)):
-        if value is not None:
-            inputs.append(Input(option, Path(value)))
+        if value is not None:  # a folder or pattern of images, read as dmn-infer reads one
+            inputs += side_inputs(option, str(value))
     pairs = user_pairs[0] if user_pairs else []
     return inputs + [Input("calibration", path) for pair in pairs for path in pair.paths or ()]
 

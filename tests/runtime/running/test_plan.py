@@ -191,9 +191,6 @@ CONFLICTS = [
                  id="confidence_onto_the_left_image"),
     pytest.param(options(output="d.png", confidence="d.png"), "d.png: given to both -o and --confidence",
                  id="confidence_and_disparity_one_file"),
-    pytest.param(options(FOLDERS, output="out", confidence="left/c"),
-                 "left/c (--confidence): lies inside the input folder left (LEFT)",
-                 id="confidence_folder_inside_the_left_folder"),
     pytest.param(options(output="left"), "left: -o output must end in .png, .pfm, .npy", id="folder_for_one_pair"),
     pytest.param(options(output="no/such/d.png"), "no/such/d.png: cannot write (No such file or directory)",
                  id="unwritable"),
@@ -228,8 +225,8 @@ CONFLICTS = [
                  "overwritten", id="vis_onto_the_right_image"),
     pytest.param(options(FOLDERS, output="left"), "left (-o): is the input left (LEFT); it would be overwritten",
                  id="output_onto_the_left_folder"),
-    pytest.param(options(FOLDERS, output="right/out"), "right/out (-o): lies inside the input folder right (RIGHT)",
-                 id="output_inside_the_right_folder"),
+    pytest.param(options(left="x*/a_l.png", right="x*/a_r.png", output="xo"),  # xo/a_l.png would match
+                 "xo (-o): lies inside the input folder . (LEFT)", id="output_folder_a_folder_pattern_would_read"),
     pytest.param(options(FOLDERS, output="."), ". (-o): the output folder holds the input left (LEFT)",
                  id="output_folder_holding_the_inputs"),
     pytest.param(options(left="x/*_l.png", right="x/*_r.png", output="x"),
@@ -241,8 +238,8 @@ CONFLICTS = [
                  id="vis_onto_the_capture_file"),
     pytest.param(options({}, captures=("x/frame_%06d.png",), sbs=True, output="x"),
                  "x (-o): is the input x (--capture); it would be overwritten", id="output_onto_a_numbered_pattern"),
-    pytest.param(options({}, captures=("x/frame_%06d.png",), sbs=True, output="x/out"),
-                 "x/out (-o): lies inside the input folder x (--capture)", id="output_inside_a_numbered_pattern"),
+    pytest.param(options({}, captures=("x/frame_%06d.png",), sbs=True, vis="x/v.avi"),
+                 "x/v.avi (--vis): lies inside the input folder x (--capture)", id="vis_video_into_a_numbered_pattern"),
     pytest.param(options({}, captures=("x/f_%04d.png",), sbs=True, output="x/out"),
                  "x/f_%04d.png: no file matches the numbered pattern (looked for x/f_[0-9]*.png)",
                  id="a_numbered_pattern_that_matches_nothing_is_named_first"),
@@ -297,6 +294,17 @@ def test_a_conflict_is_refused_with_one_exact_line_before_any_work(scene, given,
 def test_the_plan_names_the_source_and_the_output_form(given, source, vis_video):
     plan = plan_infer(given)
     assert (plan.source, plan.vis_video) == (source, vis_video)
+
+
+@pytest.mark.parametrize("given", [
+    pytest.param(options(FOLDERS, output="right/out", confidence="left/c"), id="folders"),
+    pytest.param(options(left="left/*.png", right="right/*.png", output="left/out"), id="patterns"),
+    pytest.param(options({}, captures=("x/frame_%06d.png",), sbs=True, output="x/out", frames=1),
+                 id="numbered_pattern"),
+])
+def test_an_output_folder_inside_a_folder_whose_own_files_are_read_is_accepted_for_every_input_kind(scene, given):
+    """It is never read back as an input (the folder's own files are), nor does it overwrite one."""
+    assert plan_infer(given).outputs.disparity == Path(given.output)
 
 
 def test_folders_are_paired_by_name_before_any_work(scene):
