@@ -318,3 +318,61 @@ def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float
               "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
     write_bytes(path, header.encode("ascii"), points, files=files)
     return len(z)
+
+
+_PNG_SIGNATURE, _PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"  # the first 8 and last 8 bytes of a whole PNG
+_PFM_HEADER = re.compile(rb"\A(P[fF])\s*\n\s*(\d+)\s+(\d+)\s*\n\s*([-+0-9.eE]+)\s*\n")
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+_HEAD = 4096  # bytes enough for any header these writers write
+
+
+def _pfm_bytes(head: bytes) -> int | None:
+    match = _PFM_HEADER.match(head)
+    if match is None:
+        return None
+    channels = 3 if match.group(1) == b"PF" else 1
+    return match.end() + int(match.group(2)) * int(match.group(3)) * channels * 4
+
+
+def _npy_bytes(head: bytes) -> int | None:
+    handle = io.BytesIO(head)
+    try:
+        version = np.lib.format.read_magic(handle)
+        shape, _, dtype = _NPY_HEADERS[version](handle)
+    except (ValueError, KeyError, EOFError):
+        return None
+    return handle.tell() + math.prod(shape) * dtype.itemsize
+
+
+def _ply_bytes(head: bytes) -> int | None:
+    end = head.find(b"end_header\n")
+    lines = head[:end].decode("ascii", "replace").splitlines() if end > 0 else []
+    vertices = [line.split() for line in lines if line.startswith("element vertex ")]
+    fields = [line.split() for line in lines if line.startswith("property ")]
+    if not lines or lines[0] != "ply" or len(vertices) != 1 or any(len(field) != 3 for field in fields):
+        return None
+    if not vertices[0][2].isdigit() or any(field[1] not in _PLY_SIZES for field in fields):
+        return None
+    return end + len(b"end_header\n") + int(vertices[0][2]) * sum(_PLY_SIZES[field[1]] for field in fields)
+
+
+def incomplete(path: Path) -> str | None:
+    """An existing output file -> why it is no whole file of the format its suffix names ('0 bytes', no header of
+    its format, fewer or more bytes than its header declares, a PNG without its end), read from its first and last
+    bytes and its size alone; None where it is whole (what --skip-existing may keep as written)."""
+    size = Path(path).stat().st_size
+    if size == 0:
+        return "0 bytes"
+    suffix = Path(path).suffix.lower()
+    with open(path, "rb") as handle:
+        head = handle.read(_HEAD)
+        handle.seek(max(0, size - len(_PNG_END)))
+        tail = handle.read()
+    if suffix == ".png":
+        whole = head.startswith(_PNG_SIGNATURE) and tail == _PNG_END
+        return None if whole else "no PNG signature or no PNG end"
+    declared = {".pfm": _pfm_bytes, ".npy": _npy_bytes, ".ply": _ply_bytes}.get(suffix, lambda head: size)(head)
+    if declared is None:
+        return f"no {suffix[1:].upper()} header"
+    return None if declared == size else f"{size} bytes where its header declares {declared}"

@@ -19,13 +19,13 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from dmn_runtime.confidence import lr_confidence, mirrored_batch, predict_with_confidence, split_views
-from dmn_runtime.errors import DmnError, InputError, ProviderError
-from dmn_runtime.io.formats import colorize
+from dmn_runtime.errors import DmnError, InputError, OutputError, ProviderError
+from dmn_runtime.io.formats import colorize, incomplete
 from dmn_runtime.io.images import VideoSink
 from dmn_runtime.model import DisparityModel, PreparedBatch
 from dmn_runtime.inputs.channel import Channel
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.running.outputs import Outputs, write_outputs
+from dmn_runtime.running.outputs import OPTIONS, Outputs, write_outputs
 from dmn_runtime.inputs.pairs import StereoPair
 from dmn_runtime.running.signals import signal_exit_code
 
@@ -111,9 +111,17 @@ def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, *, scale
 
 
 def already_written(folders: Outputs, name: str) -> bool:
-    """Whether every file the pair ``name`` would write into ``folders`` is there as a file (what --skip-existing
-    skips; a folder in a file's place is not a written file, so the pair runs and reports it)."""
-    return all(path.is_file() for path in folders.for_pair(name).paths().values())
+    """Whether every file the pair ``name`` would write into ``folders`` is there as a whole file (what
+    --skip-existing skips; a folder in a file's place is not a written file, so the pair runs and reports it);
+    OutputError naming a file of the pair that is there but is no whole file of its format (empty, cut short:
+    ``formats.incomplete``): --skip-existing keeps what is there, so the pair fails and the file stays."""
+    paths = folders.for_pair(name).paths()
+    for kind, path in paths.items():
+        reason = incomplete(path) if path.is_file() else None
+        if reason is not None:
+            raise OutputError(f"{one_line(path)}: is there but is no whole {OPTIONS[kind]} file ({reason}); "
+                              "--skip-existing keeps it: remove it to run the pair")
+    return all(path.is_file() for path in paths.values())
 
 
 def write_pair(folders: Outputs, pair: StereoPair, disparity: np.ndarray, left: np.ndarray, *,
@@ -169,10 +177,10 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
         except DmnError as error:
             yield _Item(None, str(error))
             return
-        if skip_existing and already_written(folders, pair.name):
-            yield _Item(pair, skipped=True)
-            continue
         try:
+            if skip_existing and already_written(folders, pair.name):
+                yield _Item(pair, skipped=True)
+                continue
             left, right = pair.load()
             mirrored = folders.needs_confidence() and not model.confident
             lefts, rights = mirrored_batch(left, right) if mirrored else ([left], [right])

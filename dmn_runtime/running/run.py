@@ -7,6 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable, ContextManager, Iterable, Iterator
 
+from dmn_runtime.errors import DmnError
 from dmn_runtime.io.atomic import create_folder, remove_if_empty
 from dmn_runtime.io.calibration import StereoCalibration, check_depth_range, read_calibration
 from dmn_runtime.io.images import VideoSink, video_fps
@@ -16,6 +17,7 @@ from dmn_runtime.running.pipeline import RunSummary, already_written, run_pair, 
 from dmn_runtime.running.options import InferOptions
 from dmn_runtime.running.plan import InferPlan
 from dmn_runtime.running.signals import until_stopped
+from dmn_runtime.validation.messages import one_line
 
 Progress = Callable[[Iterable, str, "int | None"], Iterator]
 
@@ -67,15 +69,32 @@ def _source(plan: InferPlan, resources: contextlib.ExitStack,
     return list(plan.pairs), None
 
 
+def _existing(pairs: list, folders: Outputs) -> tuple[list, list[str | None]]:
+    """--skip-existing on the ray engine -> (the pairs to run, one entry per pair not run: None for one whose files
+    are all there, the line of one with a file that is there but no whole file, kept)."""
+    todo, kept = [], []
+    for pair in pairs:
+        try:
+            written = already_written(folders, pair.name)
+        except DmnError as error:
+            kept.append(f"{one_line(pair.label)}: {error}")
+            continue
+        if written:
+            kept.append(None)
+        else:
+            todo.append(pair)
+    return todo, kept
+
+
 def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Callable[[str], None],
                 progress: Progress, heard: list[str]) -> tuple[RunSummary, str]:
     """The ray engine over image-file pairs -> (RunSummary, the provider the actors ran on); a stop signal's name
     in ``heard`` ends it after the pairs already back."""
     from dmn_runtime.running.ray_engine import RayJob, plan_actors, run_pairs_on_ray
 
-    todo = [pair for pair in pairs if not (options.skip_existing and already_written(folders, pair.name))]
+    todo, kept = (list(pairs), []) if not options.skip_existing else _existing(pairs, folders)
     if not todo:  # nothing to run: no cluster to start
-        return RunSummary(skipped=len(pairs)), options.provider
+        return RunSummary(skipped=kept.count(None), failures=list(filter(None, kept))), options.provider
     job = RayJob(plan_for=lambda cpus, gpus: plan_actors(cpus, gpus, options.provider, options.actors,
                                                          options.threads),
                  model_options=dict(model=options.model, backend=options.backend, precision=options.precision,
@@ -84,7 +103,7 @@ def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Ca
     run = run_pairs_on_ray(todo, folders, job=job,
                            progress=lambda rows: progress(until_stopped(rows, heard), "pairs", len(todo)),
                            note=say)
-    run.summary.skipped = len(pairs) - len(todo)
+    run.summary.skipped, run.summary.failures[:0] = kept.count(None), list(filter(None, kept))
     first = "no pair back" if run.first_result_seconds is None else (
         f"first pair back after {run.first_result_seconds:.1f} s (actors start, models load)")
     say(f"ray: cluster {run.cluster_seconds:.1f} s, {first}, all {len(todo)} after {run.summary.seconds:.1f} s")

@@ -380,3 +380,43 @@ def test_a_masked_disparity_is_refused_where_it_becomes_colours_or_depth(convert
         convert(disparity)
     assert str(caught.value) == ("disparity is a masked array: its masked samples would be used as the values stored "
                                  "under the mask; give array.filled(value)")
+
+
+def _whole_outputs(folder):
+    """One file of each kind dmn-infer writes: disparity .png/.pfm/.npy, a colour map and a point cloud."""
+    from dmn_runtime.io.formats import write_disparity, write_ply
+
+    disparity = np.linspace(1, 30, 48 * 64, dtype=np.float32).reshape(48, 64)
+    for suffix in (".png", ".pfm", ".npy"):
+        write_disparity(folder / f"d{suffix}", disparity)
+    write_image(folder / "v.png", colorize(disparity, 30.0))
+    write_ply(folder / "p.ply", disparity, np.zeros((48, 64), np.uint8), 50.0, (32.0, 24.0))
+    return sorted(folder.iterdir())
+
+
+@pytest.mark.parametrize("cut, reason", [
+    (lambda data: b"", "0 bytes"),
+    (lambda data: data[:-1], "{size} bytes where its header declares {whole}"),
+    (lambda data: data + b"\0", "{size} bytes where its header declares {whole}"),
+])
+def test_a_cut_or_longer_output_is_no_whole_file_and_each_writers_file_is(tmp_path, cut, reason):
+    from dmn_runtime.io.formats import incomplete
+
+    for path in _whole_outputs(tmp_path):
+        assert incomplete(path) is None, path
+        whole = path.stat().st_size
+        path.write_bytes(cut(path.read_bytes()))
+        size = path.stat().st_size
+        expected = reason.format(size=size, whole=whole)
+        if path.suffix == ".png" and size:  # a PNG says no size: its end is what is missing (or follows)
+            expected = "no PNG signature or no PNG end"
+        assert incomplete(path) == expected, path
+
+
+def test_a_file_of_another_format_under_an_output_name_is_no_whole_file(tmp_path):
+    from dmn_runtime.io.formats import incomplete
+
+    for suffix, reason in ((".pfm", "no PFM header"), (".npy", "no NPY header"), (".ply", "no PLY header"),
+                           (".png", "no PNG signature or no PNG end")):
+        (tmp_path / f"x{suffix}").write_text("hello\n")
+        assert incomplete(tmp_path / f"x{suffix}") == reason

@@ -10,7 +10,7 @@ import pytest
 from dmn_runtime import load_model
 from dmn_runtime.running import pipeline as batch
 from dmn_runtime.running.pipeline import RunSummary, run_pairs
-from dmn_runtime.errors import InputError, ModelError
+from dmn_runtime.errors import InputError, ModelError, OutputError
 from dmn_runtime.io.formats import read_pfm
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.inputs.pairs import StereoPair
@@ -339,5 +339,8 @@ def test_the_pipelines_batch_of_two_gives_the_single_pairs_files(tmp_path, model
 def test_a_folder_in_a_files_place_is_not_already_written(tmp_path):
     (tmp_path / "out" / "a.png").mkdir(parents=True)
     assert not batch.already_written(Outputs(disparity=tmp_path / "out"), "a")
-    (tmp_path / "out" / "b.png").write_bytes(b"")
-    assert batch.already_written(Outputs(disparity=tmp_path / "out"), "b")
+    (tmp_path / "out" / "b.png").write_bytes(b"")  # a file, but no whole output: kept, and its pair fails
+    with pytest.raises(OutputError) as raised:
+        batch.already_written(Outputs(disparity=tmp_path / "out"), "b")
+    assert str(raised.value) == (f"{tmp_path / 'out' / 'b.png'}: is there but is no whole -o file (0 bytes); "
+                                 "--skip-existing keeps it: remove it to run the pair")

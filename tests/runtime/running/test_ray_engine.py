@@ -121,6 +121,27 @@ def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
     assert result.stderr.splitlines()[-1] == "0 pairs done, 0 failed, 3 skipped (already written): nothing left to run"
 
 
+@pytest.mark.parametrize("engine", ["local", "ray"])
+def test_skip_existing_keeps_a_file_that_is_no_whole_output_and_fails_its_pair(tmp_path, cluster, engine):
+    write_pairs(tmp_path, ["a", "b", "c"])
+    run = ["--list", tmp_path / "pairs.txt", "-o", tmp_path / "out", "--vis", tmp_path / "vis", "--model", MODEL,
+           "--engine", engine, "--provider", "cpu"]
+    assert infer(*run).exit_code == 0
+    (tmp_path / "out" / "a.png").write_bytes(b"")  # what an earlier writer left, or the user's own
+    cut = (tmp_path / "vis" / "b.png").read_bytes()[:100]
+    (tmp_path / "vis" / "b.png").write_bytes(cut)
+    result = infer(*run, "--skip-existing")
+    keeps = "--skip-existing keeps it: remove it to run the pair"
+    assert result.exit_code == 1, result.output
+    assert result.stderr.splitlines()[-3:] == [
+        f"failed: {tmp_path / 'pairs.txt'}:1: {tmp_path / 'out' / 'a.png'}: is there but is no whole -o file (0 bytes); "
+        f"{keeps}",
+        f"failed: {tmp_path / 'pairs.txt'}:2: {tmp_path / 'vis' / 'b.png'}: is there but is no whole --vis file (no PNG "
+        f"signature or no PNG end); {keeps}",
+        "0 pairs done, 2 failed, 1 skipped (already written)"]
+    assert (tmp_path / "out" / "a.png").read_bytes() == b"" and (tmp_path / "vis" / "b.png").read_bytes() == cut
+
+
 def test_a_ray_run_prints_no_warning_of_rays_own_and_its_actors_are_not_restarted(tmp_path, cluster, capfd):
     from dmn_runtime.running.ray_engine import ACTOR_OPTIONS
 
