@@ -14,7 +14,7 @@ import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Iterator
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from dmn_runtime.inputs.channel import Channel
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.running.outputs import OPTIONS, Outputs, write_outputs
 from dmn_runtime.inputs.pairs import StereoPair
-from dmn_runtime.running.signals import signal_exit_code
+from dmn_runtime.running.signals import signal_exit_code, until_stopped
 
 
 def latency_ms(latencies: Iterable[float]) -> dict[str, float]:
@@ -324,7 +324,7 @@ def _join(stages: list[_Stage]) -> BaseException | None:
 def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Outputs, scale: float = 1.0,
               vis_video: VideoSink | None = None, progress: Callable[[Iterable], Iterator] = iter,
               skip_existing: bool = False, read_ahead: bool = True,
-              on_halt: Callable[[], None] | None = None) -> RunSummary:
+              on_halt: Callable[[], None] | None = None, heard: Sequence[str] = ()) -> RunSummary:
     """Every pair into ``folders`` (files <name><folders.suffix>), the colour map into ``vis_video`` when given;
     where ``folders.needs_confidence()`` a model with its own confidence gives it, any other runs each pair with
     its mirrored swap, one batch of 2, and the writing stage turns the two views into the confidence; with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
@@ -334,8 +334,11 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
     ends early): the pairs before it count. The video is committed (or, without frames, discarded) at the end.
     Without ``read_ahead`` (a live source in realtime) the next pair is taken only when the network is free, so
     that it is the newest frame, not one that waited in a queue. ``on_halt`` is called once if the run ends
-    before its source does (a stage failed, Ctrl-C).
+    before its source does (a stage failed, Ctrl-C). A stop signal's name in ``heard`` (``signals_stop``) ends the
+    run after the pairs already taken, whose files are written; the video, which would hold a part of its source
+    under its whole name, is then discarded.
     """
+    pairs = until_stopped(pairs, heard)
     summary, start, halt = RunSummary(), time.perf_counter(), _Halt(on_halt)
     streams = model.streams if read_ahead else 1  # realtime: one stream, each pair the newest frame
     loaded, predicted = Channel(max(QUEUE_DEPTH, streams)), Channel(max(QUEUE_DEPTH, streams))
@@ -363,7 +366,7 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
         predicted.end()
         stages[0].join()  # the writer finishes every pair before the video is committed
         _raise_stage_error(stages)
-        if vis_video is not None:
+        if vis_video is not None and not heard:
             vis_video.commit()
         finished = True
     finally:

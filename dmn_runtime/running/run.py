@@ -127,7 +127,7 @@ def _run_many(plan: InferPlan, model: DisparityModel, outputs: Outputs, pairs, l
             summary, provider = _run_on_ray(options, pairs, folders, say=say, progress=progress, heard=heard)
         else:
             length = None if plan.video else len(pairs)
-            summary = run_pairs(model, until_stopped(pairs, heard), folders=folders, scale=options.scale,
+            summary = run_pairs(model, pairs, folders=folders, scale=options.scale, heard=heard,
                                 vis_video=sink, progress=lambda items: progress(items, "pairs", length),
                                 skip_existing=options.skip_existing, read_ahead=not options.realtime,
                                 on_halt=(lambda: live.stop("an error")) if live else None)
