@@ -20,7 +20,7 @@ from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRu
 from dmn_runtime.backends.session import Session
 from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.memory import check_memory
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import one_line, option
 from dmn_runtime.validation.numbers import check_max_disparity, check_scale, check_threads
 from dmn_runtime.validation.sizes import check_static_shape
 
@@ -226,7 +226,7 @@ def load_model(name_or_path: str | Path | ResolvedModel = DEFAULT_MODEL, *, prov
     threads = check_threads(threads)
     streams = check_streams(streams, threads)
     if profile and streams != 1:
-        raise InputError(f"--profile times one stream, not --streams {'auto' if streams is None else streams}")
+        raise InputError(f"{option('profile')} times one stream, not {option('streams', streams)}")
     request = check_request(Request(backend, precision, provider))
     return open_model(_resolved(name_or_path, request), request, threads=threads, streams=streams,
                       max_disparity=max_disparity, profile=profile, busy_wait=busy_wait)

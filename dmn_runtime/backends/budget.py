@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from dmn_runtime.contract import WHOLE_GRAPH, ModelMetadata, Stage
 from dmn_runtime.errors import InputError, ModelError
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import one_line, option
 
 if TYPE_CHECKING:  # numpy is imported where an accuracy is measured: the backend choice (--help) needs none
     import numpy as np
@@ -62,10 +62,10 @@ def budget_refusal(precision: str, name: str, has_stages: bool, stored: float, m
     """Why ``precision`` leaves the budget for the model ``name`` (whose metadata holds its stages or not, measured at
     the ``stored`` max disparity) scaled to ``max_disparity`` px; '' where it keeps it."""
     if not has_stages:
-        return (f"--precision {precision}: {one_line(name)} was not measured within the accuracy budget (its "
+        return (f"{option('precision', precision)}: {one_line(name)} was not measured within the accuracy budget (its "
                 f"metadata holds no {precision}_stages); use fp32")
     if max_disparity > stored:
-        return (f"--precision {precision}: a max disparity of {max_disparity:g} px is above the {stored:g} px its "
+        return (f"{option('precision', precision)}: a max disparity of {max_disparity:g} px is above the {stored:g} px its "
                 "accuracy budget was measured at; use fp32")
     return ""
 

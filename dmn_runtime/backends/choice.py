@@ -21,7 +21,7 @@ from dmn_runtime.cpu import Cpu
 from dmn_runtime.errors import InputError, ModelError, ProviderError
 from dmn_runtime.extras import install_hint, missing_extra
 from dmn_runtime.validation.choices import check_choice
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import one_line, option
 from dmn_runtime.validation.numbers import check_optional
 
 BACKENDS = ("auto", "onnxruntime", "openvino")
@@ -95,9 +95,9 @@ class Variant:
 
 def check_request(request: Request) -> Request:
     """InputError (one line) for an unknown choice or a backend or precision that does not run on the provider."""
-    check_choice(request.backend, "--backend", BACKENDS)
-    check_choice(request.precision, "--precision", PRECISIONS)
-    check_choice(request.provider, "--provider", PROVIDER_CHOICES)
+    check_choice(request.backend, option("backend"), BACKENDS)
+    check_choice(request.precision, option("precision"), PRECISIONS)
+    check_choice(request.provider, option("provider"), PROVIDER_CHOICES)
     return check_combination(request)
 
 
@@ -106,19 +106,20 @@ def check_combination(request: Request) -> Request:
     provider."""
     on_gpu = request.provider in GPU_PROVIDERS
     if request.precision in REDUCED and on_gpu:
-        raise InputError(f"--precision {request.precision} runs on the CPU (OpenVINO), not on provider "
+        raise InputError(f"{option('precision', request.precision)} runs on the CPU (OpenVINO), not on provider "
                          f"{request.provider}")
     if request.backend == "openvino" and on_gpu:
-        raise InputError(f"--backend openvino runs on the CPU, not on provider {request.provider}")
+        raise InputError(f"{option('backend', 'openvino')} runs on the CPU, not on provider {request.provider}")
     if request.precision in REDUCED and request.backend == "onnxruntime":
-        raise InputError(f"--precision {request.precision} runs on OpenVINO, not on --backend onnxruntime")
+        raise InputError(f"{option('precision', request.precision)} runs on OpenVINO, not on "
+                         f"{option('backend', 'onnxruntime')}")
     return request
 
 
 def check_streams(streams: object, threads: int | None) -> int | None:
     """--streams (None: auto) -> a whole number in [1, MAX_STREAMS] or None; InputError where ``threads`` (intra-op
     threads in all) leaves a stream without a thread."""
-    streams = check_optional(streams, "--streams", minimum=1, maximum=MAX_STREAMS, whole=True)
+    streams = check_optional(streams, option("streams"), minimum=1, maximum=MAX_STREAMS, whole=True)
     check_stream_threads(streams, threads)
     return streams
 
@@ -137,7 +138,8 @@ def check_stream(stream: object, streams: int) -> int:
 def check_stream_threads(streams: int | None, threads: int | None) -> None:
     """InputError where ``threads`` (intra-op threads in all) leaves one of ``streams`` without a thread."""
     if streams is not None and threads is not None and streams > threads:
-        raise InputError(f"--streams {streams} with --threads {threads}: each stream needs a thread of its own")
+        raise InputError(f"{option('streams', streams)} with {option('threads', threads)}: each stream needs a "
+                         "thread of its own")
 
 
 def onnxruntime_streams(cores: int, threads: int | None) -> int:
@@ -152,7 +154,8 @@ def _refusal(precision: str, facts: ModelFacts, max_disparity: float | None) -> 
     '' where it keeps it; int8 keeps it only in an int8 file or a bundled int8 artifact."""
     scale = facts.max_disparity if max_disparity is None else max_disparity
     if precision == "int8" and not (facts.int8_file or facts.int8_artifact):
-        return f"{one_line(facts.source)}: an fp32 model; --precision int8 needs one quantized by dmn-quantize"
+        return (f"{one_line(facts.source)}: an fp32 model; {option('precision', 'int8')} needs one quantized by "
+                "dmn-quantize")
     has_stages = precision == "int8" or facts.bf16
     return budget_refusal(precision, facts.name, has_stages, facts.max_disparity, scale)
 
@@ -166,7 +169,7 @@ def _check_asked(precision: str, facts: ModelFacts, max_disparity: float | None,
     if refusal:
         raise InputError(refusal)
     if not openvino:
-        raise missing_extra(f"--precision {precision}", "openvino", "openvino")
+        raise missing_extra(option("precision", precision), "openvino", "openvino")
 
 
 def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float | None, *,
@@ -178,7 +181,7 @@ def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float
         return None
     if asked in REDUCED:
         _check_asked(asked, facts, max_disparity, openvino)
-        return Variant("openvino", asked, f"--precision {asked}") if asked in cpu.native else None
+        return Variant("openvino", asked, option("precision", asked)) if asked in cpu.native else None
     if asked != "auto" or request.backend == "onnxruntime" or not openvino:
         return None
     measured = MEASURED.get(cpu.kind)
@@ -192,11 +195,11 @@ def _reduced(cpu: Cpu, request: Request, facts: ModelFacts, max_disparity: float
 def _fp32(cpu: Cpu, request: Request, *, openvino: bool) -> Variant:
     """The exact variant: the backend asked for, else OpenVINO f32 where it was measured faster on this CPU kind."""
     if request.backend == "onnxruntime":
-        return Variant("onnxruntime", "fp32", "--backend onnxruntime")
+        return Variant("onnxruntime", "fp32", option("backend", "onnxruntime"))
     if request.backend == "openvino":
         if not openvino:
-            raise missing_extra("--backend openvino", "openvino", "openvino")
-        return Variant("openvino", "fp32", "--backend openvino")
+            raise missing_extra(option("backend", "openvino"), "openvino", "openvino")
+        return Variant("openvino", "fp32", option("backend", "openvino"))
     measured = MEASURED.get(cpu.kind)
     if measured is None:
         return Variant("onnxruntime", "fp32", f"{cpu.kind}, OpenVINO f32 not measured on this kind of CPU")
@@ -226,7 +229,7 @@ def choose(cpu: Cpu, request: Request, facts: ModelFacts, *, max_disparity: floa
     asked = request.precision
     if facts.int8_file and asked in ("auto", "int8"):  # an int8 file runs int8 or not at all
         # named by what asked for int8: --precision, else the file the user gave (dmn-adapt has no --precision)
-        what = "--precision int8" if asked == "int8" else f"{one_line(facts.source)}: an int8 model"
+        what = option("precision", "int8") if asked == "int8" else f"{one_line(facts.source)}: an int8 model"
         if not openvino:
             raise missing_extra(what, "openvino", "openvino")
         if _refusal("int8", facts, max_disparity):
@@ -236,5 +239,5 @@ def choose(cpu: Cpu, request: Request, facts: ModelFacts, *, max_disparity: floa
     exact = _fp32(cpu, request, openvino=openvino)
     if asked in REDUCED:  # the CPU lacks its instructions
         return Variant(exact.backend, "fp32", exact.reason,
-                       f"--precision {asked}: {cpu.lacks(asked)}; running fp32 (exact)")
+                       f"{option('precision', asked)}: {cpu.lacks(asked)}; running fp32 (exact)")
     return exact

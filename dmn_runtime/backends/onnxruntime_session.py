@@ -16,7 +16,7 @@ from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs, r
 from dmn_runtime.backends.providers import PROVIDERS
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime import cpu as cpus
-from dmn_runtime.validation.messages import library_reason, one_line
+from dmn_runtime.validation.messages import library_reason, one_line, option
 
 
 # Short names of the providers this onnxruntime build has (not a promise that they run), read once at import
@@ -133,7 +133,7 @@ class OnnxRuntimeSession:
             self._session.get_modelmeta().custom_metadata_map, str(path))
         if self.metadata.precision is not None:
             raise ModelError(f"{one_line(path)}: an {self.metadata.precision} model (quantized by dmn-quantize); "
-                             f"pass --precision {self.metadata.precision}")
+                             f"pass {option('precision', self.metadata.precision)}")
         self.confident = CONFIDENCE_NAME in [value.name for value in self._session.get_outputs()]
         if probe:
             check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()),

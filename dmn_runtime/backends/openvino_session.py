@@ -29,7 +29,7 @@ from dmn_runtime.backends.choice import MAX_STREAMS
 from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.memory import limit_note, memory_shortage
-from dmn_runtime.validation.messages import library_reason, one_line
+from dmn_runtime.validation.messages import library_reason, one_line, option
 
 # OpenVINO's inference precision for each precision of dmn_runtime.backends.choice.PRECISIONS. An int8 model's
 # quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact. f32 is asked for
@@ -141,7 +141,7 @@ class OpenVinoSession:
     def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
                  max_disparity: float | None = None, profile: bool = False, note: str = "", probe: bool = True):
         path = Path(path)  # a readable file: checked at the door (model.load_model)
-        self._openvino = _openvino("--backend openvino" if precision == "fp32" else f"--precision {precision}")
+        self._openvino = _openvino(option("backend", "openvino") if precision == "fp32" else option("precision", precision))
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
         self._core = self._openvino.Core()
         self._model, self.metadata = self._read()
@@ -194,10 +194,11 @@ class OpenVinoSession:
         metadata = ModelMetadata.from_properties(properties, str(self.path))
         stored = metadata.precision or "fp32"
         if self.precision == "int8" and stored != "int8":
-            raise ModelError(f"{one_line(self.path)}: an {stored} model; --precision int8 needs one quantized by "
+            raise ModelError(f"{one_line(self.path)}: an {stored} model; {option('precision', 'int8')} needs one quantized by "
                              "dmn-quantize")
         if self.precision != "int8" and stored == "int8":
-            raise ModelError(f"{one_line(self.path)}: an int8 model (quantized by dmn-quantize); pass --precision int8")
+            raise ModelError(f"{one_line(self.path)}: an int8 model (quantized by dmn-quantize); pass "
+                             f"{option('precision', 'int8')}")
         return model, metadata
 
     def _check_stages(self) -> None:
@@ -206,7 +207,7 @@ class OpenVinoSession:
         missing = sorted({name for stage in self._stages for name in stage.inputs + stage.outputs} - names)
         if missing:
             raise ModelError(f"{one_line(self.path)}: the graph lacks the tensors {', '.join(missing)} that "
-                             f"--precision {self.precision} cuts it at (a re-exported graph?); use fp32")
+                             f"{option('precision', self.precision)} cuts it at (a re-exported graph?); use fp32")
 
     def _stage_model(self, model, stage: Stage):
         """The sub-model of ``model`` (reshaped) from ``stage.inputs`` to ``stage.outputs``."""

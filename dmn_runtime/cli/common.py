@@ -15,7 +15,7 @@ from click.exceptions import NoArgsIsHelpError
 
 from dmn_runtime.options import Option, OptionError, specs
 from dmn_runtime.running.signals import exit_on_signals, raise_stop
-from dmn_runtime.validation.messages import library_reason, one_line
+from dmn_runtime.validation.messages import library_reason, one_line, to_commands
 
 T = TypeVar("T")
 
@@ -67,7 +67,8 @@ def reports_errors(command: Callable) -> Callable:
         exit_on_signals()
         try:
             check_address_space()
-            result = _stops_unwrapped(command, *args, **kwargs)
+            with to_commands():  # advice names the command's flags ('try --scale 0.38'), not the API's arguments
+                result = _stops_unwrapped(command, *args, **kwargs)
         except OptionError as error:  # a value its option's spec refuses: a usage error, as click's own
             raise usage_error(error) from None
         except click.UsageError as error:  # one a command raised itself (click.BadParameter)

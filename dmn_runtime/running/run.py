@@ -17,7 +17,7 @@ from dmn_runtime.running.pipeline import RunSummary, already_written, run_pair, 
 from dmn_runtime.running.options import InferOptions
 from dmn_runtime.running.plan import InferPlan
 from dmn_runtime.running.signals import until_stopped
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import one_line, option
 
 Progress = Callable[[Iterable, str, "int | None"], Iterator]
 
@@ -44,7 +44,7 @@ def _load(plan: InferPlan, say: Callable[[str], None]) -> DisparityModel:
     if not ray and model.session.choice.note:
         say(f"note: {model.session.choice.note}")
     if options.max_disparity is None and not meta.max_disparity_certain:
-        say(f"note: the stored max disparity is uncertain ({meta.max_disparity_source}); --max-disparity "
+        say(f"note: the stored max disparity is uncertain ({meta.max_disparity_source}); {option('max_disparity')} "
             "overrides it")
     return model
 

@@ -11,6 +11,7 @@ except ImportError:
     resource = None
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.validation.messages import option
 
 # Host bytes per network-input pixel and pair. Inference: ONNX Runtime's activations of the shipped graph on the
 # CPU, measured at 315 bytes per pixel (960x540: 205 MiB, 1920x1080: 672 MiB), with a margin. Training: forward
@@ -122,7 +123,7 @@ def check_memory(job: str, width: int, height: int, *, batch: int = 1, scale: fl
     if available is None or needed <= available:
         return
     fits = math.floor(scale * math.sqrt(available / needed) * 100) / 100
-    hint = hint or (f"try --scale {fits:g}" if fits > 0 else "the input is far too large")
+    hint = hint or (f"try {option('scale', fits)}" if fits > 0 else "the input is far too large")
     raise InputError(f"{width}x{height}{'' if batch == 1 else f' x {batch}'} needs about {size_text(needed)} for "
                      f"{job}, more than the {size_text(available)} available{_limit_in_brackets()}; {hint}")
 

@@ -3,7 +3,9 @@ holds (newlines, escape sequences and other control characters are shown escaped
 file name's byte that is no UTF-8, which Python holds as a surrogate escape, is shown as \\xff)."""
 from __future__ import annotations
 
+import contextlib
 import re
+from typing import Iterator
 
 from dmn_runtime.errors import InputError
 
@@ -62,3 +64,31 @@ def check_text(value: object, what: str) -> str:
     if not isinstance(value, str) or not value.strip():
         raise InputError(f"{what} must be a non-empty text, got {value!r}")
     return value
+
+
+_AUDIENCE = {"commands": False}  # process-wide, so that a command's threads (its pipeline's) speak as it does
+
+
+@contextlib.contextmanager
+def to_commands() -> Iterator[None]:
+    """Within: ``option`` names options as a command's flags ('--scale 0.38'), for a command line's user (every
+    command's ``reports_errors``); outside, as the Python API's arguments ('scale=0.38')."""
+    before = _AUDIENCE["commands"]
+    _AUDIENCE["commands"] = True
+    try:
+        yield
+    finally:
+        _AUDIENCE["commands"] = before
+
+
+def option(name: str, *value: object) -> str:
+    """An option (its API argument's name, 'max_disparity') and, where given, a value of it, in a message's advice:
+    '--max-disparity 192' to a command line's user (``to_commands``; None is its 'auto'), 'max_disparity=192' to
+    the API's caller (a text value quoted as Python writes it: precision='int8'); a float is written with :g."""
+    if not value:
+        return "--" + name.replace("_", "-") if _AUDIENCE["commands"] else name
+    given = value[0]
+    if _AUDIENCE["commands"]:
+        shown = "auto" if given is None else f"{given:g}" if isinstance(given, float) else str(given)
+        return f"--{name.replace('_', '-')} {shown}"
+    return f"{name}={given:g}" if isinstance(given, float) else f"{name}={given!r}"

@@ -25,7 +25,7 @@ def test_an_image_too_large_for_memory_fails_alone_and_names_the_scale_that_fits
     plan = plan_eval(EvalOptions(format_name="list", root=tmp_path / "pairs.txt", models=("kitti2015",)))
     [row] = run_plan(plan)["results"]
     assert (row["images"], row["failures"]) == (1, [
-        "large_l: 128x64 needs about 3 MiB for inference, more than the 2 MiB available; try --scale 0.8"])
+        "large_l: 128x64 needs about 3 MiB for inference, more than the 2 MiB available; try scale=0.8"])
 
 
 def test_stereosgbm_on_a_pair_narrower_than_its_range_fails_that_pair_alone(tmp_path):

@@ -218,9 +218,9 @@ def test_options_are_keywords(call):
 
 @pytest.mark.parametrize("batch, width, height, scale, available, message", [
     (1, 8000, 8000, 1.0, 16 * 2 ** 30, "8000x8000 needs about 23.8 GiB for inference, more than the 16.0 GiB "
-                                       "available; try --scale 0.81"),
+                                       "available; try scale=0.81"),
     (4, 1000, 1000, 0.5, 2 ** 30, "1000x1000 x 4 needs about 1.5 GiB for inference, more than the 1.0 GiB available; "
-                                  "try --scale 0.4"),
+                                  "try scale=0.4"),
     (1, 100000, 100000, 1.0, 2 ** 20, "100000x100000 needs about 3725.3 GiB for inference, more than the 1 MiB "
                                       "available; the input is far too large"),
 ])
@@ -242,8 +242,8 @@ def test_a_size_that_fits_passes_the_memory_check(monkeypatch):
 
 
 @pytest.mark.parametrize("scale, message", [
-    (1.0, "640x320 x 2 needs about 156 MiB for inference, more than the 78 MiB available; try --scale 0.7"),
-    (0.5, "320x160 x 2 needs about 39 MiB for inference, more than the 20 MiB available; try --scale 0.35"),
+    (1.0, "640x320 x 2 needs about 156 MiB for inference, more than the 78 MiB available; try scale=0.7"),
+    (0.5, "320x160 x 2 needs about 39 MiB for inference, more than the 20 MiB available; try scale=0.35"),
 ])
 def test_a_batch_is_refused_before_any_work_where_the_network_input_needs_more_than_there_is(monkeypatch, scale,
                                                                                               message):
@@ -273,7 +273,7 @@ def test_the_default_of_every_shipped_model_stays_within_the_budget_of_exact_fp3
 def test_a_profile_is_of_one_stream(streams):
     with pytest.raises(InputError) as raised:
         load_model("kitti2015", profile=True, streams=streams)
-    assert str(raised.value) == f"--profile times one stream, not --streams {streams or 'auto'}"
+    assert str(raised.value) == f"profile times one stream, not streams={streams}"
 
 
 def test_openvino_asked_for_without_the_extra_names_it(monkeypatch):
@@ -282,7 +282,7 @@ def test_openvino_asked_for_without_the_extra_names_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "openvino", None)  # import openvino -> ImportError
     with pytest.raises(InputError) as raised:
         load_model("kitti2015", backend="openvino")
-    assert str(raised.value) == ("--backend openvino needs openvino, from the openvino extra "
+    assert str(raised.value) == ("backend='openvino' needs openvino, from the openvino extra "
                                  "(pip install 'densemapnet-runtime[openvino]')")
     assert load_model("kitti2015").variant.backend == "onnxruntime"  # the default, without it
 
@@ -290,7 +290,7 @@ def test_openvino_asked_for_without_the_extra_names_it(monkeypatch):
 def test_the_variant_and_its_streams_are_the_models():
     model = load_model("kitti2015", backend="onnxruntime", precision="fp32", streams=2, threads=2)
     assert (model.backend, model.precision, model.streams, model.variant.line()) == (
-        "onnxruntime", "fp32", 2, "fp32 on ONNX Runtime: --backend onnxruntime")
+        "onnxruntime", "fp32", 2, "fp32 on ONNX Runtime: backend='onnxruntime'")
     frame = np.zeros((1, 1, 16, 16), np.float32)
     np.testing.assert_array_equal(model.run_arrays(frame, frame, 1), model.run_arrays(frame, frame))
 

@@ -67,15 +67,15 @@ def picked(flags, model, request=Request(), *, openvino=True, gpu=False, max_dis
     (AMX, "sintel", Request(), False, f"fp32 on ONNX Runtime: AMX; OpenVINO f32 measured 1.26x ONNX Runtime: "
                                       f"{OPENVINO}"),
     # overrides
-    (AMX, "sintel", Request(backend="onnxruntime"), True, "fp32 on ONNX Runtime: --backend onnxruntime"),
+    (AMX, "sintel", Request(backend="onnxruntime"), True, "fp32 on ONNX Runtime: backend='onnxruntime'"),
     (AMX, "sintel", Request(precision="fp32"), True, "fp32 on OpenVINO: AMX, measured 1.26x ONNX Runtime"),
-    (AMX, "sintel", Request(backend="onnxruntime", precision="fp32"), True, "fp32 on ONNX Runtime: --backend "
-                                                                            "onnxruntime"),
-    (AVX2, "sintel", Request(backend="openvino"), True, "fp32 on OpenVINO: --backend openvino"),
-    (AMX, "sintel", Request(backend="openvino", precision="fp32"), True, "fp32 on OpenVINO: --backend openvino"),
+    (AMX, "sintel", Request(backend="onnxruntime", precision="fp32"), True, "fp32 on ONNX Runtime: backend="
+                                                                            "'onnxruntime'"),
+    (AVX2, "sintel", Request(backend="openvino"), True, "fp32 on OpenVINO: backend='openvino'"),
+    (AMX, "sintel", Request(backend="openvino", precision="fp32"), True, "fp32 on OpenVINO: backend='openvino'"),
     (AMX, "sintel", Request(backend="openvino"), True, "bf16 on OpenVINO: AMX"),
-    (AMX, "sintel", Request(precision="int8"), True, "int8 on OpenVINO: --precision int8"),
-    (ZEN4, "sintel", Request(precision="bf16"), True, "bf16 on OpenVINO: --precision bf16"),
+    (AMX, "sintel", Request(precision="int8"), True, "int8 on OpenVINO: precision='int8'"),
+    (ZEN4, "sintel", Request(precision="bf16"), True, "bf16 on OpenVINO: precision='bf16'"),
     # a GPU provider runs ONNX Runtime fp32
     (AMX, "sintel", Request(provider="cuda"), True, "fp32 on ONNX Runtime: provider cuda"),
     (AMX, "sintel", Request(provider="tensorrt", precision="fp32"), True, "fp32 on ONNX Runtime: provider tensorrt"),
@@ -93,7 +93,7 @@ def test_flags_unknown_take_openvinos_word_for_the_instructions():
 
 def test_provider_auto_with_cuda_in_onnxruntime_runs_there_unless_a_cpu_precision_is_asked():
     assert picked(AMX, "sintel", gpu=True) == ("fp32 on ONNX Runtime: provider auto, this onnxruntime has CUDA", "")
-    assert picked(AMX, "sintel", Request(precision="bf16"), gpu=True) == ("bf16 on OpenVINO: --precision bf16", "")
+    assert picked(AMX, "sintel", Request(precision="bf16"), gpu=True) == ("bf16 on OpenVINO: precision='bf16'", "")
     assert picked(AMX, "sintel", Request(backend="openvino"), gpu=True)[0] == "bf16 on OpenVINO: AMX"
 
 
@@ -105,7 +105,7 @@ def test_provider_auto_with_cuda_in_onnxruntime_runs_there_unless_a_cpu_precisio
 def test_an_explicit_precision_the_cpu_lacks_runs_the_exact_choice_with_a_note(flags, precision, line):
     lacks = cpu_of(flags).lacks(precision)
     assert picked(flags, "sintel", Request(precision=precision)) == (
-        line, f"--precision {precision}: {lacks}; running fp32 (exact)")
+        line, f"precision='{precision}': {lacks}; running fp32 (exact)")
 
 
 def test_a_max_disparity_above_the_budgets_leaves_bf16_and_int8_for_the_exact_choice():
@@ -118,30 +118,30 @@ def test_a_max_disparity_above_the_budgets_leaves_bf16_and_int8_for_the_exact_ch
 @pytest.mark.parametrize("flags, model, request_, openvino, max_disparity, error, message", [
     # an explicit precision outside the budget is refused whatever the CPU
     (AMX, "flying", Request(precision="bf16"), True, None, InputError,
-     "--precision bf16: flying was not measured within the accuracy budget (its metadata holds no bf16_stages); "
+     "precision='bf16': flying was not measured within the accuracy budget (its metadata holds no bf16_stages); "
      "use fp32"),
     (AVX2, "monkaa", Request(precision="bf16"), True, None, InputError,
-     "--precision bf16: monkaa was not measured within the accuracy budget (its metadata holds no bf16_stages); "
+     "precision='bf16': monkaa was not measured within the accuracy budget (its metadata holds no bf16_stages); "
      "use fp32"),
     (VNNI, "driving", Request(precision="int8"), True, None, ModelError,
-     "driving: an fp32 model; --precision int8 needs one quantized by dmn-quantize"),
+     "driving: an fp32 model; precision='int8' needs one quantized by dmn-quantize"),
     (AMX, "sintel", Request(precision="int8"), True, 400.0, InputError,
-     "--precision int8: a max disparity of 400 px is above the 255 px its accuracy budget was measured at; use fp32"),
+     "precision='int8': a max disparity of 400 px is above the 255 px its accuracy budget was measured at; use fp32"),
     # OpenVINO asked for, and not installed
-    (AMX, "sintel", Request(precision="bf16"), False, None, InputError, f"--precision bf16 needs openvino, from the openvino extra ({OPENVINO})"),
+    (AMX, "sintel", Request(precision="bf16"), False, None, InputError, f"precision='bf16' needs openvino, from the openvino extra ({OPENVINO})"),
     (AVX2, "sintel", Request(backend="openvino"), False, None, InputError,
-     f"--backend openvino needs openvino, from the openvino extra ({OPENVINO})"),
-    # an int8 file runs int8 or not at all, named by what asked for int8: the file itself, or --precision
+     f"backend='openvino' needs openvino, from the openvino extra ({OPENVINO})"),
+    # an int8 file runs int8 or not at all, named by what asked for int8: the file itself, or precision
     (AVX2, INT8_FILE, Request(), True, None, ProviderError,
      "mine.int8.onnx: an int8 model: this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or "
      "amx_int8): an int8 file has no fp32 model beside it to run instead; run the fp32 model it was quantized from"),
     (AVX2, INT8_FILE, Request(precision="int8"), True, None, ProviderError,
-     "--precision int8: this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or amx_int8): an int8 "
+     "precision='int8': this CPU has no int8 dot-product instructions (avx512_vnni or avx_vnni or amx_int8): an int8 "
      "file has no fp32 model beside it to run instead; run the fp32 model it was quantized from"),
     (VNNI, INT8_FILE, Request(), False, None, InputError,
      f"mine.int8.onnx: an int8 model needs openvino, from the openvino extra ({OPENVINO})"),
     (VNNI, INT8_FILE, Request(), True, 300.0, InputError,
-     "--precision int8: a max disparity of 300 px is above the 255 px its accuracy budget was measured at; use fp32"),
+     "precision='int8': a max disparity of 300 px is above the 255 px its accuracy budget was measured at; use fp32"),
 ])
 def test_a_request_that_cannot_run_is_one_line(flags, model, request_, openvino, max_disparity, error, message):
     with pytest.raises(error) as raised:
@@ -155,14 +155,14 @@ def test_an_int8_file_asked_to_run_exact_is_left_to_the_session_that_names_it():
 
 
 @pytest.mark.parametrize("request_, message", [
-    (Request(backend="tensorflow"), "--backend tensorflow: one of auto, onnxruntime, openvino"),
-    (Request(backend=None), "--backend None: one of auto, onnxruntime, openvino"),
-    (Request(precision="fp16"), "--precision fp16: one of auto, fp32, bf16, int8"),
-    (Request(provider="rocm"), "--provider rocm: one of auto, cpu, cuda, tensorrt"),
-    (Request(precision="bf16", provider="cuda"), "--precision bf16 runs on the CPU (OpenVINO), not on provider cuda"),
-    (Request(backend="openvino", provider="tensorrt"), "--backend openvino runs on the CPU, not on provider tensorrt"),
-    (Request(backend="onnxruntime", precision="int8"), "--precision int8 runs on OpenVINO, not on --backend "
-                                                       "onnxruntime"),
+    (Request(backend="tensorflow"), "backend tensorflow: one of auto, onnxruntime, openvino"),
+    (Request(backend=None), "backend None: one of auto, onnxruntime, openvino"),
+    (Request(precision="fp16"), "precision fp16: one of auto, fp32, bf16, int8"),
+    (Request(provider="rocm"), "provider rocm: one of auto, cpu, cuda, tensorrt"),
+    (Request(precision="bf16", provider="cuda"), "precision='bf16' runs on the CPU (OpenVINO), not on provider cuda"),
+    (Request(backend="openvino", provider="tensorrt"), "backend='openvino' runs on the CPU, not on provider tensorrt"),
+    (Request(backend="onnxruntime", precision="int8"), "precision='int8' runs on OpenVINO, not on backend="
+                                                       "'onnxruntime'"),
 ])
 def test_a_bad_request_is_one_line(request_, message):
     with pytest.raises(InputError) as raised:
@@ -177,10 +177,10 @@ def test_streams_are_auto_or_a_whole_number_within_the_threads(streams, threads,
 
 
 @pytest.mark.parametrize("streams, threads, message", [
-    (0, None, "--streams must be >= 1 and <= 64, got 0"), (65, None, "--streams must be >= 1 and <= 64, got 65"),
-    (1.5, None, "--streams must be a whole number, got 1.5"), ("2", None, "--streams must be a number, got '2'"),
-    (float("nan"), None, "--streams must be a finite number, got nan"),
-    (3, 2, "--streams 3 with --threads 2: each stream needs a thread of its own")])
+    (0, None, "streams must be >= 1 and <= 64, got 0"), (65, None, "streams must be >= 1 and <= 64, got 65"),
+    (1.5, None, "streams must be a whole number, got 1.5"), ("2", None, "streams must be a number, got '2'"),
+    (float("nan"), None, "streams must be a finite number, got nan"),
+    (3, 2, "streams=3 with threads=2: each stream needs a thread of its own")])
 def test_bad_streams_are_one_line(streams, threads, message):
     with pytest.raises(InputError) as raised:
         check_streams(streams, threads)
@@ -195,7 +195,7 @@ def test_onnxruntime_runs_one_single_threaded_session_per_core_for_many_pairs_up
 
 def test_the_line_says_precision_backend_and_why():
     assert Variant("openvino", "bf16", "AMX").line() == "bf16 on OpenVINO: AMX"
-    assert Variant("onnxruntime", "fp32", "--backend onnxruntime").line() == "fp32 on ONNX Runtime: --backend onnxruntime"
+    assert Variant("onnxruntime", "fp32", "backend='onnxruntime'").line() == "fp32 on ONNX Runtime: backend='onnxruntime'"
 
 
 def test_every_measured_kind_names_its_cpu_and_where_its_figures_are():

@@ -40,7 +40,7 @@ def test_asking_for_a_gpu_provider_that_is_missing_fails_instead_of_falling_back
 
 
 def test_an_unknown_provider_is_refused_at_the_door():
-    with pytest.raises(InputError, match="^--provider rocm: one of auto, cpu, cuda, tensorrt$"):
+    with pytest.raises(InputError, match="^provider rocm: one of auto, cpu, cuda, tensorrt$"):
         load_model("kitti2015", provider="rocm")
 
 

@@ -33,7 +33,7 @@ def test_bf16_is_refused_for_the_models_measured_outside_the_accuracy_budget(bun
     metadata = bundled_metadata[name]
     with pytest.raises(InputError) as error:
         check_budget("bf16", metadata, metadata.max_disparity)
-    assert str(error.value) == (f"--precision bf16: {name} was not measured within the accuracy budget (its "
+    assert str(error.value) == (f"precision='bf16': {name} was not measured within the accuracy budget (its "
                                 "metadata holds no bf16_stages); use fp32")
 
 
@@ -47,13 +47,13 @@ def test_a_model_name_is_shown_on_one_line(bundled_metadata):
     renamed = dataclasses.replace(bundled_metadata["flying"], name="fly\ning")
     with pytest.raises(InputError) as error:
         check_budget("bf16", renamed, renamed.max_disparity)
-    assert str(error.value).startswith("--precision bf16: fly\\ning was not measured within the accuracy budget")
+    assert str(error.value).startswith("precision='bf16': fly\\ning was not measured within the accuracy budget")
 
 
 def test_bf16_is_refused_above_the_max_disparity_its_budget_was_measured_at(bundled_metadata):
     with pytest.raises(InputError) as error:
         check_budget("bf16", bundled_metadata["sintel"], 400.0)
-    assert str(error.value) == ("--precision bf16: a max disparity of 400 px is above the 255 px its accuracy "
+    assert str(error.value) == ("precision='bf16': a max disparity of 400 px is above the 255 px its accuracy "
                                 "budget was measured at; use fp32")
 
 
@@ -203,7 +203,7 @@ def test_only_the_identity_max_pool_is_bypassed():
     assert [1, 1] in before and [1, 1] not in pools()  # the identity pool goes; the 8x8 and 1/8-resolution pools stay
 
 
-FP32_NOTE = "--precision bf16: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); running fp32 (exact)"
+FP32_NOTE = "{}: this CPU has no bf16 instructions (avx512_bf16 or amx_bf16); running fp32 (exact)"
 
 
 @pytest.fixture
@@ -216,7 +216,8 @@ def cpu_without_bf16(cpu_with):
 def test_bf16_on_a_cpu_without_the_instructions_says_so_and_runs_fp32(cpu_without_bf16, sample_pair):
     small = [image[:64, :96] for image in sample_pair]
     model, exact = load_model("sintel", precision="bf16"), load_model("sintel", precision="fp32")
-    assert (model.precision, model.provider, model.session.choice.note) == ("fp32", "cpu", FP32_NOTE)
+    assert (model.precision, model.provider, model.session.choice.note) == ("fp32", "cpu",
+                                                                            FP32_NOTE.format("precision='bf16'"))
     assert model.backend == exact.backend
     np.testing.assert_array_equal(model.predict(*small), exact.predict(*small))
 
@@ -234,7 +235,7 @@ def test_dmn_infer_says_it_runs_fp32_where_the_cpu_lacks_bf16(cpu_without_bf16, 
                                        "--precision", "bf16"])
     assert result.exit_code == 0, result.output
     assert result.stderr.splitlines()[1:3] == ["model sintel (MPI Sintel), max disparity 255 px, provider cpu",
-                                               f"note: {FP32_NOTE}"]
+                                               f"note: {FP32_NOTE.format('--precision bf16')}"]
     assert result.stderr.splitlines()[0].startswith("fp32 on ")
 
 
@@ -264,7 +265,7 @@ def test_int8_of_a_bundled_name_without_an_int8_artifact_is_refused():
 def test_an_int8_file_is_refused_as_fp32(int8_file, backend):
     with pytest.raises(ModelError) as error:
         load_model(int8_file, backend=backend, precision="fp32")
-    assert str(error.value) == f"{int8_file}: an int8 model (quantized by dmn-quantize); pass --precision int8"
+    assert str(error.value) == f"{int8_file}: an int8 model (quantized by dmn-quantize); pass precision='int8'"
 
 
 @pytest.mark.int8
@@ -275,9 +276,9 @@ def test_int8_needs_an_int8_file_and_an_int8_file_needs_int8(int8_file):
     fp32 = bundled_file("sintel")
     with pytest.raises(ModelError) as error:
         load_model(fp32, precision="int8")
-    assert str(error.value) == f"{fp32}: an fp32 model; --precision int8 needs one quantized by dmn-quantize"
+    assert str(error.value) == f"{fp32}: an fp32 model; precision='int8' needs one quantized by dmn-quantize"
     if not missing("bf16"):
-        with pytest.raises(ModelError, match="an int8 model .quantized by dmn-quantize.; pass --precision int8"):
+        with pytest.raises(ModelError, match="an int8 model .quantized by dmn-quantize.; pass precision='int8'"):
             load_model(int8_file, precision="bf16")
 
 
@@ -302,7 +303,7 @@ def test_int8_on_a_cpu_without_the_instructions_is_refused_in_one_line(cpu_with,
     with pytest.raises(ProviderError) as error:
         load_model(int8_file, precision=precision)
     # named by what asked for int8: --precision, else the file itself (dmn-adapt --init, dmn-infer --model)
-    what = "--precision int8" if precision == "int8" else f"{int8_file}: an int8 model"
+    what = "precision='int8'" if precision == "int8" else f"{int8_file}: an int8 model"
     assert str(error.value) == (f"{what}: this CPU has no int8 dot-product instructions (avx512_vnni or "
                                 "avx_vnni or amx_int8): an int8 file has no fp32 model beside it to run instead; "
                                 "run the fp32 model it was quantized from")
@@ -363,7 +364,7 @@ def test_int8_of_a_bundled_name_on_a_cpu_without_the_instructions_runs_fp32_and_
     cpu_with("avx2", "avx512f", "avx512_bf16")
     model = load_model(name, precision="int8")
     assert (model.precision, model.provider, model.metadata.precision) == ("fp32", "cpu", None)
-    assert model.session.choice.note == ("--precision int8: this CPU has no int8 dot-product instructions "
+    assert model.session.choice.note == ("precision='int8': this CPU has no int8 dot-product instructions "
                                          "(avx512_vnni or avx_vnni or amx_int8); running fp32 (exact)")
 
 

@@ -1,11 +1,13 @@
 """Memory: the address-space limit (ulimit -v) counts beside MemAvailable, and a native library's failure for want
 of memory is named as such."""
+import contextlib
 import types
 
 import pytest
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation import memory
+from dmn_runtime.validation.messages import to_commands
 
 INFINITY = memory.resource.RLIM_INFINITY
 MiB = 2 ** 20
@@ -36,13 +38,16 @@ def test_the_address_space_limit_bounds_the_memory_available(limit):
     assert memory.limit_note().startswith("the address-space limit (ulimit -v) is ")
 
 
-def test_a_job_over_the_address_space_limit_is_refused_naming_it(monkeypatch):
+@pytest.mark.parametrize("audience, advice", [(contextlib.nullcontext, "try scale=1.84"),
+                                               (to_commands, "try --scale 1.84")])
+def test_a_job_over_the_address_space_limit_is_refused_naming_it(monkeypatch, audience, advice):
+    """The advice in the caller's terms: the API's argument, or (within a command) its flag."""
     fake = types.SimpleNamespace(RLIMIT_AS=0, RLIM_INFINITY=-1, getrlimit=lambda which: (2 ** 30, -1))
     monkeypatch.setattr(memory, "resource", fake)
-    with pytest.raises(InputError) as raised:
+    with pytest.raises(InputError) as raised, audience():
         memory.check_memory("inference", 2560, 1440, scale=4.0, available=300 * MiB)
     assert str(raised.value) == ("2560x1440 needs about 1.4 GiB for inference, more than the 300 MiB available (the "
-                                 "address-space limit (ulimit -v) is 1.0 GiB); try --scale 1.84")
+                                 f"address-space limit (ulimit -v) is 1.0 GiB); {advice}")
 
 
 ORT_SO = "/venv/lib/python3.11/site-packages/onnxruntime/capi/onnxruntime_pybind11_state.so"

@@ -35,3 +35,19 @@ def _caused(error: Exception, cause: Exception) -> Exception:
 ])
 def test_a_library_reason_is_whole_sentences_without_escapes(error, limit, reason):
     assert library_reason(error, limit) == reason
+
+
+@pytest.mark.parametrize("given, api, command", [
+    (("scale", 0.38), "scale=0.38", "--scale 0.38"),
+    (("max_disparity", 192.0), "max_disparity=192", "--max-disparity 192"),
+    (("precision", "int8"), "precision='int8'", "--precision int8"),
+    (("streams", None), "streams=None", "--streams auto"),
+    (("streams", 3), "streams=3", "--streams 3"),
+    (("backend",), "backend", "--backend"),
+])
+def test_an_option_in_advice_is_the_apis_argument_or_within_a_command_its_flag(given, api, command):
+    from dmn_runtime.validation.messages import option, to_commands
+
+    with to_commands():
+        assert option(*given) == command
+    assert option(*given) == api  # and the API's again after the command
