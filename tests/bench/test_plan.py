@@ -71,7 +71,9 @@ def bundled(name, kind="onnx"):
                                                                  "--res or --batch"),
 ])
 def test_options_that_cannot_run_are_refused_before_anything_is_loaded(options, message):
-    with pytest.raises(InputError) as raised:
+    from dmn_runtime.validation.messages import to_commands
+
+    with pytest.raises(InputError) as raised, to_commands():  # dmn-bench's plan, as its command line runs it
         plan_bench(BenchOptions(**options), available=8 * GIB)
     assert str(raised.value) == message
 
