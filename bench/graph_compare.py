@@ -12,7 +12,6 @@ the multiply-accumulates its trace's shapes give (a blocked-layout node counts i
 """
 from __future__ import annotations
 
-import tempfile
 from collections import defaultdict
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -31,6 +30,7 @@ from dmn_runtime.model import load_model
 from dmn_runtime.options import THREADS, Option, checked, flag, number, path
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.sizes import parse_size
+from dmn_runtime.io.scratch import Scratch
 
 from dmn_bench.harness import Budget, time_alternating
 from dmn_bench.plan import seconds_option
@@ -79,7 +79,7 @@ def runners(path: Path, inputs: dict[str, np.ndarray], threads: int | None) -> l
 def onnxruntime_layers(path: Path, inputs: dict[str, np.ndarray], threads: int | None, runs: int) -> list[Layer]:
     """Every node's mean time over ``runs`` profiled runs of ``path`` (ONNX Runtime's trace, read by the runtime's
     one reader: ``profile.read_trace``), costliest first; a convolution's GMAC from its shapes (``node_macs``)."""
-    with tempfile.TemporaryDirectory(prefix="dmn-graph-") as scratch:
+    with Scratch("graph") as scratch:
         session = onnxruntime_session(path, threads, scratch)
         for _ in range(runs):
             session.run(None, inputs)

@@ -11,6 +11,7 @@ from dmn_runtime.options import DEFAULT_TIMEOUT
 from dmn_runtime.extras import require_modules
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.paths import check_paths
+from dmn_runtime.io.scratch import Scratch
 
 from dmn_bench.harness import Row, machine_info, make_row, time_alternating
 from dmn_bench.plan import COMPARE, BenchPlan, Run
@@ -114,7 +115,7 @@ def rows_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
     """Time every run x batch, with the baselines of --compare (and with --files, dmn-infer's pipeline on PNG
     files) in the same rounds; the dmn rows in the variant --backend and --precision choose (``variants``)."""
     rows, notes = [], []
-    with tempfile.TemporaryDirectory(prefix="dmn-bench-") as scratch:
+    with Scratch("bench") as scratch:
         for run in plan.runs:
             run_rows, run_notes = _time_run(plan, run, Path(scratch), say)
             rows += run_rows

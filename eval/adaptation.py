@@ -8,10 +8,8 @@ extra must be installed), each scene's model in a scratch folder removed afterwa
 """
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -21,6 +19,7 @@ import numpy as np
 from dmn_runtime.errors import NOT_BETTER_EXIT, InputError
 from dmn_runtime.extras import require_modules
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.io.scratch import Scratch
 
 from dmn_eval.datasets import Sample
 
@@ -53,7 +52,8 @@ def adapted_predictor(init: str, minutes: float, threads: int | None, load: Call
                       predict_with: Callable) -> tuple[Callable, Callable[[], None], Adaptations]:
     """-> (a Predictor that adapts ``init`` on each sample first, a cleanup, what it did): ``load(name or path)``
     loads a model, ``predict_with(model)`` makes its Predictor."""
-    folder = Path(tempfile.mkdtemp(prefix="dmn-eval-adapt-"))
+    scratch = Scratch("eval-adapt")
+    folder = scratch.path
     done = Adaptations()
     start = predict_with(load(init))
 
@@ -62,7 +62,7 @@ def adapted_predictor(init: str, minutes: float, threads: int | None, load: Call
         done.models[sample.name], _ = model, done.notes.append(f"{sample.name}: {note}")
         return (start if model is None else predict_with(load(model)))(left, right, sample)
 
-    return predict, lambda: shutil.rmtree(folder, ignore_errors=True), done
+    return predict, scratch.remove, done
 
 
 def check_adapt_available() -> None:

@@ -3,12 +3,12 @@ node's input and output shapes (one profiled run, graph optimisations off, read 
 no ``onnx`` package."""
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from dmn_runtime.backends.profile import COUNTED, node_macs as macs_of, read_trace
+from dmn_runtime.io.scratch import Scratch
 
 
 def node_macs(model_path: Path, batch: int, channels: int, height: int, width: int) -> dict[str, tuple[str, int]]:
@@ -18,7 +18,7 @@ def node_macs(model_path: Path, batch: int, channels: int, height: int, width: i
 
     from dmn_runtime.backends.onnxruntime_session import LOG_SEVERITY
 
-    with tempfile.TemporaryDirectory(prefix="dmn-flops-") as scratch:
+    with Scratch("flops") as scratch:
         options = onnxruntime.SessionOptions()
         options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
         options.enable_profiling = True

@@ -14,7 +14,6 @@ import contextlib
 import io
 import json
 import logging
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -34,6 +33,7 @@ from dmn_runtime.validation.numbers import check_max_disparity, check_number
 from dmn_runtime.validation.sizes import check_size
 from dmn_runtime.validation.paths import Output, check_readable_file, check_writable
 from dmn_runtime.inputs.pairs import StereoPair
+from dmn_runtime.io.scratch import Scratch
 
 from dmn_export.errors import ExportError
 from dmn_export.training.synthetic_stereo import render_sample
@@ -258,7 +258,7 @@ def quantize_model(source: Path, output: Path, calibration: CalibrationSet, *, m
                   "activations": "uint8 (Conv inputs; Conv outputs stay fp32)", "fp32_nodes": list(fp32_nodes),
                   "fp32_sha256": sha256_of(source),
                   "onnxruntime": onnxruntime.__version__}
-    with tempfile.TemporaryDirectory(prefix="dmn-quantize-") as scratch:
+    with Scratch("quantize") as scratch:
         graph = Path(scratch) / "int8.onnx"
         _quantize_graph(source, graph, calibration, method, quantized)
         result = onnx.load(str(graph))
@@ -295,7 +295,7 @@ def select_int8_nodes(source: Path, calibration: CalibrationSet, held_out: Calib
     candidates = check_options(proto, method, default_fp32_nodes(proto) if fp32_nodes is None else fp32_nodes)
     macs = conv_macs(source, metadata.in_channels)
     chosen: list[str] = []
-    with tempfile.TemporaryDirectory(prefix="dmn-quantize-") as scratch:
+    with Scratch("quantize") as scratch:
         exact = _disparities(source, held_out)
         graph = Path(scratch) / "trial.onnx"
         for node in sorted(candidates, key=lambda name: -macs[name]):
@@ -327,7 +327,7 @@ def node_sensitivity(source: Path, calibration: CalibrationSet, evaluation: Cali
     convs = conv_nodes(proto)
     check_options(proto, method, tuple(name for name in nodes or () if name not in convs))
     rows = []
-    with tempfile.TemporaryDirectory(prefix="dmn-quantize-") as scratch:
+    with Scratch("quantize") as scratch:
         exact = _disparities(Path(source), evaluation)
         for node in (name for name in convs if nodes is None or name in nodes):
             graph = Path(scratch) / "one.onnx"
