@@ -17,7 +17,7 @@ import time
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 import ray
@@ -31,7 +31,7 @@ from dmn_runtime.model import load_model
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.running.options import MAX_ACTORS, MAX_BATCH
-from dmn_runtime.running.signals import signals_kept
+from dmn_runtime.running.signals import signals_kept, until_stopped
 from dmn_runtime.validation.choices import check_choice
 from dmn_runtime.validation.messages import library_reason
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
@@ -192,12 +192,31 @@ class RayRun:
     # load); None where no pair came back
 
 
+@contextlib.contextmanager
+def _no_stop_handlers_of_rays() -> Iterator[None]:
+    """Within (ray.init in this driver): Ray installs none of its handlers for the stop signals, so that a SIGTERM
+    during its start meets the run's own (``signals_stop``: the run ends and says so in one line, exit 143): not its
+    Python ones (ray.init's exits 15, its local node's kills its processes and exits 1), installed through
+    ``ray._private.utils.set_sigterm_handler``, and not its native failure-signal handler (abseil's: a stack dump,
+    then an abort 3 s later, exit 134), which Ray's RAY_DISABLE_FAILURE_SIGNAL_HANDLER turns off and the driver's
+    core worker reads from ``ray_constants`` as ray.init makes it (Ray 2.61); Ray's workers keep theirs."""
+    from ray._private import ray_constants, utils
+
+    saved = utils.set_sigterm_handler, ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER
+    utils.set_sigterm_handler = lambda handler: None
+    ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER = True
+    try:
+        yield
+    finally:
+        utils.set_sigterm_handler, ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER = saved
+
+
 def _start(address: str | None) -> bool:
     """Connect to ``address`` (None: start a local cluster), quietly -> False where this process already was."""
     if ray.is_initialized():
         return False
     try:
-        with signals_kept():  # ray.init takes SIGTERM (a native stack dump, exit 15); the run's handlers stay
+        with signals_kept(), _no_stop_handlers_of_rays():  # the run's handlers hold through ray.init
             ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
     except Exception as error:  # ray.init raises plain Exception too (a local node that did not start in 30 s)
         where = "a local Ray cluster" if address is None else f"the Ray cluster at {address}"
@@ -257,20 +276,22 @@ def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], I
 
 def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, *, job: RayJob,
                      progress: Callable[[Iterable[dict]], Iterator[dict]] = iter,
-                     note: Callable[[str], None] = print) -> RayRun:
+                     note: Callable[[str], None] = print, heard: Sequence[str] = ()) -> RayRun:
     """Image-file pairs into ``folders`` (files <name><folders.suffix>) on a Ray cluster -> RayRun.
 
     ``job.address`` None starts a local cluster for this call and stops it after; otherwise it is joined and left
     running (a process already connected to Ray runs there and stays connected). Paths travel as absolute paths
     (workers may run elsewhere: inputs and outputs must be on a file system every node sees). Ray Data's progress
-    bars are off: ``progress`` shows the pairs instead.
+    bars are off: ``progress`` shows the pairs instead. A stop signal's name in ``heard`` (``signals_stop``) ends the
+    run after the rows already back; one heard while the cluster starts starts no actor.
     """
     with _ray_deprecations_ignored():  # job.batch: checked by dmn-infer's plan
-        return _run_on_cluster(pairs, folders, job, progress, note)
+        return _run_on_cluster(pairs, folders, job, lambda rows: progress(until_stopped(rows, heard)), note, heard)
 
 
 def _run_on_cluster(pairs: list[StereoPair], folders: Outputs, job: RayJob,
-                    progress: Callable[[Iterable[dict]], Iterator[dict]], note: Callable[[str], None]) -> RayRun:
+                    progress: Callable[[Iterable[dict]], Iterator[dict]], note: Callable[[str], None],
+                    heard: Sequence[str]) -> RayRun:
     """``run_pairs_on_ray``'s run."""
     context = ray.data.DataContext.get_current()
     context.enable_progress_bars = False
@@ -279,6 +300,8 @@ def _run_on_cluster(pairs: list[StereoPair], folders: Outputs, job: RayJob,
     connected = _start(job.address)
     try:
         cluster_seconds = time.perf_counter() - start
+        if heard:  # stopped while the cluster started
+            return RayRun(RunSummary(), "", cluster_seconds, None)
         cpus, gpus = _cluster()
         plan = job.plan_for(cpus, gpus)
         note(f"ray: {'local cluster' if job.address is None else job.address} of {cpus:g} CPUs, "

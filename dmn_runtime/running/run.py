@@ -16,7 +16,6 @@ from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.running.pipeline import RunSummary, already_written, run_pair, run_pairs
 from dmn_runtime.running.options import InferOptions
 from dmn_runtime.running.plan import InferPlan
-from dmn_runtime.running.signals import until_stopped
 from dmn_runtime.validation.messages import one_line, option
 
 Progress = Callable[[Iterable, str, "int | None"], Iterator]
@@ -100,13 +99,13 @@ def _run_on_ray(options: InferOptions, pairs: list, folders: Outputs, *, say: Ca
                  model_options=dict(model=options.model, backend=options.backend, precision=options.precision,
                                     max_disparity=options.max_disparity, scale=options.scale),
                  address=options.ray_address, batch=options.batch or 4)
-    run = run_pairs_on_ray(todo, folders, job=job,
-                           progress=lambda rows: progress(until_stopped(rows, heard), "pairs", len(todo)),
-                           note=say)
+    run = run_pairs_on_ray(todo, folders, job=job, progress=lambda rows: progress(rows, "pairs", len(todo)),
+                           note=say, heard=heard)
     run.summary.skipped, run.summary.failures[:0] = kept.count(None), list(filter(None, kept))
     first = "no pair back" if run.first_result_seconds is None else (
         f"first pair back after {run.first_result_seconds:.1f} s (actors start, models load)")
-    say(f"ray: cluster {run.cluster_seconds:.1f} s, {first}, all {len(todo)} after {run.summary.seconds:.1f} s")
+    if not heard:
+        say(f"ray: cluster {run.cluster_seconds:.1f} s, {first}, all {len(todo)} after {run.summary.seconds:.1f} s")
     return run.summary, run.provider
 
 

@@ -55,9 +55,13 @@ def signal_exit_code(name: str) -> int:
 
 def until_stopped(items: Iterable[T], heard: list[str]) -> Iterator[T]:
     """``items`` until a stop signal's name is in ``heard`` (what ``signals_stop(heard.append)`` fills): a run of
-    many pairs then ends after the pairs it already took, and still reports."""
-    for item in items:
-        if heard:
+    many pairs then ends after the pairs it already took, and still reports. ``heard`` is looked at before each
+    next item is asked for, so that a stop heard meanwhile takes none more (a Ray run's first row starts its actors)."""
+    iterator = iter(items)
+    while not heard:
+        try:
+            item = next(iterator)
+        except StopIteration:
             return
         yield item
 

@@ -13,6 +13,7 @@ from dmn_runtime.running.ray_engine import ActorPlan, plan_actors, predict_datas
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.io.formats import read_pfm
 from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS
+from dmn_runtime.inputs.pairs import file_pair
 
 MODEL = "kitti2015"  # gray: the smallest input
 HEIGHT, WIDTH = 64, 96
@@ -286,3 +287,46 @@ def test_starting_ray_keeps_the_commands_signal_handlers(monkeypatch):
     finally:
         for number, handler in before.items():
             signal.signal(number, handler)
+
+
+def test_a_sigterm_while_ray_starts_meets_the_runs_own_handler_not_rays(monkeypatch):
+    """Ray's Python handlers (ray.init's exit 15, its node's exit 1) are not installed, its native failure-signal
+    handler (a stack dump, exit 134) is off for the driver: the run hears the stop (signals_stop) and ends in one
+    line."""
+    import os
+    import signal
+
+    from ray._private import ray_constants, utils
+
+    from dmn_runtime.running import ray_engine
+    from dmn_runtime.running.signals import signals_stop
+
+    seen = []
+
+    def init(**options):  # what ray.init does, then a SIGTERM in the middle of it
+        utils.set_sigterm_handler(lambda signum, frame: seen.append("Ray's handler"))  # it exits 15
+        seen.append(ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER)
+        os.kill(os.getpid(), signal.SIGTERM)  # Python runs the handler before the next bytecode of this frame
+        seen.append(list(heard))
+
+    heard = []
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", init)
+    flag = ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER
+    with signals_stop(heard.append):
+        assert ray_engine._start(None) is True
+    assert (seen, heard) == ([True, ["SIGTERM"]], ["SIGTERM"])
+    assert ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER == flag  # Ray's own again after the start
+
+
+def test_a_stop_heard_while_the_cluster_starts_starts_no_actor(tmp_path, cluster):
+    from dmn_runtime.running.outputs import Outputs
+    from dmn_runtime.running.ray_engine import RayJob, run_pairs_on_ray
+
+    write_pairs(tmp_path, ["a"])
+    pairs = [file_pair(tmp_path / "left" / "a.png", tmp_path / "right" / "a.png")]
+    (tmp_path / "out").mkdir()
+    job = RayJob(plan_for=lambda cpus, gpus: plan_actors(cpus, gpus), model_options=dict(model=MODEL))
+    run = run_pairs_on_ray(pairs, Outputs(disparity=tmp_path / "out"), job=job, note=print, heard=["SIGTERM"])
+    assert (run.summary.done, run.summary.failures, run.first_result_seconds) == (0, [], None)
+    assert list((tmp_path / "out").iterdir()) == []
