@@ -129,7 +129,8 @@ class DisparityModel:
         if shape not in self._fitting:
             check_static_shape(self._static, *shape, one_line(self.session.path))
             if self._on_cpu:
-                check_memory("inference", net_width, net_height, batch=len(lefts) * self.streams, scale=scale)
+                check_memory("inference", net_width, net_height, batch=len(lefts) * self.streams, scale=scale,
+                             reserve=self.session.ADDRESS_SPACE_RESERVE)
             self._fitting.add(shape)
         pairs = [to_network(left, right, self.metadata.in_channels, scale) for left, right in zip(lefts, rights)]
         # One pair's frames become views (no copy on the per-frame path); more are stacked.

@@ -113,7 +113,10 @@ class OnnxRuntimeSession:
     (appended to the provider choice's note). ``probe=False`` skips the load's check of the graph
     (``session.check_model``) for a file the registry pins (``registry.ResolvedModel.pinned``).
     """
-
+    # The address space ONNX Runtime maps of its own at a new input size beside the activations (its arena and
+    # threads), measured as OpenVinoSession's: 64 MiB at 640x360, 82 MiB at 1280x720 (120 MiB at 320x180, the
+    # loading's own peak).
+    ADDRESS_SPACE_RESERVE = ("ONNX Runtime", 128 * 2 ** 20)
     precision = "fp32"  # exact; the reduced precisions run in openvino_session.OpenVinoSession
     backend = "onnxruntime"
 

@@ -135,6 +135,12 @@ class OpenVinoSession:
     ``threads``: OpenVINO's inference threads in all; ``profile``: per-node counters (``end_profiling``);
     ``probe=False``: no load-time check of the graph (``session.check_model``) for a file the registry pins
     (``registry.ResolvedModel.pinned``), but with ``streams=None``, whose first compile fixes their number."""
+    # The address space OpenVINO maps of its own at a new input size beside the activations (its CPU plugin's
+    # threads' stacks and heaps, the kernels compiled for the size): measured under `ulimit -v` on the 2-vCPU AMD
+    # EPYC (AVX2), kitti2015 fp32, as the lowest limit at which a first prediction ran less the VmSize after loading
+    # and the inference estimate: 124 MiB at 320x180, 296 MiB at 640x360, 166 MiB at 1280x720.
+    ADDRESS_SPACE_RESERVE = ("OpenVINO", 320 * 2 ** 20)
+
 
     backend = "openvino"
 

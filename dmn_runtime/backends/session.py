@@ -42,6 +42,8 @@ class Session(Protocol):
     choice: SessionChoice
     provider: str           # the short name of the provider that runs the graph (``choice.provider``)
     confident: bool         # the graph has the optional confidence output (a dmn-adapt model)
+    # (its name, bytes of address space it maps of its own at a new input size): memory.check_memory's reserve
+    ADDRESS_SPACE_RESERVE: tuple[str, int]
 
     def run(self, left: np.ndarray, right: np.ndarray, stream: int = 0) -> np.ndarray:
         """float32 [N, C, H, W] pair in [0, 1] -> float32 [N, 1, H, W] in px on ``stream`` (0 .. streams - 1, one

@@ -114,18 +114,25 @@ def size_text(count: float) -> str:
 
 
 def check_memory(job: str, width: int, height: int, *, batch: int = 1, scale: float = 1.0,
-                 available: int | None = None, hint: str | None = None) -> None:
+                 available: int | None = None, hint: str | None = None, reserve: tuple[str, int] | None = None) -> None:
     """InputError unless ``batch`` network inputs of width x height (already at ``scale``) fit in ``available``
-    bytes (default: what the machine has now) for ``job`` ("inference", "training", "held scenes"); names the --scale that fits,
-    or gives ``hint`` where the command has no --scale."""
+    bytes (default: what the machine has now) for ``job`` ("inference", "training", "held scenes"); names the
+    --scale that fits, or gives ``hint`` where the command has no --scale. ``reserve``: (a backend's name, the
+    address space it maps of its own at a new input size: its threads' stacks and heaps, its compiled kernels),
+    counted where the address-space limit (``ulimit -v``) is what bounds the memory available, in the refusal and
+    in the --scale it advises."""
     available = available_memory() if available is None else available
     needed = BYTES_PER_PIXEL[job] * batch * width * height
-    if available is None or needed <= available:
+    left = address_space_left() if reserve else None
+    own = reserve[1] if left is not None and available is not None and left <= available else 0
+    if available is None or needed + own <= available:
         return
-    fits = math.floor(scale * math.sqrt(available / needed) * 100) / 100
-    hint = hint or (f"try {option('scale', fits)}" if fits > 0 else "the input is far too large")
+    fits = math.floor(scale * math.sqrt(max(available - own, 0) / needed) * 100) / 100
+    hint = hint or (f"try {option('scale', fits)}" if fits > 0 else "raise the address-space limit (ulimit -v)"
+                    if own else "the input is far too large")
+    beside = f" and about {size_text(own)} of {reserve[0]}'s own address space" if own else ""
     raise InputError(f"{width}x{height}{'' if batch == 1 else f' x {batch}'} needs about {size_text(needed)} for "
-                     f"{job}, more than the {size_text(available)} available{_limit_in_brackets()}; {hint}")
+                     f"{job}{beside}, more than the {size_text(available)} available{_limit_in_brackets()}; {hint}")
 
 
 def _limit_in_brackets() -> str:

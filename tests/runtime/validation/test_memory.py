@@ -1,6 +1,7 @@
 """Memory: the address-space limit (ulimit -v) counts beside MemAvailable, and a native library's failure for want
 of memory is named as such."""
 import contextlib
+import re
 import types
 
 import pytest
@@ -94,3 +95,30 @@ def test_a_command_under_an_address_space_limit_its_libraries_crash_in_is_refuse
     assert (result.exit_code, result.stderr) == (1, (
         "error: the address-space limit (ulimit -v) is 440 MiB; the commands need at least 1.0 GiB to load their "
         "native libraries (OpenCV, ONNX Runtime, OpenVINO, torch), which crash below it\n"))
+
+
+@pytest.mark.parametrize("left, available, message", [
+    # the address-space limit bounds: the backend's own counted, and the scale it advises leaves room for it
+    (300 * MiB, 300 * MiB, "640x360 needs about 88 MiB for inference and about 256 MiB of OpenVINO's own address "
+                           "space, more than the 300 MiB available (the address-space limit (ulimit -v) is 1.0 GiB); "
+                           "try scale=0.7"),
+    (200 * MiB, 200 * MiB, "640x360 needs about 88 MiB for inference and about 256 MiB of OpenVINO's own address "
+                           "space, more than the 200 MiB available (the address-space limit (ulimit -v) is 1.0 GiB); "
+                           "raise the address-space limit (ulimit -v)"),
+    # MemAvailable bounds (virtual reservations take none of it): the reserve is not counted
+    (900 * MiB, 80 * MiB, "640x360 needs about 88 MiB for inference, more than the 80 MiB available (the address-"
+                          "space limit (ulimit -v) is 1.0 GiB); try scale=0.95"),
+])
+def test_a_backends_own_address_space_is_counted_where_the_limit_bounds(monkeypatch, left, available, message):
+    reserve = ("OpenVINO", 256 * MiB)
+    fake = types.SimpleNamespace(RLIMIT_AS=0, RLIM_INFINITY=-1, getrlimit=lambda which: (2 ** 30, -1))
+    monkeypatch.setattr(memory, "resource", fake)
+    monkeypatch.setattr(memory, "address_space_left", lambda: left)
+    with pytest.raises(InputError) as raised:
+        memory.check_memory("inference", 640, 360, available=available, reserve=reserve)
+    assert str(raised.value) == message
+    advised = re.search(r"scale=([0-9.]+)", message)
+    if advised:  # following the advice passes the check
+        scale = float(advised.group(1))
+        memory.check_memory("inference", round(640 * scale), round(360 * scale), scale=scale, available=available,
+                            reserve=reserve)
