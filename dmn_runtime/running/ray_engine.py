@@ -33,7 +33,7 @@ from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.running.options import MAX_ACTORS, MAX_BATCH
 from dmn_runtime.running.signals import signals_kept, until_stopped
 from dmn_runtime.validation.choices import check_choice
-from dmn_runtime.validation.messages import library_reason
+from dmn_runtime.validation.messages import library_reason, speaks_to_commands, to_commands
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
 from dmn_runtime.inputs.pairs import StereoPair, file_pair
 
@@ -159,7 +159,10 @@ class PairWriter(DisparityPredictor):
     """The ray engine's callable class: rows of pairs (name, label, left, right paths) -> their files written
     into ``folders`` by the local engine's ``run_one``; each row comes back with its failure line ('' = done)."""
 
-    def __init__(self, folders: Outputs, **model_options):
+    def __init__(self, folders: Outputs, commands: bool, **model_options):
+        self._audience = contextlib.ExitStack()  # the actor speaks as its driver: a command's flags, or the API's
+        if commands:
+            self._audience.enter_context(to_commands())
         super().__init__(**model_options)
         self.folders = folders
 
@@ -240,8 +243,8 @@ def _rows(pairs: list[StereoPair], folders: Outputs, job: RayJob, plan: ActorPla
              "right": str(Path(pair.paths[1]).absolute())} for pair in pairs]
     absolute = replace(folders, **{kind: path.absolute() for kind, path in folders.paths().items()})
     return ray.data.from_items(rows).map_batches(
-        PairWriter, fn_constructor_kwargs=dict(folders=absolute, provider=plan.provider, threads=plan.threads,
-                                               **job.model_options),
+        PairWriter, fn_constructor_kwargs=dict(folders=absolute, commands=speaks_to_commands(),
+                                               provider=plan.provider, threads=plan.threads, **job.model_options),
         batch_size=job.batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
         num_cpus=plan.num_cpus, num_gpus=plan.num_gpus, **ACTOR_OPTIONS)
 

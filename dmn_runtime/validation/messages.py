@@ -81,6 +81,11 @@ def to_commands() -> Iterator[None]:
         _AUDIENCE["commands"] = before
 
 
+def speaks_to_commands() -> bool:
+    """Whether ``option`` names options as a command's flags now (within ``to_commands``)."""
+    return _AUDIENCE["commands"]
+
+
 def option(name: str, *value: object) -> str:
     """An option (its API argument's name, 'max_disparity') and, where given, a value of it, in a message's advice:
     '--max-disparity 192' to a command line's user (``to_commands``; None is its 'auto'), 'max_disparity=192' to

@@ -330,3 +330,18 @@ def test_a_stop_heard_while_the_cluster_starts_starts_no_actor(tmp_path, cluster
     run = run_pairs_on_ray(pairs, Outputs(disparity=tmp_path / "out"), job=job, note=print, heard=["SIGTERM"])
     assert (run.summary.done, run.summary.failures, run.first_result_seconds) == (0, [], None)
     assert list((tmp_path / "out").iterdir()) == []
+
+
+@pytest.mark.parametrize("commands, advice", [(True, "--scale 0.5"), (False, "scale=0.5")])
+def test_an_actor_speaks_as_its_driver(tmp_path, commands, advice):
+    """An actor is a process of its own: a dmn-infer run's actors give its flags, the API's their arguments."""
+    from dmn_runtime.running.outputs import Outputs
+    from dmn_runtime.running.ray_engine import PairWriter
+    from dmn_runtime.validation.messages import option
+
+    writer = PairWriter(Outputs(disparity=tmp_path), commands=commands, model=MODEL)
+    try:
+        assert option("scale", 0.5) == advice
+    finally:
+        writer._audience.close()
+    assert option("scale", 0.5) == "scale=0.5"
