@@ -48,7 +48,9 @@ from dmn_runtime.validation.paths import Input, Output, check_paths
 def test_options_that_contradict_each_other_are_refused(options, message, monkeypatch):
     if "matplotlib" in options:  # as where the plot extra is not installed
         monkeypatch.setitem(sys.modules, "matplotlib", options.pop("matplotlib"))
-    with pytest.raises(InputError) as raised:
+    from dmn_runtime.validation.messages import to_commands
+
+    with pytest.raises(InputError) as raised, to_commands():  # dmn-eval's plan, as its command line runs it
         plan_eval(EvalOptions(root=Path("data"), **options))
     assert str(raised.value) == message
 
