@@ -272,8 +272,10 @@ CONFLICTS = [
 
 @pytest.mark.parametrize("given, message", CONFLICTS)
 def test_a_conflict_is_refused_with_one_exact_line_before_any_work(scene, given, message):
+    from dmn_runtime.validation.messages import to_commands
+
     before = sorted(scene.rglob("*"))
-    with pytest.raises(DmnError) as raised:
+    with pytest.raises(DmnError) as raised, to_commands():  # dmn-infer's plan, as its command line runs it
         plan_infer(given)
     assert str(raised.value) == message
     assert sorted(scene.rglob("*")) == before
