@@ -16,7 +16,7 @@ from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs, r
 from dmn_runtime.backends.providers import PROVIDERS
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime import cpu as cpus
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason, one_line, option
 
 
 # Short names of the providers this onnxruntime build has (not a promise that they run), read once at import
@@ -111,7 +111,10 @@ class OnnxRuntimeSession:
     registry pins (``registry.ResolvedModel.pinned``), whose graph and metadata were checked when it was bundled:
     no load-time probe of the graph (``session.check_model``), its metadata read, not checked again.
     """
-
+    # The address space ONNX Runtime maps of its own at a new input size beside the activations (its arena and
+    # threads), measured as OpenVinoSession's: 64 MiB at 640x360, 82 MiB at 1280x720 (120 MiB at 320x180, the
+    # loading's own peak).
+    ADDRESS_SPACE_RESERVE = ("ONNX Runtime", 128 * 2 ** 20)
     precision = "fp32"  # exact; the reduced precisions run in openvino_session.OpenVinoSession
     backend = "onnxruntime"
 
@@ -135,7 +138,7 @@ class OnnxRuntimeSession:
                                                       pinned=pinned)
         if self.metadata.precision is not None:
             raise ModelError(f"{one_line(path)}: an {self.metadata.precision} model (quantized by dmn-quantize); "
-                             f"pass --precision {self.metadata.precision}")
+                             f"pass {option('precision', self.metadata.precision)}")
         self.confident = CONFIDENCE_NAME in [value.name for value in self._session.get_outputs()]
         if not pinned:
             check_model(path, self.metadata, inputs=_ports(self._session.get_inputs()),
@@ -161,7 +164,7 @@ class OnnxRuntimeSession:
 
     def _failed(self, left: np.ndarray, error: Exception) -> ModelError:
         return ModelError(f"{one_line(self.path)}: the graph failed at {left.shape[3]}x{left.shape[2]} "
-                          f"({one_line(str(error).splitlines()[0][:200])})")
+                          f"({library_reason(error, 200)})")
 
     def _run_unbound(self, left: np.ndarray, right: np.ndarray) -> dict[str, np.ndarray]:
         """float32 [N, C, H, W] pair -> the graph's disparity (and confidence, where it has one) by name, as they

@@ -29,7 +29,7 @@ from dmn_runtime.backends.choice import MAX_STREAMS
 from dmn_runtime.backends.profile import Layer, Profile, aggregate, node_macs
 from dmn_runtime.backends.session import Port, SessionChoice, check_model
 from dmn_runtime.validation.memory import limit_note, memory_shortage
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason, one_line, option
 
 # OpenVINO's inference precision for each precision of dmn_runtime.backends.choice.PRECISIONS. An int8 model's
 # quantized convolutions run in int8 whatever the hint; f32 keeps the rest of its graph exact. f32 is asked for
@@ -45,11 +45,10 @@ def _not_imported(what: str, error: ImportError) -> InputError:
 
 
 def _reason(error: RuntimeError) -> str:
-    """What an OpenVINO exception says, in one line: memory where it ran out (``memory.memory_shortage``), else its
-    last line (the first lines only say where it was raised: 'Exception from src/...cpp:117:'), and the
+    """What an OpenVINO exception says, in one line: memory where it ran out (``memory.memory_shortage``), else
+    ``library_reason``'s (the first lines only say where it was raised: 'Exception from src/...cpp:117:'), and the
     address-space limit where there is one."""
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()] or [type(error).__name__]
-    return memory_shortage(error) or "; ".join(filter(None, (one_line(lines[-1][:200]), limit_note())))
+    return memory_shortage(error) or "; ".join(filter(None, (library_reason(error, 200), limit_note())))
 
 
 class _SignalStack(ctypes.Structure):
@@ -140,6 +139,12 @@ class OpenVinoSession:
     ``streams=None``, whose first compile fixes their number, and its metadata read, not checked again. ModelError
     for a file OpenVINO cannot read, or unless the file's precision is the one asked for."""
 
+    # The address space OpenVINO maps of its own at a new input size beside the activations (its CPU plugin's
+    # threads' stacks and heaps, the kernels compiled for the size): measured under `ulimit -v` on the 2-vCPU AMD
+    # EPYC (AVX2), kitti2015 fp32, as the lowest limit at which a first prediction ran less the VmSize after loading
+    # and the inference estimate: 124 MiB at 320x180, 296 MiB at 640x360, 166 MiB at 1280x720.
+    ADDRESS_SPACE_RESERVE = ("OpenVINO", 320 * 2 ** 20)
+
     backend = "openvino"
 
     def __init__(self, path: Path, *, precision: str, threads: int | None = None, streams: int | None = 1,
@@ -148,7 +153,7 @@ class OpenVinoSession:
         try:
             import openvino
         except ImportError as error:
-            raise _not_imported("--backend openvino" if precision == "fp32" else f"--precision {precision}",
+            raise _not_imported(option("backend", "openvino") if precision == "fp32" else option("precision", precision),
                                 error) from None
         self._openvino = openvino
         self.path, self.precision, self.streams, self.profiling = path, precision, streams, profile
@@ -163,10 +168,11 @@ class OpenVinoSession:
         self.metadata = ModelMetadata.from_properties(properties, str(path), pinned=pinned)
         stored = self.metadata.precision or "fp32"
         if precision == "int8" and stored != "int8":
-            raise ModelError(f"{one_line(path)}: an {stored} model; --precision int8 needs one quantized by "
-                             "dmn-quantize")
+            raise ModelError(f"{one_line(path)}: an {stored} model; {option('precision', 'int8')} needs one quantized "
+                             "by dmn-quantize")
         if precision != "int8" and stored == "int8":
-            raise ModelError(f"{one_line(path)}: an int8 model (quantized by dmn-quantize); pass --precision int8")
+            raise ModelError(f"{one_line(path)}: an int8 model (quantized by dmn-quantize); pass "
+                             f"{option('precision', 'int8')}")
         outputs = tuple(port.get_any_name() for port in self._model.outputs)
         self.confident = CONFIDENCE_NAME in outputs
         # --streams auto (None) probes even a pinned file: the probe's first compile fixes their number to OpenVINO's
@@ -209,7 +215,7 @@ class OpenVinoSession:
         missing = sorted({name for stage in self._stages for name in stage.inputs + stage.outputs} - names)
         if missing:
             raise ModelError(f"{one_line(self.path)}: the graph lacks the tensors {', '.join(missing)} that "
-                             f"--precision {self.precision} cuts it at (a re-exported graph?); use fp32")
+                             f"{option('precision', self.precision)} cuts it at (a re-exported graph?); use fp32")
 
     def _stage_model(self, model, stage: Stage):
         """The sub-model of ``model`` (reshaped) from ``stage.inputs`` to ``stage.outputs``."""

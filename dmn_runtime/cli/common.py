@@ -15,7 +15,7 @@ from click.exceptions import NoArgsIsHelpError
 
 from dmn_runtime.options import Option, OptionError, specs
 from dmn_runtime.running.signals import exit_on_signals, raise_stop
-from dmn_runtime.validation.messages import library_reason, one_line
+from dmn_runtime.validation.messages import library_reason, one_line, to_commands
 
 T = TypeVar("T")
 
@@ -57,11 +57,12 @@ def reports_errors(command: Callable) -> Callable:
         try:
             if ADDRESS_SPACE_REFUSAL is not None:  # before the command imports its native libraries
                 raise InputError(ADDRESS_SPACE_REFUSAL)
-            try:
-                result = command(*args, **kwargs)
-            except Exception as error:  # a stop signal a library wrapped in an error of its own (onnxruntime's
-                raise_stop(error)  # pybind11 import: ImportError; torch.onnx.export's TorchExportError): 128 + N
-                raise
+            with to_commands():  # advice names the command's flags ('try --scale 0.38'), not the API's arguments
+                try:
+                    result = command(*args, **kwargs)
+                except Exception as error:  # a stop signal a library wrapped in an error of its own (onnxruntime's
+                    raise_stop(error)  # pybind11 import: ImportError; torch.onnx.export's TorchExportError): 128 + N
+                    raise
         except OptionError as error:  # a value its option's spec refuses: a usage error, as click's own
             raise usage_error(error) from None
         except click.UsageError as error:  # one a command raised itself (click.BadParameter)

@@ -56,7 +56,20 @@ def recorded(left: str | None, right: str | None, list_file: Path | None, sbs: b
         if named[side] == "file" or (named[side] == "pattern" and not glob.glob(side)):
             raise not_images(side)
     pairs, unmatched = image_pairs(left, right)
-    inputs = tuple(Input(option, path) for (option, side), kind in zip(sides, kinds)
-                   for path in (images_in(side).values() if kind == "pattern" else [Path(side)]))
+    inputs = tuple(entry for option, side in sides for entry in side_inputs(option, side))
     return Recorded(source="images", pairs=tuple(pairs), inputs=inputs,
                     problems=tuple(f"{name}: no partner on the other side" for name in unmatched))
+
+
+def side_inputs(option: str, side: str) -> list[Input]:
+    """A folder or a glob pattern of images (``images_in``) given as ``option`` -> what it reads, as inputs no
+    output may be or be read back as: the folder, by its own files; a pattern's files, and the folder its
+    matching starts from, by its own files or (a folder part with glob characters, 'L/*/a.png', which an output
+    folder L/out's a.png would match) whole."""
+    if argument_kind(side) != "pattern":
+        return [Input(option, Path(side), whole=False)]
+    parts = Path(side).parts
+    magic = next(index for index, part in enumerate(parts) if any(character in part for character in "*?["))
+    start = Path(*parts[:magic]) if magic else Path(".")
+    return [*(Input(option, path) for path in images_in(side).values()),
+            Input(option, start, whole=magic < len(parts) - 1)]

@@ -14,19 +14,20 @@ import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Iterator
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
 from dmn_runtime.confidence import lr_confidence, mirrored_batch, predict_with_confidence, split_views
-from dmn_runtime.errors import DmnError, InputError, ProviderError
-from dmn_runtime.io.formats import colorize
+from dmn_runtime.errors import DmnError, InputError, OutputError, ProviderError
+from dmn_runtime.io.formats import colorize, incomplete
 from dmn_runtime.io.images import VideoSink
 from dmn_runtime.model import DisparityModel, PreparedBatch
 from dmn_runtime.inputs.channel import Channel
 from dmn_runtime.validation.messages import one_line
-from dmn_runtime.running.outputs import Outputs, write_outputs
+from dmn_runtime.running.outputs import OPTIONS, Outputs, write_outputs
 from dmn_runtime.inputs.pairs import StereoPair
+from dmn_runtime.running.signals import signal_exit_code, until_stopped
 
 
 def latency_ms(latencies: Iterable[float]) -> dict[str, float]:
@@ -44,6 +45,8 @@ class RunSummary:
     skipped: int = 0  # pairs whose files were all there already (--skip-existing)
     dropped: int = 0  # live frames never run because a newer one came first (--realtime)
     latencies: list[float] = field(default_factory=list)  # s from capture to written, for live pairs
+    interrupted: str | None = None  # the stop signal that ended the run early ('SIGINT')
+    left: int | None = None  # with ``interrupted``: the pairs never run, where the run knew how many it had
 
     def latency_line(self) -> str:
         """'latency p50 .. ms, p90 .. ms, max .. ms (capture to output), N frames dropped'; '' without live pairs."""
@@ -59,16 +62,22 @@ class RunSummary:
 
     @property
     def exit_code(self) -> int:
+        """128 + N where a stop signal ended the run (SIGINT: 130), else 1 where a pair failed, else 0."""
+        if self.interrupted:
+            return signal_exit_code(self.interrupted)
         return 1 if self.failures else 0
 
     def line(self, provider: str) -> str:
         """The run's last line: pairs done, failed (and skipped), and the pairs per second where a pair was done (a
-        rate of 0.00 would say the run was slow, not that nothing was left to run)."""
+        rate of 0.00 would say the run was slow, not that nothing was left to run); led by 'interrupted by SIGINT: '
+        and with the pairs left where a signal ended it."""
         skipped = f", {self.skipped} skipped (already written)" if self.skipped else ""
         latency = f"; {self.latency_line()}" if self.latencies else ""
-        done = f"{self.done} pairs done, {len(self.failures)} failed{skipped}"
+        left = "" if self.left is None else f", {self.left} left"
+        done = (f"interrupted by {self.interrupted}: " if self.interrupted else "") + (
+            f"{self.done} pairs done, {len(self.failures)} failed{skipped}{left}")
         if not self.done:
-            return done + (": nothing left to run" if self.skipped and not self.failures else "")
+            return done + (": nothing left to run" if self.skipped and not (self.failures or self.interrupted) else "")
         return f"{done}, {self.pairs_per_second:.2f} pairs/s on {provider}{latency}"
 
 
@@ -102,9 +111,17 @@ def run_pair(model: DisparityModel, pair: StereoPair, outputs: Outputs, *, scale
 
 
 def already_written(folders: Outputs, name: str) -> bool:
-    """Whether every file the pair ``name`` would write into ``folders`` is there as a file (what --skip-existing
-    skips; a folder in a file's place is not a written file, so the pair runs and reports it)."""
-    return all(path.is_file() for path in folders.for_pair(name).paths.values())
+    """Whether every file the pair ``name`` would write into ``folders`` is there as a whole file (what
+    --skip-existing skips; a folder in a file's place is not a written file, so the pair runs and reports it);
+    OutputError naming a file of the pair that is there but is no whole file of its format (empty, cut short:
+    ``formats.incomplete``): --skip-existing keeps what is there, so the pair fails and the file stays."""
+    paths = folders.for_pair(name).paths
+    for kind, path in paths.items():
+        reason = incomplete(path) if path.is_file() else None
+        if reason is not None:
+            raise OutputError(f"{one_line(path)}: is there but is no whole {OPTIONS[kind]} file ({reason}); "
+                              "--skip-existing keeps it: remove it to run the pair")
+    return all(path.is_file() for path in paths.values())
 
 
 def write_pair(folders: Outputs, pair: StereoPair, disparity: np.ndarray, left: np.ndarray, *,
@@ -160,10 +177,10 @@ def _read(model: DisparityModel, pairs: Iterable[StereoPair], folders: Outputs, 
         except DmnError as error:
             yield _Item(None, str(error))
             return
-        if skip_existing and already_written(folders, pair.name):
-            yield _Item(pair, skipped=True)
-            continue
         try:
+            if skip_existing and already_written(folders, pair.name):
+                yield _Item(pair, skipped=True)
+                continue
             left, right = pair.load()
             mirrored = folders.needs_confidence and not model.confident
             lefts, rights = mirrored_batch(left, right) if mirrored else ([left], [right])
@@ -307,7 +324,7 @@ def _join(stages: list[_Stage]) -> BaseException | None:
 def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Outputs, scale: float = 1.0,
               vis_video: VideoSink | None = None, progress: Callable[[Iterable], Iterator] = iter,
               skip_existing: bool = False, read_ahead: bool = True,
-              on_halt: Callable[[], None] | None = None) -> RunSummary:
+              on_halt: Callable[[], None] | None = None, heard: Sequence[str] = ()) -> RunSummary:
     """Every pair into ``folders`` (files <name><folders.suffix>), the colour map into ``vis_video`` when given;
     where ``folders.needs_confidence`` a model with its own confidence gives it, any other runs each pair with
     its mirrored swap, one batch of 2, and the writing stage turns the two views into the confidence; with ``skip_existing`` a pair whose files are all there is counted as skipped and not run. ``progress``
@@ -317,8 +334,11 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
     ends early): the pairs before it count. The video is committed (or, without frames, discarded) at the end.
     Without ``read_ahead`` (a live source in realtime) the next pair is taken only when the network is free, so
     that it is the newest frame, not one that waited in a queue. ``on_halt`` is called once if the run ends
-    before its source does (a stage failed, Ctrl-C).
+    before its source does (a stage failed, Ctrl-C). A stop signal's name in ``heard`` (``signals_stop``) ends the
+    run after the pairs already taken, whose files are written; the video, which would hold a part of its source
+    under its whole name, is then discarded.
     """
+    pairs = until_stopped(pairs, heard)
     summary, start, halt = RunSummary(), time.perf_counter(), _Halt(on_halt)
     streams = model.streams if read_ahead else 1  # realtime: one stream, each pair the newest frame
     loaded, predicted = Channel(max(QUEUE_DEPTH, streams)), Channel(max(QUEUE_DEPTH, streams))
@@ -346,7 +366,7 @@ def run_pairs(model: DisparityModel, pairs: Iterable[StereoPair], *, folders: Ou
         predicted.end()
         stages[0].join()  # the writer finishes every pair before the video is committed
         _raise_stage_error(stages)
-        if vis_video is not None:
+        if vis_video is not None and not heard:
             vis_video.commit()
         finished = True
     finally:

@@ -17,7 +17,7 @@ import time
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 import ray
@@ -31,9 +31,9 @@ from dmn_runtime.model import load_model
 from dmn_runtime.running.outputs import Outputs
 from dmn_runtime.backends.providers import PROVIDER_CHOICES
 from dmn_runtime.running.options import MAX_ACTORS, MAX_BATCH
-from dmn_runtime.running.signals import signals_kept
+from dmn_runtime.running.signals import signals_kept, until_stopped
 from dmn_runtime.validation.choices import check_choice
-from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.messages import library_reason, speaks_to_commands, to_commands
 from dmn_runtime.validation.numbers import check_number, check_optional, check_threads
 from dmn_runtime.inputs.pairs import StereoPair, file_pair
 
@@ -159,7 +159,10 @@ class PairWriter(DisparityPredictor):
     """The ray engine's callable class: rows of pairs (name, label, left, right paths) -> their files written
     into ``folders`` by the local engine's ``run_one``; each row comes back with its failure line ('' = done)."""
 
-    def __init__(self, folders: Outputs, **model_options):
+    def __init__(self, folders: Outputs, commands: bool, **model_options):
+        self._audience = contextlib.ExitStack()  # the actor speaks as its driver: a command's flags, or the API's
+        if commands:
+            self._audience.enter_context(to_commands())
         super().__init__(**model_options)
         self.folders = folders
 
@@ -192,16 +195,35 @@ class RayRun:
     # load); None where no pair came back
 
 
+@contextlib.contextmanager
+def _no_stop_handlers_of_rays() -> Iterator[None]:
+    """Within (ray.init in this driver): Ray installs none of its handlers for the stop signals, so that a SIGTERM
+    during its start meets the run's own (``signals_stop``: the run ends and says so in one line, exit 143): not its
+    Python ones (ray.init's exits 15, its local node's kills its processes and exits 1), installed through
+    ``ray._private.utils.set_sigterm_handler``, and not its native failure-signal handler (abseil's: a stack dump,
+    then an abort 3 s later, exit 134), which Ray's RAY_DISABLE_FAILURE_SIGNAL_HANDLER turns off and the driver's
+    core worker reads from ``ray_constants`` as ray.init makes it (Ray 2.61); Ray's workers keep theirs."""
+    from ray._private import ray_constants, utils
+
+    saved = utils.set_sigterm_handler, ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER
+    utils.set_sigterm_handler = lambda handler: None
+    ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER = True
+    try:
+        yield
+    finally:
+        utils.set_sigterm_handler, ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER = saved
+
+
 def _start(address: str | None) -> bool:
     """Connect to ``address`` (None: start a local cluster), quietly -> False where this process already was."""
     if ray.is_initialized():
         return False
     try:
-        with signals_kept():  # ray.init takes SIGTERM (a native stack dump, exit 15); the run's handlers stay
+        with signals_kept(), _no_stop_handlers_of_rays():  # the run's handlers hold through ray.init
             ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
     except Exception as error:  # ray.init raises plain Exception too (a local node that did not start in 30 s)
         where = "a local Ray cluster" if address is None else f"the Ray cluster at {address}"
-        raise InputError(f"cannot reach {where} ({str(error).splitlines()[0][:200]})") from None
+        raise InputError(f"cannot reach {where} ({library_reason(error, 200)})") from None
     return True
 
 
@@ -215,20 +237,14 @@ def _carried_error(error: Exception) -> DmnError | None:
     return kind(named[-1][1]) if isinstance(kind, type) and issubclass(kind, DmnError) else None
 
 
-def _first_line(error: Exception) -> str:
-    """A Ray error's first line that says something (Ray's own start with the task's name and a traceback)."""
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
-    return next((line for line in lines if not line.startswith(("Traceback", "File "))), type(error).__name__)[:300]
-
-
 def _rows(pairs: list[StereoPair], folders: Outputs, job: RayJob, plan: ActorPlan) -> "ray.data.Dataset":
     """The pairs as a lazy dataset of their failure lines, on the actor pool of ``plan``."""
     rows = [{"name": pair.name, "label": pair.label, "left": str(Path(pair.paths[0]).absolute()),
              "right": str(Path(pair.paths[1]).absolute())} for pair in pairs]
     absolute = replace(folders, **{kind: path.absolute() for kind, path in folders.paths.items()})
     return ray.data.from_items(rows).map_batches(
-        PairWriter, fn_constructor_kwargs=dict(folders=absolute, provider=plan.provider, threads=plan.threads,
-                                               **job.model_options),
+        PairWriter, fn_constructor_kwargs=dict(folders=absolute, commands=speaks_to_commands(),
+                                               provider=plan.provider, threads=plan.threads, **job.model_options),
         batch_size=job.batch, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=plan.actors),
         num_cpus=plan.num_cpus, num_gpus=plan.num_gpus, **ACTOR_OPTIONS)
 
@@ -253,7 +269,7 @@ def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], I
     except ray.exceptions.RayError as error:
         carried = _carried_error(error)
         if carried is None:
-            raise DmnError(f"the Ray run failed: {one_line(_first_line(error))}") from None
+            raise DmnError(f"the Ray run failed: {library_reason(error)}") from None
         raise carried from None
     finally:
         data_logger.setLevel(level)
@@ -263,20 +279,22 @@ def _collect(results: "ray.data.Dataset", progress: Callable[[Iterable[dict]], I
 
 def run_pairs_on_ray(pairs: list[StereoPair], folders: Outputs, *, job: RayJob,
                      progress: Callable[[Iterable[dict]], Iterator[dict]] = iter,
-                     note: Callable[[str], None] = print) -> RayRun:
+                     note: Callable[[str], None] = print, heard: Sequence[str] = ()) -> RayRun:
     """Image-file pairs into ``folders`` (files <name><folders.suffix>) on a Ray cluster -> RayRun.
 
     ``job.address`` None starts a local cluster for this call and stops it after; otherwise it is joined and left
     running (a process already connected to Ray runs there and stays connected). Paths travel as absolute paths
     (workers may run elsewhere: inputs and outputs must be on a file system every node sees). Ray Data's progress
-    bars are off: ``progress`` shows the pairs instead.
+    bars are off: ``progress`` shows the pairs instead. A stop signal's name in ``heard`` (``signals_stop``) ends the
+    run after the rows already back; one heard while the cluster starts starts no actor.
     """
     with _ray_deprecations_ignored():  # job.batch: checked by dmn-infer's plan
-        return _run_on_cluster(pairs, folders, job, progress, note)
+        return _run_on_cluster(pairs, folders, job, lambda rows: progress(until_stopped(rows, heard)), note, heard)
 
 
 def _run_on_cluster(pairs: list[StereoPair], folders: Outputs, job: RayJob,
-                    progress: Callable[[Iterable[dict]], Iterator[dict]], note: Callable[[str], None]) -> RayRun:
+                    progress: Callable[[Iterable[dict]], Iterator[dict]], note: Callable[[str], None],
+                    heard: Sequence[str]) -> RayRun:
     """``run_pairs_on_ray``'s run."""
     context = ray.data.DataContext.get_current()
     context.enable_progress_bars = False
@@ -285,6 +303,8 @@ def _run_on_cluster(pairs: list[StereoPair], folders: Outputs, job: RayJob,
     connected = _start(job.address)
     try:
         cluster_seconds = time.perf_counter() - start
+        if heard:  # stopped while the cluster started
+            return RayRun(RunSummary(), "", cluster_seconds, None)
         cpus, gpus = _cluster()
         plan = job.plan_for(cpus, gpus)
         note(f"ray: {'local cluster' if job.address is None else job.address} of {cpus:g} CPUs, "

@@ -11,6 +11,7 @@ except ImportError:
     resource = None
 
 from dmn_runtime.errors import InputError
+from dmn_runtime.validation.messages import option
 
 _SOFT_LIMIT = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else None
 # The process's address-space limit in bytes (RLIMIT_AS, ``ulimit -v``; None where none is set): a fact of the
@@ -37,16 +38,23 @@ def available_memory() -> int | None:
                              None)
     except OSError:
         available = None
-    limit = ADDRESS_SPACE_LIMIT
-    if limit is None:  # the usual case: no address-space limit, /proc/self/status unread
+    if ADDRESS_SPACE_LIMIT is None:  # the usual case: no address-space limit, /proc/self/status unread
         return available
+    left = address_space_left()
+    return left if available is None else min(available, left)
+
+
+def address_space_left() -> int | None:
+    """Bytes the address-space limit (RLIMIT_AS, ``ulimit -v``) leaves beside what the process has mapped
+    (VmSize); None without such a limit."""
+    if ADDRESS_SPACE_LIMIT is None:
+        return None
     try:
         with open("/proc/self/status") as handle:
             mapped = next((int(line.split()[1]) * 1024 for line in handle if line.startswith("VmSize:")), 0)
     except OSError:
         mapped = 0
-    left = max(limit - mapped, 0)
-    return left if available is None else min(available, left)
+    return max(ADDRESS_SPACE_LIMIT - mapped, 0)
 
 
 # The address space a command needs to load its native libraries (OpenCV, ONNX Runtime, OpenVINO, torch): below
@@ -111,18 +119,25 @@ ADDRESS_SPACE_REFUSAL = address_space_refusal(ADDRESS_SPACE_LIMIT)  # this proce
 
 
 def check_memory(job: str, width: int, height: int, *, batch: int = 1, scale: float = 1.0,
-                 available: int | None = None, hint: str | None = None) -> None:
+                 available: int | None = None, hint: str | None = None, reserve: tuple[str, int] | None = None) -> None:
     """InputError unless ``batch`` network inputs of width x height (already at ``scale``) fit in ``available``
-    bytes (default: what the machine has now) for ``job`` ("inference", "training", "held scenes"); names the --scale that fits,
-    or gives ``hint`` where the command has no --scale."""
+    bytes (default: what the machine has now) for ``job`` ("inference", "training", "held scenes"); names the
+    --scale that fits, or gives ``hint`` where the command has no --scale. ``reserve``: (a backend's name, the
+    address space it maps of its own at a new input size: its threads' stacks and heaps, its compiled kernels),
+    counted where the address-space limit (``ulimit -v``) is what bounds the memory available, in the refusal and
+    in the --scale it advises."""
     available = available_memory() if available is None else available
     needed = BYTES_PER_PIXEL[job] * batch * width * height
-    if available is None or needed <= available:
+    left = address_space_left() if reserve and ADDRESS_SPACE_LIMIT is not None else None
+    own = reserve[1] if left is not None and available is not None and left <= available else 0
+    if available is None or needed + own <= available:
         return
-    fits = math.floor(scale * math.sqrt(available / needed) * 100) / 100
-    hint = hint or (f"try --scale {fits:g}" if fits > 0 else "the input is far too large")
+    fits = math.floor(scale * math.sqrt(max(available - own, 0) / needed) * 100) / 100
+    hint = hint or (f"try {option('scale', fits)}" if fits > 0 else "raise the address-space limit (ulimit -v)"
+                    if own else "the input is far too large")
+    beside = f" and about {size_text(own)} of {reserve[0]}'s own address space" if own else ""
     raise InputError(f"{width}x{height}{'' if batch == 1 else f' x {batch}'} needs about {size_text(needed)} for "
-                     f"{job}, more than the {size_text(available)} available{_limit_in_brackets()}; {hint}")
+                     f"{job}{beside}, more than the {size_text(available)} available{_limit_in_brackets()}; {hint}")
 
 
 def _limit_in_brackets() -> str:

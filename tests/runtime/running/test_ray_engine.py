@@ -13,6 +13,7 @@ from dmn_runtime.running.ray_engine import ActorPlan, plan_actors, predict_datas
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.io.formats import read_pfm
 from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS
+from dmn_runtime.inputs.pairs import file_pair
 
 MODEL = "kitti2015"  # gray: the smallest input
 HEIGHT, WIDTH = 64, 96
@@ -119,6 +120,27 @@ def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
     assert (tmp_path / "out" / "a.png").stat().st_mtime_ns == kept
     result = infer(*run, "--skip-existing")
     assert result.stderr.splitlines()[-1] == "0 pairs done, 0 failed, 3 skipped (already written): nothing left to run"
+
+
+@pytest.mark.parametrize("engine", ["local", "ray"])
+def test_skip_existing_keeps_a_file_that_is_no_whole_output_and_fails_its_pair(tmp_path, cluster, engine):
+    write_pairs(tmp_path, ["a", "b", "c"])
+    run = ["--list", tmp_path / "pairs.txt", "-o", tmp_path / "out", "--vis", tmp_path / "vis", "--model", MODEL,
+           "--engine", engine, "--provider", "cpu"]
+    assert infer(*run).exit_code == 0
+    (tmp_path / "out" / "a.png").write_bytes(b"")  # what an earlier writer left, or the user's own
+    cut = (tmp_path / "vis" / "b.png").read_bytes()[:100]
+    (tmp_path / "vis" / "b.png").write_bytes(cut)
+    result = infer(*run, "--skip-existing")
+    keeps = "--skip-existing keeps it: remove it to run the pair"
+    assert result.exit_code == 1, result.output
+    assert result.stderr.splitlines()[-3:] == [
+        f"failed: {tmp_path / 'pairs.txt'}:1: {tmp_path / 'out' / 'a.png'}: is there but is no whole -o file (0 bytes); "
+        f"{keeps}",
+        f"failed: {tmp_path / 'pairs.txt'}:2: {tmp_path / 'vis' / 'b.png'}: is there but is no whole --vis file (no PNG "
+        f"signature or no PNG end); {keeps}",
+        "0 pairs done, 2 failed, 1 skipped (already written)"]
+    assert (tmp_path / "out" / "a.png").read_bytes() == b"" and (tmp_path / "vis" / "b.png").read_bytes() == cut
 
 
 def test_a_ray_run_prints_no_warning_of_rays_own_and_its_actors_are_not_restarted(tmp_path, cluster, capfd):
@@ -265,3 +287,61 @@ def test_starting_ray_keeps_the_commands_signal_handlers(monkeypatch):
     finally:
         for number, handler in before.items():
             signal.signal(number, handler)
+
+
+def test_a_sigterm_while_ray_starts_meets_the_runs_own_handler_not_rays(monkeypatch):
+    """Ray's Python handlers (ray.init's exit 15, its node's exit 1) are not installed, its native failure-signal
+    handler (a stack dump, exit 134) is off for the driver: the run hears the stop (signals_stop) and ends in one
+    line."""
+    import os
+    import signal
+
+    from ray._private import ray_constants, utils
+
+    from dmn_runtime.running import ray_engine
+    from dmn_runtime.running.signals import signals_stop
+
+    seen = []
+
+    def init(**options):  # what ray.init does, then a SIGTERM in the middle of it
+        utils.set_sigterm_handler(lambda signum, frame: seen.append("Ray's handler"))  # it exits 15
+        seen.append(ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER)
+        os.kill(os.getpid(), signal.SIGTERM)  # Python runs the handler before the next bytecode of this frame
+        seen.append(list(heard))
+
+    heard = []
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", init)
+    flag = ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER
+    with signals_stop(heard.append):
+        assert ray_engine._start(None) is True
+    assert (seen, heard) == ([True, ["SIGTERM"]], ["SIGTERM"])
+    assert ray_constants.RAY_DISABLE_FAILURE_SIGNAL_HANDLER == flag  # Ray's own again after the start
+
+
+def test_a_stop_heard_while_the_cluster_starts_starts_no_actor(tmp_path, cluster):
+    from dmn_runtime.running.outputs import Outputs
+    from dmn_runtime.running.ray_engine import RayJob, run_pairs_on_ray
+
+    write_pairs(tmp_path, ["a"])
+    pairs = [file_pair(tmp_path / "left" / "a.png", tmp_path / "right" / "a.png")]
+    (tmp_path / "out").mkdir()
+    job = RayJob(plan_for=lambda cpus, gpus: plan_actors(cpus, gpus), model_options=dict(model=MODEL))
+    run = run_pairs_on_ray(pairs, Outputs(disparity=tmp_path / "out"), job=job, note=print, heard=["SIGTERM"])
+    assert (run.summary.done, run.summary.failures, run.first_result_seconds) == (0, [], None)
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+@pytest.mark.parametrize("commands, advice", [(True, "--scale 0.5"), (False, "scale=0.5")])
+def test_an_actor_speaks_as_its_driver(tmp_path, commands, advice):
+    """An actor is a process of its own: a dmn-infer run's actors give its flags, the API's their arguments."""
+    from dmn_runtime.running.outputs import Outputs
+    from dmn_runtime.running.ray_engine import PairWriter
+    from dmn_runtime.validation.messages import option
+
+    writer = PairWriter(Outputs(disparity=tmp_path), commands=commands, model=MODEL)
+    try:
+        assert option("scale", 0.5) == advice
+    finally:
+        writer._audience.close()
+    assert option("scale", 0.5) == "scale=0.5"

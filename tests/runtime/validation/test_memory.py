@@ -1,9 +1,13 @@
 """Memory: the address-space limit (ulimit -v) counts beside MemAvailable, and a native library's failure for want
 of memory is named as such."""
+import contextlib
+import re
+
 import pytest
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.validation import memory
+from dmn_runtime.validation.messages import to_commands
 
 INFINITY = memory.resource.RLIM_INFINITY
 MiB = 2 ** 20
@@ -31,12 +35,15 @@ def test_the_address_space_limit_bounds_the_memory_available(limit):
     assert memory.limit_note().startswith("the address-space limit (ulimit -v) is ")
 
 
-def test_a_job_over_the_address_space_limit_is_refused_naming_it(monkeypatch):
+@pytest.mark.parametrize("audience, advice", [(contextlib.nullcontext, "try scale=1.84"),
+                                               (to_commands, "try --scale 1.84")])
+def test_a_job_over_the_address_space_limit_is_refused_naming_it(monkeypatch, audience, advice):
+    """The advice in the caller's terms: the API's argument, or (within a command) its flag."""
     monkeypatch.setattr(memory, "ADDRESS_SPACE_LIMIT", 2 ** 30)
-    with pytest.raises(InputError) as raised:
+    with pytest.raises(InputError) as raised, audience():
         memory.check_memory("inference", 2560, 1440, scale=4.0, available=300 * MiB)
     assert str(raised.value) == ("2560x1440 needs about 1.4 GiB for inference, more than the 300 MiB available (the "
-                                 "address-space limit (ulimit -v) is 1.0 GiB); try --scale 1.84")
+                                 f"address-space limit (ulimit -v) is 1.0 GiB); {advice}")
 
 
 ORT_SO = "/venv/lib/python3.11/site-packages/onnxruntime/capi/onnxruntime_pybind11_state.so"
@@ -82,3 +89,29 @@ def test_a_command_under_an_address_space_limit_its_libraries_crash_in_is_refuse
     assert (result.exit_code, result.stderr) == (1, (
         "error: the address-space limit (ulimit -v) is 440 MiB; the commands need at least 1.0 GiB to load their "
         "native libraries (OpenCV, ONNX Runtime, OpenVINO, torch), which crash below it\n"))
+
+
+@pytest.mark.parametrize("left, available, message", [
+    # the address-space limit bounds: the backend's own counted, and the scale it advises leaves room for it
+    (300 * MiB, 300 * MiB, "640x360 needs about 88 MiB for inference and about 256 MiB of OpenVINO's own address "
+                           "space, more than the 300 MiB available (the address-space limit (ulimit -v) is 1.0 GiB); "
+                           "try scale=0.7"),
+    (200 * MiB, 200 * MiB, "640x360 needs about 88 MiB for inference and about 256 MiB of OpenVINO's own address "
+                           "space, more than the 200 MiB available (the address-space limit (ulimit -v) is 1.0 GiB); "
+                           "raise the address-space limit (ulimit -v)"),
+    # MemAvailable bounds (virtual reservations take none of it): the reserve is not counted
+    (900 * MiB, 80 * MiB, "640x360 needs about 88 MiB for inference, more than the 80 MiB available (the address-"
+                          "space limit (ulimit -v) is 1.0 GiB); try scale=0.95"),
+])
+def test_a_backends_own_address_space_is_counted_where_the_limit_bounds(monkeypatch, left, available, message):
+    reserve = ("OpenVINO", 256 * MiB)
+    monkeypatch.setattr(memory, "ADDRESS_SPACE_LIMIT", 2 ** 30)
+    monkeypatch.setattr(memory, "address_space_left", lambda: left)
+    with pytest.raises(InputError) as raised:
+        memory.check_memory("inference", 640, 360, available=available, reserve=reserve)
+    assert str(raised.value) == message
+    advised = re.search(r"scale=([0-9.]+)", message)
+    if advised:  # following the advice passes the check
+        scale = float(advised.group(1))
+        memory.check_memory("inference", round(640 * scale), round(360 * scale), scale=scale, available=available,
+                            reserve=reserve)
