@@ -9,13 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.lists import read_list as read_pair_list
-from dmn_runtime.io.formats import read_disparity
-from dmn_runtime.io.images import decode_file, read_image
+from dmn_runtime.io.formats import (KITTI_PNG_ENCODING, read_disparity, read_png_samples,
+                                    read_sintel_disparity)
+from dmn_runtime.io.images import read_image
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.arrays import check_disparity_map
 
@@ -43,27 +43,10 @@ class Truth:
     nonoccluded: np.ndarray | None  # bool H x W, or None where the layout has no such mask
 
 
-def _read_16bit(path: Path) -> np.ndarray:
-    image = decode_file(path)
-    if image is None or image.dtype != np.uint16 or image.ndim != 2:
-        raise InputError(f"{path}: not a 16-bit single-channel PNG")
-    return image
-
-
-def _read_mask(path: Path) -> np.ndarray:
-    mask = decode_file(path)
-    if mask is None:
-        raise InputError(f"{path}: not a readable mask image")
+def _read_mask(path: Path, encoding: str) -> np.ndarray:
+    """A layout's 8-bit mask PNG -> uint8 H x W (its first channel); InputError naming the file for any other."""
+    mask = read_png_samples(path, np.uint8, (1, 3, 4), encoding)
     return mask if mask.ndim == 2 else mask[:, :, 0]
-
-
-def read_sintel_disparity(path: Path) -> np.ndarray:
-    """MPI Sintel stereo disparity PNG -> float32 H x W px: R * 4 + G / 2^6 + B / 2^14 (the dataset's encoding)."""
-    image = decode_file(path, cv2.IMREAD_COLOR)
-    if image is None:
-        raise InputError(f"{path}: not a readable Sintel disparity PNG")
-    blue, green, red = (image[:, :, channel].astype(np.float64) for channel in range(3))
-    return (red * 4 + green / 2 ** 6 + blue / 2 ** 14).astype(np.float32)
 
 
 def load_truth(sample: Sample) -> Truth:
@@ -80,11 +63,11 @@ def load_truth(sample: Sample) -> Truth:
     nonoccluded = None
     if sample.nonoccluded is not None:
         if sample.mask_kind == "kitti_noc":
-            nonoccluded = _read_16bit(sample.nonoccluded) > 0
+            nonoccluded = read_png_samples(sample.nonoccluded, np.uint16, (1,), KITTI_PNG_ENCODING) > 0
         elif sample.mask_kind == "sintel_occlusions":
-            nonoccluded = _read_mask(sample.nonoccluded) == 0  # white = occluded
+            nonoccluded = _read_mask(sample.nonoccluded, "a Sintel occlusion PNG (8-bit)") == 0  # white = occluded
         elif sample.mask_kind == "middeval3_nocc":
-            nonoccluded = _read_mask(sample.nonoccluded) == 255  # 255 non-occluded, 128 occluded, 0 unknown
+            nonoccluded = _read_mask(sample.nonoccluded, "a MiddEval3 mask PNG (8-bit)") == 255  # 255 non-occluded, 128 occluded, 0 unknown
         if nonoccluded.shape != disparity.shape:
             raise InputError(f"{sample.nonoccluded}: mask size differs from the ground truth")
     if not valid.any():

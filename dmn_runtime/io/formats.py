@@ -201,7 +201,8 @@ def write_disparity(path: Path, disparity: np.ndarray, *, files: AtomicFiles | N
 
 
 def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """.png (KITTI uint16), .pfm or .npy -> (float32 H x W disparity in px, bool H x W valid)."""
+    """.png (KITTI uint16), .pfm or .npy -> (float32 H x W disparity in px, bool H x W valid); InputError naming the
+    file for a PNG of another encoding (``read_png_samples``)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".pfm":
@@ -210,10 +211,35 @@ def read_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if suffix == ".npy":
         disparity = read_npy(path)
         return disparity, np.isfinite(disparity)
-    encoded = decode_file(path)
-    if encoded is None or encoded.dtype != np.uint16 or encoded.ndim != 2:
-        raise InputError(f"{one_line(path)}: not a 16-bit single-channel disparity PNG")
-    return decode_kitti_png(encoded)
+    return decode_kitti_png(read_png_samples(path, np.uint16, (1,), KITTI_PNG_ENCODING))
+
+
+KITTI_PNG_ENCODING = "a KITTI disparity PNG (16-bit, 1 channel)"
+SINTEL_PNG_ENCODING = "a Sintel disparity PNG (8-bit RGB, d = R * 4 + G / 64 + B / 16384)"
+
+
+def read_png_samples(path: Path, dtype: type, channels: tuple[int, ...], encoding: str) -> np.ndarray:
+    """An encoded map's file -> its samples as OpenCV decodes them (BGR order): ``dtype`` H x W (1 channel) or
+    H x W x C, C in ``channels``; InputError naming the file for one that does not decode (unknown format or
+    truncated) and for one of another sample depth or channel count, with the ``encoding`` expected: the one check
+    of every encoded disparity, mask or truth file, so that no other encoding is decoded into wrong values."""
+    name = one_line(path)
+    samples = decode_file(path)
+    if samples is None:
+        raise InputError(f"{name}: not a readable image (unknown format or truncated); expected {encoding}")
+    found = 1 if samples.ndim == 2 else samples.shape[2]
+    if samples.dtype != dtype or found not in channels:
+        kind = "float" if np.issubdtype(samples.dtype, np.floating) else "bit"
+        raise InputError(f"{name}: holds {samples.dtype.itemsize * 8}-{kind} {found}-channel pixels, not {encoding}")
+    return samples if samples.ndim == 2 or found > 1 else samples[:, :, 0]
+
+
+def read_sintel_disparity(path: Path) -> np.ndarray:
+    """MPI Sintel stereo disparity PNG -> float32 H x W px: R * 4 + G / 2^6 + B / 2^14 (the dataset's encoding, 8-bit
+    RGB); InputError naming the file for any other (``read_png_samples``)."""
+    image = read_png_samples(Path(path), np.uint8, (3,), SINTEL_PNG_ENCODING)
+    blue, green, red = (image[:, :, channel].astype(np.float64) for channel in range(3))
+    return (red * 4 + green / 2 ** 6 + blue / 2 ** 14).astype(np.float32)
 
 
 def disparity_to_depth(disparity: np.ndarray, focal_px: float, baseline_m: float,

@@ -361,7 +361,8 @@ def test_a_truncated_truth_png_gives_its_reason_and_no_libpng_line(tmp_path):
     result = subprocess.run([sys.executable, "-c", "from dmn_eval.cli import main; main()", "--format", "kitti2015",
                              "--root", str(root), "--model", "kitti2015"], capture_output=True, text=True)
     assert result.returncode == 1
-    assert said(result) == f"failed: kitti2015: 000000_10: {truth}: not a 16-bit single-channel disparity PNG\n"
+    assert said(result) == (f"failed: kitti2015: 000000_10: {truth}: not a readable image (unknown format or "
+                            "truncated); expected a KITTI disparity PNG (16-bit, 1 channel)\n")
 
 
 def sgbm_rows_reference(left, right, truth, ndisp):

@@ -5,10 +5,10 @@ import cv2
 import numpy as np
 import pytest
 
-from dmn_eval.datasets import kitti_crop_box, load_truth, read_dataset, read_sintel_disparity
+from dmn_eval.datasets import kitti_crop_box, load_truth, read_dataset
 from dmn_eval.evaluate import evaluate
 from dmn_runtime.errors import InputError
-from dmn_runtime.io.formats import encode_kitti_png, write_pfm
+from dmn_runtime.io.formats import encode_kitti_png, read_sintel_disparity, write_pfm
 
 H, W = 24, 32
 TRUTH = np.fromfunction(lambda y, x: 4 + (x + y) % 7, (H, W)).astype(np.float32)
@@ -114,6 +114,44 @@ def test_sintel_disparity_decoding_is_exact_to_its_fractional_bits(tmp_path):
     values = np.array([[0.0, 1.25, 37.015625, 511.9]], np.float32)
     sintel_png(tmp_path / "d.png", values)
     np.testing.assert_allclose(read_sintel_disparity(tmp_path / "d.png"), values, atol=2 ** -14)
+
+
+KITTI_PNG = "a KITTI disparity PNG (16-bit, 1 channel)"
+SINTEL_PNG = "a Sintel disparity PNG (8-bit RGB, d = R * 4 + G / 64 + B / 16384)"
+
+
+@pytest.mark.parametrize("layout, file, pixels, message", [
+    ("sintel", "training/disparities/alley_1/frame_0001.png", np.full((H, W), 20, np.uint8),
+     f"holds 8-bit 1-channel pixels, not {SINTEL_PNG}"),
+    ("sintel", "training/disparities/alley_1/frame_0001.png", np.full((H, W, 3), 20, np.uint16),
+     f"holds 16-bit 3-channel pixels, not {SINTEL_PNG}"),
+    ("sintel", "training/disparities/alley_1/frame_0001.png", np.full((H, W, 4), 20, np.uint8),
+     f"holds 8-bit 4-channel pixels, not {SINTEL_PNG}"),
+    ("sintel", "training/disparities/alley_1/frame_0001.png", b"\x89PNG\r\n\x1a\n",
+     f"not a readable image (unknown format or truncated); expected {SINTEL_PNG}"),
+    ("sintel", "training/occlusions/alley_1/frame_0001.png", np.zeros((H, W), np.uint16),
+     "holds 16-bit 1-channel pixels, not a Sintel occlusion PNG (8-bit)"),
+    ("kitti2015", "training/disp_occ_0/000000_10.png", np.full((H, W), 20, np.uint8),
+     f"holds 8-bit 1-channel pixels, not {KITTI_PNG}"),
+    ("kitti2015", "training/disp_noc_0/000000_10.png", np.full((H, W, 3), 20, np.uint16),
+     f"holds 16-bit 3-channel pixels, not {KITTI_PNG}"),
+    ("middeval3", "trainingQ/Adirondack/mask0nocc.png", np.full((H, W), 255, np.uint16),
+     "holds 16-bit 1-channel pixels, not a MiddEval3 mask PNG (8-bit)"),
+])
+def test_a_truth_or_mask_file_of_another_encoding_is_refused_by_name(tmp_path, layout, file, pixels, message):
+    """Decoded as if it were the layout's encoding it would be scored as wrong values (an 8-bit gray Sintel truth
+    read as RGB: 4x its disparity and more), so it is named with the encoding expected."""
+    build(layout, tmp_path)
+    path = tmp_path / file
+    if isinstance(pixels, bytes):
+        path.write_bytes(pixels)
+    else:
+        cv2.imwrite(str(path), pixels)
+    samples, _ = read_dataset(layout, tmp_path)
+    sample = next(sample for sample in samples if path in (sample.truth, sample.nonoccluded))
+    with pytest.raises(InputError) as caught:
+        load_truth(sample)
+    assert str(caught.value) == f"{path}: {message}"
 
 
 def test_problems_are_named(tmp_path):
