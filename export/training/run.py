@@ -3,6 +3,7 @@ the loop run, the trained ``.pt`` written."""
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -10,7 +11,8 @@ from typing import Any
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime.registry import CARDS
 from dmn_runtime.validation.memory import check_memory
-from dmn_runtime.validation.paths import Input, check_paths
+from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.paths import Input, check_paths, check_readable_file
 
 from dmn_export.errors import TrainingError
 from dmn_export.options import Report, check_run_files
@@ -28,16 +30,19 @@ class Trained:
 
 
 def resolve_init(text: str) -> Path:
-    """A path to a .pt or Keras .h5 file, or a bundled model's name (its registry card's ``.pt``)."""
+    """A path to a .pt or Keras .h5 file, or a bundled model's name (its registry card's ``.pt``) where no file of
+    that name is there; an existing path must be a regular file it may read (``check_readable_file``: a FIFO or a
+    folder is named as such, never opened)."""
     from dmn_export.checkpoint import bundled_checkpoint
 
     path = Path(text)
-    if path.is_file():
-        return path
     with_pt = sorted(name for name, card in CARDS.items() if "pt" in card.sha256)
-    if text in with_pt:
+    if text in with_pt and not path.is_file():
         return bundled_checkpoint(text)
-    raise TrainingError(f"--init {text}: no such file, and not a bundled model ({', '.join(with_pt)})")
+    if not os.path.lexists(path):
+        raise TrainingError(f"--init {one_line(text)}: no such file, and not a bundled model ({', '.join(with_pt)})")
+    check_readable_file(path, option="--init")
+    return path
 
 
 def check_files(plan: TrainPlan) -> None:

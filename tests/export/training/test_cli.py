@@ -1,4 +1,5 @@
 import json
+import os
 
 import cv2
 import numpy as np
@@ -111,6 +112,8 @@ def test_self_supervised_with_sgbm_distillation_on_folders(tmp_path):
      "--in-channels 3, but --init kitti2015 has 1 input channel(s)"),
     (["--synthetic", "--init", "nosuchmodel"], "--init nosuchmodel: no such file, and not a bundled model "
      "(driving, flying, kitti2015, monkaa, sintel, synthetic)"),
+    (["--synthetic", "--max-disparity", "16", "--init", "{tmp}/fifo.pt"], "{tmp}/fifo.pt: is a FIFO, not a regular file"),
+    (["--synthetic", "--max-disparity", "16", "--init", "{tmp}/gray"], "{tmp}/gray: is a folder, not a regular file"),
     (["--synthetic", "--max-disparity", "16", "--epochs", "1"],
      "--epochs needs a dataset (procedural scenes have no epoch); use --steps"),
     (["--format", "kitti2015", "--root", "{tmp}/nowhere", "--max-disparity", "16"],
@@ -175,6 +178,7 @@ def test_bad_input_is_one_line_a_non_zero_exit_and_no_model(tmp_path, arguments,
     (tmp_path / "unknown_truth.txt").write_text("l0.png r0.png unknown.npy\n")
     np.save(tmp_path / "nan.npy", np.full((48, 80), np.nan, np.float32))
     (tmp_path / "nan_truth.txt").write_text("l0.png r0.png nan.npy\n")
+    os.mkfifo(tmp_path / "fifo.pt")
     steps = [] if "--epochs" in arguments else ["--steps", "1"]
     crop = [] if "--crop" in arguments else TINY[:2]
     arguments = [str(a).replace("{tmp}", str(tmp_path)) for a in arguments]
