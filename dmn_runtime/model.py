@@ -19,6 +19,7 @@ from dmn_runtime.backends.choice import (ModelFacts, Request, Variant, check_req
 from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, read_metadata
 from dmn_runtime.backends.session import Session
 from dmn_runtime import cpu as cpus
+from dmn_runtime.validation.choices import check_flag
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import check_max_disparity, check_scale, check_threads
@@ -90,6 +91,7 @@ class DisparityModel:
         other input (``preprocess.check_network_input``: dtype, shape, range) or a static model's other size;
         non-finite output (also one that an override's rescaling overflows): ModelError. No memory probe: the
         benchmark times this call."""
+        confidence = check_flag(confidence, "confidence")
         check_network_input(left, right, self.metadata.in_channels)
         self.check_shape(left.shape[0], left.shape[3], left.shape[2])
         return self.run_prepared(PreparedBatch(left, right, left.shape[2:]), check_stream(stream, self.streams),
@@ -99,8 +101,9 @@ class DisparityModel:
                 confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """One pair -> float32 H x W disparity in px of the input image (also when ``scale`` != 1); with
         ``confidence``, (that disparity, float32 H x W confidence in [0, 1]): the model's own where it gives one,
-        else from one batch of 2, the pair and its mirrored, swapped twin (``dmn_runtime.confidence``)."""
-        if confidence:
+        else from one batch of 2, the pair and its mirrored, swapped twin (``dmn_runtime.confidence``). InputError
+        for a ``confidence`` that is not True or False (``check_flag``)."""
+        if check_flag(confidence, "confidence"):
             from dmn_runtime.confidence import predict_with_confidence
 
             return predict_with_confidence(self, left, right, scale=scale)
@@ -220,6 +223,7 @@ def load_model(name_or_path: str | Path | ResolvedModel = DEFAULT_MODEL, *, prov
     counters of one stream (``session.end_profiling``); ``busy_wait=False`` lets ONNX Runtime's idle threads sleep,
     for a pipeline (OnnxRuntimeSession). Every argument is checked here, once."""
     max_disparity = None if max_disparity is None else check_max_disparity(max_disparity)
+    profile, busy_wait = check_flag(profile, "profile"), check_flag(busy_wait, "busy_wait")
     threads = check_threads(threads)
     streams = check_streams(streams, threads)
     if profile and streams != 1:

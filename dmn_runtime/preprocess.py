@@ -20,13 +20,13 @@ def check_image(image: np.ndarray) -> None:
     """Raise InputError unless ``image`` is a plain (``validation.arrays.check_ndarray``: no matrix, no masked
     array) uint8/uint16 H x W or H x W x 1|3|4 array (channels last)."""
     check_ndarray(image, "an image")
-    if (image.dtype.kind, image.dtype.itemsize) not in _UNIT_SCALES:
-        raise InputError(f"{image.dtype} images are not supported (uint8 or uint16)")
     if image.ndim == 3 and image.shape[2] not in (1, 3, 4) and image.shape[0] in (1, 3, 4):
         raise InputError(f"image of shape {image.shape} looks like C x H x W; give H x W x C "
                          "(image.transpose(1, 2, 0))")
     if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
         raise InputError(f"image of shape {image.shape} is not H x W gray, H x W x 3 RGB or H x W x 4 RGBA")
+    if (image.dtype.kind, image.dtype.itemsize) not in _UNIT_SCALES:  # after the shape: one message for both
+        raise InputError(f"{image.dtype} images are not supported (uint8 or uint16)")
 
 
 def check_batch(images: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np.ndarray]:

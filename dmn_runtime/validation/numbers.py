@@ -46,7 +46,7 @@ def check_number(value: object, what: str, *, minimum: float | None = None, maxi
     return int(number) if whole else number
 
 
-def _numpy_scalar(value: object, kind: str) -> bool:
+def numpy_scalar(value: object, kind: str) -> bool:
     """Whether ``value`` is a numpy scalar of ``kind`` ("bool_", "floating"), without importing numpy: a numpy
     scalar exists only where numpy is imported."""
     numpy = sys.modules.get("numpy")
@@ -57,7 +57,7 @@ def shown(number: float) -> str:
     """A number as a message prints it: ``:g`` (8, 1e+39) where that reads back as the number, else all its digits
     (2147483648, 8.0000001: never a rounded 8 that would contradict the bound it is compared with); a float32 or
     float16 scalar as its own type reads it back (np.float32(1e-30) is 1e-30, not its float64 digits)."""
-    kind = type(number) if _numpy_scalar(number, "floating") else float
+    kind = type(number) if numpy_scalar(number, "floating") else float
     text = f"{float(number):g}"
     if kind(text) == number:
         return text

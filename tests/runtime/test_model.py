@@ -131,6 +131,10 @@ def test_a_batch_may_be_a_stacked_array(sample_pair):
     (np.zeros((16, 16, 2), np.uint8), "image of shape (16, 16, 2) is not H x W gray, H x W x 3 RGB or H x W x 4 RGBA"),
     (np.zeros((16,), np.uint8), "image of shape (16,) is not H x W gray, H x W x 3 RGB or H x W x 4 RGBA"),
     (np.zeros((16, 16), np.float32), "float32 images are not supported (uint8 or uint16)"),
+    # the shape first: an int64 0-d array was refused for its dtype, then as uint8 for its shape
+    (np.array(3), "image of shape () is not H x W gray, H x W x 3 RGB or H x W x 4 RGBA"),
+    (np.zeros((2, 2, 2, 2), np.float64), "image of shape (2, 2, 2, 2) is not H x W gray, H x W x 3 RGB or H x W x 4 "
+                                         "RGBA"),
     ([[1, 2], [3, 4]], "an image must be a numpy array, got list"),
     (np.asmatrix(np.zeros((16, 16), np.uint8)), "an image must be a numpy array, got matrix"),
     (np.ma.masked_array(np.zeros((16, 16), np.uint8), mask=np.eye(16, dtype=bool)),
@@ -157,6 +161,29 @@ def test_a_scale_that_is_not_a_finite_number_in_range_is_refused(scale, message)
     with pytest.raises(InputError) as error:
         load_model("kitti2015").predict(image, image, scale=scale)
     assert str(error.value) == message
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda model, image: model.predict(image, image, confidence="no"), "confidence must be True or False, got 'no'"),
+    (lambda model, image: model.predict(image, image, confidence=1), "confidence must be True or False, got 1"),
+    (lambda model, image: model.run_arrays(image, image, confidence=None), "confidence must be True or False, got "
+                                                                          "None"),
+    (lambda model, image: load_model("kitti2015", profile="yes"), "profile must be True or False, got 'yes'"),
+    (lambda model, image: load_model("kitti2015", busy_wait=[]), "busy_wait must be True or False, got []"),
+])
+def test_a_flag_that_is_not_true_or_false_is_refused(call, message):
+    """A truthy text or number was taken as the flag (confidence="no" gave a confidence map)."""
+    with pytest.raises(InputError) as error:
+        call(load_model("kitti2015"), np.zeros((16, 16), np.uint8))
+    assert str(error.value) == message
+
+
+def test_numpy_bool_is_a_flag():
+    image = np.zeros((16, 16), np.uint8)
+    model = load_model("kitti2015")
+    disparity, confidence = model.predict(image, image, confidence=np.bool_(True))
+    np.testing.assert_array_equal(disparity, model.predict(image, image))
+    assert confidence.shape == (16, 16)
 
 
 @pytest.mark.parametrize("scale", [np.float32(0.5), np.float64(0.5), 0.5])
