@@ -69,7 +69,7 @@ def load_truth(sample: Sample) -> Truth:
         elif sample.mask_kind == "middeval3_nocc":
             nonoccluded = _read_mask(sample.nonoccluded, "a MiddEval3 mask PNG (8-bit)") == 255  # 255 non-occluded, 128 occluded, 0 unknown
         if nonoccluded.shape != disparity.shape:
-            raise InputError(f"{sample.nonoccluded}: mask size differs from the ground truth")
+            raise InputError(f"{one_line(sample.nonoccluded)}: mask size differs from the ground truth")
     if not valid.any():
         raise InputError(f"{one_line(sample.truth)}: no pixel with valid ground truth")
     return Truth(disparity, valid, nonoccluded)

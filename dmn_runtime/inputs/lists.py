@@ -11,6 +11,7 @@ or naming a missing file or one that is no regular file (a folder, FIFO or devic
 """
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,7 +57,7 @@ def _is_truth(field: str, suffixes: tuple[str, ...]) -> bool:
 def _unreadable(files: list[Path]) -> str | None:
     """Why a line's files cannot be read: 'missing ...' for those that do not exist, else the first that is no
     readable regular file; None where all can be read."""
-    missing = [one_line(file) for file in files if not file.exists()]
+    missing = [one_line(file) for file in files if not os.path.exists(file)]  # False for a name too long, no OSError
     if missing:
         return f"missing {', '.join(missing)}"
     for file in files:

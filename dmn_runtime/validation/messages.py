@@ -11,17 +11,28 @@ _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029\ud800-\udfff]")
 # A terminal's escape sequence (a colour: CSI ... m; a title: OSC ... BEL) that a library puts in its messages.
 _ESCAPE = re.compile(r"\x1b(?:\[[0-?]*[ -/]*[@-~]|\][^\x07\x1b]*(?:\x07|\x1b\\)|[@-Z\\-_])")
 _SENTENCE_END = re.compile(r"(?<=[.!?])\s+")
+# The most characters of one text a message quotes whole (a path is at most 4096 bytes, most far less).
+MAX_QUOTED = 4096
 
 
 def one_line(text: object) -> str:
     """Any text -> the same with each control character escaped (a newline as \\n, ESC as \\x1b) and each lone
-    surrogate too (the undecodable byte 0xff of a file name as \\xff)."""
-    def escape(match: re.Match) -> str:
-        code = ord(match.group(0))
-        if 0xdc80 <= code <= 0xdcff:  # os.fsdecode's escape of a byte that is no UTF-8
-            return f"\\x{code - 0xdc00:02x}"
-        return match.group(0).encode("unicode_escape").decode("ascii")
-    return _CONTROL.sub(escape, str(text))
+    surrogate too (the undecodable byte 0xff of a file name as \\xff); a text of more than ``MAX_QUOTED``
+    characters (a list line or a file name of megabytes) shown by its start and its end, with the count of those
+    left out between them: the one bound of what a message quotes."""
+    text = str(text)
+    if len(text) <= MAX_QUOTED:
+        return _CONTROL.sub(_escape, text)
+    head, tail = text[:MAX_QUOTED * 3 // 4], text[-(MAX_QUOTED // 4):]
+    left_out = len(text) - len(head) - len(tail)
+    return f"{_CONTROL.sub(_escape, head)}...({left_out} characters left out)...{_CONTROL.sub(_escape, tail)}"
+
+
+def _escape(match: re.Match) -> str:
+    code = ord(match.group(0))
+    if 0xdc80 <= code <= 0xdcff:  # os.fsdecode's escape of a byte that is no UTF-8
+        return f"\\x{code - 0xdc00:02x}"
+    return match.group(0).encode("unicode_escape").decode("ascii")
 
 
 def library_reason(error: BaseException, limit: int = 300) -> str:

@@ -52,6 +52,9 @@ def test_a_list_gives_its_pairs_relative_to_its_folder(folder, text, truth_suffi
     ("fifo.pfm a_r.png", None, "{folder}/fifo.pfm: is a FIFO, not a regular file"),
     ("a_l.png a_r.png /dev/null", None,
      "expected 'left right [truth(.pfm|.png|.npy)]', got 'a_l.png a_r.png /dev/null'"),
+    # a line of megabytes is quoted by its start and end (it was echoed whole: 50 MB on stderr)
+    ("a" * 100_000, None, "expected 'left right [truth(.pfm|.png|.npy)]', got '" + "a" * 3072
+     + "...(95904 characters left out)..." + "a" * 1024 + "'"),
 ])
 def test_a_bad_line_is_a_problem_named_file_and_line_and_the_rest_is_read(folder, line, truth_suffixes, problem):
     listed = folder / "pairs.txt"
@@ -59,6 +62,14 @@ def test_a_bad_line_is_a_problem_named_file_and_line_and_the_rest_is_read(folder
     pairs, problems = read_list(listed, truth_suffixes=truth_suffixes)
     assert [pair.where for pair in pairs] == [f"{listed}:1"]
     assert problems == [f"{listed}:2: {problem.format(folder=folder)}"]
+
+
+def test_a_listed_name_of_megabytes_is_quoted_by_its_start_and_end(folder):
+    listed = folder / "pairs.txt"
+    listed.write_text("a_l.png a_r.png " + "n" * 100_000 + ".pfm\n")
+    _, problems = read_list(listed, truth_suffixes=TRUTH)
+    name = f"{folder}/" + "n" * 100_000 + ".pfm"
+    assert problems == [f"{listed}:1: missing {name[:3072]}...({len(name) - 4096} characters left out)...{name[-1024:]}"]
 
 
 @pytest.mark.parametrize("content, truth_suffixes, message", [
