@@ -22,6 +22,12 @@ def _terminate(signum, frame) -> None:
     sys.exit(128 + signum)
 
 
+def exit_status(name: str) -> int:
+    """A stop signal's name, as ``signals_stop`` gives it ('SIGTERM') -> the exit status of the command it ends:
+    128 + its number (SIGINT 130, SIGTERM 143, SIGHUP 129), as ``_terminate`` exits."""
+    return 128 + signal.Signals[name].value
+
+
 def _install(handlers: dict[int, object]) -> None:
     """Give each signal its handler back (one installed outside Python, which ``getsignal`` gives as None, cannot
     be)."""

@@ -39,7 +39,7 @@ def train_command(**options) -> None:
         trained = run_training(plan, report=lambda line: click.echo(one_line(line), err=True))
     except TrainingInterrupted as interrupted:
         click.echo("\n" + one_line(interrupted), err=True)
-        sys.exit(130)
+        sys.exit(interrupted.exit_status)
     click.echo(one_line(f"{trained.output}: {trained.steps} steps in {trained.seconds:.0f} s "
                         f"({trained.samples_per_s:.2f} samples/s); log {trained.log_path}; dmn-export "
                         f"{trained.output} {trained.output.with_suffix('.onnx')} makes its ONNX"), err=True)

@@ -22,7 +22,7 @@ from typing import Any, Callable, TextIO
 import numpy as np
 import torch
 
-from dmn_runtime.running.signals import signals_stop
+from dmn_runtime.running.signals import exit_status, signals_stop
 from dmn_runtime.contract import ModelMetadata
 from dmn_runtime import cpu as cpus
 from dmn_runtime.errors import InputError
@@ -222,9 +222,12 @@ class Progress:
 
 
 class TrainingInterrupted(TrainingError):
-    def __init__(self, step: int, state: Path):
+    """A run a stop signal ended (``signal``: its name, 'SIGTERM'), its state saved at ``step``; the command exits
+    with ``exit_status`` (128 + the signal's number, as every command a signal ends)."""
+    def __init__(self, step: int, state: Path, signal: str):
         super().__init__(f"interrupted at step {step}; state saved in {state}: run the same command with --resume")
-        self.step, self.state = step, state
+        self.step, self.state, self.signal = step, state, signal
+        self.exit_status = exit_status(signal)
 
 
 @dataclass
@@ -436,7 +439,7 @@ def train(model: DenseMapNet, config: TrainConfig, data: DataMix, *, state_path:
             if requested and step < config.steps:
                 if step % config.checkpoint_every:  # else saved just above
                     run.checkpoint(step)
-                raise TrainingInterrupted(step, state_path)
+                raise TrainingInterrupted(step, state_path, requested[0])
     return run.finish(step)
 
 

@@ -104,8 +104,11 @@ def test_resume_reproduces_an_uninterrupted_run(tmp_path):
 @pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["SIGINT", "SIGTERM", "SIGHUP"])
 def test_a_stop_request_saves_the_state_and_resume_finishes_the_same_run(tmp_path, number):
     straight, _ = run(tmp_path, tiny_config(), name="straight")
-    with pytest.raises(TrainingInterrupted, match=r"interrupted at step 2; state saved in .*: run the same command"):
+    with pytest.raises(TrainingInterrupted, match=r"interrupted at step 2; state saved in .*: run the same command") \
+            as interrupted:
         run(tmp_path, tiny_config(), on_row=stop_at(2, number), name="stopped")
+    # the command exits as every command a signal ends: SIGTERM 143, SIGHUP 129 (dmn-train exited 130 for all)
+    assert (interrupted.value.signal, interrupted.value.exit_status) == (signal.Signals(number).name, 128 + number)
     resumed, _ = run(tmp_path, tiny_config(), resume=True, name="stopped")
     assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), resumed.state_dict().values()))
 
