@@ -39,7 +39,7 @@ from dmn_export.training.data import Batch, DataMix, sample_files
 
 STATE_FORMAT = "densemapnet-training-state"
 SCRATCH_LICENSE = "MIT (trained from scratch by dmn-train)"
-STATE_VERSION = 1
+STATE_VERSION = 2  # 2: the log's window of losses since its last row travels in the state
 LOSS_PARTS = ("supervised", "photometric", "smoothness", "lr_consistency", "distillation")
 LOG_COLUMNS = ("step", "elapsed_s", "source", "loss", *LOSS_PARTS, "lr", "samples_per_s",
                "val_name", "val_epe", "val_d1", "val_bad2")
@@ -252,13 +252,17 @@ def _read_log(path: Path, up_to_step: int) -> list[dict[str, str]]:
 
 
 def save_state(path: Path, config: TrainConfig, step: int, elapsed: float, model: DenseMapNet,
-               optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None) -> None:
-    """The run's state after ``step`` steps, written atomically; never a state whose weights are not finite."""
+               optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None, *,
+               window: dict[str, list[float]]) -> None:
+    """The run's state after ``step`` steps, with the log's ``window`` (each loss part's values since the last
+    logged row, so that a resumed run's next row averages the same steps as an uninterrupted run's), written
+    atomically; never a state whose weights are not finite."""
     weights = model.state_dict()
     check_finite_state(weights, str(path))
     payload = {"format": STATE_FORMAT, "version": STATE_VERSION, "config": asdict(config), "step": step,
                "elapsed_s": elapsed, "model": weights, "optimizer": optimizer.state_dict(),
-               "scaler": scaler.state_dict() if scaler else None, "torch_rng": torch.get_rng_state()}
+               "scaler": scaler.state_dict() if scaler else None, "torch_rng": torch.get_rng_state(),
+               "window": window}
     write_torch_file(path, payload)
 
 
@@ -325,20 +329,22 @@ class _Run:
         self.optimizer, self.scaler = make_optimizer(config, model), make_scaler(config)
         self.first_step, elapsed, self.saved_step = 0, 0.0, None
         torch.manual_seed(config.seed)
+        self._new_window()
         if resume:
             elapsed = self._restore(load_state(state_path, config))
         self.rows = _read_log(log_path, self.first_step) if resume else []
         self.run_start = time.perf_counter() - elapsed
-        self._new_window()
         model.train()
 
     def _restore(self, state: dict[str, Any]) -> float:
-        """The saved state into the model, optimiser, scaler and torch's RNG -> the seconds the run had taken."""
+        """The saved state into the model, optimiser, scaler, torch's RNG and the log's window -> the seconds the run
+        had taken."""
         load_state_dict(self.model, state["model"], str(self.state_path))
         self.optimizer.load_state_dict(state["optimizer"])
         if self.scaler is not None:
             self.scaler.load_state_dict(state["scaler"])
         torch.set_rng_state(state["torch_rng"])
+        self.window = {name: list(values) for name, values in state["window"].items()}  # rates restart here
         self.first_step = self.saved_step = int(state["step"])
         return float(state["elapsed_s"])
 
@@ -351,7 +357,7 @@ class _Run:
 
     def checkpoint(self, step: int) -> None:
         save_state(self.state_path, self.config, step, time.perf_counter() - self.run_start, self.model,
-                   self.optimizer, self.scaler)
+                   self.optimizer, self.scaler, window=self.window)
         text = io.StringIO(newline="")
         writer = csv.DictWriter(text, LOG_COLUMNS)
         writer.writeheader()

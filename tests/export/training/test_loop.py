@@ -113,6 +113,36 @@ def test_a_stop_request_saves_the_state_and_resume_finishes_the_same_run(tmp_pat
     assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), resumed.state_dict().values()))
 
 
+class StopWhenDrawn:
+    """A run's data that asks the run to stop (as SIGTERM does) when it draws the batch of step ``step`` + 1:
+    between two log rows."""
+    def __init__(self, data: DataMix, step: int):
+        self.data, self.step = data, step
+
+    def batches(self, first: int, last: int):
+        for step, batch in enumerate(self.data.batches(first, last), first):
+            if step == self.step:
+                os.kill(os.getpid(), signal.SIGTERM)
+            yield batch
+
+
+def test_a_resumed_run_logs_the_rows_of_an_uninterrupted_run(tmp_path):
+    """The first row after --resume averaged only the steps since the resume (D7): the log's window of losses
+    travels in the state."""
+    config = tiny_config(log_every=3)
+    run(tmp_path, config, name="straight")
+    arguments = {"state_path": tmp_path / "split.state.pt", "log_path": tmp_path / "split.csv"}
+    with pytest.raises(TrainingInterrupted, match="interrupted at step 2;"):
+        train(fresh_model(), config, StopWhenDrawn(tiny_data(config), 1), **arguments)
+    train(fresh_model(), config, tiny_data(config), resume=True, **arguments)
+
+    def rows(name):
+        import csv
+        with open(tmp_path / f"{name}.csv") as handle:
+            return [(row["step"], row["loss"], row["photometric"], row["lr"]) for row in csv.DictReader(handle)]
+    assert rows("split") == rows("straight") and [row[0] for row in rows("split")] == ["3", "6"]
+
+
 @pytest.mark.parametrize("change, message", [
     ({"lr": 5e-3}, r"made with other settings \(lr\)"),
     ({"steps": 2}, r"already has 3 steps, more than --steps 2"),
@@ -234,7 +264,7 @@ def test_save_state_refuses_weights_that_are_not_finite(tmp_path):
     with torch.no_grad():
         model.refine.bias.fill_(float("nan"))
     with pytest.raises(CheckpointError) as error:
-        save_state(tmp_path / "s.pt", config, 1, 0.0, model, make_optimizer(config, model), None)
+        save_state(tmp_path / "s.pt", config, 1, 0.0, model, make_optimizer(config, model), None, window={})
     assert str(error.value) == f"{tmp_path / 's.pt'}: refine.bias holds NaN or inf at 16 of 16 elements"
     assert list(tmp_path.iterdir()) == []
 
@@ -266,7 +296,7 @@ def test_a_full_disk_saving_the_state_is_one_line_and_keeps_the_state_saved_befo
 
     config = tiny_config()
     model = fresh_model()
-    save_state(tmp_path / "s.pt", config, 1, 0.0, model, make_optimizer(config, model), None)
+    save_state(tmp_path / "s.pt", config, 1, 0.0, model, make_optimizer(config, model), None, window={})
     saved = (tmp_path / "s.pt").read_bytes()
 
     def full(descriptor, data):
@@ -274,7 +304,7 @@ def test_a_full_disk_saving_the_state_is_one_line_and_keeps_the_state_saved_befo
 
     monkeypatch.setattr(atomic.os, "write", full)
     with pytest.raises(OutputError) as error:
-        save_state(tmp_path / "s.pt", config, 2, 0.0, model, make_optimizer(config, model), None)
+        save_state(tmp_path / "s.pt", config, 2, 0.0, model, make_optimizer(config, model), None, window={})
     assert str(error.value) == f"{tmp_path / 's.pt'}: cannot write (No space left on device)"
     assert os.listdir(tmp_path) == ["s.pt"] and (tmp_path / "s.pt").read_bytes() == saved
 
