@@ -1,11 +1,14 @@
 """What the export side's commands (dmn-export, dmn-convert, dmn-quantize, dmn-train, dmn-adapt) share beside the
 option specs of ``dmn_runtime.options``: a choice among whole numbers (an option spec), what existing files allow a
-resumable run, and the type of a run's report."""
+resumable run and the hold of its state folder, and the type of a run's report."""
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from dmn_runtime.options import Option
 
@@ -38,3 +41,28 @@ def check_run_files(outputs: Sequence[tuple[str, Path | None, bool]], state: Pat
                             "--overwrite to start again)")
     if resume and not state.is_file():
         raise TrainingError(f"--resume: no saved state at {state}")
+
+
+@contextlib.contextmanager
+def hold_state(state: Path) -> Iterator[None]:
+    """Within: the folder of a resumable run's ``state`` file (it must exist) held by this run alone, an exclusive
+    ``flock`` the system releases when the process ends, however (SIGKILL too); TrainingError where another live run
+    holds it. Once held, the temporaries of ``state`` that a killed run left (``atomic.stale_temporaries``) are
+    removed: no live run is writing one."""
+    from dmn_runtime.io.atomic import stale_temporaries
+    from dmn_runtime.validation.messages import one_line
+
+    from dmn_export.errors import TrainingError
+
+    descriptor = os.open(state.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    try:
+        try:
+            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise TrainingError(f"{one_line(state.parent)}: another run is using this state folder now (wait for it, "
+                                "or give another --state-dir)") from None
+        for temporary in stale_temporaries(state):
+            temporary.unlink(missing_ok=True)
+        yield
+    finally:
+        os.close(descriptor)

@@ -18,6 +18,7 @@ import contextlib
 import errno
 import functools
 import os
+import re
 import secrets
 import shutil
 import stat
@@ -194,3 +195,17 @@ def remove_if_empty(created: list[Path]) -> None:
     for folder in reversed(created):
         if folder.is_dir() and not any(folder.iterdir()):
             folder.rmdir()
+
+
+def stale_temporaries(path: Path) -> list[Path]:
+    """The temporaries ``write_bytes`` made for ``path`` (.<stem>.<8 hex digits><suffix> beside it) that are still
+    there: a process killed (SIGKILL, a power cut) while writing it leaves one. Only its owner may remove them, when
+    it holds the target so that no live writer is making one (``dmn-train`` under the lock of its state folder)."""
+    path = Path(path)
+    name = re.compile(rf"\.{re.escape(path.stem)}\.[0-9a-f]{{8}}{re.escape(path.suffix)}")
+    try:
+        entries = list(os.scandir(path.parent))
+    except FileNotFoundError:
+        return []
+    return sorted(path.parent / entry.name for entry in entries
+                  if name.fullmatch(entry.name) and entry.is_file(follow_symlinks=False))

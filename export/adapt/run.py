@@ -17,7 +17,7 @@ from dmn_export.adapt.pairs import Images, read_pairs, spread, teacher_maps
 from dmn_export.adapt.plan import AdaptPlan
 from dmn_export.adapt.start import SCORE_PAIRS, choose_init, head_scorer
 from dmn_export.errors import TrainingError
-from dmn_export.options import Report, check_run_files
+from dmn_export.options import Report, check_run_files, hold_state
 
 
 class NotBetter(TrainingError):
@@ -200,7 +200,7 @@ def _train(plan: AdaptPlan, head, pairs: list, settings, teachers: list[np.ndarr
     loop = Loop(head, pairs, settings, budget, score, save, printer)
     stop: list[str] = []
     try:
-        with signals_stop(stop.append):
+        with hold_state(plan.state_path), signals_stop(stop.append):  # one live run per state
             progress = train(loop, optimizer, progress, lambda: bool(stop))
     finally:
         printer.close()

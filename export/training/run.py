@@ -15,7 +15,7 @@ from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Input, check_paths, check_readable_file
 
 from dmn_export.errors import TrainingError
-from dmn_export.options import Report, check_run_files
+from dmn_export.options import Report, check_run_files, hold_state
 from dmn_export.training.plan import TrainPlan, check_scene_disparity
 
 
@@ -227,8 +227,9 @@ def run_training(plan: TrainPlan, *, report: Report) -> Trained:
     created = create_folder(plan.state_dir)
     on_row, close = _tensorboard_rows(options.tensorboard)
     try:
-        result = train(model, config, data, state_path=plan.state_path, log_path=plan.log_path,
-                       resume=options.resume, validations=validations, progress=Progress(steps), on_row=on_row)
+        with hold_state(plan.state_path):  # one live run per state; a killed run's temporaries go
+            result = train(model, config, data, state_path=plan.state_path, log_path=plan.log_path,
+                           resume=options.resume, validations=validations, progress=Progress(steps), on_row=on_row)
     finally:
         close()  # the last events reach the file
         remove_if_empty(created)  # a run that failed before its first checkpoint leaves no empty folder
