@@ -36,13 +36,14 @@ TRAIN_PRECISIONS = tuple(precision for precision in TRAINING_PRECISIONS if preci
 # The options dmn-bench shares with the benchmark's scripts (python -m dmn_bench.<script>): one bound each.
 RESOLUTIONS = Option(flag="--res", multiple=True, metavar="WxH", help="Resolution, repeatable (e.g. 1024x436).")
 WARMUP = number("--warmup", minimum=0, maximum=MAX_WARMUP, whole=True, default=3, show_default=True)
+DEFAULT_SECONDS = 5.0  # dmn-bench's timing budget where neither --seconds nor --iters is given
 ITERS = number("--iters", minimum=1, maximum=MAX_ITERS, whole=True, help="Timed calls (instead of --seconds).")
 
 
-def seconds_option(help: str, default: float = 5.0) -> Option:
-    """--seconds: a timing's budget, above 0 and at most MAX_SECONDS."""
-    return number("--seconds", minimum=0, maximum=MAX_SECONDS, min_open=True, default=default, show_default=True,
-                  help=help)
+def seconds_option(help: str, default: float | None = 5.0) -> Option:
+    """--seconds: a timing's budget, above 0 and at most MAX_SECONDS (None: not given, where --iters may be)."""
+    return number("--seconds", minimum=0, maximum=MAX_SECONDS, min_open=True, default=default,
+                  show_default=default is not None, help=help)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -61,7 +62,8 @@ class BenchOptions:
     threads: int | None = replace(THREADS, help="Intra-op threads. [ORT default]").field()
     warmup: int = WARMUP.field()
     iters: int | None = ITERS.field()
-    seconds: float = seconds_option("Time each row (or the live input) for this long.").field()
+    seconds: float | None = seconds_option(f"Time each row (or the live input) for this long (not with --iters). "
+                                           f"[default: {DEFAULT_SECONDS:g}]", default=None).field()
     compare: tuple[str, ...] = choice(
         "--compare", COMPARE, multiple=True,
         help="Extra rows: naive (legacy export of the plain port), torch (eager), sgbm (OpenCV), variants (every "
@@ -148,6 +150,9 @@ def check_conflicts(options: BenchOptions) -> None:
         raise InputError("--realtime, --sbs and --timeout go with live input (--camera, --capture)")
     if options.train and (options.compare or options.preset or options.profile_dir or options.model or options.files):
         raise InputError("--train times training steps alone: no --compare, --preset, --profile, --model or --files")
+    if options.iters is not None and options.seconds is not None:
+        raise InputError(f"--iters {options.iters} and --seconds {options.seconds:g}: give one (--iters times that "
+                         "many calls, --seconds as many as fit in that time)")
     if options.train_precisions and not options.train:
         raise InputError("--train-precision goes with --train (the inference rows' precision is --precision)")
     if options.files and set(options.batches) - {1}:
@@ -210,6 +215,6 @@ def plan_bench(options: BenchOptions, *, available: int | None = None) -> BenchP
             check_memory(job, run.width, run.height, batch=batch * (options.streams or 1), available=available,
                          hint=MEMORY_HINT)
     budget = Budget(warmup=min(options.warmup, 2) if mode == "train" else options.warmup, iterations=options.iters,
-                    seconds=options.seconds)
+                    seconds=DEFAULT_SECONDS if options.seconds is None else options.seconds)
     paths = _paths(options, runs if mode == "rows" else [])
     return BenchPlan(mode, tuple(runs), tuple(batches), budget, options, *paths)

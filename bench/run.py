@@ -94,7 +94,7 @@ def stream_report(plan: BenchPlan, say: Callable[[str], None]) -> dict:
         for _ in range(plan.budget.warmup):
             model.predict(frame, frame)
         with signals_stop(source.stop):
-            times = time_stream(model.predict, source.pairs(options.iters, None if options.iters else options.seconds))
+            times = time_stream(model.predict, source.pairs(options.iters, None if options.iters else plan.budget.seconds))
     label, notes = variant_label(model), [f"note: {model.session.choice.note}"] * bool(model.session.choice.note)
     # e2e_hz: disparities out of the live path per second, from the gaps between them
     row = make_row(run.resolution, times.predict_seconds, batch=1, provider=model.provider,

@@ -189,10 +189,10 @@ def test_dmn_bench_on_live_input_reports_latency_and_frames_in_its_row(tmp_path)
     assert "stream: 3 pairs in " in result.output and f"; {tmp_path / 'sbs.avi'}: " in result.output
 
 
-def test_dmn_bench_on_live_input_runs_iters_pairs_whatever_seconds_says(tmp_path):
+def test_dmn_bench_on_live_input_runs_iters_pairs(tmp_path):
     write_sbs_video(tmp_path / "sbs.avi")
-    result = CliRunner().invoke(main, ["--capture", str(tmp_path / "sbs.avi"), "--sbs", "--iters", "4", "--seconds",
-                                       "1e-6", "--warmup", "0", "--no-peak", "--json", str(tmp_path / "b.json")])
+    result = CliRunner().invoke(main, ["--capture", str(tmp_path / "sbs.avi"), "--sbs", "--iters", "4", "--warmup",
+                                       "0", "--no-peak", "--json", str(tmp_path / "b.json")])
     assert result.exit_code == 0, result.output
     [row] = json.loads((tmp_path / "b.json").read_text())["results"]
     assert (row["iterations"], row["extra"]["stream"]["end"]) == (4, "stopped after 4 pairs")

@@ -59,6 +59,9 @@ def bundled(name, kind="onnx"):
     (dict(seconds=float("nan")), "--seconds must be a finite number, got nan"),
     (dict(seconds=0.0), "--seconds must be > 0 and <= 3600, got 0"),
     (dict(seconds="five"), "--seconds must be a number, got 'five'"),
+    # --iters is "instead of --seconds": the pair was run silently, --seconds ignored
+    (dict(iters=1, seconds=1.0), "--iters 1 and --seconds 1: give one (--iters times that many calls, --seconds as "
+                                 "many as fit in that time)"),
     (dict(cameras=(0,), timeout=float("inf")), "--timeout must be a finite number, got inf"),
     (dict(preset="nope"), f"--preset nope: one of {', '.join(PRESETS)}, all"),
     (dict(compare=("gpu",)), "--compare gpu: one of naive, torch, sgbm, variants"),
