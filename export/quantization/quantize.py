@@ -221,10 +221,14 @@ def _disparities(path: Path, calibration: CalibrationSet) -> list[np.ndarray]:
 
 
 def check_options(proto: onnx.ModelProto, method: str, fp32_nodes: tuple[str, ...]) -> tuple[str, ...]:
-    """-> the Conv nodes to quantize; raises QuantizationError for an unknown method or node name."""
+    """-> the Conv nodes to quantize; raises QuantizationError for an unknown method or node name, and for a graph
+    without a Conv node to quantize."""
     if method not in METHODS:
         raise QuantizationError(f"{method!r}: unknown calibration method (choose from {', '.join(METHODS)})")
     convs = conv_nodes(proto)
+    if not convs:  # not "every Conv node is kept fp32": there is none
+        raise QuantizationError("the graph has no Conv node: nothing to quantize (dmn-quantize quantizes the "
+                                "convolutions of a DenseMapNet model dmn-export wrote)")
     if "" in convs:  # dmn-export names every node (onnx_export.name_nodes); a hand-made graph may not
         raise QuantizationError(f"{convs.count('')} of the graph's {len(convs)} Conv nodes have no name, and the "
                                 "quantizer picks nodes by name; name them (or export the model with dmn-export)")

@@ -98,6 +98,20 @@ def test_bad_options_are_refused_before_any_file_is_written(tmp_path, calibratio
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_graph_without_conv_nodes_is_named_for_that():
+    """It was told 'every Conv node is kept fp32' (D9)."""
+    from onnx import TensorProto, helper
+
+    value = helper.make_tensor_value_info
+    graph = helper.make_graph([helper.make_node("Add", ["left", "right"], ["disparity"], name="add")], "add",
+                              [value(name, TensorProto.FLOAT, [1, 1, 8, 8]) for name in ("left", "right")],
+                              [value("disparity", TensorProto.FLOAT, [1, 1, 8, 8])])
+    with pytest.raises(QuantizationError) as error:
+        check_options(helper.make_model(graph), "minmax", ())
+    assert str(error.value) == ("the graph has no Conv node: nothing to quantize (dmn-quantize quantizes the "
+                                "convolutions of a DenseMapNet model dmn-export wrote)")
+
+
 def test_an_int8_model_or_a_calibration_of_other_channels_is_refused(tmp_path, quantized, calibration):
     path, _ = quantized
     with pytest.raises(QuantizationError, match=r"already quantized \(int8\); start from the fp32 model"):
