@@ -10,6 +10,7 @@ from dmn_runtime.backends.choice import Request, check_combination, check_stream
 from dmn_runtime.errors import InputError
 from dmn_runtime.options import (BACKEND, CAMERAS, CAPTURES, PRECISION, PROVIDER, REALTIME, THREADS, TIMEOUT, Option,
                                  checked, choice, flag, number, path, streams)
+from dmn_runtime.io.reports import report_output
 from dmn_runtime.registry import BUNDLED, BUNDLED_INT8, DEFAULT_MODEL, model_inputs
 from dmn_runtime.validation.choices import check_given_once, first_repeated
 from dmn_runtime.validation.memory import check_memory
@@ -189,7 +190,8 @@ def _paths(options: BenchOptions, runs: list[Run]) -> tuple[tuple[Input, ...], t
         models = dict.fromkeys(run.model for run in runs)
     inputs = [entry for model in models for entry in model_inputs("--model", model, precision=options.precision)]
     inputs += [Input("--capture", Path(capture)) for capture in options.captures if Path(capture).exists()]
-    outputs = [Output(option, path) for option, path in (("--json", options.json_path), ("--csv", options.csv_path))
+    outputs = [report_output(option, path) for option, path in (("--json", options.json_path),
+                                                                 ("--csv", options.csv_path))
                if path is not None]
     if options.profile_dir is not None:
         outputs.append(Output("--profile", options.profile_dir, folder=True))

@@ -14,8 +14,11 @@ import click
 
 from dmn_runtime.cli.common import COMMAND_SETTINGS, options_of, reports_errors
 from dmn_runtime.extras import require_modules
+from dmn_runtime.io.reports import report_output
 from dmn_runtime.options import Option, checked, choice, path
+from dmn_runtime.registry import model_inputs
 from dmn_runtime.validation.choices import check_given_once
+from dmn_runtime.validation.paths import check_paths
 
 from dmn_bench.harness import Budget, make_row, time_calls
 from dmn_bench.plan import ITERS, RESOLUTIONS, WARMUP, Run, plan_runs
@@ -77,6 +80,9 @@ def main(**given) -> None:
     options = checked(TorchTimingOptions(**given))
     runs = plan_runs(options.resolutions, None if options.resolutions else "all", options.model)
     check_given_once([run.resolution for run in runs], "--res")  # as dmn-bench: 64x32 and 64X32 are one size
+    if options.json_path is not None:  # never over an input, nor a file of another kind (an image given by mistake)
+        check_paths([entry for model in dict.fromkeys(run.model for run in runs)
+                     for entry in model_inputs("--model", model)], [report_output("--json", options.json_path)])
     require_modules("dmn_bench.torch_timing", "export", "torch")
     import torch
 

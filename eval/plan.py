@@ -8,6 +8,7 @@ from dmn_runtime.backends.choice import Request, check_combination
 from dmn_runtime.errors import InputError
 from dmn_runtime.extras import require_modules
 from dmn_runtime.options import BACKEND, PRECISION, PROVIDER, Option, checked, choice, flag, number, path
+from dmn_runtime.io.reports import report_output
 from dmn_runtime.registry import DEFAULT_MODEL, model_inputs
 from dmn_runtime.validation.choices import check_given_once
 from dmn_runtime.validation.numbers import MAX_SCALE, MAX_THREADS
@@ -113,7 +114,7 @@ def plan_eval(options: EvalOptions) -> EvalPlan:
     models = options.models or (DEFAULT_MODEL,)
     inputs = (Input("--root", options.root),
               *(entry for model in models for entry in model_inputs("--model", model, precision=options.precision)))
-    outputs = (*(() if options.json_path is None else (Output("--json", options.json_path),)),
+    outputs = (*(() if options.json_path is None else (report_output("--json", options.json_path),)),
                *(() if options.plot_path is None else (Output("--plot", options.plot_path,
                                                               suffixes=PLOT_SUFFIXES),)))
     return EvalPlan(format_name=options.format_name, root=options.root, models=models, baselines=options.baselines,

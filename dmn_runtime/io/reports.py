@@ -11,6 +11,18 @@ from typing import Any, Sequence
 
 from dmn_runtime.io.atomic import write_bytes
 from dmn_runtime.validation.messages import one_line
+from dmn_runtime.validation.paths import Output
+
+# The suffix each report's output must end in, so that a report never replaces a file of another kind (an image
+# given to --json by mistake): every command's --json and --csv are these outputs (``report_output``).
+REPORT_SUFFIXES = {"--json": (".json",), "--csv": (".csv",)}
+
+
+def report_output(option: str, path: Path) -> Output:
+    """--json or --csv and its path -> the Output a path plan checks (``validation.paths.check_paths``): its suffix,
+    never an input, never over a file of another kind."""
+    return Output(option, Path(path), suffixes=REPORT_SUFFIXES[option])
+
 
 @dataclass(frozen=True)
 class Column:

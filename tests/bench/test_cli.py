@@ -85,7 +85,7 @@ def test_dmn_bench_refuses_bad_numbers_before_timing(args, line):
 
 @pytest.mark.parametrize("option", ["--json", "--csv"])
 def test_dmn_bench_checks_its_outputs_before_timing(tmp_path, option):
-    out = tmp_path / "no" / "b.json"
+    out = tmp_path / "no" / f"b.{option[2:]}"
     result = CliRunner().invoke(main, ["--res", "64x32", "--iters", "1", option, str(out)])
     assert (result.exit_code, result.stderr, result.stdout) == (
         1, f"error: {out}: cannot write (No such file or directory)\n", "")
@@ -222,10 +222,10 @@ def model_copy(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--model", "{t}/m.onnx", "--json", "{t}/m.onnx"],
-     "{t}/m.onnx (--json): is the input {t}/m.onnx (--model); it would be overwritten"),
+     "{t}/m.onnx: --json output must end in .json"),  # a report ends in .json: never over an input of another kind
     (["--model", "{t}/m.onnx", "--csv", "{t}/m.onnx"],
-     "{t}/m.onnx (--csv): is the input {t}/m.onnx (--model); it would be overwritten"),
-    (["--json", "{t}/b.out", "--csv", "{t}/b.out"], "{t}/b.out: given to both --json and --csv"),
+     "{t}/m.onnx: --csv output must end in .csv"),
+    (["--json", "{t}/b.out", "--csv", "{t}/b.out"], "{t}/b.out: --json output must end in .json"),
     (["--profile", "{t}/prof", "--json", "{t}/prof/b.json"],
      "{t}/prof/b.json (--json): lies inside the --profile output folder {t}/prof"),
     (["--model", "{t}/m.onnx", "--profile", "{t}"], "{t} (--profile): the output folder holds the input {t}/m.onnx "

@@ -92,7 +92,7 @@ def test_options_that_cannot_run_are_refused_before_anything_is_loaded(options, 
      [bundled("sintel"), bundled("sintel", "int8")], []),
     (dict(model="m.onnx", json_path=Path("b.json"), csv_path=Path("b.csv"), profile_dir=Path("prof")), "rows",
      [Run("1024x436", 1024, 436, "m.onnx")], (1,), [Input("--model", Path("m.onnx"))],
-     [Output("--json", Path("b.json")), Output("--csv", Path("b.csv")), Output("--profile", Path("prof"), True)]),
+     [Output("--json", Path("b.json"), suffixes=(".json",)), Output("--csv", Path("b.csv"), suffixes=(".csv",)), Output("--profile", Path("prof"), True)]),
     (dict(train=True), "train", [Run("512x256", 512, 256, "DenseMapNet")], (4,), [], []),
     (dict(captures=("rtsp://camera",), sbs=True, model="kitti2015"), "live", [], (1,), [bundled("kitti2015")], []),
     (dict(captures=("rtsp://camera",), sbs=True), "live", [], (1,),
@@ -130,7 +130,8 @@ def test_a_report_onto_a_model_the_run_reads_is_refused(options, model):
     plan = plan_bench(BenchOptions(**options, json_path=path), available=8 * GIB)
     with pytest.raises(OutputError) as raised:
         check_paths(plan.inputs, plan.outputs)
-    assert str(raised.value) == f"{path} (--json): is the input {path} (--model); it would be overwritten"
+    # a report ends in .json: it is refused by its suffix before its place is compared with the inputs'
+    assert str(raised.value) == f"{path}: --json output must end in .json"
 
 
 def test_numbers_given_as_whole_floats_numpy_numbers_or_command_line_text_are_planned_as_ints():

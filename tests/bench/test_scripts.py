@@ -40,6 +40,8 @@ def test_a_missing_model_file_is_one_line(command, arguments, message):
     (["--device", "potato"], "error: --device potato: not a torch device (cpu, cuda or cuda:N)\n"),
     (["--device", "meta"], "error: --device meta: runs on cpu or cuda, not meta\n"),
     (["--res", "16X16", "--device", "cpu"], "error: --res 16x16 is given twice\n"),
+    # the rows were written as JSON over whatever the name held (an image)
+    (["--device", "cpu", "--json", "l.png"], "error: l.png: --json output must end in .json\n"),
 ])
 def test_torch_timing_refuses_a_device_it_cannot_run_on_or_a_size_twice_in_one_line(arguments, message):
     result = CliRunner().invoke(torch_timing.main, ["--res", "16x16", "--iters", "1", *arguments])

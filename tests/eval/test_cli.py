@@ -225,11 +225,11 @@ def listed(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--format", "list", "--root", "{t}/pairs.txt", "--json", "{t}/pairs.txt"],
-     "{t}/pairs.txt (--json): is the input {t}/pairs.txt (--root); it would be overwritten"),
+     "{t}/pairs.txt: --json output must end in .json"),  # a report ends in .json: never over an input of another kind
     (["--format", "list", "--root", "{t}/pairs.txt", "--json", "{t}/t.npy"],
-     "{t}/t.npy (--json): is the input {t}/t.npy (--root); it would be overwritten"),
+     "{t}/t.npy: --json output must end in .json"),
     (["--format", "list", "--root", "{t}/pairs.txt", "--model", "{t}/m.onnx", "--json", "{t}/m.onnx"],
-     "{t}/m.onnx (--json): is the input {t}/m.onnx (--model); it would be overwritten"),
+     "{t}/m.onnx: --json output must end in .json"),
     (["--format", "middlebury", "--root", "{t}", "--json", "{t}/scene/e.json"],
      "{t}/scene/e.json (--json): lies inside the input folder {t} (--root)"),
     (["--format", "list", "--root", "{t}/pairs.txt", "--json", "{t}/no/e.json"],
@@ -442,7 +442,7 @@ def test_plot_without_matplotlib_is_one_line_naming_the_extra(tmp_path, middlebu
 
 @pytest.mark.parametrize("json_name, name, message", [
     ("{t}/e.json", "{t}/s.jpg", "{t}/s.jpg: --plot output must end in .png"),
-    ("{t}/s.png", "{t}/s.png", "{t}/s.png: given to both --json and --plot"),
+    ("{t}/s.png", "{t}/s.png", "{t}/s.png: --json output must end in .json"),
     ("{t}/e.json", "{r}/s.png", "{r}/s.png (--plot): lies inside the input folder {r} (--root)"),
 ])
 def test_the_plot_path_goes_through_the_path_plan(tmp_path, middlebury, monkeypatch, json_name, name, message):

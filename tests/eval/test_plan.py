@@ -64,13 +64,13 @@ def bundled(name, kind="onnx"):
     (dict(format_name="kitti2015"), (DEFAULT_MODEL,), "clean", [ROOT, bundled(DEFAULT_MODEL)], []),
     (dict(format_name="sintel", render_pass="final", models=("sintel", "my.onnx"), json_path=Path("e.json")),
      ("sintel", "my.onnx"), "final", [ROOT, bundled("sintel"), bundled("sintel", "int8"),
-                                      Input("--model", Path("my.onnx"))], [Output("--json", Path("e.json"))]),
+                                      Input("--model", Path("my.onnx"))], [Output("--json", Path("e.json"), suffixes=(".json",))]),
     (dict(format_name="sintel", models=("sintel",), precision="fp32"), ("sintel",), "clean",
      [ROOT, bundled("sintel"), bundled("sintel", "int8")], []),  # every file of a model, whatever the precision
     (dict(format_name="sceneflow", noc=False), (DEFAULT_MODEL,), "clean", [ROOT, bundled(DEFAULT_MODEL)], []),
     (dict(format_name="middlebury", confidence=True, plot_path=Path("s.png"), json_path=Path("e.json")),
      (DEFAULT_MODEL,), "clean", [ROOT, bundled(DEFAULT_MODEL)],
-     [Output("--json", Path("e.json")), Output("--plot", Path("s.png"), suffixes=(".png",))]),
+     [Output("--json", Path("e.json"), suffixes=(".json",)), Output("--plot", Path("s.png"), suffixes=(".png",))]),
 ])
 def test_a_plan_names_its_models_pass_inputs_and_outputs(options, models, render_pass, inputs, outputs, monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", types.ModuleType("matplotlib"))  # the plot extra, installed
@@ -92,7 +92,8 @@ def test_a_report_onto_a_model_named_by_name_is_refused(models, model):
     plan = plan_eval(EvalOptions(format_name="list", root=Path("ok.txt"), models=models, json_path=path))
     with pytest.raises(OutputError) as raised:
         check_paths(plan.inputs, plan.outputs)
-    assert str(raised.value) == f"{path} (--json): is the input {path} (--model); it would be overwritten"
+    # a report ends in .json: it is refused by its suffix before its place is compared with the inputs'
+    assert str(raised.value) == f"{path}: --json output must end in .json"
 
 
 def test_numbers_given_as_whole_floats_or_numpy_numbers_are_planned_as_their_types():
