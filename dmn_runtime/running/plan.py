@@ -10,7 +10,7 @@ from pathlib import Path
 
 from dmn_runtime.backends.choice import Request, check_combination, check_stream_threads
 from dmn_runtime.errors import InputError
-from dmn_runtime.extras import require_modules
+from dmn_runtime.extras import installed, require_modules
 from dmn_runtime.inputs.live import StreamSpec, stream_specs
 from dmn_runtime.inputs.pairs import StereoPair
 from dmn_runtime.inputs.sources import Recorded, recorded
@@ -18,6 +18,7 @@ from dmn_runtime.options import checked
 from dmn_runtime.registry import ResolvedModel
 from dmn_runtime.running.options import InferOptions
 from dmn_runtime.running.outputs import Outputs, path_plan
+from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.paths import Input, check_paths
 
 SOURCES = ("pair", "images", "list", "videos", "live")  # one pair, or many: folders/patterns, --list, videos, live
@@ -58,6 +59,10 @@ def _check_rules(options: InferOptions) -> tuple[Request, Recorded, bool]:
     ray = options.engine == "ray"
     if not ray and (options.ray_address, options.actors, options.batch) != (None, None, None):
         raise InputError("--ray-address, --actors and --batch go with --engine ray")
+    if ray and (options.ray_address or "").startswith("ray://") and not installed("grpc"):
+        # Ray's own message came out as "cannot reach the Ray cluster at ray://...", no connection tried
+        raise InputError(f"--ray-address {one_line(options.ray_address)}: a ray:// address is Ray Client's, which "
+                         "needs the ray[client] package (pip install 'ray[client]'); not installed here")
     if options.streams not in (None, 1) and (ray or options.realtime):
         raise InputError(f"--streams {options.streams} goes with --engine local, read ahead: "
                          f"{'--engine ray runs --actors' if ray else '--realtime runs the newest frame, one at a time'}")

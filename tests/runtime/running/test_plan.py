@@ -1,10 +1,11 @@
 """plan_infer: every rule between dmn-infer's options, and every output against every input, before any work."""
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
 
-from dmn_runtime.errors import DmnError
+from dmn_runtime.errors import DmnError, InputError
 from dmn_runtime.registry import DEFAULT_MODEL, bundled_file
 from dmn_runtime.running.plan import InferOptions, plan_infer
 
@@ -353,3 +354,13 @@ def test_a_plans_options_are_typed_and_planned_again_unchanged():
     assert (plan.model, plan.options.model, plan.options.scale, plan.options.output) == (
         RESOLVED["sintel"], RESOLVED["sintel"], 0.5, Path("d.png"))
     assert plan_infer(plan.options).options == plan.options
+
+
+def test_a_ray_client_address_without_ray_client_is_named_for_the_missing_package(scene, monkeypatch):
+    """Ray's message came out as 'cannot reach the Ray cluster at ray://...' where no connection was tried (D19)."""
+    monkeypatch.setitem(sys.modules, "grpc", None)  # Ray Client's dependency, as a plain `pip install ray` lacks it
+    with pytest.raises(InputError) as raised:
+        plan_infer(options(FOLDERS, output="out", engine="ray", ray_address="ray://127.0.0.1:1"))
+    assert str(raised.value) == ("--ray-address ray://127.0.0.1:1: a ray:// address is Ray Client's, which needs the "
+                                 "ray[client] package (pip install 'ray[client]'); not installed here")
+    plan_infer(options(FOLDERS, output="out", engine="ray", ray_address="auto"))  # a cluster's address needs no client
