@@ -13,11 +13,12 @@ import numpy as np
 
 from dmn_runtime.errors import InputError, OutputError
 from dmn_runtime.io.atomic import AtomicFiles, write_bytes
+from dmn_runtime.io.containers import recorded_length
 from dmn_runtime.io.headers import Header, read_header
 from dmn_runtime.validation import memory
 from dmn_runtime.validation.arrays import check_written_image
 from dmn_runtime.validation.messages import one_line, os_reason
-from dmn_runtime.validation.paths import check_readable_file
+from dmn_runtime.validation.paths import cannot_write, check_readable_file
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm", ".bmp", ".tif", ".tiff", ".webp")
 VIS_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff", ".webp")  # what write_image writes
@@ -229,11 +230,42 @@ def video_fps(path: Path) -> float:
     return fps if fps > 0 else 30.0
 
 
+def _frames_read_back(path: Path) -> int:
+    """The frames OpenCV decodes from the video file at ``path``, nothing on stderr."""
+    with native_stderr_silenced():
+        capture = cv2.VideoCapture(str(path))
+        count = 0
+        while capture.isOpened() and capture.grab():
+            count += 1
+        capture.release()
+    return count
+
+
+def _check_whole(temporary: Path, path: Path, frames: int) -> None:
+    """The finished video ``temporary`` (for ``path``) holds every byte its container records and every one of
+    ``frames``; else OutputError naming ``path``: the system's reason where it refuses to make the file longer (a
+    full disk, the file size limit: what the writer met, as OpenCV does not say), or what is missing."""
+    size, recorded = temporary.stat().st_size, recorded_length(temporary)
+    read_back = _frames_read_back(temporary) if recorded == size else None
+    if read_back == frames:
+        return
+    descriptor = os.open(temporary, os.O_WRONLY)
+    try:
+        os.posix_fallocate(descriptor, size, max(1, (recorded or size) - size))
+    except OSError as error:
+        raise cannot_write(path, error) from None
+    finally:
+        os.close(descriptor)
+    whole = f"{size} of {recorded} bytes" if read_back is None else f"{read_back} of {frames} frames read back"
+    raise OutputError(f"{one_line(path)}: the video did not write whole ({whole})")
+
+
 class VideoSink:
     """uint8 H x W x 3 RGB frames -> a video file, staged under a temporary name beside ``path``.
 
-    ``commit`` checks that the file reads back with every frame written (a full disk or a codec OpenCV lacks
-    shows up there, since VideoWriter.write reports nothing) and renames it; ``discard`` removes it.
+    ``commit`` checks that the file is whole (``_check_whole``: VideoWriter.write reports nothing, so a full disk,
+    the file size limit or a codec OpenCV lacks shows up there) and only then renames it over an earlier file
+    (``AtomicFiles``, as every output); ``discard`` removes it.
     """
 
     def __init__(self, path: Path, fps: float):
@@ -256,20 +288,18 @@ class VideoSink:
         self.frames += 1
 
     def commit(self) -> bool:
-        """Rename the finished video over ``path`` -> True; False (and no file) where no frame was written."""
+        """Rename the finished video over ``path`` -> True; False (and no file) where no frame was written.
+        OutputError (and the earlier file at ``path`` kept) where the file is not whole: fewer bytes than its
+        container records, or fewer frames read back than written."""
         if self._writer is None:
             self.discard()
             return False
         self._writer.release()
-        with native_stderr_silenced():
-            capture = cv2.VideoCapture(str(self._temporary))
-        readable = capture.isOpened() and capture.read()[0]
-        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
-        capture.release()
-        if not readable or count not in (0, self.frames):  # 0: the container does not say
+        try:
+            _check_whole(self._temporary, self.path, self.frames)
+        except BaseException:
             self.discard()
-            raise OutputError(f"{self.path}: the video did not write ({self.frames} frames given, "
-                              f"{count if readable else 'none'} readable; disk full?)")
+            raise
         self._files.commit()
         return True
 

@@ -315,3 +315,39 @@ def test_a_video_writer_that_does_not_open_is_one_error_and_nothing_on_stderr(tm
     assert str(raised.value) == f"{tmp_path / 'v.mp4'}: OpenCV cannot write .mp4 video (mp4v)"
     assert capfd.readouterr().err == ""  # OpenCV's '[ERROR:0@...] ... Could not open codec mpeg4'
     assert sorted(tmp_path.iterdir()) == []
+
+
+# A --vis video under the file size limit: OpenCV's writer reports nothing, and its index or trailer is lost while
+# every frame still reads back. Python ignores SIGXFSZ, so the write fails with EFBIG.
+SIZE_LIMIT_SCRIPT = """
+import resource, sys
+import numpy as np
+from dmn_runtime.errors import OutputError
+from dmn_runtime.io.images import VideoSink
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), int(sys.argv[2])))
+sink = VideoSink(sys.argv[1], fps=10)
+rng = np.random.default_rng(0)
+for _ in range(6):
+    sink.write(rng.integers(0, 255, (80, 96, 3), np.uint8))
+try:
+    sink.commit()
+except OutputError as error:
+    print(error)
+"""
+
+
+@pytest.mark.parametrize("suffix, limit", [(".avi", 20000), (".avi", 30000), (".mkv", 20000)])
+def test_a_video_cut_by_the_file_size_limit_is_one_error_and_the_earlier_video_is_kept(tmp_path, suffix, limit):
+    import subprocess
+    import sys
+
+    from tests.runtime.io.test_containers import write_sink
+
+    earlier = write_sink(tmp_path / f"v{suffix}", count=2).read_bytes()  # under the limit
+    assert len(earlier) < limit
+    done = subprocess.run([sys.executable, "-c", SIZE_LIMIT_SCRIPT, str(tmp_path / f"v{suffix}"), str(limit)],
+                          capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stderr) == (0, "")
+    assert done.stdout == f"{tmp_path / f'v{suffix}'}: cannot write (File too large)\n"
+    assert (tmp_path / f"v{suffix}").read_bytes() == earlier
+    assert sorted(path.name for path in tmp_path.iterdir()) == [f"v{suffix}"]
