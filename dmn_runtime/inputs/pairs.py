@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 import glob
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -24,6 +24,13 @@ class StereoPair:
     load: Callable[[], tuple[np.ndarray, np.ndarray]]
     paths: tuple[Path, Path] | None = None  # (left, right) image files; None for video frames
     captured_at: float | None = None  # time.perf_counter() when a live source captured it (latency's start)
+    truth: Path | None = None  # the ground-truth file a list line names with it (not read here)
+
+    @property
+    def files(self) -> tuple[Path, ...]:
+        """Every file the pair is read from or named with (its images, a list line's truth): inputs no output may
+        be."""
+        return (*(self.paths or ()), *(() if self.truth is None else (self.truth,)))
 
 
 def argument_kind(argument: str | Path) -> str:
@@ -141,10 +148,12 @@ def _two_video_pairs(left: Path, right: Path) -> Iterator[StereoPair]:
 
 
 def list_pairs(path: Path) -> tuple[list[StereoPair], list[str]]:
-    """A list file of 'left right' lines (``dmn_runtime.inputs.lists``: a third field, e.g. ground truth, is
-    ignored) -> (pairs labelled 'file:line', problems: lines that are not two paths, or name missing files)."""
+    """A list file of 'left right' lines (``dmn_runtime.inputs.lists``: a third field, ground truth, is not read
+    but kept as the pair's ``truth``, a file no output may be) -> (pairs labelled 'file:line', problems: lines that
+    are not two paths, or name missing files)."""
     listed, problems = read_list(path)
-    return [file_pair(entry.left, entry.right, label=entry.where) for entry in listed], problems
+    return [replace(file_pair(entry.left, entry.right, label=entry.where), truth=entry.truth)
+            for entry in listed], problems
 
 
 def check_unique_names(pairs: list[StereoPair]) -> None:

@@ -37,7 +37,7 @@ def recorded(left: str | None, right: str | None, list_file: Path | None, sbs: b
         pairs, problems = list_pairs(list_file)
         check_unique_names(pairs)
         return Recorded(source="list", pairs=tuple(pairs), problems=tuple(problems), inputs=(
-            Input("--list", Path(list_file)), *(Input("--list", path) for pair in pairs for path in pair.paths)))
+            Input("--list", Path(list_file)), *(Input("--list", path) for pair in pairs for path in pair.files)))
     if left is None or (right is None) != sbs:
         raise InputError("give LEFT and RIGHT, or one side-by-side video with --sbs (see --help)")
     kinds = [argument_kind(side) for side in (left, right) if side is not None]

@@ -69,7 +69,7 @@ def _inputs(source: Path, plan: QuantizePlan, user_pairs) -> list[Input]:
         if value is not None:
             inputs.append(Input(option, Path(value)))
     pairs = user_pairs[0] if user_pairs else []
-    return inputs + [Input("calibration", path) for pair in pairs for path in pair.paths or ()]
+    return inputs + [Input("calibration", path) for pair in pairs for path in pair.files]
 
 
 def run_quantize(plan: QuantizePlan, *, report: Report) -> Quantized:

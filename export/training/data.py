@@ -175,7 +175,7 @@ def unlabelled_source(pairs: list[StereoPair], origin: str, height: int, width: 
         return lambda: (*pair.load(), None)
     return PairSource("pairs", f"unlabelled pairs ({origin}, {len(pairs)} pairs, self-supervised)",
                       "self-supervised", [(pair.label, loader(pair)) for pair in pairs], height, width, channels,
-                      distill_range, files=[path for pair in pairs for path in pair.paths or ()])
+                      distill_range, files=[path for pair in pairs for path in pair.files])
 
 
 @dataclass

@@ -18,10 +18,12 @@ def images(tmp_path):
 
 def test_a_list_gives_pairs_relative_to_its_folder_and_names_every_bad_line(images):
     listed = images / "pairs.txt"
-    listed.write_text("# left right\na_l.png a_r.png\n\nb_l.png b_r.png truth.pfm  # a third field is ignored\n"
+    listed.write_text("# left right\na_l.png a_r.png\n\nb_l.png b_r.png truth.pfm  # a third field is not read\n"
                       "only_one.png\nc_l.png c_r.png\n")
     pairs, problems = list_pairs(listed)
     assert [(pair.name, pair.label) for pair in pairs] == [("a_l", f"{listed}:2"), ("b_l", f"{listed}:4")]
+    assert [pair.files for pair in pairs] == [(images / "a_l.png", images / "a_r.png"),
+                                              (images / "b_l.png", images / "b_r.png", images / "truth.pfm")]
     left, right = pairs[0].load()
     assert left.shape == right.shape == (8, 8, 3) and left[0, 0, 0] == 7
     assert problems == [f"{listed}:5: expected 'left right [truth(.pfm|.png|.npy)]', got 'only_one.png'",

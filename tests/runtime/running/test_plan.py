@@ -32,6 +32,9 @@ def scene(tmp_path, monkeypatch):
     Path("twice.txt").write_text("left/a.png right/a.png\nx/../left/a.png right/b.png\n")
     Path("stems.txt").write_text("left/a.png right/a.png\nclash_l/a.png right/b.png\n")
     Path("file").write_text("x")
+    Path("gt").mkdir()
+    shutil.copy(SAMPLES / "disparity.pfm", "gt/a.pfm")
+    Path("truth.txt").write_text("left/a.png right/a.png gt/a.pfm\n")  # a dmn-eval list: its truth third
     for folder in ("clash_l", "clash_r"):
         Path(folder).mkdir()
         for name in ("a.png", "a.jpg"):
@@ -253,6 +256,11 @@ CONFLICTS = [
                  "pairs.txt (-o): is the input pairs.txt (--list); it would be overwritten", id="output_onto_the_list"),
     pytest.param(options({}, list_file="pairs.txt", vis="left"),
                  "left (--vis): the output folder holds the input left/a.png (--list)", id="vis_holding_listed_files"),
+    pytest.param(options({}, list_file="truth.txt", output="gt", file_format="pfm"),
+                 "gt (-o): the output folder holds the input gt/a.pfm (--list)", id="output_folder_holding_a_truth"),
+    *(pytest.param(options({}, list_file="truth.txt", output="out", **{kind: "gt"}, focal=5.0, baseline=1.0),
+                   f"gt (--{kind}): the output folder holds the input gt/a.pfm (--list)", id=f"{kind}_holding_a_truth")
+      for kind in ("depth", "confidence", "vis")),
     pytest.param(options(FOLDERS, depth="calib.txt", calib="calib.txt"),
                  "calib.txt (--depth): is the input calib.txt (--calib); it would be overwritten",
                  id="depth_onto_the_calibration"),
