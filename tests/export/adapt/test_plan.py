@@ -76,3 +76,14 @@ def test_folders_with_no_pair_in_common_are_refused(tmp_path, pair):
 def test_an_unwritable_output_folder_is_refused(tmp_path, pair):
     with pytest.raises(DmnError, match=r"no such folder|cannot"):
         plan_adapt(options(tmp_path, pair, output=tmp_path / "absent" / "mine.onnx"))
+
+
+def test_overwrite_never_replaces_a_file_the_list_names(tmp_path, pair):
+    (tmp_path / "t.png").write_bytes(b"truth")
+    (tmp_path / "pairs.txt").write_text("l.png r.png t.png\n")
+    with pytest.raises(DmnError) as raised:
+        plan_adapt(options(tmp_path, (None, None), list_file=tmp_path / "pairs.txt", vis=tmp_path / "t.png",
+                           overwrite=True))
+    truth = tmp_path / "t.png"
+    assert str(raised.value) == f"{truth} (--vis): is the input {truth} (--list); it would be overwritten"
+    assert truth.read_bytes() == b"truth"
