@@ -11,6 +11,7 @@ from dmn_runtime.inputs.pairs import StereoPair
 from dmn_runtime.inputs.sources import recorded
 from dmn_runtime.registry import BUNDLED, model_inputs
 from dmn_runtime.options import Option, checked, choice, flag, number, path
+from dmn_runtime.validation.messages import one_line
 from dmn_runtime.validation.numbers import MAX_SEED, MAX_THREADS
 from dmn_runtime.validation.paths import Input, Output, check_paths, check_readable_file, check_suffix
 
@@ -84,7 +85,8 @@ def _check_options(options: AdaptOptions) -> None:
 
 
 def _init_inputs(init: str) -> tuple[Input, ...]:
-    """--init's files: a bundled model's, or the .onnx it names (auto: every bundled model's)."""
+    """--init's files: a bundled model's, or the .onnx it names (auto: every bundled model's); InputError for a
+    static model (``dmn-export --static``), whose graph the adapted model's export cannot take."""
     if init == INIT_AUTO:
         return tuple(entry for name in BUNDLED for entry in model_inputs("--init", name))
     if init in BUNDLED:
@@ -92,6 +94,14 @@ def _init_inputs(init: str) -> tuple[Input, ...]:
     if Path(init).suffix.lower() != ".onnx":
         raise InputError(f"--init {init}: not auto, a bundled model ({', '.join(BUNDLED)}) or an .onnx file")
     check_readable_file(init, "model file")
+    from dmn_runtime.backends.onnxruntime_session import read_metadata
+
+    static = read_metadata(Path(init)).static_shape
+    if static is not None:  # its graph's shapes are fixed: the adapted head is exported at any size
+        batch, height, width = static
+        raise InputError(f"--init {one_line(init)}: a static model (dmn-export --static {width}x{height}"
+                         f"{'' if batch == 1 else f' --batch {batch}'}) cannot be adapted; give a model exported "
+                         "without --static")
     return model_inputs("--init", init)
 
 

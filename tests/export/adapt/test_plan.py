@@ -87,3 +87,13 @@ def test_overwrite_never_replaces_a_file_the_list_names(tmp_path, pair):
     truth = tmp_path / "t.png"
     assert str(raised.value) == f"{truth} (--vis): is the input {truth} (--list); it would be overwritten"
     assert truth.read_bytes() == b"truth"
+
+
+def test_a_static_init_model_is_refused_at_the_plan(tmp_path, pair):
+    from tests.helpers import write_static_model
+
+    static = write_static_model(tmp_path / "static.onnx")
+    with pytest.raises(DmnError) as raised:
+        plan_adapt(options(tmp_path, pair, init=str(static)))
+    assert str(raised.value) == (f"--init {static}: a static model (dmn-export --static 24x16) cannot be adapted; "
+                                 "give a model exported without --static")
