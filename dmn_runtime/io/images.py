@@ -256,7 +256,9 @@ def _check_whole(temporary: Path, path: Path, frames: int) -> None:
         raise cannot_write(path, error) from None
     finally:
         os.close(descriptor)
-    whole = f"{size} of {recorded} bytes" if read_back is None else f"{read_back} of {frames} frames read back"
+    whole = (f"{size} bytes, no readable {path.suffix} header" if recorded is None else
+             f"{size} of the {recorded} bytes its container records" if read_back is None else
+             f"{read_back} of {frames} frames read back")
     raise OutputError(f"{one_line(path)}: the video did not write whole ({whole})")
 
 

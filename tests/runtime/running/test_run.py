@@ -230,7 +230,7 @@ class SilentWriter(ClosedWriter):
 
 @pytest.mark.parametrize("writer, outputs, message", [
     pytest.param(ClosedWriter, {"output": "out"}, "{vis}: OpenCV cannot write .mp4 video (mp4v)", id="does_not_open"),
-    pytest.param(SilentWriter, {}, "{vis}: the video did not write (2 frames given, none readable; disk full?)",
+    pytest.param(SilentWriter, {}, "{vis}: the video did not write whole (0 bytes, no readable .mp4 header)",
                  id="does_not_read_back"),
 ])
 def test_a_video_that_does_not_write_is_an_error_and_leaves_nothing(tmp_path, small_pair, monkeypatch, writer,
