@@ -17,7 +17,7 @@ from dmn_runtime.preprocess import check_batch, check_image, check_network_input
 from dmn_runtime.backends.choice import (ModelFacts, Request, Variant, check_request, check_stream, check_streams,
                                          choose)
 from dmn_runtime.backends.onnxruntime_session import AVAILABLE_PROVIDERS, OnnxRuntimeSession, read_metadata
-from dmn_runtime.backends.session import Session
+from dmn_runtime.backends.session import Session, in_disparity_range
 from dmn_runtime import cpu as cpus
 from dmn_runtime.validation.memory import check_memory
 from dmn_runtime.validation.messages import one_line
@@ -151,6 +151,18 @@ class DisparityModel:
         left, right = (frames[0][None] if len(frames) == 1 else np.stack(frames) for frames in sides)
         return PreparedBatch(left, right, lefts[0].shape[:2])
 
+    def _check_output(self, disparity: np.ndarray, certainty: np.ndarray | None) -> None:
+        """float32 [N, H, W] disparity in px and [N, H, W] confidence (or None), as the network gives them -> None;
+        ModelError for a value the output contract does not allow: NaN or inf, or a disparity outside [0, the run's
+        max disparity] (a graph of one's own that is not DenseMapNet's scaled sigmoid), which is never written."""
+        low, high = float(disparity.min()), float(disparity.max())
+        path = one_line(self.session.path)
+        if not np.isfinite((low, high)).all() or (certainty is not None and not np.isfinite(certainty).all()):
+            raise ModelError(f"{path}: the network's output holds NaN or inf (broken weights?)")
+        if not in_disparity_range(low, high, self.max_disparity):
+            raise ModelError(f"{path}: the network's output is {low:.3g} to {high:.3g} px, outside the model's "
+                             f"[0, {self.max_disparity:g}] px (not DenseMapNet's scaled sigmoid?)")
+
     def run_prepared(self, batch: PreparedBatch, stream: int = 0, *,
                      confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size, on ``stream``; with
@@ -165,8 +177,7 @@ class DisparityModel:
         disparity = disparity[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale
-        if not np.isfinite(disparity).all() or (certainty is not None and not np.isfinite(certainty).all()):
-            raise ModelError(f"{one_line(self.session.path)}: the network's output holds NaN or inf (broken weights?)")
+        self._check_output(disparity, certainty)
         height, width = batch.input_size
         if disparity.shape[1:] != (height, width):
             # Back to the input's size, and from the network's pixels to the input's.

@@ -96,6 +96,12 @@ def check_ports(path: Path, metadata: ModelMetadata, inputs: Sequence[Port], out
                              f"[N, {channels}, H, W] with symbolic N, H, W")
 
 
+def in_disparity_range(low: float, high: float, max_disparity: float) -> bool:
+    """Whether a disparity output's least and greatest values lie in the contract's [0, ``max_disparity``] px (within
+    float32 rounding of the graph's scale); False for NaN."""
+    return 0 <= low and high <= max_disparity * (1 + PROBE_TOLERANCE)
+
+
 def check_probe(path: Path, metadata: ModelMetadata, output: np.ndarray, input_shape: tuple[int, ...], *,
                 name: str = OUTPUT_NAME) -> None:
     """float32 [N, 1, H, W] output ``name`` of a probe of ``input_shape`` [N, C, H, W] -> None; ModelError naming the
@@ -111,7 +117,7 @@ def check_probe(path: Path, metadata: ModelMetadata, output: np.ndarray, input_s
     low, high = float(output.min()), float(output.max())
     if name == CONFIDENCE_NAME and not 0 <= low <= high <= 1:
         raise ModelError(f"{one_line(path)}: {name} is {low:.3g} to {high:.3g} for a {shown} input, outside [0, 1]")
-    if name == OUTPUT_NAME and (low < 0 or high > metadata.max_disparity * (1 + PROBE_TOLERANCE)):
+    if name == OUTPUT_NAME and not in_disparity_range(low, high, metadata.max_disparity):
         raise ModelError(f"{one_line(path)}: {name} is {low:.3g} to {high:.3g} px for a {shown} input, outside "
                          f"[0, {metadata.max_disparity:g}] px of its metadata max_disparity (an edited scale?)")
 

@@ -395,3 +395,44 @@ def test_threads_calling_one_stream_take_turns_and_each_gets_its_own_pair(backen
     for index, results in got.items():
         for result in results:
             np.testing.assert_array_equal(result, expected[index])
+
+
+def write_difference_model(path, scale: float):
+    """A graph of the contract, symbolic N, H, W, RGB, max_disparity 100: the disparity is the mean of (left -
+    right) x ``scale`` px, 0 on the load probe's zeros, outside [0, 100] for pairs the probe does not show."""
+    import onnx
+
+    helper, tensor = onnx.helper, onnx.TensorProto
+    ports = [helper.make_tensor_value_info(name, tensor.FLOAT, ["n", channels, "h", "w"])
+             for name, channels in (("left", 3), ("right", 3), ("disparity", 1))]
+    nodes = [helper.make_node("Sub", ["left", "right"], ["difference"]),
+             helper.make_node("Conv", ["difference", "mean"], ["disparity"])]
+    weights = [helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [scale / 3] * 3)]
+    proto = helper.make_model(helper.make_graph(nodes, "difference", ports[:2], ports[2:], weights),
+                              opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
+    helper.set_model_props(proto, {
+        "format_version": "1", "name": "difference", "in_channels": "3", "max_disparity": "100",
+        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
+        "native_resolution": "unknown", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
+        "source_file": "none", "source_sha256": "00", "license": "MIT"})
+    onnx.save(proto, str(path))
+    return path
+
+
+@pytest.mark.parametrize("scale, left, right, max_disparity, message", [
+    (100.0, 0, 255, None, "-100 to -100 px, outside the model's [0, 100] px"),
+    (300.0, 255, 0, None, "300 to 300 px, outside the model's [0, 100] px"),
+    (100.0, 255, 0, 50.0, None),  # rescaled with --max-disparity: 50 px, in range
+    (100.0, 255, 0, None, None),  # the top of the range
+])
+def test_an_output_outside_the_contracts_range_is_refused_never_returned(tmp_path, scale, left, right, max_disparity,
+                                                                          message):
+    path = write_difference_model(tmp_path / "difference.onnx", scale)
+    model = load_model(path, backend="onnxruntime", max_disparity=max_disparity)
+    pair = np.full((32, 32, 3), left, np.uint8), np.full((32, 32, 3), right, np.uint8)
+    if message is None:
+        np.testing.assert_allclose(model.predict(*pair), np.full((32, 32), max_disparity or 100.0), rtol=1e-6)
+        return
+    with pytest.raises(ModelError) as raised:
+        model.predict(*pair)
+    assert str(raised.value) == f"{path}: the network's output is {message} (not DenseMapNet's scaled sigmoid?)"
