@@ -10,7 +10,7 @@ from dmn_runtime.contract import MAX_STATIC_BATCH
 from dmn_runtime.errors import InputError
 from dmn_runtime.options import Option, checked, disparity_scale, flag, number, path
 from dmn_runtime.validation.memory import check_memory
-from dmn_runtime.validation.paths import Input, Output, check_paths
+from dmn_runtime.validation.paths import Input, Output, check_paths, check_readable_file
 from dmn_runtime.validation.sizes import parse_size
 
 from dmn_export.errors import CheckpointError
@@ -82,6 +82,7 @@ def plan_export(options: ExportOptions) -> ExportPlan:
     weights themselves are read by the run)."""
     options = checked(options)
     static = plan_static(options.static_size, options.batch)
+    check_readable_file(options.weights, "weights file")  # a folder is named as one, not as the outputs' place
     check_paths([Input("WEIGHTS", options.weights)], [Output("ONNX", options.output, suffixes=(".onnx",))])
     return ExportPlan(options=options, static=static)
 
@@ -92,5 +93,6 @@ def plan_convert(options: ConvertOptions) -> ConvertOptions:
     options = checked(options)
     if not is_keras_file(options.weights):
         raise CheckpointError(f"{options.weights}: expected a Keras .h5 file")
+    check_readable_file(options.weights, "weights file")
     check_paths([Input("WEIGHTS", options.weights)], [Output("checkpoint", options.output, suffixes=(".pt",))])
     return options

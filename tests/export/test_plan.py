@@ -63,3 +63,12 @@ def test_convert_takes_a_keras_file_only():
     with pytest.raises(CheckpointError) as error:
         plan_convert(ConvertOptions(weights=Path("w.pt"), output=Path("o.pt")))
     assert str(error.value) == "w.pt: expected a Keras .h5 file"
+
+
+@pytest.mark.parametrize("plan, given", [(plan_export, ExportOptions), (plan_convert, ConvertOptions)])
+def test_a_folder_as_weights_is_named_as_a_folder_not_as_the_outputs_place(tmp_path, plan, given):
+    (tmp_path / "w.h5").mkdir()
+    suffix = ".onnx" if plan is plan_export else ".pt"
+    with pytest.raises(InputError) as raised:
+        plan(given(weights=tmp_path / "w.h5", output=tmp_path / "w.h5" / f"out{suffix}"))
+    assert str(raised.value) == f"{tmp_path / 'w.h5'}: is a folder, not a regular file"
