@@ -100,8 +100,10 @@ def reports_errors(command: Callable) -> Callable:
 def click_param(name: str, spec: Option) -> Callable[[Callable], Callable]:
     """The click argument or option of the field ``name`` of a command's options record, from its spec. Its text is
     left to the command's plan to check (``options.checked``, once)."""
+    # A path is only text to click: click.Path's readable=True would refuse an existing output the user may not read
+    # (a rename replaces it) as a usage error; whether a path may be read or written is the plan's to say.
+    kind = click.Path(path_type=Path, readable=False) if spec.kind == "path" else click.STRING
     if spec.flag.isupper():
-        kind = click.Path(path_type=Path) if spec.kind == "path" else click.STRING
         return click.argument(name, type=kind, required=spec.required)  # shown as NAME in capitals, its flag
     settings = dict(help=spec.help, show_default=spec.show_default, multiple=spec.multiple, required=spec.required,
                     nargs=spec.nargs)
@@ -109,7 +111,6 @@ def click_param(name: str, spec: Option) -> Callable[[Callable], Callable]:
         settings["default"] = spec.default
     if spec.kind == "flag":
         return click.option(spec.flag, name, is_flag=True, **settings)
-    kind = click.Path(path_type=Path) if spec.kind == "path" else click.STRING
     metavar = spec.metavar or {"choice": f"[{'|'.join(spec.choices)}]",
                                "number": "INTEGER" if spec.whole else "NUMBER"}.get(spec.kind)
     return click.option(*filter(None, (spec.short, spec.flag)), name, type=kind, metavar=metavar, **settings)

@@ -222,3 +222,17 @@ def _required_command(**given):
 def test_a_required_option_built_from_its_spec_is_required(args, code, output):
     result = CliRunner().invoke(_required_command, args)
     assert (result.exit_code, result.output.strip().splitlines()[0]) == (code, output)
+
+
+def test_no_command_asks_click_whether_a_path_is_readable():
+    """An existing output the user may not read is replaced by a rename: click.Path's readable=True refused it as a
+    usage error ('Path ... is not readable', exit 2); readability is the plan's to check, with its own message."""
+    from importlib.metadata import entry_points
+
+    import click
+
+    commands = [point.load() for point in entry_points(group="console_scripts") if point.value.startswith("dmn_")]
+    assert len(commands) == 8
+    paths = [param for command in commands for param in getattr(command, "params", [])
+             if isinstance(param.type, click.Path)]
+    assert paths and [param.name for param in paths if param.type.readable] == []
