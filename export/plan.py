@@ -82,7 +82,7 @@ def plan_export(options: ExportOptions) -> ExportPlan:
     weights themselves are read by the run)."""
     options = checked(options)
     static = plan_static(options.static_size, options.batch)
-    check_readable_file(options.weights, "weights file")  # a folder is named as one, not as the outputs' place
+    check_readable_file(options.weights)  # a folder is named as one, not as the outputs' place
     check_paths([Input("WEIGHTS", options.weights)], [Output("ONNX", options.output, suffixes=(".onnx",))])
     return ExportPlan(options=options, static=static)
 
@@ -93,6 +93,6 @@ def plan_convert(options: ConvertOptions) -> ConvertOptions:
     options = checked(options)
     if not is_keras_file(options.weights):
         raise CheckpointError(f"{options.weights}: expected a Keras .h5 file")
-    check_readable_file(options.weights, "weights file")
+    check_readable_file(options.weights)
     check_paths([Input("WEIGHTS", options.weights)], [Output("checkpoint", options.output, suffixes=(".pt",))])
     return options
