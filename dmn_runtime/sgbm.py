@@ -22,6 +22,21 @@ def sgbm_range(wanted: float, width: int) -> int:
     return max(16, min(rounded, (width // 2) // 16 * 16))
 
 
+def sgbm_views(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """uint8/uint16 H x W[, 1|3|4] RGB pair, each side with its own channels (gray beside colour, RGBA beside RGB,
+    as every command takes them) -> (left, right, channels): the pair as one StereoSGBM matches it, uint8 (a uint16
+    side's high byte), H x W x 3 RGB where either side has colour (gray repeated, alpha dropped), else H x W."""
+    colour = any(image.ndim == 3 and image.shape[2] >= 3 for image in (left, right))
+
+    def view(image: np.ndarray) -> np.ndarray:
+        image = image if image.dtype == np.uint8 else (image >> 8).astype(np.uint8)
+        image = image.reshape(image.shape[:2]) if image.ndim == 3 and image.shape[2] == 1 else image
+        if not colour:
+            return image
+        return np.ascontiguousarray(image[:, :, :3]) if image.ndim == 3 else np.repeat(image[:, :, None], 3, axis=2)
+    return view(left), view(right), 3 if colour else 1
+
+
 def sgbm_matcher(channels: int, num_disparities: int = SGBM_DISPARITIES) -> cv2.StereoSGBM:
     """OpenCV's semi-global matcher in the configuration above."""
     return cv2.StereoSGBM_create(

@@ -12,7 +12,7 @@ from dmn_runtime.errors import InputError
 from dmn_runtime.inputs.pairs import StereoPair, sampled_video_pairs
 from dmn_runtime.io.digest import sha256_of
 from dmn_runtime.preprocess import check_pair
-from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range
+from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range, sgbm_views
 from dmn_runtime.validation.memory import check_memory
 
 from dmn_export.adapt.plan import AdaptPlan
@@ -74,11 +74,11 @@ TEACHER_MARGIN = 1.25  # the teacher's second pass searches its first pass's 99.
 
 
 def sgbm_teacher(left: np.ndarray, right: np.ndarray, max_disparity: float) -> np.ndarray:
-    """uint8/uint16 H x W[, C] RGB pair -> StereoSGBM's left-right-checked disparity (float32 H x W px, NaN where it
-    has none), in two passes: over [0, max_disparity], then over the range that pass found (rounded up to 16, with
-    a margin), because SGBM leaves the first ``range`` columns of every row empty."""
-    channels = 1 if left.ndim == 2 else min(left.shape[2], 3)
-    views = [view if view.dtype == np.uint8 else (view >> 8).astype(np.uint8) for view in (left, right)]
+    """uint8/uint16 H x W[, C] RGB pair, each side with its own channels (``sgbm_views``) -> StereoSGBM's
+    left-right-checked disparity (float32 H x W px, NaN where it has none), in two passes: over [0, max_disparity],
+    then over the range that pass found (rounded up to 16, with a margin), because SGBM leaves the first ``range``
+    columns of every row empty."""
+    *views, channels = sgbm_views(left, right)
     first_range = sgbm_range(max_disparity, left.shape[1])
     first = sgbm_disparity(sgbm_matcher(channels, first_range), *views)
     known = first[np.isfinite(first)]

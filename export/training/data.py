@@ -42,11 +42,6 @@ class Batch:
     teacher: np.ndarray | None
 
 
-def _to_uint8(image: np.ndarray) -> np.ndarray:
-    """uint8/uint16 H x W[, C] -> uint8 H x W[, C] for StereoSGBM, the teacher, which matches 8-bit images."""
-    return image if image.dtype == np.uint8 else (image >> 8).astype(np.uint8)
-
-
 class SyntheticSource:
     """``dmn-train --synthetic``: a new random scene for every crop."""
     kind = "supervised"
@@ -109,13 +104,13 @@ class PairSource:
 
     def _teacher(self, index: int, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """StereoSGBM's disparity of pair ``index`` (its whole uint8/uint16 images), computed once per pair."""
-        from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range
+        from dmn_runtime.sgbm import sgbm_disparity, sgbm_matcher, sgbm_range, sgbm_views
 
         if index not in self._teachers:
             # SGBM's own left-right check (disp12MaxDiff) leaves NaN where it is not sure.
-            channels = left.shape[2] if left.ndim == 3 else 1
+            *views, channels = sgbm_views(left, right)
             matcher = sgbm_matcher(channels, sgbm_range(self.distill_range, left.shape[1]))
-            self._teachers[index] = sgbm_disparity(matcher, _to_uint8(left), _to_uint8(right))
+            self._teachers[index] = sgbm_disparity(matcher, *views)
         return self._teachers[index]
 
     def draw(self, rng: np.random.Generator) -> Crop:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from dmn_runtime.errors import InputError
-from dmn_runtime.sgbm import density, fill_holes, sgbm_disparity, sgbm_matcher, sgbm_range
+from dmn_runtime.sgbm import density, fill_holes, sgbm_disparity, sgbm_matcher, sgbm_range, sgbm_views
 
 NAN = np.nan
 
@@ -76,3 +76,21 @@ def test_a_pair_stereosgbm_cannot_take_is_one_input_error(num_disparities, left,
 def test_the_narrowest_pairs_its_range_allows_are_matched(width):
     image = np.random.default_rng(0).integers(0, 255, (16, width, 3), dtype=np.uint8)
     assert sgbm_disparity(sgbm_matcher(3, sgbm_range(128, width)), image, image).shape == (16, width)
+
+
+GRAY = np.arange(12, dtype=np.uint8).reshape(3, 4)
+RGB = np.stack([GRAY, GRAY + 1, GRAY + 2], axis=2)
+
+
+@pytest.mark.parametrize("left, right, expected", [
+    (GRAY, RGB, (np.repeat(GRAY[:, :, None], 3, axis=2), RGB, 3)),  # gray beside colour: both RGB
+    (np.dstack([RGB, np.full((3, 4), 255, np.uint8)]), RGB, (RGB, RGB, 3)),  # RGBA: alpha dropped
+    (GRAY[:, :, None], GRAY, (GRAY, GRAY, 1)),  # H x W x 1 beside H x W: both H x W
+    (GRAY.astype(np.uint16) << 8, GRAY, (GRAY, GRAY, 1)),  # uint16: its high byte
+])
+def test_sgbm_views_give_one_form_to_a_pair_of_mixed_channels(left, right, expected):
+    views = sgbm_views(left, right)
+    assert views[2] == expected[2]
+    for view, wanted in zip(views[:2], expected[:2]):
+        assert view.dtype == np.uint8 and view.flags.c_contiguous
+        np.testing.assert_array_equal(view, wanted)

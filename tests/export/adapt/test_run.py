@@ -196,3 +196,14 @@ def test_a_video_without_frames_is_one_line(tmp_path):
     (tmp_path / "r.avi").write_bytes(b"")
     result = invoke(tmp_path / "l.avi", tmp_path / "r.avi", "-o", tmp_path / "m.onnx", *FAST)
     assert result.exit_code == 1 and result.stderr.strip() == f"error: {tmp_path / 'l.avi'}: not a readable video"
+
+
+def test_the_teacher_takes_a_gray_left_beside_an_rgb_right_as_dmn_infer_does():
+    from dmn_export.adapt.pairs import sgbm_teacher
+    from dmn_runtime.io.images import read_image
+    from dmn_runtime.registry import sample_file
+
+    right = read_image(sample_file("right.png"))[:96, :160]
+    gray = read_image(sample_file("left.png"))[:96, :160, 1].copy()
+    np.testing.assert_array_equal(sgbm_teacher(gray, right, 64.0),
+                                  sgbm_teacher(np.repeat(gray[:, :, None], 3, axis=2), right, 64.0))
