@@ -40,6 +40,7 @@ from dmn_export.training.data import Batch, DataMix, sample_files
 STATE_FORMAT = "densemapnet-training-state"
 SCRATCH_LICENSE = "MIT (trained from scratch by dmn-train)"
 STATE_VERSION = 2  # 2: the log's window of losses since its last row travels in the state
+READABLE_VERSIONS = (1, 2)  # a version-1 state (no window) resumes with the window empty, as it did before
 LOSS_PARTS = ("supervised", "photometric", "smoothness", "lr_consistency", "distillation")
 LOG_COLUMNS = ("step", "elapsed_s", "source", "loss", *LOSS_PARTS, "lr", "samples_per_s",
                "val_name", "val_epe", "val_d1", "val_bad2")
@@ -271,8 +272,9 @@ def load_state(path: Path, config: TrainConfig) -> dict[str, Any]:
     if not path.is_file():
         raise TrainingError(f"--resume: no saved state at {path}")
     state = read_torch_file(path, TrainingError, "not a readable training state")
-    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or state.get("version") != STATE_VERSION:
-        raise TrainingError(f"{path}: not a dmn-train state (version {STATE_VERSION})")
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or \
+            state.get("version") not in READABLE_VERSIONS:
+        raise TrainingError(f"{path}: not a dmn-train state (version {' or '.join(map(str, READABLE_VERSIONS))})")
     saved = state["config"]  # torch.load keeps the tuples torch.save was given
     differs = [key for key, value in asdict(config).items()
                if key not in RESUMABLE_CHANGES and saved.get(key) != value]
@@ -344,7 +346,8 @@ class _Run:
         if self.scaler is not None:
             self.scaler.load_state_dict(state["scaler"])
         torch.set_rng_state(state["torch_rng"])
-        self.window = {name: list(values) for name, values in state["window"].items()}  # rates restart here
+        if "window" in state:  # version 2; rates restart here
+            self.window = {name: list(values) for name, values in state["window"].items()}
         self.first_step = self.saved_step = int(state["step"])
         return float(state["elapsed_s"])
 

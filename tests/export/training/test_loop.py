@@ -143,6 +143,22 @@ def test_a_resumed_run_logs_the_rows_of_an_uninterrupted_run(tmp_path):
     assert rows("split") == rows("straight") and [row[0] for row in rows("split")] == ["3", "6"]
 
 
+def test_a_version_1_state_without_the_window_still_resumes(tmp_path):
+    """A state saved before the window travelled (version 1) resumes to the same weights; its first row after the
+    resume averages the steps since the resume, as it did then."""
+    config = tiny_config(log_every=3)
+    straight, _ = run(tmp_path, config, name="straight")
+    arguments = {"state_path": tmp_path / "old.state.pt", "log_path": tmp_path / "old.csv"}
+    with pytest.raises(TrainingInterrupted, match="interrupted at step 2;"):
+        train(fresh_model(), config, StopWhenDrawn(tiny_data(config), 1), **arguments)
+    state = torch.load(arguments["state_path"], weights_only=False)
+    del state["window"]
+    torch.save({**state, "version": 1}, arguments["state_path"])
+    resumed = fresh_model()
+    train(resumed, config, tiny_data(config), resume=True, **arguments)
+    assert all(torch.equal(a, b) for a, b in zip(straight.state_dict().values(), resumed.state_dict().values()))
+
+
 @pytest.mark.parametrize("change, message", [
     ({"lr": 5e-3}, r"made with other settings \(lr\)"),
     ({"steps": 2}, r"already has 3 steps, more than --steps 2"),
