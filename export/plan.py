@@ -77,12 +77,19 @@ def plan_static(size: str | None, batch: int | None = None) -> tuple[int, int, i
     return batch, height, width
 
 
+def _check_weights(weights: Path) -> None:
+    """InputError for WEIGHTS that are there but no readable file (a folder is named as one, not as the place of
+    the outputs); a missing file is the loader's to name, after the export extra is found."""
+    if weights.exists() or weights.is_symlink():
+        check_readable_file(weights)
+
+
 def plan_export(options: ExportOptions) -> ExportPlan:
     """dmn-export's options -> the plan; OptionError, InputError or OutputError naming the first broken rule (the
     weights themselves are read by the run)."""
     options = checked(options)
     static = plan_static(options.static_size, options.batch)
-    check_readable_file(options.weights)  # a folder is named as one, not as the outputs' place
+    _check_weights(options.weights)
     check_paths([Input("WEIGHTS", options.weights)], [Output("ONNX", options.output, suffixes=(".onnx",))])
     return ExportPlan(options=options, static=static)
 
@@ -93,6 +100,6 @@ def plan_convert(options: ConvertOptions) -> ConvertOptions:
     options = checked(options)
     if not is_keras_file(options.weights):
         raise CheckpointError(f"{options.weights}: expected a Keras .h5 file")
-    check_readable_file(options.weights)
+    _check_weights(options.weights)
     check_paths([Input("WEIGHTS", options.weights)], [Output("checkpoint", options.output, suffixes=(".pt",))])
     return options
