@@ -155,23 +155,12 @@ class DisparityModel:
         left, right = (frames[0][None] if len(frames) == 1 else np.stack(frames) for frames in sides)
         return PreparedBatch(left, right, lefts[0].shape[:2])
 
-    def _check_output(self, disparity: np.ndarray, certainty: np.ndarray | None) -> None:
-        """float32 [N, H, W] disparity in px and [N, H, W] confidence (or None), as the network gives them -> None;
-        ModelError for a value the output contract does not allow: NaN or inf, or a disparity outside [0, the run's
-        max disparity] (a graph of one's own that is not DenseMapNet's scaled sigmoid), which is never written."""
-        low, high = float(disparity.min()), float(disparity.max())
-        path = one_line(self.session.path)
-        if not np.isfinite((low, high)).all() or (certainty is not None and not np.isfinite(certainty).all()):
-            raise ModelError(f"{path}: the network's output holds NaN or inf (broken weights?)")
-        if not in_disparity_range(low, high, self.max_disparity):
-            raise ModelError(f"{path}: the network's output is {low:.3g} to {high:.3g} px, outside the model's "
-                             f"[0, {self.max_disparity:g}] px (not DenseMapNet's scaled sigmoid?)")
-
     def run_prepared(self, batch: PreparedBatch, stream: int = 0, *,
                      confidence: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """PreparedBatch -> float32 [N, H, W] disparity in px of the input images' size, on ``stream``; with
         ``confidence`` (a ``confident`` model), (that, float32 [N, H, W] confidence in [0, 1] at the same size).
-        ModelError for a non-finite output (also one that an override's rescaling overflows)."""
+        ModelError for a non-finite output (also one that an override's rescaling overflows) or a disparity outside
+        [0, the run's max disparity]."""
         with self._turns[stream]:
             if confidence:
                 disparity, certainty = self.session.run_confidence(batch.left, batch.right, stream)
@@ -181,7 +170,14 @@ class DisparityModel:
         disparity = disparity[:, 0]
         if self._rescale != 1:
             disparity = disparity * self._rescale
-        self._check_output(disparity, certainty)
+        # The output contract (never written otherwise): finite, and a disparity in [0, the run's max disparity] (a
+        # graph of one's own that is not DenseMapNet's scaled sigmoid is refused)
+        low, high = float(disparity.min()), float(disparity.max())
+        if not np.isfinite((low, high)).all() or (certainty is not None and not np.isfinite(certainty).all()):
+            raise ModelError(f"{one_line(self.session.path)}: the network's output holds NaN or inf (broken weights?)")
+        if not in_disparity_range(low, high, self.max_disparity):
+            raise ModelError(f"{one_line(self.session.path)}: the network's output is {low:.3g} to {high:.3g} px, "
+                             f"outside the model's [0, {self.max_disparity:g}] px (not DenseMapNet's scaled sigmoid?)")
         height, width = batch.input_size
         if disparity.shape[1:] != (height, width):
             # Back to the input's size, and from the network's pixels to the input's.

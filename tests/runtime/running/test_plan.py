@@ -374,6 +374,7 @@ def test_a_plans_options_are_typed_and_planned_again_unchanged():
     assert plan_infer(plan.options).options == plan.options
 
 
+@pytest.mark.ray  # its second plan needs ray installed
 def test_a_ray_client_address_without_ray_client_is_named_for_the_missing_package(scene, monkeypatch):
     """Ray's message came out as 'cannot reach the Ray cluster at ray://...' where no connection was tried (D19)."""
     monkeypatch.setitem(sys.modules, "grpc", None)  # Ray Client's dependency, as a plain `pip install ray` lacks it
