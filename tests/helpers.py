@@ -167,22 +167,31 @@ def opencv_dnn(path: Path, left: np.ndarray, right: np.ndarray) -> np.ndarray:
     return net.forward()
 
 
+def save_contract_model(path: Path, name: str, nodes: list, weights: list, ports: list, **properties: str) -> Path:
+    """A graph of ``nodes`` and ``weights`` between ``ports`` (the inputs left and right, then the outputs) saved at
+    ``path`` (needs onnx) with the contract's metadata of a 3-channel model of max disparity 100 px, named ``name``,
+    and ``properties`` added or replaced."""
+    helper = onnx.helper
+    proto = helper.make_model(helper.make_graph(nodes, name, ports[:2], ports[2:], weights),
+                              opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
+    helper.set_model_props(proto, {
+        "format_version": "1", "name": name, "in_channels": "3", "max_disparity": "100",
+        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
+        "native_resolution": "unknown", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
+        "source_file": "none", "source_sha256": "00", "license": "MIT", **properties})
+    onnx.save(proto, str(path))
+    return path
+
+
 def write_static_model(path: Path) -> Path:
     """A static graph of the contract at ``path`` (needs onnx): fixed at 24x16, batch 1, RGB; the disparity is the
     mean of the left image's channels x 100 px."""
     helper, tensor = onnx.helper, onnx.TensorProto
     ports = [helper.make_tensor_value_info(name, tensor.FLOAT, [1, channels, 16, 24])
              for name, channels in (("left", 3), ("right", 3), ("disparity", 1))]
-    graph = helper.make_graph([helper.make_node("Conv", ["left", "mean"], ["disparity"])], "static", ports[:2],
-                              ports[2:], [helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [100 / 3] * 3)])
-    proto = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
-    helper.set_model_props(proto, {
-        "format_version": "1", "name": "flat", "in_channels": "3", "max_disparity": "100",
-        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
-        "native_resolution": "24x16", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
-        "source_file": "none", "source_sha256": "00", "license": "MIT", "static_size": "24x16", "static_batch": "1"})
-    onnx.save(proto, str(path))
-    return path
+    return save_contract_model(path, "flat", [helper.make_node("Conv", ["left", "mean"], ["disparity"])],
+                               [helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [100 / 3] * 3)], ports,
+                               native_resolution="24x16", static_size="24x16", static_batch="1")
 
 
 def write_confident_model(path: Path, confidence_offset: float = 0.0) -> Path:
@@ -198,15 +207,7 @@ def write_confident_model(path: Path, confidence_offset: float = 0.0) -> Path:
     weights = [helper.make_tensor("scaled", tensor.FLOAT, [1, 3, 1, 1], [100 / 3] * 3),
                helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [1 / 3] * 3),
                helper.make_tensor("offset", tensor.FLOAT, [], [confidence_offset])]
-    proto = helper.make_model(helper.make_graph(nodes, "confident", ports[:2], ports[2:], weights),
-                              opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
-    helper.set_model_props(proto, {
-        "format_version": "1", "name": "confident", "in_channels": "3", "max_disparity": "100",
-        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
-        "native_resolution": "unknown", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
-        "source_file": "none", "source_sha256": "00", "license": "MIT", "graph": "adapted"})
-    onnx.save(proto, str(path))
-    return path
+    return save_contract_model(path, "confident", nodes, weights, ports, graph="adapted")
 
 
 def signal_stack() -> tuple[int, int, int]:

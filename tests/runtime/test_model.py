@@ -7,7 +7,7 @@ from dmn_runtime import load_model
 from dmn_runtime.errors import InputError, ModelError
 from dmn_runtime.registry import bundled_file
 
-from ..helpers import EXACT, PUBLISHED_NAMES, write_static_model
+from ..helpers import EXACT, PUBLISHED_NAMES, save_contract_model, write_static_model
 
 
 @pytest.mark.parametrize("stem", sorted(PUBLISHED_NAMES))
@@ -436,15 +436,7 @@ def write_difference_model(path, scale: float):
     nodes = [helper.make_node("Sub", ["left", "right"], ["difference"]),
              helper.make_node("Conv", ["difference", "mean"], ["disparity"])]
     weights = [helper.make_tensor("mean", tensor.FLOAT, [1, 3, 1, 1], [scale / 3] * 3)]
-    proto = helper.make_model(helper.make_graph(nodes, "difference", ports[:2], ports[2:], weights),
-                              opset_imports=[helper.make_opsetid("", 18)], ir_version=9)
-    helper.set_model_props(proto, {
-        "format_version": "1", "name": "difference", "in_channels": "3", "max_disparity": "100",
-        "max_disparity_source": "given", "max_disparity_certain": "true", "trained_on": "nothing",
-        "native_resolution": "unknown", "input_normalization": "uint8 / 255 -> [0, 1]", "color_order": "RGB",
-        "source_file": "none", "source_sha256": "00", "license": "MIT"})
-    onnx.save(proto, str(path))
-    return path
+    return save_contract_model(path, "difference", nodes, weights, ports)
 
 
 @pytest.mark.parametrize("scale, left, right, max_disparity, message", [

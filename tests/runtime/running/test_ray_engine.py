@@ -104,12 +104,18 @@ def test_a_bad_pair_is_reported_and_skipped(tmp_path, cluster):
     np.testing.assert_allclose(read_pfm(tmp_path / "out" / "a.pfm"), expected, rtol=0, atol=1e-4)
 
 
-@pytest.mark.parametrize("engine", ["local", "ray"])
-def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
+def _written_once(tmp_path, engine: str) -> list:
+    """Pairs a, b and c in a list, run once by ``engine`` into out/ and vis/ -> that run's arguments."""
     write_pairs(tmp_path, ["a", "b", "c"])
     run = ["--list", tmp_path / "pairs.txt", "-o", tmp_path / "out", "--vis", tmp_path / "vis", "--model", MODEL,
            "--engine", engine, "--provider", "cpu"]
     assert infer(*run).exit_code == 0
+    return run
+
+
+@pytest.mark.parametrize("engine", ["local", "ray"])
+def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
+    run = _written_once(tmp_path, engine)
     (tmp_path / "out" / "b.png").unlink()  # b is half-written: run again
     (tmp_path / "vis" / "c.png").unlink()
     kept = (tmp_path / "out" / "a.png").stat().st_mtime_ns
@@ -124,10 +130,7 @@ def test_skip_existing_runs_only_the_missing_pairs(tmp_path, cluster, engine):
 
 @pytest.mark.parametrize("engine", ["local", "ray"])
 def test_skip_existing_keeps_a_file_that_is_no_whole_output_and_fails_its_pair(tmp_path, cluster, engine):
-    write_pairs(tmp_path, ["a", "b", "c"])
-    run = ["--list", tmp_path / "pairs.txt", "-o", tmp_path / "out", "--vis", tmp_path / "vis", "--model", MODEL,
-           "--engine", engine, "--provider", "cpu"]
-    assert infer(*run).exit_code == 0
+    run = _written_once(tmp_path, engine)
     (tmp_path / "out" / "a.png").write_bytes(b"")  # what an earlier writer left, or the user's own
     cut = (tmp_path / "vis" / "b.png").read_bytes()[:100]
     (tmp_path / "vis" / "b.png").write_bytes(cut)
