@@ -439,6 +439,7 @@ def write_difference_model(path, scale: float):
     return save_contract_model(path, "difference", nodes, weights, ports)
 
 
+@pytest.mark.onnx  # the graphs are made with onnx
 @pytest.mark.parametrize("scale, left, right, max_disparity, message", [
     (100.0, 0, 255, None, "-100 to -100 px, outside the model's [0, 100] px"),
     (300.0, 255, 0, None, "300 to 300 px, outside the model's [0, 100] px"),
