@@ -72,24 +72,7 @@ def read_pfm(path: Path) -> np.ndarray:
     name = one_line(path)
     check_readable_file(path)
     with open(path, "rb") as handle:
-        header = handle.readline().rstrip()
-        if header not in (b"Pf", b"PF"):
-            raise InputError(f"{name}: not a PFM file")
-        dims = handle.readline()
-        while dims.startswith(b"#"):
-            dims = handle.readline()
-        match = re.match(rb"^\s*(\d+)\s+(\d+)\s*$", dims)
-        scale_line = handle.readline()
-        if not match:
-            raise InputError(f"{name}: bad PFM size line")
-        width, height = int(match.group(1)), int(match.group(2))
-        try:
-            scale = float(scale_line)
-        except ValueError:
-            scale = math.nan
-        if not (math.isfinite(scale) and scale != 0):
-            raise InputError(f"{name}: bad PFM scale line")
-        channels = 3 if header == b"PF" else 1
+        channels, width, height, scale = _pfm_header(handle, name)
         values = width * height * channels
         data_bytes = path.stat().st_size - handle.tell()
         stored = data_bytes // 4
@@ -103,6 +86,28 @@ def read_pfm(path: Path) -> np.ndarray:
         data = np.fromfile(handle, "<f4" if scale < 0 else ">f4", values)
     shape = (height, width, 3) if channels == 3 else (height, width)
     return np.flipud(data.reshape(shape)).astype(np.float32)
+
+
+def _pfm_header(handle, name: str) -> tuple[int, int, int, float]:
+    """An open PFM file -> (channels, width, height, scale) from its header, the handle at its first value;
+    InputError naming ``name`` for a header that is no PFM's."""
+    header = handle.readline().rstrip()
+    if header not in (b"Pf", b"PF"):
+        raise InputError(f"{name}: not a PFM file")
+    dims = handle.readline()
+    while dims.startswith(b"#"):
+        dims = handle.readline()
+    match = re.match(rb"^\s*(\d+)\s+(\d+)\s*$", dims)
+    scale_line = handle.readline()
+    if not match:
+        raise InputError(f"{name}: bad PFM size line")
+    try:
+        scale = float(scale_line)
+    except ValueError:
+        scale = math.nan
+    if not (math.isfinite(scale) and scale != 0):
+        raise InputError(f"{name}: bad PFM scale line")
+    return 3 if header == b"PF" else 1, int(match.group(1)), int(match.group(2)), scale
 
 
 def write_pfm(path: Path, image: np.ndarray, *, files: AtomicFiles | None = None) -> None:
@@ -339,26 +344,25 @@ def write_ply(path: Path, depth: np.ndarray, colors: np.ndarray, focal_px: float
 
 
 _PNG_SIGNATURE, _PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"  # the first 8 and last 8 bytes of a whole PNG
-_PFM_HEADER = re.compile(rb"\A(P[fF])\s*\n\s*(\d+)\s+(\d+)\s*\n\s*([-+0-9.eE]+)\s*\n")
 _PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
               "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
 _HEAD = 4096  # bytes enough for any header these writers write
 
 
 def _pfm_bytes(head: bytes) -> int | None:
-    match = _PFM_HEADER.match(head)
-    if match is None:
+    handle = io.BytesIO(head)
+    try:
+        channels, width, height, _ = _pfm_header(handle, "")
+    except InputError:
         return None
-    channels = 3 if match.group(1) == b"PF" else 1
-    return match.end() + int(match.group(2)) * int(match.group(3)) * channels * 4
+    return handle.tell() + width * height * channels * 4
 
 
 def _npy_bytes(head: bytes) -> int | None:
     handle = io.BytesIO(head)
     try:
-        version = np.lib.format.read_magic(handle)
-        shape, _, dtype = _NPY_HEADERS[version](handle)
-    except (ValueError, KeyError, EOFError):
+        shape, dtype = _npy_header(handle, "")
+    except (InputError, ValueError, EOFError):
         return None
     return handle.tell() + math.prod(shape) * dtype.itemsize
 
